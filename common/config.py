@@ -1,0 +1,418 @@
+"""Typed configuration for every AME service.
+
+Each service has one dataclass here with defaults (the paper's values where it
+gives them). A config file is json5 with three kinds of top-level keys:
+
+``robot``
+    the robot id every key is built from (default ``satyrr``);
+``zenoh``
+    a raw Zenoh configuration object, merged under the command-line flags;
+``<section>``
+    the service's own parameters, named by the dataclass's ``SECTION``.
+
+Unknown keys anywhere are errors: a typo must not silently fall back to a
+default. Every error is a ``ValueError`` whose text starts with the dotted field
+name, e.g. ``memory.decay_rate: must be in [0, 1] (got 1.5)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import json5
+
+from common.keys import check_robot_id
+
+# --------------------------------------------------------------------------- checks
+
+
+def _num_ok(value) -> bool:
+    return (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value))
+
+
+def check_positive(section: str, name: str, value, allow_zero: bool = False) -> None:
+    if not _num_ok(value) or value < 0 or (value == 0 and not allow_zero):
+        want = "non-negative" if allow_zero else "positive"
+        raise ValueError(f"{section}.{name}: must be a finite {want} number (got {value!r})")
+
+
+def check_range(section: str, name: str, value, lo: float, hi: float) -> None:
+    if not _num_ok(value) or not lo <= value <= hi:
+        raise ValueError(f"{section}.{name}: must be in [{lo}, {hi}] (got {value!r})")
+
+
+def check_choice(section: str, name: str, value, choices) -> None:
+    if value not in choices:
+        raise ValueError(f"{section}.{name}: must be one of {list(choices)} (got {value!r})")
+
+
+class Section:
+    """Mixin for config dataclasses: ``SECTION`` names it, ``validate`` checks it."""
+
+    SECTION: ClassVar[str] = ""
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:  # overridden where there is more to check
+        pass
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# --------------------------------------------------------------------------- runtime
+
+
+@dataclass
+class RuntimeConfig(Section):
+    """How a service joins the Zenoh network. Flags override the file."""
+
+    SECTION: ClassVar[str] = "runtime"
+    robot: str = "satyrr"
+    mode: str = "peer"
+    connect: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    zenoh: dict = field(default_factory=dict)
+    log_level: str = "INFO"
+
+    def validate(self):
+        check_robot_id(self.robot)
+        check_choice("runtime", "mode", self.mode, ("peer", "client", "router"))
+        check_choice("runtime", "log_level", self.log_level.upper(),
+                     ("DEBUG", "INFO", "WARNING", "ERROR"))
+        for name in ("connect", "listen"):
+            eps = getattr(self, name)
+            if not isinstance(eps, list) or not all(isinstance(e, str) and "/" in e for e in eps):
+                raise ValueError(f"runtime.{name}: must be a list of endpoints like "
+                                 f"'tcp/127.0.0.1:7447' (got {eps!r})")
+
+
+# --------------------------------------------------------------------------- services
+
+
+@dataclass
+class SaliencyConfig(Section):
+    SECTION: ClassVar[str] = "saliency"
+    k_m: float = 0.5                  # image-saliency weight (paper: 0.5)
+    k_d: float = 0.5                  # depth-saliency weight (paper: 0.5)
+    depth_min_m: float = 0.25         # L515 valid range
+    depth_max_m: float = 9.0
+    work_width_px: int = 0            # internal downscale width; 0 = full resolution
+    stale_after_s: float = 0.5        # frames older than this (by arrival) are dropped
+
+    def validate(self):
+        s = self.SECTION
+        check_range(s, "k_m", self.k_m, 0.0, 1.0)
+        check_range(s, "k_d", self.k_d, 0.0, 1.0)
+        if abs(self.k_m + self.k_d - 1.0) > 1e-9:
+            raise ValueError(f"{s}.k_m: k_m + k_d must be 1 (got {self.k_m} + {self.k_d})")
+        check_positive(s, "depth_min_m", self.depth_min_m)
+        check_positive(s, "depth_max_m", self.depth_max_m)
+        if self.depth_max_m <= self.depth_min_m:
+            raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m})")
+        check_positive(s, "work_width_px", self.work_width_px, allow_zero=True)
+        check_positive(s, "stale_after_s", self.stale_after_s)
+
+
+@dataclass
+class EyetrackerConfig(Section):
+    SECTION: ClassVar[str] = "eyetracker"
+    source: str = "sim"               # sim | csv | pupil
+    csv_path: str = ""
+    pupil_address: str = "127.0.0.1"
+    pupil_port: int = 50020
+    surface_name: str = "screen"
+    confidence_min: float = 0.6
+    fovea_sigma_deg: float = 2.0
+    gaze_timeout_s: float = 0.2
+    fuse_depth: bool = False
+    k_m: float = 0.5
+    k_d: float = 0.5
+    depth_min_m: float = 0.25
+    depth_max_m: float = 9.0
+
+    def validate(self):
+        s = self.SECTION
+        check_choice(s, "source", self.source, ("sim", "csv", "pupil"))
+        check_range(s, "confidence_min", self.confidence_min, 0.0, 1.0)
+        check_positive(s, "fovea_sigma_deg", self.fovea_sigma_deg)
+        check_positive(s, "gaze_timeout_s", self.gaze_timeout_s)
+        check_range(s, "pupil_port", self.pupil_port, 1, 65535)
+        check_range(s, "k_m", self.k_m, 0.0, 1.0)
+        check_range(s, "k_d", self.k_d, 0.0, 1.0)
+        if abs(self.k_m + self.k_d - 1.0) > 1e-9:
+            raise ValueError(f"{s}.k_m: k_m + k_d must be 1 (got {self.k_m} + {self.k_d})")
+
+
+@dataclass
+class MapperConfig(Section):
+    SECTION: ClassVar[str] = "mapper"
+    resolution_m: float = 0.02                    # beta (paper: 2 cm)
+    floor_tolerance_m: float = 0.03               # points below this height count as floor
+    min_height_m: float = 0.0                     # ground plane
+    max_height_m: float = 1.2                     # robot height
+    base_T_camera: list[float] = field(default_factory=lambda: [
+        0.0, 0.0, 1.0, 0.08,
+        -1.0, 0.0, 0.0, 0.0,
+        0.0, -1.0, 0.0, 0.9,
+        0.0, 0.0, 0.0, 1.0])                      # base->camera extrinsic, row-major 4x4
+    odom_gap_max_s: float = 0.1
+    join_timeout_s: float = 0.5
+    join_buffer: int = 8
+    occupancy_period_s: float = 0.5
+    log_odds_hit: float = 0.85
+    log_odds_miss: float = -0.4
+    log_odds_min: float = -2.0
+    log_odds_max: float = 3.5
+    occupied_threshold: float = 0.6
+    free_threshold: float = -0.4
+    max_ray_m: float = 9.0
+
+    def validate(self):
+        s = self.SECTION
+        check_range(s, "resolution_m", self.resolution_m, 0.002, 1.0)
+        check_positive(s, "floor_tolerance_m", self.floor_tolerance_m, allow_zero=True)
+        if self.max_height_m <= self.min_height_m:
+            raise ValueError(f"{s}.max_height_m: must exceed min_height_m (got {self.max_height_m})")
+        if len(self.base_T_camera) != 16 or not all(_num_ok(v) for v in self.base_T_camera):
+            raise ValueError(f"{s}.base_T_camera: must be 16 finite numbers (row-major 4x4)")
+        check_positive(s, "odom_gap_max_s", self.odom_gap_max_s)
+        check_positive(s, "join_timeout_s", self.join_timeout_s)
+        check_range(s, "join_buffer", self.join_buffer, 1, 1024)
+        check_positive(s, "occupancy_period_s", self.occupancy_period_s)
+        check_positive(s, "max_ray_m", self.max_ray_m)
+
+
+@dataclass
+class MemoryConfig(Section):
+    SECTION: ClassVar[str] = "memory"
+    encoding_scale: float = 50.0      # c (paper: 50), per step_s
+    decay_rate: float = 0.04          # D (paper: 0.04), per step_s
+    step_s: float = 0.1               # the paper's 10 Hz step
+    publish_period_s: float = 0.1
+    window_m: float = 8.0             # side of the published window around the robot
+    snapshot_path: str = ""           # "" = no persistence
+    snapshot_period_s: float = 10.0
+
+    def validate(self):
+        s = self.SECTION
+        check_positive(s, "encoding_scale", self.encoding_scale, allow_zero=True)
+        check_range(s, "decay_rate", self.decay_rate, 0.0, 1.0)
+        check_positive(s, "step_s", self.step_s)
+        check_positive(s, "publish_period_s", self.publish_period_s)
+        check_positive(s, "window_m", self.window_m)
+        check_positive(s, "snapshot_period_s", self.snapshot_period_s)
+
+
+@dataclass
+class HapticsConfig(Section):
+    SECTION: ClassVar[str] = "haptics"
+    mode: str = "amgpf"
+    gamma: float = 0.65               # paper: 0.65
+    n: float = 1.0                    # risk emphasis (paper: 1)
+    t_safe_s: float = 2.0
+    d_safe_m: float = 1.0
+    alpha: float = 1.0
+    gain: float = 0.5                 # G
+    force_scale_n: float = 12.0
+    footprint_radius_m: float = 0.25
+    obstacle_radius_m: float = 2.0
+    rate_hz: float = 1000.0
+    odom_stale_s: float = 0.1
+    attentiveness_stale_s: float = 0.5
+    occupancy_stale_s: float = 2.0
+
+    def validate(self):
+        s = self.SECTION
+        check_choice(s, "mode", self.mode, ("amgpf", "gpf", "lh"))
+        if not _num_ok(self.gamma) or not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"{s}.gamma: must be in [0, 1] (got {self.gamma!r})")
+        check_positive(s, "n", self.n, allow_zero=True)
+        for name in ("t_safe_s", "d_safe_m", "gain", "force_scale_n", "obstacle_radius_m",
+                     "rate_hz", "odom_stale_s", "attentiveness_stale_s", "occupancy_stale_s"):
+            check_positive(s, name, getattr(self, name))
+        check_positive(s, "alpha", self.alpha, allow_zero=True)
+        check_positive(s, "footprint_radius_m", self.footprint_radius_m, allow_zero=True)
+
+
+@dataclass
+class DeviceConfig(Section):
+    SECTION: ClassVar[str] = "device"
+    backend: str = "sim-falcon"       # sim-falcon | nifalcon | keyboard
+    rate_hz: float = 1000.0
+    cmd_rate_hz: float = 100.0
+    deadband_m: float = 0.005
+    workspace_m: float = 0.05
+    max_linear_mps: float = 0.6
+    max_angular_radps: float = 1.0
+    max_force_n: float = 9.0
+    centering_stiffness_npm: float = 40.0
+    centering_damping_nspm: float = 2.0
+    z_damping_nspm: float = 20.0
+    force_stale_s: float = 0.1
+    device_stale_s: float = 0.05
+
+    def validate(self):
+        s = self.SECTION
+        check_choice(s, "backend", self.backend, ("sim-falcon", "nifalcon", "keyboard"))
+        for name in ("rate_hz", "cmd_rate_hz", "workspace_m", "max_linear_mps",
+                     "max_angular_radps", "max_force_n", "force_stale_s", "device_stale_s"):
+            check_positive(s, name, getattr(self, name))
+        for name in ("deadband_m", "centering_stiffness_npm", "centering_damping_nspm",
+                     "z_damping_nspm"):
+            check_positive(s, name, getattr(self, name), allow_zero=True)
+        if self.deadband_m >= self.workspace_m:
+            raise ValueError(f"{s}.deadband_m: must be below workspace_m (got {self.deadband_m})")
+
+
+@dataclass
+class SimConfig(Section):
+    SECTION: ClassVar[str] = "sim"
+    env: str = "e1"
+    seed: int = 0
+    width_px: int = 640
+    height_px: int = 480
+    camera_rate_hz: float = 10.0
+    odom_rate_hz: float = 200.0
+    fovy_deg: float = 55.0
+    depth_min_m: float = 0.25
+    depth_max_m: float = 9.0
+    depth_noise_m: float = 0.0
+    odom_drift_mps: float = 0.0
+    cmd_stale_s: float = 0.3
+    realtime: bool = True
+    autostart: bool = True
+
+    def validate(self):
+        s = self.SECTION
+        check_range(s, "width_px", self.width_px, 16, 4096)
+        check_range(s, "height_px", self.height_px, 16, 4096)
+        for name in ("camera_rate_hz", "odom_rate_hz", "fovy_deg", "depth_min_m", "depth_max_m",
+                     "cmd_stale_s"):
+            check_positive(s, name, getattr(self, name))
+        check_positive(s, "depth_noise_m", self.depth_noise_m, allow_zero=True)
+        check_positive(s, "odom_drift_mps", self.odom_drift_mps, allow_zero=True)
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"{s}.seed: must be a non-negative int (got {self.seed!r})")
+
+
+@dataclass
+class RouterConfig(Section):
+    SECTION: ClassVar[str] = "router"
+
+
+@dataclass
+class EmptyConfig(Section):
+    """For services without parameters of their own (tools, tests)."""
+
+    SECTION: ClassVar[str] = "service"
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _coerce(section: str, name: str, tp, value):
+    """Check ``value`` against the annotation ``tp`` (a small, strict subset of typing)."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _coerce(section, name, args[0], value)
+    if dataclasses.is_dataclass(tp):
+        return build_section(tp, value, prefix=f"{section}.{name}")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{section}.{name}: must be true or false (got {value!r})")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{section}.{name}: must be an integer (got {value!r})")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{section}.{name}: must be a number (got {value!r})")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{section}.{name}: must be a string (got {value!r})")
+        return value
+    if origin is list:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{section}.{name}: must be a list (got {value!r})")
+        (item_tp,) = typing.get_args(tp) or (Any,)
+        if item_tp is Any:
+            return list(value)
+        return [_coerce(section, f"{name}[{k}]", item_tp, v) for k, v in enumerate(value)]
+    if origin is dict or tp is dict:
+        if not isinstance(value, dict):
+            raise ValueError(f"{section}.{name}: must be an object (got {value!r})")
+        return dict(value)
+    return value
+
+
+def build_section(cls, values: dict | None, prefix: str | None = None):
+    """A validated ``cls`` from a plain dict; unknown keys are errors."""
+    section = prefix or cls.SECTION
+    values = dict(values or {})
+    if not isinstance(values, dict):
+        raise ValueError(f"{section}: must be an object (got {values!r})")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"{section}.{unknown[0]}: unknown field (known: {sorted(names)})")
+    kwargs = {k: _coerce(section, k, hints[k], v) for k, v in values.items()}
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ValueError(f"{section}: {exc}") from None
+
+
+def read_json5(path: str | Path) -> dict:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"config: cannot read {path}: {exc.strerror}") from None
+    try:
+        data = json5.loads(text)
+    except ValueError as exc:
+        raise ValueError(f"config: {path} is not valid json5: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"config: {path} must hold an object at the top level")
+    return data
+
+
+def load_service_config(cls, path: str | Path | None = None, overrides: dict | None = None,
+                        runtime_overrides: dict | None = None):
+    """Read a service config file; returns ``(service_cfg, runtime_cfg)``.
+
+    ``overrides`` replace fields of the service section, ``runtime_overrides``
+    fields of :class:`RuntimeConfig` (the command-line flags).
+    """
+    data = read_json5(path) if path else {}
+    allowed = {"robot", "zenoh", "runtime", cls.SECTION}
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ValueError(f"{unknown[0]}: unknown top-level key in {path} "
+                         f"(allowed: {sorted(allowed)})")
+    section = dict(data.get(cls.SECTION) or {})
+    section.update(overrides or {})
+    service_cfg = build_section(cls, section)
+
+    runtime = dict(data.get("runtime") or {})
+    if "robot" in data:
+        runtime["robot"] = data["robot"]
+    if "zenoh" in data:
+        runtime["zenoh"] = data["zenoh"]
+    runtime.update({k: v for k, v in (runtime_overrides or {}).items() if v is not None})
+    return service_cfg, build_section(RuntimeConfig, runtime)

@@ -1,0 +1,470 @@
+"""The Zenoh service runtime every AME node stands on.
+
+A node subclasses :class:`Service`, declares its inputs and outputs in
+``setup()`` and lets the runtime do the rest: open the session, declare the
+liveliness token ``ame/{robot}/alive/{name}``, answer ``get`` on
+``ame/{robot}/config/{name}`` with the effective configuration and counters,
+decode and validate every input (a bad payload is dropped, counted and logged at
+a limited rate; it never kills the service), drop stale frames, and stop cleanly
+on SIGINT or SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+import time
+from collections import defaultdict
+from typing import Callable
+
+import msgpack
+import zenoh
+
+from common.config import RuntimeConfig, Section, load_service_config
+from common.keys import Keys
+from common.schema import ENCODING, Message, SchemaError
+
+log = logging.getLogger("ame")
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+# --------------------------------------------------------------------------- zenoh config
+
+
+def add_runtime_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The flags every service and ``ame`` itself take."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument("--config", "-c", help="json5 config file (see deploy/config/)")
+    g.add_argument("--connect", "-e", action="append", metavar="ENDPOINT",
+                   help=f"endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
+    g.add_argument("--listen", "-l", action="append", metavar="ENDPOINT",
+                   help="endpoint to listen on (repeatable; default tcp/127.0.0.1:0)")
+    g.add_argument("--mode", "-m", choices=("peer", "client", "router"),
+                   help="Zenoh mode (default peer)")
+    g.add_argument("--robot", "-r", help="robot id every key is built from (default satyrr)")
+    g.add_argument("--log-level", help="DEBUG, INFO, WARNING or ERROR")
+    return parser
+
+
+def runtime_overrides(args: argparse.Namespace) -> dict:
+    return {"connect": args.connect, "listen": args.listen, "mode": args.mode,
+            "robot": args.robot, "log_level": args.log_level}
+
+
+def zenoh_config(rt: RuntimeConfig) -> zenoh.Config:
+    """A Zenoh config: the file's raw ``zenoh`` object, then the runtime fields on top.
+
+    Multicast scouting is always off: AME sessions find each other through the
+    explicit endpoints only (see ZENOH-NOTES).
+    """
+    conf = zenoh.Config.from_json5(json.dumps(rt.zenoh or {}))
+    conf.insert_json5("mode", json.dumps(rt.mode))
+    conf.insert_json5("connect/endpoints", json.dumps(rt.connect))
+    conf.insert_json5("listen/endpoints", json.dumps(rt.listen))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+class RateLimitedLog:
+    """Logs a message kind at most once per ``period_s``, with a count of the rest."""
+
+    def __init__(self, logger: logging.Logger, period_s: float = 2.0):
+        self._log, self._period = logger, period_s
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = defaultdict(int)
+        self._lock = threading.Lock()
+
+    def warning(self, kind: str, msg: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            if now - self._last.get(kind, -1e9) < self._period:
+                self._suppressed[kind] += 1
+                return
+            extra = self._suppressed.pop(kind, 0)
+            self._last[kind] = now
+        self._log.warning("%s%s", msg, f" (+{extra} more like it)" if extra else "")
+
+
+class LatestSlot:
+    """Holds only the newest item; ``take`` waits for one. Replaced items are counted."""
+
+    def __init__(self):
+        self._cond = threading.Condition()
+        self._item = None
+        self._has = False
+        self.replaced = 0
+
+    def put(self, item) -> None:
+        with self._cond:
+            if self._has:
+                self.replaced += 1
+            self._item, self._has = item, True
+            self._cond.notify()
+
+    def take(self, timeout_s: float):
+        with self._cond:
+            if not self._has and not self._cond.wait(timeout_s):
+                return None
+            if not self._has:
+                return None
+            item, self._item, self._has = self._item, None, False
+            return item
+
+
+class Counters:
+    """Thread-safe counters by input/output key, shown on the config key."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.inputs: dict[str, dict] = defaultdict(lambda: {
+            "received": 0, "decode_errors": 0, "handler_errors": 0, "dropped_stale": 0,
+            "last_rx_monotonic": None})
+        self.outputs: dict[str, int] = defaultdict(int)
+        self.custom: dict[str, int] = defaultdict(int)
+
+    def rx(self, key: str, field: str = "received", n: int = 1) -> None:
+        with self._lock:
+            entry = self.inputs[key]
+            entry[field] += n
+            if field == "received":
+                entry["last_rx_monotonic"] = time.monotonic()
+
+    def tx(self, key: str) -> None:
+        with self._lock:
+            self.outputs[key] += 1
+
+    def bump(self, name: str, n: int = 1) -> None:
+        with self._lock:
+            self.custom[name] += n
+
+    def snapshot(self) -> dict:
+        now = time.monotonic()
+        with self._lock:
+            ins = {}
+            for key, e in self.inputs.items():
+                e = dict(e)
+                last = e.pop("last_rx_monotonic")
+                e["age_s"] = None if last is None else round(now - last, 4)
+                ins[key] = e
+            return {"inputs": ins, "outputs": dict(self.outputs), "custom": dict(self.custom)}
+
+
+# --------------------------------------------------------------------------- service
+
+
+class Service:
+    """Base of every AME node. Subclasses set ``name`` and implement ``setup``."""
+
+    name = "service"
+
+    def __init__(self, cfg: Section, runtime: RuntimeConfig | None = None):
+        self.cfg = cfg
+        self.runtime = runtime or RuntimeConfig()
+        self.keys = Keys(self.runtime.robot)
+        self.log = logging.getLogger(f"ame.{self.name}")
+        self.rlog = RateLimitedLog(self.log)
+        self.counters = Counters()
+        self.stop_event = threading.Event()
+        self.session: zenoh.Session | None = None
+        self._threads: list[threading.Thread] = []
+        self._entities: list = []
+        self.started_monotonic = time.monotonic()
+
+    # -- to override
+    def setup(self) -> None:
+        """Declare publishers, subscribers, queryables and timers."""
+
+    def teardown(self) -> None:
+        """Called once after the threads stopped and before the session closes."""
+
+    def extra_status(self) -> dict:
+        """Service-specific state added to the config reply."""
+        return {}
+
+    # -- declarations
+    def publisher(self, key: str, kind: str = "default", schema: str | None = None):
+        enc = zenoh.Encoding(ENCODING)
+        if schema:
+            enc = enc.with_schema(schema)
+        opts: dict = {"encoding": enc}
+        if kind == "frame":
+            opts["congestion_control"] = zenoh.CongestionControl.BLOCK
+        elif kind == "haptic":
+            opts["priority"] = zenoh.Priority.REAL_TIME
+            opts["express"] = True
+        elif kind != "default":
+            raise ValueError(f"publisher kind must be frame, haptic or default (got {kind!r})")
+        pub = self.session.declare_publisher(key, **opts)
+        pub_key = key
+        self._entities.append(pub)
+        return _Pub(pub, pub_key)
+
+    def put(self, pub: "_Pub", msg: Message) -> None:
+        pub.pub.put(msg.encode())
+        self.counters.tx(pub.key)
+
+    def put_key(self, key: str, msg: Message) -> None:
+        """A one-off put on a key without a declared publisher."""
+        self.session.put(key, msg.encode(), encoding=zenoh.Encoding(ENCODING))
+        self.counters.tx(key)
+
+    def _decode(self, key: str, cls: type[Message], sample: zenoh.Sample):
+        try:
+            return cls.decode(sample.payload.to_bytes())
+        except SchemaError as exc:
+            self.counters.rx(key, "decode_errors")
+            self.rlog.warning(f"decode:{key}", f"dropped a bad payload on {key}: {exc}")
+            return None
+
+    def _handle(self, key: str, handler: Callable, msg, sample) -> None:
+        try:
+            handler(msg, sample)
+        except Exception as exc:  # a bad message must never kill the service
+            self.counters.rx(key, "handler_errors")
+            self.rlog.warning(f"handler:{key}", f"error handling {key}: "
+                                                f"{exc.__class__.__name__}: {exc}")
+            self.log.debug("handler traceback", exc_info=True)
+
+    def subscribe(self, key: str, cls: type[Message] | None, handler: Callable) -> None:
+        """``handler(msg, sample)`` on the Zenoh thread for every valid message.
+
+        With ``cls=None`` the handler gets the raw payload bytes instead.
+        """
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            self.counters.rx(key)
+            if cls is None:
+                msg = sample.payload.to_bytes()
+            else:
+                msg = self._decode(key, cls, sample)
+                if msg is None:
+                    return
+            self._handle(key, handler, msg, sample)
+
+        self._entities.append(self.session.declare_subscriber(key, on_sample))
+
+    def subscribe_latest(self, key: str, cls: type[Message], handler: Callable) -> None:
+        """Like ``subscribe`` but a worker thread handles only the newest message.
+
+        Messages that arrive while the handler is busy replace each other; the
+        replaced ones are counted as ``dropped_stale``. Decoding happens on the
+        worker, so a flood of frames costs no decode time.
+        """
+        slot = LatestSlot()
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            self.counters.rx(key)
+            before = slot.replaced
+            slot.put(sample)
+            if slot.replaced != before:
+                self.counters.rx(key, "dropped_stale")
+
+        def worker() -> None:
+            while not self.stop_event.is_set():
+                sample = slot.take(0.1)
+                if sample is None:
+                    continue
+                msg = self._decode(key, cls, sample)
+                if msg is not None:
+                    self._handle(key, handler, msg, sample)
+
+        self._entities.append(self.session.declare_subscriber(key, on_sample))
+        self.thread(worker, f"{self.name}:{key}")
+
+    def queryable(self, key: str, handler: Callable) -> None:
+        """``handler(query)`` must reply; an exception becomes an error reply."""
+
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                handler(query)
+            except Exception as exc:
+                self.counters.bump("query_errors")
+                self.rlog.warning(f"query:{key}", f"query on {key} failed: {exc}")
+                try:
+                    query.reply_err(f"{exc.__class__.__name__}: {exc}")
+                except Exception:
+                    pass
+
+        self._entities.append(self.session.declare_queryable(key, on_query))
+
+    def thread(self, target: Callable, name: str) -> threading.Thread:
+        t = threading.Thread(target=target, name=name, daemon=True)
+        self._threads.append(t)
+        if self.session is not None:
+            t.start()
+        return t
+
+    def every(self, period_s: float, fn: Callable[[], None], name: str | None = None) -> None:
+        """Call ``fn`` every ``period_s`` at absolute deadlines (no drift)."""
+
+        def loop() -> None:
+            deadline = time.monotonic()
+            while not self.stop_event.is_set():
+                deadline += period_s
+                try:
+                    fn()
+                except Exception as exc:
+                    self.counters.bump("timer_errors")
+                    self.rlog.warning(f"timer:{fn.__name__}", f"periodic {fn.__name__} failed: "
+                                                            f"{exc.__class__.__name__}: {exc}")
+                delay = deadline - time.monotonic()
+                if delay < -period_s:  # fell behind by more than a period: skip, don't burst
+                    deadline = time.monotonic()
+                elif delay > 0:
+                    self.stop_event.wait(delay)
+
+        self.thread(loop, name or f"{self.name}:every")
+
+    def count(self, name: str, n: int = 1) -> None:
+        self.counters.bump(name, n)
+
+    def reject(self, reason: str, key: str = "input") -> None:
+        """Count and log (rate-limited) an input that decoded but makes no sense."""
+        self.counters.bump(f"rejected:{key}")
+        self.rlog.warning(f"reject:{key}", f"rejected input on {key}: {reason}")
+
+    # -- status
+    def status(self) -> dict:
+        return {
+            "service": self.name,
+            "robot": self.runtime.robot,
+            "uptime_s": round(time.monotonic() - self.started_monotonic, 3),
+            "config": {self.cfg.SECTION: self.cfg.to_dict()},
+            "runtime": {"mode": self.runtime.mode, "connect": self.runtime.connect,
+                        "listen": self.runtime.listen},
+            "counters": self.counters.snapshot(),
+            **self.extra_status(),
+        }
+
+    def _on_config_query(self, query: zenoh.Query) -> None:
+        fmt = query.parameters.get("format")
+        body = self.status()
+        if fmt == "json":
+            query.reply(query.key_expr, json.dumps(body, default=str),
+                        encoding=zenoh.Encoding("application/json"))
+        else:
+            query.reply(query.key_expr, msgpack.packb(body, use_bin_type=True, default=str),
+                        encoding=zenoh.Encoding(ENCODING))
+
+    # -- lifecycle
+    def start(self) -> None:
+        """Open the session and declare everything; returns at once."""
+        self.session = zenoh.open(zenoh_config(self.runtime))
+        try:
+            self.token = self.session.liveliness().declare_token(self.keys.alive(self.name))
+            self.queryable(self.keys.config(self.name), self._on_config_query)
+            self.setup()
+            for t in self._threads:
+                if t.ident is None:
+                    t.start()
+        except BaseException:
+            self.close()
+            raise
+        self.log.info("%s up as %s on robot %r", self.name, self.runtime.mode, self.runtime.robot)
+
+    def close(self) -> None:
+        """Stop threads, run teardown, close the session. Safe to call twice."""
+        self.stop_event.set()
+        for t in self._threads:
+            if t.ident is not None and t is not threading.current_thread():
+                t.join(timeout=1.0)
+        if self.session is None:
+            return
+        try:
+            self.teardown()
+        except Exception:
+            self.log.exception("teardown failed")
+        for ent in reversed(self._entities):
+            try:
+                ent.undeclare()
+            except Exception:
+                pass
+        self._entities.clear()
+        try:
+            self.session.close()
+        except Exception:
+            pass
+        self.session = None
+        self.log.info("%s stopped", self.name)
+
+    def run_forever(self) -> None:
+        self.start()
+        try:
+            while not self.stop_event.wait(0.2):
+                pass
+        finally:
+            self.close()
+
+
+class _Pub:
+    __slots__ = ("pub", "key")
+
+    def __init__(self, pub, key: str):
+        self.pub, self.key = pub, key
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def setup_logging(level: str, name: str) -> None:
+    logging.basicConfig(
+        level=getattr(logging, level.upper(), logging.INFO),
+        format=f"%(asctime)s %(levelname).1s [{name}] %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+
+
+def install_stop_signals(stop: threading.Event) -> None:
+    def handler(signum, _frame):
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def parse_service_args(description: str, config_cls, argv=None,
+                       extra: Callable[[argparse.ArgumentParser], None] | None = None):
+    parser = argparse.ArgumentParser(description=description)
+    add_runtime_args(parser)
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=JSON",
+                        help="override one config field, e.g. --set gamma=0.5")
+    if extra:
+        extra(parser)
+    args = parser.parse_args(argv)
+    overrides = {}
+    for item in args.set:
+        name, sep, value = item.partition("=")
+        if not sep:
+            parser.error(f"--set takes FIELD=VALUE (got {item!r})")
+        try:
+            overrides[name] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[name] = value
+    try:
+        cfg, rt = load_service_config(config_cls, args.config, overrides, runtime_overrides(args))
+    except ValueError as exc:
+        parser.exit(2, f"{parser.prog}: config error: {exc}\n")
+    return args, cfg, rt
+
+
+def run_service(node_cls: type[Service], config_cls, argv=None, description: str | None = None,
+                extra_args: Callable | None = None, make_node: Callable | None = None) -> int:
+    """``python -m services.<name>``: parse flags, load config, run until a signal."""
+    args, cfg, rt = parse_service_args(description or node_cls.__doc__ or node_cls.name,
+                                       config_cls, argv, extra_args)
+    setup_logging(rt.log_level, node_cls.name)
+    node = make_node(cfg, rt, args) if make_node else node_cls(cfg, rt)
+    install_stop_signals(node.stop_event)
+    try:
+        node.run_forever()
+    except zenoh.ZError as exc:
+        logging.getLogger("ame").error("zenoh failed: %s", exc)
+        return 1
+    return 0

@@ -1,0 +1,100 @@
+"""Helpers for tests and benchmarks: free ports, routers, polling, in-thread nodes.
+
+Tests use real Zenoh sessions on loopback with multicast off, and poll until a
+deadline instead of sleeping a fixed time.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from typing import Callable
+
+import zenoh
+
+from common.config import RuntimeConfig
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(predicate: Callable[[], object], timeout_s: float = 5.0, period_s: float = 0.02,
+             what: str = "condition"):
+    """Poll ``predicate`` until it returns something truthy; raise on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(period_s)
+
+
+def router_config(endpoint: str) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"router"')
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+def client_config(endpoint: str, mode: str = "client") -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    if mode == "peer":
+        conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+def runtime_for(endpoint: str, robot: str = "satyrr", mode: str = "peer") -> RuntimeConfig:
+    """A RuntimeConfig that joins the test router at ``endpoint``."""
+    return RuntimeConfig(robot=robot, mode=mode, connect=[endpoint],
+                         listen=["tcp/127.0.0.1:0"] if mode == "peer" else [])
+
+
+class ServiceThread:
+    """Runs a Service in a background thread of this process (for tests)."""
+
+    def __init__(self, node):
+        self.node = node
+        self._error: BaseException | None = None
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True, name=f"svc:{node.name}")
+
+    def _run(self):
+        try:
+            self.node.start()
+        except BaseException as exc:  # surfaced by start()
+            self._error = exc
+            self._ready.set()
+            return
+        self._ready.set()
+        self.node.stop_event.wait()
+
+    def start(self, timeout_s: float = 10.0) -> "ServiceThread":
+        self._thread.start()
+        if not self._ready.wait(timeout_s):
+            raise TimeoutError(f"{self.node.name} did not start in {timeout_s} s")
+        if self._error:
+            raise self._error
+        return self
+
+    def stop(self) -> None:
+        self.node.stop_event.set()
+        self._thread.join(timeout=5.0)
+        self.node.close()
+
+
+def start_service_thread(node_cls, cfg, endpoint: str, robot: str = "satyrr",
+                         **kwargs) -> ServiceThread:
+    """Build ``node_cls(cfg, runtime, **kwargs)`` joined to ``endpoint`` and start it."""
+    node = node_cls(cfg, runtime_for(endpoint, robot), **kwargs)
+    return ServiceThread(node).start()
