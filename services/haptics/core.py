@@ -1,0 +1,381 @@
+"""AMGPF / GPF / LH repulsive force: the paper's eqs. (6)-(11), vectorised over obstacle cells.
+
+Pure numpy. No middleware, no clocks: every time is passed in by the caller.
+
+Conventions
+-----------
+* World frame: x, y in metres (the occupancy map's frame). Robot frame: x forward, y left.
+* Obstacles O are the occupied cells of the latest occupancy grid whose centre lies within
+  ``obstacle_radius_m`` of the robot centre. They are extracted when a map arrives (and again when
+  the robot has moved more than half the extraction margin), never on the haptic tick.
+* Footprint model: the robot is a disc of radius ``footprint_radius_m`` around its odometry
+  position; each cell is a point at its centre. d_i = max(min_distance_m, |p_i - p_robot| - r).
+  A cell inside the disc is therefore at d_i = min_distance_m (maximum distance risk).
+* v_i = v_robot . u_i, u_i the unit vector robot -> cell; v_robot the odometry linear velocity in
+  the world frame. Rotation of the robot is not included (the paper uses the robot velocity).
+* Eq. 6:  t_res = d_i / v_i for v_i > 0. The temporal risk is 0 otherwise.
+* Eq. 7:  r = r_t + alpha r_d; r_t = max(0, 1/t_res - 1/t_safe); r_d = max(0, 1/d_i - 1/d_safe).
+* Eq. 8:  R = min(1, G r).
+* Eq. 9:  R_attn = R (1 - gamma m_i), m_i the attentiveness at the cell (0 when unknown).
+* Eq. 10: f = sum_i w_i t_i R_attn,i, t_i = -u_i (cell -> robot).
+* Eq. 11: w_i = R_attn,i^n / sum_j R_attn,j^n. For n = 0 every cell in O has weight 1/|O|,
+  including cells with zero risk (this is the paper's uniform weight).
+* |f| <= 1; the rendered force is force_scale_n * f in newtons.
+* GPF is AMGPF with gamma = 0; LH renders no repulsion.
+
+Note on "AMGPF <= GPF": per obstacle R_attn <= R always, and with a uniform m the total is exactly
+(1 - gamma m) times the GPF total. With a non-uniform m the normalised weights of eq. 11 can make
+the AMGPF magnitude exceed the GPF one (attending to one of two opposing obstacles unbalances the
+cancellation; the paper's Fig. 4 describes this). ``cap_amgpf_to_gpf`` optionally bounds it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+MODES = ("amgpf", "gpf", "lh")
+
+
+def _positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name}: must be a finite number > 0 (got {value!r})")
+
+
+@dataclass(frozen=True)
+class GpfParams:
+    """Parameters of eqs. (6)-(11). Defaults: see docs/haptics.md (calibration)."""
+
+    t_safe_s: float = 2.0
+    d_safe_m: float = 1.0
+    alpha: float = 0.2
+    gain: float = 1.5  # G
+    n: float = 1.0
+    gamma: float = 0.65
+    force_scale_n: float = 14.5
+    footprint_radius_m: float = 0.2
+    min_distance_m: float = 0.01
+    obstacle_radius_m: float = 1.5
+    occupied_threshold: int = 50
+    cap_amgpf_to_gpf: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("t_safe_s", "d_safe_m", "gain", "force_scale_n", "min_distance_m",
+                     "obstacle_radius_m"):
+            _positive(name, float(getattr(self, name)))
+        if not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise ValueError(f"alpha: must be >= 0 (got {self.alpha!r})")
+        if not (math.isfinite(self.n) and self.n >= 0):
+            raise ValueError(f"n: must be >= 0 (got {self.n!r})")
+        if not (0.0 <= self.gamma <= 1.0):
+            raise ValueError(f"gamma: must be in [0, 1] (got {self.gamma!r})")
+        if not (math.isfinite(self.footprint_radius_m) and self.footprint_radius_m >= 0):
+            raise ValueError(f"footprint_radius_m: must be >= 0 (got {self.footprint_radius_m!r})")
+        if not (1 <= int(self.occupied_threshold) <= 100):
+            raise ValueError(f"occupied_threshold: must be in [1, 100] (got {self.occupied_threshold!r})")
+
+
+@dataclass(frozen=True)
+class Repulsion:
+    """Per-cell terms for one robot state (eqs. 6-8), cells restricted to O."""
+
+    risk: np.ndarray  # R_i in [0, 1]
+    tx: np.ndarray  # unit vector cell -> robot, world x
+    ty: np.ndarray  # world y
+    index: np.ndarray  # indices of the cells of O in the input arrays
+
+
+def repulsion(cells_x: np.ndarray, cells_y: np.ndarray, robot_xy, vel_xy,
+              p: GpfParams) -> Repulsion:
+    """Eqs. 6-8 for every cell within obstacle_radius_m of the robot."""
+    dx = cells_x - robot_xy[0]
+    dy = cells_y - robot_xy[1]
+    dist = np.sqrt(dx * dx + dy * dy)
+    index = np.flatnonzero(dist <= p.obstacle_radius_m)
+    if index.size != dist.size:
+        dx, dy, dist = dx[index], dy[index], dist[index]
+    safe = np.maximum(dist, 1e-9)
+    ux = dx / safe
+    uy = dy / safe
+    d = np.maximum(dist - p.footprint_radius_m, p.min_distance_m)
+    inv_d = 1.0 / d
+    v = ux * vel_xy[0] + uy * vel_xy[1]  # speed toward the cell
+    r_t = np.maximum(v * inv_d - 1.0 / p.t_safe_s, 0.0)  # v <= 0 gives <= 0, clipped to 0
+    r_d = np.maximum(inv_d - 1.0 / p.d_safe_m, 0.0)
+    risk = np.minimum(p.gain * (r_t + p.alpha * r_d), 1.0)
+    return Repulsion(risk=risk, tx=-ux, ty=-uy, index=index)
+
+
+def combine(risk_attn: np.ndarray, tx: np.ndarray, ty: np.ndarray, n: float) -> np.ndarray:
+    """Eqs. 10-11: unitless total repulsion (2,), magnitude <= 1."""
+    if risk_attn.size == 0:
+        return np.zeros(2)
+    if n == 1.0:
+        w = risk_attn
+    elif n == 0.0:
+        w = np.ones_like(risk_attn)
+    else:
+        w = risk_attn ** n
+    total = float(w.sum())
+    if total <= 0.0:
+        return np.zeros(2)
+    wr = w * risk_attn
+    return np.array([float(wr @ tx), float(wr @ ty)]) / total
+
+
+@dataclass(frozen=True)
+class ForcePair:
+    """AMGPF (with the given gamma) and GPF forces in newtons, world frame."""
+
+    amgpf: np.ndarray
+    gpf: np.ndarray
+    n_obstacles: int
+    max_risk: float
+
+
+def forces(cells_x: np.ndarray, cells_y: np.ndarray, attn: np.ndarray | None, robot_xy,
+           vel_xy, p: GpfParams, gamma: float | None = None) -> ForcePair:
+    """AMGPF and GPF force (N, world frame) from one set of per-cell terms.
+
+    ``attn`` is the attentiveness m_i per cell (same length as the cells) or None (m = 0).
+    """
+    g = p.gamma if gamma is None else gamma
+    rep = repulsion(cells_x, cells_y, robot_xy, vel_xy, p)
+    gpf = combine(rep.risk, rep.tx, rep.ty, p.n) * p.force_scale_n
+    if attn is None or g == 0.0:
+        amgpf = gpf.copy()
+    else:
+        m = attn[rep.index] if rep.index.size != attn.size else attn
+        amgpf = combine(rep.risk * (1.0 - g * m), rep.tx, rep.ty, p.n) * p.force_scale_n
+        if p.cap_amgpf_to_gpf:
+            amgpf = _cap(amgpf, gpf)
+    max_risk = float(rep.risk.max()) if rep.risk.size else 0.0
+    return ForcePair(amgpf=amgpf, gpf=gpf, n_obstacles=int(rep.index.size), max_risk=max_risk)
+
+
+def _cap(f: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    mag, lim = float(np.hypot(*f)), float(np.hypot(*ref))
+    return f * (lim / mag) if mag > lim > 0.0 or (mag > 0.0 and lim == 0.0) else f
+
+
+# ---------------------------------------------------------------- maps
+
+
+def extract_obstacles(data: np.ndarray, origin_xy, resolution_m: float, center_xy,
+                      radius_m: float, occupied_threshold: int = 50):
+    """Centres (x, y arrays) of the cells with value >= threshold within radius_m of center_xy.
+
+    ``data`` rows along y, columns along x; cell [r, c] covers
+    [ox + c res, ox + (c+1) res) x [oy + r res, oy + (r+1) res).
+    Only the window around the centre is scanned.
+    """
+    ox, oy = float(origin_xy[0]), float(origin_xy[1])
+    cx, cy = float(center_xy[0]), float(center_xy[1])
+    h, w = data.shape
+    c0 = max(0, int(math.floor((cx - radius_m - ox) / resolution_m)))
+    c1 = min(w, int(math.floor((cx + radius_m - ox) / resolution_m)) + 1)
+    r0 = max(0, int(math.floor((cy - radius_m - oy) / resolution_m)))
+    r1 = min(h, int(math.floor((cy + radius_m - oy) / resolution_m)) + 1)
+    if c0 >= c1 or r0 >= r1:
+        return np.zeros(0), np.zeros(0)
+    rows, cols = np.nonzero(data[r0:r1, c0:c1] >= occupied_threshold)
+    xs = ox + (cols + c0 + 0.5) * resolution_m
+    ys = oy + (rows + r0 + 0.5) * resolution_m
+    keep = (xs - cx) ** 2 + (ys - cy) ** 2 <= radius_m * radius_m
+    return np.ascontiguousarray(xs[keep]), np.ascontiguousarray(ys[keep])
+
+
+def lookup_attentiveness(data: np.ndarray, origin_xy, resolution_m: float,
+                         xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Attentiveness at each point; 0 outside the map or where the value is not finite."""
+    h, w = data.shape
+    cols = np.floor((xs - float(origin_xy[0])) / resolution_m).astype(np.int64)
+    rows = np.floor((ys - float(origin_xy[1])) / resolution_m).astype(np.int64)
+    inside = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
+    m = np.zeros(xs.shape, dtype=np.float64)
+    m[inside] = data[rows[inside], cols[inside]]
+    m[~np.isfinite(m)] = 0.0
+    return np.clip(m, 0.0, 1.0)
+
+
+def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def world_to_robot(f_world: np.ndarray, yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([c * f_world[0] + s * f_world[1], -s * f_world[0] + c * f_world[1]])
+
+
+# ---------------------------------------------------------------- engine with fail-safe
+
+
+@dataclass(frozen=True)
+class StaleLimits:
+    odom_stale_after_s: float = 0.2
+    map_stale_after_s: float = 2.0
+    attn_stale_after_s: float = 1.0
+    extraction_margin_m: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("odom_stale_after_s", "map_stale_after_s", "attn_stale_after_s",
+                     "extraction_margin_m"):
+            _positive(name, float(getattr(self, name)))
+
+
+@dataclass(frozen=True)
+class HapticOutput:
+    mode: str
+    force: tuple  # (fx, fy) N, robot frame: the force for this mode
+    force_gpf: tuple  # (fx, fy) N, robot frame: plain GPF at the same instant
+    status: str  # ok | no_odom | stale_odom | no_map | stale_map
+    attentiveness_ok: bool
+    n_obstacles: int
+
+
+@dataclass(frozen=True)
+class _Odom:
+    xy: tuple
+    yaw: float
+    vel: tuple
+    rx_s: float
+
+
+@dataclass(frozen=True)
+class _Grid:
+    data: np.ndarray
+    origin: tuple
+    resolution_m: float
+    rx_s: float
+
+
+@dataclass(frozen=True)
+class _Obstacles:
+    xs: np.ndarray
+    ys: np.ndarray
+    center: tuple
+    attn: np.ndarray | None = None  # m per cell, or None when no attentiveness map was used
+    attn_rx_s: float = -math.inf
+    map_rx_s: float = -math.inf
+
+
+def _finite(name: str, values) -> tuple:
+    out = tuple(float(v) for v in values)
+    if not all(math.isfinite(v) for v in out):
+        raise ValueError(f"{name}: non-finite value in {out}")
+    return out
+
+
+@dataclass
+class HapticsEngine:
+    """Caches the latest inputs and computes the force for a tick; fail-safe rules built in.
+
+    Thread model: update_* may run on subscriber threads while compute() runs on the haptic
+    loop; each update replaces one immutable snapshot, and compute() reads each snapshot once.
+    Times are the caller's monotonic receive times (not source stamps, which may be on
+    another host's clock).
+    """
+
+    params: GpfParams = field(default_factory=GpfParams)
+    limits: StaleLimits = field(default_factory=StaleLimits)
+    mode: str = "amgpf"
+    _odom: _Odom | None = None
+    _grid: _Grid | None = None
+    _attn: _Grid | None = None
+    _obs: _Obstacles | None = None
+
+    def __post_init__(self) -> None:
+        self.set_mode(self.mode)
+
+    def set_mode(self, mode: str) -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode: must be one of {MODES} (got {mode!r})")
+        self.mode = mode
+
+    # -- inputs (reject non-finite; raise ValueError with the reason)
+
+    def update_odometry(self, position_xy, yaw: float, velocity_xy, now_s: float) -> None:
+        xy = _finite("odometry.position", position_xy[:2])
+        (yaw,) = _finite("odometry.yaw", (yaw,))
+        vel = _finite("odometry.linear_velocity", velocity_xy[:2])
+        self._odom = _Odom(xy=xy, yaw=yaw, vel=vel, rx_s=now_s)
+        obs = self._obs
+        half = 0.5 * self.limits.extraction_margin_m
+        if self._grid is not None and (obs is None or math.dist(obs.center, xy) > half):
+            self._extract()
+
+    def update_occupancy(self, data: np.ndarray, origin_xy, resolution_m: float,
+                         now_s: float) -> None:
+        grid = self._checked_grid("occupancy", data, origin_xy, resolution_m, now_s)
+        self._grid = grid
+        if self._odom is not None:
+            self._extract()
+
+    def update_attentiveness(self, data: np.ndarray, origin_xy, resolution_m: float,
+                             now_s: float) -> None:
+        grid = self._checked_grid("attentiveness", data, origin_xy, resolution_m, now_s)
+        if not np.all(np.isfinite(grid.data)):
+            raise ValueError("attentiveness.data: non-finite values")
+        self._attn = grid
+        obs = self._obs
+        if obs is not None:
+            self._obs = self._with_attn(obs, grid)
+
+    @staticmethod
+    def _checked_grid(name, data, origin_xy, resolution_m, now_s) -> _Grid:
+        data = np.asarray(data)
+        if data.ndim != 2:
+            raise ValueError(f"{name}.data: must be 2-D (got shape {data.shape})")
+        origin = _finite(f"{name}.origin", origin_xy[:2])
+        (res,) = _finite(f"{name}.resolution_m", (resolution_m,))
+        if res <= 0:
+            raise ValueError(f"{name}.resolution_m: must be > 0 (got {res})")
+        return _Grid(data=data, origin=origin, resolution_m=res, rx_s=now_s)
+
+    def _extract(self) -> None:
+        grid, odom = self._grid, self._odom
+        radius = self.params.obstacle_radius_m + self.limits.extraction_margin_m
+        xs, ys = extract_obstacles(grid.data, grid.origin, grid.resolution_m, odom.xy, radius,
+                                   self.params.occupied_threshold)
+        obs = _Obstacles(xs=xs, ys=ys, center=odom.xy, map_rx_s=grid.rx_s)
+        attn = self._attn
+        self._obs = self._with_attn(obs, attn) if attn is not None else obs
+
+    @staticmethod
+    def _with_attn(obs: _Obstacles, attn: _Grid) -> _Obstacles:
+        m = lookup_attentiveness(attn.data, attn.origin, attn.resolution_m, obs.xs, obs.ys)
+        return _Obstacles(xs=obs.xs, ys=obs.ys, center=obs.center, attn=m,
+                          attn_rx_s=attn.rx_s, map_rx_s=obs.map_rx_s)
+
+    # -- the tick
+
+    def compute(self, now_s: float) -> HapticOutput:
+        mode, odom, obs, grid = self.mode, self._odom, self._obs, self._grid
+        if odom is None:
+            return self._zero(mode, "no_odom")
+        if now_s - odom.rx_s > self.limits.odom_stale_after_s:
+            return self._zero(mode, "stale_odom")
+        if obs is None or grid is None:
+            return self._zero(mode, "no_map")
+        status = "stale_map" if now_s - grid.rx_s > self.limits.map_stale_after_s else "ok"
+        attn_ok = obs.attn is not None and now_s - obs.attn_rx_s <= self.limits.attn_stale_after_s
+        gamma = self.params.gamma if (mode == "amgpf" and attn_ok) else 0.0
+        pair = forces(obs.xs, obs.ys, obs.attn if attn_ok else None, odom.xy, odom.vel,
+                      self.params, gamma=gamma)
+        gpf = world_to_robot(pair.gpf, odom.yaw)
+        if mode == "lh":
+            force = np.zeros(2)
+        elif mode == "gpf":
+            force = gpf
+        else:
+            force = world_to_robot(pair.amgpf, odom.yaw)
+        return HapticOutput(mode=mode, force=(float(force[0]), float(force[1])),
+                            force_gpf=(float(gpf[0]), float(gpf[1])), status=status,
+                            attentiveness_ok=attn_ok, n_obstacles=pair.n_obstacles)
+
+    @staticmethod
+    def _zero(mode: str, status: str) -> HapticOutput:
+        return HapticOutput(mode=mode, force=(0.0, 0.0), force_gpf=(0.0, 0.0), status=status,
+                            attentiveness_ok=False, n_obstacles=0)
