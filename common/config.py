@@ -220,11 +220,15 @@ class HapticsConfig(Section):
     n: float = 1.0                    # risk emphasis (paper: 1)
     t_safe_s: float = 2.0
     d_safe_m: float = 1.0
-    alpha: float = 1.0
-    gain: float = 0.5                 # G
-    force_scale_n: float = 12.0
-    footprint_radius_m: float = 0.25
-    obstacle_radius_m: float = 2.0
+    alpha: float = 0.2                # calibrated: GPF ~10 N at a working-area centre
+    gain: float = 1.5                 # G (see docs/haptics.md, calibration)
+    force_scale_n: float = 14.5       # |f| = 1 -> 14.5 N
+    footprint_radius_m: float = 0.2   # robot footprint: a disc
+    min_distance_m: float = 0.01      # d_i lower bound (cells inside the footprint)
+    obstacle_radius_m: float = 1.5    # O: occupied cells within this of the robot
+    occupied_threshold: int = 50      # occupancy value counted as an obstacle
+    extraction_margin_m: float = 0.5  # extra radius extracted per map, re-extract after margin/2
+    cap_amgpf_to_gpf: bool = False    # bound |AMGPF| by |GPF| (not in the paper)
     rate_hz: float = 1000.0
     odom_stale_s: float = 0.1
     attentiveness_stale_s: float = 0.5
@@ -237,10 +241,12 @@ class HapticsConfig(Section):
             raise ValueError(f"{s}.gamma: must be in [0, 1] (got {self.gamma!r})")
         check_positive(s, "n", self.n, allow_zero=True)
         for name in ("t_safe_s", "d_safe_m", "gain", "force_scale_n", "obstacle_radius_m",
-                     "rate_hz", "odom_stale_s", "attentiveness_stale_s", "occupancy_stale_s"):
+                     "rate_hz", "odom_stale_s", "attentiveness_stale_s", "occupancy_stale_s",
+                     "min_distance_m", "extraction_margin_m"):
             check_positive(s, name, getattr(self, name))
         check_positive(s, "alpha", self.alpha, allow_zero=True)
         check_positive(s, "footprint_radius_m", self.footprint_radius_m, allow_zero=True)
+        check_range(s, "occupied_threshold", self.occupied_threshold, 1, 100)
 
 
 @dataclass
@@ -257,20 +263,42 @@ class DeviceConfig(Section):
     centering_stiffness_npm: float = 40.0
     centering_damping_nspm: float = 2.0
     z_damping_nspm: float = 20.0
+    repulsion_gain: float = 1.0       # robot-frame repulsion (N) -> device axes (N)
     force_stale_s: float = 0.1
     device_stale_s: float = 0.05
+    require_force: bool = True        # cmd_vel stays 0 without a fresh force stream
+    unsafe_force_status: list[str] = field(default_factory=lambda: ["no_odom", "stale_odom"])
+    sim_script: str = "idle"          # sim-falcon operator: idle | forward | turn | square
+    sim_replay_path: str = ""         # CSV t_s,x_m,y_m,z_m; overrides sim_script
+    sim_loop: bool = False
+    hand_stiffness_npm: float = 200.0
+    hand_damping_nspm: float = 5.0
+    hand_mass_kg: float = 0.3
+    nifalcon_index: int = 0
+    nifalcon_firmware: str = ""       # path to novint.bin (needed after power-on)
+    nifalcon_library: str = ""        # path to libame_falcon.so; "" = search
+    nifalcon_z_center_m: float = 0.11
+    nifalcon_axis_signs: list[float] = field(default_factory=lambda: [-1.0, -1.0, 1.0])
+    keyboard_readout_hz: float = 5.0
 
     def validate(self):
         s = self.SECTION
         check_choice(s, "backend", self.backend, ("sim-falcon", "nifalcon", "keyboard"))
         for name in ("rate_hz", "cmd_rate_hz", "workspace_m", "max_linear_mps",
-                     "max_angular_radps", "max_force_n", "force_stale_s", "device_stale_s"):
+                     "max_angular_radps", "max_force_n", "force_stale_s", "device_stale_s",
+                     "hand_stiffness_npm", "hand_mass_kg", "keyboard_readout_hz"):
             check_positive(s, name, getattr(self, name))
         for name in ("deadband_m", "centering_stiffness_npm", "centering_damping_nspm",
-                     "z_damping_nspm"):
+                     "z_damping_nspm", "repulsion_gain", "hand_damping_nspm"):
             check_positive(s, name, getattr(self, name), allow_zero=True)
         if self.deadband_m >= self.workspace_m:
             raise ValueError(f"{s}.deadband_m: must be below workspace_m (got {self.deadband_m})")
+        check_choice(s, "sim_script", self.sim_script, ("idle", "forward", "turn", "square"))
+        check_range(s, "nifalcon_index", self.nifalcon_index, 0, 15)
+        if len(self.nifalcon_axis_signs) != 3 or any(v not in (-1.0, 1.0)
+                                                     for v in self.nifalcon_axis_signs):
+            raise ValueError(f"{s}.nifalcon_axis_signs: must be three of +1/-1 "
+                             f"(got {self.nifalcon_axis_signs!r})")
 
 
 @dataclass
