@@ -1,3 +1,37 @@
-"""The ``ame`` command (filled in below)."""
-def main(argv=None):
-    raise SystemExit("ame: not yet")
+"""``ame``: one command for every AME tool. ``ame <command> --help`` tells more."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+# command -> (module:function, one-line help). Modules load only when used.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "up": ("common.launcher:main", "start the services of a profile (default: local)"),
+    "router": ("common.router:main", "run a Zenoh router (for hosts without zenohd)"),
+    "status": ("common.tools:cmd_status", "list live services and their counters"),
+    "get": ("common.tools:cmd_get", "print attentiveness/occupancy map state or a config"),
+}
+
+
+def usage() -> str:
+    lines = ["usage: ame <command> [options]", "", "commands:"]
+    lines += [f"  {name:<10} {help_}" for name, (_, help_) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"ame: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
+        return 2
+    module, func = COMMANDS[name][0].split(":")
+    return int(getattr(importlib.import_module(module), func)(rest) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

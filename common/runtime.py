@@ -24,7 +24,7 @@ from typing import Callable
 import msgpack
 import zenoh
 
-from common.config import RuntimeConfig, Section, load_service_config
+from common.config import RuntimeConfig, Section, load_service_config, read_json5
 from common.keys import Keys
 from common.schema import ENCODING, Message, SchemaError
 
@@ -45,14 +45,19 @@ def add_runtime_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
                    help="endpoint to listen on (repeatable; default tcp/127.0.0.1:0)")
     g.add_argument("--mode", "-m", choices=("peer", "client", "router"),
                    help="Zenoh mode (default peer)")
+    g.add_argument("--zenoh-config", metavar="FILE.json5",
+                   help="a Zenoh config file (TLS, auth, ...); flags still win")
     g.add_argument("--robot", "-r", help="robot id every key is built from (default satyrr)")
     g.add_argument("--log-level", help="DEBUG, INFO, WARNING or ERROR")
     return parser
 
 
 def runtime_overrides(args: argparse.Namespace) -> dict:
-    return {"connect": args.connect, "listen": args.listen, "mode": args.mode,
+    over = {"connect": args.connect, "listen": args.listen, "mode": args.mode,
             "robot": args.robot, "log_level": args.log_level}
+    if getattr(args, "zenoh_config", None):
+        over["zenoh"] = read_json5(args.zenoh_config)
+    return over
 
 
 def zenoh_config(rt: RuntimeConfig) -> zenoh.Config:

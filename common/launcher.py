@@ -1,0 +1,351 @@
+"""``ame up [PROFILE]``: start the services a profile lists, watch them, stop them.
+
+A profile is json5::
+
+    {
+      robot: "satyrr",
+      connect: "tcp/127.0.0.1:7447",       // where every service joins
+      router: { listen: ["tcp/127.0.0.1:7447"] },   // optional: start a router first
+      services: [
+        { name: "sim", module: "services.sim", config: "deploy/config/sim.json5",
+          args: [], restart: true, max_restarts: 5 },
+      ],
+    }
+
+Each service runs as its own process (``subprocess``, never a bare fork after
+Zenoh is open), in its own process group so that the launcher alone decides how
+it stops. Output lines are prefixed with the service's name. The launcher waits
+until every service's liveliness token is up and says so, reports a service that
+dies (exit code and its last lines) and restarts it when the profile says so.
+Ctrl-C (or SIGTERM) sends SIGINT to every service, waits, and kills what is left.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from common.config import read_json5
+from common.keys import Keys, check_robot_id, check_service_name
+from common.testing import client_config
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+PROFILE_DIR = REPO_ROOT / "deploy"
+STOP_GRACE_S = 5.0
+TAIL_LINES = 20
+
+
+@dataclass
+class ServiceSpec:
+    name: str
+    command: list[str]
+    restart: bool = False
+    max_restarts: int = 5
+    env: dict = field(default_factory=dict)
+
+
+@dataclass
+class Profile:
+    robot: str
+    connect: str
+    services: list[ServiceSpec]
+    path: Path | None = None
+
+
+def resolve_profile_path(name: str | None) -> Path:
+    """A profile by path, or by name under deploy/ (``local`` -> deploy/local.json5)."""
+    if not name:
+        name = "local"
+    p = Path(name)
+    for cand in (p, PROFILE_DIR / name, PROFILE_DIR / f"{name}.json5"):
+        if cand.is_file():
+            return cand
+    raise ValueError(f"profile {name!r} not found (looked in . and {PROFILE_DIR})")
+
+
+def _resolve_config(path: str, base: Path) -> str:
+    for cand in (Path(path), base / path, REPO_ROOT / path):
+        if cand.is_file():
+            return str(cand)
+    raise ValueError(f"config file {path!r} not found")
+
+
+def load_profile(path: Path, robot: str | None = None, connect: str | None = None,
+                 only: list[str] | None = None) -> Profile:
+    data = read_json5(path)
+    unknown = sorted(set(data) - {"robot", "connect", "router", "services", "description",
+                                  "zenoh_config"})
+    if unknown:
+        raise ValueError(f"profile {path}: unknown key {unknown[0]!r}")
+    robot = check_robot_id(robot or data.get("robot", "satyrr"))
+    connect = connect or data.get("connect", "tcp/127.0.0.1:7447")
+    common_args: list[str] = []
+    if data.get("zenoh_config"):
+        common_args = ["--zenoh-config", _resolve_config(data["zenoh_config"], path.parent)]
+    specs: list[ServiceSpec] = []
+    router = data.get("router")
+    if router is not None:
+        if not isinstance(router, dict):
+            raise ValueError(f"profile {path}: router must be an object")
+        listen = router.get("listen", [connect])
+        if shutil.which("zenohd") and router.get("prefer_zenohd", True):
+            cmd = ["zenohd", "--no-multicast-scouting"]
+            for ep in listen:
+                cmd += ["-l", ep]
+        else:
+            cmd = [sys.executable, "-m", "common.router", "--robot", robot, *common_args]
+            if router.get("zenoh_config"):
+                cmd += ["--zenoh-config", _resolve_config(router["zenoh_config"], path.parent)]
+            for ep in listen:
+                cmd += ["--listen", ep]
+        specs.append(ServiceSpec("router", cmd, bool(router.get("restart", True)),
+                                 int(router.get("max_restarts", 5))))
+    services = data.get("services", [])
+    if not isinstance(services, list):
+        raise ValueError(f"profile {path}: services must be a list")
+    for k, s in enumerate(services):
+        where = f"profile {path}: services[{k}]"
+        if not isinstance(s, dict) or "name" not in s or "module" not in s:
+            raise ValueError(f"{where}: needs at least name and module")
+        extra = sorted(set(s) - {"name", "module", "config", "args", "restart", "max_restarts",
+                                 "env"})
+        if extra:
+            raise ValueError(f"{where}: unknown key {extra[0]!r}")
+        name = check_service_name(s["name"])
+        if only and name not in only:
+            continue
+        cmd = [sys.executable, "-m", s["module"], "--robot", robot, "--connect", connect,
+               *common_args]
+        if s.get("config"):
+            cmd += ["--config", _resolve_config(s["config"], path.parent)]
+        args = s.get("args", [])
+        if not isinstance(args, list) or not all(isinstance(a, str) for a in args):
+            raise ValueError(f"{where}: args must be a list of strings")
+        cmd += args
+        specs.append(ServiceSpec(name, cmd, bool(s.get("restart", False)),
+                                 int(s.get("max_restarts", 5)), dict(s.get("env", {}))))
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"profile {path}: service names repeat: {names}")
+    return Profile(robot, connect, specs, path)
+
+
+class Child:
+    """One service process, its output pump and its recent lines."""
+
+    def __init__(self, spec: ServiceSpec, out=sys.stdout):
+        self.spec = spec
+        self.out = out
+        self.tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
+        self.proc: subprocess.Popen | None = None
+        self.restarts = 0
+        self._pump: threading.Thread | None = None
+
+    def start(self) -> None:
+        env = dict(os.environ)
+        env.setdefault("MUJOCO_GL", "egl")
+        env["PYTHONUNBUFFERED"] = "1"
+        env.update(self.spec.env)
+        self.proc = subprocess.Popen(
+            self.spec.command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, start_new_session=True, cwd=REPO_ROOT, env=env,
+            text=True, bufsize=1)
+        self._pump = threading.Thread(target=self._read, daemon=True,
+                                      name=f"pump:{self.spec.name}")
+        self._pump.start()
+
+    def _read(self) -> None:
+        assert self.proc and self.proc.stdout
+        width = 10
+        for line in self.proc.stdout:
+            line = line.rstrip("\n")
+            self.tail.append(line)
+            self.out.write(f"{self.spec.name:<{width}}| {line}\n")
+            self.out.flush()
+
+    def poll(self) -> int | None:
+        return None if self.proc is None else self.proc.poll()
+
+    def signal(self, sig: int) -> None:
+        if self.proc and self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def wait(self, timeout_s: float) -> int | None:
+        if self.proc is None:
+            return None
+        try:
+            return self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def join_pump(self) -> None:
+        if self._pump:
+            self._pump.join(timeout=1.0)
+
+
+class Launcher:
+    def __init__(self, profile: Profile, ready_timeout_s: float = 60.0, out=sys.stdout):
+        self.profile = profile
+        self.children = [Child(s, out) for s in profile.services]
+        self.ready_timeout_s = ready_timeout_s
+        self.out = out
+        self.stop = threading.Event()
+        self.session: zenoh.Session | None = None
+        self.exit_code = 0
+
+    def say(self, msg: str) -> None:
+        self.out.write(f"{'ame up':<10}| {msg}\n")
+        self.out.flush()
+
+    def alive(self) -> set[str]:
+        keys = Keys(self.profile.robot)
+        names = set()
+        try:
+            for reply in self.session.liveliness().get(keys.alive_all, timeout=1.0):
+                if reply.ok is not None:
+                    names.add(keys.service_of(str(reply.ok.key_expr)))
+        except zenoh.ZError:
+            pass
+        return names
+
+    def start_all(self) -> None:
+        # Processes first, then our own session: nothing is forked after Zenoh opens.
+        for child in self.children:
+            child.start()
+            self.say(f"started {child.spec.name} (pid {child.proc.pid})")
+            if child.spec.name == "router":
+                time.sleep(0.3)  # give the router a moment to bind before the rest connect
+        self.session = zenoh.open(client_config(self.profile.connect, mode="client")
+                                  if self._router_in_profile() else
+                                  client_config(self.profile.connect, mode="peer"))
+
+    def _router_in_profile(self) -> bool:
+        return any(c.spec.name == "router" for c in self.children)
+
+    def wait_ready(self) -> bool:
+        want = {c.spec.name for c in self.children}
+        deadline = time.monotonic() + self.ready_timeout_s
+        seen: set[str] = set()
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            self.check_children()
+            seen = self.alive() & want
+            if seen == want:
+                self.say(f"all {len(want)} services up: {', '.join(sorted(want))}")
+                return True
+            self.stop.wait(0.2)
+        if not self.stop.is_set():
+            self.say(f"not every service came up within {self.ready_timeout_s:.0f} s; "
+                     f"missing: {', '.join(sorted(want - seen))}")
+        return False
+
+    def check_children(self) -> None:
+        for child in self.children:
+            code = child.poll()
+            if code is None or child.proc is None:
+                continue
+            child.join_pump()
+            tail = "\n    ".join(list(child.tail)[-10:]) or "(no output)"
+            self.say(f"{child.spec.name} exited with code {code}; its last lines:\n    {tail}")
+            if child.spec.restart and child.restarts < child.spec.max_restarts:
+                child.restarts += 1
+                self.say(f"restarting {child.spec.name} "
+                         f"({child.restarts}/{child.spec.max_restarts})")
+                child.start()
+            else:
+                if child.spec.restart:
+                    self.say(f"{child.spec.name} restarted {child.restarts} times; giving up")
+                child.proc = None
+                self.exit_code = 1
+
+    def run(self, duration_s: float | None = None) -> int:
+        self.start_all()
+        try:
+            self.wait_ready()
+            end = None if duration_s is None else time.monotonic() + duration_s
+            while not self.stop.is_set():
+                if end is not None and time.monotonic() >= end:
+                    break
+                self.check_children()
+                if all(c.proc is None for c in self.children):
+                    self.say("every service has exited")
+                    break
+                self.stop.wait(0.2)
+        finally:
+            self.shutdown()
+        return self.exit_code
+
+    def shutdown(self) -> None:
+        self.say("stopping")
+        # Services first, the router last, so their sessions close cleanly.
+        order = sorted(self.children, key=lambda c: c.spec.name == "router")
+        for group in ([c for c in order if c.spec.name != "router"],
+                      [c for c in order if c.spec.name == "router"]):
+            for child in group:
+                child.signal(signal.SIGINT)
+            deadline = time.monotonic() + STOP_GRACE_S
+            for child in group:
+                code = child.wait(max(0.0, deadline - time.monotonic()))
+                if code is None and child.proc is not None:
+                    self.say(f"{child.spec.name} did not stop in {STOP_GRACE_S} s; killing it")
+                    child.signal(signal.SIGKILL)
+                    child.wait(2.0)
+                    self.exit_code = 1
+                elif code not in (None, 0):
+                    self.say(f"{child.spec.name} stopped with exit code {code}")
+                child.join_pump()
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        self.say("all stopped")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="ame up", description=__doc__.split("\n\n")[0])
+    parser.add_argument("profile", nargs="?", default="local",
+                        help="profile name under deploy/ or a path (default: local)")
+    parser.add_argument("--robot", help="override the profile's robot id")
+    parser.add_argument("--connect", help="override the profile's router endpoint")
+    parser.add_argument("--only", action="append", help="start only these services")
+    parser.add_argument("--for", dest="duration_s", type=float,
+                        help="stop by itself after this many seconds")
+    parser.add_argument("--ready-timeout", type=float, default=60.0,
+                        help="seconds to wait for every liveliness token (default 60)")
+    parser.add_argument("--print-commands", action="store_true",
+                        help="print the commands that would run, and exit")
+    args = parser.parse_args(argv)
+    try:
+        profile = load_profile(resolve_profile_path(args.profile), args.robot, args.connect,
+                               args.only)
+    except ValueError as exc:
+        parser.exit(2, f"ame up: {exc}\n")
+    if args.print_commands:
+        for s in profile.services:
+            print(json.dumps({"name": s.name, "command": s.command, "restart": s.restart}))
+        return 0
+    launcher = Launcher(profile, args.ready_timeout)
+
+    def on_signal(signum, _frame):
+        launcher.stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    return launcher.run(args.duration_s)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
