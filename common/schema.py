@@ -190,7 +190,7 @@ class Arr(_Kind):
 
     def from_wire(self, value, name):
         a = array_from_wire(value, name, dtype=self.dtype, ndim=len(self.shape))
-        for k, (want, got) in enumerate(zip(self.shape, a.shape)):
+        for k, (want, got) in enumerate(zip(self.shape, a.shape, strict=True)):
             if want is not None and want != got:
                 raise SchemaError(f"{name}: dimension {k} must be {want}, got {got}")
             if want is None and got > self.max_side:
