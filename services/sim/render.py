@@ -1,0 +1,124 @@
+"""L515-like RGB-D camera rendered offscreen by MuJoCo (one render, colour and depth read back).
+
+The caller chooses the OpenGL backend before MuJoCo is imported (``MUJOCO_GL=egl``
+for headless machines); this module reads no environment variables.
+
+Conventions
+- ``K = (fx, fy, cx, cy)`` in pixels with pixel centres at integer coordinates
+  (OpenCV convention): ``u = fx * X/Z + cx``, ``v = fy * Y/Z + cy``.
+- Camera axes: x right, y down, z forward (optical axis). ``T_world_camera`` maps
+  camera coordinates to world coordinates.
+- Depth is planar (distance along the optical axis) in metres; outside
+  ``[min_depth_m, max_depth_m]`` it is 0 ("no return").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+
+# MuJoCo cameras look along -z with y up; ours look along +z with y down.
+_MJ_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraSpec:
+    width: int = 640
+    height: int = 480
+    fovy_deg: float = 55.0
+    min_depth_m: float = 0.25
+    max_depth_m: float = 9.0
+    hidden_geom_groups: tuple[int, ...] = (2,)
+
+    def __post_init__(self):
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"camera size must be at least 8x8 (got {self.width}x{self.height})")
+        if not 10.0 <= self.fovy_deg <= 150.0:
+            raise ValueError(f"fovy_deg must be in [10, 150] (got {self.fovy_deg})")
+        if not 0.0 < self.min_depth_m < self.max_depth_m:
+            raise ValueError("need 0 < min_depth_m < max_depth_m "
+                             f"(got {self.min_depth_m}, {self.max_depth_m})")
+
+    def intrinsics(self) -> tuple[float, float, float, float]:
+        fy = 0.5 * self.height / math.tan(math.radians(self.fovy_deg) / 2.0)
+        return (fy, fy, (self.width - 1) / 2.0, (self.height - 1) / 2.0)
+
+
+def camera_pose(data: mujoco.MjData, cam_id: int) -> np.ndarray:
+    """``T_world_camera`` (4x4, float64) of MuJoCo camera ``cam_id`` in optical axes."""
+    t = np.eye(4)
+    t[:3, :3] = data.cam_xmat[cam_id].reshape(3, 3) @ _MJ_TO_OPTICAL
+    t[:3, 3] = data.cam_xpos[cam_id]
+    return t
+
+
+class RgbdRenderer:
+    """Offscreen renderer for one model camera.
+
+    ``capture(data)`` copies what is to be drawn into a scene (fast, needs ``data``);
+    ``draw()`` renders that scene and returns ``(rgb, depth)`` (slow, does not touch
+    ``data``), so a caller may step physics between the two. Both must run on the
+    thread that created the renderer.
+    """
+
+    def __init__(self, model: mujoco.MjModel, camera_name: str, spec: CameraSpec,
+                 max_geoms: int = 4000):
+        self.spec = spec
+        self.cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera_name)
+        if self.cam_id < 0:
+            raise ValueError(f"model has no camera {camera_name!r}")
+        model.cam_fovy[self.cam_id] = spec.fovy_deg
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, spec.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, spec.height)
+        extent = float(model.stat.extent)
+        model.vis.map.znear = 0.5 * spec.min_depth_m / extent
+        model.vis.map.zfar = 2.0 * spec.max_depth_m / extent
+        self._near = model.vis.map.znear * extent
+        self._far = model.vis.map.zfar * extent
+        self._model = model
+        self._gl = mujoco.GLContext(spec.width, spec.height)
+        self._gl.make_current()
+        self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._scene = mujoco.MjvScene(model, maxgeom=max_geoms)
+        self._opt = mujoco.MjvOption()
+        for g in spec.hidden_geom_groups:
+            self._opt.geomgroup[g] = 0
+        self._opt.sitegroup[:] = 0
+        self._cam = mujoco.MjvCamera()
+        self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._cam.fixedcamid = self.cam_id
+        self._rect = mujoco.MjrRect(0, 0, spec.width, spec.height)
+        self._rgb = np.empty((spec.height, spec.width, 3), np.uint8)
+        self._zbuf = np.empty((spec.height, spec.width), np.float32)
+        self.captured_pose: np.ndarray | None = None
+
+    def capture(self, data: mujoco.MjData) -> np.ndarray:
+        """Snapshot the scene as seen now; returns ``T_world_camera`` at this instant."""
+        mujoco.mjv_updateScene(self._model, data, self._opt, None, self._cam,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        self.captured_pose = camera_pose(data, self.cam_id)
+        return self.captured_pose
+
+    def draw(self) -> tuple[np.ndarray, np.ndarray]:
+        """Render the captured scene: ``rgb`` uint8 HxWx3, ``depth`` float32 HxW metres."""
+        mujoco.mjr_render(self._rect, self._scene, self._ctx)
+        mujoco.mjr_readPixels(self._rgb, self._zbuf, self._rect, self._ctx)
+        rgb = np.flipud(self._rgb).copy()
+        zf = np.flipud(self._zbuf)
+        near, far = self._near, self._far
+        depth = (near * far / (zf * (far - near) + near)).astype(np.float32)
+        depth[(depth < self.spec.min_depth_m) | (depth > self.spec.max_depth_m)] = 0.0
+        return rgb, depth
+
+    def close(self) -> None:
+        if self._ctx is not None:
+            self._ctx.free()
+            self._ctx = None
+        if self._gl is not None:
+            self._gl.free()
+            self._gl = None

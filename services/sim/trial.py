@@ -1,0 +1,153 @@
+"""Trial bookkeeping: working-area dwell timers, goal, collisions, distance, summary.
+
+Pure Python; times are simulation seconds. :meth:`Trial.update` is called once per
+physics step with the robot's position and the set of obstacles it touches, and
+returns the events that happened, each ``(kind, data)``:
+
+- ``trial_started``  {env}
+- ``area_entered``   {area, index}
+- ``area_left``      {area, index, dwell_s}     (left before the dwell was complete)
+- ``area_done``      {area, index, dwell_s, areas_done}
+- ``collision``      {obstacle, count, x, y}    (once per contact episode)
+- ``goal``           {completion_time_s}
+- ``trial_summary``  see :meth:`Trial.summary` (also after :meth:`finish`, e.g. on a fall)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from .envs import EnvSpec
+
+Event = tuple[str, dict]
+
+
+@dataclasses.dataclass
+class AreaProgress:
+    inside: bool = False
+    entered_at_s: float = 0.0
+    done: bool = False
+    done_at_s: float | None = None
+
+    def dwell_s(self, now_s: float) -> float:
+        return now_s - self.entered_at_s if self.inside and not self.done else 0.0
+
+
+class Trial:
+    """State of one trial in one environment."""
+
+    def __init__(self, env: EnvSpec, collision_debounce_s: float = 0.3,
+                 max_duration_s: float = 900.0):
+        if collision_debounce_s < 0:
+            raise ValueError(f"collision_debounce_s must be >= 0 (got {collision_debounce_s})")
+        self.env = env
+        self.collision_debounce_s = collision_debounce_s
+        self.max_duration_s = max_duration_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.running = False
+        self.finished = False
+        self.outcome = ""
+        self.start_s = 0.0
+        self.end_s = 0.0
+        self.areas = [AreaProgress() for _ in self.env.working_areas]
+        self.collisions = 0
+        self.collisions_by_obstacle: dict[str, int] = {}
+        self._last_contact_s: dict[str, float] = {}
+        self.distance_m = 0.0
+        self._last_xy: tuple[float, float] | None = None
+        self.last_update_s = 0.0
+
+    def start(self, now_s: float, xy) -> list[Event]:
+        self.reset()
+        self.running = True
+        self.start_s = self.last_update_s = now_s
+        self._last_xy = (float(xy[0]), float(xy[1]))
+        return [("trial_started", {"env": self.env.name, "t_s": now_s})]
+
+    @property
+    def areas_done(self) -> int:
+        return sum(a.done for a in self.areas)
+
+    def elapsed_s(self, now_s: float | None = None) -> float:
+        if not (self.running or self.finished):
+            return 0.0
+        end = self.end_s if self.finished else (self.last_update_s if now_s is None else now_s)
+        return end - self.start_s
+
+    def update(self, now_s: float, xy, touching: set[str] | frozenset = frozenset()
+               ) -> list[Event]:
+        if not self.running:
+            return []
+        self.last_update_s = now_s
+        x, y = float(xy[0]), float(xy[1])
+        if self._last_xy is not None:
+            self.distance_m += math.hypot(x - self._last_xy[0], y - self._last_xy[1])
+        self._last_xy = (x, y)
+        events = self._collisions(now_s, (x, y), touching)
+        events += self._dwell(now_s, (x, y))
+        if self.areas_done == len(self.areas) and self.env.goal.contains((x, y)):
+            events.append(("goal", {"completion_time_s": now_s - self.start_s}))
+            events += self.finish(now_s, "goal")
+        elif now_s - self.start_s >= self.max_duration_s:
+            events += self.finish(now_s, "timeout")
+        return events
+
+    def _collisions(self, now_s: float, xy, touching) -> list[Event]:
+        events = []
+        for name in touching:
+            last = self._last_contact_s.get(name)
+            if last is None or now_s - last > self.collision_debounce_s:
+                self.collisions += 1
+                self.collisions_by_obstacle[name] = self.collisions_by_obstacle.get(name, 0) + 1
+                events.append(("collision", {"obstacle": name, "count": self.collisions,
+                                             "x": xy[0], "y": xy[1]}))
+            self._last_contact_s[name] = now_s
+        return events
+
+    def _dwell(self, now_s: float, xy) -> list[Event]:
+        events = []
+        for i, (area, prog) in enumerate(zip(self.env.working_areas, self.areas, strict=True)):
+            if prog.done:
+                continue
+            inside = area.contains(xy)
+            if inside and not prog.inside:
+                prog.inside, prog.entered_at_s = True, now_s
+                events.append(("area_entered", {"area": area.name, "index": i}))
+            elif not inside and prog.inside:
+                events.append(("area_left", {"area": area.name, "index": i,
+                                             "dwell_s": now_s - prog.entered_at_s}))
+                prog.inside = False
+            if prog.inside and now_s - prog.entered_at_s >= area.dwell_s:
+                prog.done, prog.done_at_s = True, now_s
+                events.append(("area_done", {"area": area.name, "index": i,
+                                             "dwell_s": now_s - prog.entered_at_s,
+                                             "areas_done": self.areas_done}))
+        return events
+
+    def finish(self, now_s: float, outcome: str) -> list[Event]:
+        if not self.running:
+            return []
+        self.running, self.finished = False, True
+        self.end_s, self.outcome = now_s, outcome
+        return [("trial_summary", self.summary())]
+
+    def summary(self) -> dict:
+        """Metrics of the paper's Table I that the simulator can measure."""
+        t = self.elapsed_s()
+        return {
+            "env": self.env.name,
+            "outcome": self.outcome or ("running" if self.running else "not_started"),
+            "completed": self.outcome == "goal",
+            "completion_time_s": t,
+            "collisions": self.collisions,
+            "collisions_by_obstacle": dict(self.collisions_by_obstacle),
+            "distance_m": self.distance_m,
+            "average_speed_mps": self.distance_m / t if t > 0 else 0.0,
+            "areas_done": self.areas_done,
+            "areas_total": len(self.areas),
+            "area_done_times_s": [None if a.done_at_s is None else a.done_at_s - self.start_s
+                                  for a in self.areas],
+        }
