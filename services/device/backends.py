@@ -25,6 +25,7 @@ import sys
 import threading
 from abc import ABC, abstractmethod
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -46,11 +47,11 @@ class DeviceBackend(ABC):
     name = "device"
     max_force_n = 9.0
 
-    def open(self) -> None:
-        pass
+    def open(self) -> None:  # noqa: B027 - optional hook, most backends need nothing
+        """Acquire the device (may raise DeviceUnavailable)."""
 
-    def close(self) -> None:
-        pass
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Zero the force and release the device."""
 
     @abstractmethod
     def update(self, now_s: float) -> bool:
@@ -128,7 +129,7 @@ class KeyboardBackend(DeviceBackend):
 
     name = "keyboard"
     max_force_n = 9.0
-    KEYS = {"w": (0, +1), "s": (0, -1), "a": (1, +1), "d": (1, -1)}
+    KEYS: ClassVar[dict] = {"w": (0, +1), "s": (0, -1), "a": (1, +1), "d": (1, -1)}
 
     def __init__(self, step_m: float = 0.005, workspace_half_m: float = 0.05,
                  read_stdin: bool = False):

@@ -74,7 +74,8 @@ class GpfParams:
         if not (math.isfinite(self.footprint_radius_m) and self.footprint_radius_m >= 0):
             raise ValueError(f"footprint_radius_m: must be >= 0 (got {self.footprint_radius_m!r})")
         if not (1 <= int(self.occupied_threshold) <= 100):
-            raise ValueError(f"occupied_threshold: must be in [1, 100] (got {self.occupied_threshold!r})")
+            raise ValueError("occupied_threshold: must be in [1, 100] "
+                             f"(got {self.occupied_threshold!r})")
 
 
 @dataclass(frozen=True)
@@ -174,10 +175,10 @@ def extract_obstacles(data: np.ndarray, origin_xy, resolution_m: float, center_x
     ox, oy = float(origin_xy[0]), float(origin_xy[1])
     cx, cy = float(center_xy[0]), float(center_xy[1])
     h, w = data.shape
-    c0 = max(0, int(math.floor((cx - radius_m - ox) / resolution_m)))
-    c1 = min(w, int(math.floor((cx + radius_m - ox) / resolution_m)) + 1)
-    r0 = max(0, int(math.floor((cy - radius_m - oy) / resolution_m)))
-    r1 = min(h, int(math.floor((cy + radius_m - oy) / resolution_m)) + 1)
+    c0 = max(0, math.floor((cx - radius_m - ox) / resolution_m))
+    c1 = min(w, math.floor((cx + radius_m - ox) / resolution_m) + 1)
+    r0 = max(0, math.floor((cy - radius_m - oy) / resolution_m))
+    r1 = min(h, math.floor((cy + radius_m - oy) / resolution_m) + 1)
     if c0 >= c1 or r0 >= r1:
         return np.zeros(0), np.zeros(0)
     rows, cols = np.nonzero(data[r0:r1, c0:c1] >= occupied_threshold)

@@ -1,0 +1,182 @@
+"""Device service: haptic device I/O at 1 kHz, cmd_vel at ~100 Hz.
+
+Reads
+  ame/{robot}/haptics/force   HapticForce      repulsion (robot frame) and the haptics status
+Writes
+  ame/{robot}/cmd_vel         VelocityCommand  at cmd_rate_hz (zero when unsafe, see below)
+  ame/{robot}/device/state    DeviceState      at cmd_rate_hz
+  ame/{robot}/alive/device    liveliness token
+  ame/{robot}/config/device   (get) effective config, counters, safety state
+
+The I/O loop (rate_hz) reads the device, renders spring-damper + z damping + the latest fresh
+repulsion (services/device/mapping.py) clamped to the device maximum. cmd_vel is zero when the
+device stopped updating (device_stale_s), when the force stream is stale (force_stale_s, if
+require_force) or reports an unsafe status (e.g. stale odometry), and at shutdown.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+from common.config import DeviceConfig
+from common.runtime import Service
+from common.schema import DeviceState, HapticForce, VelocityCommand, now_s
+from services.device.backends import (
+    DeviceBackend,
+    KeyboardBackend,
+    NiFalconBackend,
+    SimFalconBackend,
+    make_operator,
+)
+from services.device.falcon_sim import FalconParams, HandParams
+from services.device.mapping import DeviceMapping, MappingParams, VelocityEstimator
+
+
+def mapping_from_config(cfg: DeviceConfig) -> MappingParams:
+    return MappingParams(workspace_half_m=cfg.workspace_m, deadband_m=cfg.deadband_m,
+                         max_linear_mps=cfg.max_linear_mps,
+                         max_angular_radps=cfg.max_angular_radps,
+                         centering_stiffness_n_per_m=cfg.centering_stiffness_npm,
+                         centering_damping_n_s_per_m=cfg.centering_damping_nspm,
+                         z_damping_n_s_per_m=cfg.z_damping_nspm,
+                         repulsion_gain_x=cfg.repulsion_gain, repulsion_gain_y=cfg.repulsion_gain,
+                         max_force_n=cfg.max_force_n)
+
+
+def make_backend(cfg: DeviceConfig) -> DeviceBackend:
+    if cfg.backend == "sim-falcon":
+        falcon = FalconParams(workspace_half_m=cfg.workspace_m, max_force_n=cfg.max_force_n)
+        hand = HandParams(stiffness_n_per_m=cfg.hand_stiffness_npm,
+                          damping_n_s_per_m=cfg.hand_damping_nspm, mass_kg=cfg.hand_mass_kg)
+        operator = make_operator(cfg.sim_script, cfg.sim_replay_path, cfg.sim_loop)
+        return SimFalconBackend(operator, falcon, hand)
+    if cfg.backend == "nifalcon":
+        return NiFalconBackend(cfg.nifalcon_index, cfg.nifalcon_firmware, cfg.nifalcon_library,
+                               cfg.nifalcon_z_center_m, cfg.nifalcon_axis_signs)
+    return KeyboardBackend(workspace_half_m=cfg.workspace_m, read_stdin=True)
+
+
+class DeviceNode(Service):
+    name = "device"
+
+    def __init__(self, cfg: DeviceConfig, runtime=None, backend: DeviceBackend | None = None):
+        super().__init__(cfg, runtime)
+        self._backend_override = backend
+        self._lock = threading.Lock()
+        self._force = None  # (force_robot_xy, status, rx monotonic)
+        self._pos = (0.0, 0.0, 0.0)
+        self._dev_rx = None
+        self._reason = "starting"
+        self._seq = 0
+
+    def setup(self) -> None:
+        cfg = self.cfg
+        self.backend = self._backend_override or make_backend(cfg)
+        self.backend.open()  # DeviceUnavailable propagates: start() fails with its message
+        self.mapping = DeviceMapping(mapping_from_config(cfg))
+        self.vel = VelocityEstimator()
+        self.pub_cmd = self.publisher(self.keys.cmd_vel)
+        self.pub_state = self.publisher(self.keys.device_state)
+        self.subscribe(self.keys.haptics_force, HapticForce, self.on_force)
+        self.thread(self._io_loop, "device:io")
+        self.every(1.0 / cfg.cmd_rate_hz, self.cmd_tick, "device:cmd")
+        if isinstance(self.backend, KeyboardBackend) and sys.stderr.isatty():
+            self.every(1.0 / cfg.keyboard_readout_hz, self._readout, "device:readout")
+
+    def on_force(self, msg: HapticForce, _sample) -> None:
+        self._force = (msg.force, msg.status, time.monotonic())
+
+    # -- 1 kHz device I/O
+    def _io_loop(self) -> None:
+        period = 1.0 / self.cfg.rate_hz
+        deadline = last = time.monotonic()
+        while not self.stop_event.is_set():
+            now = time.monotonic()
+            try:
+                self._io_tick(now, now - last)
+            except Exception as exc:  # noqa: BLE001 - the I/O loop must survive any tick
+                self.count("io_errors")
+                self.rlog.warning("io", f"device I/O failed: {exc.__class__.__name__}: {exc}")
+            last = now
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -20 * period:
+                deadline = time.monotonic()
+
+    def _io_tick(self, now: float, dt: float) -> None:
+        if not self.backend.update(now):
+            self.count("device_misses")
+            return
+        pos = self.backend.position()
+        vel = self.vel.update(pos, dt)
+        with self._lock:
+            self._pos, self._dev_rx = pos, now
+        rep = self._fresh_force(now)
+        self.backend.write_force(self.mapping.device_force(pos, vel, rep or (0.0, 0.0)))
+
+    def _fresh_force(self, now: float):
+        f = self._force
+        if f is None or now - f[2] > self.cfg.force_stale_s:
+            return None
+        return f[0]
+
+    # -- ~100 Hz command
+    def safety_reason(self, now: float) -> str | None:
+        """None when it is safe to command motion, else why not."""
+        with self._lock:
+            dev_rx = self._dev_rx
+        if dev_rx is None or now - dev_rx > self.cfg.device_stale_s:
+            return "device_stale"
+        if self.cfg.require_force:
+            f = self._force
+            if f is None or now - f[2] > self.cfg.force_stale_s:
+                return "force_stale"
+            if f[1] in self.cfg.unsafe_force_status:
+                return f"haptics_{f[1]}"
+        return None
+
+    def cmd_tick(self) -> None:
+        now = time.monotonic()
+        reason = self.safety_reason(now)
+        if reason != self._reason:
+            (self.log.info if reason is None else self.log.warning)(
+                "cmd_vel %s", "enabled" if reason is None else f"zeroed: {reason}")
+            self._reason = reason
+        with self._lock:
+            pos = self._pos
+        lin, ang = self.mapping.velocity_command(pos) if reason is None else (0.0, 0.0)
+        self._seq += 1
+        stamp = now_s()
+        self.put(self.pub_cmd, VelocityCommand(stamp=stamp, seq=self._seq, linear=lin,
+                                               angular=ang))
+        self.put(self.pub_state, DeviceState(
+            stamp=stamp, seq=self._seq, backend=self.backend.name, position=pos,
+            buttons=int(self.backend.buttons()), force=self.backend.rendered_force(),
+            ok=not (reason or "").startswith("device")))
+
+    def _readout(self) -> None:
+        sys.stderr.write("\r" + self.backend.readout() + f" | {self._reason or 'ok'}   ")
+        sys.stderr.flush()
+
+    def extra_status(self) -> dict:
+        return {"backend": self.backend.name, "safety": self._reason or "ok",
+                "position": self._pos}
+
+    def teardown(self) -> None:
+        """Zero cmd_vel (a few times, in case one is lost), zero force, release the device."""
+        backend = getattr(self, "backend", None)
+        if backend is None or not hasattr(self, "pub_cmd"):
+            return
+        for _ in range(3):
+            self._seq += 1
+            self.put(self.pub_cmd, VelocityCommand(stamp=now_s(), seq=self._seq, linear=0.0,
+                                                   angular=0.0))
+        try:
+            backend.write_force((0.0, 0.0, 0.0))
+            backend.update(time.monotonic())
+        finally:
+            backend.close()
