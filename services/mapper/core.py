@@ -1,0 +1,489 @@
+"""Mapping module (paper Sec. III-B): visible cells with saliency, and occupancy.
+
+Pure numpy/OpenCV; no middleware. Pieces, each usable on its own:
+
+* :class:`OdometryBuffer` - pose of the camera at a frame's stamp from odometry
+  (linear position, slerp orientation) composed with the base->camera extrinsic;
+  ``None`` when the odometry around the stamp has a gap above the limit.
+* :class:`SeqJoiner` - pairs frames and saliency maps by ``seq`` in a small
+  bounded buffer; entries older than the timeout are dropped, never guessed.
+* :class:`Reprojector` - eq. (2) for every valid depth pixel, the height filter,
+  the minimum saliency per cell of resolution beta, and the cells touched for
+  the occupancy update (floor points and rays free, obstacle points occupied).
+* :class:`OccupancyMap` - log-odds occupancy on sparse tiles, rendered as the
+  -1 / 0 / 100 grid of ``OccupancyGrid``.
+
+Height filter (documented in docs/mapping-memory.md). With ``g = min_height_m``
+(the ground plane) and ``tol = floor_tolerance_m``:
+
+    z_w <  g - tol            discarded (below the ground: holes, noise)
+    g - tol <= z_w <= g + tol floor: not visible, marks its cell free
+    g + tol <  z_w <= max_h   obstacle: visible with its saliency, cell occupied
+    z_w >  max_h              discarded (above the robot)
+
+The tolerance absorbs depth noise and pose error at the floor (a few cm for an
+L515 at a few metres); obstacles lower than it are not seen.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict, deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from services.tilegrid import TileGrid, window_to_cells
+
+
+@dataclass(frozen=True)
+class MapperParams:
+    resolution_m: float = 0.02        # beta
+    min_height_m: float = 0.0         # ground plane height in the world frame
+    floor_tolerance_m: float = 0.03   # +- band around the ground plane counted as floor
+    max_height_m: float = 1.2         # robot height: points above are discarded
+    min_range_m: float = 0.05         # depth below this is no return
+    max_range_m: float = 9.0          # depth beyond this is ignored
+    max_rays: int = 256               # free-space rays per frame (subsampled endpoints)
+    log_odds_hit: float = 0.85
+    log_odds_miss: float = -0.4
+    log_odds_min: float = -2.0
+    log_odds_max: float = 3.5
+    occupied_threshold: float = 0.6   # log-odds >= this renders 100
+    free_threshold: float = -0.4      # log-odds <= this renders 0; in between -1
+
+    def __post_init__(self):
+        def bad(name, why):
+            raise ValueError(f"mapper.{name}: {why} (got {getattr(self, name)!r})")
+        for name in ("resolution_m", "min_range_m", "max_range_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                bad(name, "must be positive")
+        if not 0.002 <= self.resolution_m <= 1.0:
+            bad("resolution_m", "must be in [0.002, 1]")
+        if not self.max_range_m > self.min_range_m:
+            bad("max_range_m", "must exceed min_range_m")
+        if not (math.isfinite(self.floor_tolerance_m) and self.floor_tolerance_m >= 0):
+            bad("floor_tolerance_m", "must be >= 0")
+        if not self.max_height_m > self.min_height_m + self.floor_tolerance_m:
+            bad("max_height_m", "must exceed min_height_m + floor_tolerance_m")
+        if self.max_rays < 0:
+            bad("max_rays", "must be >= 0")
+        if not (self.log_odds_min < 0 < self.log_odds_max):
+            bad("log_odds_min", "needs log_odds_min < 0 < log_odds_max")
+        if not (self.log_odds_hit > 0 > self.log_odds_miss):
+            bad("log_odds_hit", "needs log_odds_hit > 0 > log_odds_miss")
+        if not (self.free_threshold < self.occupied_threshold):
+            bad("free_threshold", "must be below occupied_threshold")
+
+
+# ---------------------------------------------------------------------- poses
+
+
+def quat_to_matrix(q) -> np.ndarray:
+    """Rotation matrix of a quaternion ``(w, x, y, z)`` (normalised here)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def slerp(q0, q1, a: float) -> np.ndarray:
+    """Spherical interpolation between unit quaternions (shortest arc)."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    q0 = q0 / np.linalg.norm(q0)
+    q1 = q1 / np.linalg.norm(q1)
+    d = float(np.dot(q0, q1))
+    if d < 0:
+        q1, d = -q1, -d
+    if d > 0.9995:
+        q = q0 + a * (q1 - q0)
+        return q / np.linalg.norm(q)
+    th = math.acos(d)
+    return (math.sin((1 - a) * th) * q0 + math.sin(a * th) * q1) / math.sin(th)
+
+
+def pose_matrix(position, quat_wxyz) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = quat_to_matrix(quat_wxyz)
+    T[:3, 3] = position
+    return T
+
+
+def check_transform(T) -> np.ndarray:
+    """A finite rigid 4x4 transform (float64), or ``ValueError``."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise ValueError(f"transform must be a finite 4x4 matrix (got shape {T.shape})")
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-3 or abs(np.linalg.det(R) - 1) > 1e-3:
+        raise ValueError("transform rotation is not orthonormal")
+    if np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
+        raise ValueError("transform last row must be [0, 0, 0, 1]")
+    return T
+
+
+class OdometryBuffer:
+    """Recent odometry; camera pose at any stamp that the samples bracket.
+
+    A stamp is resolved when two samples ``a <= t <= b`` with ``b - a <=
+    max_gap_s`` bracket it (position linear, orientation slerp), or when it lies
+    within ``max_gap_s`` after the newest sample (extrapolated with that
+    sample's world-frame linear velocity and yaw rate). Otherwise ``None``.
+    """
+
+    def __init__(self, base_T_camera, max_gap_s: float, capacity: int = 256):
+        self.base_T_camera = check_transform(base_T_camera)
+        self.max_gap_s = float(max_gap_s)
+        self._buf: deque = deque(maxlen=capacity)
+
+    def add(self, stamp, position, orientation, linear_velocity=(0, 0, 0),
+            angular_velocity=(0, 0, 0)) -> None:
+        stamp = float(stamp)
+        if self._buf and stamp <= self._buf[-1][0]:
+            if stamp == self._buf[-1][0]:
+                return
+            # out of order: keep the buffer sorted (rare, small buffer)
+            items = [s for s in self._buf if s[0] != stamp]
+            items.append((stamp, position, orientation, linear_velocity, angular_velocity))
+            items.sort(key=lambda s: s[0])
+            self._buf = deque(items, maxlen=self._buf.maxlen)
+            return
+        self._buf.append((stamp, np.asarray(position, float), np.asarray(orientation, float),
+                          np.asarray(linear_velocity, float), np.asarray(angular_velocity, float)))
+
+    def __len__(self) -> int:
+        return len(self._buf)
+
+    def base_pose_at(self, t: float) -> np.ndarray | None:
+        buf = self._buf
+        if not buf or t < buf[0][0]:
+            return None
+        last = buf[-1]
+        if t >= last[0]:
+            dt = t - last[0]
+            if dt > self.max_gap_s:
+                return None
+            p = np.asarray(last[1], float) + np.asarray(last[3], float) * dt
+            yaw = float(np.asarray(last[4], float)[2]) * dt
+            dq = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))    # world-frame yaw
+            q = _quat_mul(dq, last[2])
+            return pose_matrix(p, q)
+        stamps = [s[0] for s in buf]
+        k = int(np.searchsorted(stamps, t, side="right"))  # stamps[k-1] <= t < stamps[k]
+        a, b = buf[k - 1], buf[k]
+        if b[0] - a[0] > self.max_gap_s:
+            return None
+        w = (t - a[0]) / (b[0] - a[0])
+        p = (1 - w) * np.asarray(a[1], float) + w * np.asarray(b[1], float)
+        return pose_matrix(p, slerp(a[2], b[2], w))
+
+    def camera_pose_at(self, t: float) -> np.ndarray | None:
+        T = self.base_pose_at(t)
+        return None if T is None else T @ self.base_T_camera
+
+
+def _quat_mul(a, b) -> np.ndarray:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = np.asarray(b, float)
+    return np.array([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw])
+
+
+# ---------------------------------------------------------------------- joining
+
+
+class SeqJoiner:
+    """Pair items from two streams by ``seq`` within ``timeout_s`` (caller's clock).
+
+    At most ``capacity`` unmatched items are held per side; the oldest is evicted
+    first. :meth:`expire` returns what timed out, so the caller can count it.
+    """
+
+    def __init__(self, capacity: int, timeout_s: float):
+        if capacity < 1 or not timeout_s > 0:
+            raise ValueError(f"SeqJoiner needs capacity >= 1 and timeout_s > 0 "
+                             f"(got {capacity}, {timeout_s})")
+        self.capacity = int(capacity)
+        self.timeout_s = float(timeout_s)
+        self._side: tuple[OrderedDict, OrderedDict] = (OrderedDict(), OrderedDict())
+        self.evicted = 0
+
+    def add_frame(self, seq: int, item, now: float):
+        """Returns ``(frame, saliency)`` if the matching saliency is waiting."""
+        return self._add(0, seq, item, now)
+
+    def add_saliency(self, seq: int, item, now: float):
+        """Returns ``(frame, saliency)`` if the matching frame is waiting."""
+        return self._add(1, seq, item, now)
+
+    def _add(self, side: int, seq: int, item, now: float):
+        other = self._side[1 - side]
+        if seq in other:
+            match, _ = other.pop(seq)
+            return (item, match) if side == 0 else (match, item)
+        mine = self._side[side]
+        mine[seq] = (item, now)
+        mine.move_to_end(seq)
+        while len(mine) > self.capacity:
+            mine.popitem(last=False)
+            self.evicted += 1
+        return None
+
+    def expire(self, now: float) -> tuple[list[int], list[int]]:
+        """Drop entries waiting longer than the timeout: ``(frame_seqs, saliency_seqs)``."""
+        out = ([], [])
+        for side in (0, 1):
+            d = self._side[side]
+            for seq in [s for s, (_, t) in d.items() if now - t > self.timeout_s]:
+                del d[seq]
+                out[side].append(seq)
+        return out
+
+    def pending(self) -> tuple[int, int]:
+        return len(self._side[0]), len(self._side[1])
+
+
+# ---------------------------------------------------------------------- reprojection
+
+
+@dataclass
+class Projection:
+    """Result of one frame: the visible set and the occupancy evidence."""
+
+    cells: np.ndarray          # int32 (N, 2) global (i, j) of visible (obstacle) cells
+    saliency: np.ndarray       # float32 (N,) minimum saliency of each cell
+    camera_xy: tuple[float, float]
+    touched: np.ndarray        # int64 (M, 2) cells with occupancy evidence
+    occupied: np.ndarray       # bool (M,) True: hit, False: free
+    n_obstacle_points: int = 0
+    n_floor_points: int = 0
+
+
+def check_intrinsics(K) -> tuple[float, float, float, float]:
+    if len(K) != 4:
+        raise ValueError(f"K must be (fx, fy, cx, cy) (got {K!r})")
+    fx, fy, cx, cy = (float(v) for v in K)
+    if not all(math.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
+        raise ValueError(f"K must be finite with fx, fy > 0 (got {K!r})")
+    return fx, fy, cx, cy
+
+
+class Reprojector:
+    """Eq. (2), the height filter and the minimum-per-cell rule, vectorised.
+
+    Keeps scratch buffers between frames (sized for the camera's reach), so
+    a frame costs a fixed number of passes over its pixels.
+    """
+
+    def __init__(self, params: MapperParams):
+        self.p = params
+        self._cam_key = None
+        self._au = self._bv = None
+        self._buf = ()
+        self._reach = 0
+        self._side = 0
+        self._min = np.zeros(0, np.float32)
+        self._state = np.zeros(0, np.int8)
+
+    def _prepare(self, H: int, W: int, K) -> None:
+        key = (H, W, K)
+        if key == self._cam_key:
+            return
+        fx, fy, cx, cy = check_intrinsics(K)
+        self._au = ((np.arange(W, dtype=np.float64) - cx) / fx).astype(np.float32)
+        self._bv = ((np.arange(H, dtype=np.float64) - cy) / fy).astype(np.float32)
+        self._buf = (np.empty((H, W), np.float32), np.empty((H, W), np.float32))
+        ratio = math.sqrt(1 + float(np.abs(self._au).max()) ** 2
+                          + float(np.abs(self._bv).max()) ** 2)
+        self._reach = int(math.ceil(self.p.max_range_m * ratio / self.p.resolution_m)) + 2
+        self._side = 2 * self._reach + 1
+        n = self._side * self._side
+        self._min = np.full(n, np.inf, np.float32)
+        self._state = np.zeros(n, np.int8)
+        self._cam_key = key
+
+    def project(self, depth: np.ndarray, K, T_world_camera, saliency: np.ndarray) -> Projection:
+        """Reproject one frame. ``ValueError`` on malformed input."""
+        depth = np.asarray(depth)
+        if depth.ndim != 2 or depth.size == 0 or depth.dtype.kind != "f":
+            raise ValueError(f"depth must be a non-empty float HxW image (got "
+                             f"{depth.dtype} {depth.shape})")
+        H, W = depth.shape
+        T = check_transform(T_world_camera)
+        sal = self._saliency_on_depth(saliency, H, W)
+        self._prepare(H, W, tuple(float(v) for v in K))
+        p, res = self.p, self.p.resolution_m
+        z = np.ascontiguousarray(depth, dtype=np.float32)
+        R, t = T[:3, :3], T[:3, 3]
+        inv = 1.0 / res
+        ic, jc = math.floor(t[0] * inv), math.floor(t[1] * inv)
+        off_i, off_j = ic - self._reach, jc - self._reach
+
+        # eq. (2): world = R diag(z/fx, z/fy, z) [u-cx, v-cy, 1] + t, per axis k:
+        # X_k = z * (R_k0 au[u] + R_k1 bv[v] + R_k2) + t_k  (separable in u and v)
+        def axis(k, scale, shift, out):
+            a = (R[k, 0] * scale) * self._au
+            b = (R[k, 1] * scale) * self._bv + R[k, 2] * scale
+            np.add(b[:, None], a[None, :], out=out)
+            out *= z
+            out += np.float32(shift)
+            return out
+
+        zw = axis(2, 1.0, t[2], self._buf[0])
+        valid = (z >= p.min_range_m) & (z <= p.max_range_m)   # NaN/inf/0 fail here
+        g, tol = p.min_height_m, p.floor_tolerance_m
+        obst = valid & (zw > g + tol) & (zw <= p.max_height_m)
+        floor = valid & (zw >= g - tol) & (zw <= g + tol)
+        del zw, valid
+        oi = np.flatnonzero(obst)
+        fi = np.flatnonzero(floor)
+        del obst, floor
+        sel = np.concatenate([oi, fi])
+        # x and y in cell units, taken at the kept points only
+        li = axis(0, inv, t[0] * inv - off_i, self._buf[1]).ravel()[sel]
+        lj = axis(1, inv, t[1] * inv - off_j, self._buf[1]).ravel()[sel]
+        # compact local frame: bounding box of the points and the camera, so the
+        # scratch buffers touched stay small (cache) whatever the camera's reach
+        cam_i, cam_j = t[0] * inv - off_i, t[1] * inv - off_j
+        lo_i, lo_j = self._reach, self._reach
+        hi_i, hi_j = self._reach, self._reach
+        if len(sel):
+            lo_i = min(lo_i, max(int(li.min()), 0))
+            lo_j = min(lo_j, max(int(lj.min()), 0))
+            hi_i = max(hi_i, min(int(li.max()), self._side - 1))
+            hi_j = max(hi_j, min(int(lj.max()), self._side - 1))
+        w, h = hi_i - lo_i + 1, hi_j - lo_j + 1
+        keys = self._keys(li, lj, lo_i, lo_j, w, h)
+        ko, kf = keys[: len(oi)], keys[len(oi):]
+
+        # minimum saliency per cell (eq. text after (2)); one survivor per distinct key
+        so = sal.ravel()[oi]
+        np.minimum.at(self._min, ko, so)
+        box = self._min[: w * h]
+        vis_keys = np.flatnonzero(box < np.inf)        # the box is small: a scan is cheap
+        vis_sal = box[vis_keys]
+        box[vis_keys] = np.inf
+
+        # occupancy evidence: free along rays and at floor points, occupied at hits
+        rays = self._ray_keys(vis_keys, cam_i - lo_i, cam_j - lo_j, w, h)
+        free_keys = np.concatenate([kf, rays])
+        state = self._state[: w * h]
+        state[free_keys] = 1
+        state[vis_keys] = 2
+        touched = np.flatnonzero(state)
+        occupied = state[touched] == 2
+        state[touched] = 0
+
+        cells = np.empty((len(vis_keys), 2), np.int32)
+        qj, qi = np.divmod(vis_keys, w)
+        cells[:, 0] = qi + (lo_i + off_i)
+        cells[:, 1] = qj + (lo_j + off_j)
+        tc = np.empty((len(touched), 2), np.int64)
+        qj, qi = np.divmod(touched, w)
+        tc[:, 0] = qi + (lo_i + off_i)
+        tc[:, 1] = qj + (lo_j + off_j)
+        return Projection(cells, vis_sal.astype(np.float32), (float(t[0]), float(t[1])),
+                          tc, occupied, len(oi), len(fi))
+
+    @staticmethod
+    def _keys(li: np.ndarray, lj: np.ndarray, lo_i: int, lo_j: int, w: int, h: int):
+        """int32 keys ``row * w + col`` of float local coordinates in the w x h box
+        at ``(lo_i, lo_j)``; the box contains them by construction."""
+        keys = lj.astype(np.int32)
+        keys -= lo_j
+        keys *= w
+        keys += li.astype(np.int32)
+        keys -= lo_i
+        return keys
+
+    def _ray_keys(self, end_keys: np.ndarray, ci: float, cj: float, w: int, h: int):
+        """Local keys of the cells crossed by rays from the camera to up to
+        ``max_rays`` endpoint cells (endpoints excluded), one sample per cell step."""
+        n = len(end_keys)
+        if n == 0 or self.p.max_rays == 0:
+            return np.zeros(0, np.int32)
+        if n > self.p.max_rays:
+            end_keys = end_keys[np.linspace(0, n - 1, self.p.max_rays).astype(np.int64)]
+        ej, ei = np.divmod(end_keys, w)
+        di = ei.astype(np.float32) + np.float32(0.5 - ci)
+        dj = ej.astype(np.float32) + np.float32(0.5 - cj)
+        steps = np.maximum(np.abs(di), np.abs(dj)).astype(np.int32)
+        ok = steps > 0
+        di, dj, steps = di[ok] / steps[ok], dj[ok] / steps[ok], steps[ok]
+        total = int(steps.sum())
+        if total == 0:
+            return np.zeros(0, np.int32)
+        first = np.cumsum(steps) - steps
+        k = np.arange(total, dtype=np.float32)
+        k -= np.repeat(first.astype(np.float32), steps)      # sample index along its ray
+        ri = np.repeat(di, steps)
+        ri *= k
+        ri += np.float32(ci)
+        rj = np.repeat(dj, steps)
+        rj *= k
+        rj += np.float32(cj)
+        return self._keys(ri, rj, 0, 0, w, h)
+
+    @staticmethod
+    def _saliency_on_depth(saliency, H: int, W: int) -> np.ndarray:
+        s = np.asarray(saliency)
+        if s.ndim != 2 or s.size == 0 or s.dtype.kind != "f":
+            raise ValueError(f"saliency must be a non-empty float HxW map (got "
+                             f"{s.dtype} {s.shape})")
+        lo, hi = float(s.min()), float(s.max())
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0 or hi > 1:
+            raise ValueError(f"saliency must be finite and in [0, 1] (got [{lo}, {hi}])")
+        s = s.astype(np.float32, copy=False)
+        if s.shape != (H, W):
+            s = cv2.resize(s, (W, H), interpolation=cv2.INTER_LINEAR)
+        return s
+
+
+# ---------------------------------------------------------------------- occupancy
+
+
+class OccupancyMap:
+    """Log-odds occupancy on sparse tiles; unbounded."""
+
+    def __init__(self, params: MapperParams, tile_shift: int = 6, max_extent_m: float = 2000.0):
+        self.p = params
+        side = int(max_extent_m / (params.resolution_m * (1 << tile_shift))) + 1
+        self.grid = TileGrid({"l": (np.float32, 0.0)}, tile_shift=tile_shift, max_dir_side=side)
+
+    def integrate(self, cells: np.ndarray, occupied: np.ndarray) -> None:
+        """One observation per cell: ``+hit`` where occupied, ``+miss`` elsewhere."""
+        if len(cells) == 0:
+            return
+        flat = self.grid.lookup(cells[:, 0], cells[:, 1], create=True)
+        fl = self.grid.flat("l")
+        delta = np.where(occupied, np.float32(self.p.log_odds_hit),
+                         np.float32(self.p.log_odds_miss))
+        fl[flat] = np.clip(fl[flat] + delta, self.p.log_odds_min, self.p.log_odds_max)
+
+    def log_odds_window(self, i0, j0, i1, j1) -> np.ndarray:
+        pool = self.grid.pool("l")
+        return self.grid.dense(i0, j0, i1, j1, 0.0, np.float32, lambda tids: pool[tids])
+
+    def render(self, i0, j0, i1, j1) -> np.ndarray:
+        """int8 ``(j1-j0, i1-i0)``: 100 occupied, 0 free, -1 unknown."""
+        lo = self.log_odds_window(i0, j0, i1, j1)
+        out = np.full(lo.shape, -1, np.int8)
+        out[lo >= self.p.occupied_threshold] = 100
+        out[lo <= self.p.free_threshold] = 0
+        return out
+
+    def window(self, x0, y0, x1, y1):
+        """``(origin_xy, int8 grid)`` of the cells overlapping a metric window."""
+        i0, j0, i1, j1 = window_to_cells(x0, y0, x1, y1, self.p.resolution_m)
+        r = self.p.resolution_m
+        return (i0 * r, j0 * r), self.render(i0, j0, i1, j1)
+
+    def bounds_cells(self):
+        return self.grid.bounds()

@@ -1,0 +1,342 @@
+"""TBRS working-memory model of the operator's attentiveness (paper Sec. III-C).
+
+Pure numpy; no middleware. The paper's update, per 0.1 s step ``step_s``:
+
+    eq. (3)  r = s / sum_{S_v} s                       attention rate, visible cells
+    eq. (4)  m' = m + r c (1 - m)                      encoding, visible cells
+    eq. (5)  m' = (1 - D) m                            decay, every other cell
+
+with c = 50 and D = 0.04. No memory refreshing (the paper's conservative choice).
+
+Frame-rate independence (documented in docs/mapping-memory.md)
+    Eq. (4) is ``1 - m' = (1 - m)(1 - r c)``; since ``r c`` can exceed 1 we use
+    ``a = min(1, r c)`` so values stay in [0, 1]. For an update interval ``dt``
+    the exactly equivalent exponential forms are
+
+        encoding  1 - m' = (1 - m) (1 - a) ** (dt / step_s)
+        decay         m' = m (1 - D) ** (dt / step_s)
+
+    At ``dt = step_s`` they are the paper's equations; for any split of an
+    interval into sub-steps (with the same visible set and saliency) they
+    compose to the same result, so 10 Hz and 30 Hz updates of the same scene
+    give the same map. ``a = 1`` means "fully attended at once" (m' = 1).
+
+    If the visible saliency sums to zero, r is defined as 0: visible cells keep
+    their value (eq. 4 with r = 0), the others decay.
+
+    Encoding over one interval is capped at ``max_encode_dt_s`` so a single frame
+    after a pause cannot encode the whole pause; decay always uses the full
+    elapsed time (forgetting does not stop while frames are missing).
+
+Lazy decay
+    Each cell stores its value ``m_u`` and last-update time ``t_u``; its value at
+    map time ``t`` is ``m_u (1 - D) ** ((t - t_u) / step_s)``. An update touches
+    only the visible cells (first bringing each to the previous map time, then
+    encoding), so its cost depends on the visible set, not on the explored area.
+    Because the decay factors multiply, this equals eager decay of every cell at
+    every update (:class:`EagerMemory`, kept as the reference and the baseline).
+
+Map time is the stamp of the last update (source clock). Values are always
+reported at map time.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.tilegrid import TileGrid, window_to_cells
+
+SNAPSHOT_FORMAT = "ame-attentiveness-snapshot"
+SNAPSHOT_VERSION = 1
+_NEVER = -1e300  # t_u of a never-written cell: decays to exactly 0 even when D = 0 (m = 0)
+
+
+class StaleUpdateError(ValueError):
+    """An update stamped before the map's current time."""
+
+
+class SnapshotError(ValueError):
+    """A snapshot file that cannot be used (corrupt, incompatible)."""
+
+
+@dataclass(frozen=True)
+class MemoryParams:
+    encoding_scale: float = 50.0     # c, per step_s
+    decay_rate: float = 0.04         # D, per step_s
+    step_s: float = 0.1              # the paper's step (10 Hz)
+    max_encode_dt_s: float = 0.5     # cap on the encoding interval of one update
+    resolution_m: float = 0.02       # beta; must match the VisibleCells
+    max_cells_per_update: int = 4_000_000
+    max_extent_m: float = 2000.0     # largest side of the explored area
+
+    def __post_init__(self):
+        def bad(name, why):
+            raise ValueError(f"memory.{name}: {why} (got {getattr(self, name)!r})")
+        if not (math.isfinite(self.encoding_scale) and self.encoding_scale >= 0):
+            bad("encoding_scale", "must be a finite non-negative number")
+        if not (0.0 <= self.decay_rate <= 1.0):
+            bad("decay_rate", "must be in [0, 1]")
+        if not (math.isfinite(self.step_s) and self.step_s > 0):
+            bad("step_s", "must be positive")
+        if not (math.isfinite(self.max_encode_dt_s) and self.max_encode_dt_s > 0):
+            bad("max_encode_dt_s", "must be positive")
+        if not (1e-3 <= self.resolution_m <= 10.0):
+            bad("resolution_m", "must be in [0.001, 10]")
+        if self.max_cells_per_update < 1:
+            bad("max_cells_per_update", "must be >= 1")
+        if not (math.isfinite(self.max_extent_m) and self.max_extent_m > 0):
+            bad("max_extent_m", "must be positive")
+
+    @property
+    def log_keep(self) -> float:
+        """ln(1 - D) per second (``-inf`` when D = 1)."""
+        if self.decay_rate >= 1.0:
+            return -math.inf
+        return math.log1p(-self.decay_rate) / self.step_s
+
+
+def check_update(cells, saliency, params: MemoryParams) -> tuple[np.ndarray, np.ndarray]:
+    """Validate one visible set; returns ``(cells int64 (N,2), saliency float64 (N,))``."""
+    cells = np.asarray(cells)
+    saliency = np.asarray(saliency)
+    if cells.ndim != 2 or cells.shape[1] != 2:
+        raise ValueError(f"cells must have shape (N, 2) (got {cells.shape})")
+    if not np.issubdtype(cells.dtype, np.integer):
+        raise ValueError(f"cells must be integers (got {cells.dtype})")
+    if saliency.ndim != 1 or len(saliency) != len(cells):
+        raise ValueError(f"saliency must have shape ({len(cells)},) (got {saliency.shape})")
+    if len(cells) > params.max_cells_per_update:
+        raise ValueError(f"{len(cells)} cells exceed max_cells_per_update "
+                         f"{params.max_cells_per_update}")
+    if len(cells) and not np.issubdtype(saliency.dtype, np.number):
+        raise ValueError(f"saliency must be numeric (got {saliency.dtype})")
+    s = saliency.astype(np.float64, copy=False)
+    if len(s):
+        lo, hi = float(s.min()), float(s.max())
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ValueError("saliency contains NaN or inf")
+        if lo < 0.0 or hi > 1.0:
+            raise ValueError(f"saliency must be in [0, 1] (got range [{lo}, {hi}])")
+    return cells.astype(np.int64, copy=False), s
+
+
+def attention_rate(saliency: np.ndarray) -> np.ndarray:
+    """Eq. (3): saliency normalised over the visible set (all 0 if it sums to 0)."""
+    s = np.asarray(saliency, dtype=np.float64)
+    total = float(s.sum())
+    if total <= 0.0:
+        return np.zeros_like(s)
+    return s / total
+
+
+def encode(m: np.ndarray, rate: np.ndarray, c: float, steps: float) -> np.ndarray:
+    """Eq. (4) over ``steps`` paper steps: ``1 - (1 - m)(1 - min(1, r c))**steps``."""
+    a = np.minimum(1.0, rate * c)
+    if steps == 1.0:
+        keep = 1.0 - a
+    else:
+        with np.errstate(divide="ignore"):
+            keep = np.exp(np.log1p(-a) * steps)
+    return np.clip(1.0 - (1.0 - m) * keep, 0.0, 1.0)
+
+
+def decay(m: np.ndarray, D: float, steps) -> np.ndarray:
+    """Eq. (5) over ``steps`` paper steps: ``m (1 - D)**steps``."""
+    if D >= 1.0:
+        return np.where(np.asarray(steps) > 0, 0.0, m)
+    return m * np.exp(math.log1p(-D) * np.asarray(steps, dtype=np.float64))
+
+
+class AttentivenessMemory:
+    """Unbounded attentiveness map with lazy decay over sparse tiles."""
+
+    def __init__(self, params: MemoryParams | None = None, tile_shift: int = 5):
+        self.p = params or MemoryParams()
+        max_tiles = int(self.p.max_extent_m / (self.p.resolution_m * (1 << tile_shift))) + 1
+        self.grid = TileGrid({"m": (np.float32, 0.0), "t": (np.float64, _NEVER)},
+                             tile_shift=tile_shift, max_dir_side=max_tiles)
+        self.t_map: float | None = None
+        self.n_updates = 0
+
+    # ------------------------------------------------------------------ update
+
+    def update(self, t: float, cells, saliency) -> int:
+        """Apply one visible set stamped ``t``; returns the number of cells encoded.
+
+        Raises ``ValueError`` (``StaleUpdateError`` for ``t`` before map time)
+        before touching anything, so a bad update never alters the map.
+        """
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"stamp must be finite (got {t})")
+        if self.t_map is not None and t < self.t_map:
+            raise StaleUpdateError(f"stamp {t:.6f} is before map time {self.t_map:.6f}")
+        cells, s = check_update(cells, saliency, self.p)
+        dt = self.p.step_s if self.t_map is None else t - self.t_map
+        t_prev = t - dt
+        if len(cells):
+            flat = self.grid.lookup(cells[:, 0], cells[:, 1], create=True)
+            fm, ft = self.grid.flat("m"), self.grid.flat("t")
+            m = fm[flat].astype(np.float64)
+            tu = ft[flat]
+            m = decay(m, self.p.decay_rate, (t_prev - tu) / self.p.step_s)
+            steps = min(dt, self.p.max_encode_dt_s) / self.p.step_s
+            if steps > 0.0:
+                m = encode(m, attention_rate(s), self.p.encoding_scale, steps)
+            fm[flat] = m
+            ft[flat] = t
+        self.t_map = t
+        self.n_updates += 1
+        return len(cells)
+
+    def rebase_time(self, t_new: float) -> None:
+        """Shift every stored time so that map time becomes ``t_new`` (source clock
+        reset). O(explored area); meant for rare events."""
+        if self.t_map is None:
+            return
+        delta = float(t_new) - self.t_map
+        ft = self.grid.pool("t")
+        written = ft > _NEVER / 2
+        ft[written] += delta
+        self.t_map = float(t_new)
+
+    # ------------------------------------------------------------------ queries
+
+    def cell_of(self, x: float, y: float) -> tuple[int, int]:
+        r = self.p.resolution_m
+        return int(math.floor(x / r)), int(math.floor(y / r))
+
+    def values_at_cells(self, i, j) -> np.ndarray:
+        """Attentiveness (float64) of cells at map time; 0 for never-seen cells."""
+        flat = self.grid.lookup(np.asarray(i), np.asarray(j), create=False)
+        out = np.zeros(flat.shape, dtype=np.float64)
+        ok = flat >= 0
+        if ok.any() and self.t_map is not None:
+            m = self.grid.flat("m")[flat[ok]].astype(np.float64)
+            tu = self.grid.flat("t")[flat[ok]]
+            out[ok] = decay(m, self.p.decay_rate, (self.t_map - tu) / self.p.step_s)
+        return out
+
+    def value_at(self, x: float, y: float) -> float:
+        i, j = self.cell_of(x, y)
+        return float(self.values_at_cells([i], [j])[0])
+
+    def window_cells(self, i0: int, j0: int, i1: int, j1: int) -> np.ndarray:
+        """Dense float32 ``(j1-j0, i1-i0)`` map of cells ``[i0,i1) x [j0,j1)``."""
+        pool_m, pool_t = self.grid.pool("m"), self.grid.pool("t")
+        t_map = self.t_map if self.t_map is not None else 0.0
+        D, step = self.p.decay_rate, self.p.step_s
+
+        def values(tids):
+            m = pool_m[tids]
+            steps = (t_map - pool_t[tids]) / step
+            return decay(m.astype(np.float32), D, steps).astype(np.float32)
+
+        out = self.grid.dense(i0, j0, i1, j1, 0.0, np.float32, values)
+        np.clip(out, 0.0, 1.0, out=out)
+        return out
+
+    def window(self, x0: float, y0: float, x1: float, y1: float):
+        """Map of the cells overlapping ``[x0,x1] x [y0,y1]``: ``(origin_xy, data)``."""
+        i0, j0, i1, j1 = window_to_cells(x0, y0, x1, y1, self.p.resolution_m)
+        r = self.p.resolution_m
+        return (i0 * r, j0 * r), self.window_cells(i0, j0, i1, j1)
+
+    def bounds_cells(self):
+        """Cell bounds ``(i0, j0, i1, j1)`` of the explored tiles, or None."""
+        return self.grid.bounds()
+
+    @property
+    def n_tiles(self) -> int:
+        return self.grid.n_tiles
+
+    # ------------------------------------------------------------------ snapshot
+
+    def save_snapshot(self, path: str) -> None:
+        """Write the map atomically (temporary file in the same folder + rename)."""
+        state = self.grid.export()
+        meta = np.array([SNAPSHOT_VERSION, self.p.resolution_m, self.grid.shift,
+                         np.nan if self.t_map is None else self.t_map], dtype=np.float64)
+        folder = os.path.dirname(os.path.abspath(path))
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".snapshot-", dir=folder)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, format=np.array(SNAPSHOT_FORMAT), meta=meta, **state)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+
+    def load_snapshot(self, path: str) -> None:
+        """Replace the map by a snapshot; ``SnapshotError`` leaves the map untouched."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                fmt = str(z["format"])
+                meta = z["meta"]
+                keys = z["tile_keys"]
+                m = z["field_m"]
+                t = z["field_t"]
+        except FileNotFoundError:
+            raise
+        except Exception as e:  # zip, header, missing-entry and dtype errors alike
+            raise SnapshotError(f"{path}: unreadable snapshot ({type(e).__name__}: {e})") from e
+        if fmt != SNAPSHOT_FORMAT or meta.shape != (4,):
+            raise SnapshotError(f"{path}: not an attentiveness snapshot")
+        if int(meta[0]) != SNAPSHOT_VERSION:
+            raise SnapshotError(f"{path}: snapshot version {meta[0]:g}, expected {SNAPSHOT_VERSION}")
+        if abs(meta[1] - self.p.resolution_m) > 1e-12 or int(meta[2]) != self.grid.shift:
+            raise SnapshotError(f"{path}: resolution {meta[1]:g} m / tile shift {meta[2]:g} "
+                                f"do not match {self.p.resolution_m:g} m / {self.grid.shift}")
+        if m.dtype != np.float32 or t.dtype != np.float64:
+            raise SnapshotError(f"{path}: wrong field dtypes {m.dtype}, {t.dtype}")
+        if m.size and (not np.isfinite(m).all() or m.min() < 0 or m.max() > 1):
+            raise SnapshotError(f"{path}: attentiveness values outside [0, 1]")
+        t_map = None if math.isnan(meta[3]) else float(meta[3])
+        if t.size and (np.isnan(t).any() or (t_map is not None and t.max() > t_map)):
+            raise SnapshotError(f"{path}: update times inconsistent with map time")
+        try:
+            self.grid.load(keys, {"m": m, "t": t})
+        except ValueError as e:
+            raise SnapshotError(f"{path}: {e}") from e
+        self.t_map = t_map
+
+
+class EagerMemory:
+    """Reference: the paper's update applied to every cell of a bounded dense grid.
+
+    Cells ``(i, j)`` with ``0 <= i < nx, 0 <= j < ny`` only. Same rules as
+    :class:`AttentivenessMemory` (capped encoding interval, r = 0 when the
+    saliency sums to 0); cost grows with the grid, not with the visible set.
+    """
+
+    def __init__(self, nx: int, ny: int, params: MemoryParams | None = None):
+        self.p = params or MemoryParams()
+        self.m = np.zeros((ny, nx), dtype=np.float64)   # rows along y
+        self.t_map: float | None = None
+
+    def update(self, t: float, cells, saliency) -> None:
+        cells, s = check_update(cells, saliency, self.p)
+        dt = self.p.step_s if self.t_map is None else t - self.t_map
+        if dt < 0:
+            raise StaleUpdateError(f"stamp {t} is before map time {self.t_map}")
+        steps = dt / self.p.step_s
+        visible = np.zeros(self.m.shape, dtype=bool)
+        visible[cells[:, 1], cells[:, 0]] = True
+        old = self.m[cells[:, 1], cells[:, 0]].copy()
+        self.m = decay(self.m, self.p.decay_rate, steps) if steps > 0 else self.m
+        enc_steps = min(dt, self.p.max_encode_dt_s) / self.p.step_s
+        new = encode(old, attention_rate(s), self.p.encoding_scale, enc_steps) \
+            if enc_steps > 0 else old
+        self.m[cells[:, 1], cells[:, 0]] = new
+        self.t_map = t
