@@ -174,14 +174,20 @@ class MapperConfig(Section):
     log_odds_max: float = 3.5
     occupied_threshold: float = 0.6
     free_threshold: float = -0.4
-    max_ray_m: float = 9.0
+    max_ray_m: float = 9.0                        # depth beyond this is ignored
+    min_range_m: float = 0.05                     # depth below this is "no return"
+    max_rays: int = 256                           # free-space rays traced per frame
+    occupancy_window_m: float = 20.0              # side of the published window; 0 = whole map
+    max_query_cells: int = 12_000_000             # larger get replies are refused
+    max_extent_m: float = 2000.0                  # largest side of the mapped area
 
     def validate(self):
         s = self.SECTION
         check_range(s, "resolution_m", self.resolution_m, 0.002, 1.0)
         check_positive(s, "floor_tolerance_m", self.floor_tolerance_m, allow_zero=True)
-        if self.max_height_m <= self.min_height_m:
-            raise ValueError(f"{s}.max_height_m: must exceed min_height_m (got {self.max_height_m})")
+        if self.max_height_m <= self.min_height_m + self.floor_tolerance_m:
+            raise ValueError(f"{s}.max_height_m: must exceed min_height_m + floor_tolerance_m "
+                             f"(got {self.max_height_m})")
         if len(self.base_T_camera) != 16 or not all(_num_ok(v) for v in self.base_T_camera):
             raise ValueError(f"{s}.base_T_camera: must be 16 finite numbers (row-major 4x4)")
         check_positive(s, "odom_gap_max_s", self.odom_gap_max_s)
@@ -189,6 +195,13 @@ class MapperConfig(Section):
         check_range(s, "join_buffer", self.join_buffer, 1, 1024)
         check_positive(s, "occupancy_period_s", self.occupancy_period_s)
         check_positive(s, "max_ray_m", self.max_ray_m)
+        check_positive(s, "min_range_m", self.min_range_m)
+        if self.max_ray_m <= self.min_range_m:
+            raise ValueError(f"{s}.max_ray_m: must exceed min_range_m (got {self.max_ray_m})")
+        check_range(s, "max_rays", self.max_rays, 0, 100_000)
+        check_positive(s, "occupancy_window_m", self.occupancy_window_m, allow_zero=True)
+        check_range(s, "max_query_cells", self.max_query_cells, 1, 16_000_000)
+        check_positive(s, "max_extent_m", self.max_extent_m)
 
 
 @dataclass
@@ -201,6 +214,12 @@ class MemoryConfig(Section):
     window_m: float = 8.0             # side of the published window around the robot
     snapshot_path: str = ""           # "" = no persistence
     snapshot_period_s: float = 10.0
+    resolution_m: float = 0.02        # beta; VisibleCells of another resolution are rejected
+    max_encode_dt_s: float = 0.5      # encoding interval cap for one update (after a pause)
+    clock_jump_back_s: float = 1.0    # a stamp this far before map time = source clock reset
+    position_source: str = "auto"     # robot position: "visible" (camera_xy), "odom", "auto"
+    max_query_cells: int = 12_000_000 # larger get replies are refused
+    max_extent_m: float = 2000.0      # largest side of the explored area
 
     def validate(self):
         s = self.SECTION
@@ -210,6 +229,12 @@ class MemoryConfig(Section):
         check_positive(s, "publish_period_s", self.publish_period_s)
         check_positive(s, "window_m", self.window_m)
         check_positive(s, "snapshot_period_s", self.snapshot_period_s)
+        check_range(s, "resolution_m", self.resolution_m, 0.002, 1.0)
+        check_positive(s, "max_encode_dt_s", self.max_encode_dt_s)
+        check_positive(s, "clock_jump_back_s", self.clock_jump_back_s)
+        check_choice(s, "position_source", self.position_source, ("auto", "visible", "odom"))
+        check_range(s, "max_query_cells", self.max_query_cells, 1, 16_000_000)
+        check_positive(s, "max_extent_m", self.max_extent_m)
 
 
 @dataclass
