@@ -16,7 +16,7 @@ Typical batch use::
     print(core.trial.summary())
 
 Each physics step runs in one order: measure state -> LQR torques -> ``mj_step`` ->
-contacts (collisions, fall) -> trial update -> odometry drift.
+odometry drift -> (at ``trial_rate_hz``) contacts, fall check, trial update.
 """
 
 from __future__ import annotations
@@ -43,10 +43,11 @@ class SimSettings:
     camera_rate_hz: float = 10.0
     camera: CameraSpec = CameraSpec()
     depth_noise_std_m: float = 0.0           # sigma at 1 m; grows with depth squared
-    odom_drift_m_per_sqrt_s: float = 0.0     # random-walk position drift
-    odom_yaw_drift_rad_per_sqrt_s: float = 0.0
+    odom_drift_mps: float = 0.0              # constant drift speed, seeded direction
+    odom_yaw_drift_radps: float = 0.0        # constant heading drift, seeded sign
     fall_pitch_rad: float = 0.8
-    collision_debounce_s: float = 0.3
+    collision_debounce_s: float = 0.5
+    collision_separation_m: float = 0.1
     trial_rate_hz: float = 100.0             # contacts and trial checked at this rate
     max_trial_s: float = 900.0
     auto_start: bool = True                  # a reset also starts the trial
@@ -58,8 +59,8 @@ class SimSettings:
             raise ValueError(f"timestep_s must be in [1e-4, 0.01] (got {self.timestep_s})")
         for name in ("odom_rate_hz", "camera_rate_hz", "trial_rate_hz"):
             steps_per_sample(self.timestep_s, getattr(self, name), name)
-        for name in ("depth_noise_std_m", "odom_drift_m_per_sqrt_s",
-                     "odom_yaw_drift_rad_per_sqrt_s", "collision_debounce_s"):
+        for name in ("depth_noise_std_m", "odom_drift_mps", "odom_yaw_drift_radps",
+                     "collision_debounce_s"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
         if not 0.1 < self.fall_pitch_rad < 1.5:
@@ -168,7 +169,8 @@ class SimCore:
         self._is_body_geom[wheels] = False
         mujoco.mj_forward(model, self.data)
         self.obstacles = envs.extract_obstacles(model, self.data)
-        self.trial = Trial(spec, self.settings.collision_debounce_s, self.settings.max_trial_s)
+        self.trial = Trial(spec, self.settings.collision_debounce_s, self.settings.max_trial_s,
+                           self.settings.collision_separation_m)
         self.reset()
 
     def reset(self, seed: int | None = None) -> list[SimEventRecord]:
@@ -186,6 +188,13 @@ class SimCore:
         self._noise_rng = np.random.default_rng([self.seed, 1])
         self._drift_rng = np.random.default_rng([self.seed, 2])
         self._drift = np.zeros(3)  # dx, dy, dyaw
+        st = self.settings
+        heading = self._drift_rng.uniform(-math.pi, math.pi)
+        sign = 1.0 if self._drift_rng.uniform() < 0.5 else -1.0
+        self._drift_rate = st.timestep_s * np.array([
+            st.odom_drift_mps * math.cos(heading), st.odom_drift_mps * math.sin(heading),
+            sign * st.odom_yaw_drift_radps])
+        self._drifting = bool(st.odom_drift_mps or st.odom_yaw_drift_radps)
         self.step_count = 0
         self.fallen = False
         self.last_command = (0.0, 0.0)
@@ -194,6 +203,26 @@ class SimCore:
         if self.settings.auto_start:
             events += self.start_trial()
         return events
+
+    def place(self, xy, yaw_deg: float = 0.0) -> None:
+        """Put the robot upright and at rest at ``xy`` (for tests and scripted studies)."""
+        d, q = self.data, self.ix.qpos_root
+        yaw = math.radians(yaw_deg)
+        d.qpos[q:q + 3] = (float(xy[0]), float(xy[1]), self.ix.wheel_radius_m)
+        d.qpos[q + 3:q + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, d)
+        self.controller.reset()
+
+    def progress(self) -> dict:
+        """Trial progress now: dwell timers, collisions, distance (for UIs and logs)."""
+        t, tr = self.sim_time_s, self.trial
+        return {"t_s": t, "running": tr.running, "elapsed_s": tr.elapsed_s(t),
+                "areas": [{"name": a.name, "done": p.done, "inside": p.inside,
+                           "dwell_s": p.dwell_s(t), "required_s": a.dwell_s}
+                          for a, p in zip(self.env.working_areas, tr.areas, strict=True)],
+                "collisions": tr.collisions, "distance_m": tr.distance_m,
+                "fallen": self.fallen}
 
     def start_trial(self) -> list[SimEventRecord]:
         st = self.state()
@@ -260,13 +289,8 @@ class SimCore:
         return touching, body_on_floor
 
     def _advance_drift(self) -> None:
-        st = self.settings
-        if st.odom_drift_m_per_sqrt_s == 0 and st.odom_yaw_drift_rad_per_sqrt_s == 0:
-            return
-        sq = math.sqrt(st.timestep_s)
-        self._drift += self._drift_rng.normal(0.0, 1.0, 3) * sq * np.array(
-            [st.odom_drift_m_per_sqrt_s, st.odom_drift_m_per_sqrt_s,
-             st.odom_yaw_drift_rad_per_sqrt_s])
+        if self._drifting:
+            self._drift += self._drift_rate
 
     def _records(self, events) -> list[SimEventRecord]:
         t = self.sim_time_s

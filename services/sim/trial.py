@@ -8,7 +8,10 @@ returns the events that happened, each ``(kind, data)``:
 - ``area_entered``   {area, index}
 - ``area_left``      {area, index, dwell_s}     (left before the dwell was complete)
 - ``area_done``      {area, index, dwell_s, areas_done}
-- ``collision``      {obstacle, count, x, y}    (once per contact episode)
+- ``collision``      {obstacle, count, x, y}    (once per contact episode: a new episode
+  with the same obstacle needs ``collision_debounce_s`` without contact *and* a move of
+  more than ``collision_separation_m`` away from the last contact point, so a robot
+  leaning and bouncing against a wall counts once)
 - ``goal``           {completion_time_s}
 - ``trial_summary``  see :meth:`Trial.summary` (also after :meth:`finish`, e.g. on a fall)
 """
@@ -37,12 +40,14 @@ class AreaProgress:
 class Trial:
     """State of one trial in one environment."""
 
-    def __init__(self, env: EnvSpec, collision_debounce_s: float = 0.3,
-                 max_duration_s: float = 900.0):
-        if collision_debounce_s < 0:
-            raise ValueError(f"collision_debounce_s must be >= 0 (got {collision_debounce_s})")
+    def __init__(self, env: EnvSpec, collision_debounce_s: float = 0.5,
+                 max_duration_s: float = 900.0, collision_separation_m: float = 0.1):
+        if collision_debounce_s < 0 or collision_separation_m < 0:
+            raise ValueError("collision_debounce_s and collision_separation_m must be >= 0 "
+                             f"(got {collision_debounce_s}, {collision_separation_m})")
         self.env = env
         self.collision_debounce_s = collision_debounce_s
+        self.collision_separation_m = collision_separation_m
         self.max_duration_s = max_duration_s
         self.reset()
 
@@ -55,7 +60,8 @@ class Trial:
         self.areas = [AreaProgress() for _ in self.env.working_areas]
         self.collisions = 0
         self.collisions_by_obstacle: dict[str, int] = {}
-        self._last_contact_s: dict[str, float] = {}
+        # obstacle -> (time, x, y of the last contact, moved away since)
+        self._last_contact: dict[str, tuple[float, float, float, bool]] = {}
         self.distance_m = 0.0
         self._last_xy: tuple[float, float] | None = None
         self.last_update_s = 0.0
@@ -97,14 +103,18 @@ class Trial:
 
     def _collisions(self, now_s: float, xy, touching) -> list[Event]:
         events = []
+        for name, (t, lx, ly, away) in self._last_contact.items():
+            if name not in touching and not away and \
+                    math.hypot(xy[0] - lx, xy[1] - ly) > self.collision_separation_m:
+                self._last_contact[name] = (t, lx, ly, True)
         for name in touching:
-            last = self._last_contact_s.get(name)
-            if last is None or now_s - last > self.collision_debounce_s:
+            last = self._last_contact.get(name)
+            if last is None or (now_s - last[0] > self.collision_debounce_s and last[3]):
                 self.collisions += 1
                 self.collisions_by_obstacle[name] = self.collisions_by_obstacle.get(name, 0) + 1
                 events.append(("collision", {"obstacle": name, "count": self.collisions,
                                              "x": xy[0], "y": xy[1]}))
-            self._last_contact_s[name] = now_s
+            self._last_contact[name] = (now_s, xy[0], xy[1], False)
         return events
 
     def _dwell(self, now_s: float, xy) -> list[Event]:
