@@ -245,10 +245,10 @@ class HapticsConfig(Section):
     n: float = 1.0                    # risk emphasis (paper: 1)
     t_safe_s: float = 2.0
     d_safe_m: float = 1.0
-    alpha: float = 0.2                # calibrated: GPF ~10 N at a working-area centre
+    alpha: float = 0.3                # calibrated: GPF ~10 N at a working-area centre
     gain: float = 1.5                 # G (see docs/haptics.md, calibration)
-    force_scale_n: float = 14.5       # |f| = 1 -> 14.5 N
-    footprint_radius_m: float = 0.2   # robot footprint: a disc
+    force_scale_n: float = 22.0       # |f| = 1 -> 22 N (device clamps at its max)
+    footprint_radius_m: float = 0.25  # robot footprint: a disc (wheels at +-0.24 m)
     min_distance_m: float = 0.01      # d_i lower bound (cells inside the footprint)
     obstacle_radius_m: float = 1.5    # O: occupied cells within this of the robot
     occupied_threshold: int = 50      # occupancy value counted as an obstacle

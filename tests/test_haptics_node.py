@@ -30,6 +30,7 @@ from services.haptics.node import HapticsNode
 
 K = Keys()
 RES = 0.05
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def wall_grid() -> OccupancyGrid:
@@ -212,7 +213,7 @@ def test_process_starts_publishes_and_exits_cleanly_on_sigint(zenoh_router, zses
     s = zsession()
     forces = Latest(s, K.haptics_force, HapticForce)
     proc = subprocess.Popen([sys.executable, "-m", "services.haptics", "--connect", zenoh_router],
-                            cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                            cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True)
     try:
@@ -223,3 +224,16 @@ def test_process_starts_publishes_and_exits_cleanly_on_sigint(zenoh_router, zses
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def test_config_files_load_and_match_the_core_defaults():
+    from common.config import load_service_config
+    from services.haptics.core import GpfParams
+    from services.haptics.node import params_from_config
+
+    hcfg, _ = load_service_config(HapticsConfig, os.path.join(ROOT, "deploy/config/haptics.json5"))
+    assert params_from_config(hcfg)[0] == GpfParams() == params_from_config(HapticsConfig())[0]
+    dcfg, _ = load_service_config(DeviceConfig, os.path.join(ROOT, "deploy/config/device.json5"))
+    assert dcfg == DeviceConfig()
+    with pytest.raises(ValueError, match="haptics.gamma"):
+        load_service_config(HapticsConfig, None, {"gamma": 2.0})

@@ -155,7 +155,7 @@ class TrajectoryOperator:
         return np.array([np.interp(t_s, self.times_s, self.points[:, i]) for i in range(3)])
 
     @classmethod
-    def from_csv(cls, path: str | Path, loop: bool = False) -> "TrajectoryOperator":
+    def from_csv(cls, path: str | Path, loop: bool = False) -> TrajectoryOperator:
         """A replayed trajectory: CSV with a header ``t_s,x_m,y_m,z_m``."""
         rows = []
         with open(path, newline="") as fh:

@@ -50,12 +50,12 @@ class GpfParams:
 
     t_safe_s: float = 2.0
     d_safe_m: float = 1.0
-    alpha: float = 0.2
+    alpha: float = 0.3
     gain: float = 1.5  # G
     n: float = 1.0
     gamma: float = 0.65
-    force_scale_n: float = 14.5
-    footprint_radius_m: float = 0.2
+    force_scale_n: float = 22.0
+    footprint_radius_m: float = 0.25
     min_distance_m: float = 0.01
     obstacle_radius_m: float = 1.5
     occupied_threshold: int = 50
