@@ -180,6 +180,7 @@ class MapperConfig(Section):
     occupancy_window_m: float = 20.0              # side of the published window; 0 = whole map
     max_query_cells: int = 12_000_000             # larger get replies are refused
     max_extent_m: float = 2000.0                  # largest side of the mapped area
+    saliency_source: str = ""                     # only SaliencyMaps of this source; "" = any
 
     def validate(self):
         s = self.SECTION
@@ -202,6 +203,9 @@ class MapperConfig(Section):
         check_positive(s, "occupancy_window_m", self.occupancy_window_m, allow_zero=True)
         check_range(s, "max_query_cells", self.max_query_cells, 1, 16_000_000)
         check_positive(s, "max_extent_m", self.max_extent_m)
+        if not isinstance(self.saliency_source, str) or len(self.saliency_source) > 64:
+            raise ValueError(f"{s}.saliency_source: must be a short string "
+                             f"(got {self.saliency_source!r})")
 
 
 @dataclass
@@ -338,21 +342,42 @@ class SimConfig(Section):
     fovy_deg: float = 55.0
     depth_min_m: float = 0.25
     depth_max_m: float = 9.0
-    depth_noise_m: float = 0.0
-    odom_drift_mps: float = 0.0
+    depth_noise_m: float = 0.0        # depth sigma at 1 m; grows with depth squared
+    odom_drift_mps: float = 0.0       # constant odometry drift speed, direction from seed
+    odom_yaw_drift_radps: float = 0.0  # constant heading drift, sign from seed
     cmd_stale_s: float = 0.3
-    realtime: bool = True
+    realtime: bool = True             # False: free-running, as fast as the CPU allows
+    realtime_factor: float = 1.0
     autostart: bool = True
+    timestep_s: float = 0.0025        # physics and LQR step; 1/odom_rate_hz must be a multiple
+    fall_pitch_rad: float = 0.8
+    collision_debounce_s: float = 0.5
+    collision_separation_m: float = 0.1
+    max_trial_s: float = 900.0
+    max_linear_mps: float = 1.0
+    max_angular_radps: float = 1.5
+    progress_rate_hz: float = 2.0     # "progress" events (dwell timers); 0 = off
 
     def validate(self):
         s = self.SECTION
         check_range(s, "width_px", self.width_px, 16, 4096)
         check_range(s, "height_px", self.height_px, 16, 4096)
         for name in ("camera_rate_hz", "odom_rate_hz", "fovy_deg", "depth_min_m", "depth_max_m",
-                     "cmd_stale_s"):
+                     "cmd_stale_s", "realtime_factor", "max_trial_s", "max_linear_mps",
+                     "max_angular_radps"):
             check_positive(s, name, getattr(self, name))
-        check_positive(s, "depth_noise_m", self.depth_noise_m, allow_zero=True)
-        check_positive(s, "odom_drift_mps", self.odom_drift_mps, allow_zero=True)
+        for name in ("depth_noise_m", "odom_drift_mps", "odom_yaw_drift_radps",
+                     "collision_debounce_s", "collision_separation_m", "progress_rate_hz"):
+            check_positive(s, name, getattr(self, name), allow_zero=True)
+        check_range(s, "fovy_deg", self.fovy_deg, 10.0, 150.0)
+        check_range(s, "timestep_s", self.timestep_s, 1e-4, 0.01)
+        check_range(s, "fall_pitch_rad", self.fall_pitch_rad, 0.2, 1.4)
+        if self.depth_min_m >= self.depth_max_m:
+            raise ValueError(f"{s}.depth_min_m: must be below depth_max_m (got {self.depth_min_m})")
+        steps = round(1.0 / (self.odom_rate_hz * self.timestep_s))
+        if steps < 1 or abs(steps * self.timestep_s * self.odom_rate_hz - 1.0) > 1e-6:
+            raise ValueError(f"{s}.odom_rate_hz: 1/{self.odom_rate_hz} s must be a whole number "
+                             f"of timestep_s={self.timestep_s} steps (got {self.odom_rate_hz})")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"{s}.seed: must be a non-negative int (got {self.seed!r})")
 
