@@ -1,0 +1,333 @@
+"""Bottom-up saliency for AME: Itti, Koch and Niebur (1998), depth saliency and fusion.
+
+Pure numpy/OpenCV; no middleware. Everything here is stateless: the same frame
+always gives the same map, and no array is shared between calls.
+
+* :class:`IttiModel` -- the image saliency S_m of the paper's Saliency Module,
+  the model of Itti, Koch and Niebur, "A model of saliency-based visual attention
+  for rapid scene analysis", IEEE PAMI 20(11), 1998: 9-level dyadic Gaussian
+  pyramids, intensity, broadly tuned colour channels, Gabor orientation pyramids,
+  centre-surround differences at c in {2, 3, 4}, s = c + {3, 4}, the map
+  normalisation operator N(.), conspicuity maps at scale 4 and
+  S = (N(I) + N(C) + N(O)) / 3, upsampled to the frame size.
+* :func:`depth_saliency` -- the paper's eq. (1).
+* :func:`fuse` -- S = k_m * S_m + k_d * S_d.
+
+Where the 1998 paper leaves a choice open, the choice is made here and explained
+in ``docs/saliency.md`` (amplitude-preserving N(.), the floor that keeps blank
+frames low, the colour double-opponent sign, small frames, ``start_level``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+N_LEVELS = 9
+CENTRE_LEVELS = (2, 3, 4)
+DELTAS = (3, 4)
+OUTPUT_LEVEL = 4
+ORIENTATIONS_DEG = (0.0, 45.0, 90.0, 135.0)
+MIN_FRAME_SIDE_PX = 16
+PEAK_THRESHOLD = 0.1           # local maxima below this fraction of M are not "peaks"
+
+# 3x3 neighbourhoods for the local-maximum test of N(.): all 8 neighbours, and
+# the 4 already-scanned ones (so a plateau of equal maxima counts once).
+_NB8 = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], np.uint8)
+_NB_PREV = np.array([[1, 1, 1], [1, 0, 0], [0, 0, 0]], np.uint8)
+
+
+@dataclass(frozen=True)
+class IttiParams:
+    """Free parameters of the model (the defaults are the ones documented)."""
+
+    start_level: int = 0
+    """Pyramid level the frame is first area-resized to (0 = the faithful model).
+
+    Levels 0 and 1 are never centres or surrounds; with 1 or 2 they are skipped
+    and the colour features are computed on the smaller image. Benchmarked in
+    ``bench/bench_saliency.py``."""
+    min_map_side_px: int = 12
+    """Frames whose scale-4 map would have a shorter side below this are
+    upsampled by a power of two first, so that small frames keep their detail."""
+    peak_floor: float = 0.01
+    """Raw saliency that counts as "fully salient": S is divided by
+    max(max(S), peak_floor), so a blank frame stays near 0 instead of being
+    stretched to [0, 1]."""
+    orientation_gain: float = 20.0
+    """Fixed gain on the orientation conspicuity map, calibrated once so that
+    canonical intensity, colour and orientation singleton displays give equal
+    conspicuity (the job Itti's per-map rescaling does, without rescaling noise)."""
+    gabor_wavelength_px: float = 4.0
+    gabor_sigma_px: float = 2.0
+
+    def __post_init__(self):
+        if self.start_level not in (0, 1, 2):
+            raise ValueError(f"start_level: must be 0, 1 or 2 (got {self.start_level})")
+        if self.min_map_side_px < 1:
+            raise ValueError(f"min_map_side_px: must be >= 1 (got {self.min_map_side_px})")
+        if not self.peak_floor > 0:
+            raise ValueError(f"peak_floor: must be > 0 (got {self.peak_floor})")
+        if not self.orientation_gain > 0:
+            raise ValueError(f"orientation_gain: must be > 0 (got {self.orientation_gain})")
+        if not (self.gabor_wavelength_px > 0 and self.gabor_sigma_px > 0):
+            raise ValueError("gabor_wavelength_px and gabor_sigma_px must be > 0")
+
+
+# --------------------------------------------------------------------- input checks
+
+def check_rgb(rgb: np.ndarray) -> None:
+    """Raise ValueError unless ``rgb`` is a usable uint8 HxWx3 image."""
+    if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be a uint8 array (got {getattr(rgb, 'dtype', type(rgb))})")
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"rgb must be HxWx3 (got shape {rgb.shape})")
+    if min(rgb.shape[:2]) < MIN_FRAME_SIDE_PX:
+        raise ValueError(f"rgb is {rgb.shape[1]}x{rgb.shape[0]}; both sides must be "
+                         f">= {MIN_FRAME_SIDE_PX} px")
+
+
+def check_depth(depth: np.ndarray, shape: tuple[int, int]) -> None:
+    """Raise ValueError unless ``depth`` is a float HxW image of the given shape."""
+    if not isinstance(depth, np.ndarray) or depth.dtype.kind != "f":
+        raise ValueError(f"depth must be a float array (got {getattr(depth, 'dtype', None)})")
+    if depth.shape != tuple(shape):
+        raise ValueError(f"depth shape {depth.shape} differs from rgb {tuple(shape)}")
+
+
+# ----------------------------------------------------------------------- pyramids
+
+def level_sizes(width: int, height: int, n: int = N_LEVELS) -> list[tuple[int, int]]:
+    """(width, height) of dyadic pyramid levels 0..n-1, as cv2.pyrDown makes them."""
+    sizes = [(int(width), int(height))]
+    for _ in range(n - 1):
+        w, h = sizes[-1]
+        sizes.append(((w + 1) // 2, (h + 1) // 2))
+    return sizes
+
+
+def upsample_exponent(width: int, height: int, min_map_side_px: int) -> int:
+    """Smallest k >= 0 with the scale-4 map of a 2^k-times larger frame big enough."""
+    k = 0
+    while min(level_sizes(width << k, height << k, OUTPUT_LEVEL + 1)[-1]) < min_map_side_px:
+        k += 1
+    return k
+
+
+def _pyr_down(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    if img.shape[1] == 1 and img.shape[0] == 1:
+        return img.copy()
+    return cv2.pyrDown(img, dstsize=size)
+
+
+def _resize(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    if (img.shape[1], img.shape[0]) == size:
+        return img
+    shrink = size[0] <= img.shape[1] and size[1] <= img.shape[0]
+    return cv2.resize(img, size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+# ----------------------------------------------------------------------- features
+
+def opponent_features(rgb: np.ndarray) -> np.ndarray:
+    """Stack of I, R-G and B-Y (float32 HxWx3) from a uint8 RGB image.
+
+    I = (r+g+b)/3 in [0, 1]. r, g, b are divided by 3I (chromaticity, Itti's r/I
+    scaled by a fixed 1/3) where I > max(I)/10 and are 0 elsewhere; then
+    R = r-(g+b)/2, G = g-(r+b)/2, B = b-(r+g)/2, Y = (r+g)/2-|r-g|/2-b, each
+    clipped at 0. Gaussian pyramids are linear, so the pyramid of R-G equals the
+    difference of the R and G pyramids the paper builds.
+    """
+    r8, g8, b8 = cv2.split(rgb)
+    r, g, b = r8.astype(np.float32), g8.astype(np.float32), b8.astype(np.float32)
+    total = cv2.add(cv2.add(r, g), b)                          # = 3 * 255 * I
+    keep = total > np.float32(0.1) * total.max()
+    inv = np.zeros_like(total)
+    np.divide(np.float32(1.0), total, out=inv, where=keep)
+    # max(x / T, 0) = max(x, 0) / T, so the channels are formed on raw values and
+    # divided by T once; planar cv2 calls keep this at a few passes over the frame.
+    red = cv2.max(cv2.addWeighted(r, 1.0, cv2.add(g, b), -0.5, 0.0), 0.0)
+    green = cv2.max(cv2.addWeighted(g, 1.0, cv2.add(r, b), -0.5, 0.0), 0.0)
+    blue = cv2.max(cv2.addWeighted(b, 1.0, cv2.add(r, g), -0.5, 0.0), 0.0)
+    yellow = cv2.max(cv2.subtract(cv2.min(r, g), b), 0.0)   # (r+g)/2 - |r-g|/2 = min(r, g)
+    rg = cv2.multiply(cv2.subtract(red, green), inv)
+    by = cv2.multiply(cv2.subtract(blue, yellow), inv)
+    return cv2.merge([total * np.float32(1.0 / 765.0), rg, by])
+
+
+def gabor_kernels(wavelength_px: float, sigma_px: float) -> list[list[tuple]]:
+    """Separable parts of complex Gabor kernels, one list per orientation.
+
+    A Gabor with an isotropic Gaussian envelope separates into complex 1-D factors
+    a(x) b(y); each entry is (sign, part, kx, ky) with real 1-D kernels whose sum
+    gives the real or imaginary response. The envelope is scaled so that a grating
+    of amplitude A at the preferred frequency gives a response of magnitude ~A.
+    """
+    half = int(math.ceil(2.5 * sigma_px))
+    x = np.arange(-half, half + 1, dtype=np.float64)
+    env = np.exp(-0.5 * (x / sigma_px) ** 2)
+    env *= math.sqrt(2.0) / env.sum()
+    k = 2.0 * math.pi / wavelength_px
+    out = []
+    for theta in ORIENTATIONS_DEG:
+        phi = math.radians(theta + 90.0)       # wave vector normal to the preferred bar
+        ux, uy = k * math.cos(phi), k * math.sin(phi)
+        ar, ai = env * np.cos(ux * x), env * np.sin(ux * x)
+        br, bi = env * np.cos(uy * x), env * np.sin(uy * x)
+        parts = []
+        for sign, part, kx, ky in ((1, 0, ar, br), (-1, 0, ai, bi), (1, 1, ar, bi), (1, 1, ai, br)):
+            if np.abs(kx).max() > 1e-9 and np.abs(ky).max() > 1e-9:
+                parts.append((sign, part, kx.astype(np.float32), ky.astype(np.float32)))
+        out.append(parts)
+    return out
+
+
+def orientation_energy(intensity: np.ndarray, kernels: list[list[tuple]]) -> np.ndarray:
+    """|I * Gabor_theta| for the four orientations, float32 HxWx4."""
+    h, w = intensity.shape
+    out = np.empty((h, w, len(kernels)), np.float32)
+    for i, parts in enumerate(kernels):
+        acc = [np.zeros((h, w), np.float32), np.zeros((h, w), np.float32)]
+        for sign, part, kx, ky in parts:
+            resp = cv2.sepFilter2D(intensity, cv2.CV_32F, kx, ky, borderType=cv2.BORDER_REFLECT)
+            if sign > 0:
+                acc[part] += resp
+            else:
+                acc[part] -= resp
+        out[..., i] = cv2.magnitude(acc[0], acc[1])
+    return out
+
+
+# ---------------------------------------------------------------- normalisation N
+
+def normalise_maps(x: np.ndarray) -> np.ndarray:
+    """Itti's N(.) on every channel of ``x`` (HxW or HxWxC, C <= 4), amplitude-preserving.
+
+    Each map becomes x * (1 - m/M)^2, with M its global maximum and m the mean of
+    its other local maxima (3x3, at least a tenth of M; a plateau counts once).
+    Itti first rescales every map to a fixed range [0, M]; here a map keeps its
+    own units (N(a*x) = a*N(x)), so weak input stays weak, while a map with one
+    strong peak is kept and a map with many similar peaks is suppressed, which
+    is what N(.) is for. See docs/saliency.md.
+    """
+    if x.ndim == 2:
+        return _normalise_one(x)
+    return cv2.merge([_normalise_one(c) for c in cv2.split(x)]).reshape(x.shape)
+
+
+def _normalise_one(x: np.ndarray) -> np.ndarray:
+    peak = cv2.minMaxLoc(x)[1]
+    if not peak > 1e-12:
+        return np.zeros_like(x)
+    is_max = cv2.compare(x, cv2.dilate(x, _NB8), cv2.CMP_GE)
+    cv2.bitwise_and(is_max, cv2.compare(x, cv2.dilate(x, _NB_PREV), cv2.CMP_GT), dst=is_max)
+    cv2.bitwise_and(is_max, cv2.compare(x, PEAK_THRESHOLD * peak, cv2.CMP_GE), dst=is_max)
+    count = cv2.countNonZero(is_max)
+    if count <= 1:
+        return x.copy()
+    mean_others = (cv2.mean(x, is_max)[0] * count - peak) / (count - 1)
+    return x * np.float32((1.0 - mean_others / peak) ** 2)
+
+
+# ---------------------------------------------------------------------- the model
+
+class IttiModel:
+    """Stateless Itti-Koch-Niebur saliency; call it with a uint8 RGB frame."""
+
+    def __init__(self, params: IttiParams | None = None):
+        self.params = params or IttiParams()
+        self._kernels = gabor_kernels(self.params.gabor_wavelength_px, self.params.gabor_sigma_px)
+
+    def __call__(self, rgb: np.ndarray) -> np.ndarray:
+        """S_m in [0, 1], float32, the frame's size."""
+        check_rgb(rgb)
+        raw = self.raw_map(rgb)
+        scaled = raw / max(float(raw.max()), self.params.peak_floor)
+        h, w = rgb.shape[:2]
+        out = cv2.resize(scaled, (w, h), interpolation=cv2.INTER_LINEAR)
+        return np.clip(out, 0.0, 1.0, out=out)
+
+    # -- stages, public for tests and the benchmark --------------------------------
+
+    def pyramids(self, rgb: np.ndarray) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+        """Pyramids for levels 2..8: {level: I,RG,BY (HxWx3)}, {level: O0..O135 (HxWx4)}.
+
+        (Two stacks of at most 4 channels each: OpenCV's fast paths stop at 4.)"""
+        h, w = rgb.shape[:2]
+        k = upsample_exponent(w, h, self.params.min_map_side_px)
+        sizes = level_sizes(w << k, h << k)
+        start = self.params.start_level
+        level = opponent_features(_resize(rgb, sizes[start]))
+        for lev in range(start + 1, min(CENTRE_LEVELS) + 1):
+            level = _pyr_down(level, sizes[lev])
+        feats = {min(CENTRE_LEVELS): level}
+        for lev in range(min(CENTRE_LEVELS) + 1, N_LEVELS):
+            feats[lev] = _pyr_down(feats[lev - 1], sizes[lev])
+        orient = {lev: orientation_energy(np.ascontiguousarray(f[..., 0]), self._kernels)
+                  for lev, f in feats.items()}
+        return feats, orient
+
+    def conspicuity(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
+        """The three conspicuity maps (I, C, O) at scale 4, before the final N."""
+        feats, orient = self.pyramids(rgb)
+        size4 = (feats[OUTPUT_LEVEL].shape[1], feats[OUTPUT_LEVEL].shape[0])
+        acc_f = np.zeros((size4[1], size4[0], 3), np.float32)
+        acc_o = np.zeros((size4[1], size4[0], 4), np.float32)
+        n_pairs = 0
+        for c in CENTRE_LEVELS:
+            size_c = (feats[c].shape[1], feats[c].shape[0])
+            for delta in DELTAS:
+                s = c + delta
+                for stack, acc in ((feats, acc_f), (orient, acc_o)):
+                    cs = cv2.absdiff(stack[c], _resize(stack[s], size_c))
+                    acc += _resize(normalise_maps(cs), size4).reshape(acc.shape)
+                n_pairs += 1
+        o_bar = normalise_maps(acc_o / np.float32(n_pairs)).mean(axis=2)
+        o_bar *= np.float32(self.params.orientation_gain)
+        return {"intensity": acc_f[..., 0] / np.float32(n_pairs),
+                "colour": (acc_f[..., 1] + acc_f[..., 2]) / np.float32(2 * n_pairs),
+                "orientation": o_bar}
+
+    def raw_map(self, rgb: np.ndarray) -> np.ndarray:
+        """S = (N(I) + N(C) + N(O)) / 3 at scale 4, in the model's own units."""
+        maps = self.conspicuity(rgb)
+        stack = np.dstack([maps["intensity"], maps["colour"], maps["orientation"]])
+        return normalise_maps(stack).mean(axis=2)
+
+
+# ------------------------------------------------------------------ depth, fusion
+
+def depth_saliency(depth: np.ndarray, depth_min_m: float = 0.25, depth_max_m: float = 9.0,
+                   min_span_m: float = 0.2) -> np.ndarray:
+    """S_d by the paper's eq. (1): (z_n / Z) * (z_f - Z) / (z_f - z_n), float32 in [0, 1].
+
+    z_n and z_f are the nearest and farthest valid depth in the frame. Invalid
+    depth (0, NaN, inf, outside [depth_min_m, depth_max_m]) gives 0. The
+    denominator is held at ``min_span_m`` when the valid span is smaller, so a
+    flat frame (z_n = z_f, including a single valid pixel) gives 0 everywhere
+    and sensor noise on a flat wall is not stretched into [0, 1].
+    """
+    z = np.asarray(depth, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(z) & (z >= depth_min_m) & (z <= depth_max_m)
+    out = np.zeros(z.shape, np.float32)
+    if not valid.any():
+        return out
+    zv = z[valid]
+    z_near, z_far = float(zv.min()), float(zv.max())
+    span = max(z_far - z_near, float(min_span_m))
+    out[valid] = (z_near / zv) * (z_far - zv) / np.float32(span)
+    return np.clip(out, 0.0, 1.0, out=out)
+
+
+def fuse(s_m: np.ndarray, s_d: np.ndarray, k_m: float = 0.5, k_d: float = 0.5) -> np.ndarray:
+    """S = k_m * S_m + k_d * S_d (float32, clipped to [0, 1]); k_m + k_d must be 1."""
+    if abs(k_m + k_d - 1.0) > 1e-6 or k_m < 0 or k_d < 0:
+        raise ValueError(f"k_m and k_d must be >= 0 and sum to 1 (got {k_m}, {k_d})")
+    if s_m.shape != s_d.shape:
+        raise ValueError(f"saliency shapes differ: {s_m.shape} vs {s_d.shape}")
+    out = np.float32(k_m) * s_m.astype(np.float32) + np.float32(k_d) * s_d.astype(np.float32)
+    return np.clip(out, 0.0, 1.0, out=out)
