@@ -11,6 +11,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("common.router:main", "run a Zenoh router (for hosts without zenohd)"),
     "status": ("common.tools:cmd_status", "list live services and their counters"),
     "get": ("common.tools:cmd_get", "print attentiveness/occupancy map state or a config"),
+    "certs": ("common.certs:main", "make a CA, host certificates, users and Zenoh TLS configs"),
     "record": ("common.recorder:cmd_record", "record Zenoh traffic to an MCAP file"),
     "replay": ("common.recorder:cmd_replay", "publish an MCAP recording again"),
 }

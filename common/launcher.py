@@ -62,6 +62,7 @@ class Profile:
     connect: str
     services: list[ServiceSpec]
     path: Path | None = None
+    zenoh_config: str | None = None  # the profile's Zenoh file; the launcher's session uses it too
 
 
 def resolve_profile_path(name: str | None) -> Path:
@@ -92,8 +93,10 @@ def load_profile(path: Path, robot: str | None = None, connect: str | None = Non
     robot = check_robot_id(robot or data.get("robot", "satyrr"))
     connect = connect or data.get("connect", "tcp/127.0.0.1:7447")
     common_args: list[str] = []
+    zenoh_file = None
     if data.get("zenoh_config"):
-        common_args = ["--zenoh-config", _resolve_config(data["zenoh_config"], path.parent)]
+        zenoh_file = _resolve_config(data["zenoh_config"], path.parent)
+        common_args = ["--zenoh-config", zenoh_file]
     specs: list[ServiceSpec] = []
     router = data.get("router")
     if router is not None:
@@ -139,7 +142,7 @@ def load_profile(path: Path, robot: str | None = None, connect: str | None = Non
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError(f"profile {path}: service names repeat: {names}")
-    return Profile(robot, connect, specs, path)
+    return Profile(robot, connect, specs, path, zenoh_file)
 
 
 class Child:
@@ -230,9 +233,20 @@ class Launcher:
             self.say(f"started {child.spec.name} (pid {child.proc.pid})")
             if child.spec.name == "router":
                 time.sleep(0.3)  # give the router a moment to bind before the rest connect
-        self.session = zenoh.open(client_config(self.profile.connect, mode="client")
-                                  if self._router_in_profile() else
-                                  client_config(self.profile.connect, mode="peer"))
+        self.session = zenoh.open(self._session_config())
+
+    def _session_config(self) -> zenoh.Config:
+        """Our own session: the profile's Zenoh file (TLS, user) under mode and endpoints."""
+        mode = "client" if self._router_in_profile() else "peer"
+        if not self.profile.zenoh_config:
+            return client_config(self.profile.connect, mode=mode)
+        conf = zenoh.Config.from_json5(json.dumps(read_json5(self.profile.zenoh_config)))
+        conf.insert_json5("mode", json.dumps(mode))
+        conf.insert_json5("connect/endpoints", json.dumps([self.profile.connect]))
+        conf.insert_json5("listen/endpoints",
+                          '["tcp/127.0.0.1:0"]' if mode == "peer" else "[]")
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        return conf
 
     def _router_in_profile(self) -> bool:
         return any(c.spec.name == "router" for c in self.children)
