@@ -105,7 +105,11 @@ class SaliencyConfig(Section):
     k_d: float = 0.5                  # depth-saliency weight (paper: 0.5)
     depth_min_m: float = 0.25         # L515 valid range
     depth_max_m: float = 9.0
-    work_width_px: int = 0            # internal downscale width; 0 = full resolution
+    depth_min_span_m: float = 0.2     # eq. 1 denominator floor: flat depth -> S_d = 0
+    start_level: int = 0              # pyramid from a frame area-resized to this level (0 = faithful)
+    peak_floor: float = 0.01          # raw S that maps to 1; blank frames stay below it
+    orientation_gain: float = 20.0    # fixed orientation conspicuity gain (docs/saliency.md)
+    min_map_side_px: int = 12         # small frames are upsampled until the scale-4 map is this big
     stale_after_s: float = 0.5        # frames older than this (by arrival) are dropped
 
     def validate(self):
@@ -118,7 +122,11 @@ class SaliencyConfig(Section):
         check_positive(s, "depth_max_m", self.depth_max_m)
         if self.depth_max_m <= self.depth_min_m:
             raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m})")
-        check_positive(s, "work_width_px", self.work_width_px, allow_zero=True)
+        check_positive(s, "depth_min_span_m", self.depth_min_span_m)
+        check_choice(s, "start_level", self.start_level, (0, 1, 2))
+        check_positive(s, "peak_floor", self.peak_floor)
+        check_positive(s, "orientation_gain", self.orientation_gain)
+        check_range(s, "min_map_side_px", self.min_map_side_px, 1, 256)
         check_positive(s, "stale_after_s", self.stale_after_s)
 
 
@@ -126,30 +134,48 @@ class SaliencyConfig(Section):
 class EyetrackerConfig(Section):
     SECTION: ClassVar[str] = "eyetracker"
     source: str = "sim"               # sim | csv | pupil
-    csv_path: str = ""
-    pupil_address: str = "127.0.0.1"
+    csv_path: str = ""                # csv source: rows t,x,y,confidence (norm_pos, origin bottom-left)
+    csv_loop: bool = True             # csv source: start again at the end
+    pupil_address: str = "127.0.0.1"  # Pupil Capture's Pupil Remote
     pupil_port: int = 50020
-    surface_name: str = "screen"
-    confidence_min: float = 0.6
-    fovea_sigma_deg: float = 2.0
-    gaze_timeout_s: float = 0.2
+    surface_name: str = "screen"      # surface tracker surface = the operator's screen
+    confidence_min: float = 0.6       # gaze below this confidence counts as lost
+    fovea_sigma_deg: float = 2.0      # foveal Gaussian sigma, degrees of visual angle
+    gaze_timeout_s: float = 0.2       # no gaze sample newer than this -> gaze lost
+    sim_rate_hz: float = 120.0        # sim source: sample rate
+    sim_period_s: float = 8.0         # sim source: one loop of the Lissajous scan path
+    sim_blink_every_s: float = 0.0    # sim source: a blink this often (0 = never)
+    sim_blink_s: float = 0.15         # sim source: blink length
     fuse_depth: bool = False
     k_m: float = 0.5
     k_d: float = 0.5
     depth_min_m: float = 0.25
     depth_max_m: float = 9.0
+    depth_min_span_m: float = 0.2
+    stale_after_s: float = 0.5
 
     def validate(self):
         s = self.SECTION
         check_choice(s, "source", self.source, ("sim", "csv", "pupil"))
+        if self.source == "csv" and not self.csv_path:
+            raise ValueError(f"{s}.csv_path: required when source is 'csv' (got '')")
         check_range(s, "confidence_min", self.confidence_min, 0.0, 1.0)
-        check_positive(s, "fovea_sigma_deg", self.fovea_sigma_deg)
+        check_range(s, "fovea_sigma_deg", self.fovea_sigma_deg, 1e-3, 90.0)
         check_positive(s, "gaze_timeout_s", self.gaze_timeout_s)
         check_range(s, "pupil_port", self.pupil_port, 1, 65535)
+        check_positive(s, "sim_rate_hz", self.sim_rate_hz)
+        check_positive(s, "sim_period_s", self.sim_period_s)
+        check_positive(s, "sim_blink_every_s", self.sim_blink_every_s, allow_zero=True)
+        check_positive(s, "sim_blink_s", self.sim_blink_s)
         check_range(s, "k_m", self.k_m, 0.0, 1.0)
         check_range(s, "k_d", self.k_d, 0.0, 1.0)
         if abs(self.k_m + self.k_d - 1.0) > 1e-9:
             raise ValueError(f"{s}.k_m: k_m + k_d must be 1 (got {self.k_m} + {self.k_d})")
+        check_positive(s, "depth_min_m", self.depth_min_m)
+        if self.depth_max_m <= self.depth_min_m:
+            raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m})")
+        check_positive(s, "depth_min_span_m", self.depth_min_span_m)
+        check_positive(s, "stale_after_s", self.stale_after_s)
 
 
 @dataclass
