@@ -40,7 +40,7 @@ class SimSettings:
 
     timestep_s: float = 0.0025
     odom_rate_hz: float = 200.0
-    camera_rate_hz: float = 10.0
+    camera_rate_hz: float = 10.0             # used by the live node; lockstep renders on demand
     camera: CameraSpec = CameraSpec()
     depth_noise_std_m: float = 0.0           # sigma at 1 m; grows with depth squared
     odom_drift_mps: float = 0.0              # constant drift speed, seeded direction
@@ -57,8 +57,10 @@ class SimSettings:
     def __post_init__(self):
         if not 1e-4 <= self.timestep_s <= 0.01:
             raise ValueError(f"timestep_s must be in [1e-4, 0.01] (got {self.timestep_s})")
-        for name in ("odom_rate_hz", "camera_rate_hz", "trial_rate_hz"):
+        for name in ("odom_rate_hz", "trial_rate_hz"):
             steps_per_sample(self.timestep_s, getattr(self, name), name)
+        if self.camera_rate_hz <= 0:
+            raise ValueError(f"camera_rate_hz must be > 0 (got {self.camera_rate_hz})")
         for name in ("depth_noise_std_m", "odom_drift_mps", "odom_yaw_drift_radps",
                      "collision_debounce_s"):
             if getattr(self, name) < 0:
@@ -140,7 +142,6 @@ class SimCore:
         self.settings = settings
         self.seed = int(seed)
         self.odom_every = steps_per_sample(settings.timestep_s, settings.odom_rate_hz)
-        self.camera_every = steps_per_sample(settings.timestep_s, settings.camera_rate_hz)
         self.trial_every = steps_per_sample(settings.timestep_s, settings.trial_rate_hz)
         bare = envs.bare_floor_model(settings.timestep_s)
         self._bare_ix = control.RobotIndices.from_model(bare)
@@ -300,10 +301,6 @@ class SimCore:
     @property
     def odom_due(self) -> bool:
         return self.step_count % self.odom_every == 0
-
-    @property
-    def camera_due(self) -> bool:
-        return self.step_count % self.camera_every == 0
 
     def _drift_transform(self) -> np.ndarray:
         t = np.eye(4)
