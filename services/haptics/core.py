@@ -78,52 +78,101 @@ class GpfParams:
                              f"(got {self.occupied_threshold!r})")
 
 
+class Workspace:
+    """Preallocated per-cell buffers, so a tick allocates no large arrays.
+
+    (Arrays over ~128 KiB, e.g. 20 000 float64, come from mmap and page-fault on every
+    allocation; in-place ops on these buffers avoid that.) Not thread-safe: one per loop.
+    """
+
+    ROWS = 7
+
+    def __init__(self, capacity: int = 0):
+        self._buf = np.empty((self.ROWS, max(int(capacity), 1)))
+        self._mask = np.empty(max(int(capacity), 1), dtype=bool)
+
+    def views(self, n: int):
+        if n > self._buf.shape[1]:
+            self._buf = np.empty((self.ROWS, n))
+            self._mask = np.empty(n, dtype=bool)
+        return tuple(self._buf[:, :n]) + (self._mask[:n],)
+
+
 @dataclass(frozen=True)
 class Repulsion:
-    """Per-cell terms for one robot state (eqs. 6-8), cells restricted to O."""
+    """Per-cell terms for one robot state (eqs. 6-8); views into a Workspace."""
 
-    risk: np.ndarray  # R_i in [0, 1]
-    tx: np.ndarray  # unit vector cell -> robot, world x
-    ty: np.ndarray  # world y
-    index: np.ndarray  # indices of the cells of O in the input arrays
-
-
-def repulsion(cells_x: np.ndarray, cells_y: np.ndarray, robot_xy, vel_xy,
-              p: GpfParams) -> Repulsion:
-    """Eqs. 6-8 for every cell within obstacle_radius_m of the robot."""
-    dx = cells_x - robot_xy[0]
-    dy = cells_y - robot_xy[1]
-    dist = np.sqrt(dx * dx + dy * dy)
-    index = np.flatnonzero(dist <= p.obstacle_radius_m)
-    if index.size != dist.size:
-        dx, dy, dist = dx[index], dy[index], dist[index]
-    safe = np.maximum(dist, 1e-9)
-    ux = dx / safe
-    uy = dy / safe
-    d = np.maximum(dist - p.footprint_radius_m, p.min_distance_m)
-    inv_d = 1.0 / d
-    v = ux * vel_xy[0] + uy * vel_xy[1]  # speed toward the cell
-    r_t = np.maximum(v * inv_d - 1.0 / p.t_safe_s, 0.0)  # v <= 0 gives <= 0, clipped to 0
-    r_d = np.maximum(inv_d - 1.0 / p.d_safe_m, 0.0)
-    risk = np.minimum(p.gain * (r_t + p.alpha * r_d), 1.0)
-    return Repulsion(risk=risk, tx=-ux, ty=-uy, index=index)
+    risk: np.ndarray  # R_i in [0, 1]; 0 for cells outside O
+    ux: np.ndarray  # unit vector robot -> cell, world x (t_i = -u_i)
+    uy: np.ndarray
+    in_range: np.ndarray  # bool: the cell belongs to O
+    count: int  # |O|
+    spare: np.ndarray  # a free buffer of the same length (used by combine)
 
 
-def combine(risk_attn: np.ndarray, tx: np.ndarray, ty: np.ndarray, n: float) -> np.ndarray:
-    """Eqs. 10-11: unitless total repulsion (2,), magnitude <= 1."""
+def repulsion(cells_x: np.ndarray, cells_y: np.ndarray, robot_xy, vel_xy, p: GpfParams,
+              ws: Workspace | None = None) -> Repulsion:
+    """Eqs. 6-8 for every cell; cells beyond obstacle_radius_m get R = 0 and are not in O."""
+    n = cells_x.size
+    dx, dy, dist, ux, uy, t, risk, mask = (ws or Workspace(n)).views(n)
+    np.subtract(cells_x, robot_xy[0], out=dx)
+    np.subtract(cells_y, robot_xy[1], out=dy)
+    np.multiply(dx, dx, out=dist)  # (np.hypot is ~30x slower than this)
+    np.multiply(dy, dy, out=t)
+    np.add(dist, t, out=dist)
+    np.sqrt(dist, out=dist)
+    np.less_equal(dist, p.obstacle_radius_m, out=mask)
+    count = int(np.count_nonzero(mask))
+    np.maximum(dist, 1e-9, out=t)
+    np.divide(dx, t, out=ux)
+    np.divide(dy, t, out=uy)
+    inv_d = dist  # reuse: 1 / max(dist - r_footprint, d_min)
+    np.subtract(dist, p.footprint_radius_m, out=inv_d)
+    np.maximum(inv_d, p.min_distance_m, out=inv_d)
+    np.reciprocal(inv_d, out=inv_d)
+    np.subtract(inv_d, 1.0 / p.d_safe_m, out=risk)  # r_d
+    np.maximum(risk, 0.0, out=risk)
+    np.multiply(risk, p.alpha, out=risk)
+    vx, vy = float(vel_xy[0]), float(vel_xy[1])
+    if vx * vx + vy * vy > 0.0:  # r_t = max(0, v_i / d_i - 1 / t_safe); v_i <= 0 gives 0
+        np.multiply(ux, vx, out=t)
+        np.multiply(uy, vy, out=dx)
+        np.add(t, dx, out=t)  # v_i, speed toward the cell
+        np.multiply(t, inv_d, out=t)
+        np.subtract(t, 1.0 / p.t_safe_s, out=t)
+        np.maximum(t, 0.0, out=t)
+        np.add(risk, t, out=risk)
+    np.multiply(risk, p.gain, out=risk)
+    np.minimum(risk, 1.0, out=risk)
+    if count != n:
+        np.multiply(risk, mask, out=risk)
+    return Repulsion(risk=risk, ux=ux, uy=uy, in_range=mask, count=count, spare=dx)
+
+
+def combine(risk_attn: np.ndarray, ux: np.ndarray, uy: np.ndarray, n: float,
+            in_range: np.ndarray | None = None, spare: np.ndarray | None = None) -> np.ndarray:
+    """Eqs. 10-11: unitless total repulsion (2,), magnitude <= 1; t_i = -u_i.
+
+    For n = 0 every cell of O (``in_range``; all cells when None) has the same weight.
+    """
     if risk_attn.size == 0:
         return np.zeros(2)
+    wr = spare if spare is not None else np.empty_like(risk_attn)
     if n == 1.0:
-        w = risk_attn
+        total = float(risk_attn.sum())
+        np.multiply(risk_attn, risk_attn, out=wr)
     elif n == 0.0:
-        w = np.ones_like(risk_attn)
+        total = float(risk_attn.size if in_range is None else np.count_nonzero(in_range))
+        wr[...] = risk_attn
     else:
-        w = risk_attn ** n
-    total = float(w.sum())
+        np.power(risk_attn, n, out=wr)
+        if in_range is not None:
+            np.multiply(wr, in_range, out=wr)
+        total = float(wr.sum())
+        np.multiply(wr, risk_attn, out=wr)
     if total <= 0.0:
         return np.zeros(2)
-    wr = w * risk_attn
-    return np.array([float(wr @ tx), float(wr @ ty)]) / total
+    return np.array([-float(wr @ ux), -float(wr @ uy)]) / total
 
 
 @dataclass(frozen=True)
@@ -136,24 +185,34 @@ class ForcePair:
     max_risk: float
 
 
+def attention_factor(attn: np.ndarray, gamma: float) -> np.ndarray:
+    """(1 - gamma m_i) per cell (eq. 9), computed once per attentiveness map."""
+    return 1.0 - gamma * np.asarray(attn, dtype=np.float64)
+
+
 def forces(cells_x: np.ndarray, cells_y: np.ndarray, attn: np.ndarray | None, robot_xy,
-           vel_xy, p: GpfParams, gamma: float | None = None) -> ForcePair:
+           vel_xy, p: GpfParams, gamma: float | None = None, ws: Workspace | None = None,
+           factor: np.ndarray | None = None) -> ForcePair:
     """AMGPF and GPF force (N, world frame) from one set of per-cell terms.
 
-    ``attn`` is the attentiveness m_i per cell (same length as the cells) or None (m = 0).
+    ``attn`` is the attentiveness m_i per cell or None (m = 0); ``factor`` may instead give
+    the precomputed (1 - gamma m_i) (then ``attn`` and ``gamma`` are ignored).
     """
     g = p.gamma if gamma is None else gamma
-    rep = repulsion(cells_x, cells_y, robot_xy, vel_xy, p)
-    gpf = combine(rep.risk, rep.tx, rep.ty, p.n) * p.force_scale_n
-    if attn is None or g == 0.0:
+    rep = repulsion(cells_x, cells_y, robot_xy, vel_xy, p, ws)
+    gpf = combine(rep.risk, rep.ux, rep.uy, p.n, rep.in_range, rep.spare) * p.force_scale_n
+    max_risk = float(rep.risk.max()) if rep.risk.size else 0.0
+    if factor is None and attn is not None and g != 0.0:
+        factor = attention_factor(attn, g)
+    if factor is None:
         amgpf = gpf.copy()
     else:
-        m = attn[rep.index] if rep.index.size != attn.size else attn
-        amgpf = combine(rep.risk * (1.0 - g * m), rep.tx, rep.ty, p.n) * p.force_scale_n
+        np.multiply(rep.risk, factor, out=rep.risk)  # R_attn (R itself is no longer needed)
+        amgpf = combine(rep.risk, rep.ux, rep.uy, p.n, rep.in_range, rep.spare) \
+            * p.force_scale_n
         if p.cap_amgpf_to_gpf:
             amgpf = _cap(amgpf, gpf)
-    max_risk = float(rep.risk.max()) if rep.risk.size else 0.0
-    return ForcePair(amgpf=amgpf, gpf=gpf, n_obstacles=int(rep.index.size), max_risk=max_risk)
+    return ForcePair(amgpf=amgpf, gpf=gpf, n_obstacles=rep.count, max_risk=max_risk)
 
 
 def _cap(f: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -258,6 +317,7 @@ class _Obstacles:
     ys: np.ndarray
     center: tuple
     attn: np.ndarray | None = None  # m per cell, or None when no attentiveness map was used
+    factor: np.ndarray | None = None  # 1 - gamma m per cell (eq. 9)
     attn_rx_s: float = -math.inf
     map_rx_s: float = -math.inf
 
@@ -275,6 +335,7 @@ class HapticsEngine:
 
     Thread model: update_* may run on subscriber threads while compute() runs on the haptic
     loop; each update replaces one immutable snapshot, and compute() reads each snapshot once.
+    compute() uses one preallocated Workspace: call it from a single thread.
     Times are the caller's monotonic receive times (not source stamps, which may be on
     another host's clock).
     """
@@ -286,6 +347,7 @@ class HapticsEngine:
     _grid: _Grid | None = None
     _attn: _Grid | None = None
     _obs: _Obstacles | None = None
+    _ws: Workspace = field(default_factory=Workspace)
 
     def __post_init__(self) -> None:
         self.set_mode(self.mode)
@@ -344,10 +406,10 @@ class HapticsEngine:
         attn = self._attn
         self._obs = self._with_attn(obs, attn) if attn is not None else obs
 
-    @staticmethod
-    def _with_attn(obs: _Obstacles, attn: _Grid) -> _Obstacles:
+    def _with_attn(self, obs: _Obstacles, attn: _Grid) -> _Obstacles:
         m = lookup_attentiveness(attn.data, attn.origin, attn.resolution_m, obs.xs, obs.ys)
         return _Obstacles(xs=obs.xs, ys=obs.ys, center=obs.center, attn=m,
+                          factor=attention_factor(m, self.params.gamma),
                           attn_rx_s=attn.rx_s, map_rx_s=obs.map_rx_s)
 
     # -- the tick
@@ -362,9 +424,9 @@ class HapticsEngine:
             return self._zero(mode, "no_map")
         status = "stale_map" if now_s - grid.rx_s > self.limits.map_stale_after_s else "ok"
         attn_ok = obs.attn is not None and now_s - obs.attn_rx_s <= self.limits.attn_stale_after_s
-        gamma = self.params.gamma if (mode == "amgpf" and attn_ok) else 0.0
-        pair = forces(obs.xs, obs.ys, obs.attn if attn_ok else None, odom.xy, odom.vel,
-                      self.params, gamma=gamma)
+        factor = obs.factor if (mode == "amgpf" and attn_ok) else None
+        pair = forces(obs.xs, obs.ys, None, odom.xy, odom.vel, self.params, ws=self._ws,
+                      factor=factor)
         gpf = world_to_robot(pair.gpf, odom.yaw)
         if mode == "lh":
             force = np.zeros(2)
