@@ -110,7 +110,6 @@ class SaliencyConfig(Section):
     peak_floor: float = 0.01          # raw S that maps to 1; blank frames stay below it
     orientation_gain: float = 20.0    # fixed orientation conspicuity gain (docs/saliency.md)
     min_map_side_px: int = 12         # small frames are upsampled until the scale-4 map is this big
-    stale_after_s: float = 0.5        # frames older than this (by arrival) are dropped
 
     def validate(self):
         s = self.SECTION
@@ -127,7 +126,6 @@ class SaliencyConfig(Section):
         check_positive(s, "peak_floor", self.peak_floor)
         check_positive(s, "orientation_gain", self.orientation_gain)
         check_range(s, "min_map_side_px", self.min_map_side_px, 1, 256)
-        check_positive(s, "stale_after_s", self.stale_after_s)
 
 
 @dataclass
@@ -152,7 +150,6 @@ class EyetrackerConfig(Section):
     depth_min_m: float = 0.25
     depth_max_m: float = 9.0
     depth_min_span_m: float = 0.2
-    stale_after_s: float = 0.5
 
     def validate(self):
         s = self.SECTION
@@ -175,7 +172,6 @@ class EyetrackerConfig(Section):
         if self.depth_max_m <= self.depth_min_m:
             raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m})")
         check_positive(s, "depth_min_span_m", self.depth_min_span_m)
-        check_positive(s, "stale_after_s", self.stale_after_s)
 
 
 @dataclass

@@ -331,3 +331,42 @@ def fuse(s_m: np.ndarray, s_d: np.ndarray, k_m: float = 0.5, k_d: float = 0.5) -
         raise ValueError(f"saliency shapes differ: {s_m.shape} vs {s_d.shape}")
     out = np.float32(k_m) * s_m.astype(np.float32) + np.float32(k_d) * s_d.astype(np.float32)
     return np.clip(out, 0.0, 1.0, out=out)
+
+
+@dataclass(frozen=True)
+class FusionParams:
+    """Depth saliency and fusion parameters (paper: k_m = k_d = 0.5)."""
+
+    k_m: float = 0.5
+    k_d: float = 0.5
+    depth_min_m: float = 0.25
+    depth_max_m: float = 9.0
+    depth_min_span_m: float = 0.2
+
+    def __post_init__(self):
+        if min(self.k_m, self.k_d) < 0 or abs(self.k_m + self.k_d - 1.0) > 1e-6:
+            raise ValueError(f"k_m, k_d: must be >= 0 and sum to 1 (got {self.k_m}, {self.k_d})")
+        if not 0 < self.depth_min_m < self.depth_max_m:
+            raise ValueError(f"depth range: need 0 < depth_min_m < depth_max_m "
+                             f"(got {self.depth_min_m}, {self.depth_max_m})")
+        if not self.depth_min_span_m > 0:
+            raise ValueError(f"depth_min_span_m: must be > 0 (got {self.depth_min_span_m})")
+
+    def depth(self, depth: np.ndarray) -> np.ndarray:
+        return depth_saliency(depth, self.depth_min_m, self.depth_max_m, self.depth_min_span_m)
+
+
+class SaliencyPipeline:
+    """S = k_m * S_m(rgb) + k_d * S_d(depth) for one RGB-D frame (weight 0 skips a stage)."""
+
+    def __init__(self, itti: IttiParams | None = None, fusion: FusionParams | None = None):
+        self.model = IttiModel(itti)
+        self.fusion = fusion or FusionParams()
+
+    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        check_rgb(rgb)
+        check_depth(depth, rgb.shape[:2])
+        f = self.fusion
+        s_m = self.model(rgb) if f.k_m > 0 else np.zeros(rgb.shape[:2], np.float32)
+        s_d = f.depth(depth) if f.k_d > 0 else np.zeros(rgb.shape[:2], np.float32)
+        return fuse(s_m, s_d, f.k_m, f.k_d)

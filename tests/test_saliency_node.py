@@ -1,0 +1,138 @@
+"""Saliency node through real Zenoh sessions: output contract, bad input, process lifecycle."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from common.config import SaliencyConfig, load_service_config
+from common.keys import Keys
+from common.schema import RgbdFrame, SaliencyMap
+from common.testing import start_service_thread, wait_for
+from services.saliency.core import FusionParams, IttiParams
+from services.saliency.node import SaliencyNode, pipeline_from_config
+
+K = Keys()
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def frame(seq: int, w: int = 96, h: int = 72, depth_value: float | None = None) -> RgbdFrame:
+    rgb = np.full((h, w, 3), 40, np.uint8)
+    rgb[h // 3: h // 2, w // 2: w // 2 + w // 8] = (255, 0, 0)
+    depth = np.full((h, w), 3.0, np.float32) if depth_value is None else \
+        np.full((h, w), depth_value, np.float32)
+    depth[:, : w // 4] = 1.0
+    return RgbdFrame(stamp=1000.0 + seq, seq=seq, width=w, height=h,
+                     K=(80.0, 80.0, w / 2, h / 2), rgb=rgb, depth=depth)
+
+
+class Collector:
+    def __init__(self, session, key=K.saliency):
+        self.msgs: list[SaliencyMap] = []
+        self._lock = threading.Lock()
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample):
+        msg = SaliencyMap.decode(sample.payload.to_bytes())
+        with self._lock:
+            self.msgs.append(msg)
+
+    def seqs(self):
+        with self._lock:
+            return [m.seq for m in self.msgs]
+
+
+def status(session, name="saliency"):
+    replies = list(session.get(K.config(name) + "?format=json", timeout=2.0))
+    if not replies or not replies[0].ok:
+        return None
+    return json.loads(replies[0].ok.payload.to_bytes())
+
+
+@pytest.fixture
+def node(zenoh_router):
+    handle = start_service_thread(SaliencyNode, SaliencyConfig(), zenoh_router)
+    yield handle
+    handle.stop()
+
+
+def put_until(session, predicate, make, what, timeout_s=10.0):
+    """Publish make() repeatedly until predicate() holds (discovery takes a moment)."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out waiting for {what}")
+        session.put(K.camera_rgbd, make())
+        time.sleep(0.05)
+
+
+def test_publishes_saliency_with_the_frames_seq_and_stamp(node, zsession):
+    s = zsession()
+    got = Collector(s)
+    put_until(s, lambda: 7 in got.seqs(), lambda: frame(7).encode(), "saliency for seq 7")
+    msg = next(m for m in got.msgs if m.seq == 7)
+    assert msg.source == "itti" and msg.stamp == 1007.0
+    assert msg.saliency.shape == (72, 96) and msg.saliency.dtype == np.float32
+    assert 0.0 <= msg.saliency.min() and msg.saliency.max() <= 1.0
+    expected = pipeline_from_config(SaliencyConfig())(frame(7).rgb, frame(7).depth)
+    np.testing.assert_allclose(msg.saliency, expected, atol=1e-6)
+
+
+def test_bad_input_is_counted_and_the_service_keeps_running(node, zsession):
+    s = zsession()
+    got = Collector(s)
+    put_until(s, lambda: 1 in got.seqs(), lambda: frame(1).encode(), "first map")
+    s.put(K.camera_rgbd, b"not msgpack at all")
+    nan = frame(3)
+    nan.depth[5, 5] = np.nan
+    put_until(s, lambda: 3 in got.seqs(), lambda: nan.encode(), "map of the NaN-depth frame")
+    body = wait_for(lambda: (b := status(s)) and b["counters"]["custom"].get(
+        "depth_nonfinite_frames", 0) >= 1 and b, what="NaN counter")
+    assert body["counters"]["inputs"][K.camera_rgbd]["decode_errors"] >= 1
+    assert np.isfinite(next(m for m in got.msgs if m.seq == 3).saliency).all()
+    put_until(s, lambda: 4 in got.seqs(), lambda: frame(4).encode(), "map after bad input")
+    assert body["compute"]["frames"] >= 2
+
+
+def test_small_frame_is_rejected_with_a_counter(node, zsession):
+    s = zsession()
+    put_until(s, lambda: (b := status(s)) and b["counters"]["custom"].get(
+        "rejected:camera_rgbd", 0) >= 1, lambda: frame(9, w=12, h=12).encode(),
+        "rejection counter")
+
+
+def test_process_publishes_and_exits_cleanly_on_sigint(zenoh_router, zsession):
+    s = zsession()
+    got = Collector(s)
+    proc = subprocess.Popen([sys.executable, "-m", "services.saliency", "--connect", zenoh_router,
+                             "--config", os.path.join(ROOT, "deploy/config/saliency.json5")],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        put_until(s, lambda: got.seqs(), lambda: frame(5).encode(), "map from the process",
+                  timeout_s=20.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=5.0) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def test_config_file_matches_the_defaults_and_the_core():
+    cfg, _ = load_service_config(SaliencyConfig, os.path.join(ROOT, "deploy/config/saliency.json5"))
+    assert cfg == SaliencyConfig()
+    pipe = pipeline_from_config(cfg)
+    assert pipe.model.params == IttiParams() and pipe.fusion == FusionParams()
+    with pytest.raises(ValueError, match="saliency.k_m"):
+        load_service_config(SaliencyConfig, None, {"k_m": 0.9})
+    with pytest.raises(ValueError, match="saliency.start_level"):
+        load_service_config(SaliencyConfig, None, {"start_level": 5})
