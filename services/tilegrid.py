@@ -22,6 +22,7 @@ least half its size in the direction it has to.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 
@@ -335,3 +336,13 @@ def parse_map_query(params: str) -> MapQuery:
             raise ValueError("a point needs both x and y")
         return MapQuery("point", fmt, point=(nums["x"], nums["y"]))
     return MapQuery("whole", fmt)
+
+
+def grid_to_json(kind: str, stamp: float, seq: int, resolution_m: float, origin, data,
+                 **extra) -> str:
+    """A map reply as JSON text (for ``format=json``, e.g. zenoh-cli)."""
+    body = {"type": kind, "stamp": stamp, "seq": seq, "resolution_m": resolution_m,
+            "origin": [float(origin[0]), float(origin[1])], "width": int(data.shape[1]),
+            "height": int(data.shape[0]), "layout": "rows along y, columns along x",
+            **extra, "data": data.tolist()}
+    return json.dumps(body)

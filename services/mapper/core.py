@@ -372,10 +372,11 @@ class Reprojector:
         box[vis_keys] = np.inf
 
         # occupancy evidence: free along rays and at floor points, occupied at hits
-        rays = self._ray_keys(vis_keys, cam_i - lo_i, cam_j - lo_j, w, h)
-        free_keys = np.concatenate([kf, rays])
         state = self._state[: w * h]
-        state[free_keys] = 1
+        state[vis_keys] = 2
+        rays = self._ray_keys(vis_keys, cam_i - lo_i, cam_j - lo_j, w, h, state)
+        state[kf] = 1
+        state[rays] = 1
         state[vis_keys] = 2
         touched = np.flatnonzero(state)
         occupied = state[touched] == 2
@@ -403,9 +404,12 @@ class Reprojector:
         keys -= lo_i
         return keys
 
-    def _ray_keys(self, end_keys: np.ndarray, ci: float, cj: float, w: int, h: int):
+    def _ray_keys(self, end_keys: np.ndarray, ci: float, cj: float, w: int, h: int,
+                  state: np.ndarray) -> np.ndarray:
         """Local keys of the cells crossed by rays from the camera to up to
-        ``max_rays`` endpoint cells (endpoints excluded), one sample per cell step."""
+        ``max_rays`` endpoint cells, one sample per cell step. A ray stops at the
+        first cell occupied in this frame (``state == 2``), so rays to points seen
+        over a low obstacle do not clear the cells behind its face."""
         n = len(end_keys)
         if n == 0 or self.p.max_rays == 0:
             return np.zeros(0, np.int32)
@@ -429,7 +433,12 @@ class Reprojector:
         rj = np.repeat(dj, steps)
         rj *= k
         rj += np.float32(cj)
-        return self._keys(ri, rj, 0, 0, w, h)
+        rk = self._keys(ri, rj, 0, 0, w, h)
+        hit = state[rk] == 2
+        seen = np.cumsum(hit, dtype=np.int32)
+        before = seen[first] - hit[first]                    # hits before each ray starts
+        free = seen == np.repeat(before, steps)              # no hit yet along this ray
+        return rk[free]
 
     @staticmethod
     def _saliency_on_depth(saliency, H: int, W: int) -> np.ndarray:

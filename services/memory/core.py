@@ -257,26 +257,16 @@ class AttentivenessMemory:
 
     # ------------------------------------------------------------------ snapshot
 
-    def save_snapshot(self, path: str) -> None:
-        """Write the map atomically (temporary file in the same folder + rename)."""
+    def export_state(self) -> dict[str, np.ndarray]:
+        """Copies of everything a snapshot holds (cheap enough to take under a lock)."""
         state = self.grid.export()
-        meta = np.array([SNAPSHOT_VERSION, self.p.resolution_m, self.grid.shift,
-                         np.nan if self.t_map is None else self.t_map], dtype=np.float64)
-        folder = os.path.dirname(os.path.abspath(path))
-        os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".snapshot-", dir=folder)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, format=np.array(SNAPSHOT_FORMAT), meta=meta, **state)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        state["meta"] = np.array([SNAPSHOT_VERSION, self.p.resolution_m, self.grid.shift,
+                                  np.nan if self.t_map is None else self.t_map], dtype=np.float64)
+        state["format"] = np.array(SNAPSHOT_FORMAT)
+        return state
+
+    def save_snapshot(self, path: str) -> None:
+        write_snapshot(path, self.export_state())
 
     def load_snapshot(self, path: str) -> None:
         """Replace the map by a snapshot; ``SnapshotError`` leaves the map untouched."""
@@ -294,7 +284,8 @@ class AttentivenessMemory:
         if fmt != SNAPSHOT_FORMAT or meta.shape != (4,):
             raise SnapshotError(f"{path}: not an attentiveness snapshot")
         if int(meta[0]) != SNAPSHOT_VERSION:
-            raise SnapshotError(f"{path}: snapshot version {meta[0]:g}, expected {SNAPSHOT_VERSION}")
+            raise SnapshotError(f"{path}: snapshot version {meta[0]:g}, "
+                                f"expected {SNAPSHOT_VERSION}")
         if abs(meta[1] - self.p.resolution_m) > 1e-12 or int(meta[2]) != self.grid.shift:
             raise SnapshotError(f"{path}: resolution {meta[1]:g} m / tile shift {meta[2]:g} "
                                 f"do not match {self.p.resolution_m:g} m / {self.grid.shift}")
@@ -310,6 +301,26 @@ class AttentivenessMemory:
         except ValueError as e:
             raise SnapshotError(f"{path}: {e}") from e
         self.t_map = t_map
+
+
+def write_snapshot(path: str, state: dict[str, np.ndarray]) -> None:
+    """Write an exported state atomically: temporary file in the same folder,
+    fsync, then rename over ``path`` (a reader sees the old or the new file)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".snapshot-", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **state)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
 
 
 class EagerMemory:

@@ -1,0 +1,198 @@
+"""Memory service: the TBRS attentiveness map over Zenoh.
+
+Keys (robot namespace ``ame/{robot}/``)
+    reads   ``map/visible``          VisibleCells: one update of the map per message
+    reads   ``odom``                 Odometry: robot position for the published window
+                                     (used when ``position_source`` is "odom", or
+                                     "auto" and the VisibleCells carry no camera_xy)
+    writes  ``map/attentiveness``    AttentivenessMap window of ``window_m`` around the
+                                     robot, every ``publish_period_s`` (10 Hz)
+    answers ``map/attentiveness``    get: no parameters -> the whole explored map;
+                                     ``x0;y0;x1;y1`` -> a window; ``x;y`` -> one cell;
+                                     ``format=json`` -> JSON instead of msgpack.
+                                     Malformed parameters get an error reply.
+    plus the runtime's ``alive/memory`` token and ``config/memory`` queryable.
+
+Persistence: with ``snapshot_path`` set the map is restored at start (a corrupt
+or incompatible file is reported and ignored) and written atomically every
+``snapshot_period_s`` and at shutdown.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import zenoh
+
+from common.config import MemoryConfig
+from common.runtime import Service
+from common.schema import AttentivenessMap, Odometry, VisibleCells
+from services.memory.core import (AttentivenessMemory, MemoryParams, SnapshotError,
+                                  StaleUpdateError, write_snapshot)
+from services.tilegrid import grid_to_json, parse_map_query, window_to_cells
+
+
+def params_from_config(cfg: MemoryConfig) -> MemoryParams:
+    return MemoryParams(encoding_scale=cfg.encoding_scale, decay_rate=cfg.decay_rate,
+                        step_s=cfg.step_s, max_encode_dt_s=cfg.max_encode_dt_s,
+                        resolution_m=cfg.resolution_m, max_extent_m=cfg.max_extent_m)
+
+
+class MemoryNode(Service):
+    """Attentiveness memory (paper Sec. III-C) as a Zenoh service."""
+
+    name = "memory"
+
+    def __init__(self, cfg: MemoryConfig, runtime=None):
+        super().__init__(cfg, runtime)
+        self.mem = AttentivenessMemory(params_from_config(cfg))
+        self.lock = threading.Lock()
+        self._robot_xy: tuple[float, float] | None = None
+        self._odom_xy: tuple[float, float] | None = None
+        self._pub_seq = 0
+        self._snap_lock = threading.Lock()
+        self._dirty = False
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def setup(self) -> None:
+        self._restore()
+        self.pub = self.publisher(self.keys.map_attentiveness, kind="frame",
+                                  schema="ame.AttentivenessMap/v1")
+        self.subscribe(self.keys.map_visible, VisibleCells, self.on_visible)
+        self.subscribe(self.keys.odom, Odometry, self.on_odom)
+        self.queryable(self.keys.map_attentiveness, self.on_query)
+        self.every(self.cfg.publish_period_s, self.publish_window, name="memory:publish")
+        if self.cfg.snapshot_path:
+            self.every(self.cfg.snapshot_period_s, self.snapshot, name="memory:snapshot")
+
+    def teardown(self) -> None:
+        if self.cfg.snapshot_path:
+            self.snapshot(force=True)
+
+    def extra_status(self) -> dict:
+        with self.lock:
+            return {"map": {"t_map": self.mem.t_map, "tiles": self.mem.n_tiles,
+                            "updates": self.mem.n_updates, "robot_xy": self._robot_xy}}
+
+    # ------------------------------------------------------------------ inputs
+
+    def on_visible(self, msg: VisibleCells, _sample) -> None:
+        if abs(msg.resolution_m - self.cfg.resolution_m) > 1e-9:
+            self.reject(f"resolution {msg.resolution_m} m, expected {self.cfg.resolution_m} m",
+                        "map/visible")
+            return
+        with self.lock:
+            t_map = self.mem.t_map
+            if t_map is not None and msg.stamp < t_map - self.cfg.clock_jump_back_s:
+                self.log.warning("source clock jumped back %.3f s (stamp %.3f, map time %.3f): "
+                                 "rebasing map time", t_map - msg.stamp, msg.stamp, t_map)
+                self.mem.rebase_time(msg.stamp - self.cfg.step_s)
+                self.count("clock_resets")
+            try:
+                self.mem.update(msg.stamp, msg.cells, msg.saliency)
+            except StaleUpdateError as exc:
+                self.count("stale_updates")
+                self.rlog.warning("stale", f"dropped out-of-order VisibleCells: {exc}")
+                return
+            except ValueError as exc:
+                self.reject(str(exc), "map/visible")
+                return
+            self._dirty = True
+            if msg.camera_xy is not None and self.cfg.position_source in ("auto", "visible"):
+                self._robot_xy = (float(msg.camera_xy[0]), float(msg.camera_xy[1]))
+            elif self.cfg.position_source in ("auto", "odom") and self._odom_xy is not None:
+                self._robot_xy = self._odom_xy
+        self.count("updates")
+
+    def on_odom(self, msg: Odometry, _sample) -> None:
+        xy = (float(msg.position[0]), float(msg.position[1]))
+        self._odom_xy = xy
+        if self.cfg.position_source == "odom":
+            self._robot_xy = xy
+
+    # ------------------------------------------------------------------ outputs
+
+    def publish_window(self) -> None:
+        with self.lock:
+            if self.mem.t_map is None or self._robot_xy is None:
+                return
+            x, y = self._robot_xy
+            half = self.cfg.window_m / 2
+            origin, data = self.mem.window(x - half, y - half, x + half, y + half)
+            stamp = self.mem.t_map
+        self._pub_seq += 1
+        self.put(self.pub, AttentivenessMap(stamp=stamp, seq=self._pub_seq,
+                                            resolution_m=self.cfg.resolution_m,
+                                            origin=origin, data=data))
+
+    def on_query(self, query: zenoh.Query) -> None:
+        try:
+            q = parse_map_query(str(query.parameters))
+        except ValueError as exc:
+            self.count("query_rejected")
+            query.reply_err(f"bad parameters: {exc}")
+            return
+        res = self.cfg.resolution_m
+        with self.lock:
+            stamp = self.mem.t_map if self.mem.t_map is not None else 0.0
+            if q.kind == "whole":
+                b = self.mem.bounds_cells()
+                i0, j0, i1, j1 = b if b is not None else (0, 0, 1, 1)
+            elif q.kind == "window":
+                i0, j0, i1, j1 = window_to_cells(*q.window, res)
+            else:
+                i0, j0 = self.mem.cell_of(*q.point)
+                i1, j1 = i0 + 1, j0 + 1
+            n = (i1 - i0) * (j1 - j0)
+            if n > self.cfg.max_query_cells:
+                self.count("query_rejected")
+                query.reply_err(f"the reply would hold {n} cells, more than max_query_cells "
+                                f"{self.cfg.max_query_cells}; ask for a window x0,y0,x1,y1")
+                return
+            data = self.mem.window_cells(i0, j0, i1, j1)
+        origin = (i0 * res, j0 * res)
+        if q.fmt == "json":
+            extra = {"value": float(data[0, 0])} if q.kind == "point" else {}
+            query.reply(query.key_expr, grid_to_json("AttentivenessMap", stamp, 0, res, origin,
+                                                     data, **extra),
+                        encoding=zenoh.Encoding("application/json"))
+        else:
+            msg = AttentivenessMap(stamp=stamp, seq=0, resolution_m=res, origin=origin,
+                                   data=data)
+            query.reply(query.key_expr, msg.encode(),
+                        encoding=zenoh.Encoding("application/msgpack"))
+        self.count("queries")
+
+    # ------------------------------------------------------------------ snapshots
+
+    def _restore(self) -> None:
+        path = self.cfg.snapshot_path
+        if not path:
+            return
+        if not os.path.exists(path):
+            self.log.info("no snapshot at %s: starting with an empty map", path)
+            return
+        try:
+            self.mem.load_snapshot(path)
+        except (SnapshotError, OSError) as exc:
+            self.count("snapshot_rejected")
+            self.log.error("ignoring snapshot: %s", exc)
+            return
+        self.log.info("restored %d tiles from %s (map time %s)", self.mem.n_tiles, path,
+                      self.mem.t_map)
+
+    def snapshot(self, force: bool = False) -> None:
+        with self._snap_lock:           # one writer at a time; the map lock only for the copy
+            with self.lock:
+                if not (self._dirty or force) or self.mem.t_map is None:
+                    return
+                state = self.mem.export_state()
+                self._dirty = False
+            t0 = time.monotonic()
+            write_snapshot(self.cfg.snapshot_path, state)
+            self.count("snapshots")
+            self.log.debug("snapshot written in %.1f ms", 1e3 * (time.monotonic() - t0))
+
