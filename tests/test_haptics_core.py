@@ -283,3 +283,37 @@ def test_engine_reextracts_when_robot_moves_far():
     assert e.compute(0.0).n_obstacles == 0
     e.update_odometry((0.0, 0.0), 0.0, (0.0, 0.0), 0.1)
     assert e.compute(0.1).n_obstacles > 0
+
+
+def test_n0_uniform_weight_counts_zero_risk_cells_of_o():
+    # A (R = 1) and a far cell C (d = 1.3 > d_safe, R = 0) both in O: f_y = -1 / 2
+    xs, ys = np.array([0.0, 0.0]), np.array([0.7, 1.5])
+    p0 = GpfParams(**{**P2.__dict__, "n": 0.0})
+    np.testing.assert_allclose(forces(xs, ys, None, (0, 0), (0, 0), p0).gpf, [0.0, -0.5],
+                               atol=1e-12)
+
+
+def test_n2_weighting():
+    # w = R^2: f_y = (-1 * 1 + (3/7)^3) / (1 + (3/7)^2)
+    xs, ys = two_obstacles()
+    p = GpfParams(**{**P2.__dict__, "n": 2.0})
+    rb = 3.0 / 7.0
+    np.testing.assert_allclose(forces(xs, ys, None, (0, 0), (0, 0), p).gpf,
+                               [0.0, (-1.0 + rb ** 3) / (1.0 + rb ** 2)], atol=1e-12)
+
+
+def test_workspace_reuse_gives_identical_results_and_fresh_outputs():
+    from services.haptics.core import Workspace, attention_factor
+
+    rng = np.random.default_rng(7)
+    xs, ys, vel = random_scene(rng, 500)
+    m = rng.uniform(0, 1, xs.size)
+    ws = Workspace(10)  # grows on demand
+    a = forces(xs, ys, m, (0.1, -0.2), vel, P)
+    b = forces(xs, ys, None, (0.1, -0.2), vel, P, ws=ws, factor=attention_factor(m, P.gamma))
+    c = forces(xs[:100], ys[:100], None, (0.0, 0.0), vel, P, ws=ws)
+    d = forces(xs, ys, None, (0.1, -0.2), vel, P, ws=ws, factor=attention_factor(m, P.gamma))
+    np.testing.assert_array_equal(a.amgpf, b.amgpf)
+    np.testing.assert_array_equal(b.amgpf, d.amgpf)
+    np.testing.assert_array_equal(a.gpf, d.gpf)
+    assert c.n_obstacles == 100 and not np.shares_memory(b.amgpf, d.amgpf)

@@ -32,6 +32,7 @@ cancellation; the paper's Fig. 4 describes this). ``cap_amgpf_to_gpf`` optionall
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -348,6 +349,7 @@ class HapticsEngine:
     _attn: _Grid | None = None
     _obs: _Obstacles | None = None
     _ws: Workspace = field(default_factory=Workspace)
+    _extract_lock: threading.Lock = field(default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
         self.set_mode(self.mode)
@@ -381,10 +383,11 @@ class HapticsEngine:
         grid = self._checked_grid("attentiveness", data, origin_xy, resolution_m, now_s)
         if not np.all(np.isfinite(grid.data)):
             raise ValueError("attentiveness.data: non-finite values")
-        self._attn = grid
-        obs = self._obs
-        if obs is not None:
-            self._obs = self._with_attn(obs, grid)
+        with self._extract_lock:
+            self._attn = grid
+            obs = self._obs
+            if obs is not None:
+                self._obs = self._with_attn(obs, grid)
 
     @staticmethod
     def _checked_grid(name, data, origin_xy, resolution_m, now_s) -> _Grid:
@@ -398,13 +401,15 @@ class HapticsEngine:
         return _Grid(data=data, origin=origin, resolution_m=res, rx_s=now_s)
 
     def _extract(self) -> None:
-        grid, odom = self._grid, self._odom
-        radius = self.params.obstacle_radius_m + self.limits.extraction_margin_m
-        xs, ys = extract_obstacles(grid.data, grid.origin, grid.resolution_m, odom.xy, radius,
-                                   self.params.occupied_threshold)
-        obs = _Obstacles(xs=xs, ys=ys, center=odom.xy, map_rx_s=grid.rx_s)
-        attn = self._attn
-        self._obs = self._with_attn(obs, attn) if attn is not None else obs
+        # serialised: an odometry-triggered re-extraction must not overwrite a newer map's
+        with self._extract_lock:
+            grid, odom = self._grid, self._odom
+            radius = self.params.obstacle_radius_m + self.limits.extraction_margin_m
+            xs, ys = extract_obstacles(grid.data, grid.origin, grid.resolution_m, odom.xy,
+                                       radius, self.params.occupied_threshold)
+            obs = _Obstacles(xs=xs, ys=ys, center=odom.xy, map_rx_s=grid.rx_s)
+            attn = self._attn
+            self._obs = self._with_attn(obs, attn) if attn is not None else obs
 
     def _with_attn(self, obs: _Obstacles, attn: _Grid) -> _Obstacles:
         m = lookup_attentiveness(attn.data, attn.origin, attn.resolution_m, obs.xs, obs.ys)
