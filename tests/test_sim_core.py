@@ -131,8 +131,8 @@ def test_collision_counted_once_per_contact_episode_trial_level():
         if 2.4 <= t < 2.9:                              # ... and comes back: new episodes
             touching = {"wall_back", "bench"}
         events += tr.update(t, xy, touching)
-    kinds = [(k, d["obstacle"]) for k, d in events if k == "collision"]
-    assert kinds == [("collision", "wall_back"), ("collision", "wall_back"), ("collision", "bench")]
+    hits = [d["obstacle"] for k, d in events if k == "collision"]
+    assert hits[0] == "wall_back" and sorted(hits[1:]) == ["bench", "wall_back"]
     assert tr.collisions == 3 and tr.collisions_by_obstacle == {"wall_back": 2, "bench": 1}
 
 

@@ -110,12 +110,11 @@ def _quat_terms(qpos, q: int):
     return r00, r10, r20, r21, r22
 
 
-def measure_state(model: mujoco.MjModel, data: mujoco.MjData, ix: RobotIndices) -> np.ndarray:
-    """The six LQR coordinates of the robot in ``data`` (heading-independent).
+def measure(data: mujoco.MjData, ix: RobotIndices) -> tuple[float, ...]:
+    """The six LQR coordinates (``STATE_NAMES``) as plain floats, heading-independent.
 
     Read from ``qpos``/``qvel`` directly, so it is exact right after ``mj_step``.
     """
-    del model
     r00, r10, r20, r21, r22 = _quat_terms(data.qpos, ix.qpos_root)
     heading = math.atan2(r10, r00)
     pitch = math.atan2(-r20, math.hypot(r00, r10))
@@ -123,8 +122,14 @@ def measure_state(model: mujoco.MjModel, data: mujoco.MjData, ix: RobotIndices) 
     a = ix.dof_root
     forward = qv[a] * math.cos(heading) + qv[a + 1] * math.sin(heading)
     yaw_rate = r20 * qv[a + 3] + r21 * qv[a + 4] + r22 * qv[a + 5]
-    return np.array([pitch, qv[a + 4], forward, yaw_rate,
-                     qv[ix.dof_wheel_l], qv[ix.dof_wheel_r]])
+    return (float(pitch), float(qv[a + 4]), float(forward), float(yaw_rate),
+            float(qv[ix.dof_wheel_l]), float(qv[ix.dof_wheel_r]))
+
+
+def measure_state(model: mujoco.MjModel, data: mujoco.MjData, ix: RobotIndices) -> np.ndarray:
+    """:func:`measure` as an array."""
+    del model
+    return np.array(measure(data, ix))
 
 
 def heading_of(data: mujoco.MjData, ix: RobotIndices) -> float:
@@ -197,8 +202,7 @@ class WipController:
         if gain.shape != (2, 8):
             raise ValueError(f"gain must be 2x8 (got {gain.shape})")
         self.gain = gain
-        self._gain_state = np.ascontiguousarray(gain[:, :6])
-        self._gain_integral = np.ascontiguousarray(gain[:, 6:])
+        self._rows = [tuple(float(k) for k in row) for row in gain]
         self.ix = ix
         self.dt_s = float(dt_s)
         self.limits = limits
@@ -207,32 +211,47 @@ class WipController:
     def reset(self) -> None:
         self.v_ref = 0.0
         self.w_ref = 0.0
-        self.integral = np.zeros(2)
+        self.integral = [0.0, 0.0]
 
     def _shape(self, v_target: float, w_target: float) -> None:
         lim = self.limits
-        v_target = float(np.clip(v_target, -lim.max_linear_mps, lim.max_linear_mps))
-        w_target = float(np.clip(w_target, -lim.max_angular_radps, lim.max_angular_radps))
+        v_target = min(max(v_target, -lim.max_linear_mps), lim.max_linear_mps)
+        w_target = min(max(w_target, -lim.max_angular_radps), lim.max_angular_radps)
         dv = lim.max_linear_accel_mps2 * self.dt_s
         dw = lim.max_angular_accel_radps2 * self.dt_s
-        self.v_ref += float(np.clip(v_target - self.v_ref, -dv, dv))
-        self.w_ref += float(np.clip(w_target - self.w_ref, -dw, dw))
+        self.v_ref += min(max(v_target - self.v_ref, -dv), dv)
+        self.w_ref += min(max(w_target - self.w_ref, -dw), dw)
 
     def reference(self) -> np.ndarray:
+        """The state the LQR drives to: upright, at the shaped targets, wheels rolling."""
+        return np.array(self._reference())
+
+    def _reference(self) -> tuple[float, ...]:
         r, b = self.ix.wheel_radius_m, self.ix.half_track_m
         v, w = self.v_ref, self.w_ref
-        return np.array([0.0, 0.0, v, w, (v - w * b) / r, (v + w * b) / r])
+        return (0.0, 0.0, v, w, (v - w * b) / r, (v + w * b) / r)
 
-    def torques(self, state: np.ndarray, v_target: float, w_target: float) -> np.ndarray:
-        """Wheel torques (left, right) in N m for the measured ``state``."""
+    def torques(self, state, v_target: float, w_target: float) -> np.ndarray:
+        """Wheel torques (left, right) in N m for the measured ``state`` (six values)."""
+        return np.array(self.torques_tuple(state, v_target, w_target))
+
+    def torques_tuple(self, state, v_target: float, w_target: float) -> tuple[float, float]:
+        """:meth:`torques` in plain floats (the per-step path; no numpy overhead)."""
         if not (math.isfinite(v_target) and math.isfinite(w_target)):
             v_target, w_target = 0.0, 0.0
-        self._shape(v_target, w_target)
-        err = state - self.reference()
+        self._shape(float(v_target), float(w_target))
+        err = [s - r for s, r in zip(state, self._reference(), strict=True)]
         lim = self.limits.integral_limit
-        self.integral = np.clip(self.integral + self.dt_s * err[2:4], -lim, lim)
-        u = -(self._gain_state @ err + self._gain_integral @ self.integral)
-        return np.clip(u, -self.limits.max_torque_nm, self.limits.max_torque_nm)
+        ig = self.integral
+        ig[0] = min(max(ig[0] + self.dt_s * err[2], -lim), lim)
+        ig[1] = min(max(ig[1] + self.dt_s * err[3], -lim), lim)
+        err += ig
+        tmax = self.limits.max_torque_nm
+        out = []
+        for row in self._rows:
+            u = -sum(k * e for k, e in zip(row, err, strict=True))
+            out.append(min(max(u, -tmax), tmax))
+        return out[0], out[1]
 
 
 def design_controller(model: mujoco.MjModel, ix: RobotIndices,

@@ -253,8 +253,9 @@ class SimCore:
         if self.fallen:
             d.ctrl[:] = 0.0
         else:
-            u = self.controller.torques(control.measure_state(m, d, ix), v_target, w_target)
-            d.ctrl[ix.act_wheel_l], d.ctrl[ix.act_wheel_r] = u
+            ul, ur = self.controller.torques_tuple(control.measure(d, ix), v_target, w_target)
+            d.ctrl[ix.act_wheel_l] = ul
+            d.ctrl[ix.act_wheel_r] = ur
         mujoco.mj_step(m, d)
         self.step_count += 1
         self._advance_drift()
@@ -265,7 +266,7 @@ class SimCore:
         q = ix.qpos_root
         xy = (float(d.qpos[q]), float(d.qpos[q + 1]))
         if not self.fallen:
-            pitch = control.measure_state(m, d, ix)[0]
+            pitch = control.measure(d, ix)[0]
             if abs(pitch) > self.settings.fall_pitch_rad or body_on_floor:
                 self.fallen = True
                 events.append(("fall", {"pitch_rad": float(pitch), "x": xy[0], "y": xy[1]}))
@@ -326,8 +327,9 @@ class SimCore:
     def state(self) -> RobotState:
         """Ground-truth robot state (no drift)."""
         d, ix = self.data, self.ix
-        s = control.measure_state(self.model, d, ix)
-        x, y = d.xpos[ix.chassis_body][:2]
+        s = control.measure(d, ix)
+        q = ix.qpos_root
+        x, y = d.qpos[q], d.qpos[q + 1]
         return RobotState(self.sim_time_s, float(x), float(y), control.heading_of(d, ix),
                           float(s[0]), float(s[2]), float(s[3]), self.fallen)
 

@@ -107,7 +107,7 @@ class Trial:
             if name not in touching and not away and \
                     math.hypot(xy[0] - lx, xy[1] - ly) > self.collision_separation_m:
                 self._last_contact[name] = (t, lx, ly, True)
-        for name in touching:
+        for name in sorted(touching):
             last = self._last_contact.get(name)
             if last is None or (now_s - last[0] > self.collision_debounce_s and last[3]):
                 self.collisions += 1
