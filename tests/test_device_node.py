@@ -153,3 +153,33 @@ def test_nifalcon_backend_missing_exits_with_a_clear_message(zenoh_router):
         pytest.skip("a libnifalcon shim is installed here")
     assert proc.returncode == 3
     assert "libnifalcon" in proc.stderr and "make -C" in proc.stderr
+
+
+def test_bad_force_payloads_are_counted_and_the_loops_keep_running(zenoh_router, zsession):
+    import json
+
+    import msgpack
+
+    s = zsession()
+    cmd = Latest(s, K.cmd_vel, VelocityCommand)
+    node = start(zenoh_router, FakeDevice())
+    stream = ForceStream(s)
+    try:
+        wait_for(lambda: cmd.msg and cmd.msg.linear > 0, what="cmd_vel")
+        bad = HapticForce(stamp=0.0, seq=1, mode="gpf", force=(0.0, 0.0)).to_dict()
+        bad["force"] = [float("nan"), 0.0]
+        s.put(K.haptics_force, b"\x00garbage")
+        s.put(K.haptics_force, msgpack.packb(bad, use_bin_type=True))
+
+        def counted():
+            replies = list(s.get(K.config("device") + "?format=json", timeout=2.0))
+            body = json.loads(replies[0].ok.payload.to_bytes()) if replies else {}
+            entry = body.get("counters", {}).get("inputs", {}).get(K.haptics_force, {})
+            return entry.get("decode_errors", 0) >= 2
+
+        wait_for(counted, what="bad force payloads counted")
+        n = len(cmd.all)
+        wait_for(lambda: len(cmd.all) > n + 20 and cmd.msg.linear > 0, what="cmd_vel flowing")
+    finally:
+        stream.stop()
+        node.stop()
