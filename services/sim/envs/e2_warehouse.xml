@@ -1,5 +1,5 @@
 <mujoco model="e2_warehouse">
-  <!-- E2: warehouse aisle (1.8 m between racks, 1.1-1.2 m past goods) with three target shelves. -->
+  <!-- E2: warehouse aisle (1.8 m between racks, 1.1-1.3 m past goods) with three target shelves. -->
   <compiler angle="degree"/>
   <visual>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4" specular="0 0 0"/>
