@@ -104,6 +104,8 @@ def check_update(cells, saliency, params: MemoryParams) -> tuple[np.ndarray, np.
     """Validate one visible set; returns ``(cells int64 (N,2), saliency float64 (N,))``."""
     cells = np.asarray(cells)
     saliency = np.asarray(saliency)
+    if cells.size == 0 and saliency.size == 0:
+        return np.zeros((0, 2), np.int64), np.zeros(0, np.float64)
     if cells.ndim != 2 or cells.shape[1] != 2:
         raise ValueError(f"cells must have shape (N, 2) (got {cells.shape})")
     if not np.issubdtype(cells.dtype, np.integer):
