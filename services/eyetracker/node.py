@@ -1,0 +1,81 @@
+"""Eye-tracker service: measured gaze as the saliency map, a drop-in for services.saliency.
+
+Reads
+  ame/{robot}/camera/rgbd          RgbdFrame    newest frame only: size, intrinsics, seq,
+                                                stamp and (with fuse_depth) depth
+  gaze                             from the configured source (sim | csv | pupil)
+Writes
+  ame/{robot}/saliency             SaliencyMap  source "gaze", the frame's seq and stamp,
+                                                float32 HxW in [0, 1]; CongestionControl.BLOCK
+  ame/{robot}/alive/eyetracker     liveliness token
+  ame/{robot}/config/eyetracker    (get) effective config, counters (gaze_lost:<reason>)
+
+For each frame the newest gaze sample is turned into a foveal Gaussian whose width
+is fovea_sigma_deg of visual angle (converted to pixels with the frame's K), and
+optionally fused with depth saliency: S = k_m * fovea + k_d * S_d. When gaze is
+lost (no sample, older than gaze_timeout_s, confidence below confidence_min --
+blinks included -- or off the screen) the frame is logged (rate-limited), counted
+under gaze_lost:<reason>, and nothing is published: the memory then decays, the
+conservative outcome. Run it instead of the saliency service, not beside it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from common.config import EyetrackerConfig
+from common.runtime import Service
+from common.schema import RgbdFrame, SaliencyMap
+from services.eyetracker.core import foveal_map, gaze_lost_reason, gaze_pixel
+from services.eyetracker.sources import make_source
+from services.saliency.core import FusionParams, fuse
+
+
+class EyetrackerNode(Service):
+    """Foveal-Gaussian saliency around the operator's gaze, on the saliency key."""
+
+    name = "eyetracker"
+    source_name = "gaze"
+
+    def __init__(self, cfg: EyetrackerConfig, runtime=None, source=None, clock=time.monotonic):
+        super().__init__(cfg, runtime)
+        self.clock = clock
+        self.gaze = source if source is not None else make_source(cfg, clock)
+        self.fusion = FusionParams(k_m=cfg.k_m, k_d=cfg.k_d, depth_min_m=cfg.depth_min_m,
+                                   depth_max_m=cfg.depth_max_m,
+                                   depth_min_span_m=cfg.depth_min_span_m)
+
+    def setup(self) -> None:
+        self.gaze.start()
+        self.pub = self.publisher(self.keys.saliency, kind="frame", schema="ame.SaliencyMap/v1")
+        self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
+
+    def on_frame(self, frame: RgbdFrame, _sample) -> None:
+        sample = self.gaze.latest()
+        reason = gaze_lost_reason(sample, self.clock(), self.cfg.confidence_min,
+                                  self.cfg.gaze_timeout_s)
+        if reason is not None:
+            self.count(f"gaze_lost:{reason}")
+            self.rlog.warning("gaze_lost", f"gaze lost ({reason}): frame {frame.seq} "
+                                           "gets no saliency map")
+            return
+        uv = gaze_pixel(sample.x, sample.y, frame.width, frame.height)
+        saliency = foveal_map(frame.width, frame.height, frame.K, uv, self.cfg.fovea_sigma_deg)
+        if self.cfg.fuse_depth:
+            saliency = fuse(saliency, self.fusion.depth(frame.depth),
+                            self.fusion.k_m, self.fusion.k_d)
+        self.count("gaze_used")
+        self.put(self.pub, SaliencyMap(stamp=frame.stamp, seq=frame.seq,
+                                       source=self.source_name,
+                                       saliency=np.ascontiguousarray(saliency)))
+
+    def teardown(self) -> None:
+        self.gaze.close()
+
+    def extra_status(self) -> dict:
+        s = self.gaze.latest()
+        return {"gaze": None if s is None else
+                {"x": s.x, "y": s.y, "confidence": s.confidence, "on_surface": s.on_surface,
+                 "age_s": round(self.clock() - s.t_s, 4)}}
