@@ -19,7 +19,7 @@ K2 = (2.0, 2.0, 0.5, 0.5)
 
 
 def cells_dict(proj):
-    return {(int(i), int(j)): float(s) for (i, j), s in zip(proj.cells, proj.saliency)}
+    return {(int(i), int(j)): float(s) for (i, j), s in zip(proj.cells, proj.saliency, strict=True)}
 
 
 def test_look_at_is_the_expected_rotation():
@@ -67,16 +67,13 @@ def test_height_filter_floor_band_and_robot_height():
     p = MapperParams(resolution_m=0.1, min_height_m=0.0, floor_tolerance_m=0.05,
                      max_height_m=1.0)
     T = look_at((0.0, 0.0, 0.0), 0.0)       # camera on the floor looking along +x
-    K = (1.0, 1.0, 0.0, 0.0)
-    # one row per height: v - cy = -z_w / depth  (camera y is down)
     heights = [-0.2, -0.04, 0.04, 0.06, 0.5, 0.99, 1.01, 2.0]
-    depth = np.full((len(heights), 1), 1.0, np.float32)
-    # pixel v has camera y = v * z / fy = v; choose cy per row via separate frames
+    depth = np.full((1, 1), 1.0, np.float32)
     rp = Reprojector(p)
     visible, floor = [], []
     for h in heights:
         Kh = (1.0, 1.0, 0.0, h)       # v = 0 -> camera y = -h -> world z = h
-        proj = rp.project(depth[:1], Kh, T, np.full((1, 1), 0.5, np.float32))
+        proj = rp.project(depth, Kh, T, np.full((1, 1), 0.5, np.float32))
         visible.append(len(proj.cells) == 1)
         floor.append(proj.n_floor_points == 1)
     assert visible == [False, False, False, True, True, True, False, False]

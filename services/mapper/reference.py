@@ -43,7 +43,8 @@ def visible_cells(depth, K, T_world_camera, saliency, p: MapperParams) -> dict:
     cells, sal = cells[order], sal[order]
     first = np.ones(len(cells), bool)
     first[1:] = np.any(cells[1:] != cells[:-1], axis=1)
-    return {(int(i), int(j)): float(s) for (i, j), s in zip(cells[first], sal[first])}
+    return {(int(i), int(j)): float(s) for (i, j), s in zip(cells[first], sal[first],
+                                                                        strict=True)}
 
 
 def floor_cells(depth, K, T_world_camera, p: MapperParams) -> set:
