@@ -94,7 +94,7 @@
     <body name="corner_post" pos="18 2.8 0">
       <geom type="cylinder" pos="0 0 0.5" size="0.12 0.5" material="post_yellow"/>
     </body>
-    <body name="cart" pos="18 9.5 0">
+    <body name="cart" pos="17.8 9.5 0">
       <geom type="box" pos="0 0 0.45" size="0.35 0.25 0.45" material="cart_metal"/>
     </body>
   </worldbody>
