@@ -77,16 +77,20 @@ def test_node_drives_publishes_and_obeys_control(zenoh_router, zsession):
         assert np.allclose(np.diff(stamps), 0.005, atol=1e-6)        # 200 Hz in sim time
 
         s.put(KEYS.sim_control, SimCommand(stamp=now_s(), seq=1, command="load",
+                                           env="nowhere").encode())            # rejected
+        s.put(KEYS.sim_control, SimCommand(stamp=now_s(), seq=2, command="load",
                                            env="e2").encode())
         wait_for(lambda: any(e.kind == "env_loaded" and e.data["env"] == "e2_warehouse"
                              for e in events.snapshot()), 15.0, what="env e2 loaded")
         n_frames = len(frames.snapshot())
         wait_for(lambda: len(frames.snapshot()) > n_frames + 2, 15.0, what="frames after load")
         assert abs(odom.snapshot()[-1].position[0]) < 0.1               # back at the start
-        s.put(KEYS.sim_control, SimCommand(stamp=now_s(), seq=2, command="stop").encode())
+        s.put(KEYS.sim_control, SimCommand(stamp=now_s(), seq=3, command="stop").encode())
         wait_for(lambda: "trial_summary" in events.kinds(), 10.0, what="summary")
         summ = [e for e in events.snapshot() if e.kind == "trial_summary"][-1].data
         assert summ["outcome"] == "stopped" and summ["env"] == "e2_warehouse"
+        custom = node.node.counters.snapshot()["custom"]
+        assert custom.get(f"rejected:{KEYS.sim_control}") == 1
     finally:
         node.stop()
 

@@ -149,6 +149,13 @@ class SimNode(Service):
 
     # --------------------------------------------------------------- threads
     def _physics_loop(self) -> None:
+        try:
+            self._physics()
+        except Exception:
+            self.log.exception("physics loop failed; stopping the service")
+            self.stop_event.set()
+
+    def _physics(self) -> None:
         core, cfg = self.core, self.cfg
         self._publish_events(core.reset())
         self._publish_env()
@@ -159,7 +166,11 @@ class SimNode(Service):
         wall0, sim0 = time.monotonic(), core.sim_time_s
         while not self.stop_event.is_set():
             while not self._control.empty():
-                self._apply_control(self._control.get_nowait())
+                cmd = self._control.get_nowait()
+                try:
+                    self._apply_control(cmd)
+                except ValueError as exc:            # e.g. an unknown environment
+                    self.reject(str(exc), self.keys.sim_control)
                 wall0, sim0 = time.monotonic(), core.sim_time_s
                 next_cam = next_progress = core.sim_time_s
             v, w = self._target()
