@@ -199,3 +199,19 @@ def test_nifalcon_axis_mapping_round_trip():
     assert be.position() == pytest.approx((0.03, -0.01, 0.02))
     be.write_force((1.0, 2.0, 3.0))  # device frame -> falcon (x <- -y_dev, y <- z_dev, z <- -x)
     assert tuple(be._force) == pytest.approx((-2.0, 3.0, -1.0))
+
+
+def test_simulated_device_lockstep_is_deterministic_and_slowed_by_repulsion():
+    from services.device.lockstep import SimulatedDevice
+
+    def run(rep):
+        dev = SimulatedDevice()
+        out = [dev.step(1e-3, (0.03, 0.01, 0.0), rep) for _ in range(2000)]
+        return out
+
+    a, b = run((0.0, 0.0)), run((0.0, 0.0))
+    assert a == b
+    pushed = run((-4.0, 0.0))
+    assert pushed[-1].linear_mps < a[-1].linear_mps
+    assert a[-1].angular_radps > 0  # hand aims left -> turn left
+    assert all(np.linalg.norm(s.force) <= 9.0 + 1e-9 for s in pushed)
