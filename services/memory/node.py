@@ -137,7 +137,8 @@ class MemoryNode(Service):
             return
         res = self.cfg.resolution_m
         with self.lock:
-            stamp = self.mem.t_map if self.mem.t_map is not None else 0.0
+            has_time = self.mem.t_map is not None
+            stamp = self.mem.t_map if has_time else 0.0
             if q.kind == "whole":
                 b = self.mem.bounds_cells()
                 i0, j0, i1, j1 = b if b is not None else (0, 0, 1, 1)
@@ -156,8 +157,9 @@ class MemoryNode(Service):
         origin = (i0 * res, j0 * res)
         if q.fmt == "json":
             extra = {"value": float(data[0, 0])} if q.kind == "point" else {}
-            query.reply(query.key_expr, grid_to_json("AttentivenessMap", stamp, 0, res, origin,
-                                                     data, **extra),
+            json_stamp = stamp if has_time else None      # null: nothing seen yet
+            query.reply(query.key_expr, grid_to_json("AttentivenessMap", json_stamp, 0, res,
+                                                     origin, data, **extra),
                         encoding=zenoh.Encoding("application/json"))
         else:
             msg = AttentivenessMap(stamp=stamp, seq=0, resolution_m=res, origin=origin,
