@@ -7,7 +7,8 @@
    range, median over repetitions, against a naive per-cell Python loop of the same equations.
 2. The 1 kHz loop of ``python -m services.haptics`` in its own process, fed odometry (100 Hz),
    an occupancy map and attentiveness (10 Hz): period from consecutive HapticForce stamps
-   (source clock, so transport jitter is excluded), median / p99 / max.
+   (source clock, so transport jitter is excluded), median / p99 / max; with normal
+   scheduling (the default) and with ``realtime_priority=10`` (SCHED_FIFO loop thread).
 3. Odometry in -> HapticForce out through Zenoh (router in this process, tcp loopback): time from
    put(odom) to the arrival of the first force computed from it (the odometry alternates
    between two positions with different forces), median / p95.
@@ -200,13 +201,14 @@ def desk_grid() -> OccupancyGrid:
 class NodeRun:
     """A router here, ``python -m services.haptics`` in its own process, a client session."""
 
-    def __init__(self):
+    def __init__(self, realtime_priority: int = 0):
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.router = zenoh.open(router_config(self.endpoint))
         self.session = zenoh.open(client_config(self.endpoint))
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "services.haptics", "--connect", self.endpoint,
-             "--log-level", "WARNING"], cwd=ROOT, start_new_session=True)
+             "--log-level", "ERROR", "--set", f"realtime_priority={realtime_priority}"],
+            cwd=ROOT, start_new_session=True)
         self.stamps: list[tuple[int, float]] = []
         self.on_force = None
         self.record = False
@@ -282,6 +284,18 @@ def _got_ok(run: NodeRun) -> bool:
     ok = wait_for(lambda: _last_status["s"] == "ok", timeout_s=15.0, what="status ok")
     run.on_force = None
     return ok
+
+
+def _got_ok_after_feed(run: NodeRun) -> None:
+    """Odometry and maps for a moment, so the node is in steady state before timing."""
+    stop = threading.Event()
+    t = threading.Thread(target=feed, args=(run, stop), daemon=True)
+    t.start()
+    try:
+        _got_ok(run)
+    finally:
+        stop.set()
+        t.join(2.0)
 
 
 def latency(run: NodeRun, p: GpfParams, samples: int) -> dict:
@@ -365,22 +379,29 @@ def main(argv=None) -> int:
 
     if args.skip_node:
         return 0
+    print(f"\n## 2. 1 kHz loop period (own process, {args.seconds:.0f} s each, from HapticForce "
+          "source stamps; 1 800 cells in range, odometry 100 Hz, maps 10 Hz)")
+    print(f"{'scheduling':<22} | {'periods':>7} | {'lost':>4} | {'median ms':>9} | {'p99 ms':>6} |"
+          f" {'max ms':>6} | {'>1.5 ms':>7} | target")
+    for label, prio in (("normal (default)", 0), ("SCHED_FIFO 10", 10)):
+        run = NodeRun(prio)
+        try:
+            lp = loop_period(run, args.seconds)
+        finally:
+            run.close()
+        print(f"{label:<22} | {lp['n']:>7} | {lp['lost']:>4} | {lp['median']:>9.3f} | "
+              f"{lp['p99']:>6.3f} | {lp['max']:>6.2f} | {lp['over_1p5']:>7} | p99 <= 1.5 ms")
+    print("\n## 3. Odometry in -> force out through Zenoh (router + client here, node process,"
+          " normal scheduling)")
     run = NodeRun()
     try:
-        print(f"\n## 2. 1 kHz loop period (own process, {args.seconds:.0f} s, from HapticForce "
-              "source stamps)")
-        lp = loop_period(run, args.seconds)
-        print(f"{'periods':>8} | {'lost':>4} | {'median ms':>9} | {'p99 ms':>7} | {'max ms':>7} | "
-              f"{'>1.5 ms':>7} | target")
-        print(f"{lp['n']:>8} | {lp['lost']:>4} | {lp['median']:>9.3f} | {lp['p99']:>7.3f} | "
-              f"{lp['max']:>7.2f} | {lp['over_1p5']:>7} | p99 <= 1.5 ms")
-        print("\n## 3. Odometry in -> force out through Zenoh (router + client here, node process)")
+        _got_ok_after_feed(run)
         la = latency(run, p, args.latency_samples)
-        print(f"{'samples':>7} | {'median ms':>9} | {'p95 ms':>7} | {'max ms':>7} | target")
-        print(f"{la['n']:>7} | {la['median']:>9.3f} | {la['p95']:>7.3f} | {la['max']:>7.2f} | "
-              "p95 <= 3 ms")
     finally:
         run.close()
+    print(f"{'samples':>7} | {'median ms':>9} | {'p95 ms':>7} | {'max ms':>7} | target")
+    print(f"{la['n']:>7} | {la['median']:>9.3f} | {la['p95']:>7.3f} | {la['max']:>7.2f} | "
+          "p95 <= 3 ms")
     return 0
 
 

@@ -281,6 +281,7 @@ class HapticsConfig(Section):
     extraction_margin_m: float = 0.5  # extra radius extracted per map, re-extract after margin/2
     cap_amgpf_to_gpf: bool = False    # bound |AMGPF| by |GPF| (not in the paper)
     rate_hz: float = 1000.0
+    realtime_priority: int = 0        # >0: SCHED_FIFO priority for the loop thread (Linux)
     odom_stale_s: float = 0.1
     attentiveness_stale_s: float = 0.5
     occupancy_stale_s: float = 2.0
@@ -298,6 +299,7 @@ class HapticsConfig(Section):
         check_positive(s, "alpha", self.alpha, allow_zero=True)
         check_positive(s, "footprint_radius_m", self.footprint_radius_m, allow_zero=True)
         check_range(s, "occupied_threshold", self.occupied_threshold, 1, 100)
+        check_range(s, "realtime_priority", self.realtime_priority, 0, 99)
 
 
 @dataclass
@@ -331,6 +333,7 @@ class DeviceConfig(Section):
     nifalcon_z_center_m: float = 0.11
     nifalcon_axis_signs: list[float] = field(default_factory=lambda: [-1.0, -1.0, 1.0])
     keyboard_readout_hz: float = 5.0
+    realtime_priority: int = 0        # >0: SCHED_FIFO priority for the I/O thread (Linux)
 
     def validate(self):
         s = self.SECTION
@@ -346,6 +349,7 @@ class DeviceConfig(Section):
             raise ValueError(f"{s}.deadband_m: must be below workspace_m (got {self.deadband_m})")
         check_choice(s, "sim_script", self.sim_script, ("idle", "forward", "turn", "square"))
         check_range(s, "nifalcon_index", self.nifalcon_index, 0, 15)
+        check_range(s, "realtime_priority", self.realtime_priority, 0, 99)
         if len(self.nifalcon_axis_signs) != 3 or any(v not in (-1.0, 1.0)
                                                      for v in self.nifalcon_axis_signs):
             raise ValueError(f"{s}.nifalcon_axis_signs: must be three of +1/-1 "

@@ -16,6 +16,7 @@ require_force) or reports an unsafe status (e.g. stale odometry), and at shutdow
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -90,6 +91,11 @@ class DeviceNode(Service):
 
     # -- 1 kHz device I/O
     def _io_loop(self) -> None:
+        if self.cfg.realtime_priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.cfg.realtime_priority))
+            except (OSError, AttributeError) as exc:
+                self.log.warning("realtime_priority refused (%s): normal priority", exc)
         period = 1.0 / self.cfg.rate_hz
         deadline = last = time.monotonic()
         while not self.stop_event.is_set():

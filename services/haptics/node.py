@@ -19,6 +19,7 @@ NaN/inf are rejected (counted and logged) and the previous value is kept.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -129,6 +130,7 @@ class HapticsNode(Service):
 
     # -- the 1 kHz loop
     def _loop(self) -> None:
+        set_realtime(self.cfg.realtime_priority, self.log)
         period = 1.0 / self.cfg.rate_hz
         deadline = time.monotonic()
         last = None
@@ -165,6 +167,19 @@ class HapticsNode(Service):
     def extra_status(self) -> dict:
         return {"mode": self.engine.mode, "status": self._last_status,
                 "loop": self.periods.summary()}
+
+
+def set_realtime(priority: int, log) -> bool:
+    """SCHED_FIFO for the calling thread (Linux); a warning, not an error, when refused."""
+    if priority <= 0:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        log.warning("realtime_priority %d refused (%s): loop at normal priority", priority, exc)
+        return False
+    log.info("loop thread at SCHED_FIFO priority %d", priority)
+    return True
 
 
 def parse_mode(payload: bytes) -> str | None:
