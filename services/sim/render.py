@@ -32,6 +32,8 @@ class CameraSpec:
     min_depth_m: float = 0.25
     max_depth_m: float = 9.0
     hidden_geom_groups: tuple[int, ...] = (2,)
+    msaa_samples: int = 0      # 0: no anti-aliasing (like a real sensor; 2.5x faster on CPU)
+    skybox: bool = True
 
     def __post_init__(self):
         if self.width < 8 or self.height < 8:
@@ -76,6 +78,7 @@ class RgbdRenderer:
         extent = float(model.stat.extent)
         model.vis.map.znear = 0.5 * spec.min_depth_m / extent
         model.vis.map.zfar = 2.0 * spec.max_depth_m / extent
+        model.vis.quality.offsamples = spec.msaa_samples
         self._near = model.vis.map.znear * extent
         self._far = model.vis.map.zfar * extent
         self._model = model
@@ -85,6 +88,7 @@ class RgbdRenderer:
         self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         self._scene = mujoco.MjvScene(model, maxgeom=max_geoms)
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = int(spec.skybox)
         self._opt = mujoco.MjvOption()
         for g in spec.hidden_geom_groups:
             self._opt.geomgroup[g] = 0
