@@ -237,3 +237,19 @@ def test_config_files_load_and_match_the_core_defaults():
     assert dcfg == DeviceConfig()
     with pytest.raises(ValueError, match="haptics.gamma"):
         load_service_config(HapticsConfig, None, {"gamma": 2.0})
+
+
+def test_realtime_priority_refused_is_a_warning(monkeypatch, caplog):
+    import logging
+
+    from services.haptics import node as hnode
+
+    def refuse(*_args):
+        raise PermissionError("not permitted")
+
+    log = logging.getLogger("ame.haptics.test")
+    assert hnode.set_realtime(0, log) is False
+    monkeypatch.setattr(hnode.os, "sched_setscheduler", refuse)
+    with caplog.at_level(logging.WARNING):
+        assert hnode.set_realtime(10, log) is False
+    assert "realtime_priority 10 refused" in caplog.text
