@@ -47,8 +47,12 @@ def point(session, x, y):
 
 
 def wait_map_time(session, stamp):
-    wait_for(lambda: point(session, 0, 0)["stamp"] == pytest.approx(stamp), 5.0,
-             what=f"map time {stamp}")
+    def reached():
+        try:
+            return point(session, 0, 0)["stamp"] == pytest.approx(stamp)
+        except AssertionError:          # no reply yet: the queryable is still being declared
+            return False
+    wait_for(reached, 15.0, what=f"map time {stamp}")
 
 
 @pytest.fixture
