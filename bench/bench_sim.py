@@ -156,16 +156,19 @@ def main() -> None:
     ap.add_argument("--live-s", type=float, default=30.0, help="wall seconds of live run")
     ap.add_argument("--core", type=int, default=0, help="CPU core for the live node")
     ap.add_argument("--skip-live", action="store_true")
+    ap.add_argument("--skip-lockstep", action="store_true")
     args = ap.parse_args()
     rows = []
-    for env in ("e1_hallway", "e2_warehouse"):
+    envs_ = () if args.skip_lockstep else ("e1_hallway", "e2_warehouse")
+    specs = () if args.skip_lockstep else (CameraSpec(160, 120), CameraSpec(640, 480))
+    for env in envs_:
         rtf = bare_rtf(env, args.sim_s)
         rows.append((f"physics bare mj_step (baseline), {env}", f"{rtf:.1f}x RT", "-"))
         rtf, fallen = core_rtf(env, args.sim_s)
         rows.append((f"physics + LQR + trial, {env}", f"{rtf:.1f}x RT",
                      ("PASS" if rtf >= 20 and not fallen else "FAIL") + " (>= 20x)"))
     short = max(5.0, args.sim_s / 6)
-    for spec in (CameraSpec(160, 120), CameraSpec(640, 480)):
+    for spec in specs:
         rtf, _ = core_rtf("e1_hallway", short, spec)
         name = f"lockstep + RGB-D {spec.width}x{spec.height} @10 Hz sim, e1"
         rows.append((name, f"{rtf:.2f}x RT", "-"))
