@@ -29,6 +29,7 @@ from services.device.backends import (
     KeyboardBackend,
     NiFalconBackend,
     SimFalconBackend,
+    is_finite3,
     make_operator,
 )
 from services.device.falcon_sim import FalconParams, HandParams
@@ -118,6 +119,9 @@ class DeviceNode(Service):
             self.count("device_misses")
             return
         pos = self.backend.position()
+        if not is_finite3(pos):  # a glitching device must not command motion
+            self.count("device_bad_position")
+            return
         vel = self.vel.update(pos, dt)
         with self._lock:
             self._pos, self._dev_rx = pos, now
