@@ -91,6 +91,7 @@ class HapticsNode(Service):
         self.periods = PeriodStats()
         self._seq = 0
         self._last_status = None
+        self._last_attn_ok = None
         self.pub = self.publisher(self.keys.haptics_force, kind="haptic")
         self.subscribe(self.keys.odom, Odometry, self.on_odom)
         self.subscribe_latest(self.keys.map_occupancy, OccupancyGrid, self.on_occupancy)
@@ -158,6 +159,11 @@ class HapticsNode(Service):
             log = self.log.info if out.status == "ok" else self.log.warning
             log("status %s -> %s", self._last_status, out.status)
             self._last_status = out.status
+        if out.attentiveness_ok != self._last_attn_ok:
+            (self.log.info if out.attentiveness_ok else self.log.warning)(
+                "attentiveness %s", "in use" if out.attentiveness_ok
+                else "missing or stale: m = 0 (plain GPF)")
+            self._last_attn_ok = out.attentiveness_ok
         self._seq += 1
         self.put(self.pub, HapticForce(stamp=now_s(), seq=self._seq, mode=out.mode,
                                        force=out.force, status=out.status,
@@ -166,7 +172,7 @@ class HapticsNode(Service):
 
     def extra_status(self) -> dict:
         return {"mode": self.engine.mode, "status": self._last_status,
-                "loop": self.periods.summary()}
+                "attentiveness_ok": self._last_attn_ok, "loop": self.periods.summary()}
 
 
 def set_realtime(priority: int, log) -> bool:
