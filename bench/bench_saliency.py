@@ -1,0 +1,294 @@
+"""Saliency benchmarks: per-frame core time on one core, downscale effects, node fps via Zenoh.
+
+    python bench/bench_saliency.py                 # full run (~1-2 min)
+    python bench/bench_saliency.py --quick         # fewer repetitions (shared machines)
+
+1. Per-frame time of the saliency core (Itti S_m + depth S_d + fusion) at 640x480 and
+   1024x768, pinned to one CPU with cv2.setNumThreads(1): the fast core at start_level 0
+   (the faithful model), 1 and 2, with the default glibc allocator and with the allocator
+   setting the node uses (services.saliency.node.keep_freed_memory), against the
+   straightforward full-resolution float64 implementation of the same model
+   (services.saliency.reference) in the same run.
+2. Effect of start_level 1 and 2 on the output, against start_level 0: correlation, mean
+   and max absolute difference of S_m, distance of the most salient point, and the
+   pop-out hit rate on singleton displays.
+3. ``python -m services.saliency`` in its own process (pinned to one CPU), fed 640x480
+   RgbdFrames through a Zenoh router in this process: delivered maps per second and
+   frame-to-map latency when offered 30 Hz, and the sustained rate when offered 100 Hz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import zenoh
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from common.keys import Keys  # noqa: E402
+from common.schema import RgbdFrame, SaliencyMap  # noqa: E402
+from common.testing import client_config, free_port, router_config, wait_for  # noqa: E402
+from services.saliency import reference  # noqa: E402
+from services.saliency.core import (  # noqa: E402
+    FusionParams,
+    IttiModel,
+    IttiParams,
+    SaliencyPipeline,
+    depth_saliency,
+    fuse,
+)
+from services.saliency.node import keep_freed_memory  # noqa: E402
+
+K = Keys()
+SIZES = [(640, 480), (1024, 768)]
+
+
+def pin_to_one_cpu() -> int:
+    cpu = max(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    cv2.setNumThreads(1)
+    return cpu
+
+
+def clutter(w: int, h: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A deterministic indoor-like RGB-D frame: boxes, discs, bars on a shaded wall."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:h, 0:w]
+    wall = 150 - 25 * (y / h) + rng.normal(0, 2.0, (h, w))
+    rgb = np.clip(np.repeat(wall[..., None], 3, axis=2), 0, 255).astype(np.uint8)
+    depth = np.full((h, w), 4.0, np.float32) - (2.0 * y / h).astype(np.float32)
+    for _ in range(40):
+        cx, cy = int(rng.integers(0, w)), int(rng.integers(0, h))
+        size = int(rng.integers(w // 40, w // 8))
+        colour = tuple(int(c) for c in rng.integers(0, 256, 3))
+        z = float(rng.uniform(0.6, 3.5))
+        kind = rng.integers(0, 3)
+        mask = np.zeros((h, w), np.uint8)
+        if kind == 0:
+            cv2.rectangle(mask, (cx, cy), (cx + size, cy + size // 2), 255, -1)
+        elif kind == 1:
+            cv2.circle(mask, (cx, cy), size // 2, 255, -1)
+        else:
+            box = cv2.boxPoints(((cx, cy), (size // 6 + 1, size), float(rng.uniform(0, 180))))
+            cv2.fillConvexPoly(mask, box.astype(np.int32), 255)
+        rgb[mask > 0] = colour
+        depth[mask > 0] = z
+    depth[rng.random((h, w)) < 0.02] = 0.0                    # dropouts
+    return rgb, depth
+
+
+def singleton(w: int, h: int, odd_at: tuple[int, int], kind: str):
+    """Pop-out display (as in the tests): 4x3 items, one odd; returns image and odd box."""
+    img = np.full((h, w, 3), 40, np.uint8)
+    cw, ch = w / 4, h / 3
+    for j in range(3):
+        for i in range(4):
+            odd = (i, j) == odd_at
+            cx, cy, cell = (i + 0.5) * cw, (j + 0.5) * ch, min(cw, ch)
+            if kind == "colour":
+                cv2.circle(img, (int(cx), int(cy)), int(cell * 0.22),
+                           (255, 0, 0) if odd else (0, 0, 255), -1, cv2.LINE_AA)
+            elif kind == "intensity":
+                cv2.circle(img, (int(cx), int(cy)), int(cell * 0.22),
+                           (255,) * 3 if odd else (110,) * 3, -1, cv2.LINE_AA)
+            else:
+                box = cv2.boxPoints(((cx, cy), (cell * 0.12, cell * 0.55), 90 if odd else 0))
+                cv2.fillConvexPoly(img, box.astype(np.int32), (255,) * 3, cv2.LINE_AA)
+    i, j = odd_at
+    return img, (i * cw, j * ch, (i + 1) * cw, (j + 1) * ch)
+
+
+def median_ms(fn, reps: int) -> tuple[float, float]:
+    fn()
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e3, float(np.percentile(times, 90)) * 1e3
+
+
+def reference_pipeline(rgb, depth, fusion=FusionParams()):
+    s_m = reference.saliency(rgb).astype(np.float32)
+    return fuse(s_m, depth_saliency(depth, fusion.depth_min_m, fusion.depth_max_m,
+                                    fusion.depth_min_span_m), fusion.k_m, fusion.k_d)
+
+
+# ---------------------------------------------------------------------- section 1
+
+def bench_core(reps: int, ref_reps: int) -> list[tuple]:
+    frames = {size: clutter(*size, seed=1) for size in SIZES}
+    rows = []
+
+    def fast_rows(alloc: str):
+        for level in (0, 1, 2):
+            pipe = SaliencyPipeline(IttiParams(start_level=level))
+            for size in SIZES:
+                rgb, depth = frames[size]
+                med, p90 = median_ms(lambda p=pipe, c=rgb, d=depth: p(c, d), reps)
+                rows.append((f"fast core, start_level {level}", alloc, size, med, p90))
+
+    fast_rows("glibc default")
+    tuned = keep_freed_memory()
+    alloc = "kept freed memory" if tuned else "glibc default (mallopt n/a)"
+    fast_rows(alloc)
+    for size in SIZES:
+        rgb, depth = frames[size]
+        med, p90 = median_ms(lambda c=rgb, d=depth: reference_pipeline(c, d), ref_reps)
+        rows.append(("reference (full-res float64)", alloc, size, med, p90))
+    return rows
+
+
+def print_core(rows: list[tuple]) -> None:
+    print("\n## 1. Saliency core per frame (S_m + S_d + fusion), one CPU\n")
+    print("| implementation | allocator | frame | median ms | p90 ms | vs reference |")
+    print("|---|---|---|---:|---:|---:|")
+    ref = {r[2]: r[3] for r in rows if r[0].startswith("reference")}
+    for name, alloc, size, med, p90 in rows:
+        ratio = ref[size] / med if size in ref else float("nan")
+        print(f"| {name} | {alloc} | {size[0]}x{size[1]} | {med:.2f} | {p90:.2f} "
+              f"| {ratio:.1f}x |")
+    fast0 = [r for r in rows if r[0].endswith("start_level 0") and r[1] != "glibc default"
+             and r[2] == (640, 480)]
+    if fast0:
+        verdict = "meets" if fast0[0][3] <= 10.0 else "MISSES"
+        print(f"\nTarget <= 10 ms median at 640x480 (start_level 0, node allocator): "
+              f"{fast0[0][3]:.2f} ms -> {verdict}")
+
+
+# ---------------------------------------------------------------------- section 2
+
+def bench_downscale() -> None:
+    print("\n## 2. Effect of start_level on S_m (vs start_level 0, 640x480)\n")
+    models = {lev: IttiModel(IttiParams(start_level=lev)) for lev in (0, 1, 2)}
+    scenes = [clutter(640, 480, seed)[0] for seed in range(2, 10)]
+    displays = [singleton(640, 480, at, kind) for kind in ("colour", "intensity", "orientation")
+                for at in ((0, 0), (2, 1), (3, 2))]
+    base = [models[0](img) for img in scenes]
+    print("| start_level | corr (mean, min) | mean abs diff | max abs diff "
+          "| peak shift px (median, max) | pop-out hits |")
+    print("|---|---|---:|---:|---|---:|")
+    for lev in (0, 1, 2):
+        corr, mad, mxd, shift = [], [], [], []
+        for img, ref in zip(scenes, base, strict=True):
+            s = models[lev](img)
+            corr.append(np.corrcoef(s.ravel(), ref.ravel())[0, 1])
+            mad.append(float(np.abs(s - ref).mean()))
+            mxd.append(float(np.abs(s - ref).max()))
+            a = np.array(np.unravel_index(np.argmax(s), s.shape))
+            b = np.array(np.unravel_index(np.argmax(ref), ref.shape))
+            shift.append(float(np.hypot(*(a - b))))
+        hits = 0
+        for img, (x0, y0, x1, y1) in displays:
+            s = models[lev](img)
+            v, u = np.unravel_index(np.argmax(s), s.shape)
+            hits += int(x0 <= u <= x1 and y0 <= v <= y1)
+        print(f"| {lev} | {np.mean(corr):.4f}, {np.min(corr):.4f} | {np.mean(mad):.4f} "
+              f"| {np.max(mxd):.3f} | {np.median(shift):.0f}, {np.max(shift):.0f} "
+              f"| {hits}/{len(displays)} |")
+
+
+# ---------------------------------------------------------------------- section 3
+
+def bench_node(seconds: float) -> None:
+    print("\n## 3. python -m services.saliency through Zenoh (640x480, node on one CPU)\n")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = zenoh.open(router_config(endpoint))
+    session = zenoh.open(client_config(endpoint))
+    node_cpu = min(os.sched_getaffinity(0))
+    proc = subprocess.Popen(
+        ["taskset", "-c", str(node_cpu), sys.executable, "-m", "services.saliency",
+         "--connect", endpoint, "--log-level", "WARNING"],
+        cwd=ROOT, start_new_session=True)
+    rgb, depth = clutter(640, 480, seed=11)
+    arrivals: list[tuple[int, float]] = []
+    lock = threading.Lock()
+    sent: dict[int, float] = {}
+
+    def on_map(sample):
+        msg = SaliencyMap.decode(sample.payload.to_bytes())
+        with lock:
+            arrivals.append((msg.seq, time.perf_counter()))
+
+    sub = session.declare_subscriber(K.saliency, on_map)
+    pub = session.declare_publisher(K.camera_rgbd, congestion_control=zenoh.CongestionControl.BLOCK)
+    seq = [0]
+
+    def frame_bytes() -> bytes:
+        seq[0] += 1
+        return RgbdFrame(stamp=time.time(), seq=seq[0], width=640, height=480,
+                         K=(600.0, 600.0, 319.5, 239.5), rgb=rgb, depth=depth).encode()
+
+    def offer(rate_hz: float, duration_s: float) -> tuple[float, list[float]]:
+        with lock:
+            arrivals.clear()
+        first = seq[0] + 1
+        period = 1.0 / rate_hz
+        t_next = time.perf_counter()
+        t_end = t_next + duration_s
+        while time.perf_counter() < t_end:
+            payload = frame_bytes()
+            sent[seq[0]] = time.perf_counter()
+            pub.put(payload)
+            t_next += period
+            delay = t_next - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+        time.sleep(0.3)
+        with lock:
+            got = [(s, t) for s, t in arrivals if s >= first]
+        lat = [(t - sent[s]) * 1e3 for s, t in got if s in sent]
+        return len(got) / duration_s, lat
+
+    try:
+        wait_for(lambda: list(session.liveliness().get(K.alive("saliency"), timeout=1.0)),
+                 timeout_s=20.0, what="saliency node liveliness")
+        offer(10.0, 1.0)                                      # warm-up
+        print("| offered | delivered maps/s | latency median ms | latency p95 ms |")
+        print("|---:|---:|---:|---:|")
+        for rate in (30.0, 100.0):
+            fps, lat = offer(rate, seconds)
+            med = np.median(lat) if lat else float("nan")
+            p95 = np.percentile(lat, 95) if lat else float("nan")
+            print(f"| {rate:.0f} Hz | {fps:.1f} | {med:.1f} | {p95:.1f} |")
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        sub.undeclare()
+        pub.undeclare()
+        session.close()
+        router.close()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    ap.add_argument("--skip-node", action="store_true", help="skip the Zenoh node section")
+    args = ap.parse_args()
+    reps, ref_reps, seconds = (30, 3, 3.0) if args.quick else (100, 10, 8.0)
+    cpu = pin_to_one_cpu()
+    print(f"# bench_saliency: core pinned to CPU {cpu}, cv2 threads {cv2.getNumThreads()}, "
+          f"OpenCV {cv2.__version__}, numpy {np.__version__}")
+    print_core(bench_core(reps, ref_reps))
+    bench_downscale()
+    if not args.skip_node:
+        os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+        bench_node(seconds)
+
+
+if __name__ == "__main__":
+    main()
