@@ -225,6 +225,8 @@ def host_zenoh_config(prefix: Path, host: str, password: str) -> dict:
     """What every process on ``host`` merges into its Zenoh config (a client of the router)."""
     return {
         "scouting": {"multicast": {"enabled": False}},
+        # a client waits up to 30 s for the router (started on another host, maybe later)
+        "connect": {"timeout_ms": {"router": -1, "peer": -1, "client": 30000}},
         "transport": {
             "link": {"tls": {
                 "root_ca_certificate": str(prefix / "ca.pem"),

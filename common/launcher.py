@@ -239,13 +239,16 @@ class Launcher:
         """Our own session: the profile's Zenoh file (TLS, user) under mode and endpoints."""
         mode = "client" if self._router_in_profile() else "peer"
         if not self.profile.zenoh_config:
-            return client_config(self.profile.connect, mode=mode)
-        conf = zenoh.Config.from_json5(json.dumps(read_json5(self.profile.zenoh_config)))
-        conf.insert_json5("mode", json.dumps(mode))
-        conf.insert_json5("connect/endpoints", json.dumps([self.profile.connect]))
-        conf.insert_json5("listen/endpoints",
-                          '["tcp/127.0.0.1:0"]' if mode == "peer" else "[]")
-        conf.insert_json5("scouting/multicast/enabled", "false")
+            conf = client_config(self.profile.connect, mode=mode)
+        else:
+            conf = zenoh.Config.from_json5(json.dumps(read_json5(self.profile.zenoh_config)))
+            conf.insert_json5("mode", json.dumps(mode))
+            conf.insert_json5("connect/endpoints", json.dumps([self.profile.connect]))
+            conf.insert_json5("listen/endpoints",
+                              '["tcp/127.0.0.1:0"]' if mode == "peer" else "[]")
+            conf.insert_json5("scouting/multicast/enabled", "false")
+        if mode == "client":  # keep retrying while our router binds (TLS takes a moment)
+            conf.insert_json5("connect/timeout_ms", "20000")
         return conf
 
     def _router_in_profile(self) -> bool:

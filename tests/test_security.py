@@ -66,7 +66,9 @@ class Clients:
 
     def open(self, host: str | None, raw: dict | None = None, endpoint: str | None = None):
         raw = self.raw(host) if raw is None else raw
-        s = zenoh.open(session_config(raw, "client", connect=[endpoint or self.endpoint]))
+        conf = session_config(raw, "client", connect=[endpoint or self.endpoint])
+        conf.insert_json5("connect/timeout_ms", "1000")  # a refused login fails within 1 s
+        s = zenoh.open(conf)
         self.opened.append(s)
         return s
 
