@@ -19,7 +19,9 @@ The config reply on ``ame/{robot}/config/sim`` also carries the environment geom
 
 Threads: physics (steps the core, publishes odometry and events, paces to wall time)
 and render (owns the OpenGL context; draws a scene the physics thread captured, so
-physics keeps its rate while a frame renders).
+physics keeps its rate while a frame renders). A frame due while the previous one is
+still rendering is captured as soon as the render thread is free (stamped then); one
+that is still waiting when the next is due is skipped and counted (``frames_skipped``).
 """
 
 from __future__ import annotations
@@ -76,6 +78,7 @@ class SimNode(Service):
         self._render_idle = threading.Event()
         self._render_go = threading.Event()
         self._capture: CameraCapture | None = None
+        self._frame_pending = False
         self._renderer = None
         self._renderer_for = None
         self._model_lock = threading.Lock()   # core.load vs. making a renderer
@@ -173,6 +176,7 @@ class SimNode(Service):
                     self.reject(str(exc), self.keys.sim_control)
                 wall0, sim0 = time.monotonic(), core.sim_time_s
                 next_cam = next_progress = core.sim_time_s
+                self._frame_pending = False
             v, w = self._target()
             self._publish_events(core.step(v, w, chunk_s))
             self._stats["steps"] += core.odom_every
@@ -181,6 +185,10 @@ class SimNode(Service):
             if t + 1e-9 >= next_cam:
                 next_cam += camera_period_s * max(1, math.floor((t - next_cam) / camera_period_s
                                                                 + 1.0))
+                if self._frame_pending:
+                    self.count("frames_skipped")     # the previous one never got rendered
+                self._frame_pending = True
+            if self._frame_pending:
                 self._request_frame()
             if t + 1e-9 >= next_progress:
                 next_progress = t + progress_period_s
@@ -199,10 +207,11 @@ class SimNode(Service):
         return wall0, sim0
 
     def _request_frame(self) -> None:
+        """Capture the due frame now if the render thread is free, else try next loop."""
         if self._renderer is None or self._renderer_for is not self.core.model \
                 or not self._render_idle.is_set():
-            self.count("frames_skipped")
             return
+        self._frame_pending = False
         self._render_idle.clear()
         self._capture = self.core.capture(self._renderer)
         self._render_go.set()
