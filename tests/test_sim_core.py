@@ -202,6 +202,7 @@ def test_working_areas_are_0p4_m_from_their_obstacles():
         assert len(d["working_areas"]) == 3
         for a in d["working_areas"]:
             assert a["distance_to_obstacle_m"] == pytest.approx(0.4, abs=1e-6), (name, a)
+        assert d["robot"]["camera_height_m"] == pytest.approx(0.9)
         names = {o["name"] for o in d["obstacles"]}
         assert {a["obstacle"] for a in d["working_areas"]} <= names
         c.close()
@@ -260,6 +261,8 @@ def test_depth_range_and_intrinsics_from_fov():
 
 def test_settings_validation_and_env_errors(tmp_path):
     assert steps_per_sample(0.0025, 200.0) == 2
+    with pytest.raises(ValueError, match="dt_s"):
+        SimCore("e1", SimSettings(camera=SMALL)).step(0.0, 0.0, -1.0)
     with pytest.raises(ValueError, match="odom_rate_hz"):
         SimSettings(odom_rate_hz=300.0)
     with pytest.raises(ValueError, match="unknown environment"):

@@ -241,6 +241,8 @@ class SimCore:
              dt_s: float | None = None) -> list[SimEventRecord]:
         """Advance by ``dt_s`` (rounded to whole physics steps; default one step)
         holding the target velocities; returns the events that happened."""
+        if dt_s is not None and not dt_s > 0:
+            raise ValueError(f"dt_s must be > 0 (got {dt_s})")
         n = 1 if dt_s is None else max(1, round(dt_s / self.settings.timestep_s))
         self.last_command = (float(cmd_linear_mps), float(cmd_angular_radps))
         events: list[SimEventRecord] = []
@@ -377,6 +379,19 @@ class SimCore:
         self.close_renderer()
 
     # ---------------------------------------------------------------- export
+    def robot_geometry(self) -> dict:
+        """Robot dimensions other services calibrate against (metres)."""
+        ix, m = self.ix, self.model
+        wheel = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, envs.ROBOT_PREFIX + "wheel_l")
+        half_width = ix.half_track_m + float(m.geom_size[wheel][1])
+        cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
+        return {"wheel_radius_m": ix.wheel_radius_m, "half_track_m": ix.half_track_m,
+                "half_width_m": half_width,
+                "footprint_radius_m": round(math.hypot(ix.wheel_radius_m, half_width), 4),
+                "camera_height_m": round(ix.wheel_radius_m + float(m.cam_pos[cam][2]), 4),
+                "camera_forward_m": float(m.cam_pos[cam][0]),
+                "mass_kg": round(float(m.body_subtreemass[ix.chassis_body]), 3)}
+
     def describe(self) -> dict:
         """Environment geometry for other services (haptics calibration, mapping tests)."""
         by_name = {o.name: o for o in self.obstacles}
@@ -389,6 +404,7 @@ class SimCore:
                           else round(obs.distance_m(a.center), 4)})
         g = self.env.goal
         return {"env": self.env.name, "description": self.env.description,
+                "robot": self.robot_geometry(),
                 "start": {"xy": list(self.env.start_xy), "yaw_deg": self.env.start_yaw_deg},
                 "working_areas": areas,
                 "goal": {"center": list(g.center), "half_size": list(g.half_size),
