@@ -20,6 +20,7 @@ frames low, the colour double-opponent sign, small frames, ``start_level``).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -141,21 +142,22 @@ def opponent_features(rgb: np.ndarray) -> np.ndarray:
     clipped at 0. Gaussian pyramids are linear, so the pyramid of R-G equals the
     difference of the R and G pyramids the paper builds.
     """
+    # max(x / T, 0) = max(x, 0) / T: the channels are formed on raw values, exactly in
+    # int16 (2R = 2r - g - b, ...), and divided by T once (few, narrow passes).
     r8, g8, b8 = cv2.split(rgb)
-    r, g, b = r8.astype(np.float32), g8.astype(np.float32), b8.astype(np.float32)
-    total = cv2.add(cv2.add(r, g), b)                          # = 3 * 255 * I
-    keep = total > np.float32(0.1) * total.max()
-    inv = np.zeros_like(total)
-    np.divide(np.float32(1.0), total, out=inv, where=keep)
-    # max(x / T, 0) = max(x, 0) / T, so the channels are formed on raw values and
-    # divided by T once; planar cv2 calls keep this at a few passes over the frame.
-    red = cv2.max(cv2.addWeighted(r, 1.0, cv2.add(g, b), -0.5, 0.0), 0.0)
-    green = cv2.max(cv2.addWeighted(g, 1.0, cv2.add(r, b), -0.5, 0.0), 0.0)
-    blue = cv2.max(cv2.addWeighted(b, 1.0, cv2.add(r, g), -0.5, 0.0), 0.0)
-    yellow = cv2.max(cv2.subtract(cv2.min(r, g), b), 0.0)   # (r+g)/2 - |r-g|/2 = min(r, g)
-    rg = cv2.multiply(cv2.subtract(red, green), inv)
-    by = cv2.multiply(cv2.subtract(blue, yellow), inv)
-    return cv2.merge([total * np.float32(1.0 / 765.0), rg, by])
+    r, g, b = r8.astype(np.int16), g8.astype(np.int16), b8.astype(np.int16)
+    total = cv2.add(cv2.add(r, g), b)                            # = 3 * 255 * I
+    two_red = cv2.max(cv2.subtract(cv2.add(r, r), cv2.add(g, b)), 0)
+    two_green = cv2.max(cv2.subtract(cv2.add(g, g), cv2.add(r, b)), 0)
+    two_blue = cv2.max(cv2.subtract(cv2.add(b, b), cv2.add(r, g)), 0)
+    yellow = cv2.subtract(cv2.min(r8, g8), b8).astype(np.int16)  # saturating: max(min(r,g)-b, 0)
+    rg2 = cv2.subtract(two_red, two_green)
+    by2 = cv2.subtract(two_blue, cv2.add(yellow, yellow))
+    t = total.astype(np.float32)
+    inv = np.zeros_like(t)
+    np.divide(np.float32(0.5), t, out=inv, where=t > np.float32(0.1 * cv2.minMaxLoc(t)[1]))
+    return cv2.merge([t * np.float32(1.0 / 765.0), cv2.multiply(rg2, inv, dtype=cv2.CV_32F),
+                      cv2.multiply(by2, inv, dtype=cv2.CV_32F)])
 
 
 def gabor_kernels(wavelength_px: float, sigma_px: float) -> list[list[tuple]]:
@@ -204,7 +206,7 @@ def orientation_energy(intensity: np.ndarray, kernels: list[list[tuple]]) -> np.
 # ---------------------------------------------------------------- normalisation N
 
 def normalise_maps(x: np.ndarray) -> np.ndarray:
-    """Itti's N(.) on every channel of ``x`` (HxW or HxWxC, C <= 4), amplitude-preserving.
+    """Itti's N(.) on every channel of ``x`` (HxW or HxWxC), amplitude-preserving.
 
     Each map becomes x * (1 - m/M)^2, with M its global maximum and m the mean of
     its other local maxima (3x3, at least a tenth of M; a plateau counts once).
@@ -213,9 +215,40 @@ def normalise_maps(x: np.ndarray) -> np.ndarray:
     strong peak is kept and a map with many similar peaks is suppressed, which
     is what N(.) is for. See docs/saliency.md.
     """
-    if x.ndim == 2:
-        return _normalise_one(x)
-    return cv2.merge([_normalise_one(c) for c in cv2.split(x)]).reshape(x.shape)
+    if x.ndim == 2 or x.shape[2] == 1:
+        return _normalise_one(x.reshape(x.shape[:2])).reshape(x.shape)
+    return _normalise_stack(x)
+
+
+@functools.lru_cache(maxsize=8)
+def _interleaved_kernels(c: int) -> tuple[np.ndarray, np.ndarray]:
+    """_NB8 and _NB_PREV for an HxWxC map viewed as H x (W*C): neighbours are C apart."""
+    nb = np.zeros((3, 2 * c + 1), np.uint8)
+    nb[:, ::c] = 1
+    nb[1, c] = 0
+    prev = np.zeros((3, 2 * c + 1), np.uint8)
+    prev[0, ::c] = 1
+    prev[1, 0] = 1
+    return nb, prev
+
+
+def _normalise_stack(x: np.ndarray) -> np.ndarray:
+    """N(.) on all channels at once; same result as _normalise_one per channel."""
+    h, w, c = x.shape
+    x2 = x.reshape(h, w * c)
+    nb_k, prev_k = _interleaved_kernels(c)
+    peak = cv2.reduce(x2, 0, cv2.REDUCE_MAX).reshape(w, c).max(axis=0)
+    thresh = np.tile(np.float32(PEAK_THRESHOLD) * peak, w)[None, :]
+    is_max = (x2 >= cv2.dilate(x2, nb_k)) & (x2 > cv2.dilate(x2, prev_k)) & (x2 >= thresh)
+    count = cv2.reduce(is_max.view(np.uint8), 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
+    count = count.reshape(w, c).sum(axis=0)
+    total = cv2.reduce(np.where(is_max, x2, np.float32(0.0)), 0, cv2.REDUCE_SUM,
+                       dtype=cv2.CV_64F).reshape(w, c).sum(axis=0)
+    peak = peak.astype(np.float64)
+    alive = peak > 1e-12
+    mean_others = np.where(count > 1, (total - peak) / np.maximum(count - 1, 1), 0.0)
+    gain = np.where(alive, (1.0 - mean_others / np.where(alive, peak, 1.0)) ** 2, 0.0)
+    return (x2 * np.tile(gain.astype(np.float32), w)[None, :]).reshape(x.shape)
 
 
 def _normalise_one(x: np.ndarray) -> np.ndarray:
