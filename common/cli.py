@@ -7,6 +7,8 @@ import sys
 
 # command -> (module:function, one-line help). Modules load only when used.
 COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("services.study.demo:main", "run one simulated trial through every service; report"),
+    "study": ("services.study.study:main", "the paper's study with simulated operators"),
     "up": ("common.launcher:main", "start the services of a profile (default: local)"),
     "router": ("common.router:main", "run a Zenoh router (for hosts without zenohd)"),
     "status": ("common.tools:cmd_status", "list live services and their counters"),
@@ -14,6 +16,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "certs": ("common.certs:main", "make a CA, host certificates, users and Zenoh TLS configs"),
     "record": ("common.recorder:cmd_record", "record Zenoh traffic to an MCAP file"),
     "replay": ("common.recorder:cmd_replay", "publish an MCAP recording again"),
+    "console": ("services.console.main:main",
+                "operator console in the browser: live view, maps, driving (:8080)"),
 }
 
 

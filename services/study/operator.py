@@ -1,0 +1,489 @@
+"""A simulated operator: a person-like driver who holds the simulated Falcon.
+
+Pure Python and numpy, no clocks: the study calls :meth:`SimulatedOperator.hand_target`
+every device tick with what the operator can know, and the operator answers with
+where its hand wants the handle to be. The handle itself is moved by
+``services.device.falcon_sim.FalconSim`` (the hand is a spring-damper there), so
+rendered forces push the hand exactly as they would a real one.
+
+What makes it behave like a person rather than a path follower:
+
+- **Reaction delay**: it sees the robot's pose and feels the handle's force
+  ``reaction_delay_s`` late (a delay line of past observations).
+- **Noisy steering**: an Ornstein-Uhlenbeck wobble on the yaw-rate intent, and a
+  small hand tremor.
+- **Limited awareness**: it knows an obstacle only after it has been inside the
+  camera's field of view (``fov_deg``, ``view_range_m``), and forgets it
+  ``memory_s`` after it last saw it. It avoids only obstacles it remembers.
+- **Backing out blind**: after the 15 s at a working area it reverses
+  ``backout_m`` straight back without looking; it shortens the manoeuvre only
+  for obstacles behind it that it still remembers.
+- **Reacting to force**: ``force_response`` > 0 yields (lets the handle go with the
+  force and slows down when pushed against), < 0 pushes through (leans against the
+  force). While holding position in a working area it corrects its position
+  like a person would, which is where a strong repulsion fights it.
+
+Every parameter is drawn from a seed (:meth:`SubjectParams.from_seed`), which makes
+one simulated subject.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+LOOK_PERIOD_S = 0.1        # the operator's glance rate: the camera's 10 Hz
+DECISION_PERIOD_S = 0.02   # re-planning (phase, steering) at 50 Hz
+MAX_EFFORT = 2.5           # how far beyond its nominal hand offset it will push
+STUCK_S = 8.0              # no progress for this long: back up and retry
+BACKOUT_GIVE_UP_S = 8.0    # a back-out that goes nowhere is abandoned after this
+
+# --------------------------------------------------------------------------- task
+
+
+@dataclass(frozen=True)
+class Area:
+    name: str
+    center: tuple[float, float]
+    half_size: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class ObstacleShape:
+    """Footprint of one obstacle: oriented boxes (cx, cy, hx, hy, yaw) and discs."""
+
+    name: str
+    boxes: tuple = ()
+    discs: tuple = ()
+
+    def points(self, spacing_m: float = 0.15) -> np.ndarray:
+        """Points on the footprint's outline, for visibility and distance checks."""
+        pts = []
+        for cx, cy, hx, hy, yaw in self.boxes:
+            c, s = math.cos(yaw), math.sin(yaw)
+            nx, ny = max(2, int(2 * hx / spacing_m) + 1), max(2, int(2 * hy / spacing_m) + 1)
+            for u in np.linspace(-hx, hx, nx):
+                for v in (-hy, hy):
+                    pts.append((cx + c * u - s * v, cy + s * u + c * v))
+            for v in np.linspace(-hy, hy, ny):
+                for u in (-hx, hx):
+                    pts.append((cx + c * u - s * v, cy + s * u + c * v))
+        for cx, cy, r in self.discs:
+            n = max(6, int(2 * math.pi * r / spacing_m))
+            for a in np.linspace(0, 2 * math.pi, n, endpoint=False):
+                pts.append((cx + r * math.cos(a), cy + r * math.sin(a)))
+        return np.array(pts, dtype=float).reshape(-1, 2)
+
+
+@dataclass(frozen=True)
+class Task:
+    """What the operator is told: the route, the working areas in order, the goal."""
+
+    route: tuple[tuple[float, float], ...]     # corridor centreline, start to goal
+    areas: tuple[Area, ...]
+    goal: Area
+    obstacles: tuple[ObstacleShape, ...]
+
+
+# Corridor centrelines of the shipped environments (start to goal). An environment
+# without an entry gets the straight line start -> working areas -> goal.
+ROUTES = {
+    "e1_hallway": ((0.0, 0.0), (18.6, 0.0), (18.6, 11.0)),
+    "e2_warehouse": ((0.0, 0.0), (24.5, 0.0)),
+}
+
+
+def task_from_description(d: dict) -> Task:
+    """The operator's task from the simulator's environment description
+    (``SimCore.describe()``, also in the sim service's config reply)."""
+    areas = tuple(Area(a["name"], tuple(a["center"]), tuple(a["half_size"]))
+                  for a in d["working_areas"])
+    goal = Area("goal", tuple(d["goal"]["center"]), tuple(d["goal"]["half_size"]))
+    route = ROUTES.get(d["env"]) or (tuple(d["start"]["xy"]), *[a.center for a in areas],
+                                     goal.center)
+    obstacles = tuple(ObstacleShape(o["name"], tuple(tuple(b) for b in o["boxes"]),
+                                    tuple(tuple(c) for c in o["discs"]))
+                      for o in d["obstacles"])
+    return Task(tuple(tuple(p) for p in route), areas, goal, obstacles)
+
+
+# --------------------------------------------------------------------------- subject
+
+
+@dataclass(frozen=True)
+class SubjectParams:
+    reaction_delay_s: float = 0.25
+    cruise_speed_mps: float = 0.45
+    lookahead_m: float = 0.8
+    steer_gain: float = 1.6
+    steer_noise_radps: float = 0.08
+    steer_noise_tau_s: float = 0.8
+    tremor_m: float = 0.0006
+    approach_gain: float = 0.8          # m/s of speed per m of distance near a target
+    hold_gain: float = 1.5              # position correction while holding in an area
+    fov_deg: float = 70.0
+    view_range_m: float = 6.0
+    memory_s: float = 20.0
+    caution_m: float = 0.45             # clearance kept from remembered obstacles
+    backout_m: float = 0.8
+    backout_speed_mps: float = 0.3
+    force_response: float = 0.0         # > 0 yields to force, < 0 pushes through
+    hand_stiffness_npm: float = 220.0
+    hand_damping_nspm: float = 6.0
+
+    @classmethod
+    def from_seed(cls, seed: int) -> "SubjectParams":
+        """One simulated subject; the same seed always gives the same person."""
+        r = np.random.default_rng([int(seed), 7411])
+        return cls(
+            reaction_delay_s=float(r.uniform(0.15, 0.35)),
+            cruise_speed_mps=float(r.uniform(0.35, 0.55)),
+            lookahead_m=float(r.uniform(0.6, 1.0)),
+            steer_gain=float(r.uniform(1.2, 2.0)),
+            steer_noise_radps=float(r.uniform(0.03, 0.12)),
+            steer_noise_tau_s=float(r.uniform(0.5, 1.2)),
+            tremor_m=float(r.uniform(0.0003, 0.001)),
+            approach_gain=float(r.uniform(0.6, 1.0)),
+            hold_gain=float(r.uniform(1.0, 2.0)),
+            fov_deg=float(r.uniform(60.0, 80.0)),
+            view_range_m=float(r.uniform(4.0, 7.0)),
+            memory_s=float(r.uniform(8.0, 40.0)),
+            caution_m=float(r.uniform(0.35, 0.55)),
+            backout_m=float(r.uniform(0.6, 1.1)),
+            backout_speed_mps=float(r.uniform(0.2, 0.4)),
+            force_response=float(r.uniform(-0.5, 0.5)),
+            hand_stiffness_npm=float(r.uniform(150.0, 300.0)),
+            hand_damping_nspm=float(r.uniform(4.0, 8.0)),
+        )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# --------------------------------------------------------------------------- geometry
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class Polyline:
+    def __init__(self, points):
+        self.p = np.asarray(points, dtype=float).reshape(-1, 2)
+        seg = np.diff(self.p, axis=0)
+        self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
+        self.s = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    def project(self, xy) -> float:
+        """Arc length of the point on the polyline nearest ``xy``."""
+        best, best_s = math.inf, 0.0
+        for k in range(len(self.seg_len)):
+            a, L = self.p[k], self.seg_len[k]
+            if L < 1e-9:
+                continue
+            d = (self.p[k + 1] - a) / L
+            u = min(max(float(np.dot(np.asarray(xy) - a, d)), 0.0), L)
+            q = a + u * d
+            dist = math.hypot(xy[0] - q[0], xy[1] - q[1])
+            if dist < best:
+                best, best_s = dist, float(self.s[k] + u)
+        return best_s
+
+    def at(self, s: float) -> np.ndarray:
+        s = min(max(s, 0.0), self.length)
+        k = int(np.searchsorted(self.s, s, side="right") - 1)
+        k = min(k, len(self.seg_len) - 1)
+        L = self.seg_len[k]
+        u = 0.0 if L < 1e-9 else (s - self.s[k]) / L
+        return self.p[k] + u * (self.p[k + 1] - self.p[k])
+
+
+# --------------------------------------------------------------------------- operator
+
+
+@dataclass
+class Percept:
+    """What the operator sees and feels at one instant (before the delay line)."""
+
+    t_s: float
+    x: float
+    y: float
+    yaw: float
+    force_xy: tuple[float, float]                  # repulsive force felt on the handle, N
+    areas_done: tuple[bool, ...]
+    inside: tuple[bool, ...]
+
+
+@dataclass
+class OperatorLog:
+    phase_time_s: dict = field(default_factory=dict)
+    backouts: int = 0
+    unstucks: int = 0
+
+
+class SimulatedOperator:
+    """Drives the task through a hand target; call :meth:`hand_target` every tick."""
+
+    PHASES = ("travel", "approach", "align", "hold", "backout", "unstick", "to_goal", "done")
+
+    def __init__(self, task: Task, subject: SubjectParams, seed: int, workspace_half_m: float,
+                 deadband_m: float, max_linear_mps: float, max_angular_radps: float):
+        self.task, self.p = task, subject
+        self.rng = np.random.default_rng([int(seed), 99])
+        self.route = Polyline(task.route)
+        self.ws, self.db = workspace_half_m, deadband_m
+        self.vmax, self.wmax = max_linear_mps, max_angular_radps
+        pts = [o.points() for o in task.obstacles]
+        self._pts = np.concatenate(pts) if pts else np.zeros((0, 2))
+        self._owner = np.concatenate([np.full(len(q), k) for k, q in enumerate(pts)]) \
+            if pts else np.zeros(0, int)
+        # the obstacle next to each working area: the one nearest its centre
+        self._area_obstacle = []
+        for a in task.areas:
+            dd = np.hypot(self._pts[:, 0] - a.center[0], self._pts[:, 1] - a.center[1])
+            self._area_obstacle.append(int(self._owner[np.argmin(dd)]) if len(dd) else -1)
+        self._last_look_t = -math.inf
+        self.last_seen = np.full(len(task.obstacles), -math.inf)
+        self.delay: deque[Percept] = deque()
+        self.noise = 0.0
+        self.phase = "travel"
+        self.area_ix = 0
+        self.backout_from: np.ndarray | None = None
+        self.backout_len = 0.0
+        self.log = OperatorLog()
+        self._progress_t = 0.0
+        self._progress_best = math.inf
+        self.intent = np.zeros(2)    # the hand displacement the operator means, device x-y
+        self.effort = 1.0
+        self._decided_t = -math.inf
+        self._vw = (0.0, 0.0)
+        self._speed = 0.0
+        self._last_pos: np.ndarray | None = None
+        self._phase_t = 0.0
+        self.backout_yaw = 0.0
+
+    # -- perception
+    def _perceive(self, now: Percept) -> Percept:
+        self.delay.append(now)
+        while len(self.delay) > 1 and self.delay[1].t_s <= now.t_s - self.p.reaction_delay_s:
+            self.delay.popleft()
+        return self.delay[0]
+
+    def _look(self, seen: Percept) -> None:
+        """Mark obstacles with any outline point inside the field of view as seen now."""
+        if not len(self._pts) or seen.t_s - self._last_look_t < LOOK_PERIOD_S:
+            return
+        self._last_look_t = seen.t_s
+        half = math.radians(self.p.fov_deg) / 2
+        d = self._pts - np.array([seen.x, seen.y])
+        dist = np.hypot(d[:, 0], d[:, 1])
+        ang = np.abs((np.arctan2(d[:, 1], d[:, 0]) - seen.yaw + np.pi) % (2 * np.pi) - np.pi)
+        visible = (dist < self.p.view_range_m) & (ang < half)
+        self.last_seen[np.unique(self._owner[visible])] = seen.t_s
+
+    def remembered(self, t_s: float) -> np.ndarray:
+        return (t_s - self.last_seen) <= self.p.memory_s
+
+    # -- planning helpers
+    def _target(self) -> np.ndarray:
+        if self.phase == "to_goal" or self.area_ix >= len(self.task.areas):
+            return np.asarray(self.task.goal.center, dtype=float)
+        return np.asarray(self.task.areas[self.area_ix].center, dtype=float)
+
+    def _pursuit_point(self, pos: np.ndarray) -> np.ndarray:
+        """Pure pursuit along the route to the target's projection, then to the target."""
+        target = self._target()
+        s_rob = self.route.project(pos)
+        s_tgt = self.route.project(target)
+        if math.hypot(*(target - pos)) < self.p.lookahead_m * 1.5 or s_tgt - s_rob < 0.3:
+            return target
+        return self.route.at(min(s_rob + self.p.lookahead_m, s_tgt))
+
+    def _avoidance(self, seen: Percept, heading: float) -> tuple[float, float]:
+        """(yaw-rate correction, speed factor) away from remembered obstacles ahead."""
+        if not len(self._pts):
+            return 0.0, 1.0
+        pos = np.array([seen.x, seen.y])
+        reach = self.p.caution_m * 2
+        d = self._pts - pos
+        dist = np.hypot(d[:, 0], d[:, 1])
+        fwd = np.array([math.cos(heading), math.sin(heading)])
+        skip = self._area_obstacle[self.area_ix] if (
+            self.phase == "approach" and self.area_ix < len(self.task.areas)) else -1
+        near = (dist - 0.3 < reach) & self.remembered(seen.t_s)[self._owner] & \
+            (d @ fwd > 0) & (self._owner != skip)
+        w_corr, slow = 0.0, 1.0
+        for k in np.unique(self._owner[near]):
+            idx = np.flatnonzero(near & (self._owner == k))
+            j = idx[np.argmin(dist[idx])]
+            clearance = dist[j] - 0.3          # robot radius, roughly
+            side = math.copysign(1.0, fwd[0] * d[j, 1] - fwd[1] * d[j, 0])  # + = obstacle left
+            strength = max(0.0, 1.0 - clearance / reach)
+            w_corr -= side * 1.2 * strength
+            slow = min(slow, max(0.3, clearance / reach))
+        return w_corr, slow
+
+    def _behind_clearance(self, seen: Percept) -> float:
+        """Distance to the nearest remembered obstacle behind the robot."""
+        if not len(self._pts):
+            return math.inf
+        pos = np.array([seen.x, seen.y])
+        back = -np.array([math.cos(seen.yaw), math.sin(seen.yaw)])
+        d = self._pts - pos
+        along = d @ back
+        lateral = np.abs(d[:, 0] * back[1] - d[:, 1] * back[0])
+        hit = (along > 0) & (lateral < 0.35) & self.remembered(seen.t_s)[self._owner]
+        return float(along[hit].min()) - 0.3 if hit.any() else math.inf
+
+    # -- velocity intent -> hand displacement (inverse of the device mapping)
+    def _to_hand(self, v: float, w: float) -> np.ndarray:
+        def axis(frac: float) -> float:
+            frac = min(max(frac, -1.0), 1.0)
+            if abs(frac) < 1e-3:
+                return 0.0
+            return math.copysign(self.db + abs(frac) * (self.ws - self.db), frac)
+
+        return np.array([axis(v / self.vmax), axis(w / self.wmax)])
+
+    # -- main entry
+    def hand_target(self, now: Percept, dt_s: float) -> np.ndarray:
+        """Where the hand wants the handle (device x, y, z) given the current percept."""
+        seen = self._perceive(now)
+        self.log.phase_time_s[self.phase] = self.log.phase_time_s.get(self.phase, 0.0) + dt_s
+        pos = np.array([seen.x, seen.y])
+        if seen.t_s - self._decided_t >= DECISION_PERIOD_S:
+            # a person re-plans at tens of hertz, not at the device rate
+            self._decided_t = seen.t_s
+            self._look(seen)
+            self._advance_phase(seen, pos)
+            self._vw = self._velocity_intent(seen, pos)
+        v, w = self._vw
+        # steering wobble (Ornstein-Uhlenbeck) and tremor
+        tau = self.p.steer_noise_tau_s
+        self.noise += (-self.noise / tau) * dt_s + self.p.steer_noise_radps * math.sqrt(
+            2 * dt_s / tau) * self.rng.standard_normal()
+        if self.phase in ("travel", "approach", "to_goal"):
+            w += self.noise
+        self._adapt_effort(seen, pos, v, dt_s)
+        hand = self._to_hand(v, w) * self.effort
+        self.intent = hand.copy()
+        # reacting to the force felt (late): yield goes with it, push leans against it
+        f = np.asarray(seen.force_xy, dtype=float)
+        hand = hand + self.p.force_response * f / self.p.hand_stiffness_npm
+        hand += self.rng.normal(0.0, self.p.tremor_m, 2)
+        return np.array([hand[0], hand[1], 0.0])
+
+    def _adapt_effort(self, seen: Percept, pos: np.ndarray, v_intent: float, dt_s: float):
+        """Push harder when the robot does not move as meant; relax when it does."""
+        if self._last_pos is None:
+            self._last_pos = pos
+            return
+        speed = math.hypot(*(pos - self._last_pos)) / max(dt_s, 1e-9)
+        self._last_pos = pos
+        self._speed = 0.9 * self._speed + 0.1 * speed
+        if abs(v_intent) > 0.08 and self._speed < 0.3 * abs(v_intent):
+            self.effort = min(MAX_EFFORT, self.effort + 0.6 * dt_s)
+        else:
+            self.effort = max(1.0, self.effort - 0.8 * dt_s)
+
+    def _facing_obstacle(self, pos: np.ndarray) -> float:
+        """Heading from ``pos`` to the nearest point of the current area's obstacle."""
+        k = self._area_obstacle[self.area_ix]
+        pts = self._pts[self._owner == k]
+        if not len(pts):
+            c = self._target()
+            return math.atan2(c[1] - pos[1], c[0] - pos[0])
+        j = int(np.argmin(np.hypot(pts[:, 0] - pos[0], pts[:, 1] - pos[1])))
+        return math.atan2(pts[j, 1] - pos[1], pts[j, 0] - pos[0])
+
+    def _enter(self, phase: str, seen: Percept, pos: np.ndarray) -> None:
+        self.phase = phase
+        self._phase_t = seen.t_s
+        self._progress_t, self._progress_best = seen.t_s, math.inf
+        if phase in ("backout", "unstick"):
+            self.backout_from = pos.copy()
+            self.backout_yaw = seen.yaw
+
+    def _advance_phase(self, seen: Percept, pos: np.ndarray) -> None:
+        n = len(self.task.areas)
+        at_area = self.area_ix < n
+        if self.phase in ("travel", "approach", "align", "hold") and at_area and \
+                seen.areas_done[self.area_ix]:
+            self._enter("backout", seen, pos)
+            self.backout_len = min(self.p.backout_m, self._behind_clearance(seen))
+            self.log.backouts += 1
+            return
+        dist = math.hypot(*(self._target() - pos))
+        if self.phase == "travel" and dist < 1.2:
+            self._enter("approach", seen, pos)
+        elif self.phase == "approach" and at_area and seen.inside[self.area_ix] and dist < 0.12:
+            self._enter("align", seen, pos)
+        elif self.phase == "align":
+            if abs(_wrap(self._facing_obstacle(pos) - seen.yaw)) < 0.15:
+                self._enter("hold", seen, pos)
+            elif not seen.inside[self.area_ix]:
+                self._enter("approach", seen, pos)
+        elif self.phase == "hold" and not seen.inside[self.area_ix]:
+            self._enter("approach", seen, pos)
+        elif self.phase in ("backout", "unstick"):
+            moved = math.hypot(*(pos - self.backout_from))
+            limit = max(0.0, self.backout_len)
+            gave_up = seen.t_s - self._phase_t > BACKOUT_GIVE_UP_S
+            if moved >= limit or gave_up:
+                if self.phase == "backout":
+                    self.area_ix += 1
+                self._enter("travel" if self.area_ix < n else "to_goal", seen, pos)
+        elif self.phase == "to_goal":
+            g = self.task.goal
+            if abs(pos[0] - g.center[0]) < g.half_size[0] * 0.6 and \
+                    abs(pos[1] - g.center[1]) < g.half_size[1] * 0.6:
+                self._enter("done", seen, pos)
+        self._watch_progress(seen, pos, dist)
+
+    def _watch_progress(self, seen: Percept, pos: np.ndarray, dist: float) -> None:
+        """Pinned or stuck for a while: back up a little and try again."""
+        if self.phase not in ("travel", "approach", "to_goal"):
+            return
+        if dist < self._progress_best - 0.1:
+            self._progress_best, self._progress_t = dist, seen.t_s
+        elif seen.t_s - self._progress_t > STUCK_S:
+            self._enter("unstick", seen, pos)
+            self.backout_len = 0.3
+            self.log.unstucks += 1
+
+    def _velocity_intent(self, seen: Percept, pos: np.ndarray) -> tuple[float, float]:
+        p = self.p
+        if self.phase == "done":
+            return 0.0, 0.0
+        if self.phase in ("backout", "unstick"):
+            # straight back, keeping the heading it had; no look behind
+            return -p.backout_speed_mps, p.steer_gain * _wrap(self.backout_yaw - seen.yaw)
+        target = self._target()
+        to_t = target - pos
+        dist = math.hypot(*to_t)
+        c, s = math.cos(seen.yaw), math.sin(seen.yaw)
+        if self.phase in ("align", "hold"):
+            # face the obstacle being worked on, correct small position errors
+            w = p.steer_gain * _wrap(self._facing_obstacle(pos) - seen.yaw)
+            along = c * to_t[0] + s * to_t[1]
+            v = float(np.clip(p.hold_gain * along, -0.12, 0.12)) if self.phase == "hold" else 0.0
+            return v, float(np.clip(w, -0.8 * self.wmax, 0.8 * self.wmax))
+        aim = self._pursuit_point(pos)
+        heading = math.atan2(aim[1] - pos[1], aim[0] - pos[0])
+        err = _wrap(heading - seen.yaw)
+        w = p.steer_gain * err
+        w_corr, slow = self._avoidance(seen, seen.yaw)
+        w += w_corr
+        v = p.cruise_speed_mps * max(0.0, math.cos(err)) ** 2 * slow
+        if self.phase == "approach":
+            v = min(v, p.approach_gain * dist + 0.03)
+            if abs(err) > 0.6 and dist > 0.2:
+                v = 0.0                      # turn in place toward the area first
+        return v, float(np.clip(w, -self.wmax, self.wmax))

@@ -1,0 +1,326 @@
+"""The whole AME loop in one process, in lockstep, faster than real time.
+
+It chains the same cores, with the same parameters and in the same order, as the
+distributed services do over Zenoh:
+
+    sim (SimCore) --frame--> saliency (IttiModel, depth saliency, fusion)
+        --> mapper (Reprojector, OccupancyMap) --> memory (AttentivenessMemory)
+        --> haptics (HapticsEngine) --> device (DeviceMapping + FalconSim)
+        <-- simulated operator's hand
+
+What differs from the live system is only the clock: here everything advances
+when the loop says so (sim time), so a trial takes as long as the CPU needs, and
+the same seeds give the same trial. ``tests/test_study_equivalence.py`` checks
+that this chain and the services give the same attentiveness map and forces on
+the same recorded input.
+
+Rates: physics at the sim's timestep (2.5 ms); device, hand and haptic force at
+``device_rate_hz`` (default 100 Hz: the operator re-plans at 50 Hz, the hand
+model integrates in 0.5 ms substeps inside each tick, and the force only changes
+as fast as the robot moves; the live device loop runs at 1 kHz); camera,
+saliency, mapping and memory at ``camera_rate_hz`` (10 Hz, the paper's AME
+rate); the occupancy map reaches haptics at ``occupancy_rate_hz`` (2 Hz) and
+the attentiveness map at 10 Hz, as the services publish them.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from common.config import (DeviceConfig, HapticsConfig, MapperConfig, MemoryConfig,
+                           SaliencyConfig)
+from services.device.falcon_sim import FalconParams, FalconSim, HandParams
+from services.device.mapping import DeviceMapping
+from services.device.node import mapping_from_config
+from services.haptics.core import HapticsEngine, world_to_robot, yaw_from_quaternion
+from services.haptics.node import params_from_config as haptics_params
+from services.mapper.core import OccupancyMap, Reprojector
+from services.mapper.node import params_from_config as mapper_params
+from services.memory.core import AttentivenessMemory
+from services.memory.node import params_from_config as memory_params
+from services.saliency.node import pipeline_from_config
+from services.sim.core import SimCore, SimSettings
+from services.sim.render import CameraSpec
+from services.study.operator import (Percept, SimulatedOperator, SubjectParams, Task,
+                                     task_from_description)
+
+ENV_ALIASES = {"e1": "e1_hallway", "e2": "e2_warehouse"}
+
+
+def env_name(env: str) -> str:
+    return ENV_ALIASES.get(env, env)
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    camera_width_px: int = 160
+    camera_height_px: int = 120
+    camera_rate_hz: float = 10.0
+    device_rate_hz: float = 100.0
+    occupancy_rate_hz: float = 2.0
+    max_trial_s: float = 420.0
+    trace_rate_hz: float = 10.0
+
+
+@dataclass
+class Configs:
+    """Service configs the lockstep chain uses (the same dataclasses as the services)."""
+
+    saliency: SaliencyConfig = field(default_factory=SaliencyConfig)
+    mapper: MapperConfig = field(default_factory=MapperConfig)
+    memory: MemoryConfig = field(default_factory=MemoryConfig)
+    haptics: HapticsConfig = field(default_factory=HapticsConfig)
+    device: DeviceConfig = field(default_factory=DeviceConfig)
+
+
+# --------------------------------------------------------------------------- perception
+
+
+class Perception:
+    """Saliency -> mapper -> memory, as the three services chain them."""
+
+    def __init__(self, cfg: Configs):
+        self.cfg = cfg
+        self.saliency = pipeline_from_config(cfg.saliency)
+        mp = mapper_params(cfg.mapper)
+        self.reproj = Reprojector(mp)
+        self.occ = OccupancyMap(mp, max_extent_m=cfg.mapper.max_extent_m)
+        self.mem = AttentivenessMemory(memory_params(cfg.memory))
+        self.camera_xy: tuple[float, float] | None = None
+        self.timing = {"saliency": 0.0, "mapper": 0.0, "memory": 0.0}
+
+    def frame(self, stamp_s: float, rgb, depth, K, T_world_camera):
+        """One frame through the chain; returns (saliency map, projection)."""
+        t0 = time.perf_counter()
+        sal = self.saliency(rgb, depth)
+        t1 = time.perf_counter()
+        proj = self.reproj.project(depth, K, T_world_camera, sal)
+        self.occ.integrate(proj.touched, proj.occupied)
+        self.camera_xy = proj.camera_xy
+        t2 = time.perf_counter()
+        self.mem.update(stamp_s, proj.cells, proj.saliency)
+        t3 = time.perf_counter()
+        self.timing["saliency"] += t1 - t0
+        self.timing["mapper"] += t2 - t1
+        self.timing["memory"] += t3 - t2
+        return sal, proj
+
+    def occupancy_window(self):
+        """(data, origin, resolution) as the mapper publishes it (window around the camera)."""
+        res = self.cfg.mapper.resolution_m
+        side = self.cfg.mapper.occupancy_window_m
+        x, y = self.camera_xy
+        i0, j0 = math.floor((x - side / 2) / res), math.floor((y - side / 2) / res)
+        i1, j1 = math.floor((x + side / 2) / res) + 1, math.floor((y + side / 2) / res) + 1
+        return self.occ.render(i0, j0, i1, j1), (i0 * res, j0 * res), res
+
+    def attentiveness_window(self, robot_xy):
+        """(data, origin, resolution) as the memory publishes it (window around the robot)."""
+        half = self.cfg.memory.window_m / 2
+        x, y = robot_xy
+        origin, data = self.mem.window(x - half, y - half, x + half, y + half)
+        return data, origin, self.cfg.memory.resolution_m
+
+
+# --------------------------------------------------------------------------- one trial
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    env: str
+    mode: str
+    subject: int
+    repetition: int = 0
+
+    @property
+    def seed(self) -> int:
+        return 1000 * self.subject + 10 * self.repetition + {"amgpf": 1, "gpf": 2, "lh": 3}[
+            self.mode]
+
+    @property
+    def key(self) -> str:
+        return f"{env_name(self.env)}-{self.mode}-s{self.subject:02d}-r{self.repetition}"
+
+
+def task_from_sim(core: SimCore) -> Task:
+    return task_from_description(core.describe())
+
+
+@dataclass
+class TrialResult:
+    spec: dict
+    subject_params: dict
+    metrics: dict
+    trace: dict
+    events: list
+    timing_s: dict
+    snapshots: list = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return {"spec": self.spec, "subject_params": self.subject_params, "metrics": self.metrics,
+                "events": self.events, "timing_s": self.timing_s}
+
+
+class LockstepTrial:
+    """Runs one trial of one simulated subject with one haptic mode."""
+
+    def __init__(self, spec: TrialSpec, settings: PipelineSettings = PipelineSettings(),
+                 cfg: Configs | None = None, snapshot_times_s: tuple[float, ...] = (),
+                 keep_frames: int = 0):
+        self.spec, self.settings = spec, settings
+        self.cfg = cfg or Configs()
+        cam = CameraSpec(width=settings.camera_width_px, height=settings.camera_height_px)
+        self.sim = SimCore(env_name(spec.env), SimSettings(
+            camera=cam, camera_rate_hz=settings.camera_rate_hz,
+            max_trial_s=settings.max_trial_s), seed=spec.seed)
+        self.perception = Perception(self.cfg)
+        gp, limits = haptics_params(self.cfg.haptics)
+        self.engine = HapticsEngine(params=gp, limits=limits, mode=spec.mode)
+        self.mapping = DeviceMapping(mapping_from_config(self.cfg.device))
+        self.subject = SubjectParams.from_seed(spec.subject)
+        dc = self.cfg.device
+        # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit
+        self.falcon = FalconSim(FalconParams(workspace_half_m=dc.workspace_m,
+                                             max_force_n=dc.max_force_n, max_substep_s=0.002),
+                                HandParams(stiffness_n_per_m=self.subject.hand_stiffness_npm,
+                                           damping_n_s_per_m=self.subject.hand_damping_nspm))
+        self.operator = SimulatedOperator(task_from_sim(self.sim), self.subject, spec.seed,
+                                          dc.workspace_m, dc.deadband_m, dc.max_linear_mps,
+                                          dc.max_angular_radps)
+        self.snapshot_times = sorted(snapshot_times_s)
+        self.keep_frames = keep_frames
+
+    def run(self) -> TrialResult:
+        st, sim = self.settings, self.sim
+        dt_phys = sim.settings.timestep_s
+        dev_every = max(1, round(1.0 / (st.device_rate_hz * dt_phys)))
+        dt_dev = dev_every * dt_phys
+        occ_every = max(1, round(st.camera_rate_hz / st.occupancy_rate_hz))
+        trace_every = max(1, round(st.device_rate_hz / st.trace_rate_hz))
+        events = [e.__dict__ for e in sim.reset(self.spec.seed)]
+        n_areas = len(sim.env.working_areas)
+        cmd = (0.0, 0.0)
+        dev_force = np.zeros(3)
+        trace = {k: [] for k in ("t", "x", "y", "yaw", "v_cmd", "w_cmd", "fx", "fy",
+                                 "fx_gpf", "fy_gpf", "f_device", "phase", "attn_ok")}
+        timing = {"physics": 0.0, "render": 0.0, "haptics": 0.0, "operator": 0.0}
+        force_sum = contention = 0.0
+        frames, snapshots = [], []
+        tick = n_frames = 0
+        next_frame_t = sim.sim_time_s
+        wall0 = time.perf_counter()
+        while sim.trial.running and not sim.fallen and self.operator.phase != "done":
+            t0 = time.perf_counter()
+            for _ in range(dev_every):
+                for e in sim.step(*cmd):
+                    events.append(e.__dict__)
+            t1 = time.perf_counter()
+            timing["physics"] += t1 - t0
+            now = sim.sim_time_s
+            odo = sim.odometry()
+            yaw = yaw_from_quaternion(*odo.orientation)
+            self.engine.update_odometry(odo.position[:2], yaw, odo.linear_velocity[:2], now)
+            if now + 1e-9 >= next_frame_t:
+                next_frame_t += 1.0 / st.camera_rate_hz
+                t2 = time.perf_counter()
+                frame = sim.render()
+                t3 = time.perf_counter()
+                timing["render"] += t3 - t2
+                sal, _proj = self.perception.frame(frame.stamp_s, frame.rgb, frame.depth,
+                                                   frame.K, frame.T_world_camera)
+                if n_frames % occ_every == 0:
+                    self.engine.update_occupancy(*self.perception.occupancy_window(), now)
+                data, origin, res = self.perception.attentiveness_window(odo.position[:2])
+                self.engine.update_attentiveness(data, origin, res, now)
+                if len(frames) < self.keep_frames and n_frames % 25 == 5:
+                    frames.append({"t": now, "rgb": frame.rgb, "saliency": sal})
+                while self.snapshot_times and now >= self.snapshot_times[0]:
+                    self.snapshot_times.pop(0)
+                    snapshots.append(self._snapshot(now, odo.position[:2]))
+                n_frames += 1
+            t4 = time.perf_counter()
+            out = self.engine.compute(now)
+            pos = self.falcon.position
+            dev_force = self.mapping.device_force(pos, self.falcon.velocity, out.force)
+            t5 = time.perf_counter()
+            timing["haptics"] += t5 - t4
+            prog = sim.trial
+            percept = Percept(now, odo.position[0], odo.position[1], yaw,
+                              (float(dev_force[0]), float(dev_force[1])),
+                              tuple(a.done for a in prog.areas),
+                              tuple(a.inside for a in prog.areas))
+            hand = self.operator.hand_target(percept, dt_dev)
+            pos = self.falcon.step(dt_dev, hand, dev_force)
+            cmd = self.mapping.velocity_command(pos)
+            timing["operator"] += time.perf_counter() - t5
+            # metrics: average rendered force; control contention = repulsive force
+            # against the operator's intended hand displacement (N s)
+            force_sum += float(np.linalg.norm(self.falcon.rendered_force[:2])) * dt_dev
+            intent = self.operator.intent
+            norm = float(np.hypot(*intent))
+            if norm > 1e-4:
+                rep_dev = self.mapping.repulsion_on_device(out.force)[:2]
+                contention += max(0.0, -float(rep_dev @ intent) / norm) * dt_dev
+            if tick % trace_every == 0:
+                for k, v in (("t", now), ("x", odo.position[0]), ("y", odo.position[1]),
+                             ("yaw", yaw), ("v_cmd", cmd[0]), ("w_cmd", cmd[1]),
+                             ("fx", out.force[0]), ("fy", out.force[1]),
+                             ("fx_gpf", out.force_gpf[0]), ("fy_gpf", out.force_gpf[1]),
+                             ("f_device", float(np.linalg.norm(dev_force[:2]))),
+                             ("phase", self.operator.phase), ("attn_ok", out.attentiveness_ok)):
+                    trace[k].append(v)
+            tick += 1
+        if sim.trial.running:
+            reason = "operator_done" if self.operator.phase == "done" else "stopped"
+            for e in sim.stop_trial() if reason == "stopped" else []:
+                events.append(e.__dict__)
+        wall = time.perf_counter() - wall0
+        summary = sim.trial.summary()
+        elapsed = float(summary.get("completion_time_s") or sim.trial.elapsed_s(sim.sim_time_s))
+        metrics = {
+            "completed": bool(summary.get("outcome") == "goal"),
+            "outcome": summary.get("outcome"),
+            "completion_time_s": elapsed,
+            "collisions": int(summary.get("collisions", 0)),
+            "distance_m": float(summary.get("distance_m", 0.0)),
+            "average_speed_mps": float(summary.get("distance_m", 0.0)) / max(elapsed, 1e-9),
+            "average_force_n": force_sum / max(sim.sim_time_s, 1e-9),
+            "contention_ns": contention,
+            "contention_n": contention / max(sim.sim_time_s, 1e-9),
+            "areas_done": int(sum(a.done for a in sim.trial.areas)),
+            "n_areas": n_areas,
+            "fell": bool(sim.fallen),
+            "backouts": self.operator.log.backouts,
+            "unstucks": self.operator.log.unstucks,
+            "sim_time_s": sim.sim_time_s,
+            "frames": n_frames,
+        }
+        timing.update({k: v for k, v in self.perception.timing.items()})
+        timing["wall"] = wall
+        res = TrialResult(asdict(self.spec) | {"key": self.spec.key, "seed": self.spec.seed},
+                          self.subject.to_dict(), metrics, trace, _jsonable(events), timing,
+                          snapshots)
+        res.frames = frames
+        sim.close()
+        return res
+
+    def _snapshot(self, t_s: float, robot_xy) -> dict:
+        data, origin, res = self.perception.attentiveness_window(robot_xy)
+        occ, occ_origin, _ = self.perception.occupancy_window()
+        return {"t": t_s, "robot_xy": tuple(map(float, robot_xy)), "attn": data,
+                "origin": origin, "occ": occ, "occ_origin": occ_origin, "res": res}
+
+
+def _jsonable(events: list) -> list:
+    out = []
+    for e in events:
+        out.append({k: (v if not isinstance(v, np.generic) else v.item()) for k, v in e.items()})
+    return out
+
+
+def world_force_to_robot(f_world, yaw: float):
+    return world_to_robot(np.asarray(f_world, dtype=float), yaw)

@@ -1,0 +1,260 @@
+"""``ame study``: the paper's protocol with simulated operators, in lockstep.
+
+Every subject runs AMGPF, GPF and LH in E1 and E2, twice each (12 trials a
+subject, as in the paper). Trials run in worker processes (spawned, each with its
+own MuJoCo context), faster than real time. Each finished trial is written to
+``<out>/trials/<key>.json`` at once, so an interrupted study resumes where it
+stopped: run the same command again.
+
+The analysis follows the paper: per subject, the mean of each metric over the
+subject's trials with a system; one-way repeated-measures ANOVA over the three
+systems; Holm-corrected paired t-tests as post-hoc comparisons.
+
+TLX cannot be simulated. Its proxy here is **control contention**: the impulse
+(N s per trial, and N on average) of the repulsive force component that opposes
+the direction the operator means to move the handle. It is zero when the
+haptics agree with the operator or are silent, and grows when the system fights
+an intended approach, which is what the paper's TLX difference is about.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+from itertools import combinations, product
+from pathlib import Path
+
+import numpy as np
+
+from services.study.stats import mean_sem, posthoc_paired, rm_anova, stars
+
+MODES = ["amgpf", "gpf", "lh"]
+ENVS = ["e1", "e2"]
+METRICS = [
+    ("completion_time_s", "Completion time (s)", "down"),
+    ("collisions", "Collisions", "down"),
+    ("distance_m", "Total distance (m)", "down"),
+    ("average_speed_mps", "Average speed (m/s)", "up"),
+    ("contention_n", "Contention, TLX proxy (N)", "down"),
+    ("average_force_n", "Average force (N)", "down"),
+]
+# The paper's Table I (N = 21 people), mean +- SEM, for the report.
+PAPER = {
+    "completion_time_s": {"amgpf": "162.3 ± 4.9", "gpf": "181.8 ± 5.9", "lh": "167.9 ± 6.4"},
+    "collisions": {"amgpf": "0.56 ± 0.12", "gpf": "0.67 ± 0.18", "lh": "1.81 ± 0.31"},
+    "distance_m": {"amgpf": "54.11 ± 0.82", "gpf": "55.82 ± 1.03", "lh": "53.54 ± 0.69"},
+    "average_speed_mps": {"amgpf": "0.372 ± 0.011", "gpf": "0.342 ± 0.010",
+                          "lh": "0.366 ± 0.012"},
+    "contention_n": {"amgpf": "TLX 36.78 ± 1.86", "gpf": "TLX 45.49 ± 1.87",
+                     "lh": "TLX 34.66 ± 1.61"},
+    "average_force_n": {"amgpf": "5.11 ± 0.00", "gpf": "6.93 ± 0.01", "lh": "2.40 ± 0.00"},
+}
+
+
+def trial_specs(subjects: int, reps: int, envs=ENVS, modes=MODES, first_subject: int = 1):
+    from services.study.pipeline import TrialSpec
+    return [TrialSpec(env, mode, s, r) for s, env, r, mode in
+            product(range(first_subject, first_subject + subjects), envs, range(reps), modes)]
+
+
+def _run_one(args):
+    """Worker: one trial -> its JSON path (runs in a spawned process)."""
+    spec, settings, out_dir = args
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from services.study.pipeline import LockstepTrial
+    res = LockstepTrial(spec, settings).run()
+    path = Path(out_dir) / "trials" / f"{spec.key}.json"
+    tmp = path.with_suffix(".tmp")
+    body = res.to_json()
+    body["trace"] = {k: v for k, v in res.trace.items()
+                     if k in ("t", "x", "y", "yaw", "fx", "fy", "fx_gpf", "fy_gpf")}
+    tmp.write_text(json.dumps(body))
+    os.replace(tmp, path)
+    return str(path), res.timing_s
+
+
+def load_trials(out_dir: Path) -> list[dict]:
+    trials = []
+    for p in sorted((out_dir / "trials").glob("*.json")):
+        try:
+            trials.append(json.loads(p.read_text()))
+        except (OSError, json.JSONDecodeError):
+            print(f"ame study: ignoring unreadable {p}", file=sys.stderr)
+    return trials
+
+
+def progress_bar(done: int, total: int, started: float, width: int = 30) -> str:
+    frac = done / max(total, 1)
+    elapsed = time.monotonic() - started
+    eta = (elapsed / done * (total - done)) if done else math.nan
+    bar = "#" * int(frac * width) + "." * (width - int(frac * width))
+    eta_s = "--" if math.isnan(eta) else f"{eta / 60:.1f} min"
+    return f"[{bar}] {done}/{total} trials, {elapsed / 60:.1f} min elapsed, ETA {eta_s}"
+
+
+def run_trials(specs, settings, out_dir: Path, workers: int, quiet: bool = False) -> dict:
+    (out_dir / "trials").mkdir(parents=True, exist_ok=True)
+    todo = [s for s in specs if not (out_dir / "trials" / f"{s.key}.json").exists()]
+    done = len(specs) - len(todo)
+    if done and not quiet:
+        print(f"ame study: resuming, {done} of {len(specs)} trials already done",
+              file=sys.stderr)
+    started = time.monotonic()
+    stage = {}
+    if todo:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(processes=max(1, min(workers, len(todo)))) as pool:
+            for _path, timing in pool.imap_unordered(
+                    _run_one, [(s, settings, str(out_dir)) for s in todo]):
+                done += 1
+                for k, v in timing.items():
+                    stage[k] = stage.get(k, 0.0) + v
+                if not quiet:
+                    print("\r" + progress_bar(done - (len(specs) - len(todo)), len(todo),
+                                              started), end="", file=sys.stderr, flush=True)
+        if not quiet:
+            print(file=sys.stderr)
+    wall = time.monotonic() - started
+    return {"new_trials": len(todo), "wall_s": wall, "stage_s": stage,
+            "trials_per_min": len(todo) / wall * 60 if todo and wall > 0 else None}
+
+
+def analyse(trials: list[dict], modes=MODES) -> dict:
+    """Table I from trial records: per-mode mean +- SEM, ANOVA, post-hoc."""
+    subjects = sorted({t["spec"]["subject"] for t in trials})
+    out = {"n_subjects": len(subjects), "n_trials": len(trials), "metrics": {}}
+    for key, _label, _better in METRICS:
+        table = np.full((len(subjects), len(modes)), np.nan)
+        for i, s in enumerate(subjects):
+            for j, m in enumerate(modes):
+                vals = [t["metrics"][key] for t in trials
+                        if t["spec"]["subject"] == s and t["spec"]["mode"] == m]
+                if vals:
+                    table[i, j] = float(np.mean(vals))
+        per_trial = {m: mean_sem([t["metrics"][key] for t in trials if t["spec"]["mode"] == m])
+                     for m in modes}
+        complete = table[np.isfinite(table).all(axis=1)]
+        entry = {"by_mode": per_trial,
+                 "by_subject_mean": {m: mean_sem(table[:, j]) for j, m in enumerate(modes)}}
+        if len(complete) >= 2:
+            a = rm_anova(complete)
+            entry["anova"] = {"F": a.f, "p": a.p, "df": [a.df_effect, a.df_error]}
+            entry["posthoc"] = posthoc_paired(complete, [m.upper() for m in modes])
+        out["metrics"][key] = entry
+    done = [t for t in trials if t["metrics"]["completed"]]
+    out["completed_trials"] = len(done)
+    return out
+
+
+def _fmt(v: float, key: str) -> str:
+    if not math.isfinite(v):
+        return "-"
+    digits = 3 if key == "average_speed_mps" else 2
+    return f"{v:.{digits}f}"
+
+
+def _p(p: float) -> str:
+    if not math.isfinite(p):
+        return "-"
+    return ("<0.0001" if p < 1e-4 else f"{p:.4f}") + stars(p)
+
+
+def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=MODES) -> Path:
+    from services.study.report import plot_study_bars
+    pairs = [f"{a.upper()} v. {b.upper()}" for a, b in combinations(modes, 2)]
+    lines = ["# AME study with simulated operators", "",
+             f"{analysis['n_subjects']} simulated subjects, {analysis['n_trials']} trials "
+             f"({analysis['completed_trials']} reached the goal), lockstep at "
+             f"{settings.camera_width_px}x{settings.camera_height_px} px, camera "
+             f"{settings.camera_rate_hz:g} Hz, device {settings.device_rate_hz:g} Hz.", "",
+             "Mean ± SEM over trials. ANOVA: one-way repeated measures over the three systems, "
+             "on each subject's mean; post-hoc: paired t-tests, Holm-corrected. "
+             "`*` p <= 0.05, `**` p <= 0.01, `***` p <= 0.001.", "",
+             "| metric | " + " | ".join(m.upper() for m in modes) + " | ANOVA F | ANOVA p | "
+             + " | ".join(pairs) + " |",
+             "|---" * (3 + len(modes) + len(pairs)) + "|"]
+    summary = {}
+    for key, label, better in METRICS:
+        e = analysis["metrics"][key]
+        arrow = "↓" if better == "down" else "↑"
+        cells = [f"{_fmt(e['by_mode'][m][0], key)} ± {_fmt(e['by_mode'][m][1], key)}"
+                 for m in modes]
+        summary[key] = e["by_mode"]
+        an = e.get("anova")
+        post = e.get("posthoc", {})
+        lines.append(f"| {label} {arrow} | " + " | ".join(cells) + " | "
+                     + (f"{an['F']:.3f} | {_p(an['p'])}" if an else "- | -") + " | "
+                     + " | ".join(_p(post.get(p, math.nan)) for p in pairs) + " |")
+    lines += ["", "## The paper's Table I (21 people) beside it", "",
+              "| metric | " + " | ".join(m.upper() for m in modes) + " |",
+              "|---" * (1 + len(modes)) + "|"]
+    for key, label, _ in METRICS:
+        lines.append(f"| {label} | " + " | ".join(PAPER[key][m] for m in modes) + " |")
+    lines += ["", "The paper's TLX row is a questionnaire score (0-100); the contention row "
+              "above is its proxy here (see `docs/study.md`), so compare directions, not "
+              "numbers.", ""]
+    plot = plot_study_bars(summary, [(k, lbl) for k, lbl, _ in METRICS], modes,
+                           out_dir / "metrics.png")
+    lines += [f"![metrics]({plot.name})", ""]
+    if run_info.get("new_trials"):
+        stage = run_info["stage_s"]
+        total = sum(v for k, v in stage.items() if k != "wall") or 1.0
+        lines += ["## Run", "",
+                  f"{run_info['new_trials']} trials in {run_info['wall_s'] / 60:.1f} min "
+                  f"({run_info['trials_per_min']:.2f} trials/min).", "",
+                  "| stage | share of worker time |", "|---|---|"]
+        for k in ("render", "saliency", "mapper", "memory", "haptics", "operator", "physics"):
+            if k in stage:
+                lines.append(f"| {k} | {100 * stage[k] / total:.1f} % |")
+        lines.append("")
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines))
+    (out_dir / "analysis.json").write_text(json.dumps(analysis, indent=2, default=float))
+    return path
+
+
+def main(argv=None) -> int:
+    from services.study.pipeline import PipelineSettings
+    p = argparse.ArgumentParser(prog="ame study", description=__doc__.split("\n\n")[0])
+    p.add_argument("--subjects", type=int, default=8, help="simulated subjects (default 8)")
+    p.add_argument("--reps", type=int, default=2, help="repetitions per system and env")
+    p.add_argument("--envs", nargs="+", default=ENVS, choices=ENVS)
+    p.add_argument("--modes", nargs="+", default=MODES, choices=MODES)
+    p.add_argument("--out", default="reports/study", help="output folder (resumes if present)")
+    p.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1))
+    p.add_argument("--camera", default="160x120", help="render size WxH (default 160x120)")
+    p.add_argument("--max-trial-s", type=float, default=420.0)
+    args = p.parse_args(argv)
+    if args.subjects < 2 and len(args.modes) > 1:
+        p.error("the ANOVA needs at least 2 subjects")
+    try:
+        w, h = (int(v) for v in args.camera.lower().split("x"))
+        settings = PipelineSettings(camera_width_px=w, camera_height_px=h,
+                                    max_trial_s=args.max_trial_s)
+    except ValueError:
+        p.error(f"--camera must look like 160x120 (got {args.camera!r})")
+    out = Path(args.out)
+    specs = trial_specs(args.subjects, args.reps, args.envs, args.modes)
+    print(f"ame study: {len(specs)} trials ({args.subjects} subjects x {len(args.envs)} envs x "
+          f"{args.reps} reps x {len(args.modes)} systems) with {args.workers} workers -> {out}",
+          file=sys.stderr)
+    try:
+        info = run_trials(specs, settings, out, args.workers)
+    except KeyboardInterrupt:
+        print("\name study: interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
+    keys = {s.key for s in specs}
+    trials = [t for t in load_trials(out) if t["spec"]["key"] in keys]
+    analysis = analyse(trials, args.modes)
+    report = write_report(out, analysis, info, settings, args.modes)
+    print(f"ame study: report at {report}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
