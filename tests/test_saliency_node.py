@@ -10,12 +10,13 @@ import sys
 import threading
 import time
 
+import msgpack
 import numpy as np
 import pytest
 
 from common.config import SaliencyConfig, load_service_config
 from common.keys import Keys
-from common.schema import RgbdFrame, SaliencyMap
+from common.schema import RgbdFrame, SaliencyMap, array_to_wire
 from common.testing import start_service_thread, wait_for
 from services.saliency.core import FusionParams, IttiParams
 from services.saliency.node import SaliencyNode, pipeline_from_config
@@ -100,6 +101,36 @@ def test_bad_input_is_counted_and_the_service_keeps_running(node, zsession):
     assert np.isfinite(next(m for m in got.msgs if m.seq == 3).saliency).all()
     put_until(s, lambda: 4 in got.seqs(), lambda: frame(4).encode(), "map after bad input")
     assert body["compute"]["frames"] >= 2
+
+
+def bad_payloads() -> list[bytes]:
+    """Frames a broken producer could send: sizes disagree, wrong dtypes, zero size."""
+    good = frame(20).to_dict()
+    out = []
+    mismatch = dict(good, depth=array_to_wire(np.ones((10, 10), np.float32)))
+    out.append(mismatch)
+    out.append(dict(good, rgb=array_to_wire(np.zeros((72, 96, 3), np.float32))))
+    out.append(dict(good, depth=array_to_wire(np.zeros((72, 96), np.uint16))))
+    out.append(dict(good, width=0, height=0, rgb=array_to_wire(np.zeros((0, 0, 3), np.uint8)),
+                    depth=array_to_wire(np.zeros((0, 0), np.float32))))
+    return [msgpack.packb(d, use_bin_type=True) for d in out]
+
+
+def test_malformed_frames_are_counted_and_dropped(node, zsession):
+    s = zsession()
+    got = Collector(s)
+    put_until(s, lambda: 1 in got.seqs(), lambda: frame(1).encode(), "first map")
+    payloads = bad_payloads()
+
+    def all_counted():
+        for p in payloads:                  # one at a time: the node keeps only the newest
+            s.put(K.camera_rgbd, p)
+        b = status(s)
+        return b and b["counters"]["inputs"][K.camera_rgbd]["decode_errors"] >= 2 * len(payloads)
+
+    wait_for(all_counted, timeout_s=10.0, period_s=0.1, what="decode errors")
+    assert 20 not in got.seqs()
+    put_until(s, lambda: 21 in got.seqs(), lambda: frame(21).encode(), "map after bad frames")
 
 
 def test_small_frame_is_rejected_with_a_counter(node, zsession):
