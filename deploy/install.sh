@@ -16,6 +16,21 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1'; then
     fi
 fi
 
+# The console's browser test drives headless Chromium through chromedriver (Debian packages).
+have_chromium() { command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1; }
+if ! have_chromium || ! command -v chromedriver >/dev/null 2>&1; then
+    if command -v apt-get >/dev/null 2>&1; then
+        echo "install: adding chromium and chromium-driver for the console's browser test"
+        SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+        { $SUDO apt-get update -qq &&
+          DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium chromium-driver \
+              >/dev/null; } ||
+            echo "install: could not install chromium; the console's browser test will be skipped" >&2
+    else
+        echo "install: chromium/chromedriver missing; the console's browser test will be skipped" >&2
+    fi
+fi
+
 PY=${PYTHON:-python3}
 "$PY" -m pip install --quiet --disable-pip-version-check -e '.[test]'
 echo "install: done"

@@ -1,0 +1,400 @@
+"""Operator console: a local web page with the robot's view, the maps and browser driving.
+
+Reads
+  ame/{robot}/camera/rgbd         RgbdFrame         first-person view (newest only)
+  ame/{robot}/saliency            SaliencyMap       optional overlay (newest only)
+  ame/{robot}/map/occupancy       OccupancyGrid     top-down view (newest only)
+  ame/{robot}/map/attentiveness   AttentivenessMap  top-down tint (newest only)
+  ame/{robot}/odom                Odometry          robot pose and heading
+  ame/{robot}/haptics/force       HapticForce       force arrow, haptic mode, gamepad rumble
+  ame/{robot}/haptics/mode        HapticModeCommand (or plain text) last commanded mode
+  ame/{robot}/device/state        DeviceState       the device that drives
+  ame/{robot}/cmd_vel             VelocityCommand   what the robot is told
+  ame/{robot}/sim/events          SimEvent          trial progress, collisions, geometry
+  ame/{robot}/alive/*             liveliness        which services are up
+  ame/{robot}/config/sim          (get)             geometry and progress, until known
+Writes
+  ame/{robot}/haptics/mode        HapticModeCommand page buttons
+  ame/{robot}/sim/control         SimCommand        reset / start / stop buttons
+  ame/{robot}/alive/console       liveliness token; config/console answers get
+With ``drive: true`` it also runs a device node (``device-browser``) on the browser backend:
+  ame/{robot}/cmd_vel, ame/{robot}/device/state (the device service's safety rules)
+
+HTTP (web.py), bound to console.host:console.port (default 127.0.0.1:8080): the page, its
+state as JSON, the camera as JPEG and the top-down view as PNG, and the input endpoints.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import msgpack
+import zenoh
+
+from common.runtime import Service
+from common.schema import (
+    HAPTIC_MODES,
+    AttentivenessMap,
+    DeviceState,
+    HapticForce,
+    HapticModeCommand,
+    OccupancyGrid,
+    Odometry,
+    RgbdFrame,
+    SaliencyMap,
+    SchemaError,
+    SimCommand,
+    SimEvent,
+    VelocityCommand,
+    now_s,
+)
+from services.console import core
+from services.console.config import ConsoleConfig
+from services.device.browser import BrowserBackend, BrowserInputError
+from services.device.node import DeviceNode
+
+EXPECTED_SERVICES = ("sim", "saliency", "mapper", "memory", "haptics", "device")
+SIM_COMMANDS = ("reset", "start", "stop")
+
+
+class BrowserDeviceNode(DeviceNode):
+    """The device node on the browser backend, under its own name (it may share a host with
+    the device service; both publishing cmd_vel would fight, so the page warns about that)."""
+
+    name = "device-browser"
+
+
+class RequestError(ValueError):
+    """A bad request from the page; the message goes back as a 400."""
+
+
+class ConsoleNode(Service):
+    name = "console"
+
+    def __init__(self, cfg: ConsoleConfig, runtime=None):
+        super().__init__(cfg, runtime)
+        self._lock = threading.Lock()
+        self._img_lock = threading.Lock()
+        c = cfg
+        self.streams = {
+            "camera": core.StreamStats(c.camera_stale_s),
+            "saliency": core.StreamStats(c.saliency_stale_s),
+            "odom": core.StreamStats(c.odom_stale_s),
+            "occupancy": core.StreamStats(c.occupancy_stale_s),
+            "attentiveness": core.StreamStats(c.attentiveness_stale_s),
+            "force": core.StreamStats(c.force_stale_s),
+            "device": core.StreamStats(c.device_stale_s),
+            "cmd_vel": core.StreamStats(c.cmd_vel_stale_s),
+        }
+        self.saliency_latency = core.SeqLatency()
+        self.trial = core.TrialView()
+        self.services: dict[str, dict] = {}
+        self._frame: RgbdFrame | None = None
+        self._saliency: SaliencyMap | None = None
+        self._occupancy: OccupancyGrid | None = None
+        self._attentiveness: AttentivenessMap | None = None
+        self._odom: dict | None = None
+        self._force: HapticForce | None = None
+        self._device: DeviceState | None = None
+        self._cmd: VelocityCommand | None = None
+        self._mode_commanded: str | None = None
+        self._jpeg_cache: dict = {}
+        self._map_cache: tuple[float, bytes] | None = None
+        self._seq = 0
+        self.browser: BrowserBackend | None = None
+        self.device: BrowserDeviceNode | None = None
+        self.httpd = None
+        self.http_port: int | None = None
+
+    # ------------------------------------------------------------------ setup
+    def setup(self) -> None:
+        from services.console.web import make_server
+
+        k = self.keys
+        self.subscribe_latest(k.camera_rgbd, RgbdFrame, self.on_camera)
+        self.subscribe_latest(k.saliency, SaliencyMap, self.on_saliency)
+        self.subscribe_latest(k.map_occupancy, OccupancyGrid, self.on_occupancy)
+        self.subscribe_latest(k.map_attentiveness, AttentivenessMap, self.on_attentiveness)
+        self.subscribe(k.odom, Odometry, self.on_odom)
+        self.subscribe(k.haptics_force, HapticForce, self.on_force)
+        self.subscribe(k.haptics_mode, None, self.on_mode)
+        self.subscribe(k.device_state, DeviceState, self.on_device)
+        self.subscribe(k.cmd_vel, VelocityCommand, self.on_cmd)
+        self.subscribe(k.sim_events, SimEvent, self.on_sim_event)
+        self._entities.append(self.session.liveliness().declare_subscriber(
+            k.alive_all, self.on_alive, history=True))
+        self.pub_mode = self.publisher(k.haptics_mode)
+        self.pub_control = self.publisher(k.sim_control)
+        self.every(self.cfg.sim_query_period_s, self.query_sim, "console:sim-query")
+        if self.cfg.drive:
+            self._start_device()
+        self.httpd = make_server(self, self.cfg.host, self.cfg.port)
+        self.http_port = self.httpd.server_address[1]
+        self.thread(self._serve, "console:http")
+        self.log.info("console on http://%s:%d/", self.cfg.host, self.http_port)
+
+    def _start_device(self) -> None:
+        d = self.cfg.device
+        self.browser = BrowserBackend(d.workspace_m, self.cfg.input_stale_s, d.max_force_n)
+        self.device = BrowserDeviceNode(d, self.runtime, backend=self.browser)
+        self.device.start()
+
+    def _serve(self) -> None:
+        self.httpd.timeout = 0.2
+        while not self.stop_event.is_set():
+            self.httpd.handle_request()
+
+    def teardown(self) -> None:
+        if self.device is not None:
+            self.device.close()      # zero cmd_vel, release the session
+        if self.httpd is not None:
+            self.httpd.server_close()
+
+    # ------------------------------------------------------------------ inputs
+    def _rx(self, name: str, msg) -> float:
+        now = time.monotonic()
+        with self._lock:
+            self.streams[name].rx(now, msg.seq, msg.stamp)
+        return now
+
+    def on_camera(self, msg: RgbdFrame, _sample) -> None:
+        now = self._rx("camera", msg)
+        self.saliency_latency.source(msg.seq, now)
+        with self._lock:
+            self._frame = msg
+
+    def on_saliency(self, msg: SaliencyMap, _sample) -> None:
+        now = self._rx("saliency", msg)
+        self.saliency_latency.derived(msg.seq, now)
+        with self._lock:
+            self._saliency = msg
+
+    def on_occupancy(self, msg: OccupancyGrid, _sample) -> None:
+        self._rx("occupancy", msg)
+        with self._lock:
+            self._occupancy = msg
+
+    def on_attentiveness(self, msg: AttentivenessMap, _sample) -> None:
+        self._rx("attentiveness", msg)
+        with self._lock:
+            self._attentiveness = msg
+
+    def on_odom(self, msg: Odometry, _sample) -> None:
+        self._rx("odom", msg)
+        vx, vy = msg.linear_velocity[0], msg.linear_velocity[1]
+        yaw = core.yaw_from_quaternion(msg.orientation)
+        pose = {"x": msg.position[0], "y": msg.position[1], "yaw": yaw,
+                "v": vx * math.cos(yaw) + vy * math.sin(yaw), "w": msg.angular_velocity[2]}
+        with self._lock:
+            self._odom = pose
+
+    def on_force(self, msg: HapticForce, _sample) -> None:
+        self._rx("force", msg)
+        self._force = msg
+
+    def on_mode(self, payload: bytes, _sample) -> None:
+        try:
+            mode = HapticModeCommand.decode(payload).mode
+        except SchemaError:
+            mode = payload.decode("utf-8", "replace").strip()
+        if mode in HAPTIC_MODES:
+            self._mode_commanded = mode
+
+    def on_device(self, msg: DeviceState, _sample) -> None:
+        self._rx("device", msg)
+        self._device = msg
+
+    def on_cmd(self, msg: VelocityCommand, _sample) -> None:
+        self._rx("cmd_vel", msg)
+        self._cmd = msg
+
+    def on_sim_event(self, msg: SimEvent, _sample) -> None:
+        with self._lock:
+            self.trial.on_event(msg.kind, msg.data, msg.stamp)
+
+    def on_alive(self, sample: zenoh.Sample) -> None:
+        name = self.keys.service_of(str(sample.key_expr))
+        alive = sample.kind == zenoh.SampleKind.PUT
+        with self._lock:
+            self.services[name] = {"alive": alive, "since": time.monotonic()}
+
+    def query_sim(self) -> None:
+        """Geometry (and progress) from the sim's config reply, while no env_loaded was seen."""
+        with self._lock:
+            if self.trial.env is not None or not self.services.get("sim", {}).get("alive"):
+                return
+        for reply in self.session.get(self.keys.config("sim"), timeout=1.0):
+            if reply.ok is None:
+                continue
+            body = msgpack.unpackb(reply.ok.payload.to_bytes(), raw=False)
+            sim = body.get("sim") if isinstance(body, dict) else None
+            if isinstance(sim, dict):
+                with self._lock:
+                    self.trial.set_env(sim.get("env"))
+                    if self.trial.progress is None and isinstance(sim.get("progress"), dict):
+                        self.trial.progress = sim["progress"]
+
+    # ------------------------------------------------------------------ page actions
+    def browser_input(self, body: dict) -> dict:
+        if self.browser is None:
+            return {"drive": False}
+        if body.get("release"):
+            self.browser.release()
+        else:
+            try:
+                self.browser.set_input(body.get("x"), body.get("y"), body.get("source", "keyboard"))
+            except BrowserInputError as exc:
+                raise RequestError(str(exc)) from None
+        return {"drive": True, "safety": self.device._reason or "ok"}
+
+    def set_mode(self, mode) -> dict:
+        if mode not in HAPTIC_MODES:
+            raise RequestError(f"mode: must be one of {list(HAPTIC_MODES)} (got {mode!r})")
+        self._seq += 1
+        self.put(self.pub_mode, HapticModeCommand(stamp=now_s(), seq=self._seq, mode=mode))
+        self._mode_commanded = mode
+        return {"mode": mode}
+
+    def sim_command(self, command) -> dict:
+        if command not in SIM_COMMANDS:
+            raise RequestError(f"command: must be one of {list(SIM_COMMANDS)} (got {command!r})")
+        self._seq += 1
+        self.put(self.pub_control, SimCommand(stamp=now_s(), seq=self._seq, command=command))
+        return {"command": command}
+
+    # ------------------------------------------------------------------ page data
+    def state(self) -> dict:
+        now, wall = time.monotonic(), time.time()
+        with self._lock:
+            streams = {n: s.summary(now, wall) for n, s in self.streams.items()}
+            services = {n: {"alive": v["alive"], "for_s": round(now - v["since"], 1)}
+                        for n, v in self.services.items()}
+            trial = self.trial.to_dict()
+            frame, sal, odom = self._frame, self._saliency, self._odom
+        expected = [n if n != "device" or self.device is None else self.device.name
+                    for n in EXPECTED_SERVICES]
+        for name in expected:
+            services.setdefault(name, {"alive": False, "for_s": None, "never_seen": True})
+        streams["saliency"]["after_camera_ms"] = self.saliency_latency.last_ms
+        return {
+            "robot": self.runtime.robot, "wall_time": wall,
+            "streams": streams, "services": services,
+            "camera": None if frame is None else {"seq": frame.seq, "width": frame.width,
+                                                  "height": frame.height},
+            "saliency": None if sal is None else {"seq": sal.seq, "source": sal.source},
+            "odom": None if odom is None else {k: round(v, 4) for k, v in odom.items()},
+            "force": self._force_state(streams["force"]["ok"]),
+            "mode": {"commanded": self._mode_commanded,
+                     "active": None if self._force is None else self._force.mode},
+            "device": self._device_state(),
+            "cmd_vel": None if self._cmd is None else {"linear": round(self._cmd.linear, 4),
+                                                       "angular": round(self._cmd.angular, 4)},
+            "drive": self._drive_state(services),
+            "trial": trial,
+            "view": self._view().to_dict(),
+        }
+
+    def _force_state(self, ok: bool) -> dict | None:
+        f = self._force
+        if f is None:
+            return None
+        mag = math.hypot(*f.force)
+        max_n = self.cfg.device.max_force_n
+        rumble = round(min(1.0, mag / max_n), 3) if ok else 0.0
+        return {"mode": f.mode, "force": [round(v, 3) for v in f.force],
+                "magnitude_n": round(mag, 3), "status": f.status, "ok": ok, "rumble": rumble}
+
+    def _device_state(self) -> dict | None:
+        d = self._device
+        if d is None:
+            return None
+        return {"backend": d.backend, "ok": d.ok, "position": [round(v, 4) for v in d.position],
+                "buttons": d.buttons}
+
+    def _drive_state(self, services: dict) -> dict:
+        out = {"enabled": self.browser is not None,
+               "keyboard_deflection": self.cfg.keyboard_deflection,
+               "input_stale_s": self.cfg.input_stale_s}
+        if self.browser is None:
+            return out
+        age = self.browser.input_age_s()
+        out.update({"safety": self.device._reason or "ok", "source": self.browser.source,
+                    "input_age_s": None if age is None else round(age, 3),
+                    "position": [round(v, 4) for v in self.browser.position()],
+                    "conflict": bool(services.get("device", {}).get("alive"))})
+        return out
+
+    def _view(self) -> core.View:
+        odom, att = self._odom, self._attentiveness
+        if odom is not None:
+            cx, cy = odom["x"], odom["y"]
+        elif att is not None:
+            h, w = att.data.shape
+            cx = att.origin[0] + w * att.resolution_m / 2
+            cy = att.origin[1] + h * att.resolution_m / 2
+        else:
+            cx = cy = 0.0
+        return core.View(round(cx, 3), round(cy, 3), self.cfg.map_view_m, self.cfg.map_px)
+
+    def camera_jpeg(self, overlay: bool) -> tuple[bytes, int, float] | None:
+        """(JPEG, seq, frame age in ms) of the newest frame, or None before the first one."""
+        with self._lock:
+            frame, sal = self._frame, self._saliency
+            rx = self.streams["camera"].last_rx
+        if frame is None:
+            return None
+        use_sal = sal if overlay and sal is not None and self.streams["saliency"].ok(
+            time.monotonic()) else None
+        key = (frame.seq, id(frame), None if use_sal is None else use_sal.seq)
+        with self._img_lock:
+            jpeg = self._jpeg_cache.get(key)
+            if jpeg is None:
+                rgb = core.camera_image(frame.rgb, None if use_sal is None else use_sal.saliency,
+                                        self.cfg.overlay_alpha)
+                jpeg = core.encode_jpeg(rgb, self.cfg.jpeg_quality)
+                self._jpeg_cache = {key: jpeg, **dict(list(self._jpeg_cache.items())[:3])}
+                self.count("jpeg_encoded")
+        return jpeg, frame.seq, 1000.0 * (time.monotonic() - rx)
+
+    def map_png(self) -> bytes:
+        now = time.monotonic()
+        with self._img_lock:
+            if self._map_cache is not None and now - self._map_cache[0] < 0.1:
+                return self._map_cache[1]
+        with self._lock:
+            ok = {n: s.ok(now) for n, s in self.streams.items()}
+            occ, att, odom = self._occupancy, self._attentiveness, self._odom
+            env, progress = self.trial.env, self.trial.progress
+            view = self._view()
+        img = core.topdown_image(
+            view,
+            occupancy=_grid(occ) if ok["occupancy"] else None,
+            attentiveness=_grid(att) if ok["attentiveness"] else None,
+            robot=None if odom is None else {**odom, "ok": ok["odom"]},
+            force_xy=self._force.force if ok["force"] and self._force else None,
+            areas=_areas(env, progress), goal=(env or {}).get("goal"),
+            footprint_m=0.25)
+        png = core.encode_png(img)
+        with self._img_lock:
+            self._map_cache = (now, png)
+        self.count("map_rendered")
+        return png
+
+    def extra_status(self) -> dict:
+        return {"http": {"host": self.cfg.host, "port": self.http_port},
+                "drive": self.browser is not None}
+
+
+def _grid(msg) -> core.Grid | None:
+    return None if msg is None else core.Grid(msg.data, msg.origin, msg.resolution_m)
+
+
+def _areas(env: dict | None, progress: dict | None) -> list[dict]:
+    areas = [dict(a) for a in (env or {}).get("working_areas", []) if isinstance(a, dict)]
+    states = (progress or {}).get("areas", [])
+    for area, st in zip(areas, states, strict=False):
+        if isinstance(st, dict):
+            area["done"], area["inside"] = st.get("done"), st.get("inside")
+    return areas

@@ -1,0 +1,416 @@
+"""Console HTTP endpoints against real Zenoh sessions on loopback, and the process lifecycle."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+
+import cv2
+import msgpack
+import numpy as np
+import pytest
+
+from common.config import build_section
+from common.keys import Keys
+from common.schema import (
+    AttentivenessMap,
+    DeviceState,
+    HapticForce,
+    HapticModeCommand,
+    OccupancyGrid,
+    Odometry,
+    RgbdFrame,
+    SaliencyMap,
+    SimCommand,
+    SimEvent,
+    VelocityCommand,
+)
+from common.testing import free_port, start_service_thread, wait_for
+from services.console.config import ConsoleConfig
+from services.console.node import ConsoleNode
+
+K = Keys()
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+class Http:
+    def __init__(self, port: int):
+        self.base = f"http://127.0.0.1:{port}"
+
+    def request(self, path, body=None, headers=None, method=None):
+        data = body if isinstance(body, (bytes, type(None))) else json.dumps(body).encode()
+        hdrs = {"Content-Type": "application/json"} if data is not None else {}
+        hdrs.update(headers or {})
+        req = urllib.request.Request(self.base + path, data=data, headers=hdrs, method=method)
+        try:
+            with urllib.request.urlopen(req, timeout=5.0) as r:
+                return r.status, dict(r.headers), r.read()
+        except urllib.error.HTTPError as exc:
+            return exc.code, dict(exc.headers), exc.read()
+
+    def json(self, path, body=None, **kw):
+        status, _, raw = self.request(path, body, **kw)
+        return status, json.loads(raw)
+
+    def state(self):
+        status, st = self.json("/api/state")
+        assert status == 200
+        return st
+
+
+@pytest.fixture
+def console(zenoh_router):
+    started = []
+
+    def make(**fields):
+        cfg = build_section(ConsoleConfig, {"port": 0, **fields})
+        t = start_service_thread(ConsoleNode, cfg, zenoh_router)
+        started.append(t)
+        return t.node, Http(t.node.http_port)
+
+    yield make
+    for t in started:
+        t.stop()
+
+
+def frame(seq, red=200, w=64, h=48, others=0):
+    rgb = np.full((h, w, 3), others, np.uint8)
+    rgb[..., 0] = red
+    return RgbdFrame(stamp=seq * 0.1, seq=seq, width=w, height=h, K=(50.0, 50.0, w / 2, h / 2),
+                     rgb=rgb, depth=np.full((h, w), 2.0, np.float32))
+
+
+def odom(x=1.0, y=2.0, seq=1):
+    return Odometry(stamp=seq * 0.005, seq=seq, position=(x, y, 0.0), orientation=(1, 0, 0, 0),
+                    linear_velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0))
+
+
+def decode_image(raw: bytes) -> np.ndarray:
+    img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+    assert img is not None
+    return img[:, :, ::-1]   # RGB
+
+
+class Collect:
+    def __init__(self, session, key, decode):
+        self.items = []
+        self.sub = session.declare_subscriber(key, lambda s: self.items.append(
+            decode(s.payload.to_bytes())))
+
+
+class Repeat:
+    """Puts a message again and again (a live source) until stopped."""
+
+    def __init__(self, session, key, make, period_s=0.02):
+        self._stop = threading.Event()
+
+        def run():
+            k = 0
+            while not self._stop.wait(period_s):
+                k += 1
+                session.put(key, make(k).encode())
+
+        self._t = threading.Thread(target=run, daemon=True)
+        self._t.start()
+
+    def stop(self):
+        self._stop.set()
+        self._t.join(2.0)
+
+
+# --------------------------------------------------------------------------- page and camera
+
+
+def test_page_and_static_files(console):
+    _, http = console()
+    status, headers, html = http.request("/")
+    assert status == 200 and headers["Content-Type"].startswith("text/html")
+    assert b"AME console" in html and b"/console.js" in html
+    for path, ctype in (("/console.js", "text/javascript"), ("/console.css", "text/css")):
+        status, headers, _ = http.request(path)
+        assert status == 200 and headers["Content-Type"].startswith(ctype)
+    assert http.request("/nope")[0] == 404
+
+
+def test_camera_jpeg_with_and_without_saliency_overlay(console, zsession):
+    node, http = console()
+    assert http.request("/camera.jpg")[0] == 503                 # nothing yet: not a stale image
+    s = zsession()
+    s.put(K.camera_rgbd, frame(5).encode())
+    wait_for(lambda: http.state()["camera"], 5.0, what="the frame")
+    sal = np.zeros((24, 32), np.float32)
+    sal[:, 16:] = 1.0
+    s.put(K.saliency, SaliencyMap(stamp=0.5, seq=5, source="itti", saliency=sal).encode())
+    wait_for(lambda: (http.state()["saliency"] or {}).get("seq") == 5, 5.0, what="saliency")
+    st = http.state()
+    assert st["camera"] == {"seq": 5, "width": 64, "height": 48}
+    assert st["streams"]["camera"]["ok"] and st["streams"]["camera"]["seq"] == 5
+    assert st["streams"]["saliency"]["after_camera_ms"] is not None     # camera -> saliency
+
+    status, headers, raw = http.request("/camera.jpg")
+    assert status == 200 and headers["Content-Type"] == "image/jpeg"
+    assert headers["X-Frame-Seq"] == "5" and float(headers["X-Frame-Age-Ms"]) >= 0
+    plain = decode_image(raw)
+    assert plain.shape == (48, 64, 3) and plain[..., 0].mean() > 180 and plain[..., 2].mean() < 30
+    s.put(K.camera_rgbd, frame(5, red=100, others=100).encode())      # grey, same seq
+    wait_for(lambda: decode_image(http.request("/camera.jpg")[2])[..., 0].mean() < 150, 5.0,
+             what="the grey frame")
+    plain = decode_image(http.request("/camera.jpg")[2])
+    over = decode_image(http.request("/camera.jpg?overlay=1")[2])
+    assert abs(over[:, :24].astype(int) - plain[:, :24]).max() < 20     # not salient: as is
+    assert abs(over[:, 40:].astype(int) - plain[:, 40:]).mean() > 20    # salient: tinted
+
+    s.put(K.camera_rgbd, frame(6, red=10).encode())                    # a new frame replaces
+    wait_for(lambda: http.request("/camera.jpg")[1]["X-Frame-Seq"] == "6", 5.0, what="frame 6")
+    assert decode_image(http.request("/camera.jpg")[2])[..., 0].mean() < 40
+
+
+# --------------------------------------------------------------------------- maps, odom, force
+
+
+def test_state_and_topdown_map(console, zsession):
+    node, http = console(map_px=200, map_view_m=4.0)
+    s = zsession()
+    occ = np.zeros((100, 100), np.int8)
+    occ[:, 80:] = 100
+    s.put(K.map_occupancy, OccupancyGrid(stamp=1.0, seq=1, resolution_m=0.04, origin=(-1.0, 0.0),
+                                         data=occ).encode())
+    s.put(K.map_attentiveness, AttentivenessMap(stamp=1.0, seq=1, resolution_m=0.04,
+                                                origin=(-1.0, 0.0),
+                                                data=np.full((100, 100), 0.5, np.float32)).encode())
+    s.put(K.odom, odom(1.0, 2.0).encode())
+    s.put(K.haptics_force, HapticForce(stamp=1.0, seq=1, mode="gpf", force=(-3.0, 4.0),
+                                       status="ok").encode())
+    s.put(K.device_state, DeviceState(stamp=1.0, seq=1, backend="sim-falcon",
+                                      position=(0.01, 0.0, 0.0), buttons=0,
+                                      force=(0.0, 0.0, 0.0)).encode())
+    s.put(K.sim_events, SimEvent(stamp=2.0, seq=1, kind="env_loaded", data={
+        "env": "e1", "working_areas": [{"name": "ws1", "center": [1.5, 2.0],
+                                        "half_size": [0.3, 0.3], "yaw_deg": 0.0,
+                                        "dwell_s": 3.0}]}).encode())
+    hit = {"obstacle": "desk", "count": 1, "x": 1.0, "y": 2.0}
+    s.put(K.sim_events, SimEvent(stamp=2.5, seq=2, kind="collision", data=hit).encode())
+    wait_for(lambda: all(http.state()["streams"][n]["ok"] for n in
+                         ("occupancy", "attentiveness", "odom", "force", "device")), 5.0,
+             what="all streams")
+    wait_for(lambda: http.state()["trial"]["collisions"] == 1, 5.0, what="the collision")
+    st = http.state()
+    assert st["odom"]["x"] == 1.0 and st["odom"]["y"] == 2.0 and st["odom"]["yaw"] == 0.0
+    assert st["force"]["mode"] == "gpf" and st["force"]["magnitude_n"] == pytest.approx(5.0)
+    assert st["force"]["rumble"] == pytest.approx(5.0 / 9.0, abs=1e-3)
+    assert st["mode"]["active"] == "gpf" and st["device"]["backend"] == "sim-falcon"
+    assert st["trial"]["env"]["working_areas"][0]["name"] == "ws1"
+    assert st["view"] == {"cx": 1.0, "cy": 2.0, "side_m": 4.0, "px": 200}
+
+    status, headers, raw = http.request("/map.png")
+    assert status == 200 and headers["Content-Type"] == "image/png"
+    img = decode_image(raw)
+    assert img.shape == (200, 200, 3)
+    # view x in [-1, 3]: the occupied band x >= 2.2 m is right of pixel 160, tinted orange
+    assert 60 < img[60, 180, 0] < 140 and img[60, 180, 2] < 30    # black under half attention
+    assert img[60, 60, 0] > 200 and img[60, 60, 2] > 100         # free under half attention
+
+
+# --------------------------------------------------------------------------- buttons
+
+
+def test_mode_and_sim_buttons_publish(console, zsession):
+    _, http = console()
+    s = zsession()
+    modes = Collect(s, K.haptics_mode, HapticModeCommand.decode)
+    controls = Collect(s, K.sim_control, SimCommand.decode)
+    wait_for(lambda: http.json("/api/mode", {"mode": "lh"}) and modes.items, 5.0,
+             what="a mode command")
+    assert modes.items[-1].mode == "lh"
+    assert http.state()["mode"]["commanded"] == "lh"
+    status, reply = http.json("/api/sim", {"command": "reset"})
+    assert status == 200 and reply == {"command": "reset"}
+    wait_for(lambda: controls.items, 5.0, what="a sim command")
+    assert controls.items[-1].command == "reset"
+    assert http.json("/api/mode", {"mode": "turbo"})[0] == 400
+    assert http.json("/api/sim", {"command": "explode"})[0] == 400
+    s.put(K.haptics_mode, "gpf")                                   # plain text is allowed too
+    wait_for(lambda: http.state()["mode"]["commanded"] == "gpf", 5.0, what="text mode")
+
+
+def test_requests_from_elsewhere_are_refused(console):
+    _, http = console()
+    assert http.request("/api/state", headers={"Host": "evil.example:8080"})[0] == 403
+    assert http.request("/api/mode", {"mode": "lh"}, headers={"Origin": "http://evil.example"}
+                        )[0] == 403
+    assert http.request("/api/mode", b"mode=lh", headers={"Content-Type": "text/plain"})[0] == 415
+    assert http.request("/api/mode", b"{not json")[0] == 400
+    assert http.request("/api/mode", b"[1, 2]")[0] == 400
+    assert http.request("/api/mode", b"x" * 5000)[0] == 400
+    assert http.request("/api/nope", {})[0] == 404
+    origin = http.base                                              # the page itself: fine
+    assert http.request("/api/mode", {"mode": "lh"}, headers={"Origin": origin})[0] == 200
+
+
+# --------------------------------------------------------------------------- down, not frozen
+
+
+def test_services_and_streams_go_down(console, zsession):
+    node, http = console(camera_stale_s=0.3)
+    s = zsession()
+    token = s.liveliness().declare_token(K.alive("sim"))
+    wait_for(lambda: http.state()["services"]["sim"]["alive"], 5.0, what="sim alive")
+    st = http.state()
+    assert st["services"]["console"]["alive"]
+    assert st["services"]["mapper"] == {"alive": False, "for_s": None, "never_seen": True}
+    s.put(K.camera_rgbd, frame(1).encode())
+    wait_for(lambda: http.state()["streams"]["camera"]["ok"], 5.0, what="camera ok")
+    wait_for(lambda: not http.state()["streams"]["camera"]["ok"], 5.0, what="camera stale")
+    assert http.state()["streams"]["camera"]["rate_hz"] < 1.0
+    token.undeclare()
+    wait_for(lambda: not http.state()["services"]["sim"]["alive"], 5.0, what="sim down")
+    assert "never_seen" not in http.state()["services"]["sim"]
+
+
+def test_bad_payloads_are_counted_not_fatal(console, zsession):
+    node, http = console()
+    s = zsession()
+    s.put(K.camera_rgbd, b"\x93garbage")
+    s.put(K.odom, msgpack.packb({"v": 1, "type": "Odometry", "position": [0, 0]}))
+    wait_for(lambda: node.counters.snapshot()["inputs"].get(K.odom, {}).get("decode_errors"),
+             5.0, what="decode errors counted")
+    s.put(K.odom, odom().encode())
+    wait_for(lambda: http.state()["odom"] is not None, 5.0, what="a good message after bad ones")
+
+
+# --------------------------------------------------------------------------- driving
+
+
+def test_input_without_drive_publishes_nothing(console, zsession):
+    _, http = console(drive=False)
+    s = zsession()
+    cmds = Collect(s, K.cmd_vel, VelocityCommand.decode)
+    status, reply = http.json("/api/input", {"x": 1.0, "y": 0.0})
+    assert status == 200 and reply == {"drive": False}
+    assert http.state()["drive"]["enabled"] is False
+    time.sleep(0.2)  # nothing may arrive; a short look is all a negative check can do
+    assert cmds.items == []
+
+
+def test_browser_drive_maps_like_the_falcon_and_zeroes_when_input_stops(console, zsession):
+    node, http = console(drive=True, input_stale_s=0.25,
+                         device={"require_force": False, "rate_hz": 200.0})
+    s = zsession()
+    cmds = Collect(s, K.cmd_vel, VelocityCommand.decode)
+    states = Collect(s, K.device_state, DeviceState.decode)
+    wait_for(lambda: cmds.items, 5.0, what="cmd_vel from the browser device")
+    assert cmds.items[-1].linear == 0.0                           # no input yet: zero
+    assert http.state()["drive"]["safety"] == "device_stale"
+
+    stop = threading.Event()
+
+    def page(x, y):   # what the page does: post the axes every 50 ms while a key is held
+        while not stop.wait(0.05):
+            http.json("/api/input", {"x": x, "y": y, "source": "keyboard"})
+
+    t = threading.Thread(target=page, args=(1.0, 0.5), daemon=True)
+    t.start()
+    try:
+        wait_for(lambda: cmds.items[-1].linear > 0.5, 5.0, what="forward cmd_vel")
+        c = cmds.items[-1]
+        assert c.linear == pytest.approx(0.6)                     # full deflection = max
+        assert c.angular == pytest.approx((0.025 - 0.005) / 0.045)  # deadband, then linear
+        assert states.items[-1].backend == "browser" and states.items[-1].ok
+        st = http.state()
+        assert st["drive"]["safety"] == "ok" and st["drive"]["source"] == "keyboard"
+        assert st["services"]["device-browser"]["alive"]
+    finally:
+        stop.set()
+        t.join(2.0)
+    wait_for(lambda: cmds.items[-1].linear == 0.0 and cmds.items[-1].angular == 0.0, 5.0,
+             what="cmd_vel zero once input stops")
+    assert http.state()["drive"]["safety"] == "device_stale"
+
+    http.json("/api/input", {"x": 1.0, "y": 0.0})                 # one post, then release
+    http.json("/api/input", {"release": True})
+    n = len(cmds.items)
+    wait_for(lambda: len(cmds.items) > n + 3, 5.0, what="more cmd_vel")
+    assert cmds.items[-1].linear == 0.0
+    assert http.json("/api/input", {"x": "fast", "y": 0})[0] == 400
+
+
+def test_browser_drive_needs_the_force_stream_like_the_device_service(console, zsession):
+    node, http = console(drive=True, device={"require_force": True, "rate_hz": 200.0})
+    s = zsession()
+    cmds = Collect(s, K.cmd_vel, VelocityCommand.decode)
+    stop = threading.Event()
+
+    def page():
+        while not stop.wait(0.05):
+            http.json("/api/input", {"x": 1.0, "y": 0.0, "source": "gamepad"})
+
+    t = threading.Thread(target=page, daemon=True)
+    t.start()
+    try:
+        wait_for(lambda: http.state()["drive"]["safety"] == "force_stale", 5.0,
+                 what="zeroed without haptics")
+        assert cmds.items and max(abs(c.linear) for c in cmds.items) == 0.0
+        force = Repeat(s, K.haptics_force, lambda k: HapticForce(
+            stamp=k * 0.01, seq=k, mode="amgpf", force=(0.0, 0.0)), period_s=0.01)
+        try:
+            wait_for(lambda: cmds.items[-1].linear > 0.5, 5.0, what="enabled with haptics")
+        finally:
+            force.stop()
+        wait_for(lambda: cmds.items[-1].linear == 0.0, 5.0, what="zero when haptics stops")
+    finally:
+        stop.set()
+        t.join(2.0)
+
+
+# --------------------------------------------------------------------------- process
+
+
+def test_console_process_serves_and_stops_cleanly_on_sigint(zenoh_router, zsession):
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "services.console", "--connect", zenoh_router,
+                             "--port", str(port), "--drive", "--set",
+                             'device={"require_force": false}'],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    s = zsession()
+    cmds = Collect(s, K.cmd_vel, VelocityCommand.decode)
+    try:
+        http = Http(port)
+
+        def up():
+            try:
+                return http.state()["services"]["console"]["alive"]
+            except OSError:
+                return False
+
+        wait_for(up, 30.0, 0.1, "the console process")
+        replies = list(s.get(K.config("console"), timeout=5.0))
+        body = msgpack.unpackb(replies[0].ok.payload.to_bytes())
+        assert body["http"]["port"] == port and body["drive"] is True
+        wait_for(lambda: cmds.items, 10.0, what="cmd_vel from the process")
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            code = proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            raise
+    out = proc.stdout.read().decode()
+    assert code == 0, out
+    assert cmds.items[-1].linear == 0.0                            # stopped with zero
+
+
+def test_bad_config_exits_2():
+    r = subprocess.run([sys.executable, "-m", "services.console", "--set", "port=70000"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "console.port" in r.stderr
