@@ -343,16 +343,17 @@ def depth_saliency(depth: np.ndarray, depth_min_m: float = 0.25, depth_max_m: fl
     flat frame (z_n = z_f, including a single valid pixel) gives 0 everywhere
     and sensor noise on a flat wall is not stretched into [0, 1].
     """
-    z = np.asarray(depth, dtype=np.float32)
+    z = np.ascontiguousarray(depth, dtype=np.float32)
     with np.errstate(invalid="ignore"):
-        valid = np.isfinite(z) & (z >= depth_min_m) & (z <= depth_max_m)
-    out = np.zeros(z.shape, np.float32)
-    if not valid.any():
-        return out
-    zv = z[valid]
-    z_near, z_far = float(zv.min()), float(zv.max())
+        valid = (z >= np.float32(depth_min_m)) & (z <= np.float32(depth_max_m))  # NaN: False
+    mask = valid.view(np.uint8)
+    if not cv2.countNonZero(mask):
+        return np.zeros(z.shape, np.float32)
+    z_near, z_far = cv2.minMaxLoc(z, mask=mask)[:2]
     span = max(z_far - z_near, float(min_span_m))
-    out[valid] = (z_near / zv) * (z_far - zv) / np.float32(span)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = cv2.divide(np.float32(z_far) - z, z, scale=z_near / span)
+    out[~valid] = 0.0
     return np.clip(out, 0.0, 1.0, out=out)
 
 
@@ -362,7 +363,8 @@ def fuse(s_m: np.ndarray, s_d: np.ndarray, k_m: float = 0.5, k_d: float = 0.5) -
         raise ValueError(f"k_m and k_d must be >= 0 and sum to 1 (got {k_m}, {k_d})")
     if s_m.shape != s_d.shape:
         raise ValueError(f"saliency shapes differ: {s_m.shape} vs {s_d.shape}")
-    out = np.float32(k_m) * s_m.astype(np.float32) + np.float32(k_d) * s_d.astype(np.float32)
+    out = cv2.addWeighted(s_m.astype(np.float32, copy=False), k_m,
+                          s_d.astype(np.float32, copy=False), k_d, 0.0)
     return np.clip(out, 0.0, 1.0, out=out)
 
 
