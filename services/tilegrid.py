@@ -90,36 +90,51 @@ class TileGrid:
     # ------------------------------------------------------------------ lookup
 
     def lookup(self, i: np.ndarray, j: np.ndarray, create: bool) -> np.ndarray:
-        """Flat indices (int64) of cells ``(i[k], j[k])``.
+        """Flat indices (int64) of cells ``(i[k], j[k])`` (int32 or int64 arrays).
 
         With ``create`` missing tiles are allocated; without it the index of a
         cell in a missing tile is ``-1``.
         """
-        i = np.asarray(i, dtype=np.int64)
-        j = np.asarray(j, dtype=np.int64)
+        i, j = _as_int(i), _as_int(j)
         if i.size == 0:
             return np.zeros(0, dtype=np.int64)
-        ti = i >> self.shift
-        tj = j >> self.shift
+        s = self.shift
+        ti = i >> s
+        tj = j >> s
         if create:
             self._cover(int(ti.min()), int(tj.min()), int(ti.max()), int(tj.max()))
-            tid = self._dir[tj - self._tj0, ti - self._ti0]
+            tid = self._tile_ids(ti, tj)
             missing = tid < 0
             if missing.any():
-                self._allocate(ti[missing], tj[missing])
-                tid = self._dir[tj - self._tj0, ti - self._ti0]
+                self._allocate(ti[missing].astype(np.int64), tj[missing].astype(np.int64))
+                tid = self._tile_ids(ti, tj)
         else:
+            nj, ni = self._dir.shape
             ri = ti - self._ti0
             rj = tj - self._tj0
-            nj, ni = self._dir.shape
             inside = (ri >= 0) & (ri < ni) & (rj >= 0) & (rj < nj)
-            tid = np.full(i.shape, -1, dtype=np.int64)
-            tid[inside] = self._dir[rj[inside], ri[inside]]
+            tid = np.full(i.shape, -1, dtype=np.int32)
+            if inside.any():
+                tid[inside] = self._tile_ids(ti[inside], tj[inside])
         mask = self.tile - 1
-        flat = tid.astype(np.int64) * (self.tile * self.tile) + (j & mask) * self.tile + (i & mask)
+        local = j & mask
+        local <<= s
+        local |= i & mask
+        flat = tid.astype(np.int64)
+        flat <<= 2 * s
+        flat += local
         if not create:
             flat[tid < 0] = -1
         return flat
+
+    def _tile_ids(self, ti: np.ndarray, tj: np.ndarray) -> np.ndarray:
+        """Directory entries of tiles inside the directory (1-D gather)."""
+        nj, ni = self._dir.shape
+        big = ni * nj >= 2 ** 31
+        rj = (tj - self._tj0).astype(np.int64) if big else tj - self._tj0
+        rj *= ni
+        rj += ti - self._ti0
+        return self._dir.reshape(-1)[rj]
 
     def window_tiles(self, i0: int, j0: int, i1: int, j1: int):
         """Tile ids covering cells ``[i0, i1) x [j0, j1)`` (``i1 > i0``, ``j1 > j0``).
@@ -247,6 +262,13 @@ class TileGrid:
         self._keys[self._n: need] = pairs
         self._dir[pairs[:, 1] - self._tj0, pairs[:, 0] - self._ti0] = ids
         self._n = need
+
+
+def _as_int(a) -> np.ndarray:
+    a = np.asarray(a)
+    if a.dtype == np.int32 or a.dtype == np.int64:
+        return a
+    return a.astype(np.int64)
 
 
 # ---------------------------------------------------------------------- queries

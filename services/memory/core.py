@@ -53,7 +53,7 @@ from services.tilegrid import TileGrid, window_to_cells
 
 SNAPSHOT_FORMAT = "ame-attentiveness-snapshot"
 SNAPSHOT_VERSION = 1
-_NEVER = -1e300  # t_u of a never-written cell: decays to exactly 0 even when D = 0 (m = 0)
+_NEVER = -1e30  # t_u of a never-written cell (m = 0): finite even as float32 elapsed time
 
 
 class StaleUpdateError(ValueError):
@@ -101,7 +101,7 @@ class MemoryParams:
 
 
 def check_update(cells, saliency, params: MemoryParams) -> tuple[np.ndarray, np.ndarray]:
-    """Validate one visible set; returns ``(cells int64 (N,2), saliency float64 (N,))``."""
+    """Validate one visible set; returns ``(cells int32/int64 (N,2), saliency float64 (N,))``."""
     cells = np.asarray(cells)
     saliency = np.asarray(saliency)
     if cells.size == 0 and saliency.size == 0:
@@ -124,7 +124,9 @@ def check_update(cells, saliency, params: MemoryParams) -> tuple[np.ndarray, np.
             raise ValueError("saliency contains NaN or inf")
         if lo < 0.0 or hi > 1.0:
             raise ValueError(f"saliency must be in [0, 1] (got range [{lo}, {hi}])")
-    return cells.astype(np.int64, copy=False), s
+    if cells.dtype != np.int32:
+        cells = cells.astype(np.int64, copy=False)
+    return cells, s
 
 
 def attention_rate(saliency: np.ndarray) -> np.ndarray:
@@ -232,16 +234,20 @@ class AttentivenessMemory:
         """Dense float32 ``(j1-j0, i1-i0)`` map of cells ``[i0,i1) x [j0,j1)``."""
         pool_m, pool_t = self.grid.pool("m"), self.grid.pool("t")
         t_map = self.t_map if self.t_map is not None else 0.0
-        D, step = self.p.decay_rate, self.p.step_s
+        log_keep = np.float32(self.p.log_keep)
 
         def values(tids):
             m = pool_m[tids]
-            steps = (t_map - pool_t[tids]) / step
-            return decay(m.astype(np.float32), D, steps).astype(np.float32)
+            if self.p.decay_rate == 0.0:
+                return m
+            elapsed = (t_map - pool_t[tids]).astype(np.float32)   # >= 0; never-seen: inf
+            elapsed *= log_keep
+            np.exp(elapsed, out=elapsed)
+            elapsed *= m
+            return elapsed
 
-        out = self.grid.dense(i0, j0, i1, j1, 0.0, np.float32, values)
-        np.clip(out, 0.0, 1.0, out=out)
-        return out
+        # m in [0, 1] times a factor in [0, 1]: no clipping needed
+        return self.grid.dense(i0, j0, i1, j1, 0.0, np.float32, values)
 
     def window(self, x0: float, y0: float, x1: float, y1: float):
         """Map of the cells overlapping ``[x0,x1] x [y0,y1]``: ``(origin_xy, data)``."""
