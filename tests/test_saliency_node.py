@@ -91,13 +91,18 @@ def test_bad_input_is_counted_and_the_service_keeps_running(node, zsession):
     s = zsession()
     got = Collector(s)
     put_until(s, lambda: 1 in got.seqs(), lambda: frame(1).encode(), "first map")
-    s.put(K.camera_rgbd, b"not msgpack at all")
+
+    def garbage_counted():
+        s.put(K.camera_rgbd, b"not msgpack at all")     # the node keeps only the newest
+        b = status(s)
+        return b and b["counters"]["inputs"][K.camera_rgbd]["decode_errors"] >= 1
+
+    wait_for(garbage_counted, timeout_s=10.0, period_s=0.1, what="a decode error")
     nan = frame(3)
     nan.depth[5, 5] = np.nan
     put_until(s, lambda: 3 in got.seqs(), lambda: nan.encode(), "map of the NaN-depth frame")
     body = wait_for(lambda: (b := status(s)) and b["counters"]["custom"].get(
         "depth_nonfinite_frames", 0) >= 1 and b, what="NaN counter")
-    assert body["counters"]["inputs"][K.camera_rgbd]["decode_errors"] >= 1
     assert np.isfinite(next(m for m in got.msgs if m.seq == 3).saliency).all()
     put_until(s, lambda: 4 in got.seqs(), lambda: frame(4).encode(), "map after bad input")
     assert body["compute"]["frames"] >= 2
