@@ -242,6 +242,7 @@ def main(argv=None) -> int:
         session.put(keys.sim_control, SimCommand(time.time(), 1, "reset").encode())
         print("ame demo: all services up; the simulated operator is driving E1 with AMGPF")
         snaps, next_snap = [], 5.0
+        tty, next_line = sys.stdout.isatty(), 0.0
         t0 = time.monotonic()
         while col.summary is None and time.monotonic() - t0 < args.timeout:
             time.sleep(0.5)
@@ -250,15 +251,21 @@ def main(argv=None) -> int:
             areas = pr.get("areas") or []
             done = sum(bool(a.get("done")) for a in areas)
             dwell = max((a.get("dwell_s") or 0.0 for a in areas if a.get("inside")), default=0)
-            print(f"\r  t={t:6.1f} s  areas {done}/{len(areas)}  dwell {dwell:4.1f} s  "
-                  f"collisions {pr.get('collisions', 0)}  distance {pr.get('distance_m', 0):5.1f}"
-                  " m ", end="", flush=True)
+            line = (f"  t={t:6.1f} s  areas {done}/{len(areas)}  dwell {dwell:4.1f} s  "
+                    f"collisions {pr.get('collisions', 0)}  "
+                    f"distance {pr.get('distance_m', 0):5.1f} m ")
+            if tty:
+                print("\r" + line, end="", flush=True)
+            elif time.monotonic() >= next_line:
+                print(line, flush=True)
+                next_line = time.monotonic() + 15.0
             if t >= next_snap and col.odom:
                 s = snapshot(session, keys, col.odom[-1][1:3])
                 if s:
                     snaps.append(s)
                 next_snap = t + SNAPSHOT_EVERY_S
-        print()
+        if tty:
+            print()
         if col.summary is None:
             session.put(keys.sim_control, SimCommand(time.time(), 2, "stop").encode())
             t1 = time.monotonic()

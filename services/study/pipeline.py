@@ -25,7 +25,6 @@ the attentiveness map at 10 Hz, as the services publish them.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -42,6 +41,7 @@ from services.mapper.core import OccupancyMap, Reprojector
 from services.mapper.node import params_from_config as mapper_params
 from services.memory.core import AttentivenessMemory
 from services.memory.node import params_from_config as memory_params
+from services.tilegrid import window_to_cells
 from services.saliency.node import pipeline_from_config
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
@@ -114,14 +114,15 @@ class Perception:
         res = self.cfg.mapper.resolution_m
         side = self.cfg.mapper.occupancy_window_m
         x, y = self.camera_xy
-        i0, j0 = math.floor((x - side / 2) / res), math.floor((y - side / 2) / res)
-        i1, j1 = math.floor((x + side / 2) / res) + 1, math.floor((y + side / 2) / res) + 1
+        i0, j0, i1, j1 = window_to_cells(x - side / 2, y - side / 2, x + side / 2,
+                                         y + side / 2, res)
         return self.occ.render(i0, j0, i1, j1), (i0 * res, j0 * res), res
 
-    def attentiveness_window(self, robot_xy):
-        """(data, origin, resolution) as the memory publishes it (window around the robot)."""
+    def attentiveness_window(self, robot_xy=None):
+        """(data, origin, resolution) as the memory publishes it: a window around the
+        robot, whose position the memory takes from VisibleCells.camera_xy."""
         half = self.cfg.memory.window_m / 2
-        x, y = robot_xy
+        x, y = robot_xy if robot_xy is not None else self.camera_xy
         origin, data = self.mem.window(x - half, y - half, x + half, y + half)
         return data, origin, self.cfg.memory.resolution_m
 
@@ -234,13 +235,13 @@ class LockstepTrial:
                                                    frame.K, frame.T_world_camera)
                 if n_frames % occ_every == 0:
                     self.engine.update_occupancy(*self.perception.occupancy_window(), now)
-                data, origin, res = self.perception.attentiveness_window(odo.position[:2])
+                data, origin, res = self.perception.attentiveness_window()
                 self.engine.update_attentiveness(data, origin, res, now)
                 if len(frames) < self.keep_frames and n_frames % 25 == 5:
                     frames.append({"t": now, "rgb": frame.rgb, "saliency": sal})
                 while self.snapshot_times and now >= self.snapshot_times[0]:
                     self.snapshot_times.pop(0)
-                    snapshots.append(self._snapshot(now, odo.position[:2]))
+                    snapshots.append(self._snapshot(now, self.perception.camera_xy))
                 n_frames += 1
             t4 = time.perf_counter()
             out = self.engine.compute(now)
