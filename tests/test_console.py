@@ -217,8 +217,9 @@ def test_state_and_topdown_map(console, zsession):
     img = decode_image(raw)
     assert img.shape == (200, 200, 3)
     # view x in [-1, 3]: the occupied band x >= 2.2 m is right of pixel 160, tinted orange
-    assert 60 < img[60, 180, 0] < 140 and img[60, 180, 2] < 30    # black under half attention
-    assert img[60, 60, 0] > 200 and img[60, 60, 2] > 100         # free under half attention
+    assert 130 < img[60, 180, 0] < 200 and img[60, 180, 2] < 30   # black under half attention
+    assert img[60, 60, 0] > 200 and 60 < img[60, 60, 2] < 120     # free under half attention
+    assert st["attentiveness"] == {"max": 0.5, "cells_above_half": 0, "shape": [100, 100]}
 
 
 # --------------------------------------------------------------------------- buttons
@@ -337,10 +338,9 @@ def test_browser_drive_maps_like_the_falcon_and_zeroes_when_input_stops(console,
     assert http.state()["drive"]["safety"] == "device_stale"
 
     http.json("/api/input", {"x": 1.0, "y": 0.0})                 # one post, then release
+    wait_for(lambda: cmds.items[-1].linear > 0.5, 5.0, what="forward again")
     http.json("/api/input", {"release": True})
-    n = len(cmds.items)
-    wait_for(lambda: len(cmds.items) > n + 3, 5.0, what="more cmd_vel")
-    assert cmds.items[-1].linear == 0.0
+    wait_for(lambda: cmds.items[-1].linear == 0.0, 1.0, 0.005, "zero right after release")
     assert http.json("/api/input", {"x": "fast", "y": 0})[0] == 400
 
 

@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from common.keys import Keys
-from common.schema import Odometry, RgbdFrame, VelocityCommand
+from common.schema import HapticForce, HapticModeCommand, Odometry, RgbdFrame, VelocityCommand
 from common.testing import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -246,7 +246,20 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
         text = wd.js("return document.body.innerText")
         assert "collisions" in text and "cmd_vel" in text
         _keep_screenshot(shot, tmp_path)
-        _keep_screenshot(wd.screenshot(), tmp_path, "console-after.png")
+
+        _gamepad_drives_and_rumbles(wd, session, cmd, port)
+        _mode_button_publishes(wd, session)
+
+        # a service that stops is shown as down, not as a frozen picture
+        if fake:
+            fake.close()
+        else:
+            stop(procs[0])
+        wait_for(lambda: wd.js("return document.getElementById('camera')"
+                               ".classList.contains('stale')"), 20.0, 0.2, "camera shown as down")
+        reason = wd.js("return document.getElementById('camera-down').innerText")
+        assert "down" in reason or "no data" in reason, reason
+        _keep_screenshot(wd.screenshot(), tmp_path, "console-sim-down.png")
     finally:
         wd.quit()
         stop(chromedriver, signal.SIGTERM)
@@ -255,6 +268,58 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
             fake.close()
         codes = {p.args[2]: stop(p) for p in reversed(procs)}
     assert codes.get("services.console") == 0, (logs / "console.log").read_text()[-3000:]
+
+
+FAKE_PAD = """
+const pad = {id: "test pad (standard)", index: 0, connected: true, mapping: "standard",
+             timestamp: 0, axes: [0, -1, 0, 0],
+             buttons: Array.from({length: 17}, () => ({pressed: false, touched: false, value: 0})),
+             vibrationActuator: {type: "dual-rumble", playEffect: (type, p) => {
+               window.__rumble.push(p.strongMagnitude); return Promise.resolve("complete"); }}};
+window.__rumble = [];
+window.__pad = pad;
+Object.defineProperty(navigator, "getGamepads", {value: () => [pad], configurable: true});
+"""
+
+
+def _gamepad_drives_and_rumbles(wd: WebDriver, session, cmd: Latest, port: int) -> None:
+    """A (scripted) standard gamepad: stick forward drives at full deflection, and the rumble
+    follows the repulsive force, |F| / max_force_n."""
+    wd.js(FAKE_PAD)
+    wait_for(lambda: cmd.msg.linear > 0.55, 20.0, 0.05, "cmd_vel from the gamepad stick")
+    state = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/api/state", timeout=5))
+    assert state["drive"]["source"] == "gamepad"
+    stop_force = threading.Event()
+
+    def force_stream():
+        k = 0
+        while not stop_force.wait(0.01):
+            k += 1
+            session.put(K.haptics_force, HapticForce(stamp=k * 0.01, seq=k, mode="amgpf",
+                                                     force=(-4.5, 0.0)).encode())
+
+    t = threading.Thread(target=force_stream, daemon=True)
+    t.start()
+    try:
+        wait_for(lambda: wd.js("return window.__rumble.length") > 2, 20.0, 0.1,
+                 "gamepad rumble while a force is rendered")
+        assert wd.js("return window.__rumble[window.__rumble.length - 1]") == \
+            pytest.approx(4.5 / 9.0, abs=0.01)
+    finally:
+        stop_force.set()
+        t.join(2.0)
+    wd.js("window.__pad.axes = [0, 0, 0, 0];")
+    wait_for(lambda: cmd.msg.linear == 0.0, 10.0, 0.05, "cmd_vel zero with the stick centred")
+    wd.js("Object.defineProperty(navigator, 'getGamepads', {value: () => [], configurable: true});")
+
+
+def _mode_button_publishes(wd: WebDriver, session) -> None:
+    got = []
+    sub = session.declare_subscriber(K.haptics_mode, lambda s: got.append(
+        HapticModeCommand.decode(s.payload.to_bytes()).mode))
+    wd.js("document.querySelector('#mode-buttons button[data-mode=\"lh\"]').click();")
+    wait_for(lambda: "lh" in got, 10.0, 0.05, "haptics/mode from the LH button")
+    sub.undeclare()
 
 
 def _reachable(url: str) -> bool:

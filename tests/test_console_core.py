@@ -172,7 +172,12 @@ def test_browser_backend_goes_through_the_falcon_mapping_and_stops_when_input_st
     clock.t = 0.3                                                          # input stopped
     assert b.update(clock.t) is False and b.position() == (0.0, 0.0, 0.0)
     b.set_input(1.0, 0.0)
-    b.release()                                                            # page let go
+    b.release()                                                            # page let go: zero
+    assert b.update(clock.t) is True and b.position() == (0.0, 0.0, 0.0)   # at once
+    clock.t = 0.6
+    assert b.update(clock.t) is False                                      # then stale as usual
+    b.set_input(1.0, 0.0)
+    b.close()
     assert b.update(clock.t) is False and b.position() == (0.0, 0.0, 0.0)
 
 

@@ -234,6 +234,18 @@ def occupancy_gray(data: np.ndarray) -> np.ndarray:
 ATT_COLOUR = np.array([255.0, 140.0, 0.0])   # attentiveness tint (orange)
 
 
+def tint_attentiveness(img: np.ndarray, att: np.ndarray, floor: float = 0.02) -> np.ndarray:
+    """Orange over the cells the operator attends to: opacity 0.3 at ``floor`` up to 1 at 1.
+
+    Attentiveness lives on obstacle cells, often one cell thin; a 3 x 3 dilation keeps such
+    walls visible when the view is about one cell per pixel.
+    """
+    a = cv2.dilate(np.clip(np.nan_to_num(att), 0.0, 1.0).astype(np.float32),
+                   np.ones((3, 3), np.uint8))
+    alpha = np.where(a > floor, 0.3 + 0.7 * a, 0.0)[:, :, None]
+    return (img * (1.0 - alpha) + ATT_COLOUR * alpha).astype(np.uint8)
+
+
 def topdown_image(view: View, occupancy: Grid | None = None,
                   attentiveness: Grid | None = None, robot: dict | None = None,
                   force_xy=None, areas=(), goal: dict | None = None,
@@ -250,9 +262,7 @@ def topdown_image(view: View, occupancy: Grid | None = None,
                              occupancy.resolution_m), view, 70, np.uint8)
         img[:] = g[:, :, None]
     if attentiveness is not None:
-        a = sample_grid(attentiveness, view, 0.0, np.float32)
-        a = np.clip(np.nan_to_num(a), 0.0, 1.0)[:, :, None] * 0.75
-        img[:] = (img * (1.0 - a) + ATT_COLOUR * a).astype(np.uint8)
+        img[:] = tint_attentiveness(img, sample_grid(attentiveness, view, 0.0, np.float32))
     _grid_lines(img, view)
     for area in areas:
         colour = (60, 200, 60) if area.get("done") else \

@@ -100,6 +100,7 @@ class ConsoleNode(Service):
         self._device: DeviceState | None = None
         self._cmd: VelocityCommand | None = None
         self._mode_commanded: str | None = None
+        self._att_summary: dict | None = None
         self._jpeg_cache: dict = {}
         self._map_cache: tuple[float, bytes] | None = None
         self._seq = 0
@@ -178,8 +179,11 @@ class ConsoleNode(Service):
 
     def on_attentiveness(self, msg: AttentivenessMap, _sample) -> None:
         self._rx("attentiveness", msg)
+        d = msg.data
+        summary = {"max": round(float(d.max()), 3) if d.size else 0.0,
+                   "cells_above_half": int((d > 0.5).sum()), "shape": list(d.shape)}
         with self._lock:
-            self._attentiveness = msg
+            self._attentiveness, self._att_summary = msg, summary
 
     def on_odom(self, msg: Odometry, _sample) -> None:
         self._rx("odom", msg)
@@ -293,6 +297,7 @@ class ConsoleNode(Service):
                                                        "angular": round(self._cmd.angular, 4)},
             "drive": self._drive_state(services),
             "trial": trial,
+            "attentiveness": self._att_summary,
             "view": self._view().to_dict(),
         }
 

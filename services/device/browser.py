@@ -76,10 +76,15 @@ class BrowserBackend(DeviceBackend):
             self._rx = self._clock() if now_s is None else now_s
             self.inputs += 1
 
-    def release(self) -> None:
-        """The page let go (blur, close): centre at once."""
+    def release(self, now_s: float | None = None) -> None:
+        """The page let go (blur, close): centre at once.
+
+        Counts as a fresh input of zero, so the next I/O cycle already commands zero instead of
+        waiting for the device-stale timeout; it goes stale after ``input_stale_s`` as usual.
+        """
         with self._lock:
-            self._axes, self._source, self._rx = (0.0, 0.0), "none", None
+            self._axes, self._source = (0.0, 0.0), "none"
+            self._rx = self._clock() if now_s is None else now_s
 
     def input_age_s(self, now_s: float | None = None) -> float | None:
         with self._lock:
@@ -113,4 +118,5 @@ class BrowserBackend(DeviceBackend):
         return self._would
 
     def close(self) -> None:
-        self.release()
+        with self._lock:
+            self._axes, self._source, self._rx = (0.0, 0.0), "none", None

@@ -109,7 +109,8 @@ function renderMapStatus(st) {
     parts.push(s[name].ok ? `${name} ${fmt(s[name].rate_hz, 1, " Hz")}`
       : `<span class="bad">${name}: ${esc(downReason(s[name], svc))}</span>`);
   }
-  const o = st.odom;
+  const o = st.odom, a = st.attentiveness;
+  if (a && s.attentiveness.ok) parts.push(`attended max ${fmt(a.max, 2)}, ${a.cells_above_half} cells > 0.5`);
   $("map-info").innerHTML = parts.join(" · ") + (o ? `<br>x ${fmt(o.x, 2)} m, y ${fmt(o.y, 2)} m,` +
     ` heading ${fmt(o.yaw * 180 / Math.PI, 0, "°")}, v ${fmt(o.v, 2, " m/s")},` +
     ` ω ${fmt(o.w, 2, " rad/s")}` : "") +
