@@ -57,10 +57,10 @@ def time_core(frames, n: int, params: MapperParams):
     out, cells = [], []
     for k in range(n):
         depth, K, T, sal = frames[k % len(frames)]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         p = rp.project(depth, K, T, sal)
         occ.integrate(p.touched, p.occupied)
-        out.append(time.perf_counter() - t0)
+        out.append((time.perf_counter() - t0, time.thread_time() - c0))
         cells.append(len(p.cells))
     return out, cells
 
@@ -70,19 +70,20 @@ def time_naive(frames, n: int, params: MapperParams):
     out, cells = [], []
     for k in range(n):
         depth, K, T, sal = frames[k % len(frames)]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         vis = nm.process(depth, K, T, sal)
-        out.append(time.perf_counter() - t0)
+        out.append((time.perf_counter() - t0, time.thread_time() - c0))
         cells.append(len(vis))
     return out, cells
 
 
 def row(name, times, cells, target=None):
-    ms = sorted(1e3 * t for t in times)
+    ms = sorted(1e3 * w for w, _ in times)
+    cpu = statistics.median(1e3 * c for _, c in times)
     med = statistics.median(ms)
     p90 = ms[min(len(ms) - 1, int(0.9 * len(ms)))]
     verdict = "" if target is None else ("PASS" if med <= target else "FAIL")
-    print(f"| {name:34s} | {med:9.2f} | {p90:9.2f} | {len(ms):6d} | "
+    print(f"| {name:34s} | {med:9.2f} | {p90:9.2f} | {cpu:9.2f} | {len(ms):6d} | "
           f"{int(statistics.median(cells)):9d} | {verdict:7s} |")
     return med
 
@@ -97,10 +98,12 @@ def main(argv=None) -> int:
     pts = [int(np.count_nonzero(f[0])) for f in frames]
     print(f"640x480 depth, {len(frames)} poses in a furnished 8 m room, "
           f"median {int(statistics.median(pts))} valid pixels per frame; beta = 0.02 m")
-    print("| variant                            | median ms |    p90 ms | frames | vis cells "
-          "| <= 8 ms |")
-    print("|------------------------------------|-----------|-----------|--------|-----------"
-          "|---------|")
+    print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
+          "(wall-clock times suffer on a shared machine; cpu ms = this thread's CPU time)")
+    print("| variant                            | median ms |    p90 ms |    cpu ms | frames "
+          "| vis cells | <= 8 ms |")
+    print("|------------------------------------|-----------|-----------|-----------|--------"
+          "|-----------|---------|")
     med = row("core (max_rays=256, default)", *time_core(frames, args.frames, base), TARGET_MS)
     for rays in (0, 1024):
         p = MapperParams(max_rays=rays)

@@ -65,11 +65,12 @@ def explore(mem, side_m: float) -> None:
 
 
 def time_updates(mem, sets, t0: float):
+    """(wall, cpu) seconds per update."""
     out = []
     for k, (cells, sal) in enumerate(sets):
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.thread_time()
         mem.update(t0 + 0.1 * (k + 1), cells, sal)
-        out.append(time.perf_counter() - t1)
+        out.append((time.perf_counter() - t1, time.thread_time() - c1))
     return out
 
 
@@ -86,8 +87,11 @@ class EagerAt:
 
 
 def stats(times):
-    ms = sorted(1e3 * t for t in times)
-    return statistics.median(ms), ms[min(len(ms) - 1, int(0.9 * len(ms)))], len(ms)
+    """median wall ms, p90 wall ms, n, median cpu ms (times: wall or (wall, cpu) seconds)."""
+    pairs = [t if isinstance(t, tuple) else (t, float("nan")) for t in times]
+    ms = sorted(1e3 * w for w, _ in pairs)
+    cpu = statistics.median(1e3 * c for _, c in pairs)
+    return statistics.median(ms), ms[min(len(ms) - 1, int(0.9 * len(ms)))], len(ms), cpu
 
 
 def print_row(cols, widths):
@@ -108,13 +112,16 @@ def bench_updates(n_updates: int) -> tuple[dict, bool]:
         n_eager = min(n_updates, 10 if side < 50 else 3)
         res[("eager", label)] = stats(time_updates(eager, sets[:n_eager], 0.0)) + (None,)
         del eager
-    widths = (30, 12, 9, 9, 7, 7)
-    print_row(("update, 20 000 visible cells", "explored", "median ms", "p90 ms", "n", "tiles"),
-              widths)
+    widths = (30, 10, 9, 9, 9, 4, 6)
+    print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
+          "(cpu ms = this thread's CPU time)")
+    print_row(("update, 20 000 visible cells", "explored", "median ms", "p90 ms", "cpu ms", "n",
+               "tiles"), widths)
     print_row(["-" * w for w in widths], widths)
-    for (kind, label), (med, p90, n, tiles) in res.items():
+    for (kind, label), (med, p90, n, cpu, tiles) in res.items():
         name = "lazy tiles (core)" if kind == "lazy" else "eager dense (naive baseline)"
-        print_row((name, label, f"{med:.3f}", f"{p90:.3f}", n, tiles if tiles else "-"), widths)
+        print_row((name, label, f"{med:.3f}", f"{p90:.3f}", f"{cpu:.3f}", n,
+                   tiles if tiles else "-"), widths)
     small, big = res[("lazy", "10 m^2")][0], res[("lazy", "10 000 m^2")][0]
     diff = abs(big - small) / small
     ok = max(small, big) <= 1.0 and diff < 0.2
@@ -174,7 +181,7 @@ def bench_queries(n_queries: int) -> bool:
                   widths)
         print_row(["-" * w for w in widths], widths)
         for name, ts in rows:
-            med, p90, n = stats(ts)
+            med, p90, n, _ = stats(ts)
             print_row((name, f"{med:.2f}", f"{p90:.2f}", n), widths)
         e2e = stats(rows[2][1])[0]
         print(f"\nwindow through Zenoh (msgpack): {e2e:.2f} ms (<= 20 ms: "

@@ -366,5 +366,11 @@ def grid_to_json(kind: str, stamp: float, seq: int, resolution_m: float, origin,
     body = {"type": kind, "stamp": stamp, "seq": seq, "resolution_m": resolution_m,
             "origin": [float(origin[0]), float(origin[1])], "width": int(data.shape[1]),
             "height": int(data.shape[0]), "layout": "rows along y, columns along x",
-            **extra, "data": data.tolist()}
+            **extra, "data": _json_rows(data)}
     return json.dumps(body)
+
+
+def _json_rows(data: np.ndarray) -> list:
+    if data.dtype.kind == "f":       # 6 decimals: short text, far below any use of the value
+        return np.round(data.astype(np.float64), 6).tolist()
+    return data.tolist()

@@ -347,8 +347,9 @@ class Reprojector:
         del obst, floor
         sel = np.concatenate([oi, fi])
         # x and y in cell units, taken at the kept points only
-        li = axis(0, inv, t[0] * inv - off_i, self._buf[1]).ravel()[sel]
-        lj = axis(1, inv, t[1] * inv - off_j, self._buf[1]).ravel()[sel]
+        zs = z.ravel()[sel]
+        li = self._at(R, 0, inv, t[0] * inv - off_i, sel, zs)
+        lj = self._at(R, 1, inv, t[1] * inv - off_j, sel, zs)
         # compact local frame: bounding box of the points and the camera, so the
         # scratch buffers touched stay small (cache) whatever the camera's reach
         cam_i, cam_j = t[0] * inv - off_i, t[1] * inv - off_j
@@ -392,6 +393,17 @@ class Reprojector:
         tc[:, 1] = qj + (lo_j + off_j)
         return Projection(cells, vis_sal.astype(np.float32), (float(t[0]), float(t[1])),
                           tc, occupied, len(oi), len(fi))
+
+    def _at(self, R, k: int, scale: float, shift: float, sel: np.ndarray, zs: np.ndarray):
+        """Axis ``k`` of eq. (2), scaled, at the selected pixels only."""
+        a = (R[k, 0] * scale) * self._au
+        b = (R[k, 1] * scale) * self._bv + R[k, 2] * scale
+        buf = self._buf[1]
+        np.add(b[:, None], a[None, :], out=buf)
+        out = buf.ravel()[sel]
+        out *= zs
+        out += np.float32(shift)
+        return out
 
     @staticmethod
     def _keys(li: np.ndarray, lj: np.ndarray, lo_i: int, lo_j: int, w: int, h: int):

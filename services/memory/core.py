@@ -186,17 +186,30 @@ class AttentivenessMemory:
         if len(cells):
             flat = self.grid.lookup(cells[:, 0], cells[:, 1], create=True)
             fm, ft = self.grid.flat("m"), self.grid.flat("t")
-            m = fm[flat].astype(np.float64)
-            tu = ft[flat]
-            m = decay(m, self.p.decay_rate, (t_prev - tu) / self.p.step_s)
-            steps = min(dt, self.p.max_encode_dt_s) / self.p.step_s
-            if steps > 0.0:
-                m = encode(m, attention_rate(s), self.p.encoding_scale, steps)
-            fm[flat] = m
+            fm[flat] = self._visible_values(fm[flat], ft[flat], t_prev, dt, s)
             ft[flat] = t
         self.t_map = t
         self.n_updates += 1
         return len(cells)
+
+    def _visible_values(self, m, tu, t_prev: float, dt: float, s) -> np.ndarray:
+        """Eq. (5) from each cell's last update to ``t_prev``, then eq. (4) over ``dt``;
+        the same arithmetic as :func:`decay` and :func:`encode`, fused for speed."""
+        p = self.p
+        if p.decay_rate >= 1.0:
+            m = np.where(t_prev > tu, 0.0, m).astype(np.float32)
+        elif p.decay_rate > 0.0:
+            factor = (t_prev - tu) * (math.log1p(-p.decay_rate) / p.step_s)   # float64
+            m = m * np.exp(factor.astype(np.float32))
+        steps = min(dt, p.max_encode_dt_s) / p.step_s
+        total = float(s.sum())
+        if steps <= 0.0 or total <= 0.0 or p.encoding_scale == 0.0:
+            return m                                        # r = 0: unchanged (eq. 4)
+        a = s * (p.encoding_scale / total)                  # r c, eq. (3) folded in
+        np.minimum(a, 1.0, out=a)
+        with np.errstate(divide="ignore"):                  # a = 1: log 0 = -inf -> keep 0
+            keep = np.exp(np.log1p(-a) * steps)
+        return 1.0 - (1.0 - m) * keep
 
     def rebase_time(self, t_new: float) -> None:
         """Shift every stored time so that map time becomes ``t_new`` (source clock
