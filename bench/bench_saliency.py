@@ -108,14 +108,20 @@ def singleton(w: int, h: int, odd_at: tuple[int, int], kind: str):
     return img, (i * cw, j * ch, (i + 1) * cw, (j + 1) * ch)
 
 
-def median_ms(fn, reps: int) -> tuple[float, float]:
+def median_ms(fn, reps: int) -> tuple[float, float, float]:
+    """Wall-clock median and p90, and the median of this thread's CPU time, in ms.
+
+    On a shared machine the wall clock includes time the core spent on other
+    processes; the CPU time does not (cache and memory contention remain)."""
     fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e3, float(np.percentile(times, 90)) * 1e3
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return (float(np.median(wall)) * 1e3, float(np.percentile(wall, 90)) * 1e3,
+            float(np.median(cpu)) * 1e3)
 
 
 def reference_pipeline(rgb, depth, fusion=FusionParams()):
@@ -135,8 +141,8 @@ def bench_core(reps: int, ref_reps: int) -> list[tuple]:
             pipe = SaliencyPipeline(IttiParams(start_level=level))
             for size in SIZES:
                 rgb, depth = frames[size]
-                med, p90 = median_ms(lambda p=pipe, c=rgb, d=depth: p(c, d), reps)
-                rows.append((f"fast core, start_level {level}", alloc, size, med, p90))
+                t = median_ms(lambda p=pipe, c=rgb, d=depth: p(c, d), reps)
+                rows.append((f"fast core, start_level {level}", alloc, size, *t))
 
     fast_rows("glibc default")
     tuned = keep_freed_memory()
@@ -144,26 +150,30 @@ def bench_core(reps: int, ref_reps: int) -> list[tuple]:
     fast_rows(alloc)
     for size in SIZES:
         rgb, depth = frames[size]
-        med, p90 = median_ms(lambda c=rgb, d=depth: reference_pipeline(c, d), ref_reps)
-        rows.append(("reference (full-res float64)", alloc, size, med, p90))
+        t = median_ms(lambda c=rgb, d=depth: reference_pipeline(c, d), ref_reps)
+        rows.append(("reference (full-res float64)", alloc, size, *t))
     return rows
 
 
-def print_core(rows: list[tuple]) -> None:
+def print_core(rows: list[tuple], load: float) -> None:
     print("\n## 1. Saliency core per frame (S_m + S_d + fusion), one CPU\n")
-    print("| implementation | allocator | frame | median ms | p90 ms | vs reference |")
-    print("|---|---|---|---:|---:|---:|")
+    print(f"(1-min load average of the machine when it started: {load:.2f} on "
+          f"{os.cpu_count()} CPUs)\n")
+    print("| implementation | allocator | frame | median ms | p90 ms | CPU median ms "
+          "| reference / this |")
+    print("|---|---|---|---:|---:|---:|---:|")
     ref = {r[2]: r[3] for r in rows if r[0].startswith("reference")}
-    for name, alloc, size, med, p90 in rows:
+    for name, alloc, size, med, p90, cpu in rows:
         ratio = ref[size] / med if size in ref else float("nan")
-        print(f"| {name} | {alloc} | {size[0]}x{size[1]} | {med:.2f} | {p90:.2f} "
+        print(f"| {name} | {alloc} | {size[0]}x{size[1]} | {med:.2f} | {p90:.2f} | {cpu:.2f} "
               f"| {ratio:.1f}x |")
     fast0 = [r for r in rows if r[0].endswith("start_level 0") and r[1] != "glibc default"
              and r[2] == (640, 480)]
     if fast0:
-        verdict = "meets" if fast0[0][3] <= 10.0 else "MISSES"
-        print(f"\nTarget <= 10 ms median at 640x480 (start_level 0, node allocator): "
-              f"{fast0[0][3]:.2f} ms -> {verdict}")
+        _, _, _, med, _, cpu = fast0[0]
+        print(f"\nTarget <= 10 ms median at 640x480 (start_level 0, node allocator): wall "
+              f"{med:.2f} ms ({'meets' if med <= 10.0 else 'MISSES'}), CPU {cpu:.2f} ms "
+              f"({'meets' if cpu <= 10.0 else 'MISSES'})")
 
 
 # ---------------------------------------------------------------------- section 2
@@ -283,7 +293,9 @@ def main() -> None:
     cpu = pin_to_one_cpu()
     print(f"# bench_saliency: core pinned to CPU {cpu}, cv2 threads {cv2.getNumThreads()}, "
           f"OpenCV {cv2.__version__}, numpy {np.__version__}")
-    print_core(bench_core(reps, ref_reps))
+    load = os.getloadavg()[0]
+    rows = bench_core(reps, ref_reps)
+    print_core(rows, load)
     bench_downscale()
     if not args.skip_node:
         os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))

@@ -124,7 +124,7 @@ def test_a_busy_frame_reaches_full_scale():
 # ------------------------------------------------------------ sizes, determinism
 
 @pytest.mark.parametrize("size", [(64, 48), (65, 49), (48, 64), (16, 16), (300, 17),
-                                  (1000, 64), (333, 250), (1024, 768)])
+                                  (1000, 64), (333, 250), (1024, 768), (4096, 16)])
 def test_every_frame_size_gives_a_map_of_that_size(size):
     rng = np.random.default_rng(size[0] * 7 + size[1])
     img = rng.integers(0, 256, (size[1], size[0], 3), dtype=np.uint8)

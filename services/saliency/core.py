@@ -33,6 +33,7 @@ DELTAS = (3, 4)
 OUTPUT_LEVEL = 4
 ORIENTATIONS_DEG = (0.0, 45.0, 90.0, 135.0)
 MIN_FRAME_SIDE_PX = 16
+MAX_WORK_PIXELS = 1 << 22       # upsampling of small frames stops here (~4 Mpx)
 PEAK_THRESHOLD = 0.1           # local maxima below this fraction of M are not "peaks"
 
 # 3x3 neighbourhoods for the local-maximum test of N(.): all 8 neighbours, and
@@ -111,9 +112,14 @@ def level_sizes(width: int, height: int, n: int = N_LEVELS) -> list[tuple[int, i
 
 
 def upsample_exponent(width: int, height: int, min_map_side_px: int) -> int:
-    """Smallest k >= 0 with the scale-4 map of a 2^k-times larger frame big enough."""
+    """Smallest k >= 0 with the scale-4 map of a 2^k-times larger frame big enough.
+
+    k stops growing before the upsampled frame exceeds MAX_WORK_PIXELS (a very
+    thin strip then gets a thinner map rather than gigabytes of pyramid)."""
     k = 0
     while min(level_sizes(width << k, height << k, OUTPUT_LEVEL + 1)[-1]) < min_map_side_px:
+        if (width << (k + 1)) * (height << (k + 1)) > MAX_WORK_PIXELS:
+            break
         k += 1
     return k
 
