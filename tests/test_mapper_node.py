@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 
+import msgpack
 import numpy as np
 import pytest
 
@@ -147,6 +148,43 @@ def test_pose_from_interpolated_odometry_and_extrinsic(mapper, zsession):
     wait_for(lambda: counters(z, "mapper").get("dropped_no_pose", 0) == 1, 10.0,
              what="dropped_no_pose")
     assert vis.seqs() == [3]
+
+
+def test_bad_frames_are_rejected_and_the_map_kept(mapper, zsession):
+    z = zsession()
+    vis = Listener(z, KEYS.map_visible, VisibleCells)
+    f, s = frame(1, 0.1, POSE_SEE)
+    send(z, f, s)
+    wait_for(lambda: vis.msgs, 10.0, what="first frame mapped")
+    sel = KEYS.map_occupancy + "?x0=0;y0=-3;x1=4;y1=2"
+
+    def grid():
+        return OccupancyGrid.decode(list(z.get(sel, timeout=3.0))[0].ok.payload.to_bytes()).data
+    before = grid()
+    def counters_json():
+        rep = list(z.get(KEYS.config("mapper") + "?format=json", timeout=3.0))[0]
+        return json.loads(rep.ok.payload.to_bytes())["counters"]
+
+    skew = POSE_SEE.copy()
+    skew[:3, :3] *= 2.0                                  # not a rotation
+    f2, s2 = frame(2, 0.2, POSE_SEE)
+    send(z, RgbdFrame(**{**f2.__dict__, "T_world_camera": skew}), s2)
+    wait_for(lambda: counters_json()["custom"].get("rejected:camera/rgbd", 0) == 1, 10.0,
+             what="non-rigid pose rejected")
+    f3, s3 = frame(3, 0.3, POSE_SEE)                     # its saliency is NaN: undecodable
+    bad_sal = s3.to_dict()
+    nan = np.full((H, W), np.nan, np.float32)
+    bad_sal["saliency"] = {"dtype": "<f4", "shape": [H, W], "data": nan.tobytes()}
+    z.put(KEYS.camera_rgbd, f3.encode())
+    z.put(KEYS.saliency, msgpack.packb(bad_sal))
+    wait_for(lambda: counters_json()["custom"].get("dropped_no_saliency", 0) == 1, 10.0,
+             what="frame without usable saliency dropped")
+    assert counters_json()["inputs"][KEYS.saliency]["decode_errors"] == 1
+    z.put(KEYS.camera_rgbd, b"garbage")
+    wait_for(lambda: counters_json()["inputs"][KEYS.camera_rgbd]["decode_errors"] == 1, 10.0,
+             what="garbage frame counted")
+    assert vis.seqs() == [1]
+    assert np.array_equal(grid(), before)
 
 
 def test_malformed_query_gets_an_error_reply(mapper, zsession):
