@@ -175,6 +175,33 @@ def test_camera_jpeg_with_and_without_saliency_overlay(console, zsession):
     assert decode_image(http.request("/camera.jpg")[2])[..., 0].mean() < 40
 
 
+def test_camera_long_poll_and_overlay_on_its_own_frame(console, zsession):
+    node, http = console()
+    s = zsession()
+    for seq in (10, 11, 12):
+        s.put(K.camera_rgbd, frame(seq).encode())
+    wait_for(lambda: (http.state()["camera"] or {}).get("seq") == 12, 5.0, what="frame 12")
+    status, headers, _ = http.request("/camera.jpg?after=12")        # nothing newer: 204
+    assert status == 204 and float(node.counters.snapshot()["custom"].get("jpeg_encoded", 0)) == 0
+    assert http.request("/camera.jpg?after=x")[0] == 400
+
+    got = {}
+    t = threading.Thread(target=lambda: got.update(r=http.request("/camera.jpg?after=12")))
+    t.start()                                                        # waiting for a new frame...
+    time.sleep(0.1)  # let the request start waiting (the test passes either way)
+    s.put(K.camera_rgbd, frame(13).encode())
+    t.join(5.0)
+    status, headers, _ = got["r"]
+    assert status == 200 and headers["X-Frame-Seq"] == "13" and float(headers["X-Wait-Ms"]) >= 0
+
+    # the saliency of frame 11 arrives late: the overlay is drawn on frame 11, not on 13
+    sal = np.ones((12, 16), np.float32)
+    s.put(K.saliency, SaliencyMap(stamp=1.1, seq=11, source="itti", saliency=sal).encode())
+    wait_for(lambda: (http.state()["saliency"] or {}).get("seq") == 11, 5.0, what="saliency 11")
+    assert http.request("/camera.jpg?overlay=1")[1]["X-Frame-Seq"] == "11"
+    assert http.request("/camera.jpg")[1]["X-Frame-Seq"] == "13"
+
+
 # --------------------------------------------------------------------------- maps, odom, force
 
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 
 import msgpack
 import zenoh
@@ -57,6 +58,8 @@ from services.device.node import DeviceNode
 
 EXPECTED_SERVICES = ("sim", "saliency", "mapper", "memory", "haptics", "device")
 SIM_COMMANDS = ("reset", "start", "stop")
+RECENT_FRAMES = 16      # frames kept to pair a late saliency map with its own frame
+UNCHANGED = "unchanged"
 
 
 class BrowserDeviceNode(DeviceNode):
@@ -93,6 +96,8 @@ class ConsoleNode(Service):
         self.services: dict[str, dict] = {}
         self._frame: RgbdFrame | None = None
         self._saliency: SaliencyMap | None = None
+        self._recent: deque = deque(maxlen=RECENT_FRAMES)   # (frame, arrival) by age
+        self._img_cond = threading.Condition()
         self._occupancy: OccupancyGrid | None = None
         self._attentiveness: AttentivenessMap | None = None
         self._odom: dict | None = None
@@ -163,14 +168,17 @@ class ConsoleNode(Service):
     def on_camera(self, msg: RgbdFrame, _sample) -> None:
         now = self._rx("camera", msg)
         self.saliency_latency.source(msg.seq, now)
-        with self._lock:
+        with self._img_cond:
             self._frame = msg
+            self._recent.append((msg, now))
+            self._img_cond.notify_all()
 
     def on_saliency(self, msg: SaliencyMap, _sample) -> None:
         now = self._rx("saliency", msg)
         self.saliency_latency.derived(msg.seq, now)
-        with self._lock:
+        with self._img_cond:
             self._saliency = msg
+            self._img_cond.notify_all()
 
     def on_occupancy(self, msg: OccupancyGrid, _sample) -> None:
         self._rx("occupancy", msg)
@@ -276,7 +284,8 @@ class ConsoleNode(Service):
             services = {n: {"alive": v["alive"], "for_s": round(now - v["since"], 1)}
                         for n, v in self.services.items()}
             trial = self.trial.to_dict()
-            frame, sal, odom = self._frame, self._saliency, self._odom
+            odom = self._odom
+        frame, sal = self._frame, self._saliency
         expected = [n if n != "device" or self.device is None else self.device.name
                     for n in EXPECTED_SERVICES]
         for name in expected:
@@ -343,15 +352,37 @@ class ConsoleNode(Service):
             cx = cy = 0.0
         return core.View(round(cx, 3), round(cy, 3), self.cfg.map_view_m, self.cfg.map_px)
 
-    def camera_jpeg(self, overlay: bool) -> tuple[bytes, int, float] | None:
-        """(JPEG, seq, frame age in ms) of the newest frame, or None before the first one."""
-        with self._lock:
-            frame, sal = self._frame, self._saliency
-            rx = self.streams["camera"].last_rx
-        if frame is None:
-            return None
-        use_sal = sal if overlay and sal is not None and self.streams["saliency"].ok(
-            time.monotonic()) else None
+    def _pick_frame(self, overlay: bool):
+        """(frame, arrival, saliency or None) to show. With the overlay, the frame the newest
+        saliency map was computed from (same seq), so the heat map sits on its own image."""
+        if not self._recent:
+            return None, None, None
+        frame, rx = self._recent[-1]
+        sal = self._saliency
+        if not overlay or sal is None or not self.streams["saliency"].ok(time.monotonic()):
+            return frame, rx, None
+        for f, t in reversed(self._recent):
+            if f.seq == sal.seq:
+                return f, t, sal
+        return frame, rx, sal
+
+    def camera_jpeg(self, overlay: bool, after: int | None = None, wait_s: float = 1.0):
+        """(JPEG, seq, frame age in ms, waited ms) of the frame to show; None before the first
+        frame. With ``after`` (the seq the page shows) it waits up to ``wait_s`` for another
+        one and returns UNCHANGED if none came (long polling: frames reach the page as they
+        arrive, without a request per state poll)."""
+        t0 = time.monotonic()
+        with self._img_cond:
+            while True:
+                frame, rx, sal = self._pick_frame(overlay)
+                if frame is not None and (after is None or frame.seq != after):
+                    break
+                left = t0 + wait_s - time.monotonic()
+                if after is None or left <= 0 or self.stop_event.is_set():
+                    return None if frame is None else UNCHANGED
+                self._img_cond.wait(min(left, 0.2))
+        waited_ms = 1000.0 * (time.monotonic() - t0)
+        use_sal = sal
         key = (frame.seq, id(frame), None if use_sal is None else use_sal.seq)
         with self._img_lock:
             jpeg = self._jpeg_cache.get(key)
@@ -361,7 +392,7 @@ class ConsoleNode(Service):
                 jpeg = core.encode_jpeg(rgb, self.cfg.jpeg_quality)
                 self._jpeg_cache = {key: jpeg, **dict(list(self._jpeg_cache.items())[:3])}
                 self.count("jpeg_encoded")
-        return jpeg, frame.seq, 1000.0 * (time.monotonic() - rx)
+        return jpeg, frame.seq, 1000.0 * (time.monotonic() - rx), waited_ms
 
     def map_png(self) -> bytes:
         now = time.monotonic()

@@ -3,8 +3,10 @@
 Routes
   GET  /                 the page (static/index.html, console.js, console.css)
   GET  /api/state        everything the page shows, as JSON (polled ~10 Hz)
-  GET  /camera.jpg       newest camera frame as JPEG; ``?overlay=1`` blends the saliency;
-                         headers X-Frame-Seq, X-Frame-Age-Ms (arrival -> served); 503 before any
+  GET  /camera.jpg       newest camera frame as JPEG; ``?overlay=1`` blends the saliency (on the
+                         frame it was computed from); ``?after=SEQ`` waits up to 1 s for a frame
+                         other than SEQ (204 if none); headers X-Frame-Seq, X-Frame-Age-Ms
+                         (arrival -> served), X-Wait-Ms; 503 before any frame
   GET  /map.png          top-down occupancy + attentiveness + robot + force, PNG
   POST /api/input        {"x": -1..1, "y": -1..1, "source": "keyboard"|"gamepad"} or
                          {"release": true}; the browser device backend (drive: true only)
@@ -109,13 +111,7 @@ class ConsoleHandler(BaseHTTPRequestHandler):
             if url.path == "/api/state":
                 return self._json(HTTPStatus.OK, node.state())
             if url.path == "/camera.jpg":
-                overlay = parse_qs(url.query).get("overlay", ["0"])[0] in ("1", "true")
-                got = node.camera_jpeg(overlay)
-                if got is None:
-                    return self._error(HTTPStatus.SERVICE_UNAVAILABLE, "no camera frame yet")
-                jpeg, seq, age_ms = got
-                return self._send(HTTPStatus.OK, jpeg, "image/jpeg",
-                                  {"X-Frame-Seq": str(seq), "X-Frame-Age-Ms": f"{age_ms:.1f}"})
+                return self._camera(node, parse_qs(url.query))
             if url.path == "/map.png":
                 return self._send(HTTPStatus.OK, node.map_png(), "image/png")
         except Exception as exc:  # a page request must never take the console down
@@ -125,6 +121,25 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         return self._error(HTTPStatus.NOT_FOUND, f"no such page {url.path}")
 
     do_HEAD = do_GET
+
+    def _camera(self, node, query: dict):
+        from services.console.node import UNCHANGED
+
+        overlay = query.get("overlay", ["0"])[0] in ("1", "true")
+        after = query.get("after", [None])[0]
+        try:
+            after = None if after is None else int(after)
+        except ValueError:
+            return self._error(HTTPStatus.BAD_REQUEST, "after: must be a frame seq")
+        got = node.camera_jpeg(overlay, after)
+        if got is None:
+            return self._error(HTTPStatus.SERVICE_UNAVAILABLE, "no camera frame yet")
+        if got == UNCHANGED:
+            return self._send(HTTPStatus.NO_CONTENT, b"", "image/jpeg")
+        jpeg, seq, age_ms, waited_ms = got
+        return self._send(HTTPStatus.OK, jpeg, "image/jpeg",
+                          {"X-Frame-Seq": str(seq), "X-Frame-Age-Ms": f"{age_ms:.1f}",
+                           "X-Wait-Ms": f"{waited_ms:.1f}"})
 
     # ------------------------------------------------------------------ POST
     def _body(self) -> dict:

@@ -3,7 +3,7 @@
 "use strict";
 
 const $ = (id) => document.getElementById(id);
-const STATE_PERIOD_MS = 100, CAMERA_PERIOD_MS = 40, MAP_PERIOD_MS = 250, INPUT_PERIOD_MS = 50;
+const STATE_PERIOD_MS = 100, MAP_PERIOD_MS = 250, INPUT_PERIOD_MS = 50;
 const MODES = ["amgpf", "gpf", "lh"];
 const KEYMAP = { ArrowUp: "up", KeyW: "up", ArrowDown: "down", KeyS: "down",
                  ArrowLeft: "left", KeyA: "left", ArrowRight: "right", KeyD: "right" };
@@ -210,27 +210,31 @@ function renderStreams(streams) {
 }
 
 // ------------------------------------------------------------------ images
-async function pollCamera() {
+async function pollCamera() {       // long polling: the server answers when a new frame is in
+  let delay = 0;
   try {
-    const st = S.state;
-    if (st && st.camera && st.streams.camera.ok && st.camera.seq !== S.camSeq) {
-      const t0 = performance.now();
-      const r = await fetch(`/camera.jpg?overlay=${$("overlay").checked ? 1 : 0}`, { cache: "no-store" });
-      if (r.ok) {
+    const t0 = performance.now();
+    const r = await fetch(`/camera.jpg?overlay=${$("overlay").checked ? 1 : 0}&after=${S.camSeq}`,
+                          { cache: "no-store" });
+    if (r.status === 200) {
+      {
         const seq = parseInt(r.headers.get("X-Frame-Seq"), 10);
         const age = parseFloat(r.headers.get("X-Frame-Age-Ms"));
+        const waited = parseFloat(r.headers.get("X-Wait-Ms")) || 0;
         const url = URL.createObjectURL(await r.blob());
         const img = $("camera");
         await new Promise((ok) => { img.onload = ok; img.onerror = ok; img.src = url; });
         if (S.camUrl) URL.revokeObjectURL(S.camUrl);
         S.camUrl = url; S.camSeq = seq;
         img.dataset.seq = String(seq);
-        S.displayMs = age + (performance.now() - t0);
+        S.displayMs = age + (performance.now() - t0 - waited);
         S.camFrames.push(performance.now());
       }
+    } else if (r.status !== 204) {
+      delay = 500;                      // no frame yet
     }
-  } catch (e) { /* the state poll reports the link */ }
-  setTimeout(pollCamera, CAMERA_PERIOD_MS);
+  } catch (e) { delay = 1000; /* the state poll reports the link */ }
+  setTimeout(pollCamera, delay);
 }
 
 async function pollMap() {
