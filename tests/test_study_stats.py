@@ -63,3 +63,12 @@ def test_posthoc_names_and_range():
     assert set(p) == {"AMGPF v. GPF", "AMGPF v. LH", "GPF v. LH"}
     assert all(0.0 <= v <= 1.0 for v in p.values())
     assert p["AMGPF v. LH"] < 0.05 and p["AMGPF v. GPF"] > 0.05
+
+
+def test_degenerate_tables_give_undefined_not_significant():
+    y = np.array([[1.0, 2.0, 3.0], [2.0, 3.0, 4.0]])      # every subject shifted alike
+    assert math.isnan(rm_anova(y).p)
+    p = posthoc_paired(y, ["A", "B", "C"])
+    assert all(math.isnan(v) for v in p.values())
+    same = posthoc_paired(np.ones((3, 2)), ["A", "B"])
+    assert same["A v. B"] == 1.0

@@ -445,12 +445,13 @@ class SimulatedOperator:
             if abs(pos[0] - g.center[0]) < g.half_size[0] * 0.6 and \
                     abs(pos[1] - g.center[1]) < g.half_size[1] * 0.6:
                 self._enter("done", seen, pos)
-        self._watch_progress(seen, pos, dist)
+        self._watch_progress(seen, pos)
 
-    def _watch_progress(self, seen: Percept, pos: np.ndarray, dist: float) -> None:
+    def _watch_progress(self, seen: Percept, pos: np.ndarray) -> None:
         """Pinned or stuck for a while: back up a little and try again."""
         if self.phase not in ("travel", "approach", "to_goal"):
             return
+        dist = math.hypot(*(self._target() - pos))   # after any change of target above
         if dist < self._progress_best - 0.1:
             self._progress_best, self._progress_t = dist, seen.t_s
         elif seen.t_s - self._progress_t > STUCK_S:

@@ -53,9 +53,8 @@ def rm_anova(table: np.ndarray) -> AnovaResult:
     ss_err = ss_total - ss_cond - ss_subj
     df_c, df_e = k - 1, (k - 1) * (n - 1)
     if ss_err <= 1e-12 * max(ss_total, 1e-300):
-        f = math.inf if ss_cond > 0 else math.nan
-        p = 0.0 if ss_cond > 0 else math.nan
-        return AnovaResult(f, p, df_c, df_e)
+        # no within-subject variance: the F ratio is undefined, not "infinitely significant"
+        return AnovaResult(math.nan, math.nan, df_c, df_e)
     f = (ss_cond / df_c) / (ss_err / df_e)
     return AnovaResult(float(f), float(stats.f.sf(f, df_c, df_e)), df_c, df_e)
 
@@ -81,7 +80,8 @@ def posthoc_paired(table: np.ndarray, names: list[str]) -> dict[str, float]:
     for a, b in combinations(range(y.shape[1]), 2):
         d = y[:, a] - y[:, b]
         if np.allclose(d, d[0]):
-            raw[f"{names[a]} v. {names[b]}"] = 1.0 if abs(d[0]) < 1e-12 else 0.0
+            # identical differences: the t statistic is undefined (0/0 or x/0)
+            raw[f"{names[a]} v. {names[b]}"] = 1.0 if abs(d[0]) < 1e-12 else math.nan
         else:
             raw[f"{names[a]} v. {names[b]}"] = float(stats.ttest_rel(y[:, a], y[:, b]).pvalue)
     return holm(raw)
