@@ -32,6 +32,25 @@ POSE_SEE = look_at((0.0, -2.0, 0.6), math.atan2(3.0, 3.2))  # sees the box past 
 POSE_HIDDEN = look_at((0.0, 1.0, 0.6), 0.0)                 # the wall hides the box
 
 
+
+class Putter:
+    """A session whose ``put`` goes through a declared publisher and first waits until a
+    subscriber matches, so a first message is never lost to route propagation."""
+
+    def __init__(self, session):
+        self._s = session
+        self._pubs = {}
+
+    def put(self, key, payload):
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self._s.declare_publisher(key)
+            wait_for(lambda: pub.matching_status.matching, 10.0, what=f"a subscriber on {key}")
+        pub.put(payload)
+
+    def __getattr__(self, name):
+        return getattr(self._s, name)
+
 def frame(seq, stamp, T, with_pose=True, sal_scale=1):
     depth, sal = render([WALL, TARGET], T, K, W, H)
     f = RgbdFrame(stamp=stamp, seq=seq, width=W, height=H, K=K,
@@ -79,7 +98,7 @@ def send(session, f, s):
 
 
 def test_frames_are_joined_by_seq_and_mapped(mapper, zsession):
-    z = zsession()
+    z = Putter(zsession())
     vis = Listener(z, KEYS.map_visible, VisibleCells)
     occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
     f, s = frame(7, 1.5, POSE_SEE, sal_scale=3)          # saliency at a third of the size
@@ -105,7 +124,7 @@ def test_frames_are_joined_by_seq_and_mapped(mapper, zsession):
 
 
 def test_frame_without_saliency_is_dropped_never_guessed(mapper, zsession):
-    z = zsession()
+    z = Putter(zsession())
     vis = Listener(z, KEYS.map_visible, VisibleCells)
     f, _ = frame(1, 0.1, POSE_SEE)
     send(z, f, None)
@@ -126,7 +145,7 @@ def odom(stamp, x, y, yaw):
 
 
 def test_pose_from_interpolated_odometry_and_extrinsic(mapper, zsession):
-    z = zsession()
+    z = Putter(zsession())
     vis = Listener(z, KEYS.map_visible, VisibleCells)
     cfg = MapperConfig()
     base_T_cam = np.array(cfg.base_T_camera).reshape(4, 4)
@@ -151,7 +170,7 @@ def test_pose_from_interpolated_odometry_and_extrinsic(mapper, zsession):
 
 
 def test_bad_frames_are_rejected_and_the_map_kept(mapper, zsession):
-    z = zsession()
+    z = Putter(zsession())
     vis = Listener(z, KEYS.map_visible, VisibleCells)
     f, s = frame(1, 0.1, POSE_SEE)
     send(z, f, s)
@@ -188,7 +207,7 @@ def test_bad_frames_are_rejected_and_the_map_kept(mapper, zsession):
 
 
 def test_malformed_query_gets_an_error_reply(mapper, zsession):
-    z = zsession()
+    z = Putter(zsession())
     rep = list(z.get(KEYS.map_occupancy + "?x0=1;y0=oops;x1=2;y1=2", timeout=3.0))[0]
     assert rep.ok is None and b"not a number" in rep.err.payload.to_bytes()
 
@@ -197,7 +216,7 @@ def test_salient_box_rises_in_view_and_decays_once_occluded(zenoh_router, zsessi
     mapper = start_service_thread(MapperNode, MapperConfig(), zenoh_router)
     memory = start_service_thread(MemoryNode, MemoryConfig(), zenoh_router)
     try:
-        z = zsession()
+        z = Putter(zsession())
         vis = Listener(z, KEYS.map_visible, VisibleCells)
         see, hidden = frame(0, 0.0, POSE_SEE), frame(0, 0.0, POSE_HIDDEN)
 
@@ -236,7 +255,7 @@ def test_salient_box_rises_in_view_and_decays_once_occluded(zenoh_router, zsessi
 
 
 def test_process_exits_cleanly_on_sigterm(zenoh_router, zsession):
-    z = zsession()
+    z = Putter(zsession())
     proc = subprocess.Popen([sys.executable, "-m", "services.mapper", "--connect", zenoh_router],
                             cwd=os.path.dirname(os.path.dirname(__file__)),
                             start_new_session=True)

@@ -24,6 +24,25 @@ OBSTACLE = np.array([[50 + a, b] for a in range(5) for b in range(5)], np.int32)
 WALL = np.array([[150, b] for b in range(-100, 100)], np.int32)                    # x = 3 m
 
 
+
+class Putter:
+    """A session whose ``put`` goes through a declared publisher and first waits until a
+    subscriber matches, so a first message is never lost to route propagation."""
+
+    def __init__(self, session):
+        self._s = session
+        self._pubs = {}
+
+    def put(self, key, payload):
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self._s.declare_publisher(key)
+            wait_for(lambda: pub.matching_status.matching, 10.0, what=f"a subscriber on {key}")
+        pub.put(payload)
+
+    def __getattr__(self, name):
+        return getattr(self._s, name)
+
 def visible(stamp, seq, with_obstacle, camera_xy=(0.0, 0.0)):
     cells = np.concatenate([OBSTACLE, WALL]) if with_obstacle else WALL
     sal = np.full(len(cells), 0.2, np.float32)
@@ -64,7 +83,7 @@ def memory(zenoh_router, request):
 
 
 def test_attentiveness_rises_in_view_then_decays(memory, zsession):
-    s = zsession()
+    s = Putter(zsession())
     seen = []
     s.declare_subscriber(KEYS.map_attentiveness,
                          lambda smp: seen.append(AttentivenessMap.decode(smp.payload.to_bytes())))
@@ -96,7 +115,7 @@ def test_attentiveness_rises_in_view_then_decays(memory, zsession):
 
 
 def test_window_whole_and_msgpack_replies(memory, zsession):
-    s = zsession()
+    s = Putter(zsession())
     s.put(KEYS.map_visible, visible(0.0, 0, True).encode())
     wait_map_time(s, 0.0)
     win = get_json(s, "x0=0.9;y0=-0.1;x1=1.2;y1=0.2;format=json")
@@ -112,7 +131,7 @@ def test_window_whole_and_msgpack_replies(memory, zsession):
 @pytest.mark.parametrize("selector", ["x=1", "x0=0;y0=0;x1=1", "x=abc;y=0", "x0=1;y0=0;x1=0;y1=1",
                                       "bogus=1", "format=yaml", "x=inf;y=0"])
 def test_malformed_parameters_get_an_error_reply(memory, zsession, selector):
-    s = zsession()
+    s = Putter(zsession())
     with pytest.raises(ValueError, match="bad parameters"):
         get_json(s, selector)
 
@@ -120,7 +139,7 @@ def test_malformed_parameters_get_an_error_reply(memory, zsession, selector):
 def test_too_large_query_is_refused(zenoh_router, zsession):
     h = start_service_thread(MemoryNode, MemoryConfig(max_query_cells=1000), zenoh_router)
     try:
-        s = zsession()
+        s = Putter(zsession())
         with pytest.raises(ValueError, match="max_query_cells"):
             get_json(s, "x0=0;y0=0;x1=10;y1=10")
     finally:
@@ -128,7 +147,7 @@ def test_too_large_query_is_refused(zenoh_router, zsession):
 
 
 def test_bad_input_is_rejected_and_the_map_kept(memory, zsession):
-    s = zsession()
+    s = Putter(zsession())
     s.put(KEYS.map_visible, visible(0.0, 0, True).encode())
     wait_map_time(s, 0.0)
     before = point(s, 1.01, 0.01)["value"]
@@ -159,7 +178,7 @@ def test_snapshot_restores_the_map_and_corrupt_one_is_ignored(zenoh_router, zses
     path = str(tmp_path / "memory.snapshot")
     cfg = MemoryConfig(snapshot_path=path, snapshot_period_s=0.2)
     h = start_service_thread(MemoryNode, cfg, zenoh_router)
-    s = zsession()
+    s = Putter(zsession())
     try:
         for k in range(5):
             s.put(KEYS.map_visible, visible(0.1 * k, k, True).encode())
@@ -187,7 +206,7 @@ def test_snapshot_restores_the_map_and_corrupt_one_is_ignored(zenoh_router, zses
 
 
 def test_process_starts_serves_and_exits_cleanly_on_sigint(zenoh_router, zsession):
-    s = zsession()
+    s = Putter(zsession())
     proc = subprocess.Popen([sys.executable, "-m", "services.memory", "--connect", zenoh_router],
                             cwd=os.path.dirname(os.path.dirname(__file__)),
                             start_new_session=True, stderr=subprocess.PIPE)
