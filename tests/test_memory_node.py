@@ -14,7 +14,7 @@ import pytest
 
 from common.config import MemoryConfig
 from common.keys import Keys
-from common.schema import AttentivenessMap, VisibleCells
+from common.schema import AttentivenessMap, Odometry, VisibleCells
 from common.testing import start_service_thread, wait_for
 from services.memory.node import MemoryNode
 
@@ -221,3 +221,24 @@ def test_process_starts_serves_and_exits_cleanly_on_sigint(zenoh_router, zsessio
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+@pytest.mark.parametrize("memory", [MemoryConfig(position_source="odom")], indirect=True)
+def test_window_follows_odometry_and_survives_a_clock_reset(memory, zsession):
+    s = Putter(zsession())
+    seen = []
+    s.declare_subscriber(KEYS.map_attentiveness,
+                         lambda smp: seen.append(AttentivenessMap.decode(smp.payload.to_bytes())))
+    s.put(KEYS.odom, Odometry(stamp=100.0, seq=1, position=(10.0, -4.0, 0.0),
+                              orientation=(1.0, 0.0, 0.0, 0.0), linear_velocity=(0.0, 0.0, 0.0),
+                              angular_velocity=(0.0, 0.0, 0.0)).encode())
+    s.put(KEYS.map_visible, visible(100.0, 1, True, camera_xy=(0.0, 0.0)).encode())
+    wait_map_time(s, 100.0)
+    wait_for(lambda: seen and seen[-1].stamp == 100.0, 5.0, what="window")
+    assert seen[-1].origin == pytest.approx((6.0, -8.0))      # 8 m window centred on odometry
+    value = point(s, 1.01, 0.01)["value"]
+    s.put(KEYS.map_visible, visible(0.5, 2, False).encode())   # simulator restarted its clock
+    wait_map_time(s, 0.5)
+    assert point(s, 1.01, 0.01)["value"] == pytest.approx(value * 0.96, rel=1e-4)
+    rep = list(s.get(KEYS.config("memory") + "?format=json", timeout=3.0))[0]
+    assert json.loads(rep.ok.payload.to_bytes())["counters"]["custom"]["clock_resets"] == 1
