@@ -1,0 +1,90 @@
+"""Study benchmark: trials per minute, the split of time by stage, and the 96-trial budget.
+
+    python bench/bench_study.py [--subjects 1] [--workers 2] [--short-s 40]
+
+In the same run:
+
+1. one short trial (``--short-s`` of sim time) in one process at the study's
+   settings (160x120 render, device/haptics at 100 Hz) against the live
+   system's settings as a baseline (640x480 render, device/haptics at 1 kHz):
+   wall time per simulated second and the split by stage;
+2. a real batch through ``ame study``'s own runner: ``--subjects`` subjects x E1,
+   E2 x 1 repetition x AMGPF, GPF, LH in ``--workers`` spawned workers, from
+   which trials per minute and the projected wall time of the 96-trial study
+   (8 subjects x 2 envs x 2 reps x 3 systems) follow.
+
+Target: the 96-trial study in under 30 minutes on this machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec  # noqa: E402
+from services.study.study import load_trials, run_trials, trial_specs  # noqa: E402
+
+STAGES = ("render", "saliency", "mapper", "memory", "haptics", "operator", "physics")
+
+
+def short_trial(settings: PipelineSettings) -> dict:
+    res = LockstepTrial(TrialSpec("e1", "amgpf", 1), settings).run()
+    t = res.timing_s
+    sim = res.metrics["sim_time_s"]
+    return {"wall_per_sim_s": t["wall"] / sim, "split": {k: t.get(k, 0.0) / t["wall"]
+                                                       for k in STAGES}, "sim_s": sim}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--subjects", type=int, default=1)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--short-s", type=float, default=40.0)
+    args = p.parse_args()
+
+    study = PipelineSettings(max_trial_s=args.short_s)
+    live = PipelineSettings(camera_width_px=640, camera_height_px=480, device_rate_hz=1000.0,
+                            max_trial_s=args.short_s)
+    a, b = short_trial(study), short_trial(live)
+    print(f"\n1. one E1 trial, {args.short_s:.0f} s of sim time, one process")
+    print(f"{'settings':<34}{'wall / sim s':>13}" + "".join(f"{s:>10}" for s in STAGES))
+    for name, r in (("study: 160x120, 100 Hz device", a), ("baseline: 640x480, 1 kHz device", b)):
+        print(f"{name:<34}{r['wall_per_sim_s']:>13.3f}"
+              + "".join(f"{100 * r['split'][s]:>9.1f}%" for s in STAGES))
+    print(f"speed-up of the study settings over the baseline: "
+          f"{b['wall_per_sim_s'] / a['wall_per_sim_s']:.2f}x")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        specs = trial_specs(args.subjects, 1)
+        t0 = time.monotonic()
+        info = run_trials(specs, PipelineSettings(), Path(tmp), args.workers, quiet=True)
+        wall = time.monotonic() - t0
+        trials = load_trials(Path(tmp))
+    sims = [t["metrics"]["sim_time_s"] for t in trials]
+    per_min = len(trials) / wall * 60
+    stage = info["stage_s"]
+    busy = sum(stage.get(k, 0.0) for k in STAGES) or 1.0
+    print(f"\n2. {len(trials)} full trials ({args.subjects} subject(s) x E1, E2 x AMGPF, GPF, "
+          f"LH) with {args.workers} workers")
+    print(f"{'wall':<28}{wall / 60:>8.1f} min")
+    print(f"{'trials per minute':<28}{per_min:>8.2f}")
+    print(f"{'mean sim time per trial':<28}{sum(sims) / len(sims):>8.1f} s")
+    print(f"{'completed (goal)':<28}{sum(t['metrics']['completed'] for t in trials):>8d}"
+          f" / {len(trials)}")
+    print("split of worker time: " + ", ".join(f"{k} {100 * stage.get(k, 0) / busy:.1f}%"
+                                                for k in STAGES))
+    projected = 96 / per_min
+    print(f"{'projected 96-trial study':<28}{projected:>8.1f} min   target < 30 min: "
+          f"{'PASS' if projected < 30 else 'FAIL'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
