@@ -369,6 +369,10 @@ def test_browser_drive_maps_like_the_falcon_and_zeroes_when_input_stops(console,
     http.json("/api/input", {"release": True})
     wait_for(lambda: cmds.items[-1].linear == 0.0, 1.0, 0.005, "zero right after release")
     assert http.json("/api/input", {"x": "fast", "y": 0})[0] == 400
+    assert http.state()["drive"]["conflict"] is False
+    token = s.liveliness().declare_token(K.alive("device"))          # a device service too
+    wait_for(lambda: http.state()["drive"]["conflict"], 5.0, what="the cmd_vel conflict warning")
+    token.undeclare()
 
 
 def test_browser_drive_needs_the_force_stream_like_the_device_service(console, zsession):

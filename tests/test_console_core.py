@@ -186,3 +186,37 @@ def test_browser_backend_renders_nothing_but_remembers_the_force():
     b.write_force((30.0, 40.0, 0.0))
     assert b.rendered_force() == (0.0, 0.0, 0.0)
     assert math.hypot(*b.would_render()) == pytest.approx(9.0)
+
+
+# --------------------------------------------------------------------------- config
+
+
+def test_commented_config_file_matches_the_defaults():
+    from pathlib import Path
+
+    from common.config import DeviceConfig, load_service_config
+    from services.console.config import ConsoleConfig
+
+    path = Path(__file__).resolve().parents[1] / "deploy" / "config" / "console.json5"
+    cfg, rt = load_service_config(ConsoleConfig, path)
+    default = ConsoleConfig()
+    for name, value in default.to_dict().items():
+        if name != "device":
+            assert getattr(cfg, name) == value, name
+    # the browser device: the device service's mapping and safety, a lower I/O rate
+    for name in ("deadband_m", "workspace_m", "max_linear_mps", "max_angular_radps",
+                 "max_force_n", "device_stale_s", "force_stale_s", "require_force"):
+        assert getattr(cfg.device, name) == getattr(DeviceConfig(), name), name
+    assert cfg.device.rate_hz == default.device.rate_hz == 200.0
+
+
+def test_config_errors_name_the_field():
+    from common.config import build_section
+    from services.console.config import ConsoleConfig
+
+    for field, value in (("port", 70000), ("keyboard_deflection", 1.5), ("input_stale_s", 0),
+                         ("map_px", 8), ("host", "")):
+        with pytest.raises(ValueError, match=f"console.{field}"):
+            build_section(ConsoleConfig, {field: value})
+    with pytest.raises(ValueError, match="device.max_linear_mps"):
+        build_section(ConsoleConfig, {"device": {"max_linear_mps": -1}})
