@@ -91,7 +91,7 @@ def row(name, times, cells, target=None):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
-    ap.add_argument("--naive-frames", type=int, default=4)
+    ap.add_argument("--naive-frames", type=int, default=8)
     args = ap.parse_args(argv)
     frames = scene_frames(8, 640, 480)
     base = MapperParams()

@@ -175,7 +175,7 @@ def bench_queries(n_queries: int) -> bool:
                 t.append(time.perf_counter() - t1)
             rows.append((f"through Zenoh, get + decode, {fmt}", t))
             assert len(data) == 500
-        widths = (40, 9, 9, 4)
+        widths = (48, 9, 9, 4)
         print()
         print_row(("10 m x 10 m window (500 x 500), 10 000 m^2 map", "median ms", "p90 ms", "n"),
                   widths)
