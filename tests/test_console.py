@@ -178,9 +178,10 @@ def test_camera_jpeg_with_and_without_saliency_overlay(console, zsession):
 def test_camera_long_poll_and_overlay_on_its_own_frame(console, zsession):
     node, http = console()
     s = zsession()
-    for seq in (10, 11, 12):
+    for seq in (10, 11, 12):   # one at a time: a frame subscriber keeps only the newest
         s.put(K.camera_rgbd, frame(seq).encode())
-    wait_for(lambda: (http.state()["camera"] or {}).get("seq") == 12, 5.0, what="frame 12")
+        wait_for(lambda seq=seq: (http.state()["camera"] or {}).get("seq") == seq, 5.0,
+                 what=f"frame {seq}")
     status, headers, _ = http.request("/camera.jpg?after=12")        # nothing newer: 204
     assert status == 204 and float(node.counters.snapshot()["custom"].get("jpeg_encoded", 0)) == 0
     assert http.request("/camera.jpg?after=x")[0] == 400
