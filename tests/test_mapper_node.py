@@ -77,8 +77,14 @@ class Listener:
         return [m.seq for m in self.msgs]
 
 
+def get_one(session, selector):
+    """The reply to a get, polling while no queryable is reachable yet."""
+    return wait_for(lambda: next(iter(session.get(selector, timeout=3.0)), None), 10.0,
+                    what=f"a reply to {selector}")
+
+
 def counters(session, service):
-    rep = list(session.get(KEYS.config(service) + "?format=json", timeout=3.0))[0]
+    rep = get_one(session, KEYS.config(service) + "?format=json")
     return json.loads(rep.ok.payload.to_bytes())["counters"]["custom"]
 
 
@@ -116,10 +122,10 @@ def test_frames_are_joined_by_seq_and_mapped(mapper, zsession):
     g = occ.msgs[-1]
     assert g.data.shape == (1000, 1000) and (g.data == 100).any() and (g.data == 0).any()
     # get: a window around the wall face, and one cell
-    rep = list(z.get(KEYS.map_occupancy + "?x0=1.9;y0=0.9;x1=2.1;y1=1.1", timeout=3.0))[0]
+    rep = get_one(z, KEYS.map_occupancy + "?x0=1.9;y0=0.9;x1=2.1;y1=1.1")
     win = OccupancyGrid.decode(rep.ok.payload.to_bytes())
     assert win.origin == pytest.approx((1.9, 0.9)) and (win.data == 100).any()
-    rep = list(z.get(KEYS.map_occupancy + "?x=1.0;y=-0.5;format=json", timeout=3.0))[0]
+    rep = get_one(z, KEYS.map_occupancy + "?x=1.0;y=-0.5;format=json")
     assert json.loads(rep.ok.payload.to_bytes())["value"] == 0          # floor in view: free
 
 
@@ -178,10 +184,10 @@ def test_bad_frames_are_rejected_and_the_map_kept(mapper, zsession):
     sel = KEYS.map_occupancy + "?x0=0;y0=-3;x1=4;y1=2"
 
     def grid():
-        return OccupancyGrid.decode(list(z.get(sel, timeout=3.0))[0].ok.payload.to_bytes()).data
+        return OccupancyGrid.decode(get_one(z, sel).ok.payload.to_bytes()).data
     before = grid()
     def counters_json():
-        rep = list(z.get(KEYS.config("mapper") + "?format=json", timeout=3.0))[0]
+        rep = get_one(z, KEYS.config("mapper") + "?format=json")
         return json.loads(rep.ok.payload.to_bytes())["counters"]
 
     skew = POSE_SEE.copy()
@@ -208,7 +214,7 @@ def test_bad_frames_are_rejected_and_the_map_kept(mapper, zsession):
 
 def test_malformed_query_gets_an_error_reply(mapper, zsession):
     z = Putter(zsession())
-    rep = list(z.get(KEYS.map_occupancy + "?x0=1;y0=oops;x1=2;y1=2", timeout=3.0))[0]
+    rep = get_one(z, KEYS.map_occupancy + "?x0=1;y0=oops;x1=2;y1=2")
     assert rep.ok is None and b"not a number" in rep.err.payload.to_bytes()
 
 

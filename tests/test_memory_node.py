@@ -52,10 +52,15 @@ def visible(stamp, seq, with_obstacle, camera_xy=(0.0, 0.0)):
                         camera_xy=camera_xy)
 
 
+def get_one(session, selector):
+    """The reply to a get, polling while no queryable is reachable yet (a node just
+    started: its queryable's route may not have reached this session)."""
+    return wait_for(lambda: next(iter(session.get(selector, timeout=3.0)), None), 10.0,
+                    what=f"a reply to {selector}")
+
+
 def get_json(session, selector):
-    replies = list(session.get(f"{KEYS.map_attentiveness}?{selector}", timeout=3.0))
-    assert len(replies) == 1
-    rep = replies[0]
+    rep = get_one(session, f"{KEYS.map_attentiveness}?{selector}")
     if rep.ok is None:
         raise ValueError(rep.err.payload.to_bytes().decode())
     return json.loads(rep.ok.payload.to_bytes())
@@ -69,7 +74,7 @@ def wait_map_time(session, stamp):
     def reached():
         try:
             return point(session, 0, 0)["stamp"] == pytest.approx(stamp)
-        except AssertionError:          # no reply yet: the queryable is still being declared
+        except TimeoutError:
             return False
     wait_for(reached, 15.0, what=f"map time {stamp}")
 
@@ -122,7 +127,7 @@ def test_window_whole_and_msgpack_replies(memory, zsession):
     data = np.array(win["data"])
     assert data.shape == (win["height"], win["width"]) == (15, 15)
     assert data.max() > 0 and win["origin"] == pytest.approx([0.9, -0.1])
-    rep = list(s.get(KEYS.map_attentiveness, timeout=3.0))[0]
+    rep = get_one(s, KEYS.map_attentiveness)
     whole = AttentivenessMap.decode(rep.ok.payload.to_bytes())
     assert whole.data.shape[1] * RES >= 3.0 - 1.0             # spans obstacle to wall
     assert whole.data.max() > 0
@@ -162,7 +167,7 @@ def test_bad_input_is_rejected_and_the_map_kept(memory, zsession):
     s.put(KEYS.map_visible, VisibleCells(stamp=0.3, seq=3, resolution_m=0.05, cells=OBSTACLE,
                                          saliency=np.ones(25, np.float32)).encode())
     def counters():
-        rep = list(s.get(KEYS.config("memory") + "?format=json", timeout=3.0))[0]
+        rep = get_one(s, KEYS.config("memory") + "?format=json")
         return json.loads(rep.ok.payload.to_bytes())["counters"]
 
     def rejected_all():
@@ -240,5 +245,5 @@ def test_window_follows_odometry_and_survives_a_clock_reset(memory, zsession):
     s.put(KEYS.map_visible, visible(0.5, 2, False).encode())   # simulator restarted its clock
     wait_map_time(s, 0.5)
     assert point(s, 1.01, 0.01)["value"] == pytest.approx(value * 0.96, rel=1e-4)
-    rep = list(s.get(KEYS.config("memory") + "?format=json", timeout=3.0))[0]
+    rep = get_one(s, KEYS.config("memory") + "?format=json")
     assert json.loads(rep.ok.payload.to_bytes())["counters"]["custom"]["clock_resets"] == 1
