@@ -61,6 +61,7 @@ class MapperNode(Service):
         self.lock = threading.Lock()        # joiner, odometry buffer, maps
         self._camera_xy: tuple[float, float] | None = None
         self._last_stamp = 0.0
+        self._mapped_any = False
         self._occ_seq = 0
 
     def setup(self) -> None:
@@ -122,6 +123,9 @@ class MapperNode(Service):
     def process(self, seq: int, frame, saliency: np.ndarray) -> None:
         stamp, depth, K, T = frame
         with self.lock:
+            if self._mapped_any and stamp < self._last_stamp:
+                self.count("dropped_out_of_order")      # memory would reject it as stale
+                return
             if T is None:
                 T = self.odom.camera_pose_at(stamp)
                 if T is None:
@@ -137,9 +141,11 @@ class MapperNode(Service):
             self.occ.integrate(proj.touched, proj.occupied)
             self._camera_xy = proj.camera_xy
             self._last_stamp = stamp
-        self.put(self.pub_visible, VisibleCells(
-            stamp=stamp, seq=seq, resolution_m=self.cfg.resolution_m, cells=proj.cells,
-            saliency=proj.saliency, camera_xy=proj.camera_xy))
+            self._mapped_any = True
+            # published under the lock so that VisibleCells leave in stamp order
+            self.put(self.pub_visible, VisibleCells(
+                stamp=stamp, seq=seq, resolution_m=self.cfg.resolution_m, cells=proj.cells,
+                saliency=proj.saliency, camera_xy=proj.camera_xy))
         self.count("frames_mapped")
 
     # ------------------------------------------------------------------ outputs
