@@ -203,6 +203,7 @@ class MapperConfig(Section):
     max_query_cells: int = 12_000_000             # larger get replies are refused
     max_extent_m: float = 2000.0                  # largest side of the mapped area
     saliency_source: str = ""                     # only SaliencyMaps of this source; "" = any
+    clock_jump_back_s: float = 1.0                # a frame this far before the last = clock reset
 
     def validate(self):
         s = self.SECTION
@@ -225,6 +226,7 @@ class MapperConfig(Section):
         check_positive(s, "occupancy_window_m", self.occupancy_window_m, allow_zero=True)
         check_range(s, "max_query_cells", self.max_query_cells, 1, 16_000_000)
         check_positive(s, "max_extent_m", self.max_extent_m)
+        check_positive(s, "clock_jump_back_s", self.clock_jump_back_s)
         if not isinstance(self.saliency_source, str) or len(self.saliency_source) > 64:
             raise ValueError(f"{s}.saliency_source: must be a short string "
                              f"(got {self.saliency_source!r})")

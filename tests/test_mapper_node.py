@@ -274,3 +274,16 @@ def test_process_exits_cleanly_on_sigterm(zenoh_router, zsession):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def test_out_of_order_frames_dropped_and_clock_reset_accepted(mapper, zsession):
+    z = Putter(zsession())
+    vis = Listener(z, KEYS.map_visible, VisibleCells)
+    send(z, *frame(1, 5.0, POSE_SEE))
+    wait_for(lambda: vis.seqs() == [1], 10.0, what="frame 1")
+    send(z, *frame(2, 4.5, POSE_SEE))                    # older than the last mapped frame
+    wait_for(lambda: counters(z, "mapper").get("dropped_out_of_order", 0) == 1, 10.0,
+             what="out-of-order frame dropped")
+    send(z, *frame(3, 0.1, POSE_SEE))                    # the source clock restarted
+    wait_for(lambda: vis.seqs() == [1, 3], 10.0, what="frame after the clock reset")
+    assert counters(z, "mapper")["clock_resets"] == 1

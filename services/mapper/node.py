@@ -124,8 +124,12 @@ class MapperNode(Service):
         stamp, depth, K, T = frame
         with self.lock:
             if self._mapped_any and stamp < self._last_stamp:
-                self.count("dropped_out_of_order")      # memory would reject it as stale
-                return
+                if stamp >= self._last_stamp - self.cfg.clock_jump_back_s:
+                    self.count("dropped_out_of_order")  # memory would reject it as stale
+                    return
+                self.count("clock_resets")              # e.g. a restarted simulator
+                self.log.warning("source clock jumped back %.3f s (frame %d)",
+                                 self._last_stamp - stamp, seq)
             if T is None:
                 T = self.odom.camera_pose_at(stamp)
                 if T is None:
