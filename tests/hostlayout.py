@@ -278,3 +278,40 @@ class NetnsLab:
         self.kill_inside()
         for ns in self.ns.values():
             _ip("netns", "del", ns, check=False)
+
+
+# --------------------------------------------------------------------------- one-host pipeline
+
+# Lighter than the shipped defaults so that the whole pipeline fits two shared cores;
+# the structure (keys, rates relative to each other, stale thresholds) is unchanged.
+LIGHT_SETTINGS = {
+    "sim": ["width_px=160", "height_px=120", "camera_rate_hz=5", "odom_rate_hz=100"],
+    "haptics": ["rate_hz=250"],
+    "device": ["rate_hz=250", "cmd_rate_hz=50", "sim_script=\"square\""],  # loops
+}
+
+
+def pipeline_profile(out: Path, robot: str, port: int, snapshot: Path | None = None,
+                     services: tuple[str, ...] | None = None, light: bool = True,
+                     extra: dict[str, list[str]] | None = None) -> Path:
+    """A one-host profile of the real services (deploy/local.json5) on ``port``."""
+    prof = read_json5(ROOT / "deploy" / "local.json5")
+    prof["robot"] = robot
+    prof["connect"] = f"tcp/127.0.0.1:{port}"
+    prof["router"] = {"listen": [prof["connect"]], "prefer_zenohd": False}
+    keep = []
+    for s in prof["services"]:
+        if services and s["name"] not in services:
+            continue
+        s["config"] = str((ROOT / "deploy" / s["config"]).resolve())
+        sets = list(LIGHT_SETTINGS.get(s["name"], []) if light else [])
+        if s["name"] == "memory" and snapshot:
+            sets += [f"snapshot_path=\"{snapshot}\"", "snapshot_period_s=0.5"]
+        sets += (extra or {}).get(s["name"], [])
+        s["args"] = s.get("args", []) + [a for kv in sets for a in ("--set", kv)]
+        s["max_restarts"] = 10
+        keep.append(s)
+    prof["services"] = keep
+    path = out / "pipeline.json5"
+    path.write_text(json.dumps(prof, indent=2))
+    return path
