@@ -225,7 +225,8 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
         seq = lambda: int(wd.js("return document.getElementById('camera').dataset.seq"))  # noqa: E731
         first = wait_for(lambda: seq() > 0 and seq(), 90.0, 0.2, "a first camera frame on the page")
         wait_for(lambda: seq() > first, 30.0, 0.2, "the camera view to update")
-        assert wd.js("return document.getElementById('camera').naturalWidth") > 0
+        wait_for(lambda: wd.js("return document.getElementById('camera').naturalWidth") > 0,
+                 10.0, 0.1, "a decoded camera image")
         wait_for(lambda: wd.js("return !document.getElementById('camera')"
                                ".classList.contains('stale')"), 10.0, 0.2, "camera shown as up")
 
@@ -317,9 +318,20 @@ def _mode_button_publishes(wd: WebDriver, session) -> None:
     got = []
     sub = session.declare_subscriber(K.haptics_mode, lambda s: got.append(
         HapticModeCommand.decode(s.payload.to_bytes()).mode))
-    wd.js("document.querySelector('#mode-buttons button[data-mode=\"lh\"]').click();")
-    wait_for(lambda: "lh" in got, 10.0, 0.05, "haptics/mode from the LH button")
+
+    def click():   # again until seen: a new subscriber takes a moment to reach the router
+        wd.js("document.querySelector('#mode-buttons button[data-mode=\"lh\"]').click();")
+        return wait_for_quietly(lambda: "lh" in got, 0.5)
+
+    wait_for(click, 10.0, 0.05, "haptics/mode from the LH button")
     sub.undeclare()
+
+
+def wait_for_quietly(predicate, timeout_s: float) -> bool:
+    try:
+        return bool(wait_for(predicate, timeout_s, 0.02))
+    except TimeoutError:
+        return False
 
 
 def _reachable(url: str) -> bool:
