@@ -59,6 +59,9 @@ def make_profiles(out: Path, robot: str, router_listen: list[str], connect: dict
                   service_args: dict[str, list[str]] | None = None) -> dict[str, Path]:
     """One profile per host in ``out``, derived from the shipped ones."""
     src_dir = DEPLOY / "secure" if secrets else DEPLOY
+    if real and service_args is None:
+        service_args = {n: [a for kv in sets for a in ("--set", kv)]
+                        for n, sets in LIGHT_SETTINGS.items()}
     paths = {}
     for host in HOSTS:
         prof = read_json5(src_dir / f"{host}.json5")

@@ -5,8 +5,11 @@ Each "host" is its own ``ame up`` process with its own profile, derived from
 endpoint. Variants: plain TCP on loopback; TLS + login + ACL on loopback; and, where
 this process may create network namespaces, each host in its own namespace joined
 to the mapping host by a veth pair (plain and secure). The services are the
-stand-ins of ``tests/fixtures/dummy_service.py`` (liveliness and config only), or
-the real ones with ``AME_REAL_SERVICES=1`` once every module and config exists.
+real ones (lighter frame sizes and loop rates) once every module and config
+exists, else (or with ``AME_DUMMY_SERVICES=1``) the stand-ins of
+``tests/fixtures/dummy_service.py`` (liveliness and config only). With the real
+services each test also waits until data has crossed between the hosts (odometry to
+haptics, frames to the mapper, force to the device, cmd_vel to the simulator).
 """
 
 from __future__ import annotations
@@ -34,11 +37,14 @@ READY_S = 90  # generous: two shared cores start seven Python processes
 
 
 def use_real() -> bool:
-    if os.environ.get("AME_REAL_SERVICES") != "1":
+    """The real services once they all exist (``AME_DUMMY_SERVICES=1``: stand-ins)."""
+    if os.environ.get("AME_DUMMY_SERVICES") == "1":
         return False
     missing = real_services_missing()
     if missing:
-        pytest.skip(f"real services not all there yet: {missing}")
+        if os.environ.get("AME_REAL_SERVICES") == "1":
+            pytest.skip(f"real services not all there yet: {missing}")
+        return False
     return True
 
 
@@ -46,7 +52,25 @@ def robot_id() -> str:
     return f"hosts{uuid.uuid4().hex[:6]}"
 
 
-def run_layout(profiles, status_args, prefixes=None, status_prefix=None):
+# (service, input key): each crosses from one host to another
+CROSSING = (("haptics", "odom"), ("mapper", "camera/rgbd"), ("device", "haptics/force"),
+            ("sim", "cmd_vel"), ("haptics", "map/attentiveness"))
+
+
+def _crossed(status_args, prefix):
+    """The status once every CROSSING input has received messages, else None."""
+    from tests.hostlayout import ame_json
+
+    st = ame_json("status", *status_args, prefix=prefix) or {}
+    robot = status_args[status_args.index("--robot") + 1]
+    for svc, key in CROSSING:
+        e = st.get(svc, {}).get("counters", {}).get("inputs", {}).get(f"ame/{robot}/{key}")
+        if not e or e["received"] == 0:
+            return None
+    return st
+
+
+def run_layout(profiles, status_args, prefixes=None, status_prefix=None, real=False):
     """Start camera and haptic hosts, then mapping; check every service; stop cleanly."""
     prefixes = prefixes or {}
     ups = {}
@@ -63,6 +87,9 @@ def run_layout(profiles, status_args, prefixes=None, status_prefix=None):
                 raise AssertionError(f"{exc}:\n{up}") from None
         status = wait_services(status_args, expected_services(), 30, status_prefix)
         assert set(status) >= expected_services()
+        if real:
+            status = wait_for(lambda: _crossed(status_args, status_prefix), 90, period_s=1.0,
+                              what="data across the hosts")
         codes = {h: ups[h].stop() for h in ("camera", "haptic", "mapping")}
         assert codes == {h: 0 for h in HOSTS}, "\n".join(f"{h}:\n{u}" for h, u in ups.items())
         return status
@@ -80,8 +107,9 @@ def test_three_hosts_loopback_own_endpoints(tmp_path):
     ports = {h: free_port() for h in HOSTS}
     eps = {h: f"tcp/127.0.0.1:{p}" for h, p in ports.items()}
     robot = robot_id()
-    profiles = make_profiles(tmp_path, robot, list(eps.values()), eps, real=use_real())
-    status = run_layout(profiles, ["--robot", robot, "--connect", eps["haptic"]])
+    real = use_real()
+    profiles = make_profiles(tmp_path, robot, list(eps.values()), eps, real=real)
+    status = run_layout(profiles, ["--robot", robot, "--connect", eps["haptic"]], real=real)
     # each host's services reached the router through that host's endpoint
     for host in ("camera", "haptic"):
         for name in _names(profiles[host]):
@@ -94,11 +122,12 @@ def test_three_hosts_loopback_secure(tmp_path):
     port = free_port()
     tls = f"tls/localhost:{port}"
     robot = robot_id()
+    real = use_real()
     profiles = make_profiles(tmp_path, robot, [f"tls/127.0.0.1:{port}"],
-                             {h: tls for h in HOSTS}, secrets=secrets, real=use_real())
+                             {h: tls for h in HOSTS}, secrets=secrets, real=real)
     tool = ["--robot", robot, "--connect", tls, "--mode", "client",
             "--zenoh-config", str(secrets / "tool-zenoh.json5")]
-    status = run_layout(profiles, tool)
+    status = run_layout(profiles, tool, real=real)
     assert all(st["runtime"]["mode"] == "client" for n, st in status.items() if n != "router")
 
 
@@ -121,8 +150,10 @@ def test_three_hosts_in_network_namespaces(tmp_path, secure):
                      {"mapping": [lab.router_address("camera"), lab.router_address("haptic")]})
             status_args += ["--mode", "client", "--zenoh-config",
                             str(secrets / "tool-zenoh.json5")]
+        real = use_real()
         profiles = make_profiles(tmp_path, robot, [f"{scheme}/0.0.0.0:7447"], connect,
-                                 secrets=secrets, real=use_real())
+                                 secrets=secrets, real=real)
         prefixes = {h: lab.prefix(h) for h in HOSTS}
-        status = run_layout(profiles, status_args, prefixes, status_prefix=lab.prefix("haptic"))
+        status = run_layout(profiles, status_args, prefixes, status_prefix=lab.prefix("haptic"),
+                            real=real)
         assert status["sim"]["runtime"]["connect"] == [connect["camera"]]
