@@ -111,9 +111,10 @@ function renderMapStatus(st) {
   }
   const o = st.odom, a = st.attentiveness;
   if (a && s.attentiveness.ok) parts.push(`attended max ${fmt(a.max, 2)}, ${a.cells_above_half} cells > 0.5`);
-  $("map-info").innerHTML = parts.join(" · ") + (o ? `<br>x ${fmt(o.x, 2)} m, y ${fmt(o.y, 2)} m,` +
-    ` heading ${fmt(o.yaw * 180 / Math.PI, 0, "°")}, v ${fmt(o.v, 2, " m/s")},` +
-    ` ω ${fmt(o.w, 2, " rad/s")}` : "") +
+  const pose = o && (s.odom.ok ? "" : '<span class="bad">last known pose: </span>') +
+    `x ${fmt(o.x, 2)} m, y ${fmt(o.y, 2)} m, heading ${fmt(o.yaw * 180 / Math.PI, 0, "°")}` +
+    (s.odom.ok ? `, v ${fmt(o.v, 2, " m/s")}, ω ${fmt(o.w, 2, " rad/s")}` : "");
+  $("map-info").innerHTML = parts.join(" · ") + (o ? "<br>" + pose : "") +
     `<br><span class="dim">grey unknown · white free · black occupied · orange attentiveness ·` +
     ` blue robot · red force · boxes working areas</span>`;
   const down = $("map-down");
