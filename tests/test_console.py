@@ -442,6 +442,20 @@ def test_console_process_serves_and_stops_cleanly_on_sigint(zenoh_router, zsessi
     assert cmds.items[-1].linear == 0.0                            # stopped with zero
 
 
+def test_port_in_use_exits_3_with_a_clear_message(zenoh_router):
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        r = subprocess.run([sys.executable, "-m", "services.console", "--connect", zenoh_router,
+                            "--port", str(port)], cwd=ROOT, capture_output=True, text=True,
+                           timeout=60)
+    assert r.returncode == 3, r.stderr
+    assert f"cannot serve on http://127.0.0.1:{port}" in r.stderr
+
+
 def test_bad_config_exits_2():
     r = subprocess.run([sys.executable, "-m", "services.console", "--set", "port=70000"],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 
 from common.runtime import run_service
 from services.console.config import ConsoleConfig
@@ -31,9 +32,14 @@ def _make_node(cfg: ConsoleConfig, rt, args):
 
 
 def main(argv=None) -> int:
-    from services.console.node import ConsoleNode
+    from services.console.node import ConsoleNode, ConsoleUnavailable
 
-    return run_service(ConsoleNode, ConsoleConfig, argv,
-                       description="AME operator console: live view, maps and browser driving "
-                                   "on a local web page (default http://127.0.0.1:8080)",
-                       extra_args=_extra, make_node=_make_node)
+    try:
+        return run_service(ConsoleNode, ConsoleConfig, argv,
+                           description="AME operator console: live view, maps and browser "
+                                       "driving on a local web page (default "
+                                       "http://127.0.0.1:8080)",
+                           extra_args=_extra, make_node=_make_node)
+    except ConsoleUnavailable as exc:
+        sys.stderr.write(f"console: {exc}\n")
+        return 3

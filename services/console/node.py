@@ -69,6 +69,10 @@ class BrowserDeviceNode(DeviceNode):
     name = "device-browser"
 
 
+class ConsoleUnavailable(RuntimeError):
+    """The HTTP server cannot start (port in use, address not here)."""
+
+
 class RequestError(ValueError):
     """A bad request from the page; the message goes back as a 400."""
 
@@ -134,10 +138,15 @@ class ConsoleNode(Service):
         self.pub_mode = self.publisher(k.haptics_mode)
         self.pub_control = self.publisher(k.sim_control)
         self.every(self.cfg.sim_query_period_s, self.query_sim, "console:sim-query")
+        try:
+            self.httpd = make_server(self, self.cfg.host, self.cfg.port)
+        except OSError as exc:
+            raise ConsoleUnavailable(f"cannot serve on http://{self.cfg.host}:{self.cfg.port}: "
+                                     f"{exc.strerror or exc} (another console? try --port)"
+                                     ) from None
+        self.http_port = self.httpd.server_address[1]
         if self.cfg.drive:
             self._start_device()
-        self.httpd = make_server(self, self.cfg.host, self.cfg.port)
-        self.http_port = self.httpd.server_address[1]
         self.thread(self._serve, "console:http")
         self.log.info("console on http://%s:%d/", self.cfg.host, self.http_port)
 
