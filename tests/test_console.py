@@ -250,6 +250,27 @@ def test_state_and_topdown_map(console, zsession):
     assert st["attentiveness"] == {"max": 0.5, "cells_above_half": 0, "shape": [100, 100]}
 
 
+def test_geometry_from_the_sims_config_reply_when_env_loaded_was_missed(console, zsession):
+    node, http = console(sim_query_period_s=0.1)
+    s = zsession()
+    env = {"env": "e2_warehouse", "working_areas": [{"name": "shelf", "center": [3.0, 1.0],
+                                                   "half_size": [0.4, 0.4], "yaw_deg": 0.0}]}
+    progress = {"running": True, "elapsed_s": 4.0, "collisions": 0,
+                "areas": [{"name": "shelf", "done": False, "inside": True, "dwell_s": 1.5}]}
+
+    def reply(query):
+        query.reply(query.key_expr, msgpack.packb({"service": "sim",
+                                                   "sim": {"env": env, "progress": progress}}))
+
+    queryable = s.declare_queryable(K.config("sim"), reply)
+    token = s.liveliness().declare_token(K.alive("sim"))
+    wait_for(lambda: http.state()["trial"]["env"], 10.0, what="geometry from config/sim")
+    st = http.state()["trial"]
+    assert st["env"]["env"] == "e2_warehouse" and st["progress"]["areas"][0]["dwell_s"] == 1.5
+    token.undeclare()
+    queryable.undeclare()
+
+
 # --------------------------------------------------------------------------- buttons
 
 

@@ -26,6 +26,7 @@ state as JSON, the camera as JPEG and the top-down view as PNG, and the input en
 
 from __future__ import annotations
 
+import itertools
 import math
 import threading
 import time
@@ -112,7 +113,7 @@ class ConsoleNode(Service):
         self._att_summary: dict | None = None
         self._jpeg_cache: dict = {}
         self._map_cache: tuple[float, bytes] | None = None
-        self._seq = 0
+        self._seq = itertools.count(1)      # next() is atomic: HTTP threads share it
         self.browser: BrowserBackend | None = None
         self.device: BrowserDeviceNode | None = None
         self.httpd = None
@@ -273,16 +274,15 @@ class ConsoleNode(Service):
     def set_mode(self, mode) -> dict:
         if mode not in HAPTIC_MODES:
             raise RequestError(f"mode: must be one of {list(HAPTIC_MODES)} (got {mode!r})")
-        self._seq += 1
-        self.put(self.pub_mode, HapticModeCommand(stamp=now_s(), seq=self._seq, mode=mode))
+        self.put(self.pub_mode, HapticModeCommand(stamp=now_s(), seq=next(self._seq), mode=mode))
         self._mode_commanded = mode
         return {"mode": mode}
 
     def sim_command(self, command) -> dict:
         if command not in SIM_COMMANDS:
             raise RequestError(f"command: must be one of {list(SIM_COMMANDS)} (got {command!r})")
-        self._seq += 1
-        self.put(self.pub_control, SimCommand(stamp=now_s(), seq=self._seq, command=command))
+        self.put(self.pub_control, SimCommand(stamp=now_s(), seq=next(self._seq),
+                                              command=command))
         return {"command": command}
 
     # ------------------------------------------------------------------ page data
