@@ -79,7 +79,7 @@ class WebDriver:
 
     def start(self, binary: str, args: list[str]) -> None:
         caps = {"capabilities": {"alwaysMatch": {
-            "browserName": "chrome",
+            "browserName": "chrome", "goog:loggingPrefs": {"browser": "ALL"},
             "goog:chromeOptions": {"binary": binary, "args": args}}}}
         self.sid = self.call("POST", "/session", caps, timeout_s=120.0)["sessionId"]
 
@@ -95,6 +95,10 @@ class WebDriver:
     def keys(self, *actions) -> None:
         self.call("POST", self.s("/actions"), {"actions": [
             {"type": "key", "id": "keyboard", "actions": list(actions)}]})
+
+    def browser_log(self) -> list[dict]:
+        """The page's console messages and uncaught errors so far (chromedriver extension)."""
+        return self.call("POST", self.s("/se/log"), {"type": "browser"}) or []
 
     def screenshot(self) -> bytes:
         return base64.b64decode(self.call("GET", self.s("/screenshot")))
@@ -261,6 +265,11 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
         reason = wd.js("return document.getElementById('camera-down').innerText")
         assert "down" in reason or "no data" in reason, reason
         _keep_screenshot(wd.screenshot(), tmp_path, "console-sim-down.png")
+        # no uncaught script errors (network replies such as a 503 before the first frame are
+        # logged too, with source "network": those are expected)
+        errors = [e for e in wd.browser_log() if e.get("level") == "SEVERE"
+                  and e.get("source") in ("javascript", "console-api")]
+        assert errors == [], errors
     finally:
         wd.quit()
         stop(chromedriver, signal.SIGTERM)
