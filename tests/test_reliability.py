@@ -145,7 +145,7 @@ def test_kill_each_service_in_turn(pipeline_factory):
     wait_for(lambda: p.snapshot.exists(), 20, what="memory snapshot")
     survived = []
 
-    for victim in ("memory", "saliency", "mapper", "sim", "haptics", "device"):
+    for victim in ("memory", "saliency", "mapper", "sim", "haptics", "device", "router"):
         before = p.pids()
         t0 = _kill(p, victim)
         _others_survive(p, victim, before)
@@ -183,6 +183,11 @@ def test_kill_each_service_in_turn(pipeline_factory):
                      what="sim zeroes its target without cmd_vel")
             w.wait("cmd_vel", is_moving_cmd, 60, t0, "cmd_vel back")
             detail = "cmd_vel silent; sim zeroed its target (cmd_stale_steps)"
+        elif victim == "router":
+            # the peers keep talking directly meanwhile; the new router serves tools again
+            w.wait("cmd_vel", is_moving_cmd, 30, t0, "cmd_vel without the router")
+            wait_for(lambda: set(ALL) <= set(p.status()), 60, what="status via the new router")
+            detail = "peers kept talking directly; ame status answers via the new router"
         wait_for(lambda: set(ALL) <= p.alive(), 90, what=f"all alive after {victim} restart")
         survived.append((victim, "restarted", detail))
 
