@@ -3,8 +3,11 @@ HTTP protocol (plain urllib JSON calls, no selenium).
 
 While the simulator runs (``python -m services.sim``; a small fake camera/odometry publisher
 when the sim node is not there) the page loads, the camera view updates, holding ArrowUp
-drives the robot (cmd_vel forward, odometry moves) and letting go stops it. A screenshot is
-kept under the test's tmp dir and copied to reports/console-screenshot.png.
+drives the robot (cmd_vel forward, odometry moves) and letting go stops it; a scripted
+standard gamepad drives too, rumbles with the force and resets the trial with Start; the LH
+button publishes haptics/mode; stopping the sim shows the camera as down; the page logs no
+script errors. Screenshots are kept under the test's tmp dir and copied to reports/
+(console-screenshot.png while driving, console-sim-down.png after the sim stopped).
 """
 
 from __future__ import annotations
@@ -28,7 +31,14 @@ import numpy as np
 import pytest
 
 from common.keys import Keys
-from common.schema import HapticForce, HapticModeCommand, Odometry, RgbdFrame, VelocityCommand
+from common.schema import (
+    HapticForce,
+    HapticModeCommand,
+    Odometry,
+    RgbdFrame,
+    SimCommand,
+    VelocityCommand,
+)
 from common.testing import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -197,6 +207,7 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
     session = zsession()
     odom = Latest(session, K.odom, Odometry)
     cmd = Latest(session, K.cmd_vel, VelocityCommand)
+    control = Latest(session, K.sim_control, SimCommand)
     procs: list[subprocess.Popen] = []
     fake = None
     if SIM_NODE.exists():
@@ -253,6 +264,12 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
         _keep_screenshot(shot, tmp_path)
 
         _gamepad_drives_and_rumbles(wd, session, cmd, port)
+        wd.js("window.__pad.buttons[9] = {pressed: true, touched: true, value: 1};")  # Start
+        wait_for(lambda: control.msg is not None and control.msg.command == "reset", 10.0, 0.05,
+                 "a trial reset from the gamepad's Start button")
+        wd.js("window.__pad.buttons[9] = {pressed: false, touched: false, value: 0};")
+        wd.js("Object.defineProperty(navigator, 'getGamepads', {value: () => [], "
+              "configurable: true});")
         _mode_button_publishes(wd, session)
 
         # a service that stops is shown as down, not as a frozen picture
@@ -320,7 +337,6 @@ def _gamepad_drives_and_rumbles(wd: WebDriver, session, cmd: Latest, port: int) 
         t.join(2.0)
     wd.js("window.__pad.axes = [0, 0, 0, 0];")
     wait_for(lambda: cmd.msg.linear == 0.0, 10.0, 0.05, "cmd_vel zero with the stick centred")
-    wd.js("Object.defineProperty(navigator, 'getGamepads', {value: () => [], configurable: true});")
 
 
 def _mode_button_publishes(wd: WebDriver, session) -> None:

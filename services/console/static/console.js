@@ -276,10 +276,9 @@ function axes() {
   let x = ((k.has("up") ? 1 : 0) - (k.has("down") ? 1 : 0)) * defl;
   let y = ((k.has("left") ? 1 : 0) - (k.has("right") ? 1 : 0)) * defl;
   let source = k.size ? "keyboard" : "none";
-  const pad = gamepad();
-  S.pad = pad;
+  const pad = S.pad;
   if (pad) {
-    const b = padButtons(pad);
+    const b = pad.buttons.map((btn) => btn.pressed);
     const px = -(pad.axes[1] || 0) + (b[12] ? 1 : 0) - (b[13] ? 1 : 0);   // stick up / d-pad
     const py = -(pad.axes[0] || 0) + (b[14] ? 1 : 0) - (b[15] ? 1 : 0);
     if (Math.abs(px) > 0.02 || Math.abs(py) > 0.02 || !k.size) {
@@ -293,13 +292,13 @@ function axes() {
 async function sendInput() {
   try {
     const st = S.state;
+    S.pad = gamepad();
+    if (S.pad) padButtons(S.pad);       // mode / reset buttons work without driving too
     if (st && st.drive.enabled && S.focused && document.visibilityState === "visible") {
       const a = axes();
       S.lastInput = a;
       await post("/api/input", a);
       S.inputs += 1;
-    } else if (st && st.drive.enabled) {
-      gamepad();
     }
   } catch (e) { /* the backend zeroes cmd_vel when input stops */ }
   setTimeout(sendInput, INPUT_PERIOD_MS);
