@@ -343,13 +343,14 @@ def _first(up: Up, service: str, text: str, t0: float, timeout_s: float) -> floa
     return got[0][0]
 
 
-def test_partition_haptic_host(tmp_path):
+@pytest.mark.parametrize("length", ["short", "beyond-lease"])
+def test_partition_haptic_host(tmp_path, length):
     """Cut the haptic host's link to the router (its veth down), hold, restore.
 
     What the haptic host does meanwhile is read from its services' logs (the only
     witness on the far side of a cut): haptics reports stale odometry (zero force),
     device zeroes cmd_vel; the robot (sim, camera host) counts steps without a fresh
-    cmd_vel. After the restore both recover.
+    cmd_vel. After the restore both recover (reconnecting after a cut beyond the lease).
     """
     from common.config import read_json5
     from tests.hostlayout import HOSTS, LIGHT_SETTINGS, NetnsLab, make_profiles, netns_reason
@@ -357,7 +358,9 @@ def test_partition_haptic_host(tmp_path):
     reason = netns_reason()
     if reason:
         pytest.skip(reason)
-    cut_s = float(os.environ.get("AME_PARTITION_S", "3"))
+    # short: the link comes back before Zenoh notices; beyond-lease: longer than the
+    # 10 s session lease, so the sessions close and the clients reconnect
+    cut_s = float(os.environ.get("AME_PARTITION_S", "3")) if length == "short" else 12.0
     robot = robot_id("part")
     root = Path(__file__).parent.parent
     odom_stale_s = read_json5(root / "deploy/config/haptics.json5")["haptics"]["odom_stale_s"]
@@ -373,8 +376,9 @@ def test_partition_haptic_host(tmp_path):
         def sim_stale_steps():
             st = ame_json("status", "--robot", robot, "--connect", connect["mapping"],
                           prefix=lab.prefix("mapping")) or {}
-            return st.get("sim", {}).get("counters", {}).get("custom", {}) \
-                .get("cmd_stale_steps")
+            if "sim" not in st:
+                return None
+            return st["sim"].get("counters", {}).get("custom", {}).get("cmd_stale_steps", 0)
 
         try:
             t_start = time.time()
@@ -384,7 +388,7 @@ def test_partition_haptic_host(tmp_path):
             _first(hap, "device", "cmd_vel enabled", t_start, READY_S)
             wait_for(lambda: (_lines(hap, "haptics", "status", t_start) or [(0, "")])[-1][1]
                      .endswith("-> ok"), 60, what="haptics status ok")
-            stale0 = wait_for(lambda: sim_stale_steps() is not None and sim_stale_steps() + 1,
+            stale0 = wait_for(lambda: (lambda n: None if n is None else n + 1)(sim_stale_steps()),
                               30, what="sim status") - 1
 
             t_cut = time.time()
