@@ -195,7 +195,7 @@ def test_commented_config_file_matches_the_defaults():
     from pathlib import Path
 
     from common.config import DeviceConfig, load_service_config
-    from services.console.config import ConsoleConfig
+    from common.config import ConsoleConfig
 
     path = Path(__file__).resolve().parents[1] / "deploy" / "config" / "console.json5"
     cfg, rt = load_service_config(ConsoleConfig, path)
@@ -212,7 +212,7 @@ def test_commented_config_file_matches_the_defaults():
 
 def test_config_errors_name_the_field():
     from common.config import build_section
-    from services.console.config import ConsoleConfig
+    from common.config import ConsoleConfig
 
     for field, value in (("port", 70000), ("keyboard_deflection", 1.5), ("input_stale_s", 0),
                          ("map_px", 8), ("host", "")):

@@ -6,7 +6,7 @@ import dataclasses
 import sys
 
 from common.runtime import run_service
-from services.console.config import ConsoleConfig
+from common.config import ConsoleConfig
 
 
 def _extra(parser) -> None:

@@ -53,7 +53,7 @@ from common.schema import (
     now_s,
 )
 from services.console import core
-from services.console.config import ConsoleConfig
+from common.config import ConsoleConfig
 from services.device.browser import BrowserBackend, BrowserInputError
 from services.device.node import DeviceNode
 
