@@ -33,7 +33,7 @@ from common.schema import (
     VelocityCommand,
 )
 from common.testing import free_port, start_service_thread, wait_for
-from services.console.config import ConsoleConfig
+from common.config import ConsoleConfig
 from services.console.node import ConsoleNode
 
 K = Keys()
