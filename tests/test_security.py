@@ -4,8 +4,9 @@ A router opened with the generated ``router-zenoh.json5`` listens on free loopba
 ports (TLS, and plain TCP to check the password on its own); clients log in with the
 generated per-host configs. Checks: the certificates verify, a session without
 credentials (or with a wrong password, or without a client certificate) is refused,
-and a host whose user may not command the robot cannot: its put on ``cmd_vel`` never
-reaches a subscriber while the haptic host's does.
+a host whose user may not command the robot cannot: its put on ``cmd_vel`` never
+reaches a subscriber while the haptic host's does; and one host's password with
+another host's certificate matches no ACL subject, so it can do nothing.
 """
 
 from __future__ import annotations
@@ -288,3 +289,19 @@ def test_queries_and_liveliness_pass_for_listed_hosts(clients):
                if r.ok]
     assert replies == [b"status"]
     del token, qbl
+
+
+def test_password_of_one_host_with_certificate_of_another_gets_nothing(clients, secrets_dir):
+    hap = clients.open("haptic")
+    inbox = Inbox(hap, f"{ROBOT}/**")
+    raw = clients.raw("camera")  # camera's user and password ...
+    tls = raw["transport"]["link"]["tls"]
+    tls["connect_certificate"] = str(secrets_dir / "haptic.pem")  # ... haptic's certificate
+    tls["connect_private_key"] = str(secrets_dir / "haptic.key")
+    mixed = clients.open(None, raw=raw)
+    mixed.put(f"{ROBOT}/cmd_vel", b"mixed-cmd")
+    mixed.put(f"{ROBOT}/odom", b"mixed-odom")
+    mixed.put(f"{ROBOT}/sim/control", b"mixed-control")
+    cam = clients.open("camera")
+    put_then_sentinel(cam, f"{ROBOT}/haptics/mode", b"gpf", inbox, "after-mixed")
+    assert not {b"mixed-cmd", b"mixed-odom", b"mixed-control"} & set(inbox.payloads())
