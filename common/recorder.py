@@ -28,10 +28,10 @@ import zenoh
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from common.config import EmptyConfig, RuntimeConfig
-from common.keys import Keys
+from common.config import EmptyConfig
 from common.runtime import (Service, add_runtime_args, install_stop_signals, parse_service_args,
-                            runtime_overrides, setup_logging, zenoh_config)
+                            setup_logging)
+from common.tools import open_client
 from common.schema import ENCODING
 
 PROFILE = "ame"
@@ -141,18 +141,6 @@ def replay(session: zenoh.Session, path: Path, rate: float = 1.0, only=None,
     return sent
 
 
-def _open(args) -> tuple[zenoh.Session, Keys]:
-    over = {k: v for k, v in runtime_overrides(args).items() if v is not None}
-    over.setdefault("mode", "client")
-    if over["mode"] == "client":
-        over.setdefault("listen", [])
-    rt = RuntimeConfig(**over)
-    try:
-        return zenoh.open(zenoh_config(rt)), Keys(rt.robot)
-    except zenoh.ZError as exc:
-        raise SystemExit(f"ame: cannot reach Zenoh at {', '.join(rt.connect)}: {exc}") from None
-
-
 def _stop_on_signals() -> threading.Event:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -232,7 +220,7 @@ def cmd_replay(argv=None) -> int:
     path = Path(args.file)
     if not path.is_file():
         p.error(f"{path} does not exist")
-    session, _keys = _open(args)
+    session, _keys = open_client(args)
     stop = _stop_on_signals()
     try:
         sent = replay(session, path, args.rate, args.only, args.robot, stop)

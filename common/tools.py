@@ -16,7 +16,8 @@ from common.runtime import add_runtime_args, runtime_overrides, zenoh_config
 from common.schema import AttentivenessMap, OccupancyGrid, SchemaError
 
 
-def _session(args) -> tuple[zenoh.Session, Keys]:
+def open_client(args) -> tuple[zenoh.Session, Keys]:
+    """A client session from the standard flags (default: the local router)."""
     over = {k: v for k, v in runtime_overrides(args).items() if v is not None}
     over.setdefault("mode", "client")
     if over["mode"] == "client":
@@ -72,7 +73,7 @@ def cmd_status(argv=None) -> int:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--timeout", type=float, default=2.0)
     args = p.parse_args(argv)
-    session, keys = _session(args)
+    session, keys = open_client(args)
     try:
         names = live_services(session, keys, args.timeout)
         statuses = {}
@@ -127,7 +128,7 @@ def cmd_get(argv=None) -> int:
     p.add_argument("--save", metavar="FILE.npy", help="save the map data as .npy")
     p.add_argument("--timeout", type=float, default=3.0)
     args = p.parse_args(argv)
-    session, keys = _session(args)
+    session, keys = open_client(args)
     try:
         if args.what == "config":
             if not args.service:
