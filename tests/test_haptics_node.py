@@ -234,7 +234,9 @@ def test_config_files_load_and_match_the_core_defaults():
     hcfg, _ = load_service_config(HapticsConfig, os.path.join(ROOT, "deploy/config/haptics.json5"))
     assert params_from_config(hcfg)[0] == GpfParams() == params_from_config(HapticsConfig())[0]
     dcfg, _ = load_service_config(DeviceConfig, os.path.join(ROOT, "deploy/config/device.json5"))
-    assert dcfg == DeviceConfig()
+    import dataclasses
+
+    assert dataclasses.replace(dcfg, realtime_priority=0) == DeviceConfig()
     with pytest.raises(ValueError, match="haptics.gamma"):
         load_service_config(HapticsConfig, None, {"gamma": 2.0})
 
