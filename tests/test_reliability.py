@@ -344,6 +344,59 @@ def _first(up: Up, service: str, text: str, t0: float, timeout_s: float) -> floa
 
 
 @pytest.mark.parametrize("length", ["short", "beyond-lease"])
+class NsWatch:
+    """``python -m tests.watch`` (a client) inside a namespace; its JSON lines, parsed."""
+
+    def __init__(self, prefix: list[str], robot: str, endpoint: str, keys: list[str]):
+        import json
+        import subprocess
+        import sys
+        import threading
+
+        self._loads = json.loads
+        self.proc = subprocess.Popen([*prefix, sys.executable, "-m", "tests.watch", robot,
+                                      "--connect", endpoint, *keys],
+                                     cwd=Path(__file__).parent.parent, stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                     text=True, start_new_session=True)
+        self.msgs: list[dict] = []
+        self._t = threading.Thread(target=self._pump, daemon=True)
+        self._t.start()
+
+    def _pump(self):
+        for line in self.proc.stdout:
+            try:
+                self.msgs.append(self._loads(line))
+            except ValueError:
+                pass
+
+    def close(self):
+        try:
+            self.proc.stdin.close()
+            self.proc.wait(5)
+        except Exception:
+            self.proc.kill()
+
+
+def _late_odometry(msgs: list[dict], t_cut: float, t_restore: float, stale_s: float):
+    """Odometry delivered after the restore that was already old when it arrived.
+
+    The simulator stamps odometry in sim time, which runs at wall speed; the offset
+    between arrival and stamp before the cut is the baseline, and a message whose
+    offset exceeds it by more than ``stale_s`` arrived that much late.
+    """
+    odom = [m for m in msgs if m.get("key") == "odom" and m.get("stamp") is not None]
+    before = [m["t"] - m["stamp"] for m in odom if t_cut - 2.0 <= m["t"] < t_cut]
+    if not before:
+        return None
+    base = sorted(before)[len(before) // 2]
+    after = [(m["t"] - m["stamp"]) - base for m in odom if t_restore <= m["t"] < t_restore + 2]
+    late = [a for a in after if a > stale_s]
+    return {"after_restore": len(after), "late": len(late),
+            "max_late_s": round(max(late), 3) if late else 0.0}
+
+
+@pytest.mark.parametrize("length", ["short", "beyond-lease"])
 def test_partition_haptic_host(tmp_path, length):
     """Cut the haptic host's link to the router (its veth down), hold, restore.
 
@@ -380,6 +433,7 @@ def test_partition_haptic_host(tmp_path, length):
                 return None
             return st["sim"].get("counters", {}).get("custom", {}).get("cmd_stale_steps", 0)
 
+        watch = None
         try:
             t_start = time.time()
             for host in HOSTS:
@@ -388,6 +442,8 @@ def test_partition_haptic_host(tmp_path, length):
             _first(hap, "device", "cmd_vel enabled", t_start, READY_S)
             wait_for(lambda: (_lines(hap, "haptics", "status", t_start) or [(0, "")])[-1][1]
                      .endswith("-> ok"), 60, what="haptics status ok")
+            watch = NsWatch(lab.prefix("haptic"), robot, connect["haptic"], ["odom"])
+            wait_for(lambda: len(watch.msgs) > 200, 30, what="odometry at the haptic host")
             stale0 = wait_for(lambda: (lambda n: None if n is None else n + 1)(sim_stale_steps()),
                               30, what="sim status") - 1
 
@@ -403,13 +459,16 @@ def test_partition_haptic_host(tmp_path, length):
             t_ok = _first(hap, "haptics", "-> ok", t_restore, 60)
             t_mv = _first(hap, "device", "cmd_vel enabled", t_restore, 60)
             stale1 = sim_stale_steps()
+            wait_for(lambda: time.time() > t_restore + 2.0, 3, what="odometry after restore")
+            late = _late_odometry(watch.msgs, t_cut, t_restore, odom_stale_s)
             report(f"partition of the haptic host for {cut_s:.1f} s "
                    f"(haptics odom_stale_s {odom_stale_s})",
                    [("haptics stale_odom (force 0) after the cut", f"{t_f - t_cut:.3f} s"),
                     ("device cmd_vel zeroed after the cut", f"{t_v - t_cut:.3f} s"),
                     ("sim steps without fresh cmd_vel during it", stale1 - stale0),
                     ("haptics ok after the restore", f"{t_ok - t_restore:.3f} s"),
-                    ("device cmd_vel enabled after the restore", f"{t_mv - t_restore:.3f} s")])
+                    ("device cmd_vel enabled after the restore", f"{t_mv - t_restore:.3f} s"),
+                    ("odometry reaching the haptic host late after the restore", late)])
             # within the stale threshold, plus log-stamp resolution and scheduling slack
             assert t_f - t_cut < odom_stale_s + 0.5
             assert t_v - t_cut < odom_stale_s + 0.6
@@ -423,3 +482,5 @@ def test_partition_haptic_host(tmp_path, length):
             for up in ups.values():
                 if up.proc.poll() is None:
                     up.kill()
+            if watch is not None:
+                watch.close()

@@ -84,14 +84,17 @@ def is_moving_cmd(m: dict) -> bool:
 
 
 def main(argv=None) -> int:
-    """``python -m tests.watch ROBOT (--connect|--listen) ENDPOINT``: JSON lines on stdout.
+    """``python -m tests.watch ROBOT (--connect|--listen) ENDPOINT [KEY...]``: JSON lines.
 
-    With ``--listen`` it is a peer the services connect to directly (so it keeps
-    seeing them when the router is out of reach). Runs until stdin closes.
+    ``--connect``: a client of the router at ENDPOINT; ``--listen``: a peer the
+    services connect to directly. One line per message on KEY (default force and
+    cmd_vel) with its arrival time ``t``. Runs until stdin closes.
     """
-    robot, how, endpoint = (argv or sys.argv[1:])[:3]
+    argv = list(argv or sys.argv[1:])
+    robot, how, endpoint = argv[:3]
+    keys = argv[3:] or ["haptics/force", "cmd_vel"]
     conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("mode", '"peer"' if how == "--listen" else '"client"')
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints" if how == "--listen" else "connect/endpoints",
                       json.dumps([endpoint]))
@@ -105,13 +108,13 @@ def main(argv=None) -> int:
             except Exception:
                 return
             keep = {k: msg.get(k) for k in ("status", "mode", "force", "linear", "angular",
-                                             "attentiveness_ok") if k in msg}
+                                             "attentiveness_ok", "stamp") if k in msg}
             with lock:
                 print(json.dumps({"t": time.time(), "key": key, **keep}), flush=True)
         return on
 
     subs = [session.declare_subscriber(f"ame/{robot}/{k}", cb(k))
-            for k in ("haptics/force", "cmd_vel")]
+            for k in keys]
     print(json.dumps({"t": time.time(), "key": "ready"}), flush=True)
     try:
         sys.stdin.read()  # until the test closes our stdin
