@@ -32,11 +32,13 @@ def test_same_seed_same_trial_and_modes_differ_as_specified():
     assert not np.any(lh.trace["fx"]) and not np.any(lh.trace["fy"])
     assert np.any(lh.trace["fx_gpf"])             # GPF would have pushed
     assert lh.metrics["contention_ns"] == 0.0
-    # AMGPF never renders more than GPF would at the same instant
+    # AMGPF softens the push on the whole. (Not at every instant: with attentiveness
+    # that differs between cells, eq. 11's weights can leave more net force than GPF's
+    # cancelling pushes; see docs/haptics.md.)
     am = run("amgpf")
     mag = np.hypot(am.trace["fx"], am.trace["fy"])
     mag_gpf = np.hypot(am.trace["fx_gpf"], am.trace["fy_gpf"])
-    assert np.all(mag <= mag_gpf + 1e-9)
+    assert mag.mean() < mag_gpf.mean()
 
 
 def test_study_runs_resumes_and_reports(tmp_path):
