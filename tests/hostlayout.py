@@ -94,6 +94,7 @@ class Up:
 
     def __init__(self, profile: Path, prefix: list[str] | None = None, ready_timeout_s=60,
                  extra: list[str] | None = None):
+        self.robot = read_json5(profile).get("robot")  # every service has --robot ROBOT
         cmd = [*(prefix or []), sys.executable, "-m", "common.cli", "up", str(profile),
                "--ready-timeout", str(ready_timeout_s), *(extra or [])]
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE,
@@ -144,7 +145,7 @@ class Up:
             code = self.proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
             self.kill()
-        for pid in pids:
+        for pid in pids + [p.pid for p in self.strays()]:
             try:
                 p = psutil.Process(pid)
                 if p.status() != psutil.STATUS_ZOMBIE:
@@ -154,8 +155,17 @@ class Up:
         self._t.join(timeout=2.0)
         return code
 
+    def strays(self) -> list[psutil.Process]:
+        """Services of our robot id that outlived their launcher (it crashed, say)."""
+        out = []
+        for pr in psutil.process_iter(["cmdline"]):
+            cmd = pr.info.get("cmdline") or []
+            if self.robot and "--robot" in cmd and self.robot in cmd and pr.pid != os.getpid():
+                out.append(pr)
+        return out
+
     def kill(self) -> None:
-        for c in self.children():
+        for c in self.children() + self.strays():
             try:
                 c.kill()
             except psutil.Error:

@@ -13,6 +13,7 @@ printed with ``-s``; ``bench/bench_overload.py`` runs the full 60 s overload.
 from __future__ import annotations
 
 import os
+import signal
 import time
 import uuid
 from pathlib import Path
@@ -136,7 +137,17 @@ def _sim_stale_steps(p: Pipeline) -> int:
 
 
 def test_kill_each_service_in_turn(pipeline_factory):
-    p = pipeline_factory("kill")
+    # a wide obstacle radius, so that the force (and its GPF fallback) is not zero
+    p = pipeline_factory("kill", extra={"haptics": ["obstacle_radius_m=4.0"]})
+    try:
+        _kill_each(p)
+    except (AssertionError, TimeoutError, LookupError) as exc:
+        raise AssertionError(f"{exc}\nlast force: {p.watch.last('haptics/force')}\n"
+                             f"last cmd_vel: {p.watch.last('cmd_vel')}\n{p.up}") from None
+    assert p.close() == 0
+
+
+def _kill_each(p: Pipeline) -> None:
     w = p.watch
     # the live pipeline: a moving robot, AMGPF with a fresh attentiveness map
     w.wait("cmd_vel", is_moving_cmd, 60, what="cmd_vel moving")
@@ -147,21 +158,32 @@ def test_kill_each_service_in_turn(pipeline_factory):
 
     for victim in ("memory", "saliency", "mapper", "sim", "haptics", "device", "router"):
         before = p.pids()
+        if victim == "memory":
+            # a restarted memory is back within the 0.5 s attentiveness threshold, so
+            # freeze it first: attentiveness goes missing for as long as we like
+            t_stop = time.monotonic()
+            os.kill(before["memory"], signal.SIGSTOP)
+            t = w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is False, 10,
+                       t_stop, "GPF fallback without attentiveness")
+            w.wait("haptics/force", lambda m: True, 5, t + 0.5, "forces during the outage")
         t0 = _kill(p, victim)
         _others_survive(p, victim, before)
         detail = ""
         if victim == "memory":
-            t = w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is False, 10, t0,
-                       "GPF fallback without attentiveness")
-            gpf = w.since("haptics/force", t)[-1]
-            assert gpf["force"] == pytest.approx(gpf.get("force_gpf", gpf["force"]), abs=1e-9)
+            fallback = [m for m in w.since("haptics/force", t)
+                        if m.get("attentiveness_ok") is False]
+            assert fallback and all("force_gpf" in m for m in fallback)
+            for m in fallback:  # m = 0 everywhere: AMGPF is plain GPF
+                assert m["force"] == pytest.approx(m["force_gpf"], abs=1e-9), m
             wait_for(lambda: p.up.has("restored"), 60, what="memory restored its snapshot")
             line = [ln for ln in p.up.lines if "restored" in ln][-1]
             tiles = int(line.split("restored", 1)[1].split()[0])
             assert tiles > 0, line
             w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is True, 60, t,
                    "attentiveness back")
-            detail = f"GPF after {t - t0:.2f} s; restored {tiles} tiles"
+            n_obs = max(m.get("n_obstacles", 0) for m in fallback)
+            detail = (f"frozen: GPF after {t - t_stop:.2f} s ({len(fallback)} forces = GPF, up "
+                      f"to {n_obs} obstacle cells); killed: restored {tiles} tiles")
         elif victim == "sim":
             t = w.wait("haptics/force", lambda m: m.get("status") == "stale_odom", 10, t0,
                        "stale_odom force")
@@ -197,7 +219,6 @@ def test_kill_each_service_in_turn(pipeline_factory):
     w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is True, 60, t_end - 1.0,
            what="final attentiveness")
     report(f"kill -9: {len(survived)} faults survived", survived)
-    assert p.close() == 0
 
 
 # --------------------------------------------------------------------------- fuzz
