@@ -18,6 +18,7 @@ import time
 import uuid
 from pathlib import Path
 
+import msgpack
 import numpy as np
 import psutil
 import pytest
@@ -25,7 +26,7 @@ import zenoh
 
 from common.testing import client_config, free_port, wait_for
 from tests.hostlayout import Up, ame_json, pipeline_profile
-from tests.malformed import INPUT_KEYS, KINDS, payloads
+from tests.malformed import INPUT_KEYS, KINDS, payloads, valid
 from tests.overload import percentiles, run_overload
 from tests.watch import Watch, is_moving_cmd, is_zero_cmd
 
@@ -259,6 +260,19 @@ def test_fuzz_every_input_key(pipeline_factory):
             if i % 200 == 199:
                 time.sleep(0.05)  # let the receivers breathe on two shared cores
         sent[key] = n
+    # and a few frames that really are oversized: one array of ~69 MB (the contract's
+    # limit is 64 MiB), consistent dtype and shape, so only the size check stops it
+    for key, field, dtype, shape in (("camera/rgbd", "rgb", "|u1", [4096, 5600, 3]),
+                                     ("saliency", "saliency", "<f4", [4096, 4200])):
+        msg = valid(key)
+        msg[field] = {"dtype": dtype, "shape": shape,
+                      "data": bytes(int(np.prod(shape)) * (1 if dtype == "|u1" else 4))}
+        big = msgpack.packb(msg, use_bin_type=True)
+        del msg
+        for _ in range(2):
+            pubs[key].put(big)
+        sent[key] += 2
+        del big
     t_sent = time.monotonic()
 
     rows, short = [], []
@@ -275,7 +289,7 @@ def test_fuzz_every_input_key(pipeline_factory):
                 if full not in st.get(svc, {}).get("counters", {}).get("inputs", {}):
                     continue
                 rows.append((key, svc, f"received +{rx1 - rx0}", f"rejected +{rej1 - rej0}"))
-                if rej1 - rej0 < n:
+                if rej1 - rej0 < sent[key]:
                     short.append((key, svc, rej1 - rej0))
         return not short and {r[0] for r in rows} == set(INPUT_KEYS)
 
@@ -296,7 +310,8 @@ def test_fuzz_every_input_key(pipeline_factory):
     w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is True, 30, t_sent,
            "attentiveness after the fuzz")
     report(f"fuzz: {sum(sent.values())} malformed payloads ({n} per key, kinds "
-           f"{', '.join(KINDS)}), {len(rows)} key/service pairs", rows)
+           f"{', '.join(KINDS)}; plus 2 arrays of ~69 MB on each frame key), "
+           f"{len(rows)} key/service pairs", rows)
     assert p.close() == 0
 
 
