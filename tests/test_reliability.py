@@ -225,6 +225,23 @@ def _kill_each(p: Pipeline) -> None:
 # --------------------------------------------------------------------------- fuzz
 
 
+def test_every_malformed_payload_is_invalid_by_the_schema():
+    """The fuzz corpus itself: the decoder rejects every payload with SchemaError only."""
+    from common import schema as S
+
+    cls = {"camera/rgbd": S.RgbdFrame, "odom": S.Odometry, "saliency": S.SaliencyMap,
+           "map/visible": S.VisibleCells, "map/occupancy": S.OccupancyGrid,
+           "map/attentiveness": S.AttentivenessMap, "haptics/mode": S.HapticModeCommand,
+           "haptics/force": S.HapticForce, "cmd_vel": S.VelocityCommand,
+           "sim/control": S.SimCommand}
+    for key in INPUT_KEYS:
+        cls[key].decode(msgpack.packb(valid(key), use_bin_type=True))  # the base is valid
+        for kind, payload in payloads(key, 600, seed=8):
+            with pytest.raises(S.SchemaError):
+                cls[key].decode(payload)
+            assert kind in KINDS
+
+
 def _rejections(st: dict, key: str) -> tuple[int, int]:
     """(received, rejected) on ``key`` in one service's status (0, 0 if not an input)."""
     c = st.get("counters", {})
