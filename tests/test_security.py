@@ -143,8 +143,7 @@ def test_certs_rerun_keeps_ca_and_passwords_and_adds_sans(tmp_path):
              acl_path=None)
     assert (tmp_path / "ca.pem").read_bytes() == ca
     assert read_users(tmp_path / "users.txt") == users
-    from cryptography import x509
-
+    x509 = pytest.importorskip("cryptography.x509")
     cert = x509.load_pem_x509_certificate((tmp_path / "mapping.pem").read_bytes())
     san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert "mapper.lan" in san.get_values_for_type(x509.DNSName)
