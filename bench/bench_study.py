@@ -47,24 +47,37 @@ def main() -> int:
     p.add_argument("--subjects", type=int, default=1)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--short-s", type=float, default=40.0)
+    p.add_argument("--camera-rate-hz", type=float, default=10.0)
+    p.add_argument("--skip-short", action="store_true")
     args = p.parse_args()
 
-    study = PipelineSettings(max_trial_s=args.short_s)
+    study = PipelineSettings(max_trial_s=args.short_s, camera_rate_hz=args.camera_rate_hz)
     live = PipelineSettings(camera_width_px=640, camera_height_px=480, device_rate_hz=1000.0,
                             max_trial_s=args.short_s)
+    if not args.skip_short:
+        _short(study, live, args)
+    _batch(args)
+    return 0
+
+
+def _short(study, live, args) -> None:
     a, b = short_trial(study), short_trial(live)
     print(f"\n1. one E1 trial, {args.short_s:.0f} s of sim time, one process")
     print(f"{'settings':<34}{'wall / sim s':>13}" + "".join(f"{s:>10}" for s in STAGES))
-    for name, r in (("study: 160x120, 100 Hz device", a), ("baseline: 640x480, 1 kHz device", b)):
+    for name, r in ((f"study: 160x120, {study.camera_rate_hz:g} Hz cam", a),
+                    ("baseline: 640x480, 10 Hz, 1 kHz dev", b)):
         print(f"{name:<34}{r['wall_per_sim_s']:>13.3f}"
               + "".join(f"{100 * r['split'][s]:>9.1f}%" for s in STAGES))
     print(f"speed-up of the study settings over the baseline: "
           f"{b['wall_per_sim_s'] / a['wall_per_sim_s']:.2f}x")
 
+
+def _batch(args) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         specs = trial_specs(args.subjects, 1)
         t0 = time.monotonic()
-        info = run_trials(specs, PipelineSettings(), Path(tmp), args.workers, quiet=True)
+        info = run_trials(specs, PipelineSettings(camera_rate_hz=args.camera_rate_hz),
+                          Path(tmp), args.workers, quiet=True)
         wall = time.monotonic() - t0
         trials = load_trials(Path(tmp))
     sims = [t["metrics"]["sim_time_s"] for t in trials]
@@ -72,7 +85,7 @@ def main() -> int:
     stage = info["stage_s"]
     busy = sum(stage.get(k, 0.0) for k in STAGES) or 1.0
     print(f"\n2. {len(trials)} full trials ({args.subjects} subject(s) x E1, E2 x AMGPF, GPF, "
-          f"LH) with {args.workers} workers")
+          f"LH) with {args.workers} workers, camera {args.camera_rate_hz:g} Hz")
     print(f"{'wall':<28}{wall / 60:>8.1f} min")
     print(f"{'trials per minute':<28}{per_min:>8.2f}")
     print(f"{'mean sim time per trial':<28}{sum(sims) / len(sims):>8.1f} s")
@@ -83,7 +96,6 @@ def main() -> int:
     projected = 96 / per_min
     print(f"{'projected 96-trial study':<28}{projected:>8.1f} min   target < 30 min: "
           f"{'PASS' if projected < 30 else 'FAIL'}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ import numpy as np
 from services.study.stats import mean_sem, posthoc_paired, rm_anova, stars
 
 MODES = ["amgpf", "gpf", "lh"]
+STUDY_CAMERA_RATE_HZ = 5.0    # fits the 96-trial budget; memory is frame-rate independent
 ENVS = ["e1", "e2"]
 METRICS = [
     ("completion_time_s", "Completion time (s)", "down"),
@@ -228,6 +229,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="reports/study", help="output folder (resumes if present)")
     p.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1))
     p.add_argument("--camera", default="160x120", help="render size WxH (default 160x120)")
+    p.add_argument("--camera-rate-hz", type=float, default=STUDY_CAMERA_RATE_HZ,
+                   help="camera, saliency, mapping and memory rate in the lockstep "
+                        f"(default {STUDY_CAMERA_RATE_HZ:g}; the paper's AME ran at 10)")
     p.add_argument("--max-trial-s", type=float, default=420.0)
     args = p.parse_args(argv)
     if args.subjects < 2 and len(args.modes) > 1:
@@ -235,6 +239,7 @@ def main(argv=None) -> int:
     try:
         w, h = (int(v) for v in args.camera.lower().split("x"))
         settings = PipelineSettings(camera_width_px=w, camera_height_px=h,
+                                    camera_rate_hz=args.camera_rate_hz,
                                     max_trial_s=args.max_trial_s)
     except ValueError:
         p.error(f"--camera must look like 160x120 (got {args.camera!r})")
