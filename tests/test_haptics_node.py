@@ -255,3 +255,35 @@ def test_realtime_priority_refused_is_a_warning(monkeypatch, caplog):
     with caplog.at_level(logging.WARNING):
         assert hnode.set_realtime(10, log) is False
     assert "realtime_priority 10 refused" in caplog.text
+
+
+def test_backlog_of_old_odometry_counts_as_stale(haptics, zsession):
+    """After a network cut a router may deliver the queued odometry at once: each
+    sample has just arrived, but its stamp says it is old, so the force stays safe."""
+    s = zsession()
+    forces = Latest(s, K.haptics_force, HapticForce)
+    sent = []
+    rep = Repeater(s, K.odom, lambda q: sent.append(odom(q)) or sent[-1], 0.02)
+    try:
+        s.put(K.map_occupancy, wall_grid().encode())
+        wait_for(lambda: forces.msg and forces.msg.status == "ok", what="ok force")
+        rep.stop()
+        t_last = sent[-1].stamp
+        time.sleep(1.5)          # the cut itself: nothing arrives for 1.5 s
+        wait_for(lambda: forces.msg.status == "stale_odom", what="stale during the cut")
+        # the backlog: what was sent during the first second of the cut, delivered now
+        during = []
+        for k in range(1, 51):
+            s.put(K.odom, Odometry(stamp=t_last + 0.02 * k, seq=1000 + k,
+                                   position=(0.0, 0.0, 0.0), orientation=(1.0, 0.0, 0.0, 0.0),
+                                   linear_velocity=(0.3, 0.0, 0.0),
+                                   angular_velocity=(0.0, 0.0, 0.0)).encode())
+            if k >= 10:
+                during.append(forces.msg.status)
+            time.sleep(0.002)
+        # by arrival time alone these samples are fresh and the status would be "ok"
+        assert set(during) == {"stale_odom"}, during
+        rep = Repeater(s, K.odom, odom, 0.02)
+        wait_for(lambda: forces.msg.status == "ok", timeout_s=3.0, what="recovered")
+    finally:
+        rep.stop()

@@ -273,6 +273,49 @@ def world_to_robot(f_world: np.ndarray, yaw: float) -> np.ndarray:
 # ---------------------------------------------------------------- engine with fail-safe
 
 
+class SourceLag:
+    """How late a sample is, judged by its source stamp, whatever the clocks' offset.
+
+    Arrival time alone cannot tell a queued sample from a fresh one: after a short
+    network cut a router delivers the backlog of odometry at once, seconds old but
+    just arrived. The lag ``arrival - stamp`` holds the clocks' offset plus the
+    transport delay; its running floor is the offset. A sample's age is its lag
+    above that floor. The floor may creep up at ``rise_per_s`` (a source clock a
+    little slower than ours); a stamp that goes back (a simulator reset) starts a
+    new floor; and lateness that persists for ``rebase_after_s`` while stamps
+    advance at about the arrival rate is a clock change, not a backlog, so it
+    becomes the new floor.
+    """
+
+    def __init__(self, tolerance_s: float, rise_per_s: float = 0.05,
+                 rebase_after_s: float = 0.2):
+        self.tolerance_s, self.rise, self.rebase_after_s = tolerance_s, rise_per_s, rebase_after_s
+        self.floor: float | None = None
+        self._last_rx = self._last_stamp = None
+        self._late_since: tuple[float, float] | None = None
+
+    def age(self, stamp_s: float, rx_s: float) -> float:
+        if self._last_stamp is not None and stamp_s < self._last_stamp - 1e-6:
+            self.floor = None                       # the source clock went back
+        lag = rx_s - stamp_s
+        if self.floor is None or lag <= self.floor:
+            self.floor, self._late_since = lag, None
+        else:
+            self.floor = min(lag, self.floor + self.rise * max(0.0, rx_s - self._last_rx))
+            if lag - self.floor > self.tolerance_s:
+                if self._late_since is None:
+                    self._late_since = (rx_s, stamp_s)
+                else:
+                    rx0, st0 = self._late_since
+                    steady = (stamp_s - st0) <= 2.0 * (rx_s - rx0)
+                    if rx_s - rx0 >= self.rebase_after_s and steady:
+                        self.floor, self._late_since = lag, None
+            else:
+                self._late_since = None
+        self._last_rx, self._last_stamp = rx_s, stamp_s
+        return max(0.0, lag - self.floor)
+
+
 @dataclass(frozen=True)
 class StaleLimits:
     odom_stale_after_s: float = 0.2

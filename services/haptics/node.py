@@ -37,7 +37,8 @@ from common.schema import (
     SchemaError,
     now_s,
 )
-from services.haptics.core import GpfParams, HapticsEngine, StaleLimits, yaw_from_quaternion
+from services.haptics.core import (GpfParams, HapticsEngine, SourceLag, StaleLimits,
+                                   yaw_from_quaternion)
 
 
 def params_from_config(cfg: HapticsConfig) -> tuple[GpfParams, StaleLimits]:
@@ -89,6 +90,7 @@ class HapticsNode(Service):
         params, limits = params_from_config(self.cfg)
         self.engine = HapticsEngine(params=params, limits=limits, mode=self.cfg.mode)
         self.periods = PeriodStats()
+        self.odom_lag = SourceLag(tolerance_s=self.cfg.odom_stale_s)
         self._seq = 0
         self._last_status = None
         self._last_attn_ok = None
@@ -107,9 +109,18 @@ class HapticsNode(Service):
             self.reject(str(exc), key)
 
     def on_odom(self, msg: Odometry, _sample) -> None:
+        # Judge freshness by the source stamp too: a backlog delivered after a network
+        # cut arrives now but is old (SourceLag); its effective receive time is then old.
+        now = time.monotonic()
+        age = self.odom_lag.age(msg.stamp, now)
+        if age > self.cfg.odom_stale_s:
+            self.count("odom_late")
         yaw = yaw_from_quaternion(*msg.orientation)
-        self._engine_call("odom", self.engine.update_odometry, msg.position[:2], yaw,
-                          msg.linear_velocity[:2])
+        try:
+            self.engine.update_odometry(msg.position[:2], yaw, msg.linear_velocity[:2],
+                                        now - age)
+        except ValueError as exc:
+            self.reject(str(exc), "odom")
 
     def on_occupancy(self, msg: OccupancyGrid, _sample) -> None:
         self._engine_call("occupancy", self.engine.update_occupancy, msg.data, msg.origin,
