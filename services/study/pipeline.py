@@ -35,7 +35,7 @@ from common.config import (DeviceConfig, HapticsConfig, MapperConfig, MemoryConf
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.device.mapping import DeviceMapping
 from services.device.node import mapping_from_config
-from services.haptics.core import HapticsEngine, world_to_robot, yaw_from_quaternion
+from services.haptics.core import HapticsEngine, yaw_from_quaternion
 from services.haptics.node import params_from_config as haptics_params
 from services.mapper.core import OccupancyMap, Reprojector
 from services.mapper.node import params_from_config as mapper_params
@@ -159,7 +159,6 @@ class TrialResult:
     trace: dict
     events: list
     timing_s: dict
-    snapshots: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"spec": self.spec, "subject_params": self.subject_params, "metrics": self.metrics,
@@ -170,8 +169,7 @@ class LockstepTrial:
     """Runs one trial of one simulated subject with one haptic mode."""
 
     def __init__(self, spec: TrialSpec, settings: PipelineSettings = PipelineSettings(),
-                 cfg: Configs | None = None, snapshot_times_s: tuple[float, ...] = (),
-                 keep_frames: int = 0):
+                 cfg: Configs | None = None):
         self.spec, self.settings = spec, settings
         self.cfg = cfg or Configs()
         cam = CameraSpec(width=settings.camera_width_px, height=settings.camera_height_px)
@@ -192,8 +190,6 @@ class LockstepTrial:
         self.operator = SimulatedOperator(task_from_sim(self.sim), self.subject, spec.seed,
                                           dc.workspace_m, dc.deadband_m, dc.max_linear_mps,
                                           dc.max_angular_radps)
-        self.snapshot_times = sorted(snapshot_times_s)
-        self.keep_frames = keep_frames
 
     def run(self) -> TrialResult:
         st, sim = self.settings, self.sim
@@ -210,7 +206,6 @@ class LockstepTrial:
                                  "fx_gpf", "fy_gpf", "f_device", "phase", "attn_ok")}
         timing = {"physics": 0.0, "render": 0.0, "haptics": 0.0, "operator": 0.0}
         force_sum = contention = 0.0
-        frames, snapshots = [], []
         tick = n_frames = 0
         next_frame_t = sim.sim_time_s
         wall0 = time.perf_counter()
@@ -231,17 +226,12 @@ class LockstepTrial:
                 frame = sim.render()
                 t3 = time.perf_counter()
                 timing["render"] += t3 - t2
-                sal, _proj = self.perception.frame(frame.stamp_s, frame.rgb, frame.depth,
+                self.perception.frame(frame.stamp_s, frame.rgb, frame.depth,
                                                    frame.K, frame.T_world_camera)
                 if n_frames % occ_every == 0:
                     self.engine.update_occupancy(*self.perception.occupancy_window(), now)
                 data, origin, res = self.perception.attentiveness_window()
                 self.engine.update_attentiveness(data, origin, res, now)
-                if len(frames) < self.keep_frames and n_frames % 25 == 5:
-                    frames.append({"t": now, "rgb": frame.rgb, "saliency": sal})
-                while self.snapshot_times and now >= self.snapshot_times[0]:
-                    self.snapshot_times.pop(0)
-                    snapshots.append(self._snapshot(now, self.perception.camera_xy))
                 n_frames += 1
             t4 = time.perf_counter()
             out = self.engine.compute(now)
@@ -303,17 +293,9 @@ class LockstepTrial:
         timing.update({k: v for k, v in self.perception.timing.items()})
         timing["wall"] = wall
         res = TrialResult(asdict(self.spec) | {"key": self.spec.key, "seed": self.spec.seed},
-                          self.subject.to_dict(), metrics, trace, _jsonable(events), timing,
-                          snapshots)
-        res.frames = frames
+                          self.subject.to_dict(), metrics, trace, _jsonable(events), timing)
         sim.close()
         return res
-
-    def _snapshot(self, t_s: float, robot_xy) -> dict:
-        data, origin, res = self.perception.attentiveness_window(robot_xy)
-        occ, occ_origin, _ = self.perception.occupancy_window()
-        return {"t": t_s, "robot_xy": tuple(map(float, robot_xy)), "attn": data,
-                "origin": origin, "occ": occ, "occ_origin": occ_origin, "res": res}
 
 
 def _jsonable(events: list) -> list:
@@ -321,7 +303,3 @@ def _jsonable(events: list) -> list:
     for e in events:
         out.append({k: (v if not isinstance(v, np.generic) else v.item()) for k, v in e.items()})
     return out
-
-
-def world_force_to_robot(f_world, yaw: float):
-    return world_to_robot(np.asarray(f_world, dtype=float), yaw)
