@@ -149,7 +149,29 @@ def analyse(trials: list[dict], modes=MODES) -> dict:
         out["metrics"][key] = entry
     done = [t for t in trials if t["metrics"]["completed"]]
     out["completed_trials"] = len(done)
+    by = {}
+    for t in trials:
+        env, mode = t["spec"]["env"], t["spec"]["mode"]
+        ok, n = by.setdefault(env, {}).get(mode, (0, 0))
+        by[env][mode] = (ok + bool(t["metrics"]["completed"]), n + 1)
+    out["completion_by_env_mode"] = by
     return out
+
+
+def _load_runs(out_dir: Path) -> list[dict]:
+    try:
+        return json.loads((out_dir / "runs.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return []
+
+
+def record_run(out_dir: Path, info: dict, settings) -> None:
+    """Keep each run's throughput, so a report rewritten later still shows it."""
+    runs = _load_runs(out_dir)
+    runs.append(info | {"camera": f"{settings.camera_width_px}x{settings.camera_height_px}",
+                        "camera_rate_hz": settings.camera_rate_hz,
+                        "finished_unix_s": time.time()})
+    (out_dir / "runs.json").write_text(json.dumps(runs, indent=1))
 
 
 def _fmt(v: float, key: str) -> str:
@@ -202,6 +224,22 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
     plot = plot_study_bars(summary, [(k, lbl) for k, lbl, _ in METRICS], modes,
                            out_dir / "metrics.png")
     lines += [f"![metrics]({plot.name})", ""]
+    counts = analysis.get("completion_by_env_mode", {})
+    if counts:
+        envs = sorted(counts)
+        lines += ["## Trials that reached the goal", "",
+                  "Trials still running at the time limit count with that limit as their "
+                  "completion time.", "",
+                  "| env | " + " | ".join(m.upper() for m in modes) + " |",
+                  "|---" * (1 + len(modes)) + "|"]
+        for env in envs:
+            lines.append(f"| {env} | " + " | ".join(
+                f"{counts[env][m][0]} / {counts[env][m][1]}" if m in counts[env] else "-"
+                for m in modes) + " |")
+        lines.append("")
+    if not run_info.get("new_trials"):
+        runs = _load_runs(out_dir)
+        run_info = runs[-1] if runs else run_info
     if run_info.get("new_trials"):
         stage = run_info["stage_s"]
         total = sum(v for k, v in stage.items() if k != "wall") or 1.0
@@ -253,6 +291,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("\name study: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+    if info["new_trials"]:
+        record_run(out, info, settings)
     keys = {s.key for s in specs}
     trials = [t for t in load_trials(out) if t["spec"]["key"] in keys]
     analysis = analyse(trials, args.modes)
