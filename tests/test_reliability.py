@@ -167,6 +167,13 @@ def _kill_each(p: Pipeline) -> None:
             t = w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is False, 10,
                        t_stop, "GPF fallback without attentiveness")
             w.wait("haptics/force", lambda m: True, 5, t + 0.5, "forces during the outage")
+        if victim == "device":
+            # a warm restart can be back within the sim's 0.3 s cmd_vel threshold, so
+            # freeze the device first: cmd_vel falls silent for as long as we like
+            stale0 = _sim_stale_steps(p)
+            os.kill(before["device"], signal.SIGSTOP)
+            wait_for(lambda s0=stale0: _sim_stale_steps(p) > s0, 20,
+                     what="sim zeroes its target without cmd_vel")
         t0 = _kill(p, victim)
         _others_survive(p, victim, before)
         detail = ""
@@ -201,9 +208,6 @@ def _kill_each(p: Pipeline) -> None:
             w.wait("cmd_vel", is_moving_cmd, 60, tz, "cmd_vel moving again")
             detail = f"cmd_vel 0 after {tz - t0:.2f} s"
         elif victim == "device":
-            stale0 = _sim_stale_steps(p)
-            wait_for(lambda s0=stale0: _sim_stale_steps(p) > s0, 20,
-                     what="sim zeroes its target without cmd_vel")
             w.wait("cmd_vel", is_moving_cmd, 60, t0, "cmd_vel back")
             detail = "cmd_vel silent; sim zeroed its target (cmd_stale_steps)"
         elif victim == "router":
