@@ -36,6 +36,25 @@ def wait_for(predicate: Callable[[], object], timeout_s: float = 5.0, period_s: 
         time.sleep(period_s)
 
 
+class Putter:
+    """A session whose ``put`` goes through a declared publisher and first waits until a
+    subscriber matches, so a first message is never lost to route propagation."""
+
+    def __init__(self, session):
+        self._s = session
+        self._pubs = {}
+
+    def put(self, key, payload):
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self._s.declare_publisher(key)
+            wait_for(lambda: pub.matching_status.matching, 10.0, what=f"a subscriber on {key}")
+        pub.put(payload)
+
+    def __getattr__(self, name):
+        return getattr(self._s, name)
+
+
 def router_config(endpoint: str) -> zenoh.Config:
     conf = zenoh.Config()
     conf.insert_json5("mode", '"router"')

@@ -17,7 +17,7 @@ import pytest
 from common.config import MapperConfig, MemoryConfig
 from common.keys import Keys
 from common.schema import OccupancyGrid, Odometry, RgbdFrame, SaliencyMap, VisibleCells
-from common.testing import start_service_thread, wait_for
+from common.testing import Putter, start_service_thread, wait_for
 from services.mapper.core import MapperParams, Reprojector
 from services.mapper.node import MapperNode, params_from_config
 from services.mapper.scene import Box, intrinsics, look_at, render
@@ -32,24 +32,6 @@ POSE_SEE = look_at((0.0, -2.0, 0.6), math.atan2(3.0, 3.2))  # sees the box past 
 POSE_HIDDEN = look_at((0.0, 1.0, 0.6), 0.0)                 # the wall hides the box
 
 
-
-class Putter:
-    """A session whose ``put`` goes through a declared publisher and first waits until a
-    subscriber matches, so a first message is never lost to route propagation."""
-
-    def __init__(self, session):
-        self._s = session
-        self._pubs = {}
-
-    def put(self, key, payload):
-        pub = self._pubs.get(key)
-        if pub is None:
-            pub = self._pubs[key] = self._s.declare_publisher(key)
-            wait_for(lambda: pub.matching_status.matching, 10.0, what=f"a subscriber on {key}")
-        pub.put(payload)
-
-    def __getattr__(self, name):
-        return getattr(self._s, name)
 
 def frame(seq, stamp, T, with_pose=True, sal_scale=1):
     depth, sal = render([WALL, TARGET], T, K, W, H)

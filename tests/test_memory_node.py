@@ -15,7 +15,7 @@ import pytest
 from common.config import MemoryConfig
 from common.keys import Keys
 from common.schema import AttentivenessMap, Odometry, VisibleCells
-from common.testing import start_service_thread, wait_for
+from common.testing import Putter, start_service_thread, wait_for
 from services.memory.node import MemoryNode
 
 KEYS = Keys()
@@ -24,24 +24,6 @@ OBSTACLE = np.array([[50 + a, b] for a in range(5) for b in range(5)], np.int32)
 WALL = np.array([[150, b] for b in range(-100, 100)], np.int32)                    # x = 3 m
 
 
-
-class Putter:
-    """A session whose ``put`` goes through a declared publisher and first waits until a
-    subscriber matches, so a first message is never lost to route propagation."""
-
-    def __init__(self, session):
-        self._s = session
-        self._pubs = {}
-
-    def put(self, key, payload):
-        pub = self._pubs.get(key)
-        if pub is None:
-            pub = self._pubs[key] = self._s.declare_publisher(key)
-            wait_for(lambda: pub.matching_status.matching, 10.0, what=f"a subscriber on {key}")
-        pub.put(payload)
-
-    def __getattr__(self, name):
-        return getattr(self._s, name)
 
 def visible(stamp, seq, with_obstacle, camera_xy=(0.0, 0.0)):
     cells = np.concatenate([OBSTACLE, WALL]) if with_obstacle else WALL
