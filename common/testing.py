@@ -7,9 +7,15 @@ deadline instead of sleeping a fixed time.
 from __future__ import annotations
 
 import json
+import os
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Callable
 
 import zenoh
@@ -53,6 +59,29 @@ class Putter:
 
     def __getattr__(self, name):
         return getattr(self._s, name)
+
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+@contextmanager
+def service_process(module: str, *args: str):
+    """``python -m module args`` in its own process group; killed at exit if still running."""
+    proc = subprocess.Popen([sys.executable, "-m", module, *args], cwd=REPO_ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def interrupt(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
+    """SIGINT to the process group, as Ctrl-C would; returns the exit code."""
+    os.killpg(proc.pid, signal.SIGINT)
+    return proc.wait(timeout=timeout_s)
 
 
 def router_config(endpoint: str) -> zenoh.Config:

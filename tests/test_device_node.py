@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -14,7 +13,7 @@ import pytest
 from common.config import DeviceConfig
 from common.keys import Keys
 from common.schema import DeviceState, HapticForce, VelocityCommand
-from common.testing import start_service_thread, wait_for
+from common.testing import interrupt, service_process, start_service_thread, wait_for
 from services.device.backends import DeviceBackend
 from services.device.node import DeviceNode
 
@@ -127,19 +126,11 @@ def test_cmd_vel_follows_the_device_and_each_safety_rule(zenoh_router, zsession)
 def test_sim_falcon_process_exits_cleanly_and_sends_zero(zenoh_router, zsession):
     s = zsession()
     cmd = Latest(s, K.cmd_vel, VelocityCommand)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "services.device", "--connect", zenoh_router,
-         "--set", 'sim_script="forward"', "--set", "require_force=false"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
-    try:
+    with service_process("services.device", "--connect", zenoh_router,
+                         "--set", 'sim_script="forward"', "--set", "require_force=false") as proc:
         wait_for(lambda: cmd.msg and cmd.msg.linear > 0.05, timeout_s=15.0,
                  what="scripted forward push from the process")
-        os.killpg(proc.pid, signal.SIGINT)
-        assert proc.wait(timeout=5.0) == 0
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        assert interrupt(proc) == 0
     wait_for(lambda: cmd.all[-1].linear == 0.0, what="zero cmd_vel at shutdown")
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -17,7 +16,7 @@ import pytest
 from common.config import EyetrackerConfig, MapperConfig, MemoryConfig, load_service_config
 from common.keys import Keys
 from common.schema import AttentivenessMap, RgbdFrame, SaliencyMap, VisibleCells
-from common.testing import start_service_thread
+from common.testing import interrupt, service_process, start_service_thread
 from services.eyetracker.core import GazeSample, foveal_map, gaze_pixel
 from services.eyetracker.node import EyetrackerNode
 from services.saliency.core import depth_saliency, fuse
@@ -185,20 +184,11 @@ def test_mapper_and_memory_run_unchanged_on_gaze(zenoh_router, zsession, gaze):
 def test_process_with_simulated_gaze_publishes_and_exits_on_sigint(zenoh_router, zsession):
     s = zsession()
     got = Collector(s, K.saliency, SaliencyMap)
-    proc = subprocess.Popen([sys.executable, "-m", "services.eyetracker", "--connect",
-                             zenoh_router, "--config",
-                             os.path.join(ROOT, "deploy/config/eyetracker.json5")],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
-    try:
+    with service_process("services.eyetracker", "--connect", zenoh_router, "--config",
+                         os.path.join(ROOT, "deploy/config/eyetracker.json5")) as proc:
         publish_until(s, lambda: got.by_seq(), 1, "a map from the process", timeout_s=20.0)
         assert all(m.source == "gaze" for m in got.by_seq().values())
-        os.killpg(proc.pid, signal.SIGINT)
-        assert proc.wait(timeout=5.0) == 0
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        assert interrupt(proc) == 0
 
 
 @pytest.mark.skipif(importlib.util.find_spec("zmq") is not None, reason="pyzmq is installed")

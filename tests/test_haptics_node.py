@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -24,7 +21,7 @@ from common.schema import (
     Odometry,
     VelocityCommand,
 )
-from common.testing import start_service_thread, wait_for
+from common.testing import interrupt, service_process, start_service_thread, wait_for
 from services.device.node import DeviceNode
 from services.haptics.node import HapticsNode
 
@@ -212,18 +209,9 @@ def _bad_counts(session):
 def test_process_starts_publishes_and_exits_cleanly_on_sigint(zenoh_router, zsession):
     s = zsession()
     forces = Latest(s, K.haptics_force, HapticForce)
-    proc = subprocess.Popen([sys.executable, "-m", "services.haptics", "--connect", zenoh_router],
-                            cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
-    try:
+    with service_process("services.haptics", "--connect", zenoh_router) as proc:
         wait_for(lambda: forces.count > 100, timeout_s=15.0, what="forces from the process")
-        os.killpg(proc.pid, signal.SIGINT)
-        assert proc.wait(timeout=5.0) == 0
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        assert interrupt(proc) == 0
 
 
 def test_config_files_load_and_match_the_core_defaults():

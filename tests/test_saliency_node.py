@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -17,7 +14,7 @@ import pytest
 from common.config import SaliencyConfig, load_service_config
 from common.keys import Keys
 from common.schema import RgbdFrame, SaliencyMap, array_to_wire
-from common.testing import start_service_thread, wait_for
+from common.testing import interrupt, service_process, start_service_thread, wait_for
 from services.saliency.core import FusionParams, IttiParams
 from services.saliency.node import SaliencyNode, pipeline_from_config
 
@@ -148,19 +145,11 @@ def test_small_frame_is_rejected_with_a_counter(node, zsession):
 def test_process_publishes_and_exits_cleanly_on_sigint(zenoh_router, zsession):
     s = zsession()
     got = Collector(s)
-    proc = subprocess.Popen([sys.executable, "-m", "services.saliency", "--connect", zenoh_router,
-                             "--config", os.path.join(ROOT, "deploy/config/saliency.json5")],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
-    try:
+    with service_process("services.saliency", "--connect", zenoh_router, "--config",
+                         os.path.join(ROOT, "deploy/config/saliency.json5")) as proc:
         put_until(s, lambda: got.seqs(), lambda: frame(5).encode(), "map from the process",
                   timeout_s=20.0)
-        os.killpg(proc.pid, signal.SIGINT)
-        assert proc.wait(timeout=5.0) == 0
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        assert interrupt(proc) == 0
 
 
 def test_config_file_matches_the_defaults_and_the_core():
