@@ -63,6 +63,23 @@ if [ -z "$reuse" ]; then
     mm=${ver%.*}
     "$PY" -c 'import venv, ensurepip' 2>/dev/null ||
         fail "'$PY' (Python $ver) has no venv/ensurepip module; install it (Debian/Ubuntu: apt install python$mm-venv) or set PYTHON= to another Python >= 3.11"
+fi
+if [ -n "$reuse" ]; then PY=$VPY; fi
+
+# Extras are checked against pyproject.toml so that a misspelt one is an error, not a
+# silently smaller install (pip only warns).
+"$PY" - "$EXTRAS" <<'EOF' || exit 2
+import sys, tomllib
+wanted = [e for e in sys.argv[1].split(",") if e]
+offered = sorted(tomllib.load(open("pyproject.toml", "rb"))["project"].get("optional-dependencies", {}))
+unknown = [e for e in wanted if e not in offered]
+if unknown:
+    print(f"install: unknown extra {', '.join(unknown)}; pyproject.toml offers {', '.join(offered)}",
+          file=sys.stderr)
+    sys.exit(2)
+EOF
+
+if [ -z "$reuse" ]; then
     if [ -e "$VENV" ]; then
         say "recreating $VENV with $PY (Python $ver); it was made with another or a broken interpreter"
     else
@@ -74,19 +91,6 @@ if [ -z "$reuse" ]; then
 fi
 
 # ------------------------------------------------------------------ the project
-
-# Extras are checked against pyproject.toml so that a misspelt one is an error, not a
-# silently smaller install (pip only warns).
-"$VPY" - "$EXTRAS" <<'EOF' || exit 2
-import sys, tomllib
-wanted = [e for e in sys.argv[1].split(",") if e]
-offered = sorted(tomllib.load(open("pyproject.toml", "rb"))["project"].get("optional-dependencies", {}))
-unknown = [e for e in wanted if e not in offered]
-if unknown:
-    print(f"install: unknown extra {', '.join(unknown)}; pyproject.toml offers {', '.join(offered)}",
-          file=sys.stderr)
-    sys.exit(2)
-EOF
 
 target=.; [ -n "$EXTRAS" ] && target=".[$EXTRAS]"
 want=$("$VPY" - "$EXTRAS" <<'EOF'
