@@ -18,6 +18,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("common.recorder:cmd_replay", "publish an MCAP recording again"),
     "console": ("services.console.main:main",
                 "operator console in the browser: live view, maps, driving (:8080)"),
+    "foxglove": ("services.foxglove.main:main",
+                 "serve the live system to Foxglove (ws://127.0.0.1:8765; ame[foxglove])"),
+    "export": ("services.foxglove.main:cmd_export",
+               "convert an ame record MCAP file into Foxglove's schemas"),
 }
 
 

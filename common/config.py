@@ -457,6 +457,48 @@ class ConsoleConfig(Section):
 
 
 @dataclass
+class FoxgloveConfig(Section):
+    """``ame foxglove``: the AME keys served live to Foxglove (see docs/foxglove.md)."""
+
+    SECTION: ClassVar[str] = "foxglove"
+    host: str = "127.0.0.1"               # WebSocket bind address; loopback unless you mean it
+    port: int = 8765                      # Foxglove's default; 0 = any free port (tests)
+    camera_format: str = "jpeg"           # jpeg -> CompressedImage, raw -> RawImage rgb8
+    jpeg_quality: int = 80
+    overlay_alpha: float = 0.5            # saliency blended over the camera frame
+    arrow_m_per_n: float = 0.1            # force arrow length in the 3-D view per newton
+    camera_max_hz: float = 10.0           # rate bounds per Foxglove channel (newest wins)
+    saliency_max_hz: float = 10.0
+    map_max_hz: float = 2.0
+    force_max_hz: float = 50.0
+    tf_max_hz: float = 50.0
+    health_period_s: float = 0.5          # /ame/health and "quiet" status messages
+    camera_stale_s: float = 1.0           # a stream with no message this long is shown quiet
+    saliency_stale_s: float = 2.0
+    odom_stale_s: float = 0.5
+    occupancy_stale_s: float = 3.0
+    attentiveness_stale_s: float = 1.5
+    force_stale_s: float = 0.5
+    message_backlog: int = 64             # per-client queue; the oldest data is dropped first
+
+    def validate(self):
+        s = self.SECTION
+        if not isinstance(self.host, str) or not self.host:
+            raise ValueError(f"{s}.host: must be an address such as 127.0.0.1 (got {self.host!r})")
+        check_range(s, "port", self.port, 0, 65535)
+        check_choice(s, "camera_format", self.camera_format, ("jpeg", "raw"))
+        check_range(s, "jpeg_quality", self.jpeg_quality, 10, 100)
+        check_range(s, "overlay_alpha", self.overlay_alpha, 0.0, 1.0)
+        check_positive(s, "arrow_m_per_n", self.arrow_m_per_n)
+        for name in ("camera_max_hz", "saliency_max_hz", "map_max_hz", "force_max_hz",
+                     "tf_max_hz", "health_period_s", "camera_stale_s", "saliency_stale_s",
+                     "odom_stale_s", "occupancy_stale_s", "attentiveness_stale_s",
+                     "force_stale_s"):
+            check_positive(s, name, getattr(self, name))
+        check_range(s, "message_backlog", self.message_backlog, 1, 100_000)
+
+
+@dataclass
 class RouterConfig(Section):
     SECTION: ClassVar[str] = "router"
 

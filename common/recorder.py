@@ -49,22 +49,23 @@ def _stamp_ns(payload: bytes, fallback_ns: int) -> int:
     return fallback_ns
 
 
-class McapRecorder:
-    """Writes samples to an MCAP file from a queue, off the Zenoh callback thread."""
+class QueuedRecorder:
+    """Takes samples from the Zenoh callback thread and writes them on its own thread.
 
-    def __init__(self, path: Path, robot: str):
-        self.path = path
-        self._fh = open(path, "wb")
-        self._writer = Writer(self._fh, compression=CompressionType.ZSTD)
-        self._writer.start(profile=PROFILE, library="ame-recorder")
-        self._writer.add_metadata("ame", {"robot": robot, "started_unix_s": f"{time.time():.3f}"})
-        self._channels: dict[str, int] = {}
-        self._seq: dict[str, int] = {}
+    Subclasses implement ``_write(key, payload, log_ns)`` and ``_finish()``; the queue is
+    bounded, a full queue drops (and counts) rather than stall Zenoh.
+    """
+
+    def __init__(self):
         self._queue: queue.Queue = queue.Queue(maxsize=10_000)
         self.written = 0
         self.dropped = 0
         self._thread = threading.Thread(target=self._drain, daemon=True, name="mcap-writer")
         self._thread.start()
+
+    @property
+    def n_channels(self) -> int:
+        return len(self._channels)
 
     def offer(self, key: str, payload: bytes) -> None:
         try:
@@ -77,20 +78,45 @@ class McapRecorder:
             item = self._queue.get()
             if item is None:
                 return
-            key, payload, log_ns = item
-            ch = self._channels.get(key)
-            if ch is None:
-                ch = self._writer.register_channel(key, MESSAGE_ENCODING, 0,
-                                                   {"zenoh_encoding": ENCODING})
-                self._channels[key] = ch
-            seq = self._seq.get(key, 0)
-            self._seq[key] = seq + 1
-            self._writer.add_message(ch, log_ns, payload, _stamp_ns(payload, log_ns), seq)
-            self.written += 1
+            self._write(*item)
+
+    def _write(self, key: str, payload: bytes, log_ns: int) -> None:
+        raise NotImplementedError
+
+    def _finish(self) -> None:
+        raise NotImplementedError
 
     def close(self) -> None:
         self._queue.put(None)
         self._thread.join(timeout=30)
+        self._finish()
+
+
+class McapRecorder(QueuedRecorder):
+    """Writes samples to an MCAP file as they came (msgpack), off the Zenoh callback thread."""
+
+    def __init__(self, path: Path, robot: str):
+        self.path = path
+        self._fh = open(path, "wb")
+        self._writer = Writer(self._fh, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library="ame-recorder")
+        self._writer.add_metadata("ame", {"robot": robot, "started_unix_s": f"{time.time():.3f}"})
+        self._channels: dict[str, int] = {}
+        self._seq: dict[str, int] = {}
+        super().__init__()
+
+    def _write(self, key: str, payload: bytes, log_ns: int) -> None:
+        ch = self._channels.get(key)
+        if ch is None:
+            ch = self._writer.register_channel(key, MESSAGE_ENCODING, 0,
+                                               {"zenoh_encoding": ENCODING})
+            self._channels[key] = ch
+        seq = self._seq.get(key, 0)
+        self._seq[key] = seq + 1
+        self._writer.add_message(ch, log_ns, payload, _stamp_ns(payload, log_ns), seq)
+        self.written += 1
+
+    def _finish(self) -> None:
         self._writer.finish()
         self._fh.close()
 
@@ -157,13 +183,19 @@ class RecorderNode(Service):
 
     name = "recorder"
 
-    def __init__(self, cfg, runtime, out: Path, exprs: list[str] | None = None):
+    def __init__(self, cfg, runtime, out: Path, exprs: list[str] | None = None,
+                 foxglove: bool = False):
         super().__init__(cfg, runtime)
-        self.out, self.exprs = out, exprs
-        self.rec: McapRecorder | None = None
+        self.out, self.exprs, self.foxglove = out, exprs, foxglove
+        self.rec: QueuedRecorder | None = None
 
     def setup(self):
-        self.rec = McapRecorder(self.out, self.keys.robot)
+        if self.foxglove:
+            from services.foxglove.recording import FoxgloveRecorder
+
+            self.rec = FoxgloveRecorder(self.out, self.keys.robot)
+        else:
+            self.rec = McapRecorder(self.out, self.keys.robot)
         skip = (self.keys.prefix + "/config/", self.keys.prefix + "/alive/")
         for expr in self.exprs or [self.keys.everything]:
             def on_sample(payload, sample, _skip=skip):
@@ -175,7 +207,8 @@ class RecorderNode(Service):
     def extra_status(self):
         rec = self.rec
         return {"file": str(self.out), "written": rec.written if rec else 0,
-                "dropped": rec.dropped if rec else 0}
+                "dropped": rec.dropped if rec else 0,
+                "format": "foxglove" if self.foxglove else "msgpack"}
 
     def teardown(self):
         if self.rec is not None:
@@ -189,17 +222,30 @@ def cmd_record(argv=None) -> int:
                        help="key expression to record (default ame/{robot}/**); repeatable")
         p.add_argument("--for", dest="duration_s", type=float,
                        help="stop after this many seconds")
+        p.add_argument("--foxglove", action="store_true",
+                       help="write Foxglove's schemas (images, grids, transforms, arrows) "
+                            "instead of msgpack; needs ame[foxglove]; such a file opens in "
+                            "Foxglove but cannot be replayed (ame export converts a msgpack "
+                            "recording later)")
 
     args, cfg, rt = parse_service_args("Record AME traffic to an MCAP file.", EmptyConfig,
                                        argv, extra)
+    if args.foxglove:
+        try:
+            import foxglove  # noqa: F401
+        except ImportError:
+            print("ame record: --foxglove needs the foxglove-sdk package: "
+                  "pip install 'ame[foxglove]'", file=sys.stderr)
+            return 2
     setup_logging(rt.log_level, "recorder")
-    node = RecorderNode(cfg, rt, Path(args.out), args.key)
+    node = RecorderNode(cfg, rt, Path(args.out), args.key, foxglove=args.foxglove)
     install_stop_signals(node.stop_event)
     if args.duration_s is not None:
         threading.Timer(args.duration_s, node.stop_event.set).start()
     node.run_forever()
     rec = node.rec
-    print(f"ame record: {rec.written} messages on {len(rec._channels)} keys written to "
+    what = "Foxglove messages on {} channels" if args.foxglove else "messages on {} keys"
+    print(f"ame record: {rec.written} {what.format(rec.n_channels)} written to "
           f"{args.out}" + (f" ({rec.dropped} dropped: writer fell behind)" if rec.dropped else ""),
           file=sys.stderr)
     return 0

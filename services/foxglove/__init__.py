@@ -1,0 +1,1 @@
+"""Foxglove live view and recordings of AME (optional extra ``ame[foxglove]``)."""
