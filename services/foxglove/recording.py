@@ -129,9 +129,15 @@ def export(src: Path, dst: Path) -> ConvertCounts:
     with fh:
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         robot = meta.get("ame", {}).get("robot", "")
+        summary = reader.get_summary()
+        encodings = {c.message_encoding for c in summary.channels.values()} if summary else set()
         if header.profile != PROFILE and "ame" not in meta:
             raise ExportError(f"{src} was not written by ame record (profile "
                               f"{header.profile!r}); nothing to convert")
+        if summary is not None and encodings and MESSAGE_ENCODING not in encodings:
+            raise ExportError(f"{src} has no msgpack channels (encodings: "
+                              f"{sorted(encodings)}): not an ame record file, or already "
+                              f"converted")
         out = FoxgloveMcapWriter(dst, robot)
         try:
             for _schema, channel, message in reader.iter_messages(log_time_order=True):

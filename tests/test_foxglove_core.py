@@ -1,0 +1,93 @@
+"""The Foxglove bridge's pure core on hand-made inputs (no SDK, no Zenoh)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.foxglove import core
+
+
+def test_pacer_thins_a_burst_to_the_bound_and_keeps_the_newest():
+    p = core.Pacer.for_rate(10.0)           # 0.1 s
+    assert p.wait_s(0.0) is None and p.pop_due(0.0) is None
+    p.put("a")
+    assert p.wait_s(0.0) == 0.0 and p.pop_due(0.0) == "a"   # an idle channel sends at once
+    for t, item in ((0.01, "b"), (0.02, "c"), (0.03, "d")):
+        p.put(item)
+        assert p.pop_due(t) is None
+    assert p.wait_s(0.03) == pytest.approx(0.07)
+    assert p.pop_due(0.1) == "d"                              # the last of the burst goes out
+    assert (p.sent, p.replaced) == (2, 2)
+    assert p.pop_due(0.5) is None
+
+
+def test_pacer_over_a_fast_stream_never_exceeds_its_rate():
+    p = core.Pacer.for_rate(2.0)
+    out = []
+    for k in range(1000):                   # 100 Hz for 10 s
+        t = k * 0.01
+        p.put(k)
+        if (item := p.pop_due(t)) is not None:
+            out.append((t, item))
+    gaps = np.diff([t for t, _ in out])
+    assert len(out) == 20 and gaps.min() >= 0.5 - 1e-9
+    assert all(item == round(t / 0.01) for t, item in out)   # always the newest
+
+
+def test_pacer_rejects_nonsense_rates():
+    for bad in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ValueError):
+            core.Pacer.for_rate(bad)
+
+
+def test_stream_health_waiting_up_quiet_and_back():
+    h = core.StreamHealth({"camera": 1.0, "force": 0.5})
+    assert h.summary(0.0)["camera"]["state"] == "waiting" and h.changes(5.0) == []
+    h.rx("force", 10.0)
+    assert h.changes(10.2) == [] and h.summary(10.2)["force"]["state"] == "up"
+    assert h.changes(10.6) == [("force", True)]
+    assert h.changes(11.0) == []                              # reported once
+    assert h.summary(11.0)["force"] == {"state": "quiet", "up": False, "age_s": 1.0,
+                                        "received": 1}
+    h.rx("force", 11.1)
+    assert h.changes(11.2) == [("force", False)]
+    assert h.summary(11.2)["camera"]["state"] == "waiting"
+
+
+def test_quaternion_matrix_round_trip_and_relative_transform():
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        q = q if q[0] >= 0 else -q
+        r = core.quat_wxyz_to_matrix(q)
+        np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(core.matrix_to_quat_wxyz(r), q, atol=1e-9)
+    base = core.pose_matrix((1.0, 2.0, 0.0), core.yaw_quat_wxyz(math.pi / 2))
+    cam = core.pose_matrix((1.0, 3.0, 0.9), core.yaw_quat_wxyz(math.pi / 2))
+    rel = core.relative_transform(base, cam)
+    np.testing.assert_allclose(rel[:3, 3], [1.0, 0.0, 0.9], atol=1e-12)  # 1 m ahead, 0.9 up
+    np.testing.assert_allclose(rel[:3, :3], np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(base @ rel, cam, atol=1e-12)
+    with pytest.raises(ValueError):
+        core.quat_wxyz_to_matrix((0.0, 0.0, 0.0, 0.0))
+
+
+def test_cell_value_uses_the_contract_grid_convention():
+    data = np.arange(12, dtype=np.float32).reshape(3, 4)   # rows along y, columns along x
+    origin, res = (1.0, -1.0), 0.5
+    assert core.cell_value(data, origin, res, 1.0, -1.0) == 0.0
+    assert core.cell_value(data, origin, res, 2.7, -0.1) == data[1, 3]
+    assert core.cell_value(data, origin, res, 0.99, -1.0) is None
+    assert core.cell_value(data, origin, res, 3.0, -1.0) is None     # x = origin + 4 cells
+    assert core.cell_value(data, origin, res, 1.0, 0.5) is None
+
+
+def test_force_arrow_length_and_heading():
+    length, yaw = core.force_arrow((0.0, -2.0), 0.1)
+    assert length == pytest.approx(0.2) and yaw == pytest.approx(-math.pi / 2)
+    assert core.force_arrow((0.0, 0.0), 0.1) is None
+    assert core.force_arrow((math.nan, 0.0), 0.1) is None
