@@ -41,7 +41,8 @@ K = Keys()
 EXPECTED_SCHEMAS = {
     "/camera/image": "foxglove.RawImage", "/camera/depth": "foxglove.RawImage",
     "/camera/calibration": "foxglove.CameraCalibration", "/saliency": "foxglove.RawImage",
-    "/saliency/overlay": "foxglove.CompressedImage", "/map/occupancy": "foxglove.Grid",
+    "/saliency/heat": "foxglove.RawImage", "/saliency/overlay": "foxglove.CompressedImage",
+    "/map/occupancy": "foxglove.Grid",
     "/map/attentiveness": "foxglove.Grid", "/tf": "foxglove.FrameTransforms",
     "/haptics/force": "foxglove.SceneUpdate", "/haptics/stats": "ame.HapticStats",
     "/sim/events": "foxglove.Log", "/ame/health": "ame.BridgeHealth",
@@ -93,7 +94,7 @@ def test_client_sees_schemas_and_decodes_grids_and_images(bridge, zsession):
     make, client = bridge
     node = make()
     c = client(node, "/map/occupancy", "/map/attentiveness", "/camera/image", "/camera/depth",
-               "/camera/calibration", "/saliency", "/saliency/overlay")
+               "/camera/calibration", "/saliency", "/saliency/heat", "/saliency/overlay")
     assert c.subprotocol in ("foxglove.sdk.v1", "foxglove.websocket.v1")
     assert {t: c.topics()[t] for t in EXPECTED_SCHEMAS} == EXPECTED_SCHEMAS
 
@@ -107,7 +108,7 @@ def test_client_sees_schemas_and_decodes_grids_and_images(bridge, zsession):
              what="the frame at the bridge")
     put.put(K.saliency, sal.encode())
     for topic in ("/map/occupancy", "/map/attentiveness", "/camera/image", "/camera/depth",
-                  "/camera/calibration", "/saliency", "/saliency/overlay"):
+                  "/camera/calibration", "/saliency", "/saliency/heat", "/saliency/overlay"):
         wait_for(lambda t=topic: c.count(t), 10.0, what=f"a message on {topic}")
 
     g = c.messages("/map/occupancy")[-1]
@@ -135,6 +136,10 @@ def test_client_sees_schemas_and_decodes_grids_and_images(bridge, zsession):
     s = c.messages("/saliency")[-1]
     assert (s.width, s.height, s.encoding) == (4, 3, "32FC1")
     assert np.frombuffer(s.data, "<f4").tolist() == [0.25] * 12
+    heat = c.messages("/saliency/heat")[-1]
+    assert (heat.width, heat.height, heat.encoding, heat.step) == (8, 6, "rgba8", 32)
+    alpha = np.frombuffer(heat.data, np.uint8).reshape(6, 8, 4)[:, :, 3]
+    assert (alpha == round(0.25 * 255)).all()          # alpha = s, at the frame's size
     ov = c.messages("/saliency/overlay")[-1]
     assert ov.format == "jpeg"
     assert cv2.imdecode(np.frombuffer(ov.data, np.uint8), cv2.IMREAD_COLOR).shape == (6, 8, 3)
@@ -219,11 +224,12 @@ def test_bad_input_never_reaches_the_websocket(bridge, zsession):
     wait_for(lambda: any(cell(g, 2, 3, "<b") == 42 for g in c.messages("/map/occupancy")),
              10.0, what="the valid grid after the bad ones")
 
-    inputs = node.counters.snapshot()["inputs"]
-    for key in keys.values():
-        assert inputs[key]["decode_errors"] == 24, key
-    wait_for(lambda: node.counters.snapshot()["inputs"][K.sim_events]["decode_errors"] == 6,
-             what="the bad events counted")
+    def decode_errors():
+        inputs = node.counters.snapshot()["inputs"]
+        return {k: inputs[k]["decode_errors"] for k in (*keys.values(), K.sim_events)}
+
+    want = {**{k: 24 for k in keys.values()}, K.sim_events: 6}
+    wait_for(lambda: decode_errors() == want, 10.0, what="every bad payload counted")
     assert not c.bad_frames
     # every frame parses with its schema, and only the valid messages came through
     assert {t: len(c.messages(t)) for t in topics} == {

@@ -91,3 +91,13 @@ def test_force_arrow_length_and_heading():
     assert length == pytest.approx(0.2) and yaw == pytest.approx(-math.pi / 2)
     assert core.force_arrow((0.0, 0.0), 0.1) is None
     assert core.force_arrow((math.nan, 0.0), 0.1) is None
+
+
+def test_saliency_heat_is_frame_sized_with_alpha_from_saliency():
+    sal = np.array([[0.0, 1.0], [0.5, 0.0]], np.float32)
+    heat = core.saliency_heat_rgba(sal, 4, 4)
+    assert heat.shape == (4, 4, 4) and heat.dtype == np.uint8
+    assert heat[0, 0, 3] == 0 and heat[0, 3, 3] == 255       # corners keep their values
+    assert tuple(heat[0, 3, :3]) == (128, 0, 0)              # JET at 1: dark red
+    same = core.saliency_heat_rgba(sal, 2, 2)
+    assert same[:, :, 3].tolist() == [[0, 255], [128, 0]]

@@ -15,7 +15,11 @@ topic                       schema                   from
 /camera/depth               RawImage (32FC1, metres) camera/rgbd ``depth``
 /camera/calibration         CameraCalibration        camera/rgbd ``K``, size
 /saliency                   RawImage (32FC1, 0..1)   saliency
+/saliency/heat              RawImage (rgba8)         saliency as a heat image the size of
+                                                     its frame, alpha = s: the Image
+                                                     panel's overlay on /camera/image
 /saliency/overlay           CompressedImage (jpeg)   saliency blended over its own frame
+                                                     (for viewers without overlays)
 /map/occupancy              Grid (int8 occupancy)    map/occupancy
 /map/attentiveness          Grid (float32 m)         map/attentiveness
 /tf                         FrameTransforms          odom: world -> base_link;
@@ -53,6 +57,7 @@ T_IMAGE = "/camera/image"
 T_DEPTH = "/camera/depth"
 T_CALIB = "/camera/calibration"
 T_SALIENCY = "/saliency"
+T_HEAT = "/saliency/heat"
 T_OVERLAY = "/saliency/overlay"
 T_OCCUPANCY = "/map/occupancy"
 T_ATTENTIVENESS = "/map/attentiveness"
@@ -296,11 +301,15 @@ class Converter:
         out = []
         if wanted(T_SALIENCY):
             out.append((T_SALIENCY, raw_image(ts, CAMERA, s.saliency.astype("<f4"), "32FC1")))
+        frame = self._frame_for(s.seq) if (wanted(T_HEAT) or wanted(T_OVERLAY)) else None
+        if frame is None:
+            return out
+        if wanted(T_HEAT):
+            heat = core.saliency_heat_rgba(s.saliency, frame.height, frame.width)
+            out.append((T_HEAT, raw_image(ts, CAMERA, heat, "rgba8")))
         if wanted(T_OVERLAY):
-            frame = self._frame_for(s.seq)
-            if frame is not None:
-                rgb = camera_image(frame.rgb, s.saliency, self.opts.overlay_alpha)
-                out.append((T_OVERLAY, jpeg_image(ts, CAMERA, rgb, self.opts.jpeg_quality)))
+            rgb = camera_image(frame.rgb, s.saliency, self.opts.overlay_alpha)
+            out.append((T_OVERLAY, jpeg_image(ts, CAMERA, rgb, self.opts.jpeg_quality)))
         return out
 
     def _grid(self, g, ts, wanted):

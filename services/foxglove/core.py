@@ -1,6 +1,6 @@
 """The Foxglove bridge's pure parts: rate bounds, stream health, frames and forces.
 
-No Zenoh, no msgpack, no Foxglove SDK: numpy only, so every decision the bridge makes
+No Zenoh, no msgpack, no Foxglove SDK: numpy and OpenCV only, so every decision the bridge makes
 (what to send when, what counts as quiet, where the camera sits on the robot, which way
 an arrow points) is tested on tiny hand-written inputs.
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 # --------------------------------------------------------------------------- rate bounds
@@ -207,3 +208,17 @@ def force_arrow(force_xy, arrow_m_per_n: float, min_force_n: float = 1e-6):
 
 def yaw_quat_wxyz(yaw: float) -> tuple[float, float, float, float]:
     return math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)
+
+
+def saliency_heat_rgba(saliency: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Saliency in [0, 1] as an RGBA heat image of the frame's size: JET colours, alpha = s.
+
+    Meant to be composited over the camera image (Foxglove's Image panel overlays), so a
+    salient region is coloured and the rest stays the camera's own picture.
+    """
+    s = np.clip(np.nan_to_num(np.asarray(saliency, dtype=np.float32)), 0.0, 1.0)
+    if s.shape != (height, width):
+        s = cv2.resize(s, (width, height), interpolation=cv2.INTER_LINEAR)
+    s8 = np.round(s * 255.0).astype(np.uint8)
+    rgb = cv2.applyColorMap(s8, cv2.COLORMAP_JET)[:, :, ::-1]
+    return np.ascontiguousarray(np.dstack([rgb, s8]))
