@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,3 +102,15 @@ def test_saliency_heat_is_frame_sized_with_alpha_from_saliency():
     assert tuple(heat[0, 3, :3]) == (128, 0, 0)              # JET at 1: dark red
     same = core.saliency_heat_rgba(sal, 2, 2)
     assert same[:, :, 3].tolist() == [[0, 255], [128, 0]]
+
+
+def test_deploy_config_is_the_defaults_and_bad_fields_name_themselves():
+    from common.config import FoxgloveConfig, build_section, load_service_config
+
+    path = Path(__file__).resolve().parent.parent / "deploy" / "config" / "foxglove.json5"
+    cfg, _ = load_service_config(FoxgloveConfig, path)
+    assert cfg == FoxgloveConfig() and (cfg.host, cfg.port) == ("127.0.0.1", 8765)
+    for field, value in (("port", 70000), ("camera_format", "png"), ("map_max_hz", 0),
+                         ("jpeg_quality", 5), ("host", "")):
+        with pytest.raises(ValueError, match=f"foxglove.{field}"):
+            build_section(FoxgloveConfig, {field: value})

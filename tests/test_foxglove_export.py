@@ -158,3 +158,22 @@ def test_record_foxglove_writes_foxglove_schemas(zenoh_router, zsession, tmp_pat
     grids = [g for _, g in msgs["/map/occupancy"]]
     assert [np.frombuffer(g.data, np.int8).reshape(4, 5)[2, 3] for g in grids] == [10, 11, 12]
     assert schemas["/tf"] == "foxglove.FrameTransforms"
+
+
+def test_the_layout_file_is_the_builders_and_reads_only_served_topics():
+    from services.foxglove import layout
+    from services.foxglove.channels import topic_types
+
+    path = ROOT / "deploy" / "foxglove" / "ame-layout.json"
+    committed = json.loads(path.read_text())
+    assert committed == layout.build(), ("deploy/foxglove/ame-layout.json is stale: "
+                                         "python -m services.foxglove.layout > it")
+    used = layout.topics_used(committed)
+    assert used <= set(topic_types("jpeg")), used - set(topic_types("jpeg"))
+    assert {"/camera/image", "/saliency/heat", "/map/occupancy", "/map/attentiveness",
+            "/haptics/force", "/haptics/stats"} <= used
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(committed["layout"])) == sorted(committed["configById"])
