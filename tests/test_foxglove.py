@@ -46,6 +46,7 @@ EXPECTED_SCHEMAS = {
     "/map/attentiveness": "foxglove.Grid", "/tf": "foxglove.FrameTransforms",
     "/haptics/force": "foxglove.SceneUpdate", "/haptics/stats": "ame.HapticStats",
     "/sim/events": "foxglove.Log", "/ame/health": "ame.BridgeHealth",
+    "/camera/annotations": "foxglove.ImageAnnotations",
 }
 
 
@@ -279,11 +280,15 @@ def test_a_client_that_drops_mid_stream_does_not_disturb_the_bridge(bridge, zses
 
 def test_a_quiet_stream_is_shown_as_quiet_and_its_arrow_removed(bridge, zsession):
     make, client = bridge
-    node = make(force_stale_s=0.3, health_period_s=0.1)
-    c = client(node, "/haptics/force", "/ame/health")
+    node = make(force_stale_s=0.3, camera_stale_s=0.3, health_period_s=0.1)
+    c = client(node, "/haptics/force", "/ame/health", "/camera/annotations")
     put = Putter(zsession())
     put.put(K.haptics_force, HapticForce(1.0, 1, "gpf", (1.0, 0.0)).encode())
+    put.put(K.camera_rgbd, frame(1).encode())
     wait_for(lambda: c.count("/haptics/force"), 10.0, what="the arrow")
+    notice = wait_for(lambda: c.messages("/camera/annotations"), 10.0,
+                      what="a notice on the camera picture")[-1]
+    assert notice.texts[0].text.startswith("camera quiet")
 
     def quiet_status():
         return [s for s in c.statuses if "force is quiet" in s["message"]]
@@ -294,10 +299,13 @@ def test_a_quiet_stream_is_shown_as_quiet_and_its_arrow_removed(bridge, zsession
              what="the arrows removed")
     wait_for(lambda: c.messages("/ame/health")[-1]["streams"]["force"]["state"] == "quiet",
              10.0, what="health to say quiet")
-    assert c.messages("/ame/health")[-1]["streams"]["camera"]["state"] == "waiting"
+    assert c.messages("/ame/health")[-1]["streams"]["saliency"]["state"] == "waiting"
     put.put(K.haptics_force, HapticForce(2.0, 2, "gpf", (1.0, 0.0)).encode())
+    put.put(K.camera_rgbd, frame(2).encode())
     wait_for(lambda: c.messages("/ame/health")[-1]["streams"]["force"]["state"] == "up", 10.0,
              what="health to say up again")
+    wait_for(lambda: not c.messages("/camera/annotations")[-1].texts, 10.0,
+             what="the camera notice cleared")
 
 
 def test_process_serves_on_the_configured_port_and_exits_on_sigint(zenoh_router):
@@ -316,8 +324,8 @@ def test_process_serves_on_the_configured_port_and_exits_on_sigint(zenoh_router)
 
 
 def test_bad_port_is_a_config_error():
-    r = subprocess.run([sys.executable, "-m", "services.foxglove", "--set", "port=70000"],
-                       capture_output=True, text=True, timeout=30)
+    r = subprocess.run([sys.executable, "-m", "common.cli", "foxglove", "--set", "port=70000"],
+                       capture_output=True, text=True, timeout=30)     # as `ame foxglove`
     assert r.returncode == 2 and "foxglove.port" in r.stderr
 
 

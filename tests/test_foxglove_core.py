@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -114,3 +117,17 @@ def test_deploy_config_is_the_defaults_and_bad_fields_name_themselves():
                          ("jpeg_quality", 5), ("host", "")):
         with pytest.raises(ValueError, match=f"foxglove.{field}"):
             build_section(FoxgloveConfig, {field: value})
+
+
+@pytest.mark.parametrize("argv, prefix", [
+    (["foxglove"], "foxglove:"), (["export", "a.mcap", "b.mcap"], "ame export:"),
+    (["record", "--foxglove", "x.mcap"], "ame record:")])
+def test_without_the_sdk_each_command_says_what_to_install(argv, prefix, tmp_path):
+    # sys.modules["foxglove"] = None makes "import foxglove" fail as if it were not installed
+    code = ("import sys; sys.modules['foxglove'] = None; from common.cli import main; "
+            f"sys.exit(main({argv!r}))")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=60,
+                       env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith(prefix) and "pip install 'ame[foxglove]'" in r.stderr

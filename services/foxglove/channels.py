@@ -6,6 +6,8 @@ own, so a recorder and a live bridge in one process never write into each other.
 
 from __future__ import annotations
 
+import threading
+
 import foxglove
 from foxglove import channels as fch
 from foxglove import messages as fm
@@ -18,7 +20,7 @@ LIVE_TYPES = {
     cv.T_HEAT: fm.RawImage, cv.T_OVERLAY: fm.CompressedImage,
     cv.T_OCCUPANCY: fm.Grid, cv.T_ATTENTIVENESS: fm.Grid,
     cv.T_TF: fm.FrameTransforms, cv.T_FORCE: fm.SceneUpdate, cv.T_STATS: dict,
-    cv.T_EVENTS: fm.Log, cv.T_HEALTH: dict,
+    cv.T_EVENTS: fm.Log, cv.T_HEALTH: dict, cv.T_NOTICE: fm.ImageAnnotations,
 }
 
 
@@ -34,6 +36,7 @@ class ChannelSet:
         self.context = context
         self.channels: dict[str, object] = {}
         self.logged: dict[str, int] = {}
+        self._lock = threading.Lock()
 
     def _make(self, topic: str, kind: type):
         if kind is dict:
@@ -49,7 +52,10 @@ class ChannelSet:
     def get(self, topic: str, message):
         ch = self.channels.get(topic)
         if ch is None:
-            ch = self.channels[topic] = self._make(topic, type(message))
+            with self._lock:
+                ch = self.channels.get(topic)
+                if ch is None:
+                    ch = self.channels[topic] = self._make(topic, type(message))
         return ch
 
     def has_sinks(self, topic: str) -> bool:
@@ -58,7 +64,8 @@ class ChannelSet:
 
     def log(self, topic: str, message, log_ns: int | None = None) -> None:
         self.get(topic, message).log(message, log_time=log_ns)
-        self.logged[topic] = self.logged.get(topic, 0) + 1
+        with self._lock:
+            self.logged[topic] = self.logged.get(topic, 0) + 1
 
     def close(self) -> None:
         for ch in self.channels.values():

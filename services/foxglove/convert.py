@@ -27,6 +27,8 @@ topic                       schema                   from
 /haptics/force              SceneUpdate (arrows)     haptics/force (rendered and GPF)
 /haptics/stats              JSON                     haptics/force + m under the robot
 /sim/events                 Log                      sim/events
+/camera/annotations         ImageAnnotations         live only: "camera quiet" written on
+                                                     the last picture while no frame comes
 ==========================  =======================  ==================================
 
 Every Foxglove timestamp is the message's log time (when it reached the bridge or the
@@ -65,6 +67,7 @@ T_TF = "/tf"
 T_FORCE = "/haptics/force"
 T_STATS = "/haptics/stats"
 T_EVENTS = "/sim/events"
+T_NOTICE = "/camera/annotations"
 T_HEALTH = "/ame/health"
 
 GRID_Z_M = {T_OCCUPANCY: 0.0, T_ATTENTIVENESS: 0.01}   # m just above occupancy: no z-fight
@@ -199,6 +202,16 @@ def forces_cleared() -> fm.SceneUpdate:
     return fm.SceneUpdate(deletions=[
         fm.SceneEntityDeletion(type=fm.SceneEntityDeletionType.MatchingId, id=i)
         for i in ("force", "force_gpf")])
+
+
+def camera_notice(ts, text: str | None) -> fm.ImageAnnotations:
+    """A notice written on the camera picture (None: clear it)."""
+    if text is None:
+        return fm.ImageAnnotations(timestamp=ts)
+    return fm.ImageAnnotations(timestamp=ts, texts=[fm.TextAnnotation(
+        timestamp=ts, position=fm.Point2(x=8.0, y=24.0), text=text, font_size=18.0,
+        text_color=_colour((1.0, 1.0, 1.0, 1.0)),
+        background_color=_colour((0.8, 0.0, 0.0, 0.8)))])
 
 
 def log_text(event: SimEvent) -> str:

@@ -33,6 +33,7 @@ def panels() -> dict[str, dict]:
             "foxglovePanelTitle": "camera + saliency",
             "imageMode": {
                 "imageTopic": cv.T_IMAGE, "calibrationTopic": cv.T_CALIB,
+                "annotations": {cv.T_NOTICE: {"visible": True}},
                 "overlayTopics": [{"id": "saliency", "topic": cv.T_HEAT, "visible": True,
                                    "order": 1, "opacity": 0.6, "blendMode": "alpha"}]},
         },
@@ -111,6 +112,8 @@ def topics_used(layout: dict) -> set[str]:
     def walk(v):
         if isinstance(v, dict):
             for k, x in v.items():
+                if k == "annotations" and isinstance(x, dict):
+                    found.update(x)
                 if k in ("imageTopic", "calibrationTopic", "topic", "topicToRender",
                          "topicPath", "value") and isinstance(x, str):
                     found.add(x.split(".", 1)[0])

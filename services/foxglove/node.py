@@ -23,7 +23,8 @@ Rates: each input keeps only its newest message until its channel may send again
 slow client's oldest data beyond ``message_backlog``. Nothing is converted for a topic no
 client subscribes to. Quiet inputs: when a stream that was heard stops for longer than its
 ``*_stale_s``, the bridge shows a warning in Foxglove's problems list, marks it "quiet" in
-/ame/health and removes the force arrows rather than leave them frozen.
+/ame/health, writes "camera quiet" on the last picture (/camera/annotations) and removes
+the force arrows rather than leave them frozen.
 Bad input: every payload is decoded and validated first (common.schema); a bad one is
 counted and dropped, so only the SDK's own serialisation of valid messages reaches a client.
 """
@@ -209,6 +210,10 @@ class FoxgloveNode(Service):
             self.chans.log(topic, fmsg, log_ns)
             self.counters.tx(topic)
 
+    def _camera_notice(self, text: str | None) -> None:
+        ns = time.time_ns()
+        self.chans.log(cv.T_NOTICE, cv.camera_notice(cv.timestamp(ns), text), ns)
+
     def publish_health(self) -> None:
         now = time.monotonic()
         with self._lock:
@@ -224,7 +229,11 @@ class FoxgloveNode(Service):
                 self.log.warning("%s went quiet", name)
                 if name == "force":
                     self.chans.log(cv.T_FORCE, cv.forces_cleared(), time.time_ns())
+                elif name == "camera":
+                    self._camera_notice(f"camera quiet: no frame for more than {limit:g} s")
             else:
                 self.server.remove_status([sid])
                 self.log.info("%s is back", name)
+                if name == "camera":
+                    self._camera_notice(None)
         self.chans.log(cv.T_HEALTH, {"streams": summary, "services": services}, time.time_ns())
