@@ -131,3 +131,14 @@ def test_without_the_sdk_each_command_says_what_to_install(argv, prefix, tmp_pat
                        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
     assert r.returncode == 2, r.stderr
     assert r.stderr.startswith(prefix) and "pip install 'ame[foxglove]'" in r.stderr
+
+
+def test_saliency_blend_weights_heat_by_alpha_times_saliency():
+    rgb = np.full((2, 2, 3), 100, np.uint8)
+    sal = np.array([[0.0, 1.0], [1.0, 0.0]], np.float32)
+    out = core.saliency_blend(rgb, sal, 0.5)
+    heat = core.saliency_heat_rgba(sal, 2, 2)[:, :, :3].astype(float)
+    assert out.dtype == np.uint8 and out.shape == (2, 2, 3)
+    assert (out[0, 0] == 100).all() and (out[1, 1] == 100).all()     # s = 0: the frame as is
+    np.testing.assert_allclose(out[0, 1], 0.5 * 100 + 0.5 * heat[0, 1], atol=1)
+    assert (core.saliency_blend(rgb, sal, 0.0) == rgb).all()

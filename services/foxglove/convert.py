@@ -50,7 +50,6 @@ from foxglove import messages as fm
 
 from common.schema import (AttentivenessMap, HapticForce, Message, OccupancyGrid, Odometry,
                            RgbdFrame, SaliencyMap, SimEvent)
-from services.console.core import camera_image, encode_jpeg
 from services.foxglove import core
 
 WORLD, BASE, CAMERA = "world", "base_link", "camera"
@@ -151,7 +150,7 @@ def raw_image(ts, frame_id: str, a: np.ndarray, encoding: str) -> fm.RawImage:
 
 def jpeg_image(ts, frame_id: str, rgb: np.ndarray, quality: int) -> fm.CompressedImage:
     return fm.CompressedImage(timestamp=ts, frame_id=frame_id, format="jpeg",
-                              data=encode_jpeg(rgb, quality))
+                              data=core.encode_jpeg(rgb, quality))
 
 
 def grid(ts, msg: OccupancyGrid | AttentivenessMap, z_m: float) -> fm.Grid:
@@ -321,7 +320,7 @@ class Converter:
             heat = core.saliency_heat_rgba(s.saliency, frame.height, frame.width)
             out.append((T_HEAT, raw_image(ts, CAMERA, heat, "rgba8")))
         if wanted(T_OVERLAY):
-            rgb = camera_image(frame.rgb, s.saliency, self.opts.overlay_alpha)
+            rgb = core.saliency_blend(frame.rgb, s.saliency, self.opts.overlay_alpha)
             out.append((T_OVERLAY, jpeg_image(ts, CAMERA, rgb, self.opts.jpeg_quality)))
         return out
 

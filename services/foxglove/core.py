@@ -210,15 +210,42 @@ def yaw_quat_wxyz(yaw: float) -> tuple[float, float, float, float]:
     return math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)
 
 
+def _saliency_u8(saliency: np.ndarray, height: int, width: int):
+    """Saliency resized to the frame, as float32 in [0, 1] and as uint8 0..255."""
+    s = np.clip(np.nan_to_num(np.asarray(saliency, dtype=np.float32)), 0.0, 1.0)
+    if s.shape != (height, width):
+        s = cv2.resize(s, (width, height), interpolation=cv2.INTER_LINEAR)
+    return s, cv2.convertScaleAbs(s, alpha=255.0)
+
+
+def _jet_rgb(s8: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(cv2.applyColorMap(s8, cv2.COLORMAP_JET), cv2.COLOR_BGR2RGB)
+
+
 def saliency_heat_rgba(saliency: np.ndarray, height: int, width: int) -> np.ndarray:
     """Saliency in [0, 1] as an RGBA heat image of the frame's size: JET colours, alpha = s.
 
     Meant to be composited over the camera image (Foxglove's Image panel overlays), so a
     salient region is coloured and the rest stays the camera's own picture.
     """
-    s = np.clip(np.nan_to_num(np.asarray(saliency, dtype=np.float32)), 0.0, 1.0)
-    if s.shape != (height, width):
-        s = cv2.resize(s, (width, height), interpolation=cv2.INTER_LINEAR)
-    s8 = np.round(s * 255.0).astype(np.uint8)
-    rgb = cv2.applyColorMap(s8, cv2.COLORMAP_JET)[:, :, ::-1]
-    return np.ascontiguousarray(np.dstack([rgb, s8]))
+    _s, s8 = _saliency_u8(saliency, height, width)
+    out = np.empty((height, width, 4), np.uint8)
+    out[:, :, :3] = _jet_rgb(s8)
+    out[:, :, 3] = s8
+    return out
+
+
+def saliency_blend(rgb: np.ndarray, saliency: np.ndarray, alpha: float) -> np.ndarray:
+    """The frame with the saliency heat blended in, weight ``alpha * s`` per pixel."""
+    h, w = rgb.shape[:2]
+    s, s8 = _saliency_u8(saliency, h, w)
+    w_heat = (np.float32(alpha) * s).astype(np.float32)
+    return cv2.blendLinear(np.ascontiguousarray(rgb), _jet_rgb(s8), 1.0 - w_heat, w_heat)
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR),
+                           [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return buf.tobytes()
