@@ -11,6 +11,11 @@ Replay keeps the recorded spacing (``--rate 1``), scales it (``--rate 4``), or
 sends as fast as it can (``--rate 0``). ``--only camera/rgbd --only odom``
 replays just the sensors, so saliency, mapper and memory can be rerun on the
 recorded input.
+
+``ame record --foxglove`` writes Foxglove's schemas instead (images, grids,
+transforms, arrows; services/foxglove/recording.py, needs ``ame[foxglove]``):
+such a file opens in Foxglove as pictures but is not for ``ame replay``;
+``ame export`` converts a msgpack recording afterwards.
 """
 
 from __future__ import annotations
