@@ -138,19 +138,24 @@ class FoxgloveNode(Service):
     # ------------------------------------------------------------------ inputs
     def _on_message(self, inp: _Input):
         def handler(msg: Message, _sample) -> None:
-            log_ns = time.time_ns()
+            log_ns, now = time.time_ns(), time.monotonic()
             self.converter.observe(msg)
             with self._lock:
                 if inp.name in self.health.streams:
-                    self.health.rx(inp.name, time.monotonic())
+                    self.health.rx(inp.name, now)
                 if inp.pacer is None:
                     if len(inp.events) >= MAX_PENDING_EVENTS:
                         inp.events.pop(0)
                         self.count(f"dropped:{inp.name}")
                     inp.events.append((msg, log_ns))
+                    wake = True
                 else:
+                    # the sender already sleeps until a pending item is due: wake it only
+                    # for a new pending item, not for each one that replaces it (1 kHz force)
+                    wake = inp.pacer.wait_s(now) is None
                     inp.pacer.put((msg, log_ns))
-            self._wake[inp.group].set()
+            if wake:
+                self._wake[inp.group].set()
         return handler
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
