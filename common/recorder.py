@@ -240,7 +240,8 @@ def cmd_record(argv=None) -> int:
             import foxglove  # noqa: F401
         except ImportError:
             print("ame record: --foxglove needs the foxglove-sdk package: "
-                  "pip install 'ame[foxglove]'", file=sys.stderr)
+                  "bash deploy/install.sh --extras foxglove "
+                  "(in another environment: pip install 'ame[foxglove]')", file=sys.stderr)
             return 2
     setup_logging(rt.log_level, "recorder")
     node = RecorderNode(cfg, rt, Path(args.out), args.key, foxglove=args.foxglove)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -191,12 +190,17 @@ def test_process_with_simulated_gaze_publishes_and_exits_on_sigint(zenoh_router,
         assert interrupt(proc) == 0
 
 
-@pytest.mark.skipif(importlib.util.find_spec("zmq") is not None, reason="pyzmq is installed")
-def test_pupil_source_without_pyzmq_exits_with_the_install_hint():
+def test_pupil_source_without_pyzmq_exits_with_the_install_hint(tmp_path):
+    # Hide pyzmq from the service whether or not it is installed: a module named zmq that
+    # fails to import, first on the path, is what a machine without the package looks like.
+    (tmp_path / "zmq.py").write_text("raise ImportError(\"No module named 'zmq'\")\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(tmp_path), ROOT, os.environ.get("PYTHONPATH", "")) if p))
     proc = subprocess.run([sys.executable, "-m", "services.eyetracker", "--set",
                            "source=pupil"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=30)
-    assert proc.returncode == 2
+                          timeout=30, env=env)
+    assert proc.returncode == 2, proc.stderr
+    assert "bash deploy/install.sh --extras pupil" in proc.stderr
     assert "pip install 'ame[pupil]'" in proc.stderr
 
 

@@ -30,7 +30,8 @@ from services.eyetracker.core import GazeSample
 log = logging.getLogger("ame.eyetracker.sources")
 
 PUPIL_MISSING = ("the Pupil Core gaze source needs pyzmq, which is not installed: "
-                 "pip install 'ame[pupil]' (or: pip install pyzmq)")
+                 "bash deploy/install.sh --extras pupil "
+                 "(in another environment: pip install 'ame[pupil]')")
 
 
 class GazeSourceError(RuntimeError):

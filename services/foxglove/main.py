@@ -8,7 +8,8 @@ from common.config import FoxgloveConfig
 from common.runtime import run_service
 
 MISSING_SDK = ("the Foxglove bridge needs the foxglove-sdk package: "
-               "pip install 'ame[foxglove]' (or pip install foxglove-sdk)")
+               "bash deploy/install.sh --extras foxglove "
+               "(in another environment: pip install 'ame[foxglove]')")
 
 
 def sdk_available() -> bool:
