@@ -18,6 +18,13 @@ it stops. Output lines are prefixed with the service's name. The launcher waits
 until every service's liveliness token is up and says so, reports a service that
 dies (exit code and its last lines) and restarts it when the profile says so.
 Ctrl-C (or SIGTERM) sends SIGINT to every service, waits, and kills what is left.
+
+Restarts back off: the first comes 0.5 s after the exit, each further one waits twice
+as long, up to 30 s; a service that then stays up for a minute starts again from 0.5 s
+(and from 0 in its ``max_restarts`` count). A service restarted ``max_restarts`` times
+in a row is left down while the rest keep running, and the launcher says so again
+every minute. ``ame status`` shows each service's restarts and what is down: the
+launcher answers ``get`` on ``ame/{robot}/config/launcher``.
 """
 
 from __future__ import annotations
@@ -35,16 +42,51 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import msgpack
 import zenoh
 
 from common.config import read_json5
 from common.keys import Keys, check_robot_id, check_service_name
+from common.runtime import zenoh_error_text
+from common.schema import ENCODING
 from common.testing import client_config
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 PROFILE_DIR = REPO_ROOT / "deploy"
 STOP_GRACE_S = 5.0
 TAIL_LINES = 20
+BACKOFF_FIRST_S = 0.5     # the first restart waits this long after the exit
+BACKOFF_MAX_S = 30.0      # doubling up to this
+HEALTHY_AFTER_S = 60.0    # up this long: the backoff and the restart streak start again
+REMIND_EVERY_S = 60.0     # "still down: ..." while a service is given up
+LAUNCHER_NAME = "launcher"  # ame/{robot}/config/launcher: the launcher's own state
+
+
+@dataclass
+class Backoff:
+    """When to restart a service that keeps exiting (pure: times are passed in).
+
+    ``exited(ran_s)`` is called when the process ended after running ``ran_s``; it
+    returns the delay before the next start, or None once ``max_restarts`` restarts in
+    a row were used up. A run of ``healthy_after_s`` or more ends the streak.
+    """
+
+    max_restarts: int = 5
+    first_s: float = BACKOFF_FIRST_S
+    max_s: float = BACKOFF_MAX_S
+    healthy_after_s: float = HEALTHY_AFTER_S
+    streak: int = 0           # restarts since the service last ran healthy_after_s
+    total: int = 0            # restarts since the launcher started
+
+    def exited(self, ran_s: float) -> float | None:
+        if ran_s >= self.healthy_after_s:
+            self.streak = 0
+        if self.streak >= self.max_restarts:
+            return None
+        delay = min(self.max_s, self.first_s * 2.0 ** self.streak)
+        self.streak += 1
+        self.total += 1
+        return delay
 
 
 @dataclass
@@ -83,6 +125,16 @@ def _resolve_config(path: str, base: Path) -> str:
     raise ValueError(f"config file {path!r} not found")
 
 
+def parse_only(values: list[str] | None) -> list[str] | None:
+    """``--only a,b --only c`` -> ["a", "b", "c"] (None: no --only given)."""
+    if not values:
+        return None
+    names = [n.strip() for v in values for n in v.split(",")]
+    if any(not n for n in names):
+        raise ValueError(f"--only: empty service name in {','.join(values)!r}")
+    return list(dict.fromkeys(names))
+
+
 def load_profile(path: Path, robot: str | None = None, connect: str | None = None,
                  only: list[str] | None = None) -> Profile:
     data = read_json5(path)
@@ -118,6 +170,7 @@ def load_profile(path: Path, robot: str | None = None, connect: str | None = Non
     services = data.get("services", [])
     if not isinstance(services, list):
         raise ValueError(f"profile {path}: services must be a list")
+    in_profile = [sp.name for sp in specs]     # the router, when there is one
     for k, s in enumerate(services):
         where = f"profile {path}: services[{k}]"
         if not isinstance(s, dict) or "name" not in s or "module" not in s:
@@ -127,6 +180,7 @@ def load_profile(path: Path, robot: str | None = None, connect: str | None = Non
         if extra:
             raise ValueError(f"{where}: unknown key {extra[0]!r}")
         name = check_service_name(s["name"])
+        in_profile.append(name)
         if only and name not in only:
             continue
         cmd = [sys.executable, "-m", s["module"], "--robot", robot, "--connect", connect,
@@ -142,19 +196,32 @@ def load_profile(path: Path, robot: str | None = None, connect: str | None = Non
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError(f"profile {path}: service names repeat: {names}")
+    unknown = [n for n in (only or []) if n not in in_profile]
+    if unknown:
+        raise ValueError(f"--only: {', '.join(unknown)} not in profile {path.name} "
+                         f"(its services: {', '.join(in_profile)})")
     return Profile(robot, connect, specs, path, zenoh_file)
 
 
 class Child:
-    """One service process, its output pump and its recent lines."""
+    """One service process, its output pump, its recent lines and its restart state."""
 
     def __init__(self, spec: ServiceSpec, out=sys.stdout):
         self.spec = spec
         self.out = out
         self.tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
         self.proc: subprocess.Popen | None = None
-        self.restarts = 0
+        self.backoff = Backoff(spec.max_restarts)
+        self.started_at: float | None = None      # monotonic, of the running process
+        self.restart_at: float | None = None      # monotonic: due to start again
+        self.down_since: float | None = None      # wall clock, while not running
+        self.gave_up = False
+        self.last_exit: int | None = None
         self._pump: threading.Thread | None = None
+
+    @property
+    def restarts(self) -> int:
+        return self.backoff.total
 
     def start(self) -> None:
         env = dict(os.environ)
@@ -165,6 +232,8 @@ class Child:
             self.spec.command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True, cwd=REPO_ROOT, env=env,
             text=True, bufsize=1)
+        self.started_at = time.monotonic()
+        self.restart_at = self.down_since = None
         self._pump = threading.Thread(target=self._read, daemon=True,
                                       name=f"pump:{self.spec.name}")
         self._pump.start()
@@ -200,16 +269,42 @@ class Child:
         if self._pump:
             self._pump.join(timeout=1.0)
 
+    def state(self, now: float) -> dict:
+        """What ``ame status`` shows for this service."""
+        if self.proc is not None:
+            st = "running"
+        elif self.gave_up:
+            st = "gave_up"
+        elif self.restart_at is not None:
+            st = "restarting"
+        else:
+            st = "exited"
+        out = {"state": st, "restarts": self.restarts, "streak": self.backoff.streak,
+               "max_restarts": self.spec.max_restarts, "restart": self.spec.restart,
+               "last_exit": self.last_exit,
+               "pid": None if self.proc is None else self.proc.pid,
+               "up_s": None if self.started_at is None or self.proc is None
+               else round(now - self.started_at, 1),
+               "down_since": self.down_since}
+        if self.restart_at is not None:
+            out["restart_in_s"] = round(max(0.0, self.restart_at - now), 2)
+        return out
+
 
 class Launcher:
-    def __init__(self, profile: Profile, ready_timeout_s: float = 60.0, out=sys.stdout):
+    def __init__(self, profile: Profile, ready_timeout_s: float = 60.0, out=sys.stdout,
+                 remind_every_s: float = REMIND_EVERY_S):
         self.profile = profile
         self.children = [Child(s, out) for s in profile.services]
         self.ready_timeout_s = ready_timeout_s
+        self.remind_every_s = remind_every_s
         self.out = out
         self.stop = threading.Event()
         self.session: zenoh.Session | None = None
         self.exit_code = 0
+        self._next_reminder: float | None = None
+        self._lock = threading.Lock()     # children's state vs. the status queryable
+        self._queryable = None
 
     def say(self, msg: str) -> None:
         self.out.write(f"{'ame up':<10}| {msg}\n")
@@ -228,12 +323,41 @@ class Launcher:
 
     def start_all(self) -> None:
         # Processes first, then our own session: nothing is forked after Zenoh opens.
+        # (Restarts later spawn with subprocess, which execs at once: safe with Zenoh open.)
         for child in self.children:
             child.start()
             self.say(f"started {child.spec.name} (pid {child.proc.pid})")
             if child.spec.name == "router":
                 time.sleep(0.3)  # give the router a moment to bind before the rest connect
-        self.session = zenoh.open(self._session_config())
+        try:
+            self.session = zenoh.open(self._session_config())
+        except zenoh.ZError as exc:
+            raise LauncherError(f"cannot reach Zenoh at {self.profile.connect}: "
+                                f"{zenoh_error_text(exc)}") from None
+        keys = Keys(self.profile.robot)
+        self._queryable = self.session.declare_queryable(keys.config(LAUNCHER_NAME),
+                                                         self._on_status_query)
+
+    def status(self) -> dict:
+        """The launcher's view: every service's state, restarts and what is down."""
+        now = time.monotonic()
+        with self._lock:
+            services = {c.spec.name: c.state(now) for c in self.children}
+        down = sorted(n for n, s in services.items() if s["state"] != "running")
+        return {"service": LAUNCHER_NAME, "robot": self.profile.robot,
+                "profile": str(self.profile.path) if self.profile.path else None,
+                "services": services, "down": down}
+
+    def _on_status_query(self, query: zenoh.Query) -> None:
+        try:
+            query.reply(query.key_expr, msgpack.packb(self.status(), use_bin_type=True,
+                                                      default=str),
+                        encoding=zenoh.Encoding(ENCODING))
+        except Exception as exc:  # a status query must never take the launcher down
+            try:
+                query.reply_err(f"{exc.__class__.__name__}: {exc}")
+            except Exception:
+                pass
 
     def _session_config(self) -> zenoh.Config:
         """Our own session: the profile's Zenoh file (TLS, user) under mode and endpoints."""
@@ -271,26 +395,68 @@ class Launcher:
         return False
 
     def check_children(self) -> None:
+        now = time.monotonic()
         for child in self.children:
-            code = child.poll()
-            if code is None or child.proc is None:
+            if child.proc is None:
+                if child.restart_at is not None and now >= child.restart_at \
+                        and not self.stop.is_set():
+                    with self._lock:
+                        child.start()
+                    self.say(f"started {child.spec.name} again (pid {child.proc.pid}; "
+                             f"restart {child.backoff.streak}/{child.spec.max_restarts})")
                 continue
-            child.join_pump()
-            tail = "\n    ".join(list(child.tail)[-10:]) or "(no output)"
-            self.say(f"{child.spec.name} exited with code {code}; its last lines:\n    {tail}")
-            if child.spec.restart and child.restarts < child.spec.max_restarts:
-                child.restarts += 1
-                self.say(f"restarting {child.spec.name} "
-                         f"({child.restarts}/{child.spec.max_restarts})")
-                child.start()
-            else:
-                if child.spec.restart:
-                    self.say(f"{child.spec.name} restarted {child.restarts} times; giving up")
-                child.proc = None
-                self.exit_code = 1
+            code = child.poll()
+            if code is None:
+                continue
+            self._on_exit(child, code, now)
+        self._remind(now)
+
+    def _on_exit(self, child: Child, code: int, now: float) -> None:
+        child.join_pump()
+        tail = "\n    ".join(list(child.tail)[-10:]) or "(no output)"
+        self.say(f"{child.spec.name} exited with code {code}; its last lines:\n    {tail}")
+        ran_s = now - (child.started_at or now)
+        with self._lock:
+            child.proc, child.last_exit, child.down_since = None, code, time.time()
+            delay = child.backoff.exited(ran_s) if child.spec.restart else None
+            if delay is not None:
+                child.restart_at = now + delay
+            elif child.spec.restart:
+                child.gave_up = True
+        if delay is not None:
+            self.say(f"restarting {child.spec.name} ({child.backoff.streak}/"
+                     f"{child.spec.max_restarts}) in {delay:g} s")
+            return
+        if child.spec.restart:
+            self.say(f"{child.spec.name} restarted {child.backoff.streak} times in a row; "
+                     f"giving up on it, the other services keep running")
+        self.exit_code = 1
+        if self._next_reminder is None:
+            self._next_reminder = now + self.remind_every_s
+
+    def down(self) -> list[Child]:
+        """Services that will not come back by themselves (given up, or no restart)."""
+        return [c for c in self.children if c.proc is None and c.restart_at is None]
+
+    def _remind(self, now: float) -> None:
+        if self._next_reminder is None or now < self._next_reminder:
+            return
+        down = self.down()
+        if not down or len(down) == len(self.children):
+            self._next_reminder = None
+            return
+        parts = [f"{c.spec.name} (down since {_clock(c.down_since)}, exit code {c.last_exit}, "
+                 f"{c.restarts} restarts)" for c in down]
+        self.say(f"still down: {'; '.join(parts)}")
+        self._next_reminder = now + self.remind_every_s
 
     def run(self, duration_s: float | None = None) -> int:
-        self.start_all()
+        try:
+            self.start_all()
+        except LauncherError as exc:
+            self.say(str(exc))
+            self.shutdown()
+            return 1
         try:
             self.wait_ready()
             end = None if duration_s is None else time.monotonic() + duration_s
@@ -298,7 +464,7 @@ class Launcher:
                 if end is not None and time.monotonic() >= end:
                     break
                 self.check_children()
-                if all(c.proc is None for c in self.children):
+                if len(self.down()) == len(self.children):
                     self.say("every service has exited")
                     break
                 self.stop.wait(0.2)
@@ -308,6 +474,8 @@ class Launcher:
 
     def shutdown(self) -> None:
         self.say("stopping")
+        for child in self.children:
+            child.restart_at = None          # nothing starts again while we stop
         # Services first, the router last, so their sessions close cleanly.
         order = sorted(self.children, key=lambda c: c.spec.name == "router")
         for group in ([c for c in order if c.spec.name != "router"],
@@ -326,9 +494,20 @@ class Launcher:
                     self.say(f"{child.spec.name} stopped with exit code {code}")
                 child.join_pump()
         if self.session is not None:
+            if self._queryable is not None:
+                self._queryable.undeclare()
+                self._queryable = None
             self.session.close()
             self.session = None
         self.say("all stopped")
+
+
+def _clock(wall: float | None) -> str:
+    return "?" if wall is None else time.strftime("%H:%M:%S", time.localtime(wall))
+
+
+class LauncherError(RuntimeError):
+    """The launcher cannot do its job (its own Zenoh session does not open)."""
 
 
 def main(argv=None) -> int:
@@ -337,24 +516,31 @@ def main(argv=None) -> int:
                         help="profile name under deploy/ or a path (default: local)")
     parser.add_argument("--robot", help="override the profile's robot id")
     parser.add_argument("--connect", help="override the profile's router endpoint")
-    parser.add_argument("--only", action="append", help="start only these services")
+    parser.add_argument("--only", action="append", metavar="NAME[,NAME...]",
+                        help="start only these services (comma list, or repeat the flag); "
+                             "the profile's router always starts")
     parser.add_argument("--for", dest="duration_s", type=float,
                         help="stop by itself after this many seconds")
     parser.add_argument("--ready-timeout", type=float, default=60.0,
                         help="seconds to wait for every liveliness token (default 60)")
+    parser.add_argument("--remind-every", type=float, default=REMIND_EVERY_S, metavar="S",
+                        help="while a service is given up, say so every S seconds "
+                             f"(default {REMIND_EVERY_S:g})")
     parser.add_argument("--print-commands", action="store_true",
                         help="print the commands that would run, and exit")
     args = parser.parse_args(argv)
+    if args.remind_every <= 0:
+        parser.error("--remind-every must be > 0")
     try:
         profile = load_profile(resolve_profile_path(args.profile), args.robot, args.connect,
-                               args.only)
+                               parse_only(args.only))
     except ValueError as exc:
         parser.exit(2, f"ame up: {exc}\n")
     if args.print_commands:
         for s in profile.services:
             print(json.dumps({"name": s.name, "command": s.command, "restart": s.restart}))
         return 0
-    launcher = Launcher(profile, args.ready_timeout)
+    launcher = Launcher(profile, args.ready_timeout, remind_every_s=args.remind_every)
 
     def on_signal(signum, _frame):
         launcher.stop.set()

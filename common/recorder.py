@@ -191,7 +191,7 @@ def cmd_record(argv=None) -> int:
                        help="stop after this many seconds")
 
     args, cfg, rt = parse_service_args("Record AME traffic to an MCAP file.", EmptyConfig,
-                                       argv, extra)
+                                       argv, extra, prog="ame record")
     setup_logging(rt.log_level, "recorder")
     node = RecorderNode(cfg, rt, Path(args.out), args.key)
     install_stop_signals(node.stop_event)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import re
 import signal
 import sys
 import threading
@@ -72,6 +73,17 @@ def zenoh_config(rt: RuntimeConfig) -> zenoh.Config:
     conf.insert_json5("listen/endpoints", json.dumps(rt.listen))
     conf.insert_json5("scouting/multicast/enabled", "false")
     return conf
+
+
+_RS_SOURCE = re.compile(r"\s*\(?\s*at\s+\S+\.rs:\d+\)?\.?\s*$")
+_SINGLE = re.compile(r"Single\(([^()]*)\)")
+
+
+def zenoh_error_text(exc: BaseException) -> str:
+    """A Zenoh error as a user should read it: without the library's Rust source location
+    (``... at /root/.cargo/.../orchestrator.rs:447.``) and its ``Single(...)`` wrappers."""
+    text = _RS_SOURCE.sub("", str(exc).strip())
+    return _SINGLE.sub(r"\1", text).rstrip(" !") or exc.__class__.__name__
 
 
 # --------------------------------------------------------------------------- helpers
@@ -435,8 +447,10 @@ def install_stop_signals(stop: threading.Event) -> None:
 
 
 def parse_service_args(description: str, config_cls, argv=None,
-                       extra: Callable[[argparse.ArgumentParser], None] | None = None):
-    parser = argparse.ArgumentParser(description=description)
+                       extra: Callable[[argparse.ArgumentParser], None] | None = None,
+                       prog: str | None = None):
+    """Flags and config of a service; errors exit 2 naming ``prog`` (the service)."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
     add_runtime_args(parser)
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=JSON",
                         help="override one config field, e.g. --set gamma=0.5")
@@ -463,13 +477,15 @@ def run_service(node_cls: type[Service], config_cls, argv=None, description: str
                 extra_args: Callable | None = None, make_node: Callable | None = None) -> int:
     """``python -m services.<name>``: parse flags, load config, run until a signal."""
     args, cfg, rt = parse_service_args(description or node_cls.__doc__ or node_cls.name,
-                                       config_cls, argv, extra_args)
+                                       config_cls, argv, extra_args, prog=node_cls.name)
     setup_logging(rt.log_level, node_cls.name)
     node = make_node(cfg, rt, args) if make_node else node_cls(cfg, rt)
     install_stop_signals(node.stop_event)
     try:
         node.run_forever()
     except zenoh.ZError as exc:
-        logging.getLogger("ame").error("zenoh failed: %s", exc)
+        logging.getLogger(f"ame.{node.name}").error(
+            "%s: Zenoh failed (connect: %s): %s", node.name,
+            ", ".join(rt.connect) or "none", zenoh_error_text(exc))
         return 1
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 
 import msgpack
 import numpy as np
@@ -12,7 +13,7 @@ import zenoh
 
 from common.config import RuntimeConfig
 from common.keys import Keys
-from common.runtime import add_runtime_args, runtime_overrides, zenoh_config
+from common.runtime import add_runtime_args, runtime_overrides, zenoh_config, zenoh_error_text
 from common.schema import AttentivenessMap, OccupancyGrid, SchemaError
 
 
@@ -27,7 +28,8 @@ def open_client(args) -> tuple[zenoh.Session, Keys]:
         return zenoh.open(zenoh_config(rt)), Keys(rt.robot)
     except zenoh.ZError as exc:
         raise SystemExit(f"ame: cannot reach Zenoh at {', '.join(rt.connect)} "
-                         f"(is `ame up` or `ame router` running there?): {exc}") from None
+                         f"(is `ame up` or `ame router` running there?): "
+                         f"{zenoh_error_text(exc)}") from None
 
 
 def live_services(session: zenoh.Session, keys: Keys, timeout_s: float = 2.0) -> list[str]:
@@ -66,6 +68,31 @@ def _fmt_counters(st: dict) -> str:
     return f"{rx:>9} {tx:>9} {drop:>8} {bad:>7} {age:>8} {st.get('uptime_s', 0):>9.1f}"
 
 
+def launcher_status(session, keys, timeout_s=1.0) -> dict | None:
+    """What ``ame up`` says about its services (restarts, what is down); None without one."""
+    try:
+        return msgpack.unpackb(get_one(session, keys.config("launcher"), timeout_s), raw=False)
+    except (RuntimeError, ValueError, msgpack.UnpackException):
+        return None
+
+
+def _fmt_launcher(entry: dict | None) -> str:
+    """The restarts column, and for a service that is not running, why."""
+    if not entry:
+        return f"{'-':>8}"
+    text = f"{entry.get('restarts', 0):>8}"
+    state = entry.get("state")
+    if state == "restarting":
+        text += f"  restarting in {entry.get('restart_in_s', 0):.1f} s"
+    elif state in ("gave_up", "exited"):
+        since = entry.get("down_since")
+        when = time.strftime("%H:%M:%S", time.localtime(since)) if since else "?"
+        why = (f"gave up after {entry.get('streak')} restarts in a row"
+               if state == "gave_up" else "exited")
+        text += f"  DOWN since {when}: {why} (last exit code {entry.get('last_exit')})"
+    return text
+
+
 def cmd_status(argv=None) -> int:
     p = argparse.ArgumentParser(prog="ame status",
                                 description="List live AME services with their counters.")
@@ -82,20 +109,30 @@ def cmd_status(argv=None) -> int:
                 statuses[n] = service_status(session, keys, n, args.timeout)
             except RuntimeError as exc:
                 statuses[n] = {"error": str(exc)}
+        up = launcher_status(session, keys, min(args.timeout, 1.0))
     finally:
         session.close()
+    launched = (up or {}).get("services", {})
     if args.json:
-        print(json.dumps(statuses, indent=2, default=str))
+        print(json.dumps({**statuses, **({"launcher": up} if up else {})}, indent=2,
+                         default=str))
         return 0
-    if not names:
+    if not names and not launched:
         print(f"no live services for robot {keys.robot!r}")
         return 1
     print(f"{'service':<12} {'in':>9} {'out':>9} {'dropped':>8} {'errors':>7} {'age_s':>8} "
-          f"{'uptime_s':>9}")
-    for n in names:
-        st = statuses[n]
-        line = st["error"] if "error" in st else _fmt_counters(st)
-        print(f"{n:<12} {line}")
+          f"{'uptime_s':>9} {'restarts':>8}")
+    blank = " " * 55
+    for n in sorted(set(names) | set(launched)):
+        st = statuses.get(n)
+        if st is None:
+            line = f"{'(not live)':>9}{blank[9:]}"
+        else:
+            line = st["error"] if "error" in st else _fmt_counters(st)
+        print(f"{n:<12} {line} {_fmt_launcher(launched.get(n))}")
+    down = (up or {}).get("down") or []
+    if down:
+        print(f"down: {', '.join(down)}")
     return 0
 
 

@@ -5,34 +5,46 @@ from __future__ import annotations
 import json
 import os
 import signal
+import re
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import psutil
 import pytest
 
-from common.launcher import load_profile, resolve_profile_path
+from common.launcher import Backoff, load_profile, parse_only, resolve_profile_path
+from common.runtime import zenoh_error_text
 from common.testing import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 class Output:
-    """Collects a process's output lines on a thread."""
+    """Collects a process's output lines on a thread, with the time each arrived."""
 
     def __init__(self, proc):
         self.lines: list[str] = []
+        self.times: list[float] = []
         self._t = threading.Thread(target=self._pump, args=(proc,), daemon=True)
         self._t.start()
 
     def _pump(self, proc):
         for line in proc.stdout:
+            self.times.append(time.monotonic())
             self.lines.append(line.rstrip("\n"))
 
     def has(self, text):
         return any(text in ln for ln in self.lines)
+
+    def count(self, text):
+        return sum(text in ln for ln in list(self.lines))
+
+    def when(self, text) -> list[float]:
+        """Arrival times of the lines containing ``text``."""
+        return [t for t, ln in zip(list(self.times), list(self.lines)) if text in ln]
 
     def __str__(self):
         return "\n".join(self.lines)
@@ -72,7 +84,7 @@ def test_up_status_restart_and_clean_stop(tmp_path):
         # beta crashes once on purpose: reported with its exit code and restarted
         wait_for(lambda: out.has("beta exited with code 3"), timeout_s=20, what="crash report")
         assert out.has("crashing on purpose")
-        wait_for(lambda: out.has("restarting beta (1/5)"), timeout_s=10, what="restart")
+        wait_for(lambda: out.has("restarting beta (1/5) in 0.5 s"), timeout_s=10, what="restart")
 
         def status_lists_all():
             r = ame("status", "--robot", "launchtest", "--connect", f"tcp/127.0.0.1:{port}")
@@ -89,7 +101,8 @@ def test_up_status_restart_and_clean_stop(tmp_path):
         assert alpha
         alpha[0].kill()
         wait_for(lambda: out.has("alpha exited with code -9"), timeout_s=10, what="kill report")
-        wait_for(lambda: out.has("restarting alpha (1/5)"), timeout_s=10, what="alpha restart")
+        wait_for(lambda: out.has("restarting alpha (1/5) in 0.5 s"), timeout_s=10,
+                 what="alpha restart")
         wait_for(status_lists_all, timeout_s=20, what="alpha back")
 
         pids = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
@@ -107,6 +120,152 @@ def test_up_status_restart_and_clean_stop(tmp_path):
 def test_status_without_a_router_says_so():
     r = ame("status", "--connect", f"tcp/127.0.0.1:{free_port()}")
     assert r.returncode != 0 and "cannot reach Zenoh" in r.stderr
+    assert ".rs:" not in r.stderr and "cargo" not in r.stderr, r.stderr   # no Rust source path
+    assert "Single(" not in r.stderr, r.stderr
+
+
+# --------------------------------------------------------------------------- crash loop
+
+
+def test_backoff_doubles_to_a_cap_gives_up_and_resets_after_a_healthy_minute():
+    b = Backoff(max_restarts=9)
+    delays = [b.exited(0.1) for _ in range(9)]
+    assert delays == [0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 30.0, 30.0, 30.0]
+    assert b.exited(0.1) is None and b.streak == 9 and b.total == 9     # given up
+    b = Backoff(max_restarts=3)
+    assert [b.exited(1.0) for _ in range(3)] == [0.5, 1.0, 2.0]
+    assert b.exited(59.0) is None                    # up 59 s: still the same crash loop
+    b = Backoff(max_restarts=3)
+    b.exited(1.0), b.exited(1.0)
+    assert b.exited(60.0) == 0.5 and b.streak == 1   # up a minute: a fresh start
+    assert b.total == 3                              # the restarts still count
+
+
+def write_crash_profile(tmp_path, port, max_restarts):
+    p = tmp_path / "crashy.json5"
+    p.write_text(f"""{{
+      robot: "backofftest",
+      connect: "tcp/127.0.0.1:{port}",
+      router: {{ listen: ["tcp/127.0.0.1:{port}"], prefer_zenohd: false }},
+      services: [
+        {{ name: "alpha", module: "tests.fixtures.dummy_service", args: ["--name", "alpha"],
+           restart: true }},
+        {{ name: "crashy", module: "tests.fixtures.exit_at_once", restart: true,
+           max_restarts: {max_restarts} }},
+      ],
+    }}""")
+    return p
+
+
+def test_crash_loop_backs_off_gives_up_and_keeps_saying_so(tmp_path):
+    """A service that exits at once: restarts 0.5, 1, 2 and 4 s after each exit, then it is
+    given up; the others keep running, the log says again what is down, ame status shows
+    the restarts and the down service."""
+    port = free_port()
+    profile = write_crash_profile(tmp_path, port, max_restarts=4)
+    proc = subprocess.Popen([sys.executable, "-m", "common.cli", "up", str(profile),
+                             "--remind-every", "1"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    out = Output(proc)
+    connect = ("--robot", "backofftest", "--connect", f"tcp/127.0.0.1:{port}")
+    try:
+        wait_for(lambda: out.has("giving up on it"), timeout_s=60, what=f"give-up\n{out}")
+        for k, delay in enumerate((0.5, 1, 2, 4), start=1):
+            assert out.has(f"restarting crashy ({k}/4) in {delay:g} s"), str(out)
+        # the recorded restart times: each start waited its delay after the exit report
+        exits, starts = out.when("crashy exited with code 5"), out.when("started crashy again")
+        assert len(exits) == 5 and len(starts) == 4, str(out)
+        gaps = [s - e for e, s in zip(exits, starts)]
+        for gap, delay in zip(gaps, (0.5, 1.0, 2.0, 4.0)):
+            assert delay - 0.05 <= gap <= delay + 3.0, gaps   # loose above: a shared CPU
+        assert gaps[3] > gaps[0] + 2.0, gaps                  # it really backs off
+
+        def status():
+            r = ame("status", *connect)
+            return r.returncode == 0 and "crashy" in r.stdout and "alpha" in r.stdout and r
+
+        r = wait_for(status, timeout_s=20, what="ame status")
+        row = next(ln for ln in r.stdout.splitlines() if ln.startswith("crashy"))
+        assert re.search(r"\b4\s+DOWN since", row), r.stdout
+        assert "gave up after 4 restarts in a row (last exit code 5)" in row, r.stdout
+        alpha = next(ln for ln in r.stdout.splitlines() if ln.startswith("alpha"))
+        assert "DOWN" not in alpha and alpha.split()[-1] == "0", r.stdout
+        assert "down: crashy" in r.stdout
+        js = json.loads(ame("status", "--json", *connect).stdout)
+        assert js["launcher"]["services"]["crashy"]["state"] == "gave_up"
+        assert js["launcher"]["services"]["crashy"]["restarts"] == 4
+        assert js["launcher"]["services"]["alpha"]["state"] == "running"
+        assert js["launcher"]["down"] == ["crashy"] and "alpha" in js
+        # the launcher keeps saying it, and keeps the rest running
+        n = out.count("still down: crashy")
+        wait_for(lambda: out.count("still down: crashy") >= n + 2, timeout_s=10,
+                 what="periodic reminders")
+        assert proc.poll() is None
+        os.kill(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=20) == 1, str(out)   # a service was lost: not a clean run
+        assert out.has("all stopped")
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+# --------------------------------------------------------------------------- papercuts
+
+
+def test_only_takes_comma_lists_and_repeats():
+    assert parse_only(["sim,saliency", "mapper", "sim"]) == ["sim", "saliency", "mapper"]
+    assert parse_only(None) is None
+    with pytest.raises(ValueError, match="empty service name"):
+        parse_only(["sim,,mapper"])
+    prof = load_profile(resolve_profile_path("local"), only=parse_only(["sim, saliency",
+                                                                       "mapper"]))
+    assert [s.name for s in prof.services] == ["router", "sim", "saliency", "mapper"]
+    r = ame("up", "local", "--only", "sim,saliency", "--only", "mapper", "--print-commands")
+    assert r.returncode == 0, r.stderr
+    assert [json.loads(ln)["name"] for ln in r.stdout.splitlines()] == \
+        ["router", "sim", "saliency", "mapper"]
+
+
+def test_only_rejects_names_not_in_the_profile():
+    r = ame("up", "local", "--only", "sim,salency,mappr", "--print-commands")
+    assert r.returncode == 2 and r.stdout == ""
+    assert "salency, mappr not in profile local.json5" in r.stderr, r.stderr
+    assert "its services: router, sim, saliency, mapper, memory, haptics, device" in r.stderr
+
+
+def service(*args):
+    return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+
+
+def test_services_name_themselves_in_argument_and_config_errors():
+    r = service("services.mapper", "--set", "max_rays=-3")
+    assert r.returncode == 2 and r.stderr.startswith("mapper: config error: mapper.max_rays"), \
+        r.stderr
+    assert "__main__" not in r.stderr
+    r = service("services.haptics", "--no-such-flag")
+    assert r.returncode == 2 and "haptics: error: unrecognized arguments: --no-such-flag" in \
+        r.stderr and "__main__" not in r.stderr, r.stderr
+    assert r.stderr.startswith("usage: haptics ")
+
+
+def test_a_service_that_cannot_reach_zenoh_says_so_without_rust_paths():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    r = service("tests.fixtures.dummy_service", "--name", "lonely", "--mode", "client",
+                "--connect", endpoint)
+    assert r.returncode == 1, r.stderr
+    line = next(ln for ln in r.stderr.splitlines() if "Zenoh" in ln)
+    assert f"lonely: Zenoh failed (connect: {endpoint}): Unable to connect to any of " \
+           f"[{endpoint}]" in line, line
+    assert ".rs:" not in r.stderr and "cargo" not in r.stderr, r.stderr
+
+
+def test_zenoh_error_text_drops_the_source_location():
+    raw = ("Unable to connect to any of [Single(tcp/127.0.0.1:1)]!  at /root/.cargo/git/"
+           "checkouts/zenoh-9c599d5ef3e0480e/cc83980/zenoh/src/net/runtime/orchestrator.rs:447.")
+    assert zenoh_error_text(RuntimeError(raw)) == "Unable to connect to any of [tcp/127.0.0.1:1]"
+    assert zenoh_error_text(RuntimeError("bad key (at src/key_expr.rs:12)")) == "bad key"
+    assert zenoh_error_text(RuntimeError("plain message")) == "plain message"
 
 
 def test_profile_errors(tmp_path):
