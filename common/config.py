@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -410,6 +411,9 @@ class SimConfig(Section):
             raise ValueError(f"{s}.seed: must be a non-negative int (got {self.seed!r})")
 
 
+_TOKEN_RE = re.compile(r"^[A-Za-z0-9._~+/=-]{12,256}$")   # safe in a cookie and a header
+
+
 def _browser_device() -> DeviceConfig:
     # The mapping and safety fields are the Falcon's defaults; only the I/O rate is lower:
     # a browser handle has no force to render, 200 Hz is plenty for 100 Hz cmd_vel.
@@ -422,6 +426,8 @@ class ConsoleConfig(Section):
     host: str = "127.0.0.1"               # HTTP bind address; loopback unless you mean it
     port: int = 8080                      # 0 = any free port (tests)
     allowed_hosts: list[str] = field(default_factory=list)  # extra Host header names ("*": any)
+    token: str = ""                       # off loopback every request needs it; "" = a new one
+                                          # each start, printed in the log (loopback: none)
     drive: bool = False                   # the page drives the robot (browser backend)
     input_stale_s: float = 0.25           # browser input older than this -> cmd_vel zero
     keyboard_deflection: float = 0.6      # a held key moves the virtual handle this far (0..1)
@@ -445,6 +451,9 @@ class ConsoleConfig(Section):
         if not isinstance(self.host, str) or not self.host:
             raise ValueError(f"{s}.host: must be an address such as 127.0.0.1 (got {self.host!r})")
         check_range(s, "port", self.port, 0, 65535)
+        if self.token and not _TOKEN_RE.match(self.token):
+            raise ValueError(f"{s}.token: 12-256 characters from A-Z a-z 0-9 . _ ~ + / = - "
+                             f"(got {len(self.token)} characters)")
         check_positive(s, "input_stale_s", self.input_stale_s)
         check_range(s, "keyboard_deflection", self.keyboard_deflection, 0.0, 1.0)
         for name in ("camera_stale_s", "saliency_stale_s", "odom_stale_s", "occupancy_stale_s",

@@ -481,3 +481,141 @@ def test_bad_config_exits_2():
     r = subprocess.run([sys.executable, "-m", "services.console", "--set", "port=70000"],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "console.port" in r.stderr
+
+
+# --------------------------------------------------------------------------- token off loopback
+
+TOKEN = "correct-horse-battery-staple"
+
+
+def test_off_loopback_every_request_needs_the_token(console, zsession):
+    node, http = console(host="0.0.0.0", token=TOKEN)
+    s = zsession()
+    modes = Collect(s, K.haptics_mode, HapticModeCommand.decode)
+    controls = Collect(s, K.sim_control, SimCommand.decode)
+    for path in ("/", "/index.html", "/console.js", "/api/state", "/camera.jpg", "/map.png",
+                 "/nope"):
+        status, headers, _ = http.request(path)
+        assert status == 401, path
+        assert headers["WWW-Authenticate"].startswith("Bearer")
+    status, _, page = http.request("/", headers={"Accept": "text/html"})   # a browser: log in
+    assert status == 401 and b'id="login-form"' in page
+    status, _, page = http.request("/login")
+    assert status == 200 and b'id="login-form"' in page
+    # driving commands without the token: refused, nothing published
+    assert http.request("/api/mode", {"mode": "lh"})[0] == 401
+    assert http.request("/api/sim", {"command": "reset"})[0] == 401
+    assert http.request("/api/input", {"x": 1.0, "y": 0.0})[0] == 401
+    wrong = {"X-AME-Token": "not-the-token-at-all"}
+    assert http.request("/api/mode", {"mode": "lh"}, headers=wrong)[0] == 401
+    assert http.request("/api/state", headers={"Authorization": "Bearer nope-nope-nope"})[0] \
+        == 401
+    # with the token (header, bearer): the same requests work
+    ok = {"X-AME-Token": TOKEN}
+    assert http.request("/api/state", headers=ok)[0] == 200
+    assert http.request("/", headers={"Authorization": f"Bearer {TOKEN}"})[0] == 200
+    wait_for(lambda: http.json("/api/mode", {"mode": "gpf"}, headers=ok)[0] == 200
+             and modes.items, 5.0, what="a mode command with the token")
+    assert [m.mode for m in modes.items] == ["gpf"] * len(modes.items)   # never the refused lh
+    assert http.json("/api/sim", {"command": "stop"}, headers=ok)[0] == 200
+    wait_for(lambda: controls.items, 5.0, what="a sim command with the token")
+    assert [c.command for c in controls.items] == ["stop"]
+    assert node.counters.snapshot()["custom"]["http_unauthorized"] >= 10
+    wait_for(lambda: http.json("/api/state", headers=ok)[1]["services"]["console"]["alive"],
+             5.0, what="the console's own liveliness")
+
+
+def test_login_sets_a_cookie_that_then_works(console):
+    node, http = console(host="0.0.0.0", token=TOKEN)
+    status, headers, _ = http.request("/api/login", {"token": "guess-guess-guess"})
+    assert status == 401 and "Set-Cookie" not in headers
+    assert http.request("/api/login", {"token": 42})[0] == 400
+    assert http.request("/api/login", {"token": TOKEN},
+                        headers={"Origin": "http://evil.example"})[0] == 403
+    status, headers, _ = http.request("/api/login", {"token": TOKEN})
+    assert status == 200
+    cookie = headers["Set-Cookie"]
+    assert cookie.startswith(f"ame_console_token={TOKEN};")
+    assert "HttpOnly" in cookie and "SameSite=Strict" in cookie
+    jar = {"Cookie": f"theme=dark; ame_console_token={TOKEN}"}
+    assert http.request("/api/state", headers=jar)[0] == 200
+    assert http.request("/api/mode", {"mode": "lh"}, headers=jar)[0] == 200
+    assert http.request("/api/state", headers={"Cookie": "ame_console_token=stale"})[0] == 401
+    assert node.counters.snapshot()["custom"]["http_bad_logins"] == 1
+
+
+def test_the_token_never_leaves_in_the_config_reply(console, zsession):
+    node, http = console(host="0.0.0.0", token=TOKEN)
+    s = zsession()
+    replies = wait_for(lambda: [r for r in s.get(K.config("console"), timeout=2.0)
+                                if r.ok is not None], 5.0, what="the config reply")
+    raw = replies[0].ok.payload.to_bytes()
+    assert TOKEN.encode() not in raw
+    body = msgpack.unpackb(raw)
+    assert body["config"]["console"]["token"] == "(set)"
+    assert body["http"]["token_required"] is True
+
+
+def test_a_generated_token_is_printed_and_works(console, caplog):
+    caplog.set_level("WARNING", logger="ame.console")
+    node, http = console(host="0.0.0.0")
+    assert node.http_token and len(node.http_token) >= 24 and node.http_token_generated
+    printed = [r.getMessage() for r in caplog.records if node.http_token in r.getMessage()]
+    assert printed and "/login" in printed[0], caplog.text
+    assert http.request("/api/state")[0] == 401
+    assert http.request("/api/state", headers={"X-AME-Token": node.http_token})[0] == 200
+    node2, _ = console(host="0.0.0.0")
+    assert node2.http_token != node.http_token             # a new one each start
+
+
+def test_loopback_needs_no_token(console):
+    node, http = console(token=TOKEN)        # a configured token is not asked for on loopback
+    assert node.http_token is None
+    assert http.request("/api/state")[0] == 200
+    assert http.json("/api/mode", {"mode": "lh"})[0] == 200
+    status, _, page = http.request("/login")              # redirected (303) to the page
+    assert status == 200 and b"/console.js" in page and b"login-form" not in page
+    assert node.status()["http"]["token_required"] is False
+
+
+def test_driving_without_the_token_is_refused(console, zsession):
+    node, http = console(host="0.0.0.0", token=TOKEN, drive=True,
+                         device={"require_force": False, "rate_hz": 200.0})
+    s = zsession()
+    cmds = Collect(s, K.cmd_vel, VelocityCommand.decode)
+    wait_for(lambda: cmds.items, 5.0, what="cmd_vel from the browser device")
+    ok = {"X-AME-Token": TOKEN}
+    for _ in range(10):                       # a page without the token holding a key down
+        assert http.request("/api/input", {"x": 1.0, "y": 0.0, "source": "keyboard"})[0] == 401
+    assert http.json("/api/state", headers=ok)[1]["drive"]["safety"] == "device_stale"
+    assert max(abs(c.linear) for c in cmds.items) == 0.0
+    wait_for(lambda: http.request("/api/input", {"x": 1.0, "y": 0.0}, headers=ok)[0] == 200
+             and cmds.items[-1].linear > 0.5, 5.0, what="forward with the token")
+
+
+def test_process_off_loopback_prints_its_token(zenoh_router):
+    import re
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "services.console", "--connect", zenoh_router,
+                             "--host", "0.0.0.0", "--port", str(port)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    lines: list[str] = []
+    t = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    t.start()
+    try:
+        line = wait_for(lambda: next((ln for ln in lines if "with the token" in ln), None),
+                        30.0, 0.1, "the token line")
+        token = re.search(r"with the token (\S+) ", line).group(1)
+        http = Http(port)
+        assert http.request("/api/state")[0] == 401
+        assert http.request("/api/state", headers={"X-AME-Token": token})[0] == 200
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            code = proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            raise
+    assert code == 0, "".join(lines)

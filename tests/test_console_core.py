@@ -220,3 +220,46 @@ def test_config_errors_name_the_field():
             build_section(ConsoleConfig, {field: value})
     with pytest.raises(ValueError, match="device.max_linear_mps"):
         build_section(ConsoleConfig, {"device": {"max_linear_mps": -1}})
+
+
+# --------------------------------------------------------------------------- token (web.py, pure)
+
+
+def test_loopback_addresses():
+    from services.console.web import is_loopback
+
+    for host in ("127.0.0.1", "127.1.2.3", "::1", "[::1]", "localhost", "LOCALHOST"):
+        assert is_loopback(host), host
+    for host in ("0.0.0.0", "::", "", "192.168.1.10", "10.0.0.2", "robot.local", "fe80::1"):
+        assert not is_loopback(host), host
+
+
+def test_token_from_header_bearer_or_cookie():
+    from email.message import Message
+
+    from services.console.web import presented_token, token_matches
+
+    def headers(**kv):
+        m = Message()
+        for k, v in kv.items():
+            m[k.replace("_", "-")] = v
+        return m
+
+    assert presented_token(headers()) is None
+    assert presented_token(headers(X_AME_Token=" abc ")) == "abc"
+    assert presented_token(headers(Authorization="Bearer xyz")) == "xyz"
+    assert presented_token(headers(Authorization="Basic xyz")) is None
+    assert presented_token(headers(Cookie="a=1; ame_console_token=tok123; b=2")) == "tok123"
+    assert presented_token(headers(Cookie="a=\"unterminated")) is None
+    assert token_matches("tok123", "tok123") and not token_matches("tok12", "tok123")
+    assert not token_matches(None, "tok123")
+
+
+def test_console_token_config_is_checked():
+    from common.config import ConsoleConfig, build_section
+
+    assert build_section(ConsoleConfig, {"token": "a" * 12}).token == "a" * 12
+    for bad in ("short", "has space in it!", "semi;colon;token", "x" * 257):
+        with pytest.raises(ValueError, match="console.token") as exc:
+            build_section(ConsoleConfig, {"token": bad})
+        assert bad not in str(exc.value)               # a secret is not echoed

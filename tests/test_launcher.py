@@ -44,7 +44,8 @@ class Output:
 
     def when(self, text) -> list[float]:
         """Arrival times of the lines containing ``text``."""
-        return [t for t, ln in zip(list(self.times), list(self.lines)) if text in ln]
+        pairs = zip(list(self.times), list(self.lines), strict=False)  # the pump may add one
+        return [t for t, ln in pairs if text in ln]
 
     def __str__(self):
         return "\n".join(self.lines)
@@ -175,8 +176,8 @@ def test_crash_loop_backs_off_gives_up_and_keeps_saying_so(tmp_path):
         # the recorded restart times: each start waited its delay after the exit report
         exits, starts = out.when("crashy exited with code 5"), out.when("started crashy again")
         assert len(exits) == 5 and len(starts) == 4, str(out)
-        gaps = [s - e for e, s in zip(exits, starts)]
-        for gap, delay in zip(gaps, (0.5, 1.0, 2.0, 4.0)):
+        gaps = [s - e for e, s in zip(exits, starts, strict=False)]
+        for gap, delay in zip(gaps, (0.5, 1.0, 2.0, 4.0), strict=True):
             assert delay - 0.05 <= gap <= delay + 3.0, gaps   # loose above: a shared CPU
         assert gaps[3] > gaps[0] + 2.0, gaps                  # it really backs off
 

@@ -22,12 +22,15 @@ With ``drive: true`` it also runs a device node (``device-browser``) on the brow
 
 HTTP (web.py), bound to console.host:console.port (default 127.0.0.1:8080): the page, its
 state as JSON, the camera as JPEG and the top-down view as PNG, and the input endpoints.
+Bound off loopback, every request needs a token (console.token, or one generated at start
+and printed in the log); the config reply shows only whether one is set.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import secrets
 import threading
 import time
 from collections import deque
@@ -118,11 +121,16 @@ class ConsoleNode(Service):
         self.device: BrowserDeviceNode | None = None
         self.httpd = None
         self.http_port: int | None = None
+        self.http_token: str | None = None        # None: bound to loopback, no token needed
+        self.http_token_generated = False
 
     # ------------------------------------------------------------------ setup
     def setup(self) -> None:
-        from services.console.web import make_server
+        from services.console.web import is_loopback, make_server
 
+        if not is_loopback(self.cfg.host):
+            self.http_token = self.cfg.token or secrets.token_urlsafe(24)
+            self.http_token_generated = not self.cfg.token
         k = self.keys
         self.subscribe_latest(k.camera_rgbd, RgbdFrame, self.on_camera)
         self.subscribe_latest(k.saliency, SaliencyMap, self.on_saliency)
@@ -140,7 +148,7 @@ class ConsoleNode(Service):
         self.pub_control = self.publisher(k.sim_control)
         self.every(self.cfg.sim_query_period_s, self.query_sim, "console:sim-query")
         try:
-            self.httpd = make_server(self, self.cfg.host, self.cfg.port)
+            self.httpd = make_server(self, self.cfg.host, self.cfg.port, self.http_token)
         except OSError as exc:
             raise ConsoleUnavailable(f"cannot serve on http://{self.cfg.host}:{self.cfg.port}: "
                                      f"{exc.strerror or exc} (another console? try --port)"
@@ -150,6 +158,13 @@ class ConsoleNode(Service):
             self._start_device()
         self.thread(self._serve, "console:http")
         self.log.info("console on http://%s:%d/", self.cfg.host, self.http_port)
+        if self.http_token is not None:
+            self.log.warning(
+                "console is reachable beyond this machine (host %s): every request needs the "
+                "token; log in at http://%s:%d/login%s", self.cfg.host, self.cfg.host,
+                self.http_port, f" with the token {self.http_token} (made for this run; set "
+                "console.token in the config for a fixed one)" if self.http_token_generated
+                else " with console.token from the config")
 
     def _start_device(self) -> None:
         d = self.cfg.device
@@ -428,8 +443,16 @@ class ConsoleNode(Service):
         return png
 
     def extra_status(self) -> dict:
-        return {"http": {"host": self.cfg.host, "port": self.http_port},
+        return {"http": {"host": self.cfg.host, "port": self.http_port,
+                         "token_required": self.http_token is not None},
                 "drive": self.browser is not None}
+
+    def status(self) -> dict:
+        body = super().status()
+        section = body["config"][self.cfg.SECTION]
+        if section.get("token"):
+            section["token"] = "(set)"      # the config reply is open to anyone on Zenoh
+        return body
 
 
 def _grid(msg) -> core.Grid | None:

@@ -16,9 +16,13 @@ const S = { state: null, linkOk: false, rttMs: null, keys: new Set(), focused: t
 const fmt = (v, d = 1, unit = "") => (v === null || v === undefined) ? "–" : v.toFixed(d) + unit;
 function esc(s) { return String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;",
                                                                  ">": "&gt;", '"': "&quot;" })[c]); }
+function toLogin(r) {                 // off loopback, without the token: the login page
+  if (r.status === 401) location.replace("/login");
+  return r;
+}
 async function post(path, body) {
-  const r = await fetch(path, { method: "POST", headers: { "Content-Type": "application/json" },
-                                body: JSON.stringify(body) });
+  const r = toLogin(await fetch(path, { method: "POST", headers: { "Content-Type": "application/json" },
+                                        body: JSON.stringify(body) }));
   return r.json();
 }
 function downReason(stream, service) {
@@ -33,7 +37,7 @@ function downReason(stream, service) {
 async function pollState() {
   const t0 = performance.now();
   try {
-    const r = await fetch("/api/state", { cache: "no-store" });
+    const r = toLogin(await fetch("/api/state", { cache: "no-store" }));
     if (!r.ok) throw new Error(r.status);
     S.state = await r.json();
     S.rttMs = performance.now() - t0;
