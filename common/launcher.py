@@ -388,6 +388,11 @@ class Launcher:
             if seen == want:
                 self.say(f"all {len(want)} services up: {', '.join(sorted(want))}")
                 return True
+            lost = {c.spec.name for c in self.down()}
+            if lost and seen | lost == want:     # no use waiting for those
+                self.say(f"{len(seen)} of {len(want)} services up; down for good: "
+                         f"{', '.join(sorted(lost))}")
+                return False
             self.stop.wait(0.2)
         if not self.stop.is_set():
             self.say(f"not every service came up within {self.ready_timeout_s:.0f} s; "

@@ -126,7 +126,7 @@ def cmd_status(argv=None) -> int:
     for n in sorted(set(names) | set(launched)):
         st = statuses.get(n)
         if st is None:
-            line = f"{'(not live)':>9}{blank[9:]}"
+            line = f"{'not live':>9}{blank[9:]}"
         else:
             line = st["error"] if "error" in st else _fmt_counters(st)
         print(f"{n:<12} {line} {_fmt_launcher(launched.get(n))}")

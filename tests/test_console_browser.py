@@ -8,6 +8,11 @@ standard gamepad drives too, rumbles with the force and resets the trial with St
 button publishes haptics/mode; stopping the sim shows the camera as down; the page logs no
 script errors. Screenshots are kept under the test's tmp dir and copied to reports/
 (console-screenshot.png while driving, console-sim-down.png after the sim stopped).
+
+Bound to 0.0.0.0 (off loopback) the console asks for the token it printed at start: the
+browser gets the login page, the page's API calls are refused (401) and publish nothing, a
+wrong token is refused, the right one logs in (an HttpOnly cookie) and the page works. On
+loopback (the test above) the page works without one.
 """
 
 from __future__ import annotations
@@ -101,6 +106,11 @@ class WebDriver:
 
     def js(self, script: str, *args):
         return self.call("POST", self.s("/execute/sync"), {"script": script, "args": list(args)})
+
+    def js_async(self, script: str, *args):
+        """``script`` calls ``arguments[arguments.length - 1](value)`` when it is done."""
+        return self.call("POST", self.s("/execute/async"), {"script": script,
+                                                             "args": list(args)})
 
     def keys(self, *actions) -> None:
         self.call("POST", self.s("/actions"), {"actions": [
@@ -235,6 +245,7 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
         wait_for(lambda: odom.msg is not None, 120.0, 0.2, "odometry from the sim")
         wd.get(url)
         assert "AME console" in wd.js("return document.title")
+        assert wd.js("return !document.getElementById('login-form')")   # loopback: no token
 
         # the camera view updates
         seq = lambda: int(wd.js("return document.getElementById('camera').dataset.seq"))  # noqa: E731
@@ -375,3 +386,70 @@ def _keep_screenshot(png: bytes, tmp_path: Path, name: str = "console-screenshot
     reports.mkdir(exist_ok=True)
     shutil.copy(out, reports / name)
     return out
+
+
+FETCH_STATUS = """
+const [path, body, done] = [arguments[0], arguments[1], arguments[arguments.length - 1]];
+const opts = body === null ? {cache: "no-store"} : {method: "POST", body: JSON.stringify(body),
+                                                   headers: {"Content-Type": "application/json"}};
+fetch(path, opts).then((r) => done(r.status)).catch((e) => done(String(e)));
+"""
+
+
+def test_console_off_loopback_asks_for_its_token_in_chromium(zenoh_router, zsession, tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    session = zsession()
+    modes: list[str] = []
+    session.declare_subscriber(K.haptics_mode, lambda s: modes.append(
+        HapticModeCommand.decode(s.payload.to_bytes()).mode))
+    port = free_port()
+    log_path = logs / "console.log"
+    console = spawn([sys.executable, "-m", "services.console", "--connect", zenoh_router,
+                     "--host", "0.0.0.0", "--port", str(port)], log_path)
+    driver_port = free_port()
+    chromedriver = subprocess.Popen([CHROMEDRIVER, f"--port={driver_port}"],
+                                    stdout=open(logs / "chromedriver.log", "wb"),  # noqa: SIM115
+                                    stderr=subprocess.STDOUT, start_new_session=True)
+    wd = WebDriver(driver_port)
+    profile = tempfile.mkdtemp(prefix="ame-chromium-", dir=tmp_path)
+    try:
+        line = wait_for(lambda: next((ln for ln in log_path.read_text().splitlines()
+                                      if "with the token " in ln), None), 60.0, 0.2,
+                        "the console to print its token")
+        token = line.split("with the token ", 1)[1].split()[0]
+        wait_for(wd.ready, 30.0, 0.2, "chromedriver")
+        wd.start(CHROMIUM, CHROME_FLAGS + [f"--user-data-dir={profile}"])
+        wd.get(f"http://127.0.0.1:{port}/")
+        wait_for(lambda: wd.js("return !!document.getElementById('login-form')"), 20.0, 0.2,
+                 "the login page instead of the console")
+        # without the token the page's requests are refused and nothing is published
+        assert wd.js_async(FETCH_STATUS, "/api/state", None) == 401
+        assert wd.js_async(FETCH_STATUS, "/camera.jpg", None) == 401
+        assert wd.js_async(FETCH_STATUS, "/api/mode", {"mode": "gpf"}) == 401
+        assert wd.js_async(FETCH_STATUS, "/api/input", {"x": 1.0, "y": 0.0}) == 401
+        login = ("document.getElementById('token').value = arguments[0];"
+                 "document.getElementById('login').click();")
+        wd.js(login, "not-the-token-1234")
+        wait_for(lambda: wd.js("return document.getElementById('login-error').textContent")
+                 == "wrong token", 10.0, 0.1, "a wrong token refused")
+        wd.js(login, token)
+        wait_for(lambda: wd.js("return location.pathname === '/' && "
+                               "!!document.getElementById('camera')"), 20.0, 0.2,
+                 "the console page after logging in")
+        wait_for(lambda: "round trip" in wd.js("return document.getElementById('link')"
+                                               ".textContent"), 20.0, 0.2,
+                 "the page polling its state with the cookie")
+        assert "ame_console_token" not in wd.js("return document.cookie")   # HttpOnly
+        assert wd.js_async(FETCH_STATUS, "/api/state", None) == 200
+        _mode_button_publishes(wd, session)
+        assert "gpf" not in modes, modes                  # the refused request sent nothing
+        errors = [e for e in wd.browser_log() if e.get("level") == "SEVERE"
+                  and e.get("source") in ("javascript", "console-api")]
+        assert errors == [], errors
+    finally:
+        wd.quit()
+        stop(chromedriver, signal.SIGTERM)
+        shutil.rmtree(profile, ignore_errors=True)
+        code = stop(console)
+    assert code == 0, log_path.read_text()[-3000:]

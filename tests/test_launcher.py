@@ -171,6 +171,8 @@ def test_crash_loop_backs_off_gives_up_and_keeps_saying_so(tmp_path):
     connect = ("--robot", "backofftest", "--connect", f"tcp/127.0.0.1:{port}")
     try:
         wait_for(lambda: out.has("giving up on it"), timeout_s=60, what=f"give-up\n{out}")
+        wait_for(lambda: out.has("2 of 3 services up; down for good: crashy"), timeout_s=10,
+                 what="the start-up wait to end without it")
         for k, delay in enumerate((0.5, 1, 2, 4), start=1):
             assert out.has(f"restarting crashy ({k}/4) in {delay:g} s"), str(out)
         # the recorded restart times: each start waited its delay after the exit report
