@@ -14,7 +14,9 @@ def _extra(parser) -> None:
     g.add_argument("--drive", action="store_true",
                    help="drive the robot from the page (browser device backend; publishes "
                         "cmd_vel, so do not run the device service at the same time)")
-    g.add_argument("--host", help="HTTP bind address (default 127.0.0.1)")
+    g.add_argument("--host", help="HTTP bind address (default 127.0.0.1); off loopback every "
+                                  "request needs a token (console.token, or one printed at "
+                                  "start)")
     g.add_argument("--port", type=int, help="HTTP port (default 8080; 0 = any free port)")
 
 
