@@ -283,6 +283,16 @@ def summarise(rows: list[dict], probe: Probe, t0: float, duration_s: float) -> d
             "map_tiles": last_of(rs, "map_tiles"), "memory_tiles": last_of(rs, "memory_tiles"),
             "haptic_p99_ms": med(rs, "haptic_p99_ms"),
         }
+    # every tenth, to tell a trend from noise: latency p99 and the summed RSS
+    out["tenths"] = []
+    for k in range(10):
+        lo, hi = k * tenth, (k + 1) * tenth if k < 9 else duration_s + 1e9
+        rs = tenth_rows(rows, lo, hi)
+        out["tenths"].append({
+            "frame_map_p99_ms": pct(_in(probe.frame_map, t0 + lo, t0 + hi), 99),
+            "odom_force_p99_ms": pct(_in(probe.odom_force, t0 + lo, t0 + hi), 99),
+            "rss_total_mb": float(np.median([sum(r["rss_mb"].values()) for r in rs]))
+            if rs else None})
     out["restarts"] = {n: rows[-1]["restarts"].get(n, 0) for n in rows[-1]["restarts"]} \
         if rows else {}
     return out
@@ -340,6 +350,11 @@ def print_table(s: dict, summaries: list[dict], note: str) -> None:
          "", None)
     total = sum(s["restarts"].values())
     line("restarts (all services)", "", str(total), "", "0", total == 0)
+    print("\nper tenth (trend or noise?):")
+    for key, label, spec in (("frame_map_p99_ms", "frame -> map p99 ms", ".0f"),
+                             ("odom_force_p99_ms", "odometry -> force p99 ms", ".1f"),
+                             ("rss_total_mb", "RSS all services MB", ".0f")):
+        print(f"  {label:<26} " + " ".join(f"{fmt(t[key], spec):>6}" for t in s["tenths"]))
     outcomes: dict[str, int] = {}
     for x in summaries:
         outcomes[x.get("outcome", "?")] = outcomes.get(x.get("outcome", "?"), 0) + 1
