@@ -234,7 +234,7 @@ def cmd_record(argv=None) -> int:
                             "recording later)")
 
     args, cfg, rt = parse_service_args("Record AME traffic to an MCAP file.", EmptyConfig,
-                                       argv, extra)
+                                       argv, extra, prog="ame record")
     if args.foxglove:
         try:
             import foxglove  # noqa: F401
