@@ -21,6 +21,7 @@ import pytest
 
 from common.certs import generate
 from common.config import read_json5
+from common.launcher import LAUNCHER_NAME
 from common.testing import free_port, wait_for
 from tests.hostlayout import (
     HOSTS,
@@ -128,7 +129,9 @@ def test_three_hosts_loopback_secure(tmp_path):
     tool = ["--robot", robot, "--connect", tls, "--mode", "client",
             "--zenoh-config", str(secrets / "tool-zenoh.json5")]
     status = run_layout(profiles, tool, real=real)
-    assert all(st["runtime"]["mode"] == "client" for n, st in status.items() if n != "router")
+    # Every service (not the router, not the launchers' own state) runs as a client.
+    services = {n: st for n, st in status.items() if n not in ("router", LAUNCHER_NAME)}
+    assert services and all(st["runtime"]["mode"] == "client" for st in services.values())
 
 
 @pytest.mark.parametrize("secure", [False, True], ids=["tcp", "tls"])
