@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -454,6 +455,110 @@ class ConsoleConfig(Section):
         check_range(s, "map_px", self.map_px, 64, 2048)
         check_range(s, "jpeg_quality", self.jpeg_quality, 10, 100)
         check_range(s, "overlay_alpha", self.overlay_alpha, 0.0, 1.0)
+
+
+_ROS_NAME_RE = re.compile(r"^/[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+def check_ros_name(section: str, name: str, value) -> None:
+    """A fully qualified ROS 2 topic or namespace name: ``/a/b_c`` (or ``/`` for a namespace)."""
+    if not isinstance(value, str) or not (value == "/" and name.endswith("namespace")
+                                          or _ROS_NAME_RE.match(value)):
+        raise ValueError(f"{section}.{name}: must be a ROS name like '/odom' (got {value!r})")
+
+
+@dataclass
+class Ros2Config(Section):
+    """ROS 2 bridge (services/ros2): topic names, distro, domain and mapping mode."""
+
+    SECTION: ClassVar[str] = "ros2"
+    mapping: str = "rmw_zenoh"            # rmw_zenoh | ros2dds (zenoh-bridge-ros2dds, key = topic)
+    distro: str = "jazzy"                 # type hashes published with: jazzy | humble
+    domain_id: int = 0                    # ROS_DOMAIN_ID (rmw_zenoh keys start with it)
+    ros2dds_namespace: str = "/"          # the ros2dds bridge's `namespace` setting
+    node_name: str = "ame_bridge"         # as `ros2 node list` shows it
+    node_namespace: str = "/"
+    # into AME
+    odom_topic: str = "/odom"
+    color_topic: str = "/camera/camera/color/image_raw"
+    depth_topic: str = "/camera/camera/aligned_depth_to_color/image_raw"
+    camera_info_topic: str = "/camera/camera/color/camera_info"
+    pair_tolerance_s: float = 0.015       # colour and depth stamps closer than this are a pair
+    max_frame_rate_hz: float = 10.0       # camera/rgbd at most this often (AME rate); 0 = all
+    depth_min_m: float = 0.0              # depth outside [min, max] becomes 0 (no return)
+    depth_max_m: float = 20.0
+    # out of AME
+    cmd_vel_topic: str = "/cmd_vel"
+    cmd_vel_type: str = "Twist"           # Twist | TwistStamped
+    base_frame_id: str = "base_link"      # frame of TwistStamped and WrenchStamped
+    world_frame_id: str = "odom"          # frame of the OccupancyGrids (AME's world = odometry's)
+    cmd_stale_s: float = 0.2              # no AME cmd_vel for this long -> one zero Twist
+    occupancy_topic: str = "/ame/occupancy"
+    attentiveness_topic: str = "/ame/attentiveness"
+    map_period_s: float = 0.5             # each grid at most this often (>= 0.5 s: <= 2 Hz)
+    force_topic: str = "/ame/haptic_force"
+    force_rate_hz: float = 50.0           # WrenchStamped at most this often (haptics runs 1 kHz)
+
+    def validate(self):
+        s = self.SECTION
+        check_choice(s, "mapping", self.mapping, ("rmw_zenoh", "ros2dds"))
+        check_choice(s, "distro", self.distro, ("jazzy", "humble"))
+        check_range(s, "domain_id", self.domain_id, 0, 232)
+        for name in ("ros2dds_namespace", "node_namespace", "odom_topic", "color_topic",
+                     "depth_topic", "camera_info_topic", "cmd_vel_topic", "occupancy_topic",
+                     "attentiveness_topic", "force_topic"):
+            check_ros_name(s, name, getattr(self, name))
+        if not re.match(r"^[A-Za-z_][A-Za-z0-9_]{0,63}$", self.node_name or ""):
+            raise ValueError(f"{s}.node_name: must be a ROS node name like 'ame_bridge' "
+                             f"(got {self.node_name!r})")
+        check_range(s, "pair_tolerance_s", self.pair_tolerance_s, 1e-4, 1.0)
+        check_positive(s, "max_frame_rate_hz", self.max_frame_rate_hz, allow_zero=True)
+        check_positive(s, "depth_min_m", self.depth_min_m, allow_zero=True)
+        if not _num_ok(self.depth_max_m) or self.depth_max_m <= self.depth_min_m:
+            raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m!r})")
+        check_choice(s, "cmd_vel_type", self.cmd_vel_type, ("Twist", "TwistStamped"))
+        check_range(s, "cmd_stale_s", self.cmd_stale_s, 0.01, 5.0)
+        check_range(s, "map_period_s", self.map_period_s, 0.5, 3600.0)
+        check_range(s, "force_rate_hz", self.force_rate_hz, 0.1, 1000.0)
+        for name in ("base_frame_id", "world_frame_id"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise ValueError(f"{s}.{name}: must be a frame name (got {getattr(self, name)!r})")
+
+
+@dataclass
+class CameraConfig(Section):
+    """RealSense RGB-D camera service (services/camera)."""
+
+    SECTION: ClassVar[str] = "camera"
+    backend: str = "realsense"            # realsense (pyrealsense2, extra `ame[realsense]`)
+    serial: str = ""                      # a device's serial number; "" = the first one
+    width_px: int = 640
+    height_px: int = 480
+    stream_rate_hz: int = 30              # the sensor's frame rate
+    publish_rate_hz: float = 10.0         # camera/rgbd rate (the AME rate)
+    depth_min_m: float = 0.0              # depth outside [min, max] becomes 0 (no return)
+    depth_max_m: float = 9.0              # L515/D4xx useful range
+    frame_timeout_s: float = 1.0          # no frameset for this long -> device lost, retry
+    retry_period_s: float = 2.0           # between attempts to reopen a lost device
+    playback_path: str = ""               # replay a .bag instead of a device (--playback)
+    playback_realtime: bool = True        # replay at the recorded pace
+    record_path: str = ""                 # also record the device to this .bag (--record)
+
+    def validate(self):
+        s = self.SECTION
+        check_choice(s, "backend", self.backend, ("realsense",))
+        check_range(s, "width_px", self.width_px, 16, 4096)
+        check_range(s, "height_px", self.height_px, 16, 4096)
+        check_range(s, "stream_rate_hz", self.stream_rate_hz, 1, 300)
+        check_range(s, "publish_rate_hz", self.publish_rate_hz, 0.1, 300.0)
+        check_positive(s, "depth_min_m", self.depth_min_m, allow_zero=True)
+        if not _num_ok(self.depth_max_m) or self.depth_max_m <= self.depth_min_m:
+            raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m!r})")
+        check_positive(s, "frame_timeout_s", self.frame_timeout_s)
+        check_positive(s, "retry_period_s", self.retry_period_s)
+        if self.playback_path and self.record_path:
+            raise ValueError(f"{s}.record_path: cannot record while playing back "
+                             f"(got playback_path {self.playback_path!r})")
 
 
 @dataclass

@@ -1,0 +1,338 @@
+"""ROS 2 bridge: a robot's ROS 2 graph (over rmw_zenoh or zenoh-bridge-ros2dds) <-> AME keys.
+
+No ROS 2 installation is needed: ROS 2's Zenoh middleware puts every topic on Zenoh as CDR
+bytes (key formats in services/ros2/wire.py); rosbags does the CDR (services/ros2/cdr.py).
+
+ROS 2 topics read (rmw_zenoh: any type hash, with or without the attachment)
+    ``odom_topic``         nav_msgs/msg/Odometry    -> ``ame/{robot}/odom`` (twist rotated
+                                                      from the child frame to the world)
+    ``color_topic``        sensor_msgs/msg/Image    rgb8/bgr8/rgba8/bgra8/mono8
+    ``depth_topic``        sensor_msgs/msg/Image    16UC1 (mm) or 32FC1 (m), aligned to colour
+    ``camera_info_topic``  sensor_msgs/msg/CameraInfo  K of the colour image
+                            colour + depth paired by stamp within ``pair_tolerance_s``
+                            -> ``ame/{robot}/camera/rgbd`` (no T_world_camera: the mapper
+                            composes odometry with its ``base_T_camera``), at most
+                            ``max_frame_rate_hz``
+ROS 2 topics written (Jazzy or Humble type hashes, rmw_zenoh attachment on every sample)
+    ``cmd_vel_topic``      geometry_msgs/msg/Twist or TwistStamped <- ``ame/{robot}/cmd_vel``;
+                            one zero Twist after ``cmd_stale_s`` without an AME command,
+                            then nothing; a zero Twist on shutdown
+    ``occupancy_topic``    nav_msgs/msg/OccupancyGrid <- ``ame/{robot}/map/occupancy``
+    ``attentiveness_topic`` nav_msgs/msg/OccupancyGrid <- ``ame/{robot}/map/attentiveness``
+                            (round(100 m)); each grid at most every ``map_period_s``
+    ``force_topic``        geometry_msgs/msg/WrenchStamped <- ``ame/{robot}/haptics/force``
+                            at most ``force_rate_hz``
+Graph (rmw_zenoh mapping): liveliness tokens ``@ros2_lv/...`` for the node ``node_name``,
+its publishers (MP) and subscriptions (MS), so ``ros2 node list`` / ``ros2 topic list``
+on the robot show the bridge.
+
+Every ROS 2 input is counted per topic on ``config/ros2``: ``received``, ``decode_errors``
+(undecodable CDR, wrong encapsulation), ``custom.rejected:<topic>`` (decoded but unusable:
+NaN, 0x0 image, mismatched sizes); bad input is logged (rate-limited) and dropped.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import zenoh
+
+from common.config import Ros2Config
+from common.runtime import LatestSlot, Service
+from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid, Odometry, RgbdFrame,
+                           VelocityCommand)
+from services.ros2 import wire
+from services.ros2.cdr import CdrError, Codec
+from services.ros2.core import (CommandGate, InputError, RgbdPairer, Throttle,
+                                attentiveness_to_ros, color_to_rgb, depth_to_metres,
+                                intrinsics, join_stamp, occupancy_to_ros, odometry_to_ame,
+                                split_stamp)
+
+ODOMETRY = "nav_msgs/msg/Odometry"
+IMAGE = "sensor_msgs/msg/Image"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+GRID = "nav_msgs/msg/OccupancyGrid"
+WRENCH = "geometry_msgs/msg/WrenchStamped"
+STALE_CHECK_S = 0.02
+QOS = wire.qos_string(depth=10)
+
+
+class _RosPub:
+    """One ROS 2 publisher: Zenoh publisher, GID, sequence number."""
+
+    def __init__(self, topic: wire.Topic, pub, gid: bytes | None):
+        self.topic, self.pub, self.gid = topic, pub, gid
+        self.seq = 0
+        self.lock = threading.Lock()
+
+
+class Ros2Bridge(Service):
+    """ROS 2 topics <-> AME keys, speaking rmw_zenoh's (or zenoh-bridge-ros2dds') format."""
+
+    name = "ros2"
+
+    def __init__(self, cfg: Ros2Config, runtime=None):
+        super().__init__(cfg, runtime)
+        self.codec = Codec(cfg.distro)
+        self.gate = CommandGate(cfg.cmd_stale_s)
+        period = 1.0 / cfg.max_frame_rate_hz if cfg.max_frame_rate_hz > 0 else 0.0
+        self.pairer = RgbdPairer(cfg.pair_tolerance_s, period)
+        self.force_throttle = Throttle(1.0 / cfg.force_rate_hz)
+        self.lock = threading.Lock()                  # pairer, camera info, gate, maps
+        self._info = None                             # ((fx, fy, cx, cy), width, height)
+        self._maps: dict[str, object] = {}            # newest AME grid per ROS topic
+        self._maps_sent: dict[str, int] = {}          # seq of the last one sent
+        self._seq = {"odom": 0, "rgbd": 0}
+        self._entity_ids = iter(range(1, 1 << 30))
+        self.ros_keys: dict[str, str] = {}            # ROS topic -> data key (for status)
+        self.tokens: list[str] = []
+
+    # ------------------------------------------------------------------ setup
+
+    def setup(self) -> None:
+        cfg = self.cfg
+        self.zid = str(self.session.info.zid())
+        if cfg.mapping == "rmw_zenoh":
+            self._token(wire.node_token(cfg.domain_id, self.zid, 0, cfg.node_name,
+                                        cfg.node_namespace))
+        self.pub_odom = self.publisher(self.keys.odom)
+        self.pub_rgbd = self.publisher(self.keys.camera_rgbd, kind="frame",
+                                       schema="ame.RgbdFrame/v1")
+        cmd_type = f"geometry_msgs/msg/{cfg.cmd_vel_type}"
+        self.ros_cmd = self._ros_pub(wire.Topic(cfg.cmd_vel_topic, cmd_type))
+        self.ros_grids = {t: self._ros_pub(wire.Topic(t, GRID), frame=True)
+                          for t in (cfg.occupancy_topic, cfg.attentiveness_topic)}
+        self.ros_force = self._ros_pub(wire.Topic(cfg.force_topic, WRENCH))
+        self._ros_sub(wire.Topic(cfg.odom_topic, ODOMETRY), self.on_odom)
+        self._ros_sub(wire.Topic(cfg.color_topic, IMAGE), self.on_color, latest=True)
+        self._ros_sub(wire.Topic(cfg.depth_topic, IMAGE), self.on_depth, latest=True)
+        self._ros_sub(wire.Topic(cfg.camera_info_topic, CAMERA_INFO), self.on_camera_info)
+        self.subscribe(self.keys.cmd_vel, VelocityCommand, self.on_cmd_vel)
+        self.subscribe(self.keys.map_occupancy, OccupancyGrid,
+                       lambda m, _s: self._keep_map(cfg.occupancy_topic, m))
+        self.subscribe(self.keys.map_attentiveness, AttentivenessMap,
+                       lambda m, _s: self._keep_map(cfg.attentiveness_topic, m))
+        self.subscribe(self.keys.haptics_force, HapticForce, self.on_force)
+        self.every(STALE_CHECK_S, self.check_stale, name="ros2:stale")
+        self.every(cfg.map_period_s, self.publish_maps, name="ros2:maps")
+        self.log.info("bridging %s (%s, domain %d) as node %s", cfg.mapping, cfg.distro,
+                      cfg.domain_id, cfg.node_name)
+
+    def teardown(self) -> None:
+        with self.lock:
+            v, w = self.gate.shutdown()
+        self._send_cmd(v, w)
+        self.count("cmd_zero_shutdown")
+
+    def extra_status(self) -> dict:
+        return {"ros2": {"zid": getattr(self, "zid", None), "keys": dict(self.ros_keys),
+                         "tokens": list(self.tokens),
+                         "pairer": {"unpaired": self.pairer.unpaired,
+                                    "rate_skipped": self.pairer.rate_skipped},
+                         "cmd_zeros_sent": self.gate.zeros_sent,
+                         "force_throttled": self.force_throttle.skipped}}
+
+    # ------------------------------------------------------------------ ROS plumbing
+
+    def _token(self, key: str) -> None:
+        self._entities.append(self.session.liveliness().declare_token(key))
+        self.tokens.append(key)
+
+    def _entity_token(self, kind: str, topic: wire.Topic) -> str | None:
+        cfg = self.cfg
+        if cfg.mapping != "rmw_zenoh":
+            return None
+        key = wire.entity_token(kind, cfg.domain_id, self.zid, 0, next(self._entity_ids),
+                                cfg.node_name, topic, cfg.distro, QOS, cfg.node_namespace)
+        self._token(key)
+        return key
+
+    def _key(self, topic: wire.Topic, wildcard: bool) -> str:
+        cfg = self.cfg
+        return wire.data_key(topic, cfg.mapping, cfg.domain_id, cfg.distro,
+                             cfg.ros2dds_namespace, wildcard_hash=wildcard)
+
+    def _ros_pub(self, topic: wire.Topic, frame: bool = False) -> _RosPub:
+        key = self._key(topic, wildcard=False)
+        opts = {"congestion_control": zenoh.CongestionControl.BLOCK} if frame else {}
+        pub = self.session.declare_publisher(key, **opts)
+        self._entities.append(pub)
+        token = self._entity_token("MP", topic)
+        self.ros_keys[topic.name] = key
+        return _RosPub(topic, pub, wire.gid_for(token) if token else None)
+
+    def _ros_put(self, rp: _RosPub, msg) -> None:
+        payload = self.codec.encode(rp.topic.ros_type, msg)
+        with rp.lock:
+            rp.seq += 1
+            if rp.gid is None:
+                rp.pub.put(payload)
+            else:
+                att = wire.Attachment(rp.seq, time.time_ns(), rp.gid).encode()
+                rp.pub.put(payload, attachment=att)
+        self.counters.tx(rp.topic.name)
+
+    def _ros_sub(self, topic: wire.Topic, handler, latest: bool = False) -> None:
+        """``handler(msg)`` for every sample of ``topic`` that decodes as its type."""
+        name = topic.name
+
+        def handle(sample: zenoh.Sample) -> None:
+            att = sample.attachment
+            if att is not None:
+                try:
+                    wire.Attachment.decode(att.to_bytes())
+                except wire.WireError as exc:   # the payload may still be good: go on
+                    self.count(f"bad_attachment:{name}")
+                    self.rlog.warning(f"att:{name}", f"odd attachment on {name}: {exc}")
+            try:
+                msg = self.codec.decode(topic.ros_type, sample.payload.to_bytes())
+            except CdrError as exc:
+                self.counters.rx(name, "decode_errors")
+                self.rlog.warning(f"cdr:{name}", f"dropped undecodable {name}: {exc}")
+                return
+            try:
+                handler(msg)
+            except InputError as exc:
+                self.reject(str(exc), name)
+            except Exception as exc:  # a bad message never kills the bridge
+                self.counters.rx(name, "handler_errors")
+                self.rlog.warning(f"handler:{name}", f"error handling {name}: "
+                                                     f"{exc.__class__.__name__}: {exc}")
+
+        if latest:
+            slot = LatestSlot()
+
+            def on_sample(sample):
+                self.counters.rx(name)
+                before = slot.replaced
+                slot.put(sample)
+                if slot.replaced != before:
+                    self.counters.rx(name, "dropped_stale")
+
+            def worker():
+                while not self.stop_event.is_set():
+                    sample = slot.take(0.1)
+                    if sample is not None:
+                        handle(sample)
+
+            self.thread(worker, f"ros2:{name}")
+        else:
+            def on_sample(sample):
+                self.counters.rx(name)
+                handle(sample)
+
+        key = self._key(topic, wildcard=True)
+        self._entities.append(self.session.declare_subscriber(key, on_sample))
+        self._entity_token("MS", topic)
+        self.ros_keys[name] = key
+
+    # ------------------------------------------------------------------ into AME
+
+    def on_odom(self, msg) -> None:
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+        st = odometry_to_ame((p.x, p.y, p.z), (q.x, q.y, q.z, q.w),
+                             (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z))
+        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self._seq["odom"] += 1
+        self.put(self.pub_odom, Odometry(stamp=stamp, seq=self._seq["odom"],
+                                         position=st.position, orientation=st.orientation,
+                                         linear_velocity=st.linear_velocity,
+                                         angular_velocity=st.angular_velocity))
+
+    def on_camera_info(self, msg) -> None:
+        info = intrinsics(msg.height, msg.width, msg.k)
+        with self.lock:
+            self._info = info
+
+    def on_color(self, msg) -> None:
+        rgb = color_to_rgb(msg.height, msg.width, msg.encoding, msg.is_bigendian, msg.step,
+                           msg.data)
+        self._add_image("color", msg, rgb)
+
+    def on_depth(self, msg) -> None:
+        cfg = self.cfg
+        depth = depth_to_metres(msg.height, msg.width, msg.encoding, msg.is_bigendian,
+                                msg.step, msg.data, cfg.depth_min_m, cfg.depth_max_m)
+        self._add_image("depth", msg, depth)
+
+    def _add_image(self, side: str, msg, pixels: np.ndarray) -> None:
+        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        with self.lock:
+            pair = self.pairer.add(side, stamp, pixels)
+            info = self._info
+        if pair is not None:
+            self._publish_rgbd(*pair, info)
+
+    def _publish_rgbd(self, stamp: float, rgb: np.ndarray, depth: np.ndarray, info) -> None:
+        where = "camera/rgbd"
+        if rgb.shape[:2] != depth.shape:
+            raise_reason = (f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth "
+                            f"{depth.shape[1]}x{depth.shape[0]} differ (is depth aligned "
+                            f"to colour?)")
+            self.reject(raise_reason, where)
+            return
+        if info is None:
+            self.count("dropped_no_camera_info")
+            self.rlog.warning("noinfo", f"no CameraInfo on {self.cfg.camera_info_topic} yet; "
+                                        f"frame dropped")
+            return
+        K, w, h = info
+        if (w, h) != (depth.shape[1], depth.shape[0]):
+            self.reject(f"CameraInfo is {w}x{h} but the images are "
+                        f"{depth.shape[1]}x{depth.shape[0]}", where)
+            return
+        self._seq["rgbd"] += 1
+        self.put(self.pub_rgbd, RgbdFrame(stamp=stamp, seq=self._seq["rgbd"], width=w, height=h,
+                                          K=K, rgb=rgb, depth=depth))
+
+    # ------------------------------------------------------------------ out of AME
+
+    def on_cmd_vel(self, msg: VelocityCommand, _sample) -> None:
+        with self.lock:
+            v, w = self.gate.command(msg.linear, msg.angular, time.monotonic())
+        self._send_cmd(v, w)
+
+    def check_stale(self) -> None:
+        with self.lock:
+            zero = self.gate.tick(time.monotonic())
+        if zero is not None:
+            self._send_cmd(*zero)
+            self.count("cmd_zero_stale")
+            self.log.info("no AME cmd_vel for %.2f s: sent one zero %s", self.cfg.cmd_stale_s,
+                          self.cfg.cmd_vel_type)
+
+    def _send_cmd(self, v: float, w: float) -> None:
+        if self.cfg.cmd_vel_type == "TwistStamped":
+            sec, ns = split_stamp(time.time())
+            msg = self.codec.twist_stamped(v, w, sec, ns, self.cfg.base_frame_id)
+        else:
+            msg = self.codec.twist(v, w)
+        self._ros_put(self.ros_cmd, msg)
+
+    def _keep_map(self, topic: str, msg) -> None:
+        with self.lock:
+            self._maps[topic] = msg
+
+    def publish_maps(self) -> None:
+        cfg = self.cfg
+        for topic, rp in self.ros_grids.items():
+            with self.lock:
+                msg = self._maps.get(topic)
+            if msg is None or self._maps_sent.get(topic) is msg:
+                continue
+            self._maps_sent[topic] = msg
+            convert = attentiveness_to_ros if isinstance(msg, AttentivenessMap) \
+                else occupancy_to_ros
+            grid = convert(msg.data, msg.resolution_m, msg.origin)
+            sec, ns = split_stamp(msg.stamp)
+            self._ros_put(rp, self.codec.occupancy_grid(grid, sec, ns, cfg.world_frame_id))
+
+    def on_force(self, msg: HapticForce, _sample) -> None:
+        if not self.force_throttle.ready(time.monotonic()):
+            return
+        sec, ns = split_stamp(msg.stamp)
+        self._ros_put(self.ros_force, self.codec.wrench_stamped(
+            msg.force[0], msg.force[1], sec, ns, self.cfg.base_frame_id))
