@@ -7,7 +7,7 @@ The peer publishes on rmw_zenoh keys built here from the design document's forma
 with services/ros2/wire.py, except where a test says so.
 """
 
-from __future__ import annotations
+# no `from __future__ import annotations`: pycdr2 reads the field annotations as types
 
 import struct
 from dataclasses import dataclass, field
