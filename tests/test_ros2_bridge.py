@@ -297,3 +297,34 @@ def test_process_sends_a_zero_twist_on_sigint(zenoh_router, zsession):
         assert interrupt(proc) == 0
         wait_for(lambda: len(twists) == 2, 5.0, what="the zero Twist on shutdown")
     assert (twists.msgs[1].linear.x, twists.msgs[1].angular.z) == (0.0, 0.0)
+
+
+def test_bridge_joins_the_robots_router_and_ames(zenoh_router):
+    """The robot-ros2 profile's topology: ROS 2 on the robot's router, AME on its own; the
+    bridge connects to both (two --connect), the two routers know nothing of each other."""
+    import zenoh
+
+    from common.testing import (ServiceThread, client_config, free_port, router_config,
+                                runtime_for)
+    robot_ep = f"tcp/127.0.0.1:{free_port()}"
+    robot_router = zenoh.open(router_config(robot_ep))
+    rt = runtime_for(zenoh_router)
+    rt.connect = [zenoh_router, robot_ep]
+    h = ServiceThread(Ros2Bridge(Ros2Config(), rt)).start()
+    ros_side = zenoh.open(client_config(robot_ep))
+    ame_side = zenoh.open(client_config(zenoh_router))
+    try:
+        got = Listener(ame_side, KEYS.odom, Odometry.decode)
+        twists = _twists(ros_side)
+        Putter(ros_side).put(ros.rmw_key("/odom", "Odometry"), odom().serialize())
+        wait_for(lambda: len(got), 10.0, what="robot odometry on the AME router")
+        wait_for(lambda: h.node.ros_cmd.pub.matching_status.matching, 10.0, what="a match")
+        Putter(ame_side).put(KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.1,
+                                                           angular=0.0).encode())
+        wait_for(lambda: len(twists), 10.0, what="the Twist on the robot's router")
+        assert [t for t in ros_tokens(ros_side) if "/NN/%/%/ame_bridge" in t]
+    finally:
+        h.stop()
+        ame_side.close()
+        ros_side.close()
+        robot_router.close()
