@@ -74,21 +74,19 @@ class DeviceClock:
 
 
 class RateLimiter:
-    """Passes one frame per ``period_s`` of frame time (a 30 Hz stream -> 10 Hz)."""
+    """Passes a frame when ``period_s`` of frame time (less 5 % for jitter) has gone by since
+    the last one passed: a 30 Hz stream -> every third frame, 10 Hz; never a burst. A stamp
+    before the last passed one (a clock reset) passes and starts again."""
 
     def __init__(self, rate_hz: float):
         self.period_s = 1.0 / rate_hz
-        self._next: float | None = None
+        self._last: float | None = None
         self.skipped = 0
 
     def ready(self, stamp_s: float) -> bool:
-        # 5 % slack so that a 30 Hz stream with jitter still gives every third frame
-        if self._next is not None and self._next - 0.05 * self.period_s > stamp_s \
-                and stamp_s > self._next - 2 * self.period_s:
+        last = self._last
+        if last is not None and last <= stamp_s < last + 0.95 * self.period_s:
             self.skipped += 1
             return False
-        fresh = (self._next is None or stamp_s - self._next > self.period_s
-                 or stamp_s <= self._next - 2 * self.period_s)       # a gap, or a clock reset
-        base = stamp_s if fresh else self._next
-        self._next = base + self.period_s
+        self._last = stamp_s
         return True

@@ -41,6 +41,7 @@ class CameraNode(Service):
         self.limiter = RateLimiter(cfg.publish_rate_hz)
         self._open = False
         self._seq = 0
+        self._last_ts_ms = None
         self.device_name = None
 
     def setup(self) -> None:
@@ -100,6 +101,10 @@ class CameraNode(Service):
             self._open = False
 
     def _publish(self, cap) -> None:
+        if cap.timestamp_ms == self._last_ts_ms:   # the syncer may hand a frameset out twice
+            self.count("repeated_framesets")
+            return
+        self._last_ts_ms = cap.timestamp_ms
         stamp = self.clock.host_time(cap.timestamp_ms, cap.domain, cap.host_s)
         if not self.limiter.ready(stamp):
             return
