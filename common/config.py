@@ -473,7 +473,7 @@ class Ros2Config(Section):
 
     SECTION: ClassVar[str] = "ros2"
     mapping: str = "rmw_zenoh"            # rmw_zenoh | ros2dds (zenoh-bridge-ros2dds, key = topic)
-    distro: str = "jazzy"                 # type hashes published with: jazzy | humble
+    distro: str = "jazzy"                 # type hashes published with: jazzy | kilted | humble
     domain_id: int = 0                    # ROS_DOMAIN_ID (rmw_zenoh keys start with it)
     ros2dds_namespace: str = "/"          # the ros2dds bridge's `namespace` setting
     node_name: str = "ame_bridge"         # as `ros2 node list` shows it
@@ -502,7 +502,7 @@ class Ros2Config(Section):
     def validate(self):
         s = self.SECTION
         check_choice(s, "mapping", self.mapping, ("rmw_zenoh", "ros2dds"))
-        check_choice(s, "distro", self.distro, ("jazzy", "humble"))
+        check_choice(s, "distro", self.distro, ("jazzy", "kilted", "humble"))
         check_range(s, "domain_id", self.domain_id, 0, 232)
         for name in ("ros2dds_namespace", "node_namespace", "odom_topic", "color_topic",
                      "depth_topic", "camera_info_topic", "cmd_vel_topic", "occupancy_topic",

@@ -167,6 +167,19 @@ def test_cmd_vel_as_twist_stamped(bridge, zsession):
     assert abs(m.header.stamp.sec - time.time()) < 60
 
 
+@pytest.mark.parametrize("bridge", [Ros2Config(distro="humble", domain_id=7)], indirect=True)
+def test_humble_distro_publishes_with_humbles_placeholder_hash(bridge, zsession):
+    z = Putter(zsession())
+    key = ros.rmw_key("/cmd_vel", "Twist", domain=7, type_hash="TypeHashNotSupported")
+    twists = Listener(z, key, ros.Twist.deserialize)
+    wait_for(lambda: bridge.node.ros_cmd.pub.matching_status.matching, 10.0, what="a match")
+    z.put(KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.2, angular=0.0).encode())
+    wait_for(lambda: len(twists), 10.0, what="a Twist on the Humble key of domain 7")
+    got = Listener(z, KEYS.odom, Odometry.decode)
+    z.put(ros.rmw_key("/odom", "Odometry", domain=7), odom().serialize())   # a Jazzy publisher
+    wait_for(lambda: len(got), 10.0, what="odom of domain 7")
+
+
 def test_maps_become_occupancy_grids(bridge, zsession):
     z = Putter(zsession())
     occ = Listener(z, ros.rmw_key("/ame/occupancy", "OccupancyGrid"),

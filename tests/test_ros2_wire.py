@@ -83,8 +83,10 @@ def test_bad_names_are_refused():
         wire.type_hash("foo_msgs/msg/Bar", "jazzy")
 
 
-def test_pinned_jazzy_hashes_agree_with_rosbags():
+@pytest.mark.parametrize("distro", ["ROS2_JAZZY", "ROS2_KILTED"])
+def test_pinned_hashes_agree_with_rosbags(distro):
     typesys = pytest.importorskip("rosbags.typesys", reason="rosbags (extra ame[ros2])")
-    store = typesys.get_typestore(typesys.Stores.ROS2_JAZZY)
+    store = typesys.get_typestore(getattr(typesys.Stores, distro))
     for ros_type, pinned in wire.JAZZY_HASHES.items():
         assert store.hash_rihs01(ros_type) == pinned, ros_type
+        assert wire.type_hash(ros_type, distro[5:].lower()) == pinned

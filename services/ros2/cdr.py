@@ -1,4 +1,4 @@
-"""CDR for the bridge's ROS 2 messages through rosbags' typestores (Humble, Jazzy).
+"""CDR for the bridge's ROS 2 messages through rosbags' typestores (Humble, Jazzy, Kilted).
 
 No serialiser is written here: ``rosbags`` (pure Python, the extra ``ame[ros2]``) holds the
 standard message definitions and does the CDR. This module only checks the 4-byte
@@ -20,7 +20,8 @@ except ImportError as exc:  # pragma: no cover - exercised where rosbags is miss
 CDR_BE, CDR_LE = b"\x00\x00", b"\x00\x01"
 MAX_CDR_BYTES = 64 * 1024 * 1024
 
-_STORES = {"jazzy": Stores.ROS2_JAZZY, "humble": Stores.ROS2_HUMBLE}
+_STORES = {"jazzy": Stores.ROS2_JAZZY, "kilted": Stores.ROS2_KILTED,
+           "humble": Stores.ROS2_HUMBLE}
 
 
 class CdrError(ValueError):

@@ -269,10 +269,9 @@ class Ros2Bridge(Service):
     def _publish_rgbd(self, stamp: float, rgb: np.ndarray, depth: np.ndarray, info) -> None:
         where = "camera/rgbd"
         if rgb.shape[:2] != depth.shape:
-            raise_reason = (f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth "
-                            f"{depth.shape[1]}x{depth.shape[0]} differ (is depth aligned "
-                            f"to colour?)")
-            self.reject(raise_reason, where)
+            self.reject(f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth "
+                        f"{depth.shape[1]}x{depth.shape[0]} differ (is depth aligned "
+                        f"to colour?)", where)
             return
         if info is None:
             self.count("dropped_no_camera_info")

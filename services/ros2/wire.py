@@ -82,8 +82,8 @@ def type_hash(ros_type: str, distro: str) -> str:
     """The hash a publisher of ``distro`` puts in its key and token."""
     if distro == "humble":
         return HUMBLE_HASH
-    if distro != "jazzy":
-        raise WireError(f"distro {distro!r}: expected jazzy or humble")
+    if distro not in ("jazzy", "kilted"):       # Kilted's definitions hash as Jazzy's (tested)
+        raise WireError(f"distro {distro!r}: expected jazzy, kilted or humble")
     try:
         return JAZZY_HASHES[ros_type]
     except KeyError:
