@@ -17,7 +17,7 @@ from services.mapper.scene import Box, intrinsics, render
 
 rs = __import__("pytest").importorskip(
     "pyrealsense2", reason="pyrealsense2 (extra ame[realsense]) has no wheel for this Python "
-                           "or platform, or libusb-1.0 is missing")
+                           "or platform, or libusb-1.0 is missing", exc_type=ImportError)
 
 W, H, FPS = 160, 120, 30
 K = intrinsics(W, H, 70.0)

@@ -214,7 +214,8 @@ def test_process_replays_and_exits_0_at_the_end(recording, zenoh_router, zsessio
 
 
 def test_missing_device_exits_3_with_one_line(zenoh_router):
-    pytest.importorskip("pyrealsense2", reason="pyrealsense2 (extra ame[realsense])")
+    pytest.importorskip("pyrealsense2", reason="pyrealsense2 (extra ame[realsense]) or "
+                                               "libusb-1.0 missing", exc_type=ImportError)
     from services.camera import realsense
     if realsense.devices():
         pytest.skip("a RealSense device is connected")
