@@ -218,6 +218,10 @@ def test_haptic_force_becomes_a_wrench(bridge, zsession):
     assert m.header.frame_id == "base_link" and m.header.stamp.sec == 3
 
 
+def custom(session):
+    return status(session)["counters"]["custom"]
+
+
 def ros_tokens(session):
     return [str(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/0/**", timeout=2.0)
             if r.ok is not None]
@@ -254,11 +258,15 @@ def test_bad_input_is_counted_and_dropped_and_the_bridge_keeps_running(bridge, z
     z.put(okey, b"")                                                      # empty
     z.put(okey, odom(x=math.nan).serialize())                             # NaN pose
     z.put(okey, odom(q=ros.Quaternion(0, 0, 0, 0)).serialize())           # zero quaternion
+    # image topics keep only their newest image (a busy bridge drops older ones as stale):
+    # each bad image goes in once the one before it has been dealt with
     z.put(ckey, image(1.0, 0, 0, "rgb8", np.zeros(0, np.uint8)).serialize())  # 0x0 image
+    wait_for(lambda: custom(z).get("rejected:/camera/camera/color/image_raw") == 1, 10.0)
     z.put(ros.rmw_key("/camera/camera/color/camera_info", "CameraInfo"),
           camera_info(6, 8).serialize())
     z.put(ckey, image(2.0, 6, 8, "rgb8", np.zeros((6, 8, 3), np.uint8)).serialize())
     z.put(dkey, image(2.0, 3, 4, "16UC1", np.ones((3, 4), "<u2")).serialize())  # sizes differ
+    wait_for(lambda: custom(z).get("rejected:camera/rgbd") == 1, 10.0)
     bad_rgb = image(3.0, 6, 8, "rgb8", np.zeros((6, 8, 3), np.uint8))
     bad_rgb.data = bad_rgb.data[:-5]                                      # data shorter than h*step
     z.put(ckey, bad_rgb.serialize())
