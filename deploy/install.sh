@@ -144,6 +144,11 @@ else
        ! command -v chromedriver >/dev/null 2>&1; then
         apt_install "the console's browser test" chromium chromium-driver
     fi
+    # The RealSense wheel (extra 'realsense') loads only with libusb-1.0 on the machine.
+    if "$VPY" -c 'import importlib.util, sys; sys.exit(importlib.util.find_spec("pyrealsense2") is None)' &&
+       ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
+        apt_install "the RealSense camera service (pyrealsense2)" libusb-1.0-0
+    fi
 fi
 
 say "done; run $VENV/bin/ame (or: source $VENV/bin/activate)"
