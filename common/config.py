@@ -109,7 +109,7 @@ class SaliencyConfig(Section):
     start_level: int = 0              # pyramid from the frame resized to this level (0: faithful)
     peak_floor: float = 0.01          # raw S that maps to 1; blank frames stay below it
     orientation_gain: float = 20.0    # fixed orientation conspicuity gain (docs/saliency.md)
-    min_map_side_px: int = 12         # small frames are upsampled until the scale-4 map is this big
+    min_map_side_px: int = 24         # small frames are upsampled until the scale-4 map is this big
 
     def validate(self):
         s = self.SECTION

@@ -52,9 +52,10 @@ class IttiParams:
     Levels 0 and 1 are never centres or surrounds; with 1 or 2 they are skipped
     and the colour features are computed on the smaller image. Benchmarked in
     ``bench/bench_saliency.py``."""
-    min_map_side_px: int = 12
+    min_map_side_px: int = 24
     """Frames whose scale-4 map would have a shorter side below this are
-    upsampled by a power of two first, so that small frames keep their detail."""
+    upsampled by a power of two first, so that small frames keep their detail
+    (24: 320x240 and 160x120 run at 640x480, the size the model was made for)."""
     peak_floor: float = 0.01
     """Raw saliency that counts as "fully salient": S is divided by
     max(max(S), peak_floor), so a blank frame stays near 0 instead of being
@@ -130,6 +131,18 @@ def _pyr_down(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return cv2.pyrDown(img, dstsize=size)
 
 
+def _aligned_empty(shape: tuple[int, int], align: int = 64) -> np.ndarray:
+    """An uninitialised float32 array whose data starts on an ``align``-byte boundary.
+
+    cv2.magnitude takes a SIMD path or a scalar prologue depending on where its
+    arrays start in memory, and the two round differently in the last bit; a fixed alignment keeps the model bit-for-bit
+    deterministic from call to call."""
+    nbytes = int(np.prod(shape)) * 4
+    buf = np.empty(nbytes + align, np.uint8)
+    offset = (-buf.ctypes.data) % align
+    return buf[offset:offset + nbytes].view(np.float32).reshape(shape)
+
+
 def _resize(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     if (img.shape[1], img.shape[0]) == size:
         return img
@@ -140,30 +153,24 @@ def _resize(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 # ----------------------------------------------------------------------- features
 
 def opponent_features(rgb: np.ndarray) -> np.ndarray:
-    """Stack of I, R-G and B-Y (float32 HxWx3) from a uint8 RGB image.
+    """Stack of I, RG and BY (float32 HxWx3) from a uint8 RGB image.
 
-    I = (r+g+b)/3 in [0, 1]. r, g, b are divided by 3I (chromaticity, Itti's r/I
-    scaled by a fixed 1/3) where I > max(I)/10 and are 0 elsewhere; then
-    R = r-(g+b)/2, G = g-(r+b)/2, B = b-(r+g)/2, Y = (r+g)/2-|r-g|/2-b, each
-    clipped at 0. Gaussian pyramids are linear, so the pyramid of R-G equals the
-    difference of the R and G pyramids the paper builds.
+    I = (r+g+b)/3 in [0, 1]. Where I > max(I)/10 the colour opponents are those of
+    Walther and Koch (2006), RG = (r-g)/max(r,g,b) and BY = (b-min(r,g))/max(r,g,b),
+    both in [-1, 1], so that pure yellow (BY = -1) has the range of pure blue
+    (BY = 1); elsewhere they are 0. They are signed: the centre-surround stage
+    splits each into its two double-opponent halves (see ``IttiModel``).
     """
-    # max(x / T, 0) = max(x, 0) / T: the channels are formed on raw values, exactly in
-    # int16 (2R = 2r - g - b, ...), and divided by T once (few, narrow passes).
     r8, g8, b8 = cv2.split(rgb)
-    r, g, b = r8.astype(np.int16), g8.astype(np.int16), b8.astype(np.int16)
-    total = cv2.add(cv2.add(r, g), b)                            # = 3 * 255 * I
-    two_red = cv2.max(cv2.subtract(cv2.add(r, r), cv2.add(g, b)), 0)
-    two_green = cv2.max(cv2.subtract(cv2.add(g, g), cv2.add(r, b)), 0)
-    two_blue = cv2.max(cv2.subtract(cv2.add(b, b), cv2.add(r, g)), 0)
-    yellow = cv2.subtract(cv2.min(r8, g8), b8).astype(np.int16)  # saturating: max(min(r,g)-b, 0)
-    rg2 = cv2.subtract(two_red, two_green)
-    by2 = cv2.subtract(two_blue, cv2.add(yellow, yellow))
-    t = total.astype(np.float32)
-    inv = np.zeros_like(t)
-    np.divide(np.float32(0.5), t, out=inv, where=t > np.float32(0.1 * cv2.minMaxLoc(t)[1]))
-    return cv2.merge([t * np.float32(1.0 / 765.0), cv2.multiply(rg2, inv, dtype=cv2.CV_32F),
-                      cv2.multiply(by2, inv, dtype=cv2.CV_32F)])
+    total = cv2.add(cv2.add(r8, g8, dtype=cv2.CV_16S), b8, dtype=cv2.CV_16S)  # = 765 I
+    rg = cv2.subtract(r8, g8, dtype=cv2.CV_16S)
+    by = cv2.subtract(b8, cv2.min(r8, g8), dtype=cv2.CV_16S)
+    lit = cv2.compare(total, 0.1 * cv2.minMaxLoc(total)[1], cv2.CMP_GT)
+    peak = cv2.bitwise_and(cv2.max(cv2.max(r8, g8), b8), lit)      # 0 where not lit
+    inv = cv2.divide(1.0, peak, dtype=cv2.CV_32F)                 # 1 / 0 = 0 for uint8 input
+    return cv2.merge([cv2.multiply(total, 1.0 / 765.0, dtype=cv2.CV_32F),
+                      cv2.multiply(rg, inv, dtype=cv2.CV_32F),
+                      cv2.multiply(by, inv, dtype=cv2.CV_32F)])
 
 
 def gabor_kernels(wavelength_px: float, sigma_px: float) -> list[list[tuple]]:
@@ -197,15 +204,23 @@ def orientation_energy(intensity: np.ndarray, kernels: list[list[tuple]]) -> np.
     """|I * Gabor_theta| for the four orientations, float32 HxWx4."""
     h, w = intensity.shape
     out = np.empty((h, w, len(kernels)), np.float32)
+    re, im, mag = (_aligned_empty((h, w)) for _ in range(3))      # see _aligned_empty
     for i, parts in enumerate(kernels):
-        acc = [np.zeros((h, w), np.float32), np.zeros((h, w), np.float32)]
+        acc = (re, im)
+        started = [False, False]
         for sign, part, kx, ky in parts:
             resp = cv2.sepFilter2D(intensity, cv2.CV_32F, kx, ky, borderType=cv2.BORDER_REFLECT)
-            if sign > 0:
-                acc[part] += resp
+            if not started[part]:
+                np.multiply(resp, np.float32(sign), out=acc[part])
+                started[part] = True
+            elif sign > 0:
+                np.add(acc[part], resp, out=acc[part])
             else:
-                acc[part] -= resp
-        out[..., i] = cv2.magnitude(acc[0], acc[1])
+                np.subtract(acc[part], resp, out=acc[part])
+        for part in (0, 1):
+            if not started[part]:
+                acc[part].fill(0.0)
+        out[..., i] = cv2.magnitude(re, im, magnitude=mag)
     return out
 
 
@@ -310,24 +325,37 @@ class IttiModel:
         return feats, orient
 
     def conspicuity(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
-        """The three conspicuity maps (I, C, O) at scale 4, before the final N."""
+        """The three conspicuity maps (I, C, O) at scale 4, before the final N.
+
+        Intensity and orientation maps are |centre - surround|. Each colour
+        opponent d = RG(c) - RG(s) (likewise BY) gives two maps, max(d, 0) (red
+        centre / green surround) and max(-d, 0) (green / red), normalised
+        separately: Itti's four double-opponent pairs R/G, G/R, B/Y, Y/B."""
         feats, orient = self.pyramids(rgb)
         size4 = (feats[OUTPUT_LEVEL].shape[1], feats[OUTPUT_LEVEL].shape[0])
-        acc_f = np.zeros((size4[1], size4[0], 3), np.float32)
+        acc_f = np.zeros((size4[1], size4[0], 5), np.float32)     # I, R/G, B/Y, G/R, Y/B
         acc_o = np.zeros((size4[1], size4[0], 4), np.float32)
         n_pairs = 0
         for c in CENTRE_LEVELS:
             size_c = (feats[c].shape[1], feats[c].shape[0])
             for delta in DELTAS:
                 s = c + delta
-                for stack, acc in ((feats, acc_f), (orient, acc_o)):
-                    cs = cv2.absdiff(stack[c], _resize(stack[s], size_c))
-                    acc += _resize(normalise_maps(cs), size4).reshape(acc.shape)
+                diff = cv2.subtract(feats[c], _resize(feats[s], size_c))
+                cs = np.empty(diff.shape[:2] + (5,), np.float32)
+                np.abs(diff[..., 0], out=cs[..., 0])
+                np.maximum(diff[..., 1:], np.float32(0.0), out=cs[..., 1:3])
+                np.negative(diff[..., 1:], out=cs[..., 3:])
+                np.maximum(cs[..., 3:], np.float32(0.0), out=cs[..., 3:])
+                ncs = normalise_maps(cs)                     # (cv2.resize: <= 4 channels)
+                acc_f[..., :4] += _resize(np.ascontiguousarray(ncs[..., :4]), size4)
+                acc_f[..., 4] += _resize(np.ascontiguousarray(ncs[..., 4]), size4)
+                o_cs = cv2.absdiff(orient[c], _resize(orient[s], size_c))
+                acc_o += _resize(normalise_maps(o_cs), size4)
                 n_pairs += 1
         o_bar = normalise_maps(acc_o / np.float32(n_pairs)).mean(axis=2)
         o_bar *= np.float32(self.params.orientation_gain)
         return {"intensity": acc_f[..., 0] / np.float32(n_pairs),
-                "colour": (acc_f[..., 1] + acc_f[..., 2]) / np.float32(2 * n_pairs),
+                "colour": acc_f[..., 1:].sum(axis=2) / np.float32(2 * n_pairs),
                 "orientation": o_bar}
 
     def raw_map(self, rgb: np.ndarray) -> np.ndarray:

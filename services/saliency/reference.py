@@ -1,7 +1,7 @@
 """A straightforward, unoptimised implementation of the same Itti-Koch-Niebur model.
 
-Written for clarity, not speed: float64 throughout, every channel of the paper
-(I, R, G, B, Y) gets its own full-resolution Gaussian pyramid built by a 2-D
+Written for clarity, not speed: float64 throughout, every channel (I, RG, BY)
+gets its own full-resolution Gaussian pyramid built by a 2-D
 5x5 convolution followed by decimation, orientation uses full 2-D Gabor kernels,
 and N(.) finds local maxima by comparing shifted copies. It follows the same
 choices as :mod:`services.saliency.core` (see docs/saliency.md), so the two
@@ -105,14 +105,11 @@ def raw_map(rgb: np.ndarray, params: IttiParams | None = None) -> np.ndarray:
     total = r + g + b
     intensity = total / 765.0
     keep = intensity > 0.1 * intensity.max()
-    safe = np.where(keep, total, 1.0)
-    rn, gn, bn = (np.where(keep, ch / safe, 0.0) for ch in (r, g, b))
+    peak = np.where(keep, np.maximum(np.maximum(r, g), b), 1.0)
     channels = {
         "I": intensity,
-        "R": np.maximum(rn - (gn + bn) / 2, 0.0),
-        "G": np.maximum(gn - (rn + bn) / 2, 0.0),
-        "B": np.maximum(bn - (rn + gn) / 2, 0.0),
-        "Y": np.maximum((rn + gn) / 2 - np.abs(rn - gn) / 2 - bn, 0.0),
+        "RG": np.where(keep, (r - g) / peak, 0.0),                    # Walther & Koch (2006)
+        "BY": np.where(keep, (b - np.minimum(r, g)) / peak, 0.0),
     }
     start = params.start_level
     pyr = {name: _pyramid(ch, sizes, start) for name, ch in channels.items()}
@@ -136,12 +133,11 @@ def raw_map(rgb: np.ndarray, params: IttiParams | None = None) -> np.ndarray:
     for c, s in pairs:
         size_c = (pyr["I"][c].shape[1], pyr["I"][c].shape[0])
         i_cs = np.abs(pyr["I"][c] - _up(pyr["I"][s], size_c))
-        rg_c = pyr["R"][c] - pyr["G"][c]
-        rg_s = _up(pyr["R"][s] - pyr["G"][s], size_c)
-        by_c = pyr["B"][c] - pyr["Y"][c]
-        by_s = _up(pyr["B"][s] - pyr["Y"][s], size_c)
+        rg = pyr["RG"][c] - _up(pyr["RG"][s], size_c)
+        by = pyr["BY"][c] - _up(pyr["BY"][s], size_c)
+        pairs4 = (np.maximum(rg, 0), np.maximum(-rg, 0), np.maximum(by, 0), np.maximum(-by, 0))
         i_bar += _down(normalise(i_cs), size4)
-        c_bar += _down(normalise(np.abs(rg_c - rg_s)) + normalise(np.abs(by_c - by_s)), size4)
+        c_bar += _down(sum(normalise(m) for m in pairs4), size4)   # R/G, G/R, B/Y, Y/B
         for j, levels in enumerate(orient):
             o_cs = np.abs(levels[c] - _up(levels[s], size_c))
             o_parts[j] += _down(normalise(o_cs), size4)
