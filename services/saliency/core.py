@@ -135,8 +135,8 @@ def _aligned_empty(shape: tuple[int, int], align: int = 64) -> np.ndarray:
     """An uninitialised float32 array whose data starts on an ``align``-byte boundary.
 
     cv2.magnitude takes a SIMD path or a scalar prologue depending on where its
-    arrays start in memory, and the two round differently in the last bit; a fixed alignment keeps the model bit-for-bit
-    deterministic from call to call."""
+    arrays start in memory, and the two round differently in the last bit; a
+    fixed alignment keeps the model bit-for-bit deterministic from call to call."""
     nbytes = int(np.prod(shape)) * 4
     buf = np.empty(nbytes + align, np.uint8)
     offset = (-buf.ctypes.data) % align
