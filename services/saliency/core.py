@@ -40,6 +40,9 @@ PEAK_THRESHOLD = 0.1           # local maxima below this fraction of M are not "
 # the 4 already-scanned ones (so a plateau of equal maxima counts once).
 _NB8 = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], np.uint8)
 _NB_PREV = np.array([[1, 1, 1], [1, 0, 0], [0, 0, 0]], np.uint8)
+# (I, RG, BY) centre-surround differences -> (RG, BY, -RG, -BY); rectified, these are
+# the R/G, B/Y, G/R and Y/B double-opponent maps.
+_SPLIT_OPPONENTS = np.array([[0, 1, 0], [0, 0, 1], [0, -1, 0], [0, 0, -1]], np.float32)
 
 
 @dataclass(frozen=True)
@@ -333,29 +336,26 @@ class IttiModel:
         separately: Itti's four double-opponent pairs R/G, G/R, B/Y, Y/B."""
         feats, orient = self.pyramids(rgb)
         size4 = (feats[OUTPUT_LEVEL].shape[1], feats[OUTPUT_LEVEL].shape[0])
-        acc_f = np.zeros((size4[1], size4[0], 5), np.float32)     # I, R/G, B/Y, G/R, Y/B
+        acc_i = np.zeros((size4[1], size4[0]), np.float32)
+        acc_c = np.zeros((size4[1], size4[0], 4), np.float32)     # R/G, B/Y, G/R, Y/B
         acc_o = np.zeros((size4[1], size4[0], 4), np.float32)
         n_pairs = 0
         for c in CENTRE_LEVELS:
             size_c = (feats[c].shape[1], feats[c].shape[0])
             for delta in DELTAS:
                 s = c + delta
-                diff = cv2.subtract(feats[c], _resize(feats[s], size_c))
-                cs = np.empty(diff.shape[:2] + (5,), np.float32)
-                np.abs(diff[..., 0], out=cs[..., 0])
-                np.maximum(diff[..., 1:], np.float32(0.0), out=cs[..., 1:3])
-                np.negative(diff[..., 1:], out=cs[..., 3:])
-                np.maximum(cs[..., 3:], np.float32(0.0), out=cs[..., 3:])
-                ncs = normalise_maps(cs)                     # (cv2.resize: <= 4 channels)
-                acc_f[..., :4] += _resize(np.ascontiguousarray(ncs[..., :4]), size4)
-                acc_f[..., 4] += _resize(np.ascontiguousarray(ncs[..., 4]), size4)
+                diff = cv2.subtract(feats[c], _resize(feats[s], size_c))   # I, RG, BY
+                opp = cv2.transform(diff, _SPLIT_OPPONENTS)
+                np.maximum(opp, np.float32(0.0), out=opp)
+                acc_i += _resize(normalise_maps(np.abs(cv2.extractChannel(diff, 0))), size4)
+                acc_c += _resize(normalise_maps(opp), size4)
                 o_cs = cv2.absdiff(orient[c], _resize(orient[s], size_c))
                 acc_o += _resize(normalise_maps(o_cs), size4)
                 n_pairs += 1
         o_bar = normalise_maps(acc_o / np.float32(n_pairs)).mean(axis=2)
         o_bar *= np.float32(self.params.orientation_gain)
-        return {"intensity": acc_f[..., 0] / np.float32(n_pairs),
-                "colour": acc_f[..., 1:].sum(axis=2) / np.float32(2 * n_pairs),
+        return {"intensity": acc_i / np.float32(n_pairs),
+                "colour": acc_c.sum(axis=2) / np.float32(2 * n_pairs),
                 "orientation": o_bar}
 
     def raw_map(self, rgb: np.ndarray) -> np.ndarray:
