@@ -15,11 +15,19 @@
 3. ``python -m services.saliency`` in its own process (pinned to one CPU), fed 640x480
    RgbdFrames through a Zenoh router in this process: delivered maps per second and
    frame-to-map latency when offered 30 Hz, and the sustained rate when offered 100 Hz.
+4. The round trip, one frame at a time: a 640x480 RgbdFrame put on ``camera/rgbd`` ->
+   its SaliencyMap received (and decoded) here, through the same router, next to the
+   core's time on the same frame, an echo process that answers each frame with a
+   ready-made map payload of the same size (the transport alone), the in-process cost
+   of each serialisation step, and pySaliencyMap (the implementation the paper used)
+   on the same frame when it can be imported (``--pysaliencymap DIR``, or on sys.path;
+   it is not a dependency and is never vendored: obtain it separately for this).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import subprocess
@@ -284,22 +292,208 @@ def bench_node(seconds: float) -> None:
         router.close()
 
 
+# ---------------------------------------------------------------------- section 4
+
+def _echo_main(endpoint: str, reply_bytes: int) -> None:
+    """The transport-only stand-in for the node: every frame is answered with a
+    ready-made SaliencyMap payload of ``reply_bytes`` (no decode, no model)."""
+    reply = SaliencyMap(stamp=0.0, seq=0, source="echo",
+                        saliency=np.zeros((480, 640), np.float32)).encode()
+    assert len(reply) >= reply_bytes - 1024
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with zenoh.open(client_config(endpoint)) as session:
+        pub = session.declare_publisher(K.saliency,
+                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        sub = session.declare_subscriber(K.camera_rgbd, lambda sample: pub.put(reply))
+        token = session.liveliness().declare_token(K.alive("saliency"))
+        stop.wait()
+        token.undeclare()
+        sub.undeclare()
+
+
+def _pysaliencymap(path: str | None):
+    """pySaliencyMap's SMGetSM as the paper ran it, or None when it cannot be imported."""
+    if path:
+        sys.path.insert(0, path)
+    try:
+        import pySaliencyMap  # noqa: PLC0415  (optional, benchmark only)
+    except ImportError:
+        return None
+    # It calls cv2.waitKey(10) on every frame (a GUI wait, no computation); headless
+    # OpenCV raises there, so the benchmark makes it a no-op.
+    cv2.waitKey = lambda *_a, **_k: -1
+    return pySaliencyMap
+
+
+def _stage_rows(reps: int) -> list[tuple[str, float]]:
+    """In-process cost of each step between the wire and the core, 640x480."""
+    rgb, depth = clutter(640, 480, seed=11)
+    frame = RgbdFrame(stamp=1.0, seq=1, width=640, height=480, K=(600.0, 600.0, 319.5, 239.5),
+                      rgb=rgb, depth=depth)
+    payload = frame.encode()
+    zb = zenoh.ZBytes(payload)
+    pipe = SaliencyPipeline()
+    smap = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=pipe(rgb, depth))
+    out = smap.encode()
+    steps = [("frame payload.to_bytes() (2.1 MB)", zb.to_bytes),
+             ("RgbdFrame.decode", lambda: RgbdFrame.decode(payload)),
+             ("core: SaliencyPipeline (S_m + S_d + fusion)", lambda: pipe(rgb, depth)),
+             ("SaliencyMap.encode (640x480 float32, 1.2 MB)", smap.encode),
+             ("SaliencyMap.decode (receiver)", lambda: SaliencyMap.decode(out))]
+    return [(name, median_ms(fn, reps)[0]) for name, fn in steps]
+
+
+def _round_trip(endpoint: str, session, frames: int, argv: list[str]) -> list[float]:
+    """Median-able latencies (ms) of put -> decoded SaliencyMap, one frame in flight."""
+    node_cpu = min(os.sched_getaffinity(0))
+    proc = subprocess.Popen(["taskset", "-c", str(node_cpu), sys.executable, *argv,
+                             "--connect", endpoint], cwd=ROOT, start_new_session=True)
+    rgb, depth = clutter(640, 480, seed=11)
+    got: dict[int, float] = {}
+    cond = threading.Condition()
+
+    def on_map(sample):
+        msg = SaliencyMap.decode(sample.payload.to_bytes())
+        t = time.perf_counter()
+        with cond:
+            got[msg.seq if msg.source != "echo" else len(got) + 1] = t
+            cond.notify()
+
+    sub = session.declare_subscriber(K.saliency, on_map)
+    pub = session.declare_publisher(K.camera_rgbd, congestion_control=zenoh.CongestionControl.BLOCK)
+    lat = []
+    try:
+        wait_for(lambda: list(session.liveliness().get(K.alive("saliency"), timeout=1.0)),
+                 timeout_s=20.0, what="saliency liveliness")
+        for seq in range(1, frames + 6):
+            payload = RgbdFrame(stamp=time.time(), seq=seq, width=640, height=480,
+                                K=(600.0, 600.0, 319.5, 239.5), rgb=rgb, depth=depth).encode()
+            t0 = time.perf_counter()
+            pub.put(payload)
+            with cond:
+                cond.wait_for(lambda s=seq: s in got, timeout=5.0)
+            if seq in got and seq > 5:                    # the first 5 warm up
+                lat.append((got[seq] - t0) * 1e3)
+            time.sleep(0.01)
+        for reply in session.get(K.config("saliency") + "?format=json", timeout=2.0):
+            if reply.ok:
+                status = json.loads(reply.ok.payload.to_string())
+                stages = {k: status[k].get("median_ms") for k in ("compute", "publish")
+                          if k in status}
+                if stages:
+                    print(f"(node's own medians, ms: {stages})")
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        sub.undeclare()
+        pub.undeclare()
+    return lat
+
+
+def bench_wire(frames: int, reps: int, psm_path: str | None) -> None:
+    print("\n## 4. Frame put -> map received through Zenoh, 640x480, one frame in flight\n")
+    rows = _stage_rows(reps)
+    print("| step (in one process, one CPU) | median ms |")
+    print("|---|---:|")
+    for name, ms in rows:
+        print(f"| {name} | {ms:.2f} |")
+    rgb, depth = clutter(640, 480, seed=11)
+    core_med, core_p90, core_cpu = median_ms(lambda p=SaliencyPipeline(): p(rgb, depth), reps)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = zenoh.open(router_config(endpoint))
+    results = {}
+    try:
+        # "client": this session reaches the node through the router (two TCP hops each
+        # way); "peer": this session is a peer too and the node connects to it directly,
+        # as two peers of an `ame up` deployment do (same-host payloads then travel
+        # through Zenoh's shared memory).
+        for mode in ("client", "peer"):
+            session = zenoh.open(client_config(endpoint, mode=mode))
+            try:
+                results[mode] = (
+                    _round_trip(endpoint, session, frames,
+                                [str(Path(__file__).resolve()), "--echo", "--endpoint-unused"]),
+                    _round_trip(endpoint, session, frames,
+                                ["-m", "services.saliency", "--log-level", "WARNING"]))
+            finally:
+                session.close()
+    finally:
+        router.close()
+    psm = _pysaliencymap(psm_path)
+    psm_rows = []
+    if psm is not None:
+        bgr = np.ascontiguousarray(rgb[..., ::-1])
+        stream = psm.pySaliencyMap(640, 480)
+        psm_rows.append(("pySaliencyMap, one instance on a stream (its motion channel on)",
+                         median_ms(lambda: stream.SMGetSM(bgr), max(3, reps // 5))))
+        psm_rows.append(("pySaliencyMap, fresh instance per frame (no motion)",
+                         median_ms(lambda: psm.pySaliencyMap(640, 480).SMGetSM(bgr),
+                                   max(3, reps // 5))))
+    ref = psm_rows[0][1][0] if psm_rows else float("nan")
+    print("\n| what | median ms | p90 ms | pySaliencyMap (stream) / this |")
+    print("|---|---:|---:|---:|")
+    print(f"| core alone (this process, one CPU) | {core_med:.2f} | {core_p90:.2f} | "
+          f"{ref / core_med:.1f}x |")
+    for mode, (echo, node) in results.items():
+        for name, lat in ((f"transport only ({mode}): echo process, same payloads", echo),
+                          (f"through Zenoh ({mode}): python -m services.saliency", node)):
+            if lat:
+                med, p90 = float(np.median(lat)), float(np.percentile(lat, 90))
+                print(f"| {name} (n={len(lat)}) | {med:.2f} | {p90:.2f} | {ref / med:.1f}x |")
+            else:
+                print(f"| {name} | no maps received | | |")
+    for name, (med, p90, _) in psm_rows:
+        print(f"| {name} | {med:.2f} | {p90:.2f} | {ref / med:.1f}x |")
+    if not psm_rows:
+        print("| pySaliencyMap | not importable (--pysaliencymap DIR) | | |")
+    for mode, (_, node) in results.items():
+        if not node:
+            continue
+        med = float(np.median(node))
+        over = med - core_med
+        print(f"\n{mode}: through Zenoh {med:.2f} ms (target <= 9.5: "
+              f"{'meets' if med <= 9.5 else 'MISSES'}); node overhead over the core "
+              f"{over:.2f} ms (target <= 2: {'meets' if over <= 2 else 'MISSES'})"
+              + (f"; {ref / med:.1f}x pySaliencyMap (target >= 9x)" if psm_rows else ""))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
     ap.add_argument("--skip-node", action="store_true", help="skip the Zenoh node section")
+    ap.add_argument("--only-wire", action="store_true", help="run section 4 only")
+    ap.add_argument("--pysaliencymap", metavar="DIR",
+                    help="directory holding pySaliencyMap.py (benchmark comparison only)")
+    ap.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--endpoint-unused", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--connect", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.echo:
+        _echo_main(args.connect, 1_228_800)
+        return
     reps, ref_reps, seconds = (30, 3, 3.0) if args.quick else (100, 10, 8.0)
     cpu = pin_to_one_cpu()
     print(f"# bench_saliency: core pinned to CPU {cpu}, cv2 threads {cv2.getNumThreads()}, "
           f"OpenCV {cv2.__version__}, numpy {np.__version__}")
     load = os.getloadavg()[0]
+    if args.only_wire:
+        print(f"(1-min load average at the start: {load:.2f} on {os.cpu_count()} CPUs)")
+        bench_wire(60 if args.quick else 200, reps, args.pysaliencymap)
+        return
     rows = bench_core(reps, ref_reps)
     print_core(rows, load)
     bench_downscale()
     if not args.skip_node:
         os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
         bench_node(seconds)
+        pin_to_one_cpu()
+        bench_wire(60 if args.quick else 200, reps, args.pysaliencymap)
 
 
 if __name__ == "__main__":

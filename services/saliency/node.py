@@ -85,6 +85,7 @@ class SaliencyNode(Service):
         super().__init__(cfg, runtime)
         self.pipeline = pipeline_from_config(cfg)
         self.times = FrameTimes()
+        self.publish_times = FrameTimes()
 
     def setup(self) -> None:
         if not keep_freed_memory():
@@ -103,9 +104,11 @@ class SaliencyNode(Service):
         except ValueError as exc:
             self.reject(f"frame {frame.seq}: {exc}", "camera_rgbd")
             return
-        self.times.add(time.perf_counter() - t0)
+        t1 = time.perf_counter()
+        self.times.add(t1 - t0)
         self.put(self.pub, SaliencyMap(stamp=frame.stamp, seq=frame.seq, source=self.source,
                                        saliency=saliency))
+        self.publish_times.add(time.perf_counter() - t1)
 
     def extra_status(self) -> dict:
-        return {"compute": self.times.summary()}
+        return {"compute": self.times.summary(), "publish": self.publish_times.summary()}
