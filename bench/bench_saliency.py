@@ -22,6 +22,10 @@
    of each serialisation step, and pySaliencyMap (the implementation the paper used)
    on the same frame when it can be imported (``--pysaliencymap DIR``, or on sys.path;
    it is not a dependency and is never vendored: obtain it separately for this).
+5. The search-array study of docs/saliency.md: 8x8 arrays (tests/test_saliency_arrays.py)
+   of ten display types at 640x480, 320x240 and 160x120, 5 interior target positions x
+   3 item shapes each (420 displays): targets found and the smallest and median
+   margin (target peak / best distractor peak), for this model and pySaliencyMap.
 """
 
 from __future__ import annotations
@@ -463,11 +467,65 @@ def bench_wire(frames: int, reps: int, psm_path: str | None) -> None:
               + (f"; {ref / med:.1f}x pySaliencyMap (target >= 9x)" if psm_rows else ""))
 
 
+# ---------------------------------------------------------------------- section 5
+
+STUDY_POSITIONS = [(3, 3), (1, 2), (5, 4), (2, 6), (6, 1)]
+
+
+def _study(fn) -> dict[tuple, list[float]]:
+    from tests.test_saliency_arrays import SIZES, displays, margin, search_array  # noqa: PLC0415
+    out: dict[tuple, list[float]] = {}
+    for size in SIZES:
+        for name, spec in displays().items():
+            spec = dict(spec)
+            shapes = [spec.pop("shape")] if "shape" in spec else ["disc", "square", "bar"]
+            for shape in shapes:
+                for seed, at in enumerate(STUDY_POSITIONS):
+                    img, box = search_array(*size, at, shape, seed=seed, **spec)
+                    try:
+                        m = margin(fn(img), box)
+                    except Exception:                 # pySaliencyMap fails on small frames
+                        m = float("nan")
+                    out.setdefault((size, name), []).append(m)
+    return out
+
+
+def bench_arrays(psm_path: str | None) -> None:
+    print("\n## 5. Search arrays: interior singleton found (margin > 1) / displays\n")
+    runs = {"this model": _study(IttiModel())}
+    psm = _pysaliencymap(psm_path)
+    if psm is not None:
+        runs["pySaliencyMap"] = _study(
+            lambda img: psm.pySaliencyMap(img.shape[1], img.shape[0]).SMGetSM(
+                np.ascontiguousarray(img[..., ::-1])))
+    keys = list(runs["this model"])
+    head = " | ".join(f"{r}: found, min / median margin" for r in runs)
+    print(f"| frame | display | {head} |")
+    print("|---|---|" + "---|" * len(runs))
+    for key in keys:
+        cells = []
+        for run in runs.values():
+            m = np.array(run[key])
+            ok = np.isfinite(m)
+            if not ok.any():
+                cells.append(f"0/{len(m)} (all crashed)")
+                continue
+            crashed = f", {np.sum(~ok)} crashed" if (~ok).any() else ""
+            cells.append(f"{int(np.sum(m[ok] > 1))}/{len(m)}{crashed}, "
+                         f"{np.min(m[ok]):.2f} / {np.median(m[ok]):.2f}")
+        print(f"| {key[0][0]}x{key[0][1]} | {key[1]} | " + " | ".join(cells) + " |")
+    for name, run in runs.items():
+        allm = np.concatenate([np.array(v) for v in run.values()])
+        print(f"\n{name}: {int(np.sum(allm > 1))}/{len(allm)} found "
+              f"({int(np.sum(~np.isfinite(allm)))} failed to run)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
     ap.add_argument("--skip-node", action="store_true", help="skip the Zenoh node section")
     ap.add_argument("--only-wire", action="store_true", help="run section 4 only")
+    ap.add_argument("--only-arrays", action="store_true", help="run section 5 only")
     ap.add_argument("--pysaliencymap", metavar="DIR",
                     help="directory holding pySaliencyMap.py (benchmark comparison only)")
     ap.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)
@@ -486,6 +544,9 @@ def main() -> None:
         print(f"(1-min load average at the start: {load:.2f} on {os.cpu_count()} CPUs)")
         bench_wire(60 if args.quick else 200, reps, args.pysaliencymap)
         return
+    if args.only_arrays:
+        bench_arrays(args.pysaliencymap)
+        return
     rows = bench_core(reps, ref_reps)
     print_core(rows, load)
     bench_downscale()
@@ -494,6 +555,7 @@ def main() -> None:
         bench_node(seconds)
         pin_to_one_cpu()
         bench_wire(60 if args.quick else 200, reps, args.pysaliencymap)
+    bench_arrays(args.pysaliencymap)
 
 
 if __name__ == "__main__":
