@@ -142,6 +142,20 @@ def reference_pipeline(rgb, depth, fusion=FusionParams()):
                                     fusion.depth_min_span_m), fusion.k_m, fusion.k_d)
 
 
+def median_after_idle_ms(fn, reps: int, idle_s: float = 0.01) -> tuple[float, float]:
+    """Median and p90 (ms) of ``fn`` when each call follows ``idle_s`` of sleep, as the
+    node's calls do in the one-frame-in-flight round trip (on a shared VM an idle CPU
+    comes back slower than one kept busy by back-to-back calls)."""
+    fn()
+    wall = []
+    for _ in range(reps):
+        time.sleep(idle_s)
+        t0 = time.perf_counter()
+        fn()
+        wall.append(time.perf_counter() - t0)
+    return float(np.median(wall)) * 1e3, float(np.percentile(wall, 90)) * 1e3
+
+
 # ---------------------------------------------------------------------- section 1
 
 def bench_core(reps: int, ref_reps: int) -> list[tuple]:
@@ -408,7 +422,10 @@ def bench_wire(frames: int, reps: int, psm_path: str | None) -> None:
     for name, ms in rows:
         print(f"| {name} | {ms:.2f} |")
     rgb, depth = clutter(640, 480, seed=11)
-    core_med, core_p90, core_cpu = median_ms(lambda p=SaliencyPipeline(): p(rgb, depth), reps)
+    pipe = SaliencyPipeline()
+    core_med, core_p90, core_cpu = median_ms(lambda: pipe(rgb, depth), reps)
+
+    gap_med, gap_p90 = median_after_idle_ms(lambda: pipe(rgb, depth), reps)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = zenoh.open(router_config(endpoint))
     results = {}
@@ -442,8 +459,10 @@ def bench_wire(frames: int, reps: int, psm_path: str | None) -> None:
     ref = psm_rows[0][1][0] if psm_rows else float("nan")
     print("\n| what | median ms | p90 ms | pySaliencyMap (stream) / this |")
     print("|---|---:|---:|---:|")
-    print(f"| core alone (this process, one CPU) | {core_med:.2f} | {core_p90:.2f} | "
-          f"{ref / core_med:.1f}x |")
+    print(f"| core alone, back to back (this process, one CPU) | {core_med:.2f} | "
+          f"{core_p90:.2f} | {ref / core_med:.1f}x |")
+    print(f"| core alone, after 10 ms idle like the round trip | {gap_med:.2f} | "
+          f"{gap_p90:.2f} | {ref / gap_med:.1f}x |")
     for mode, (echo, node) in results.items():
         for name, lat in ((f"transport only ({mode}): echo process, same payloads", echo),
                           (f"through Zenoh ({mode}): python -m services.saliency", node)):
@@ -463,7 +482,8 @@ def bench_wire(frames: int, reps: int, psm_path: str | None) -> None:
         over = med - core_med
         print(f"\n{mode}: through Zenoh {med:.2f} ms (target <= 9.5: "
               f"{'meets' if med <= 9.5 else 'MISSES'}); node overhead over the core "
-              f"{over:.2f} ms (target <= 2: {'meets' if over <= 2 else 'MISSES'})"
+              f"{over:.2f} ms back to back, {med - gap_med:.2f} ms over the core after "
+              f"the same idle time (target <= 2: {'meets' if over <= 2 else 'MISSES'})"
               + (f"; {ref / med:.1f}x pySaliencyMap (target >= 9x)" if psm_rows else ""))
 
 
