@@ -235,7 +235,7 @@ class TfTree:
                 return None, f"no transform {root} -> {frame}: the tf tree has a loop"
         dyn = [tf.stamp_s for _, tf in links if not tf.static]
         newest = max(dyn) if dyn else 0.0
-        for (parent, tf), child in zip(links, [frame] + [p for p, _ in links[:-1]]):
+        for (parent, tf), child in zip(links, [frame] + [p for p, _ in links[:-1]], strict=True):
             if not tf.static and newest - tf.stamp_s > self.max_age_s:
                 return None, (f"no transform {root} -> {frame}: link {parent} -> {child} is "
                               f"{newest - tf.stamp_s:.2f} s older than the chain's newest "
