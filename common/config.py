@@ -205,6 +205,8 @@ class MapperConfig(Section):
     max_extent_m: float = 2000.0                  # largest side of the mapped area
     saliency_source: str = ""                     # only SaliencyMaps of this source; "" = any
     clock_jump_back_s: float = 1.0                # a frame this far before the last = clock reset
+    occupancy_source: str = "mapper"              # mapper: built here | external: a SLAM's
+                                                  # map (ROS 2 bridge); no occupancy from here
 
     def validate(self):
         s = self.SECTION
@@ -231,6 +233,7 @@ class MapperConfig(Section):
         if not isinstance(self.saliency_source, str) or len(self.saliency_source) > 64:
             raise ValueError(f"{s}.saliency_source: must be a short string "
                              f"(got {self.saliency_source!r})")
+        check_choice(s, "occupancy_source", self.occupancy_source, ("mapper", "external"))
 
 
 @dataclass
@@ -506,6 +509,15 @@ class Ros2Config(Section):
     map_period_s: float = 0.5             # each grid at most this often (>= 0.5 s: <= 2 Hz)
     force_topic: str = "/ame/haptic_force"
     force_rate_hz: float = 50.0           # WrenchStamped at most this often (haptics runs 1 kHz)
+    # a SLAM system's map and pose (docs/ros2.md, "A SLAM system's map and pose")
+    map_topic: str = "/map"               # nav_msgs/OccupancyGrid -> map/occupancy; "" = off
+    map_resolution_m: float = 0.02        # resampled onto AME cells of this side; 0 = as sent
+    max_map_cells: int = 16_000_000       # larger grids (before or after resampling) refused
+    pose_source: str = "odom"             # odom: /odom as is | tf: map->base_link from /tf
+    tf_topic: str = "/tf"
+    tf_static_topic: str = "/tf_static"
+    map_frame_id: str = "map"             # pose_source tf: the root of the pose and AME's world
+    tf_max_age_s: float = 0.5             # a tf link this much older than the rest: no pose
 
     def validate(self):
         s = self.SECTION
@@ -531,6 +543,28 @@ class Ros2Config(Section):
         for name in ("base_frame_id", "world_frame_id"):
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 raise ValueError(f"{s}.{name}: must be a frame name (got {getattr(self, name)!r})")
+        self._validate_slam()
+
+    def _validate_slam(self):
+        s = self.SECTION
+        if self.map_topic != "":
+            check_ros_name(s, "map_topic", self.map_topic)
+            if self.map_topic in (self.occupancy_topic, self.attentiveness_topic):
+                raise ValueError(f"{s}.map_topic: must differ from the topics AME publishes "
+                                 f"(got {self.map_topic!r})")
+        for name in ("tf_topic", "tf_static_topic"):
+            check_ros_name(s, name, getattr(self, name))
+        if self.map_resolution_m != 0:
+            check_range(s, "map_resolution_m", self.map_resolution_m, 0.002, 1.0)
+        check_range(s, "max_map_cells", self.max_map_cells, 1, 64_000_000)
+        check_choice(s, "pose_source", self.pose_source, ("odom", "tf"))
+        if not isinstance(self.map_frame_id, str) or not self.map_frame_id:
+            raise ValueError(f"{s}.map_frame_id: must be a frame name (got {self.map_frame_id!r})")
+        check_range(s, "tf_max_age_s", self.tf_max_age_s, 0.01, 60.0)
+
+    def ame_world_frame(self) -> str:
+        """The frame AME's world is in: the SLAM map (pose_source tf) or the odometry's."""
+        return self.map_frame_id if self.pose_source == "tf" else self.world_frame_id
 
 
 @dataclass

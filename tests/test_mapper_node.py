@@ -269,3 +269,25 @@ def test_out_of_order_frames_dropped_and_clock_reset_accepted(mapper, zsession):
     send(z, *frame(3, 0.1, POSE_SEE))                    # the source clock restarted
     wait_for(lambda: vis.seqs() == [1, 3], 10.0, what="frame after the clock reset")
     assert counters(z, "mapper")["clock_resets"] == 1
+
+
+@pytest.mark.parametrize("mapper", [MapperConfig(join_timeout_s=0.3, occupancy_period_s=0.1,
+                                                 occupancy_source="external")], indirect=True)
+def test_external_occupancy_source_maps_visible_cells_and_publishes_no_occupancy(mapper,
+                                                                                 zsession):
+    import time
+
+    z = Putter(zsession())
+    vis = Listener(z, KEYS.map_visible, VisibleCells)
+    occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
+    f, s = frame(3, 2.0, POSE_SEE)
+    send(z, f, s)
+    wait_for(lambda: vis.msgs, 10.0, what="VisibleCells")
+    assert in_target(vis.msgs[0].cells).sum() > 10               # saliency still mapped
+    # five occupancy periods later still no grid, and nobody answers a get for one
+    deadline = time.monotonic() + 0.5
+    while time.monotonic() < deadline:
+        assert not occ.msgs, "the mapper published occupancy with an external source"
+        time.sleep(0.05)
+    assert not list(z.get(KEYS.map_occupancy, timeout=0.5))
+    assert mapper.node.occ.grid.n_tiles == 0                     # nothing built either

@@ -13,6 +13,9 @@ Keys (robot namespace ``ame/{robot}/``)
     answers ``map/occupancy``   get: no parameters -> the whole map; ``x0;y0;x1;y1`` ->
                                 a window; ``x;y`` -> one cell; ``format=json`` -> JSON.
                                 Malformed parameters get an error reply.
+    With ``occupancy_source: external`` (a SLAM system's map comes through the ROS 2
+    bridge) the mapper neither builds, publishes nor answers occupancy: it only maps
+    visible cells and their saliency.
     plus the runtime's ``alive/mapper`` token and ``config/mapper`` queryable.
 
 A frame whose saliency does not arrive within ``join_timeout_s`` is dropped
@@ -67,13 +70,18 @@ class MapperNode(Service):
     def setup(self) -> None:
         self.pub_visible = self.publisher(self.keys.map_visible, kind="frame",
                                           schema="ame.VisibleCells/v1")
-        self.pub_occ = self.publisher(self.keys.map_occupancy, kind="frame",
-                                      schema="ame.OccupancyGrid/v1")
+        self.external_occupancy = self.cfg.occupancy_source == "external"
         self.subscribe(self.keys.odom, Odometry, self.on_odom)
         self.subscribe(self.keys.saliency, SaliencyMap, self.on_saliency)
         self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
-        self.queryable(self.keys.map_occupancy, self.on_query)
         self.every(min(0.1, self.cfg.join_timeout_s / 2), self.expire, name="mapper:expire")
+        if self.external_occupancy:
+            self.log.info("occupancy_source external: visible cells only; map/occupancy "
+                          "comes from the SLAM system")
+            return
+        self.pub_occ = self.publisher(self.keys.map_occupancy, kind="frame",
+                                      schema="ame.OccupancyGrid/v1")
+        self.queryable(self.keys.map_occupancy, self.on_query)
         self.every(self.cfg.occupancy_period_s, self.publish_occupancy, name="mapper:occupancy")
 
     def extra_status(self) -> dict:
@@ -142,7 +150,8 @@ class MapperNode(Service):
             except ValueError as exc:
                 self.reject(f"frame {seq}: {exc}", "camera/rgbd")
                 return
-            self.occ.integrate(proj.touched, proj.occupied)
+            if not self.external_occupancy:
+                self.occ.integrate(proj.touched, proj.occupied)
             self._camera_xy = proj.camera_xy
             self._last_stamp = stamp
             self._mapped_any = True
