@@ -155,6 +155,24 @@ class WrenchStamped(IdlStruct, typename="geometry_msgs/msg/WrenchStamped"):
     wrench: Wrench = field(default_factory=Wrench)
 
 
+@dataclass
+class Transform(IdlStruct, typename="geometry_msgs/msg/Transform"):
+    translation: Vector3 = field(default_factory=Vector3)
+    rotation: Quaternion = field(default_factory=Quaternion)
+
+
+@dataclass
+class TransformStamped(IdlStruct, typename="geometry_msgs/msg/TransformStamped"):
+    header: Header = field(default_factory=Header)
+    child_frame_id: str = ""
+    transform: Transform = field(default_factory=Transform)
+
+
+@dataclass
+class TFMessage(IdlStruct, typename="tf2_msgs/msg/TFMessage"):
+    transforms: sequence[TransformStamped] = field(default_factory=list)
+
+
 # Jazzy hashes as `ros2 topic info -v` prints them (copied from public logs, not from the
 # bridge); Humble's rmw_zenoh writes TypeHashNotSupported.
 HASH = {
@@ -165,10 +183,11 @@ HASH = {
     "TwistStamped": "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64",
     "OccupancyGrid": "RIHS01_8d348150c12913a31ee0ec170fbf25089e4745d17035792a1ba94d6f0bc0cfc7",
     "WrenchStamped": "RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77",
+    "TFMessage": "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087",
 }
 PKG = {"Odometry": "nav_msgs", "Image": "sensor_msgs", "CameraInfo": "sensor_msgs",
        "Twist": "geometry_msgs", "TwistStamped": "geometry_msgs", "OccupancyGrid": "nav_msgs",
-       "WrenchStamped": "geometry_msgs"}
+       "WrenchStamped": "geometry_msgs", "TFMessage": "tf2_msgs"}
 
 
 def rmw_key(topic: str, type_name: str, domain: int = 0, type_hash: str | None = None) -> str:

@@ -236,7 +236,7 @@ def test_liveliness_tokens_show_the_node_and_its_topics(bridge, zsession):
     pubs = {t.split("/")[9]: t for t in toks if t.split("/")[5] == "MP"}
     subs = {t.split("/")[9]: t for t in toks if t.split("/")[5] == "MS"}
     assert set(pubs) == {"%cmd_vel", "%ame%occupancy", "%ame%attentiveness", "%ame%haptic_force"}
-    assert set(subs) == {"%odom", "%camera%camera%color%image_raw",
+    assert set(subs) == {"%odom", "%map", "%camera%camera%color%image_raw",
                          "%camera%camera%aligned_depth_to_color%image_raw",
                          "%camera%camera%color%camera_info"}
     assert pubs["%cmd_vel"].endswith(

@@ -13,6 +13,16 @@ ROS 2 topics read (rmw_zenoh: any type hash, with or without the attachment)
                             -> ``ame/{robot}/camera/rgbd`` (no T_world_camera: the mapper
                             composes odometry with its ``base_T_camera``), at most
                             ``max_frame_rate_hz``
+A SLAM system's map and pose (docs/ros2.md, "A SLAM system's map and pose")
+    ``map_topic``          nav_msgs/msg/OccupancyGrid (default ``/map``; "" = off)
+                            -> ``ame/{robot}/map/occupancy`` when its frame is AME's world
+                            frame; resampled onto ``map_resolution_m`` cells (a yaw origin
+                            turned, a tilted one refused); newest only
+    ``tf_topic``, ``tf_static_topic``  tf2_msgs/msg/TFMessage (``pose_source: tf`` only):
+                            every ``/odom`` then publishes ``map_frame_id -> base_frame_id``
+                            composed from the tf tree, with the odometry's twist rotated into
+                            that frame, as ``ame/{robot}/odom``; a missing or stale link:
+                            a warning (rate-limited), ``custom.no_tf_pose``, no odom
 ROS 2 topics written (Jazzy or Humble type hashes, rmw_zenoh attachment on every sample)
     ``cmd_vel_topic``      geometry_msgs/msg/Twist or TwistStamped <- ``ame/{robot}/cmd_vel``;
                             one zero Twist after ``cmd_stale_s`` without an AME command,
@@ -48,13 +58,15 @@ from services.ros2.cdr import CdrError, Codec
 from services.ros2.core import (CommandGate, InputError, RgbdPairer, Throttle,
                                 attentiveness_to_ros, color_to_rgb, depth_to_metres,
                                 intrinsics, join_stamp, occupancy_to_ros, odometry_to_ame,
-                                split_stamp)
+                                quat_rotate, split_stamp)
+from services.ros2.slam import TfTree, grid_from_ros, transform_from_ros
 
 ODOMETRY = "nav_msgs/msg/Odometry"
 IMAGE = "sensor_msgs/msg/Image"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 GRID = "nav_msgs/msg/OccupancyGrid"
 WRENCH = "geometry_msgs/msg/WrenchStamped"
+TF = "tf2_msgs/msg/TFMessage"
 STALE_CHECK_S = 0.02
 QOS = wire.qos_string(depth=10)
 
@@ -84,7 +96,7 @@ class Ros2Bridge(Service):
         self._info = None                             # ((fx, fy, cx, cy), width, height)
         self._maps: dict[str, object] = {}            # newest AME grid per ROS topic
         self._maps_sent: dict[str, int] = {}          # seq of the last one sent
-        self._seq = {"odom": 0, "rgbd": 0}
+        self._seq = {"odom": 0, "rgbd": 0, "map": 0}
         self._entity_ids = iter(range(1, 1 << 30))
         self.ros_keys: dict[str, str] = {}            # ROS topic -> data key (for status)
         self.tokens: list[str] = []
@@ -117,6 +129,7 @@ class Ros2Bridge(Service):
         self.subscribe(self.keys.haptics_force, HapticForce, self.on_force)
         self.every(STALE_CHECK_S, self.check_stale, name="ros2:stale")
         self.every(cfg.map_period_s, self.publish_maps, name="ros2:maps")
+        self._setup_slam()
         self.log.info("bridging %s (%s, domain %d) as node %s", cfg.mapping, cfg.distro,
                       cfg.domain_id, cfg.node_name)
 
@@ -231,6 +244,9 @@ class Ros2Bridge(Service):
     # ------------------------------------------------------------------ into AME
 
     def on_odom(self, msg) -> None:
+        if self.cfg.pose_source == "tf":
+            self._publish_tf_pose(msg)
+            return
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
         st = odometry_to_ame((p.x, p.y, p.z), (q.x, q.y, q.z, q.w),
@@ -312,6 +328,8 @@ class Ros2Bridge(Service):
         self._ros_put(self.ros_cmd, msg)
 
     def _keep_map(self, topic: str, msg) -> None:
+        if topic == self.cfg.occupancy_topic and self._ext_sent == (msg.seq, msg.stamp):
+            return              # the SLAM's own map, forwarded by us: ROS has it already
         with self.lock:
             self._maps[topic] = msg
 
@@ -327,7 +345,7 @@ class Ros2Bridge(Service):
                 else occupancy_to_ros
             grid = convert(msg.data, msg.resolution_m, msg.origin)
             sec, ns = split_stamp(msg.stamp)
-            self._ros_put(rp, self.codec.occupancy_grid(grid, sec, ns, cfg.world_frame_id))
+            self._ros_put(rp, self.codec.occupancy_grid(grid, sec, ns, cfg.ame_world_frame()))
 
     def on_force(self, msg: HapticForce, _sample) -> None:
         if not self.force_throttle.ready(time.monotonic()):
@@ -335,3 +353,82 @@ class Ros2Bridge(Service):
         sec, ns = split_stamp(msg.stamp)
         self._ros_put(self.ros_force, self.codec.wrench_stamped(
             msg.force[0], msg.force[1], sec, ns, self.cfg.base_frame_id))
+
+    # ------------------------------------------------------------------ SLAM map and pose
+
+    def _setup_slam(self) -> None:
+        cfg = self.cfg
+        self.world_frame = cfg.ame_world_frame()
+        self.tf = TfTree(cfg.tf_max_age_s)
+        self._ext_sent: tuple | None = None           # (seq, stamp) of the last SLAM map sent
+        if cfg.map_topic:
+            self.pub_ext_occ = self.publisher(self.keys.map_occupancy, kind="frame",
+                                              schema="ame.OccupancyGrid/v1")
+            self._ros_sub(wire.Topic(cfg.map_topic, GRID), self.on_ros_map, latest=True)
+        if cfg.pose_source == "tf":
+            self._ros_sub(wire.Topic(cfg.tf_topic, TF), lambda m: self.on_tf(m, False))
+            self._ros_sub(wire.Topic(cfg.tf_static_topic, TF), lambda m: self.on_tf(m, True))
+            self.log.info("pose: %s -> %s from %s and %s", cfg.map_frame_id, cfg.base_frame_id,
+                          cfg.tf_topic, cfg.tf_static_topic)
+
+    def on_ros_map(self, msg) -> None:
+        cfg = self.cfg
+        frame = msg.header.frame_id.lstrip("/")
+        if frame != self.world_frame:
+            hint = ("set ros2.pose_source: tf to use a SLAM map" if cfg.pose_source == "odom"
+                    else "is the SLAM's fixed frame map_frame_id?")
+            raise InputError(f"map in frame {frame!r}, but AME's world frame is "
+                             f"{self.world_frame!r} ({hint})")
+        info = msg.info
+        p, q = info.origin.position, info.origin.orientation
+        g = grid_from_ros(info.resolution, info.width, info.height, (p.x, p.y, p.z),
+                          (q.x, q.y, q.z, q.w), msg.data, cfg.map_resolution_m,
+                          cfg.max_map_cells)
+        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self._seq["map"] += 1
+        self._ext_sent = (self._seq["map"], stamp)
+        self.put(self.pub_ext_occ, OccupancyGrid(stamp=stamp, seq=self._seq["map"],
+                                                 resolution_m=g.resolution_m,
+                                                 origin=g.origin_xy, data=g.data))
+        if g.resampled:
+            self.count("map_resampled")
+
+    def on_tf(self, msg, static: bool) -> None:
+        bad = 0
+        for ts in msg.transforms:
+            tr, rot = ts.transform.translation, ts.transform.rotation
+            try:
+                t = transform_from_ros((tr.x, tr.y, tr.z), (rot.x, rot.y, rot.z, rot.w),
+                                       join_stamp(ts.header.stamp.sec, ts.header.stamp.nanosec),
+                                       static, f"tf {ts.header.frame_id} -> {ts.child_frame_id}")
+                with self.lock:
+                    self.tf.set(ts.header.frame_id, ts.child_frame_id, t)
+            except InputError as exc:     # one bad transform does not drop the others
+                bad += 1
+                last = str(exc)
+        if bad:
+            raise InputError(f"{bad} of {len(msg.transforms)} transform(s) refused: {last}")
+
+    def _publish_tf_pose(self, msg) -> None:
+        cfg = self.cfg
+        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        with self.lock:
+            pose, why = self.tf.lookup(cfg.map_frame_id, cfg.base_frame_id)
+        if pose is not None and pose.stamp_s and stamp - pose.stamp_s > cfg.tf_max_age_s:
+            pose, why = None, (f"no transform {cfg.map_frame_id} -> {cfg.base_frame_id}: the "
+                               f"newest tf is {stamp - pose.stamp_s:.2f} s older than /odom "
+                               f"(tf_max_age_s {cfg.tf_max_age_s})")
+        if pose is None:
+            self.count("no_tf_pose")
+            self.rlog.warning("tfpose", f"no pose published: {why}")
+            return
+        lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+        vals = (*pose.position, *pose.orientation, lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+        if not all(np.isfinite(vals)):
+            raise InputError("odometry: twist contains NaN or inf")
+        q = pose.orientation
+        self._seq["odom"] += 1
+        self.put(self.pub_odom, Odometry(
+            stamp=stamp, seq=self._seq["odom"], position=pose.position, orientation=q,
+            linear_velocity=tuple(float(v) for v in quat_rotate(q, (lin.x, lin.y, lin.z))),
+            angular_velocity=tuple(float(v) for v in quat_rotate(q, (ang.x, ang.y, ang.z)))))

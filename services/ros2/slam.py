@@ -81,6 +81,9 @@ def grid_from_ros(resolution_m: float, width: int, height: int, origin_xyz, orig
     res = float(resolution_m)
     if not (math.isfinite(res) and res > 0):
         raise InputError(f"map: resolution {resolution_m!r} must be a positive number")
+    # info.resolution is a float32: 0.05 arrives as 0.0500000007; take the shortest decimal
+    # that float32 rounds to the same value, so 80 cells of it are 4 m, not 4.0000003 m
+    res = float(np.format_float_positional(np.float32(res), unique=True))
     w, h = int(width), int(height)
     if w <= 0 or h <= 0:
         raise InputError(f"map: empty grid ({w} x {h} cells)")
@@ -116,8 +119,8 @@ def _resample(a: np.ndarray, res: float, ox: float, oy: float, yaw: float, t: fl
     corners = np.array([[0, 0], [w * res, 0], [0, h * res], [w * res, h * res]])
     xs = ox + c * corners[:, 0] - s * corners[:, 1]
     ys = oy + s * corners[:, 0] + c * corners[:, 1]
-    i0, i1 = math.floor(xs.min() / t + 1e-9), math.ceil(xs.max() / t - 1e-9)
-    j0, j1 = math.floor(ys.min() / t + 1e-9), math.ceil(ys.max() / t - 1e-9)
+    i0, i1 = math.floor(xs.min() / t + 1e-6), math.ceil(xs.max() / t - 1e-6)
+    j0, j1 = math.floor(ys.min() / t + 1e-6), math.ceil(ys.max() / t - 1e-6)
     nw, nh = i1 - i0, j1 - j0
     if nw * nh > max_cells:
         raise InputError(f"map: resampled onto {t} m cells it would hold {nw} x {nh} cells, "
