@@ -62,3 +62,44 @@ def test_robot_ros2_profile_loads_and_every_service_config_is_valid():
             assert cfg.backend == "nifalcon"
     ros2 = prof.services[1].command
     assert ros2.count("--connect") == 2              # AME's router and the robot's
+
+
+def test_robot_ros2_slam_profile_takes_map_and_pose_from_the_slam():
+    prof = load_profile(resolve_profile_path("robot-ros2-slam"))
+    assert [s.name for s in prof.services] == ["router", "ros2", "saliency", "mapper", "memory",
+                                               "haptics", "device"]
+    by_name = {s.name: s.command for s in prof.services}
+    classes = {"ros2": C.Ros2Config, "mapper": C.MapperConfig, "haptics": C.HapticsConfig}
+    cfgs = {}
+    for name, cls in classes.items():
+        cmd = by_name[name]
+        over = {}
+        for k, arg in enumerate(cmd):
+            if arg == "--set":
+                key, _, value = cmd[k + 1].partition("=")
+                try:
+                    over[key] = json.loads(value)
+                except json.JSONDecodeError:
+                    over[key] = value
+        cfgs[name], _ = C.load_service_config(cls, cmd[cmd.index("--config") + 1], over)
+    assert cfgs["ros2"].pose_source == "tf" and cfgs["ros2"].map_topic == "/map"
+    assert cfgs["ros2"].ame_world_frame() == "map"
+    assert cfgs["ros2"].map_resolution_m == cfgs["mapper"].resolution_m
+    assert cfgs["mapper"].occupancy_source == "external"
+
+
+@pytest.mark.parametrize("values,needle", [
+    ({"map_topic": "/ame/occupancy"}, "ros2.map_topic"),
+    ({"map_topic": "map"}, "ros2.map_topic"),
+    ({"pose_source": "amcl"}, "ros2.pose_source"),
+    ({"map_resolution_m": 5.0}, "ros2.map_resolution_m"),
+    ({"tf_topic": "tf"}, "ros2.tf_topic"),
+    ({"tf_max_age_s": 0}, "ros2.tf_max_age_s"),
+    ({"map_frame_id": ""}, "ros2.map_frame_id"),
+])
+def test_slam_fields_name_themselves_when_wrong(values, needle):
+    with pytest.raises(ValueError, match=needle):
+        C.build_section(C.Ros2Config, values)
+    assert C.build_section(C.Ros2Config, {"map_topic": ""}).map_topic == ""
+    with pytest.raises(ValueError, match="mapper.occupancy_source"):
+        C.build_section(C.MapperConfig, {"occupancy_source": "slam"})
