@@ -299,3 +299,26 @@ def test_external_map_stopping_gives_stale_map_and_the_fail_safe_rules(bridge, h
     # the pose stops too (no tf, no odom): zero force
     wait_for(lambda: forces.last().status == "stale_odom", 10.0, what="stale_odom")
     assert forces.last().force == (0.0, 0.0)
+
+
+def test_the_slam_map_is_not_sent_back_to_ros_as_ames_occupancy(bridge, zsession):
+    z = Putter(zsession())
+    occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
+    echoed = []
+    sub = z.declare_subscriber(ros.rmw_key("/ame/occupancy", "OccupancyGrid"),
+                               lambda s: echoed.append(s))
+    wait_for(lambda: bridge.node.ros_grids["/ame/occupancy"].pub.matching_status.matching,
+             10.0, what="a match")
+    z.put(MAP_KEY, ros_map(wall_raster(0.05), 0.05).serialize())
+    wait_for(lambda: len(occ), 10.0, what="map/occupancy from /map")
+    # three map periods (0.5 s) later still nothing on /ame/occupancy
+    deadline = time.monotonic() + 1.5
+    while time.monotonic() < deadline:
+        assert not echoed, "the bridge sent the SLAM's own map back to ROS"
+        time.sleep(0.05)
+    # an occupancy grid from AME's own mapper still goes out
+    z.put(KEYS.map_occupancy, OccupancyGrid(stamp=1.0, seq=1, resolution_m=0.02,
+                                            origin=(0.0, 0.0),
+                                            data=np.zeros((2, 2), np.int8)).encode())
+    wait_for(lambda: echoed, 10.0, what="AME's own grid on /ame/occupancy")
+    sub.undeclare()
