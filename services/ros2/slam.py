@@ -127,6 +127,8 @@ def _resample(a: np.ndarray, res: float, ox: float, oy: float, yaw: float, t: fl
                          f"more than max_map_cells {max_cells}")
     cx = (np.arange(i0, i1, dtype=np.float64) + 0.5) * t - ox     # AME centres, from origin
     cy = (np.arange(j0, j1, dtype=np.float64) + 0.5) * t - oy
+    if abs(yaw) <= 1e-9:    # separable: the column depends on x only, the row on y only
+        return AmeGrid((i0 * t, j0 * t), t, _take_flat(a, cx / res, cy / res), True)
     # into the ROS grid's frame (rotate by -yaw), then to cell units
     gx = (c * cx[None, :] + s * cy[:, None]) / res + _EDGE_EPS
     gy = (-s * cx[None, :] + c * cy[:, None]) / res + _EDGE_EPS
@@ -136,6 +138,18 @@ def _resample(a: np.ndarray, res: float, ox: float, oy: float, yaw: float, t: fl
     out = np.full((nh, nw), -1, np.int8)
     out[inside] = a[row[inside], col[inside]]
     return AmeGrid((i0 * t, j0 * t), t, out, True)
+
+
+def _take_flat(a: np.ndarray, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
+    h, w = a.shape
+    col = np.floor(gx + _EDGE_EPS).astype(np.int64)
+    row = np.floor(gy + _EDGE_EPS).astype(np.int64)
+    cin, rin = (col >= 0) & (col < w), (row >= 0) & (row < h)
+    out = np.full((gy.size, gx.size), -1, np.int8)
+    ci, ri = np.flatnonzero(cin), np.flatnonzero(rin)
+    if ci.size and ri.size:
+        out[ri[0]:ri[-1] + 1, ci[0]:ci[-1] + 1] = a[np.ix_(row[rin], col[cin])]
+    return out
 
 
 # --------------------------------------------------------------------------- tf

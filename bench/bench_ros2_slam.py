@@ -1,0 +1,99 @@
+"""ROS 2 bridge benchmark: one SLAM map (nav_msgs/OccupancyGrid) into AME.
+
+    python bench/bench_ros2_slam.py            # 20 repetitions per row
+    python bench/bench_ros2_slam.py --reps 5
+
+For RTAB-Map-like 5 cm grids of 40 m and 100 m side, median and p95 in ms, in the same run:
+  - rosbags CDR decode of the OccupancyGrid (what every /map costs the bridge; baseline);
+  - grid_from_ros kept at 5 cm (the check and copy only);
+  - grid_from_ros resampled onto AME's 2 cm cells (the default), and with a turned origin;
+  - the AME OccupancyGrid msgpack encode of the 2 cm result;
+  - haptics' update_occupancy on it (decode excluded: the obstacle extraction of one map).
+RTAB-Map publishes /map at its detection rate (1 Hz by default).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from common.schema import OccupancyGrid  # noqa: E402
+from services.haptics.core import HapticsEngine  # noqa: E402
+from services.ros2.cdr import Codec  # noqa: E402
+from services.ros2.core import RosGrid  # noqa: E402
+from services.ros2.slam import grid_from_ros  # noqa: E402
+
+
+def timed(fn, reps):
+    out = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        out.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(out)), float(np.percentile(out, 95))
+
+
+def slam_grid(side_m, res=0.05, seed=0):
+    n = int(round(side_m / res))
+    rng = np.random.default_rng(seed)
+    data = np.where(rng.random((n, n)) < 0.05, 100, 0).astype(np.int8)
+    data[: n // 5] = -1
+    return data
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=20)
+    args = ap.parse_args(argv)
+    codec = Codec("jazzy")
+    print(f"{'map':>16} {'step':<34} {'median ms':>10} {'p95 ms':>9}")
+    for side in (40.0, 100.0):
+        bench_side(codec, side, args.reps)
+    return 0
+
+
+def bench_side(codec, side: float, reps: int) -> None:
+    turn = (0.0, 0.0, math.sin(0.15), math.cos(0.15))
+    data = slam_grid(side)
+    n = data.shape[0]
+    origin = (-side / 2 + 0.013, -side / 2, 0.0)
+    payload = codec.encode("nav_msgs/msg/OccupancyGrid", codec.occupancy_grid(
+        RosGrid(0.05, n, n, origin[:2], data.reshape(-1)), 1, 0, "map"))
+    msg = codec.decode("nav_msgs/msg/OccupancyGrid", payload)
+    flat = msg.data
+    g2 = grid_from_ros(0.05, n, n, origin, (0, 0, 0, 1), flat, 0.02)
+    ame = OccupancyGrid(stamp=1.0, seq=1, resolution_m=0.02, origin=g2.origin_xy,
+                        data=g2.data)
+    eng = HapticsEngine()
+    eng.update_odometry((0.0, 0.0), 0.0, (0.0, 0.0), 0.0)
+    rows = [
+        ("CDR decode (baseline)",
+         lambda: codec.decode("nav_msgs/msg/OccupancyGrid", payload)),
+        ("kept at 5 cm", lambda: grid_from_ros(0.05, n, n, (-side / 2, -side / 2, 0),
+                                               (0, 0, 0, 1), flat)),
+        ("resampled onto 2 cm", lambda: grid_from_ros(0.05, n, n, origin, (0, 0, 0, 1),
+                                                      flat, 0.02)),
+        ("resampled, origin turned 17 deg",
+         lambda: grid_from_ros(0.05, n, n, origin, turn, flat, 0.02, 64_000_000)),
+        ("AME OccupancyGrid encode (2 cm)", ame.encode),
+        ("haptics update_occupancy (2 cm)",
+         lambda: eng.update_occupancy(g2.data, g2.origin_xy, 0.02, 0.0)),
+    ]
+    label = f"{side:.0f} m, {n}x{n}"
+    for name, fn in rows:
+        med, p95 = timed(fn, reps)
+        print(f"{label:>16} {name:<34} {med:10.2f} {p95:9.2f}")
+    print(f"{'':>16} 2 cm result: {g2.data.shape[1]}x{g2.data.shape[0]} cells, "
+          f"{g2.data.nbytes / 1e6:.1f} MB")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
