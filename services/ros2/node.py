@@ -97,6 +97,9 @@ class Ros2Bridge(Service):
         self._maps: dict[str, object] = {}            # newest AME grid per ROS topic
         self._maps_sent: dict[str, int] = {}          # seq of the last one sent
         self._seq = {"odom": 0, "rgbd": 0, "map": 0}
+        self._ext_sent: tuple | None = None           # (seq, stamp) of the last SLAM map sent
+        self.tf = TfTree(cfg.tf_max_age_s)            # pose_source tf: /tf and /tf_static
+        self.world_frame = cfg.ame_world_frame()
         self._entity_ids = iter(range(1, 1 << 30))
         self.ros_keys: dict[str, str] = {}            # ROS topic -> data key (for status)
         self.tokens: list[str] = []
@@ -358,9 +361,6 @@ class Ros2Bridge(Service):
 
     def _setup_slam(self) -> None:
         cfg = self.cfg
-        self.world_frame = cfg.ame_world_frame()
-        self.tf = TfTree(cfg.tf_max_age_s)
-        self._ext_sent: tuple | None = None           # (seq, stamp) of the last SLAM map sent
         if cfg.map_topic:
             self.pub_ext_occ = self.publisher(self.keys.map_occupancy, kind="frame",
                                               schema="ame.OccupancyGrid/v1")
