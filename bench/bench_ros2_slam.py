@@ -3,7 +3,8 @@
     python bench/bench_ros2_slam.py            # 20 repetitions per row
     python bench/bench_ros2_slam.py --reps 5
 
-For RTAB-Map-like 5 cm grids of 40 m and 100 m side, median and p95 in ms, in the same run:
+For RTAB-Map-like 5 cm grids of 40 m and 60 m side (9 M cells at 2 cm), whole (no
+map_window_m), median and p95 in ms, in the same run:
   - rosbags CDR decode of the OccupancyGrid (what every /map costs the bridge; baseline);
   - grid_from_ros kept at 5 cm (the check and copy only);
   - grid_from_ros resampled onto AME's 2 cm cells (the default), and with a turned origin;
@@ -55,7 +56,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     codec = Codec("jazzy")
     print(f"{'map':>16} {'step':<34} {'median ms':>10} {'p95 ms':>9}")
-    for side in (40.0, 100.0):
+    for side in (40.0, 60.0):
         bench_side(codec, side, args.reps)
     return 0
 

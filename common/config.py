@@ -513,6 +513,7 @@ class Ros2Config(Section):
     map_topic: str = "/map"               # nav_msgs/OccupancyGrid -> map/occupancy; "" = off
     map_resolution_m: float = 0.02        # resampled onto AME cells of this side; 0 = as sent
     max_map_cells: int = 16_000_000       # larger grids (before or after resampling) refused
+    map_window_m: float = 20.0            # resampled: only this square around the robot; 0 = all
     pose_source: str = "odom"             # odom: /odom as is | tf: map->base_link from /tf
     tf_topic: str = "/tf"
     tf_static_topic: str = "/tf_static"
@@ -557,6 +558,7 @@ class Ros2Config(Section):
         if self.map_resolution_m != 0:
             check_range(s, "map_resolution_m", self.map_resolution_m, 0.002, 1.0)
         check_range(s, "max_map_cells", self.max_map_cells, 1, 64_000_000)
+        check_positive(s, "map_window_m", self.map_window_m, allow_zero=True)
         check_choice(s, "pose_source", self.pose_source, ("odom", "tf"))
         if not isinstance(self.map_frame_id, str) or not self.map_frame_id:
             raise ValueError(f"{s}.map_frame_id: must be a frame name (got {self.map_frame_id!r})")

@@ -94,6 +94,22 @@ def test_too_many_cells_are_refused_before_and_after_resampling():
         grid_from_ros(0.05, 100, 100, (0, 0, 0), FLAT, np.zeros(10_000, np.int8), 0.02, 20_000)
 
 
+def test_window_limits_the_resampled_cells_to_the_part_around_the_robot():
+    n = 2000                                                   # 100 m at 5 cm
+    data = np.zeros((n, n), np.int8)
+    data[1000, 1010] = 100                                     # x [0.5, 0.55), y [0, 0.05)
+    with pytest.raises(InputError, match="max_map_cells"):
+        grid_from_ros(0.05, n, n, (-50.0, -50.0, 0.0), FLAT, data.reshape(-1), 0.02)
+    g = grid_from_ros(0.05, n, n, (-50.0, -50.0, 0.0), FLAT, data.reshape(-1), 0.02,
+                      window=(-10.0, -10.0, 10.0, 10.0))
+    assert g.origin_xy == pytest.approx((-10.0, -10.0)) and g.data.shape == (1000, 1000)
+    occ = np.argwhere(g.data == 100)
+    assert occ.tolist() == [[500, 525], [500, 526], [501, 525], [501, 526]]
+    off = grid_from_ros(0.05, n, n, (-50.0, -50.0, 0.0), FLAT, data.reshape(-1), 0.02,
+                        window=(200.0, 200.0, 210.0, 210.0))
+    assert off.data.shape == (1, 1) and off.data[0, 0] == -1
+
+
 # ------------------------------------------------------------------ haptics at 2 cm and 5 cm
 
 def raster(res, inside, x0=-1.0, y0=-2.0, x1=3.0, y1=2.0):

@@ -322,3 +322,27 @@ def test_the_slam_map_is_not_sent_back_to_ros_as_ames_occupancy(bridge, zsession
                                             data=np.zeros((2, 2), np.int8)).encode())
     wait_for(lambda: echoed, 10.0, what="AME's own grid on /ame/occupancy")
     sub.undeclare()
+
+
+@pytest.mark.parametrize("bridge", [Ros2Config(pose_source="tf", map_window_m=2.0)],
+                         indirect=True)
+def test_once_the_pose_is_known_only_the_window_around_the_robot_is_resampled(bridge,
+                                                                              zsession):
+    z = Putter(zsession())
+    occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
+    pose = Listener(z, KEYS.odom, Odometry)
+    z.put(MAP_KEY, ros_map(wall_raster(0.05), 0.05).serialize())      # no pose yet: whole
+    wait_for(lambda: len(occ), 10.0, what="the whole map")
+    assert occ.last().data.shape == (200, 200)
+    robot = RobotStream(z, (0.55, 0.2))
+    try:
+        wait_for(lambda: len(pose), 10.0, what="a pose")
+        z.put(MAP_KEY, ros_map(wall_raster(0.05), 0.05, t=51.0).serialize())
+        wait_for(lambda: len(occ) == 2, 10.0, what="the windowed map")
+    finally:
+        robot.stop()
+    g = occ.last()
+    assert g.origin == pytest.approx((-0.46, -0.8)) and g.data.shape == (100, 101)
+    whole = wall_raster(0.02)                                  # the same cells, cut out
+    r0, c0 = round((g.origin[1] - ORIGIN[1]) / 0.02), round((g.origin[0] - ORIGIN[0]) / 0.02)
+    assert np.array_equal(g.data, whole[r0:r0 + 100, c0:c0 + 101])

@@ -17,7 +17,8 @@ A SLAM system's map and pose (docs/ros2.md, "A SLAM system's map and pose")
     ``map_topic``          nav_msgs/msg/OccupancyGrid (default ``/map``; "" = off)
                             -> ``ame/{robot}/map/occupancy`` when its frame is AME's world
                             frame; resampled onto ``map_resolution_m`` cells (a yaw origin
-                            turned, a tilted one refused); newest only
+                            turned, a tilted one refused), only ``map_window_m`` around the
+                            robot once its pose is known; newest only
     ``tf_topic``, ``tf_static_topic``  tf2_msgs/msg/TFMessage (``pose_source: tf`` only):
                             every ``/odom`` then publishes ``map_frame_id -> base_frame_id``
                             composed from the tf tree, with the odometry's twist rotated into
@@ -100,6 +101,7 @@ class Ros2Bridge(Service):
         self._ext_sent: tuple | None = None           # (seq, stamp) of the last SLAM map sent
         self.tf = TfTree(cfg.tf_max_age_s)            # pose_source tf: /tf and /tf_static
         self.world_frame = cfg.ame_world_frame()
+        self._robot_xy: tuple | None = None           # newest pose sent, for map_window_m
         self._entity_ids = iter(range(1, 1 << 30))
         self.ros_keys: dict[str, str] = {}            # ROS topic -> data key (for status)
         self.tokens: list[str] = []
@@ -255,6 +257,7 @@ class Ros2Bridge(Service):
         st = odometry_to_ame((p.x, p.y, p.z), (q.x, q.y, q.z, q.w),
                              (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z))
         stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self._robot_xy = st.position[:2]
         self._seq["odom"] += 1
         self.put(self.pub_odom, Odometry(stamp=stamp, seq=self._seq["odom"],
                                          position=st.position, orientation=st.orientation,
@@ -381,9 +384,12 @@ class Ros2Bridge(Service):
                              f"{self.world_frame!r} ({hint})")
         info = msg.info
         p, q = info.origin.position, info.origin.orientation
+        window, xy, half = None, self._robot_xy, cfg.map_window_m / 2
+        if half > 0 and xy is not None:
+            window = (xy[0] - half, xy[1] - half, xy[0] + half, xy[1] + half)
         g = grid_from_ros(info.resolution, info.width, info.height, (p.x, p.y, p.z),
                           (q.x, q.y, q.z, q.w), msg.data, cfg.map_resolution_m,
-                          cfg.max_map_cells)
+                          cfg.max_map_cells, window)
         stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
         self._seq["map"] += 1
         self._ext_sent = (self._seq["map"], stamp)
@@ -427,6 +433,7 @@ class Ros2Bridge(Service):
         if not all(np.isfinite(vals)):
             raise InputError("odometry: twist contains NaN or inf")
         q = pose.orientation
+        self._robot_xy = pose.position[:2]
         self._seq["odom"] += 1
         self.put(self.pub_odom, Odometry(
             stamp=stamp, seq=self._seq["odom"], position=pose.position, orientation=q,

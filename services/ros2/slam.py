@@ -71,8 +71,12 @@ class AmeGrid:
 
 def grid_from_ros(resolution_m: float, width: int, height: int, origin_xyz, origin_q_xyzw,
                   data, target_resolution_m: float = 0.0,
-                  max_cells: int = 16_000_000) -> AmeGrid:
+                  max_cells: int = 16_000_000, window=None) -> AmeGrid:
     """nav_msgs/OccupancyGrid (``info`` fields and ``data``) -> :class:`AmeGrid`.
+
+    ``window`` ``(x0, y0, x1, y1)`` (world metres), when resampling: only the AME cells
+    that overlap it are produced (a 100 m map is 25 M cells at 2 cm; the robot needs the
+    part around it). A window that misses the grid gives one unknown cell.
 
     Refused with InputError: a non-positive or non-finite resolution, ``data`` of another
     length than ``width * height``, values outside -1..100, a tilted origin, a result of
@@ -105,7 +109,7 @@ def grid_from_ros(resolution_m: float, width: int, height: int, origin_xyz, orig
     flat = abs(yaw) <= 1e-9
     if flat and (t <= 0 or abs(t - res) <= 1e-9 * res and _aligned(ox, oy, res)):
         return AmeGrid((ox, oy), res, a.copy(), False)
-    return _resample(a, res, ox, oy, yaw, t if t > 0 else res, max_cells)
+    return _resample(a, res, ox, oy, yaw, t if t > 0 else res, max_cells, window)
 
 
 def _aligned(ox: float, oy: float, res: float) -> bool:
@@ -113,7 +117,7 @@ def _aligned(ox: float, oy: float, res: float) -> bool:
 
 
 def _resample(a: np.ndarray, res: float, ox: float, oy: float, yaw: float, t: float,
-              max_cells: int) -> AmeGrid:
+              max_cells: int, window=None) -> AmeGrid:
     h, w = a.shape
     c, s = math.cos(yaw), math.sin(yaw)
     corners = np.array([[0, 0], [w * res, 0], [0, h * res], [w * res, h * res]])
@@ -121,6 +125,13 @@ def _resample(a: np.ndarray, res: float, ox: float, oy: float, yaw: float, t: fl
     ys = oy + s * corners[:, 0] + c * corners[:, 1]
     i0, i1 = math.floor(xs.min() / t + 1e-6), math.ceil(xs.max() / t - 1e-6)
     j0, j1 = math.floor(ys.min() / t + 1e-6), math.ceil(ys.max() / t - 1e-6)
+    if window is not None:
+        x0, y0, x1, y1 = (float(v) for v in window)
+        i0, i1 = max(i0, math.floor(x0 / t)), min(i1, math.ceil(x1 / t))
+        j0, j1 = max(j0, math.floor(y0 / t)), min(j1, math.ceil(y1 / t))
+        if i1 <= i0 or j1 <= j0:
+            return AmeGrid((math.floor(x0 / t) * t, math.floor(y0 / t) * t), t,
+                           np.full((1, 1), -1, np.int8), True)
     nw, nh = i1 - i0, j1 - j0
     if nw * nh > max_cells:
         raise InputError(f"map: resampled onto {t} m cells it would hold {nw} x {nh} cells, "
