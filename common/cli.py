@@ -9,6 +9,8 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("services.study.demo:main", "run one simulated trial through every service; report"),
     "study": ("services.study.study:main", "the paper's study with simulated operators"),
+    "calibrate": ("services.study.calibrate:main",
+                  "force scale from the system's own maps (GPF ~10 N at the working areas)"),
     "up": ("common.launcher:main", "start the services of a profile (default: local)"),
     "router": ("common.router:main", "run a Zenoh router (for hosts without zenohd)"),
     "status": ("common.tools:cmd_status", "list live services and their counters"),

@@ -10,17 +10,19 @@ from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 
 # ("go", x, y) drive to a point; ("back", x, y) reverse to it; ("face", yaw_deg); ("wait", s)
-E1_ROUTE = [("go", 5.0, 0.0), ("face", 90), ("go", 5.0, 0.3), ("wait", 15.3),
-            ("back", 5.0, 0.0), ("go", 11.0, 0.0), ("face", -90), ("go", 11.0, -0.3),
-            ("wait", 15.3), ("back", 11.0, 0.0), ("go", 18.6, 0.0), ("go", 18.6, 7.0),
-            ("face", 0), ("go", 18.9, 7.0), ("wait", 15.3), ("back", 18.6, 7.0),
-            ("go", 18.6, 11.0)]
-E2_ROUTE = [("go", 2.5, 0.2), ("go", 5.0, 0.1), ("face", 90), ("go", 5.0, 0.5), ("wait", 15.3),
-            ("back", 5.0, 0.15), ("go", 6.5, 0.0), ("go", 8.5, -0.2), ("go", 10.0, 0.2),
-            ("go", 12.5, -0.2), ("face", -90), ("go", 12.5, -0.5), ("wait", 15.3),
-            ("back", 12.5, -0.2), ("go", 15.5, -0.2), ("go", 17.0, 0.2), ("go", 20.0, 0.15),
-            ("face", 90), ("go", 20.0, 0.5), ("wait", 15.3), ("back", 20.0, 0.15),
-            ("go", 23.0, -0.2), ("go", 24.5, 0.0)]
+E1_ROUTE = [("go", 8.5, 0.0), ("face", 90), ("go", 8.5, 0.3), ("wait", 15.3),
+            ("back", 8.5, 0.0), ("go", 18.7, 0.0), ("face", -90), ("go", 18.7, -0.3),
+            ("wait", 15.3), ("back", 18.7, 0.0), ("go", 31.6, 0.0), ("go", 31.6, 10.8),
+            ("face", 0), ("go", 31.9, 10.8), ("wait", 15.3), ("back", 31.6, 10.8),
+            ("go", 31.6, 17.0)]
+E2_ROUTE = [("go", 2.5, 0.2), ("go", 6.0, -0.2), ("go", 8.5, 0.0), ("go", 10.0, 0.1),
+            ("face", 90), ("go", 10.0, 0.5), ("wait", 15.3), ("back", 10.0, 0.15),
+            ("go", 13.5, -0.2), ("go", 16.0, 0.2), ("go", 19.5, -0.2), ("go", 21.5, 0.2),
+            ("go", 25.0, -0.1), ("face", -90), ("go", 25.0, -0.5), ("wait", 15.3),
+            ("back", 25.0, -0.15), ("go", 29.0, -0.2), ("go", 31.5, 0.2), ("go", 34.5, -0.2),
+            ("go", 36.5, 0.2), ("go", 40.0, 0.15), ("face", 90), ("go", 40.0, 0.5),
+            ("wait", 15.3), ("back", 40.0, 0.15), ("go", 43.5, 0.2), ("go", 46.0, -0.2),
+            ("go", 49.0, 0.0)]
 
 
 def _wrap(a: float) -> float:
@@ -69,4 +71,4 @@ def test_scripted_driver_completes_the_trial(env, route):
     print(f"\n{env}: {s}")
     assert kinds.count("area_done") == 3, [e for e in events if e.kind != "progress"]
     assert "goal" in kinds and s["completed"] and s["collisions"] == 0
-    assert not core.fallen and s["distance_m"] > 20
+    assert not core.fallen and s["distance_m"] > 45

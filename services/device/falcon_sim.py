@@ -97,9 +97,12 @@ class FalconSim:
         """The device force actually applied in the last step (after clamping)."""
         return self._f.copy()
 
-    def step(self, dt_s: float, hand_target_xyz, force_xyz) -> np.ndarray:
+    def step(self, dt_s: float, hand_target_xyz, force_xyz,
+             hand_stiffness_n_per_m: float | None = None) -> np.ndarray:
         """Advance ``dt_s`` with the hand aiming at ``hand_target_xyz`` and the device
-        commanded to ``force_xyz``; returns the new handle position (a copy)."""
+        commanded to ``force_xyz``; returns the new handle position (a copy).
+        ``hand_stiffness_n_per_m`` overrides the hand's stiffness for this step (a hand
+        that co-contracts); None keeps ``HandParams.stiffness_n_per_m``."""
         if not (math.isfinite(dt_s) and 0.0 < dt_s <= self.MAX_STEP_S):
             raise ValueError(f"dt_s: must be in (0, {self.MAX_STEP_S}] (got {dt_s!r})")
         target = np.asarray(hand_target_xyz, dtype=np.float64)
@@ -114,6 +117,10 @@ class FalconSim:
         mass = self.falcon.handle_mass_kg + self.hand.mass_kg
         k, b, lim = self.hand.stiffness_n_per_m, self.hand.damping_n_s_per_m, \
             self.falcon.workspace_half_m
+        if hand_stiffness_n_per_m is not None:
+            k = float(hand_stiffness_n_per_m)
+            if not (math.isfinite(k) and k > 0):
+                raise ValueError(f"hand_stiffness_n_per_m: must be positive (got {k!r})")
         for _ in range(n):
             acc = (self._f + k * (target - self._x) - b * self._v) / mass
             self._v = self._v + h * acc

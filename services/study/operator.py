@@ -18,10 +18,18 @@ What makes it behave like a person rather than a path follower:
 - **Backing out blind**: after the 15 s at a working area it reverses
   ``backout_m`` straight back without looking; it shortens the manoeuvre only
   for obstacles behind it that it still remembers.
-- **Reacting to force**: ``force_response`` > 0 yields (lets the handle go with the
-  force and slows down when pushed against), < 0 pushes through (leans against the
-  force). While holding position in a working area it corrects its position
-  like a person would, which is where a strong repulsion fights it.
+- **Reacting to force**: while driving, ``force_response`` > 0 yields (lets the
+  handle go with the force), < 0 pushes through (leans against it).
+- **Holding against a push**: at a working area it means to stay in (approaching
+  inside it, aligning, holding), it resists: it co-contracts, so its hand
+  stiffness rises linearly with the force it resists (Tee, Burdet, Chew, Milner
+  2004), and it leans into the force it felt ``force_delay_s`` ago, so that the
+  handle stays where it means it to be. The lean is bounded by the hand's reach
+  (``max_lean_m``) and the device's workspace. A push away from where it means to
+  be is resisted; elsewhere it yields or pushes through as above.
+- **Effort from signed progress**: it pushes the handle further when the robot
+  makes less progress *along its intended direction* than meant (being pushed
+  backwards is negative progress, not motion), and relaxes when it makes more.
 
 Every parameter is drawn from a seed (:meth:`SubjectParams.from_seed`), which makes
 one simulated subject.
@@ -38,6 +46,9 @@ import numpy as np
 LOOK_PERIOD_S = 0.1        # the operator's glance rate: the camera's 10 Hz
 DECISION_PERIOD_S = 0.02   # re-planning (phase, steering) at 50 Hz
 MAX_EFFORT = 2.5           # how far beyond its nominal hand offset it will push
+EFFORT_RISE_PER_S = 1.0    # effort change per second of too little / too much progress
+EFFORT_FALL_PER_S = 1.0
+COCONTRACTION_TAU_S = 0.15 # how fast co-contraction follows the force to resist
 STUCK_S = 8.0              # no progress for this long: back up and retry
 BACKOUT_GIVE_UP_S = 8.0    # a back-out that goes nowhere is abandoned after this
 
@@ -91,8 +102,8 @@ class Task:
 # Corridor centrelines of the shipped environments (start to goal). An environment
 # without an entry gets the straight line start -> working areas -> goal.
 ROUTES = {
-    "e1_hallway": ((0.0, 0.0), (18.6, 0.0), (18.6, 11.0)),
-    "e2_warehouse": ((0.0, 0.0), (24.5, 0.0)),
+    "e1_hallway": ((0.0, 0.0), (31.6, 0.0), (31.6, 17.0)),
+    "e2_warehouse": ((0.0, 0.0), (49.0, 0.0)),
 }
 
 
@@ -113,10 +124,45 @@ def task_from_description(d: dict) -> Task:
 # --------------------------------------------------------------------------- subject
 
 
+# Every trait of a simulated subject with the range it is drawn from (uniform) and where the
+# range comes from. "model" means a modelling choice, "LH" a value set so that the control
+# condition (no haptic guidance) matches the paper's people; see docs/study.md.
+TRAIT_RANGES = {
+    "reaction_delay_s": ((0.20, 0.35), "simple visual RT 0.2-0.25 s, choice RT 0.35-0.5 s "
+                                       "(Hick-Hyman); seeing the robot move is a simple one"),
+    "force_delay_s": ((0.08, 0.15), "long-latency stretch reflex 50-100 ms, voluntary "
+                                    "correction ~150 ms"),
+    "cruise_speed_mps": ((0.55, 0.60), "LH: the paper's subjects averaged 0.37 m/s over the "
+                                       "trial, dwells included (device maximum 0.6 m/s)"),
+    "lookahead_m": ((0.6, 1.0), "model"),
+    "steer_gain": ((1.2, 2.0), "model"),
+    "steer_noise_radps": ((0.03, 0.12), "model"),
+    "steer_noise_tau_s": ((0.5, 1.2), "model"),
+    "tremor_m": ((0.0003, 0.001), "physiological tremor, a fraction of a millimetre"),
+    "approach_gain": ((0.6, 1.0), "model"),
+    "hold_gain": ((1.0, 2.0), "model"),
+    "fov_deg": ((60.0, 80.0), "the camera's view on the operator's screen"),
+    "view_range_m": ((4.0, 7.0), "model"),
+    "memory_s": ((8.0, 40.0), "model (the paper's decay D = 0.04 per 0.1 s: ~2.5 s to m/e)"),
+    "caution_m": ((0.35, 0.55), "model"),
+    "backout_m": ((0.6, 1.1), "model"),
+    "backout_speed_mps": ((0.2, 0.4), "model"),
+    "force_response": ((-0.5, 0.5), "model: yield (> 0) or push through (< 0) while driving"),
+    "hand_stiffness_npm": ((150.0, 300.0), "relaxed hand endpoint stiffness, a few hundred "
+                                           "N/m (Mussa-Ivaldi, Hogan, Bizzi 1985)"),
+    "stiffness_per_force_pm": ((60.0, 120.0), "stiffness rising linearly with the force "
+                                              "resisted (Tee et al. 2004): 9 N gives way "
+                                              "about 1 cm, as a co-contracted hand does"),
+    "hand_damping_nspm": ((4.0, 8.0), "model"),
+    "max_lean_m": ((0.03, 0.045), "the hand's reach in the Falcon's +-5 cm workspace"),
+}
+
+
 @dataclass(frozen=True)
 class SubjectParams:
     reaction_delay_s: float = 0.25
-    cruise_speed_mps: float = 0.45
+    force_delay_s: float = 0.1
+    cruise_speed_mps: float = 0.55
     lookahead_m: float = 0.8
     steer_gain: float = 1.6
     steer_noise_radps: float = 0.08
@@ -131,33 +177,21 @@ class SubjectParams:
     backout_m: float = 0.8
     backout_speed_mps: float = 0.3
     force_response: float = 0.0         # > 0 yields to force, < 0 pushes through
-    hand_stiffness_npm: float = 220.0
+    hand_stiffness_npm: float = 220.0   # relaxed
+    stiffness_per_force_pm: float = 90.0  # extra N/m per N resisted (co-contraction)
     hand_damping_nspm: float = 6.0
+    max_lean_m: float = 0.04
 
     @classmethod
-    def from_seed(cls, seed: int) -> "SubjectParams":
-        """One simulated subject; the same seed always gives the same person."""
-        r = np.random.default_rng([int(seed), 7411])
-        return cls(
-            reaction_delay_s=float(r.uniform(0.15, 0.35)),
-            cruise_speed_mps=float(r.uniform(0.35, 0.55)),
-            lookahead_m=float(r.uniform(0.6, 1.0)),
-            steer_gain=float(r.uniform(1.2, 2.0)),
-            steer_noise_radps=float(r.uniform(0.03, 0.12)),
-            steer_noise_tau_s=float(r.uniform(0.5, 1.2)),
-            tremor_m=float(r.uniform(0.0003, 0.001)),
-            approach_gain=float(r.uniform(0.6, 1.0)),
-            hold_gain=float(r.uniform(1.0, 2.0)),
-            fov_deg=float(r.uniform(60.0, 80.0)),
-            view_range_m=float(r.uniform(4.0, 7.0)),
-            memory_s=float(r.uniform(8.0, 40.0)),
-            caution_m=float(r.uniform(0.35, 0.55)),
-            backout_m=float(r.uniform(0.6, 1.1)),
-            backout_speed_mps=float(r.uniform(0.2, 0.4)),
-            force_response=float(r.uniform(-0.5, 0.5)),
-            hand_stiffness_npm=float(r.uniform(150.0, 300.0)),
-            hand_damping_nspm=float(r.uniform(4.0, 8.0)),
-        )
+    def from_seed(cls, seed: int, study_seed: int | None = None) -> "SubjectParams":
+        """One simulated subject; the same seed always gives the same person.
+
+        ``study_seed`` (``ame study --seed``) draws a different population; None keeps
+        the default one."""
+        key = [int(seed), 7411] if study_seed is None else [int(seed), 7411, int(study_seed)]
+        r = np.random.default_rng(key)
+        return cls(**{name: float(r.uniform(lo, hi))
+                      for name, ((lo, hi), _src) in TRAIT_RANGES.items()})
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -262,6 +296,9 @@ class SimulatedOperator:
         self._progress_best = math.inf
         self.intent = np.zeros(2)    # the hand displacement the operator means, device x-y
         self.effort = 1.0
+        self.stiffness_npm = subject.hand_stiffness_npm   # the hand's stiffness now
+        self.resisting = False
+        self._felt: deque[tuple[float, np.ndarray]] = deque()
         self._decided_t = -math.inf
         self._vw = (0.0, 0.0)
         self._speed = 0.0
@@ -353,9 +390,25 @@ class SimulatedOperator:
         return np.array([axis(v / self.vmax), axis(w / self.wmax)])
 
     # -- main entry
+    def _felt_force(self, now: Percept) -> np.ndarray:
+        """The handle force as felt ``force_delay_s`` ago (touch is faster than sight)."""
+        self._felt.append((now.t_s, np.asarray(now.force_xy, dtype=float)))
+        while len(self._felt) > 1 and self._felt[1][0] <= now.t_s - self.p.force_delay_s:
+            self._felt.popleft()
+        return self._felt[0][1]
+
+    def _means_to_stay(self, seen: Percept) -> bool:
+        """At a working area it means to stay in: a push out of it is to be resisted."""
+        if self.area_ix >= len(self.task.areas):
+            return False
+        return self.phase in ("align", "hold") or (
+            self.phase == "approach" and seen.inside[self.area_ix])
+
     def hand_target(self, now: Percept, dt_s: float) -> np.ndarray:
-        """Where the hand wants the handle (device x, y, z) given the current percept."""
+        """Where the hand wants the handle (device x, y, z) given the current percept.
+        The hand's stiffness for this tick is :attr:`stiffness_npm`."""
         seen = self._perceive(now)
+        felt = self._felt_force(now)
         self.log.phase_time_s[self.phase] = self.log.phase_time_s.get(self.phase, 0.0) + dt_s
         pos = np.array([seen.x, seen.y])
         if seen.t_s - self._decided_t >= DECISION_PERIOD_S:
@@ -374,24 +427,54 @@ class SimulatedOperator:
         self._adapt_effort(seen, pos, v, dt_s)
         hand = self._to_hand(v, w) * self.effort
         self.intent = hand.copy()
-        # reacting to the force felt (late): yield goes with it, push leans against it
-        f = np.asarray(seen.force_xy, dtype=float)
-        hand = hand + self.p.force_response * f / self.p.hand_stiffness_npm
-        hand += self.rng.normal(0.0, self.p.tremor_m, 2)
+        self.resisting = self._means_to_stay(seen)
+        p = self.p
+        f_mag = float(np.hypot(*felt))
+        k_goal = p.hand_stiffness_npm + (p.stiffness_per_force_pm * f_mag if self.resisting
+                                         else 0.0)
+        self.stiffness_npm += (k_goal - self.stiffness_npm) * min(1.0,
+                                                                  dt_s / COCONTRACTION_TAU_S)
+        if self.resisting:
+            # lean into the felt force so the handle stays where it is meant to be:
+            # the force displaces the handle by F / k from the hand's target
+            lean = -felt / self.stiffness_npm
+            n = float(np.hypot(*lean))
+            if n > p.max_lean_m:
+                lean *= p.max_lean_m / n
+            # bounded by the device's workspace: the hand cannot hold the handle past it
+            hand = np.clip(hand + lean, -self.ws, self.ws)
+        else:
+            # yield goes with the force, push-through leans against it
+            hand = hand + p.force_response * felt / p.hand_stiffness_npm
+        hand += self.rng.normal(0.0, p.tremor_m, 2)
         return np.array([hand[0], hand[1], 0.0])
 
     def _adapt_effort(self, seen: Percept, pos: np.ndarray, v_intent: float, dt_s: float):
-        """Push harder when the robot does not move as meant; relax when it does."""
+        """Push harder when the robot makes less progress along the intended direction
+        than meant, relax when it makes more. Progress is signed: being pushed backwards
+        while meaning to go forward is negative progress, not speed."""
         if self._last_pos is None:
             self._last_pos = pos
             return
-        speed = math.hypot(*(pos - self._last_pos)) / max(dt_s, 1e-9)
+        step = pos - self._last_pos
         self._last_pos = pos
-        self._speed = 0.9 * self._speed + 0.1 * speed
-        if abs(v_intent) > 0.08 and self._speed < 0.3 * abs(v_intent):
-            self.effort = min(MAX_EFFORT, self.effort + 0.6 * dt_s)
-        else:
-            self.effort = max(1.0, self.effort - 0.8 * dt_s)
+        fwd = np.array([math.cos(seen.yaw), math.sin(seen.yaw)])
+        progress = float(step @ fwd) / max(dt_s, 1e-9)     # signed, along the heading
+        a = dt_s / (dt_s + 0.1)        # ~0.1 s smoothing, whatever the call rate
+        self._speed += a * (progress - self._speed)
+        # cruising it pushes for the speed it wants; near a target (approach) only when
+        # it is held back; aligning and holding it corrects position and resists a push
+        # by leaning and stiffening instead (see hand_target), not by pushing further
+        short = {"travel": 0.85, "to_goal": 0.85, "backout": 0.85, "unstick": 0.85,
+                 "approach": 0.4}.get(self.phase)
+        if short is not None and abs(v_intent) > 0.03:
+            along = self._speed * math.copysign(1.0, v_intent)   # progress the way it means
+            if along < short * abs(v_intent):
+                self.effort = min(MAX_EFFORT, self.effort + EFFORT_RISE_PER_S * dt_s)
+                return
+            if along < 1.05 * abs(v_intent):
+                return
+        self.effort = max(1.0, self.effort - EFFORT_FALL_PER_S * dt_s)
 
     def _facing_obstacle(self, pos: np.ndarray) -> float:
         """Heading from ``pos`` to the nearest point of the current area's obstacle."""

@@ -35,7 +35,8 @@ from common.config import (DeviceConfig, HapticsConfig, MapperConfig, MemoryConf
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.device.mapping import DeviceMapping
 from services.device.node import mapping_from_config
-from services.haptics.core import HapticsEngine, yaw_from_quaternion
+from services.haptics.core import (HapticsEngine, extract_obstacles, forces,
+                                   yaw_from_quaternion)
 from services.haptics.node import params_from_config as haptics_params
 from services.mapper.core import OccupancyMap, Reprojector
 from services.mapper.node import params_from_config as mapper_params
@@ -136,15 +137,21 @@ class TrialSpec:
     mode: str
     subject: int
     repetition: int = 0
+    study_seed: int | None = None   # ``ame study --seed``; None: the default population
+    order: int = -1                 # position in the subject's trial sequence (0-11)
 
     @property
     def seed(self) -> int:
-        return 1000 * self.subject + 10 * self.repetition + {"amgpf": 1, "gpf": 2, "lh": 3}[
+        base = 1000 * self.subject + 10 * self.repetition + {"amgpf": 1, "gpf": 2, "lh": 3}[
             self.mode]
+        if self.study_seed is None:
+            return base
+        return (base + 1_000_003 * (int(self.study_seed) + 1)) % (2 ** 31 - 1)
 
     @property
     def key(self) -> str:
-        return f"{env_name(self.env)}-{self.mode}-s{self.subject:02d}-r{self.repetition}"
+        k = f"{env_name(self.env)}-{self.mode}-s{self.subject:02d}-r{self.repetition}"
+        return k if self.study_seed is None else f"{k}-S{self.study_seed}"
 
 
 def task_from_sim(core: SimCore) -> Task:
@@ -180,7 +187,7 @@ class LockstepTrial:
         gp, limits = haptics_params(self.cfg.haptics)
         self.engine = HapticsEngine(params=gp, limits=limits, mode=spec.mode)
         self.mapping = DeviceMapping(mapping_from_config(self.cfg.device))
-        self.subject = SubjectParams.from_seed(spec.subject)
+        self.subject = SubjectParams.from_seed(spec.subject, spec.study_seed)
         dc = self.cfg.device
         # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit
         self.falcon = FalconSim(FalconParams(workspace_half_m=dc.workspace_m,
@@ -206,6 +213,8 @@ class LockstepTrial:
                                  "fx_gpf", "fy_gpf", "f_device", "phase", "attn_ok")}
         timing = {"physics": 0.0, "render": 0.0, "haptics": 0.0, "operator": 0.0}
         force_sum = contention = 0.0
+        clamped = gpf_over = 0
+        dc = self.cfg.device
         tick = n_frames = 0
         next_frame_t = sim.sim_time_s
         wall0 = time.perf_counter()
@@ -236,7 +245,12 @@ class LockstepTrial:
             t4 = time.perf_counter()
             out = self.engine.compute(now)
             pos = self.falcon.position
-            dev_force = self.mapping.device_force(pos, self.falcon.velocity, out.force)
+            vel = self.falcon.velocity
+            dev_force = self.mapping.device_force(pos, vel, out.force)
+            wanted = self.mapping.base_force(pos, vel) + self.mapping.repulsion_on_device(
+                out.force)
+            clamped += float(np.sqrt(wanted @ wanted)) > dc.max_force_n
+            gpf_over += float(np.hypot(*out.force_gpf)) > dc.max_force_n
             t5 = time.perf_counter()
             timing["haptics"] += t5 - t4
             prog = sim.trial
@@ -245,7 +259,8 @@ class LockstepTrial:
                               tuple(a.done for a in prog.areas),
                               tuple(a.inside for a in prog.areas))
             hand = self.operator.hand_target(percept, dt_dev)
-            pos = self.falcon.step(dt_dev, hand, dev_force)
+            pos = self.falcon.step(dt_dev, hand, dev_force,
+                                   hand_stiffness_n_per_m=self.operator.stiffness_npm)
             cmd = self.mapping.velocity_command(pos)
             timing["operator"] += time.perf_counter() - t5
             # metrics: average rendered force; control contention = repulsive force
@@ -289,13 +304,40 @@ class LockstepTrial:
             "unstucks": self.operator.log.unstucks,
             "sim_time_s": sim.sim_time_s,
             "frames": n_frames,
+            "timed_out": summary.get("outcome") == "timeout",
+            "force_clamped_fraction": clamped / max(tick, 1),
+            "gpf_over_clamp_fraction": gpf_over / max(tick, 1),
+            "device_ticks": tick,
+            "max_trial_s": st.max_trial_s,
         }
+        areas = gpf_at_area_centres(self.perception, sim.env, self.cfg.haptics)
+        metrics["gpf_at_areas_n"] = areas
+        metrics["gpf_at_area_centres_n"] = float(np.mean(list(areas.values())))
         timing.update({k: v for k, v in self.perception.timing.items()})
         timing["wall"] = wall
         res = TrialResult(asdict(self.spec) | {"key": self.spec.key, "seed": self.spec.seed},
                           self.subject.to_dict(), metrics, trace, _jsonable(events), timing)
         sim.close()
         return res
+
+
+def gpf_at_area_centres(perception: Perception, env, haptics_cfg: HapticsConfig) -> dict:
+    """Unclamped |GPF| (N) with the robot at rest at each working-area centre, on the
+    occupancy map ``perception`` has built: what the paper's "approximately 10 N in the
+    middle of a working area" is calibrated on (``ame calibrate``)."""
+    gp, _limits = haptics_params(haptics_cfg)
+    res = perception.cfg.mapper.resolution_m
+    out = {}
+    for area in env.working_areas:
+        cx, cy = area.center
+        r = gp.obstacle_radius_m + 2 * res
+        i0, j0, i1, j1 = window_to_cells(cx - r, cy - r, cx + r, cy + r, res)
+        grid = perception.occ.render(i0, j0, i1, j1)
+        xs, ys = extract_obstacles(grid, (i0 * res, j0 * res), res, (cx, cy),
+                                   gp.obstacle_radius_m, gp.occupied_threshold)
+        pair = forces(xs, ys, None, (cx, cy), (0.0, 0.0), gp)
+        out[area.name] = float(np.hypot(*pair.gpf))
+    return out
 
 
 def _jsonable(events: list) -> list:

@@ -34,7 +34,8 @@ import numpy as np
 from services.study.stats import mean_sem, posthoc_paired, rm_anova, stars
 
 MODES = ["amgpf", "gpf", "lh"]
-STUDY_CAMERA_RATE_HZ = 5.0    # fits the 96-trial budget; memory is frame-rate independent
+STUDY_CAMERA_RATE_HZ = 10.0   # the paper's AME rate
+STUDY_CAMERA = (320, 240)     # smallest size within 20 % of 640x480's time-to-m=0.5 (docs/study.md)
 ENVS = ["e1", "e2"]
 METRICS = [
     ("completion_time_s", "Completion time (s)", "down"),
@@ -57,10 +58,58 @@ PAPER = {
 }
 
 
-def trial_specs(subjects: int, reps: int, envs=ENVS, modes=MODES, first_subject: int = 1):
+def trial_order(subject: int, envs=ENVS, modes=MODES, reps: int = 2,
+                study_seed: int | None = None) -> list[tuple[str, str, int]]:
+    """One subject's trials, (env, mode, repetition), in the paper's order: random, with
+    neither the environment nor the system the same in two consecutive trials.
+
+    Drawn from the subject (and ``study_seed``) by a randomised depth-first search, so
+    every valid order can come out. With one environment or one system the rule cannot
+    hold and only the other one is kept."""
+    key = [int(subject), 5147] + ([] if study_seed is None else [int(study_seed)])
+    rng = np.random.default_rng(key)
+    pool = [(e, m) for e in envs for m in modes for _ in range(reps)]
+
+    def ok(prev, cand):
+        return prev is None or ((cand[0] != prev[0] or len(envs) == 1)
+                                and (cand[1] != prev[1] or len(modes) == 1))
+
+    def search(seq, left):
+        if not left:
+            return seq
+        prev = seq[-1] if seq else None
+        tried = set()
+        for k in rng.permutation(len(left)):
+            cand = left[k]
+            if cand in tried or not ok(prev, cand):
+                continue
+            tried.add(cand)
+            got = search(seq + [cand], left[:k] + left[k + 1:])
+            if got is not None:
+                return got
+        return None
+
+    seq = search([], sorted(pool))
+    if seq is None:
+        raise ValueError(f"no trial order with envs {envs} and modes {modes}")
+    count: dict = {}
+    out = []
+    for env, mode in seq:
+        r = count.get((env, mode), 0)
+        count[(env, mode)] = r + 1
+        out.append((env, mode, r))
+    return out
+
+
+def trial_specs(subjects: int, reps: int, envs=ENVS, modes=MODES, first_subject: int = 1,
+                study_seed: int | None = None):
+    """Every trial of the study, subject by subject, each subject's in its trial order."""
     from services.study.pipeline import TrialSpec
-    return [TrialSpec(env, mode, s, r) for s, env, r, mode in
-            product(range(first_subject, first_subject + subjects), envs, range(reps), modes)]
+    specs = []
+    for s in range(first_subject, first_subject + subjects):
+        for k, (env, mode, r) in enumerate(trial_order(s, envs, modes, reps, study_seed)):
+            specs.append(TrialSpec(env, mode, s, r, study_seed=study_seed, order=k))
+    return specs
 
 
 def _run_one(args):
@@ -110,8 +159,9 @@ def run_trials(specs, settings, out_dir: Path, workers: int, quiet: bool = False
     if todo:
         ctx = mp.get_context("spawn")
         with ctx.Pool(processes=max(1, min(workers, len(todo)))) as pool:
+            # chunksize 1, in subject order: an interrupted study has whole subjects
             for _path, timing in pool.imap_unordered(
-                    _run_one, [(s, settings, str(out_dir)) for s in todo]):
+                    _run_one, [(s, settings, str(out_dir)) for s in todo], chunksize=1):
                 done += 1
                 for k, v in timing.items():
                     stage[k] = stage.get(k, 0.0) + v
@@ -149,12 +199,41 @@ def analyse(trials: list[dict], modes=MODES) -> dict:
         out["metrics"][key] = entry
     done = [t for t in trials if t["metrics"]["completed"]]
     out["completed_trials"] = len(done)
+    out |= by_system(trials, modes)
     by = {}
     for t in trials:
         env, mode = t["spec"]["env"], t["spec"]["mode"]
         ok, n = by.setdefault(env, {}).get(mode, (0, 0))
         by[env][mode] = (ok + bool(t["metrics"]["completed"]), n + 1)
     out["completion_by_env_mode"] = by
+    return out
+
+
+def by_system(trials: list[dict], modes=MODES) -> dict:
+    """Per system: time-limit trials, the device clamp, GPF at the working-area centres,
+    completion time over finished trials and with unfinished ones at the limit."""
+    out = {"timeouts": {}, "force_clamped_fraction": {}, "gpf_at_area_centres_n": {},
+           "gpf_over_clamp_fraction": {}, "unfinished_by_env": {},
+           "completion_time_finished_s": {}, "completion_time_with_limit_s": {}}
+    for m in modes:
+        ts = [t for t in trials if t["spec"]["mode"] == m]
+        if not ts:
+            continue
+        met = [t["metrics"] for t in ts]
+        out["timeouts"][m] = int(sum(bool(x.get("timed_out")) for x in met))
+        for key in ("force_clamped_fraction", "gpf_at_area_centres_n",
+                    "gpf_over_clamp_fraction"):
+            vals = [x[key] for x in met if key in x]
+            out[key][m] = float(np.mean(vals)) if vals else math.nan
+        out["unfinished_by_env"][m] = {
+            env: int(sum(not t["metrics"]["completed"] for t in ts if t["spec"]["env"] == env))
+            for env in sorted({t["spec"]["env"] for t in ts})}
+        out["completion_time_finished_s"][m] = mean_sem(
+            [x["completion_time_s"] for x in met if x["completed"]])
+        out["completion_time_with_limit_s"][m] = mean_sem(
+            [x["completion_time_s"] if x["completed"] else max(x["completion_time_s"],
+                                                                  x.get("max_trial_s", 0.0))
+             for x in met])
     return out
 
 
@@ -185,6 +264,34 @@ def _p(p: float) -> str:
     if not math.isfinite(p):
         return "-"
     return ("<0.0001" if p < 1e-4 else f"{p:.4f}") + stars(p)
+
+
+def _system_lines(analysis: dict, modes) -> list[str]:
+    if not analysis.get("timeouts"):
+        return []
+    ms = [m for m in modes if m in analysis["timeouts"]]
+
+    def ms_cell(v):
+        return f"{v[0]:.1f} ± {v[1]:.1f}" if v and math.isfinite(v[0]) else "-"
+
+    lines = ["## By system", "",
+             "| | " + " | ".join(m.upper() for m in ms) + " |", "|---" * (1 + len(ms)) + "|",
+             "| trials at the time limit | " + " | ".join(
+                 str(analysis["timeouts"][m]) for m in ms) + " |",
+             "| unfinished, by env | " + " | ".join(
+                 ", ".join(f"{e}: {n}" for e, n in analysis["unfinished_by_env"][m].items())
+                 for m in ms) + " |",
+             "| completion time, finished trials (s) | " + " | ".join(
+                 ms_cell(analysis["completion_time_finished_s"][m]) for m in ms) + " |",
+             "| completion time, unfinished at the limit (s) | " + " | ".join(
+                 ms_cell(analysis["completion_time_with_limit_s"][m]) for m in ms) + " |",
+             "| device ticks at the force clamp | " + " | ".join(
+                 f"{100 * analysis['force_clamped_fraction'][m]:.1f} %" for m in ms) + " |",
+             "| ticks with unclamped GPF over the clamp | " + " | ".join(
+                 f"{100 * analysis['gpf_over_clamp_fraction'][m]:.1f} %" for m in ms) + " |",
+             "| GPF at rest at the working-area centres, on the trial's map (N) | " + " | ".join(
+                 f"{analysis['gpf_at_area_centres_n'][m]:.2f}" for m in ms) + " |", ""]
+    return lines
 
 
 def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=MODES) -> Path:
@@ -224,6 +331,7 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
     plot = plot_study_bars(summary, [(k, lbl) for k, lbl, _ in METRICS], modes,
                            out_dir / "metrics.png")
     lines += [f"![metrics]({plot.name})", ""]
+    lines += _system_lines(analysis, modes)
     counts = analysis.get("completion_by_env_mode", {})
     if counts:
         envs = sorted(counts)
@@ -266,7 +374,11 @@ def main(argv=None) -> int:
     p.add_argument("--modes", nargs="+", default=MODES, choices=MODES)
     p.add_argument("--out", default="reports/study", help="output folder (resumes if present)")
     p.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1))
-    p.add_argument("--camera", default="160x120", help="render size WxH (default 160x120)")
+    cam = f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}"
+    p.add_argument("--camera", default=cam, help=f"render size WxH (default {cam})")
+    p.add_argument("--seed", type=int, default=None,
+                   help="draw the subjects (and their trial orders) from this seed; the "
+                        "default keeps the usual subjects")
     p.add_argument("--camera-rate-hz", type=float, default=STUDY_CAMERA_RATE_HZ,
                    help="camera, saliency, mapping and memory rate in the lockstep "
                         f"(default {STUDY_CAMERA_RATE_HZ:g}; the paper's AME ran at 10)")
@@ -282,7 +394,8 @@ def main(argv=None) -> int:
     except ValueError:
         p.error(f"--camera must look like 160x120 (got {args.camera!r})")
     out = Path(args.out)
-    specs = trial_specs(args.subjects, args.reps, args.envs, args.modes)
+    specs = trial_specs(args.subjects, args.reps, args.envs, args.modes,
+                        study_seed=args.seed)
     print(f"ame study: {len(specs)} trials ({args.subjects} subjects x {len(args.envs)} envs x "
           f"{args.reps} reps x {len(args.modes)} systems) with {args.workers} workers -> {out}",
           file=sys.stderr)
