@@ -63,9 +63,11 @@ def trial_order(subject: int, envs=ENVS, modes=MODES, reps: int = 2,
     """One subject's trials, (env, mode, repetition), in the paper's order: random, with
     neither the environment nor the system the same in two consecutive trials.
 
-    Drawn from the subject (and ``study_seed``) by a randomised depth-first search, so
-    every valid order can come out. With one environment or one system the rule cannot
-    hold and only the other one is kept."""
+    Drawn from the subject (and ``study_seed``), uniformly over the valid orders: the
+    environments must alternate, so each environment's trials are shuffled into its
+    slots until the systems do not repeat either (rejection sampling; a randomised
+    depth-first search if that keeps failing). With one environment or one system the
+    rule cannot hold and only the other one is kept."""
     key = [int(subject), 5147] + ([] if study_seed is None else [int(study_seed)])
     rng = np.random.default_rng(key)
     pool = [(e, m) for e in envs for m in modes for _ in range(reps)]
@@ -89,7 +91,19 @@ def trial_order(subject: int, envs=ENVS, modes=MODES, reps: int = 2,
                 return got
         return None
 
-    seq = search([], sorted(pool))
+    seq = None
+    n_env = len(envs)
+    for _ in range(20000 if n_env > 1 else 0):
+        start = int(rng.integers(n_env))
+        per_env = {e: [(e, m) for m in modes for _ in range(reps)] for e in envs}
+        for e in envs:
+            per_env[e] = [per_env[e][k] for k in rng.permutation(len(per_env[e]))]
+        cand = [per_env[envs[(start + k) % n_env]][k // n_env] for k in range(len(pool))]
+        if all(ok(a, b) for a, b in zip(cand, cand[1:])):
+            seq = cand
+            break
+    if seq is None:
+        seq = search([], sorted(pool))
     if seq is None:
         raise ValueError(f"no trial order with envs {envs} and modes {modes}")
     count: dict = {}
