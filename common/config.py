@@ -315,7 +315,7 @@ class DeviceConfig(Section):
     max_linear_mps: float = 0.6
     max_angular_radps: float = 1.0
     max_force_n: float = 9.0
-    centering_stiffness_npm: float = 85.0   # LH averages 2.4 N (paper), docs/study.md
+    centering_stiffness_npm: float = 65.0   # LH averages 2.4 N (paper), docs/study.md
     centering_damping_nspm: float = 2.0
     z_damping_nspm: float = 20.0
     repulsion_gain: float = 1.0       # robot-frame repulsion (N) -> device axes (N)

@@ -69,7 +69,8 @@ def run_hold(subject: SubjectParams, resist: bool, limit_s: float = 60.0, mode: 
                        HandParams(stiffness_n_per_m=subject.hand_stiffness_npm,
                                   damping_n_s_per_m=subject.hand_damping_nspm))
     op = SimulatedOperator(task_from_description(core.describe()), subject, 7, dc.workspace_m,
-                           dc.deadband_m, dc.max_linear_mps, dc.max_angular_radps)
+                           dc.deadband_m, dc.max_linear_mps, dc.max_angular_radps,
+                           dc.centering_stiffness_npm)
     if not resist:
         op._means_to_stay = lambda seen: False
     dt, cmd = 0.01, (0.0, 0.0)

@@ -51,6 +51,7 @@ EFFORT_FALL_PER_S = 1.0
 COCONTRACTION_TAU_S = 0.15 # how fast co-contraction follows the force to resist
 STUCK_S = 8.0              # no progress for this long: back up and retry
 BACKOUT_GIVE_UP_S = 8.0    # a back-out that goes nowhere is abandoned after this
+BLOCKED_AFTER_S = 1.0      # ... and one that has stopped moving back, after this (it bumped)
 
 # --------------------------------------------------------------------------- task
 
@@ -143,7 +144,7 @@ TRAIT_RANGES = {
     "hold_gain": ((1.0, 2.0), "model"),
     "fov_deg": ((60.0, 80.0), "the camera's view on the operator's screen"),
     "view_range_m": ((4.0, 7.0), "model"),
-    "memory_s": ((8.0, 40.0), "model (the paper's decay D = 0.04 per 0.1 s: ~2.5 s to m/e)"),
+    "memory_s": ((8.0, 40.0), "model (what the simulated person remembers, not the AME map)"),
     "caution_m": ((0.35, 0.55), "model"),
     "backout_m": ((0.6, 1.1), "model"),
     "backout_speed_mps": ((0.2, 0.4), "model"),
@@ -268,8 +269,12 @@ class SimulatedOperator:
     PHASES = ("travel", "approach", "align", "hold", "backout", "unstick", "to_goal", "done")
 
     def __init__(self, task: Task, subject: SubjectParams, seed: int, workspace_half_m: float,
-                 deadband_m: float, max_linear_mps: float, max_angular_radps: float):
+                 deadband_m: float, max_linear_mps: float, max_angular_radps: float,
+                 centering_npm: float = 0.0):
         self.task, self.p = task, subject
+        # the device's centring spring, learnt in training: the hand aims that much
+        # further so the handle ends where it means it (feedforward, not effort)
+        self.centering_npm = float(centering_npm)
         self.rng = np.random.default_rng([int(seed), 99])
         self.route = Polyline(task.route)
         self.ws, self.db = workspace_half_m, deadband_m
@@ -354,8 +359,11 @@ class SimulatedOperator:
         fwd = np.array([math.cos(heading), math.sin(heading)])
         skip = self._area_obstacle[self.area_ix] if (
             self.phase == "approach" and self.area_ix < len(self.task.areas)) else -1
+        # in the path: ahead, and within the robot's half-width plus the clearance it keeps
+        # of the line it drives along (walls and racks alongside do not slow it)
+        lateral = np.abs(d[:, 0] * fwd[1] - d[:, 1] * fwd[0])
         near = (dist - 0.3 < reach) & self.remembered(seen.t_s)[self._owner] & \
-            (d @ fwd > 0) & (self._owner != skip)
+            (d @ fwd > 0) & (lateral < 0.3 + self.p.caution_m) & (self._owner != skip)
         w_corr, slow = 0.0, 1.0
         for k in np.unique(self._owner[near]):
             idx = np.flatnonzero(near & (self._owner == k))
@@ -364,7 +372,7 @@ class SimulatedOperator:
             side = math.copysign(1.0, fwd[0] * d[j, 1] - fwd[1] * d[j, 0])  # + = obstacle left
             strength = max(0.0, 1.0 - clearance / reach)
             w_corr -= side * 1.2 * strength
-            slow = min(slow, max(0.3, clearance / reach))
+            slow = min(slow, max(0.5, clearance / reach))
         return w_corr, slow
 
     def _behind_clearance(self, seen: Percept) -> float:
@@ -444,6 +452,7 @@ class SimulatedOperator:
             # bounded by the device's workspace: the hand cannot hold the handle past it
             hand = np.clip(hand + lean, -self.ws, self.ws)
         else:
+            hand = hand * (1.0 + self.centering_npm / p.hand_stiffness_npm)
             # yield goes with the force, push-through leans against it
             hand = hand + p.force_response * felt / p.hand_stiffness_npm
         hand += self.rng.normal(0.0, p.tremor_m, 2)
@@ -518,7 +527,10 @@ class SimulatedOperator:
         elif self.phase in ("backout", "unstick"):
             moved = math.hypot(*(pos - self.backout_from))
             limit = max(0.0, self.backout_len)
-            gave_up = seen.t_s - self._phase_t > BACKOUT_GIVE_UP_S
+            t_in = seen.t_s - self._phase_t
+            # a person feels and sees the bump of backing into something and stops
+            blocked = t_in > BLOCKED_AFTER_S + self.p.reaction_delay_s and self._speed > -0.03
+            gave_up = t_in > BACKOUT_GIVE_UP_S or blocked
             if moved >= limit or gave_up:
                 if self.phase == "backout":
                     self.area_ix += 1

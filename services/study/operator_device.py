@@ -52,7 +52,8 @@ class LiveOperator:
         c = self.cfg
         with self._lock:
             self._op = SimulatedOperator(task, self.params, self.subject, c.workspace_m,
-                                         c.deadband_m, c.max_linear_mps, c.max_angular_radps)
+                                         c.deadband_m, c.max_linear_mps, c.max_angular_radps,
+                                         c.centering_stiffness_npm)
             self._done = tuple(False for _ in task.areas)
             self._inside = self._done
 
@@ -74,7 +75,7 @@ class LiveOperator:
             if self._op is not None:
                 op = self._op
                 self._op = SimulatedOperator(op.task, self.params, self.subject, op.ws, op.db,
-                                             op.vmax, op.wmax)
+                                             op.vmax, op.wmax, op.centering_npm)
             self._last_t = None
 
     def target(self, t_s: float) -> np.ndarray:

@@ -196,7 +196,7 @@ class LockstepTrial:
                                            damping_n_s_per_m=self.subject.hand_damping_nspm))
         self.operator = SimulatedOperator(task_from_sim(self.sim), self.subject, spec.seed,
                                           dc.workspace_m, dc.deadband_m, dc.max_linear_mps,
-                                          dc.max_angular_radps)
+                                          dc.max_angular_radps, dc.centering_stiffness_npm)
 
     def run(self) -> TrialResult:
         st, sim = self.settings, self.sim
