@@ -39,7 +39,8 @@ def obstacle_cells(perception: Perception, obstacle, margin_m: float = 0.06):
     (ox, oy), grid = perception.occ.window(min(xs) - r, min(ys) - r, max(xs) + r, max(ys) + r)
     rows, cols = np.nonzero(grid == 100)
     cx, cy = ox + (cols + 0.5) * res, oy + (rows + 0.5) * res
-    keep = np.array([obstacle.distance_m((x, y)) <= margin_m for x, y in zip(cx, cy)],
+    keep = np.array([obstacle.distance_m((x, y)) <= margin_m
+                     for x, y in zip(cx, cy, strict=True)],
                     dtype=bool)
     return (np.floor(cx[keep] / res).astype(np.int64), np.floor(cy[keep] / res).astype(np.int64))
 

@@ -1,19 +1,20 @@
-"""Study benchmark: trials per minute, the split of time by stage, and the 96-trial budget.
+"""Study benchmark: trials per minute, the split of time by stage, and the 24-trial budget.
 
     python bench/bench_study.py [--subjects 1] [--workers 2] [--short-s 40]
 
 In the same run:
 
 1. one short trial (``--short-s`` of sim time) in one process at the study's
-   settings (160x120 render, device/haptics at 100 Hz) against the live
+   settings (320x240 render, AME at 10 Hz, device/haptics at 100 Hz) against the live
    system's settings as a baseline (640x480 render, device/haptics at 1 kHz):
    wall time per simulated second and the split by stage;
 2. a real batch through ``ame study``'s own runner: ``--subjects`` subjects x E1,
    E2 x 1 repetition x AMGPF, GPF, LH in ``--workers`` spawned workers, from
-   which trials per minute and the projected wall time of the 96-trial study
-   (8 subjects x 2 envs x 2 reps x 3 systems) follow.
+   which trials per minute and the projected wall time of a 2-subject study
+   (24 trials) and of the paper's 21-subject study (252 trials) follow.
 
-Target: the 96-trial study in under 30 minutes on this machine.
+Target: the 2-subject study (``ame study --subjects 2``, 24 trials) in under 15 minutes
+on this machine.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec  # noqa: E402
-from services.study.study import load_trials, run_trials, trial_specs  # noqa: E402
+from services.study.study import (STUDY_CAMERA, STUDY_CAMERA_RATE_HZ, load_trials,  # noqa: E402
+                                  run_trials, trial_specs)
 
 STAGES = ("render", "saliency", "mapper", "memory", "haptics", "operator", "physics")
 
@@ -47,11 +49,12 @@ def main() -> int:
     p.add_argument("--subjects", type=int, default=1)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--short-s", type=float, default=40.0)
-    p.add_argument("--camera-rate-hz", type=float, default=10.0)
+    p.add_argument("--camera-rate-hz", type=float, default=STUDY_CAMERA_RATE_HZ)
     p.add_argument("--skip-short", action="store_true")
     args = p.parse_args()
 
-    study = PipelineSettings(max_trial_s=args.short_s, camera_rate_hz=args.camera_rate_hz)
+    study = PipelineSettings(camera_width_px=STUDY_CAMERA[0], camera_height_px=STUDY_CAMERA[1],
+                             max_trial_s=args.short_s, camera_rate_hz=args.camera_rate_hz)
     live = PipelineSettings(camera_width_px=640, camera_height_px=480, device_rate_hz=1000.0,
                             max_trial_s=args.short_s)
     if not args.skip_short:
@@ -64,7 +67,8 @@ def _short(study, live, args) -> None:
     a, b = short_trial(study), short_trial(live)
     print(f"\n1. one E1 trial, {args.short_s:.0f} s of sim time, one process")
     print(f"{'settings':<34}{'wall / sim s':>13}" + "".join(f"{s:>10}" for s in STAGES))
-    for name, r in ((f"study: 160x120, {study.camera_rate_hz:g} Hz cam", a),
+    for name, r in ((f"study: {study.camera_width_px}x{study.camera_height_px}, "
+                     f"{study.camera_rate_hz:g} Hz cam", a),
                     ("baseline: 640x480, 10 Hz, 1 kHz dev", b)):
         print(f"{name:<34}{r['wall_per_sim_s']:>13.3f}"
               + "".join(f"{100 * r['split'][s]:>9.1f}%" for s in STAGES))
@@ -76,8 +80,10 @@ def _batch(args) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         specs = trial_specs(args.subjects, 1)
         t0 = time.monotonic()
-        info = run_trials(specs, PipelineSettings(camera_rate_hz=args.camera_rate_hz),
-                          Path(tmp), args.workers, quiet=True)
+        settings = PipelineSettings(camera_width_px=STUDY_CAMERA[0],
+                                    camera_height_px=STUDY_CAMERA[1],
+                                    camera_rate_hz=args.camera_rate_hz)
+        info = run_trials(specs, settings, Path(tmp), args.workers, quiet=True)
         wall = time.monotonic() - t0
         trials = load_trials(Path(tmp))
     sims = [t["metrics"]["sim_time_s"] for t in trials]
@@ -93,9 +99,10 @@ def _batch(args) -> None:
           f" / {len(trials)}")
     print("split of worker time: " + ", ".join(f"{k} {100 * stage.get(k, 0) / busy:.1f}%"
                                                 for k in STAGES))
-    projected = 96 / per_min
-    print(f"{'projected 96-trial study':<28}{projected:>8.1f} min   target < 30 min: "
-          f"{'PASS' if projected < 30 else 'FAIL'}")
+    projected = 24 / per_min
+    print(f"{'projected 24-trial study':<28}{projected:>8.1f} min   target < 15 min: "
+          f"{'PASS' if projected < 15 else 'FAIL'}")
+    print(f"{'projected 252-trial study':<28}{252 / per_min:>8.1f} min")
 
 
 if __name__ == "__main__":

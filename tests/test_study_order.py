@@ -23,7 +23,7 @@ def test_twelve_trials_in_random_order_neither_env_nor_system_repeating():
             # each system in each environment twice, repetitions numbered in order
             assert Counter((e, m) for e, m, _ in seq) == {
                 (e, m): 2 for e in ("e1", "e2") for m in ("amgpf", "gpf", "lh")}
-            for a, b in zip(seq, seq[1:]):
+            for a, b in zip(seq, seq[1:], strict=False):
                 assert a[0] != b[0] and a[1] != b[1], seq
             for e, m, r in seq:
                 assert r == [x for x in seq if x[:2] == (e, m)].index((e, m, r))

@@ -121,7 +121,8 @@ def main(argv=None) -> int:
         print(f"  {k:<20} {v:8.3f}   paper {PAPER_LH[k]}")
     try:
         old = load_calibration()["force_scale_n"]
-        print(f"\ncommitted force_scale_n = {old} N: drift {100 * (out['force_scale_n'] / old - 1):+.1f} %")
+        drift = 100 * (out["force_scale_n"] / old - 1)
+        print(f"\ncommitted force_scale_n = {old} N: drift {drift:+.1f} %")
     except (OSError, KeyError, json.JSONDecodeError):
         pass
     from common.config import HapticsConfig

@@ -26,7 +26,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from itertools import combinations, product
+from itertools import combinations
 from pathlib import Path
 
 import numpy as np
@@ -99,7 +99,7 @@ def trial_order(subject: int, envs=ENVS, modes=MODES, reps: int = 2,
         for e in envs:
             per_env[e] = [per_env[e][k] for k in rng.permutation(len(per_env[e]))]
         cand = [per_env[envs[(start + k) % n_env]][k // n_env] for k in range(len(pool))]
-        if all(ok(a, b) for a, b in zip(cand, cand[1:])):
+        if all(ok(a, b) for a, b in zip(cand, cand[1:], strict=False)):
             seq = cand
             break
     if seq is None:
@@ -136,7 +136,8 @@ def _run_one(args):
     tmp = path.with_suffix(".tmp")
     body = res.to_json()
     body["trace"] = {k: v for k, v in res.trace.items()
-                     if k in ("t", "x", "y", "yaw", "fx", "fy", "fx_gpf", "fy_gpf")}
+                     if k in ("t", "x", "y", "yaw", "fx", "fy", "fx_gpf", "fy_gpf", "phase",
+                              "f_device")}
     tmp.write_text(json.dumps(body))
     os.replace(tmp, path)
     return str(path), res.timing_s
