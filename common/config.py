@@ -275,7 +275,7 @@ class HapticsConfig(Section):
     d_safe_m: float = 1.0
     alpha: float = 0.3                # calibrated: GPF ~10 N at a working-area centre
     gain: float = 1.5                 # G (see docs/haptics.md, calibration)
-    force_scale_n: float = 22.0       # |f| = 1 -> 22 N (device clamps at its max)
+    force_scale_n: float = 19.64      # ame calibrate: GPF 10 N at the areas (calibration.json)
     footprint_radius_m: float = 0.25  # robot footprint: a disc (wheels at +-0.24 m)
     min_distance_m: float = 0.01      # d_i lower bound (cells inside the footprint)
     obstacle_radius_m: float = 1.5    # O: occupied cells within this of the robot

@@ -476,6 +476,8 @@ class SimulatedOperator:
         # by leaning and stiffening instead (see hand_target), not by pushing further
         short = {"travel": 0.85, "to_goal": 0.85, "backout": 0.85, "unstick": 0.85,
                  "approach": 0.4}.get(self.phase)
+        if self.phase == "approach" and math.hypot(*(self._target() - pos)) < 0.5:
+            short = None          # the last half metre: fine positioning, no pushing
         if short is not None and abs(v_intent) > 0.03:
             along = self._speed * math.copysign(1.0, v_intent)   # progress the way it means
             if along < short * abs(v_intent):
@@ -497,6 +499,7 @@ class SimulatedOperator:
 
     def _enter(self, phase: str, seen: Percept, pos: np.ndarray) -> None:
         self.phase = phase
+        self.effort = 1.0         # a new manoeuvre starts from the nominal hand offset
         self._phase_t = seen.t_s
         self._progress_t, self._progress_best = seen.t_s, math.inf
         if phase in ("backout", "unstick"):

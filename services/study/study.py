@@ -243,6 +243,9 @@ def by_system(trials: list[dict], modes=MODES) -> dict:
         out["unfinished_by_env"][m] = {
             env: int(sum(not t["metrics"]["completed"] for t in ts if t["spec"]["env"] == env))
             for env in sorted({t["spec"]["env"] for t in ts})}
+        ratio = _repulsion_over_gpf(ts)
+        if ratio:
+            out.setdefault("repulsion_over_gpf", {})[m] = ratio
         out["completion_time_finished_s"][m] = mean_sem(
             [x["completion_time_s"] for x in met if x["completed"]])
         out["completion_time_with_limit_s"][m] = mean_sem(
@@ -250,6 +253,26 @@ def by_system(trials: list[dict], modes=MODES) -> dict:
                                                                   x.get("max_trial_s", 0.0))
              for x in met])
     return out
+
+
+def _repulsion_over_gpf(trials: list[dict]) -> dict:
+    """Mean |rendered repulsion| over mean |GPF| at the same instants (10 Hz trace), over
+    whole trials and by the operator's phase: where AMGPF softens GPF and where not."""
+    num: dict[str, float] = {}
+    den: dict[str, float] = {}
+    for t in trials:
+        tr = t.get("trace") or {}
+        if not tr.get("fx") or "phase" not in tr:
+            continue
+        f = np.hypot(tr["fx"], tr["fy"])
+        g = np.hypot(tr["fx_gpf"], tr["fy_gpf"])
+        phases = np.asarray(tr["phase"])
+        for name, sel in [("all", np.ones(len(f), bool))] + [
+                (ph, phases == ph) for ph in ("travel", "approach", "align", "hold", "backout",
+                                              "to_goal")]:
+            num[name] = num.get(name, 0.0) + float(f[sel].sum())
+            den[name] = den.get(name, 0.0) + float(g[sel].sum())
+    return {k: num[k] / den[k] for k in num if den[k] > 0}
 
 
 def _load_runs(out_dir: Path) -> list[dict]:
@@ -305,7 +328,13 @@ def _system_lines(analysis: dict, modes) -> list[str]:
              "| ticks with unclamped GPF over the clamp | " + " | ".join(
                  f"{100 * analysis['gpf_over_clamp_fraction'][m]:.1f} %" for m in ms) + " |",
              "| GPF at rest at the working-area centres, on the trial's map (N) | " + " | ".join(
-                 f"{analysis['gpf_at_area_centres_n'][m]:.2f}" for m in ms) + " |", ""]
+                 f"{analysis['gpf_at_area_centres_n'][m]:.2f}" for m in ms) + " |"]
+    ratio = analysis.get("repulsion_over_gpf", {})
+    for ph in ("all", "travel", "approach", "align", "hold", "backout", "to_goal"):
+        if any(ph in ratio.get(m, {}) for m in ms):
+            lines.append(f"| rendered repulsion / GPF at the same instants, {ph} | " + " | ".join(
+                f"{ratio[m][ph]:.2f}" if ph in ratio.get(m, {}) else "-" for m in ms) + " |")
+    lines.append("")
     return lines
 
 
