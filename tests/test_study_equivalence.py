@@ -39,7 +39,7 @@ def recording():
     from services.sim.core import SimCore, SimSettings
     from services.sim.render import CameraSpec
     core = SimCore("e1_hallway", SimSettings(camera=CameraSpec(width=96, height=72)))
-    core.place((3.6, 0.1), 20.0)
+    core.place((7.1, 0.1), 20.0)
     frames, odoms = [], []
     for _ in range(12):
         core.step(0.3, 0.0, 0.1)
