@@ -275,7 +275,7 @@ class HapticsConfig(Section):
     d_safe_m: float = 1.0
     alpha: float = 0.3                # calibrated: GPF ~10 N at a working-area centre
     gain: float = 1.5                 # G (see docs/haptics.md, calibration)
-    force_scale_n: float = 19.64      # ame calibrate: GPF 10 N at the areas (calibration.json)
+    force_scale_n: float = 19.67      # ame calibrate: GPF 10 N at the areas (calibration.json)
     footprint_radius_m: float = 0.25  # robot footprint: a disc (wheels at +-0.24 m)
     min_distance_m: float = 0.01      # d_i lower bound (cells inside the footprint)
     obstacle_radius_m: float = 1.5    # O: occupied cells within this of the robot
@@ -315,7 +315,7 @@ class DeviceConfig(Section):
     max_linear_mps: float = 0.6
     max_angular_radps: float = 1.0
     max_force_n: float = 9.0
-    centering_stiffness_npm: float = 65.0   # LH averages 2.4 N (paper), docs/study.md
+    centering_stiffness_npm: float = 60.0   # LH averages 2.4 N (paper), docs/study.md
     centering_damping_nspm: float = 2.0
     z_damping_nspm: float = 20.0
     repulsion_gain: float = 1.0       # robot-frame repulsion (N) -> device axes (N)

@@ -25,7 +25,7 @@ class MappingParams:
     deadband_m: float = 0.005
     max_linear_mps: float = 0.6
     max_angular_radps: float = 1.0
-    centering_stiffness_n_per_m: float = 65.0  # ~3 N at the edge: LH averages 2.4 N
+    centering_stiffness_n_per_m: float = 60.0  # 3 N at the edge: LH averages 2.4 N
     centering_damping_n_s_per_m: float = 2.0
     z_damping_n_s_per_m: float = 20.0
     z_stiffness_n_per_m: float = 0.0

@@ -55,7 +55,7 @@ class GpfParams:
     gain: float = 1.5  # G
     n: float = 1.0
     gamma: float = 0.65
-    force_scale_n: float = 19.64  # ame calibrate (services/study/calibration.json)
+    force_scale_n: float = 19.67  # ame calibrate (services/study/calibration.json)
     footprint_radius_m: float = 0.25
     min_distance_m: float = 0.01
     obstacle_radius_m: float = 1.5

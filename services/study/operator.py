@@ -104,7 +104,7 @@ class Task:
 # without an entry gets the straight line start -> working areas -> goal.
 ROUTES = {
     "e1_hallway": ((0.0, 0.0), (31.6, 0.0), (31.6, 17.0)),
-    "e2_warehouse": ((0.0, 0.0), (49.0, 0.0)),
+    "e2_warehouse": ((0.0, 0.0), (45.0, 0.0)),
 }
 
 
@@ -452,9 +452,14 @@ class SimulatedOperator:
             # bounded by the device's workspace: the hand cannot hold the handle past it
             hand = np.clip(hand + lean, -self.ws, self.ws)
         else:
+            # what it did not expect: the felt force less the learnt centring spring
+            unexpected = felt + self.centering_npm * hand
             hand = hand * (1.0 + self.centering_npm / p.hand_stiffness_npm)
-            # yield goes with the force, push-through leans against it
-            hand = hand + p.force_response * felt / p.hand_stiffness_npm
+            # yield goes with the force, push-through leans against it; backing out blind
+            # it never pushes through a push it cannot explain (from something unseen)
+            react = max(p.force_response, 0.0) if self.phase in ("backout", "unstick") \
+                else p.force_response
+            hand = hand + react * unexpected / p.hand_stiffness_npm
         hand += self.rng.normal(0.0, p.tremor_m, 2)
         return np.array([hand[0], hand[1], 0.0])
 
@@ -474,8 +479,7 @@ class SimulatedOperator:
         # cruising it pushes for the speed it wants; near a target (approach) only when
         # it is held back; aligning and holding it corrects position and resists a push
         # by leaning and stiffening instead (see hand_target), not by pushing further
-        short = {"travel": 0.85, "to_goal": 0.85, "backout": 0.85, "unstick": 0.85,
-                 "approach": 0.4}.get(self.phase)
+        short = {"travel": 0.85, "to_goal": 0.85, "approach": 0.4}.get(self.phase)
         if self.phase == "approach" and math.hypot(*(self._target() - pos)) < 0.5:
             short = None          # the last half metre: fine positioning, no pushing
         if short is not None and abs(v_intent) > 0.03:

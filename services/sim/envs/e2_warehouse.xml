@@ -1,5 +1,5 @@
 <mujoco model="e2_warehouse">
-  <!-- E2: 50 m warehouse aisle (1.8 m between racks, 1.1-1.3 m past goods) with three target shelves. -->
+  <!-- E2: 46 m warehouse aisle (1.8 m between racks, 1.1-1.3 m past goods) with three target shelves. -->
   <compiler angle="degree"/>
   <visual>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4" specular="0 0 0"/>
@@ -27,7 +27,7 @@
     <light name="sun" directional="true" dir="0.2 0.3 -1" diffuse="0.55 0.55 0.55" castshadow="false"/>
     <geom name="floor" type="plane" size="0 0 0.05" material="floor"/>
     <geom name="wall_back" type="box" pos="-1.55 0 1.2" size="0.05 1.6 1.2" material="wall"/>
-    <geom name="wall_end" type="box" pos="51.05 0 1.2" size="0.05 1.6 1.2" material="wall"/>
+    <geom name="wall_end" type="box" pos="47.05 0 1.2" size="0.05 1.6 1.2" material="wall"/>
     <geom name="rack_north_0" type="box" pos="0 1.2 1" size="1.2 0.3 1" material="rack"/>
     <geom name="rack_north_1" type="box" pos="2.5 1.2 1" size="1.2 0.3 1" material="rack"/>
     <geom name="rack_north_2" type="box" pos="5 1.2 1" size="1.2 0.3 1" material="rack"/>
@@ -45,8 +45,6 @@
     <geom name="rack_north_15" type="box" pos="37.5 1.2 1" size="1.2 0.3 1" material="rack"/>
     <geom name="rack_north_17" type="box" pos="42.5 1.2 1" size="1.2 0.3 1" material="rack"/>
     <geom name="rack_north_18" type="box" pos="45 1.2 1" size="1.2 0.3 1" material="rack"/>
-    <geom name="rack_north_19" type="box" pos="47.5 1.2 1" size="1.2 0.3 1" material="rack"/>
-    <geom name="rack_north_20" type="box" pos="50 1.2 1" size="1.2 0.3 1" material="rack"/>
     <geom name="rack_south_0" type="box" pos="0 -1.2 1" size="1.2 0.3 1" material="rack"/>
     <geom name="rack_south_1" type="box" pos="2.5 -1.2 1" size="1.2 0.3 1" material="rack"/>
     <geom name="rack_south_2" type="box" pos="5 -1.2 1" size="1.2 0.3 1" material="rack"/>
@@ -65,8 +63,6 @@
     <geom name="rack_south_16" type="box" pos="40 -1.2 1" size="1.2 0.3 1" material="rack"/>
     <geom name="rack_south_17" type="box" pos="42.5 -1.2 1" size="1.2 0.3 1" material="rack"/>
     <geom name="rack_south_18" type="box" pos="45 -1.2 1" size="1.2 0.3 1" material="rack"/>
-    <geom name="rack_south_19" type="box" pos="47.5 -1.2 1" size="1.2 0.3 1" material="rack"/>
-    <geom name="rack_south_20" type="box" pos="50 -1.2 1" size="1.2 0.3 1" material="rack"/>
     <!-- target shelf A (orange goods), face y = 0.90 -->
 <body name="shelf_a" pos="10 1.2 0">
       <geom type="box" pos="0 0.27 1" size="1.2 0.03 1" material="rack"/>
@@ -161,9 +157,6 @@
     </body>
     <body name="crate_11" pos="43.5 -0.62 0">
       <geom type="box" pos="0 0 0.2" size="0.4 0.28 0.2" material="crate_dark"/>
-    </body>
-    <body name="crate_12" pos="46 0.62 0">
-      <geom type="box" pos="0 0 0.4" size="0.3 0.28 0.4" material="crate_green"/>
     </body>
   </worldbody>
 </mujoco>
