@@ -97,7 +97,10 @@ class SimFalconBackend(DeviceBackend):
         dt = min(now_s - self._last, FalconSim.MAX_STEP_S)
         self._last = now_s
         if dt > 0:
-            self.sim.step(dt, self.operator.target(now_s - self._t0), self._force)
+            target = self.operator.target(now_s - self._t0)
+            # an operator model may stiffen its hand (co-contraction); scripts do not
+            k = getattr(self.operator, "hand_stiffness_npm", None)
+            self.sim.step(dt, target, self._force, hand_stiffness_n_per_m=k)
         return True
 
     def position(self) -> tuple:

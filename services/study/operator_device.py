@@ -92,6 +92,12 @@ class LiveOperator:
                                           self._inside), max(dt, 1e-4))
 
     @property
+    def hand_stiffness_npm(self) -> float | None:
+        """The simulated hand's stiffness now (it co-contracts to hold a working area)."""
+        op = self._op
+        return op.stiffness_npm if op is not None else None
+
+    @property
     def phase(self) -> str:
         return self._op.phase if self._op else "waiting"
 
