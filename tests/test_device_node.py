@@ -105,7 +105,8 @@ def test_cmd_vel_follows_the_device_and_each_safety_rule(zenoh_router, zsession)
         # 2. the force stream stops -> zero, and the repulsion is no longer rendered
         stream.stop()
         wait_for(lambda: cmd.msg.linear == 0.0, what="zero on a stale force stream")
-        wait_for(lambda: abs(fake.forces[-1][0] - (-DeviceConfig().centering_stiffness_npm * 0.0275)) < 1e-6,
+        spring = -DeviceConfig().centering_stiffness_npm * 0.0275
+        wait_for(lambda: abs(fake.forces[-1][0] - spring) < 1e-6,
                  what="only the centering spring rendered")
         stream = ForceStream(s)
         wait_for(lambda: cmd.msg.linear > 0, what="motion again")
