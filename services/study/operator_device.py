@@ -52,7 +52,8 @@ class LiveOperator:
         c = self.cfg
         with self._lock:
             self._op = SimulatedOperator(task, self.params, self.subject, c.workspace_m,
-                                         c.deadband_m, c.max_linear_mps, c.max_angular_radps)
+                                         c.deadband_m, c.max_linear_mps, c.max_angular_radps,
+                                         c.centering_stiffness_npm)
             self._done = tuple(False for _ in task.areas)
             self._inside = self._done
 
@@ -74,7 +75,7 @@ class LiveOperator:
             if self._op is not None:
                 op = self._op
                 self._op = SimulatedOperator(op.task, self.params, self.subject, op.ws, op.db,
-                                             op.vmax, op.wmax)
+                                             op.vmax, op.wmax, op.centering_npm)
             self._last_t = None
 
     def target(self, t_s: float) -> np.ndarray:
@@ -89,6 +90,12 @@ class LiveOperator:
         with self._lock:
             return op.hand_target(Percept(now, x, y, yaw, (force[0], force[1]), self._done,
                                           self._inside), max(dt, 1e-4))
+
+    @property
+    def hand_stiffness_npm(self) -> float | None:
+        """The simulated hand's stiffness now (it co-contracts to hold a working area)."""
+        op = self._op
+        return op.stiffness_npm if op is not None else None
 
     @property
     def phase(self) -> str:
