@@ -62,6 +62,23 @@ def test_reaction_delay():
     assert 0.6 - 1e-9 <= seen.t_s <= 0.7 + 1e-9 and seen.x == round(seen.t_s * 10)
 
 
+def test_delay_lines_restart_when_the_clock_goes_back():
+    # A new trial restarts the sim clock at 0. Percepts from the old trial left in the delay
+    # lines must not hold them open (they grew by one entry a tick, and the operator acted on
+    # the old trial's last view until the new clock caught up).
+    op = make(reaction_delay_s=0.3)
+    op._perceive(percept(100.0, x=9.0))
+    op._felt_force(percept(100.0, force=(5.0, 0.0)))
+    op._perceive(percept(100.001, x=9.0))
+    for k in range(500):
+        t = 0.01 * k
+        seen = op._perceive(percept(t, x=1.0))
+        felt = op._felt_force(percept(t, force=(0.0, 0.0)))
+    assert seen.x == 1.0 and 4.99 - 0.3 - 0.02 <= seen.t_s <= 4.99 - 0.3 + 1e-9
+    assert not felt.any()
+    assert len(op.delay) <= 0.3 / 0.01 + 2 and len(op._felt) <= op.p.force_delay_s / 0.01 + 2
+
+
 def test_intent_maps_back_through_the_device_mapping():
     op = make()
     mapping = DeviceMapping(MappingParams())

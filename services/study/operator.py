@@ -313,6 +313,8 @@ class SimulatedOperator:
 
     # -- perception
     def _perceive(self, now: Percept) -> Percept:
+        if self.delay and now.t_s < self.delay[-1].t_s:
+            self.delay.clear()       # the clock went back (a new trial): the old line is void
         self.delay.append(now)
         while len(self.delay) > 1 and self.delay[1].t_s <= now.t_s - self.p.reaction_delay_s:
             self.delay.popleft()
@@ -400,6 +402,8 @@ class SimulatedOperator:
     # -- main entry
     def _felt_force(self, now: Percept) -> np.ndarray:
         """The handle force as felt ``force_delay_s`` ago (touch is faster than sight)."""
+        if self._felt and now.t_s < self._felt[-1][0]:
+            self._felt.clear()
         self._felt.append((now.t_s, np.asarray(now.force_xy, dtype=float)))
         while len(self._felt) > 1 and self._felt[1][0] <= now.t_s - self.p.force_delay_s:
             self._felt.popleft()

@@ -77,6 +77,7 @@ class LiveOperator:
                 self._op = SimulatedOperator(op.task, self.params, self.subject, op.ws, op.db,
                                              op.vmax, op.wmax, op.centering_npm)
             self._last_t = None
+            self._odom = None        # the last trial's pose must not reach the new operator
 
     def target(self, t_s: float) -> np.ndarray:
         odom, op = self._odom, self._op
