@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -32,14 +31,8 @@ from services.ros2.cdr import Codec  # noqa: E402
 from services.ros2.core import RosGrid  # noqa: E402
 from services.ros2.slam import grid_from_ros  # noqa: E402
 
-
-def timed(fn, reps):
-    out = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        fn()
-        out.append((time.perf_counter() - t0) * 1e3)
-    return float(np.median(out)), float(np.percentile(out, 95))
+sys.path.insert(0, str(ROOT / "bench"))
+from bench_ros2 import timed  # noqa: E402  (one timing helper for both ROS 2 benches)
 
 
 def slam_grid(side_m, res=0.05, seed=0):

@@ -120,6 +120,16 @@ def singleton(w: int, h: int, odd_at: tuple[int, int], kind: str):
     return img, (i * cw, j * ch, (i + 1) * cw, (j + 1) * ch)
 
 
+def stop_service(proc: subprocess.Popen) -> None:
+    """SIGINT to the service's process group; SIGKILL if it has not exited within 5 s."""
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
 def median_ms(fn, reps: int) -> tuple[float, float, float]:
     """Wall-clock median and p90, and the median of this thread's CPU time, in ms.
 
@@ -298,12 +308,7 @@ def bench_node(seconds: float) -> None:
             p95 = np.percentile(lat, 95) if lat else float("nan")
             print(f"| {rate:.0f} Hz | {fps:.1f} | {med:.1f} | {p95:.1f} |")
     finally:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        stop_service(proc)
         sub.undeclare()
         pub.undeclare()
         session.close()
@@ -403,12 +408,7 @@ def _round_trip(endpoint: str, session, frames: int, argv: list[str]) -> list[fl
                 if stages:
                     print(f"(node's own medians, ms: {stages})")
     finally:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        stop_service(proc)
         sub.undeclare()
         pub.undeclare()
     return lat
