@@ -26,6 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.report import Column, Report  # noqa: E402
 from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid,  # noqa: E402
                            Odometry, RgbdFrame, SaliencyMap)
 from services.foxglove import convert as cv  # noqa: E402
@@ -68,12 +69,15 @@ def serialise(outs):
             m.encode()
 
 
-def run(reps: int) -> None:
+def run(reps: int, rep: Report) -> None:
     cv2.setNumThreads(1)
     frame, rows = messages()
-    print("| message | variant | outputs | decode us | convert us | serialise us | "
-          "convert / decode | core % at bound | core % recording |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    table = rep.table("per message", [
+        Column("message", width=24), "variant", Column("outputs", "", "d"),
+        Column("decode", "us", ".0f"),
+        Column("convert", "us", ".0f"), Column("serialise", "us", ".0f"),
+        Column("convert / decode", "", ".1f"), Column("core at bound", "%", ".2f"),
+        Column("core recording", "%", ".2f")])
     for variant in ("jpeg", "raw"):
         conv = cv.Converter(cv.ConvertOptions(camera_format=variant))
         conv.observe(frame)
@@ -88,15 +92,17 @@ def run(reps: int) -> None:
             con = median_us(lambda m=msg, c=conv: c.convert(m, time.time_ns()), reps)
             ser = median_us(lambda o=outs: serialise(o), reps)
             per = con + ser
-            print(f"| {name} | {variant} | {len(outs)} | {dec:.0f} | {con:.0f} | {ser:.0f} | "
-                  f"{con / dec:.1f} | {per * bound_hz / 1e4:.2f} | {per * pub_hz / 1e4:.2f} |")
+            table.row(name, variant, len(outs), dec, con, ser, con / dec, per * bound_hz / 1e4,
+                      per * pub_hz / 1e4)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
-    run(15 if args.quick else 60)
+    rep = Report("bench_foxglove", args)
+    run(15 if args.quick else 60, rep)
+    rep.save()
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
+from bench.report import Column, Report  # noqa: E402
 from services.mapper.core import MapperParams, OccupancyMap, Reprojector  # noqa: E402
 from services.mapper.reference import NaiveMapper  # noqa: E402
 from services.mapper.scene import Box, intrinsics, look_at, render, room  # noqa: E402
@@ -77,14 +78,13 @@ def time_naive(frames, n: int, params: MapperParams):
     return out, cells
 
 
-def row(name, times, cells, target=None):
+def row(table, name, times, cells, target=None):
     ms = sorted(1e3 * w for w, _ in times)
     cpu = statistics.median(1e3 * c for _, c in times)
     med = statistics.median(ms)
     p90 = ms[min(len(ms) - 1, int(0.9 * len(ms)))]
     verdict = "" if target is None else ("PASS" if med <= target else "FAIL")
-    print(f"| {name:34s} | {med:9.2f} | {p90:9.2f} | {cpu:9.2f} | {len(ms):6d} | "
-          f"{int(statistics.median(cells)):9d} | {verdict:7s} |")
+    table.row(name, med, p90, cpu, len(ms), int(statistics.median(cells)), verdict)
     return med
 
 
@@ -93,6 +93,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--naive-frames", type=int, default=8)
     args = ap.parse_args(argv)
+    rep = Report("bench_mapper", args)
     frames = scene_frames(8, 640, 480)
     base = MapperParams()
     pts = [int(np.count_nonzero(f[0])) for f in frames]
@@ -100,17 +101,19 @@ def main(argv=None) -> int:
           f"median {int(statistics.median(pts))} valid pixels per frame; beta = 0.02 m")
     print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
           "(wall-clock times suffer on a shared machine; cpu ms = this thread's CPU time)")
-    print("| variant                            | median ms |    p90 ms |    cpu ms | frames "
-          "| vis cells | <= 8 ms |")
-    print("|------------------------------------|-----------|-----------|-----------|--------"
-          "|-----------|---------|")
-    med = row("core (max_rays=256, default)", *time_core(frames, args.frames, base), TARGET_MS)
+    t = rep.table("per 640x480 depth frame", [
+        Column("variant", width=34), Column("median", "ms", ".2f"), Column("p90", "ms", ".2f"),
+        Column("cpu", "ms", ".2f"), Column("frames", "", "d"), Column("vis cells", "", "d"),
+        Column(f"<= {TARGET_MS:g} ms")])
+    med = row(t, "core (max_rays=256, default)", *time_core(frames, args.frames, base), TARGET_MS)
     for rays in (0, 1024):
         p = MapperParams(max_rays=rays)
-        row(f"core (max_rays={rays})", *time_core(frames, args.frames, p))
-    naive = row("naive reference (max_rays=256)", *time_naive(frames, args.naive_frames, base))
-    print(f"\ncore vs naive: {naive / med:.1f}x faster; target {TARGET_MS} ms: "
-          f"{'PASS' if med <= TARGET_MS else 'FAIL'}")
+        row(t, f"core (max_rays={rays})", *time_core(frames, args.frames, p))
+    naive = row(t, "naive reference (max_rays=256)", *time_naive(frames, args.naive_frames, base))
+    print()
+    rep.note(f"core vs naive: {naive / med:.1f}x faster; target {TARGET_MS} ms: "
+             f"{'PASS' if med <= TARGET_MS else 'FAIL'}")
+    rep.save()
     return 0 if med <= TARGET_MS else 1
 
 

@@ -29,6 +29,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 import zenoh  # noqa: E402
 
+from bench.report import Column, Report  # noqa: E402
 from common.config import MemoryConfig  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import AttentivenessMap  # noqa: E402
@@ -94,11 +95,7 @@ def stats(times):
     return statistics.median(ms), ms[min(len(ms) - 1, int(0.9 * len(ms)))], len(ms), cpu
 
 
-def print_row(cols, widths):
-    print("| " + " | ".join(str(c).ljust(w) for c, w in zip(cols, widths, strict=True)) + " |")
-
-
-def bench_updates(n_updates: int) -> tuple[dict, bool]:
+def bench_updates(n_updates: int, rep: Report) -> tuple[dict, bool]:
     rng = np.random.default_rng(0)
     sets = visible_sets(n_updates, rng)
     res = {}
@@ -112,22 +109,22 @@ def bench_updates(n_updates: int) -> tuple[dict, bool]:
         n_eager = min(n_updates, 10 if side < 50 else 3)
         res[("eager", label)] = stats(time_updates(eager, sets[:n_eager], 0.0)) + (None,)
         del eager
-    widths = (30, 10, 9, 9, 9, 4, 6)
     print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
           "(cpu ms = this thread's CPU time)")
-    print_row(("update, 20 000 visible cells", "explored", "median ms", "p90 ms", "cpu ms", "n",
-               "tiles"), widths)
-    print_row(["-" * w for w in widths], widths)
+    table = rep.table("update, 20 000 visible cells", [
+        Column("update, 20 000 visible cells", width=30), Column("explored", width=10),
+        Column("median", "ms", ".3f"), Column("p90", "ms", ".3f"), Column("cpu", "ms", ".3f"),
+        Column("n", "", "d"), Column("tiles", "", "d")])
     for (kind, label), (med, p90, n, cpu, tiles) in res.items():
         name = "lazy tiles (core)" if kind == "lazy" else "eager dense (naive baseline)"
-        print_row((name, label, f"{med:.3f}", f"{p90:.3f}", f"{cpu:.3f}", n,
-                   tiles if tiles else "-"), widths)
+        table.row(name, label, med, p90, cpu, n, tiles if tiles else None)
     small, big = res[("lazy", "10 m^2")][0], res[("lazy", "10 000 m^2")][0]
     diff = abs(big - small) / small
     ok = max(small, big) <= 1.0 and diff < 0.2
-    print(f"\nlazy: {small:.3f} ms vs {big:.3f} ms (10 m^2 vs 10 000 m^2), "
-          f"differ {100 * diff:.1f} % (< 20 %: {'PASS' if diff < 0.2 else 'FAIL'}); <= 1 ms: "
-          f"{'PASS' if max(small, big) <= 1.0 else 'FAIL'}")
+    print()
+    rep.note(f"lazy: {small:.3f} ms vs {big:.3f} ms (10 m^2 vs 10 000 m^2), "
+             f"differ {100 * diff:.1f} % (< 20 %: {'PASS' if diff < 0.2 else 'FAIL'}); <= 1 ms: "
+             f"{'PASS' if max(small, big) <= 1.0 else 'FAIL'}")
     return res, ok
 
 
@@ -137,7 +134,7 @@ def per_cell_window(mem, i0, j0, i1, j1):
     return mem.values_at_cells(ii.ravel(), jj.ravel()).reshape(jj.shape).astype(np.float32)
 
 
-def bench_queries(n_queries: int) -> bool:
+def bench_queries(n_queries: int, rep: Report) -> bool:
     cfg = MemoryConfig()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = zenoh.open(router_config(endpoint))
@@ -175,17 +172,17 @@ def bench_queries(n_queries: int) -> bool:
                 t.append(time.perf_counter() - t1)
             rows.append((f"through Zenoh, get + decode, {fmt}", t))
             assert len(data) == 500
-        widths = (48, 9, 9, 4)
         print()
-        print_row(("10 m x 10 m window (500 x 500), 10 000 m^2 map", "median ms", "p90 ms", "n"),
-                  widths)
-        print_row(["-" * w for w in widths], widths)
+        title = "10 m x 10 m window (500 x 500), 10 000 m^2 map"
+        table = rep.table(title, [Column(title, width=48), Column("median", "ms", ".2f"),
+                                  Column("p90", "ms", ".2f"), Column("n", "", "d")])
         for name, ts in rows:
             med, p90, n, _ = stats(ts)
-            print_row((name, f"{med:.2f}", f"{p90:.2f}", n), widths)
+            table.row(name, med, p90, n)
         e2e = stats(rows[2][1])[0]
-        print(f"\nwindow through Zenoh (msgpack): {e2e:.2f} ms (<= 20 ms: "
-              f"{'PASS' if e2e <= 20 else 'FAIL'})")
+        print()
+        rep.note(f"window through Zenoh (msgpack): {e2e:.2f} ms (<= 20 ms: "
+                 f"{'PASS' if e2e <= 20 else 'FAIL'})")
         return e2e <= 20
     finally:
         session.close()
@@ -198,8 +195,10 @@ def main(argv=None) -> int:
     ap.add_argument("--updates", type=int, default=60)
     ap.add_argument("--queries", type=int, default=30)
     args = ap.parse_args(argv)
-    _, ok_updates = bench_updates(args.updates)
-    ok_queries = bench_queries(args.queries)
+    rep = Report("bench_memory", args)
+    _, ok_updates = bench_updates(args.updates, rep)
+    ok_queries = bench_queries(args.queries, rep)
+    rep.save()
     return 0 if ok_updates and ok_queries else 1
 
 

@@ -25,6 +25,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.report import Column, Report  # noqa: E402
 from common.schema import RgbdFrame  # noqa: E402
 from services.ros2.cdr import Codec  # noqa: E402
 from services.ros2.core import (color_to_rgb, depth_to_metres, intrinsics,  # noqa: E402
@@ -105,11 +106,14 @@ def main(argv=None) -> int:
             ("whole frame: decode + convert + encode", whole),
             ("OccupancyGrid 1000x1000: build + CDR encode", grid_out)]
     print(f"ROS 2 bridge, {w}x{h} frames, {reps} repetitions")
-    print(f"{'step':<52} {'median ms':>10} {'p95 ms':>8}")
+    rep = Report("bench_ros2", args)
+    table = rep.table(f"ROS 2 bridge, {w}x{h} frames", [
+        Column("step", width=52), Column("median", "ms", ".2f"), Column("p95", "ms", ".2f")])
     for name, fn in rows:
         fn()
         med, p95 = timed(fn, reps)
-        print(f"{name:<52} {med:>10.2f} {p95:>8.2f}")
+        table.row(name, med, p95)
+    rep.save()
     return 0
 
 

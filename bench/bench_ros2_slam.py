@@ -25,6 +25,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.report import Column, Report  # noqa: E402
 from common.schema import OccupancyGrid  # noqa: E402
 from services.haptics.core import HapticsEngine  # noqa: E402
 from services.ros2.cdr import Codec  # noqa: E402
@@ -48,13 +49,19 @@ def main(argv=None) -> int:
     ap.add_argument("--reps", type=int, default=20)
     args = ap.parse_args(argv)
     codec = Codec("jazzy")
-    print(f"{'map':>16} {'step':<34} {'median ms':>10} {'p95 ms':>9}")
-    for side in (40.0, 60.0):
-        bench_side(codec, side, args.reps)
+    rep = Report("bench_ros2_slam", args)
+    table = rep.table("one SLAM map into AME", [
+        Column("map", width=16), Column("step", width=34), Column("median", "ms", ".2f"),
+        Column("p95", "ms", ".2f")])
+    results = [bench_side(codec, side, args.reps, table) for side in (40.0, 60.0)]
+    print()
+    for text in results:
+        rep.note(text)
+    rep.save()
     return 0
 
 
-def bench_side(codec, side: float, reps: int) -> None:
+def bench_side(codec, side: float, reps: int, table) -> str:
     turn = (0.0, 0.0, math.sin(0.15), math.cos(0.15))
     data = slam_grid(side)
     n = data.shape[0]
@@ -84,9 +91,9 @@ def bench_side(codec, side: float, reps: int) -> None:
     label = f"{side:.0f} m, {n}x{n}"
     for name, fn in rows:
         med, p95 = timed(fn, reps)
-        print(f"{label:>16} {name:<34} {med:10.2f} {p95:9.2f}")
-    print(f"{'':>16} 2 cm result: {g2.data.shape[1]}x{g2.data.shape[0]} cells, "
-          f"{g2.data.nbytes / 1e6:.1f} MB")
+        table.row(label, name, med, p95)
+    return (f"{label}: 2 cm result {g2.data.shape[1]}x{g2.data.shape[0]} cells, "
+            f"{g2.data.nbytes / 1e6:.1f} MB")
 
 
 if __name__ == "__main__":

@@ -44,11 +44,13 @@ VERSIONS = {
 
 @dataclass(frozen=True)
 class Column:
-    """One column: its name, its unit ("" for none) and the format of its numbers."""
+    """One column: its name, its unit ("" for none), the format of its numbers (a column
+    with a format is right-aligned) and the least width it is printed in."""
 
     name: str
     unit: str = ""
     fmt: str = ""
+    width: int = 0
 
     @property
     def header(self) -> str:
@@ -92,7 +94,7 @@ class Table:
         self.columns = [_column(c) for c in columns]
         self.rows: list[list[Any]] = []
         self._out = out
-        self._widths = [len(c.header) for c in self.columns]
+        self._widths = [max(len(c.header), c.width) for c in self.columns]
         self._print(self._line([c.header for c in self.columns]))
         self._print(
             "|"
