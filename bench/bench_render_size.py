@@ -25,6 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
+from bench.report import Column, Report  # noqa: E402
 from services.sim.core import SimCore, SimSettings  # noqa: E402
 from services.sim.render import CameraSpec  # noqa: E402
 from services.study.pipeline import Configs, Perception  # noqa: E402
@@ -89,18 +90,22 @@ def main() -> int:
     ref = next((r for r in rows if r["size"] == "640x480"), rows[-1])
     print(f"\nstanding {args.distance_m} m in front of E1 workstation 1, AME at "
           f"{args.rate_hz:g} Hz\n")
-    print("| render | time to m = 0.5 (s) | vs 640x480 | m at 1 s | m at 2 s | m at 5 s |"
-          " occupied cells | ms per frame |")
-    print("|---|---|---|---|---|---|---|---|")
+    rep = Report("bench_render_size", args)
+    table = rep.table("attentiveness build-up by render size", [
+        "render", Column("time to m = 0.5", "s", ".1f"), Column(f"vs {ref['size']}", "%", "+.0f"),
+        Column("m at 1 s", "", ".2f"), Column("m at 2 s", "", ".2f"),
+        Column("m at 5 s", "", ".2f"), Column("occupied cells", "", "d"),
+        Column("per frame", "ms", ".0f")])
     for r in rows:
         rel = r["t_half_s"] / ref["t_half_s"] - 1 if ref["t_half_s"] > 0 else math.nan
-        print(f"| {r['size']} | {r['t_half_s']:.1f} | {100 * rel:+.0f} % | "
-              f"{r['m'].get(1.0, math.nan):.2f} | {r['m'].get(2.0, math.nan):.2f} | "
-              f"{r['m'].get(5.0, math.nan):.2f} | {r['cells']} | "
-              f"{r['wall_per_frame_ms']:.0f} |")
+        table.row(r["size"], r["t_half_s"], 100 * rel, r["m"].get(1.0, math.nan),
+                  r["m"].get(2.0, math.nan), r["m"].get(5.0, math.nan), r["cells"],
+                  r["wall_per_frame_ms"])
     ok = [r for r in rows if abs(r["t_half_s"] / ref["t_half_s"] - 1) <= 0.2]
     if ok:
-        print(f"\nsmallest size within 20 % of {ref['size']}: {ok[0]['size']}")
+        print()
+        rep.note(f"smallest size within 20 % of {ref['size']}: {ok[0]['size']}")
+    rep.save()
     return 0
 
 

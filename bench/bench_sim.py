@@ -35,6 +35,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import zenoh  # noqa: E402
 
+from bench.report import Column, Report  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import Odometry, RgbdFrame, VelocityCommand, now_s  # noqa: E402
 from common.testing import client_config, free_port, router_config, wait_for  # noqa: E402
@@ -163,32 +164,34 @@ def main() -> None:
     specs = () if args.skip_lockstep else (CameraSpec(160, 120), CameraSpec(640, 480))
     for env in envs_:
         rtf = bare_rtf(env, args.sim_s)
-        rows.append((f"physics bare mj_step (baseline), {env}", f"{rtf:.1f}x RT", "-"))
+        rows.append((f"physics bare mj_step (baseline), {env}", rtf, "x RT", "-"))
         rtf, fallen = core_rtf(env, args.sim_s)
-        rows.append((f"physics + LQR + trial, {env}", f"{rtf:.1f}x RT",
+        rows.append((f"physics + LQR + trial, {env}", rtf, "x RT",
                      ("PASS" if rtf >= 20 and not fallen else "FAIL") + " (>= 20x)"))
     short = max(5.0, args.sim_s / 6)
     for spec in specs:
         rtf, _ = core_rtf("e1_hallway", short, spec)
         name = f"lockstep + RGB-D {spec.width}x{spec.height} @10 Hz sim, e1"
-        rows.append((name, f"{rtf:.2f}x RT", "-"))
+        rows.append((name, rtf, "x RT", "-"))
     if not args.skip_live:
         r = live(args.live_s, args.core)
         rows += [
-            ("live node, 1 core: RGB-D 640x480", f"{r['frame_hz']:.2f} Hz",
+            ("live node, 1 core: RGB-D 640x480", r["frame_hz"], "Hz",
              ("PASS" if r["frame_hz"] >= 9.5 else "FAIL") + " (10 Hz)"),
-            ("live node, 1 core: odometry", f"{r['odom_hz']:.1f} Hz",
+            ("live node, 1 core: odometry", r["odom_hz"], "Hz",
              ("PASS" if r["odom_hz"] >= 195 else "FAIL") + " (200 Hz)"),
-            ("live node, 1 core: real-time factor", f"{r['rtf']:.3f}", "-"),
-            ("live node: odometry gap p99 / max", f"{r['odom_gap_p99_ms']:.1f} / "
-                                                 f"{r['odom_gap_max_ms']:.1f} ms", "-"),
-            ("live node: exit code after SIGINT", str(r["exit_code"]), "-"),
+            ("live node, 1 core: real-time factor", r["rtf"], "", "-"),
+            ("live node: odometry gap p99", r["odom_gap_p99_ms"], "ms", "-"),
+            ("live node: odometry gap max", r["odom_gap_max_ms"], "ms", "-"),
+            ("live node: exit code after SIGINT", r["exit_code"], "", "-"),
         ]
-    w = max(len(r[0]) for r in rows)
-    print(f"\n{'case'.ljust(w)}  {'result':>16}  target")
-    print("-" * (w + 34))
-    for name, val, tgt in rows:
-        print(f"{name.ljust(w)}  {val:>16}  {tgt}")
+    print()
+    rep = Report("bench_sim", args)
+    table = rep.table("simulator", [Column("case", width=max(len(r[0]) for r in rows)),
+                                    Column("result", "", ".4g", 8), "unit", "target"])
+    for row in rows:
+        table.row(*row)
+    rep.save()
 
 
 if __name__ == "__main__":
