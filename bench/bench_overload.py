@@ -22,14 +22,15 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from bench.report import Column, Report  # noqa: E402
 from tests.overload import SERVICES, percentiles, run_overload  # noqa: E402
 
 
-def _fmt(p: dict) -> str:
+def _latency(p: dict) -> tuple:
+    """p50, p95, p99, max in ms and the count (None where nothing arrived)."""
     if not p.get("n"):
-        return "-"
-    return (f"{p['p50_ms']:7.1f} {p['p95_ms']:7.1f} {p['p99_ms']:7.1f} {p['max_ms']:7.1f} "
-            f"(n={p['n']})")
+        return (None, None, None, None, 0)
+    return (p["p50_ms"], p["p95_ms"], p["p99_ms"], p["max_ms"], p["n"])
 
 
 def main(argv=None) -> int:
@@ -39,6 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--full-rate", action="store_true",
                     help="haptics at its shipped 1 kHz (default: 250 Hz, to share the CPU)")
     args = ap.parse_args(argv)
+    rep = Report("bench_overload", args)
     results = []
     for factor in (float(f) for f in args.factors.split(",")):
         with tempfile.TemporaryDirectory() as tmp:
@@ -47,28 +49,39 @@ def main(argv=None) -> int:
             results.append((factor, run_overload(Path(tmp), args.duration, factor,
                                                  light=not args.full_rate)))
     warm = min(10.0, args.duration / 3)
-    print("\nlatency, ms:                      p50     p95     p99     max")
+    print()
+    counts = rep.table("frames", [
+        Column("factor", "x", "g"), Column("frames sent", "", "d"), Column("rate", "Hz", "g"),
+        Column("duration", "s", "g"), Column("saliency maps", "", "d"),
+        Column("saliency", "%", ".0f"), Column("map/visible", "", "d"),
+        Column("map/visible", "%", ".0f"), "dropped_stale", "service exited"])
     for factor, r in results:
-        print(f"\n== {factor:g}x: {r.frames_sent} frames at {r.rate_hz:g} Hz for "
-              f"{r.duration_s:g} s; service exited: {r.exited}")
-        for which, label in (("saliency", "frame -> saliency   "),
-                             ("visible", "frame -> map/visible")):
-            first, last = r.thirds(which)
-            print(f"  {label}         {_fmt(percentiles(r.latencies(which)))}")
-            print(f"    first third            {_fmt(percentiles(first))}")
-            print(f"    last third             {_fmt(percentiles(last))}")
         sent = max(r.frames_sent, 1)
-        print(f"  processed: saliency {len(r.saliency_latency_s)} "
-              f"({100 * len(r.saliency_latency_s) / sent:.0f} %), map/visible "
-              f"{len(r.visible_latency_s)} ({100 * len(r.visible_latency_s) / sent:.0f} %)")
-        print(f"  dropped_stale: {r.dropped()}")
-        print(f"  RSS MB (after {warm:g} s warm-up / peak / end):")
+        n_sal, n_vis = len(r.saliency_latency_s), len(r.visible_latency_s)
+        counts.row(factor, r.frames_sent, r.rate_hz, r.duration_s, n_sal, 100 * n_sal / sent,
+                   n_vis, 100 * n_vis / sent, str(r.dropped()), str(r.exited))
+    print()
+    lat = rep.table("latency from publishing a frame", [
+        Column("factor", "x", "g"), Column("to", width=20), Column("part", width=11),
+        Column("p50", "ms", ".1f"), Column("p95", "ms", ".1f"), Column("p99", "ms", ".1f"),
+        Column("max", "ms", ".1f"), Column("n", "", "d")])
+    for factor, r in results:
+        for which, label in (("saliency", "saliency"), ("visible", "map/visible")):
+            first, last = r.thirds(which)
+            for part, values in (("all", r.latencies(which)), ("first third", first),
+                                 ("last third", last)):
+                lat.row(factor, label, part, *_latency(percentiles(values)))
+    print()
+    mem = rep.table(f"RSS after {warm:g} s warm-up, peak and at the end", [
+        Column("factor", "x", "g"), Column("service", width=9), Column("after warm-up", "MB", ".1f"),
+        Column("peak", "MB", ".1f"), Column("end", "MB", ".1f")])
+    for factor, r in results:
         rss = r.rss_summary(warm)
         for name in SERVICES:
             if name in rss:
                 x = rss[name]
-                print(f"    {name:<9} {x['after_warmup_mb']:7.1f} {x['peak_mb']:7.1f} "
-                      f"{x['end_mb']:7.1f}")
+                mem.row(factor, name, x["after_warmup_mb"], x["peak_mb"], x["end_mb"])
+    rep.save()
     return 0
 
 
