@@ -34,6 +34,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.report import Column, Report  # noqa: E402
 from common.config import HapticsConfig  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import AttentivenessMap, HapticForce, OccupancyGrid, Odometry  # noqa: E402
@@ -351,46 +352,56 @@ def main(argv=None) -> int:
     cfg = HapticsConfig()
     p, _ = params_from_config(cfg)
 
+    rep = Report("bench_haptics", args)
     print("## 1. Force computation (AMGPF + GPF pair per tick), median")
-    print(f"{'cells':>7} | {'vectorised us':>13} | {'naive loop us':>13} | {'speed-up':>8} | "
-          "target")
+    t = rep.table("force computation (AMGPF + GPF pair per tick), median", [
+        Column("cells", "", "d"), Column("vectorised", "us", ".1f"),
+        Column("naive loop", "us", ".1f"), Column("speed-up", "x", ".0f"),
+        Column("target", "us", ".0f")])
     for n, vec, naive, sp, target in bench_compute(p):
-        print(f"{n:>7} | {vec:>13.1f} | {naive:>13.1f} | {sp:>7.0f}x | <= {target:.0f} us")
+        t.row(n, vec, naive, sp, target)
 
     print("\n## 4. GPF calibration (robot static, defaults: alpha %.2f, G %.2f, force_scale %.1f N,"
           " footprint %.2f m)" % (p.alpha, p.gain, p.force_scale_n, p.footprint_radius_m))
-    print(f"{'geometry':<28} | {'robot':<18} | {'|GPF| N':>8}")
+    t = rep.table("GPF calibration, synthetic geometry", [
+        Column("geometry", width=28), Column("robot", width=18), Column("GPF magnitude", "N", ".2f")])
     for label, where, mag in synthetic_rows(p):
-        print(f"{label:<28} | {where:<18} | {mag:>8.2f}")
+        t.row(label, where, mag)
     try:
         rows = env_rows(p)
     except Exception as exc:  # noqa: BLE001 - the sim package is optional here
         print(f"(E1/E2 environments unavailable: {exc.__class__.__name__}: {exc})")
         rows = []
     if rows:
-        print(f"\n{'working area (centre)':<36} | {'cells':>6} | {'|GPF| N':>8} | "
-              f"{'|AMGPF| m=1':>11}")
+        print()
+        t = rep.table("GPF calibration, E1/E2 working areas", [
+            Column("working area (centre)", width=36), Column("cells", "", "d"),
+            Column("GPF magnitude", "N", ".2f"), Column("AMGPF magnitude, m=1", "N", ".2f")])
         for name, centre, gpf, amgpf, n in rows:
-            print(f"{name + ' ' + str(tuple(round(c, 2) for c in centre)):<36} | {n:>6} | "
-                  f"{gpf:>8.2f} | {amgpf:>11.2f}")
+            t.row(f"{name} {tuple(round(c, 2) for c in centre)}", n, gpf, amgpf)
         g = [r[2] for r in rows]
-        print(f"{'mean over working areas':<36} | {'':>6} | {np.mean(g):>8.2f} | "
-              f"(min {min(g):.2f}, max {max(g):.2f}; paper: ~10 N)")
+        t.row("mean over working areas", None, float(np.mean(g)), None)
+        print()
+        rep.note(f"GPF magnitude over working areas: mean {np.mean(g):.2f} N, min {min(g):.2f}, "
+                 f"max {max(g):.2f} (paper: ~10 N)")
 
     if args.skip_node:
+        rep.save()
         return 0
     print(f"\n## 2. 1 kHz loop period (own process, {args.seconds:.0f} s each, from HapticForce "
           "source stamps; 1 800 cells in range, odometry 100 Hz, maps 10 Hz)")
-    print(f"{'scheduling':<22} | {'periods':>7} | {'lost':>4} | {'median ms':>9} | {'p99 ms':>6} |"
-          f" {'max ms':>6} | {'>1.5 ms':>7} | target")
+    t = rep.table("1 kHz loop period", [
+        Column("scheduling", width=22), Column("periods", "", "d"), Column("lost", "", "d"),
+        Column("median", "ms", ".3f"), Column("p99", "ms", ".3f"), Column("max", "ms", ".2f"),
+        Column("> 1.5 ms", "", "d"), "target"])
     for label, prio in (("normal (default)", 0), ("SCHED_FIFO 10", 10)):
         run = NodeRun(prio)
         try:
             lp = loop_period(run, args.seconds)
         finally:
             run.close()
-        print(f"{label:<22} | {lp['n']:>7} | {lp['lost']:>4} | {lp['median']:>9.3f} | "
-              f"{lp['p99']:>6.3f} | {lp['max']:>6.2f} | {lp['over_1p5']:>7} | p99 <= 1.5 ms")
+        t.row(label, lp["n"], lp["lost"], lp["median"], lp["p99"], lp["max"], lp["over_1p5"],
+              "p99 <= 1.5 ms")
     print("\n## 3. Odometry in -> force out through Zenoh (router + client here, node process,"
           " normal scheduling)")
     run = NodeRun()
@@ -399,9 +410,11 @@ def main(argv=None) -> int:
         la = latency(run, p, args.latency_samples)
     finally:
         run.close()
-    print(f"{'samples':>7} | {'median ms':>9} | {'p95 ms':>7} | {'max ms':>7} | target")
-    print(f"{la['n']:>7} | {la['median']:>9.3f} | {la['p95']:>7.3f} | {la['max']:>7.2f} | "
-          "p95 <= 3 ms")
+    t = rep.table("odometry in -> force out through Zenoh", [
+        Column("samples", "", "d"), Column("median", "ms", ".3f"), Column("p95", "ms", ".3f"),
+        Column("max", "ms", ".2f"), "target"])
+    t.row(la["n"], la["median"], la["p95"], la["max"], "p95 <= 3 ms")
+    rep.save()
     return 0
 
 
