@@ -364,7 +364,8 @@ def main(argv=None) -> int:
     print("\n## 4. GPF calibration (robot static, defaults: alpha %.2f, G %.2f, force_scale %.1f N,"
           " footprint %.2f m)" % (p.alpha, p.gain, p.force_scale_n, p.footprint_radius_m))
     t = rep.table("GPF calibration, synthetic geometry", [
-        Column("geometry", width=28), Column("robot", width=18), Column("GPF magnitude", "N", ".2f")])
+        Column("geometry", width=28), Column("robot", width=18),
+        Column("GPF magnitude", "N", ".2f")])
     for label, where, mag in synthetic_rows(p):
         t.row(label, where, mag)
     try:

@@ -73,8 +73,9 @@ def main(argv=None) -> int:
                 lat.row(factor, label, part, *_latency(percentiles(values)))
     print()
     mem = rep.table(f"RSS after {warm:g} s warm-up, peak and at the end", [
-        Column("factor", "x", "g"), Column("service", width=9), Column("after warm-up", "MB", ".1f"),
-        Column("peak", "MB", ".1f"), Column("end", "MB", ".1f")])
+        Column("factor", "x", "g"), Column("service", width=9),
+        Column("after warm-up", "MB", ".1f"), Column("peak", "MB", ".1f"),
+        Column("end", "MB", ".1f")])
     for factor, r in results:
         rss = r.rss_summary(warm)
         for name in SERVICES:

@@ -191,18 +191,20 @@ def bench_core(reps: int, ref_reps: int) -> list[tuple]:
     return rows
 
 
-def print_core(rows: list[tuple], load: float) -> None:
+def print_core(rows: list[tuple], load: float, rep) -> None:
     print("\n## 1. Saliency core per frame (S_m + S_d + fusion), one CPU\n")
     print(f"(1-min load average of the machine when it started: {load:.2f} on "
           f"{os.cpu_count()} CPUs)\n")
-    print("| implementation | allocator | frame | median ms | p90 ms | CPU median ms "
-          "| reference / this |")
-    print("|---|---|---|---:|---:|---:|---:|")
+    from bench.report import Column
+
+    table = rep.table("saliency core per frame, one CPU", [
+        "implementation", "allocator", "frame", Column("median", "ms", ".2f"),
+        Column("p90", "ms", ".2f"), Column("CPU median", "ms", ".2f"),
+        Column("reference / this", "x", ".1f")])
     ref = {r[2]: r[3] for r in rows if r[0].startswith("reference")}
     for name, alloc, size, med, p90, cpu in rows:
         ratio = ref[size] / med if size in ref else float("nan")
-        print(f"| {name} | {alloc} | {size[0]}x{size[1]} | {med:.2f} | {p90:.2f} | {cpu:.2f} "
-              f"| {ratio:.1f}x |")
+        table.row(name, alloc, f"{size[0]}x{size[1]}", med, p90, cpu, ratio)
     fast0 = [r for r in rows if r[0].endswith("start_level 0") and r[1] != "glibc default"
              and r[2] == (640, 480)]
     if fast0:
@@ -567,8 +569,11 @@ def main() -> None:
     if args.only_arrays:
         bench_arrays(args.pysaliencymap)
         return
+    from bench.report import Report
+
+    rep = Report("bench_saliency", args)
     rows = bench_core(reps, ref_reps)
-    print_core(rows, load)
+    print_core(rows, load, rep)
     bench_downscale()
     if not args.skip_node:
         os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
@@ -576,6 +581,7 @@ def main() -> None:
         pin_to_one_cpu()
         bench_wire(60 if args.quick else 200, reps, args.pysaliencymap)
     bench_arrays(args.pysaliencymap)
+    rep.save()
 
 
 if __name__ == "__main__":

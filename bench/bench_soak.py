@@ -51,6 +51,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.report import Column, Report, Value  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.launcher import Launcher, load_profile, resolve_profile_path  # noqa: E402
 from common.schema import SchemaError, SimCommand, SimEvent, VisibleCells  # noqa: E402
@@ -298,26 +299,27 @@ def summarise(rows: list[dict], probe: Probe, t0: float, duration_s: float) -> d
     return out
 
 
-def fmt(v, spec=".1f", unit="") -> str:
-    return "-" if v is None else f"{v:{spec}}{unit}"
+def fmt(v, spec=".1f", unit="") -> Value:
+    """A number to print as ``spec`` (``-`` for None) that the JSON report keeps as a number."""
+    return Value(v, spec, unit)
 
 
-def print_table(s: dict, summaries: list[dict], note: str) -> None:
+def print_table(s: dict, summaries: list[dict], note: str, rep: Report) -> None:
     minutes = s["duration_s"] / 60
     tenth_min = s["tenth_s"] / 60
     print(f"\nSoak: {minutes:.1f} min, first and last tenth ({tenth_min:.1f} min each). {note}")
-    print(f"{'metric':<44} {'first tenth':>12} {'last tenth':>12} {'change':>9}  "
-          f"{'target':<22} ok")
-    print("-" * 108)
+    table = rep.table("first and last tenth", [
+        Column("metric", width=44), Column("first tenth", width=12),
+        Column("last tenth", width=12), Column("change", width=9), Column("target", width=22),
+        "ok"])
 
     def line(name, a, b, change, target, ok):
-        print(f"{name:<44} {a:>12} {b:>12} {change:>9}  {target:<22} "
-              f"{'-' if ok is None else ('yes' if ok else 'NO')}")
+        table.row(name, a, b, change, target, "-" if ok is None else ("yes" if ok else "NO"))
 
     for n, r in s["rss"].items():
         g = r["growth"]
         line(f"RSS {n} MB (end of warm-up / median)", fmt(r["warm_mb"]), fmt(r["last_mb"]),
-             f"{100 * g:+.1f} %", "< +10 %", g < RSS_TARGET)
+             fmt(100 * g, "+.1f", " %"), "< +10 %", g < RSS_TARGET)
     for which, label in (("frame_map", "frame -> map/visible"),
                          ("odom_force", "odometry -> force")):
         lat = s["latency"][which]
@@ -327,7 +329,7 @@ def print_table(s: dict, summaries: list[dict], note: str) -> None:
             target = "within 20 % of first" if q == "p99_ms" else ""
             ok = (None if ch is None else ch <= LATENCY_TARGET) if q == "p99_ms" else None
             line(f"{label} {q[:3]} ms (n {lat['first']['n']}/{lat['last']['n']})",
-                 fmt(a, ".2f"), fmt(b, ".2f"), "-" if ch is None else f"{100 * ch:+.0f} %",
+                 fmt(a, ".2f"), fmt(b, ".2f"), fmt(None if ch is None else 100 * ch, "+.0f", " %"),
                  target, ok)
     f, la = s["first"], s["last"]
     line("haptic loop period p99 ms", fmt(f["haptic_p99_ms"], ".3f"),
@@ -339,8 +341,8 @@ def print_table(s: dict, summaries: list[dict], note: str) -> None:
     line("map tiles (mapper)", fmt(f["map_tiles"], "d"), fmt(la["map_tiles"], "d"), "",
          "bounded by the envs", None)
     mt = [x["memory_tiles"] for x in (f, la)]
-    line("memory tiles (MB)", *(("-" if t is None else
-                                 f"{t} ({t * MEMORY_BYTES_PER_TILE / 2**20:.1f})") for t in mt),
+    line("memory tiles (MB)", *(fmt(t, "d", "" if t is None else
+                                    f" ({t * MEMORY_BYTES_PER_TILE / 2**20:.1f})") for t in mt),
          "", "bounded by the envs", None)
     line("CPU % of a core: these services + bench", fmt(f["cpu_ours_pct"], ".0f"),
          fmt(la["cpu_ours_pct"], ".0f"), "", "(machine is shared)", None)
@@ -349,17 +351,21 @@ def print_table(s: dict, summaries: list[dict], note: str) -> None:
     line("load average (1 min)", fmt(f["load_1min"], ".2f"), fmt(la["load_1min"], ".2f"), "",
          "", None)
     total = sum(s["restarts"].values())
-    line("restarts (all services)", "", str(total), "", "0", total == 0)
+    line("restarts (all services)", "", fmt(total, "d"), "", "0", total == 0)
     print("\nper tenth (trend or noise?):")
+    tenths = rep.table("per tenth", [Column("series", width=26)] + [
+        Column(f"{k + 1}", width=6) for k in range(len(s["tenths"]))])
     for key, label, spec in (("frame_map_p99_ms", "frame -> map p99 ms", ".0f"),
                              ("odom_force_p99_ms", "odometry -> force p99 ms", ".1f"),
                              ("rss_total_mb", "RSS all services MB", ".0f")):
-        print(f"  {label:<26} " + " ".join(f"{fmt(t[key], spec):>6}" for t in s["tenths"]))
+        tenths.row(label, *(fmt(t[key], spec) for t in s["tenths"]))
     outcomes: dict[str, int] = {}
     for x in summaries:
         outcomes[x.get("outcome", "?")] = outcomes.get(x.get("outcome", "?"), 0) + 1
-    print(f"\ntrials finished: {len(summaries)} "
-          f"({', '.join(f'{k} {v}' for k, v in sorted(outcomes.items())) or 'none'})")
+    print()
+    rep.note(f"trials finished: {len(summaries)} "
+             f"({', '.join(f'{k} {v}' for k, v in sorted(outcomes.items())) or 'none'})")
+    rep.save()
 
 
 # --------------------------------------------------------------------------- main
@@ -447,7 +453,7 @@ def main(argv=None) -> int:
         s = summarise(rows, probe, t0, duration_s)
         out.write_text(json.dumps({"args": vars(args), "summary": s, "samples": rows,
                                    "trials": probe.summaries}, indent=1, default=float))
-        print_table(s, probe.summaries, args.note)
+        print_table(s, probe.summaries, args.note, Report("bench_soak", args))
         print(f"\nsamples: {out}")
         return 0
     except KeyboardInterrupt:

@@ -92,17 +92,24 @@ def _batch(args) -> None:
     busy = sum(stage.get(k, 0.0) for k in STAGES) or 1.0
     print(f"\n2. {len(trials)} full trials ({args.subjects} subject(s) x E1, E2 x AMGPF, GPF, "
           f"LH) with {args.workers} workers, camera {args.camera_rate_hz:g} Hz")
-    print(f"{'wall':<28}{wall / 60:>8.1f} min")
-    print(f"{'trials per minute':<28}{per_min:>8.2f}")
-    print(f"{'mean sim time per trial':<28}{sum(sims) / len(sims):>8.1f} s")
-    print(f"{'completed (goal)':<28}{sum(t['metrics']['completed'] for t in trials):>8d}"
-          f" / {len(trials)}")
-    print("split of worker time: " + ", ".join(f"{k} {100 * stage.get(k, 0) / busy:.1f}%"
-                                                for k in STAGES))
+    from bench.report import Column, Report, Value
+
+    rep = Report("bench_study", args)
     projected = 24 / per_min
-    print(f"{'projected 24-trial study':<28}{projected:>8.1f} min   target < 15 min: "
-          f"{'PASS' if projected < 15 else 'FAIL'}")
-    print(f"{'projected 252-trial study':<28}{252 / per_min:>8.1f} min")
+    done = sum(t["metrics"]["completed"] for t in trials)
+    table = rep.table("full trials", [Column("what", width=28), Column("value", width=8),
+                                      "unit"])
+    table.row("wall", Value(wall / 60, ".1f"), "min")
+    table.row("trials per minute", Value(per_min, ".2f"), "")
+    table.row("mean sim time per trial", Value(sum(sims) / len(sims), ".1f"), "s")
+    table.row("completed (goal)", Value(done, "d", f" / {len(trials)}"), "trials")
+    for k in STAGES:
+        table.row(f"worker time: {k}", Value(100 * stage.get(k, 0) / busy, ".1f"), "%")
+    table.row("projected 24-trial study", Value(projected, ".1f"), "min")
+    table.row("projected 252-trial study", Value(252 / per_min, ".1f"), "min")
+    print()
+    rep.note(f"24-trial study, target < 15 min: {'PASS' if projected < 15 else 'FAIL'}")
+    rep.save()
 
 
 if __name__ == "__main__":

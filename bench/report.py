@@ -57,6 +57,22 @@ class Column:
         return f"{self.name} {self.unit}" if self.unit else self.name
 
 
+@dataclass(frozen=True)
+class Value:
+    """A number printed in its own format (a table whose rows are different metrics): the
+    table shows ``format(value, fmt) + suffix``, the JSON keeps ``value``."""
+
+    value: float | int | None
+    fmt: str = ""
+    suffix: str = ""
+
+    def __str__(self) -> str:
+        return "-" if self.value is None else format(self.value, self.fmt) + self.suffix
+
+    def __format__(self, spec: str) -> str:
+        return format(str(self), spec)
+
+
 def _column(spec: Column | str | tuple) -> Column:
     if isinstance(spec, Column):
         return spec
@@ -66,6 +82,8 @@ def _column(spec: Column | str | tuple) -> Column:
 
 
 def _cell(value: Any, col: Column) -> str:
+    if isinstance(value, Value):
+        return str(value)
     if value is None:
         return "-"
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -75,6 +93,8 @@ def _cell(value: Any, col: Column) -> str:
 
 def _plain(value: Any) -> Any:
     """A JSON value for a cell: numpy scalars as Python numbers, NaN and inf as null."""
+    if isinstance(value, Value):
+        value = value.value
     if hasattr(value, "item") and not isinstance(value, str | bytes):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
@@ -122,9 +142,10 @@ class Table:
                 f"table {self.title!r}: {len(values)} values for {len(self.columns)} columns"
             )
         self.rows.append([_plain(v) for v in values])
-        self._print(
-            self._line([_cell(v, c) for v, c in zip(self.rows[-1], self.columns, strict=True)])
-        )
+        shown = [
+            v if isinstance(v, Value) else p for v, p in zip(values, self.rows[-1], strict=True)
+        ]
+        self._print(self._line([_cell(v, c) for v, c in zip(shown, self.columns, strict=True)]))
 
     def as_dict(self) -> dict:
         return {

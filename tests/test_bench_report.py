@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bench import report
-from bench.report import Column, Report
+from bench.report import Column, Report, Value
 
 
 def test_a_report_prints_its_table_and_writes_it_with_units_and_the_machine(tmp_path):
@@ -64,6 +64,19 @@ def test_a_report_prints_its_table_and_writes_it_with_units_and_the_machine(tmp_
     assert m["cpu_count"] >= 1 and len(m["load_average"]) == 3
     assert m["numpy"] == np.__version__
     assert data["created_utc"].endswith("Z")
+
+
+def test_a_value_keeps_its_number_and_prints_in_its_own_format(tmp_path):
+    out = io.StringIO()
+    rep = Report("bench_demo", out=out)
+    t = rep.table("metrics", ["metric", "first", "change"])
+    t.row("RSS", Value(101.25, ".1f"), Value(12.34, "+.1f", " %"))
+    t.row("tiles", Value(7, "d"), Value(None))
+    assert "| RSS    | 101.2 | +12.3 % |" in out.getvalue().splitlines()
+    assert "| tiles  | 7     | -      |" in out.getvalue().splitlines()
+    assert f"{Value(3.14159, '.2f'):>6}" == "  3.14"
+    data = json.loads(rep.save(tmp_path).read_text())
+    assert data["tables"][0]["rows"] == [["RSS", 101.25, 12.34], ["tiles", 7, None]]
 
 
 def test_two_saves_in_one_second_do_not_overwrite_each_other(tmp_path):
