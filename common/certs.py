@@ -140,9 +140,10 @@ class OpensslBackend:
     name = "openssl"
 
     def __init__(self):
-        self.exe = shutil.which("openssl")
-        if not self.exe:
+        exe = shutil.which("openssl")
+        if not exe:
             raise RuntimeError("neither the cryptography package nor openssl is available")
+        self.exe: str = exe
 
     def _run(self, *args: str) -> None:
         subprocess.run([self.exe, *args], check=True, capture_output=True, timeout=60)

@@ -152,47 +152,20 @@ def load_profile(path: Path, robot: str | None = None, connect: str | None = Non
     specs: list[ServiceSpec] = []
     router = data.get("router")
     if router is not None:
-        if not isinstance(router, dict):
-            raise ValueError(f"profile {path}: router must be an object")
-        listen = router.get("listen", [connect])
-        if shutil.which("zenohd") and router.get("prefer_zenohd", True):
-            cmd = ["zenohd", "--no-multicast-scouting"]
-            for ep in listen:
-                cmd += ["-l", ep]
-        else:
-            cmd = [sys.executable, "-m", "common.router", "--robot", robot, *common_args]
-            if router.get("zenoh_config"):
-                cmd += ["--zenoh-config", _resolve_config(router["zenoh_config"], path.parent)]
-            for ep in listen:
-                cmd += ["--listen", ep]
-        specs.append(ServiceSpec("router", cmd, bool(router.get("restart", True)),
-                                 int(router.get("max_restarts", 5))))
+        specs.append(_router_spec(router, path, robot, connect, common_args))
     services = data.get("services", [])
     if not isinstance(services, list):
         raise ValueError(f"profile {path}: services must be a list")
     in_profile = [sp.name for sp in specs]     # the router, when there is one
     for k, s in enumerate(services):
         where = f"profile {path}: services[{k}]"
-        if not isinstance(s, dict) or "name" not in s or "module" not in s:
-            raise ValueError(f"{where}: needs at least name and module")
-        extra = sorted(set(s) - {"name", "module", "config", "args", "restart", "max_restarts",
-                                 "env"})
-        if extra:
-            raise ValueError(f"{where}: unknown key {extra[0]!r}")
-        name = check_service_name(s["name"])
+        name = _service_name(s, where)
         in_profile.append(name)
         if only and name not in only:
             continue
         cmd = [sys.executable, "-m", s["module"], "--robot", robot, "--connect", connect,
                *common_args]
-        if s.get("config"):
-            cmd += ["--config", _resolve_config(s["config"], path.parent)]
-        args = s.get("args", [])
-        if not isinstance(args, list) or not all(isinstance(a, str) for a in args):
-            raise ValueError(f"{where}: args must be a list of strings")
-        cmd += args
-        specs.append(ServiceSpec(name, cmd, bool(s.get("restart", False)),
-                                 int(s.get("max_restarts", 5)), dict(s.get("env", {}))))
+        specs.append(_service_spec(name, s, where, cmd, path))
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError(f"profile {path}: service names repeat: {names}")
@@ -201,6 +174,50 @@ def load_profile(path: Path, robot: str | None = None, connect: str | None = Non
         raise ValueError(f"--only: {', '.join(unknown)} not in profile {path.name} "
                          f"(its services: {', '.join(in_profile)})")
     return Profile(robot, connect, specs, path, zenoh_file)
+
+
+def _router_spec(router, path: Path, robot: str, connect: str,
+                 common_args: list[str]) -> ServiceSpec:
+    """The profile's ``router`` entry: zenohd where it is installed (and preferred), else
+    ``python -m common.router``."""
+    if not isinstance(router, dict):
+        raise ValueError(f"profile {path}: router must be an object")
+    listen = router.get("listen", [connect])
+    if shutil.which("zenohd") and router.get("prefer_zenohd", True):
+        cmd = ["zenohd", "--no-multicast-scouting"]
+        for ep in listen:
+            cmd += ["-l", ep]
+    else:
+        cmd = [sys.executable, "-m", "common.router", "--robot", robot, *common_args]
+        if router.get("zenoh_config"):
+            cmd += ["--zenoh-config", _resolve_config(router["zenoh_config"], path.parent)]
+        for ep in listen:
+            cmd += ["--listen", ep]
+    return ServiceSpec("router", cmd, bool(router.get("restart", True)),
+                       int(router.get("max_restarts", 5)))
+
+
+def _service_name(s, where: str) -> str:
+    """The checked name of one ``services`` entry, after its keys are checked."""
+    if not isinstance(s, dict) or "name" not in s or "module" not in s:
+        raise ValueError(f"{where}: needs at least name and module")
+    extra = sorted(set(s) - {"name", "module", "config", "args", "restart", "max_restarts",
+                             "env"})
+    if extra:
+        raise ValueError(f"{where}: unknown key {extra[0]!r}")
+    return check_service_name(s["name"])
+
+
+def _service_spec(name: str, s: dict, where: str, cmd: list[str], path: Path) -> ServiceSpec:
+    """One ``services`` entry as a process to start: ``cmd`` plus its config file and args."""
+    if s.get("config"):
+        cmd += ["--config", _resolve_config(s["config"], path.parent)]
+    args = s.get("args", [])
+    if not isinstance(args, list) or not all(isinstance(a, str) for a in args):
+        raise ValueError(f"{where}: args must be a list of strings")
+    cmd += args
+    return ServiceSpec(name, cmd, bool(s.get("restart", False)), int(s.get("max_restarts", 5)),
+                       dict(s.get("env", {})))
 
 
 class Child:
@@ -223,12 +240,13 @@ class Child:
     def restarts(self) -> int:
         return self.backoff.total
 
-    def start(self) -> None:
+    def start(self) -> int:
+        """Starts the process and its output pump; returns its pid."""
         env = dict(os.environ)
         env.setdefault("MUJOCO_GL", "egl")
         env["PYTHONUNBUFFERED"] = "1"
         env.update(self.spec.env)
-        self.proc = subprocess.Popen(
+        self.proc = proc = subprocess.Popen(
             self.spec.command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True, cwd=REPO_ROOT, env=env,
             text=True, bufsize=1)
@@ -237,6 +255,7 @@ class Child:
         self._pump = threading.Thread(target=self._read, daemon=True,
                                       name=f"pump:{self.spec.name}")
         self._pump.start()
+        return proc.pid
 
     def _read(self) -> None:
         assert self.proc and self.proc.stdout
@@ -304,7 +323,7 @@ class Launcher:
         self.exit_code = 0
         self._next_reminder: float | None = None
         self._lock = threading.Lock()     # children's state vs. the status queryable
-        self._queryable = None
+        self._queryable: zenoh.Queryable | None = None
 
     def say(self, msg: str) -> None:
         self.out.write(f"{'ame up':<10}| {msg}\n")
@@ -312,7 +331,9 @@ class Launcher:
 
     def alive(self) -> set[str]:
         keys = Keys(self.profile.robot)
-        names = set()
+        names: set[str] = set()
+        if self.session is None:
+            raise LauncherError("no Zenoh session yet: start_all() opens it")
         try:
             for reply in self.session.liveliness().get(keys.alive_all, timeout=1.0):
                 if reply.ok is not None:
@@ -325,8 +346,8 @@ class Launcher:
         # Processes first, then our own session: nothing is forked after Zenoh opens.
         # (Restarts later spawn with subprocess, which execs at once: safe with Zenoh open.)
         for child in self.children:
-            child.start()
-            self.say(f"started {child.spec.name} (pid {child.proc.pid})")
+            pid = child.start()
+            self.say(f"started {child.spec.name} (pid {pid})")
             if child.spec.name == "router":
                 time.sleep(0.3)  # give the router a moment to bind before the rest connect
         try:
@@ -406,8 +427,8 @@ class Launcher:
                 if child.restart_at is not None and now >= child.restart_at \
                         and not self.stop.is_set():
                     with self._lock:
-                        child.start()
-                    self.say(f"started {child.spec.name} again (pid {child.proc.pid}; "
+                        pid = child.start()
+                    self.say(f"started {child.spec.name} again (pid {pid}; "
                              f"restart {child.backoff.streak}/{child.spec.max_restarts})")
                 continue
             code = child.poll()

@@ -34,10 +34,15 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from common.config import EmptyConfig
-from common.runtime import (Service, add_runtime_args, install_stop_signals, parse_service_args,
-                            setup_logging)
-from common.tools import open_client
+from common.runtime import (
+    Service,
+    add_runtime_args,
+    install_stop_signals,
+    parse_service_args,
+    setup_logging,
+)
 from common.schema import ENCODING
+from common.tools import open_client
 
 PROFILE = "ame"
 MESSAGE_ENCODING = "msgpack"
@@ -57,8 +62,8 @@ def _stamp_ns(payload: bytes, fallback_ns: int) -> int:
 class QueuedRecorder:
     """Takes samples from the Zenoh callback thread and writes them on its own thread.
 
-    Subclasses implement ``_write(key, payload, log_ns)`` and ``_finish()``; the queue is
-    bounded, a full queue drops (and counts) rather than stall Zenoh.
+    Subclasses implement ``_write(key, payload, log_ns)``, ``_finish()`` and ``n_channels``;
+    the queue is bounded, a full queue drops (and counts) rather than stall Zenoh.
     """
 
     def __init__(self):
@@ -70,7 +75,8 @@ class QueuedRecorder:
 
     @property
     def n_channels(self) -> int:
-        return len(self._channels)
+        """How many channels the file has so far."""
+        raise NotImplementedError
 
     def offer(self, key: str, payload: bytes) -> None:
         try:
@@ -109,6 +115,10 @@ class McapRecorder(QueuedRecorder):
         self._channels: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         super().__init__()
+
+    @property
+    def n_channels(self) -> int:
+        return len(self._channels)
 
     def _write(self, key: str, payload: bytes, log_ns: int) -> None:
         ch = self._channels.get(key)
@@ -195,18 +205,20 @@ class RecorderNode(Service):
         self.rec: QueuedRecorder | None = None
 
     def setup(self):
+        rec: QueuedRecorder
         if self.foxglove:
             from services.foxglove.recording import FoxgloveRecorder
 
-            self.rec = FoxgloveRecorder(self.out, self.keys.robot)
+            rec = FoxgloveRecorder(self.out, self.keys.robot)
         else:
-            self.rec = McapRecorder(self.out, self.keys.robot)
+            rec = McapRecorder(self.out, self.keys.robot)
+        self.rec = rec
         skip = (self.keys.prefix + "/config/", self.keys.prefix + "/alive/")
         for expr in self.exprs or [self.keys.everything]:
             def on_sample(payload, sample, _skip=skip):
                 key = str(sample.key_expr)
                 if not key.startswith(_skip):
-                    self.rec.offer(key, payload)
+                    rec.offer(key, payload)
             self.subscribe(expr, None, on_sample)
 
     def extra_status(self):
@@ -250,6 +262,7 @@ def cmd_record(argv=None) -> int:
         threading.Timer(args.duration_s, node.stop_event.set).start()
     node.run_forever()
     rec = node.rec
+    assert rec is not None, "run_forever() calls setup(), which makes the recorder"
     what = "Foxglove messages on {} channels" if args.foxglove else "messages on {} keys"
     print(f"ame record: {rec.written} {what.format(rec.n_channels)} written to "
           f"{args.out}" + (f" ({rec.dropped} dropped: writer fell behind)" if rec.dropped else ""),

@@ -46,7 +46,8 @@ def get_one(session: zenoh.Session, selector: str, timeout_s: float = 3.0) -> by
     for reply in session.get(selector, timeout=timeout_s):
         if reply.ok is not None:
             return reply.ok.payload.to_bytes()
-        errors.append(reply.err.payload.to_string())
+        if reply.err is not None:
+            errors.append(reply.err.payload.to_string())
     if errors:
         raise RuntimeError(f"{selector}: {errors[0]}")
     raise RuntimeError(f"{selector}: no reply within {timeout_s} s (is the service running?)")

@@ -151,7 +151,7 @@ def camera_image(rgb: np.ndarray, saliency: np.ndarray | None = None,
     if saliency is None or alpha <= 0:
         return rgb
     h, w = rgb.shape[:2]
-    sal = np.clip(np.nan_to_num(saliency.astype(np.float32)), 0.0, 1.0)
+    sal: np.ndarray = np.clip(np.nan_to_num(saliency.astype(np.float32)), 0.0, 1.0)
     if sal.shape != (h, w):
         sal = cv2.resize(sal, (w, h), interpolation=cv2.INTER_LINEAR)
     heat = cv2.applyColorMap((sal * 255).astype(np.uint8), cv2.COLORMAP_JET)[:, :, ::-1]

@@ -7,6 +7,7 @@ own, so a recorder and a live bridge in one process never write into each other.
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 import foxglove
 from foxglove import channels as fch
@@ -34,7 +35,8 @@ class ChannelSet:
 
     def __init__(self, context: foxglove.Context):
         self.context = context
-        self.channels: dict[str, object] = {}
+        # a foxglove.Channel (JSON) or one of foxglove.channels' typed ones: no common base
+        self.channels: dict[str, Any] = {}
         self.logged: dict[str, int] = {}
         self._lock = threading.Lock()
 

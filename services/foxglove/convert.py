@@ -43,6 +43,7 @@ import json
 import math
 import threading
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -291,7 +292,7 @@ class Converter:
         return [] if fn is None else fn(self, msg, ts, wanted)
 
     def _camera(self, f: RgbdFrame, ts, wanted):
-        out = []
+        out: list[tuple[str, object]] = []
         if wanted(T_IMAGE):
             if self.opts.camera_format == "jpeg":
                 out.append((T_IMAGE, jpeg_image(ts, CAMERA, f.rgb, self.opts.jpeg_quality)))
@@ -310,7 +311,7 @@ class Converter:
         return out
 
     def _saliency(self, s: SaliencyMap, ts, wanted):
-        out = []
+        out: list[tuple[str, object]] = []
         if wanted(T_SALIENCY):
             out.append((T_SALIENCY, raw_image(ts, CAMERA, s.saliency.astype("<f4"), "32FC1")))
         frame = self._frame_for(s.seq) if (wanted(T_HEAT) or wanted(T_OVERLAY)) else None
@@ -335,16 +336,16 @@ class Converter:
         return [(T_TF, fm.FrameTransforms(transforms=[_transform(ts, WORLD, BASE, t)]))]
 
     def _force(self, h: HapticForce, ts, wanted):
-        out = []
+        out: list[tuple[str, object]] = []
         if wanted(T_FORCE):
             meta = {"mode": h.mode, "status": h.status}
             a = core.force_arrow(h.force, self.opts.arrow_m_per_n)
-            arrow = None if a is None else _arrow(*a, MODE_COLOURS[h.mode])
+            arrow = None if a is None else _arrow(a[0], a[1], MODE_COLOURS[h.mode])
             ents = [_entity(ts, "force", arrow, meta)]
             if h.force_gpf is not None:
                 g = core.force_arrow(h.force_gpf, self.opts.arrow_m_per_n)
-                ents.append(_entity(ts, "force_gpf", None if g is None else _arrow(*g, GPF_COLOUR),
-                                    meta))
+                ents.append(_entity(ts, "force_gpf",
+                                    None if g is None else _arrow(g[0], g[1], GPF_COLOUR), meta))
             out.append((T_FORCE, fm.SceneUpdate(entities=ents)))
         if wanted(T_STATS):
             out.append((T_STATS, self.stats(h)))
@@ -372,9 +373,9 @@ class Converter:
         level = fm.LogLevel.Warning if e.kind in EVENT_WARNINGS else fm.LogLevel.Info
         return [(T_EVENTS, fm.Log(timestamp=ts, level=level, message=log_text(e), name="sim"))]
 
-    _BY_TYPE = {RgbdFrame: _camera, SaliencyMap: _saliency, OccupancyGrid: _grid,
-                AttentivenessMap: _grid, Odometry: _odom_tf, HapticForce: _force,
-                SimEvent: _event}
+    _BY_TYPE: dict[type, Callable[..., list[tuple[str, object]]]] = {
+        RgbdFrame: _camera, SaliencyMap: _saliency, OccupancyGrid: _grid,
+        AttentivenessMap: _grid, Odometry: _odom_tf, HapticForce: _force, SimEvent: _event}
 
 
 def converted_types() -> tuple[type[Message], ...]:

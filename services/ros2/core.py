@@ -154,7 +154,7 @@ class RgbdPairer:
 
     def __init__(self, tolerance_s: float, min_period_s: float = 0.0, keep: int = 4):
         self.tolerance_s, self.min_period_s, self.keep = tolerance_s, min_period_s, keep
-        self._side = {"color": deque(), "depth": deque()}
+        self._side: dict[str, deque] = {"color": deque(), "depth": deque()}
         self._last_emitted: float | None = None
         self.unpaired = 0
         self.rate_skipped = 0

@@ -129,6 +129,10 @@ class RobotState:
     fallen: bool
 
 
+def _xyz(v) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
 def _rotz(yaw: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -148,7 +152,7 @@ class SimCore:
         self.controller = control.design_controller(bare, self._bare_ix, settings.weights,
                                                     settings.limits)
         self._renderer: RgbdRenderer | None = None
-        self.model: mujoco.MjModel | None = None
+        self.model: mujoco.MjModel  # set by load()
         self.load(env)
 
     # ----------------------------------------------------------------- setup
@@ -323,8 +327,8 @@ class SimCore:
         a = ix.dof_root
         lin = rot_drift @ d.qvel[a:a + 3]
         ang = rot_drift @ (d.xmat[b].reshape(3, 3) @ d.qvel[a + 3:a + 6])
-        return OdomSample(self.sim_time_s, tuple(map(float, pos)), tuple(map(float, quat)),
-                          tuple(map(float, lin)), tuple(map(float, ang)))
+        w, x, y, z = map(float, quat)
+        return OdomSample(self.sim_time_s, _xyz(pos), (w, x, y, z), _xyz(lin), _xyz(ang))
 
     def state(self) -> RobotState:
         """Ground-truth robot state (no drift)."""

@@ -228,8 +228,8 @@ def classify_geoms(model: mujoco.MjModel):
 def extract_obstacles(model: mujoco.MjModel, data: mujoco.MjData) -> list[Obstacle]:
     """Footprints of all obstacles from the compiled model (after ``mj_forward``)."""
     _, _, obstacle_of, names = classify_geoms(model)
-    boxes = [[] for _ in names]
-    discs = [[] for _ in names]
+    boxes: list[list[tuple[float, float, float, float, float]]] = [[] for _ in names]
+    discs: list[list[tuple[float, float, float]]] = [[] for _ in names]
     top = [0.0] * len(names)
     rgba = [(0.5, 0.5, 0.5, 1.0)] * len(names)
     for g in np.flatnonzero(obstacle_of >= 0):
@@ -250,6 +250,7 @@ def extract_obstacles(model: mujoco.MjModel, data: mujoco.MjData) -> list[Obstac
             half_h = r
         top[k] = max(top[k], float(pos[2]) + half_h)
         mat = model.geom_matid[g]
-        rgba[k] = tuple(float(c) for c in (model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[g]))
+        c = model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[g]
+        rgba[k] = (float(c[0]), float(c[1]), float(c[2]), float(c[3]))
     return [Obstacle(n, i, tuple(boxes[i]), tuple(discs[i]), top[i], rgba[i])
             for i, n in enumerate(names)]
