@@ -371,6 +371,26 @@ def print_table(s: dict, summaries: list[dict], note: str, rep: Report) -> None:
 # --------------------------------------------------------------------------- main
 
 
+def wait_until_up(launcher: Launcher, runner: threading.Thread, session, keys: Keys,
+                  deadline: float) -> bool:
+    """Every service of the profile alive (False if not by ``deadline`` or the launcher
+    stopped), then, until the deadline at most, the operator out of its waiting phase."""
+    want = {s.name for s in launcher.profile.services}
+    while not want <= launcher.alive():
+        if time.monotonic() > deadline or not runner.is_alive():
+            return False
+        time.sleep(0.5)
+    while time.monotonic() < deadline:     # the operator knows the task
+        try:
+            if service_status(session, keys, "device").get("operator", {}).get(
+                    "phase") not in (None, "waiting"):
+                break
+        except RuntimeError:
+            pass
+        time.sleep(0.5)
+    return True
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     g = ap.add_mutually_exclusive_group()
@@ -410,20 +430,9 @@ def main(argv=None) -> int:
         while launcher.session is None and time.monotonic() < deadline:
             time.sleep(0.2)
         session = zenoh.open(client_config(endpoint))
-        want = {s.name for s in prof.services}
-        while not want <= launcher.alive():
-            if time.monotonic() > deadline or not runner.is_alive():
-                say("not every service came up; see the log")
-                return 1
-            time.sleep(0.5)
-        while time.monotonic() < deadline:     # the operator knows the task
-            try:
-                if service_status(session, keys, "device").get("operator", {}).get(
-                        "phase") not in (None, "waiting"):
-                    break
-            except RuntimeError:
-                pass
-            time.sleep(0.5)
+        if not wait_until_up(launcher, runner, session, keys, deadline):
+            say("not every service came up; see the log")
+            return 1
         probe = Probe(session, keys)
         driver = threading.Thread(target=drive, args=(session, keys, probe, stop, say),
                                   daemon=True, name="driver")
