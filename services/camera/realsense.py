@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -42,9 +43,9 @@ def devices() -> list[str]:
 class RealSenseSource:
     def __init__(self, cfg: CameraConfig):
         self.cfg = cfg
-        self.pipe = None
+        self.pipe: Any = None          # rs.pipeline once open() started it
         self.align = rs.align(rs.stream.color)
-        self.playback = None
+        self.playback: Any = None      # rs.playback when reading a recording
         self.name = "?"
 
     def open(self) -> None:

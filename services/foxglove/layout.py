@@ -107,7 +107,7 @@ def build() -> dict:
 
 def topics_used(layout: dict) -> set[str]:
     """Every topic a panel of ``layout`` reads (for the drift test)."""
-    found = set()
+    found: set[str] = set()
 
     def walk(v):
         if isinstance(v, dict):

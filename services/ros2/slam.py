@@ -249,7 +249,8 @@ class TfTree:
 
     def lookup(self, root: str, frame: str) -> tuple[Pose | None, str | None]:
         root, frame = root.lstrip("/"), frame.lstrip("/")
-        links, f = [], frame
+        links: list[tuple[str, Transform]] = []
+        f = frame
         while f != root:
             if f not in self._parent:
                 where = f"{f!r} has no parent" if f != frame or f in self.frames() \
