@@ -205,20 +205,18 @@ class RecorderNode(Service):
         self.rec: QueuedRecorder | None = None
 
     def setup(self):
-        rec: QueuedRecorder
         if self.foxglove:
             from services.foxglove.recording import FoxgloveRecorder
 
-            rec = FoxgloveRecorder(self.out, self.keys.robot)
+            self.rec = FoxgloveRecorder(self.out, self.keys.robot)
         else:
-            rec = McapRecorder(self.out, self.keys.robot)
-        self.rec = rec
+            self.rec = McapRecorder(self.out, self.keys.robot)
         skip = (self.keys.prefix + "/config/", self.keys.prefix + "/alive/")
         for expr in self.exprs or [self.keys.everything]:
             def on_sample(payload, sample, _skip=skip):
                 key = str(sample.key_expr)
                 if not key.startswith(_skip):
-                    rec.offer(key, payload)
+                    self.rec.offer(key, payload)
             self.subscribe(expr, None, on_sample)
 
     def extra_status(self):
