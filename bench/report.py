@@ -192,6 +192,28 @@ def machine() -> dict:
     }
 
 
+def _dumps(data: dict) -> str:
+    """JSON with one top-level field, table header and table row per line (readable diffs)."""
+
+    def one(v: Any) -> str:
+        return json.dumps(v, allow_nan=False, ensure_ascii=False)
+
+    fields = []
+    for key, value in data.items():
+        if key != "tables":
+            fields.append(f" {one(key)}: {one(value)}")
+            continue
+        tables = []
+        for t in value:
+            rows = ",\n".join(f"   {one(r)}" for r in t["rows"])
+            tables.append(
+                f'  {{"title": {one(t["title"])}, "columns": {one(t["columns"])},\n'
+                f'   "rows": [\n{rows}]}}'
+            )
+        fields.append(' "tables": [\n' + ",\n".join(tables) + "]")
+    return "{\n" + ",\n".join(fields) + "\n}\n"
+
+
 class Report:
     """The tables and notes of one benchmark run; :meth:`save` writes them as JSON."""
 
@@ -237,11 +259,11 @@ class Report:
         folder.mkdir(parents=True, exist_ok=True)
         data = self.as_dict()
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-        text = json.dumps(data, indent=1, allow_nan=False) + "\n"
+        text = _dumps(data)
         for n in range(1, 100):
             path = folder / f"{self.bench}-{stamp}{'' if n == 1 else f'-{n}'}.json"
             try:
-                with open(path, "x") as f:
+                with open(path, "x", encoding="utf-8") as f:
                     f.write(text)
                 break
             except FileExistsError:
@@ -300,7 +322,7 @@ def compare(old: dict, new: dict) -> list[tuple]:
 
 
 def _print_compare(old_path: Path, new_path: Path, out=None) -> int:
-    old, new = (json.loads(Path(p).read_text()) for p in (old_path, new_path))
+    old, new = (json.loads(Path(p).read_text(encoding="utf-8")) for p in (old_path, new_path))
     out = out or sys.stdout
     for label, rep, path in (("old", old, old_path), ("new", new, new_path)):
         m = rep["machine"]
