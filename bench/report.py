@@ -92,11 +92,12 @@ def _cell(value: Any, col: Column) -> str:
 
 
 def _plain(value: Any) -> Any:
-    """A JSON value for a cell: numpy scalars as Python numbers, NaN and inf as null."""
+    """A JSON value for a cell: numpy scalars and arrays as Python numbers and lists, NaN
+    and inf as null."""
     if isinstance(value, Value):
         value = value.value
-    if hasattr(value, "item") and not isinstance(value, str | bytes):
-        value = value.item()
+    if hasattr(value, "tolist") and not isinstance(value, str | bytes):
+        value = value.tolist()
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if value is None or isinstance(value, bool | int | float | str):

@@ -19,6 +19,8 @@ def test_a_report_prints_its_table_and_writes_it_with_units_and_the_machine(tmp_
     t = rep.table("per frame", ["variant", Column("median", "ms", ".2f"), ("n", "", "d")])
     t.row("core", np.float64(4.2149), np.int64(40))
     t.row("naive", float("nan"), 8)
+    t2 = rep.table("arrays", ["what", "values"])
+    t2.row("xy", np.array([1.5, np.inf]))
     rep.note("core vs naive: 3.1x")
     path = rep.save(tmp_path)
 
@@ -37,7 +39,14 @@ def test_a_report_prints_its_table_and_writes_it_with_units_and_the_machine(tmp_
     data = json.loads(path.read_text())
     assert data["schema"] == "ame.bench/v1" and data["bench"] == "bench_demo"
     assert data["args"] == {"frames": 40}
-    assert data["tables"] == [
+    assert data["tables"][1:] == [
+        {
+            "title": "arrays",
+            "columns": [{"name": "what", "unit": ""}, {"name": "values", "unit": ""}],
+            "rows": [["xy", [1.5, None]]],
+        }
+    ]
+    assert data["tables"][:1] == [
         {
             "title": "per frame",
             "columns": [
