@@ -29,6 +29,8 @@ from typing import Any, ClassVar
 import json5
 
 from common.keys import check_robot_id
+from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
+from services.memory.core import MemoryParams
 
 # --------------------------------------------------------------------------- checks
 
@@ -54,19 +56,13 @@ def check_choice(section: str, name: str, value, choices) -> None:
         raise ValueError(f"{section}.{name}: must be one of {list(choices)} (got {value!r})")
 
 
-class Section:
-    """Mixin for config dataclasses: ``SECTION`` names it, ``validate`` checks it."""
+class Section(Params):
+    """Base of config dataclasses: ``SECTION`` names it; the limits declared on its
+    fields (:func:`common.params.param`) and ``validate`` check it at construction.
 
-    SECTION: ClassVar[str] = ""
-
-    def __post_init__(self):
-        self.validate()
-
-    def validate(self) -> None:  # overridden where there is more to check
-        pass
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+    A service with a pure core derives its section from the core's parameter
+    dataclass, so each parameter is declared once, in the core.
+    """
 
 
 # --------------------------------------------------------------------------- runtime
@@ -236,37 +232,14 @@ class MapperConfig(Section):
         check_choice(s, "occupancy_source", self.occupancy_source, ("mapper", "external"))
 
 
-@dataclass
-class MemoryConfig(Section):
-    SECTION: ClassVar[str] = "memory"
-    encoding_scale: float = 50.0      # c (paper: 50), per step_s
-    decay_rate: float = 0.04          # D (paper: 0.04), per step_s
-    step_s: float = 0.1               # the paper's 10 Hz step
-    publish_period_s: float = 0.1
-    window_m: float = 8.0             # side of the published window around the robot
-    snapshot_path: str = ""           # "" = no persistence
-    snapshot_period_s: float = 10.0
-    resolution_m: float = 0.02        # beta; VisibleCells of another resolution are rejected
-    max_encode_dt_s: float = 0.5      # encoding interval cap for one update (after a pause)
-    clock_jump_back_s: float = 1.0    # a stamp this far before map time = source clock reset
-    position_source: str = "auto"     # robot position: "visible" (camera_xy), "odom", "auto"
-    max_query_cells: int = 12_000_000 # larger get replies are refused
-    max_extent_m: float = 2000.0      # largest side of the explored area
+@dataclass(frozen=True)
+class MemoryConfig(MemoryParams, Section):
+    """The memory service: the core's :class:`MemoryParams` plus the node's own fields."""
 
-    def validate(self):
-        s = self.SECTION
-        check_positive(s, "encoding_scale", self.encoding_scale, allow_zero=True)
-        check_range(s, "decay_rate", self.decay_rate, 0.0, 1.0)
-        check_positive(s, "step_s", self.step_s)
-        check_positive(s, "publish_period_s", self.publish_period_s)
-        check_positive(s, "window_m", self.window_m)
-        check_positive(s, "snapshot_period_s", self.snapshot_period_s)
-        check_range(s, "resolution_m", self.resolution_m, 0.002, 1.0)
-        check_positive(s, "max_encode_dt_s", self.max_encode_dt_s)
-        check_positive(s, "clock_jump_back_s", self.clock_jump_back_s)
-        check_choice(s, "position_source", self.position_source, ("auto", "visible", "odom"))
-        check_range(s, "max_query_cells", self.max_query_cells, 1, 16_000_000)
-        check_positive(s, "max_extent_m", self.max_extent_m)
+    publish_period_s: float = param(0.1, POSITIVE)    # AttentivenessMap window publication
+    snapshot_path: str = ""                           # "" = no persistence
+    snapshot_period_s: float = param(10.0, POSITIVE)
+    max_query_cells: int = param(12_000_000, Int(1, 16_000_000))  # larger get replies refused
 
 
 @dataclass

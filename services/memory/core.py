@@ -46,9 +46,11 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
+from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
 from services.tilegrid import TileGrid, window_to_cells
 
 SNAPSHOT_FORMAT = "ame-attentiveness-snapshot"
@@ -65,32 +67,22 @@ class SnapshotError(ValueError):
 
 
 @dataclass(frozen=True)
-class MemoryParams:
-    encoding_scale: float = 50.0     # c, per step_s
-    decay_rate: float = 0.04         # D, per step_s
-    step_s: float = 0.1              # the paper's step (10 Hz)
-    max_encode_dt_s: float = 0.5     # cap on the encoding interval of one update
-    resolution_m: float = 0.02       # beta; must match the VisibleCells
-    max_cells_per_update: int = 4_000_000
-    max_extent_m: float = 2000.0     # largest side of the explored area
+class MemoryParams(Params):
+    """The memory's parameters; ``common.config.MemoryConfig`` is this plus the node's own."""
 
-    def __post_init__(self):
-        def bad(name, why):
-            raise ValueError(f"memory.{name}: {why} (got {getattr(self, name)!r})")
-        if not (math.isfinite(self.encoding_scale) and self.encoding_scale >= 0):
-            bad("encoding_scale", "must be a finite non-negative number")
-        if not (0.0 <= self.decay_rate <= 1.0):
-            bad("decay_rate", "must be in [0, 1]")
-        if not (math.isfinite(self.step_s) and self.step_s > 0):
-            bad("step_s", "must be positive")
-        if not (math.isfinite(self.max_encode_dt_s) and self.max_encode_dt_s > 0):
-            bad("max_encode_dt_s", "must be positive")
-        if not (1e-3 <= self.resolution_m <= 10.0):
-            bad("resolution_m", "must be in [0.001, 10]")
-        if self.max_cells_per_update < 1:
-            bad("max_cells_per_update", "must be >= 1")
-        if not (math.isfinite(self.max_extent_m) and self.max_extent_m > 0):
-            bad("max_extent_m", "must be positive")
+    SECTION: ClassVar[str] = "memory"
+    encoding_scale: float = param(50.0, NON_NEGATIVE)   # c (paper: 50), per step_s
+    decay_rate: float = param(0.04, UNIT)               # D (paper: 0.04), per step_s
+    step_s: float = param(0.1, POSITIVE)                # the paper's step (10 Hz)
+    max_encode_dt_s: float = param(0.5, POSITIVE)       # cap on one update's encoding interval
+    resolution_m: float = param(0.02, Num(0.002, 1.0))  # beta; VisibleCells of another are rejected
+    max_cells_per_update: int = param(4_000_000, Int(1, 2**31))
+    max_extent_m: float = param(2000.0, POSITIVE)       # largest side of the explored area
+    window_m: float = param(8.0, POSITIVE)              # side of the published window
+    clock_jump_back_s: float = param(1.0, POSITIVE)     # a stamp this far before map time
+                                                        # = source clock reset (rebase)
+    position_source: str = param("auto", OneOf(("auto", "visible", "odom")))
+                                                        # robot position: camera_xy, odom, auto
 
     @property
     def log_keep(self) -> float:
@@ -342,6 +334,78 @@ def write_snapshot(path: str, state: dict[str, np.ndarray]) -> None:
         except OSError:
             pass
         raise
+
+
+@dataclass(frozen=True)
+class VisibleOutcome:
+    """What one VisibleCells did to the memory, for the caller to count and log.
+
+    ``result`` is "updated", "stale" (stamped before map time: dropped) or
+    "rejected" (bad input: dropped, ``error`` says why). ``clock_reset`` is the
+    map time the step rebased from when the stamp jumped back by more than
+    ``clock_jump_back_s`` (then the update was applied after the rebase).
+    """
+
+    result: str
+    error: str = ""
+    clock_reset: float | None = None
+
+
+class MemoryStep:
+    """The memory service's behaviour, transport-free: the node and the lockstep study
+    both feed it VisibleCells and odometry and ask it for the window to publish.
+
+    Decisions it makes: reject VisibleCells of another resolution; rebase map time
+    when the source clock jumps back (``clock_jump_back_s``); drop out-of-order
+    updates as stale; which robot position centres the published window
+    (``position_source``). Not thread-safe: the caller serialises calls.
+    """
+
+    def __init__(self, params: MemoryParams | None = None):
+        self.p = params or MemoryParams()
+        self.mem = AttentivenessMemory(self.p)
+        self.robot_xy: tuple[float, float] | None = None
+        self.odom_xy: tuple[float, float] | None = None
+
+    def visible(self, stamp: float, cells, saliency, resolution_m: float,
+                camera_xy=None) -> VisibleOutcome:
+        """One VisibleCells message (already decoded)."""
+        p = self.p
+        if abs(resolution_m - p.resolution_m) > 1e-9:
+            return VisibleOutcome("rejected", f"resolution {resolution_m} m, expected "
+                                              f"{p.resolution_m} m")
+        reset = None
+        t_map = self.mem.t_map
+        if t_map is not None and stamp < t_map - p.clock_jump_back_s:
+            reset = t_map
+            self.mem.rebase_time(stamp - p.step_s)
+        try:
+            self.mem.update(stamp, cells, saliency)
+        except StaleUpdateError as exc:
+            return VisibleOutcome("stale", str(exc), reset)
+        except ValueError as exc:
+            return VisibleOutcome("rejected", str(exc), reset)
+        if camera_xy is not None and p.position_source in ("auto", "visible"):
+            self.robot_xy = (float(camera_xy[0]), float(camera_xy[1]))
+        elif p.position_source in ("auto", "odom") and self.odom_xy is not None:
+            self.robot_xy = self.odom_xy
+        return VisibleOutcome("updated", clock_reset=reset)
+
+    def odometry(self, position_xy) -> None:
+        """The robot's odometry position (used as ``position_source`` says)."""
+        xy = (float(position_xy[0]), float(position_xy[1]))
+        self.odom_xy = xy
+        if self.p.position_source == "odom":
+            self.robot_xy = xy
+
+    def window(self) -> tuple[float, tuple[float, float], np.ndarray] | None:
+        """``(stamp, origin, data)`` of the window to publish, or None (nothing yet)."""
+        if self.mem.t_map is None or self.robot_xy is None:
+            return None
+        x, y = self.robot_xy
+        half = self.p.window_m / 2
+        origin, data = self.mem.window(x - half, y - half, x + half, y + half)
+        return self.mem.t_map, origin, data
 
 
 class EagerMemory:

@@ -29,15 +29,8 @@ import zenoh
 from common.config import MemoryConfig
 from common.runtime import Service
 from common.schema import AttentivenessMap, Odometry, VisibleCells
-from services.memory.core import (AttentivenessMemory, MemoryParams, SnapshotError,
-                                  StaleUpdateError, write_snapshot)
+from services.memory.core import MemoryStep, SnapshotError, write_snapshot
 from services.tilegrid import grid_to_json, parse_map_query, window_to_cells
-
-
-def params_from_config(cfg: MemoryConfig) -> MemoryParams:
-    return MemoryParams(encoding_scale=cfg.encoding_scale, decay_rate=cfg.decay_rate,
-                        step_s=cfg.step_s, max_encode_dt_s=cfg.max_encode_dt_s,
-                        resolution_m=cfg.resolution_m, max_extent_m=cfg.max_extent_m)
 
 
 class MemoryNode(Service):
@@ -47,10 +40,9 @@ class MemoryNode(Service):
 
     def __init__(self, cfg: MemoryConfig, runtime=None):
         super().__init__(cfg, runtime)
-        self.mem = AttentivenessMemory(params_from_config(cfg))
+        self.step = MemoryStep(cfg)         # the config section is the core's MemoryParams
+        self.mem = self.step.mem
         self.lock = threading.Lock()
-        self._robot_xy: tuple[float, float] | None = None
-        self._odom_xy: tuple[float, float] | None = None
         self._pub_seq = 0
         self._snap_lock = threading.Lock()
         self._dirty = False
@@ -75,54 +67,41 @@ class MemoryNode(Service):
     def extra_status(self) -> dict:
         with self.lock:
             return {"map": {"t_map": self.mem.t_map, "tiles": self.mem.n_tiles,
-                            "updates": self.mem.n_updates, "robot_xy": self._robot_xy}}
+                            "updates": self.mem.n_updates, "robot_xy": self.step.robot_xy}}
 
     # ------------------------------------------------------------------ inputs
 
     def on_visible(self, msg: VisibleCells, _sample) -> None:
-        if abs(msg.resolution_m - self.cfg.resolution_m) > 1e-9:
-            self.reject(f"resolution {msg.resolution_m} m, expected {self.cfg.resolution_m} m",
-                        "map/visible")
-            return
         with self.lock:
-            t_map = self.mem.t_map
-            if t_map is not None and msg.stamp < t_map - self.cfg.clock_jump_back_s:
-                self.log.warning("source clock jumped back %.3f s (stamp %.3f, map time %.3f): "
-                                 "rebasing map time", t_map - msg.stamp, msg.stamp, t_map)
-                self.mem.rebase_time(msg.stamp - self.cfg.step_s)
-                self.count("clock_resets")
-            try:
-                self.mem.update(msg.stamp, msg.cells, msg.saliency)
-            except StaleUpdateError as exc:
-                self.count("stale_updates")
-                self.rlog.warning("stale", f"dropped out-of-order VisibleCells: {exc}")
-                return
-            except ValueError as exc:
-                self.reject(str(exc), "map/visible")
-                return
-            self._dirty = True
-            if msg.camera_xy is not None and self.cfg.position_source in ("auto", "visible"):
-                self._robot_xy = (float(msg.camera_xy[0]), float(msg.camera_xy[1]))
-            elif self.cfg.position_source in ("auto", "odom") and self._odom_xy is not None:
-                self._robot_xy = self._odom_xy
-        self.count("updates")
+            out = self.step.visible(msg.stamp, msg.cells, msg.saliency, msg.resolution_m,
+                                    msg.camera_xy)
+            if out.result == "updated":
+                self._dirty = True
+        if out.clock_reset is not None:
+            self.log.warning("source clock jumped back %.3f s (stamp %.3f, map time %.3f): "
+                             "rebasing map time", out.clock_reset - msg.stamp, msg.stamp,
+                             out.clock_reset)
+            self.count("clock_resets")
+        if out.result == "stale":
+            self.count("stale_updates")
+            self.rlog.warning("stale", f"dropped out-of-order VisibleCells: {out.error}")
+        elif out.result == "rejected":
+            self.reject(out.error, "map/visible")
+        else:
+            self.count("updates")
 
     def on_odom(self, msg: Odometry, _sample) -> None:
-        xy = (float(msg.position[0]), float(msg.position[1]))
-        self._odom_xy = xy
-        if self.cfg.position_source == "odom":
-            self._robot_xy = xy
+        with self.lock:
+            self.step.odometry(msg.position)
 
     # ------------------------------------------------------------------ outputs
 
     def publish_window(self) -> None:
         with self.lock:
-            if self.mem.t_map is None or self._robot_xy is None:
-                return
-            x, y = self._robot_xy
-            half = self.cfg.window_m / 2
-            origin, data = self.mem.window(x - half, y - half, x + half, y + half)
-            stamp = self.mem.t_map
+            win = self.step.window()
+        if win is None:
+            return
+        stamp, origin, data = win
         self._pub_seq += 1
         self.put(self.pub, AttentivenessMap(stamp=stamp, seq=self._pub_seq,
                                             resolution_m=self.cfg.resolution_m,

@@ -40,8 +40,7 @@ from services.haptics.core import (HapticsEngine, extract_obstacles, forces,
 from services.haptics.node import params_from_config as haptics_params
 from services.mapper.core import OccupancyMap, Reprojector
 from services.mapper.node import params_from_config as mapper_params
-from services.memory.core import AttentivenessMemory
-from services.memory.node import params_from_config as memory_params
+from services.memory.core import MemoryStep
 from services.tilegrid import window_to_cells
 from services.saliency.node import pipeline_from_config
 from services.sim.core import SimCore, SimSettings
@@ -90,7 +89,8 @@ class Perception:
         mp = mapper_params(cfg.mapper)
         self.reproj = Reprojector(mp)
         self.occ = OccupancyMap(mp, max_extent_m=cfg.mapper.max_extent_m)
-        self.mem = AttentivenessMemory(memory_params(cfg.memory))
+        self.memory = MemoryStep(cfg.memory)
+        self.mem = self.memory.mem
         self.camera_xy: tuple[float, float] | None = None
         self.timing = {"saliency": 0.0, "mapper": 0.0, "memory": 0.0}
 
