@@ -30,6 +30,7 @@ import json5
 
 from common.keys import check_robot_id
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
+from services.mapper.core import MapperParams
 from services.memory.core import MemoryParams
 
 # --------------------------------------------------------------------------- checks
@@ -171,65 +172,19 @@ class EyetrackerConfig(Section):
         check_positive(s, "depth_min_span_m", self.depth_min_span_m)
 
 
-@dataclass
-class MapperConfig(Section):
-    SECTION: ClassVar[str] = "mapper"
-    resolution_m: float = 0.02                    # beta (paper: 2 cm)
-    floor_tolerance_m: float = 0.03               # points below this height count as floor
-    min_height_m: float = 0.0                     # ground plane
-    max_height_m: float = 1.2                     # robot height
-    base_T_camera: list[float] = field(default_factory=lambda: [
-        0.0, 0.0, 1.0, 0.08,
-        -1.0, 0.0, 0.0, 0.0,
-        0.0, -1.0, 0.0, 0.9,
-        0.0, 0.0, 0.0, 1.0])                      # base->camera extrinsic, row-major 4x4
-    odom_gap_max_s: float = 0.1
-    join_timeout_s: float = 0.5
-    join_buffer: int = 8
-    occupancy_period_s: float = 0.5
-    log_odds_hit: float = 0.85
-    log_odds_miss: float = -0.4
-    log_odds_min: float = -2.0
-    log_odds_max: float = 3.5
-    occupied_threshold: float = 0.6
-    free_threshold: float = -0.4
-    max_ray_m: float = 9.0                        # depth beyond this is ignored
-    min_range_m: float = 0.05                     # depth below this is "no return"
-    max_rays: int = 256                           # free-space rays traced per frame
-    occupancy_window_m: float = 20.0              # side of the published window; 0 = whole map
-    max_query_cells: int = 12_000_000             # larger get replies are refused
-    max_extent_m: float = 2000.0                  # largest side of the mapped area
-    saliency_source: str = ""                     # only SaliencyMaps of this source; "" = any
-    clock_jump_back_s: float = 1.0                # a frame this far before the last = clock reset
-    occupancy_source: str = "mapper"              # mapper: built here | external: a SLAM's
-                                                  # map (ROS 2 bridge); no occupancy from here
+@dataclass(frozen=True)
+class MapperConfig(MapperParams, Section):
+    """The mapper service: the core's :class:`MapperParams` plus the node's own fields."""
 
-    def validate(self):
-        s = self.SECTION
-        check_range(s, "resolution_m", self.resolution_m, 0.002, 1.0)
-        check_positive(s, "floor_tolerance_m", self.floor_tolerance_m, allow_zero=True)
-        if self.max_height_m <= self.min_height_m + self.floor_tolerance_m:
-            raise ValueError(f"{s}.max_height_m: must exceed min_height_m + floor_tolerance_m "
-                             f"(got {self.max_height_m})")
-        if len(self.base_T_camera) != 16 or not all(_num_ok(v) for v in self.base_T_camera):
-            raise ValueError(f"{s}.base_T_camera: must be 16 finite numbers (row-major 4x4)")
-        check_positive(s, "odom_gap_max_s", self.odom_gap_max_s)
-        check_positive(s, "join_timeout_s", self.join_timeout_s)
-        check_range(s, "join_buffer", self.join_buffer, 1, 1024)
-        check_positive(s, "occupancy_period_s", self.occupancy_period_s)
-        check_positive(s, "max_ray_m", self.max_ray_m)
-        check_positive(s, "min_range_m", self.min_range_m)
-        if self.max_ray_m <= self.min_range_m:
-            raise ValueError(f"{s}.max_ray_m: must exceed min_range_m (got {self.max_ray_m})")
-        check_range(s, "max_rays", self.max_rays, 0, 100_000)
-        check_positive(s, "occupancy_window_m", self.occupancy_window_m, allow_zero=True)
-        check_range(s, "max_query_cells", self.max_query_cells, 1, 16_000_000)
-        check_positive(s, "max_extent_m", self.max_extent_m)
-        check_positive(s, "clock_jump_back_s", self.clock_jump_back_s)
-        if not isinstance(self.saliency_source, str) or len(self.saliency_source) > 64:
-            raise ValueError(f"{s}.saliency_source: must be a short string "
-                             f"(got {self.saliency_source!r})")
-        check_choice(s, "occupancy_source", self.occupancy_source, ("mapper", "external"))
+    join_timeout_s: float = param(0.5, POSITIVE)      # a frame's saliency later than this: drop
+    join_buffer: int = param(8, Int(1, 1024))          # unmatched frames / saliency maps held
+    occupancy_period_s: float = param(0.5, POSITIVE)   # OccupancyGrid publication (~2 Hz)
+    saliency_source: str = ""                          # only SaliencyMaps of this source; "" = any
+
+    def validate(self) -> None:
+        super().validate()
+        self.require(isinstance(self.saliency_source, str) and len(self.saliency_source) <= 64,
+                     "saliency_source", "must be a short string")
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from common.keys import Keys
 from common.schema import OccupancyGrid, Odometry, RgbdFrame, SaliencyMap, VisibleCells
 from common.testing import Putter, start_service_thread, wait_for
 from services.mapper.core import MapperParams, Reprojector
-from services.mapper.node import MapperNode, params_from_config
+from services.mapper.node import MapperNode
 from services.mapper.scene import Box, intrinsics, look_at, render
 from services.memory.node import MemoryNode
 
@@ -95,7 +95,7 @@ def test_frames_are_joined_by_seq_and_mapped(mapper, zsession):
     wait_for(lambda: vis.msgs, 10.0, what="VisibleCells")
     m = vis.msgs[0]
     assert m.seq == 7 and m.stamp == 1.5 and m.camera_xy == pytest.approx((0.0, -2.0))
-    want = Reprojector(params_from_config(MapperConfig())).project(
+    want = Reprojector(MapperConfig()).project(
         f.depth, K, POSE_SEE, s.saliency)
     assert np.array_equal(m.cells, want.cells)
     assert np.allclose(m.saliency, want.saliency)

@@ -30,52 +30,63 @@ from __future__ import annotations
 import math
 from collections import OrderedDict, deque
 from dataclasses import dataclass
+from typing import ClassVar
 
 import cv2
 import numpy as np
 
+from common.params import NON_NEGATIVE, POSITIVE, Int, Num, OneOf, Params, finite_number, param
 from services.tilegrid import TileGrid, window_to_cells
 
 
-@dataclass(frozen=True)
-class MapperParams:
-    resolution_m: float = 0.02        # beta
-    min_height_m: float = 0.0         # ground plane height in the world frame
-    floor_tolerance_m: float = 0.03   # +- band around the ground plane counted as floor
-    max_height_m: float = 1.2         # robot height: points above are discarded
-    min_range_m: float = 0.05         # depth below this is no return
-    max_range_m: float = 9.0          # depth beyond this is ignored
-    max_rays: int = 256               # free-space rays per frame (subsampled endpoints)
-    log_odds_hit: float = 0.85
-    log_odds_miss: float = -0.4
-    log_odds_min: float = -2.0
-    log_odds_max: float = 3.5
-    occupied_threshold: float = 0.6   # log-odds >= this renders 100
-    free_threshold: float = -0.4      # log-odds <= this renders 0; in between -1
+def _base_T_camera() -> list[float]:
+    return [0.0, 0.0, 1.0, 0.08,
+            -1.0, 0.0, 0.0, 0.0,
+            0.0, -1.0, 0.0, 0.9,
+            0.0, 0.0, 0.0, 1.0]
 
-    def __post_init__(self):
-        def bad(name, why):
-            raise ValueError(f"mapper.{name}: {why} (got {getattr(self, name)!r})")
-        for name in ("resolution_m", "min_range_m", "max_range_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                bad(name, "must be positive")
-        if not 0.002 <= self.resolution_m <= 1.0:
-            bad("resolution_m", "must be in [0.002, 1]")
-        if not self.max_range_m > self.min_range_m:
-            bad("max_range_m", "must exceed min_range_m")
-        if not (math.isfinite(self.floor_tolerance_m) and self.floor_tolerance_m >= 0):
-            bad("floor_tolerance_m", "must be >= 0")
-        if not self.max_height_m > self.min_height_m + self.floor_tolerance_m:
-            bad("max_height_m", "must exceed min_height_m + floor_tolerance_m")
-        if self.max_rays < 0:
-            bad("max_rays", "must be >= 0")
-        if not (self.log_odds_min < 0 < self.log_odds_max):
-            bad("log_odds_min", "needs log_odds_min < 0 < log_odds_max")
-        if not (self.log_odds_hit > 0 > self.log_odds_miss):
-            bad("log_odds_hit", "needs log_odds_hit > 0 > log_odds_miss")
-        if not (self.free_threshold < self.occupied_threshold):
-            bad("free_threshold", "must be below occupied_threshold")
+
+@dataclass(frozen=True)
+class MapperParams(Params):
+    """The mapper's parameters; ``common.config.MapperConfig`` is this plus the node's own."""
+
+    SECTION: ClassVar[str] = "mapper"
+    resolution_m: float = param(0.02, Num(0.002, 1.0))    # beta (paper: 2 cm)
+    min_height_m: float = param(0.0, Num())                # ground plane height, world frame
+    floor_tolerance_m: float = param(0.03, NON_NEGATIVE)   # +- band around it counted as floor
+    max_height_m: float = param(1.2, Num())                # robot height: points above discarded
+    min_range_m: float = param(0.05, POSITIVE)             # depth below this is no return
+    max_ray_m: float = param(9.0, POSITIVE)                # depth beyond this is ignored
+    max_rays: int = param(256, Int(0, 100_000))            # free-space rays traced per frame
+    log_odds_hit: float = param(0.85, Num())
+    log_odds_miss: float = param(-0.4, Num())
+    log_odds_min: float = param(-2.0, Num())
+    log_odds_max: float = param(3.5, Num())
+    occupied_threshold: float = param(0.6, Num())          # log-odds >= this renders 100
+    free_threshold: float = param(-0.4, Num())             # log-odds <= this renders 0; else -1
+    base_T_camera: list[float] = param(factory=_base_T_camera)  # base->camera, row-major 4x4
+    odom_gap_max_s: float = param(0.1, POSITIVE)           # larger odometry gap: no pose
+    clock_jump_back_s: float = param(1.0, POSITIVE)        # a frame this far before the last
+                                                           # = clock reset (else out of order)
+    occupancy_source: str = param("mapper", OneOf(("mapper", "external")))
+                                                           # external: a SLAM's map, none here
+    occupancy_window_m: float = param(20.0, NON_NEGATIVE)  # published window side; 0 = whole
+    max_query_cells: int = param(12_000_000, Int(1, 16_000_000))  # larger grids are refused
+    max_extent_m: float = param(2000.0, POSITIVE)          # largest side of the mapped area
+
+    def validate(self) -> None:
+        self.require(self.max_height_m > self.min_height_m + self.floor_tolerance_m,
+                     "max_height_m", "must exceed min_height_m + floor_tolerance_m")
+        self.require(self.max_ray_m > self.min_range_m, "max_ray_m", "must exceed min_range_m")
+        self.require(len(self.base_T_camera) == 16
+                     and all(finite_number(v) for v in self.base_T_camera),
+                     "base_T_camera", "must be 16 finite numbers (row-major 4x4)")
+        self.require(self.log_odds_min < 0 < self.log_odds_max, "log_odds_min",
+                     "needs log_odds_min < 0 < log_odds_max")
+        self.require(self.log_odds_hit > 0 > self.log_odds_miss, "log_odds_hit",
+                     "needs log_odds_hit > 0 > log_odds_miss")
+        self.require(self.free_threshold < self.occupied_threshold, "free_threshold",
+                     "must be below occupied_threshold")
 
 
 # ---------------------------------------------------------------------- poses
@@ -302,7 +313,7 @@ class Reprojector:
         self._buf = (np.empty((H, W), np.float32), np.empty((H, W), np.float32))
         ratio = math.sqrt(1 + float(np.abs(self._au).max()) ** 2
                           + float(np.abs(self._bv).max()) ** 2)
-        self._reach = int(math.ceil(self.p.max_range_m * ratio / self.p.resolution_m)) + 2
+        self._reach = int(math.ceil(self.p.max_ray_m * ratio / self.p.resolution_m)) + 2
         self._side = 2 * self._reach + 1
         n = self._side * self._side
         self._min = np.full(n, np.inf, np.float32)
@@ -337,7 +348,7 @@ class Reprojector:
             return out
 
         zw = axis(2, 1.0, t[2], self._buf[0])
-        valid = (z >= p.min_range_m) & (z <= p.max_range_m)   # NaN/inf/0 fail here
+        valid = (z >= p.min_range_m) & (z <= p.max_ray_m)   # NaN/inf/0 fail here
         g, tol = p.min_height_m, p.floor_tolerance_m
         obst = valid & (zw > g + tol) & (zw <= p.max_height_m)
         floor = valid & (zw >= g - tol) & (zw <= g + tol)
@@ -508,3 +519,117 @@ class OccupancyMap:
 
     def bounds_cells(self):
         return self.grid.bounds()
+
+
+# ---------------------------------------------------------------------- the step
+
+
+@dataclass(frozen=True)
+class FrameOutcome:
+    """What one frame (with its saliency) did, for the caller to count, log and publish.
+
+    ``result``: "mapped" (``projection`` holds the VisibleCells to publish),
+    "out_of_order" (stamped before the last mapped frame, within
+    ``clock_jump_back_s``: dropped, the memory would reject it as stale),
+    "no_pose" (no ``T_world_camera`` and no odometry around the stamp: dropped) or
+    "rejected" (bad input, ``error`` says why). ``clock_reset_s`` is how far the
+    source clock jumped back when it did by more than ``clock_jump_back_s`` (the
+    frame then goes on to be mapped: a restarted simulator).
+    """
+
+    result: str
+    error: str = ""
+    clock_reset_s: float | None = None
+    projection: Projection | None = None
+
+
+@dataclass(frozen=True)
+class OccupancyWindow:
+    """The occupancy grid to publish: cells ``bounds`` rendered, stamped ``stamp``."""
+
+    stamp: float
+    bounds: tuple[int, int, int, int]
+    data: np.ndarray | None          # None when the window exceeds max_query_cells
+
+    @property
+    def too_big(self) -> bool:
+        return self.data is None
+
+
+class MapperStep:
+    """The mapper service's behaviour, transport-free: the node and the lockstep study
+    both give it frames with their saliency (joined by seq by the caller) and odometry.
+
+    Decisions it makes: frame ordering (an older frame is dropped unless the clock
+    jumped back by more than ``clock_jump_back_s``, a reset), the camera pose from
+    odometry when a frame has none, whether occupancy is built here
+    (``occupancy_source``) and which occupancy window is published. Not
+    thread-safe: the caller serialises calls.
+    """
+
+    def __init__(self, params: MapperParams | None = None):
+        self.p = params or MapperParams()
+        self.reproj = Reprojector(self.p)
+        self.occ = OccupancyMap(self.p, max_extent_m=self.p.max_extent_m)
+        base_T_camera = np.asarray(self.p.base_T_camera, dtype=np.float64).reshape(4, 4)
+        self.odom = OdometryBuffer(base_T_camera, self.p.odom_gap_max_s)
+        self.builds_occupancy = self.p.occupancy_source == "mapper"
+        self.camera_xy: tuple[float, float] | None = None
+        self.last_stamp = 0.0
+        self.mapped_any = False
+
+    def odometry(self, stamp: float, position, orientation, linear_velocity=(0, 0, 0),
+                 angular_velocity=(0, 0, 0)) -> None:
+        self.odom.add(stamp, position, orientation, linear_velocity, angular_velocity)
+
+    def frame(self, stamp: float, depth: np.ndarray, K, T_world_camera,
+              saliency: np.ndarray) -> FrameOutcome:
+        """Map one frame; ``T_world_camera`` None: the pose comes from odometry."""
+        reset = None
+        if self.mapped_any and stamp < self.last_stamp:
+            if stamp >= self.last_stamp - self.p.clock_jump_back_s:
+                return FrameOutcome("out_of_order")
+            reset = self.last_stamp - stamp
+        T = T_world_camera
+        if T is None:
+            T = self.odom.camera_pose_at(stamp)
+            if T is None:
+                return FrameOutcome("no_pose", f"no odometry within {self.p.odom_gap_max_s} s "
+                                               f"of stamp {stamp:.3f}", reset)
+        try:
+            proj = self.reproj.project(depth, K, T, saliency)
+        except ValueError as exc:
+            return FrameOutcome("rejected", str(exc), reset)
+        if self.builds_occupancy:
+            self.occ.integrate(proj.touched, proj.occupied)
+        self.camera_xy = proj.camera_xy
+        self.last_stamp = stamp
+        self.mapped_any = True
+        return FrameOutcome("mapped", clock_reset_s=reset, projection=proj)
+
+    def bounds_for(self, kind: str, window=None, point=None) -> tuple[int, int, int, int]:
+        """Cell bounds of the whole map, a metric window ``(x0, y0, x1, y1)`` or a point."""
+        res = self.p.resolution_m
+        if kind == "whole":
+            b = self.occ.bounds_cells()
+            return b if b is not None else (0, 0, 1, 1)
+        if kind == "window":
+            return window_to_cells(*window, res)
+        i0, j0, _, _ = window_to_cells(point[0], point[1], point[0], point[1], res)
+        return i0, j0, i0 + 1, j0 + 1
+
+    def occupancy_window(self) -> OccupancyWindow | None:
+        """The grid to publish: ``occupancy_window_m`` around the camera (0: the whole
+        map); None before the first frame."""
+        if self.camera_xy is None:
+            return None
+        side = self.p.occupancy_window_m
+        if side > 0:
+            x, y = self.camera_xy
+            b = self.bounds_for("window", (x - side / 2, y - side / 2, x + side / 2,
+                                           y + side / 2))
+        else:
+            b = self.bounds_for("whole")
+        if (b[2] - b[0]) * (b[3] - b[1]) > self.p.max_query_cells:
+            return OccupancyWindow(self.last_stamp, b, None)
+        return OccupancyWindow(self.last_stamp, b, self.occ.render(*b))

@@ -33,19 +33,8 @@ import zenoh
 from common.config import MapperConfig
 from common.runtime import Service
 from common.schema import OccupancyGrid, Odometry, RgbdFrame, SaliencyMap, VisibleCells
-from services.mapper.core import (MapperParams, OccupancyMap, OdometryBuffer, Reprojector,
-                                  SeqJoiner)
-from services.tilegrid import grid_to_json, parse_map_query, window_to_cells
-
-
-def params_from_config(cfg: MapperConfig) -> MapperParams:
-    return MapperParams(
-        resolution_m=cfg.resolution_m, min_height_m=cfg.min_height_m,
-        floor_tolerance_m=cfg.floor_tolerance_m, max_height_m=cfg.max_height_m,
-        min_range_m=cfg.min_range_m, max_range_m=cfg.max_ray_m, max_rays=cfg.max_rays,
-        log_odds_hit=cfg.log_odds_hit, log_odds_miss=cfg.log_odds_miss,
-        log_odds_min=cfg.log_odds_min, log_odds_max=cfg.log_odds_max,
-        occupied_threshold=cfg.occupied_threshold, free_threshold=cfg.free_threshold)
+from services.mapper.core import MapperStep, SeqJoiner
+from services.tilegrid import grid_to_json, parse_map_query
 
 
 class MapperNode(Service):
@@ -55,22 +44,16 @@ class MapperNode(Service):
 
     def __init__(self, cfg: MapperConfig, runtime=None):
         super().__init__(cfg, runtime)
-        self.params = params_from_config(cfg)
-        self.reproj = Reprojector(self.params)
-        self.occ = OccupancyMap(self.params, max_extent_m=cfg.max_extent_m)
-        base_T_camera = np.asarray(cfg.base_T_camera, dtype=np.float64).reshape(4, 4)
-        self.odom = OdometryBuffer(base_T_camera, cfg.odom_gap_max_s)
+        self.step = MapperStep(cfg)          # the config section is the core's MapperParams
+        self.occ = self.step.occ
         self.joiner = SeqJoiner(cfg.join_buffer, cfg.join_timeout_s)
-        self.lock = threading.Lock()        # joiner, odometry buffer, maps
-        self._camera_xy: tuple[float, float] | None = None
-        self._last_stamp = 0.0
-        self._mapped_any = False
+        self.lock = threading.Lock()        # joiner, step (odometry buffer, maps)
         self._occ_seq = 0
 
     def setup(self) -> None:
         self.pub_visible = self.publisher(self.keys.map_visible, kind="frame",
                                           schema="ame.VisibleCells/v1")
-        self.external_occupancy = self.cfg.occupancy_source == "external"
+        self.external_occupancy = not self.step.builds_occupancy
         self.subscribe(self.keys.odom, Odometry, self.on_odom)
         self.subscribe(self.keys.saliency, SaliencyMap, self.on_saliency)
         self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
@@ -86,15 +69,15 @@ class MapperNode(Service):
 
     def extra_status(self) -> dict:
         with self.lock:
-            return {"map": {"tiles": self.occ.grid.n_tiles, "camera_xy": self._camera_xy,
+            return {"map": {"tiles": self.occ.grid.n_tiles, "camera_xy": self.step.camera_xy,
                             "join_pending": self.joiner.pending()}}
 
     # ------------------------------------------------------------------ inputs
 
     def on_odom(self, msg: Odometry, _sample) -> None:
         with self.lock:
-            self.odom.add(msg.stamp, msg.position, msg.orientation, msg.linear_velocity,
-                          msg.angular_velocity)
+            self.step.odometry(msg.stamp, msg.position, msg.orientation, msg.linear_velocity,
+                               msg.angular_velocity)
 
     def on_frame(self, msg: RgbdFrame, _sample) -> None:
         item = (msg.stamp, msg.depth, msg.K, msg.T_world_camera)   # the RGB is not needed
@@ -131,69 +114,47 @@ class MapperNode(Service):
     def process(self, seq: int, frame, saliency: np.ndarray) -> None:
         stamp, depth, K, T = frame
         with self.lock:
-            if self._mapped_any and stamp < self._last_stamp:
-                if stamp >= self._last_stamp - self.cfg.clock_jump_back_s:
-                    self.count("dropped_out_of_order")  # memory would reject it as stale
-                    return
-                self.count("clock_resets")              # e.g. a restarted simulator
-                self.log.warning("source clock jumped back %.3f s (frame %d)",
-                                 self._last_stamp - stamp, seq)
-            if T is None:
-                T = self.odom.camera_pose_at(stamp)
-                if T is None:
-                    self.count("dropped_no_pose")
-                    self.rlog.warning("pose", f"dropped frame {seq}: no odometry within "
-                                              f"{self.cfg.odom_gap_max_s} s of stamp {stamp:.3f}")
-                    return
-            try:
-                proj = self.reproj.project(depth, K, T, saliency)
-            except ValueError as exc:
-                self.reject(f"frame {seq}: {exc}", "camera/rgbd")
-                return
-            if not self.external_occupancy:
-                self.occ.integrate(proj.touched, proj.occupied)
-            self._camera_xy = proj.camera_xy
-            self._last_stamp = stamp
-            self._mapped_any = True
-            # published under the lock so that VisibleCells leave in stamp order
-            self.put(self.pub_visible, VisibleCells(
-                stamp=stamp, seq=seq, resolution_m=self.cfg.resolution_m, cells=proj.cells,
-                saliency=proj.saliency, camera_xy=proj.camera_xy))
-        self.count("frames_mapped")
+            out = self.step.frame(stamp, depth, K, T, saliency)
+            proj = out.projection
+            if proj is not None:
+                # published under the lock so that VisibleCells leave in stamp order
+                self.put(self.pub_visible, VisibleCells(
+                    stamp=stamp, seq=seq, resolution_m=self.cfg.resolution_m,
+                    cells=proj.cells, saliency=proj.saliency, camera_xy=proj.camera_xy))
+        if out.clock_reset_s is not None:
+            self.count("clock_resets")              # e.g. a restarted simulator
+            self.log.warning("source clock jumped back %.3f s (frame %d)", out.clock_reset_s,
+                             seq)
+        if out.result == "out_of_order":
+            self.count("dropped_out_of_order")      # memory would reject it as stale
+        elif out.result == "no_pose":
+            self.count("dropped_no_pose")
+            self.rlog.warning("pose", f"dropped frame {seq}: {out.error}")
+        elif out.result == "rejected":
+            self.reject(f"frame {seq}: {out.error}", "camera/rgbd")
+        else:
+            self.count("frames_mapped")
 
     # ------------------------------------------------------------------ outputs
 
     def _bounds_for(self, kind: str, window=None, point=None):
-        res = self.cfg.resolution_m
-        if kind == "whole":
-            b = self.occ.bounds_cells()
-            return b if b is not None else (0, 0, 1, 1)
-        if kind == "window":
-            return window_to_cells(*window, res)
-        i0, j0, _, _ = window_to_cells(point[0], point[1], point[0], point[1], res)
-        return i0, j0, i0 + 1, j0 + 1
+        return self.step.bounds_for(kind, window, point)
 
     def publish_occupancy(self) -> None:
         with self.lock:
-            if self._camera_xy is None:
-                return
-            side = self.cfg.occupancy_window_m
-            if side > 0:
-                x, y = self._camera_xy
-                b = self._bounds_for("window", (x - side / 2, y - side / 2,
-                                                x + side / 2, y + side / 2))
-            else:
-                b = self._bounds_for("whole")
-            if (b[2] - b[0]) * (b[3] - b[1]) > self.cfg.max_query_cells:
-                self.rlog.warning("occ_size", "occupancy map exceeds max_query_cells; "
-                                              "set occupancy_window_m")
-                return
-            data = self.occ.render(*b)
-            stamp = self._last_stamp
+            win = self.step.occupancy_window()
+        if win is None:
+            return
+        if win.too_big:
+            self.rlog.warning("occ_size", "occupancy map exceeds max_query_cells; "
+                                          "set occupancy_window_m")
+            return
+        b = win.bounds
         self._occ_seq += 1
         res = self.cfg.resolution_m
-        self.put(self.pub_occ, OccupancyGrid(stamp=stamp, seq=self._occ_seq, resolution_m=res,
-                                             origin=(b[0] * res, b[1] * res), data=data))
+        self.put(self.pub_occ, OccupancyGrid(stamp=win.stamp, seq=self._occ_seq,
+                                             resolution_m=res, origin=(b[0] * res, b[1] * res),
+                                             data=win.data))
 
     def on_query(self, query: zenoh.Query) -> None:
         try:
@@ -211,7 +172,7 @@ class MapperNode(Service):
                                 f"{self.cfg.max_query_cells}; ask for a window x0,y0,x1,y1")
                 return
             data = self.occ.render(i0, j0, i1, j1)
-            stamp = self._last_stamp
+            stamp = self.step.last_stamp
         res = self.cfg.resolution_m
         origin = (i0 * res, j0 * res)
         if q.fmt == "json":

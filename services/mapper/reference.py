@@ -34,7 +34,7 @@ def visible_cells(depth, K, T_world_camera, saliency, p: MapperParams) -> dict:
     """
     pts, idx = reproject(depth, K, T_world_camera)
     z = depth.ravel()[idx]
-    keep = (z >= p.min_range_m) & (z <= p.max_range_m)
+    keep = (z >= p.min_range_m) & (z <= p.max_ray_m)
     keep &= (pts[:, 2] > p.min_height_m + p.floor_tolerance_m) & (pts[:, 2] <= p.max_height_m)
     pts, idx = pts[keep], idx[keep]
     cells = np.floor(pts[:, :2] / p.resolution_m).astype(np.int64)
@@ -50,7 +50,7 @@ def visible_cells(depth, K, T_world_camera, saliency, p: MapperParams) -> dict:
 def floor_cells(depth, K, T_world_camera, p: MapperParams) -> set:
     pts, idx = reproject(depth, K, T_world_camera)
     z = depth.ravel()[idx]
-    keep = (z >= p.min_range_m) & (z <= p.max_range_m)
+    keep = (z >= p.min_range_m) & (z <= p.max_ray_m)
     keep &= np.abs(pts[:, 2] - p.min_height_m) <= p.floor_tolerance_m
     cells = np.floor(pts[keep, :2] / p.resolution_m).astype(np.int64)
     return {(int(i), int(j)) for i, j in cells}

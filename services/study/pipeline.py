@@ -38,8 +38,7 @@ from services.device.node import mapping_from_config
 from services.haptics.core import (HapticsEngine, extract_obstacles, forces,
                                    yaw_from_quaternion)
 from services.haptics.node import params_from_config as haptics_params
-from services.mapper.core import OccupancyMap, Reprojector
-from services.mapper.node import params_from_config as mapper_params
+from services.mapper.core import MapperStep
 from services.memory.core import MemoryStep
 from services.tilegrid import window_to_cells
 from services.saliency.node import pipeline_from_config
@@ -86,24 +85,27 @@ class Perception:
     def __init__(self, cfg: Configs):
         self.cfg = cfg
         self.saliency = pipeline_from_config(cfg.saliency)
-        mp = mapper_params(cfg.mapper)
-        self.reproj = Reprojector(mp)
-        self.occ = OccupancyMap(mp, max_extent_m=cfg.mapper.max_extent_m)
+        self.mapper = MapperStep(cfg.mapper)
         self.memory = MemoryStep(cfg.memory)
+        self.occ = self.mapper.occ
         self.mem = self.memory.mem
-        self.camera_xy: tuple[float, float] | None = None
         self.timing = {"saliency": 0.0, "mapper": 0.0, "memory": 0.0}
 
+    @property
+    def camera_xy(self) -> tuple[float, float] | None:
+        return self.mapper.camera_xy
+
     def frame(self, stamp_s: float, rgb, depth, K, T_world_camera):
-        """One frame through the chain; returns (saliency map, projection)."""
+        """One frame through the chain; returns (saliency map, projection or None)."""
         t0 = time.perf_counter()
         sal = self.saliency(rgb, depth)
         t1 = time.perf_counter()
-        proj = self.reproj.project(depth, K, T_world_camera, sal)
-        self.occ.integrate(proj.touched, proj.occupied)
-        self.camera_xy = proj.camera_xy
+        out = self.mapper.frame(stamp_s, depth, K, T_world_camera, sal)
+        proj = out.projection
         t2 = time.perf_counter()
-        self.mem.update(stamp_s, proj.cells, proj.saliency)
+        if proj is not None:
+            self.memory.visible(stamp_s, proj.cells, proj.saliency, self.cfg.mapper.resolution_m,
+                                proj.camera_xy)
         t3 = time.perf_counter()
         self.timing["saliency"] += t1 - t0
         self.timing["mapper"] += t2 - t1
@@ -112,19 +114,14 @@ class Perception:
 
     def occupancy_window(self):
         """(data, origin, resolution) as the mapper publishes it (window around the camera)."""
+        win = self.mapper.occupancy_window()
         res = self.cfg.mapper.resolution_m
-        side = self.cfg.mapper.occupancy_window_m
-        x, y = self.camera_xy
-        i0, j0, i1, j1 = window_to_cells(x - side / 2, y - side / 2, x + side / 2,
-                                         y + side / 2, res)
-        return self.occ.render(i0, j0, i1, j1), (i0 * res, j0 * res), res
+        return win.data, (win.bounds[0] * res, win.bounds[1] * res), res
 
-    def attentiveness_window(self, robot_xy=None):
+    def attentiveness_window(self):
         """(data, origin, resolution) as the memory publishes it: a window around the
         robot, whose position the memory takes from VisibleCells.camera_xy."""
-        half = self.cfg.memory.window_m / 2
-        x, y = robot_xy if robot_xy is not None else self.camera_xy
-        origin, data = self.mem.window(x - half, y - half, x + half, y + half)
+        _stamp, origin, data = self.memory.window()
         return data, origin, self.cfg.memory.resolution_m
 
 
