@@ -45,7 +45,6 @@ from services.haptics.core import (  # noqa: E402
     extract_obstacles,
     forces,
 )
-from services.haptics.node import params_from_config  # noqa: E402
 
 K = Keys()
 
@@ -349,7 +348,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-node", action="store_true", help="only computation + calibration")
     args = ap.parse_args(argv)
     cfg = HapticsConfig()
-    p, _ = params_from_config(cfg)
+    p = cfg                   # the config section is the core's GpfParams
 
     print("## 1. Force computation (AMGPF + GPF pair per tick), median")
     print(f"{'cells':>7} | {'vectorised us':>13} | {'naive loop us':>13} | {'speed-up':>8} | "

@@ -30,6 +30,7 @@ import json5
 
 from common.keys import check_robot_id
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
+from services.haptics.core import HapticsParams
 from services.mapper.core import MapperParams
 from services.memory.core import MemoryParams
 
@@ -197,43 +198,12 @@ class MemoryConfig(MemoryParams, Section):
     max_query_cells: int = param(12_000_000, Int(1, 16_000_000))  # larger get replies refused
 
 
-@dataclass
-class HapticsConfig(Section):
-    SECTION: ClassVar[str] = "haptics"
-    mode: str = "amgpf"
-    gamma: float = 0.65               # paper: 0.65
-    n: float = 1.0                    # risk emphasis (paper: 1)
-    t_safe_s: float = 2.0
-    d_safe_m: float = 1.0
-    alpha: float = 0.3                # calibrated: GPF ~10 N at a working-area centre
-    gain: float = 1.5                 # G (see docs/haptics.md, calibration)
-    force_scale_n: float = 19.67      # ame calibrate: GPF 10 N at the areas (calibration.json)
-    footprint_radius_m: float = 0.25  # robot footprint: a disc (wheels at +-0.24 m)
-    min_distance_m: float = 0.01      # d_i lower bound (cells inside the footprint)
-    obstacle_radius_m: float = 1.5    # O: occupied cells within this of the robot
-    occupied_threshold: int = 50      # occupancy value counted as an obstacle
-    extraction_margin_m: float = 0.5  # extra radius extracted per map, re-extract after margin/2
-    cap_amgpf_to_gpf: bool = False    # bound |AMGPF| by |GPF| (not in the paper)
-    rate_hz: float = 1000.0
-    realtime_priority: int = 0        # >0: SCHED_FIFO priority for the loop thread (Linux)
-    odom_stale_s: float = 0.1
-    attentiveness_stale_s: float = 0.5
-    occupancy_stale_s: float = 2.0
+@dataclass(frozen=True)
+class HapticsConfig(HapticsParams, Section):
+    """The haptics service: the core's :class:`HapticsParams` plus the node's own fields."""
 
-    def validate(self):
-        s = self.SECTION
-        check_choice(s, "mode", self.mode, ("amgpf", "gpf", "lh"))
-        if not _num_ok(self.gamma) or not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"{s}.gamma: must be in [0, 1] (got {self.gamma!r})")
-        check_positive(s, "n", self.n, allow_zero=True)
-        for name in ("t_safe_s", "d_safe_m", "gain", "force_scale_n", "obstacle_radius_m",
-                     "rate_hz", "odom_stale_s", "attentiveness_stale_s", "occupancy_stale_s",
-                     "min_distance_m", "extraction_margin_m"):
-            check_positive(s, name, getattr(self, name))
-        check_positive(s, "alpha", self.alpha, allow_zero=True)
-        check_positive(s, "footprint_radius_m", self.footprint_radius_m, allow_zero=True)
-        check_range(s, "occupied_threshold", self.occupied_threshold, 1, 100)
-        check_range(s, "realtime_priority", self.realtime_priority, 0, 99)
+    rate_hz: float = param(1000.0, POSITIVE)
+    realtime_priority: int = param(0, Int(0, 99))   # >0: SCHED_FIFO priority (Linux)
 
 
 @dataclass

@@ -216,9 +216,9 @@ def grid_with_wall():
 
 
 def engine(mode="amgpf"):
-    return HapticsEngine(params=P, limits=StaleLimits(odom_stale_after_s=0.2,
-                                                      map_stale_after_s=2.0,
-                                                      attn_stale_after_s=1.0),
+    return HapticsEngine(params=P, limits=StaleLimits(odom_stale_s=0.2,
+                                                      occupancy_stale_s=2.0,
+                                                      attentiveness_stale_s=1.0),
                          mode=mode)
 
 

@@ -215,15 +215,18 @@ def test_process_starts_publishes_and_exits_cleanly_on_sigint(zenoh_router, zses
 
 
 def test_config_files_load_and_match_the_core_defaults():
-    from common.config import load_service_config
-    from services.haptics.core import GpfParams
-    from services.haptics.node import params_from_config
-
-    hcfg, _ = load_service_config(HapticsConfig, os.path.join(ROOT, "deploy/config/haptics.json5"))
-    assert params_from_config(hcfg)[0] == GpfParams() == params_from_config(HapticsConfig())[0]
-    dcfg, _ = load_service_config(DeviceConfig, os.path.join(ROOT, "deploy/config/device.json5"))
     import dataclasses
 
+    from common.config import load_service_config
+    from services.haptics.core import GpfParams, HapticsParams
+
+    hcfg, _ = load_service_config(HapticsConfig, os.path.join(ROOT, "deploy/config/haptics.json5"))
+    assert dataclasses.replace(hcfg, realtime_priority=0) == HapticsConfig()
+    # the config section is the core's parameters: the same fields, the same defaults
+    for core in (GpfParams, HapticsParams):
+        for f in dataclasses.fields(core):
+            assert getattr(HapticsConfig(), f.name) == getattr(core(), f.name), f.name
+    dcfg, _ = load_service_config(DeviceConfig, os.path.join(ROOT, "deploy/config/device.json5"))
     assert dataclasses.replace(dcfg, realtime_priority=0) == DeviceConfig()
     with pytest.raises(ValueError, match="haptics.gamma"):
         load_service_config(HapticsConfig, None, {"gamma": 2.0})

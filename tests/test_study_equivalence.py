@@ -21,9 +21,8 @@ from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid, Odometr
                            SchemaError)
 from common.testing import start_service_thread, wait_for
 from common.tools import get_one, service_status
-from services.haptics.core import HapticsEngine, yaw_from_quaternion
+from services.haptics.core import HapticsStep
 from services.haptics.node import HapticsNode
-from services.haptics.node import params_from_config as haptics_params
 from services.mapper.node import MapperNode
 from services.memory.node import MemoryNode
 from services.saliency.node import SaliencyNode
@@ -110,12 +109,11 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
 
         # the same force for the same odometry
         o = odoms[-1]
-        engine = HapticsEngine(*haptics_params(cfg.haptics), mode="amgpf")
-        engine.update_occupancy(lock_occ, lock_occ_origin, cfg.mapper.resolution_m, 0.0)
-        engine.update_attentiveness(lock_attn, lock_origin, cfg.memory.resolution_m, 0.0)
-        engine.update_odometry(o.position[:2], yaw_from_quaternion(*o.orientation),
-                               o.linear_velocity[:2], 0.0)
-        expected = engine.compute(0.0)
+        step = HapticsStep(cfg.haptics)
+        step.occupancy(lock_occ, lock_occ_origin, cfg.mapper.resolution_m, 0.0)
+        step.attentiveness(lock_attn, lock_origin, cfg.memory.resolution_m, 0.0)
+        step.odometry(0.0, o.position, o.orientation, o.linear_velocity, 0.0)
+        expected = step.tick(0.0)
         assert expected.attentiveness_ok and expected.n_obstacles > 0
         assert np.hypot(*expected.force) > 0.1
 

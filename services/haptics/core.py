@@ -34,49 +34,32 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
+
+from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, OneOf, Params, param
 
 MODES = ("amgpf", "gpf", "lh")
 
 
-def _positive(name: str, value: float) -> None:
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name}: must be a finite number > 0 (got {value!r})")
-
-
 @dataclass(frozen=True)
-class GpfParams:
+class GpfParams(Params):
     """Parameters of eqs. (6)-(11). Defaults: see docs/haptics.md (calibration)."""
 
-    t_safe_s: float = 2.0
-    d_safe_m: float = 1.0
-    alpha: float = 0.3
-    gain: float = 1.5  # G
-    n: float = 1.0
-    gamma: float = 0.65
-    force_scale_n: float = 19.67  # ame calibrate (services/study/calibration.json)
-    footprint_radius_m: float = 0.25
-    min_distance_m: float = 0.01
-    obstacle_radius_m: float = 1.5
-    occupied_threshold: int = 50
-    cap_amgpf_to_gpf: bool = False
-
-    def __post_init__(self) -> None:
-        for name in ("t_safe_s", "d_safe_m", "gain", "force_scale_n", "min_distance_m",
-                     "obstacle_radius_m"):
-            _positive(name, float(getattr(self, name)))
-        if not (math.isfinite(self.alpha) and self.alpha >= 0):
-            raise ValueError(f"alpha: must be >= 0 (got {self.alpha!r})")
-        if not (math.isfinite(self.n) and self.n >= 0):
-            raise ValueError(f"n: must be >= 0 (got {self.n!r})")
-        if not (0.0 <= self.gamma <= 1.0):
-            raise ValueError(f"gamma: must be in [0, 1] (got {self.gamma!r})")
-        if not (math.isfinite(self.footprint_radius_m) and self.footprint_radius_m >= 0):
-            raise ValueError(f"footprint_radius_m: must be >= 0 (got {self.footprint_radius_m!r})")
-        if not (1 <= int(self.occupied_threshold) <= 100):
-            raise ValueError("occupied_threshold: must be in [1, 100] "
-                             f"(got {self.occupied_threshold!r})")
+    SECTION: ClassVar[str] = "haptics"
+    t_safe_s: float = param(2.0, POSITIVE)
+    d_safe_m: float = param(1.0, POSITIVE)
+    alpha: float = param(0.3, NON_NEGATIVE)           # calibrated: GPF ~10 N at a working area
+    gain: float = param(1.5, POSITIVE)                # G (see docs/haptics.md, calibration)
+    n: float = param(1.0, NON_NEGATIVE)               # risk emphasis of the weights (paper: 1)
+    gamma: float = param(0.65, UNIT)                  # attention reduction (paper: 0.65)
+    force_scale_n: float = param(19.67, POSITIVE)     # ame calibrate (study/calibration.json)
+    footprint_radius_m: float = param(0.25, NON_NEGATIVE)  # robot = disc (wheels at +-0.24 m)
+    min_distance_m: float = param(0.01, POSITIVE)     # d_i lower bound (inside the footprint)
+    obstacle_radius_m: float = param(1.5, POSITIVE)   # O: occupied cells within this
+    occupied_threshold: int = param(50, Int(1, 100))  # occupancy value counted as an obstacle
+    cap_amgpf_to_gpf: bool = False                    # bound |AMGPF| by |GPF| (not in the paper)
 
 
 class Workspace:
@@ -317,16 +300,21 @@ class SourceLag:
 
 
 @dataclass(frozen=True)
-class StaleLimits:
-    odom_stale_after_s: float = 0.2
-    map_stale_after_s: float = 2.0
-    attn_stale_after_s: float = 1.0
-    extraction_margin_m: float = 0.5
+class StaleLimits(Params):
+    """How old each input may be (the fail-safe rules of :class:`HapticsEngine`)."""
 
-    def __post_init__(self) -> None:
-        for name in ("odom_stale_after_s", "map_stale_after_s", "attn_stale_after_s",
-                     "extraction_margin_m"):
-            _positive(name, float(getattr(self, name)))
+    SECTION: ClassVar[str] = "haptics"
+    odom_stale_s: float = param(0.1, POSITIVE)            # older: zero force, "stale_odom"
+    attentiveness_stale_s: float = param(0.5, POSITIVE)   # older: m = 0 (plain GPF)
+    occupancy_stale_s: float = param(2.0, POSITIVE)       # older: kept, status "stale_map"
+    extraction_margin_m: float = param(0.5, POSITIVE)     # extra radius extracted per map
+
+
+@dataclass(frozen=True)
+class HapticsParams(StaleLimits, GpfParams):
+    """Everything the haptics step needs: the force law, the limits, the start mode."""
+
+    mode: str = param("amgpf", OneOf(MODES))          # switch at run time: haptics/mode
 
 
 @dataclass(frozen=True)
@@ -466,12 +454,12 @@ class HapticsEngine:
         mode, odom, obs, grid = self.mode, self._odom, self._obs, self._grid
         if odom is None:
             return self._zero(mode, "no_odom")
-        if now_s - odom.rx_s > self.limits.odom_stale_after_s:
+        if now_s - odom.rx_s > self.limits.odom_stale_s:
             return self._zero(mode, "stale_odom")
         if obs is None or grid is None:
             return self._zero(mode, "no_map")
-        status = "stale_map" if now_s - grid.rx_s > self.limits.map_stale_after_s else "ok"
-        attn_ok = obs.attn is not None and now_s - obs.attn_rx_s <= self.limits.attn_stale_after_s
+        status = "stale_map" if now_s - grid.rx_s > self.limits.occupancy_stale_s else "ok"
+        attn_ok = obs.attn is not None and now_s - obs.attn_rx_s <= self.limits.attentiveness_stale_s
         factor = obs.factor if (mode == "amgpf" and attn_ok) else None
         pair = forces(obs.xs, obs.ys, None, odom.xy, odom.vel, self.params, ws=self._ws,
                       factor=factor)
@@ -490,3 +478,58 @@ class HapticsEngine:
     def _zero(mode: str, status: str) -> HapticOutput:
         return HapticOutput(mode=mode, force=(0.0, 0.0), force_gpf=(0.0, 0.0), status=status,
                             attentiveness_ok=False, n_obstacles=0)
+
+
+# ---------------------------------------------------------------- the step
+
+
+@dataclass(frozen=True)
+class OdometryOutcome:
+    age_s: float
+    late: bool             # older than odom_stale_s (a backlog delivered after a cut)
+    error: str = ""        # non-empty: refused (non-finite values), the previous one is kept
+
+
+class HapticsStep:
+    """The haptics service's behaviour, transport-free: the node (on its 1 kHz loop) and
+    the lockstep study (at sim time) both feed it decoded inputs and call :meth:`tick`.
+
+    Decisions it makes, beside the engine's fail-safe rules: how old an odometry
+    sample is, judged by its source stamp (:class:`SourceLag`: a backlog that
+    arrives late counts as old), and the mode. ``now_s`` is the caller's clock
+    (monotonic receive time in the node, sim time in the study).
+    """
+
+    def __init__(self, params: HapticsParams | None = None):
+        self.p = params or HapticsParams()
+        self.engine = HapticsEngine(params=self.p, limits=self.p, mode=self.p.mode)
+        self.odom_lag = SourceLag(tolerance_s=self.p.odom_stale_s)
+
+    @property
+    def mode(self) -> str:
+        return self.engine.mode
+
+    def set_mode(self, mode: str) -> None:
+        self.engine.set_mode(mode)
+
+    def odometry(self, stamp_s: float, position, orientation, linear_velocity,
+                 now_s: float) -> OdometryOutcome:
+        """One odometry sample: its age judged by the source stamp (its effective receive
+        time is ``now_s - age``), whether that is late, and the error if it was refused."""
+        age = self.odom_lag.age(stamp_s, now_s)
+        try:
+            yaw = yaw_from_quaternion(*orientation)
+            self.engine.update_odometry(position[:2], yaw, linear_velocity[:2], now_s - age)
+        except ValueError as exc:
+            return OdometryOutcome(age, age > self.p.odom_stale_s, str(exc))
+        return OdometryOutcome(age, age > self.p.odom_stale_s)
+
+    def occupancy(self, data: np.ndarray, origin_xy, resolution_m: float, now_s: float) -> None:
+        self.engine.update_occupancy(data, origin_xy, resolution_m, now_s)
+
+    def attentiveness(self, data: np.ndarray, origin_xy, resolution_m: float,
+                      now_s: float) -> None:
+        self.engine.update_attentiveness(data, origin_xy, resolution_m, now_s)
+
+    def tick(self, now_s: float) -> HapticOutput:
+        return self.engine.compute(now_s)

@@ -37,22 +37,7 @@ from common.schema import (
     SchemaError,
     now_s,
 )
-from services.haptics.core import (GpfParams, HapticsEngine, SourceLag, StaleLimits,
-                                   yaw_from_quaternion)
-
-
-def params_from_config(cfg: HapticsConfig) -> tuple[GpfParams, StaleLimits]:
-    params = GpfParams(t_safe_s=cfg.t_safe_s, d_safe_m=cfg.d_safe_m, alpha=cfg.alpha,
-                       gain=cfg.gain, n=cfg.n, gamma=cfg.gamma, force_scale_n=cfg.force_scale_n,
-                       footprint_radius_m=cfg.footprint_radius_m,
-                       min_distance_m=cfg.min_distance_m, obstacle_radius_m=cfg.obstacle_radius_m,
-                       occupied_threshold=cfg.occupied_threshold,
-                       cap_amgpf_to_gpf=cfg.cap_amgpf_to_gpf)
-    limits = StaleLimits(odom_stale_after_s=cfg.odom_stale_s,
-                         map_stale_after_s=cfg.occupancy_stale_s,
-                         attn_stale_after_s=cfg.attentiveness_stale_s,
-                         extraction_margin_m=cfg.extraction_margin_m)
-    return params, limits
+from services.haptics.core import HapticsStep
 
 
 class PeriodStats:
@@ -87,10 +72,9 @@ class HapticsNode(Service):
     name = "haptics"
 
     def setup(self) -> None:
-        params, limits = params_from_config(self.cfg)
-        self.engine = HapticsEngine(params=params, limits=limits, mode=self.cfg.mode)
+        self.step = HapticsStep(self.cfg)   # the config section is the core's HapticsParams
+        self.engine = self.step.engine
         self.periods = PeriodStats()
-        self.odom_lag = SourceLag(tolerance_s=self.cfg.odom_stale_s)
         self._seq = 0
         self._last_status = None
         self._last_attn_ok = None
@@ -111,23 +95,19 @@ class HapticsNode(Service):
     def on_odom(self, msg: Odometry, _sample) -> None:
         # Judge freshness by the source stamp too: a backlog delivered after a network
         # cut arrives now but is old (SourceLag); its effective receive time is then old.
-        now = time.monotonic()
-        age = self.odom_lag.age(msg.stamp, now)
-        if age > self.cfg.odom_stale_s:
+        out = self.step.odometry(msg.stamp, msg.position, msg.orientation,
+                                 msg.linear_velocity, time.monotonic())
+        if out.late:
             self.count("odom_late")
-        yaw = yaw_from_quaternion(*msg.orientation)
-        try:
-            self.engine.update_odometry(msg.position[:2], yaw, msg.linear_velocity[:2],
-                                        now - age)
-        except ValueError as exc:
-            self.reject(str(exc), "odom")
+        if out.error:
+            self.reject(out.error, "odom")
 
     def on_occupancy(self, msg: OccupancyGrid, _sample) -> None:
-        self._engine_call("occupancy", self.engine.update_occupancy, msg.data, msg.origin,
+        self._engine_call("occupancy", self.step.occupancy, msg.data, msg.origin,
                           msg.resolution_m)
 
     def on_attentiveness(self, msg: AttentivenessMap, _sample) -> None:
-        self._engine_call("attentiveness", self.engine.update_attentiveness, msg.data,
+        self._engine_call("attentiveness", self.step.attentiveness, msg.data,
                           msg.origin, msg.resolution_m)
 
     def on_mode(self, payload: bytes, _sample) -> None:
@@ -136,9 +116,9 @@ class HapticsNode(Service):
             self.reject(f"not a HapticModeCommand nor one of {HAPTIC_MODES}: {payload[:40]!r}",
                         "mode")
             return
-        if mode != self.engine.mode:
-            self.log.info("mode %s -> %s", self.engine.mode, mode)
-        self.engine.set_mode(mode)
+        if mode != self.step.mode:
+            self.log.info("mode %s -> %s", self.step.mode, mode)
+        self.step.set_mode(mode)
 
     # -- the 1 kHz loop
     def _loop(self) -> None:
@@ -165,7 +145,7 @@ class HapticsNode(Service):
                 self.count("loop_resync")
 
     def _tick(self, now: float) -> None:
-        out = self.engine.compute(now)
+        out = self.step.tick(now)
         if out.status != self._last_status:
             log = self.log.info if out.status == "ok" else self.log.warning
             log("status %s -> %s", self._last_status, out.status)
@@ -182,7 +162,7 @@ class HapticsNode(Service):
                                        n_obstacles=out.n_obstacles, force_gpf=out.force_gpf))
 
     def extra_status(self) -> dict:
-        return {"mode": self.engine.mode, "status": self._last_status,
+        return {"mode": self.step.mode, "status": self._last_status,
                 "attentiveness_ok": self._last_attn_ok, "loop": self.periods.summary()}
 
 

@@ -26,7 +26,7 @@ the attentiveness map at 10 Hz, as the services publish them.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -35,9 +35,7 @@ from common.config import (DeviceConfig, HapticsConfig, MapperConfig, MemoryConf
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.device.mapping import DeviceMapping
 from services.device.node import mapping_from_config
-from services.haptics.core import (HapticsEngine, extract_obstacles, forces,
-                                   yaw_from_quaternion)
-from services.haptics.node import params_from_config as haptics_params
+from services.haptics.core import HapticsStep, extract_obstacles, forces, yaw_from_quaternion
 from services.mapper.core import MapperStep
 from services.memory.core import MemoryStep
 from services.tilegrid import window_to_cells
@@ -181,8 +179,7 @@ class LockstepTrial:
             camera=cam, camera_rate_hz=settings.camera_rate_hz,
             max_trial_s=settings.max_trial_s), seed=spec.seed)
         self.perception = Perception(self.cfg)
-        gp, limits = haptics_params(self.cfg.haptics)
-        self.engine = HapticsEngine(params=gp, limits=limits, mode=spec.mode)
+        self.haptics = HapticsStep(replace(self.cfg.haptics, mode=spec.mode))
         self.mapping = DeviceMapping(mapping_from_config(self.cfg.device))
         self.subject = SubjectParams.from_seed(spec.subject, spec.study_seed)
         dc = self.cfg.device
@@ -225,7 +222,7 @@ class LockstepTrial:
             now = sim.sim_time_s
             odo = sim.odometry()
             yaw = yaw_from_quaternion(*odo.orientation)
-            self.engine.update_odometry(odo.position[:2], yaw, odo.linear_velocity[:2], now)
+            self.haptics.odometry(now, odo.position, odo.orientation, odo.linear_velocity, now)
             if now + 1e-9 >= next_frame_t:
                 next_frame_t += 1.0 / st.camera_rate_hz
                 t2 = time.perf_counter()
@@ -235,12 +232,12 @@ class LockstepTrial:
                 self.perception.frame(frame.stamp_s, frame.rgb, frame.depth,
                                                    frame.K, frame.T_world_camera)
                 if n_frames % occ_every == 0:
-                    self.engine.update_occupancy(*self.perception.occupancy_window(), now)
+                    self.haptics.occupancy(*self.perception.occupancy_window(), now)
                 data, origin, res = self.perception.attentiveness_window()
-                self.engine.update_attentiveness(data, origin, res, now)
+                self.haptics.attentiveness(data, origin, res, now)
                 n_frames += 1
             t4 = time.perf_counter()
-            out = self.engine.compute(now)
+            out = self.haptics.tick(now)
             pos = self.falcon.position
             vel = self.falcon.velocity
             dev_force = self.mapping.device_force(pos, vel, out.force)
@@ -322,7 +319,7 @@ def gpf_at_area_centres(perception: Perception, env, haptics_cfg: HapticsConfig)
     """Unclamped |GPF| (N) with the robot at rest at each working-area centre, on the
     occupancy map ``perception`` has built: what the paper's "approximately 10 N in the
     middle of a working area" is calibrated on (``ame calibrate``)."""
-    gp, _limits = haptics_params(haptics_cfg)
+    gp = haptics_cfg                # the config section is the core's GpfParams
     res = perception.cfg.mapper.resolution_m
     out = {}
     for area in env.working_areas:
