@@ -30,6 +30,7 @@ import json5
 
 from common.keys import check_robot_id
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
+from services.device.core import DeviceParams
 from services.haptics.core import HapticsParams
 from services.mapper.core import MapperParams
 from services.memory.core import MemoryParams
@@ -183,7 +184,6 @@ class MapperConfig(MapperParams, Section):
     saliency_source: str = ""                          # only SaliencyMaps of this source; "" = any
 
     def validate(self) -> None:
-        super().validate()
         self.require(isinstance(self.saliency_source, str) and len(self.saliency_source) <= 64,
                      "saliency_source", "must be a short string")
 
@@ -206,58 +206,36 @@ class HapticsConfig(HapticsParams, Section):
     realtime_priority: int = param(0, Int(0, 99))   # >0: SCHED_FIFO priority (Linux)
 
 
-@dataclass
-class DeviceConfig(Section):
-    SECTION: ClassVar[str] = "device"
-    backend: str = "sim-falcon"       # sim-falcon | nifalcon | keyboard
-    rate_hz: float = 1000.0
-    cmd_rate_hz: float = 100.0
-    deadband_m: float = 0.005
-    workspace_m: float = 0.05
-    max_linear_mps: float = 0.6
-    max_angular_radps: float = 1.0
-    max_force_n: float = 9.0
-    centering_stiffness_npm: float = 60.0   # LH averages 2.4 N (paper), docs/study.md
-    centering_damping_nspm: float = 2.0
-    z_damping_nspm: float = 20.0
-    repulsion_gain: float = 1.0       # robot-frame repulsion (N) -> device axes (N)
-    force_stale_s: float = 0.1
-    device_stale_s: float = 0.05
-    require_force: bool = True        # cmd_vel stays 0 without a fresh force stream
-    unsafe_force_status: list[str] = field(default_factory=lambda: ["no_odom", "stale_odom"])
-    sim_script: str = "idle"          # sim-falcon operator: idle | forward | turn | square
+def _axis_signs() -> list[float]:
+    return [-1.0, -1.0, 1.0]
+
+
+@dataclass(frozen=True)
+class DeviceConfig(DeviceParams, Section):
+    """The device service: the core's :class:`DeviceParams` (mapping and safety gate)
+    plus the I/O rates and the backends' fields."""
+
+    backend: str = param("sim-falcon", OneOf(("sim-falcon", "nifalcon", "keyboard")))
+    rate_hz: float = param(1000.0, POSITIVE)      # device I/O and force rendering
+    cmd_rate_hz: float = param(100.0, POSITIVE)   # cmd_vel and device/state
+    sim_script: str = param("idle", OneOf(("idle", "forward", "turn", "square")))
     sim_replay_path: str = ""         # CSV t_s,x_m,y_m,z_m; overrides sim_script
     sim_loop: bool = False
-    hand_stiffness_npm: float = 200.0
-    hand_damping_nspm: float = 5.0
-    hand_mass_kg: float = 0.3
-    nifalcon_index: int = 0
+    hand_stiffness_npm: float = param(200.0, POSITIVE)
+    hand_damping_nspm: float = param(5.0, NON_NEGATIVE)
+    hand_mass_kg: float = param(0.3, POSITIVE)
+    nifalcon_index: int = param(0, Int(0, 15))
     nifalcon_firmware: str = ""       # path to novint.bin (needed after power-on)
     nifalcon_library: str = ""        # path to libame_falcon.so; "" = search
     nifalcon_z_center_m: float = 0.11
-    nifalcon_axis_signs: list[float] = field(default_factory=lambda: [-1.0, -1.0, 1.0])
-    keyboard_readout_hz: float = 5.0
-    realtime_priority: int = 0        # >0: SCHED_FIFO priority for the I/O thread (Linux)
+    nifalcon_axis_signs: list[float] = param(factory=_axis_signs)
+    keyboard_readout_hz: float = param(5.0, POSITIVE)
+    realtime_priority: int = param(0, Int(0, 99))  # >0: SCHED_FIFO for the I/O thread (Linux)
 
-    def validate(self):
-        s = self.SECTION
-        check_choice(s, "backend", self.backend, ("sim-falcon", "nifalcon", "keyboard"))
-        for name in ("rate_hz", "cmd_rate_hz", "workspace_m", "max_linear_mps",
-                     "max_angular_radps", "max_force_n", "force_stale_s", "device_stale_s",
-                     "hand_stiffness_npm", "hand_mass_kg", "keyboard_readout_hz"):
-            check_positive(s, name, getattr(self, name))
-        for name in ("deadband_m", "centering_stiffness_npm", "centering_damping_nspm",
-                     "z_damping_nspm", "repulsion_gain", "hand_damping_nspm"):
-            check_positive(s, name, getattr(self, name), allow_zero=True)
-        if self.deadband_m >= self.workspace_m:
-            raise ValueError(f"{s}.deadband_m: must be below workspace_m (got {self.deadband_m})")
-        check_choice(s, "sim_script", self.sim_script, ("idle", "forward", "turn", "square"))
-        check_range(s, "nifalcon_index", self.nifalcon_index, 0, 15)
-        check_range(s, "realtime_priority", self.realtime_priority, 0, 99)
-        if len(self.nifalcon_axis_signs) != 3 or any(v not in (-1.0, 1.0)
-                                                     for v in self.nifalcon_axis_signs):
-            raise ValueError(f"{s}.nifalcon_axis_signs: must be three of +1/-1 "
-                             f"(got {self.nifalcon_axis_signs!r})")
+    def validate(self) -> None:
+        self.require(len(self.nifalcon_axis_signs) == 3
+                     and all(v in (-1.0, 1.0) for v in self.nifalcon_axis_signs),
+                     "nifalcon_axis_signs", "must be three of +1/-1")
 
 
 @dataclass

@@ -10,8 +10,8 @@ declares ``Num(lo, hi)`` for message fields::
         decay_rate: float = param(0.04, Num(0.0, 1.0))     # D, per step_s
         step_s: float = param(0.1, POSITIVE)
 
-Construction checks every limit and then :meth:`Params.validate` (the checks that
-involve several fields), and raises ``ValueError`` whose text starts with the
+Construction checks every limit and then each class's own :meth:`Params.validate`
+(the checks that involve several fields), and raises ``ValueError`` whose text starts with the
 dotted field name, e.g. ``memory.decay_rate: must be in [0.0, 1.0] (got 1.5)``.
 The service's config section in ``common/config.py`` *is* this dataclass (it
 derives from it and adds the node's own fields), so a parameter has one name,
@@ -112,7 +112,11 @@ class Params:
 
     def __post_init__(self) -> None:
         self.check_limits()
-        self.validate()
+        # every class's own cross-field checks, bases first (no super() chain to forget)
+        for cls in reversed(type(self).__mro__):
+            own = cls.__dict__.get("validate")
+            if own is not None:
+                own(self)
 
     def check_limits(self) -> None:
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
@@ -125,7 +129,8 @@ class Params:
                 self.fail(f.name, why)
 
     def validate(self) -> None:
-        """Checks that involve several fields; overridden where there are some."""
+        """Checks that involve several fields of this class. Each class in the hierarchy
+        has its own ``validate`` run at construction; do not call ``super().validate()``."""
 
     def fail(self, name: str, why: str, value: Any = dataclasses.MISSING) -> None:
         """Raise the ``SECTION.name: why (got value)`` error."""

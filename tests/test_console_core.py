@@ -158,7 +158,7 @@ class Clock:
 def test_browser_backend_goes_through_the_falcon_mapping_and_stops_when_input_stops():
     clock = Clock()
     b = BrowserBackend(workspace_half_m=0.05, input_stale_s=0.25, clock=clock)
-    mapping = DeviceMapping(MappingParams(workspace_half_m=0.05, deadband_m=0.005,
+    mapping = DeviceMapping(MappingParams(workspace_m=0.05, deadband_m=0.005,
                                           max_linear_mps=0.6, max_angular_radps=1.0))
     assert b.update(clock()) is False and b.position() == (0.0, 0.0, 0.0)   # nothing yet
     b.set_input(1.0, 0.5)

@@ -21,7 +21,6 @@ import pytest
 from common.config import DeviceConfig
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.device.mapping import DeviceMapping
-from services.device.node import mapping_from_config
 from services.haptics.core import GpfParams, HapticsEngine, extract_obstacles, forces
 from services.haptics.core import yaw_from_quaternion
 from services.sim.core import SimCore, SimSettings
@@ -63,7 +62,7 @@ def run_hold(subject: SubjectParams, resist: bool, limit_s: float = 60.0, mode: 
     params = calibrated_params(grid, origin, area.center)
     engine = HapticsEngine(params=params, mode=mode)
     dc = DeviceConfig()
-    mapping = DeviceMapping(mapping_from_config(dc))
+    mapping = DeviceMapping(dc)
     falcon = FalconSim(FalconParams(workspace_half_m=dc.workspace_m, max_force_n=dc.max_force_n,
                                     max_substep_s=0.002),
                        HandParams(stiffness_n_per_m=subject.hand_stiffness_npm,

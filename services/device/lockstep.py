@@ -18,7 +18,7 @@ from services.device.mapping import DeviceMapping, MappingParams, VelocityEstima
 
 
 @dataclass(frozen=True)
-class DeviceStep:
+class DeviceTick:
     position: tuple  # handle after the step (m, device frame)
     linear_mps: float  # velocity command from that position
     angular_radps: float
@@ -30,7 +30,7 @@ class SimulatedDevice:
                  hand: HandParams | None = None):
         self.mapping = DeviceMapping(mapping)
         m = self.mapping.p
-        falcon = falcon or FalconParams(workspace_half_m=m.workspace_half_m,
+        falcon = falcon or FalconParams(workspace_half_m=m.workspace_m,
                                         max_force_n=m.max_force_n)
         self.sim = FalconSim(falcon, hand)
         self.velocity = VelocityEstimator()
@@ -39,12 +39,12 @@ class SimulatedDevice:
         self.sim.reset()
         self.velocity.reset()
 
-    def step(self, dt_s: float, hand_target_xyz, repulsion_robot_xy=(0.0, 0.0)) -> DeviceStep:
+    def step(self, dt_s: float, hand_target_xyz, repulsion_robot_xy=(0.0, 0.0)) -> DeviceTick:
         pos = self.sim.position
         force = self.mapping.device_force(pos, self.velocity.update(pos, dt_s),
                                           repulsion_robot_xy)
         new = self.sim.step(dt_s, hand_target_xyz, force)
         lin, ang = self.mapping.velocity_command(new)
         applied = self.sim.rendered_force
-        return DeviceStep(position=tuple(float(v) for v in new), linear_mps=lin,
+        return DeviceTick(position=tuple(float(v) for v in new), linear_mps=lin,
                           angular_radps=ang, force=tuple(float(v) for v in np.asarray(applied)))

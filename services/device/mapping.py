@@ -15,37 +15,31 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
+from common.params import NON_NEGATIVE, POSITIVE, Params, param
+
 
 @dataclass(frozen=True)
-class MappingParams:
-    workspace_half_m: float = 0.05
-    deadband_m: float = 0.005
-    max_linear_mps: float = 0.6
-    max_angular_radps: float = 1.0
-    centering_stiffness_n_per_m: float = 60.0  # 3 N at the edge: LH averages 2.4 N
-    centering_damping_n_s_per_m: float = 2.0
-    z_damping_n_s_per_m: float = 20.0
-    z_stiffness_n_per_m: float = 0.0
-    repulsion_gain_x: float = 1.0
-    repulsion_gain_y: float = 1.0
-    max_force_n: float = 9.0
+class MappingParams(Params):
+    """Device <-> robot mapping; ``common.config.DeviceConfig`` embeds it (same names)."""
 
-    def __post_init__(self) -> None:
-        for name in ("workspace_half_m", "max_linear_mps", "max_angular_radps", "max_force_n"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be a finite positive number (got {v!r})")
-        for name in ("deadband_m", "centering_stiffness_n_per_m", "centering_damping_n_s_per_m",
-                     "z_damping_n_s_per_m", "z_stiffness_n_per_m", "repulsion_gain_x",
-                     "repulsion_gain_y"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: must be a finite non-negative number (got {v!r})")
-        if self.deadband_m >= self.workspace_half_m:
-            raise ValueError(f"deadband_m: must be below workspace_half_m (got {self.deadband_m})")
+    SECTION: ClassVar[str] = "device"
+    deadband_m: float = param(0.005, NON_NEGATIVE)      # no motion within +-deadband
+    workspace_m: float = param(0.05, POSITIVE)          # half range: full deflection = max speed
+    max_linear_mps: float = param(0.6, POSITIVE)
+    max_angular_radps: float = param(1.0, POSITIVE)
+    max_force_n: float = param(9.0, POSITIVE)           # total device force clamped to this
+    centering_stiffness_npm: float = param(60.0, NON_NEGATIVE)  # 3 N at the edge: LH ~2.4 N
+    centering_damping_nspm: float = param(2.0, NON_NEGATIVE)
+    z_damping_nspm: float = param(20.0, NON_NEGATIVE)   # keeps the hand in the x-y plane
+    repulsion_gain: float = param(1.0, NON_NEGATIVE)    # robot-frame repulsion (N) -> device (N)
+
+    def validate(self) -> None:
+        self.require(self.deadband_m < self.workspace_m, "deadband_m",
+                     "must be below workspace_m")
 
 
 class DeviceMapping:
@@ -54,7 +48,7 @@ class DeviceMapping:
 
     def _axis(self, value: float) -> float:
         p = self.p
-        mag = (abs(value) - p.deadband_m) / (p.workspace_half_m - p.deadband_m)
+        mag = (abs(value) - p.deadband_m) / (p.workspace_m - p.deadband_m)
         return math.copysign(min(max(mag, 0.0), 1.0), value)
 
     def velocity_command(self, position_xyz) -> tuple[float, float]:
@@ -68,13 +62,13 @@ class DeviceMapping:
         x = np.asarray(position_xyz, dtype=np.float64)
         v = np.asarray(velocity_xyz, dtype=np.float64)
         f = np.empty(3)
-        f[:2] = -p.centering_stiffness_n_per_m * x[:2] - p.centering_damping_n_s_per_m * v[:2]
-        f[2] = -p.z_stiffness_n_per_m * x[2] - p.z_damping_n_s_per_m * v[2]
+        f[:2] = -p.centering_stiffness_npm * x[:2] - p.centering_damping_nspm * v[:2]
+        f[2] = -p.z_damping_nspm * v[2]
         return f
 
     def repulsion_on_device(self, force_robot_xy) -> np.ndarray:
-        return np.array([self.p.repulsion_gain_x * float(force_robot_xy[0]),
-                         self.p.repulsion_gain_y * float(force_robot_xy[1]), 0.0])
+        g = self.p.repulsion_gain
+        return np.array([g * float(force_robot_xy[0]), g * float(force_robot_xy[1]), 0.0])
 
     def device_force(self, position_xyz, velocity_xyz, force_robot_xy=(0.0, 0.0)) -> np.ndarray:
         """Total device force (N), clamped to max_force_n in magnitude."""

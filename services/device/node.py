@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import os
 import sys
-import threading
 import time
 
 from common.config import DeviceConfig
@@ -32,19 +31,8 @@ from services.device.backends import (
     is_finite3,
     make_operator,
 )
+from services.device.core import DeviceStep
 from services.device.falcon_sim import FalconParams, HandParams
-from services.device.mapping import DeviceMapping, MappingParams, VelocityEstimator
-
-
-def mapping_from_config(cfg: DeviceConfig) -> MappingParams:
-    return MappingParams(workspace_half_m=cfg.workspace_m, deadband_m=cfg.deadband_m,
-                         max_linear_mps=cfg.max_linear_mps,
-                         max_angular_radps=cfg.max_angular_radps,
-                         centering_stiffness_n_per_m=cfg.centering_stiffness_npm,
-                         centering_damping_n_s_per_m=cfg.centering_damping_nspm,
-                         z_damping_n_s_per_m=cfg.z_damping_nspm,
-                         repulsion_gain_x=cfg.repulsion_gain, repulsion_gain_y=cfg.repulsion_gain,
-                         max_force_n=cfg.max_force_n)
 
 
 def make_backend(cfg: DeviceConfig) -> DeviceBackend:
@@ -66,10 +54,7 @@ class DeviceNode(Service):
     def __init__(self, cfg: DeviceConfig, runtime=None, backend: DeviceBackend | None = None):
         super().__init__(cfg, runtime)
         self._backend_override = backend
-        self._lock = threading.Lock()
-        self._force = None  # (force_robot_xy, status, rx monotonic)
-        self._pos = (0.0, 0.0, 0.0)
-        self._dev_rx = None
+        self.step = DeviceStep(cfg)   # the config section is the core's DeviceParams
         self._reason = "starting"
         self._seq = 0
 
@@ -77,8 +62,7 @@ class DeviceNode(Service):
         cfg = self.cfg
         self.backend = self._backend_override or make_backend(cfg)
         self.backend.open()  # DeviceUnavailable propagates: start() fails with its message
-        self.mapping = DeviceMapping(mapping_from_config(cfg))
-        self.vel = VelocityEstimator()
+        self.mapping = self.step.mapping
         self.pub_cmd = self.publisher(self.keys.cmd_vel)
         self.pub_state = self.publisher(self.keys.device_state)
         self.subscribe(self.keys.haptics_force, HapticForce, self.on_force)
@@ -88,7 +72,7 @@ class DeviceNode(Service):
             self.every(1.0 / cfg.keyboard_readout_hz, self._readout, "device:readout")
 
     def on_force(self, msg: HapticForce, _sample) -> None:
-        self._force = (msg.force, msg.status, time.monotonic())
+        self.step.haptic_force(msg.force, msg.status, time.monotonic())
 
     # -- 1 kHz device I/O
     def _io_loop(self) -> None:
@@ -122,51 +106,28 @@ class DeviceNode(Service):
         if not is_finite3(pos):  # a glitching device must not command motion
             self.count("device_bad_position")
             return
-        vel = self.vel.update(pos, dt)
-        with self._lock:
-            self._pos, self._dev_rx = pos, now
-        rep = self._fresh_force(now)
-        self.backend.write_force(self.mapping.device_force(pos, vel, rep or (0.0, 0.0)))
-
-    def _fresh_force(self, now: float):
-        f = self._force
-        if f is None or now - f[2] > self.cfg.force_stale_s:
-            return None
-        return f[0]
+        self.backend.write_force(self.step.device_sample(pos, dt, now))
 
     # -- ~100 Hz command
     def safety_reason(self, now: float) -> str | None:
-        """None when it is safe to command motion, else why not."""
-        with self._lock:
-            dev_rx = self._dev_rx
-        if dev_rx is None or now - dev_rx > self.cfg.device_stale_s:
-            return "device_stale"
-        if self.cfg.require_force:
-            f = self._force
-            if f is None or now - f[2] > self.cfg.force_stale_s:
-                return "force_stale"
-            if f[1] in self.cfg.unsafe_force_status:
-                return f"haptics_{f[1]}"
-        return None
+        """None when it is safe to command motion, else why not (services/device/core.py)."""
+        return self.step.safety_reason(now)
 
     def cmd_tick(self) -> None:
-        now = time.monotonic()
-        reason = self.safety_reason(now)
+        cmd = self.step.command(time.monotonic())
+        reason = cmd.reason
         if reason != self._reason:
             (self.log.info if reason is None else self.log.warning)(
                 "cmd_vel %s", "enabled" if reason is None else f"zeroed: {reason}")
             self._reason = reason
-        with self._lock:
-            pos = self._pos
-        lin, ang = self.mapping.velocity_command(pos) if reason is None else (0.0, 0.0)
         self._seq += 1
         stamp = now_s()
-        self.put(self.pub_cmd, VelocityCommand(stamp=stamp, seq=self._seq, linear=lin,
-                                               angular=ang))
+        self.put(self.pub_cmd, VelocityCommand(stamp=stamp, seq=self._seq,
+                                               linear=cmd.linear_mps, angular=cmd.angular_radps))
         self.put(self.pub_state, DeviceState(
-            stamp=stamp, seq=self._seq, backend=self.backend.name, position=pos,
+            stamp=stamp, seq=self._seq, backend=self.backend.name, position=cmd.position,
             buttons=int(self.backend.buttons()), force=self.backend.rendered_force(),
-            ok=not (reason or "").startswith("device")))
+            ok=cmd.device_ok))
 
     def _readout(self) -> None:
         sys.stderr.write("\r" + self.backend.readout() + f" | {self._reason or 'ok'}   ")
@@ -174,7 +135,7 @@ class DeviceNode(Service):
 
     def extra_status(self) -> dict:
         return {"backend": self.backend.name, "safety": self._reason or "ok",
-                "position": self._pos}
+                "position": self.step.position}
 
     def teardown(self) -> None:
         """Zero cmd_vel (a few times, in case one is lost), zero force, release the device."""

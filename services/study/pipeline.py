@@ -34,7 +34,6 @@ from common.config import (DeviceConfig, HapticsConfig, MapperConfig, MemoryConf
                            SaliencyConfig)
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.device.mapping import DeviceMapping
-from services.device.node import mapping_from_config
 from services.haptics.core import HapticsStep, extract_obstacles, forces, yaw_from_quaternion
 from services.mapper.core import MapperStep
 from services.memory.core import MemoryStep
@@ -180,7 +179,7 @@ class LockstepTrial:
             max_trial_s=settings.max_trial_s), seed=spec.seed)
         self.perception = Perception(self.cfg)
         self.haptics = HapticsStep(replace(self.cfg.haptics, mode=spec.mode))
-        self.mapping = DeviceMapping(mapping_from_config(self.cfg.device))
+        self.mapping = DeviceMapping(self.cfg.device)   # the section is the core's params
         self.subject = SubjectParams.from_seed(spec.subject, spec.study_seed)
         dc = self.cfg.device
         # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit

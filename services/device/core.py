@@ -1,0 +1,123 @@
+"""The device service's behaviour without transport: the mapping and the safety gate.
+
+Pure; no middleware, no clocks (every time is passed in). :class:`DeviceStep` is
+what the device node runs on its 1 kHz I/O loop and its ~100 Hz command timer,
+and what a lockstep study can run at sim time:
+
+* ``device_sample``: a new handle position -> its velocity estimate and the force to
+  render (spring-damper, z damping, the latest *fresh* repulsion, clamped);
+* ``haptic_force``: the latest HapticForce (robot-frame repulsion and status);
+* ``command``: the safety gate and the velocity command. cmd_vel is zero when the
+  device stopped updating (``device_stale_s``), when the force stream is stale
+  (``force_stale_s``, if ``require_force``) or reports an unsafe status.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from common.params import POSITIVE, Params, param
+from services.device.mapping import DeviceMapping, MappingParams, VelocityEstimator
+
+
+def _unsafe_statuses() -> list[str]:
+    return ["no_odom", "stale_odom"]
+
+
+@dataclass(frozen=True)
+class SafetyParams(Params):
+    """When the device may command motion."""
+
+    SECTION: ClassVar[str] = "device"
+    force_stale_s: float = param(0.1, POSITIVE)    # no HapticForce this long: no repulsion
+    device_stale_s: float = param(0.05, POSITIVE)  # the device has not answered for this long
+    require_force: bool = True                     # cmd_vel stays 0 without a fresh force
+    unsafe_force_status: list[str] = param(factory=_unsafe_statuses)
+
+    def validate(self) -> None:
+        self.require(isinstance(self.unsafe_force_status, list)
+                     and all(isinstance(v, str) for v in self.unsafe_force_status),
+                     "unsafe_force_status", "must be a list of status strings")
+
+
+@dataclass(frozen=True)
+class DeviceParams(SafetyParams, MappingParams):
+    """Everything the device step needs; ``common.config.DeviceConfig`` is this plus the
+    backends' own fields."""
+
+
+@dataclass(frozen=True)
+class DeviceCommand:
+    """One command tick: why motion is not allowed (None: it is), the velocity command
+    (zero when not allowed) and the handle position it came from."""
+
+    reason: str | None
+    linear_mps: float
+    angular_radps: float
+    position: tuple
+
+    @property
+    def device_ok(self) -> bool:
+        return not (self.reason or "").startswith("device")
+
+
+class DeviceStep:
+    """The device's mapping and safety gate over the latest inputs.
+
+    Thread model: ``device_sample`` runs on the I/O loop, ``haptic_force`` on a
+    subscriber thread and ``command`` on the command timer; the handle state is
+    guarded by a lock and the force is one tuple replaced whole.
+    """
+
+    def __init__(self, params: DeviceParams | None = None):
+        self.p = params or DeviceParams()
+        self.mapping = DeviceMapping(self.p)
+        self.vel = VelocityEstimator()
+        self._lock = threading.Lock()
+        self._force: tuple | None = None   # (force_robot_xy, status, receive time)
+        self.position: tuple = (0.0, 0.0, 0.0)
+        self._dev_rx: float | None = None
+
+    def haptic_force(self, force_robot_xy, status: str, now_s: float) -> None:
+        self._force = (force_robot_xy, status, now_s)
+
+    def fresh_force(self, now_s: float):
+        """The latest repulsion if it is younger than ``force_stale_s``, else None."""
+        f = self._force
+        if f is None or now_s - f[2] > self.p.force_stale_s:
+            return None
+        return f[0]
+
+    def device_sample(self, position, dt_s: float, now_s: float) -> np.ndarray:
+        """A new (finite) handle position: the device force to render now (N)."""
+        vel = self.vel.update(position, dt_s)
+        with self._lock:
+            self.position, self._dev_rx = position, now_s
+        rep = self.fresh_force(now_s)
+        return self.mapping.device_force(position, vel, rep or (0.0, 0.0))
+
+    def safety_reason(self, now_s: float) -> str | None:
+        """None when it is safe to command motion, else why not."""
+        with self._lock:
+            dev_rx = self._dev_rx
+        if dev_rx is None or now_s - dev_rx > self.p.device_stale_s:
+            return "device_stale"
+        if self.p.require_force:
+            f = self._force
+            if f is None or now_s - f[2] > self.p.force_stale_s:
+                return "force_stale"
+            if f[1] in self.p.unsafe_force_status:
+                return f"haptics_{f[1]}"
+        return None
+
+    def command(self, now_s: float) -> DeviceCommand:
+        """The safety gate, then the velocity command from the handle position."""
+        reason = self.safety_reason(now_s)
+        with self._lock:
+            pos = self.position
+        lin, ang = self.mapping.velocity_command(pos) if reason is None else (0.0, 0.0)
+        return DeviceCommand(reason, lin, ang, pos)
