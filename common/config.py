@@ -33,6 +33,7 @@ from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params,
 from services.device.core import DeviceParams
 from services.haptics.core import HapticsParams
 from services.mapper.core import MapperParams
+from services.saliency.core import FusionParams, SaliencyParams
 from services.memory.core import MemoryParams
 
 # --------------------------------------------------------------------------- checks
@@ -98,80 +99,35 @@ class RuntimeConfig(Section):
 # --------------------------------------------------------------------------- services
 
 
-@dataclass
-class SaliencyConfig(Section):
-    SECTION: ClassVar[str] = "saliency"
-    k_m: float = 0.5                  # image-saliency weight (paper: 0.5)
-    k_d: float = 0.5                  # depth-saliency weight (paper: 0.5)
-    depth_min_m: float = 0.25         # L515 valid range
-    depth_max_m: float = 9.0
-    depth_min_span_m: float = 0.2     # eq. 1 denominator floor: flat depth -> S_d = 0
-    start_level: int = 0              # pyramid from the frame resized to this level (0: faithful)
-    peak_floor: float = 0.01          # raw S that maps to 1; blank frames stay below it
-    orientation_gain: float = 20.0    # fixed orientation conspicuity gain (docs/saliency.md)
-    min_map_side_px: int = 24         # small frames are upsampled until the scale-4 map is this big
-
-    def validate(self):
-        s = self.SECTION
-        check_range(s, "k_m", self.k_m, 0.0, 1.0)
-        check_range(s, "k_d", self.k_d, 0.0, 1.0)
-        if abs(self.k_m + self.k_d - 1.0) > 1e-9:
-            raise ValueError(f"{s}.k_m: k_m + k_d must be 1 (got {self.k_m} + {self.k_d})")
-        check_positive(s, "depth_min_m", self.depth_min_m)
-        check_positive(s, "depth_max_m", self.depth_max_m)
-        if self.depth_max_m <= self.depth_min_m:
-            raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m})")
-        check_positive(s, "depth_min_span_m", self.depth_min_span_m)
-        check_choice(s, "start_level", self.start_level, (0, 1, 2))
-        check_positive(s, "peak_floor", self.peak_floor)
-        check_positive(s, "orientation_gain", self.orientation_gain)
-        check_range(s, "min_map_side_px", self.min_map_side_px, 1, 256)
+@dataclass(frozen=True)
+class SaliencyConfig(SaliencyParams, Section):
+    """The saliency service: exactly the core's :class:`SaliencyParams`."""
 
 
-@dataclass
-class EyetrackerConfig(Section):
+@dataclass(frozen=True)
+class EyetrackerConfig(FusionParams, Section):
+    """The eye tracker: the gaze source and the fovea, and the saliency core's
+    :class:`FusionParams` for the optional depth fusion (same names, same checks)."""
+
     SECTION: ClassVar[str] = "eyetracker"
-    source: str = "sim"               # sim | csv | pupil
+    source: str = param("sim", OneOf(("sim", "csv", "pupil")))
     csv_path: str = ""                # csv rows t,x,y,confidence (norm_pos, origin bottom-left)
     csv_loop: bool = True             # csv source: start again at the end
     pupil_address: str = "127.0.0.1"  # Pupil Capture's Pupil Remote
-    pupil_port: int = 50020
+    pupil_port: int = param(50020, Int(1, 65535))
     surface_name: str = "screen"      # surface tracker surface = the operator's screen
-    confidence_min: float = 0.6       # gaze below this confidence counts as lost
-    fovea_sigma_deg: float = 2.0      # foveal Gaussian sigma, degrees of visual angle
-    gaze_timeout_s: float = 0.2       # no gaze sample newer than this -> gaze lost
-    sim_rate_hz: float = 120.0        # sim source: sample rate
-    sim_period_s: float = 8.0         # sim source: one loop of the Lissajous scan path
-    sim_blink_every_s: float = 0.0    # sim source: a blink this often (0 = never)
-    sim_blink_s: float = 0.15         # sim source: blink length
+    confidence_min: float = param(0.6, UNIT)        # gaze below this confidence counts as lost
+    fovea_sigma_deg: float = param(2.0, Num(1e-3, 90.0))  # foveal Gaussian sigma, visual angle
+    gaze_timeout_s: float = param(0.2, POSITIVE)    # no gaze sample newer than this -> lost
+    sim_rate_hz: float = param(120.0, POSITIVE)     # sim source: sample rate
+    sim_period_s: float = param(8.0, POSITIVE)      # sim source: one loop of the scan path
+    sim_blink_every_s: float = param(0.0, NON_NEGATIVE)  # sim source: a blink this often (0: never)
+    sim_blink_s: float = param(0.15, POSITIVE)      # sim source: blink length
     fuse_depth: bool = False
-    k_m: float = 0.5
-    k_d: float = 0.5
-    depth_min_m: float = 0.25
-    depth_max_m: float = 9.0
-    depth_min_span_m: float = 0.2
 
-    def validate(self):
-        s = self.SECTION
-        check_choice(s, "source", self.source, ("sim", "csv", "pupil"))
+    def validate(self) -> None:
         if self.source == "csv" and not self.csv_path:
-            raise ValueError(f"{s}.csv_path: required when source is 'csv' (got '')")
-        check_range(s, "confidence_min", self.confidence_min, 0.0, 1.0)
-        check_range(s, "fovea_sigma_deg", self.fovea_sigma_deg, 1e-3, 90.0)
-        check_positive(s, "gaze_timeout_s", self.gaze_timeout_s)
-        check_range(s, "pupil_port", self.pupil_port, 1, 65535)
-        check_positive(s, "sim_rate_hz", self.sim_rate_hz)
-        check_positive(s, "sim_period_s", self.sim_period_s)
-        check_positive(s, "sim_blink_every_s", self.sim_blink_every_s, allow_zero=True)
-        check_positive(s, "sim_blink_s", self.sim_blink_s)
-        check_range(s, "k_m", self.k_m, 0.0, 1.0)
-        check_range(s, "k_d", self.k_d, 0.0, 1.0)
-        if abs(self.k_m + self.k_d - 1.0) > 1e-9:
-            raise ValueError(f"{s}.k_m: k_m + k_d must be 1 (got {self.k_m} + {self.k_d})")
-        check_positive(s, "depth_min_m", self.depth_min_m)
-        if self.depth_max_m <= self.depth_min_m:
-            raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m})")
-        check_positive(s, "depth_min_span_m", self.depth_min_span_m)
+            raise ValueError(f"{self.SECTION}.csv_path: required when source is 'csv' (got '')")
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import os
 import threading
@@ -15,8 +17,8 @@ from common.config import SaliencyConfig, load_service_config
 from common.keys import Keys
 from common.schema import RgbdFrame, SaliencyMap, array_to_wire
 from common.testing import interrupt, service_process, start_service_thread, wait_for
-from services.saliency.core import FusionParams, IttiParams
-from services.saliency.node import SaliencyNode, pipeline_from_config
+from services.saliency.core import FusionParams, IttiParams, SaliencyStep
+from services.saliency.node import SaliencyNode
 
 K = Keys()
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -80,7 +82,7 @@ def test_publishes_saliency_with_the_frames_seq_and_stamp(node, zsession):
     assert msg.source == "itti" and msg.stamp == 1007.0
     assert msg.saliency.shape == (72, 96) and msg.saliency.dtype == np.float32
     assert 0.0 <= msg.saliency.min() and msg.saliency.max() <= 1.0
-    expected = pipeline_from_config(SaliencyConfig())(frame(7).rgb, frame(7).depth)
+    expected = SaliencyStep(SaliencyConfig()).frame(frame(7).rgb, frame(7).depth).saliency
     np.testing.assert_allclose(msg.saliency, expected, atol=1e-6)
 
 
@@ -155,8 +157,10 @@ def test_process_publishes_and_exits_cleanly_on_sigint(zenoh_router, zsession):
 def test_config_file_matches_the_defaults_and_the_core():
     cfg, _ = load_service_config(SaliencyConfig, os.path.join(ROOT, "deploy/config/saliency.json5"))
     assert cfg == SaliencyConfig()
-    pipe = pipeline_from_config(cfg)
-    assert pipe.model.params == IttiParams() and pipe.fusion == FusionParams()
+    # the config section is the core's parameters: the same fields, the same defaults
+    for core in (IttiParams, FusionParams):
+        for f in dataclasses.fields(core):
+            assert getattr(cfg, f.name) == getattr(core(), f.name), f.name
     with pytest.raises(ValueError, match="saliency.k_m"):
         load_service_config(SaliencyConfig, None, {"k_m": 0.9})
     with pytest.raises(ValueError, match="saliency.start_level"):

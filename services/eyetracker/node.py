@@ -30,7 +30,7 @@ from common.runtime import Service
 from common.schema import RgbdFrame, SaliencyMap
 from services.eyetracker.core import foveal_map, gaze_lost_reason, gaze_pixel
 from services.eyetracker.sources import make_source
-from services.saliency.core import FusionParams, fuse
+from services.saliency.core import fuse
 
 
 class EyetrackerNode(Service):
@@ -43,9 +43,7 @@ class EyetrackerNode(Service):
         super().__init__(cfg, runtime)
         self.clock = clock
         self.gaze = source if source is not None else make_source(cfg, clock)
-        self.fusion = FusionParams(k_m=cfg.k_m, k_d=cfg.k_d, depth_min_m=cfg.depth_min_m,
-                                   depth_max_m=cfg.depth_max_m,
-                                   depth_min_span_m=cfg.depth_min_span_m)
+        self.fusion = cfg                  # the config section is the core's FusionParams
 
     def setup(self) -> None:
         self.gaze.start()

@@ -23,9 +23,12 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import cv2
 import numpy as np
+
+from common.params import POSITIVE, UNIT, Int, OneOf, Params, check_sum_to_one, param
 
 N_LEVELS = 9
 CENTRE_LEVELS = (2, 3, 4)
@@ -46,41 +49,30 @@ _SPLIT_OPPONENTS = np.array([[0, 1, 0], [0, 0, 1], [0, -1, 0], [0, 0, -1]], np.f
 
 
 @dataclass(frozen=True)
-class IttiParams:
+class IttiParams(Params):
     """Free parameters of the model (the defaults are the ones documented)."""
 
-    start_level: int = 0
+    SECTION: ClassVar[str] = "saliency"
+    start_level: int = param(0, OneOf((0, 1, 2)))
     """Pyramid level the frame is first area-resized to (0 = the faithful model).
 
     Levels 0 and 1 are never centres or surrounds; with 1 or 2 they are skipped
     and the colour features are computed on the smaller image. Benchmarked in
     ``bench/bench_saliency.py``."""
-    min_map_side_px: int = 24
+    min_map_side_px: int = param(24, Int(1, 256))
     """Frames whose scale-4 map would have a shorter side below this are
     upsampled by a power of two first, so that small frames keep their detail
     (24: 320x240 and 160x120 run at 640x480, the size the model was made for)."""
-    peak_floor: float = 0.01
+    peak_floor: float = param(0.01, POSITIVE)
     """Raw saliency that counts as "fully salient": S is divided by
     max(max(S), peak_floor), so a blank frame stays near 0 instead of being
     stretched to [0, 1]."""
-    orientation_gain: float = 20.0
+    orientation_gain: float = param(20.0, POSITIVE)
     """Fixed gain on the orientation conspicuity map, calibrated once so that
     canonical intensity, colour and orientation singleton displays give equal
     conspicuity (the job Itti's per-map rescaling does, without rescaling noise)."""
-    gabor_wavelength_px: float = 4.0
-    gabor_sigma_px: float = 2.0
-
-    def __post_init__(self):
-        if self.start_level not in (0, 1, 2):
-            raise ValueError(f"start_level: must be 0, 1 or 2 (got {self.start_level})")
-        if self.min_map_side_px < 1:
-            raise ValueError(f"min_map_side_px: must be >= 1 (got {self.min_map_side_px})")
-        if not self.peak_floor > 0:
-            raise ValueError(f"peak_floor: must be > 0 (got {self.peak_floor})")
-        if not self.orientation_gain > 0:
-            raise ValueError(f"orientation_gain: must be > 0 (got {self.orientation_gain})")
-        if not (self.gabor_wavelength_px > 0 and self.gabor_sigma_px > 0):
-            raise ValueError("gabor_wavelength_px and gabor_sigma_px must be > 0")
+    gabor_wavelength_px: float = param(4.0, POSITIVE)
+    gabor_sigma_px: float = param(2.0, POSITIVE)
 
 
 # --------------------------------------------------------------------- input checks
@@ -403,23 +395,20 @@ def fuse(s_m: np.ndarray, s_d: np.ndarray, k_m: float = 0.5, k_d: float = 0.5) -
 
 
 @dataclass(frozen=True)
-class FusionParams:
+class FusionParams(Params):
     """Depth saliency and fusion parameters (paper: k_m = k_d = 0.5)."""
 
-    k_m: float = 0.5
-    k_d: float = 0.5
-    depth_min_m: float = 0.25
-    depth_max_m: float = 9.0
-    depth_min_span_m: float = 0.2
+    SECTION: ClassVar[str] = "saliency"
+    k_m: float = param(0.5, UNIT)                 # image-saliency weight (paper: 0.5)
+    k_d: float = param(0.5, UNIT)                 # depth-saliency weight (paper: 0.5)
+    depth_min_m: float = param(0.25, POSITIVE)    # valid depth range (L515)
+    depth_max_m: float = param(9.0, POSITIVE)
+    depth_min_span_m: float = param(0.2, POSITIVE)  # eq. 1 denominator floor: flat -> S_d = 0
 
-    def __post_init__(self):
-        if min(self.k_m, self.k_d) < 0 or abs(self.k_m + self.k_d - 1.0) > 1e-6:
-            raise ValueError(f"k_m, k_d: must be >= 0 and sum to 1 (got {self.k_m}, {self.k_d})")
-        if not 0 < self.depth_min_m < self.depth_max_m:
-            raise ValueError(f"depth range: need 0 < depth_min_m < depth_max_m "
-                             f"(got {self.depth_min_m}, {self.depth_max_m})")
-        if not self.depth_min_span_m > 0:
-            raise ValueError(f"depth_min_span_m: must be > 0 (got {self.depth_min_span_m})")
+    def validate(self) -> None:
+        check_sum_to_one(self)
+        self.require(self.depth_max_m > self.depth_min_m, "depth_max_m",
+                     "must exceed depth_min_m")
 
     def depth(self, depth: np.ndarray) -> np.ndarray:
         return depth_saliency(depth, self.depth_min_m, self.depth_max_m, self.depth_min_span_m)
@@ -439,3 +428,37 @@ class SaliencyPipeline:
         s_m = self.model(rgb) if f.k_m > 0 else np.zeros(rgb.shape[:2], np.float32)
         s_d = f.depth(depth) if f.k_d > 0 else np.zeros(rgb.shape[:2], np.float32)
         return fuse(s_m, s_d, f.k_m, f.k_d)
+
+
+@dataclass(frozen=True)
+class SaliencyParams(FusionParams, IttiParams):
+    """The saliency service's parameters: the model's and the fusion's."""
+
+
+@dataclass(frozen=True)
+class SaliencyOutcome:
+    """One frame: the map (None when the frame was rejected, ``error`` says why) and
+    whether its depth had NaN/inf pixels (they get depth saliency 0)."""
+
+    saliency: np.ndarray | None
+    error: str = ""
+    depth_nonfinite: bool = False
+
+
+class SaliencyStep:
+    """The saliency service's behaviour, transport-free: the node and the lockstep study
+    both call :meth:`frame` with a decoded RGB-D frame. Stateless between frames."""
+
+    source = "itti"
+
+    def __init__(self, params: SaliencyParams | None = None):
+        self.p = params or SaliencyParams()
+        self.pipeline = SaliencyPipeline(self.p, self.p)
+
+    def frame(self, rgb: np.ndarray, depth: np.ndarray) -> SaliencyOutcome:
+        nonfinite = not np.isfinite(depth).all()
+        try:
+            saliency = self.pipeline(rgb, depth)
+        except ValueError as exc:
+            return SaliencyOutcome(None, str(exc), nonfinite)
+        return SaliencyOutcome(saliency, depth_nonfinite=nonfinite)

@@ -25,15 +25,7 @@ import numpy as np
 from common.config import SaliencyConfig
 from common.runtime import Service
 from common.schema import RgbdFrame, SaliencyMap
-from services.saliency.core import FusionParams, IttiParams, SaliencyPipeline
-
-
-def pipeline_from_config(cfg: SaliencyConfig) -> SaliencyPipeline:
-    itti = IttiParams(start_level=cfg.start_level, min_map_side_px=cfg.min_map_side_px,
-                      peak_floor=cfg.peak_floor, orientation_gain=cfg.orientation_gain)
-    fusion = FusionParams(k_m=cfg.k_m, k_d=cfg.k_d, depth_min_m=cfg.depth_min_m,
-                          depth_max_m=cfg.depth_max_m, depth_min_span_m=cfg.depth_min_span_m)
-    return SaliencyPipeline(itti, fusion)
+from services.saliency.core import SaliencyStep
 
 
 def keep_freed_memory() -> bool:
@@ -79,11 +71,12 @@ class SaliencyNode(Service):
     """Saliency map S = k_m S_m + k_d S_d for every newest RGB-D frame."""
 
     name = "saliency"
-    source = "itti"
+    source = SaliencyStep.source
 
     def __init__(self, cfg: SaliencyConfig, runtime=None):
         super().__init__(cfg, runtime)
-        self.pipeline = pipeline_from_config(cfg)
+        self.step = SaliencyStep(cfg)      # the config section is the core's SaliencyParams
+        self.pipeline = self.step.pipeline
         self.times = FrameTimes()
         self.publish_times = FrameTimes()
 
@@ -95,14 +88,14 @@ class SaliencyNode(Service):
 
     def on_frame(self, frame: RgbdFrame, _sample) -> None:
         t0 = time.perf_counter()
-        if not np.isfinite(frame.depth).all():
+        out = self.step.frame(frame.rgb, frame.depth)
+        if out.depth_nonfinite:
             self.count("depth_nonfinite_frames")
             self.rlog.warning("depth_nonfinite", f"frame {frame.seq}: depth has NaN/inf "
                                                  "pixels; they get depth saliency 0")
-        try:
-            saliency = self.pipeline(frame.rgb, frame.depth)
-        except ValueError as exc:
-            self.reject(f"frame {frame.seq}: {exc}", "camera_rgbd")
+        saliency = out.saliency
+        if saliency is None:
+            self.reject(f"frame {frame.seq}: {out.error}", "camera_rgbd")
             return
         t1 = time.perf_counter()
         self.times.add(t1 - t0)

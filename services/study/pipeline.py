@@ -38,7 +38,7 @@ from services.haptics.core import HapticsStep, extract_obstacles, forces, yaw_fr
 from services.mapper.core import MapperStep
 from services.memory.core import MemoryStep
 from services.tilegrid import window_to_cells
-from services.saliency.node import pipeline_from_config
+from services.saliency.core import SaliencyStep
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.operator import (Percept, SimulatedOperator, SubjectParams, Task,
@@ -81,7 +81,7 @@ class Perception:
 
     def __init__(self, cfg: Configs):
         self.cfg = cfg
-        self.saliency = pipeline_from_config(cfg.saliency)
+        self.saliency = SaliencyStep(cfg.saliency)
         self.mapper = MapperStep(cfg.mapper)
         self.memory = MemoryStep(cfg.memory)
         self.occ = self.mapper.occ
@@ -95,10 +95,11 @@ class Perception:
     def frame(self, stamp_s: float, rgb, depth, K, T_world_camera):
         """One frame through the chain; returns (saliency map, projection or None)."""
         t0 = time.perf_counter()
-        sal = self.saliency(rgb, depth)
+        sal = self.saliency.frame(rgb, depth).saliency
         t1 = time.perf_counter()
-        out = self.mapper.frame(stamp_s, depth, K, T_world_camera, sal)
-        proj = out.projection
+        # a rejected frame gets no saliency map; the mapper never maps it (as over Zenoh)
+        proj = None if sal is None else self.mapper.frame(stamp_s, depth, K, T_world_camera,
+                                                          sal).projection
         t2 = time.perf_counter()
         if proj is not None:
             self.memory.visible(stamp_s, proj.cells, proj.saliency, self.cfg.mapper.resolution_m,
