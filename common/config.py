@@ -28,7 +28,6 @@ from typing import Any, ClassVar
 
 import json5
 
-from common.keys import check_robot_id
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
 from services.device.core import DeviceParams
 from services.haptics.core import HapticsParams
@@ -85,6 +84,10 @@ class RuntimeConfig(Section):
     log_level: str = "INFO"
 
     def validate(self):
+        # imported here: the pure layers (cores, the lockstep study) import this module,
+        # and common.keys is the transport's key registry
+        from common.keys import check_robot_id
+
         check_robot_id(self.robot)
         check_choice("runtime", "mode", self.mode, ("peer", "client", "router"))
         check_choice("runtime", "log_level", self.log_level.upper(),
