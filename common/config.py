@@ -32,7 +32,8 @@ from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params,
 from services.device.core import DeviceParams
 from services.haptics.core import HapticsParams
 from services.mapper.core import MapperParams
-from services.saliency.core import FusionParams, SaliencyParams
+from services.eyetracker.core import GazeParams
+from services.saliency.core import SaliencyParams
 from services.memory.core import MemoryParams
 
 # --------------------------------------------------------------------------- checks
@@ -108,9 +109,9 @@ class SaliencyConfig(SaliencyParams, Section):
 
 
 @dataclass(frozen=True)
-class EyetrackerConfig(FusionParams, Section):
-    """The eye tracker: the gaze source and the fovea, and the saliency core's
-    :class:`FusionParams` for the optional depth fusion (same names, same checks)."""
+class EyetrackerConfig(GazeParams, Section):
+    """The eye tracker: the core's :class:`GazeParams` (the fovea, and the saliency
+    core's fusion parameters with their checks) plus the gaze sources' fields."""
 
     SECTION: ClassVar[str] = "eyetracker"
     source: str = param("sim", OneOf(("sim", "csv", "pupil")))
@@ -119,14 +120,10 @@ class EyetrackerConfig(FusionParams, Section):
     pupil_address: str = "127.0.0.1"  # Pupil Capture's Pupil Remote
     pupil_port: int = param(50020, Int(1, 65535))
     surface_name: str = "screen"      # surface tracker surface = the operator's screen
-    confidence_min: float = param(0.6, UNIT)        # gaze below this confidence counts as lost
-    fovea_sigma_deg: float = param(2.0, Num(1e-3, 90.0))  # foveal Gaussian sigma, visual angle
-    gaze_timeout_s: float = param(0.2, POSITIVE)    # no gaze sample newer than this -> lost
     sim_rate_hz: float = param(120.0, POSITIVE)     # sim source: sample rate
     sim_period_s: float = param(8.0, POSITIVE)      # sim source: one loop of the scan path
     sim_blink_every_s: float = param(0.0, NON_NEGATIVE)  # sim source: a blink this often (0: never)
     sim_blink_s: float = param(0.15, POSITIVE)      # sim source: blink length
-    fuse_depth: bool = False
 
     def validate(self) -> None:
         if self.source == "csv" and not self.csv_path:

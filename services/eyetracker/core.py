@@ -18,8 +18,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
+
+from common.params import POSITIVE, UNIT, Num, param
+from services.saliency.core import FusionParams, fuse
 
 
 @dataclass(frozen=True)
@@ -92,3 +96,48 @@ def sigma_px_at_centre(K: tuple, sigma_deg: float) -> tuple[float, float]:
     """The fovea's sigma in pixels (x, y) for gaze at the principal point."""
     t = math.tan(math.radians(sigma_deg))
     return float(K[0]) * t, float(K[1]) * t
+
+
+# ---------------------------------------------------------------- the step
+
+
+@dataclass(frozen=True)
+class GazeParams(FusionParams):
+    """The gaze map's parameters, and the saliency core's fusion ones (same names)."""
+
+    SECTION: ClassVar[str] = "eyetracker"
+    confidence_min: float = param(0.6, UNIT)        # gaze below this confidence counts as lost
+    fovea_sigma_deg: float = param(2.0, Num(1e-3, 90.0))  # foveal sigma, degrees of visual angle
+    gaze_timeout_s: float = param(0.2, POSITIVE)    # no gaze sample newer than this -> lost
+    fuse_depth: bool = False                        # S = k_m fovea + k_d S_d
+
+
+@dataclass(frozen=True)
+class GazeOutcome:
+    """One frame: the saliency map, or None and why the gaze was lost."""
+
+    saliency: np.ndarray | None
+    lost: str | None = None
+
+
+class EyetrackerStep:
+    """The eye tracker's behaviour, transport-free: the newest gaze sample and a frame's
+    geometry (and depth) -> a foveal saliency map, or the reason gaze was lost (then no
+    map: the memory decays, the conservative outcome)."""
+
+    source = "gaze"
+
+    def __init__(self, params: GazeParams | None = None):
+        self.p = params or GazeParams()
+
+    def frame(self, sample: GazeSample | None, now_s: float, width: int, height: int, K,
+              depth: np.ndarray | None = None) -> GazeOutcome:
+        p = self.p
+        reason = gaze_lost_reason(sample, now_s, p.confidence_min, p.gaze_timeout_s)
+        if reason is not None:
+            return GazeOutcome(None, reason)
+        uv = gaze_pixel(sample.x, sample.y, width, height)
+        saliency = foveal_map(width, height, K, uv, p.fovea_sigma_deg)
+        if p.fuse_depth:
+            saliency = fuse(saliency, p.depth(depth), p.k_m, p.k_d)
+        return GazeOutcome(np.ascontiguousarray(saliency))

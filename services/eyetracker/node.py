@@ -23,27 +23,24 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from common.config import EyetrackerConfig
 from common.runtime import Service
 from common.schema import RgbdFrame, SaliencyMap
-from services.eyetracker.core import foveal_map, gaze_lost_reason, gaze_pixel
+from services.eyetracker.core import EyetrackerStep
 from services.eyetracker.sources import make_source
-from services.saliency.core import fuse
 
 
 class EyetrackerNode(Service):
     """Foveal-Gaussian saliency around the operator's gaze, on the saliency key."""
 
     name = "eyetracker"
-    source_name = "gaze"
+    source_name = EyetrackerStep.source
 
     def __init__(self, cfg: EyetrackerConfig, runtime=None, source=None, clock=time.monotonic):
         super().__init__(cfg, runtime)
         self.clock = clock
         self.gaze = source if source is not None else make_source(cfg, clock)
-        self.fusion = cfg                  # the config section is the core's FusionParams
+        self.step = EyetrackerStep(cfg)    # the config section is the core's GazeParams
 
     def setup(self) -> None:
         self.gaze.start()
@@ -51,23 +48,16 @@ class EyetrackerNode(Service):
         self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
 
     def on_frame(self, frame: RgbdFrame, _sample) -> None:
-        sample = self.gaze.latest()
-        reason = gaze_lost_reason(sample, self.clock(), self.cfg.confidence_min,
-                                  self.cfg.gaze_timeout_s)
-        if reason is not None:
-            self.count(f"gaze_lost:{reason}")
-            self.rlog.warning("gaze_lost", f"gaze lost ({reason}): frame {frame.seq} "
+        out = self.step.frame(self.gaze.latest(), self.clock(), frame.width, frame.height,
+                              frame.K, frame.depth)
+        if out.saliency is None:
+            self.count(f"gaze_lost:{out.lost}")
+            self.rlog.warning("gaze_lost", f"gaze lost ({out.lost}): frame {frame.seq} "
                                            "gets no saliency map")
             return
-        uv = gaze_pixel(sample.x, sample.y, frame.width, frame.height)
-        saliency = foveal_map(frame.width, frame.height, frame.K, uv, self.cfg.fovea_sigma_deg)
-        if self.cfg.fuse_depth:
-            saliency = fuse(saliency, self.fusion.depth(frame.depth),
-                            self.fusion.k_m, self.fusion.k_d)
         self.count("gaze_used")
         self.put(self.pub, SaliencyMap(stamp=frame.stamp, seq=frame.seq,
-                                       source=self.source_name,
-                                       saliency=np.ascontiguousarray(saliency)))
+                                       source=self.source_name, saliency=out.saliency))
 
     def teardown(self) -> None:
         self.gaze.close()
