@@ -5,6 +5,11 @@ odometry). The same frames go (a) through the lockstep chain of
 services/study/pipeline.py and (b) over Zenoh through the saliency, mapper, memory
 and haptics services. Both must give the same attentiveness map and, for the same
 odometry, the same force.
+
+Both paths run the same step objects (SaliencyStep, MapperStep, MemoryStep,
+HapticsStep), so this checks the transport: encoding and decoding, the mapper's
+join of frames with their saliency, the publication of the windows, the haptics
+loop; not two copies of the logic.
 """
 
 from __future__ import annotations

@@ -1,18 +1,19 @@
 """The whole AME loop in one process, in lockstep, faster than real time.
 
-It chains the same cores, with the same parameters and in the same order, as the
-distributed services do over Zenoh:
+It calls the same step objects, with the same config sections and in the same
+order, as the distributed services do over Zenoh (no node module, no Zenoh here):
 
-    sim (SimCore) --frame--> saliency (IttiModel, depth saliency, fusion)
-        --> mapper (Reprojector, OccupancyMap) --> memory (AttentivenessMemory)
-        --> haptics (HapticsEngine) --> device (DeviceMapping + FalconSim)
+    sim (SimCore) --frame--> SaliencyStep --> MapperStep --> MemoryStep
+        --> HapticsStep --> device (DeviceMapping + FalconSim)
         <-- simulated operator's hand
 
-What differs from the live system is only the clock: here everything advances
-when the loop says so (sim time), so a trial takes as long as the CPU needs, and
-the same seeds give the same trial. ``tests/test_study_equivalence.py`` checks
-that this chain and the services give the same attentiveness map and forces on
-the same recorded input.
+What differs from the live system is only the clock and the transport: here
+everything advances when the loop says so (sim time), so a trial takes as long as
+the CPU needs, and the same seeds give the same trial. The decisions (frame
+ordering, clock resets, stale inputs, which window is published) are the steps',
+so they are the services' own; ``tests/test_study_equivalence.py`` checks that the
+transport (encoding, joining frames with their saliency, publishing) loses nothing
+on the same recorded input.
 
 Rates: physics at the sim's timestep (2.5 ms); device, hand and haptic force at
 ``device_rate_hz`` (default 100 Hz: the operator re-plans at 50 Hz, the hand
