@@ -1,7 +1,11 @@
 """Typed configuration for every AME service.
 
 Each service has one dataclass here with defaults (the paper's values where it
-gives them). A config file is json5 with three kinds of top-level keys:
+gives them) and the limits of each field declared on the field
+(:mod:`common.params`). A service with a pure core *is* its core's parameter
+dataclass plus the node's own fields (``MemoryConfig(MemoryParams, Section)``),
+so a parameter has one name, one default and one check from the file to the
+core. A config file is json5 with three kinds of top-level keys:
 
 ``robot``
     the robot id every key is built from (default ``satyrr``);
@@ -18,7 +22,6 @@ name, e.g. ``memory.decay_rate: must be in [0, 1] (got 1.5)``.
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
 import types
 import typing
@@ -28,30 +31,21 @@ from typing import Any, ClassVar
 
 import json5
 
-from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
+from common.params import (NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, finite_number,
+                           param)
 from services.device.core import DeviceParams
+from services.eyetracker.core import GazeParams
 from services.haptics.core import HapticsParams
 from services.mapper.core import MapperParams
-from services.eyetracker.core import GazeParams
-from services.saliency.core import SaliencyParams
 from services.memory.core import MemoryParams
+from services.saliency.core import SaliencyParams
 
 # --------------------------------------------------------------------------- checks
 
 
-def _num_ok(value) -> bool:
-    return (isinstance(value, (int, float)) and not isinstance(value, bool)
-            and math.isfinite(value))
-
-
-def check_positive(section: str, name: str, value, allow_zero: bool = False) -> None:
-    if not _num_ok(value) or value < 0 or (value == 0 and not allow_zero):
-        want = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{section}.{name}: must be a finite {want} number (got {value!r})")
-
-
 def check_range(section: str, name: str, value, lo: float, hi: float) -> None:
-    if not _num_ok(value) or not lo <= value <= hi:
+    """For a limit that only applies in some cases (fixed limits go on the field)."""
+    if not finite_number(value) or not lo <= value <= hi:
         raise ValueError(f"{section}.{name}: must be in [{lo}, {hi}] (got {value!r})")
 
 
@@ -78,7 +72,7 @@ class RuntimeConfig(Section):
 
     SECTION: ClassVar[str] = "runtime"
     robot: str = "satyrr"
-    mode: str = "peer"
+    mode: str = param("peer", OneOf(("peer", "client", "router")))
     connect: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
     listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
     zenoh: dict = field(default_factory=dict)
@@ -90,7 +84,6 @@ class RuntimeConfig(Section):
         from common.keys import check_robot_id
 
         check_robot_id(self.robot)
-        check_choice("runtime", "mode", self.mode, ("peer", "client", "router"))
         check_choice("runtime", "log_level", self.log_level.upper(),
                      ("DEBUG", "INFO", "WARNING", "ERROR"))
         for name in ("connect", "listen"):
@@ -198,52 +191,39 @@ class DeviceConfig(DeviceParams, Section):
 class SimConfig(Section):
     SECTION: ClassVar[str] = "sim"
     env: str = "e1"
-    seed: int = 0
-    width_px: int = 640
-    height_px: int = 480
-    camera_rate_hz: float = 10.0
-    odom_rate_hz: float = 200.0
-    fovy_deg: float = 55.0
-    depth_min_m: float = 0.25
-    depth_max_m: float = 9.0
-    depth_noise_m: float = 0.0        # depth sigma at 1 m; grows with depth squared
-    odom_drift_mps: float = 0.0       # constant odometry drift speed, direction from seed
-    odom_yaw_drift_radps: float = 0.0  # constant heading drift, sign from seed
-    cmd_stale_s: float = 0.3
+    seed: int = param(0, Int(0))
+    width_px: int = param(640, Int(16, 4096))
+    height_px: int = param(480, Int(16, 4096))
+    camera_rate_hz: float = param(10.0, POSITIVE)
+    odom_rate_hz: float = param(200.0, POSITIVE)
+    fovy_deg: float = param(55.0, Num(10.0, 150.0))
+    depth_min_m: float = param(0.25, POSITIVE)
+    depth_max_m: float = param(9.0, POSITIVE)
+    depth_noise_m: float = param(0.0, NON_NEGATIVE)       # depth sigma at 1 m; grows with depth^2
+    odom_drift_mps: float = param(0.0, NON_NEGATIVE)      # odometry drift speed, seeded direction
+    odom_yaw_drift_radps: float = param(0.0, NON_NEGATIVE)  # heading drift, sign from seed
+    cmd_stale_s: float = param(0.3, POSITIVE)
     realtime: bool = True             # False: free-running, as fast as the CPU allows
-    realtime_factor: float = 1.0
+    realtime_factor: float = param(1.0, POSITIVE)
     autostart: bool = True
-    timestep_s: float = 0.0025        # physics and LQR step; 1/odom_rate_hz must be a multiple
-    fall_pitch_rad: float = 0.8
-    collision_debounce_s: float = 0.5
-    collision_separation_m: float = 0.1
-    max_trial_s: float = 900.0
-    max_linear_mps: float = 1.0
-    max_angular_radps: float = 1.5
-    progress_rate_hz: float = 2.0     # "progress" events (dwell timers); 0 = off
+    timestep_s: float = param(0.0025, Num(1e-4, 0.01))  # physics and LQR step; 1/odom_rate_hz
+                                                         # must be a whole number of them
+    fall_pitch_rad: float = param(0.8, Num(0.2, 1.4))
+    collision_debounce_s: float = param(0.5, NON_NEGATIVE)
+    collision_separation_m: float = param(0.1, NON_NEGATIVE)
+    max_trial_s: float = param(900.0, POSITIVE)
+    max_linear_mps: float = param(1.0, POSITIVE)
+    max_angular_radps: float = param(1.5, POSITIVE)
+    progress_rate_hz: float = param(2.0, NON_NEGATIVE)  # "progress" events (dwell timers); 0 = off
 
     def validate(self):
         s = self.SECTION
-        check_range(s, "width_px", self.width_px, 16, 4096)
-        check_range(s, "height_px", self.height_px, 16, 4096)
-        for name in ("camera_rate_hz", "odom_rate_hz", "fovy_deg", "depth_min_m", "depth_max_m",
-                     "cmd_stale_s", "realtime_factor", "max_trial_s", "max_linear_mps",
-                     "max_angular_radps"):
-            check_positive(s, name, getattr(self, name))
-        for name in ("depth_noise_m", "odom_drift_mps", "odom_yaw_drift_radps",
-                     "collision_debounce_s", "collision_separation_m", "progress_rate_hz"):
-            check_positive(s, name, getattr(self, name), allow_zero=True)
-        check_range(s, "fovy_deg", self.fovy_deg, 10.0, 150.0)
-        check_range(s, "timestep_s", self.timestep_s, 1e-4, 0.01)
-        check_range(s, "fall_pitch_rad", self.fall_pitch_rad, 0.2, 1.4)
         if self.depth_min_m >= self.depth_max_m:
             raise ValueError(f"{s}.depth_min_m: must be below depth_max_m (got {self.depth_min_m})")
         steps = round(1.0 / (self.odom_rate_hz * self.timestep_s))
         if steps < 1 or abs(steps * self.timestep_s * self.odom_rate_hz - 1.0) > 1e-6:
             raise ValueError(f"{s}.odom_rate_hz: 1/{self.odom_rate_hz} s must be a whole number "
                              f"of timestep_s={self.timestep_s} steps (got {self.odom_rate_hz})")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"{s}.seed: must be a non-negative int (got {self.seed!r})")
 
 
 _TOKEN_RE = re.compile(r"^[A-Za-z0-9._~+/=-]{12,256}$")   # safe in a cookie and a header
@@ -259,45 +239,35 @@ def _browser_device() -> DeviceConfig:
 class ConsoleConfig(Section):
     SECTION: ClassVar[str] = "console"
     host: str = "127.0.0.1"               # HTTP bind address; loopback unless you mean it
-    port: int = 8080                      # 0 = any free port (tests)
+    port: int = param(8080, Int(0, 65535))  # 0 = any free port (tests)
     allowed_hosts: list[str] = field(default_factory=list)  # extra Host header names ("*": any)
     token: str = ""                       # off loopback every request needs it; "" = a new one
                                           # each start, printed in the log (loopback: none)
     drive: bool = False                   # the page drives the robot (browser backend)
-    input_stale_s: float = 0.25           # browser input older than this -> cmd_vel zero
-    keyboard_deflection: float = 0.6      # a held key moves the virtual handle this far (0..1)
+    input_stale_s: float = param(0.25, POSITIVE)   # browser input older than this -> cmd_vel 0
+    keyboard_deflection: float = param(0.6, UNIT)  # a held key moves the handle this far (0..1)
     device: DeviceConfig = field(default_factory=_browser_device)  # mapping + cmd_vel safety
-    camera_stale_s: float = 1.0           # per-stream "down" thresholds (since last message)
-    saliency_stale_s: float = 2.0
-    odom_stale_s: float = 0.5
-    occupancy_stale_s: float = 3.0
-    attentiveness_stale_s: float = 1.5
-    force_stale_s: float = 0.5
-    device_stale_s: float = 0.5
-    cmd_vel_stale_s: float = 0.5
-    map_view_m: float = 10.0              # side of the top-down view around the robot
-    map_px: int = 480                     # top-down image side
-    jpeg_quality: int = 80
-    overlay_alpha: float = 0.5            # saliency overlay opacity
-    sim_query_period_s: float = 2.0       # ask config/sim for the geometry until it is known
+    camera_stale_s: float = param(1.0, POSITIVE)   # per-stream "down" thresholds (since last)
+    saliency_stale_s: float = param(2.0, POSITIVE)
+    odom_stale_s: float = param(0.5, POSITIVE)
+    occupancy_stale_s: float = param(3.0, POSITIVE)
+    attentiveness_stale_s: float = param(1.5, POSITIVE)
+    force_stale_s: float = param(0.5, POSITIVE)
+    device_stale_s: float = param(0.5, POSITIVE)
+    cmd_vel_stale_s: float = param(0.5, POSITIVE)
+    map_view_m: float = param(10.0, POSITIVE)      # side of the top-down view around the robot
+    map_px: int = param(480, Int(64, 2048))        # top-down image side
+    jpeg_quality: int = param(80, Int(10, 100))
+    overlay_alpha: float = param(0.5, UNIT)        # saliency overlay opacity
+    sim_query_period_s: float = param(2.0, POSITIVE)  # ask config/sim for the geometry until known
 
     def validate(self):
         s = self.SECTION
         if not isinstance(self.host, str) or not self.host:
             raise ValueError(f"{s}.host: must be an address such as 127.0.0.1 (got {self.host!r})")
-        check_range(s, "port", self.port, 0, 65535)
         if self.token and not _TOKEN_RE.match(self.token):
             raise ValueError(f"{s}.token: 12-256 characters from A-Z a-z 0-9 . _ ~ + / = - "
                              f"(got {len(self.token)} characters)")
-        check_positive(s, "input_stale_s", self.input_stale_s)
-        check_range(s, "keyboard_deflection", self.keyboard_deflection, 0.0, 1.0)
-        for name in ("camera_stale_s", "saliency_stale_s", "odom_stale_s", "occupancy_stale_s",
-                     "attentiveness_stale_s", "force_stale_s", "device_stale_s",
-                     "cmd_vel_stale_s", "map_view_m", "sim_query_period_s"):
-            check_positive(s, name, getattr(self, name))
-        check_range(s, "map_px", self.map_px, 64, 2048)
-        check_range(s, "jpeg_quality", self.jpeg_quality, 10, 100)
-        check_range(s, "overlay_alpha", self.overlay_alpha, 0.0, 1.0)
 
 
 _ROS_NAME_RE = re.compile(r"^/[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -315,9 +285,10 @@ class Ros2Config(Section):
     """ROS 2 bridge (services/ros2): topic names, distro, domain and mapping mode."""
 
     SECTION: ClassVar[str] = "ros2"
-    mapping: str = "rmw_zenoh"            # rmw_zenoh | ros2dds (zenoh-bridge-ros2dds, key = topic)
-    distro: str = "jazzy"                 # type hashes published with: jazzy | kilted | humble
-    domain_id: int = 0                    # ROS_DOMAIN_ID (rmw_zenoh keys start with it)
+    mapping: str = param("rmw_zenoh", OneOf(("rmw_zenoh", "ros2dds")))
+                                          # rmw_zenoh | ros2dds (zenoh-bridge-ros2dds, key = topic)
+    distro: str = param("jazzy", OneOf(("jazzy", "kilted", "humble")))  # type hashes published with
+    domain_id: int = param(0, Int(0, 232))  # ROS_DOMAIN_ID (rmw_zenoh keys start with it)
     ros2dds_namespace: str = "/"          # the ros2dds bridge's `namespace` setting
     node_name: str = "ame_bridge"         # as `ros2 node list` shows it
     node_namespace: str = "/"
@@ -326,37 +297,35 @@ class Ros2Config(Section):
     color_topic: str = "/camera/camera/color/image_raw"
     depth_topic: str = "/camera/camera/aligned_depth_to_color/image_raw"
     camera_info_topic: str = "/camera/camera/color/camera_info"
-    pair_tolerance_s: float = 0.015       # colour and depth stamps closer than this are a pair
-    max_frame_rate_hz: float = 10.0       # camera/rgbd at most this often (AME rate); 0 = all
-    depth_min_m: float = 0.0              # depth outside [min, max] becomes 0 (no return)
-    depth_max_m: float = 20.0
+    pair_tolerance_s: float = param(0.015, Num(1e-4, 1.0))  # colour/depth stamps closer: a pair
+    max_frame_rate_hz: float = param(10.0, NON_NEGATIVE)  # camera/rgbd at most this often; 0 = all
+    depth_min_m: float = param(0.0, NON_NEGATIVE)  # depth outside [min, max] becomes 0 (no return)
+    depth_max_m: float = param(20.0, Num())
     # out of AME
     cmd_vel_topic: str = "/cmd_vel"
-    cmd_vel_type: str = "Twist"           # Twist | TwistStamped
+    cmd_vel_type: str = param("Twist", OneOf(("Twist", "TwistStamped")))
     base_frame_id: str = "base_link"      # frame of TwistStamped and WrenchStamped
     world_frame_id: str = "odom"          # frame of the OccupancyGrids (AME's world = odometry's)
-    cmd_stale_s: float = 0.2              # no AME cmd_vel for this long -> one zero Twist
+    cmd_stale_s: float = param(0.2, Num(0.01, 5.0))  # no AME cmd_vel this long -> one zero Twist
     occupancy_topic: str = "/ame/occupancy"
     attentiveness_topic: str = "/ame/attentiveness"
-    map_period_s: float = 0.5             # each grid at most this often (>= 0.5 s: <= 2 Hz)
+    map_period_s: float = param(0.5, Num(0.5, 3600.0))  # each grid at most this often (<= 2 Hz)
     force_topic: str = "/ame/haptic_force"
-    force_rate_hz: float = 50.0           # WrenchStamped at most this often (haptics runs 1 kHz)
+    force_rate_hz: float = param(50.0, Num(0.1, 1000.0))  # WrenchStamped at most this often
     # a SLAM system's map and pose (docs/ros2.md, "A SLAM system's map and pose")
     map_topic: str = "/map"               # nav_msgs/OccupancyGrid -> map/occupancy; "" = off
     map_resolution_m: float = 0.02        # resampled onto AME cells of this side; 0 = as sent
-    max_map_cells: int = 16_000_000       # larger grids (before or after resampling) refused
-    map_window_m: float = 20.0            # resampled: only this square around the robot; 0 = all
-    pose_source: str = "odom"             # odom: /odom as is | tf: map->base_link from /tf
+    max_map_cells: int = param(16_000_000, Int(1, 64_000_000))  # larger grids refused
+    map_window_m: float = param(20.0, NON_NEGATIVE)  # resampled: only this square around the
+                                                     # robot; 0 = all
+    pose_source: str = param("odom", OneOf(("odom", "tf")))  # odom: /odom as is | tf: from /tf
     tf_topic: str = "/tf"
     tf_static_topic: str = "/tf_static"
     map_frame_id: str = "map"             # pose_source tf: the root of the pose and AME's world
-    tf_max_age_s: float = 0.5             # a tf link this much older than the rest: no pose
+    tf_max_age_s: float = param(0.5, Num(0.01, 60.0))  # a tf link this much older: no pose
 
     def validate(self):
         s = self.SECTION
-        check_choice(s, "mapping", self.mapping, ("rmw_zenoh", "ros2dds"))
-        check_choice(s, "distro", self.distro, ("jazzy", "kilted", "humble"))
-        check_range(s, "domain_id", self.domain_id, 0, 232)
         for name in ("ros2dds_namespace", "node_namespace", "odom_topic", "color_topic",
                      "depth_topic", "camera_info_topic", "cmd_vel_topic", "occupancy_topic",
                      "attentiveness_topic", "force_topic"):
@@ -364,15 +333,8 @@ class Ros2Config(Section):
         if not re.match(r"^[A-Za-z_][A-Za-z0-9_]{0,63}$", self.node_name or ""):
             raise ValueError(f"{s}.node_name: must be a ROS node name like 'ame_bridge' "
                              f"(got {self.node_name!r})")
-        check_range(s, "pair_tolerance_s", self.pair_tolerance_s, 1e-4, 1.0)
-        check_positive(s, "max_frame_rate_hz", self.max_frame_rate_hz, allow_zero=True)
-        check_positive(s, "depth_min_m", self.depth_min_m, allow_zero=True)
-        if not _num_ok(self.depth_max_m) or self.depth_max_m <= self.depth_min_m:
+        if self.depth_max_m <= self.depth_min_m:
             raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m!r})")
-        check_choice(s, "cmd_vel_type", self.cmd_vel_type, ("Twist", "TwistStamped"))
-        check_range(s, "cmd_stale_s", self.cmd_stale_s, 0.01, 5.0)
-        check_range(s, "map_period_s", self.map_period_s, 0.5, 3600.0)
-        check_range(s, "force_rate_hz", self.force_rate_hz, 0.1, 1000.0)
         for name in ("base_frame_id", "world_frame_id"):
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 raise ValueError(f"{s}.{name}: must be a frame name (got {getattr(self, name)!r})")
@@ -389,12 +351,8 @@ class Ros2Config(Section):
             check_ros_name(s, name, getattr(self, name))
         if self.map_resolution_m != 0:
             check_range(s, "map_resolution_m", self.map_resolution_m, 0.002, 1.0)
-        check_range(s, "max_map_cells", self.max_map_cells, 1, 64_000_000)
-        check_positive(s, "map_window_m", self.map_window_m, allow_zero=True)
-        check_choice(s, "pose_source", self.pose_source, ("odom", "tf"))
         if not isinstance(self.map_frame_id, str) or not self.map_frame_id:
             raise ValueError(f"{s}.map_frame_id: must be a frame name (got {self.map_frame_id!r})")
-        check_range(s, "tf_max_age_s", self.tf_max_age_s, 0.01, 60.0)
 
     def ame_world_frame(self) -> str:
         """The frame AME's world is in: the SLAM map (pose_source tf) or the odometry's."""
@@ -406,32 +364,24 @@ class CameraConfig(Section):
     """RealSense RGB-D camera service (services/camera)."""
 
     SECTION: ClassVar[str] = "camera"
-    backend: str = "realsense"            # realsense (pyrealsense2, extra `ame[realsense]`)
+    backend: str = param("realsense", OneOf(("realsense",)))  # pyrealsense2, `ame[realsense]`
     serial: str = ""                      # a device's serial number; "" = the first one
-    width_px: int = 640
-    height_px: int = 480
-    stream_rate_hz: int = 30              # the sensor's frame rate
-    publish_rate_hz: float = 10.0         # camera/rgbd rate (the AME rate)
-    depth_min_m: float = 0.0              # depth outside [min, max] becomes 0 (no return)
-    depth_max_m: float = 9.0              # L515/D4xx useful range
-    frame_timeout_s: float = 1.0          # no frameset for this long -> device lost, retry
-    retry_period_s: float = 2.0           # between attempts to reopen a lost device
+    width_px: int = param(640, Int(16, 4096))
+    height_px: int = param(480, Int(16, 4096))
+    stream_rate_hz: int = param(30, Int(1, 300))          # the sensor's frame rate
+    publish_rate_hz: float = param(10.0, Num(0.1, 300.0))  # camera/rgbd rate (the AME rate)
+    depth_min_m: float = param(0.0, NON_NEGATIVE)  # depth outside [min, max] becomes 0 (no return)
+    depth_max_m: float = param(9.0, Num())         # L515/D4xx useful range
+    frame_timeout_s: float = param(1.0, POSITIVE)  # no frameset for this long -> lost, retry
+    retry_period_s: float = param(2.0, POSITIVE)   # between attempts to reopen a lost device
     playback_path: str = ""               # replay a .bag instead of a device (--playback)
     playback_realtime: bool = True        # replay at the recorded pace
     record_path: str = ""                 # also record the device to this .bag (--record)
 
     def validate(self):
         s = self.SECTION
-        check_choice(s, "backend", self.backend, ("realsense",))
-        check_range(s, "width_px", self.width_px, 16, 4096)
-        check_range(s, "height_px", self.height_px, 16, 4096)
-        check_range(s, "stream_rate_hz", self.stream_rate_hz, 1, 300)
-        check_range(s, "publish_rate_hz", self.publish_rate_hz, 0.1, 300.0)
-        check_positive(s, "depth_min_m", self.depth_min_m, allow_zero=True)
-        if not _num_ok(self.depth_max_m) or self.depth_max_m <= self.depth_min_m:
+        if self.depth_max_m <= self.depth_min_m:
             raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m!r})")
-        check_positive(s, "frame_timeout_s", self.frame_timeout_s)
-        check_positive(s, "retry_period_s", self.retry_period_s)
         if self.playback_path and self.record_path:
             raise ValueError(f"{s}.record_path: cannot record while playing back "
                              f"(got playback_path {self.playback_path!r})")
@@ -443,40 +393,29 @@ class FoxgloveConfig(Section):
 
     SECTION: ClassVar[str] = "foxglove"
     host: str = "127.0.0.1"               # WebSocket bind address; loopback unless you mean it
-    port: int = 8765                      # Foxglove's default; 0 = any free port (tests)
-    camera_format: str = "jpeg"           # jpeg -> CompressedImage, raw -> RawImage rgb8
-    jpeg_quality: int = 80
-    overlay_alpha: float = 0.5            # saliency blended over the camera frame
-    arrow_m_per_n: float = 0.1            # force arrow length in the 3-D view per newton
-    camera_max_hz: float = 10.0           # rate bounds per Foxglove channel (newest wins)
-    saliency_max_hz: float = 10.0
-    map_max_hz: float = 2.0
-    force_max_hz: float = 50.0
-    tf_max_hz: float = 50.0
-    health_period_s: float = 0.5          # /ame/health and "quiet" status messages
-    camera_stale_s: float = 1.0           # a stream with no message this long is shown quiet
-    saliency_stale_s: float = 2.0
-    odom_stale_s: float = 0.5
-    occupancy_stale_s: float = 3.0
-    attentiveness_stale_s: float = 1.5
-    force_stale_s: float = 0.5
-    message_backlog: int = 64             # per-client queue; the oldest data is dropped first
+    port: int = param(8765, Int(0, 65535))  # Foxglove's default; 0 = any free port (tests)
+    camera_format: str = param("jpeg", OneOf(("jpeg", "raw")))  # CompressedImage | RawImage rgb8
+    jpeg_quality: int = param(80, Int(10, 100))
+    overlay_alpha: float = param(0.5, UNIT)        # saliency blended over the camera frame
+    arrow_m_per_n: float = param(0.1, POSITIVE)    # force arrow length in the 3-D view per newton
+    camera_max_hz: float = param(10.0, POSITIVE)   # rate bounds per Foxglove channel (newest wins)
+    saliency_max_hz: float = param(10.0, POSITIVE)
+    map_max_hz: float = param(2.0, POSITIVE)
+    force_max_hz: float = param(50.0, POSITIVE)
+    tf_max_hz: float = param(50.0, POSITIVE)
+    health_period_s: float = param(0.5, POSITIVE)  # /ame/health and "quiet" status messages
+    camera_stale_s: float = param(1.0, POSITIVE)   # a stream with no message this long is quiet
+    saliency_stale_s: float = param(2.0, POSITIVE)
+    odom_stale_s: float = param(0.5, POSITIVE)
+    occupancy_stale_s: float = param(3.0, POSITIVE)
+    attentiveness_stale_s: float = param(1.5, POSITIVE)
+    force_stale_s: float = param(0.5, POSITIVE)
+    message_backlog: int = param(64, Int(1, 100_000))  # per-client queue; oldest dropped first
 
     def validate(self):
         s = self.SECTION
         if not isinstance(self.host, str) or not self.host:
             raise ValueError(f"{s}.host: must be an address such as 127.0.0.1 (got {self.host!r})")
-        check_range(s, "port", self.port, 0, 65535)
-        check_choice(s, "camera_format", self.camera_format, ("jpeg", "raw"))
-        check_range(s, "jpeg_quality", self.jpeg_quality, 10, 100)
-        check_range(s, "overlay_alpha", self.overlay_alpha, 0.0, 1.0)
-        check_positive(s, "arrow_m_per_n", self.arrow_m_per_n)
-        for name in ("camera_max_hz", "saliency_max_hz", "map_max_hz", "force_max_hz",
-                     "tf_max_hz", "health_period_s", "camera_stale_s", "saliency_stale_s",
-                     "odom_stale_s", "occupancy_stale_s", "attentiveness_stale_s",
-                     "force_stale_s"):
-            check_positive(s, name, getattr(self, name))
-        check_range(s, "message_backlog", self.message_backlog, 1, 100_000)
 
 
 @dataclass

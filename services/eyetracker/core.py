@@ -134,10 +134,10 @@ class EyetrackerStep:
               depth: np.ndarray | None = None) -> GazeOutcome:
         p = self.p
         reason = gaze_lost_reason(sample, now_s, p.confidence_min, p.gaze_timeout_s)
-        if reason is not None:
-            return GazeOutcome(None, reason)
+        if reason is not None or sample is None:
+            return GazeOutcome(None, reason or LOST_NO_GAZE)
         uv = gaze_pixel(sample.x, sample.y, width, height)
         saliency = foveal_map(width, height, K, uv, p.fovea_sigma_deg)
-        if p.fuse_depth:
+        if p.fuse_depth and depth is not None:
             saliency = fuse(saliency, p.depth(depth), p.k_m, p.k_d)
         return GazeOutcome(np.ascontiguousarray(saliency))

@@ -459,7 +459,8 @@ class HapticsEngine:
         if obs is None or grid is None:
             return self._zero(mode, "no_map")
         status = "stale_map" if now_s - grid.rx_s > self.limits.occupancy_stale_s else "ok"
-        attn_ok = obs.attn is not None and now_s - obs.attn_rx_s <= self.limits.attentiveness_stale_s
+        attn_ok = (obs.attn is not None
+                   and now_s - obs.attn_rx_s <= self.limits.attentiveness_stale_s)
         factor = obs.factor if (mode == "amgpf" and attn_ok) else None
         pair = forces(obs.xs, obs.ys, None, odom.xy, odom.vel, self.params, ws=self._ws,
                       factor=factor)

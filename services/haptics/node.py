@@ -25,7 +25,6 @@ import time
 
 import numpy as np
 
-from common.config import HapticsConfig
 from common.runtime import Service
 from common.schema import (
     HAPTIC_MODES,

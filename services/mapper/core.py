@@ -614,7 +614,8 @@ class MapperStep:
             b = self.occ.bounds_cells()
             return b if b is not None else (0, 0, 1, 1)
         if kind == "window":
-            return window_to_cells(*window, res)
+            x0, y0, x1, y1 = window
+            return window_to_cells(x0, y0, x1, y1, res)
         i0, j0, _, _ = window_to_cells(point[0], point[1], point[0], point[1], res)
         return i0, j0, i0 + 1, j0 + 1
 
