@@ -92,7 +92,7 @@ def test_force_is_clamped_to_the_device_maximum():
 
 
 def test_workspace_end_stops():
-    sim = FalconSim(FalconParams(workspace_half_m=0.05))
+    sim = FalconSim(FalconParams(workspace_m=0.05))
     pos = settle(sim, (0.2, -0.2, 0.0), (0, 0, 0), seconds=1.0)
     np.testing.assert_allclose(pos[:2], [0.05, -0.05])
     assert np.all(np.abs(sim.velocity[:2]) == 0.0)

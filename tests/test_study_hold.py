@@ -63,7 +63,7 @@ def run_hold(subject: SubjectParams, resist: bool, limit_s: float = 60.0, mode: 
     engine = HapticsEngine(params=params, mode=mode)
     dc = DeviceConfig()
     mapping = DeviceMapping(dc)
-    falcon = FalconSim(FalconParams(workspace_half_m=dc.workspace_m, max_force_n=dc.max_force_n,
+    falcon = FalconSim(FalconParams(workspace_m=dc.workspace_m, max_force_n=dc.max_force_n,
                                     max_substep_s=0.002),
                        HandParams(stiffness_n_per_m=subject.hand_stiffness_npm,
                                   damping_n_s_per_m=subject.hand_damping_nspm))

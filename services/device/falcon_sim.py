@@ -12,7 +12,7 @@ Model, integrated with semi-implicit Euler in substeps of at most ``max_substep_
     (m_handle + m_hand) a = F_device + k_hand (x_target - x) - b_hand v
 
 F_device is the commanded force clamped to ``max_force_n`` (vector magnitude). The workspace is
-a box of +-workspace_half_m per axis with hard end stops (the velocity into a stop is zeroed).
+a box of +-workspace_m per axis with hard end stops (the velocity into a stop is zeroed).
 The operator's intent is ``x_target`` (where the hand would be with no device force); a
 rendered force displaces the handle from it by about F / k_hand, as it would push a real hand.
 """
@@ -36,13 +36,13 @@ def _check_positive(name: str, value: float, allow_zero: bool = False) -> None:
 
 @dataclass(frozen=True)
 class FalconParams:
-    workspace_half_m: float = 0.05  # about +-5 cm per axis
+    workspace_m: float = 0.05  # about +-5 cm per axis
     max_force_n: float = 9.0  # about 2 lbf
     handle_mass_kg: float = 0.15  # grip plus reflected linkage inertia
     max_substep_s: float = 0.0005
 
     def __post_init__(self) -> None:
-        for name in ("workspace_half_m", "max_force_n", "handle_mass_kg", "max_substep_s"):
+        for name in ("workspace_m", "max_force_n", "handle_mass_kg", "max_substep_s"):
             _check_positive(name, getattr(self, name))
 
 
@@ -78,7 +78,7 @@ class FalconSim:
         self.reset()
 
     def reset(self) -> None:
-        lim = self.falcon.workspace_half_m
+        lim = self.falcon.workspace_m
         self._x = np.clip(self._x0.copy(), -lim, lim)
         self._v = np.zeros(3)
         self._f = np.zeros(3)
@@ -116,7 +116,7 @@ class FalconSim:
         h = dt_s / n
         mass = self.falcon.handle_mass_kg + self.hand.mass_kg
         k, b, lim = self.hand.stiffness_n_per_m, self.hand.damping_n_s_per_m, \
-            self.falcon.workspace_half_m
+            self.falcon.workspace_m
         if hand_stiffness_n_per_m is not None:
             k = float(hand_stiffness_n_per_m)
             if not (math.isfinite(k) and k > 0):

@@ -30,7 +30,7 @@ class SimulatedDevice:
                  hand: HandParams | None = None):
         self.mapping = DeviceMapping(mapping)
         m = self.mapping.p
-        falcon = falcon or FalconParams(workspace_half_m=m.workspace_m,
+        falcon = falcon or FalconParams(workspace_m=m.workspace_m,
                                         max_force_n=m.max_force_n)
         self.sim = FalconSim(falcon, hand)
         self.velocity = VelocityEstimator()

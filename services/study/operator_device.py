@@ -113,7 +113,7 @@ class OperatorDeviceNode(DeviceNode):
         params = self.operator.params
         backend = SimFalconBackend(
             self.operator,
-            FalconParams(workspace_half_m=cfg.workspace_m, max_force_n=cfg.max_force_n),
+            FalconParams(workspace_m=cfg.workspace_m, max_force_n=cfg.max_force_n),
             HandParams(stiffness_n_per_m=params.hand_stiffness_npm,
                        damping_n_s_per_m=params.hand_damping_nspm, mass_kg=cfg.hand_mass_kg))
         self.operator.backend = backend

@@ -185,7 +185,7 @@ class LockstepTrial:
         self.subject = SubjectParams.from_seed(spec.subject, spec.study_seed)
         dc = self.cfg.device
         # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit
-        self.falcon = FalconSim(FalconParams(workspace_half_m=dc.workspace_m,
+        self.falcon = FalconSim(FalconParams(workspace_m=dc.workspace_m,
                                              max_force_n=dc.max_force_n, max_substep_s=0.002),
                                 HandParams(stiffness_n_per_m=self.subject.hand_stiffness_npm,
                                            damping_n_s_per_m=self.subject.hand_damping_nspm))
