@@ -5,7 +5,9 @@ what the device node runs on its 1 kHz I/O loop and its ~100 Hz command timer,
 and what a lockstep study can run at sim time:
 
 * ``device_sample``: a new handle position -> its velocity estimate and the force to
-  render (spring-damper, z damping, the latest *fresh* repulsion, clamped);
+  render (spring-damper, z damping, the latest *fresh* repulsion, clamped); ``handle``
+  records the position only (the lockstep study's simulated handle renders its force
+  from its own velocity);
 * ``haptic_force``: the latest HapticForce (robot-frame repulsion and status);
 * ``command``: the safety gate and the velocity command. cmd_vel is zero when the
   device stopped updating (``device_stale_s``), when the force stream is stale
@@ -93,12 +95,18 @@ class DeviceStep:
         return f[0]
 
     def device_sample(self, position, dt_s: float, now_s: float) -> np.ndarray:
-        """A new (finite) handle position: the device force to render now (N)."""
+        """A new (finite) handle position: the device force to render now (N), with the
+        handle velocity estimated from the positions."""
         vel = self.vel.update(position, dt_s)
-        with self._lock:
-            self.position, self._dev_rx = position, now_s
+        self.handle(position, now_s)
         rep = self.fresh_force(now_s)
         return self.mapping.device_force(position, vel, rep or (0.0, 0.0))
+
+    def handle(self, position, now_s: float) -> None:
+        """The handle answered at ``now_s`` with ``position`` (a simulated handle that
+        renders its own force, as in the lockstep study, reports only this)."""
+        with self._lock:
+            self.position, self._dev_rx = position, now_s
 
     def safety_reason(self, now_s: float) -> str | None:
         """None when it is safe to command motion, else why not."""

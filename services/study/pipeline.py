@@ -4,7 +4,7 @@ It calls the same step objects, with the same config sections and in the same
 order, as the distributed services do over Zenoh (no node module, no Zenoh here):
 
     sim (SimCore) --frame--> SaliencyStep --> MapperStep --> MemoryStep
-        --> HapticsStep --> device (DeviceMapping + FalconSim)
+        --> HapticsStep --> DeviceStep (safety gate, mapping) + FalconSim
         <-- simulated operator's hand
 
 What differs from the live system is only the clock and the transport: here
@@ -34,7 +34,7 @@ import numpy as np
 from common.config import (DeviceConfig, HapticsConfig, MapperConfig, MemoryConfig,
                            SaliencyConfig)
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
-from services.device.mapping import DeviceMapping
+from services.device.core import DeviceStep
 from services.haptics.core import HapticsStep, extract_obstacles, forces, yaw_from_quaternion
 from services.mapper.core import MapperStep
 from services.memory.core import MemoryStep
@@ -181,7 +181,8 @@ class LockstepTrial:
             max_trial_s=settings.max_trial_s), seed=spec.seed)
         self.perception = Perception(self.cfg)
         self.haptics = HapticsStep(replace(self.cfg.haptics, mode=spec.mode))
-        self.mapping = DeviceMapping(self.cfg.device)   # the section is the core's params
+        self.device = DeviceStep(self.cfg.device)   # the safety gate and the mapping
+        self.mapping = self.device.mapping
         self.subject = SubjectParams.from_seed(spec.subject, spec.study_seed)
         dc = self.cfg.device
         # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit
@@ -239,6 +240,7 @@ class LockstepTrial:
                 n_frames += 1
             t4 = time.perf_counter()
             out = self.haptics.tick(now)
+            self.device.haptic_force(out.force, out.status, now)
             pos = self.falcon.position
             vel = self.falcon.velocity
             dev_force = self.mapping.device_force(pos, vel, out.force)
@@ -256,7 +258,9 @@ class LockstepTrial:
             hand = self.operator.hand_target(percept, dt_dev)
             pos = self.falcon.step(dt_dev, hand, dev_force,
                                    hand_stiffness_n_per_m=self.operator.stiffness_npm)
-            cmd = self.mapping.velocity_command(pos)
+            self.device.handle(pos, now)
+            gate = self.device.command(now)          # zero when the device's safety gate says so
+            cmd = (gate.linear_mps, gate.angular_radps)
             timing["operator"] += time.perf_counter() - t5
             # metrics: average rendered force; control contention = repulsive force
             # against the operator's intended hand displacement (N s)
