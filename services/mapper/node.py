@@ -115,16 +115,16 @@ class MapperNode(Service):
         stamp, depth, K, T = frame
         with self.lock:
             out = self.step.frame(stamp, depth, K, T, saliency)
+            if out.clock_reset_s is not None:
+                self.count("clock_resets")          # e.g. a restarted simulator
+                self.log.warning("source clock jumped back %.3f s (frame %d)",
+                                 out.clock_reset_s, seq)
             proj = out.projection
             if proj is not None:
                 # published under the lock so that VisibleCells leave in stamp order
                 self.put(self.pub_visible, VisibleCells(
                     stamp=stamp, seq=seq, resolution_m=self.cfg.resolution_m,
                     cells=proj.cells, saliency=proj.saliency, camera_xy=proj.camera_xy))
-        if out.clock_reset_s is not None:
-            self.count("clock_resets")              # e.g. a restarted simulator
-            self.log.warning("source clock jumped back %.3f s (frame %d)", out.clock_reset_s,
-                             seq)
         if out.result == "out_of_order":
             self.count("dropped_out_of_order")      # memory would reject it as stale
         elif out.result == "no_pose":
