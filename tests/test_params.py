@@ -1,0 +1,123 @@
+"""Parameters declared once: limits on the fields, config sections that are the cores' params."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import pytest
+
+from common import config as C
+from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
+from services.device.core import DeviceParams
+from services.eyetracker.core import GazeParams
+from services.haptics.core import HapticsParams
+from services.mapper.core import MapperParams
+from services.memory.core import MemoryParams
+from services.saliency.core import SaliencyParams
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# each service config section and the core parameters it is made of
+SECTIONS = [(C.MemoryConfig, MemoryParams), (C.MapperConfig, MapperParams),
+            (C.HapticsConfig, HapticsParams), (C.DeviceConfig, DeviceParams),
+            (C.SaliencyConfig, SaliencyParams), (C.EyetrackerConfig, GazeParams)]
+
+
+@dataclass(frozen=True)
+class Base(Params):
+    SECTION: ClassVar[str] = "demo"
+    rate_hz: float = param(10.0, POSITIVE)
+    lo_m: float = param(0.0, NON_NEGATIVE)
+    hi_m: float = param(1.0, Num(0.0, 5.0))
+    share: float = param(0.5, UNIT)
+    count: int = param(3, Int(1, 9))
+    kind: str = param("a", OneOf(("a", "b")))
+
+    def validate(self) -> None:
+        self.require(self.hi_m > self.lo_m, "hi_m", "must exceed lo_m")
+
+
+@dataclass(frozen=True)
+class Derived(Base):
+    extra_s: float = param(1.0, POSITIVE)
+    calls: ClassVar[list] = []
+
+    def validate(self) -> None:      # no super() call: the base's check still runs
+        Derived.calls.append("derived")
+
+
+@pytest.mark.parametrize("values,message", [
+    ({"rate_hz": 0.0}, "demo.rate_hz: must be a finite positive number (got 0.0)"),
+    ({"rate_hz": math.inf}, "demo.rate_hz: must be a finite positive number (got inf)"),
+    ({"lo_m": -1.0}, "demo.lo_m: must be a finite non-negative number (got -1.0)"),
+    ({"hi_m": 6.0}, "demo.hi_m: must be in [0, 5] (got 6.0)"),
+    ({"share": math.nan}, "demo.share: must be in [0, 1] (got nan)"),
+    ({"count": 2.0}, "demo.count: must be an integer (got 2.0)"),
+    ({"count": True}, "demo.count: must be an integer (got True)"),
+    ({"count": 10}, "demo.count: must be in [1, 9] (got 10)"),
+    ({"kind": "c"}, "demo.kind: must be one of ['a', 'b'] (got 'c')"),
+    ({"hi_m": 0.5, "lo_m": 0.5}, "demo.hi_m: must exceed lo_m (got 0.5)"),
+])
+def test_limits_name_the_field_and_the_value(values, message):
+    with pytest.raises(ValueError) as exc:
+        Base(**values)
+    assert str(exc.value) == message
+
+
+def test_a_subclass_keeps_every_check_of_its_bases():
+    Derived.calls.clear()
+    assert Derived().extra_s == 1.0 and Derived.calls == ["derived"]
+    with pytest.raises(ValueError, match="demo.hi_m: must exceed lo_m"):
+        Derived(lo_m=2.0, hi_m=1.0)
+    with pytest.raises(ValueError, match="demo.extra_s"):
+        Derived(extra_s=-1.0)
+
+
+@pytest.mark.parametrize("section,core", SECTIONS)
+def test_each_config_section_is_its_cores_parameters(section, core):
+    cfg = section()
+    assert isinstance(cfg, core)
+    core_fields = {f.name: f for f in dataclasses.fields(core)}
+    own = {f.name for f in dataclasses.fields(section)} - set(core_fields)
+    for name in core_fields:                # one name and one default, from the core
+        assert getattr(cfg, name) == getattr(core(), name), name
+    assert not own & set(core_fields)
+    # a bad value is refused by the section with the section's name in front
+    limited = next(f for f in dataclasses.fields(core) if "limit" in f.metadata
+                   and isinstance(f.metadata["limit"], Num))
+    with pytest.raises(ValueError, match=rf"^{section.SECTION}\.{limited.name}: "):
+        C.build_section(section, {limited.name: -1e30})
+
+
+@pytest.mark.parametrize("old,new,section", [
+    ("max_range_m", "max_ray_m", C.MapperConfig),
+    ("map_stale_after_s", "occupancy_stale_s", C.HapticsConfig),
+    ("odom_stale_after_s", "odom_stale_s", C.HapticsConfig),
+    ("workspace_half_m", "workspace_m", C.DeviceConfig),
+    ("centering_stiffness_n_per_m", "centering_stiffness_npm", C.DeviceConfig),
+])
+def test_one_name_per_parameter(old, new, section):
+    names = {f.name for f in dataclasses.fields(section)}
+    assert new in names and old not in names
+    with pytest.raises(ValueError, match=f"{section.SECTION}.{old}: unknown field"):
+        C.build_section(section, {old: 1.0})
+
+
+def test_resolved_drifts_keep_what_the_services_ran_with():
+    h = C.HapticsConfig()
+    assert (h.odom_stale_s, h.attentiveness_stale_s, h.occupancy_stale_s) == (0.1, 0.5, 2.0)
+    with pytest.raises(ValueError, match="memory.resolution_m: must be in"):
+        MemoryParams(resolution_m=0.001)
+    with pytest.raises(ValueError, match="eyetracker.depth_max_m"):
+        C.EyetrackerConfig(depth_max_m=math.nan)
+
+
+@pytest.mark.parametrize("section,core", SECTIONS)
+def test_the_deploy_files_load(section, core):
+    cfg, _ = C.load_service_config(section, ROOT / "deploy" / "config" /
+                                   f"{section.SECTION}.json5")
+    assert isinstance(cfg, core)
