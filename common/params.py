@@ -31,8 +31,7 @@ from typing import Any, ClassVar
 
 def finite_number(value: Any) -> bool:
     """A real, finite int or float (bool is not a number here)."""
-    return (isinstance(value, (int, float)) and not isinstance(value, bool)
-            and math.isfinite(value))
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 class Limit:
@@ -54,12 +53,16 @@ class Num(Limit):
     def why(self, value: Any) -> str | None:
         if self.integer and (isinstance(value, bool) or not isinstance(value, int)):
             return "must be an integer"
-        if finite_number(value) and (self.lo < value if self.lo_open else self.lo <= value) \
-                and value <= self.hi:
+        if (
+            finite_number(value)
+            and (self.lo < value if self.lo_open else self.lo <= value)
+            and value <= self.hi
+        ):
             return None
         if self.lo == 0 and self.hi == math.inf:
-            return "must be a finite " + ("positive" if self.lo_open else "non-negative") \
-                + " number"
+            return (
+                "must be a finite " + ("positive" if self.lo_open else "non-negative") + " number"
+            )
         lo, hi = _fmt(self.lo), _fmt(self.hi)
         if self.hi == math.inf:
             return f"must be a finite number {'>' if self.lo_open else '>='} {lo}"
@@ -91,8 +94,12 @@ NON_NEGATIVE = Num(0.0)
 UNIT = Num(0.0, 1.0)
 
 
-def param(default: Any = dataclasses.MISSING, limit: Limit | None = None, *,
-          factory: Any = dataclasses.MISSING) -> Any:
+def param(
+    default: Any = dataclasses.MISSING,
+    limit: Limit | None = None,
+    *,
+    factory: Any = dataclasses.MISSING,
+) -> Any:
     """A dataclass field with its limit in the metadata (checked by :class:`Params`)."""
     meta = {"limit": limit} if limit is not None else {}
     if factory is not dataclasses.MISSING:
@@ -151,5 +158,6 @@ def check_sum_to_one(p: Params, names: Sequence[str] = ("k_m", "k_d")) -> None:
     """The fusion weights: each >= 0 (their limits) and summing to 1."""
     a, b = (getattr(p, n) for n in names)
     if abs(a + b - 1.0) > 1e-9:
-        raise ValueError(f"{p.SECTION}.{names[0]}: {names[0]} + {names[1]} must be 1 "
-                         f"(got {a} + {b})")
+        raise ValueError(
+            f"{p.SECTION}.{names[0]}: {names[0]} + {names[1]} must be 1 (got {a} + {b})"
+        )

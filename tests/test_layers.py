@@ -29,12 +29,22 @@ ROOT = Path(__file__).resolve().parent.parent
 
 CORES = sorted(f"services.{p.parent.name}.core" for p in ROOT.glob("services/*/core.py"))
 PURE = CORES + [
-    "common.params", "common.config",
-    "services.mapper.reference", "services.saliency.reference",
-    "services.device.mapping", "services.device.falcon_sim", "services.device.lockstep",
+    "common.params",
+    "common.config",
+    "services.mapper.reference",
+    "services.saliency.reference",
+    "services.device.mapping",
+    "services.device.falcon_sim",
+    "services.device.lockstep",
 ]
-STUDY = ["services.study.pipeline", "services.study.study", "services.study.calibrate",
-         "services.study.operator", "services.study.report", "services.study.stats"]
+STUDY = [
+    "services.study.pipeline",
+    "services.study.study",
+    "services.study.calibrate",
+    "services.study.operator",
+    "services.study.report",
+    "services.study.stats",
+]
 LIVE_STUDY_TOOLS = {"services.study.demo", "services.study.operator_device"}
 
 _PROBE = """
@@ -46,16 +56,26 @@ print(json.dumps(sorted(sys.modules)))
 
 def imported_by(module: str) -> set[str]:
     env = dict(os.environ, PYTHONPATH=str(ROOT), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-    out = subprocess.run([sys.executable, "-c", _PROBE, module], cwd=ROOT, env=env,
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE, module],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, f"import {module} failed:\n{out.stderr[-2000:]}"
     return set(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
 def _offending(mods: set[str], roots: tuple[str, ...]) -> list[str]:
-    return sorted(m for m in mods if m.split(".")[0] in roots
-                  or (m.startswith("services.") and m.endswith(".node"))
-                  or m == "common.runtime")
+    return sorted(
+        m
+        for m in mods
+        if m.split(".")[0] in roots
+        or (m.startswith("services.") and m.endswith(".node"))
+        or m == "common.runtime"
+    )
 
 
 def test_every_core_is_listed():
@@ -76,8 +96,11 @@ def test_the_study_imports_no_node_and_no_zenoh(module):
 
 def test_the_study_list_covers_the_package():
     """A new module in services/study must be classed as study (checked) or live."""
-    found = {f"services.study.{p.stem}" for p in (ROOT / "services" / "study").glob("*.py")
-             if p.stem != "__init__"}
+    found = {
+        f"services.study.{p.stem}"
+        for p in (ROOT / "services" / "study").glob("*.py")
+        if p.stem != "__init__"
+    }
     assert found == set(STUDY) | LIVE_STUDY_TOOLS, found ^ (set(STUDY) | LIVE_STUDY_TOOLS)
 
 

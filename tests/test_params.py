@@ -22,9 +22,14 @@ from services.saliency.core import SaliencyParams
 ROOT = Path(__file__).resolve().parent.parent
 
 # each service config section and the core parameters it is made of
-SECTIONS = [(C.MemoryConfig, MemoryParams), (C.MapperConfig, MapperParams),
-            (C.HapticsConfig, HapticsParams), (C.DeviceConfig, DeviceParams),
-            (C.SaliencyConfig, SaliencyParams), (C.EyetrackerConfig, GazeParams)]
+SECTIONS = [
+    (C.MemoryConfig, MemoryParams),
+    (C.MapperConfig, MapperParams),
+    (C.HapticsConfig, HapticsParams),
+    (C.DeviceConfig, DeviceParams),
+    (C.SaliencyConfig, SaliencyParams),
+    (C.EyetrackerConfig, GazeParams),
+]
 
 
 @dataclass(frozen=True)
@@ -46,22 +51,25 @@ class Derived(Base):
     extra_s: float = param(1.0, POSITIVE)
     calls: ClassVar[list] = []
 
-    def validate(self) -> None:      # no super() call: the base's check still runs
+    def validate(self) -> None:  # no super() call: the base's check still runs
         Derived.calls.append("derived")
 
 
-@pytest.mark.parametrize("values,message", [
-    ({"rate_hz": 0.0}, "demo.rate_hz: must be a finite positive number (got 0.0)"),
-    ({"rate_hz": math.inf}, "demo.rate_hz: must be a finite positive number (got inf)"),
-    ({"lo_m": -1.0}, "demo.lo_m: must be a finite non-negative number (got -1.0)"),
-    ({"hi_m": 6.0}, "demo.hi_m: must be in [0, 5] (got 6.0)"),
-    ({"share": math.nan}, "demo.share: must be in [0, 1] (got nan)"),
-    ({"count": 2.0}, "demo.count: must be an integer (got 2.0)"),
-    ({"count": True}, "demo.count: must be an integer (got True)"),
-    ({"count": 10}, "demo.count: must be in [1, 9] (got 10)"),
-    ({"kind": "c"}, "demo.kind: must be one of ['a', 'b'] (got 'c')"),
-    ({"hi_m": 0.5, "lo_m": 0.5}, "demo.hi_m: must exceed lo_m (got 0.5)"),
-])
+@pytest.mark.parametrize(
+    "values,message",
+    [
+        ({"rate_hz": 0.0}, "demo.rate_hz: must be a finite positive number (got 0.0)"),
+        ({"rate_hz": math.inf}, "demo.rate_hz: must be a finite positive number (got inf)"),
+        ({"lo_m": -1.0}, "demo.lo_m: must be a finite non-negative number (got -1.0)"),
+        ({"hi_m": 6.0}, "demo.hi_m: must be in [0, 5] (got 6.0)"),
+        ({"share": math.nan}, "demo.share: must be in [0, 1] (got nan)"),
+        ({"count": 2.0}, "demo.count: must be an integer (got 2.0)"),
+        ({"count": True}, "demo.count: must be an integer (got True)"),
+        ({"count": 10}, "demo.count: must be in [1, 9] (got 10)"),
+        ({"kind": "c"}, "demo.kind: must be one of ['a', 'b'] (got 'c')"),
+        ({"hi_m": 0.5, "lo_m": 0.5}, "demo.hi_m: must exceed lo_m (got 0.5)"),
+    ],
+)
 def test_limits_name_the_field_and_the_value(values, message):
     with pytest.raises(ValueError) as exc:
         Base(**values)
@@ -83,23 +91,29 @@ def test_each_config_section_is_its_cores_parameters(section, core):
     assert isinstance(cfg, core)
     core_fields = {f.name: f for f in dataclasses.fields(core)}
     own = {f.name for f in dataclasses.fields(section)} - set(core_fields)
-    for name in core_fields:                # one name and one default, from the core
+    for name in core_fields:  # one name and one default, from the core
         assert getattr(cfg, name) == getattr(core(), name), name
     assert not own & set(core_fields)
     # a bad value is refused by the section with the section's name in front
-    limited = next(f for f in dataclasses.fields(core) if "limit" in f.metadata
-                   and isinstance(f.metadata["limit"], Num))
+    limited = next(
+        f
+        for f in dataclasses.fields(core)
+        if "limit" in f.metadata and isinstance(f.metadata["limit"], Num)
+    )
     with pytest.raises(ValueError, match=rf"^{section.SECTION}\.{limited.name}: "):
         C.build_section(section, {limited.name: -1e30})
 
 
-@pytest.mark.parametrize("old,new,section", [
-    ("max_range_m", "max_ray_m", C.MapperConfig),
-    ("map_stale_after_s", "occupancy_stale_s", C.HapticsConfig),
-    ("odom_stale_after_s", "odom_stale_s", C.HapticsConfig),
-    ("workspace_half_m", "workspace_m", C.DeviceConfig),
-    ("centering_stiffness_n_per_m", "centering_stiffness_npm", C.DeviceConfig),
-])
+@pytest.mark.parametrize(
+    "old,new,section",
+    [
+        ("max_range_m", "max_ray_m", C.MapperConfig),
+        ("map_stale_after_s", "occupancy_stale_s", C.HapticsConfig),
+        ("odom_stale_after_s", "odom_stale_s", C.HapticsConfig),
+        ("workspace_half_m", "workspace_m", C.DeviceConfig),
+        ("centering_stiffness_n_per_m", "centering_stiffness_npm", C.DeviceConfig),
+    ],
+)
 def test_one_name_per_parameter(old, new, section):
     names = {f.name for f in dataclasses.fields(section)}
     assert new in names and old not in names
@@ -118,6 +132,5 @@ def test_resolved_drifts_keep_what_the_services_ran_with():
 
 @pytest.mark.parametrize("section,core", SECTIONS)
 def test_the_deploy_files_load(section, core):
-    cfg, _ = C.load_service_config(section, ROOT / "deploy" / "config" /
-                                   f"{section.SECTION}.json5")
+    cfg, _ = C.load_service_config(section, ROOT / "deploy" / "config" / f"{section.SECTION}.json5")
     assert isinstance(cfg, core)

@@ -12,8 +12,14 @@ import math
 import numpy as np
 import pytest
 
-from common.config import (DeviceConfig, EyetrackerConfig, HapticsConfig, MapperConfig,
-                           MemoryConfig, SaliencyConfig)
+from common.config import (
+    DeviceConfig,
+    EyetrackerConfig,
+    HapticsConfig,
+    MapperConfig,
+    MemoryConfig,
+    SaliencyConfig,
+)
 from services.device.core import DeviceStep
 from services.eyetracker.core import LOST_LOW_CONFIDENCE, LOST_NO_GAZE, EyetrackerStep, GazeSample
 from services.haptics.core import HapticsStep
@@ -40,10 +46,10 @@ def test_memory_step_rejects_another_resolution_and_keeps_the_map():
 def test_memory_step_drops_stale_and_rebases_after_a_clock_reset():
     step = MemoryStep(MemoryConfig(clock_jump_back_s=1.0))
     assert step.visible(10.0, CELLS, SAL, RES, (0.0, 0.0)).result == "updated"
-    stale = step.visible(9.5, CELLS, SAL, RES, (0.0, 0.0))   # within the jump limit
+    stale = step.visible(9.5, CELLS, SAL, RES, (0.0, 0.0))  # within the jump limit
     assert stale.result == "stale" and stale.clock_reset is None
     assert step.mem.t_map == 10.0
-    reset = step.visible(2.0, CELLS, SAL, RES, (0.0, 0.0))   # 8 s back: a new clock
+    reset = step.visible(2.0, CELLS, SAL, RES, (0.0, 0.0))  # 8 s back: a new clock
     assert reset.result == "updated" and reset.clock_reset == 10.0
     assert step.mem.t_map == 2.0
     stamp, _origin, data = step.window()
@@ -53,13 +59,13 @@ def test_memory_step_drops_stale_and_rebases_after_a_clock_reset():
 def test_memory_step_window_follows_the_position_source():
     step = MemoryStep(MemoryConfig(position_source="odom", window_m=1.0))
     step.visible(1.0, CELLS, SAL, RES, camera_xy=(0.0, 0.0))
-    assert step.window() is None                    # no odometry yet: nothing to centre on
+    assert step.window() is None  # no odometry yet: nothing to centre on
     step.odometry((5.0, 5.0, 0.0))
     _stamp, origin, data = step.window()
-    assert origin[0] == pytest.approx(4.5) and data.max() == 0.0   # far from the cells
+    assert origin[0] == pytest.approx(4.5) and data.max() == 0.0  # far from the cells
     auto = MemoryStep(MemoryConfig(window_m=1.0))
     auto.odometry((5.0, 5.0, 0.0))
-    auto.visible(1.0, CELLS, SAL, RES, camera_xy=(0.0, 0.0))      # camera_xy wins in auto
+    auto.visible(1.0, CELLS, SAL, RES, camera_xy=(0.0, 0.0))  # camera_xy wins in auto
     assert auto.robot_xy == (0.0, 0.0)
 
 
@@ -96,8 +102,8 @@ def test_mapper_step_needs_a_pose_and_publishes_the_window_around_the_camera():
     assert not win.too_big and win.stamp == 1.0
     i0, j0, i1, j1 = win.bounds
     assert win.data.shape == (j1 - j0, i1 - i0) and (win.data == 100).any()
-    assert abs((i1 - i0) * RES - 6.0) < 0.05               # the window's side
-    assert (i0 + i1) / 2 * RES == pytest.approx(3.08, abs=0.05)   # around the camera
+    assert abs((i1 - i0) * RES - 6.0) < 0.05  # the window's side
+    assert (i0 + i1) / 2 * RES == pytest.approx(3.08, abs=0.05)  # around the camera
     assert step.camera_xy == pytest.approx((3.08, 0.0))
     small = MapperStep(MapperConfig(occupancy_window_m=2.0, max_query_cells=100))
     small.frame(1.0, depth, K, look_at((0.0, 0.0, 0.5), 0.0), sal)
@@ -141,7 +147,7 @@ def test_haptics_step_judges_odometry_age_by_its_stamp():
 
 
 def test_haptics_step_uses_the_configured_stale_limits():
-    step = HapticsStep(HapticsConfig())                 # odometry stale after 0.1 s
+    step = HapticsStep(HapticsConfig())  # odometry stale after 0.1 s
     step.occupancy(wall_grid(), (-1.0, -1.0), 0.05, 0.0)
     step.odometry(0.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
     assert step.tick(0.05).status == "ok"
@@ -154,9 +160,9 @@ def test_haptics_step_uses_the_configured_stale_limits():
 
 
 def test_device_step_safety_gate():
-    step = DeviceStep(DeviceConfig())                   # device 0.05 s, force 0.1 s
+    step = DeviceStep(DeviceConfig())  # device 0.05 s, force 0.1 s
     assert step.command(0.0).reason == "device_stale"
-    step.device_sample((0.05, 0.0, 0.0), 0.001, 1.0)    # full forward deflection
+    step.device_sample((0.05, 0.0, 0.0), 0.001, 1.0)  # full forward deflection
     assert step.command(1.0).reason == "force_stale"
     step.haptic_force((0.0, 0.0), "ok", 1.0)
     cmd = step.command(1.01)
@@ -164,14 +170,15 @@ def test_device_step_safety_gate():
     step.haptic_force((0.0, 0.0), "stale_odom", 1.02)
     assert step.command(1.03).reason == "haptics_stale_odom"
     step.haptic_force((0.0, 0.0), "ok", 1.04)
-    zero = step.command(1.2)                            # the device stopped answering
+    zero = step.command(1.2)  # the device stopped answering
     assert zero.reason == "device_stale" and (zero.linear_mps, zero.angular_radps) == (0, 0)
     assert not zero.device_ok
 
 
 def test_device_step_renders_only_fresh_repulsion():
-    step = DeviceStep(DeviceConfig(centering_stiffness_npm=0.0, centering_damping_nspm=0.0,
-                                   z_damping_nspm=0.0))
+    step = DeviceStep(
+        DeviceConfig(centering_stiffness_npm=0.0, centering_damping_nspm=0.0, z_damping_nspm=0.0)
+    )
     step.haptic_force((2.0, -1.0), "ok", 0.0)
     assert step.device_sample((0.0, 0.0, 0.0), 0.001, 0.05) == pytest.approx([2.0, -1.0, 0.0])
     assert step.device_sample((0.0, 0.0, 0.0), 0.001, 0.2) == pytest.approx([0.0, 0.0, 0.0])
@@ -207,5 +214,9 @@ def test_eyetracker_step_says_why_gaze_is_lost():
     good = GazeSample(t_s=1.0, x=0.5, y=0.5, confidence=0.9)
     out = step.frame(good, 1.05, 64, 48, K)
     assert out.lost is None and out.saliency.shape == (48, 64)
-    assert np.unravel_index(out.saliency.argmax(), out.saliency.shape) in {(23, 31), (24, 32),
-                                                                          (23, 32), (24, 31)}
+    assert np.unravel_index(out.saliency.argmax(), out.saliency.shape) in {
+        (23, 31),
+        (24, 32),
+        (23, 32),
+        (24, 31),
+    }

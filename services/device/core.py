@@ -35,15 +35,18 @@ class SafetyParams(Params):
     """When the device may command motion."""
 
     SECTION: ClassVar[str] = "device"
-    force_stale_s: float = param(0.1, POSITIVE)    # no HapticForce this long: no repulsion
+    force_stale_s: float = param(0.1, POSITIVE)  # no HapticForce this long: no repulsion
     device_stale_s: float = param(0.05, POSITIVE)  # the device has not answered for this long
-    require_force: bool = True                     # cmd_vel stays 0 without a fresh force
+    require_force: bool = True  # cmd_vel stays 0 without a fresh force
     unsafe_force_status: list[str] = param(factory=_unsafe_statuses)
 
     def validate(self) -> None:
-        self.require(isinstance(self.unsafe_force_status, list)
-                     and all(isinstance(v, str) for v in self.unsafe_force_status),
-                     "unsafe_force_status", "must be a list of status strings")
+        self.require(
+            isinstance(self.unsafe_force_status, list)
+            and all(isinstance(v, str) for v in self.unsafe_force_status),
+            "unsafe_force_status",
+            "must be a list of status strings",
+        )
 
 
 @dataclass(frozen=True)
@@ -80,7 +83,7 @@ class DeviceStep:
         self.mapping = DeviceMapping(self.p)
         self.vel = VelocityEstimator()
         self._lock = threading.Lock()
-        self._force: tuple | None = None   # (force_robot_xy, status, receive time)
+        self._force: tuple | None = None  # (force_robot_xy, status, receive time)
         self.position: tuple = (0.0, 0.0, 0.0)
         self._dev_rx: float | None = None
 
