@@ -39,6 +39,7 @@ from services.haptics.core import HapticsParams
 from services.mapper.core import MapperParams
 from services.memory.core import MemoryParams
 from services.saliency.core import SaliencyParams
+from services.sim.core import SimParams
 
 # --------------------------------------------------------------------------- checks
 
@@ -187,31 +188,21 @@ class DeviceConfig(DeviceParams, Section):
                      "nifalcon_axis_signs", "must be three of +1/-1")
 
 
-@dataclass
-class SimConfig(Section):
-    SECTION: ClassVar[str] = "sim"
+@dataclass(frozen=True)
+class SimConfig(SimParams, Section):
+    """The simulator: the core's :class:`SimParams` plus the scenario, the camera and
+    drive limits (built into the core's CameraSpec and DriveLimits) and the pacing."""
+
     env: str = "e1"
     seed: int = param(0, Int(0))
     width_px: int = param(640, Int(16, 4096))
     height_px: int = param(480, Int(16, 4096))
-    camera_rate_hz: float = param(10.0, POSITIVE)
-    odom_rate_hz: float = param(200.0, POSITIVE)
     fovy_deg: float = param(55.0, Num(10.0, 150.0))
     depth_min_m: float = param(0.25, POSITIVE)
     depth_max_m: float = param(9.0, POSITIVE)
-    depth_noise_m: float = param(0.0, NON_NEGATIVE)       # depth sigma at 1 m; grows with depth^2
-    odom_drift_mps: float = param(0.0, NON_NEGATIVE)      # odometry drift speed, seeded direction
-    odom_yaw_drift_radps: float = param(0.0, NON_NEGATIVE)  # heading drift, sign from seed
     cmd_stale_s: float = param(0.3, POSITIVE)
     realtime: bool = True             # False: free-running, as fast as the CPU allows
     realtime_factor: float = param(1.0, POSITIVE)
-    autostart: bool = True
-    timestep_s: float = param(0.0025, Num(1e-4, 0.01))  # physics and LQR step; 1/odom_rate_hz
-                                                         # must be a whole number of them
-    fall_pitch_rad: float = param(0.8, Num(0.2, 1.4))
-    collision_debounce_s: float = param(0.5, NON_NEGATIVE)
-    collision_separation_m: float = param(0.1, NON_NEGATIVE)
-    max_trial_s: float = param(900.0, POSITIVE)
     max_linear_mps: float = param(1.0, POSITIVE)
     max_angular_radps: float = param(1.5, POSITIVE)
     progress_rate_hz: float = param(2.0, NON_NEGATIVE)  # "progress" events (dwell timers); 0 = off
@@ -220,10 +211,6 @@ class SimConfig(Section):
         s = self.SECTION
         if self.depth_min_m >= self.depth_max_m:
             raise ValueError(f"{s}.depth_min_m: must be below depth_max_m (got {self.depth_min_m})")
-        steps = round(1.0 / (self.odom_rate_hz * self.timestep_s))
-        if steps < 1 or abs(steps * self.timestep_s * self.odom_rate_hz - 1.0) > 1e-6:
-            raise ValueError(f"{s}.odom_rate_hz: 1/{self.odom_rate_hz} s must be a whole number "
-                             f"of timestep_s={self.timestep_s} steps (got {self.odom_rate_hz})")
 
 
 _TOKEN_RE = re.compile(r"^[A-Za-z0-9._~+/=-]{12,256}$")   # safe in a cookie and a header

@@ -18,6 +18,7 @@ from services.haptics.core import HapticsParams
 from services.mapper.core import MapperParams
 from services.memory.core import MemoryParams
 from services.saliency.core import SaliencyParams
+from services.sim.core import SimParams
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -29,6 +30,7 @@ SECTIONS = [
     (C.DeviceConfig, DeviceParams),
     (C.SaliencyConfig, SaliencyParams),
     (C.EyetrackerConfig, GazeParams),
+    (C.SimConfig, SimParams),
 ]
 
 

@@ -89,7 +89,7 @@ def test_fall_is_detected_and_ends_the_trial(core):
 
 
 def _run_noisy(seed: int):
-    st = SimSettings(camera=SMALL, depth_noise_std_m=0.01, odom_drift_mps=0.01,
+    st = SimSettings(camera=SMALL, depth_noise_m=0.01, odom_drift_mps=0.01,
                      odom_yaw_drift_radps=0.005)
     c = SimCore("e2_warehouse", st, seed=seed)
     odom = []

@@ -23,9 +23,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import ClassVar
 
 import mujoco
 import numpy as np
+
+from common.params import NON_NEGATIVE, POSITIVE, Num, Params, param
 
 from . import control, envs
 from .render import CameraSpec, RgbdRenderer
@@ -35,38 +38,41 @@ CAMERA_NAME = envs.ROBOT_PREFIX + "head_cam"
 
 
 @dataclasses.dataclass(frozen=True)
-class SimSettings:
-    """Everything the core needs; the node fills it from ``SimConfig``."""
+class SimParams(Params):
+    """The simulation's scalar parameters; ``common.config.SimConfig`` is this plus the
+    node's own fields (the camera and drive limits come from it as objects)."""
 
-    timestep_s: float = 0.0025
-    odom_rate_hz: float = 200.0
-    camera_rate_hz: float = 10.0             # used by the live node; lockstep renders on demand
+    SECTION: ClassVar[str] = "sim"
+    timestep_s: float = param(0.0025, Num(1e-4, 0.01))  # physics and LQR step
+    odom_rate_hz: float = param(200.0, POSITIVE)  # 1/odom_rate_hz: a whole number of steps
+    camera_rate_hz: float = param(10.0, POSITIVE)  # used by the live node; lockstep renders
+    depth_noise_m: float = param(0.0, NON_NEGATIVE)  # sigma at 1 m; grows with depth squared
+    odom_drift_mps: float = param(0.0, NON_NEGATIVE)  # constant drift speed, seeded direction
+    odom_yaw_drift_radps: float = param(0.0, NON_NEGATIVE)  # constant heading drift, seeded sign
+    fall_pitch_rad: float = param(0.8, Num(0.2, 1.4))
+    collision_debounce_s: float = param(0.5, NON_NEGATIVE)
+    collision_separation_m: float = param(0.1, NON_NEGATIVE)
+    max_trial_s: float = param(900.0, POSITIVE)
+    autostart: bool = True                   # a reset also starts the trial
+
+    def validate(self) -> None:
+        steps = round(1.0 / (self.odom_rate_hz * self.timestep_s))
+        if steps < 1 or abs(steps * self.timestep_s * self.odom_rate_hz - 1.0) > 1e-6:
+            self.fail("odom_rate_hz", f"1/{self.odom_rate_hz} s must be a whole number of "
+                                      f"timestep_s={self.timestep_s} steps")
+
+
+@dataclasses.dataclass(frozen=True)
+class SimSettings(SimParams):
+    """Everything the core needs: the parameters, the camera and the drive limits."""
+
     camera: CameraSpec = CameraSpec()
-    depth_noise_std_m: float = 0.0           # sigma at 1 m; grows with depth squared
-    odom_drift_mps: float = 0.0              # constant drift speed, seeded direction
-    odom_yaw_drift_radps: float = 0.0        # constant heading drift, seeded sign
-    fall_pitch_rad: float = 0.8
-    collision_debounce_s: float = 0.5
-    collision_separation_m: float = 0.1
     trial_rate_hz: float = 100.0             # contacts and trial checked at this rate
-    max_trial_s: float = 900.0
-    auto_start: bool = True                  # a reset also starts the trial
     weights: control.LqrWeights = control.LqrWeights()
     limits: control.DriveLimits = control.DriveLimits()
 
-    def __post_init__(self):
-        if not 1e-4 <= self.timestep_s <= 0.01:
-            raise ValueError(f"timestep_s must be in [1e-4, 0.01] (got {self.timestep_s})")
-        for name in ("odom_rate_hz", "trial_rate_hz"):
-            steps_per_sample(self.timestep_s, getattr(self, name), name)
-        if self.camera_rate_hz <= 0:
-            raise ValueError(f"camera_rate_hz must be > 0 (got {self.camera_rate_hz})")
-        for name in ("depth_noise_std_m", "odom_drift_mps", "odom_yaw_drift_radps",
-                     "collision_debounce_s"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
-        if not 0.1 < self.fall_pitch_rad < 1.5:
-            raise ValueError(f"fall_pitch_rad must be in (0.1, 1.5) (got {self.fall_pitch_rad})")
+    def validate(self) -> None:
+        steps_per_sample(self.timestep_s, self.trial_rate_hz, "trial_rate_hz")
 
 
 def steps_per_sample(timestep_s: float, rate_hz: float, name: str = "rate") -> int:
@@ -175,7 +181,7 @@ class SimCore:
         self.reset()
 
     def reset(self, seed: int | None = None) -> list[SimEventRecord]:
-        """Robot back to the start pose, trial reset (and started if ``auto_start``)."""
+        """Robot back to the start pose, trial reset (and started if ``autostart``)."""
         if seed is not None:
             self.seed = int(seed)
         m, d, ix = self.model, self.data, self.ix
@@ -201,7 +207,7 @@ class SimCore:
         self.last_command = (0.0, 0.0)
         self.trial.reset()
         events = [SimEventRecord(0.0, "reset", {"env": self.env.name, "seed": self.seed})]
-        if self.settings.auto_start:
+        if self.settings.autostart:
             events += self.start_trial()
         return events
 
@@ -349,7 +355,7 @@ class SimCore:
         """Render a capture into an RGB-D frame (does not read ``data``; slow)."""
         r = renderer or self._default_renderer()
         rgb, depth = r.draw()
-        sigma = self.settings.depth_noise_std_m
+        sigma = self.settings.depth_noise_m
         if sigma > 0:
             valid = depth > 0
             noise = self._noise_rng.normal(0.0, 1.0, depth.shape).astype(np.float32)

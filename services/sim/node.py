@@ -26,6 +26,7 @@ that is still waiting when the next is due is skipped and counted (``frames_skip
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import queue
 import threading
@@ -36,26 +37,21 @@ from common.runtime import Service
 from common.schema import Odometry, RgbdFrame, SimCommand, SimEvent, VelocityCommand
 
 from .control import DriveLimits
-from .core import CameraCapture, SimCore, SimEventRecord, SimSettings
+from .core import CameraCapture, SimCore, SimEventRecord, SimParams, SimSettings
 from .render import CameraSpec
 
 MAX_LAG_S = 0.25  # behind wall time by more than this: resynchronise instead of bursting
 
 
 def settings_from_config(cfg: SimConfig) -> SimSettings:
-    """The core's settings from the service config."""
+    """The core's settings: the config section is the core's SimParams; only the camera
+    and the drive limits are objects of their own in the core."""
     cam = CameraSpec(width=cfg.width_px, height=cfg.height_px, fovy_deg=cfg.fovy_deg,
                      min_depth_m=cfg.depth_min_m, max_depth_m=cfg.depth_max_m)
     limits = DriveLimits(max_linear_mps=cfg.max_linear_mps,
                          max_angular_radps=cfg.max_angular_radps)
-    return SimSettings(timestep_s=cfg.timestep_s, odom_rate_hz=cfg.odom_rate_hz,
-                       camera_rate_hz=cfg.camera_rate_hz, camera=cam,
-                       depth_noise_std_m=cfg.depth_noise_m, odom_drift_mps=cfg.odom_drift_mps,
-                       odom_yaw_drift_radps=cfg.odom_yaw_drift_radps,
-                       fall_pitch_rad=cfg.fall_pitch_rad,
-                       collision_debounce_s=cfg.collision_debounce_s,
-                       collision_separation_m=cfg.collision_separation_m,
-                       max_trial_s=cfg.max_trial_s, auto_start=cfg.autostart, limits=limits)
+    shared = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(SimParams)}
+    return SimSettings(**shared, camera=cam, limits=limits)
 
 
 class SimNode(Service):
