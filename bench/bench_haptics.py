@@ -46,7 +46,6 @@ from services.haptics.core import (  # noqa: E402
     extract_obstacles,
     forces,
 )
-from services.haptics.node import params_from_config  # noqa: E402
 
 K = Keys()
 
@@ -350,7 +349,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-node", action="store_true", help="only computation + calibration")
     args = ap.parse_args(argv)
     cfg = HapticsConfig()
-    p, _ = params_from_config(cfg)
+    p = cfg                   # the config section is the core's GpfParams
 
     rep = Report("bench_haptics", args)
     print("## 1. Force computation (AMGPF + GPF pair per tick), median")

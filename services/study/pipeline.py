@@ -1,18 +1,19 @@
 """The whole AME loop in one process, in lockstep, faster than real time.
 
-It chains the same cores, with the same parameters and in the same order, as the
-distributed services do over Zenoh:
+It calls the same step objects, with the same config sections and in the same
+order, as the distributed services do over Zenoh (no node module, no Zenoh here):
 
-    sim (SimCore) --frame--> saliency (IttiModel, depth saliency, fusion)
-        --> mapper (Reprojector, OccupancyMap) --> memory (AttentivenessMemory)
-        --> haptics (HapticsEngine) --> device (DeviceMapping + FalconSim)
+    sim (SimCore) --frame--> SaliencyStep --> MapperStep --> MemoryStep
+        --> HapticsStep --> DeviceStep (safety gate, mapping) + FalconSim
         <-- simulated operator's hand
 
-What differs from the live system is only the clock: here everything advances
-when the loop says so (sim time), so a trial takes as long as the CPU needs, and
-the same seeds give the same trial. ``tests/test_study_equivalence.py`` checks
-that this chain and the services give the same attentiveness map and forces on
-the same recorded input.
+What differs from the live system is only the clock and the transport: here
+everything advances when the loop says so (sim time), so a trial takes as long as
+the CPU needs, and the same seeds give the same trial. The decisions (frame
+ordering, clock resets, stale inputs, which window is published) are the steps',
+so they are the services' own; ``tests/test_study_equivalence.py`` checks that the
+transport (encoding, joining frames with their saliency, publishing) loses nothing
+on the same recorded input.
 
 Rates: physics at the sim's timestep (2.5 ms); device, hand and haptic force at
 ``device_rate_hz`` (default 100 Hz: the operator re-plans at 50 Hz, the hand
@@ -26,24 +27,19 @@ the attentiveness map at 10 Hz, as the services publish them.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from common.config import (DeviceConfig, HapticsConfig, MapperConfig, MemoryConfig,
                            SaliencyConfig)
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
-from services.device.mapping import DeviceMapping
-from services.device.node import mapping_from_config
-from services.haptics.core import (HapticsEngine, extract_obstacles, forces,
-                                   yaw_from_quaternion)
-from services.haptics.node import params_from_config as haptics_params
-from services.mapper.core import OccupancyMap, Reprojector
-from services.mapper.node import params_from_config as mapper_params
-from services.memory.core import AttentivenessMemory
-from services.memory.node import params_from_config as memory_params
+from services.device.core import DeviceStep
+from services.haptics.core import HapticsStep, extract_obstacles, forces, yaw_from_quaternion
+from services.mapper.core import MapperStep
+from services.memory.core import MemoryStep
 from services.tilegrid import window_to_cells
-from services.saliency.node import pipeline_from_config
+from services.saliency.core import SaliencyStep
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.operator import (Percept, SimulatedOperator, SubjectParams, Task,
@@ -86,24 +82,29 @@ class Perception:
 
     def __init__(self, cfg: Configs):
         self.cfg = cfg
-        self.saliency = pipeline_from_config(cfg.saliency)
-        mp = mapper_params(cfg.mapper)
-        self.reproj = Reprojector(mp)
-        self.occ = OccupancyMap(mp, max_extent_m=cfg.mapper.max_extent_m)
-        self.mem = AttentivenessMemory(memory_params(cfg.memory))
-        self.camera_xy: tuple[float, float] | None = None
+        self.saliency = SaliencyStep(cfg.saliency)
+        self.mapper = MapperStep(cfg.mapper)
+        self.memory = MemoryStep(cfg.memory)
+        self.occ = self.mapper.occ
+        self.mem = self.memory.mem
         self.timing = {"saliency": 0.0, "mapper": 0.0, "memory": 0.0}
 
+    @property
+    def camera_xy(self) -> tuple[float, float] | None:
+        return self.mapper.camera_xy
+
     def frame(self, stamp_s: float, rgb, depth, K, T_world_camera):
-        """One frame through the chain; returns (saliency map, projection)."""
+        """One frame through the chain; returns (saliency map, projection or None)."""
         t0 = time.perf_counter()
-        sal = self.saliency(rgb, depth)
+        sal = self.saliency.frame(rgb, depth).saliency
         t1 = time.perf_counter()
-        proj = self.reproj.project(depth, K, T_world_camera, sal)
-        self.occ.integrate(proj.touched, proj.occupied)
-        self.camera_xy = proj.camera_xy
+        # a rejected frame gets no saliency map; the mapper never maps it (as over Zenoh)
+        proj = None if sal is None else self.mapper.frame(stamp_s, depth, K, T_world_camera,
+                                                          sal).projection
         t2 = time.perf_counter()
-        self.mem.update(stamp_s, proj.cells, proj.saliency)
+        if proj is not None:
+            self.memory.visible(stamp_s, proj.cells, proj.saliency, self.cfg.mapper.resolution_m,
+                                proj.camera_xy)
         t3 = time.perf_counter()
         self.timing["saliency"] += t1 - t0
         self.timing["mapper"] += t2 - t1
@@ -112,19 +113,14 @@ class Perception:
 
     def occupancy_window(self):
         """(data, origin, resolution) as the mapper publishes it (window around the camera)."""
+        win = self.mapper.occupancy_window()
         res = self.cfg.mapper.resolution_m
-        side = self.cfg.mapper.occupancy_window_m
-        x, y = self.camera_xy
-        i0, j0, i1, j1 = window_to_cells(x - side / 2, y - side / 2, x + side / 2,
-                                         y + side / 2, res)
-        return self.occ.render(i0, j0, i1, j1), (i0 * res, j0 * res), res
+        return win.data, (win.bounds[0] * res, win.bounds[1] * res), res
 
-    def attentiveness_window(self, robot_xy=None):
+    def attentiveness_window(self):
         """(data, origin, resolution) as the memory publishes it: a window around the
         robot, whose position the memory takes from VisibleCells.camera_xy."""
-        half = self.cfg.memory.window_m / 2
-        x, y = robot_xy if robot_xy is not None else self.camera_xy
-        origin, data = self.mem.window(x - half, y - half, x + half, y + half)
+        _stamp, origin, data = self.memory.window()
         return data, origin, self.cfg.memory.resolution_m
 
 
@@ -184,13 +180,13 @@ class LockstepTrial:
             camera=cam, camera_rate_hz=settings.camera_rate_hz,
             max_trial_s=settings.max_trial_s), seed=spec.seed)
         self.perception = Perception(self.cfg)
-        gp, limits = haptics_params(self.cfg.haptics)
-        self.engine = HapticsEngine(params=gp, limits=limits, mode=spec.mode)
-        self.mapping = DeviceMapping(mapping_from_config(self.cfg.device))
+        self.haptics = HapticsStep(replace(self.cfg.haptics, mode=spec.mode))
+        self.device = DeviceStep(self.cfg.device)   # the safety gate and the mapping
+        self.mapping = self.device.mapping
         self.subject = SubjectParams.from_seed(spec.subject, spec.study_seed)
         dc = self.cfg.device
         # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit
-        self.falcon = FalconSim(FalconParams(workspace_half_m=dc.workspace_m,
+        self.falcon = FalconSim(FalconParams(workspace_m=dc.workspace_m,
                                              max_force_n=dc.max_force_n, max_substep_s=0.002),
                                 HandParams(stiffness_n_per_m=self.subject.hand_stiffness_npm,
                                            damping_n_s_per_m=self.subject.hand_damping_nspm))
@@ -228,7 +224,7 @@ class LockstepTrial:
             now = sim.sim_time_s
             odo = sim.odometry()
             yaw = yaw_from_quaternion(*odo.orientation)
-            self.engine.update_odometry(odo.position[:2], yaw, odo.linear_velocity[:2], now)
+            self.haptics.odometry(now, odo.position, odo.orientation, odo.linear_velocity, now)
             if now + 1e-9 >= next_frame_t:
                 next_frame_t += 1.0 / st.camera_rate_hz
                 t2 = time.perf_counter()
@@ -238,12 +234,13 @@ class LockstepTrial:
                 self.perception.frame(frame.stamp_s, frame.rgb, frame.depth,
                                                    frame.K, frame.T_world_camera)
                 if n_frames % occ_every == 0:
-                    self.engine.update_occupancy(*self.perception.occupancy_window(), now)
+                    self.haptics.occupancy(*self.perception.occupancy_window(), now)
                 data, origin, res = self.perception.attentiveness_window()
-                self.engine.update_attentiveness(data, origin, res, now)
+                self.haptics.attentiveness(data, origin, res, now)
                 n_frames += 1
             t4 = time.perf_counter()
-            out = self.engine.compute(now)
+            out = self.haptics.tick(now)
+            self.device.haptic_force(out.force, out.status, now)
             pos = self.falcon.position
             vel = self.falcon.velocity
             dev_force = self.mapping.device_force(pos, vel, out.force)
@@ -261,7 +258,9 @@ class LockstepTrial:
             hand = self.operator.hand_target(percept, dt_dev)
             pos = self.falcon.step(dt_dev, hand, dev_force,
                                    hand_stiffness_n_per_m=self.operator.stiffness_npm)
-            cmd = self.mapping.velocity_command(pos)
+            self.device.handle(pos, now)
+            gate = self.device.command(now)          # zero when the device's safety gate says so
+            cmd = (gate.linear_mps, gate.angular_radps)
             timing["operator"] += time.perf_counter() - t5
             # metrics: average rendered force; control contention = repulsive force
             # against the operator's intended hand displacement (N s)
@@ -325,7 +324,7 @@ def gpf_at_area_centres(perception: Perception, env, haptics_cfg: HapticsConfig)
     """Unclamped |GPF| (N) with the robot at rest at each working-area centre, on the
     occupancy map ``perception`` has built: what the paper's "approximately 10 N in the
     middle of a working area" is calibrated on (``ame calibrate``)."""
-    gp, _limits = haptics_params(haptics_cfg)
+    gp = haptics_cfg                # the config section is the core's GpfParams
     res = perception.cfg.mapper.resolution_m
     out = {}
     for area in env.working_areas:
