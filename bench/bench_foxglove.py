@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid,  # noqa: E402
                            Odometry, RgbdFrame, SaliencyMap)
 from services.foxglove import convert as cv  # noqa: E402
-from services.foxglove.core import yaw_quat_wxyz  # noqa: E402
+from common.geometry import yaw_quaternion  # noqa: E402
 
 
 def messages():
@@ -44,7 +44,7 @@ def messages():
                         rng.choice(np.array([-1, 0, 100], np.int8), (1000, 1000)))
     att = AttentivenessMap(1.0, 1, 0.02, (-4.0, -4.0),
                            rng.uniform(0, 1, (400, 400)).astype(np.float32))
-    odom = Odometry(1.0, 1, (0.5, 0.2, 0.0), yaw_quat_wxyz(0.3), (0.1, 0, 0), (0, 0, 0.1))
+    odom = Odometry(1.0, 1, (0.5, 0.2, 0.0), yaw_quaternion(0.3), (0.1, 0, 0), (0, 0, 0.1))
     force = HapticForce(1.0, 1, "amgpf", (2.0, -1.0), force_gpf=(3.0, -1.5))
     # (name, message, bridge bound Hz, service publish Hz)
     return frame, [("RgbdFrame 640x480", frame, 10, 10), ("SaliencyMap 160x120", sal, 10, 10),

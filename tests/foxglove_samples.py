@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.geometry import yaw_quaternion
 from common.schema import AttentivenessMap, OccupancyGrid, Odometry, RgbdFrame
-from services.foxglove import core
 
 
 def frame(seq: int, rng=None, h: int = 6, w: int = 8) -> RgbdFrame:
@@ -19,7 +19,7 @@ def frame(seq: int, rng=None, h: int = 6, w: int = 8) -> RgbdFrame:
 
 
 def odom(seq: int = 1, x: float = 1.0, y: float = 2.0, yaw: float = 0.5) -> Odometry:
-    return Odometry(10.0 + seq * 0.1, seq, (x, y, 0.0), core.yaw_quat_wxyz(yaw),
+    return Odometry(10.0 + seq * 0.1, seq, (x, y, 0.0), yaw_quaternion(yaw),
                     (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
 

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from common.geometry import yaw_from_quaternion
 from services.console import core
 from services.device.browser import BrowserBackend, BrowserInputError, parse_axes
 from services.device.mapping import DeviceMapping, MappingParams
@@ -47,7 +48,7 @@ def test_seq_latency_pairs_frames_with_derived_messages():
 def test_yaw_from_quaternion():
     for yaw in (0.0, 0.5, -2.0, math.pi - 0.01):
         q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        assert core.yaw_from_quaternion(q) == pytest.approx(yaw)
+        assert yaw_from_quaternion(q) == pytest.approx(yaw)
 
 
 # --------------------------------------------------------------------------- trial

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.geometry import quat_to_matrix, yaw_quaternion
 from services.foxglove import core
 
 
@@ -67,17 +68,17 @@ def test_quaternion_matrix_round_trip_and_relative_transform():
         q = rng.normal(size=4)
         q /= np.linalg.norm(q)
         q = q if q[0] >= 0 else -q
-        r = core.quat_wxyz_to_matrix(q)
+        r = quat_to_matrix(q)
         np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
         np.testing.assert_allclose(core.matrix_to_quat_wxyz(r), q, atol=1e-9)
-    base = core.pose_matrix((1.0, 2.0, 0.0), core.yaw_quat_wxyz(math.pi / 2))
-    cam = core.pose_matrix((1.0, 3.0, 0.9), core.yaw_quat_wxyz(math.pi / 2))
+    base = core.pose_matrix((1.0, 2.0, 0.0), yaw_quaternion(math.pi / 2))
+    cam = core.pose_matrix((1.0, 3.0, 0.9), yaw_quaternion(math.pi / 2))
     rel = core.relative_transform(base, cam)
     np.testing.assert_allclose(rel[:3, 3], [1.0, 0.0, 0.9], atol=1e-12)  # 1 m ahead, 0.9 up
     np.testing.assert_allclose(rel[:3, :3], np.eye(3), atol=1e-12)
     np.testing.assert_allclose(base @ rel, cam, atol=1e-12)
     with pytest.raises(ValueError):
-        core.quat_wxyz_to_matrix((0.0, 0.0, 0.0, 0.0))
+        quat_to_matrix((0.0, 0.0, 0.0, 0.0))
 
 
 def test_cell_value_uses_the_contract_grid_convention():

@@ -198,8 +198,8 @@ def test_lookup_attentiveness_outside_is_zero():
 
 
 def test_frames():
-    assert yaw_from_quaternion(1, 0, 0, 0) == 0.0
-    yaw = yaw_from_quaternion(math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4))
+    assert yaw_from_quaternion((1, 0, 0, 0)) == 0.0
+    yaw = yaw_from_quaternion((math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)))
     assert yaw == pytest.approx(math.pi / 2)
     # robot facing +y: a world force along -y is "backward" in the robot frame
     np.testing.assert_allclose(world_to_robot(np.array([0.0, -1.0]), yaw), [-1.0, 0.0],

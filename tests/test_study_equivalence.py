@@ -21,7 +21,8 @@ from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid, Odometr
                            SchemaError)
 from common.testing import start_service_thread, wait_for
 from common.tools import get_one, service_status
-from services.haptics.core import HapticsEngine, yaw_from_quaternion
+from common.geometry import yaw_from_quaternion
+from services.haptics.core import HapticsEngine
 from services.haptics.node import HapticsNode
 from services.haptics.node import params_from_config as haptics_params
 from services.mapper.node import MapperNode
@@ -113,7 +114,7 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
         engine = HapticsEngine(*haptics_params(cfg.haptics), mode="amgpf")
         engine.update_occupancy(lock_occ, lock_occ_origin, cfg.mapper.resolution_m, 0.0)
         engine.update_attentiveness(lock_attn, lock_origin, cfg.memory.resolution_m, 0.0)
-        engine.update_odometry(o.position[:2], yaw_from_quaternion(*o.orientation),
+        engine.update_odometry(o.position[:2], yaw_from_quaternion(o.orientation),
                                o.linear_velocity[:2], 0.0)
         expected = engine.compute(0.0)
         assert expected.attentiveness_ok and expected.n_obstacles > 0

@@ -23,7 +23,7 @@ from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.device.mapping import DeviceMapping
 from services.device.node import mapping_from_config
 from services.haptics.core import GpfParams, HapticsEngine, extract_obstacles, forces
-from services.haptics.core import yaw_from_quaternion
+from common.geometry import yaw_from_quaternion
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.operator import (Percept, SimulatedOperator, SubjectParams,
@@ -78,7 +78,7 @@ def run_hold(subject: SubjectParams, resist: bool, limit_s: float = 60.0, mode: 
     while core.sim_time_s < limit_s and not core.trial.areas[0].done:
         core.step(*cmd, dt)
         odo = core.odometry()
-        yaw = yaw_from_quaternion(*odo.orientation)
+        yaw = yaw_from_quaternion(odo.orientation)
         now = core.sim_time_s
         engine.update_odometry(odo.position[:2], yaw, odo.linear_velocity[:2], now)
         if not pushes:

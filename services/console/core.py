@@ -89,12 +89,6 @@ class SeqLatency:
         return self.last_ms
 
 
-def yaw_from_quaternion(q) -> float:
-    """Heading (rad) of a [w, x, y, z] quaternion, world z up."""
-    w, x, y, z = (float(v) for v in q)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 # --------------------------------------------------------------------------- trial
 
 

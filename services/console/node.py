@@ -38,6 +38,7 @@ from collections import deque
 import msgpack
 import zenoh
 
+from common.geometry import yaw_from_quaternion
 from common.runtime import Service
 from common.schema import (
     HAPTIC_MODES,
@@ -221,7 +222,7 @@ class ConsoleNode(Service):
     def on_odom(self, msg: Odometry, _sample) -> None:
         self._rx("odom", msg)
         vx, vy = msg.linear_velocity[0], msg.linear_velocity[1]
-        yaw = core.yaw_from_quaternion(msg.orientation)
+        yaw = yaw_from_quaternion(msg.orientation)
         pose = {"x": msg.position[0], "y": msg.position[1], "yaw": yaw,
                 "v": vx * math.cos(yaw) + vy * math.sin(yaw), "w": msg.angular_velocity[2]}
         with self._lock:

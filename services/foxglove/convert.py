@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 from foxglove import messages as fm
 
+from common.geometry import yaw_quaternion
 from common.schema import (AttentivenessMap, HapticForce, Message, OccupancyGrid, Odometry,
                            RgbdFrame, SaliencyMap, SimEvent)
 from services.foxglove import core
@@ -185,7 +186,7 @@ def calibration(ts, frame: RgbdFrame) -> fm.CameraCalibration:
 def _arrow(length_m: float, yaw: float, rgba) -> fm.ArrowPrimitive:
     return fm.ArrowPrimitive(
         pose=fm.Pose(position=_vec3(0.0, 0.0, ARROW_Z_M),
-                     orientation=_quat(core.yaw_quat_wxyz(yaw))),
+                     orientation=_quat(yaw_quaternion(yaw))),
         shaft_length=0.75 * length_m, head_length=0.25 * length_m,
         shaft_diameter=0.03, head_diameter=0.08, color=_colour(rgba))
 

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from common.geometry import quat_to_matrix
+
 # --------------------------------------------------------------------------- rate bounds
 
 
@@ -132,19 +134,6 @@ class StreamHealth:
 # --------------------------------------------------------------------------- frames
 
 
-def quat_wxyz_to_matrix(q) -> np.ndarray:
-    w, x, y, z = (float(v) for v in q)
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not math.isfinite(n) or n < 1e-9:
-        raise ValueError(f"quaternion {q!r} has no direction")
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def matrix_to_quat_wxyz(r: np.ndarray) -> tuple[float, float, float, float]:
     """Unit quaternion (w >= 0) of a 3x3 rotation matrix (Shepperd's method)."""
     r = np.asarray(r, dtype=np.float64)
@@ -170,7 +159,7 @@ def matrix_to_quat_wxyz(r: np.ndarray) -> tuple[float, float, float, float]:
 
 def pose_matrix(position, orientation_wxyz) -> np.ndarray:
     t = np.eye(4)
-    t[:3, :3] = quat_wxyz_to_matrix(orientation_wxyz)
+    t[:3, :3] = quat_to_matrix(orientation_wxyz)
     t[:3, 3] = [float(v) for v in position]
     return t
 
@@ -204,10 +193,6 @@ def force_arrow(force_xy, arrow_m_per_n: float, min_force_n: float = 1e-6):
     if not math.isfinite(mag) or mag < min_force_n:
         return None
     return mag * arrow_m_per_n, math.atan2(fy, fx)
-
-
-def yaw_quat_wxyz(yaw: float) -> tuple[float, float, float, float]:
-    return math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)
 
 
 def _saliency_u8(saliency: np.ndarray, height: int, width: int):

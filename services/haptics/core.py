@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from common.geometry import yaw_from_quaternion  # noqa: F401 (the lockstep study imports it here)
+
 MODES = ("amgpf", "gpf", "lh")
 
 
@@ -259,10 +261,6 @@ def lookup_attentiveness(data: np.ndarray, origin_xy, resolution_m: float,
     m[inside] = data[rows[inside], cols[inside]]
     m[~np.isfinite(m)] = 0.0
     return np.clip(m, 0.0, 1.0)
-
-
-def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def world_to_robot(f_world: np.ndarray, yaw: float) -> np.ndarray:

@@ -115,7 +115,7 @@ class HapticsNode(Service):
         age = self.odom_lag.age(msg.stamp, now)
         if age > self.cfg.odom_stale_s:
             self.count("odom_late")
-        yaw = yaw_from_quaternion(*msg.orientation)
+        yaw = yaw_from_quaternion(msg.orientation)
         try:
             self.engine.update_odometry(msg.position[:2], yaw, msg.linear_velocity[:2],
                                         now - age)

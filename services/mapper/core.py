@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from common.geometry import quat_to_matrix, slerp  # noqa: F401 (slerp: tests use it here)
 from services.tilegrid import TileGrid, window_to_cells
 
 
@@ -79,32 +80,6 @@ class MapperParams:
 
 
 # ---------------------------------------------------------------------- poses
-
-
-def quat_to_matrix(q) -> np.ndarray:
-    """Rotation matrix of a quaternion ``(w, x, y, z)`` (normalised here)."""
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def slerp(q0, q1, a: float) -> np.ndarray:
-    """Spherical interpolation between unit quaternions (shortest arc)."""
-    q0 = np.asarray(q0, dtype=np.float64)
-    q1 = np.asarray(q1, dtype=np.float64)
-    q0 = q0 / np.linalg.norm(q0)
-    q1 = q1 / np.linalg.norm(q1)
-    d = float(np.dot(q0, q1))
-    if d < 0:
-        q1, d = -q1, -d
-    if d > 0.9995:
-        q = q0 + a * (q1 - q0)
-        return q / np.linalg.norm(q)
-    th = math.acos(d)
-    return (math.sin((1 - a) * th) * q0 + math.sin(a * th) * q1) / math.sin(th)
 
 
 def pose_matrix(position, quat_wxyz) -> np.ndarray:

@@ -19,22 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.geometry import quat_rotate
+
 
 class InputError(ValueError):
     """A ROS message that decoded but cannot become an AME message."""
 
 
 # --------------------------------------------------------------------------- odometry
-
-
-def quat_rotate(q_wxyz, v) -> np.ndarray:
-    """``v`` rotated by the unit quaternion ``q`` (w, x, y, z)."""
-    w, x, y, z = q_wxyz
-    r = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    return r @ np.asarray(v, dtype=np.float64)
 
 
 @dataclass(frozen=True)

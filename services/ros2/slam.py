@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.geometry import yaw_from_quaternion
 from services.ros2.core import InputError
 
 TILT_TOLERANCE = 1e-3         # |roll|, |pitch| (rad) of a grid origin still counted as flat
@@ -56,7 +57,7 @@ def _yaw_of_flat(q_xyzw, what: str) -> float:
         raise InputError(f"{what}: grid origin is tilted (roll {math.degrees(roll):.2f} deg, "
                          f"pitch {math.degrees(pitch):.2f} deg); only a rotation about z can "
                          f"be laid on the ground plane")
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return yaw_from_quaternion((w, x, y, z))
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import threading
 import time
@@ -30,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from common.geometry import yaw_from_quaternion
 from common.keys import Keys
 from common.launcher import Launcher, load_profile, resolve_profile_path
 from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid, Odometry, RgbdFrame,
@@ -74,7 +74,7 @@ class Collector:
         if m.stamp - self._last_odom_t >= 0.1:
             self._last_odom_t = m.stamp
             q = m.orientation
-            yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+            yaw = yaw_from_quaternion(q)
             with self.lock:
                 self.odom.append((m.stamp, m.position[0], m.position[1], yaw))
 

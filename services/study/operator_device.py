@@ -27,7 +27,7 @@ from common.schema import Odometry, SimEvent
 from services.device.backends import SimFalconBackend
 from services.device.falcon_sim import FalconParams, HandParams
 from services.device.node import DeviceNode
-from services.haptics.core import yaw_from_quaternion
+from common.geometry import yaw_from_quaternion
 from services.study.operator import (Percept, SimulatedOperator, SubjectParams,
                                      task_from_description)
 
@@ -62,7 +62,7 @@ class LiveOperator:
         return self._op is not None
 
     def on_odom(self, msg: Odometry) -> None:
-        yaw = yaw_from_quaternion(*msg.orientation)
+        yaw = yaw_from_quaternion(msg.orientation)
         self._odom = (msg.stamp, msg.position[0], msg.position[1], yaw, time.monotonic())
 
     def on_progress(self, data: dict) -> None:

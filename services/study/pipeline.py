@@ -227,7 +227,7 @@ class LockstepTrial:
             timing["physics"] += t1 - t0
             now = sim.sim_time_s
             odo = sim.odometry()
-            yaw = yaw_from_quaternion(*odo.orientation)
+            yaw = yaw_from_quaternion(odo.orientation)
             self.engine.update_odometry(odo.position[:2], yaw, odo.linear_velocity[:2], now)
             if now + 1e-9 >= next_frame_t:
                 next_frame_t += 1.0 / st.camera_rate_hz
