@@ -27,6 +27,7 @@ import zenoh
 
 from common.config import RuntimeConfig, Section, load_service_config, read_json5
 from common.keys import Keys
+from common.realtime import run_fixed_rate
 from common.schema import ENCODING, Message, SchemaError
 
 log = logging.getLogger("ame")
@@ -321,21 +322,15 @@ class Service:
     def every(self, period_s: float, fn: Callable[[], None], name: str | None = None) -> None:
         """Call ``fn`` every ``period_s`` at absolute deadlines (no drift)."""
 
+        def failed(exc: Exception) -> None:
+            self.counters.bump("timer_errors")
+            self.rlog.warning(f"timer:{fn.__name__}", f"periodic {fn.__name__} failed: "
+                                                    f"{exc.__class__.__name__}: {exc}")
+
         def loop() -> None:
-            deadline = time.monotonic()
-            while not self.stop_event.is_set():
-                deadline += period_s
-                try:
-                    fn()
-                except Exception as exc:
-                    self.counters.bump("timer_errors")
-                    self.rlog.warning(f"timer:{fn.__name__}", f"periodic {fn.__name__} failed: "
-                                                            f"{exc.__class__.__name__}: {exc}")
-                delay = deadline - time.monotonic()
-                if delay < -period_s:  # fell behind by more than a period: skip, don't burst
-                    deadline = time.monotonic()
-                elif delay > 0:
-                    self.stop_event.wait(delay)
+            # behind by more than a period: skip, don't burst; stop_event.wait stops at once
+            run_fixed_rate(period_s, lambda _now: fn(), self.stop_event, on_error=failed,
+                           max_lag_periods=1.0, wait=self.stop_event.wait)
 
         self.thread(loop, name or f"{self.name}:every")
 

@@ -232,16 +232,16 @@ def test_config_files_load_and_match_the_core_defaults():
 def test_realtime_priority_refused_is_a_warning(monkeypatch, caplog):
     import logging
 
-    from services.haptics import node as hnode
+    from common import realtime
 
     def refuse(*_args):
         raise PermissionError("not permitted")
 
     log = logging.getLogger("ame.haptics.test")
-    assert hnode.set_realtime(0, log) is False
-    monkeypatch.setattr(hnode.os, "sched_setscheduler", refuse)
+    assert realtime.set_realtime(0, log) is False
+    monkeypatch.setattr(realtime.os, "sched_setscheduler", refuse)
     with caplog.at_level(logging.WARNING):
-        assert hnode.set_realtime(10, log) is False
+        assert realtime.set_realtime(10, log) is False
     assert "realtime_priority 10 refused" in caplog.text
 
 

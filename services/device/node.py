@@ -16,12 +16,12 @@ require_force) or reports an unsafe status (e.g. stale odometry), and at shutdow
 
 from __future__ import annotations
 
-import os
 import sys
 import threading
 import time
 
 from common.config import DeviceConfig
+from common.realtime import run_fixed_rate, set_realtime
 from common.runtime import Service
 from common.schema import DeviceState, HapticForce, VelocityCommand, now_s
 from services.device.backends import (
@@ -92,27 +92,19 @@ class DeviceNode(Service):
 
     # -- 1 kHz device I/O
     def _io_loop(self) -> None:
-        if self.cfg.realtime_priority > 0:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.cfg.realtime_priority))
-            except (OSError, AttributeError) as exc:
-                self.log.warning("realtime_priority refused (%s): normal priority", exc)
-        period = 1.0 / self.cfg.rate_hz
-        deadline = last = time.monotonic()
-        while not self.stop_event.is_set():
-            now = time.monotonic()
-            try:
-                self._io_tick(now, now - last)
-            except Exception as exc:  # noqa: BLE001 - the I/O loop must survive any tick
-                self.count("io_errors")
-                self.rlog.warning("io", f"device I/O failed: {exc.__class__.__name__}: {exc}")
-            last = now
-            deadline += period
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -20 * period:
-                deadline = time.monotonic()
+        set_realtime(self.cfg.realtime_priority, self.log, "device I/O")
+        last = time.monotonic()
+
+        def tick(now: float) -> None:
+            nonlocal last
+            dt, last = now - last, now
+            self._io_tick(now, dt)
+
+        def failed(exc: Exception) -> None:
+            self.count("io_errors")
+            self.rlog.warning("io", f"device I/O failed: {exc.__class__.__name__}: {exc}")
+
+        run_fixed_rate(1.0 / self.cfg.rate_hz, tick, self.stop_event, on_error=failed)
 
     def _io_tick(self, now: float, dt: float) -> None:
         if not self.backend.update(now):

@@ -19,13 +19,10 @@ NaN/inf are rejected (counted and logged) and the previous value is kept.
 
 from __future__ import annotations
 
-import os
-import threading
 import time
 
-import numpy as np
-
 from common.config import HapticsConfig
+from common.realtime import RingStats, run_fixed_rate, set_realtime
 from common.runtime import Service
 from common.schema import (
     HAPTIC_MODES,
@@ -55,41 +52,13 @@ def params_from_config(cfg: HapticsConfig) -> tuple[GpfParams, StaleLimits]:
     return params, limits
 
 
-class PeriodStats:
-    """Loop periods in a fixed ring buffer (no allocation on the tick)."""
-
-    def __init__(self, size: int = 1 << 17):
-        self._buf = np.zeros(size)
-        self._n = 0
-        self._lock = threading.Lock()
-
-    def add(self, period_s: float) -> None:
-        self._buf[self._n % self._buf.size] = period_s
-        self._n += 1
-
-    def reset(self) -> None:
-        with self._lock:
-            self._n = 0
-
-    def summary(self) -> dict:
-        n = min(self._n, self._buf.size)
-        if n == 0:
-            return {"ticks": 0}
-        p = self._buf[:n].copy() * 1e3
-        return {"ticks": int(self._n), "window": int(n),
-                "median_ms": round(float(np.median(p)), 4),
-                "p99_ms": round(float(np.percentile(p, 99)), 4),
-                "max_ms": round(float(p.max()), 4),
-                "over_1p5ms": int((p > 1.5).sum())}
-
-
 class HapticsNode(Service):
     name = "haptics"
 
     def setup(self) -> None:
         params, limits = params_from_config(self.cfg)
         self.engine = HapticsEngine(params=params, limits=limits, mode=self.cfg.mode)
-        self.periods = PeriodStats()
+        self.periods = RingStats(1 << 17)      # loop periods, no allocation per tick
         self.odom_lag = SourceLag(tolerance_s=self.cfg.odom_stale_s)
         self._seq = 0
         self._last_status = None
@@ -143,26 +112,22 @@ class HapticsNode(Service):
     # -- the 1 kHz loop
     def _loop(self) -> None:
         set_realtime(self.cfg.realtime_priority, self.log)
-        period = 1.0 / self.cfg.rate_hz
-        deadline = time.monotonic()
         last = None
-        while not self.stop_event.is_set():
-            start = time.monotonic()
+
+        def tick(start: float) -> None:
+            nonlocal last
             if last is not None:
                 self.periods.add(start - last)
             last = start
-            try:
-                self._tick(start)
-            except Exception as exc:  # noqa: BLE001 - never let one tick kill the loop
-                self.count("tick_errors")
-                self.rlog.warning("tick", f"tick failed: {exc.__class__.__name__}: {exc}")
-            deadline += period
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -20 * period:  # fell far behind (suspended?): resynchronise
-                deadline = time.monotonic()
-                self.count("loop_resync")
+            self._tick(start)
+
+        def failed(exc: Exception) -> None:
+            self.count("tick_errors")
+            self.rlog.warning("tick", f"tick failed: {exc.__class__.__name__}: {exc}")
+
+        # fell far behind (suspended?): resynchronise
+        run_fixed_rate(1.0 / self.cfg.rate_hz, tick, self.stop_event, on_error=failed,
+                       on_resync=lambda: self.count("loop_resync"))
 
     def _tick(self, now: float) -> None:
         out = self.engine.compute(now)
@@ -183,20 +148,17 @@ class HapticsNode(Service):
 
     def extra_status(self) -> dict:
         return {"mode": self.engine.mode, "status": self._last_status,
-                "attentiveness_ok": self._last_attn_ok, "loop": self.periods.summary()}
+                "attentiveness_ok": self._last_attn_ok, "loop": loop_summary(self.periods)}
 
 
-def set_realtime(priority: int, log) -> bool:
-    """SCHED_FIFO for the calling thread (Linux); a warning, not an error, when refused."""
-    if priority <= 0:
-        return False
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError) as exc:
-        log.warning("realtime_priority %d refused (%s): loop at normal priority", priority, exc)
-        return False
-    log.info("loop thread at SCHED_FIFO priority %d", priority)
-    return True
+def loop_summary(periods: RingStats) -> dict:
+    """Loop period statistics for the config reply (ms)."""
+    out = periods.summary_ms("ticks", {"median_ms": 50, "p99_ms": 99, "max_ms": 100})
+    if out["ticks"]:
+        window = periods.window()
+        out["window"] = int(window.size)
+        out["over_1p5ms"] = int((window > 1.5e-3).sum())
+    return out
 
 
 def parse_mode(payload: bytes) -> str | None:

@@ -17,12 +17,12 @@ skipped. Depth with NaN or inf is used (those pixels get S_d = 0) and counted un
 from __future__ import annotations
 
 import ctypes
-import threading
 import time
 
 import numpy as np
 
 from common.config import SaliencyConfig
+from common.realtime import RingStats
 from common.runtime import Service
 from common.schema import RgbdFrame, SaliencyMap
 from services.saliency.core import FusionParams, IttiParams, SaliencyPipeline
@@ -53,28 +53,6 @@ def keep_freed_memory() -> bool:
                 and libc.mallopt(m_mmap_threshold, 32 << 20))
 
 
-class FrameTimes:
-    """The last few hundred per-frame compute times, for the config reply."""
-
-    def __init__(self, size: int = 512):
-        self._buf = np.zeros(size)
-        self._n = 0
-        self._lock = threading.Lock()
-
-    def add(self, seconds: float) -> None:
-        with self._lock:
-            self._buf[self._n % len(self._buf)] = seconds
-            self._n += 1
-
-    def summary(self) -> dict:
-        with self._lock:
-            vals = self._buf[: min(self._n, len(self._buf))].copy()
-        if not vals.size:
-            return {"frames": 0}
-        return {"frames": self._n, "median_ms": round(float(np.median(vals)) * 1e3, 3),
-                "p95_ms": round(float(np.percentile(vals, 95)) * 1e3, 3)}
-
-
 class SaliencyNode(Service):
     """Saliency map S = k_m S_m + k_d S_d for every newest RGB-D frame."""
 
@@ -84,8 +62,8 @@ class SaliencyNode(Service):
     def __init__(self, cfg: SaliencyConfig, runtime=None):
         super().__init__(cfg, runtime)
         self.pipeline = pipeline_from_config(cfg)
-        self.times = FrameTimes()
-        self.publish_times = FrameTimes()
+        self.times = RingStats(512)            # per-frame compute times (s)
+        self.publish_times = RingStats(512)
 
     def setup(self) -> None:
         if not keep_freed_memory():
@@ -111,4 +89,9 @@ class SaliencyNode(Service):
         self.publish_times.add(time.perf_counter() - t1)
 
     def extra_status(self) -> dict:
-        return {"compute": self.times.summary(), "publish": self.publish_times.summary()}
+        return {"compute": frame_summary(self.times), "publish": frame_summary(self.publish_times)}
+
+
+def frame_summary(times: RingStats) -> dict:
+    """Median and p95 of the last frames' times, in ms, for the config reply."""
+    return times.summary_ms("frames", {"median_ms": 50, "p95_ms": 95}, decimals=3)
