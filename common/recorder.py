@@ -207,7 +207,7 @@ class RecorderNode(Service):
                 key = str(sample.key_expr)
                 if not key.startswith(_skip):
                     self.rec.offer(key, payload)
-            self.subscribe(expr, None, on_sample)
+            self.subscribe_raw(expr, on_sample)
 
     def extra_status(self):
         rec = self.rec

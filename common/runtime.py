@@ -12,6 +12,7 @@ on SIGINT or SIGTERM.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import logging
 import re
@@ -26,9 +27,10 @@ import msgpack
 import zenoh
 
 from common.config import RuntimeConfig, Section, load_service_config, read_json5
-from common.keys import Keys
+from common.keys import Keys, KeySpec
+from common.mapquery import MapQueryError, answer_map_query
 from common.realtime import run_fixed_rate
-from common.schema import ENCODING, Message, SchemaError
+from common.schema import ENCODING, Message, SchemaError, now_s
 
 log = logging.getLogger("ame")
 
@@ -207,35 +209,31 @@ class Service:
         return {}
 
     # -- declarations
-    def publisher(self, key: str, kind: str = "default", schema: str | None = None):
-        enc = zenoh.Encoding(ENCODING)
-        if schema:
-            enc = enc.with_schema(schema)
-        opts: dict = {"encoding": enc}
-        if kind == "frame":
-            opts["congestion_control"] = zenoh.CongestionControl.BLOCK
-        elif kind == "haptic":
-            opts["priority"] = zenoh.Priority.REAL_TIME
-            opts["express"] = True
-        elif kind != "default":
-            raise ValueError(f"publisher kind must be frame, haptic or default (got {kind!r})")
-        pub = self.session.declare_publisher(key, **opts)
-        pub_key = key
+    def publisher(self, key: str | KeySpec) -> Publisher:
+        """A typed publisher on a registry key (full key, bare name or spec).
+
+        Message type, encoding schema and QoS come from :data:`common.keys.REGISTRY`.
+        """
+        spec = self._spec(key)
+        enc = zenoh.Encoding(ENCODING).with_schema(spec.message.SCHEMA)
+        q = spec.qos
+        pub = self.session.declare_publisher(
+            self.keys.of(spec), encoding=enc,
+            priority=getattr(zenoh.Priority, q.priority.upper()),
+            congestion_control=getattr(zenoh.CongestionControl, q.congestion.upper()),
+            express=q.express)
         self._entities.append(pub)
-        return _Pub(pub, pub_key)
+        return Publisher(pub, spec, self.keys.of(spec), self.counters)
 
-    def put(self, pub: "_Pub", msg: Message) -> None:
-        pub.pub.put(msg.encode())
-        self.counters.tx(pub.key)
+    def _spec(self, key: str | KeySpec) -> KeySpec:
+        spec = key if isinstance(key, KeySpec) else self.keys.spec(key)
+        if spec is None:
+            raise KeyError(f"{key!r} is not a key of common.keys.REGISTRY")
+        return spec
 
-    def put_key(self, key: str, msg: Message) -> None:
-        """A one-off put on a key without a declared publisher."""
-        self.session.put(key, msg.encode(), encoding=zenoh.Encoding(ENCODING))
-        self.counters.tx(key)
-
-    def _decode(self, key: str, cls: type[Message], sample: zenoh.Sample):
+    def _decode(self, key: str, spec: KeySpec, sample: zenoh.Sample):
         try:
-            return cls.decode(sample.payload.to_bytes())
+            return spec.decode(sample.payload.to_bytes())
         except SchemaError as exc:
             self.counters.rx(key, "decode_errors")
             self.rlog.warning(f"decode:{key}", f"dropped a bad payload on {key}: {exc}")
@@ -250,51 +248,71 @@ class Service:
                                                 f"{exc.__class__.__name__}: {exc}")
             self.log.debug("handler traceback", exc_info=True)
 
-    def subscribe(self, key: str, cls: type[Message] | None, handler: Callable) -> None:
-        """``handler(msg, sample)`` on the Zenoh thread for every valid message.
+    def subscribe(self, key: str | KeySpec, handler: Callable | type[Message],
+                  *more: Callable, newest_only: bool | None = None) -> None:
+        """``handler(msg, sample)`` for every valid message on a registry key.
 
-        With ``cls=None`` the handler gets the raw payload bytes instead.
+        ``subscribe(key, handler)``; the form ``subscribe(key, MessageType, handler)``
+        is accepted too and checks that the type is the registry's for the key.
+
+        The payload is decoded as the registry's message type for the key; a bad one is
+        counted (``decode_errors``), logged at a limited rate and dropped. On a frame
+        stream (or with ``newest_only=True``) a worker thread handles only the newest
+        message: messages that arrive while the handler is busy replace each other and
+        the replaced ones are counted ``dropped_stale``; decoding happens on the worker,
+        so a flood of frames costs no decode time. Otherwise the handler runs on the
+        Zenoh thread for every message.
         """
+        spec = self._spec(key)
+        full = self.keys.of(spec)
+        if isinstance(handler, type):
+            if handler is not spec.message or len(more) != 1:
+                raise TypeError(f"{full} carries {spec.message.__name__}: subscribe(key, "
+                                f"handler) or subscribe(key, {spec.message.__name__}, handler)")
+            handler = more[0]
+        elif more:
+            raise TypeError("subscribe(key, handler): one handler")
+        if newest_only is None:
+            newest_only = spec.frame_stream
+        if not newest_only:
+            def on_sample(sample: zenoh.Sample) -> None:
+                self.counters.rx(full)
+                msg = self._decode(full, spec, sample)
+                if msg is not None:
+                    self._handle(full, handler, msg, sample)
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            self.counters.rx(key)
-            if cls is None:
-                msg = sample.payload.to_bytes()
-            else:
-                msg = self._decode(key, cls, sample)
-                if msg is None:
-                    return
-            self._handle(key, handler, msg, sample)
-
-        self._entities.append(self.session.declare_subscriber(key, on_sample))
-
-    def subscribe_latest(self, key: str, cls: type[Message], handler: Callable) -> None:
-        """Like ``subscribe`` but a worker thread handles only the newest message.
-
-        Messages that arrive while the handler is busy replace each other; the
-        replaced ones are counted as ``dropped_stale``. Decoding happens on the
-        worker, so a flood of frames costs no decode time.
-        """
+            self._entities.append(self.session.declare_subscriber(full, on_sample))
+            return
         slot = LatestSlot()
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            self.counters.rx(key)
+        def on_latest(sample: zenoh.Sample) -> None:
+            self.counters.rx(full)
             before = slot.replaced
             slot.put(sample)
             if slot.replaced != before:
-                self.counters.rx(key, "dropped_stale")
+                self.counters.rx(full, "dropped_stale")
 
         def worker() -> None:
             while not self.stop_event.is_set():
                 sample = slot.take(0.1)
                 if sample is None:
                     continue
-                msg = self._decode(key, cls, sample)
+                msg = self._decode(full, spec, sample)
                 if msg is not None:
-                    self._handle(key, handler, msg, sample)
+                    self._handle(full, handler, msg, sample)
 
-        self._entities.append(self.session.declare_subscriber(key, on_sample))
-        self.thread(worker, f"{self.name}:{key}")
+        self._entities.append(self.session.declare_subscriber(full, on_latest))
+        self.thread(worker, f"{self.name}:{spec.name}")
+
+    def subscribe_raw(self, key_expr: str, handler: Callable) -> None:
+        """``handler(payload_bytes, sample)`` for every sample on any key expression
+        (wildcards included), undecoded: for tools that store or forward payloads."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            self.counters.rx(key_expr)
+            self._handle(key_expr, handler, sample.payload.to_bytes(), sample)
+
+        self._entities.append(self.session.declare_subscriber(key_expr, on_sample))
 
     def queryable(self, key: str, handler: Callable) -> None:
         """``handler(query)`` must reply; an exception becomes an error reply."""
@@ -311,6 +329,31 @@ class Service:
                     pass
 
         self._entities.append(self.session.declare_queryable(key, on_query))
+
+    def map_queryable(self, key: str | KeySpec, resolution_m: float, max_cells: int,
+                      lock: threading.Lock, bounds: Callable, render: Callable) -> None:
+        """Answer ``get`` on a map key with the map-query protocol (common/mapquery.py).
+
+        ``bounds(query) -> (i0, j0, i1, j1)`` and ``render(i0, j0, i1, j1) -> (data,
+        stamp or None)`` run under ``lock`` (the encoding after it). Malformed or oversized
+        queries get an error reply and count ``query_rejected``; answered ones count
+        ``queries``.
+        """
+        spec = self._spec(key)
+
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                payload, encoding = answer_map_query(
+                    str(query.parameters), spec.message, resolution_m, max_cells, bounds,
+                    render, lock)
+            except MapQueryError as exc:
+                self.count("query_rejected")
+                query.reply_err(str(exc))
+                return
+            query.reply(query.key_expr, payload, encoding=zenoh.Encoding(encoding))
+            self.count("queries")
+
+        self.queryable(self.keys.of(spec), on_query)
 
     def thread(self, target: Callable, name: str) -> threading.Thread:
         t = threading.Thread(target=target, name=name, daemon=True)
@@ -337,10 +380,15 @@ class Service:
     def count(self, name: str, n: int = 1) -> None:
         self.counters.bump(name, n)
 
-    def reject(self, reason: str, key: str = "input") -> None:
-        """Count and log (rate-limited) an input that decoded but makes no sense."""
-        self.counters.bump(f"rejected:{key}")
-        self.rlog.warning(f"reject:{key}", f"rejected input on {key}: {reason}")
+    def reject(self, reason: str, key: str | KeySpec = "input") -> None:
+        """Count and log (rate-limited) an input that decoded but makes no sense.
+
+        The counter is ``rejected:<key>``, spelt as the registry spells the key (the full
+        key expression) whether ``key`` is the full key, a bare name or a spec.
+        """
+        name = self.keys.counter_name(key)
+        self.counters.bump(f"rejected:{name}")
+        self.rlog.warning(f"reject:{name}", f"rejected input on {name}: {reason}")
 
     # -- status
     def status(self) -> dict:
@@ -415,11 +463,36 @@ class Service:
             self.close()
 
 
-class _Pub:
-    __slots__ = ("pub", "key")
+class Publisher:
+    """A declared publisher of one registry key; ``publish`` fills in stamp and seq.
 
-    def __init__(self, pub, key: str):
-        self.pub, self.key = pub, key
+    ``publish(**fields)`` builds the key's message with ``stamp`` (default: now, wall
+    clock) and ``seq`` (default: this publisher's own counter, 1, 2, ...; give it to
+    repeat a source's seq, as derived messages do), encodes it once and puts it.
+    ``send(msg)`` puts a message built elsewhere. Both count on ``outputs``.
+    """
+
+    __slots__ = ("pub", "spec", "key", "_counters", "_seq")
+
+    def __init__(self, pub, spec: KeySpec, key: str, counters: Counters):
+        self.pub, self.spec, self.key = pub, spec, key
+        self._counters = counters
+        self._seq = itertools.count(1)    # next() is atomic: several threads may publish
+
+    def publish(self, *, stamp: float | None = None, seq: int | None = None,
+                **fields) -> Message:
+        msg = self.spec.message(stamp=now_s() if stamp is None else stamp,
+                                seq=next(self._seq) if seq is None else seq, **fields)
+        self.pub.put(msg.encode())
+        self._counters.tx(self.key)
+        return msg
+
+    def send(self, msg: Message) -> None:
+        if type(msg) is not self.spec.message:
+            raise TypeError(f"{self.key} carries {self.spec.message.__name__}, "
+                            f"not {type(msg).__name__}")
+        self.pub.put(msg.encode())
+        self._counters.tx(self.key)
 
 
 # --------------------------------------------------------------------------- entry point

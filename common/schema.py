@@ -235,12 +235,13 @@ class Message:
     stamp: float = _f(Num())
     seq: int = _f(Int(lo=0))
 
-    SCHEMA: ClassVar[str] = ""
+    SCHEMA: ClassVar[str] = ""   # "ame.<Type>/v<version>", the Zenoh encoding's schema
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
         if not cls.__name__.startswith("_"):
             _REGISTRY[cls.__name__] = cls
+            cls.SCHEMA = f"ame.{cls.__name__}/v{SCHEMA_VERSION}"
 
     # -- encoding
     def to_dict(self) -> dict:

@@ -183,7 +183,7 @@ def test_bad_input_on_every_key_is_counted_and_the_loop_keeps_running(haptics, z
         inputs = status["counters"]["inputs"]
         for key in (K.odom, K.map_occupancy, K.map_attentiveness):
             assert inputs[key]["decode_errors"] >= 1, key
-        assert status["counters"]["custom"]["rejected:mode"] == 2
+        assert inputs[K.haptics_mode]["decode_errors"] == 2     # neither message nor mode text
         wait_for(lambda: forces.count > before + 200, what="forces still flowing")
         assert forces.msg.status == "ok" and forces.msg.mode == "amgpf"
         assert status["loop"]["ticks"] > 0
@@ -201,7 +201,7 @@ def _bad_counts(session):
     inputs = body["counters"]["inputs"]
     keys = (K.odom, K.map_occupancy, K.map_attentiveness)
     if all(inputs.get(k, {}).get("decode_errors", 0) >= 1 for k in keys) and \
-            body["counters"]["custom"].get("rejected:mode", 0) >= 2:
+            inputs.get(K.haptics_mode, {}).get("decode_errors", 0) >= 2:
         return body
     return None
 

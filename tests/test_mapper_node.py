@@ -176,7 +176,7 @@ def test_bad_frames_are_rejected_and_the_map_kept(mapper, zsession):
     skew[:3, :3] *= 2.0                                  # not a rotation
     f2, s2 = frame(2, 0.2, POSE_SEE)
     send(z, RgbdFrame(**{**f2.__dict__, "T_world_camera": skew}), s2)
-    wait_for(lambda: counters_json()["custom"].get("rejected:camera/rgbd", 0) == 1, 10.0,
+    wait_for(lambda: counters_json()["custom"].get(f"rejected:{KEYS.camera_rgbd}", 0) == 1, 10.0,
              what="non-rigid pose rejected")
     f3, s3 = frame(3, 0.3, POSE_SEE)                     # its saliency is NaN: undecodable
     bad_sal = s3.to_dict()

@@ -155,7 +155,7 @@ def test_bad_input_is_rejected_and_the_map_kept(memory, zsession):
     def rejected_all():
         c = counters()
         dec = c["inputs"][KEYS.map_visible]["decode_errors"]
-        return dec >= 3 and c["custom"].get("rejected:map/visible", 0) >= 1
+        return dec >= 3 and c["custom"].get(f"rejected:{KEYS.map_visible}", 0) >= 1
     wait_for(rejected_all, 5.0, what="rejections counted")
     after = point(s, 1.01, 0.01)
     assert after["value"] == pytest.approx(before) and after["stamp"] == 0.0

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.tilegrid import TileGrid, parse_map_query, window_to_cells
+from common.mapquery import parse_map_query
+from services.mapper.tilegrid import TileGrid, window_to_cells
 
 
 def grid():

@@ -266,7 +266,7 @@ def test_bad_input_is_counted_and_dropped_and_the_bridge_keeps_running(bridge, z
           camera_info(6, 8).serialize())
     z.put(ckey, image(2.0, 6, 8, "rgb8", np.zeros((6, 8, 3), np.uint8)).serialize())
     z.put(dkey, image(2.0, 3, 4, "16UC1", np.ones((3, 4), "<u2")).serialize())  # sizes differ
-    wait_for(lambda: custom(z).get("rejected:camera/rgbd") == 1, 10.0)
+    wait_for(lambda: custom(z).get(f"rejected:{KEYS.camera_rgbd}") == 1, 10.0)
     bad_rgb = image(3.0, 6, 8, "rgb8", np.zeros((6, 8, 3), np.uint8))
     bad_rgb.data = bad_rgb.data[:-5]                                      # data shorter than h*step
     z.put(ckey, bad_rgb.serialize())
@@ -280,7 +280,7 @@ def test_bad_input_is_counted_and_dropped_and_the_bridge_keeps_running(bridge, z
         return (ins["/odom"]["decode_errors"] == 3
                 and custom.get("rejected:/odom") == 2
                 and custom.get("rejected:/camera/camera/color/image_raw") == 2
-                and custom.get("rejected:camera/rgbd") == 1
+                and custom.get(f"rejected:{KEYS.camera_rgbd}") == 1
                 and custom.get("bad_attachment:/odom") == 1) and st
     st = wait_for(counted, 10.0, what="every bad input counted")
     assert st["counters"]["inputs"]["/odom"]["received"] == 6          # 5 bad, 1 good

@@ -15,13 +15,14 @@ import msgpack
 import pytest
 
 from common.config import EmptyConfig
-from common.keys import Keys
+from common.keys import Keys, KeySpec
 from common.runtime import Service
-from common.schema import ENCODING, VelocityCommand
+from common.schema import ENCODING, HapticForce, VelocityCommand
 from common.testing import start_service_thread, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 KEYS = Keys("satyrr")
+SLOW = KeySpec("probe/slow", VelocityCommand, frame_stream=True)   # a newest-only key
 
 
 class Probe(Service):
@@ -34,8 +35,8 @@ class Probe(Service):
         self.delay = handler_delay_s
 
     def setup(self):
-        self.subscribe(KEYS.cmd_vel, VelocityCommand, self.on_cmd)
-        self.subscribe_latest(KEYS.device_state, VelocityCommand, self.on_slow)
+        self.subscribe(KEYS.cmd_vel, self.on_cmd)
+        self.subscribe(SLOW, self.on_slow)
         self.queryable(KEYS.prefix + "/probe/q", self.on_query)
 
     def on_cmd(self, msg, _sample):
@@ -85,13 +86,13 @@ def test_latest_subscriber_drops_stale(zenoh_router, zsession):
     try:
         s = zsession()
         wait_for(lambda: config_reply(s), what="probe config")
-        pub = s.declare_publisher(KEYS.device_state)
+        pub = s.declare_publisher(KEYS.of(SLOW))
         for i in range(200):
             pub.put(cmd(i))
         wait_for(lambda: h.node.latest and h.node.latest[-1].seq == 199, what="newest message")
         assert len(h.node.latest) < 100
         st = config_reply(s)
-        assert st["counters"]["inputs"][KEYS.device_state]["dropped_stale"] > 0
+        assert st["counters"]["inputs"][KEYS.of(SLOW)]["dropped_stale"] > 0
     finally:
         h.stop()
 
@@ -165,8 +166,8 @@ def test_publishers_use_the_msgpack_encoding(zenoh_router, zsession):
         name = "talker"
 
         def setup(self):
-            self.pub = self.publisher(KEYS.haptics_force, kind="haptic")
-            self.every(0.01, lambda: self.put(self.pub, VelocityCommand(0.0, 0, 0.0, 0.0)))
+            self.pub = self.publisher(KEYS.haptics_force)
+            self.every(0.01, lambda: self.pub.publish(mode="gpf", force=(0.0, 0.0)))
 
     s = zsession()
     seen = []
@@ -180,7 +181,7 @@ def test_publishers_use_the_msgpack_encoding(zenoh_router, zsession):
     h = start_service_thread(Talker, EmptyConfig(), zenoh_router)
     try:
         wait_for(lambda: seen, what="a haptic sample")
-        assert seen[0].startswith(ENCODING)
+        assert seen[0] == f"{ENCODING};{HapticForce.SCHEMA}"      # the schema is the type's
     finally:
         h.stop()
         sub.undeclare()

@@ -138,7 +138,7 @@ def test_malformed_frames_are_counted_and_dropped(node, zsession):
 def test_small_frame_is_rejected_with_a_counter(node, zsession):
     s = zsession()
     put_until(s, lambda: (b := status(s)) and b["counters"]["custom"].get(
-        "rejected:camera_rgbd", 0) >= 1, lambda: frame(9, w=12, h=12).encode(),
+        f"rejected:{K.camera_rgbd}", 0) >= 1, lambda: frame(9, w=12, h=12).encode(),
         "rejection counter")
 
 

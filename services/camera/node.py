@@ -21,7 +21,6 @@ from __future__ import annotations
 
 from common.config import CameraConfig
 from common.runtime import Service
-from common.schema import RgbdFrame
 from services.camera.core import (DeviceClock, EndOfRecording, NoDevice, RateLimiter,
                                   depth_to_metres, intrinsics_K)
 
@@ -40,13 +39,11 @@ class CameraNode(Service):
         self.clock = DeviceClock()
         self.limiter = RateLimiter(cfg.publish_rate_hz)
         self._open = False
-        self._seq = 0
         self._last_ts_ms = None
         self.device_name = None
 
     def setup(self) -> None:
-        self.pub_rgbd = self.publisher(self.keys.camera_rgbd, kind="frame",
-                                       schema="ame.RgbdFrame/v1")
+        self.pub_rgbd = self.publisher(self.keys.camera_rgbd)
         self.thread(self._loop, "camera:frames")
 
     def teardown(self) -> None:
@@ -114,10 +111,8 @@ class CameraNode(Service):
         h, w = depth.shape
         if cap.color.shape != (h, w, 3):
             raise ValueError(f"colour {cap.color.shape} does not match depth {depth.shape}")
-        self._seq += 1
-        self.put(self.pub_rgbd, RgbdFrame(stamp=stamp, seq=self._seq, width=w, height=h,
-                                          K=intrinsics_K(*cap.intrinsics), rgb=cap.color,
-                                          depth=depth))
+        msg = self.pub_rgbd.publish(stamp=stamp, width=w, height=h,
+                                    K=intrinsics_K(*cap.intrinsics), rgb=cap.color, depth=depth)
         self.count("frames_published")
-        if self._seq == 1:
+        if msg.seq == 1:
             self.log.info("first frame %dx%d at %.3f (%s clock)", w, h, stamp, cap.domain)

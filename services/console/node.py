@@ -28,7 +28,6 @@ and printed in the log); the config reply shows only whether one is set.
 
 from __future__ import annotations
 
-import itertools
 import math
 import secrets
 import threading
@@ -38,6 +37,7 @@ from collections import deque
 import msgpack
 import zenoh
 
+from common.config import ConsoleConfig
 from common.geometry import yaw_from_quaternion
 from common.runtime import Service
 from common.schema import (
@@ -50,21 +50,17 @@ from common.schema import (
     Odometry,
     RgbdFrame,
     SaliencyMap,
-    SchemaError,
-    SimCommand,
     SimEvent,
     VelocityCommand,
-    now_s,
 )
 from services.console import core
-from common.config import ConsoleConfig
+from services.console.web import UNCHANGED, RequestError, is_loopback, make_server
 from services.device.browser import BrowserBackend, BrowserInputError
 from services.device.node import DeviceNode
 
 EXPECTED_SERVICES = ("sim", "saliency", "mapper", "memory", "haptics", "device")
 SIM_COMMANDS = ("reset", "start", "stop")
 RECENT_FRAMES = 16      # frames kept to pair a late saliency map with its own frame
-UNCHANGED = "unchanged"
 
 
 class BrowserDeviceNode(DeviceNode):
@@ -76,10 +72,6 @@ class BrowserDeviceNode(DeviceNode):
 
 class ConsoleUnavailable(RuntimeError):
     """The HTTP server cannot start (port in use, address not here)."""
-
-
-class RequestError(ValueError):
-    """A bad request from the page; the message goes back as a 400."""
 
 
 class ConsoleNode(Service):
@@ -117,7 +109,6 @@ class ConsoleNode(Service):
         self._att_summary: dict | None = None
         self._jpeg_cache: dict = {}
         self._map_cache: tuple[float, bytes] | None = None
-        self._seq = itertools.count(1)      # next() is atomic: HTTP threads share it
         self.browser: BrowserBackend | None = None
         self.device: BrowserDeviceNode | None = None
         self.httpd = None
@@ -127,22 +118,17 @@ class ConsoleNode(Service):
 
     # ------------------------------------------------------------------ setup
     def setup(self) -> None:
-        from services.console.web import is_loopback, make_server
-
         if not is_loopback(self.cfg.host):
             self.http_token = self.cfg.token or secrets.token_urlsafe(24)
             self.http_token_generated = not self.cfg.token
         k = self.keys
-        self.subscribe_latest(k.camera_rgbd, RgbdFrame, self.on_camera)
-        self.subscribe_latest(k.saliency, SaliencyMap, self.on_saliency)
-        self.subscribe_latest(k.map_occupancy, OccupancyGrid, self.on_occupancy)
-        self.subscribe_latest(k.map_attentiveness, AttentivenessMap, self.on_attentiveness)
-        self.subscribe(k.odom, Odometry, self.on_odom)
-        self.subscribe(k.haptics_force, HapticForce, self.on_force)
-        self.subscribe(k.haptics_mode, None, self.on_mode)
-        self.subscribe(k.device_state, DeviceState, self.on_device)
-        self.subscribe(k.cmd_vel, VelocityCommand, self.on_cmd)
-        self.subscribe(k.sim_events, SimEvent, self.on_sim_event)
+        for key, handler in ((k.camera_rgbd, self.on_camera), (k.saliency, self.on_saliency),
+                             (k.map_occupancy, self.on_occupancy),
+                             (k.map_attentiveness, self.on_attentiveness),
+                             (k.odom, self.on_odom), (k.haptics_force, self.on_force),
+                             (k.haptics_mode, self.on_mode), (k.device_state, self.on_device),
+                             (k.cmd_vel, self.on_cmd), (k.sim_events, self.on_sim_event)):
+            self.subscribe(key, handler)       # frames and maps: newest only (the registry)
         self._entities.append(self.session.liveliness().declare_subscriber(
             k.alive_all, self.on_alive, history=True))
         self.pub_mode = self.publisher(k.haptics_mode)
@@ -232,13 +218,8 @@ class ConsoleNode(Service):
         self._rx("force", msg)
         self._force = msg
 
-    def on_mode(self, payload: bytes, _sample) -> None:
-        try:
-            mode = HapticModeCommand.decode(payload).mode
-        except SchemaError:
-            mode = payload.decode("utf-8", "replace").strip()
-        if mode in HAPTIC_MODES:
-            self._mode_commanded = mode
+    def on_mode(self, msg: HapticModeCommand, _sample) -> None:
+        self._mode_commanded = msg.mode     # the message or the plain text (common.keys)
 
     def on_device(self, msg: DeviceState, _sample) -> None:
         self._rx("device", msg)
@@ -290,15 +271,14 @@ class ConsoleNode(Service):
     def set_mode(self, mode) -> dict:
         if mode not in HAPTIC_MODES:
             raise RequestError(f"mode: must be one of {list(HAPTIC_MODES)} (got {mode!r})")
-        self.put(self.pub_mode, HapticModeCommand(stamp=now_s(), seq=next(self._seq), mode=mode))
+        self.pub_mode.publish(mode=mode)
         self._mode_commanded = mode
         return {"mode": mode}
 
     def sim_command(self, command) -> dict:
         if command not in SIM_COMMANDS:
             raise RequestError(f"command: must be one of {list(SIM_COMMANDS)} (got {command!r})")
-        self.put(self.pub_control, SimCommand(stamp=now_s(), seq=next(self._seq),
-                                              command=command))
+        self.pub_control.publish(command=command)
         return {"command": command}
 
     # ------------------------------------------------------------------ page data

@@ -48,6 +48,11 @@ TOKEN_COOKIE = "ame_console_token"
 LOGIN_PAGE = "login.html"
 
 log = logging.getLogger("ame.console.http")
+UNCHANGED = "unchanged"     # camera_jpeg: no newer frame within the wait (a 204 reply)
+
+
+class RequestError(ValueError):
+    """A bad request from the page; the message goes back as a 400."""
 
 
 class ConsoleServer(ThreadingHTTPServer):
@@ -161,8 +166,6 @@ class ConsoleHandler(BaseHTTPRequestHandler):
                           "text/html; charset=utf-8")
 
     def _login(self, body: dict) -> None:
-        from services.console.node import RequestError
-
         token = self.server.token
         if token is None:
             return self._json(HTTPStatus.OK, {"ok": True, "token_required": False})
@@ -228,8 +231,6 @@ class ConsoleHandler(BaseHTTPRequestHandler):
     do_HEAD = do_GET
 
     def _camera(self, node, query: dict):
-        from services.console.node import UNCHANGED
-
         overlay = query.get("overlay", ["0"])[0] in ("1", "true")
         after = query.get("after", [None])[0]
         try:
@@ -248,8 +249,6 @@ class ConsoleHandler(BaseHTTPRequestHandler):
 
     # ------------------------------------------------------------------ POST
     def _body(self) -> dict:
-        from services.console.node import RequestError
-
         length = int(self.headers.get("Content-Length") or 0)
         if length > MAX_BODY:
             self.close_connection = True
@@ -264,8 +263,6 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         return body
 
     def do_POST(self):  # noqa: N802
-        from services.console.node import RequestError
-
         if not self._host_ok() or not self._origin_ok():
             self.close_connection = True  # the body was not read
             return self._error(HTTPStatus.FORBIDDEN, "cross-site request refused")

@@ -23,7 +23,7 @@ import time
 from common.config import DeviceConfig
 from common.realtime import run_fixed_rate, set_realtime
 from common.runtime import Service
-from common.schema import DeviceState, HapticForce, VelocityCommand, now_s
+from common.schema import HapticForce
 from services.device.backends import (
     DeviceBackend,
     KeyboardBackend,
@@ -71,7 +71,6 @@ class DeviceNode(Service):
         self._pos = (0.0, 0.0, 0.0)
         self._dev_rx = None
         self._reason = "starting"
-        self._seq = 0
 
     def setup(self) -> None:
         cfg = self.cfg
@@ -81,7 +80,7 @@ class DeviceNode(Service):
         self.vel = VelocityEstimator()
         self.pub_cmd = self.publisher(self.keys.cmd_vel)
         self.pub_state = self.publisher(self.keys.device_state)
-        self.subscribe(self.keys.haptics_force, HapticForce, self.on_force)
+        self.subscribe(self.keys.haptics_force, self.on_force)
         self.thread(self._io_loop, "device:io")
         self.every(1.0 / cfg.cmd_rate_hz, self.cmd_tick, "device:cmd")
         if isinstance(self.backend, KeyboardBackend) and sys.stderr.isatty():
@@ -151,14 +150,11 @@ class DeviceNode(Service):
         with self._lock:
             pos = self._pos
         lin, ang = self.mapping.velocity_command(pos) if reason is None else (0.0, 0.0)
-        self._seq += 1
-        stamp = now_s()
-        self.put(self.pub_cmd, VelocityCommand(stamp=stamp, seq=self._seq, linear=lin,
-                                               angular=ang))
-        self.put(self.pub_state, DeviceState(
-            stamp=stamp, seq=self._seq, backend=self.backend.name, position=pos,
+        cmd = self.pub_cmd.publish(linear=lin, angular=ang)
+        self.pub_state.publish(
+            stamp=cmd.stamp, seq=cmd.seq, backend=self.backend.name, position=pos,
             buttons=int(self.backend.buttons()), force=self.backend.rendered_force(),
-            ok=not (reason or "").startswith("device")))
+            ok=not (reason or "").startswith("device"))
 
     def _readout(self) -> None:
         sys.stderr.write("\r" + self.backend.readout() + f" | {self._reason or 'ok'}   ")
@@ -174,9 +170,7 @@ class DeviceNode(Service):
         if backend is None or not hasattr(self, "pub_cmd"):
             return
         for _ in range(3):
-            self._seq += 1
-            self.put(self.pub_cmd, VelocityCommand(stamp=now_s(), seq=self._seq, linear=0.0,
-                                                   angular=0.0))
+            self.pub_cmd.publish(linear=0.0, angular=0.0)
         try:
             backend.write_force((0.0, 0.0, 0.0))
             backend.update(time.monotonic())

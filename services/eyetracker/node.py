@@ -27,7 +27,7 @@ import numpy as np
 
 from common.config import EyetrackerConfig
 from common.runtime import Service
-from common.schema import RgbdFrame, SaliencyMap
+from common.schema import RgbdFrame
 from services.eyetracker.core import foveal_map, gaze_lost_reason, gaze_pixel
 from services.eyetracker.sources import make_source
 from services.saliency.core import FusionParams, fuse
@@ -49,8 +49,8 @@ class EyetrackerNode(Service):
 
     def setup(self) -> None:
         self.gaze.start()
-        self.pub = self.publisher(self.keys.saliency, kind="frame", schema="ame.SaliencyMap/v1")
-        self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
+        self.pub = self.publisher(self.keys.saliency)
+        self.subscribe(self.keys.camera_rgbd, self.on_frame)
 
     def on_frame(self, frame: RgbdFrame, _sample) -> None:
         sample = self.gaze.latest()
@@ -67,9 +67,8 @@ class EyetrackerNode(Service):
             saliency = fuse(saliency, self.fusion.depth(frame.depth),
                             self.fusion.k_m, self.fusion.k_d)
         self.count("gaze_used")
-        self.put(self.pub, SaliencyMap(stamp=frame.stamp, seq=frame.seq,
-                                       source=self.source_name,
-                                       saliency=np.ascontiguousarray(saliency)))
+        self.pub.publish(stamp=frame.stamp, seq=frame.seq, source=self.source_name,
+                         saliency=np.ascontiguousarray(saliency))
 
     def teardown(self) -> None:
         self.gaze.close()

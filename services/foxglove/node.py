@@ -40,8 +40,7 @@ import zenoh
 
 from common.config import FoxgloveConfig
 from common.runtime import Service
-from common.schema import (AttentivenessMap, HapticForce, Message, OccupancyGrid, Odometry,
-                           RgbdFrame, SaliencyMap, SimEvent)
+from common.schema import (Message)
 from services.foxglove import convert as cv
 from services.foxglove.channels import ChannelSet, topic_types
 from services.foxglove.core import Pacer, StreamHealth
@@ -56,8 +55,7 @@ class FoxgloveUnavailable(RuntimeError):
 @dataclass
 class _Input:
     name: str
-    key: str
-    cls: type[Message]
+    key: str                          # a registry key: its type decodes the payload
     pacer: Pacer | None               # None: every message goes out (events)
     group: str                        # which sender thread
     events: list = field(default_factory=list)
@@ -83,16 +81,13 @@ class FoxgloveNode(Service):
     def _inputs(self) -> list[_Input]:
         k, c = self.keys, self.cfg
         return [
-            _Input("camera", k.camera_rgbd, RgbdFrame, Pacer.for_rate(c.camera_max_hz), "images"),
-            _Input("saliency", k.saliency, SaliencyMap, Pacer.for_rate(c.saliency_max_hz),
-                   "images"),
-            _Input("occupancy", k.map_occupancy, OccupancyGrid, Pacer.for_rate(c.map_max_hz),
-                   "maps"),
-            _Input("attentiveness", k.map_attentiveness, AttentivenessMap,
-                   Pacer.for_rate(c.map_max_hz), "maps"),
-            _Input("odom", k.odom, Odometry, Pacer.for_rate(c.tf_max_hz), "fast"),
-            _Input("force", k.haptics_force, HapticForce, Pacer.for_rate(c.force_max_hz), "fast"),
-            _Input("events", k.sim_events, SimEvent, None, "fast"),
+            _Input("camera", k.camera_rgbd, Pacer.for_rate(c.camera_max_hz), "images"),
+            _Input("saliency", k.saliency, Pacer.for_rate(c.saliency_max_hz), "images"),
+            _Input("occupancy", k.map_occupancy, Pacer.for_rate(c.map_max_hz), "maps"),
+            _Input("attentiveness", k.map_attentiveness, Pacer.for_rate(c.map_max_hz), "maps"),
+            _Input("odom", k.odom, Pacer.for_rate(c.tf_max_hz), "fast"),
+            _Input("force", k.haptics_force, Pacer.for_rate(c.force_max_hz), "fast"),
+            _Input("events", k.sim_events, None, "fast"),
         ]
 
     # ------------------------------------------------------------------ lifecycle
@@ -110,7 +105,9 @@ class FoxgloveNode(Service):
         self.port = self.server.port
         self.inputs = self._inputs()
         for inp in self.inputs:
-            self.subscribe(inp.key, inp.cls, self._on_message(inp))
+            # every message: the pacer keeps the newest per channel (newest_only would
+            # add a second hand-off thread per input for nothing)
+            self.subscribe(inp.key, self._on_message(inp), newest_only=False)
         self._entities.append(self.session.liveliness().declare_subscriber(
             self.keys.alive_all, self._on_alive, history=True))
         for group in self._wake:

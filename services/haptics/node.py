@@ -24,16 +24,7 @@ import time
 from common.config import HapticsConfig
 from common.realtime import RingStats, run_fixed_rate, set_realtime
 from common.runtime import Service
-from common.schema import (
-    HAPTIC_MODES,
-    AttentivenessMap,
-    HapticForce,
-    HapticModeCommand,
-    OccupancyGrid,
-    Odometry,
-    SchemaError,
-    now_s,
-)
+from common.schema import AttentivenessMap, HapticModeCommand, OccupancyGrid, Odometry
 from services.haptics.core import (GpfParams, HapticsEngine, SourceLag, StaleLimits,
                                    yaw_from_quaternion)
 
@@ -60,14 +51,13 @@ class HapticsNode(Service):
         self.engine = HapticsEngine(params=params, limits=limits, mode=self.cfg.mode)
         self.periods = RingStats(1 << 17)      # loop periods, no allocation per tick
         self.odom_lag = SourceLag(tolerance_s=self.cfg.odom_stale_s)
-        self._seq = 0
         self._last_status = None
         self._last_attn_ok = None
-        self.pub = self.publisher(self.keys.haptics_force, kind="haptic")
-        self.subscribe(self.keys.odom, Odometry, self.on_odom)
-        self.subscribe_latest(self.keys.map_occupancy, OccupancyGrid, self.on_occupancy)
-        self.subscribe_latest(self.keys.map_attentiveness, AttentivenessMap, self.on_attentiveness)
-        self.subscribe(self.keys.haptics_mode, None, self.on_mode)
+        self.pub = self.publisher(self.keys.haptics_force)
+        self.subscribe(self.keys.odom, self.on_odom)
+        self.subscribe(self.keys.map_occupancy, self.on_occupancy)
+        self.subscribe(self.keys.map_attentiveness, self.on_attentiveness)
+        self.subscribe(self.keys.haptics_mode, self.on_mode)
         self.thread(self._loop, "haptics:loop")
 
     # -- inputs
@@ -89,22 +79,18 @@ class HapticsNode(Service):
             self.engine.update_odometry(msg.position[:2], yaw, msg.linear_velocity[:2],
                                         now - age)
         except ValueError as exc:
-            self.reject(str(exc), "odom")
+            self.reject(str(exc), self.keys.odom)
 
     def on_occupancy(self, msg: OccupancyGrid, _sample) -> None:
-        self._engine_call("occupancy", self.engine.update_occupancy, msg.data, msg.origin,
-                          msg.resolution_m)
-
-    def on_attentiveness(self, msg: AttentivenessMap, _sample) -> None:
-        self._engine_call("attentiveness", self.engine.update_attentiveness, msg.data,
+        self._engine_call(self.keys.map_occupancy, self.engine.update_occupancy, msg.data,
                           msg.origin, msg.resolution_m)
 
-    def on_mode(self, payload: bytes, _sample) -> None:
-        mode = parse_mode(payload)
-        if mode is None:
-            self.reject(f"not a HapticModeCommand nor one of {HAPTIC_MODES}: {payload[:40]!r}",
-                        "mode")
-            return
+    def on_attentiveness(self, msg: AttentivenessMap, _sample) -> None:
+        self._engine_call(self.keys.map_attentiveness, self.engine.update_attentiveness,
+                          msg.data, msg.origin, msg.resolution_m)
+
+    def on_mode(self, msg: HapticModeCommand, _sample) -> None:
+        mode = msg.mode    # a bad one (neither the message nor the text) was counted already
         if mode != self.engine.mode:
             self.log.info("mode %s -> %s", self.engine.mode, mode)
         self.engine.set_mode(mode)
@@ -140,11 +126,9 @@ class HapticsNode(Service):
                 "attentiveness %s", "in use" if out.attentiveness_ok
                 else "missing or stale: m = 0 (plain GPF)")
             self._last_attn_ok = out.attentiveness_ok
-        self._seq += 1
-        self.put(self.pub, HapticForce(stamp=now_s(), seq=self._seq, mode=out.mode,
-                                       force=out.force, status=out.status,
-                                       attentiveness_ok=out.attentiveness_ok,
-                                       n_obstacles=out.n_obstacles, force_gpf=out.force_gpf))
+        self.pub.publish(mode=out.mode, force=out.force, status=out.status,
+                         attentiveness_ok=out.attentiveness_ok, n_obstacles=out.n_obstacles,
+                         force_gpf=out.force_gpf)
 
     def extra_status(self) -> dict:
         return {"mode": self.engine.mode, "status": self._last_status,
@@ -159,15 +143,3 @@ def loop_summary(periods: RingStats) -> dict:
         out["window"] = int(window.size)
         out["over_1p5ms"] = int((window > 1.5e-3).sum())
     return out
-
-
-def parse_mode(payload: bytes) -> str | None:
-    try:
-        return HapticModeCommand.decode(payload).mode
-    except SchemaError:
-        pass
-    try:
-        text = bytes(payload).decode("utf-8").strip().strip('"').lower()
-    except UnicodeDecodeError:
-        return None
-    return text if text in HAPTIC_MODES else None

@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 
 from common.geometry import quat_to_matrix, slerp  # noqa: F401 (slerp: tests use it here)
-from services.tilegrid import TileGrid, window_to_cells
+from services.mapper.tilegrid import TileGrid, window_to_cells
 
 
 @dataclass(frozen=True)

@@ -28,14 +28,14 @@ import threading
 import time
 
 import numpy as np
-import zenoh
 
 from common.config import MapperConfig
 from common.runtime import Service
-from common.schema import OccupancyGrid, Odometry, RgbdFrame, SaliencyMap, VisibleCells
+from common.mapquery import MapQuery
+from common.schema import Odometry, RgbdFrame, SaliencyMap
 from services.mapper.core import (MapperParams, OccupancyMap, OdometryBuffer, Reprojector,
                                   SeqJoiner)
-from services.tilegrid import grid_to_json, parse_map_query, window_to_cells
+from services.mapper.tilegrid import window_to_cells
 
 
 def params_from_config(cfg: MapperConfig) -> MapperParams:
@@ -65,23 +65,23 @@ class MapperNode(Service):
         self._camera_xy: tuple[float, float] | None = None
         self._last_stamp = 0.0
         self._mapped_any = False
-        self._occ_seq = 0
 
     def setup(self) -> None:
-        self.pub_visible = self.publisher(self.keys.map_visible, kind="frame",
-                                          schema="ame.VisibleCells/v1")
+        self.pub_visible = self.publisher(self.keys.map_visible)
         self.external_occupancy = self.cfg.occupancy_source == "external"
-        self.subscribe(self.keys.odom, Odometry, self.on_odom)
-        self.subscribe(self.keys.saliency, SaliencyMap, self.on_saliency)
-        self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
+        self.subscribe(self.keys.odom, self.on_odom)
+        # every saliency map: each one pairs with a frame by seq (SeqJoiner)
+        self.subscribe(self.keys.saliency, self.on_saliency, newest_only=False)
+        self.subscribe(self.keys.camera_rgbd, self.on_frame)
         self.every(min(0.1, self.cfg.join_timeout_s / 2), self.expire, name="mapper:expire")
         if self.external_occupancy:
             self.log.info("occupancy_source external: visible cells only; map/occupancy "
                           "comes from the SLAM system")
             return
-        self.pub_occ = self.publisher(self.keys.map_occupancy, kind="frame",
-                                      schema="ame.OccupancyGrid/v1")
-        self.queryable(self.keys.map_occupancy, self.on_query)
+        self.pub_occ = self.publisher(self.keys.map_occupancy)
+        self.map_queryable(self.keys.map_occupancy, self.cfg.resolution_m,
+                           self.cfg.max_query_cells, self.lock, self._query_bounds,
+                           self._render)
         self.every(self.cfg.occupancy_period_s, self.publish_occupancy, name="mapper:occupancy")
 
     def extra_status(self) -> dict:
@@ -148,7 +148,7 @@ class MapperNode(Service):
             try:
                 proj = self.reproj.project(depth, K, T, saliency)
             except ValueError as exc:
-                self.reject(f"frame {seq}: {exc}", "camera/rgbd")
+                self.reject(f"frame {seq}: {exc}", self.keys.camera_rgbd)
                 return
             if not self.external_occupancy:
                 self.occ.integrate(proj.touched, proj.occupied)
@@ -156,9 +156,9 @@ class MapperNode(Service):
             self._last_stamp = stamp
             self._mapped_any = True
             # published under the lock so that VisibleCells leave in stamp order
-            self.put(self.pub_visible, VisibleCells(
-                stamp=stamp, seq=seq, resolution_m=self.cfg.resolution_m, cells=proj.cells,
-                saliency=proj.saliency, camera_xy=proj.camera_xy))
+            self.pub_visible.publish(stamp=stamp, seq=seq, resolution_m=self.cfg.resolution_m,
+                                     cells=proj.cells, saliency=proj.saliency,
+                                     camera_xy=proj.camera_xy)
         self.count("frames_mapped")
 
     # ------------------------------------------------------------------ outputs
@@ -190,37 +190,12 @@ class MapperNode(Service):
                 return
             data = self.occ.render(*b)
             stamp = self._last_stamp
-        self._occ_seq += 1
         res = self.cfg.resolution_m
-        self.put(self.pub_occ, OccupancyGrid(stamp=stamp, seq=self._occ_seq, resolution_m=res,
-                                             origin=(b[0] * res, b[1] * res), data=data))
+        self.pub_occ.publish(stamp=stamp, resolution_m=res, origin=(b[0] * res, b[1] * res),
+                             data=data)
 
-    def on_query(self, query: zenoh.Query) -> None:
-        try:
-            q = parse_map_query(str(query.parameters))
-        except ValueError as exc:
-            self.count("query_rejected")
-            query.reply_err(f"bad parameters: {exc}")
-            return
-        with self.lock:
-            i0, j0, i1, j1 = self._bounds_for(q.kind, q.window, q.point)
-            n = (i1 - i0) * (j1 - j0)
-            if n > self.cfg.max_query_cells:
-                self.count("query_rejected")
-                query.reply_err(f"the reply would hold {n} cells, more than max_query_cells "
-                                f"{self.cfg.max_query_cells}; ask for a window x0,y0,x1,y1")
-                return
-            data = self.occ.render(i0, j0, i1, j1)
-            stamp = self._last_stamp
-        res = self.cfg.resolution_m
-        origin = (i0 * res, j0 * res)
-        if q.fmt == "json":
-            extra = {"value": int(data[0, 0])} if q.kind == "point" else {}
-            query.reply(query.key_expr, grid_to_json("OccupancyGrid", stamp, 0, res, origin,
-                                                     data, **extra),
-                        encoding=zenoh.Encoding("application/json"))
-        else:
-            msg = OccupancyGrid(stamp=stamp, seq=0, resolution_m=res, origin=origin, data=data)
-            query.reply(query.key_expr, msg.encode(),
-                        encoding=zenoh.Encoding("application/msgpack"))
-        self.count("queries")
+    def _query_bounds(self, q: MapQuery) -> tuple[int, int, int, int]:
+        return self._bounds_for(q.kind, q.window, q.point)
+
+    def _render(self, i0: int, j0: int, i1: int, j1: int):
+        return self.occ.render(i0, j0, i1, j1), self._last_stamp

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.tilegrid import TileGrid, window_to_cells
+from services.mapper.tilegrid import TileGrid, window_to_cells
 
 SNAPSHOT_FORMAT = "ame-attentiveness-snapshot"
 SNAPSHOT_VERSION = 1

@@ -24,14 +24,13 @@ import os
 import threading
 import time
 
-import zenoh
-
 from common.config import MemoryConfig
 from common.runtime import Service
-from common.schema import AttentivenessMap, Odometry, VisibleCells
+from common.mapquery import MapQuery
+from common.schema import Odometry, VisibleCells
 from services.memory.core import (AttentivenessMemory, MemoryParams, SnapshotError,
                                   StaleUpdateError, write_snapshot)
-from services.tilegrid import grid_to_json, parse_map_query, window_to_cells
+from services.mapper.tilegrid import window_to_cells
 
 
 def params_from_config(cfg: MemoryConfig) -> MemoryParams:
@@ -51,7 +50,6 @@ class MemoryNode(Service):
         self.lock = threading.Lock()
         self._robot_xy: tuple[float, float] | None = None
         self._odom_xy: tuple[float, float] | None = None
-        self._pub_seq = 0
         self._snap_lock = threading.Lock()
         self._dirty = False
 
@@ -59,11 +57,12 @@ class MemoryNode(Service):
 
     def setup(self) -> None:
         self._restore()
-        self.pub = self.publisher(self.keys.map_attentiveness, kind="frame",
-                                  schema="ame.AttentivenessMap/v1")
-        self.subscribe(self.keys.map_visible, VisibleCells, self.on_visible)
-        self.subscribe(self.keys.odom, Odometry, self.on_odom)
-        self.queryable(self.keys.map_attentiveness, self.on_query)
+        self.pub = self.publisher(self.keys.map_attentiveness)
+        self.subscribe(self.keys.map_visible, self.on_visible)
+        self.subscribe(self.keys.odom, self.on_odom)
+        self.map_queryable(self.keys.map_attentiveness, self.cfg.resolution_m,
+                           self.cfg.max_query_cells, self.lock, self._query_bounds,
+                           self._render)
         self.every(self.cfg.publish_period_s, self.publish_window, name="memory:publish")
         if self.cfg.snapshot_path:
             self.every(self.cfg.snapshot_period_s, self.snapshot, name="memory:snapshot")
@@ -82,7 +81,7 @@ class MemoryNode(Service):
     def on_visible(self, msg: VisibleCells, _sample) -> None:
         if abs(msg.resolution_m - self.cfg.resolution_m) > 1e-9:
             self.reject(f"resolution {msg.resolution_m} m, expected {self.cfg.resolution_m} m",
-                        "map/visible")
+                        self.keys.map_visible)
             return
         with self.lock:
             t_map = self.mem.t_map
@@ -98,7 +97,7 @@ class MemoryNode(Service):
                 self.rlog.warning("stale", f"dropped out-of-order VisibleCells: {exc}")
                 return
             except ValueError as exc:
-                self.reject(str(exc), "map/visible")
+                self.reject(str(exc), self.keys.map_visible)
                 return
             self._dirty = True
             if msg.camera_xy is not None and self.cfg.position_source in ("auto", "visible"):
@@ -123,50 +122,20 @@ class MemoryNode(Service):
             half = self.cfg.window_m / 2
             origin, data = self.mem.window(x - half, y - half, x + half, y + half)
             stamp = self.mem.t_map
-        self._pub_seq += 1
-        self.put(self.pub, AttentivenessMap(stamp=stamp, seq=self._pub_seq,
-                                            resolution_m=self.cfg.resolution_m,
-                                            origin=origin, data=data))
+        self.pub.publish(stamp=stamp, resolution_m=self.cfg.resolution_m, origin=origin,
+                         data=data)
 
-    def on_query(self, query: zenoh.Query) -> None:
-        try:
-            q = parse_map_query(str(query.parameters))
-        except ValueError as exc:
-            self.count("query_rejected")
-            query.reply_err(f"bad parameters: {exc}")
-            return
-        res = self.cfg.resolution_m
-        with self.lock:
-            has_time = self.mem.t_map is not None
-            stamp = self.mem.t_map if has_time else 0.0
-            if q.kind == "whole":
-                b = self.mem.bounds_cells()
-                i0, j0, i1, j1 = b if b is not None else (0, 0, 1, 1)
-            elif q.kind == "window":
-                i0, j0, i1, j1 = window_to_cells(*q.window, res)
-            else:
-                i0, j0 = self.mem.cell_of(*q.point)
-                i1, j1 = i0 + 1, j0 + 1
-            n = (i1 - i0) * (j1 - j0)
-            if n > self.cfg.max_query_cells:
-                self.count("query_rejected")
-                query.reply_err(f"the reply would hold {n} cells, more than max_query_cells "
-                                f"{self.cfg.max_query_cells}; ask for a window x0,y0,x1,y1")
-                return
-            data = self.mem.window_cells(i0, j0, i1, j1)
-        origin = (i0 * res, j0 * res)
-        if q.fmt == "json":
-            extra = {"value": float(data[0, 0])} if q.kind == "point" else {}
-            json_stamp = stamp if has_time else None      # null: nothing seen yet
-            query.reply(query.key_expr, grid_to_json("AttentivenessMap", json_stamp, 0, res,
-                                                     origin, data, **extra),
-                        encoding=zenoh.Encoding("application/json"))
-        else:
-            msg = AttentivenessMap(stamp=stamp, seq=0, resolution_m=res, origin=origin,
-                                   data=data)
-            query.reply(query.key_expr, msg.encode(),
-                        encoding=zenoh.Encoding("application/msgpack"))
-        self.count("queries")
+    def _query_bounds(self, q: MapQuery) -> tuple[int, int, int, int]:
+        if q.kind == "whole":
+            b = self.mem.bounds_cells()
+            return b if b is not None else (0, 0, 1, 1)
+        if q.kind == "window":
+            return window_to_cells(*q.window, self.cfg.resolution_m)
+        i0, j0 = self.mem.cell_of(*q.point)
+        return i0, j0, i0 + 1, j0 + 1
+
+    def _render(self, i0: int, j0: int, i1: int, j1: int):
+        return self.mem.window_cells(i0, j0, i1, j1), self.mem.t_map   # None: nothing seen
 
     # ------------------------------------------------------------------ snapshots
 

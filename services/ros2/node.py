@@ -52,14 +52,14 @@ import zenoh
 
 from common.config import Ros2Config
 from common.runtime import LatestSlot, Service
-from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid, Odometry, RgbdFrame,
-                           VelocityCommand)
+from common.geometry import quat_rotate
+from common.schema import AttentivenessMap, HapticForce, VelocityCommand
 from services.ros2 import wire
 from services.ros2.cdr import CdrError, Codec
 from services.ros2.core import (CommandGate, InputError, RgbdPairer, Throttle,
                                 attentiveness_to_ros, color_to_rgb, depth_to_metres,
                                 intrinsics, join_stamp, occupancy_to_ros, odometry_to_ame,
-                                quat_rotate, split_stamp)
+                                split_stamp)
 from services.ros2.slam import TfTree, grid_from_ros, transform_from_ros
 
 ODOMETRY = "nav_msgs/msg/Odometry"
@@ -97,7 +97,6 @@ class Ros2Bridge(Service):
         self._info = None                             # ((fx, fy, cx, cy), width, height)
         self._maps: dict[str, object] = {}            # newest AME grid per ROS topic
         self._maps_sent: dict[str, int] = {}          # seq of the last one sent
-        self._seq = {"odom": 0, "rgbd": 0, "map": 0}
         self._ext_sent: tuple | None = None           # (seq, stamp) of the last SLAM map sent
         self.tf = TfTree(cfg.tf_max_age_s)            # pose_source tf: /tf and /tf_static
         self.world_frame = cfg.ame_world_frame()
@@ -115,8 +114,7 @@ class Ros2Bridge(Service):
             self._token(wire.node_token(cfg.domain_id, self.zid, 0, cfg.node_name,
                                         cfg.node_namespace))
         self.pub_odom = self.publisher(self.keys.odom)
-        self.pub_rgbd = self.publisher(self.keys.camera_rgbd, kind="frame",
-                                       schema="ame.RgbdFrame/v1")
+        self.pub_rgbd = self.publisher(self.keys.camera_rgbd)
         cmd_type = f"geometry_msgs/msg/{cfg.cmd_vel_type}"
         self.ros_cmd = self._ros_pub(wire.Topic(cfg.cmd_vel_topic, cmd_type))
         self.ros_grids = {t: self._ros_pub(wire.Topic(t, GRID), frame=True)
@@ -126,12 +124,14 @@ class Ros2Bridge(Service):
         self._ros_sub(wire.Topic(cfg.color_topic, IMAGE), self.on_color, latest=True)
         self._ros_sub(wire.Topic(cfg.depth_topic, IMAGE), self.on_depth, latest=True)
         self._ros_sub(wire.Topic(cfg.camera_info_topic, CAMERA_INFO), self.on_camera_info)
-        self.subscribe(self.keys.cmd_vel, VelocityCommand, self.on_cmd_vel)
-        self.subscribe(self.keys.map_occupancy, OccupancyGrid,
-                       lambda m, _s: self._keep_map(cfg.occupancy_topic, m))
-        self.subscribe(self.keys.map_attentiveness, AttentivenessMap,
-                       lambda m, _s: self._keep_map(cfg.attentiveness_topic, m))
-        self.subscribe(self.keys.haptics_force, HapticForce, self.on_force)
+        self.subscribe(self.keys.cmd_vel, self.on_cmd_vel)
+        # maps: every one (cheap to keep; publish_maps sends the newest at map_period_s)
+        self.subscribe(self.keys.map_occupancy,
+                       lambda m, _s: self._keep_map(cfg.occupancy_topic, m), newest_only=False)
+        self.subscribe(self.keys.map_attentiveness,
+                       lambda m, _s: self._keep_map(cfg.attentiveness_topic, m),
+                       newest_only=False)
+        self.subscribe(self.keys.haptics_force, self.on_force)
         self.every(STALE_CHECK_S, self.check_stale, name="ros2:stale")
         self.every(cfg.map_period_s, self.publish_maps, name="ros2:maps")
         self._setup_slam()
@@ -258,11 +258,9 @@ class Ros2Bridge(Service):
                              (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z))
         stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
         self._robot_xy = st.position[:2]
-        self._seq["odom"] += 1
-        self.put(self.pub_odom, Odometry(stamp=stamp, seq=self._seq["odom"],
-                                         position=st.position, orientation=st.orientation,
-                                         linear_velocity=st.linear_velocity,
-                                         angular_velocity=st.angular_velocity))
+        self.pub_odom.publish(stamp=stamp, position=st.position, orientation=st.orientation,
+                              linear_velocity=st.linear_velocity,
+                              angular_velocity=st.angular_velocity)
 
     def on_camera_info(self, msg) -> None:
         info = intrinsics(msg.height, msg.width, msg.k)
@@ -289,7 +287,7 @@ class Ros2Bridge(Service):
             self._publish_rgbd(*pair, info)
 
     def _publish_rgbd(self, stamp: float, rgb: np.ndarray, depth: np.ndarray, info) -> None:
-        where = "camera/rgbd"
+        where = self.keys.camera_rgbd
         if rgb.shape[:2] != depth.shape:
             self.reject(f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth "
                         f"{depth.shape[1]}x{depth.shape[0]} differ (is depth aligned "
@@ -305,9 +303,7 @@ class Ros2Bridge(Service):
             self.reject(f"CameraInfo is {w}x{h} but the images are "
                         f"{depth.shape[1]}x{depth.shape[0]}", where)
             return
-        self._seq["rgbd"] += 1
-        self.put(self.pub_rgbd, RgbdFrame(stamp=stamp, seq=self._seq["rgbd"], width=w, height=h,
-                                          K=K, rgb=rgb, depth=depth))
+        self.pub_rgbd.publish(stamp=stamp, width=w, height=h, K=K, rgb=rgb, depth=depth)
 
     # ------------------------------------------------------------------ out of AME
 
@@ -365,8 +361,7 @@ class Ros2Bridge(Service):
     def _setup_slam(self) -> None:
         cfg = self.cfg
         if cfg.map_topic:
-            self.pub_ext_occ = self.publisher(self.keys.map_occupancy, kind="frame",
-                                              schema="ame.OccupancyGrid/v1")
+            self.pub_ext_occ = self.publisher(self.keys.map_occupancy)
             self._ros_sub(wire.Topic(cfg.map_topic, GRID), self.on_ros_map, latest=True)
         if cfg.pose_source == "tf":
             self._ros_sub(wire.Topic(cfg.tf_topic, TF), lambda m: self.on_tf(m, False))
@@ -391,11 +386,9 @@ class Ros2Bridge(Service):
                           (q.x, q.y, q.z, q.w), msg.data, cfg.map_resolution_m,
                           cfg.max_map_cells, window)
         stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
-        self._seq["map"] += 1
-        self._ext_sent = (self._seq["map"], stamp)
-        self.put(self.pub_ext_occ, OccupancyGrid(stamp=stamp, seq=self._seq["map"],
-                                                 resolution_m=g.resolution_m,
-                                                 origin=g.origin_xy, data=g.data))
+        sent = self.pub_ext_occ.publish(stamp=stamp, resolution_m=g.resolution_m,
+                                        origin=g.origin_xy, data=g.data)
+        self._ext_sent = (sent.seq, sent.stamp)
         if g.resampled:
             self.count("map_resampled")
 
@@ -434,8 +427,7 @@ class Ros2Bridge(Service):
             raise InputError("odometry: twist contains NaN or inf")
         q = pose.orientation
         self._robot_xy = pose.position[:2]
-        self._seq["odom"] += 1
-        self.put(self.pub_odom, Odometry(
-            stamp=stamp, seq=self._seq["odom"], position=pose.position, orientation=q,
+        self.pub_odom.publish(
+            stamp=stamp, position=pose.position, orientation=q,
             linear_velocity=tuple(float(v) for v in quat_rotate(q, (lin.x, lin.y, lin.z))),
-            angular_velocity=tuple(float(v) for v in quat_rotate(q, (ang.x, ang.y, ang.z)))))
+            angular_velocity=tuple(float(v) for v in quat_rotate(q, (ang.x, ang.y, ang.z))))

@@ -9,7 +9,7 @@ Writes
   ame/{robot}/config/saliency    (get) effective config, counters, per-frame timing
 
 A frame that cannot be used (too small, depth of another size: see core.check_rgb and
-check_depth) is logged at a limited rate, counted under ``rejected:camera_rgbd`` and
+check_depth) is logged at a limited rate, counted under ``rejected:ame/{robot}/camera/rgbd`` and
 skipped. Depth with NaN or inf is used (those pixels get S_d = 0) and counted under
 ``depth_nonfinite_frames``. The model keeps no state between frames.
 """
@@ -24,7 +24,7 @@ import numpy as np
 from common.config import SaliencyConfig
 from common.realtime import RingStats
 from common.runtime import Service
-from common.schema import RgbdFrame, SaliencyMap
+from common.schema import RgbdFrame
 from services.saliency.core import FusionParams, IttiParams, SaliencyPipeline
 
 
@@ -68,8 +68,8 @@ class SaliencyNode(Service):
     def setup(self) -> None:
         if not keep_freed_memory():
             self.log.info("glibc mallopt unavailable; per-frame allocations stay uncached")
-        self.pub = self.publisher(self.keys.saliency, kind="frame", schema="ame.SaliencyMap/v1")
-        self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
+        self.pub = self.publisher(self.keys.saliency)
+        self.subscribe(self.keys.camera_rgbd, self.on_frame)
 
     def on_frame(self, frame: RgbdFrame, _sample) -> None:
         t0 = time.perf_counter()
@@ -80,12 +80,11 @@ class SaliencyNode(Service):
         try:
             saliency = self.pipeline(frame.rgb, frame.depth)
         except ValueError as exc:
-            self.reject(f"frame {frame.seq}: {exc}", "camera_rgbd")
+            self.reject(f"frame {frame.seq}: {exc}", self.keys.camera_rgbd)
             return
         t1 = time.perf_counter()
         self.times.add(t1 - t0)
-        self.put(self.pub, SaliencyMap(stamp=frame.stamp, seq=frame.seq, source=self.source,
-                                       saliency=saliency))
+        self.pub.publish(stamp=frame.stamp, seq=frame.seq, source=self.source, saliency=saliency)
         self.publish_times.add(time.perf_counter() - t1)
 
     def extra_status(self) -> dict:

@@ -33,7 +33,7 @@ import time
 
 from common.config import SimConfig
 from common.runtime import Service
-from common.schema import Odometry, RgbdFrame, SimCommand, SimEvent, VelocityCommand
+from common.schema import SimCommand, VelocityCommand
 
 from .control import DriveLimits
 from .core import CameraCapture, SimCore, SimEventRecord, SimSettings
@@ -66,14 +66,12 @@ class SimNode(Service):
     def setup(self) -> None:
         cfg = self.cfg
         self.core = SimCore(cfg.env, settings_from_config(cfg), seed=cfg.seed)
-        self.pub_rgbd = self.publisher(self.keys.camera_rgbd, kind="frame",
-                                       schema="ame.RgbdFrame/v1")
+        self.pub_rgbd = self.publisher(self.keys.camera_rgbd)
         self.pub_odom = self.publisher(self.keys.odom)
         self.pub_events = self.publisher(self.keys.sim_events)
         self._cmd = (0.0, 0.0, -math.inf)      # linear, angular, monotonic arrival time
         self._cmd_lock = threading.Lock()
         self._control: queue.Queue[SimCommand] = queue.Queue(maxsize=64)
-        self._seq = {"rgbd": 0, "odom": 0, "event": 0}
         # render hand-off: the physics thread captures only while the render thread is idle
         self._render_idle = threading.Event()
         self._render_go = threading.Event()
@@ -83,8 +81,8 @@ class SimNode(Service):
         self._renderer_for = None
         self._model_lock = threading.Lock()   # core.load vs. making a renderer
         self._stats = {"frames": 0, "odom": 0, "steps": 0, "t0": time.monotonic()}
-        self.subscribe(self.keys.cmd_vel, VelocityCommand, self.on_cmd_vel)
-        self.subscribe(self.keys.sim_control, SimCommand, self.on_control)
+        self.subscribe(self.keys.cmd_vel, self.on_cmd_vel)
+        self.subscribe(self.keys.sim_control, self.on_control)
         self.thread(self._render_loop, "sim:render")
         self.thread(self._physics_loop, "sim:physics")
 
@@ -109,23 +107,17 @@ class SimNode(Service):
         return v, w
 
     # --------------------------------------------------------------- outputs
-    def _next_seq(self, name: str) -> int:
-        self._seq[name] += 1
-        return self._seq[name]
-
     def _publish_events(self, records) -> None:
         for r in records:
-            self.put(self.pub_events, SimEvent(stamp=r.stamp_s, seq=self._next_seq("event"),
-                                               kind=r.kind, data=r.data))
+            self.pub_events.publish(stamp=r.stamp_s, kind=r.kind, data=r.data)
             if r.kind in ("collision", "fall", "goal", "trial_summary", "area_done"):
                 self.log.info("event %s %s", r.kind, r.data)
 
     def _publish_odom(self) -> None:
         o = self.core.odometry()
-        self.put(self.pub_odom, Odometry(stamp=o.stamp_s, seq=self._next_seq("odom"),
-                                         position=o.position, orientation=o.orientation,
-                                         linear_velocity=o.linear_velocity,
-                                         angular_velocity=o.angular_velocity))
+        self.pub_odom.publish(stamp=o.stamp_s, position=o.position, orientation=o.orientation,
+                              linear_velocity=o.linear_velocity,
+                              angular_velocity=o.angular_velocity)
         self._stats["odom"] += 1
 
     def _apply_control(self, cmd: SimCommand) -> None:
@@ -245,9 +237,8 @@ class SimNode(Service):
     def _draw_and_publish(self) -> None:
         cap = self._capture
         f = self.core.draw(cap, self._renderer)
-        self.put(self.pub_rgbd, RgbdFrame(stamp=f.stamp_s, seq=self._next_seq("rgbd"),
-                                          width=f.width, height=f.height, K=f.K, rgb=f.rgb,
-                                          depth=f.depth, T_world_camera=f.T_world_camera))
+        self.pub_rgbd.publish(stamp=f.stamp_s, width=f.width, height=f.height, K=f.K, rgb=f.rgb,
+                              depth=f.depth, T_world_camera=f.T_world_camera)
         self._stats["frames"] += 1
 
     # ---------------------------------------------------------------- status

@@ -121,8 +121,8 @@ class OperatorDeviceNode(DeviceNode):
 
     def setup(self) -> None:
         super().setup()
-        self.subscribe(self.keys.odom, Odometry, lambda m, _s: self.operator.on_odom(m))
-        self.subscribe(self.keys.sim_events, SimEvent, self.on_event)
+        self.subscribe(self.keys.odom, lambda m, _s: self.operator.on_odom(m))
+        self.subscribe(self.keys.sim_events, self.on_event)
         self.thread(self._fetch_task, "device:task")
 
     def on_event(self, msg: SimEvent, _sample) -> None:

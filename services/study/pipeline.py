@@ -42,7 +42,7 @@ from services.mapper.core import OccupancyMap, Reprojector
 from services.mapper.node import params_from_config as mapper_params
 from services.memory.core import AttentivenessMemory
 from services.memory.node import params_from_config as memory_params
-from services.tilegrid import window_to_cells
+from services.mapper.tilegrid import window_to_cells
 from services.saliency.node import pipeline_from_config
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec

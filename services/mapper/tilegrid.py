@@ -1,7 +1,8 @@
 """Sparse, unbounded 2-D grid made of square tiles that appear on first write.
 
 Shared by the mapper (occupancy log-odds) and the memory (attentiveness and
-last-update time). Pure numpy: no middleware, no I/O.
+last-update time). Pure numpy: no middleware, no I/O. The map-query protocol that
+serves these grids over Zenoh is in ``common/mapquery.py``.
 
 Layout
     A global cell ``(i, j)`` (``i`` along world x, ``j`` along world y, any sign)
@@ -22,9 +23,7 @@ least half its size in the direction it has to.
 
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -271,7 +270,7 @@ def _as_int(a) -> np.ndarray:
     return a.astype(np.int64)
 
 
-# ---------------------------------------------------------------------- queries
+# ---------------------------------------------------------------------- windows
 
 
 def window_to_cells(x0, y0, x1, y1, resolution_m: float) -> tuple[int, int, int, int]:
@@ -287,90 +286,3 @@ def window_to_cells(x0, y0, x1, y1, resolution_m: float) -> tuple[int, int, int,
     i1 = max(math.ceil(x1 / r), i0 + 1)
     j1 = max(math.ceil(y1 / r), j0 + 1)
     return i0, j0, i1, j1
-
-
-@dataclass(frozen=True)
-class MapQuery:
-    """A parsed map query: ``kind`` is "whole", "window" or "point"."""
-
-    kind: str
-    fmt: str = "msgpack"
-    window: tuple[float, float, float, float] | None = None
-    point: tuple[float, float] | None = None
-
-
-_QUERY_KEYS = {"x0", "y0", "x1", "y1", "x", "y", "format"}
-_MAX_ABS_COORD_M = 1e7
-
-
-def parse_map_query(params: str) -> MapQuery:
-    """Parse Zenoh selector parameters such as ``x0=1;y0=2;x1=3;y1=4;format=json``.
-
-    ``ValueError`` (with a message meant for the caller) for unknown names,
-    repeated names, non-numeric or non-finite values, a partial window, a point
-    mixed with a window, or an inverted window. Names starting with ``_`` are
-    Zenoh's own and ignored.
-    """
-    values: dict[str, str] = {}
-    for part in (params or "").split(";"):
-        if not part.strip():
-            continue
-        name, sep, value = part.partition("=")
-        name = name.strip()
-        if name.startswith("_"):
-            continue
-        if name not in _QUERY_KEYS:
-            raise ValueError(f"unknown parameter {name!r}; use x0,y0,x1,y1 or x,y "
-                             f"and optionally format=json")
-        if name in values:
-            raise ValueError(f"parameter {name!r} given twice")
-        if not sep and name != "format":
-            raise ValueError(f"parameter {name!r} needs a value")
-        values[name] = value.strip()
-    fmt = values.pop("format", "msgpack") or "msgpack"
-    if fmt not in ("msgpack", "json"):
-        raise ValueError(f"format must be 'json' or 'msgpack' (got {fmt!r})")
-    nums = {}
-    for name, text in values.items():
-        try:
-            v = float(text)
-        except ValueError:
-            raise ValueError(f"parameter {name}={text!r} is not a number") from None
-        if not math.isfinite(v) or abs(v) > _MAX_ABS_COORD_M:
-            raise ValueError(f"parameter {name}={text!r} must be a finite coordinate "
-                             f"within {_MAX_ABS_COORD_M:g} m")
-        nums[name] = v
-    win = {"x0", "y0", "x1", "y1"} & nums.keys()
-    pt = {"x", "y"} & nums.keys()
-    if win and pt:
-        raise ValueError("give either a window (x0,y0,x1,y1) or a point (x,y), not both")
-    if win:
-        if len(win) != 4:
-            raise ValueError(f"a window needs x0, y0, x1 and y1 (missing "
-                             f"{sorted({'x0', 'y0', 'x1', 'y1'} - win)})")
-        x0, y0, x1, y1 = nums["x0"], nums["y0"], nums["x1"], nums["y1"]
-        if x1 <= x0 or y1 <= y0:
-            raise ValueError(f"a window needs x0 < x1 and y0 < y1 "
-                             f"(got x0={x0:g}, x1={x1:g}, y0={y0:g}, y1={y1:g})")
-        return MapQuery("window", fmt, window=(x0, y0, x1, y1))
-    if pt:
-        if len(pt) != 2:
-            raise ValueError("a point needs both x and y")
-        return MapQuery("point", fmt, point=(nums["x"], nums["y"]))
-    return MapQuery("whole", fmt)
-
-
-def grid_to_json(kind: str, stamp: float, seq: int, resolution_m: float, origin, data,
-                 **extra) -> str:
-    """A map reply as JSON text (for ``format=json``, e.g. zenoh-cli)."""
-    body = {"type": kind, "stamp": stamp, "seq": seq, "resolution_m": resolution_m,
-            "origin": [float(origin[0]), float(origin[1])], "width": int(data.shape[1]),
-            "height": int(data.shape[0]), "layout": "rows along y, columns along x",
-            **extra, "data": _json_rows(data)}
-    return json.dumps(body)
-
-
-def _json_rows(data: np.ndarray) -> list:
-    if data.dtype.kind == "f":       # 6 decimals: short text, far below any use of the value
-        return np.round(data.astype(np.float64), 6).tolist()
-    return data.tolist()
