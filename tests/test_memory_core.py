@@ -8,9 +8,10 @@ import os
 import numpy as np
 import pytest
 
-from services.memory.core import (AttentivenessMemory, EagerMemory, MemoryParams,
+from services.memory.core import (AttentivenessMemory, MemoryParams,
                                   SnapshotError, StaleUpdateError, attention_rate, decay,
                                   encode)
+from services.memory.reference import EagerMemory
 
 C = [[0, 0], [1, 0], [2, 0]]
 

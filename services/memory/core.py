@@ -34,7 +34,7 @@ Lazy decay
     only the visible cells (first bringing each to the previous map time, then
     encoding), so its cost depends on the visible set, not on the explored area.
     Because the decay factors multiply, this equals eager decay of every cell at
-    every update (:class:`EagerMemory`, kept as the reference and the baseline).
+    every update (``EagerMemory`` in ``reference.py``, the reference and the baseline).
 
 Map time is the stamp of the last update (source clock). Values are always
 reported at map time.
@@ -342,33 +342,3 @@ def write_snapshot(path: str, state: dict[str, np.ndarray]) -> None:
         except OSError:
             pass
         raise
-
-
-class EagerMemory:
-    """Reference: the paper's update applied to every cell of a bounded dense grid.
-
-    Cells ``(i, j)`` with ``0 <= i < nx, 0 <= j < ny`` only. Same rules as
-    :class:`AttentivenessMemory` (capped encoding interval, r = 0 when the
-    saliency sums to 0); cost grows with the grid, not with the visible set.
-    """
-
-    def __init__(self, nx: int, ny: int, params: MemoryParams | None = None):
-        self.p = params or MemoryParams()
-        self.m = np.zeros((ny, nx), dtype=np.float64)   # rows along y
-        self.t_map: float | None = None
-
-    def update(self, t: float, cells, saliency) -> None:
-        cells, s = check_update(cells, saliency, self.p)
-        dt = self.p.step_s if self.t_map is None else t - self.t_map
-        if dt < 0:
-            raise StaleUpdateError(f"stamp {t} is before map time {self.t_map}")
-        steps = dt / self.p.step_s
-        visible = np.zeros(self.m.shape, dtype=bool)
-        visible[cells[:, 1], cells[:, 0]] = True
-        old = self.m[cells[:, 1], cells[:, 0]].copy()
-        self.m = decay(self.m, self.p.decay_rate, steps) if steps > 0 else self.m
-        enc_steps = min(dt, self.p.max_encode_dt_s) / self.p.step_s
-        new = encode(old, attention_rate(s), self.p.encoding_scale, enc_steps) \
-            if enc_steps > 0 else old
-        self.m[cells[:, 1], cells[:, 0]] = new
-        self.t_map = t
