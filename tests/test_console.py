@@ -182,18 +182,24 @@ def test_camera_long_poll_and_overlay_on_its_own_frame(console, zsession):
         s.put(K.camera_rgbd, frame(seq).encode())
         wait_for(lambda seq=seq: (http.state()["camera"] or {}).get("seq") == seq, 5.0,
                  what=f"frame {seq}")
+    def custom():
+        return node.counters.snapshot()["custom"]
+
+    t0 = time.monotonic()
     status, headers, _ = http.request("/camera.jpg?after=12")        # nothing newer: 204
-    assert status == 204 and float(node.counters.snapshot()["custom"].get("jpeg_encoded", 0)) == 0
+    assert status == 204 and time.monotonic() - t0 >= 1.0            # ... after the 1 s wait
+    assert custom().get("jpeg_encoded", 0) == 0 and custom()["camera_long_polls"] == 1
     assert http.request("/camera.jpg?after=x")[0] == 400
 
     got = {}
     t = threading.Thread(target=lambda: got.update(r=http.request("/camera.jpg?after=12")))
     t.start()                                                        # waiting for a new frame...
-    time.sleep(0.1)  # let the request start waiting (the test passes either way)
+    wait_for(lambda: custom()["camera_long_polls"] == 2, 5.0, what="the request waiting")
     s.put(K.camera_rgbd, frame(13).encode())
     t.join(5.0)
     status, headers, _ = got["r"]
-    assert status == 200 and headers["X-Frame-Seq"] == "13" and float(headers["X-Wait-Ms"]) >= 0
+    # the frame that came while the request waited, and the wait it took
+    assert status == 200 and headers["X-Frame-Seq"] == "13" and float(headers["X-Wait-Ms"]) > 0
 
     # the saliency of frame 11 arrives late: the overlay is drawn on frame 11, not on 13
     sal = np.ones((12, 16), np.float32)

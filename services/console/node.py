@@ -377,6 +377,7 @@ class ConsoleNode(Service):
         one and returns UNCHANGED if none came (long polling: frames reach the page as they
         arrive, without a request per state poll)."""
         t0 = time.monotonic()
+        waiting = False
         with self._img_cond:
             while True:
                 frame, rx, sal = self._pick_frame(overlay)
@@ -385,6 +386,9 @@ class ConsoleNode(Service):
                 left = t0 + wait_s - time.monotonic()
                 if after is None or left <= 0 or self.stop_event.is_set():
                     return None if frame is None else UNCHANGED
+                if not waiting:
+                    waiting = True
+                    self.count("camera_long_polls")     # requests that had to wait
                 self._img_cond.wait(min(left, 0.2))
         waited_ms = 1000.0 * (time.monotonic() - t0)
         use_sal = sal
