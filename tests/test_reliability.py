@@ -183,10 +183,10 @@ def _kill_each(p: Pipeline) -> None:
             assert fallback and all("force_gpf" in m for m in fallback)
             for m in fallback:  # m = 0 everywhere: AMGPF is plain GPF
                 assert m["force"] == pytest.approx(m["force_gpf"], abs=1e-9), m
-            wait_for(lambda: p.up.has("restored"), 60, what="memory restored its snapshot")
-            line = [ln for ln in p.up.lines if "restored" in ln][-1]
-            tiles = int(line.split("restored", 1)[1].split()[0])
-            assert tiles > 0, line
+            tiles = wait_for(lambda: (p.status().get("memory") or {}).get("counters", {})
+                             .get("custom", {}).get("snapshot_restored_tiles"), 60,
+                             what="memory restored its snapshot")
+            assert tiles > 0
             w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is True, 60, t,
                    "attentiveness back")
             n_obs = max(m.get("n_obstacles", 0) for m in fallback)
@@ -253,10 +253,8 @@ def _rejections(st: dict, key: str) -> tuple[int, int]:
     if e is None:
         return 0, 0
     rejected = e["decode_errors"] + e["handler_errors"] + e["dropped_stale"]
-    rel = key.split("/", 2)[-1]  # ame/{robot}/haptics/mode -> haptics/mode
-    names = {rel, rel.replace("/", "_"), rel.rsplit("/", 1)[-1], key}
-    rejected += sum(v for k, v in c.get("custom", {}).items()
-                    if k.startswith("rejected:") and k.split(":", 1)[1] in names)
+    # counters spell a key one way: the full key (common.keys.Keys.counter_name)
+    rejected += c.get("custom", {}).get(f"rejected:{key}", 0)
     return e["received"], rejected
 
 
@@ -373,31 +371,16 @@ def test_overload_frames_at_three_times_nominal(tmp_path):
 # --------------------------------------------------------------------------- partition
 
 
-def _log_time(line: str) -> float | None:
-    """The time of a service log line (``name | 2026-12-13 09:10:22,837 ...``)."""
-    import datetime as dt
-
-    try:
-        stamp = line.split("| ", 1)[1][:23]
-        return dt.datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp()
-    except (IndexError, ValueError):
-        return None
+def _changes(st: dict, service: str, field: str) -> list[tuple[float, str]]:
+    """A service's recent state changes from its status: (wall time, new state), oldest
+    first (haptics ``status_changes``, device ``safety_changes``)."""
+    return [(float(t), v) for t, v in (st.get(service) or {}).get(field, [])]
 
 
-def _lines(up: Up, service: str, text: str, t0: float, t1: float = float("inf")):
-    out = []
-    for ln in list(up.lines):
-        if ln.startswith(f"{service} ") and text in ln:
-            t = _log_time(ln)
-            if t is not None and t0 <= t <= t1:
-                out.append((t, ln))
-    return out
-
-
-def _first(up: Up, service: str, text: str, t0: float, timeout_s: float) -> float:
-    got = wait_for(lambda: _lines(up, service, text, t0), timeout_s, period_s=0.05,
-                   what=f"{service}: {text!r}")
-    return got[0][0]
+def _first_change(changes: list[tuple[float, str]], match, t0: float,
+                  t1: float = float("inf")) -> float | None:
+    """The wall time of the first change in [t0, t1] whose new state ``match``-es."""
+    return next((t for t, v in changes if t0 <= t <= t1 and match(v)), None)
 
 
 @pytest.mark.parametrize("length", ["short", "beyond-lease"])
@@ -457,10 +440,12 @@ def _late_odometry(msgs: list[dict], t_cut: float, t_restore: float, stale_s: fl
 def test_partition_haptic_host(tmp_path, length):
     """Cut the haptic host's link to the router (its veth down), hold, restore.
 
-    What the haptic host does meanwhile is read from its services' logs (the only
-    witness on the far side of a cut): haptics reports stale odometry (zero force),
-    device zeroes cmd_vel; the robot (sim, camera host) counts steps without a fresh
-    cmd_vel. After the restore both recover (reconnecting after a cut beyond the lease).
+    What the haptic host does meanwhile is read, after the restore, from its services'
+    status (each keeps its recent state changes with their wall time, since nothing on
+    the far side of a cut can be asked during it): haptics reports stale odometry (zero
+    force), device zeroes cmd_vel; the robot (sim, camera host) counts steps without a
+    fresh cmd_vel. After the restore both recover (reconnecting after a cut beyond the
+    lease).
     """
     from common.config import read_json5
     from tests.hostlayout import HOSTS, LIGHT_SETTINGS, NetnsLab, make_profiles, netns_reason
@@ -483,22 +468,28 @@ def test_partition_haptic_host(tmp_path, length):
         profiles = make_profiles(tmp_path, robot, ["tcp/0.0.0.0:7447"], connect, real=True,
                                  service_args=args)
 
+        def status():
+            return ame_json("status", "--robot", robot, "--connect", connect["mapping"],
+                            prefix=lab.prefix("mapping")) or {}
+
         def sim_stale_steps():
-            st = ame_json("status", "--robot", robot, "--connect", connect["mapping"],
-                          prefix=lab.prefix("mapping")) or {}
+            st = status()
             if "sim" not in st:
                 return None
             return st["sim"].get("counters", {}).get("custom", {}).get("cmd_stale_steps", 0)
 
+        def haptic_host_ok():
+            st = status()
+            ok = (st.get("haptics") or {}).get("status") == "ok" \
+                and (st.get("device") or {}).get("safety") == "ok"
+            return st if ok else None
+
         watch = None
         try:
-            t_start = time.time()
             for host in HOSTS:
                 ups[host] = Up(profiles[host], lab.prefix(host), READY_S)
-            hap = ups["haptic"]
-            _first(hap, "device", "cmd_vel enabled", t_start, READY_S)
-            wait_for(lambda: (_lines(hap, "haptics", "status", t_start) or [(0, "")])[-1][1]
-                     .endswith("-> ok"), 60, what="haptics status ok")
+            wait_for(haptic_host_ok, READY_S, period_s=0.5,
+                     what="haptics status ok and device cmd_vel enabled")
             watch = NsWatch(lab.prefix("haptic"), robot, connect["haptic"], ["odom"])
             wait_for(lambda: len(watch.msgs) > 200, 30, what="odometry at the haptic host")
             stale0 = wait_for(lambda: (lambda n: None if n is None else n + 1)(sim_stale_steps()),
@@ -506,15 +497,27 @@ def test_partition_haptic_host(tmp_path, length):
 
             t_cut = time.time()
             lab.cut("haptic")
-            t_f = _first(hap, "haptics", "-> stale_odom", t_cut, 10)
-            t_v = _first(hap, "device", "cmd_vel zeroed", t_cut, 10)
             wait_for(lambda: time.time() > t_cut + cut_s, cut_s + 1, what="partition held")
             t_restore = time.time()
             lab.restore("haptic")
+
+            def recovered():
+                st = haptic_host_ok()
+                if st is None:
+                    return None
+                forces = _changes(st, "haptics", "status_changes")
+                safety = _changes(st, "device", "safety_changes")
+                ok = _first_change(forces, lambda v: v == "ok", t_restore)
+                mv = _first_change(safety, lambda v: v == "ok", t_restore)
+                return (forces, safety, ok, mv) if ok and mv else None
+
+            forces, safety, t_ok, t_mv = wait_for(recovered, 60, period_s=0.5,
+                                                  what="haptics ok and cmd_vel enabled again")
+            t_f = _first_change(forces, lambda v: v == "stale_odom", t_cut, t_restore)
+            t_v = _first_change(safety, lambda v: v != "ok", t_cut, t_restore)
+            assert t_f is not None and t_v is not None, (forces, safety)
             # safe the whole time the link was down: never re-enabled before the restore
-            assert not _lines(hap, "device", "cmd_vel enabled", t_v, t_restore), str(hap)
-            t_ok = _first(hap, "haptics", "-> ok", t_restore, 60)
-            t_mv = _first(hap, "device", "cmd_vel enabled", t_restore, 60)
+            assert _first_change(safety, lambda v: v == "ok", t_v, t_restore) is None, safety
             stale1 = sim_stale_steps()
             wait_for(lambda: time.time() > t_restore + 2.0, 3, what="odometry after restore")
             late = _late_odometry(watch.msgs, t_cut, t_restore, odom_stale_s)
@@ -526,7 +529,7 @@ def test_partition_haptic_host(tmp_path, length):
                     ("haptics ok after the restore", f"{t_ok - t_restore:.3f} s"),
                     ("device cmd_vel enabled after the restore", f"{t_mv - t_restore:.3f} s"),
                     ("odometry reaching the haptic host late after the restore", late)])
-            # within the stale threshold, plus log-stamp resolution and scheduling slack
+            # within the stale threshold, plus scheduling slack
             assert t_f - t_cut < odom_stale_s + 0.5
             assert t_v - t_cut < odom_stale_s + 0.6
             assert stale1 > stale0

@@ -19,6 +19,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from collections import deque
 
 from common.config import DeviceConfig
 from common.realtime import run_fixed_rate, set_realtime
@@ -60,6 +61,9 @@ def make_backend(cfg: DeviceConfig) -> DeviceBackend:
     return KeyboardBackend(workspace_half_m=cfg.workspace_m, read_stdin=True)
 
 
+CHANGES_KEPT = 32    # safety changes kept for the config reply, with their wall time
+
+
 class DeviceNode(Service):
     name = "device"
 
@@ -71,6 +75,7 @@ class DeviceNode(Service):
         self._pos = (0.0, 0.0, 0.0)
         self._dev_rx = None
         self._reason = "starting"
+        self.safety_changes: deque = deque(maxlen=CHANGES_KEPT)  # (wall s, reason or "ok")
 
     def setup(self) -> None:
         cfg = self.cfg
@@ -147,6 +152,7 @@ class DeviceNode(Service):
             (self.log.info if reason is None else self.log.warning)(
                 "cmd_vel %s", "enabled" if reason is None else f"zeroed: {reason}")
             self._reason = reason
+            self.safety_changes.append((round(time.time(), 4), reason or "ok"))
         with self._lock:
             pos = self._pos
         lin, ang = self.mapping.velocity_command(pos) if reason is None else (0.0, 0.0)
@@ -162,7 +168,8 @@ class DeviceNode(Service):
 
     def extra_status(self) -> dict:
         return {"backend": self.backend.name, "safety": self._reason or "ok",
-                "position": self._pos}
+                "position": self._pos,
+                "safety_changes": [list(c) for c in self.safety_changes]}
 
     def teardown(self) -> None:
         """Zero cmd_vel (a few times, in case one is lost), zero force, release the device."""

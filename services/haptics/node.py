@@ -20,6 +20,7 @@ NaN/inf are rejected (counted and logged) and the previous value is kept.
 from __future__ import annotations
 
 import time
+from collections import deque
 
 from common.config import HapticsConfig
 from common.realtime import RingStats, run_fixed_rate, set_realtime
@@ -43,6 +44,9 @@ def params_from_config(cfg: HapticsConfig) -> tuple[GpfParams, StaleLimits]:
     return params, limits
 
 
+CHANGES_KEPT = 32    # status changes kept for the config reply, with their wall time
+
+
 class HapticsNode(Service):
     name = "haptics"
 
@@ -53,6 +57,7 @@ class HapticsNode(Service):
         self.odom_lag = SourceLag(tolerance_s=self.cfg.odom_stale_s)
         self._last_status = None
         self._last_attn_ok = None
+        self.status_changes: deque = deque(maxlen=CHANGES_KEPT)   # (wall s, new status)
         self.pub = self.publisher(self.keys.haptics_force)
         self.subscribe(self.keys.odom, self.on_odom)
         self.subscribe(self.keys.map_occupancy, self.on_occupancy)
@@ -121,6 +126,7 @@ class HapticsNode(Service):
             log = self.log.info if out.status == "ok" else self.log.warning
             log("status %s -> %s", self._last_status, out.status)
             self._last_status = out.status
+            self.status_changes.append((round(time.time(), 4), out.status))
         if out.attentiveness_ok != self._last_attn_ok:
             (self.log.info if out.attentiveness_ok else self.log.warning)(
                 "attentiveness %s", "in use" if out.attentiveness_ok
@@ -132,7 +138,8 @@ class HapticsNode(Service):
 
     def extra_status(self) -> dict:
         return {"mode": self.engine.mode, "status": self._last_status,
-                "attentiveness_ok": self._last_attn_ok, "loop": loop_summary(self.periods)}
+                "attentiveness_ok": self._last_attn_ok, "loop": loop_summary(self.periods),
+                "status_changes": [list(c) for c in self.status_changes]}
 
 
 def loop_summary(periods: RingStats) -> dict:

@@ -152,6 +152,7 @@ class MemoryNode(Service):
             self.count("snapshot_rejected")
             self.log.error("ignoring snapshot: %s", exc)
             return
+        self.count("snapshot_restored_tiles", self.mem.n_tiles)
         self.log.info("restored %d tiles from %s (map time %s)", self.mem.n_tiles, path,
                       self.mem.t_map)
 
