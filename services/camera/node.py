@@ -1,7 +1,7 @@
 """Camera service: an Intel RealSense RGB-D camera (or a recording of one) -> ``camera/rgbd``.
 
 Writes
-    ``ame/{robot}/camera/rgbd``   RgbdFrame at ``publish_rate_hz`` (publisher kind "frame"):
+    ``ame/{robot}/camera/rgbd``   RgbdFrame at ``publish_rate_hz`` (QoS from common.keys):
                                   colour RGB, depth aligned to colour in metres (float32,
                                   0 = no return), ``K`` from the colour stream's intrinsics,
                                   the stamp = device timestamp on the host clock (Unix s);

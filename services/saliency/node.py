@@ -9,9 +9,10 @@ Writes
   ame/{robot}/config/saliency    (get) effective config, counters, per-frame timing
 
 A frame that cannot be used (too small, depth of another size: see core.check_rgb and
-check_depth) is logged at a limited rate, counted under ``rejected:ame/{robot}/camera/rgbd`` and
-skipped. Depth with NaN or inf is used (those pixels get S_d = 0) and counted under
-``depth_nonfinite_frames``. The model keeps no state between frames.
+check_depth) is logged at a limited rate, counted under
+``rejected:ame/{robot}/camera/rgbd`` and skipped. Depth with NaN or inf is used (those
+pixels get S_d = 0) and counted under ``depth_nonfinite_frames``.
+The model keeps no state between frames.
 """
 
 from __future__ import annotations

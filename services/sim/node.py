@@ -8,7 +8,7 @@ Reads
   ``stop`` (ends the trial with a summary), ``load`` (``env`` = name or task-file path).
 
 Writes
-- ``ame/{robot}/camera/rgbd``  RgbdFrame at ``camera_rate_hz`` (publisher kind "frame"),
+- ``ame/{robot}/camera/rgbd``  RgbdFrame at ``camera_rate_hz`` (QoS from common.keys),
   stamped in sim time, with ``K`` and ``T_world_camera``.
 - ``ame/{robot}/odom``         Odometry at ``odom_rate_hz``, sim-time stamps.
 - ``ame/{robot}/sim/events``   SimEvent: reset, env_loaded (geometry), trial_started,
