@@ -472,27 +472,28 @@ class Publisher:
     ``send(msg)`` puts a message built elsewhere. Both count on ``outputs``.
     """
 
-    __slots__ = ("pub", "spec", "key", "_counters", "_seq")
+    __slots__ = ("pub", "spec", "key", "_cls", "_put", "_tx", "_seq")
 
     def __init__(self, pub, spec: KeySpec, key: str, counters: Counters):
         self.pub, self.spec, self.key = pub, spec, key
-        self._counters = counters
+        # bound once: the 1 kHz force goes through here (no per-message lookups)
+        self._cls, self._put, self._tx = spec.message, pub.put, counters.tx
         self._seq = itertools.count(1)    # next() is atomic: several threads may publish
 
     def publish(self, *, stamp: float | None = None, seq: int | None = None,
                 **fields) -> Message:
-        msg = self.spec.message(stamp=now_s() if stamp is None else stamp,
-                                seq=next(self._seq) if seq is None else seq, **fields)
-        self.pub.put(msg.encode())
-        self._counters.tx(self.key)
+        msg = self._cls(stamp=now_s() if stamp is None else stamp,
+                        seq=next(self._seq) if seq is None else seq, **fields)
+        self._put(msg.encode())
+        self._tx(self.key)
         return msg
 
     def send(self, msg: Message) -> None:
-        if type(msg) is not self.spec.message:
-            raise TypeError(f"{self.key} carries {self.spec.message.__name__}, "
+        if type(msg) is not self._cls:
+            raise TypeError(f"{self.key} carries {self._cls.__name__}, "
                             f"not {type(msg).__name__}")
-        self.pub.put(msg.encode())
-        self._counters.tx(self.key)
+        self._put(msg.encode())
+        self._tx(self.key)
 
 
 # --------------------------------------------------------------------------- entry point
