@@ -6,7 +6,9 @@ liveliness token ``ame/{robot}/alive/{name}``, answer ``get`` on
 ``ame/{robot}/config/{name}`` with the effective configuration and counters,
 decode and validate every input (a bad payload is dropped, counted and logged at
 a limited rate; it never kills the service), drop stale frames, and stop cleanly
-on SIGINT or SIGTERM.
+on SIGINT or SIGTERM. Publishers and subscribers are typed by the key registry
+(``common.keys.REGISTRY``): a node names a key, the registry gives the message type,
+the QoS and whether only the newest message matters.
 """
 
 from __future__ import annotations
