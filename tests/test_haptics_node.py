@@ -183,7 +183,7 @@ def test_bad_input_on_every_key_is_counted_and_the_loop_keeps_running(haptics, z
         inputs = status["counters"]["inputs"]
         for key in (K.odom, K.map_occupancy, K.map_attentiveness):
             assert inputs[key]["decode_errors"] >= 1, key
-        assert status["counters"]["custom"]["rejected:mode"] == 2
+        assert inputs[K.haptics_mode]["decode_errors"] == 2     # neither message nor mode text
         wait_for(lambda: forces.count > before + 200, what="forces still flowing")
         assert forces.msg.status == "ok" and forces.msg.mode == "amgpf"
         assert status["loop"]["ticks"] > 0
@@ -201,7 +201,7 @@ def _bad_counts(session):
     inputs = body["counters"]["inputs"]
     keys = (K.odom, K.map_occupancy, K.map_attentiveness)
     if all(inputs.get(k, {}).get("decode_errors", 0) >= 1 for k in keys) and \
-            body["counters"]["custom"].get("rejected:mode", 0) >= 2:
+            inputs.get(K.haptics_mode, {}).get("decode_errors", 0) >= 2:
         return body
     return None
 
@@ -235,16 +235,16 @@ def test_config_files_load_and_match_the_core_defaults():
 def test_realtime_priority_refused_is_a_warning(monkeypatch, caplog):
     import logging
 
-    from services.haptics import node as hnode
+    from common import realtime
 
     def refuse(*_args):
         raise PermissionError("not permitted")
 
     log = logging.getLogger("ame.haptics.test")
-    assert hnode.set_realtime(0, log) is False
-    monkeypatch.setattr(hnode.os, "sched_setscheduler", refuse)
+    assert realtime.set_realtime(0, log) is False
+    monkeypatch.setattr(realtime.os, "sched_setscheduler", refuse)
     with caplog.at_level(logging.WARNING):
-        assert hnode.set_realtime(10, log) is False
+        assert realtime.set_realtime(10, log) is False
     assert "realtime_priority 10 refused" in caplog.text
 
 

@@ -16,13 +16,14 @@ require_force) or reports an unsafe status (e.g. stale odometry), and at shutdow
 
 from __future__ import annotations
 
-import os
 import sys
 import time
+from collections import deque
 
 from common.config import DeviceConfig
+from common.realtime import run_fixed_rate, set_realtime
 from common.runtime import Service
-from common.schema import DeviceState, HapticForce, VelocityCommand, now_s
+from common.schema import HapticForce
 from services.device.backends import (
     DeviceBackend,
     KeyboardBackend,
@@ -48,6 +49,9 @@ def make_backend(cfg: DeviceConfig) -> DeviceBackend:
     return KeyboardBackend(workspace_half_m=cfg.workspace_m, read_stdin=True)
 
 
+CHANGES_KEPT = 32    # safety changes kept for the config reply, with their wall time
+
+
 class DeviceNode(Service):
     name = "device"
 
@@ -56,7 +60,7 @@ class DeviceNode(Service):
         self._backend_override = backend
         self.step = DeviceStep(cfg)   # the config section is the core's DeviceParams
         self._reason = "starting"
-        self._seq = 0
+        self.safety_changes: deque = deque(maxlen=CHANGES_KEPT)  # (wall s, reason or "ok")
 
     def setup(self) -> None:
         cfg = self.cfg
@@ -65,7 +69,7 @@ class DeviceNode(Service):
         self.mapping = self.step.mapping
         self.pub_cmd = self.publisher(self.keys.cmd_vel)
         self.pub_state = self.publisher(self.keys.device_state)
-        self.subscribe(self.keys.haptics_force, HapticForce, self.on_force)
+        self.subscribe(self.keys.haptics_force, self.on_force)
         self.thread(self._io_loop, "device:io")
         self.every(1.0 / cfg.cmd_rate_hz, self.cmd_tick, "device:cmd")
         if isinstance(self.backend, KeyboardBackend) and sys.stderr.isatty():
@@ -76,27 +80,19 @@ class DeviceNode(Service):
 
     # -- 1 kHz device I/O
     def _io_loop(self) -> None:
-        if self.cfg.realtime_priority > 0:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.cfg.realtime_priority))
-            except (OSError, AttributeError) as exc:
-                self.log.warning("realtime_priority refused (%s): normal priority", exc)
-        period = 1.0 / self.cfg.rate_hz
-        deadline = last = time.monotonic()
-        while not self.stop_event.is_set():
-            now = time.monotonic()
-            try:
-                self._io_tick(now, now - last)
-            except Exception as exc:  # noqa: BLE001 - the I/O loop must survive any tick
-                self.count("io_errors")
-                self.rlog.warning("io", f"device I/O failed: {exc.__class__.__name__}: {exc}")
-            last = now
-            deadline += period
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -20 * period:
-                deadline = time.monotonic()
+        set_realtime(self.cfg.realtime_priority, self.log, "device I/O")
+        last = time.monotonic()
+
+        def tick(now: float) -> None:
+            nonlocal last
+            dt, last = now - last, now
+            self._io_tick(now, dt)
+
+        def failed(exc: Exception) -> None:
+            self.count("io_errors")
+            self.rlog.warning("io", f"device I/O failed: {exc.__class__.__name__}: {exc}")
+
+        run_fixed_rate(1.0 / self.cfg.rate_hz, tick, self.stop_event, on_error=failed)
 
     def _io_tick(self, now: float, dt: float) -> None:
         if not self.backend.update(now):
@@ -120,14 +116,12 @@ class DeviceNode(Service):
             (self.log.info if reason is None else self.log.warning)(
                 "cmd_vel %s", "enabled" if reason is None else f"zeroed: {reason}")
             self._reason = reason
-        self._seq += 1
-        stamp = now_s()
-        self.put(self.pub_cmd, VelocityCommand(stamp=stamp, seq=self._seq,
-                                               linear=cmd.linear_mps, angular=cmd.angular_radps))
-        self.put(self.pub_state, DeviceState(
-            stamp=stamp, seq=self._seq, backend=self.backend.name, position=cmd.position,
+            self.safety_changes.append((round(time.time(), 4), reason or "ok"))
+        vel = self.pub_cmd.publish(linear=cmd.linear_mps, angular=cmd.angular_radps)
+        self.pub_state.publish(
+            stamp=vel.stamp, seq=vel.seq, backend=self.backend.name, position=cmd.position,
             buttons=int(self.backend.buttons()), force=self.backend.rendered_force(),
-            ok=cmd.device_ok))
+            ok=cmd.device_ok)
 
     def _readout(self) -> None:
         sys.stderr.write("\r" + self.backend.readout() + f" | {self._reason or 'ok'}   ")
@@ -135,7 +129,8 @@ class DeviceNode(Service):
 
     def extra_status(self) -> dict:
         return {"backend": self.backend.name, "safety": self._reason or "ok",
-                "position": self.step.position}
+                "position": self.step.position,
+                "safety_changes": [list(c) for c in self.safety_changes]}
 
     def teardown(self) -> None:
         """Zero cmd_vel (a few times, in case one is lost), zero force, release the device."""
@@ -143,9 +138,7 @@ class DeviceNode(Service):
         if backend is None or not hasattr(self, "pub_cmd"):
             return
         for _ in range(3):
-            self._seq += 1
-            self.put(self.pub_cmd, VelocityCommand(stamp=now_s(), seq=self._seq, linear=0.0,
-                                                   angular=0.0))
+            self.pub_cmd.publish(linear=0.0, angular=0.0)
         try:
             backend.write_force((0.0, 0.0, 0.0))
             backend.update(time.monotonic())

@@ -23,9 +23,11 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from common.config import EyetrackerConfig
 from common.runtime import Service
-from common.schema import RgbdFrame, SaliencyMap
+from common.schema import RgbdFrame
 from services.eyetracker.core import EyetrackerStep
 from services.eyetracker.sources import make_source
 
@@ -44,8 +46,8 @@ class EyetrackerNode(Service):
 
     def setup(self) -> None:
         self.gaze.start()
-        self.pub = self.publisher(self.keys.saliency, kind="frame", schema="ame.SaliencyMap/v1")
-        self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
+        self.pub = self.publisher(self.keys.saliency)
+        self.subscribe(self.keys.camera_rgbd, self.on_frame)
 
     def on_frame(self, frame: RgbdFrame, _sample) -> None:
         out = self.step.frame(self.gaze.latest(), self.clock(), frame.width, frame.height,
@@ -56,8 +58,8 @@ class EyetrackerNode(Service):
                                            "gets no saliency map")
             return
         self.count("gaze_used")
-        self.put(self.pub, SaliencyMap(stamp=frame.stamp, seq=frame.seq,
-                                       source=self.source_name, saliency=out.saliency))
+        self.pub.publish(stamp=frame.stamp, seq=frame.seq, source=self.source_name,
+                         saliency=np.ascontiguousarray(out.saliency))
 
     def teardown(self) -> None:
         self.gaze.close()

@@ -39,6 +39,7 @@ from typing import ClassVar
 import numpy as np
 
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, OneOf, Params, param
+from common.geometry import yaw_from_quaternion
 
 MODES = ("amgpf", "gpf", "lh")
 
@@ -242,10 +243,6 @@ def lookup_attentiveness(data: np.ndarray, origin_xy, resolution_m: float,
     m[inside] = data[rows[inside], cols[inside]]
     m[~np.isfinite(m)] = 0.0
     return np.clip(m, 0.0, 1.0)
-
-
-def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def world_to_robot(f_world: np.ndarray, yaw: float) -> np.ndarray:
@@ -519,7 +516,7 @@ class HapticsStep:
         time is ``now_s - age``), whether that is late, and the error if it was refused."""
         age = self.odom_lag.age(stamp_s, now_s)
         try:
-            yaw = yaw_from_quaternion(*orientation)
+            yaw = yaw_from_quaternion(orientation)
             self.engine.update_odometry(position[:2], yaw, linear_velocity[:2], now_s - age)
         except ValueError as exc:
             return OdometryOutcome(age, age > self.p.odom_stale_s, str(exc))

@@ -19,52 +19,16 @@ NaN/inf are rejected (counted and logged) and the previous value is kept.
 
 from __future__ import annotations
 
-import os
-import threading
 import time
+from collections import deque
 
-import numpy as np
-
+from common.realtime import RingStats, run_fixed_rate, set_realtime
 from common.runtime import Service
-from common.schema import (
-    HAPTIC_MODES,
-    AttentivenessMap,
-    HapticForce,
-    HapticModeCommand,
-    OccupancyGrid,
-    Odometry,
-    SchemaError,
-    now_s,
-)
+from common.schema import AttentivenessMap, HapticModeCommand, OccupancyGrid, Odometry
 from services.haptics.core import HapticsStep
 
 
-class PeriodStats:
-    """Loop periods in a fixed ring buffer (no allocation on the tick)."""
-
-    def __init__(self, size: int = 1 << 17):
-        self._buf = np.zeros(size)
-        self._n = 0
-        self._lock = threading.Lock()
-
-    def add(self, period_s: float) -> None:
-        self._buf[self._n % self._buf.size] = period_s
-        self._n += 1
-
-    def reset(self) -> None:
-        with self._lock:
-            self._n = 0
-
-    def summary(self) -> dict:
-        n = min(self._n, self._buf.size)
-        if n == 0:
-            return {"ticks": 0}
-        p = self._buf[:n].copy() * 1e3
-        return {"ticks": int(self._n), "window": int(n),
-                "median_ms": round(float(np.median(p)), 4),
-                "p99_ms": round(float(np.percentile(p, 99)), 4),
-                "max_ms": round(float(p.max()), 4),
-                "over_1p5ms": int((p > 1.5).sum())}
+CHANGES_KEPT = 32    # status changes kept for the config reply, with their wall time
 
 
 class HapticsNode(Service):
@@ -73,15 +37,15 @@ class HapticsNode(Service):
     def setup(self) -> None:
         self.step = HapticsStep(self.cfg)   # the config section is the core's HapticsParams
         self.engine = self.step.engine
-        self.periods = PeriodStats()
-        self._seq = 0
+        self.periods = RingStats(1 << 17)      # loop periods, no allocation per tick
         self._last_status = None
         self._last_attn_ok = None
-        self.pub = self.publisher(self.keys.haptics_force, kind="haptic")
-        self.subscribe(self.keys.odom, Odometry, self.on_odom)
-        self.subscribe_latest(self.keys.map_occupancy, OccupancyGrid, self.on_occupancy)
-        self.subscribe_latest(self.keys.map_attentiveness, AttentivenessMap, self.on_attentiveness)
-        self.subscribe(self.keys.haptics_mode, None, self.on_mode)
+        self.status_changes: deque = deque(maxlen=CHANGES_KEPT)   # (wall s, new status)
+        self.pub = self.publisher(self.keys.haptics_force)
+        self.subscribe(self.keys.odom, self.on_odom)
+        self.subscribe(self.keys.map_occupancy, self.on_occupancy)
+        self.subscribe(self.keys.map_attentiveness, self.on_attentiveness)
+        self.subscribe(self.keys.haptics_mode, self.on_mode)
         self.thread(self._loop, "haptics:loop")
 
     # -- inputs
@@ -99,22 +63,18 @@ class HapticsNode(Service):
         if out.late:
             self.count("odom_late")
         if out.error:
-            self.reject(out.error, "odom")
+            self.reject(out.error, self.keys.odom)
 
     def on_occupancy(self, msg: OccupancyGrid, _sample) -> None:
-        self._engine_call("occupancy", self.step.occupancy, msg.data, msg.origin,
+        self._engine_call(self.keys.map_occupancy, self.step.occupancy, msg.data, msg.origin,
                           msg.resolution_m)
 
     def on_attentiveness(self, msg: AttentivenessMap, _sample) -> None:
-        self._engine_call("attentiveness", self.step.attentiveness, msg.data,
+        self._engine_call(self.keys.map_attentiveness, self.step.attentiveness, msg.data,
                           msg.origin, msg.resolution_m)
 
-    def on_mode(self, payload: bytes, _sample) -> None:
-        mode = parse_mode(payload)
-        if mode is None:
-            self.reject(f"not a HapticModeCommand nor one of {HAPTIC_MODES}: {payload[:40]!r}",
-                        "mode")
-            return
+    def on_mode(self, msg: HapticModeCommand, _sample) -> None:
+        mode = msg.mode    # a bad one (neither the message nor the text) was counted already
         if mode != self.step.mode:
             self.log.info("mode %s -> %s", self.step.mode, mode)
         self.step.set_mode(mode)
@@ -122,26 +82,22 @@ class HapticsNode(Service):
     # -- the 1 kHz loop
     def _loop(self) -> None:
         set_realtime(self.cfg.realtime_priority, self.log)
-        period = 1.0 / self.cfg.rate_hz
-        deadline = time.monotonic()
         last = None
-        while not self.stop_event.is_set():
-            start = time.monotonic()
+
+        def tick(start: float) -> None:
+            nonlocal last
             if last is not None:
                 self.periods.add(start - last)
             last = start
-            try:
-                self._tick(start)
-            except Exception as exc:  # noqa: BLE001 - never let one tick kill the loop
-                self.count("tick_errors")
-                self.rlog.warning("tick", f"tick failed: {exc.__class__.__name__}: {exc}")
-            deadline += period
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -20 * period:  # fell far behind (suspended?): resynchronise
-                deadline = time.monotonic()
-                self.count("loop_resync")
+            self._tick(start)
+
+        def failed(exc: Exception) -> None:
+            self.count("tick_errors")
+            self.rlog.warning("tick", f"tick failed: {exc.__class__.__name__}: {exc}")
+
+        # fell far behind (suspended?): resynchronise
+        run_fixed_rate(1.0 / self.cfg.rate_hz, tick, self.stop_event, on_error=failed,
+                       on_resync=lambda: self.count("loop_resync"))
 
     def _tick(self, now: float) -> None:
         out = self.step.tick(now)
@@ -149,42 +105,27 @@ class HapticsNode(Service):
             log = self.log.info if out.status == "ok" else self.log.warning
             log("status %s -> %s", self._last_status, out.status)
             self._last_status = out.status
+            self.status_changes.append((round(time.time(), 4), out.status))
         if out.attentiveness_ok != self._last_attn_ok:
             (self.log.info if out.attentiveness_ok else self.log.warning)(
                 "attentiveness %s", "in use" if out.attentiveness_ok
                 else "missing or stale: m = 0 (plain GPF)")
             self._last_attn_ok = out.attentiveness_ok
-        self._seq += 1
-        self.put(self.pub, HapticForce(stamp=now_s(), seq=self._seq, mode=out.mode,
-                                       force=out.force, status=out.status,
-                                       attentiveness_ok=out.attentiveness_ok,
-                                       n_obstacles=out.n_obstacles, force_gpf=out.force_gpf))
+        self.pub.publish(mode=out.mode, force=out.force, status=out.status,
+                         attentiveness_ok=out.attentiveness_ok, n_obstacles=out.n_obstacles,
+                         force_gpf=out.force_gpf)
 
     def extra_status(self) -> dict:
         return {"mode": self.step.mode, "status": self._last_status,
-                "attentiveness_ok": self._last_attn_ok, "loop": self.periods.summary()}
+                "attentiveness_ok": self._last_attn_ok, "loop": loop_summary(self.periods),
+                "status_changes": [list(c) for c in self.status_changes]}
 
 
-def set_realtime(priority: int, log) -> bool:
-    """SCHED_FIFO for the calling thread (Linux); a warning, not an error, when refused."""
-    if priority <= 0:
-        return False
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError) as exc:
-        log.warning("realtime_priority %d refused (%s): loop at normal priority", priority, exc)
-        return False
-    log.info("loop thread at SCHED_FIFO priority %d", priority)
-    return True
-
-
-def parse_mode(payload: bytes) -> str | None:
-    try:
-        return HapticModeCommand.decode(payload).mode
-    except SchemaError:
-        pass
-    try:
-        text = bytes(payload).decode("utf-8").strip().strip('"').lower()
-    except UnicodeDecodeError:
-        return None
-    return text if text in HAPTIC_MODES else None
+def loop_summary(periods: RingStats) -> dict:
+    """Loop period statistics for the config reply (ms)."""
+    out = periods.summary_ms("ticks", {"median_ms": 50, "p99_ms": 99, "max_ms": 100})
+    if out["ticks"]:
+        window = periods.window()
+        out["window"] = int(window.size)
+        out["over_1p5ms"] = int((window > 1.5e-3).sum())
+    return out

@@ -9,22 +9,21 @@ Writes
   ame/{robot}/config/saliency    (get) effective config, counters, per-frame timing
 
 A frame that cannot be used (too small, depth of another size: see core.check_rgb and
-check_depth) is logged at a limited rate, counted under ``rejected:camera_rgbd`` and
-skipped. Depth with NaN or inf is used (those pixels get S_d = 0) and counted under
-``depth_nonfinite_frames``. The model keeps no state between frames.
+check_depth) is logged at a limited rate, counted under
+``rejected:ame/{robot}/camera/rgbd`` and skipped. Depth with NaN or inf is used (those
+pixels get S_d = 0) and counted under ``depth_nonfinite_frames``.
+The model keeps no state between frames.
 """
 
 from __future__ import annotations
 
 import ctypes
-import threading
 import time
 
-import numpy as np
-
 from common.config import SaliencyConfig
+from common.realtime import RingStats
 from common.runtime import Service
-from common.schema import RgbdFrame, SaliencyMap
+from common.schema import RgbdFrame
 from services.saliency.core import SaliencyStep
 
 
@@ -45,28 +44,6 @@ def keep_freed_memory() -> bool:
                 and libc.mallopt(m_mmap_threshold, 32 << 20))
 
 
-class FrameTimes:
-    """The last few hundred per-frame compute times, for the config reply."""
-
-    def __init__(self, size: int = 512):
-        self._buf = np.zeros(size)
-        self._n = 0
-        self._lock = threading.Lock()
-
-    def add(self, seconds: float) -> None:
-        with self._lock:
-            self._buf[self._n % len(self._buf)] = seconds
-            self._n += 1
-
-    def summary(self) -> dict:
-        with self._lock:
-            vals = self._buf[: min(self._n, len(self._buf))].copy()
-        if not vals.size:
-            return {"frames": 0}
-        return {"frames": self._n, "median_ms": round(float(np.median(vals)) * 1e3, 3),
-                "p95_ms": round(float(np.percentile(vals, 95)) * 1e3, 3)}
-
-
 class SaliencyNode(Service):
     """Saliency map S = k_m S_m + k_d S_d for every newest RGB-D frame."""
 
@@ -77,14 +54,14 @@ class SaliencyNode(Service):
         super().__init__(cfg, runtime)
         self.step = SaliencyStep(cfg)      # the config section is the core's SaliencyParams
         self.pipeline = self.step.pipeline
-        self.times = FrameTimes()
-        self.publish_times = FrameTimes()
+        self.times = RingStats(512)            # per-frame compute times (s)
+        self.publish_times = RingStats(512)
 
     def setup(self) -> None:
         if not keep_freed_memory():
             self.log.info("glibc mallopt unavailable; per-frame allocations stay uncached")
-        self.pub = self.publisher(self.keys.saliency, kind="frame", schema="ame.SaliencyMap/v1")
-        self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
+        self.pub = self.publisher(self.keys.saliency)
+        self.subscribe(self.keys.camera_rgbd, self.on_frame)
 
     def on_frame(self, frame: RgbdFrame, _sample) -> None:
         t0 = time.perf_counter()
@@ -95,13 +72,17 @@ class SaliencyNode(Service):
                                                  "pixels; they get depth saliency 0")
         saliency = out.saliency
         if saliency is None:
-            self.reject(f"frame {frame.seq}: {out.error}", "camera_rgbd")
+            self.reject(f"frame {frame.seq}: {out.error}", self.keys.camera_rgbd)
             return
         t1 = time.perf_counter()
         self.times.add(t1 - t0)
-        self.put(self.pub, SaliencyMap(stamp=frame.stamp, seq=frame.seq, source=self.source,
-                                       saliency=saliency))
+        self.pub.publish(stamp=frame.stamp, seq=frame.seq, source=self.source, saliency=saliency)
         self.publish_times.add(time.perf_counter() - t1)
 
     def extra_status(self) -> dict:
-        return {"compute": self.times.summary(), "publish": self.publish_times.summary()}
+        return {"compute": frame_summary(self.times), "publish": frame_summary(self.publish_times)}
+
+
+def frame_summary(times: RingStats) -> dict:
+    """Median and p95 of the last frames' times, in ms, for the config reply."""
+    return times.summary_ms("frames", {"median_ms": 50, "p95_ms": 95}, decimals=3)

@@ -35,10 +35,11 @@ from common.config import (DeviceConfig, HapticsConfig, MapperConfig, MemoryConf
                            SaliencyConfig)
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.device.core import DeviceStep
-from services.haptics.core import HapticsStep, extract_obstacles, forces, yaw_from_quaternion
+from common.geometry import yaw_from_quaternion
+from services.haptics.core import HapticsStep, extract_obstacles, forces
 from services.mapper.core import MapperStep
 from services.memory.core import MemoryStep
-from services.tilegrid import window_to_cells
+from services.mapper.tilegrid import window_to_cells
 from services.saliency.core import SaliencyStep
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
@@ -223,7 +224,7 @@ class LockstepTrial:
             timing["physics"] += t1 - t0
             now = sim.sim_time_s
             odo = sim.odometry()
-            yaw = yaw_from_quaternion(*odo.orientation)
+            yaw = yaw_from_quaternion(odo.orientation)
             self.haptics.odometry(now, odo.position, odo.orientation, odo.linear_velocity, now)
             if now + 1e-9 >= next_frame_t:
                 next_frame_t += 1.0 / st.camera_rate_hz
