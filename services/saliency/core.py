@@ -40,9 +40,23 @@ PEAK_THRESHOLD = 0.1           # local maxima below this fraction of M are not "
 # the 4 already-scanned ones (so a plateau of equal maxima counts once).
 _NB8 = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], np.uint8)
 _NB_PREV = np.array([[1, 1, 1], [1, 0, 0], [0, 0, 0]], np.uint8)
-# (I, RG, BY) centre-surround differences -> (RG, BY, -RG, -BY); rectified, these are
-# the R/G, B/Y, G/R and Y/B double-opponent maps.
-_SPLIT_OPPONENTS = np.array([[0, 1, 0], [0, 0, 1], [0, -1, 0], [0, 0, -1]], np.float32)
+_N_FEATURES = 7     # per pyramid level: I, RG, BY, O0, O45, O90, O135
+_N_MAPS = 9         # per (c, s): |I|, R/G, B/Y, G/R, Y/B, |O0|..|O135|
+
+
+@functools.lru_cache(maxsize=4)
+def _map_channels(n_surrounds: int) -> list[int]:
+    """cv2.mixChannels pairs that pick the _N_MAPS maps of every surround out of its
+    |d|, max(d, 0) and max(-d, 0) stacks (each _N_FEATURES channels; d = centre -
+    surround of I, RG, BY, O0..O135): |dI|, R/G, B/Y, G/R, Y/B, |dO| x 4."""
+    f = _N_FEATURES
+    pairs = []
+    for j in range(n_surrounds):
+        mag, pos, neg = (3 * j) * f, (3 * j + 1) * f, (3 * j + 2) * f
+        picks = [mag, pos + 1, pos + 2, neg + 1, neg + 2, *range(mag + 3, mag + f)]
+        for k, src in enumerate(picks):
+            pairs += [src, j * _N_MAPS + k]
+    return pairs
 
 
 @dataclass(frozen=True)
@@ -142,7 +156,7 @@ def _aligned_empty(shape: tuple[int, int], align: int = 64) -> np.ndarray:
     fixed alignment keeps the model bit-for-bit deterministic from call to call."""
     nbytes = int(np.prod(shape)) * 4
     buf = np.empty(nbytes + align, np.uint8)
-    offset = (-buf.ctypes.data) % align
+    offset = (-buf.__array_interface__["data"][0]) % align
     return buf[offset:offset + nbytes].view(np.float32).reshape(shape)
 
 
@@ -150,7 +164,13 @@ def _resize(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     if (img.shape[1], img.shape[0]) == size:
         return img
     shrink = size[0] <= img.shape[1] and size[1] <= img.shape[0]
-    return cv2.resize(img, size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    if not shrink:
+        return cv2.resize(img, size, interpolation=cv2.INTER_LINEAR)
+    whole = img.shape[1] % size[0] == 0 and img.shape[0] % size[1] == 0
+    if img.ndim == 2 or img.shape[2] <= 4 or whole:
+        return cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+    # OpenCV's area reduction by a fractional factor takes at most 4 channels.
+    return cv2.merge([cv2.resize(ch, size, interpolation=cv2.INTER_AREA) for ch in cv2.split(img)])
 
 
 # ----------------------------------------------------------------------- features
@@ -171,7 +191,7 @@ def opponent_features(rgb: np.ndarray) -> np.ndarray:
     lit = cv2.compare(total, 0.1 * cv2.minMaxLoc(total)[1], cv2.CMP_GT)
     peak = cv2.bitwise_and(cv2.max(cv2.max(r8, g8), b8), lit)      # 0 where not lit
     inv = cv2.divide(1.0, peak, dtype=cv2.CV_32F)                 # 1 / 0 = 0 for uint8 input
-    return cv2.merge([cv2.multiply(total, 1.0 / 765.0, dtype=cv2.CV_32F),
+    return cv2.merge([np.multiply(total, np.float32(1.0 / 765.0), dtype=np.float32),
                       cv2.multiply(rg, inv, dtype=cv2.CV_32F),
                       cv2.multiply(by, inv, dtype=cv2.CV_32F)])
 
@@ -203,28 +223,128 @@ def gabor_kernels(wavelength_px: float, sigma_px: float) -> list[list[tuple]]:
     return out
 
 
-def orientation_energy(intensity: np.ndarray, kernels: list[list[tuple]]) -> np.ndarray:
-    """|I * Gabor_theta| for the four orientations, float32 HxWx4."""
-    h, w = intensity.shape
-    out = np.empty((h, w, len(kernels)), np.float32)
-    re, im, mag = (_aligned_empty((h, w)) for _ in range(3))      # see _aligned_empty
-    for i, parts in enumerate(kernels):
-        acc = (re, im)
-        started = [False, False]
-        for sign, part, kx, ky in parts:
-            resp = cv2.sepFilter2D(intensity, cv2.CV_32F, kx, ky, borderType=cv2.BORDER_REFLECT)
-            if not started[part]:
-                np.multiply(resp, np.float32(sign), out=acc[part])
-                started[part] = True
-            elif sign > 0:
-                np.add(acc[part], resp, out=acc[part])
-            else:
-                np.subtract(acc[part], resp, out=acc[part])
-        for part in (0, 1):
-            if not started[part]:
-                acc[part].fill(0.0)
-        out[..., i] = cv2.magnitude(re, im, magnitude=mag)
+@dataclass(frozen=True)
+class GaborPlan:
+    """The separable Gabor parts of :func:`gabor_kernels` with repeated work shared.
+
+    The four orientations use only a few distinct 1-D factors: the 45 and 135 degree
+    kernels have the same horizontal factors and vertical factors that differ in sign,
+    and 0 and 90 degrees share the plain envelope. Each distinct row filter is run
+    once, each distinct (row, column) product once, and every orientation's real and
+    imaginary responses are signed sums of those products (5 row and 8 column passes
+    instead of 12 two-pass filters; the sums are the same).
+    """
+
+    rows: tuple[np.ndarray, ...]                    # distinct horizontal kernels
+    cols: tuple[np.ndarray, ...]                    # distinct vertical kernels
+    products: tuple[tuple[int, int], ...]           # (row index, column index)
+    terms: tuple[tuple[tuple[tuple[int, int], ...], ...], ...]
+    """terms[orientation][part] = ((sign, product index), ...); part 0 real, 1 imaginary."""
+
+    @classmethod
+    def from_kernels(cls, kernels: list[list[tuple]]) -> "GaborPlan":
+        rows: list[np.ndarray] = []
+        cols: list[np.ndarray] = []
+        products: list[tuple[int, int]] = []
+
+        def find(bank: list[np.ndarray], kern: np.ndarray) -> tuple[int, int]:
+            """(index, sign) of ``kern`` in ``bank`` up to sign, adding it if new."""
+            for i, b in enumerate(bank):
+                for sign in (1, -1):
+                    if np.allclose(kern, sign * b, rtol=0.0, atol=1e-7):
+                        return i, sign
+            bank.append(kern)
+            return len(bank) - 1, 1
+
+        terms = []
+        for parts in kernels:
+            per_part: list[list[tuple[int, int]]] = [[], []]
+            for sign, part, kx, ky in parts:
+                ix, sx = find(rows, kx)
+                iy, sy = find(cols, ky)
+                if (ix, iy) not in products:
+                    products.append((ix, iy))
+                per_part[part].append((sign * sx * sy, products.index((ix, iy))))
+            terms.append(tuple(tuple(p) for p in per_part))
+        return cls(tuple(r.reshape(1, -1) for r in rows), tuple(c.reshape(-1, 1) for c in cols),
+                   tuple(products), tuple(terms))
+
+
+def _signed_sum(terms: tuple[tuple[int, int], ...], resp: list[np.ndarray],
+                out: np.ndarray) -> np.ndarray:
+    """sum(sign * resp[i]) into ``out`` (an overall sign is irrelevant to the magnitude)."""
+    if not terms:
+        out.fill(0.0)
+        return out
+    if len(terms) == 1:
+        return resp[terms[0][1]]
+    (s0, i0), rest = terms[0], terms[1:]
+    np.copyto(out, resp[i0])
+    for sign, i in rest:
+        (np.add if sign == s0 else np.subtract)(out, resp[i], out=out)
     return out
+
+
+def orientation_planes(intensity: np.ndarray, plan: GaborPlan) -> list[np.ndarray]:
+    """|I * Gabor_theta| for the four orientations, one float32 HxW array each."""
+    h, w = intensity.shape
+    border = cv2.BORDER_REFLECT
+    rowed = [cv2.filter2D(intensity, cv2.CV_32F, k, borderType=border) for k in plan.rows]
+    resp = [cv2.filter2D(rowed[ix], cv2.CV_32F, plan.cols[iy], dst=_aligned_empty((h, w)),
+                         borderType=border)
+            for ix, iy in plan.products]
+    re, im = _aligned_empty((h, w)), _aligned_empty((h, w))        # see _aligned_empty
+    return [cv2.magnitude(_signed_sum(re_terms, resp, re), _signed_sum(im_terms, resp, im),
+                          magnitude=_aligned_empty((h, w)))
+            for re_terms, im_terms in plan.terms]
+
+
+def orientation_energy(intensity: np.ndarray, plan: GaborPlan) -> np.ndarray:
+    """|I * Gabor_theta| for the four orientations, float32 HxWx4."""
+    return cv2.merge(orientation_planes(intensity, plan))
+
+
+@functools.lru_cache(maxsize=16)
+def _mosaic_layout(shapes: tuple[tuple[int, int], ...], pad: int
+                   ) -> tuple[tuple[int, int], tuple[tuple[int, int], ...]]:
+    """Where each of several images goes in one mosaic, each with a border of ``pad``.
+
+    Columns, left to right: each image goes under the previous one while the column
+    stays within the first (largest) image's padded height, else starts a new column.
+    Returns the mosaic's (height, width) and each image's top-left (y, x) inside it
+    (of the image itself, not of its border)."""
+    col_h = shapes[0][0] + 2 * pad
+    places, x, y, col_w = [], 0, 0, 0
+    for h, w in shapes:
+        ph, pw = h + 2 * pad, w + 2 * pad
+        if y and y + ph > col_h:
+            x, y, col_w = x + col_w, 0, 0
+        places.append((y + pad, x + pad))
+        y += ph
+        col_w = max(col_w, pw)
+    return (col_h, x + col_w), tuple(places)
+
+
+def orientation_pyramid(intensities: list[np.ndarray], plan: GaborPlan) -> list[list[np.ndarray]]:
+    """orientation_planes for every image of a pyramid, filtered as one mosaic.
+
+    Each level is placed in a mosaic with a mirrored border as wide as the kernels'
+    half length (cv2.BORDER_REFLECT, the border the filters use on a single level),
+    so every pixel of every level sees exactly the values it would see filtered
+    alone; one set of filter calls then serves all levels (the small levels cost
+    per-call overhead, not arithmetic). Returns [level][orientation] views."""
+    pad = max(max(k.size for k in plan.rows), max(k.size for k in plan.cols)) // 2
+    shapes = tuple(img.shape for img in intensities)
+    (mh, mw), places = _mosaic_layout(shapes, pad)
+    mosaic = _aligned_empty((mh, mw))
+    mosaic.fill(0.0)
+    for img, (y, x) in zip(intensities, places, strict=True):
+        h, w = img.shape
+        mosaic[y - pad:y + h + pad, x - pad:x + w + pad] = cv2.copyMakeBorder(
+            img, pad, pad, pad, pad, cv2.BORDER_REFLECT)
+    planes = orientation_planes(mosaic, plan)
+    return [[p[y:y + h, x:x + w] for p in planes]
+            for (h, w), (y, x) in zip(shapes, places, strict=True)]
 
 
 # ---------------------------------------------------------------- normalisation N
@@ -246,28 +366,33 @@ def normalise_maps(x: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=8)
 def _interleaved_kernels(c: int) -> tuple[np.ndarray, np.ndarray]:
-    """_NB8 and _NB_PREV for an HxWxC map viewed as H x (W*C): neighbours are C apart."""
-    nb = np.zeros((3, 2 * c + 1), np.uint8)
-    nb[:, ::c] = 1
-    nb[1, c] = 0
+    """The 4 already-scanned and the 4 other 3x3 neighbours of a pixel of an HxWxC
+    map viewed as H x (W*C) (horizontal neighbours are C apart)."""
     prev = np.zeros((3, 2 * c + 1), np.uint8)
     prev[0, ::c] = 1
     prev[1, 0] = 1
-    return nb, prev
+    later = np.zeros((3, 2 * c + 1), np.uint8)
+    later[2, ::c] = 1
+    later[1, 2 * c] = 1
+    return prev, later
 
 
 def _normalise_stack(x: np.ndarray) -> np.ndarray:
-    """N(.) on all channels at once; same result as _normalise_one per channel."""
+    """N(.) on all channels at once; same result as _normalise_one per channel.
+
+    A local maximum is >= its 4 later neighbours and > its 4 already-scanned ones
+    (the same test as _normalise_one's >= all 8 and > the scanned 4)."""
     h, w, c = x.shape
-    x2 = x.reshape(h, w * c)
-    nb_k, prev_k = _interleaved_kernels(c)
+    x2 = np.ascontiguousarray(x).reshape(h, w * c)
+    prev_k, later_k = _interleaved_kernels(c)
     peak = cv2.reduce(x2, 0, cv2.REDUCE_MAX).reshape(w, c).max(axis=0)
     thresh = np.tile(np.float32(PEAK_THRESHOLD) * peak, w)[None, :]
-    is_max = (x2 >= cv2.dilate(x2, nb_k)) & (x2 > cv2.dilate(x2, prev_k)) & (x2 >= thresh)
-    count = cv2.reduce(is_max.view(np.uint8), 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
-    count = count.reshape(w, c).sum(axis=0)
-    total = cv2.reduce(np.where(is_max, x2, np.float32(0.0)), 0, cv2.REDUCE_SUM,
-                       dtype=cv2.CV_64F).reshape(w, c).sum(axis=0)
+    is_max = cv2.compare(x2, cv2.dilate(x2, prev_k), cv2.CMP_GT)
+    cv2.bitwise_and(is_max, cv2.compare(x2, cv2.dilate(x2, later_k), cv2.CMP_GE), dst=is_max)
+    cv2.bitwise_and(is_max, (x2 >= thresh).view(np.uint8), dst=is_max)       # 0 or 1
+    count = cv2.reduce(is_max, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).reshape(w, c).sum(axis=0)
+    total = cv2.reduce(cv2.bitwise_and(x2, x2, mask=is_max), 0, cv2.REDUCE_SUM,
+                       dtype=cv2.CV_32F).reshape(w, c).sum(axis=0, dtype=np.float64)
     peak = peak.astype(np.float64)
     alive = peak > 1e-12
     mean_others = np.where(count > 1, (total - peak) / np.maximum(count - 1, 1), 0.0)
@@ -296,7 +421,8 @@ class IttiModel:
 
     def __init__(self, params: IttiParams | None = None):
         self.params = params or IttiParams()
-        self._kernels = gabor_kernels(self.params.gabor_wavelength_px, self.params.gabor_sigma_px)
+        self._plan = GaborPlan.from_kernels(
+            gabor_kernels(self.params.gabor_wavelength_px, self.params.gabor_sigma_px))
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         """S_m in [0, 1], float32, the frame's size."""
@@ -309,10 +435,9 @@ class IttiModel:
 
     # -- stages, public for tests and the benchmark --------------------------------
 
-    def pyramids(self, rgb: np.ndarray) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
-        """Pyramids for levels 2..8: {level: I,RG,BY (HxWx3)}, {level: O0..O135 (HxWx4)}.
-
-        (Two stacks of at most 4 channels each: OpenCV's fast paths stop at 4.)"""
+    def pyramids(self, rgb: np.ndarray) -> dict[int, np.ndarray]:
+        """Feature pyramids for levels 2..8: {level: HxWx7 float32}, the channels
+        I, RG, BY and the orientation energies O0, O45, O90, O135 of that level."""
         h, w = rgb.shape[:2]
         k = upsample_exponent(w, h, self.params.min_map_side_px)
         sizes = level_sizes(w << k, h << k)
@@ -323,9 +448,9 @@ class IttiModel:
         feats = {min(CENTRE_LEVELS): level}
         for lev in range(min(CENTRE_LEVELS) + 1, N_LEVELS):
             feats[lev] = _pyr_down(feats[lev - 1], sizes[lev])
-        orient = {lev: orientation_energy(np.ascontiguousarray(f[..., 0]), self._kernels)
-                  for lev, f in feats.items()}
-        return feats, orient
+        orient = orientation_pyramid([cv2.extractChannel(f, 0) for f in feats.values()],
+                                     self._plan)
+        return {lev: cv2.merge([f, *o]) for (lev, f), o in zip(feats.items(), orient, strict=True)}
 
     def conspicuity(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
         """The three conspicuity maps (I, C, O) at scale 4, before the final N.
@@ -333,29 +458,34 @@ class IttiModel:
         Intensity and orientation maps are |centre - surround|. Each colour
         opponent d = RG(c) - RG(s) (likewise BY) gives two maps, max(d, 0) (red
         centre / green surround) and max(-d, 0) (green / red), normalised
-        separately: Itti's four double-opponent pairs R/G, G/R, B/Y, Y/B."""
-        feats, orient = self.pyramids(rgb)
-        size4 = (feats[OUTPUT_LEVEL].shape[1], feats[OUTPUT_LEVEL].shape[0])
-        acc_i = np.zeros((size4[1], size4[0]), np.float32)
-        acc_c = np.zeros((size4[1], size4[0], 4), np.float32)     # R/G, B/Y, G/R, Y/B
-        acc_o = np.zeros((size4[1], size4[0], 4), np.float32)
-        n_pairs = 0
+        separately: Itti's four double-opponent pairs R/G, G/R, B/Y, Y/B.
+
+        All maps of one centre level (9 per surround: |I|, R/G, B/Y, G/R, Y/B,
+        four |O|) go through N(.) and the reduction to scale 4 as one stack; N(.)
+        treats every channel on its own, so this is the per-map model."""
+        pyr = self.pyramids(rgb)
+        h4, w4 = pyr[OUTPUT_LEVEL].shape[:2]
+        per = _N_MAPS
+        acc = np.zeros((h4, w4, per * len(DELTAS)), np.float32)
         for c in CENTRE_LEVELS:
-            size_c = (feats[c].shape[1], feats[c].shape[0])
+            hc, wc = pyr[c].shape[:2]
+            parts = []
             for delta in DELTAS:
-                s = c + delta
-                diff = cv2.subtract(feats[c], _resize(feats[s], size_c))   # I, RG, BY
-                opp = cv2.transform(diff, _SPLIT_OPPONENTS)
-                np.maximum(opp, np.float32(0.0), out=opp)
-                acc_i += _resize(normalise_maps(np.abs(cv2.extractChannel(diff, 0))), size4)
-                acc_c += _resize(normalise_maps(opp), size4)
-                o_cs = cv2.absdiff(orient[c], _resize(orient[s], size_c))
-                acc_o += _resize(normalise_maps(o_cs), size4)
-                n_pairs += 1
-        o_bar = normalise_maps(acc_o / np.float32(n_pairs)).mean(axis=2)
+                diff = cv2.subtract(pyr[c], _resize(pyr[c + delta], (wc, hc)))
+                mag = np.abs(diff)
+                pos = mag + diff
+                pos *= np.float32(0.5)                      # max(d, 0), exactly
+                parts += [mag, pos, np.subtract(mag, pos)]  # |d|, max(d, 0), max(-d, 0)
+            maps = np.empty((hc, wc, per * len(DELTAS)), np.float32)
+            cv2.mixChannels(parts, [maps], _map_channels(len(DELTAS)))
+            acc += _resize(normalise_maps(maps), (w4, h4))
+        n_pairs = np.float32(len(CENTRE_LEVELS) * len(DELTAS))
+        by_map = acc[..., :per] + acc[..., per:] if len(DELTAS) == 2 else \
+            acc.reshape(h4, w4, len(DELTAS), per).sum(axis=2)
+        o_bar = normalise_maps(by_map[..., 5:] / n_pairs).mean(axis=2)
         o_bar *= np.float32(self.params.orientation_gain)
-        return {"intensity": acc_i / np.float32(n_pairs),
-                "colour": acc_c.sum(axis=2) / np.float32(2 * n_pairs),
+        return {"intensity": by_map[..., 0] / n_pairs,
+                "colour": by_map[..., 1:5].sum(axis=2) / (2 * n_pairs),
                 "orientation": o_bar}
 
     def raw_map(self, rgb: np.ndarray) -> np.ndarray:
@@ -378,16 +508,14 @@ def depth_saliency(depth: np.ndarray, depth_min_m: float = 0.25, depth_max_m: fl
     and sensor noise on a flat wall is not stretched into [0, 1].
     """
     z = np.ascontiguousarray(depth, dtype=np.float32)
-    with np.errstate(invalid="ignore"):
-        valid = (z >= np.float32(depth_min_m)) & (z <= np.float32(depth_max_m))  # NaN: False
-    mask = valid.view(np.uint8)
-    if not cv2.countNonZero(mask):
+    valid = cv2.inRange(z, float(np.float32(depth_min_m)), float(np.float32(depth_max_m)))
+    if not cv2.countNonZero(valid):                              # (NaN is never in range)
         return np.zeros(z.shape, np.float32)
-    z_near, z_far = cv2.minMaxLoc(z, mask=mask)[:2]
+    z_near, z_far = cv2.minMaxLoc(z, mask=valid)[:2]
     span = max(z_far - z_near, float(min_span_m))
     with np.errstate(invalid="ignore", divide="ignore"):
-        out = cv2.divide(np.float32(z_far) - z, z, scale=z_near / span)
-    out[~valid] = 0.0
+        ratio = cv2.divide(np.float32(z_far) - z, z, scale=z_near / span)
+    out = cv2.bitwise_and(ratio, ratio, mask=valid)             # invalid depth -> 0
     return np.clip(out, 0.0, 1.0, out=out)
 
 
