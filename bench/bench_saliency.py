@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -48,7 +49,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common.keys import Keys  # noqa: E402
-from common.schema import RgbdFrame, SaliencyMap  # noqa: E402
+from common.schema import RgbdFrame, SaliencyMap, quantise_unit  # noqa: E402
 from common.testing import client_config, free_port, router_config, wait_for  # noqa: E402
 from services.saliency import reference  # noqa: E402
 from services.saliency.core import (  # noqa: E402
@@ -317,12 +318,12 @@ def bench_node(seconds: float) -> None:
 
 # ---------------------------------------------------------------------- section 4
 
-def _echo_main(endpoint: str, reply_bytes: int) -> None:
+def _echo_main(endpoint: str) -> None:
     """The transport-only stand-in for the node: every frame is answered with a
-    ready-made SaliencyMap payload of ``reply_bytes`` (no decode, no model)."""
+    ready-made 640x480 SaliencyMap payload in the node's wire form (8-bit; no decode,
+    no model)."""
     reply = SaliencyMap(stamp=0.0, seq=0, source="echo",
-                        saliency=np.zeros((480, 640), np.float32)).encode()
-    assert len(reply) >= reply_bytes - 1024
+                        saliency=quantise_unit(np.zeros((480, 640), np.float32))).encode()
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -358,13 +359,21 @@ def _stage_rows(reps: int) -> list[tuple[str, float]]:
     payload = frame.encode()
     zb = zenoh.ZBytes(payload)
     pipe = SaliencyPipeline()
-    smap = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=pipe(rgb, depth))
-    out = smap.encode()
+    s = pipe(rgb, depth)
+    smap = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=s)
+    qmap = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=quantise_unit(s))
+    out, qout = smap.encode(), qmap.encode()
     steps = [("frame payload.to_bytes() (2.1 MB)", zb.to_bytes),
              ("RgbdFrame.decode", lambda: RgbdFrame.decode(payload)),
+             ("node: depth NaN/inf check (cv2.sumElems)",
+              lambda: math.isfinite(cv2.sumElems(depth)[0])),
              ("core: SaliencyPipeline (S_m + S_d + fusion)", lambda: pipe(rgb, depth)),
-             ("SaliencyMap.encode (640x480 float32, 1.2 MB)", smap.encode),
-             ("SaliencyMap.decode (receiver)", lambda: SaliencyMap.decode(out))]
+             ("node: map to 8 bits (cv2.convertScaleAbs)",
+              lambda: cv2.convertScaleAbs(s, alpha=255.0)),
+             ("SaliencyMap.encode, 8-bit (0.3 MB, what the node sends)", qmap.encode),
+             ("SaliencyMap.decode, 8-bit -> float32 (receiver)", lambda: SaliencyMap.decode(qout)),
+             ("(before: SaliencyMap.encode, float32, 1.2 MB)", smap.encode),
+             ("(before: SaliencyMap.decode, float32, receiver)", lambda: SaliencyMap.decode(out))]
     return [(name, median_ms(fn, reps)[0]) for name, fn in steps]
 
 
@@ -553,7 +562,7 @@ def main() -> None:
     ap.add_argument("--connect", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.echo:
-        _echo_main(args.connect, 1_228_800)
+        _echo_main(args.connect)
         return
     reps, ref_reps, seconds = (30, 3, 3.0) if args.quick else (100, 10, 8.0)
     cpu = pin_to_one_cpu()

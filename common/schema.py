@@ -205,6 +205,32 @@ class Arr(_Kind):
 
 
 @dataclass(frozen=True)
+class UnitArr(Arr):
+    """An :class:`Arr` of values in [0, 1] that may also travel quantised to 8 bits.
+
+    On the wire it is either the float array itself or ``|u1`` holding
+    q = round(255 x); the publisher chooses by passing a float or a uint8 array
+    (see :func:`quantise_unit`). Decoded it is always float32 in [0, 1]
+    (q / 255 for ``|u1``, so the error is at most 1/510)."""
+
+    def to_wire(self, value):
+        if isinstance(value, np.ndarray) and value.dtype == np.uint8:
+            return array_to_wire(value)
+        return super().to_wire(value)
+
+    def from_wire(self, value, name):
+        if isinstance(value, dict) and value.get("dtype") == "|u1":
+            q = Arr("|u1", self.shape, max_side=self.max_side).from_wire(value, name)
+            return np.divide(q, np.float32(255.0), dtype=np.float32)
+        return super().from_wire(value, name)
+
+
+def quantise_unit(x: np.ndarray) -> np.ndarray:
+    """round(255 x) as uint8, the 8-bit wire form of a [0, 1] array (see UnitArr)."""
+    return np.rint(np.clip(x, 0.0, 1.0) * np.float32(255.0)).astype(np.uint8)
+
+
+@dataclass(frozen=True)
 class Map(_Kind):
     """A map of msgpack-native values (str keys), for event payloads."""
 
@@ -349,7 +375,7 @@ class Odometry(Message):
 @dataclass(frozen=True)
 class SaliencyMap(Message):
     source: str = _f(Str())
-    saliency: np.ndarray = _f(Arr("<f4", (None, None), finite=True, lo=0.0, hi=1.0))
+    saliency: np.ndarray = _f(UnitArr("<f4", (None, None), finite=True, lo=0.0, hi=1.0))
 
 
 @dataclass(frozen=True)

@@ -81,7 +81,7 @@ def test_publishes_saliency_with_the_frames_seq_and_stamp(node, zsession):
     assert msg.saliency.shape == (72, 96) and msg.saliency.dtype == np.float32
     assert 0.0 <= msg.saliency.min() and msg.saliency.max() <= 1.0
     expected = pipeline_from_config(SaliencyConfig())(frame(7).rgb, frame(7).depth)
-    np.testing.assert_allclose(msg.saliency, expected, atol=1e-6)
+    np.testing.assert_allclose(msg.saliency, expected, atol=0.5 / 255 + 1e-6)   # 8-bit wire
 
 
 def test_bad_input_is_counted_and_the_service_keeps_running(node, zsession):

@@ -4,7 +4,8 @@ Reads
   ame/{robot}/camera/rgbd        RgbdFrame    newest frame only (older ones dropped, counted)
 Writes
   ame/{robot}/saliency           SaliencyMap  source "itti", the frame's seq and stamp,
-                                              float32 HxW in [0, 1]; CongestionControl.BLOCK
+                                              HxW in [0, 1], 8-bit on the wire (see
+                                              docs/contract.md); CongestionControl.BLOCK
   ame/{robot}/alive/saliency     liveliness token
   ame/{robot}/config/saliency    (get) effective config, counters, per-frame timing
 
@@ -17,9 +18,11 @@ skipped. Depth with NaN or inf is used (those pixels get S_d = 0) and counted un
 from __future__ import annotations
 
 import ctypes
+import math
 import threading
 import time
 
+import cv2
 import numpy as np
 
 from common.config import SaliencyConfig
@@ -80,6 +83,9 @@ class SaliencyNode(Service):
 
     name = "saliency"
     source = "itti"
+    quantise = True
+    """Publish the map as round(255 S) in uint8 (common.schema.UnitArr): a quarter of
+    the bytes of float32, at most 1/510 off (docs/contract.md, docs/saliency.md)."""
 
     def __init__(self, cfg: SaliencyConfig, runtime=None):
         super().__init__(cfg, runtime)
@@ -95,7 +101,7 @@ class SaliencyNode(Service):
 
     def on_frame(self, frame: RgbdFrame, _sample) -> None:
         t0 = time.perf_counter()
-        if not np.isfinite(frame.depth).all():
+        if not math.isfinite(cv2.sumElems(frame.depth)[0]):     # a NaN or inf anywhere
             self.count("depth_nonfinite_frames")
             self.rlog.warning("depth_nonfinite", f"frame {frame.seq}: depth has NaN/inf "
                                                  "pixels; they get depth saliency 0")
@@ -106,6 +112,8 @@ class SaliencyNode(Service):
             return
         t1 = time.perf_counter()
         self.times.add(t1 - t0)
+        if self.quantise:
+            saliency = cv2.convertScaleAbs(saliency, alpha=255.0)    # = schema.quantise_unit
         self.put(self.pub, SaliencyMap(stamp=frame.stamp, seq=frame.seq, source=self.source,
                                        saliency=saliency))
         self.publish_times.add(time.perf_counter() - t1)
