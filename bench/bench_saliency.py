@@ -425,6 +425,7 @@ def _round_trip(endpoint: str, session, frames: int, argv: list[str]) -> list[fl
 
 def bench_wire(frames: int, reps: int, psm_path: str | None) -> None:
     print("\n## 4. Frame put -> map received through Zenoh, 640x480, one frame in flight\n")
+    keep_freed_memory()                     # as the node does (also when run with --only-wire)
     rows = _stage_rows(reps)
     print("| step (in one process, one CPU) | median ms |")
     print("|---|---:|")
