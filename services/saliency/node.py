@@ -56,6 +56,14 @@ def keep_freed_memory() -> bool:
                 and libc.mallopt(m_mmap_threshold, 32 << 20))
 
 
+def as_received(saliency: np.ndarray) -> np.ndarray:
+    """The map as subscribers decode it when the node publishes it quantised
+    (``SaliencyNode.quantise``): round(255 S) / 255, float32. For in-process chains
+    that must match the services (services/study/pipeline.py)."""
+    q = cv2.convertScaleAbs(saliency, alpha=255.0)
+    return np.divide(q, np.float32(255.0), dtype=np.float32)      # as schema.UnitArr decodes
+
+
 class FrameTimes:
     """The last few hundred per-frame compute times, for the config reply."""
 

@@ -43,7 +43,7 @@ from services.mapper.node import params_from_config as mapper_params
 from services.memory.core import AttentivenessMemory
 from services.memory.node import params_from_config as memory_params
 from services.tilegrid import window_to_cells
-from services.saliency.node import pipeline_from_config
+from services.saliency.node import SaliencyNode, as_received, pipeline_from_config
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.operator import (Percept, SimulatedOperator, SubjectParams, Task,
@@ -98,6 +98,8 @@ class Perception:
         """One frame through the chain; returns (saliency map, projection)."""
         t0 = time.perf_counter()
         sal = self.saliency(rgb, depth)
+        if SaliencyNode.quantise:          # what the mapper gets from the node (8-bit wire)
+            sal = as_received(sal)
         t1 = time.perf_counter()
         proj = self.reproj.project(depth, K, T_world_camera, sal)
         self.occ.integrate(proj.touched, proj.occupied)
