@@ -4,7 +4,8 @@ Reads
   ame/{robot}/camera/rgbd        RgbdFrame    newest frame only (older ones dropped, counted)
 Writes
   ame/{robot}/saliency           SaliencyMap  source "itti", the frame's seq and stamp,
-                                              float32 HxW in [0, 1]; CongestionControl.BLOCK
+                                              HxW in [0, 1], 8-bit on the wire (see
+                                              docs/contract.md); CongestionControl.BLOCK
   ame/{robot}/alive/saliency     liveliness token
   ame/{robot}/config/saliency    (get) effective config, counters, per-frame timing
 
@@ -19,6 +20,8 @@ from __future__ import annotations
 
 import ctypes
 import time
+
+import cv2
 
 from common.config import SaliencyConfig
 from common.realtime import RingStats
@@ -76,6 +79,8 @@ class SaliencyNode(Service):
             return
         t1 = time.perf_counter()
         self.times.add(t1 - t0)
+        if self.step.quantise:
+            saliency = cv2.convertScaleAbs(saliency, alpha=255.0)    # = schema.quantise_unit
         self.pub.publish(stamp=frame.stamp, seq=frame.seq, source=self.source, saliency=saliency)
         self.publish_times.add(time.perf_counter() - t1)
 

@@ -40,7 +40,7 @@ from services.haptics.core import HapticsStep, extract_obstacles, forces
 from services.mapper.core import MapperStep
 from services.memory.core import MemoryStep
 from services.mapper.tilegrid import window_to_cells
-from services.saliency.core import SaliencyStep
+from services.saliency.core import SaliencyStep, as_received
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.operator import (Percept, SimulatedOperator, SubjectParams, Task,
@@ -98,6 +98,8 @@ class Perception:
         """One frame through the chain; returns (saliency map, projection or None)."""
         t0 = time.perf_counter()
         sal = self.saliency.frame(rgb, depth).saliency
+        if self.saliency.quantise:       # what the mapper gets from the node (8-bit wire)
+            sal = as_received(sal)
         t1 = time.perf_counter()
         # a rejected frame gets no saliency map; the mapper never maps it (as over Zenoh)
         proj = None if sal is None else self.mapper.frame(stamp_s, depth, K, T_world_camera,
