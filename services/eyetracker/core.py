@@ -92,3 +92,44 @@ def sigma_px_at_centre(K: tuple, sigma_deg: float) -> tuple[float, float]:
     """The fovea's sigma in pixels (x, y) for gaze at the principal point."""
     t = math.tan(math.radians(sigma_deg))
     return float(K[0]) * t, float(K[1]) * t
+
+
+@dataclass(frozen=True)
+class GazeMapParams:
+    """How a gaze sample becomes a saliency map (the eye-tracker service's parameters)."""
+
+    confidence_min: float = 0.6
+    gaze_timeout_s: float = 0.2
+    fovea_sigma_deg: float = 2.0
+    fuse_depth: bool = False
+    k_m: float = 0.5
+    k_d: float = 0.5
+    depth_min_m: float = 0.25
+    depth_max_m: float = 9.0
+    depth_min_span_m: float = 0.2
+
+    @classmethod
+    def from_config(cls, cfg) -> "GazeMapParams":
+        """From an ``EyetrackerConfig`` (any object with these fields)."""
+        return cls(**{f: getattr(cfg, f) for f in cls.__dataclass_fields__})
+
+
+def gaze_saliency(sample: GazeSample | None, now_s: float, width: int, height: int, K: tuple,
+                  depth: np.ndarray | None, p: GazeMapParams):
+    """One frame's saliency from the newest gaze sample: ``(map, None)``, or
+    ``(None, reason)`` when the gaze cannot be used (see :func:`gaze_lost_reason`).
+
+    The foveal Gaussian around the gaze point, fused with depth saliency when
+    ``fuse_depth`` (S = k_m fovea + k_d S_d, the saliency service's rule). The
+    eye-tracker service and the lockstep study both call this."""
+    reason = gaze_lost_reason(sample, now_s, p.confidence_min, p.gaze_timeout_s)
+    if reason is not None:
+        return None, reason
+    uv = gaze_pixel(sample.x, sample.y, width, height)
+    saliency = foveal_map(width, height, K, uv, p.fovea_sigma_deg)
+    if p.fuse_depth:
+        from services.saliency.core import FusionParams, fuse
+        fusion = FusionParams(k_m=p.k_m, k_d=p.k_d, depth_min_m=p.depth_min_m,
+                              depth_max_m=p.depth_max_m, depth_min_span_m=p.depth_min_span_m)
+        saliency = fuse(saliency, fusion.depth(depth), fusion.k_m, fusion.k_d)
+    return saliency, None

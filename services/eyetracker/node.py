@@ -28,9 +28,8 @@ import numpy as np
 from common.config import EyetrackerConfig
 from common.runtime import Service
 from common.schema import RgbdFrame, SaliencyMap
-from services.eyetracker.core import foveal_map, gaze_lost_reason, gaze_pixel
+from services.eyetracker.core import GazeMapParams, gaze_saliency
 from services.eyetracker.sources import make_source
-from services.saliency.core import FusionParams, fuse
 
 
 class EyetrackerNode(Service):
@@ -43,9 +42,7 @@ class EyetrackerNode(Service):
         super().__init__(cfg, runtime)
         self.clock = clock
         self.gaze = source if source is not None else make_source(cfg, clock)
-        self.fusion = FusionParams(k_m=cfg.k_m, k_d=cfg.k_d, depth_min_m=cfg.depth_min_m,
-                                   depth_max_m=cfg.depth_max_m,
-                                   depth_min_span_m=cfg.depth_min_span_m)
+        self.map_params = GazeMapParams.from_config(cfg)
 
     def setup(self) -> None:
         self.gaze.start()
@@ -53,19 +50,13 @@ class EyetrackerNode(Service):
         self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
 
     def on_frame(self, frame: RgbdFrame, _sample) -> None:
-        sample = self.gaze.latest()
-        reason = gaze_lost_reason(sample, self.clock(), self.cfg.confidence_min,
-                                  self.cfg.gaze_timeout_s)
+        saliency, reason = gaze_saliency(self.gaze.latest(), self.clock(), frame.width,
+                                         frame.height, frame.K, frame.depth, self.map_params)
         if reason is not None:
             self.count(f"gaze_lost:{reason}")
             self.rlog.warning("gaze_lost", f"gaze lost ({reason}): frame {frame.seq} "
                                            "gets no saliency map")
             return
-        uv = gaze_pixel(sample.x, sample.y, frame.width, frame.height)
-        saliency = foveal_map(frame.width, frame.height, frame.K, uv, self.cfg.fovea_sigma_deg)
-        if self.cfg.fuse_depth:
-            saliency = fuse(saliency, self.fusion.depth(frame.depth),
-                            self.fusion.k_m, self.fusion.k_d)
         self.count("gaze_used")
         self.put(self.pub, SaliencyMap(stamp=frame.stamp, seq=frame.seq,
                                        source=self.source_name,

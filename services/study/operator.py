@@ -70,6 +70,7 @@ class ObstacleShape:
     name: str
     boxes: tuple = ()
     discs: tuple = ()
+    height_m: float = 1.0
 
     def points(self, spacing_m: float = 0.15) -> np.ndarray:
         """Points on the footprint's outline, for visibility and distance checks."""
@@ -117,7 +118,8 @@ def task_from_description(d: dict) -> Task:
     route = ROUTES.get(d["env"]) or (tuple(d["start"]["xy"]), *[a.center for a in areas],
                                      goal.center)
     obstacles = tuple(ObstacleShape(o["name"], tuple(tuple(b) for b in o["boxes"]),
-                                    tuple(tuple(c) for c in o["discs"]))
+                                    tuple(tuple(c) for c in o["discs"]),
+                                    float(o.get("height_m", 1.0)))
                       for o in d["obstacles"])
     return Task(tuple(tuple(p) for p in route), areas, goal, obstacles)
 
@@ -290,6 +292,9 @@ class SimulatedOperator:
             self._area_obstacle.append(int(self._owner[np.argmin(dd)]) if len(dd) else -1)
         self._last_look_t = -math.inf
         self.last_seen = np.full(len(task.obstacles), -math.inf)
+        # start of the current episode of knowing each obstacle (-inf: never known)
+        self.known_since = np.full(len(task.obstacles), -math.inf)
+        self.avoiding: tuple[int, ...] = ()   # obstacles it steers around now (in its path)
         self.delay: deque[Percept] = deque()
         self.noise = 0.0
         self.phase = "travel"
@@ -330,10 +335,31 @@ class SimulatedOperator:
         dist = np.hypot(d[:, 0], d[:, 1])
         ang = np.abs((np.arctan2(d[:, 1], d[:, 0]) - seen.yaw + np.pi) % (2 * np.pi) - np.pi)
         visible = (dist < self.p.view_range_m) & (ang < half)
-        self.last_seen[np.unique(self._owner[visible])] = seen.t_s
+        now_seen = np.unique(self._owner[visible])
+        # a new episode of knowing starts when it sees an obstacle it no longer remembers
+        fresh = now_seen[~self.remembered(seen.t_s)[now_seen]]
+        self.known_since[fresh] = seen.t_s
+        self.last_seen[now_seen] = seen.t_s
 
     def remembered(self, t_s: float) -> np.ndarray:
         return (t_s - self.last_seen) <= self.p.memory_s
+
+    def awareness(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The operator's own knowledge of every obstacle of the task at ``t_s``: (known
+        bool array, since when float array, NaN where not known). The ground truth of
+        the awareness metrics (``services/study/awareness.py``): a model of field of view,
+        range and memory span, computed without anything AME estimates."""
+        known = self.remembered(t_s)
+        return known, np.where(known, self.known_since, np.nan)
+
+    def attended_obstacles(self) -> tuple[int, ...]:
+        """Obstacles its task makes it attend now: the working area's obstacle while it
+        approaches, works at or backs out of it; the ones it steers around while driving."""
+        if self.area_ix < len(self.task.areas) and self.phase in ("approach", "align", "hold",
+                                                                  "backout"):
+            k = self._area_obstacle[self.area_ix]
+            return (k,) if k >= 0 else ()
+        return self.avoiding
 
     # -- planning helpers
     def _target(self) -> np.ndarray:
@@ -367,6 +393,7 @@ class SimulatedOperator:
         near = (dist - 0.3 < reach) & self.remembered(seen.t_s)[self._owner] & \
             (d @ fwd > 0) & (lateral < 0.3 + self.p.caution_m) & (self._owner != skip)
         w_corr, slow = 0.0, 1.0
+        self.avoiding = tuple(int(k) for k in np.unique(self._owner[near]))
         for k in np.unique(self._owner[near]):
             idx = np.flatnonzero(near & (self._owner == k))
             j = idx[np.argmin(dist[idx])]

@@ -30,8 +30,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from common.config import (DeviceConfig, HapticsConfig, MapperConfig, MemoryConfig,
-                           SaliencyConfig)
+from common.config import (DeviceConfig, EyetrackerConfig, HapticsConfig, MapperConfig,
+                           MemoryConfig, SaliencyConfig)
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.device.mapping import DeviceMapping
 from services.device.node import mapping_from_config
@@ -46,10 +46,21 @@ from services.tilegrid import window_to_cells
 from services.saliency.node import pipeline_from_config
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
+from services.eyetracker.core import GazeMapParams, gaze_saliency
+from services.study.awareness import AwarenessRecorder
+from services.study.gaze import Camera, GazeModel, GazeParams
 from services.study.operator import (Percept, SimulatedOperator, SubjectParams, Task,
                                      task_from_description)
 
 ENV_ALIASES = {"e1": "e1_hallway", "e2": "e2_warehouse"}
+# Study conditions that are a haptic mode with another saliency source: amgpf-gaze is
+# AMGPF whose saliency map is the eye-tracker service's foveal map around the
+# simulated operator's gaze (services/study/gaze.py) instead of the image saliency.
+GAZE_MODES = {"amgpf-gaze": "amgpf"}
+
+
+def haptic_mode(mode: str) -> str:
+    return GAZE_MODES.get(mode, mode)
 
 
 def env_name(env: str) -> str:
@@ -76,6 +87,7 @@ class Configs:
     memory: MemoryConfig = field(default_factory=MemoryConfig)
     haptics: HapticsConfig = field(default_factory=HapticsConfig)
     device: DeviceConfig = field(default_factory=DeviceConfig)
+    eyetracker: EyetrackerConfig = field(default_factory=EyetrackerConfig)
 
 
 # --------------------------------------------------------------------------- perception
@@ -94,10 +106,11 @@ class Perception:
         self.camera_xy: tuple[float, float] | None = None
         self.timing = {"saliency": 0.0, "mapper": 0.0, "memory": 0.0}
 
-    def frame(self, stamp_s: float, rgb, depth, K, T_world_camera):
-        """One frame through the chain; returns (saliency map, projection)."""
+    def frame(self, stamp_s: float, rgb, depth, K, T_world_camera, saliency=None):
+        """One frame through the chain; returns (saliency map, projection). ``saliency``:
+        a map from another source (the eye tracker's) in place of the image saliency."""
         t0 = time.perf_counter()
-        sal = self.saliency(rgb, depth)
+        sal = self.saliency(rgb, depth) if saliency is None else saliency
         t1 = time.perf_counter()
         proj = self.reproj.project(depth, K, T_world_camera, sal)
         self.occ.integrate(proj.touched, proj.occupied)
@@ -142,8 +155,9 @@ class TrialSpec:
 
     @property
     def seed(self) -> int:
-        base = 1000 * self.subject + 10 * self.repetition + {"amgpf": 1, "gpf": 2, "lh": 3}[
-            self.mode]
+        # amgpf-gaze shares AMGPF's seed: the same trial, with gaze in place of saliency
+        base = 1000 * self.subject + 10 * self.repetition + {"amgpf": 1, "gpf": 2, "lh": 3,
+                                                             "amgpf-gaze": 1}[self.mode]
         if self.study_seed is None:
             return base
         return (base + 1_000_003 * (int(self.study_seed) + 1)) % (2 ** 31 - 1)
@@ -166,10 +180,11 @@ class TrialResult:
     trace: dict
     events: list
     timing_s: dict
+    awareness: dict = field(default_factory=dict)   # when the operator knew each obstacle
 
     def to_json(self) -> dict:
         return {"spec": self.spec, "subject_params": self.subject_params, "metrics": self.metrics,
-                "events": self.events, "timing_s": self.timing_s}
+                "events": self.events, "timing_s": self.timing_s, "awareness": self.awareness}
 
 
 class LockstepTrial:
@@ -185,7 +200,7 @@ class LockstepTrial:
             max_trial_s=settings.max_trial_s), seed=spec.seed)
         self.perception = Perception(self.cfg)
         gp, limits = haptics_params(self.cfg.haptics)
-        self.engine = HapticsEngine(params=gp, limits=limits, mode=spec.mode)
+        self.engine = HapticsEngine(params=gp, limits=limits, mode=haptic_mode(spec.mode))
         self.mapping = DeviceMapping(mapping_from_config(self.cfg.device))
         self.subject = SubjectParams.from_seed(spec.subject, spec.study_seed)
         dc = self.cfg.device
@@ -197,6 +212,10 @@ class LockstepTrial:
         self.operator = SimulatedOperator(task_from_sim(self.sim), self.subject, spec.seed,
                                           dc.workspace_m, dc.deadband_m, dc.max_linear_mps,
                                           dc.max_angular_radps, dc.centering_stiffness_npm)
+        self.awareness = AwarenessRecorder(self.operator.task.obstacles,
+                                           self.cfg.mapper.resolution_m, gp.obstacle_radius_m,
+                                           gp.occupied_threshold)
+        self.gaze = GazeSaliency(self) if spec.mode in GAZE_MODES else None
 
     def run(self) -> TrialResult:
         st, sim = self.settings, self.sim
@@ -211,7 +230,9 @@ class LockstepTrial:
         dev_force = np.zeros(3)
         trace = {k: [] for k in ("t", "x", "y", "yaw", "v_cmd", "w_cmd", "fx", "fy",
                                  "fx_gpf", "fy_gpf", "f_device", "phase", "attn_ok")}
-        timing = {"physics": 0.0, "render": 0.0, "haptics": 0.0, "operator": 0.0}
+        timing = {"physics": 0.0, "render": 0.0, "haptics": 0.0, "operator": 0.0,
+                  "awareness": 0.0}
+        occ_window = None
         force_sum = contention = 0.0
         clamped = gpf_over = 0
         dc = self.cfg.device
@@ -235,12 +256,21 @@ class LockstepTrial:
                 frame = sim.render()
                 t3 = time.perf_counter()
                 timing["render"] += t3 - t2
-                self.perception.frame(frame.stamp_s, frame.rgb, frame.depth,
-                                                   frame.K, frame.T_world_camera)
-                if n_frames % occ_every == 0:
-                    self.engine.update_occupancy(*self.perception.occupancy_window(), now)
-                data, origin, res = self.perception.attentiveness_window()
-                self.engine.update_attentiveness(data, origin, res, now)
+                sal = self.gaze.frame(frame) if self.gaze else None
+                if self.gaze is None or sal is not None:
+                    self.perception.frame(frame.stamp_s, frame.rgb, frame.depth,
+                                          frame.K, frame.T_world_camera, saliency=sal)
+                if self.perception.camera_xy is not None:
+                    # (gaze mode: no map until the first frame with usable gaze)
+                    if n_frames % occ_every == 0 or occ_window is None:
+                        occ_window = self.perception.occupancy_window()
+                        self.engine.update_occupancy(*occ_window, now)
+                    data, origin, res = self.perception.attentiveness_window()
+                    self.engine.update_attentiveness(data, origin, res, now)
+                    t3 = time.perf_counter()
+                    self.awareness.step(now, odo.position[:2], *self.operator.awareness(now),
+                                        occ_window, (data, origin, res))
+                    timing["awareness"] += time.perf_counter() - t3
                 n_frames += 1
             t4 = time.perf_counter()
             out = self.engine.compute(now)
@@ -313,12 +343,59 @@ class LockstepTrial:
         areas = gpf_at_area_centres(self.perception, sim.env, self.cfg.haptics)
         metrics["gpf_at_areas_n"] = areas
         metrics["gpf_at_area_centres_n"] = float(np.mean(list(areas.values())))
+        aware = self.awareness.finish()
+        metrics |= aware["metrics"]
+        if self.gaze is not None:
+            metrics |= self.gaze.metrics()
+            timing["gaze"] = self.gaze.time_s
         timing.update({k: v for k, v in self.perception.timing.items()})
         timing["wall"] = wall
         res = TrialResult(asdict(self.spec) | {"key": self.spec.key, "seed": self.spec.seed},
-                          self.subject.to_dict(), metrics, trace, _jsonable(events), timing)
+                          self.subject.to_dict(), metrics, trace, _jsonable(events), timing,
+                          aware["record"])
         sim.close()
         return res
+
+
+class GazeSaliency:
+    """The amgpf-gaze condition's saliency source: the simulated operator's gaze on the
+    frame (:class:`services.study.gaze.GazeModel`), the newest sample a tracker would
+    have delivered by the frame's time, turned into the map by the eye-tracker core
+    (``gaze_saliency``, as the eye-tracker service does). A frame whose gaze is lost
+    (a blink longer than the timeout, gaze off the screen) gets no map and so, as the
+    mapper's join drops it in the live system, does not reach the mapper or memory."""
+
+    def __init__(self, trial: LockstepTrial):
+        spec = trial.spec
+        self.params = GazeParams.from_seed(spec.subject, spec.study_seed)
+        self.model = GazeModel(trial.operator, self.params, spec.seed)
+        self.map_params = GazeMapParams.from_config(trial.cfg.eyetracker)
+        self.lost: dict[str, int] = {}
+        self.used = 0
+        self.time_s = 0.0
+
+    def frame(self, frame):
+        t0 = time.perf_counter()
+        h, w = frame.depth.shape
+        cam = Camera(w, h, tuple(frame.K), frame.T_world_camera)
+        sample = self.model.latest(frame.stamp_s, cam)
+        sal, reason = gaze_saliency(sample, frame.stamp_s, w, h, frame.K, frame.depth,
+                                    self.map_params)
+        if reason is not None:
+            self.lost[reason] = self.lost.get(reason, 0) + 1
+        else:
+            self.used += 1
+        self.time_s += time.perf_counter() - t0
+        return sal
+
+    def metrics(self) -> dict:
+        c = self.model.counts
+        n = max(c["fixations"], 1)
+        return {"gaze_frames_used": self.used, "gaze_frames_lost": dict(self.lost),
+                "gaze_fixations": c["fixations"], "gaze_blinks": c["blinks"],
+                "gaze_fixation_share": {k: c[k] / n for k in ("obstacle", "path", "scan",
+                                                              "centre")},
+                "gaze_params": self.params.to_dict()}
 
 
 def gpf_at_area_centres(perception: Perception, env, haptics_cfg: HapticsConfig) -> dict:
