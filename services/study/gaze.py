@@ -84,12 +84,28 @@ class GazeParams:
 
 @dataclass(frozen=True)
 class Camera:
-    """What the screen shows: the frame's size, intrinsics and camera pose (optical)."""
+    """What the screen shows: the frame's size, intrinsics and camera pose (optical);
+    with the frame's depth, which surfaces are in sight (what the operator sees)."""
 
     width: int
     height: int
     K: tuple
     T_world_camera: np.ndarray
+    depth: np.ndarray | None = None
+
+    def shows(self, p_world, tolerance_m: float = 0.12) -> bool:
+        """The point is on the screen and not hidden (the depth there reaches it)."""
+        xy = self.project(p_world)
+        if xy is None:
+            return False
+        if self.depth is None:
+            return True
+        T = self.T_world_camera
+        z = float((T[:3, :3].T @ (np.asarray(p_world, float) - T[:3, 3]))[2])
+        c = min(int(xy[0] * self.width), self.width - 1)
+        r = min(int((1.0 - xy[1]) * self.height), self.height - 1)
+        d = float(self.depth[r, c])
+        return d > 0 and abs(d - z) < tolerance_m
 
     def project(self, p_world) -> tuple[float, float] | None:
         """norm_pos of a world point, or None behind the camera / off the image."""
@@ -217,19 +233,20 @@ class GazeModel:
         return cam.T_world_camera[:2, 3]
 
     def _obstacle_point(self, k: int, cam: Camera):
-        """A point on the obstacle's side facing the camera, at a random height, that
-        shows on the screen: one of its outline points nearest the camera."""
+        """A point of the obstacle that shows on the screen: one of its outline points
+        nearest the camera, at a random height, that is in sight (a desk's top, not the
+        empty space under it)."""
         pts = self._pts[k]
         if not len(pts):
             return None
         c = self._camera_xy(cam)
         d = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
-        order = np.argsort(d)[:6]
+        order = np.argsort(d)[:16]
         h = min(self._heights[k], 1.6)
-        for j in self.rng.permutation(order):
-            z = float(self.rng.uniform(0.15, 0.85)) * h
+        for j in self.rng.choice(order, size=24):
+            z = float(self.rng.uniform(0.1, 0.95)) * h
             p = np.array([pts[j, 0], pts[j, 1], z])
-            if cam.project(p) is not None:
+            if cam.shows(p):
                 return p
         return None
 

@@ -377,7 +377,7 @@ class GazeSaliency:
     def frame(self, frame):
         t0 = time.perf_counter()
         h, w = frame.depth.shape
-        cam = Camera(w, h, tuple(frame.K), frame.T_world_camera)
+        cam = Camera(w, h, tuple(frame.K), frame.T_world_camera, frame.depth)
         sample = self.model.latest(frame.stamp_s, cam)
         sal, reason = gaze_saliency(sample, frame.stamp_s, w, h, frame.K, frame.depth,
                                     self.map_params)

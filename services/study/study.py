@@ -34,6 +34,12 @@ import numpy as np
 from services.study.stats import mean_sem, posthoc_paired, rm_anova, stars
 
 MODES = ["amgpf", "gpf", "lh"]
+# amgpf-gaze: AMGPF on the eye tracker's map around the simulated operator's gaze (the
+# paper's future work); not in the paper's protocol, so only when asked for (--modes)
+ALL_MODES = MODES + ["amgpf-gaze"]
+AWARENESS = [("awareness_auc", "ROC AUC of m for \"operator remembers it\"", "up"),
+             ("unsafe_softening", "unsafe softening: m > 0.5, not known", "down"),
+             ("missed_softening", "missed softening: m < 0.2, known, within 1 m", "down")]
 STUDY_CAMERA_RATE_HZ = 10.0   # the paper's AME rate
 STUDY_CAMERA = (320, 240)     # smallest size within 20 % of 640x480's time-to-m=0.5 (docs/study.md)
 ENVS = ["e1", "e2"]
@@ -243,6 +249,7 @@ def by_system(trials: list[dict], modes=MODES) -> dict:
         out["unfinished_by_env"][m] = {
             env: int(sum(not t["metrics"]["completed"] for t in ts if t["spec"]["env"] == env))
             for env in sorted({t["spec"]["env"] for t in ts})}
+        _awareness_by_system(out, m, ts)
         ratio = _repulsion_over_gpf(ts)
         if ratio:
             out.setdefault("repulsion_over_gpf", {})[m] = ratio
@@ -253,6 +260,31 @@ def by_system(trials: list[dict], modes=MODES) -> dict:
                                                                   x.get("max_trial_s", 0.0))
              for x in met])
     return out
+
+
+def _awareness_by_system(out: dict, mode: str, ts: list[dict]) -> None:
+    """Awareness metrics of one system: mean +- SEM over trials, overall and by env, and
+    the calibration table pooled over its trials (services/study/awareness.py)."""
+    ts = [t for t in ts if "awareness_samples" in t["metrics"]]
+    if not ts:
+        return
+    for key, _label, _better in AWARENESS:
+        out.setdefault(key, {})[mode] = mean_sem([t["metrics"][key] for t in ts])
+        for env in sorted({t["spec"]["env"] for t in ts}):
+            out.setdefault("awareness_by_env", {}).setdefault(mode, {}).setdefault(env, {})[
+                key] = mean_sem([t["metrics"][key] for t in ts if t["spec"]["env"] == env])
+    bins = None
+    for t in ts:
+        cal = t["metrics"].get("awareness_calibration") or []
+        if bins is None:
+            bins = [dict(b) for b in cal]
+        else:
+            for b, c in zip(bins, cal, strict=True):
+                b["n"] += c["n"]
+                b["known"] += c["known"]
+    out.setdefault("awareness_calibration", {})[mode] = bins or []
+    out.setdefault("awareness_samples", {})[mode] = int(sum(t["metrics"]["awareness_samples"]
+                                                            for t in ts))
 
 
 def _repulsion_over_gpf(trials: list[dict]) -> dict:
@@ -338,6 +370,57 @@ def _system_lines(analysis: dict, modes) -> list[str]:
     return lines
 
 
+def _awareness_lines(analysis: dict, modes) -> list[str]:
+    """Awareness of the map against the operator's own, per system and environment; the
+    saliency- and gaze-driven AMGPF side by side when both ran."""
+    if not analysis.get("awareness_auc"):
+        return []
+    ms = [m for m in modes if m in analysis["awareness_auc"]]
+    first = [m for m in ("amgpf", "amgpf-gaze") if m in ms]
+    ms = first + [m for m in ms if m not in first]
+
+    def cell(v, pct=False):
+        if not v or not math.isfinite(v[0]):
+            return "-"
+        return f"{100 * v[0]:.1f} ± {100 * v[1]:.1f} %" if pct else f"{v[0]:.3f} ± {v[1]:.3f}"
+
+    lines = ["## Awareness: does the map know what the operator knows?", "",
+             "Ground truth: the simulated operator's own awareness (field of view, range, "
+             "memory span; `services/study/awareness.py`, `docs/study.md`). Per AME step, "
+             "each obstacle within the haptics radius with occupied cells there; m = mean "
+             "attentiveness over those cells. Mean ± SEM over trials; the shares are of all "
+             "obstacle-time. In GPF and LH trials the map is built too but not used.", "",
+             "| metric | env | " + " | ".join(m.upper() for m in ms) + " |",
+             "|---" * (2 + len(ms)) + "|"]
+    by_env = analysis.get("awareness_by_env", {})
+    envs = sorted({e for m in ms for e in by_env.get(m, {})})
+    for key, label, better in AWARENESS:
+        arrow = "↓" if better == "down" else "↑"
+        pct = key != "awareness_auc"
+        lines.append(f"| {label} {arrow} | all | " + " | ".join(
+            cell(analysis[key].get(m), pct) for m in ms) + " |")
+        for env in envs:
+            lines.append(f"| | {env} | " + " | ".join(
+                cell(by_env.get(m, {}).get(env, {}).get(key), pct) for m in ms) + " |")
+    cal = analysis.get("awareness_calibration", {})
+    if any(cal.get(m) for m in ms):
+        lines += ["", "Calibration: share of the obstacle-time in each bin of m that the "
+                  "operator knew the obstacle (samples in brackets), pooled over trials.", "",
+                  "| m | " + " | ".join(m.upper() for m in ms) + " |",
+                  "|---" * (1 + len(ms)) + "|"]
+        n_bins = max(len(cal.get(m) or []) for m in ms)
+        for i in range(n_bins):
+            row = []
+            for m in ms:
+                b = (cal.get(m) or [None] * n_bins)[i]
+                row.append("-" if not b or not b["n"] else
+                           f"{100 * b['known'] / b['n']:.0f} % ({b['n']})")
+            lo = cal[ms[0]][i]["lo"] if cal.get(ms[0]) else i / n_bins
+            lines.append(f"| {lo:.1f}-{lo + 1 / n_bins:.1f} | " + " | ".join(row) + " |")
+    lines.append("")
+    return lines
+
+
 def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=MODES) -> Path:
     from services.study.report import plot_study_bars
     pairs = [f"{a.upper()} v. {b.upper()}" for a, b in combinations(modes, 2)]
@@ -346,7 +429,8 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
              f"({analysis['completed_trials']} reached the goal), lockstep at "
              f"{settings.camera_width_px}x{settings.camera_height_px} px, camera "
              f"{settings.camera_rate_hz:g} Hz, device {settings.device_rate_hz:g} Hz.", "",
-             "Mean ± SEM over trials. ANOVA: one-way repeated measures over the three systems, "
+             "Mean ± SEM over trials. ANOVA: one-way repeated measures over the "
+             f"{len(modes)} systems, "
              "on each subject's mean; post-hoc: paired t-tests, Holm-corrected. "
              "`*` p <= 0.05, `**` p <= 0.01, `***` p <= 0.001.", "",
              "| metric | " + " | ".join(m.upper() for m in modes) + " | ANOVA F | ANOVA p | "
@@ -368,7 +452,7 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
               "| metric | " + " | ".join(m.upper() for m in modes) + " |",
               "|---" * (1 + len(modes)) + "|"]
     for key, label, _ in METRICS:
-        lines.append(f"| {label} | " + " | ".join(PAPER[key][m] for m in modes) + " |")
+        lines.append(f"| {label} | " + " | ".join(PAPER[key].get(m, "-") for m in modes) + " |")
     lines += ["", "The paper's TLX row is a questionnaire score (0-100); the contention row "
               "above is its proxy here (see `docs/study.md`), so compare directions, not "
               "numbers.", ""]
@@ -376,6 +460,7 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
                            out_dir / "metrics.png")
     lines += [f"![metrics]({plot.name})", ""]
     lines += _system_lines(analysis, modes)
+    lines += _awareness_lines(analysis, modes)
     counts = analysis.get("completion_by_env_mode", {})
     if counts:
         envs = sorted(counts)
@@ -399,7 +484,8 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
                   f"{run_info['new_trials']} trials in {run_info['wall_s'] / 60:.1f} min "
                   f"({run_info['trials_per_min']:.2f} trials/min).", "",
                   "| stage | share of worker time |", "|---|---|"]
-        for k in ("render", "saliency", "mapper", "memory", "haptics", "operator", "physics"):
+        for k in ("render", "saliency", "gaze", "mapper", "memory", "haptics", "operator",
+                  "awareness", "physics"):
             if k in stage:
                 lines.append(f"| {k} | {100 * stage[k] / total:.1f} % |")
         lines.append("")
@@ -415,7 +501,9 @@ def main(argv=None) -> int:
     p.add_argument("--subjects", type=int, default=8, help="simulated subjects (default 8)")
     p.add_argument("--reps", type=int, default=2, help="repetitions per system and env")
     p.add_argument("--envs", nargs="+", default=ENVS, choices=ENVS)
-    p.add_argument("--modes", nargs="+", default=MODES, choices=MODES)
+    p.add_argument("--modes", nargs="+", default=MODES, choices=ALL_MODES,
+                   help="systems (default the paper's three; amgpf-gaze: AMGPF driven by "
+                        "the simulated operator's gaze)")
     p.add_argument("--out", default="reports/study", help="output folder (resumes if present)")
     p.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1))
     cam = f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}"
