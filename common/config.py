@@ -132,7 +132,7 @@ class SaliencyConfig(Section):
 @dataclass
 class EyetrackerConfig(Section):
     SECTION: ClassVar[str] = "eyetracker"
-    source: str = "sim"               # sim | csv | pupil
+    source: str = "sim"               # sim | csv | pupil | operator (simulated operator's gaze)
     csv_path: str = ""                # csv rows t,x,y,confidence (norm_pos, origin bottom-left)
     csv_loop: bool = True             # csv source: start again at the end
     pupil_address: str = "127.0.0.1"  # Pupil Capture's Pupil Remote
@@ -154,7 +154,7 @@ class EyetrackerConfig(Section):
 
     def validate(self):
         s = self.SECTION
-        check_choice(s, "source", self.source, ("sim", "csv", "pupil"))
+        check_choice(s, "source", self.source, ("sim", "csv", "pupil", "operator"))
         if self.source == "csv" and not self.csv_path:
             raise ValueError(f"{s}.csv_path: required when source is 'csv' (got '')")
         check_range(s, "confidence_min", self.confidence_min, 0.0, 1.0)

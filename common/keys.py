@@ -66,6 +66,10 @@ class Keys:
     def map_attentiveness(self) -> str:
         return self._k("map/attentiveness")
 
+    @property
+    def operator_gaze(self) -> str:
+        return self._k("operator/gaze")
+
     # haptics and device
     @property
     def haptics_force(self) -> str:

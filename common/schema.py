@@ -383,6 +383,17 @@ class AttentivenessMap(_Grid):
 
 
 @dataclass(frozen=True)
+class GazePoint(Message):
+    """Where the operator looks on the screen (the camera image): the eye tracker's
+    norm_pos, origin at the bottom-left; off the screen when ``on_surface`` is false."""
+
+    x: float = _f(Num(lo=-10.0, hi=10.0))
+    y: float = _f(Num(lo=-10.0, hi=10.0))
+    confidence: float = _f(Num(lo=0.0, hi=1.0))
+    on_surface: bool = _f(Bool(), True)
+
+
+@dataclass(frozen=True)
 class HapticForce(Message):
     mode: str = _f(Str(HAPTIC_MODES))
     force: tuple = _f(Vec(2))

@@ -35,6 +35,7 @@ def samples() -> list[S.Message]:
         S.HapticForce(4.0, 3, "amgpf", (1.0, -2.0), "ok", True, 12, (2.0, -3.0)),
         S.HapticForce(4.0, 4, "lh", (0.0, 0.0)),
         S.HapticModeCommand(4.0, 0, "gpf"),
+        S.GazePoint(4.5, 6, 0.25, 0.75, 0.95),
         S.DeviceState(5.0, 1, "sim-falcon", (0.01, 0.0, 0.0), 3, (0.0, 1.0, 0.0)),
         S.VelocityCommand(5.0, 2, 0.3, -0.5),
         S.SimEvent(6.0, 1, "collision", {"obstacle": "desk_1", "speed_mps": 0.4}),

@@ -3,7 +3,9 @@
 Reads
   ame/{robot}/camera/rgbd          RgbdFrame    newest frame only: size, intrinsics, seq,
                                                 stamp and (with fuse_depth) depth
-  gaze                             from the configured source (sim | csv | pupil)
+  gaze                             from the configured source (sim | csv | pupil | operator)
+  ame/{robot}/operator/gaze        GazePoint    source "operator" only: the simulated
+                                                operator's gaze (services.study.operator_device)
 Writes
   ame/{robot}/saliency             SaliencyMap  source "gaze", the frame's seq and stamp,
                                                 float32 HxW in [0, 1]; CongestionControl.BLOCK
@@ -27,9 +29,9 @@ import numpy as np
 
 from common.config import EyetrackerConfig
 from common.runtime import Service
-from common.schema import RgbdFrame, SaliencyMap
+from common.schema import GazePoint, RgbdFrame, SaliencyMap
 from services.eyetracker.core import GazeMapParams, gaze_saliency
-from services.eyetracker.sources import make_source
+from services.eyetracker.sources import StreamedGaze, make_source
 
 
 class EyetrackerNode(Service):
@@ -47,6 +49,9 @@ class EyetrackerNode(Service):
     def setup(self) -> None:
         self.gaze.start()
         self.pub = self.publisher(self.keys.saliency, kind="frame", schema="ame.SaliencyMap/v1")
+        if isinstance(self.gaze, StreamedGaze):
+            self.subscribe(self.keys.operator_gaze, GazePoint,
+                           lambda m, _s: self.gaze.put(m.x, m.y, m.confidence, m.on_surface))
         self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame, self.on_frame)
 
     def on_frame(self, frame: RgbdFrame, _sample) -> None:

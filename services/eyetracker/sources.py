@@ -1,4 +1,5 @@
-"""Where gaze comes from: a simulated scan path, a CSV replay, or Pupil Core.
+"""Where gaze comes from: a simulated scan path, a CSV replay, Pupil Core, or the
+simulated operator's gaze on Zenoh.
 
 Every source has ``start()``, ``latest() -> GazeSample | None`` and ``close()``;
 ``latest`` never blocks. Sample times are on the local monotonic clock (the
@@ -246,6 +247,37 @@ class PupilSurfaceGaze:
             self._ctx = None
 
 
+class StreamedGaze:
+    """Gaze that arrives as messages (the simulated operator's ``operator/gaze``): the
+    node feeds each one to :meth:`put`; samples are stamped with the local receive time,
+    as the Pupil source stamps its own, so one timeout rule covers all sources. A
+    blink sends nothing, so the last sample ages until the timeout declares gaze lost."""
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic):
+        self.clock = clock
+        self._latest: GazeSample | None = None
+        self._lock = threading.Lock()
+        self.received = 0
+
+    def start(self) -> None:
+        pass
+
+    def put(self, x: float, y: float, confidence: float, on_surface: bool = True) -> None:
+        sample = GazeSample(t_s=self.clock(), x=float(x), y=float(y),
+                            confidence=float(confidence), on_surface=bool(on_surface))
+        with self._lock:
+            self._latest = sample
+            self.received += 1
+
+    def latest(self) -> GazeSample | None:
+        with self._lock:
+            return self._latest
+
+    def close(self) -> None:
+        with self._lock:
+            self._latest = None
+
+
 def make_source(cfg, clock: Callable[[], float] = time.monotonic):
     """The source an ``EyetrackerConfig`` names; GazeSourceError if it cannot be built."""
     if cfg.source == "sim":
@@ -256,4 +288,6 @@ def make_source(cfg, clock: Callable[[], float] = time.monotonic):
         return CsvGazeReplay(cfg.csv_path, loop=cfg.csv_loop, clock=clock)
     if cfg.source == "pupil":
         return PupilSurfaceGaze(cfg.pupil_address, cfg.pupil_port, cfg.surface_name, clock=clock)
+    if cfg.source == "operator":
+        return StreamedGaze(clock=clock)
     raise GazeSourceError(f"unknown gaze source {cfg.source!r}")

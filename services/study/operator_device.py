@@ -8,8 +8,15 @@ script. The operator learns the task from the simulator's config reply
 through ``odom`` and the trial through ``sim/events`` (progress), and feels the
 force the device renders. This is what ``ame demo`` runs.
 
-Keys, in addition to the device service's own: reads ``odom``, ``sim/events``;
-queries ``config/sim``.
+With ``--gaze`` the operator's eyes are simulated too (``services.study.gaze``): it
+watches the screen (``camera/rgbd``, newest frame only) and publishes where it looks
+on ``operator/gaze`` at ``--gaze-rate-hz``, nothing during a blink; the eye-tracker
+service with ``source: operator`` turns that into the saliency map
+(``ame up local-eyetracker``).
+
+Keys, in addition to the device service's own: reads ``odom``, ``sim/events``
+(with ``--gaze`` also ``camera/rgbd``); writes ``operator/gaze`` (GazePoint, with
+``--gaze``); queries ``config/sim``.
 """
 
 from __future__ import annotations
@@ -23,11 +30,12 @@ import numpy as np
 
 from common.config import DeviceConfig
 from common.runtime import run_service
-from common.schema import Odometry, SimEvent
+from common.schema import GazePoint, Odometry, RgbdFrame, SimEvent
 from services.device.backends import SimFalconBackend
 from services.device.falcon_sim import FalconParams, HandParams
 from services.device.node import DeviceNode
 from services.haptics.core import yaw_from_quaternion
+from services.study.gaze import Camera, GazeModel, GazeParams
 from services.study.operator import (Percept, SimulatedOperator, SubjectParams,
                                      task_from_description)
 
@@ -79,6 +87,11 @@ class LiveOperator:
             self._last_t = None
             self._odom = None        # the last trial's pose must not reach the new operator
 
+    def sim_now(self) -> float | None:
+        """Sim time now, extrapolated from the last odometry since it arrived."""
+        odom = self._odom
+        return None if odom is None else odom[0] + (time.monotonic() - odom[4])
+
     def target(self, t_s: float) -> np.ndarray:
         odom, op = self._odom, self._op
         if odom is None or op is None or len(self._done) != len(op.task.areas):
@@ -103,13 +116,47 @@ class LiveOperator:
         return self._op.phase if self._op else "waiting"
 
 
+class LiveGaze:
+    """The simulated operator's eyes on the live screen: the newest frame is what the
+    screen shows, the operator's state says what it attends, sim time (from odometry)
+    clocks the scan path. A new trial (the sim clock going back, a new operator) starts
+    a new scan path from the same seed."""
+
+    def __init__(self, operator: LiveOperator, seed: int):
+        self.operator, self.seed = operator, int(seed)
+        self.params = GazeParams.from_seed(operator.subject)
+        self.camera: Camera | None = None
+        self.model: GazeModel | None = None
+
+    def on_frame(self, frame: RgbdFrame) -> None:
+        if frame.T_world_camera is None:
+            return                    # a camera without a pose: nothing to aim at
+        self.camera = Camera(frame.width, frame.height, tuple(frame.K), frame.T_world_camera,
+                             frame.depth)
+
+    def sample(self):
+        """The tracker's sample now (services.eyetracker.core.GazeSample, t_s in sim
+        time), or None: blinking, or nothing to look at yet."""
+        op, cam, now = self.operator._op, self.camera, self.operator.sim_now()
+        if op is None or cam is None or now is None:
+            return None
+        with self.operator._lock:
+            if self.model is None or self.model.op is not op or now < self.model._t:
+                self.model = GazeModel(op, self.params, self.seed)
+            return self.model.sample(now, cam)
+
+
 class OperatorDeviceNode(DeviceNode):
     """The device service whose sim-falcon hand is a simulated operator."""
 
     name = "device"
 
-    def __init__(self, cfg: DeviceConfig, runtime=None, subject: int = 1):
+    def __init__(self, cfg: DeviceConfig, runtime=None, subject: int = 1, gaze: bool = False,
+                 gaze_rate_hz: float = 60.0):
         self.operator = LiveOperator(subject, cfg)
+        self.live_gaze = LiveGaze(self.operator, subject) if gaze else None
+        self.gaze_rate_hz = float(gaze_rate_hz)
+        self._gaze_seq = 0
         params = self.operator.params
         backend = SimFalconBackend(
             self.operator,
@@ -124,6 +171,20 @@ class OperatorDeviceNode(DeviceNode):
         self.subscribe(self.keys.odom, Odometry, lambda m, _s: self.operator.on_odom(m))
         self.subscribe(self.keys.sim_events, SimEvent, self.on_event)
         self.thread(self._fetch_task, "device:task")
+        if self.live_gaze is not None:
+            self.gaze_pub = self.publisher(self.keys.operator_gaze)
+            self.subscribe_latest(self.keys.camera_rgbd, RgbdFrame,
+                                  lambda m, _s: self.live_gaze.on_frame(m))
+            self.every(1.0 / self.gaze_rate_hz, self._publish_gaze, name="device:gaze")
+
+    def _publish_gaze(self) -> None:
+        s = self.live_gaze.sample()
+        if s is None:
+            self.count("gaze_none")       # blinking, or no frame / task / odometry yet
+            return
+        self._gaze_seq += 1
+        self.put(self.gaze_pub, GazePoint(stamp=s.t_s, seq=self._gaze_seq, x=s.x, y=s.y,
+                                          confidence=s.confidence, on_surface=s.on_surface))
 
     def on_event(self, msg: SimEvent, _sample) -> None:
         if msg.kind == "progress":
@@ -160,11 +221,18 @@ class OperatorDeviceNode(DeviceNode):
 def main(argv=None) -> int:
     def extra(p):
         p.add_argument("--subject", type=int, default=1, help="simulated subject (seed)")
+        p.add_argument("--gaze", action="store_true",
+                       help="also simulate the operator's eyes: publish operator/gaze")
+        p.add_argument("--gaze-rate-hz", type=float, default=60.0,
+                       help="gaze sample rate with --gaze (default 60)")
 
     def make(cfg, rt, args):
         if not math.isfinite(args.subject) or args.subject < 0:
             raise SystemExit("--subject must be a non-negative integer")
-        return OperatorDeviceNode(cfg, rt, subject=args.subject)
+        if not (math.isfinite(args.gaze_rate_hz) and 1.0 <= args.gaze_rate_hz <= 500.0):
+            raise SystemExit("--gaze-rate-hz must be in [1, 500]")
+        return OperatorDeviceNode(cfg, rt, subject=args.subject, gaze=args.gaze,
+                                  gaze_rate_hz=args.gaze_rate_hz)
 
     return run_service(OperatorDeviceNode, DeviceConfig, argv,
                        description="device service with a simulated operator's hand",
