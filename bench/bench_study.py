@@ -15,6 +15,11 @@ In the same run:
 
 Target: the 2-subject study (``ame study --subjects 2``, 24 trials) in under 15 minutes
 on this machine.
+
+3. (``--awareness``, or ``--awareness-only``) the cost of the awareness metrics
+   (``services/study/awareness.py``): one E1 trial of ``--short-s`` at the study's
+   settings, AMGPF and AMGPF-gaze, with the recorder against the same trial without
+   it (a recorder that does nothing). Target: <= 5 % of the trial's wall time.
 """
 
 from __future__ import annotations
@@ -51,7 +56,13 @@ def main() -> int:
     p.add_argument("--short-s", type=float, default=40.0)
     p.add_argument("--camera-rate-hz", type=float, default=STUDY_CAMERA_RATE_HZ)
     p.add_argument("--skip-short", action="store_true")
+    p.add_argument("--awareness", action="store_true", help="also section 3")
+    p.add_argument("--awareness-only", action="store_true", help="only section 3")
     args = p.parse_args()
+    if args.awareness or args.awareness_only:
+        _awareness(args)
+        if args.awareness_only:
+            return 0
 
     study = PipelineSettings(camera_width_px=STUDY_CAMERA[0], camera_height_px=STUDY_CAMERA[1],
                              max_trial_s=args.short_s, camera_rate_hz=args.camera_rate_hz)
@@ -103,6 +114,42 @@ def _batch(args) -> None:
     print(f"{'projected 24-trial study':<28}{projected:>8.1f} min   target < 15 min: "
           f"{'PASS' if projected < 15 else 'FAIL'}")
     print(f"{'projected 252-trial study':<28}{252 / per_min:>8.1f} min")
+
+
+class _NoAwareness:
+    """A recorder that records nothing: the baseline of section 3."""
+
+    def step(self, *args) -> int:
+        return 0
+
+    def finish(self) -> dict:
+        return {"metrics": {}, "record": {}}
+
+
+def _awareness(args) -> None:
+    settings = PipelineSettings(camera_width_px=STUDY_CAMERA[0],
+                                camera_height_px=STUDY_CAMERA[1],
+                                camera_rate_hz=args.camera_rate_hz, max_trial_s=args.short_s)
+    print(f"\n3. awareness metrics: one E1 trial, {args.short_s:.0f} s of sim time, "
+          f"{settings.camera_width_px}x{settings.camera_height_px}, one process")
+    print(f"{'mode':<12}{'variant':<16}{'wall (s)':>10}{'awareness (s)':>15}{'share':>8}"
+          f"{'samples':>9}")
+    for mode in ("amgpf", "amgpf-gaze"):
+        walls = {}
+        for variant in ("baseline", "with metrics"):
+            trial = LockstepTrial(TrialSpec("e1", mode, 1), settings)
+            if variant == "baseline":
+                trial.awareness = _NoAwareness()
+            res = trial.run()
+            t = res.timing_s
+            walls[variant] = t["wall"]
+            n = res.metrics.get("awareness_samples", 0)
+            print(f"{mode:<12}{variant:<16}{t['wall']:>10.2f}{t['awareness']:>15.3f}"
+                  f"{100 * t['awareness'] / t['wall']:>7.1f}%{n:>9d}")
+        d = walls["with metrics"] / walls["baseline"] - 1
+        share = t["awareness"] / t["wall"]
+        print(f"{mode:<12}{'wall difference':<16}{100 * d:>+9.1f}%   timed share "
+              f"{100 * share:.1f}%   target <= 5 %: {'PASS' if share <= 0.05 else 'FAIL'}")
 
 
 if __name__ == "__main__":
