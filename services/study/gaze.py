@@ -43,11 +43,12 @@ GAZE_TRAIT_RANGES = {
     "blink_mean_s": ((0.10, 0.30), "a blink lasts 100-400 ms, most 100-150 ms "
                                    "(trackers count 80-900 ms as blinks: Ehinger et al. "
                                    "2019)"),
-    "path_share": ((0.25, 0.45), "model: share of fixations on the path ahead"),
+    "path_share": ((0.25, 0.45), "model: of the fixations not on the attended obstacle, "
+                                 "the share on the path ahead"),
     "task_share": ((0.55, 0.80), "model: share of fixations on the attended obstacle "
                                  "when there is one"),
     "path_ahead_m": ((1.5, 3.0), "model: look-ahead fixations 1-2 s ahead when driving "
-                                 "or walking (Land & Lee 1994; Land 2006)"),
+                                 "or walking (Land & Horwood 1995; Land 2006)"),
     "gaze_noise_deg": ((0.3, 1.0), "fixation offset and tracker error; Pupil Core's "
                                    "accuracy ~0.6 deg"),
 }
