@@ -172,6 +172,7 @@ class AwarenessRecorder:
         self._lo, self._hi = np.array(self._lo).reshape(-1, 2), np.array(self._hi).reshape(-1, 2)
         self.t, self.k, self.m, self.known, self.dist, self.since = [], [], [], [], [], []
         self._open: dict[int, float] = {}
+        self._is_open = np.zeros(len(self.names), bool)
         self.intervals: dict[str, list[list[float]]] = {n: [] for n in self.names}
         self._last_t: float | None = None
 
@@ -211,12 +212,15 @@ class AwarenessRecorder:
         return taken
 
     def _track(self, t_s: float, known: np.ndarray, since) -> None:
-        for k in np.flatnonzero(known):
-            if k not in self._open:
-                self._open[int(k)] = float(since[k])
-        for k in [k for k in self._open if not known[k]]:
-            self.intervals[self.names[k]].append([round(self._open.pop(k), 3),
+        if len(self._is_open) != len(known):
+            raise ValueError(f"awareness of {len(known)} obstacles, recorder has "
+                             f"{len(self._is_open)}")
+        for k in np.flatnonzero(known & ~self._is_open):
+            self._open[int(k)] = float(since[k])
+        for k in np.flatnonzero(~known & self._is_open):
+            self.intervals[self.names[k]].append([round(self._open.pop(int(k)), 3),
                                                   round(float(t_s), 3)])
+        self._is_open = known.copy()
         self._last_t = t_s
 
     def finish(self) -> dict:
@@ -224,6 +228,7 @@ class AwarenessRecorder:
         for k, t0 in sorted(self._open.items()):
             self.intervals[self.names[k]].append([round(t0, 3), round(self._last_t, 3)])
         self._open.clear()
+        self._is_open[:] = False
         met = awareness_metrics(self.m, self.known, self.dist)
         record = {"obstacles": self.names,
                   "intervals": {n: v for n, v in self.intervals.items() if v},
