@@ -184,6 +184,10 @@ class GazeModel:
         while self.fix.end_s <= t_s:
             prev = self._xy(self.fix, cam) or (0.5, 0.5)
             self._new_fixation(self.fix.end_s, cam, prev)
+        if self.fix.start_s < t_s and self._xy(self.fix, cam) is None:
+            # what it looked at has left the screen (the robot turned): look elsewhere now,
+            # from the screen's edge where the point left it
+            self._new_fixation(t_s, cam, self._edge_xy(self.fix, cam))
         while self.next_blink_s <= t_s:
             dur = max(0.05, float(self.rng.normal(self.p.blink_mean_s,
                                                   0.25 * self.p.blink_mean_s)))
@@ -290,6 +294,18 @@ class GazeModel:
         return T[:3, 3] + 3.0 * T[:3, 2]          # 3 m along the optical axis
 
     # -- samples
+    @staticmethod
+    def _edge_xy(fix: Fixation, cam: Camera) -> tuple[float, float]:
+        """Where a point that left the image was last headed: clipped onto the screen."""
+        T = cam.T_world_camera
+        pc = T[:3, :3].T @ (np.asarray(fix.point, float) - T[:3, 3])
+        if pc[2] <= 1e-6:
+            return (0.5, 0.5)
+        fx, fy, cx, cy = cam.K
+        x = (fx * pc[0] / pc[2] + cx + 0.5) / cam.width
+        y = 1.0 - (fy * pc[1] / pc[2] + cy + 0.5) / cam.height
+        return (min(max(x, 0.0), 1.0), min(max(y, 0.0), 1.0))
+
     def _xy(self, fix: Fixation, cam: Camera):
         p = cam.project(fix.point)
         if p is None:
@@ -299,7 +315,7 @@ class GazeModel:
 
     def position(self, t_s: float, cam: Camera) -> tuple[float, float] | None:
         """The eye's point on the screen at ``t_s`` (during a saccade, on its way);
-        None when it looks off the screen (the fixated point left the image)."""
+        None when it looks off the screen (nothing it could fixate shows)."""
         self._advance(t_s, cam)
         fix = self.fix
         to_xy = self._xy(fix, cam)
