@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Polygon, Rectangle  # noqa: E402
 
-MODE_COLOURS = {"amgpf": "#c0392b", "gpf": "#2c3e50", "lh": "#27ae60"}
+MODE_COLOURS = {"amgpf": "#c0392b", "gpf": "#2c3e50", "lh": "#27ae60", "amgpf-gaze": "#e67e22"}
 
 
 def _box_corners(cx, cy, hx, hy, yaw):
@@ -144,7 +144,8 @@ def plot_study_bars(summary: dict, metrics: list[tuple[str, str]], modes: list[s
         sems = [summary[key][m][1] for m in modes]
         ax.bar(range(len(modes)), means, yerr=sems, capsize=4,
                color=[MODE_COLOURS.get(m, "#888") for m in modes])
-        ax.set_xticks(range(len(modes)), [m.upper() for m in modes])
+        ax.set_xticks(range(len(modes)), [m.upper().replace("-", "-\n") for m in modes],
+                      fontsize=8 if len(modes) > 3 else None)
         ax.set_title(label, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
