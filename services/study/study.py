@@ -382,7 +382,7 @@ def _awareness_lines(analysis: dict, modes) -> list[str]:
     def cell(v, pct=False):
         if not v or not math.isfinite(v[0]):
             return "-"
-        return f"{100 * v[0]:.1f} ± {100 * v[1]:.1f} %" if pct else f"{v[0]:.3f} ± {v[1]:.3f}"
+        return f"{100 * v[0]:.2f} ± {100 * v[1]:.2f} %" if pct else f"{v[0]:.3f} ± {v[1]:.3f}"
 
     lines = ["## Awareness: does the map know what the operator knows?", "",
              "Ground truth: the simulated operator's own awareness (field of view, range, "
