@@ -108,7 +108,7 @@ class EyetrackerConfig(GazeParams, Section):
     core's fusion parameters with their checks) plus the gaze sources' fields."""
 
     SECTION: ClassVar[str] = "eyetracker"
-    source: str = param("sim", OneOf(("sim", "csv", "pupil")))
+    source: str = param("sim", OneOf(("sim", "csv", "pupil", "operator")))  # operator: the simulated operator's gaze
     csv_path: str = ""                # csv rows t,x,y,confidence (norm_pos, origin bottom-left)
     csv_loop: bool = True             # csv source: start again at the end
     pupil_address: str = "127.0.0.1"  # Pupil Capture's Pupil Remote

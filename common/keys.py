@@ -21,6 +21,7 @@ from common.schema import (
     HAPTIC_MODES,
     AttentivenessMap,
     DeviceState,
+    GazePoint,
     HapticForce,
     HapticModeCommand,
     Message,
@@ -133,6 +134,8 @@ REGISTRY: dict[str, KeySpec] = {spec.name: spec for spec in (
     KeySpec("haptics/mode", HapticModeCommand, decoder=decode_mode),
     KeySpec("device/state", DeviceState),
     KeySpec("cmd_vel", VelocityCommand),
+    # the simulated operator's gaze (services/study/operator_device.py), for the eye tracker
+    KeySpec("operator/gaze", GazePoint),
     # simulation
     KeySpec("sim/events", SimEvent),
     KeySpec("sim/control", SimCommand),
@@ -196,6 +199,10 @@ class Keys:
     @property
     def map_attentiveness(self) -> str:
         return self._k("map/attentiveness")
+
+    @property
+    def operator_gaze(self) -> str:
+        return self._k("operator/gaze")
 
     # haptics and device
     @property

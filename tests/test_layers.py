@@ -44,6 +44,8 @@ STUDY = [
     "services.study.operator",
     "services.study.report",
     "services.study.stats",
+    "services.study.awareness",
+    "services.study.gaze",
 ]
 LIVE_STUDY_TOOLS = {"services.study.demo", "services.study.operator_device"}
 
