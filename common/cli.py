@@ -9,6 +9,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("services.study.demo:main", "run one simulated trial through every service; report"),
     "study": ("services.study.study:main", "the paper's study with simulated operators"),
+    "sweep": ("services.study.sweep:main", "the study over a grid or list of parameter values"),
     "calibrate": ("services.study.calibrate:main",
                   "force scale from the system's own maps (GPF ~10 N at the working areas)"),
     "up": ("common.launcher:main", "start the services of a profile (default: local)"),

@@ -176,7 +176,7 @@ class LockstepTrial:
     """Runs one trial of one simulated subject with one haptic mode."""
 
     def __init__(self, spec: TrialSpec, settings: PipelineSettings = PipelineSettings(),
-                 cfg: Configs | None = None):
+                 cfg: Configs | None = None, subject: SubjectParams | None = None):
         self.spec, self.settings = spec, settings
         self.cfg = cfg or Configs()
         cam = CameraSpec(width=settings.camera_width_px, height=settings.camera_height_px)
@@ -187,7 +187,8 @@ class LockstepTrial:
         gp, limits = haptics_params(self.cfg.haptics)
         self.engine = HapticsEngine(params=gp, limits=limits, mode=spec.mode)
         self.mapping = DeviceMapping(mapping_from_config(self.cfg.device))
-        self.subject = SubjectParams.from_seed(spec.subject, spec.study_seed)
+        # ``subject``: a sweep over an operator trait (knobs.py); else drawn from the seed
+        self.subject = subject or SubjectParams.from_seed(spec.subject, spec.study_seed)
         dc = self.cfg.device
         # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit
         self.falcon = FalconSim(FalconParams(workspace_half_m=dc.workspace_m,

@@ -1,10 +1,10 @@
 """``ame study``: the paper's protocol with simulated operators, in lockstep.
 
 Every subject runs AMGPF, GPF and LH in E1 and E2, twice each (12 trials a
-subject, as in the paper). Trials run in worker processes (spawned, each with its
-own MuJoCo context), faster than real time. Each finished trial is written to
-``<out>/trials/<key>.json`` at once, so an interrupted study resumes where it
-stopped: run the same command again.
+subject, as in the paper). Trials run faster than real time in worker processes
+(spawned, each with its own MuJoCo context) or as Ray tasks (``--executor ray``,
+``executors.py``). Each finished trial is written to ``<out>/trials/<key>.json`` at
+once, so an interrupted study resumes where it stopped: run the same command again.
 
 The analysis follows the paper: per subject, the mean of each metric over the
 subject's trials with a system; one-way repeated-measures ANOVA over the three
@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing as mp
 import os
 import sys
 import time
@@ -126,23 +125,6 @@ def trial_specs(subjects: int, reps: int, envs=ENVS, modes=MODES, first_subject:
     return specs
 
 
-def _run_one(args):
-    """Worker: one trial -> its JSON path (runs in a spawned process)."""
-    spec, settings, out_dir = args
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    from services.study.pipeline import LockstepTrial
-    res = LockstepTrial(spec, settings).run()
-    path = Path(out_dir) / "trials" / f"{spec.key}.json"
-    tmp = path.with_suffix(".tmp")
-    body = res.to_json()
-    body["trace"] = {k: v for k, v in res.trace.items()
-                     if k in ("t", "x", "y", "yaw", "fx", "fy", "fx_gpf", "fy_gpf", "phase",
-                              "f_device")}
-    tmp.write_text(json.dumps(body))
-    os.replace(tmp, path)
-    return str(path), res.timing_s
-
-
 def load_trials(out_dir: Path) -> list[dict]:
     trials = []
     for p in sorted((out_dir / "trials").glob("*.json")):
@@ -162,32 +144,21 @@ def progress_bar(done: int, total: int, started: float, width: int = 30) -> str:
     return f"[{bar}] {done}/{total} trials, {elapsed / 60:.1f} min elapsed, ETA {eta_s}"
 
 
-def run_trials(specs, settings, out_dir: Path, workers: int, quiet: bool = False) -> dict:
+def run_trials(specs, settings, out_dir: Path, workers: int, quiet: bool = False,
+               executor=None, overrides: tuple = ()) -> dict:
+    """Run the specs that have no record in ``out_dir`` yet on ``executor`` (default: local
+    worker processes), writing each record as it arrives (``executors.drive``)."""
+    from services.study.executors import LocalExecutor, TrialJob, drive
     (out_dir / "trials").mkdir(parents=True, exist_ok=True)
     todo = [s for s in specs if not (out_dir / "trials" / f"{s.key}.json").exists()]
     done = len(specs) - len(todo)
     if done and not quiet:
         print(f"ame study: resuming, {done} of {len(specs)} trials already done",
               file=sys.stderr)
-    started = time.monotonic()
-    stage = {}
-    if todo:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(processes=max(1, min(workers, len(todo)))) as pool:
-            # chunksize 1, in subject order: an interrupted study has whole subjects
-            for _path, timing in pool.imap_unordered(
-                    _run_one, [(s, settings, str(out_dir)) for s in todo], chunksize=1):
-                done += 1
-                for k, v in timing.items():
-                    stage[k] = stage.get(k, 0.0) + v
-                if not quiet:
-                    print("\r" + progress_bar(done - (len(specs) - len(todo)), len(todo),
-                                              started), end="", file=sys.stderr, flush=True)
-        if not quiet:
-            print(file=sys.stderr)
-    wall = time.monotonic() - started
-    return {"new_trials": len(todo), "wall_s": wall, "stage_s": stage,
-            "trials_per_min": len(todo) / wall * 60 if todo and wall > 0 else None}
+    executor = executor or LocalExecutor(workers)
+    # in subject order: an interrupted study has whole subjects
+    jobs = [TrialJob(s, settings, str(out_dir), overrides) for s in todo]
+    return drive(jobs, executor, quiet=quiet).info()
 
 
 def analyse(trials: list[dict], modes=MODES) -> dict:
@@ -409,52 +380,97 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
     return path
 
 
+def add_executor_args(p: argparse.ArgumentParser) -> None:
+    """--executor, --address, --workers, --cpus-per-trial, --gpus-per-trial (study, sweep)."""
+    from services.study.executors import EXECUTORS
+    p.add_argument("--executor", choices=EXECUTORS, default="local",
+                   help="local: spawned worker processes on this machine (default); "
+                        "ray: one Ray task per trial (pip install 'ame[ray]')")
+    p.add_argument("--address", default=None,
+                   help="ray only: omitted starts a local Ray on this machine; 'auto' or "
+                        "'ray://host:10001' joins a running cluster")
+    p.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1),
+                   help="local worker processes, or the CPUs of a local Ray (default: cores)")
+    p.add_argument("--cpus-per-trial", type=float, default=1.0,
+                   help="ray only: CPUs each trial task declares (default 1)")
+    p.add_argument("--gpus-per-trial", type=float, default=0.0,
+                   help="ray only: GPUs each trial task declares, for EGL rendering on a "
+                        "GPU node (e.g. 0.25: four trials share one GPU; default 0)")
+
+
+def executor_from_args(p: argparse.ArgumentParser, args):
+    from services.study.executors import make_executor
+    if args.workers < 1:
+        p.error("--workers must be >= 1")
+    try:
+        return make_executor(args.executor, args.workers, args.address, args.cpus_per_trial,
+                             args.gpus_per_trial)
+    except (ValueError, RuntimeError) as e:
+        p.error(str(e))
+
+
 def main(argv=None) -> int:
     from services.study.pipeline import PipelineSettings
+    from services.study.presets import PRESETS, study_options
     p = argparse.ArgumentParser(prog="ame study", description=__doc__.split("\n\n")[0])
-    p.add_argument("--subjects", type=int, default=8, help="simulated subjects (default 8)")
-    p.add_argument("--reps", type=int, default=2, help="repetitions per system and env")
-    p.add_argument("--envs", nargs="+", default=ENVS, choices=ENVS)
-    p.add_argument("--modes", nargs="+", default=MODES, choices=MODES)
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="paper: 21 subjects, 320x240, AME at 10 Hz (252 trials); quick: a "
+                        "6-trial smoke run. Options given here override the preset's")
+    p.add_argument("--subjects", type=int, default=None,
+                   help="simulated subjects (default 8; paper preset 21)")
+    p.add_argument("--reps", type=int, default=None, help="repetitions per system and env")
+    p.add_argument("--envs", nargs="+", default=None, choices=ENVS)
+    p.add_argument("--modes", nargs="+", default=None, choices=MODES)
     p.add_argument("--out", default="reports/study", help="output folder (resumes if present)")
-    p.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1))
+    add_executor_args(p)
     cam = f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}"
-    p.add_argument("--camera", default=cam, help=f"render size WxH (default {cam})")
+    p.add_argument("--camera", default=None, help=f"render size WxH (default {cam})")
     p.add_argument("--seed", type=int, default=None,
                    help="draw the subjects (and their trial orders) from this seed; the "
                         "default keeps the usual subjects")
-    p.add_argument("--camera-rate-hz", type=float, default=STUDY_CAMERA_RATE_HZ,
+    p.add_argument("--camera-rate-hz", type=float, default=None,
                    help="camera, saliency, mapping and memory rate in the lockstep "
                         f"(default {STUDY_CAMERA_RATE_HZ:g}; the paper's AME ran at 10)")
-    p.add_argument("--max-trial-s", type=float, default=420.0)
+    p.add_argument("--max-trial-s", type=float, default=None, help="trial time limit (420)")
     args = p.parse_args(argv)
-    if args.subjects < 2 and len(args.modes) > 1:
+    opt = study_options(args.preset, {k: getattr(args, k) for k in (
+        "subjects", "reps", "envs", "modes", "camera", "camera_rate_hz", "max_trial_s")})
+    if opt["subjects"] < 2 and len(opt["modes"]) > 1:
         p.error("the ANOVA needs at least 2 subjects")
     try:
-        w, h = (int(v) for v in args.camera.lower().split("x"))
+        w, h = (int(v) for v in opt["camera"].lower().split("x"))
         settings = PipelineSettings(camera_width_px=w, camera_height_px=h,
-                                    camera_rate_hz=args.camera_rate_hz,
-                                    max_trial_s=args.max_trial_s)
+                                    camera_rate_hz=opt["camera_rate_hz"],
+                                    max_trial_s=opt["max_trial_s"])
     except ValueError:
-        p.error(f"--camera must look like 160x120 (got {args.camera!r})")
+        p.error(f"--camera must look like 160x120 (got {opt['camera']!r})")
+    executor = executor_from_args(p, args)
     out = Path(args.out)
-    specs = trial_specs(args.subjects, args.reps, args.envs, args.modes,
+    specs = trial_specs(opt["subjects"], opt["reps"], opt["envs"], opt["modes"],
                         study_seed=args.seed)
-    print(f"ame study: {len(specs)} trials ({args.subjects} subjects x {len(args.envs)} envs x "
-          f"{args.reps} reps x {len(args.modes)} systems) with {args.workers} workers -> {out}",
-          file=sys.stderr)
+    print(f"ame study: {len(specs)} trials ({opt['subjects']} subjects x {len(opt['envs'])} "
+          f"envs x {opt['reps']} reps x {len(opt['modes'])} systems) on {executor.describe} "
+          f"-> {out}", file=sys.stderr)
     try:
-        info = run_trials(specs, settings, out, args.workers)
+        info = run_trials(specs, settings, out, args.workers, executor=executor)
     except KeyboardInterrupt:
         print("\name study: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
     if info["new_trials"]:
-        record_run(out, info, settings)
+        record_run(out, info | {"executor": executor.describe}, settings)
     keys = {s.key for s in specs}
     trials = [t for t in load_trials(out) if t["spec"]["key"] in keys]
-    analysis = analyse(trials, args.modes)
-    report = write_report(out, analysis, info, settings, args.modes)
+    if not trials:
+        print("ame study: no trial finished; nothing to report", file=sys.stderr)
+        return 1
+    analysis = analyse(trials, opt["modes"])
+    report = write_report(out, analysis, info, settings, opt["modes"])
     print(f"ame study: report at {report}")
+    if info["failed"]:
+        print(f"ame study: {len(info['failed'])} trial(s) FAILED (listed in "
+              f"{out / 'failed.json'}); the report leaves them out. Run the same command "
+              "again to retry them.", file=sys.stderr)
+        return 1
     return 0
 
 

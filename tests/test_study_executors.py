@@ -1,0 +1,265 @@
+"""Executors of `ame study`: local processes and Ray give the same trials; a worker killed
+mid-trial costs one retry; a trial that keeps dying is reported, never lost; an
+interrupted study resumes on both; `ame sweep` writes its table and figures.
+
+Trials are kept short (64x48 render, 4 s of sim time), as in test_study_runs.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from services.study.executors import LocalExecutor, TrialJob, drive, run_job
+from services.study.pipeline import PipelineSettings
+from services.study.study import trial_specs
+
+ROOT = Path(__file__).resolve().parent.parent
+os.environ.setdefault("MUJOCO_GL", "egl")
+SHORT = PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=4.0)
+try:
+    import ray  # noqa: F401
+    HAVE_RAY = True
+except ImportError:
+    HAVE_RAY = False
+needs_ray = pytest.mark.skipif(not HAVE_RAY, reason="ray not installed (pip install 'ame[ray]')")
+EXECUTORS = ["local", pytest.param("ray", marks=needs_ray)]
+
+
+def executor(name: str, work=run_job, workers: int = 2):
+    if name == "local":
+        return LocalExecutor(workers, work=work)
+    from services.study.executors import RayExecutor
+    return RayExecutor(workers, work=work)
+
+
+def four_jobs(out: Path) -> list[TrialJob]:
+    specs = trial_specs(2, 1, ["e1"], ["amgpf", "lh"])
+    assert len(specs) == 4
+    return [TrialJob(s, SHORT, str(out)) for s in specs]
+
+
+def records(out: Path) -> dict:
+    return {p.stem: json.loads(p.read_text()) for p in (out / "trials").glob("*.json")}
+
+
+# work functions the workers run (importable by name, so spawn and Ray can pickle them)
+
+
+def announce_then_run(marker_dir: str, job: TrialJob) -> dict:
+    """Writes this process's pid to <marker>/<key>.pids, then runs the trial."""
+    with open(Path(marker_dir) / f"{job.key}.pids", "a") as f:
+        f.write(f"{os.getpid()}\n")
+    return run_job(job)
+
+
+def always_dies(key: str, job: TrialJob) -> dict:
+    """The trial ``key`` kills its worker every time; the others run."""
+    if job.key == key:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return run_job(job)
+
+
+@needs_ray
+def test_same_four_trials_identical_on_local_and_ray(tmp_path):
+    got = {}
+    for name in ("local", "ray"):
+        res = drive(four_jobs(tmp_path / name), executor(name), quiet=True)
+        assert res.new_trials == 4 and not res.failed
+        got[name] = records(tmp_path / name)
+    assert sorted(got["local"]) == sorted(got["ray"]) and len(got["local"]) == 4
+    for key, a in got["local"].items():
+        b = got["ray"][key]
+        assert a["metrics"] == b["metrics"], key
+        assert a["trace"] == b["trace"], key
+        assert a["subject_params"] == b["subject_params"] and a["spec"] == b["spec"]
+        assert a["metrics"]["distance_m"] > 0.5      # the trial really ran
+
+
+@pytest.mark.parametrize("name", EXECUTORS)
+def test_worker_killed_mid_trial_is_retried_and_study_completes(tmp_path, name):
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    jobs = four_jobs(tmp_path / "study")
+    victim = jobs[1].key
+    killed = []
+
+    def killer():
+        path = marks / f"{victim}.pids"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if path.exists() and path.read_text().strip():
+                pid = int(path.read_text().split()[0])
+                time.sleep(0.3)                       # into the trial
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                return
+            time.sleep(0.02)
+
+    t = threading.Thread(target=killer, daemon=True)
+    t.start()
+    res = drive(jobs, executor(name, functools.partial(announce_then_run, str(marks))),
+                quiet=True)
+    t.join(5)
+    assert killed, "the victim trial never started"
+    assert not res.failed, res.failed
+    assert res.new_trials == 4
+    got = records(tmp_path / "study")
+    assert sorted(got) == sorted(j.key for j in jobs)
+    pids = (marks / f"{victim}.pids").read_text().split()
+    assert len(pids) == 2 and pids[0] != pids[1]     # ran again, in another process
+    assert not (tmp_path / "study" / "failed.json").exists()
+
+
+@pytest.mark.parametrize("name", EXECUTORS)
+def test_trial_that_keeps_dying_is_reported_not_lost(tmp_path, name):
+    jobs = four_jobs(tmp_path / "study")[:2]
+    res = drive(jobs, executor(name, functools.partial(always_dies, jobs[0].key)), quiet=True)
+    assert res.new_trials == 1
+    assert [f["key"] for f in res.failed] == [jobs[0].key]
+    assert res.failed[0]["attempts"] == 2
+    failed = json.loads((tmp_path / "study" / "failed.json").read_text())
+    assert failed[0]["key"] == jobs[0].key
+    assert any(w in failed[0]["error"].lower() for w in ("died", "crash")), failed[0]["error"]
+    assert sorted(records(tmp_path / "study")) == [jobs[1].key]
+
+
+def test_trial_that_raises_is_reported_with_its_traceback(tmp_path):
+    bad = PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=4.0,
+                           camera_rate_hz=-1.0)
+    spec = trial_specs(2, 1, ["e1"], ["lh"])[0]
+    res = drive([TrialJob(spec, bad, str(tmp_path))], LocalExecutor(1), quiet=True)
+    assert res.new_trials == 0 and res.failed[0]["attempts"] == 1
+    assert "Traceback" in res.failed[0]["error"]
+
+
+def _study_cmd(out: Path, name: str) -> list[str]:
+    return [sys.executable, "-m", "common.cli", "study", "--subjects", "2", "--reps", "1",
+            "--envs", "e1", "--modes", "amgpf", "lh", "--camera", "64x48",
+            "--max-trial-s", "4", "--workers", "1", "--executor", name, "--out", str(out)]
+
+
+@pytest.mark.parametrize("name", EXECUTORS)
+def test_interrupted_study_resumes(tmp_path, name):
+    out = tmp_path / "study"
+    env = dict(os.environ, MUJOCO_GL="egl", PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(_study_cmd(out, name), cwd=ROOT, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and proc.poll() is None:
+        if list((out / "trials").glob("*.json")):
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "run the same command again to resume" in err
+    done = len(list((out / "trials").glob("*.json")))
+    assert 1 <= done < 4
+    _no_leftovers(proc.pid)
+    r = subprocess.run(_study_cmd(out, name), cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"resuming, {done} of 4 trials already done" in r.stderr
+    assert len(list((out / "trials").glob("*.json"))) == 4
+    assert json.loads((out / "analysis.json").read_text())["n_trials"] == 4
+
+
+def _no_leftovers(sid: int) -> None:
+    """No process of the interrupted study's session is left (workers, Ray's daemons)."""
+    psutil = pytest.importorskip("psutil")
+    deadline = time.monotonic() + 30
+    left = []
+    while time.monotonic() < deadline:
+        left = []
+        for p in psutil.process_iter(["pid"]):
+            try:
+                if os.getsid(p.pid) == sid:
+                    left.append(p)
+            except (ProcessLookupError, PermissionError):
+                continue
+        if not left:
+            return
+        time.sleep(0.2)
+    names = [p.name() for p in left]
+    for p in left:
+        p.kill()
+    raise AssertionError(f"processes left behind: {names}")
+
+
+def test_sweep_of_two_points_writes_table_and_figures(tmp_path):
+    spec = tmp_path / "gamma.json5"
+    spec.write_text("""{
+      // 2 points x 2 trials
+      study: {subjects: 2, reps: 1, envs: ["e1"], modes: ["gpf"], camera: "64x48",
+              max_trial_s: 4},
+      parameter: "gamma", values: [0.3, 0.65],
+    }""")
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "common.cli", "sweep", str(spec), "--out", str(out),
+           "--workers", "2"]
+    env = dict(os.environ, MUJOCO_GL="egl", PYTHONPATH=str(ROOT))
+    r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    table = (out / "sweep.md").read_text()
+    assert "| gamma | system | trials |" in table
+    assert "| 0.3 | GPF | 2 |" in table and "| **0.65** (paper) | GPF | 2 |" in table
+    for key in ("completion_time_s", "collisions", "average_force_n", "contention_n"):
+        assert (out / f"{key}.png").stat().st_size > 2000, key
+    summary = json.loads((out / "sweep.json").read_text())
+    assert summary["paper"] == {"haptics.gamma": 0.65}
+    for folder in ("gamma=0.3", "gamma=0.65"):
+        assert "Completion time" in (out / folder / "report.md").read_text()
+        recs = list((out / folder / "trials").glob("*.json"))
+        assert len(recs) == 2
+        assert json.loads(recs[0].read_text())["overrides"]["haptics.gamma"] in (0.3, 0.65)
+    # a second run resumes and has nothing left to run
+    r2 = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert r2.returncode == 0 and "resuming, 4 of 4 trials already done" in r2.stderr
+
+
+def test_sweep_rejects_bad_files(tmp_path):
+    from services.study.sweep import load_plan
+    cases = {
+        '{parameter: "gama", values: [1]}': "unknown study parameter",
+        '{parameter: "gamma", values: [2.0]}': "haptics.gamma",
+        '{parameter: "gamma"}': "non-empty list",
+        '{grid: {gamma: [0.5]}, parameter: "n", values: [1]}': "exactly one",
+        '{study: {subject: 2}, parameter: "n", values: [1]}': "unknown keys",
+        '{points: [{camera: "big"}]}': "camera",
+    }
+    for text, msg in cases.items():
+        f = tmp_path / "s.json5"
+        f.write_text(text)
+        with pytest.raises(ValueError, match=msg):
+            load_plan(f)
+
+
+def test_sweep_points_grid_and_operator_traits(tmp_path):
+    from services.study import knobs
+    from services.study.operator import SubjectParams
+    from services.study.sweep import load_plan
+    f = tmp_path / "g.json5"
+    f.write_text('{grid: {c: [25, 50], "operator.cruise_speed_mps": [0.5]}}')
+    plan = load_plan(f)
+    assert [p.label for p in plan.points] == [
+        "c=25,operator.cruise_speed_mps=0.5", "c=50,operator.cruise_speed_mps=0.5"]
+    assert knobs.default("c") == 50.0 and knobs.default("D") == 0.04
+    assert knobs.default("operator.cruise_speed_mps") == (0.55, 0.60)
+    spec = trial_specs(1, 1, ["e1"], ["lh"])[0]
+    cfg, subject = knobs.resolve(plan.points[0].overrides, spec)
+    assert cfg.memory.encoding_scale == 25 and subject.cruise_speed_mps == 0.5
+    drawn = SubjectParams.from_seed(spec.subject, spec.study_seed)
+    assert subject == dataclasses.replace(drawn, cruise_speed_mps=0.5)
+    assert knobs.resolve((), spec)[1] is None       # no trait overridden: drawn as usual
