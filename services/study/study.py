@@ -178,7 +178,7 @@ def analyse(trials: list[dict], modes=MODES) -> dict:
         complete = table[np.isfinite(table).all(axis=1)]
         entry = {"by_mode": per_trial,
                  "by_subject_mean": {m: mean_sem(table[:, j]) for j, m in enumerate(modes)}}
-        if len(complete) >= 2:
+        if len(complete) >= 2 and complete.shape[1] >= 2:   # one system: nothing to compare
             a = rm_anova(complete)
             entry["anova"] = {"F": a.f, "p": a.p, "df": [a.df_effect, a.df_error]}
             entry["posthoc"] = posthoc_paired(complete, [m.upper() for m in modes])

@@ -280,6 +280,7 @@ def plot_metric(summary: dict, key: str, label: str, path: Path) -> Path:
         ax.set_xticks(xs, ticks, rotation=20, fontsize=8)
     ax.set_xlabel(name if numeric else "point")
     ax.set_ylabel(label)
+    ax.margins(x=0.08)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
