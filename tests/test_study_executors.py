@@ -263,3 +263,11 @@ def test_sweep_points_grid_and_operator_traits(tmp_path):
     drawn = SubjectParams.from_seed(spec.subject, spec.study_seed)
     assert subject == dataclasses.replace(drawn, cruise_speed_mps=0.5)
     assert knobs.resolve((), spec)[1] is None       # no trait overridden: drawn as usual
+
+
+def test_example_sweep_file_loads():
+    from services.study.sweep import load_plan
+    plan = load_plan(ROOT / "examples" / "sweep-gamma.json5")
+    assert [dict(p.overrides)["haptics.gamma"] for p in plan.points] == [
+        0.45, 0.55, 0.65, 0.75, 0.85]
+    assert plan.options["subjects"] == 21 and plan.options["camera"] == "320x240"

@@ -292,8 +292,9 @@ def plot_metric(summary: dict, key: str, label: str, path: Path) -> Path:
 def main(argv=None) -> int:
     from services.study.executors import drive
     from services.study.study import add_executor_args, executor_from_args
-    p = argparse.ArgumentParser(prog="ame sweep", description=__doc__.split("\n\n")[0])
-    p.add_argument("file", help="sweep description (JSON5; see `ame sweep --help`)")
+    p = argparse.ArgumentParser(prog="ame sweep", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("file", help="sweep description (JSON5, the format above)")
     p.add_argument("--out", default=None, help="output folder (resumes if present)")
     add_executor_args(p)
     args = p.parse_args(argv)
