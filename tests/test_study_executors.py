@@ -271,3 +271,17 @@ def test_example_sweep_file_loads():
     assert [dict(p.overrides)["haptics.gamma"] for p in plan.points] == [
         0.45, 0.55, 0.65, 0.75, 0.85]
     assert plan.options["subjects"] == 21 and plan.options["camera"] == "320x240"
+
+
+def test_presets_and_command_line_overrides():
+    from services.study.presets import PRESETS, study_options
+    from services.study.study import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
+    paper = study_options("paper", {"subjects": None, "camera": None})
+    assert paper["subjects"] * len(paper["envs"]) * paper["reps"] * len(paper["modes"]) == 252
+    assert paper["camera"] == f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}"
+    assert paper["camera_rate_hz"] == STUDY_CAMERA_RATE_HZ == 10.0
+    assert study_options("paper", {"subjects": 3})["subjects"] == 3     # the option wins
+    assert study_options(None, {})["subjects"] == 8                     # the old default
+    assert set(PRESETS) == {"paper", "quick"}
+    with pytest.raises(ValueError, match="preset"):
+        study_options("fast", {})
