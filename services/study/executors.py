@@ -29,6 +29,7 @@ starts a private local Ray with ``workers`` CPUs; ``"auto"`` or
 
 from __future__ import annotations
 
+import argparse
 import json
 import multiprocessing as mp
 import os
@@ -341,6 +342,36 @@ def make_executor(name: str, workers: int, address: str | None = None,
     if name == "ray":
         return RayExecutor(workers, address, cpus_per_trial, gpus_per_trial, work=work)
     raise ValueError(f"executor must be one of {list(EXECUTORS)} (got {name!r})")
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_executor_args(p: argparse.ArgumentParser) -> None:
+    """--executor, --address, --workers, --cpus-per-trial, --gpus-per-trial (study, sweep)."""
+    p.add_argument("--executor", choices=EXECUTORS, default="local",
+                   help="local: spawned worker processes on this machine (default); "
+                        "ray: one Ray task per trial (pip install 'ame[ray]')")
+    p.add_argument("--address", default=None,
+                   help="ray only: omitted starts a local Ray on this machine; 'auto' or "
+                        "'ray://host:10001' joins a running cluster")
+    p.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1),
+                   help="local worker processes, or the CPUs of a local Ray (default: cores)")
+    p.add_argument("--cpus-per-trial", type=float, default=1.0,
+                   help="ray only: CPUs each trial task declares (default 1)")
+    p.add_argument("--gpus-per-trial", type=float, default=0.0,
+                   help="ray only: GPUs each trial task declares, for EGL rendering on a "
+                        "GPU node (e.g. 0.25: four trials share one GPU; default 0)")
+
+
+def executor_from_args(p: argparse.ArgumentParser, args):
+    if args.workers < 1:
+        p.error("--workers must be >= 1")
+    try:
+        return make_executor(args.executor, args.workers, args.address, args.cpus_per_trial,
+                             args.gpus_per_trial)
+    except (ValueError, RuntimeError) as e:
+        p.error(str(e))
 
 
 # --------------------------------------------------------------------------- driver

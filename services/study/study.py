@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from itertools import combinations
@@ -380,37 +379,9 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
     return path
 
 
-def add_executor_args(p: argparse.ArgumentParser) -> None:
-    """--executor, --address, --workers, --cpus-per-trial, --gpus-per-trial (study, sweep)."""
-    from services.study.executors import EXECUTORS
-    p.add_argument("--executor", choices=EXECUTORS, default="local",
-                   help="local: spawned worker processes on this machine (default); "
-                        "ray: one Ray task per trial (pip install 'ame[ray]')")
-    p.add_argument("--address", default=None,
-                   help="ray only: omitted starts a local Ray on this machine; 'auto' or "
-                        "'ray://host:10001' joins a running cluster")
-    p.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1),
-                   help="local worker processes, or the CPUs of a local Ray (default: cores)")
-    p.add_argument("--cpus-per-trial", type=float, default=1.0,
-                   help="ray only: CPUs each trial task declares (default 1)")
-    p.add_argument("--gpus-per-trial", type=float, default=0.0,
-                   help="ray only: GPUs each trial task declares, for EGL rendering on a "
-                        "GPU node (e.g. 0.25: four trials share one GPU; default 0)")
-
-
-def executor_from_args(p: argparse.ArgumentParser, args):
-    from services.study.executors import make_executor
-    if args.workers < 1:
-        p.error("--workers must be >= 1")
-    try:
-        return make_executor(args.executor, args.workers, args.address, args.cpus_per_trial,
-                             args.gpus_per_trial)
-    except (ValueError, RuntimeError) as e:
-        p.error(str(e))
-
-
 def main(argv=None) -> int:
     from services.study.pipeline import PipelineSettings
+    from services.study.executors import add_executor_args, executor_from_args
     from services.study.presets import PRESETS, study_options
     p = argparse.ArgumentParser(prog="ame study", description=__doc__.split("\n\n")[0])
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,

@@ -291,7 +291,7 @@ def plot_metric(summary: dict, key: str, label: str, path: Path) -> Path:
 
 def main(argv=None) -> int:
     from services.study.executors import drive
-    from services.study.study import add_executor_args, executor_from_args
+    from services.study.executors import add_executor_args, executor_from_args
     p = argparse.ArgumentParser(prog="ame sweep", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("file", help="sweep description (JSON5, the format above)")
