@@ -103,20 +103,6 @@ def write_record(job: TrialJob, record: dict) -> Path:
     return path
 
 
-def limit_threads(n: int) -> None:
-    """Keep a trial to the ``n`` CPUs it declared: the software rasteriser (llvmpipe,
-    read when the first GL context is made) and OpenCV would otherwise each start a
-    thread per core, and workers on every core then fight over them. Results do not
-    change (both split work by pixels). An explicit LP_NUM_THREADS wins."""
-    n = max(1, int(n))
-    os.environ.setdefault("LP_NUM_THREADS", str(n))
-    try:
-        import cv2
-    except ImportError:
-        return
-    cv2.setNumThreads(n)
-
-
 # --------------------------------------------------------------------------- local
 
 
@@ -124,7 +110,6 @@ def _worker_main(conn, work: Callable) -> None:
     """A spawned worker: run the jobs the driver sends until it sends None."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)    # Ctrl-C is the driver's to handle
     os.environ.setdefault("MUJOCO_GL", "egl")
-    limit_threads(1)
     while True:
         try:
             job = conn.recv()
@@ -243,8 +228,7 @@ class LocalExecutor:
 # --------------------------------------------------------------------------- ray
 
 
-def _ray_entry(work: Callable, job: TrialJob, threads: int) -> dict:
-    limit_threads(threads)
+def _ray_entry(work: Callable, job: TrialJob) -> dict:
     return work(job)
 
 
@@ -313,7 +297,7 @@ class RayExecutor:
                               max_retries=self.retries, retry_exceptions=False)(_ray_entry)
             work_ref = ray.put(self.work)
             for job in jobs:
-                pending[task.remote(work_ref, job, max(1, int(self.cpus_per_trial)))] = job
+                pending[task.remote(work_ref, job)] = job
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
