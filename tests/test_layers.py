@@ -46,6 +46,10 @@ STUDY = [
     "services.study.stats",
     "services.study.awareness",
     "services.study.gaze",
+    "services.study.executors",
+    "services.study.sweep",
+    "services.study.knobs",
+    "services.study.presets",
 ]
 LIVE_STUDY_TOOLS = {"services.study.demo", "services.study.operator_device"}
 
