@@ -27,10 +27,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench.report import Column, Report  # noqa: E402
-from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid,  # noqa: E402
-                           Odometry, RgbdFrame, SaliencyMap)
-from services.foxglove import convert as cv  # noqa: E402
 from common.geometry import yaw_quaternion  # noqa: E402
+from common.schema import (  # noqa: E402
+    AttentivenessMap,
+    HapticForce,
+    OccupancyGrid,
+    Odometry,
+    RgbdFrame,
+    SaliencyMap,
+)
+from services.foxglove import convert as cv  # noqa: E402
 
 
 def messages():
@@ -38,20 +44,34 @@ def messages():
     t = np.eye(4)
     # a smooth picture like the sim's renders (pure noise would make JPEG look far worse)
     rgb = cv2.GaussianBlur(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), (0, 0), 6)
-    frame = RgbdFrame(1.0, 1, 640, 480, (500.0, 500.0, 320.0, 240.0), rgb,
-                      rng.uniform(0.3, 9.0, (480, 640)).astype(np.float32), t)
+    frame = RgbdFrame(
+        1.0,
+        1,
+        640,
+        480,
+        (500.0, 500.0, 320.0, 240.0),
+        rgb,
+        rng.uniform(0.3, 9.0, (480, 640)).astype(np.float32),
+        t,
+    )
     sal = SaliencyMap(1.0, 1, "itti", rng.uniform(0, 1, (120, 160)).astype(np.float32))
-    occ = OccupancyGrid(1.0, 1, 0.02, (-10.0, -10.0),
-                        rng.choice(np.array([-1, 0, 100], np.int8), (1000, 1000)))
-    att = AttentivenessMap(1.0, 1, 0.02, (-4.0, -4.0),
-                           rng.uniform(0, 1, (400, 400)).astype(np.float32))
+    occ = OccupancyGrid(
+        1.0, 1, 0.02, (-10.0, -10.0), rng.choice(np.array([-1, 0, 100], np.int8), (1000, 1000))
+    )
+    att = AttentivenessMap(
+        1.0, 1, 0.02, (-4.0, -4.0), rng.uniform(0, 1, (400, 400)).astype(np.float32)
+    )
     odom = Odometry(1.0, 1, (0.5, 0.2, 0.0), yaw_quaternion(0.3), (0.1, 0, 0), (0, 0, 0.1))
     force = HapticForce(1.0, 1, "amgpf", (2.0, -1.0), force_gpf=(3.0, -1.5))
     # (name, message, bridge bound Hz, service publish Hz)
-    return frame, [("RgbdFrame 640x480", frame, 10, 10), ("SaliencyMap 160x120", sal, 10, 10),
-                   ("OccupancyGrid 1000x1000", occ, 2, 2),
-                   ("AttentivenessMap 400x400", att, 2, 10),
-                   ("Odometry", odom, 50, 200), ("HapticForce", force, 50, 1000)]
+    return frame, [
+        ("RgbdFrame 640x480", frame, 10, 10),
+        ("SaliencyMap 160x120", sal, 10, 10),
+        ("OccupancyGrid 1000x1000", occ, 2, 2),
+        ("AttentivenessMap 400x400", att, 2, 10),
+        ("Odometry", odom, 50, 200),
+        ("HapticForce", force, 50, 1000),
+    ]
 
 
 def median_us(fn, reps: int) -> float:
@@ -72,12 +92,20 @@ def serialise(outs):
 def run(reps: int, rep: Report) -> None:
     cv2.setNumThreads(1)
     frame, rows = messages()
-    table = rep.table("per message", [
-        Column("message", width=24), "variant", Column("outputs", "", "d"),
-        Column("decode", "us", ".0f"),
-        Column("convert", "us", ".0f"), Column("serialise", "us", ".0f"),
-        Column("convert / decode", "", ".1f"), Column("core at bound", "%", ".2f"),
-        Column("core recording", "%", ".2f")])
+    table = rep.table(
+        "per message",
+        [
+            Column("message", width=24),
+            "variant",
+            Column("outputs", "", "d"),
+            Column("decode", "us", ".0f"),
+            Column("convert", "us", ".0f"),
+            Column("serialise", "us", ".0f"),
+            Column("convert / decode", "", ".1f"),
+            Column("core at bound", "%", ".2f"),
+            Column("core recording", "%", ".2f"),
+        ],
+    )
     for variant in ("jpeg", "raw"):
         conv = cv.Converter(cv.ConvertOptions(camera_format=variant))
         conv.observe(frame)
@@ -92,8 +120,17 @@ def run(reps: int, rep: Report) -> None:
             con = median_us(lambda m=msg, c=conv: c.convert(m, time.time_ns()), reps)
             ser = median_us(lambda o=outs: serialise(o), reps)
             per = con + ser
-            table.row(name, variant, len(outs), dec, con, ser, con / dec, per * bound_hz / 1e4,
-                      per * pub_hz / 1e4)
+            table.row(
+                name,
+                variant,
+                len(outs),
+                dec,
+                con,
+                ser,
+                con / dec,
+                per * bound_hz / 1e4,
+                per * pub_hz / 1e4,
+            )
 
 
 def main() -> None:

@@ -72,12 +72,13 @@ def naive_force(xs, ys, attn, robot, vel, p: GpfParams, gamma: float):
         fx = fy = wsum = 0.0
         for r, fac, tx, ty in cells:
             ra = r * fac if use_attention else r
-            w = ra ** p.n
+            w = ra**p.n
             wsum += w
             fx += w * ra * tx
             fy += w * ra * ty
-        return (0.0, 0.0) if wsum <= 0 else (fx / wsum * p.force_scale_n,
-                                             fy / wsum * p.force_scale_n)
+        return (
+            (0.0, 0.0) if wsum <= 0 else (fx / wsum * p.force_scale_n, fy / wsum * p.force_scale_n)
+        )
 
     return total(True), total(False)
 
@@ -132,8 +133,10 @@ def rect_cells(x0, x1, y0, y1, res=0.02):
 def synthetic_rows(p: GpfParams) -> list[tuple]:
     """A 1.2 m x 0.6 m desk whose front face is at y = 0; robot at (0, -c)."""
     rows = []
-    for label, cells in (("desk top filled 1.2x0.6", rect_cells(-0.6, 0.6, 0.0, 0.6)),
-                         ("desk front face only", rect_cells(-0.6, 0.6, 0.0, 0.02))):
+    for label, cells in (
+        ("desk top filled 1.2x0.6", rect_cells(-0.6, 0.6, 0.0, 0.6)),
+        ("desk front face only", rect_cells(-0.6, 0.6, 0.0, 0.02)),
+    ):
         for c in (0.35, 0.40, 0.45):
             f = forces(cells[0], cells[1], None, (0.0, -c), (0.0, 0.0), p)
             rows.append((label, f"{c:.2f} m from face", float(np.hypot(*f.gpf))))
@@ -144,7 +147,8 @@ def env_grid(env_name: str, res: float = 0.02):
     """Ground-truth occupancy of an environment: obstacle footprints rasterised."""
     import mujoco
 
-    from services.sim.envs import build_spec, extract_obstacles as env_obstacles, load_env
+    from services.sim.envs import build_spec, load_env
+    from services.sim.envs import extract_obstacles as env_obstacles
 
     env = load_env(env_name)
     model = build_spec(env, 0.002).compile()
@@ -176,8 +180,15 @@ def env_rows(p: GpfParams) -> list[tuple]:
         for area in env.working_areas:
             xs, ys = extract_obstacles(grid, origin, 0.02, area.center, p.obstacle_radius_m)
             f = forces(xs, ys, np.ones(xs.size), area.center, (0.0, 0.0), p)
-            rows.append((f"{env.name}/{area.name}", area.center, float(np.hypot(*f.gpf)),
-                         float(np.hypot(*f.amgpf)), xs.size))
+            rows.append(
+                (
+                    f"{env.name}/{area.name}",
+                    area.center,
+                    float(np.hypot(*f.gpf)),
+                    float(np.hypot(*f.amgpf)),
+                    xs.size,
+                )
+            )
     return rows
 
 
@@ -185,9 +196,14 @@ def env_rows(p: GpfParams) -> list[tuple]:
 
 
 def odom_at(seq: int, y: float) -> Odometry:
-    return Odometry(stamp=time.time(), seq=seq, position=(0.0, y, 0.0),
-                    orientation=(1.0, 0.0, 0.0, 0.0), linear_velocity=(0.0, 0.0, 0.0),
-                    angular_velocity=(0.0, 0.0, 0.0))
+    return Odometry(
+        stamp=time.time(),
+        seq=seq,
+        position=(0.0, y, 0.0),
+        orientation=(1.0, 0.0, 0.0, 0.0),
+        linear_velocity=(0.0, 0.0, 0.0),
+        angular_velocity=(0.0, 0.0, 0.0),
+    )
 
 
 def desk_grid() -> OccupancyGrid:
@@ -206,9 +222,20 @@ class NodeRun:
         self.router = zenoh.open(router_config(self.endpoint))
         self.session = zenoh.open(client_config(self.endpoint))
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "services.haptics", "--connect", self.endpoint,
-             "--log-level", "ERROR", "--set", f"realtime_priority={realtime_priority}"],
-            cwd=ROOT, start_new_session=True)
+            [
+                sys.executable,
+                "-m",
+                "services.haptics",
+                "--connect",
+                self.endpoint,
+                "--log-level",
+                "ERROR",
+                "--set",
+                f"realtime_priority={realtime_priority}",
+            ],
+            cwd=ROOT,
+            start_new_session=True,
+        )
         self.stamps: list[tuple[int, float]] = []
         self.on_force = None
         self.record = False
@@ -237,8 +264,13 @@ class NodeRun:
 
 def feed(run: NodeRun, stop: threading.Event, y: float = -0.40):
     grid = desk_grid()
-    attn = AttentivenessMap(stamp=time.time(), seq=1, resolution_m=0.02, origin=(-2.0, -2.0),
-                            data=np.full((200, 200), 0.5, np.float32))
+    attn = AttentivenessMap(
+        stamp=time.time(),
+        seq=1,
+        resolution_m=0.02,
+        origin=(-2.0, -2.0),
+        data=np.full((200, 200), 0.5, np.float32),
+    )
     seq = 0
     next_map = 0.0
     while not stop.is_set():
@@ -268,9 +300,14 @@ def loop_period(run: NodeRun, seconds: float) -> dict:
     st = np.array([x for _, x in run.stamps])
     consecutive = np.diff(seqs) == 1
     periods = np.diff(st)[consecutive] * 1e3
-    return {"n": int(periods.size), "lost": int((np.diff(seqs) - 1).clip(0).sum()),
-            "median": float(np.median(periods)), "p99": float(np.percentile(periods, 99)),
-            "max": float(periods.max()), "over_1p5": int((periods > 1.5).sum())}
+    return {
+        "n": int(periods.size),
+        "lost": int((np.diff(seqs) - 1).clip(0).sum()),
+        "median": float(np.median(periods)),
+        "p99": float(np.percentile(periods, 99)),
+        "max": float(periods.max()),
+        "over_1p5": int((periods > 1.5).sum()),
+    }
 
 
 _last_status = {"s": None}
@@ -303,8 +340,9 @@ def latency(run: NodeRun, p: GpfParams, samples: int) -> dict:
     grid = desk_grid()
     expect = {}
     for y in (-0.40, -0.60):
-        xs, ys = extract_obstacles(grid.data, grid.origin, grid.resolution_m, (0.0, y),
-                                   p.obstacle_radius_m + 0.5)
+        xs, ys = extract_obstacles(
+            grid.data, grid.origin, grid.resolution_m, (0.0, y), p.obstacle_radius_m + 0.5
+        )
         expect[y] = forces(xs, ys, None, (0.0, y), (0.0, 0.0), p).gpf  # attentiveness absent
     run.session.put(K.map_occupancy, grid.encode())
     pending = {"y": None, "t0": None}
@@ -335,8 +373,12 @@ def latency(run: NodeRun, p: GpfParams, samples: int) -> dict:
         run.session.put(K.map_occupancy, grid.encode()) if k % 20 == 0 else None
     run.on_force = None
     ms = np.array(lat[5:]) * 1e3
-    return {"n": int(ms.size), "median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
-            "max": float(ms.max())}
+    return {
+        "n": int(ms.size),
+        "median": float(np.median(ms)),
+        "p95": float(np.percentile(ms, 95)),
+        "max": float(ms.max()),
+    }
 
 
 # ---------------------------------------------------------------- main
@@ -349,22 +391,35 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-node", action="store_true", help="only computation + calibration")
     args = ap.parse_args(argv)
     cfg = HapticsConfig()
-    p = cfg                   # the config section is the core's GpfParams
+    p = cfg  # the config section is the core's GpfParams
 
     rep = Report("bench_haptics", args)
     print("## 1. Force computation (AMGPF + GPF pair per tick), median")
-    t = rep.table("force computation (AMGPF + GPF pair per tick), median", [
-        Column("cells", "", "d"), Column("vectorised", "us", ".1f"),
-        Column("naive loop", "us", ".1f"), Column("speed-up", "x", ".0f"),
-        Column("target", "us", ".0f")])
+    t = rep.table(
+        "force computation (AMGPF + GPF pair per tick), median",
+        [
+            Column("cells", "", "d"),
+            Column("vectorised", "us", ".1f"),
+            Column("naive loop", "us", ".1f"),
+            Column("speed-up", "x", ".0f"),
+            Column("target", "us", ".0f"),
+        ],
+    )
     for n, vec, naive, sp, target in bench_compute(p):
         t.row(n, vec, naive, sp, target)
 
-    print("\n## 4. GPF calibration (robot static, defaults: alpha %.2f, G %.2f, force_scale %.1f N,"
-          " footprint %.2f m)" % (p.alpha, p.gain, p.force_scale_n, p.footprint_radius_m))
-    t = rep.table("GPF calibration, synthetic geometry", [
-        Column("geometry", width=28), Column("robot", width=18),
-        Column("GPF magnitude", "N", ".2f")])
+    print(
+        "\n## 4. GPF calibration (robot static, defaults: alpha %.2f, G %.2f, force_scale %.1f N,"
+        " footprint %.2f m)" % (p.alpha, p.gain, p.force_scale_n, p.footprint_radius_m)
+    )
+    t = rep.table(
+        "GPF calibration, synthetic geometry",
+        [
+            Column("geometry", width=28),
+            Column("robot", width=18),
+            Column("GPF magnitude", "N", ".2f"),
+        ],
+    )
     for label, where, mag in synthetic_rows(p):
         t.row(label, where, mag)
     try:
@@ -374,45 +429,81 @@ def main(argv=None) -> int:
         rows = []
     if rows:
         print()
-        t = rep.table("GPF calibration, E1/E2 working areas", [
-            Column("working area (centre)", width=36), Column("cells", "", "d"),
-            Column("GPF magnitude", "N", ".2f"), Column("AMGPF magnitude, m=1", "N", ".2f")])
+        t = rep.table(
+            "GPF calibration, E1/E2 working areas",
+            [
+                Column("working area (centre)", width=36),
+                Column("cells", "", "d"),
+                Column("GPF magnitude", "N", ".2f"),
+                Column("AMGPF magnitude, m=1", "N", ".2f"),
+            ],
+        )
         for name, centre, gpf, amgpf, n in rows:
             t.row(f"{name} {tuple(round(c, 2) for c in centre)}", n, gpf, amgpf)
         g = [r[2] for r in rows]
         t.row("mean over working areas", None, float(np.mean(g)), None)
         print()
-        rep.note(f"GPF magnitude over working areas: mean {np.mean(g):.2f} N, min {min(g):.2f}, "
-                 f"max {max(g):.2f} (paper: ~10 N)")
+        rep.note(
+            f"GPF magnitude over working areas: mean {np.mean(g):.2f} N, min {min(g):.2f}, "
+            f"max {max(g):.2f} (paper: ~10 N)"
+        )
 
     if args.skip_node:
         rep.save()
         return 0
-    print(f"\n## 2. 1 kHz loop period (own process, {args.seconds:.0f} s each, from HapticForce "
-          "source stamps; 1 800 cells in range, odometry 100 Hz, maps 10 Hz)")
-    t = rep.table("1 kHz loop period", [
-        Column("scheduling", width=22), Column("periods", "", "d"), Column("lost", "", "d"),
-        Column("median", "ms", ".3f"), Column("p99", "ms", ".3f"), Column("max", "ms", ".2f"),
-        Column("> 1.5 ms", "", "d"), "target"])
+    print(
+        f"\n## 2. 1 kHz loop period (own process, {args.seconds:.0f} s each, from HapticForce "
+        "source stamps; 1 800 cells in range, odometry 100 Hz, maps 10 Hz)"
+    )
+    t = rep.table(
+        "1 kHz loop period",
+        [
+            Column("scheduling", width=22),
+            Column("periods", "", "d"),
+            Column("lost", "", "d"),
+            Column("median", "ms", ".3f"),
+            Column("p99", "ms", ".3f"),
+            Column("max", "ms", ".2f"),
+            Column("> 1.5 ms", "", "d"),
+            "target",
+        ],
+    )
     for label, prio in (("normal (default)", 0), ("SCHED_FIFO 10", 10)):
         run = NodeRun(prio)
         try:
             lp = loop_period(run, args.seconds)
         finally:
             run.close()
-        t.row(label, lp["n"], lp["lost"], lp["median"], lp["p99"], lp["max"], lp["over_1p5"],
-              "p99 <= 1.5 ms")
-    print("\n## 3. Odometry in -> force out through Zenoh (router + client here, node process,"
-          " normal scheduling)")
+        t.row(
+            label,
+            lp["n"],
+            lp["lost"],
+            lp["median"],
+            lp["p99"],
+            lp["max"],
+            lp["over_1p5"],
+            "p99 <= 1.5 ms",
+        )
+    print(
+        "\n## 3. Odometry in -> force out through Zenoh (router + client here, node process,"
+        " normal scheduling)"
+    )
     run = NodeRun()
     try:
         _got_ok_after_feed(run)
         la = latency(run, p, args.latency_samples)
     finally:
         run.close()
-    t = rep.table("odometry in -> force out through Zenoh", [
-        Column("samples", "", "d"), Column("median", "ms", ".3f"), Column("p95", "ms", ".3f"),
-        Column("max", "ms", ".2f"), "target"])
+    t = rep.table(
+        "odometry in -> force out through Zenoh",
+        [
+            Column("samples", "", "d"),
+            Column("median", "ms", ".3f"),
+            Column("p95", "ms", ".3f"),
+            Column("max", "ms", ".2f"),
+            "target",
+        ],
+    )
     t.row(la["n"], la["median"], la["p95"], la["max"], "p95 <= 3 ms")
     rep.save()
     return 0

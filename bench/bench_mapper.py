@@ -33,11 +33,13 @@ def scene_frames(n_poses: int, width: int, height: int):
     """A 10 m x 8 m room with furniture, seen from poses along a path."""
     rng = np.random.default_rng(0)
     boxes = room(8.0) + [
-        Box((2.0, 1.0, 0.0), (2.6, 1.8, 0.75), 0.8), Box((5.0, 5.5, 0.0), (5.5, 6.0, 1.0), 0.6),
-        Box((6.5, 1.0, 0.0), (7.9, 1.4, 1.8), 0.4), Box((3.5, 6.8, 0.0), (4.5, 7.9, 0.45), 0.9),
+        Box((2.0, 1.0, 0.0), (2.6, 1.8, 0.75), 0.8),
+        Box((5.0, 5.5, 0.0), (5.5, 6.0, 1.0), 0.6),
+        Box((6.5, 1.0, 0.0), (7.9, 1.4, 1.8), 0.4),
+        Box((3.5, 6.8, 0.0), (4.5, 7.9, 0.45), 0.9),
         Box((4.2, 3.0, 0.0), (4.5, 3.3, 1.1), 0.7),
     ]
-    off = np.array([0.0071, 0.0043, 0.0])          # faces off the cell boundaries
+    off = np.array([0.0071, 0.0043, 0.0])  # faces off the cell boundaries
     boxes = [Box(tuple(np.add(b.lo, off)), tuple(np.add(b.hi, off)), b.saliency) for b in boxes]
     K = intrinsics(width, height, hfov_deg=69.5)
     frames = []
@@ -52,7 +54,7 @@ def scene_frames(n_poses: int, width: int, height: int):
 
 def time_core(frames, n: int, params: MapperParams):
     rp, occ = Reprojector(params), OccupancyMap(params)
-    for depth, K, T, sal in frames:                 # warm-up: caches, first tiles
+    for depth, K, T, sal in frames:  # warm-up: caches, first tiles
         p = rp.project(depth, K, T, sal)
         occ.integrate(p.touched, p.occupied)
     out, cells = [], []
@@ -97,22 +99,36 @@ def main(argv=None) -> int:
     frames = scene_frames(8, 640, 480)
     base = MapperParams()
     pts = [int(np.count_nonzero(f[0])) for f in frames]
-    print(f"640x480 depth, {len(frames)} poses in a furnished 8 m room, "
-          f"median {int(statistics.median(pts))} valid pixels per frame; beta = 0.02 m")
-    print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
-          "(wall-clock times suffer on a shared machine; cpu ms = this thread's CPU time)")
-    t = rep.table("per 640x480 depth frame", [
-        Column("variant", width=34), Column("median", "ms", ".2f"), Column("p90", "ms", ".2f"),
-        Column("cpu", "ms", ".2f"), Column("frames", "", "d"), Column("vis cells", "", "d"),
-        Column(f"<= {TARGET_MS:g} ms")])
+    print(
+        f"640x480 depth, {len(frames)} poses in a furnished 8 m room, "
+        f"median {int(statistics.median(pts))} valid pixels per frame; beta = 0.02 m"
+    )
+    print(
+        f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
+        "(wall-clock times suffer on a shared machine; cpu ms = this thread's CPU time)"
+    )
+    t = rep.table(
+        "per 640x480 depth frame",
+        [
+            Column("variant", width=34),
+            Column("median", "ms", ".2f"),
+            Column("p90", "ms", ".2f"),
+            Column("cpu", "ms", ".2f"),
+            Column("frames", "", "d"),
+            Column("vis cells", "", "d"),
+            Column(f"<= {TARGET_MS:g} ms"),
+        ],
+    )
     med = row(t, "core (max_rays=256, default)", *time_core(frames, args.frames, base), TARGET_MS)
     for rays in (0, 1024):
         p = MapperParams(max_rays=rays)
         row(t, f"core (max_rays={rays})", *time_core(frames, args.frames, p))
     naive = row(t, "naive reference (max_rays=256)", *time_naive(frames, args.naive_frames, base))
     print()
-    rep.note(f"core vs naive: {naive / med:.1f}x faster; target {TARGET_MS} ms: "
-             f"{'PASS' if med <= TARGET_MS else 'FAIL'}")
+    rep.note(
+        f"core vs naive: {naive / med:.1f}x faster; target {TARGET_MS} ms: "
+        f"{'PASS' if med <= TARGET_MS else 'FAIL'}"
+    )
     rep.save()
     return 0 if med <= TARGET_MS else 1
 

@@ -35,8 +35,8 @@ from common.keys import Keys  # noqa: E402
 from common.schema import AttentivenessMap  # noqa: E402
 from common.testing import client_config, free_port, router_config, start_service_thread  # noqa: E402,E501
 from services.memory.core import AttentivenessMemory, MemoryParams  # noqa: E402
-from services.memory.reference import EagerMemory  # noqa: E402
 from services.memory.node import MemoryNode  # noqa: E402
+from services.memory.reference import EagerMemory  # noqa: E402
 
 RES = 0.02
 N_VISIBLE = 20_000
@@ -60,7 +60,7 @@ def explore(mem, side_m: float) -> None:
     rows_per = max(1, N_VISIBLE // n)
     t = -1000.0
     for j0 in range(0, n, rows_per):
-        jj, ii = np.mgrid[j0: min(n, j0 + rows_per), 0:n]
+        jj, ii = np.mgrid[j0 : min(n, j0 + rows_per), 0:n]
         cells = np.stack([ii.ravel(), jj.ravel()], 1).astype(np.int32) - n // 2
         mem.update(t, cells, np.full(len(cells), 0.5, np.float32))
         t += 0.1
@@ -103,19 +103,29 @@ def bench_updates(n_updates: int, rep: Report) -> tuple[dict, bool]:
     for side, label in ((3.16, "10 m^2"), (100.0, "10 000 m^2")):
         lazy = AttentivenessMemory(MemoryParams())
         explore(lazy, side)
-        lazy.update(-1.0, *sets[0])                          # warm-up in the visible region
+        lazy.update(-1.0, *sets[0])  # warm-up in the visible region
         res[("lazy", label)] = stats(time_updates(lazy, sets, 0.0)) + (lazy.n_tiles,)
         del lazy
         eager = EagerAt(side)
         n_eager = min(n_updates, 10 if side < 50 else 3)
         res[("eager", label)] = stats(time_updates(eager, sets[:n_eager], 0.0)) + (None,)
         del eager
-    print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
-          "(cpu ms = this thread's CPU time)")
-    table = rep.table("update, 20 000 visible cells", [
-        Column("update, 20 000 visible cells", width=30), Column("explored", width=10),
-        Column("median", "ms", ".3f"), Column("p90", "ms", ".3f"), Column("cpu", "ms", ".3f"),
-        Column("n", "", "d"), Column("tiles", "", "d")])
+    print(
+        f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
+        "(cpu ms = this thread's CPU time)"
+    )
+    table = rep.table(
+        "update, 20 000 visible cells",
+        [
+            Column("update, 20 000 visible cells", width=30),
+            Column("explored", width=10),
+            Column("median", "ms", ".3f"),
+            Column("p90", "ms", ".3f"),
+            Column("cpu", "ms", ".3f"),
+            Column("n", "", "d"),
+            Column("tiles", "", "d"),
+        ],
+    )
     for (kind, label), (med, p90, n, cpu, tiles) in res.items():
         name = "lazy tiles (core)" if kind == "lazy" else "eager dense (naive baseline)"
         table.row(name, label, med, p90, cpu, n, tiles if tiles else None)
@@ -123,9 +133,11 @@ def bench_updates(n_updates: int, rep: Report) -> tuple[dict, bool]:
     diff = abs(big - small) / small
     ok = max(small, big) <= 1.0 and diff < 0.2
     print()
-    rep.note(f"lazy: {small:.3f} ms vs {big:.3f} ms (10 m^2 vs 10 000 m^2), "
-             f"differ {100 * diff:.1f} % (< 20 %: {'PASS' if diff < 0.2 else 'FAIL'}); <= 1 ms: "
-             f"{'PASS' if max(small, big) <= 1.0 else 'FAIL'}")
+    rep.note(
+        f"lazy: {small:.3f} ms vs {big:.3f} ms (10 m^2 vs 10 000 m^2), "
+        f"differ {100 * diff:.1f} % (< 20 %: {'PASS' if diff < 0.2 else 'FAIL'}); <= 1 ms: "
+        f"{'PASS' if max(small, big) <= 1.0 else 'FAIL'}"
+    )
     return res, ok
 
 
@@ -144,10 +156,10 @@ def bench_queries(n_queries: int, rep: Report) -> bool:
     keys = Keys()
     try:
         with node.node.lock:
-            explore(node.node.mem, 100.0)                    # 10 000 m^2 explored
+            explore(node.node.mem, 100.0)  # 10 000 m^2 explored
             node.node.mem.update(0.0, *visible_sets(1, np.random.default_rng(1))[0])
         mem = node.node.mem
-        i0, j0, i1, j1 = -250, -250, 250, 250                # 10 m x 10 m
+        i0, j0, i1, j1 = -250, -250, 250, 250  # 10 m x 10 m
         rows = []
         t = []
         for _ in range(n_queries):
@@ -162,28 +174,40 @@ def bench_queries(n_queries: int, rep: Report) -> bool:
             t.append(time.perf_counter() - t1)
         rows.append(("in-process, per-cell lookup (baseline)", t))
         sel = f"{keys.map_attentiveness}?x0=-5;y0=-5;x1=5;y1=5"
-        for fmt, decode in (("msgpack", lambda b: AttentivenessMap.decode(b).data),
-                            ("json", lambda b: json.loads(b)["data"])):
+        for fmt, decode in (
+            ("msgpack", lambda b: AttentivenessMap.decode(b).data),
+            ("json", lambda b: json.loads(b)["data"]),
+        ):
             t = []
             for _ in range(n_queries if fmt == "msgpack" else max(3, n_queries // 5)):
                 t1 = time.perf_counter()
-                replies = list(session.get(sel + (";format=json" if fmt == "json" else ""),
-                                           timeout=5.0))
+                replies = list(
+                    session.get(sel + (";format=json" if fmt == "json" else ""), timeout=5.0)
+                )
                 data = decode(replies[0].ok.payload.to_bytes())
                 t.append(time.perf_counter() - t1)
             rows.append((f"through Zenoh, get + decode, {fmt}", t))
             assert len(data) == 500
         print()
         title = "10 m x 10 m window (500 x 500), 10 000 m^2 map"
-        table = rep.table(title, [Column(title, width=48), Column("median", "ms", ".2f"),
-                                  Column("p90", "ms", ".2f"), Column("n", "", "d")])
+        table = rep.table(
+            title,
+            [
+                Column(title, width=48),
+                Column("median", "ms", ".2f"),
+                Column("p90", "ms", ".2f"),
+                Column("n", "", "d"),
+            ],
+        )
         for name, ts in rows:
             med, p90, n, _ = stats(ts)
             table.row(name, med, p90, n)
         e2e = stats(rows[2][1])[0]
         print()
-        rep.note(f"window through Zenoh (msgpack): {e2e:.2f} ms (<= 20 ms: "
-                 f"{'PASS' if e2e <= 20 else 'FAIL'})")
+        rep.note(
+            f"window through Zenoh (msgpack): {e2e:.2f} ms (<= 20 ms: "
+            f"{'PASS' if e2e <= 20 else 'FAIL'})"
+        )
         return e2e <= 20
     finally:
         session.close()

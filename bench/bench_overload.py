@@ -37,45 +37,88 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=60.0, help="seconds per variant")
     ap.add_argument("--factors", default="1,3", help="rate factors to compare (default 1,3)")
-    ap.add_argument("--full-rate", action="store_true",
-                    help="haptics at its shipped 1 kHz (default: 250 Hz, to share the CPU)")
+    ap.add_argument(
+        "--full-rate",
+        action="store_true",
+        help="haptics at its shipped 1 kHz (default: 250 Hz, to share the CPU)",
+    )
     args = ap.parse_args(argv)
     rep = Report("bench_overload", args)
     results = []
     for factor in (float(f) for f in args.factors.split(",")):
         with tempfile.TemporaryDirectory() as tmp:
-            print(f"running {factor:g}x ({factor * 10:g} Hz) for {args.duration:g} s ...",
-                  flush=True)
-            results.append((factor, run_overload(Path(tmp), args.duration, factor,
-                                                 light=not args.full_rate)))
+            print(
+                f"running {factor:g}x ({factor * 10:g} Hz) for {args.duration:g} s ...", flush=True
+            )
+            results.append(
+                (factor, run_overload(Path(tmp), args.duration, factor, light=not args.full_rate))
+            )
     warm = min(10.0, args.duration / 3)
     print()
-    counts = rep.table("frames", [
-        Column("factor", "x", "g"), Column("frames sent", "", "d"), Column("rate", "Hz", "g"),
-        Column("duration", "s", "g"), Column("saliency maps", "", "d"),
-        Column("saliency", "%", ".0f"), Column("map/visible", "", "d"),
-        Column("map/visible", "%", ".0f"), "dropped_stale", "service exited"])
+    counts = rep.table(
+        "frames",
+        [
+            Column("factor", "x", "g"),
+            Column("frames sent", "", "d"),
+            Column("rate", "Hz", "g"),
+            Column("duration", "s", "g"),
+            Column("saliency maps", "", "d"),
+            Column("saliency", "%", ".0f"),
+            Column("map/visible", "", "d"),
+            Column("map/visible", "%", ".0f"),
+            "dropped_stale",
+            "service exited",
+        ],
+    )
     for factor, r in results:
         sent = max(r.frames_sent, 1)
         n_sal, n_vis = len(r.saliency_latency_s), len(r.visible_latency_s)
-        counts.row(factor, r.frames_sent, r.rate_hz, r.duration_s, n_sal, 100 * n_sal / sent,
-                   n_vis, 100 * n_vis / sent, str(r.dropped()), str(r.exited))
+        counts.row(
+            factor,
+            r.frames_sent,
+            r.rate_hz,
+            r.duration_s,
+            n_sal,
+            100 * n_sal / sent,
+            n_vis,
+            100 * n_vis / sent,
+            str(r.dropped()),
+            str(r.exited),
+        )
     print()
-    lat = rep.table("latency from publishing a frame", [
-        Column("factor", "x", "g"), Column("to", width=20), Column("part", width=11),
-        Column("p50", "ms", ".1f"), Column("p95", "ms", ".1f"), Column("p99", "ms", ".1f"),
-        Column("max", "ms", ".1f"), Column("n", "", "d")])
+    lat = rep.table(
+        "latency from publishing a frame",
+        [
+            Column("factor", "x", "g"),
+            Column("to", width=20),
+            Column("part", width=11),
+            Column("p50", "ms", ".1f"),
+            Column("p95", "ms", ".1f"),
+            Column("p99", "ms", ".1f"),
+            Column("max", "ms", ".1f"),
+            Column("n", "", "d"),
+        ],
+    )
     for factor, r in results:
         for which, label in (("saliency", "saliency"), ("visible", "map/visible")):
             first, last = r.thirds(which)
-            for part, values in (("all", r.latencies(which)), ("first third", first),
-                                 ("last third", last)):
+            for part, values in (
+                ("all", r.latencies(which)),
+                ("first third", first),
+                ("last third", last),
+            ):
                 lat.row(factor, label, part, *_latency(percentiles(values)))
     print()
-    mem = rep.table(f"RSS after {warm:g} s warm-up, peak and at the end", [
-        Column("factor", "x", "g"), Column("service", width=9),
-        Column("after warm-up", "MB", ".1f"), Column("peak", "MB", ".1f"),
-        Column("end", "MB", ".1f")])
+    mem = rep.table(
+        f"RSS after {warm:g} s warm-up, peak and at the end",
+        [
+            Column("factor", "x", "g"),
+            Column("service", width=9),
+            Column("after warm-up", "MB", ".1f"),
+            Column("peak", "MB", ".1f"),
+            Column("end", "MB", ".1f"),
+        ],
+    )
     for factor, r in results:
         rss = r.rss_summary(warm)
         for name in SERVICES:

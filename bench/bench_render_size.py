@@ -40,20 +40,24 @@ def obstacle_cells(perception: Perception, obstacle, margin_m: float = 0.06):
     (ox, oy), grid = perception.occ.window(min(xs) - r, min(ys) - r, max(xs) + r, max(ys) + r)
     rows, cols = np.nonzero(grid == 100)
     cx, cy = ox + (cols + 0.5) * res, oy + (rows + 0.5) * res
-    keep = np.array([obstacle.distance_m((x, y)) <= margin_m
-                     for x, y in zip(cx, cy, strict=True)],
-                    dtype=bool)
+    keep = np.array(
+        [obstacle.distance_m((x, y)) <= margin_m for x, y in zip(cx, cy, strict=True)], dtype=bool
+    )
     return (np.floor(cx[keep] / res).astype(np.int64), np.floor(cy[keep] / res).astype(np.int64))
 
 
-def time_to_half(size: tuple[int, int], rate_hz: float, distance_m: float,
-                 horizon_s: float) -> dict:
+def time_to_half(
+    size: tuple[int, int], rate_hz: float, distance_m: float, horizon_s: float
+) -> dict:
     w, h = size
-    sim = SimCore("e1_hallway", SimSettings(camera=CameraSpec(width=w, height=h),
-                                            camera_rate_hz=rate_hz), seed=1)
+    sim = SimCore(
+        "e1_hallway",
+        SimSettings(camera=CameraSpec(width=w, height=h), camera_rate_hz=rate_hz),
+        seed=1,
+    )
     ws = next(o for o in sim.obstacles if o.name == "workstation_1")
     area = sim.env.working_areas[0]
-    face_y = area.center[1] + 0.40                    # the workstation's front face
+    face_y = area.center[1] + 0.40  # the workstation's front face
     sim.place((area.center[0], face_y - distance_m), yaw_deg=90.0)
     perception = Perception(Configs())
     period = 1.0 / rate_hz
@@ -74,8 +78,13 @@ def time_to_half(size: tuple[int, int], rate_hz: float, distance_m: float,
         if math.isnan(t_half) and m >= 0.5:
             t_half = t
     sim.close()
-    return {"size": f"{w}x{h}", "t_half_s": t_half, "m": at, "cells": int(len(i)),
-            "wall_per_frame_ms": 1000 * (time.perf_counter() - wall0) / n}
+    return {
+        "size": f"{w}x{h}",
+        "t_half_s": t_half,
+        "m": at,
+        "cells": int(len(i)),
+        "wall_per_frame_ms": 1000 * (time.perf_counter() - wall0) / n,
+    }
 
 
 def main() -> int:
@@ -88,19 +97,35 @@ def main() -> int:
     sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes]
     rows = [time_to_half(s, args.rate_hz, args.distance_m, args.horizon_s) for s in sizes]
     ref = next((r for r in rows if r["size"] == "640x480"), rows[-1])
-    print(f"\nstanding {args.distance_m} m in front of E1 workstation 1, AME at "
-          f"{args.rate_hz:g} Hz\n")
+    print(
+        f"\nstanding {args.distance_m} m in front of E1 workstation 1, AME at {args.rate_hz:g} Hz\n"
+    )
     rep = Report("bench_render_size", args)
-    table = rep.table("attentiveness build-up by render size", [
-        "render", Column("time to m = 0.5", "s", ".1f"), Column(f"vs {ref['size']}", "%", "+.0f"),
-        Column("m at 1 s", "", ".2f"), Column("m at 2 s", "", ".2f"),
-        Column("m at 5 s", "", ".2f"), Column("occupied cells", "", "d"),
-        Column("per frame", "ms", ".0f")])
+    table = rep.table(
+        "attentiveness build-up by render size",
+        [
+            "render",
+            Column("time to m = 0.5", "s", ".1f"),
+            Column(f"vs {ref['size']}", "%", "+.0f"),
+            Column("m at 1 s", "", ".2f"),
+            Column("m at 2 s", "", ".2f"),
+            Column("m at 5 s", "", ".2f"),
+            Column("occupied cells", "", "d"),
+            Column("per frame", "ms", ".0f"),
+        ],
+    )
     for r in rows:
         rel = r["t_half_s"] / ref["t_half_s"] - 1 if ref["t_half_s"] > 0 else math.nan
-        table.row(r["size"], r["t_half_s"], 100 * rel, r["m"].get(1.0, math.nan),
-                  r["m"].get(2.0, math.nan), r["m"].get(5.0, math.nan), r["cells"],
-                  r["wall_per_frame_ms"])
+        table.row(
+            r["size"],
+            r["t_half_s"],
+            100 * rel,
+            r["m"].get(1.0, math.nan),
+            r["m"].get(2.0, math.nan),
+            r["m"].get(5.0, math.nan),
+            r["cells"],
+            r["wall_per_frame_ms"],
+        )
     ok = [r for r in rows if abs(r["t_half_s"] / ref["t_half_s"] - 1) <= 0.2]
     if ok:
         print()

@@ -28,8 +28,7 @@ sys.path.insert(0, str(ROOT))
 from bench.report import Column, Report  # noqa: E402
 from common.schema import RgbdFrame  # noqa: E402
 from services.ros2.cdr import Codec  # noqa: E402
-from services.ros2.core import (color_to_rgb, depth_to_metres, intrinsics,  # noqa: E402
-                                occupancy_to_ros)
+from services.ros2.core import color_to_rgb, depth_to_metres, intrinsics, occupancy_to_ros  # noqa: E402
 
 
 def timed(fn, reps):
@@ -54,43 +53,81 @@ def main(argv=None) -> int:
     rgb = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
     mm = rng.integers(300, 5000, (h, w)).astype("<u2")
     hdr = c.header(1, 0, "camera_color_optical_frame")
-    color_cdr = c.encode("sensor_msgs/msg/Image", T["sensor_msgs/msg/Image"](
-        header=hdr, height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w,
-        data=rgb.reshape(-1)))
-    depth_cdr = c.encode("sensor_msgs/msg/Image", T["sensor_msgs/msg/Image"](
-        header=hdr, height=h, width=w, encoding="16UC1", is_bigendian=0, step=2 * w,
-        data=mm.view(np.uint8).reshape(-1)))
-    roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
-                                                 do_rectify=False)
-    info_cdr = c.encode("sensor_msgs/msg/CameraInfo", T["sensor_msgs/msg/CameraInfo"](
-        header=hdr, height=h, width=w, distortion_model="plumb_bob", d=np.zeros(5),
-        k=np.array([600.0, 0, w / 2, 0, 600.0, h / 2, 0, 0, 1]), r=np.eye(3).reshape(-1),
-        p=np.zeros(12), binning_x=0, binning_y=0, roi=roi))
+    color_cdr = c.encode(
+        "sensor_msgs/msg/Image",
+        T["sensor_msgs/msg/Image"](
+            header=hdr,
+            height=h,
+            width=w,
+            encoding="rgb8",
+            is_bigendian=0,
+            step=3 * w,
+            data=rgb.reshape(-1),
+        ),
+    )
+    depth_cdr = c.encode(
+        "sensor_msgs/msg/Image",
+        T["sensor_msgs/msg/Image"](
+            header=hdr,
+            height=h,
+            width=w,
+            encoding="16UC1",
+            is_bigendian=0,
+            step=2 * w,
+            data=mm.view(np.uint8).reshape(-1),
+        ),
+    )
+    roi = T["sensor_msgs/msg/RegionOfInterest"](
+        x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+    )
+    info_cdr = c.encode(
+        "sensor_msgs/msg/CameraInfo",
+        T["sensor_msgs/msg/CameraInfo"](
+            header=hdr,
+            height=h,
+            width=w,
+            distortion_model="plumb_bob",
+            d=np.zeros(5),
+            k=np.array([600.0, 0, w / 2, 0, 600.0, h / 2, 0, 0, 1]),
+            r=np.eye(3).reshape(-1),
+            p=np.zeros(12),
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+        ),
+    )
 
     def decode():
-        return (c.decode("sensor_msgs/msg/Image", color_cdr),
-                c.decode("sensor_msgs/msg/Image", depth_cdr),
-                c.decode("sensor_msgs/msg/CameraInfo", info_cdr))
+        return (
+            c.decode("sensor_msgs/msg/Image", color_cdr),
+            c.decode("sensor_msgs/msg/Image", depth_cdr),
+            c.decode("sensor_msgs/msg/CameraInfo", info_cdr),
+        )
 
     cm, dm, im = decode()
 
     def convert():
-        return (color_to_rgb(cm.height, cm.width, cm.encoding, cm.is_bigendian, cm.step, cm.data),
-                depth_to_metres(dm.height, dm.width, dm.encoding, dm.is_bigendian, dm.step,
-                                dm.data, 0.0, 20.0),
-                intrinsics(im.height, im.width, im.k))
+        return (
+            color_to_rgb(cm.height, cm.width, cm.encoding, cm.is_bigendian, cm.step, cm.data),
+            depth_to_metres(
+                dm.height, dm.width, dm.encoding, dm.is_bigendian, dm.step, dm.data, 0.0, 20.0
+            ),
+            intrinsics(im.height, im.width, im.k),
+        )
 
     out_rgb, out_depth, (K, _, _) = convert()
 
     def encode():
-        return RgbdFrame(stamp=1.0, seq=1, width=w, height=h, K=K, rgb=out_rgb,
-                         depth=out_depth).encode()
+        return RgbdFrame(
+            stamp=1.0, seq=1, width=w, height=h, K=K, rgb=out_rgb, depth=out_depth
+        ).encode()
 
     def whole():
         a, b, i = decode()
         r = color_to_rgb(a.height, a.width, a.encoding, a.is_bigendian, a.step, a.data)
-        d = depth_to_metres(b.height, b.width, b.encoding, b.is_bigendian, b.step, b.data,
-                            0.0, 20.0)
+        d = depth_to_metres(
+            b.height, b.width, b.encoding, b.is_bigendian, b.step, b.data, 0.0, 20.0
+        )
         k, _, _ = intrinsics(i.height, i.width, i.k)
         RgbdFrame(stamp=1.0, seq=1, width=w, height=h, K=k, rgb=r, depth=d).encode()
 
@@ -100,15 +137,19 @@ def main(argv=None) -> int:
         g = occupancy_to_ros(grid, 0.02, (-10.0, -10.0))
         c.encode("nav_msgs/msg/OccupancyGrid", c.occupancy_grid(g, 1, 0, "odom"))
 
-    rows = [("CDR decode: colour + depth + CameraInfo (rosbags)", decode),
-            ("convert: RGB, depth mm -> m, K (core)", convert),
-            ("AME RgbdFrame encode (baseline)", encode),
-            ("whole frame: decode + convert + encode", whole),
-            ("OccupancyGrid 1000x1000: build + CDR encode", grid_out)]
+    rows = [
+        ("CDR decode: colour + depth + CameraInfo (rosbags)", decode),
+        ("convert: RGB, depth mm -> m, K (core)", convert),
+        ("AME RgbdFrame encode (baseline)", encode),
+        ("whole frame: decode + convert + encode", whole),
+        ("OccupancyGrid 1000x1000: build + CDR encode", grid_out),
+    ]
     print(f"ROS 2 bridge, {w}x{h} frames, {reps} repetitions")
     rep = Report("bench_ros2", args)
-    table = rep.table(f"ROS 2 bridge, {w}x{h} frames", [
-        Column("step", width=52), Column("median", "ms", ".2f"), Column("p95", "ms", ".2f")])
+    table = rep.table(
+        f"ROS 2 bridge, {w}x{h} frames",
+        [Column("step", width=52), Column("median", "ms", ".2f"), Column("p95", "ms", ".2f")],
+    )
     for name, fn in rows:
         fn()
         med, p95 = timed(fn, reps)

@@ -50,9 +50,15 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     codec = Codec("jazzy")
     rep = Report("bench_ros2_slam", args)
-    table = rep.table("one SLAM map into AME", [
-        Column("map", width=16), Column("step", width=34), Column("median", "ms", ".2f"),
-        Column("p95", "ms", ".2f")])
+    table = rep.table(
+        "one SLAM map into AME",
+        [
+            Column("map", width=16),
+            Column("step", width=34),
+            Column("median", "ms", ".2f"),
+            Column("p95", "ms", ".2f"),
+        ],
+    )
     results = [bench_side(codec, side, args.reps, table) for side in (40.0, 60.0)]
     print()
     for text in results:
@@ -66,34 +72,44 @@ def bench_side(codec, side: float, reps: int, table) -> str:
     data = slam_grid(side)
     n = data.shape[0]
     origin = (-side / 2 + 0.013, -side / 2, 0.0)
-    payload = codec.encode("nav_msgs/msg/OccupancyGrid", codec.occupancy_grid(
-        RosGrid(0.05, n, n, origin[:2], data.reshape(-1)), 1, 0, "map"))
+    payload = codec.encode(
+        "nav_msgs/msg/OccupancyGrid",
+        codec.occupancy_grid(RosGrid(0.05, n, n, origin[:2], data.reshape(-1)), 1, 0, "map"),
+    )
     msg = codec.decode("nav_msgs/msg/OccupancyGrid", payload)
     flat = msg.data
     g2 = grid_from_ros(0.05, n, n, origin, (0, 0, 0, 1), flat, 0.02)
-    ame = OccupancyGrid(stamp=1.0, seq=1, resolution_m=0.02, origin=g2.origin_xy,
-                        data=g2.data)
+    ame = OccupancyGrid(stamp=1.0, seq=1, resolution_m=0.02, origin=g2.origin_xy, data=g2.data)
     eng = HapticsEngine()
     eng.update_odometry((0.0, 0.0), 0.0, (0.0, 0.0), 0.0)
     rows = [
-        ("CDR decode (baseline)",
-         lambda: codec.decode("nav_msgs/msg/OccupancyGrid", payload)),
-        ("kept at 5 cm", lambda: grid_from_ros(0.05, n, n, (-side / 2, -side / 2, 0),
-                                               (0, 0, 0, 1), flat)),
-        ("resampled onto 2 cm", lambda: grid_from_ros(0.05, n, n, origin, (0, 0, 0, 1),
-                                                      flat, 0.02)),
-        ("resampled, origin turned 17 deg",
-         lambda: grid_from_ros(0.05, n, n, origin, turn, flat, 0.02, 64_000_000)),
+        ("CDR decode (baseline)", lambda: codec.decode("nav_msgs/msg/OccupancyGrid", payload)),
+        (
+            "kept at 5 cm",
+            lambda: grid_from_ros(0.05, n, n, (-side / 2, -side / 2, 0), (0, 0, 0, 1), flat),
+        ),
+        (
+            "resampled onto 2 cm",
+            lambda: grid_from_ros(0.05, n, n, origin, (0, 0, 0, 1), flat, 0.02),
+        ),
+        (
+            "resampled, origin turned 17 deg",
+            lambda: grid_from_ros(0.05, n, n, origin, turn, flat, 0.02, 64_000_000),
+        ),
         ("AME OccupancyGrid encode (2 cm)", ame.encode),
-        ("haptics update_occupancy (2 cm)",
-         lambda: eng.update_occupancy(g2.data, g2.origin_xy, 0.02, 0.0)),
+        (
+            "haptics update_occupancy (2 cm)",
+            lambda: eng.update_occupancy(g2.data, g2.origin_xy, 0.02, 0.0),
+        ),
     ]
     label = f"{side:.0f} m, {n}x{n}"
     for name, fn in rows:
         med, p95 = timed(fn, reps)
         table.row(label, name, med, p95)
-    return (f"{label}: 2 cm result {g2.data.shape[1]}x{g2.data.shape[0]} cells, "
-            f"{g2.data.nbytes / 1e6:.1f} MB")
+    return (
+        f"{label}: 2 cm result {g2.data.shape[1]}x{g2.data.shape[0]} cells, "
+        f"{g2.data.nbytes / 1e6:.1f} MB"
+    )
 
 
 if __name__ == "__main__":

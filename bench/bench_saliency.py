@@ -96,7 +96,7 @@ def clutter(w: int, h: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
             cv2.fillConvexPoly(mask, box.astype(np.int32), 255)
         rgb[mask > 0] = colour
         depth[mask > 0] = z
-    depth[rng.random((h, w)) < 0.02] = 0.0                    # dropouts
+    depth[rng.random((h, w)) < 0.02] = 0.0  # dropouts
     return rgb, depth
 
 
@@ -109,11 +109,23 @@ def singleton(w: int, h: int, odd_at: tuple[int, int], kind: str):
             odd = (i, j) == odd_at
             cx, cy, cell = (i + 0.5) * cw, (j + 0.5) * ch, min(cw, ch)
             if kind == "colour":
-                cv2.circle(img, (int(cx), int(cy)), int(cell * 0.22),
-                           (255, 0, 0) if odd else (0, 0, 255), -1, cv2.LINE_AA)
+                cv2.circle(
+                    img,
+                    (int(cx), int(cy)),
+                    int(cell * 0.22),
+                    (255, 0, 0) if odd else (0, 0, 255),
+                    -1,
+                    cv2.LINE_AA,
+                )
             elif kind == "intensity":
-                cv2.circle(img, (int(cx), int(cy)), int(cell * 0.22),
-                           (255,) * 3 if odd else (110,) * 3, -1, cv2.LINE_AA)
+                cv2.circle(
+                    img,
+                    (int(cx), int(cy)),
+                    int(cell * 0.22),
+                    (255,) * 3 if odd else (110,) * 3,
+                    -1,
+                    cv2.LINE_AA,
+                )
             else:
                 box = cv2.boxPoints(((cx, cy), (cell * 0.12, cell * 0.55), 90 if odd else 0))
                 cv2.fillConvexPoly(img, box.astype(np.int32), (255,) * 3, cv2.LINE_AA)
@@ -143,14 +155,21 @@ def median_ms(fn, reps: int) -> tuple[float, float, float]:
         fn()
         wall.append(time.perf_counter() - t0)
         cpu.append(time.thread_time() - c0)
-    return (float(np.median(wall)) * 1e3, float(np.percentile(wall, 90)) * 1e3,
-            float(np.median(cpu)) * 1e3)
+    return (
+        float(np.median(wall)) * 1e3,
+        float(np.percentile(wall, 90)) * 1e3,
+        float(np.median(cpu)) * 1e3,
+    )
 
 
 def reference_pipeline(rgb, depth, fusion=FusionParams()):
     s_m = reference.saliency(rgb).astype(np.float32)
-    return fuse(s_m, depth_saliency(depth, fusion.depth_min_m, fusion.depth_max_m,
-                                    fusion.depth_min_span_m), fusion.k_m, fusion.k_d)
+    return fuse(
+        s_m,
+        depth_saliency(depth, fusion.depth_min_m, fusion.depth_max_m, fusion.depth_min_span_m),
+        fusion.k_m,
+        fusion.k_d,
+    )
 
 
 def median_after_idle_ms(fn, reps: int, idle_s: float = 0.01) -> tuple[float, float]:
@@ -168,6 +187,7 @@ def median_after_idle_ms(fn, reps: int, idle_s: float = 0.01) -> tuple[float, fl
 
 
 # ---------------------------------------------------------------------- section 1
+
 
 def bench_core(reps: int, ref_reps: int) -> list[tuple]:
     frames = {size: clutter(*size, seed=1) for size in SIZES}
@@ -194,38 +214,59 @@ def bench_core(reps: int, ref_reps: int) -> list[tuple]:
 
 def print_core(rows: list[tuple], load: float, rep) -> None:
     print("\n## 1. Saliency core per frame (S_m + S_d + fusion), one CPU\n")
-    print(f"(1-min load average of the machine when it started: {load:.2f} on "
-          f"{os.cpu_count()} CPUs)\n")
+    print(
+        f"(1-min load average of the machine when it started: {load:.2f} on "
+        f"{os.cpu_count()} CPUs)\n"
+    )
     from bench.report import Column
 
-    table = rep.table("saliency core per frame, one CPU", [
-        "implementation", "allocator", "frame", Column("median", "ms", ".2f"),
-        Column("p90", "ms", ".2f"), Column("CPU median", "ms", ".2f"),
-        Column("reference / this", "x", ".1f")])
+    table = rep.table(
+        "saliency core per frame, one CPU",
+        [
+            "implementation",
+            "allocator",
+            "frame",
+            Column("median", "ms", ".2f"),
+            Column("p90", "ms", ".2f"),
+            Column("CPU median", "ms", ".2f"),
+            Column("reference / this", "x", ".1f"),
+        ],
+    )
     ref = {r[2]: r[3] for r in rows if r[0].startswith("reference")}
     for name, alloc, size, med, p90, cpu in rows:
         ratio = ref[size] / med if size in ref else float("nan")
         table.row(name, alloc, f"{size[0]}x{size[1]}", med, p90, cpu, ratio)
-    fast0 = [r for r in rows if r[0].endswith("start_level 0") and r[1] != "glibc default"
-             and r[2] == (640, 480)]
+    fast0 = [
+        r
+        for r in rows
+        if r[0].endswith("start_level 0") and r[1] != "glibc default" and r[2] == (640, 480)
+    ]
     if fast0:
         _, _, _, med, _, cpu = fast0[0]
-        print(f"\nTarget <= 10 ms median at 640x480 (start_level 0, node allocator): wall "
-              f"{med:.2f} ms ({'meets' if med <= 10.0 else 'MISSES'}), CPU {cpu:.2f} ms "
-              f"({'meets' if cpu <= 10.0 else 'MISSES'})")
+        print(
+            f"\nTarget <= 10 ms median at 640x480 (start_level 0, node allocator): wall "
+            f"{med:.2f} ms ({'meets' if med <= 10.0 else 'MISSES'}), CPU {cpu:.2f} ms "
+            f"({'meets' if cpu <= 10.0 else 'MISSES'})"
+        )
 
 
 # ---------------------------------------------------------------------- section 2
+
 
 def bench_downscale() -> None:
     print("\n## 2. Effect of start_level on S_m (vs start_level 0, 640x480)\n")
     models = {lev: IttiModel(IttiParams(start_level=lev)) for lev in (0, 1, 2)}
     scenes = [clutter(640, 480, seed)[0] for seed in range(2, 10)]
-    displays = [singleton(640, 480, at, kind) for kind in ("colour", "intensity", "orientation")
-                for at in ((0, 0), (2, 1), (3, 2))]
+    displays = [
+        singleton(640, 480, at, kind)
+        for kind in ("colour", "intensity", "orientation")
+        for at in ((0, 0), (2, 1), (3, 2))
+    ]
     base = [models[0](img) for img in scenes]
-    print("| start_level | corr (mean, min) | mean abs diff | max abs diff "
-          "| peak shift px (median, max) | pop-out hits |")
+    print(
+        "| start_level | corr (mean, min) | mean abs diff | max abs diff "
+        "| peak shift px (median, max) | pop-out hits |"
+    )
     print("|---|---|---:|---:|---|---:|")
     for lev in (0, 1, 2):
         corr, mad, mxd, shift = [], [], [], []
@@ -242,12 +283,15 @@ def bench_downscale() -> None:
             s = models[lev](img)
             v, u = np.unravel_index(np.argmax(s), s.shape)
             hits += int(x0 <= u <= x1 and y0 <= v <= y1)
-        print(f"| {lev} | {np.mean(corr):.4f}, {np.min(corr):.4f} | {np.mean(mad):.4f} "
-              f"| {np.max(mxd):.3f} | {np.median(shift):.0f}, {np.max(shift):.0f} "
-              f"| {hits}/{len(displays)} |")
+        print(
+            f"| {lev} | {np.mean(corr):.4f}, {np.min(corr):.4f} | {np.mean(mad):.4f} "
+            f"| {np.max(mxd):.3f} | {np.median(shift):.0f}, {np.max(shift):.0f} "
+            f"| {hits}/{len(displays)} |"
+        )
 
 
 # ---------------------------------------------------------------------- section 3
+
 
 def bench_node(seconds: float) -> None:
     print("\n## 3. python -m services.saliency through Zenoh (640x480, node on one CPU)\n")
@@ -256,9 +300,21 @@ def bench_node(seconds: float) -> None:
     session = zenoh.open(client_config(endpoint))
     node_cpu = min(os.sched_getaffinity(0))
     proc = subprocess.Popen(
-        ["taskset", "-c", str(node_cpu), sys.executable, "-m", "services.saliency",
-         "--connect", endpoint, "--log-level", "WARNING"],
-        cwd=ROOT, start_new_session=True)
+        [
+            "taskset",
+            "-c",
+            str(node_cpu),
+            sys.executable,
+            "-m",
+            "services.saliency",
+            "--connect",
+            endpoint,
+            "--log-level",
+            "WARNING",
+        ],
+        cwd=ROOT,
+        start_new_session=True,
+    )
     rgb, depth = clutter(640, 480, seed=11)
     arrivals: list[tuple[int, float]] = []
     lock = threading.Lock()
@@ -275,8 +331,15 @@ def bench_node(seconds: float) -> None:
 
     def frame_bytes() -> bytes:
         seq[0] += 1
-        return RgbdFrame(stamp=time.time(), seq=seq[0], width=640, height=480,
-                         K=(600.0, 600.0, 319.5, 239.5), rgb=rgb, depth=depth).encode()
+        return RgbdFrame(
+            stamp=time.time(),
+            seq=seq[0],
+            width=640,
+            height=480,
+            K=(600.0, 600.0, 319.5, 239.5),
+            rgb=rgb,
+            depth=depth,
+        ).encode()
 
     def offer(rate_hz: float, duration_s: float) -> tuple[float, list[float]]:
         with lock:
@@ -300,9 +363,12 @@ def bench_node(seconds: float) -> None:
         return len(got) / duration_s, lat
 
     try:
-        wait_for(lambda: list(session.liveliness().get(K.alive("saliency"), timeout=1.0)),
-                 timeout_s=20.0, what="saliency node liveliness")
-        offer(10.0, 1.0)                                      # warm-up
+        wait_for(
+            lambda: list(session.liveliness().get(K.alive("saliency"), timeout=1.0)),
+            timeout_s=20.0,
+            what="saliency node liveliness",
+        )
+        offer(10.0, 1.0)  # warm-up
         print("| offered | delivered maps/s | latency median ms | latency p95 ms |")
         print("|---:|---:|---:|---:|")
         for rate in (30.0, 100.0):
@@ -320,18 +386,21 @@ def bench_node(seconds: float) -> None:
 
 # ---------------------------------------------------------------------- section 4
 
+
 def _echo_main(endpoint: str) -> None:
     """The transport-only stand-in for the node: every frame is answered with a
     ready-made 640x480 SaliencyMap payload in the node's wire form (8-bit; no decode,
     no model)."""
-    reply = SaliencyMap(stamp=0.0, seq=0, source="echo",
-                        saliency=quantise_unit(np.zeros((480, 640), np.float32))).encode()
+    reply = SaliencyMap(
+        stamp=0.0, seq=0, source="echo", saliency=quantise_unit(np.zeros((480, 640), np.float32))
+    ).encode()
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with zenoh.open(client_config(endpoint)) as session:
-        pub = session.declare_publisher(K.saliency,
-                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        pub = session.declare_publisher(
+            K.saliency, congestion_control=zenoh.CongestionControl.BLOCK
+        )
         sub = session.declare_subscriber(K.camera_rgbd, lambda sample: pub.put(reply))
         token = session.liveliness().declare_token(K.alive("saliency"))
         stop.wait()
@@ -356,8 +425,15 @@ def _pysaliencymap(path: str | None):
 def _stage_rows(reps: int) -> list[tuple[str, float]]:
     """In-process cost of each step between the wire and the core, 640x480."""
     rgb, depth = clutter(640, 480, seed=11)
-    frame = RgbdFrame(stamp=1.0, seq=1, width=640, height=480, K=(600.0, 600.0, 319.5, 239.5),
-                      rgb=rgb, depth=depth)
+    frame = RgbdFrame(
+        stamp=1.0,
+        seq=1,
+        width=640,
+        height=480,
+        K=(600.0, 600.0, 319.5, 239.5),
+        rgb=rgb,
+        depth=depth,
+    )
     payload = frame.encode()
     zb = zenoh.ZBytes(payload)
     pipe = SaliencyPipeline()
@@ -365,25 +441,28 @@ def _stage_rows(reps: int) -> list[tuple[str, float]]:
     smap = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=s)
     qmap = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=quantise_unit(s))
     out, qout = smap.encode(), qmap.encode()
-    steps = [("frame payload.to_bytes() (2.1 MB)", zb.to_bytes),
-             ("RgbdFrame.decode", lambda: RgbdFrame.decode(payload)),
-             ("node: depth NaN/inf check (cv2.sumElems)",
-              lambda: math.isfinite(cv2.sumElems(depth)[0])),
-             ("core: SaliencyPipeline (S_m + S_d + fusion)", lambda: pipe(rgb, depth)),
-             ("node: map to 8 bits (cv2.convertScaleAbs)",
-              lambda: cv2.convertScaleAbs(s, alpha=255.0)),
-             ("SaliencyMap.encode, 8-bit (0.3 MB, what the node sends)", qmap.encode),
-             ("SaliencyMap.decode, 8-bit -> float32 (receiver)", lambda: SaliencyMap.decode(qout)),
-             ("(before: SaliencyMap.encode, float32, 1.2 MB)", smap.encode),
-             ("(before: SaliencyMap.decode, float32, receiver)", lambda: SaliencyMap.decode(out))]
+    steps = [
+        ("frame payload.to_bytes() (2.1 MB)", zb.to_bytes),
+        ("RgbdFrame.decode", lambda: RgbdFrame.decode(payload)),
+        ("node: depth NaN/inf check (cv2.sumElems)", lambda: math.isfinite(cv2.sumElems(depth)[0])),
+        ("core: SaliencyPipeline (S_m + S_d + fusion)", lambda: pipe(rgb, depth)),
+        ("node: map to 8 bits (cv2.convertScaleAbs)", lambda: cv2.convertScaleAbs(s, alpha=255.0)),
+        ("SaliencyMap.encode, 8-bit (0.3 MB, what the node sends)", qmap.encode),
+        ("SaliencyMap.decode, 8-bit -> float32 (receiver)", lambda: SaliencyMap.decode(qout)),
+        ("(before: SaliencyMap.encode, float32, 1.2 MB)", smap.encode),
+        ("(before: SaliencyMap.decode, float32, receiver)", lambda: SaliencyMap.decode(out)),
+    ]
     return [(name, median_ms(fn, reps)[0]) for name, fn in steps]
 
 
 def _round_trip(endpoint: str, session, frames: int, argv: list[str]) -> list[float]:
     """Median-able latencies (ms) of put -> decoded SaliencyMap, one frame in flight."""
     node_cpu = min(os.sched_getaffinity(0))
-    proc = subprocess.Popen(["taskset", "-c", str(node_cpu), sys.executable, *argv,
-                             "--connect", endpoint], cwd=ROOT, start_new_session=True)
+    proc = subprocess.Popen(
+        ["taskset", "-c", str(node_cpu), sys.executable, *argv, "--connect", endpoint],
+        cwd=ROOT,
+        start_new_session=True,
+    )
     rgb, depth = clutter(640, 480, seed=11)
     got: dict[int, float] = {}
     cond = threading.Condition()
@@ -399,23 +478,34 @@ def _round_trip(endpoint: str, session, frames: int, argv: list[str]) -> list[fl
     pub = session.declare_publisher(K.camera_rgbd, congestion_control=zenoh.CongestionControl.BLOCK)
     lat = []
     try:
-        wait_for(lambda: list(session.liveliness().get(K.alive("saliency"), timeout=1.0)),
-                 timeout_s=20.0, what="saliency liveliness")
+        wait_for(
+            lambda: list(session.liveliness().get(K.alive("saliency"), timeout=1.0)),
+            timeout_s=20.0,
+            what="saliency liveliness",
+        )
         for seq in range(1, frames + 6):
-            payload = RgbdFrame(stamp=time.time(), seq=seq, width=640, height=480,
-                                K=(600.0, 600.0, 319.5, 239.5), rgb=rgb, depth=depth).encode()
+            payload = RgbdFrame(
+                stamp=time.time(),
+                seq=seq,
+                width=640,
+                height=480,
+                K=(600.0, 600.0, 319.5, 239.5),
+                rgb=rgb,
+                depth=depth,
+            ).encode()
             t0 = time.perf_counter()
             pub.put(payload)
             with cond:
                 cond.wait_for(lambda s=seq: s in got, timeout=5.0)
-            if seq in got and seq > 5:                    # the first 5 warm up
+            if seq in got and seq > 5:  # the first 5 warm up
                 lat.append((got[seq] - t0) * 1e3)
             time.sleep(0.01)
         for reply in session.get(K.config("saliency") + "?format=json", timeout=2.0):
             if reply.ok:
                 status = json.loads(reply.ok.payload.to_string())
-                stages = {k: status[k].get("median_ms") for k in ("compute", "publish")
-                          if k in status}
+                stages = {
+                    k: status[k].get("median_ms") for k in ("compute", "publish") if k in status
+                }
                 if stages:
                     print(f"(node's own medians, ms: {stages})")
     finally:
@@ -427,7 +517,7 @@ def _round_trip(endpoint: str, session, frames: int, argv: list[str]) -> list[fl
 
 def bench_wire(frames: int, reps: int, psm_path: str | None) -> None:
     print("\n## 4. Frame put -> map received through Zenoh, 640x480, one frame in flight\n")
-    keep_freed_memory()                     # as the node does (also when run with --only-wire)
+    keep_freed_memory()  # as the node does (also when run with --only-wire)
     rows = _stage_rows(reps)
     print("| step (in one process, one CPU) | median ms |")
     print("|---|---:|")
@@ -450,10 +540,19 @@ def bench_wire(frames: int, reps: int, psm_path: str | None) -> None:
             session = zenoh.open(client_config(endpoint, mode=mode))
             try:
                 results[mode] = (
-                    _round_trip(endpoint, session, frames,
-                                [str(Path(__file__).resolve()), "--echo", "--endpoint-unused"]),
-                    _round_trip(endpoint, session, frames,
-                                ["-m", "services.saliency", "--log-level", "WARNING"]))
+                    _round_trip(
+                        endpoint,
+                        session,
+                        frames,
+                        [str(Path(__file__).resolve()), "--echo", "--endpoint-unused"],
+                    ),
+                    _round_trip(
+                        endpoint,
+                        session,
+                        frames,
+                        ["-m", "services.saliency", "--log-level", "WARNING"],
+                    ),
+                )
             finally:
                 session.close()
     finally:
@@ -463,21 +562,34 @@ def bench_wire(frames: int, reps: int, psm_path: str | None) -> None:
     if psm is not None:
         bgr = np.ascontiguousarray(rgb[..., ::-1])
         stream = psm.pySaliencyMap(640, 480)
-        psm_rows.append(("pySaliencyMap, one instance on a stream (its motion channel on)",
-                         median_ms(lambda: stream.SMGetSM(bgr), max(3, reps // 5))))
-        psm_rows.append(("pySaliencyMap, fresh instance per frame (no motion)",
-                         median_ms(lambda: psm.pySaliencyMap(640, 480).SMGetSM(bgr),
-                                   max(3, reps // 5))))
+        psm_rows.append(
+            (
+                "pySaliencyMap, one instance on a stream (its motion channel on)",
+                median_ms(lambda: stream.SMGetSM(bgr), max(3, reps // 5)),
+            )
+        )
+        psm_rows.append(
+            (
+                "pySaliencyMap, fresh instance per frame (no motion)",
+                median_ms(lambda: psm.pySaliencyMap(640, 480).SMGetSM(bgr), max(3, reps // 5)),
+            )
+        )
     ref = psm_rows[0][1][0] if psm_rows else float("nan")
     print("\n| what | median ms | p90 ms | pySaliencyMap (stream) / this |")
     print("|---|---:|---:|---:|")
-    print(f"| core alone, back to back (this process, one CPU) | {core_med:.2f} | "
-          f"{core_p90:.2f} | {ref / core_med:.1f}x |")
-    print(f"| core alone, after 10 ms idle like the round trip | {gap_med:.2f} | "
-          f"{gap_p90:.2f} | {ref / gap_med:.1f}x |")
+    print(
+        f"| core alone, back to back (this process, one CPU) | {core_med:.2f} | "
+        f"{core_p90:.2f} | {ref / core_med:.1f}x |"
+    )
+    print(
+        f"| core alone, after 10 ms idle like the round trip | {gap_med:.2f} | "
+        f"{gap_p90:.2f} | {ref / gap_med:.1f}x |"
+    )
     for mode, (echo, node) in results.items():
-        for name, lat in ((f"transport only ({mode}): echo process, same payloads", echo),
-                          (f"through Zenoh ({mode}): python -m services.saliency", node)):
+        for name, lat in (
+            (f"transport only ({mode}): echo process, same payloads", echo),
+            (f"through Zenoh ({mode}): python -m services.saliency", node),
+        ):
             if lat:
                 med, p90 = float(np.median(lat)), float(np.percentile(lat, 90))
                 print(f"| {name} (n={len(lat)}) | {med:.2f} | {p90:.2f} | {ref / med:.1f}x |")
@@ -492,11 +604,13 @@ def bench_wire(frames: int, reps: int, psm_path: str | None) -> None:
             continue
         med = float(np.median(node))
         over = med - core_med
-        print(f"\n{mode}: through Zenoh {med:.2f} ms (target <= 9.5: "
-              f"{'meets' if med <= 9.5 else 'MISSES'}); node overhead over the core "
-              f"{over:.2f} ms back to back, {med - gap_med:.2f} ms over the core after "
-              f"the same idle time (target <= 2: {'meets' if over <= 2 else 'MISSES'})"
-              + (f"; {ref / med:.1f}x pySaliencyMap (target >= 9x)" if psm_rows else ""))
+        print(
+            f"\n{mode}: through Zenoh {med:.2f} ms (target <= 9.5: "
+            f"{'meets' if med <= 9.5 else 'MISSES'}); node overhead over the core "
+            f"{over:.2f} ms back to back, {med - gap_med:.2f} ms over the core after "
+            f"the same idle time (target <= 2: {'meets' if over <= 2 else 'MISSES'})"
+            + (f"; {ref / med:.1f}x pySaliencyMap (target >= 9x)" if psm_rows else "")
+        )
 
 
 # ---------------------------------------------------------------------- section 5
@@ -506,6 +620,7 @@ STUDY_POSITIONS = [(3, 3), (1, 2), (5, 4), (2, 6), (6, 1)]
 
 def _study(fn) -> dict[tuple, list[float]]:
     from tests.test_saliency_arrays import SIZES, displays, margin, search_array  # noqa: PLC0415
+
     out: dict[tuple, list[float]] = {}
     for size in SIZES:
         for name, spec in displays().items():
@@ -516,7 +631,7 @@ def _study(fn) -> dict[tuple, list[float]]:
                     img, box = search_array(*size, at, shape, seed=seed, **spec)
                     try:
                         m = margin(fn(img), box)
-                    except Exception:                 # pySaliencyMap fails on small frames
+                    except Exception:  # pySaliencyMap fails on small frames
                         m = float("nan")
                     out.setdefault((size, name), []).append(m)
     return out
@@ -529,7 +644,9 @@ def bench_arrays(psm_path: str | None) -> None:
     if psm is not None:
         runs["pySaliencyMap"] = _study(
             lambda img: psm.pySaliencyMap(img.shape[1], img.shape[0]).SMGetSM(
-                np.ascontiguousarray(img[..., ::-1])))
+                np.ascontiguousarray(img[..., ::-1])
+            )
+        )
     keys = list(runs["this model"])
     head = " | ".join(f"{r}: found, min / median margin" for r in runs)
     print(f"| frame | display | {head} |")
@@ -543,13 +660,17 @@ def bench_arrays(psm_path: str | None) -> None:
                 cells.append(f"0/{len(m)} (all crashed)")
                 continue
             crashed = f", {np.sum(~ok)} crashed" if (~ok).any() else ""
-            cells.append(f"{int(np.sum(m[ok] > 1))}/{len(m)}{crashed}, "
-                         f"{np.min(m[ok]):.2f} / {np.median(m[ok]):.2f}")
+            cells.append(
+                f"{int(np.sum(m[ok] > 1))}/{len(m)}{crashed}, "
+                f"{np.min(m[ok]):.2f} / {np.median(m[ok]):.2f}"
+            )
         print(f"| {key[0][0]}x{key[0][1]} | {key[1]} | " + " | ".join(cells) + " |")
     for name, run in runs.items():
         allm = np.concatenate([np.array(v) for v in run.values()])
-        print(f"\n{name}: {int(np.sum(allm > 1))}/{len(allm)} found "
-              f"({int(np.sum(~np.isfinite(allm)))} failed to run)")
+        print(
+            f"\n{name}: {int(np.sum(allm > 1))}/{len(allm)} found "
+            f"({int(np.sum(~np.isfinite(allm)))} failed to run)"
+        )
 
 
 def main() -> None:
@@ -558,8 +679,11 @@ def main() -> None:
     ap.add_argument("--skip-node", action="store_true", help="skip the Zenoh node section")
     ap.add_argument("--only-wire", action="store_true", help="run section 4 only")
     ap.add_argument("--only-arrays", action="store_true", help="run section 5 only")
-    ap.add_argument("--pysaliencymap", metavar="DIR",
-                    help="directory holding pySaliencyMap.py (benchmark comparison only)")
+    ap.add_argument(
+        "--pysaliencymap",
+        metavar="DIR",
+        help="directory holding pySaliencyMap.py (benchmark comparison only)",
+    )
     ap.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--endpoint-unused", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--connect", help=argparse.SUPPRESS)
@@ -569,8 +693,10 @@ def main() -> None:
         return
     reps, ref_reps, seconds = (30, 3, 3.0) if args.quick else (100, 10, 8.0)
     cpu = pin_to_one_cpu()
-    print(f"# bench_saliency: core pinned to CPU {cpu}, cv2 threads {cv2.getNumThreads()}, "
-          f"OpenCV {cv2.__version__}, numpy {np.__version__}")
+    print(
+        f"# bench_saliency: core pinned to CPU {cpu}, cv2 threads {cv2.getNumThreads()}, "
+        f"OpenCV {cv2.__version__}, numpy {np.__version__}"
+    )
     load = os.getloadavg()[0]
     if args.only_wire:
         print(f"(1-min load average at the start: {load:.2f} on {os.cpu_count()} CPUs)")

@@ -72,7 +72,7 @@ def core_rtf(env: str, sim_s: float, render: CameraSpec | None = None) -> tuple[
     chunk = 0.1 if render else 0.01
     steps = round(sim_s / chunk)
     if render:
-        core.render()                      # GL context creation outside the timing
+        core.render()  # GL context creation outside the timing
     t0 = time.perf_counter()
     for k in range(steps):
         core.step(*script(k * chunk), chunk)
@@ -107,13 +107,18 @@ def live(live_s: float, core_id: int) -> dict:
     router = zenoh.open(router_config(endpoint))
     session = zenoh.open(client_config(endpoint))
     meter = Meter()
-    subs = [session.declare_subscriber(K.odom, meter.on_odom),
-            session.declare_subscriber(K.camera_rgbd, meter.on_frame)]
+    subs = [
+        session.declare_subscriber(K.odom, meter.on_odom),
+        session.declare_subscriber(K.camera_rgbd, meter.on_frame),
+    ]
     env = dict(os.environ, LP_NUM_THREADS="1", MUJOCO_GL="egl")
     proc = subprocess.Popen(
         [sys.executable, "-m", "services.sim", "--connect", endpoint, "--log-level", "WARNING"],
-        cwd=ROOT, env=env, start_new_session=True,
-        preexec_fn=lambda: os.sched_setaffinity(0, {core_id}))
+        cwd=ROOT,
+        env=env,
+        start_new_session=True,
+        preexec_fn=lambda: os.sched_setaffinity(0, {core_id}),
+    )
     stop = threading.Event()
 
     def drive():
@@ -121,14 +126,15 @@ def live(live_s: float, core_id: int) -> dict:
         while not stop.wait(0.05):
             seq += 1
             v, w = script(seq * 0.05)
-            session.put(K.cmd_vel, VelocityCommand(stamp=now_s(), seq=seq, linear=v,
-                                                   angular=w).encode())
+            session.put(
+                K.cmd_vel, VelocityCommand(stamp=now_s(), seq=seq, linear=v, angular=w).encode()
+            )
 
     driver = threading.Thread(target=drive, daemon=True)
     driver.start()
     try:
         wait_for(lambda: len(meter.frame_wall) > 5, 60.0, what="first frames")
-        t_start = time.monotonic() + 2.0                 # skip start-up
+        t_start = time.monotonic() + 2.0  # skip start-up
         time.sleep(2.0 + live_s)
         t_end = time.monotonic()
     finally:
@@ -145,10 +151,14 @@ def live(live_s: float, core_id: int) -> dict:
     osel, fsel = (ow >= t_start) & (ow < t_end), (fw >= t_start) & (fw < t_end)
     span = t_end - t_start
     gaps = np.diff(ow[osel]) * 1e3
-    return {"odom_hz": osel.sum() / span, "frame_hz": fsel.sum() / span,
-            "rtf": (os_[osel][-1] - os_[osel][0]) / (ow[osel][-1] - ow[osel][0]),
-            "odom_gap_p99_ms": float(np.percentile(gaps, 99)), "odom_gap_max_ms": float(gaps.max()),
-            "exit_code": rc}
+    return {
+        "odom_hz": osel.sum() / span,
+        "frame_hz": fsel.sum() / span,
+        "rtf": (os_[osel][-1] - os_[osel][0]) / (ow[osel][-1] - ow[osel][0]),
+        "odom_gap_p99_ms": float(np.percentile(gaps, 99)),
+        "odom_gap_max_ms": float(gaps.max()),
+        "exit_code": rc,
+    }
 
 
 def main() -> None:
@@ -166,8 +176,14 @@ def main() -> None:
         rtf = bare_rtf(env, args.sim_s)
         rows.append((f"physics bare mj_step (baseline), {env}", rtf, "x RT", "-"))
         rtf, fallen = core_rtf(env, args.sim_s)
-        rows.append((f"physics + LQR + trial, {env}", rtf, "x RT",
-                     ("PASS" if rtf >= 20 and not fallen else "FAIL") + " (>= 20x)"))
+        rows.append(
+            (
+                f"physics + LQR + trial, {env}",
+                rtf,
+                "x RT",
+                ("PASS" if rtf >= 20 and not fallen else "FAIL") + " (>= 20x)",
+            )
+        )
     short = max(5.0, args.sim_s / 6)
     for spec in specs:
         rtf, _ = core_rtf("e1_hallway", short, spec)
@@ -176,10 +192,18 @@ def main() -> None:
     if not args.skip_live:
         r = live(args.live_s, args.core)
         rows += [
-            ("live node, 1 core: RGB-D 640x480", r["frame_hz"], "Hz",
-             ("PASS" if r["frame_hz"] >= 9.5 else "FAIL") + " (10 Hz)"),
-            ("live node, 1 core: odometry", r["odom_hz"], "Hz",
-             ("PASS" if r["odom_hz"] >= 195 else "FAIL") + " (200 Hz)"),
+            (
+                "live node, 1 core: RGB-D 640x480",
+                r["frame_hz"],
+                "Hz",
+                ("PASS" if r["frame_hz"] >= 9.5 else "FAIL") + " (10 Hz)",
+            ),
+            (
+                "live node, 1 core: odometry",
+                r["odom_hz"],
+                "Hz",
+                ("PASS" if r["odom_hz"] >= 195 else "FAIL") + " (200 Hz)",
+            ),
             ("live node, 1 core: real-time factor", r["rtf"], "", "-"),
             ("live node: odometry gap p99", r["odom_gap_p99_ms"], "ms", "-"),
             ("live node: odometry gap max", r["odom_gap_max_ms"], "ms", "-"),
@@ -187,8 +211,15 @@ def main() -> None:
         ]
     print()
     rep = Report("bench_sim", args)
-    table = rep.table("simulator", [Column("case", width=max(len(r[0]) for r in rows)),
-                                    Column("result", "", ".4g", 8), "unit", "target"])
+    table = rep.table(
+        "simulator",
+        [
+            Column("case", width=max(len(r[0]) for r in rows)),
+            Column("result", "", ".4g", 8),
+            "unit",
+            "target",
+        ],
+    )
     for row in rows:
         table.row(*row)
     rep.save()

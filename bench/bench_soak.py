@@ -59,7 +59,7 @@ from common.testing import client_config, free_port  # noqa: E402
 from common.tools import service_status  # noqa: E402
 
 ENVS = ("e1", "e2")
-MEMORY_BYTES_PER_TILE = 32 * 32 * (4 + 8)   # memory's TileGrid: 32x32 cells, m f32 + t f64
+MEMORY_BYTES_PER_TILE = 32 * 32 * (4 + 8)  # memory's TileGrid: 32x32 cells, m f32 + t f64
 RSS_TARGET = 0.10
 LATENCY_TARGET = 0.20
 
@@ -71,9 +71,9 @@ def soak_profile(endpoint: str, full_camera: bool):
     prof = load_profile(resolve_profile_path("local"), robot="soak", connect=endpoint)
     for spec in prof.services:
         cmd = spec.command
-        if spec.name == "router":          # the profile's router listens on 7447: not ours
-            cmd[cmd.index("--listen") + 1:] = [endpoint]
-        elif spec.name == "device":          # the device service, hand = simulated operator
+        if spec.name == "router":  # the profile's router listens on 7447: not ours
+            cmd[cmd.index("--listen") + 1 :] = [endpoint]
+        elif spec.name == "device":  # the device service, hand = simulated operator
             cmd[cmd.index("services.device")] = "services.study.operator_device"
         elif spec.name == "haptics":
             cmd += ["--set", "mode=amgpf"]
@@ -90,7 +90,7 @@ class Probe:
     def __init__(self, session: zenoh.Session, keys: Keys):
         self.lock = threading.Lock()
         self.frame_at: dict[int, float] = {}
-        self.frame_map = array.array("d")       # pairs: arrival time, latency
+        self.frame_map = array.array("d")  # pairs: arrival time, latency
         self.odom_force = array.array("d")
         self._odom_pending: float | None = None
         self.summaries: list[dict] = []
@@ -111,7 +111,7 @@ class Probe:
             return
         with self.lock:
             self.frame_at[seq] = t
-            if len(self.frame_at) > 200:          # frames whose map never came
+            if len(self.frame_at) > 200:  # frames whose map never came
                 for old in sorted(self.frame_at)[:100]:
                     del self.frame_at[old]
 
@@ -153,8 +153,7 @@ class Probe:
 
 
 def _in(pairs: array.array, t0: float, t1: float) -> np.ndarray:
-    a = np.frombuffer(pairs, dtype=np.float64).reshape(-1, 2) if len(pairs) else \
-        np.zeros((0, 2))
+    a = np.frombuffer(pairs, dtype=np.float64).reshape(-1, 2) if len(pairs) else np.zeros((0, 2))
     return a[(a[:, 0] >= t0) & (a[:, 0] < t1), 1]
 
 
@@ -163,7 +162,7 @@ def _in(pairs: array.array, t0: float, t1: float) -> np.ndarray:
 
 def sample(session, keys: Keys, launcher: Launcher, procs: dict, t_rel: float) -> dict:
     row: dict = {"t_s": round(t_rel, 1), "rss_mb": {}, "restarts": {}}
-    ours = psutil.Process().cpu_percent()          # % of one core since the last sample
+    ours = psutil.Process().cpu_percent()  # % of one core since the last sample
     for child in launcher.children:
         name = child.spec.name
         row["restarts"][name] = child.restarts
@@ -191,8 +190,9 @@ def sample(session, keys: Keys, launcher: Launcher, procs: dict, t_rel: float) -
     cam = keys.camera_rgbd
     dropped = 0
     for name in ("saliency", "mapper"):
-        dropped += st[name].get("counters", {}).get("inputs", {}).get(cam, {}).get(
-            "dropped_stale", 0)
+        dropped += (
+            st[name].get("counters", {}).get("inputs", {}).get(cam, {}).get("dropped_stale", 0)
+        )
     sim_c = st["sim"].get("counters", {})
     row["frames_sent"] = sim_c.get("outputs", {}).get(cam, 0)
     row["frames_skipped"] = sim_c.get("custom", {}).get("frames_skipped", 0)
@@ -217,9 +217,11 @@ def drive(session, keys: Keys, probe: Probe, stop: threading.Event, log) -> None
             last = probe.summaries[-1]
         k += 1
         env = ENVS[k % len(ENVS)]
-        log(f"trial {k} ({last.get('env')}): {last.get('outcome')} "
+        log(
+            f"trial {k} ({last.get('env')}): {last.get('outcome')} "
             f"{last.get('completion_time_s') or 0:.0f} s, "
-            f"{last.get('collisions')} collisions; loading {env}")
+            f"{last.get('collisions')} collisions; loading {env}"
+        )
         seq += 1
         session.put(keys.sim_control, SimCommand(time.time(), seq, "load", env=env).encode())
 
@@ -253,15 +255,19 @@ def summarise(rows: list[dict], probe: Probe, t0: float, duration_s: float) -> d
         ref = [r["rss_mb"][n] for r in first if n in r["rss_mb"]]
         end = [r["rss_mb"][n] for r in last if n in r["rss_mb"]]
         if ref and end:
-            out["rss"][n] = {"warm_mb": ref[-1], "last_mb": float(np.median(end)),
-                             "last_max_mb": max(end),
-                             "growth": float(np.median(end)) / ref[-1] - 1.0}
+            out["rss"][n] = {
+                "warm_mb": ref[-1],
+                "last_mb": float(np.median(end)),
+                "last_max_mb": max(end),
+                "growth": float(np.median(end)) / ref[-1] - 1.0,
+            }
     for which, pairs in (("frame_map", probe.frame_map), ("odom_force", probe.odom_force)):
         a = _in(pairs, t0, t0 + tenth)
         b = _in(pairs, t0 + duration_s - tenth, t0 + duration_s + 1e9)
         out["latency"][which] = {
             "first": {"n": len(a), "p50_ms": pct(a, 50), "p99_ms": pct(a, 99)},
-            "last": {"n": len(b), "p50_ms": pct(b, 50), "p99_ms": pct(b, 99)}}
+            "last": {"n": len(b), "p50_ms": pct(b, 50), "p99_ms": pct(b, 99)},
+        }
 
     def med(rs, key):
         vals = [r[key] for r in rs if r.get(key) is not None]
@@ -271,17 +277,22 @@ def summarise(rows: list[dict], probe: Probe, t0: float, duration_s: float) -> d
         vals = [r[key] for r in rs if r.get(key) is not None]
         return vals[-1] if vals else None
 
-    for part, rs, lo, hi in (("first", first, 0, tenth),
-                             ("last", last, duration_s - tenth, duration_s + 1e9)):
+    for part, rs, lo, hi in (
+        ("first", first, 0, tenth),
+        ("last", last, duration_s - tenth, duration_s + 1e9),
+    ):
         sent = span(rows, lo, hi, "frames_sent")
         out[part] = {
             "frames_sent": sent,
-            "dropped": None if sent is None else (span(rows, lo, hi, "dropped_stale") or 0)
+            "dropped": None
+            if sent is None
+            else (span(rows, lo, hi, "dropped_stale") or 0)
             + (span(rows, lo, hi, "frames_skipped") or 0),
             "cpu_others_pct": med(rs[1:] if part == "first" else rs, "cpu_others_pct"),
             "cpu_ours_pct": med(rs[1:] if part == "first" else rs, "cpu_ours_pct"),
             "load_1min": med(rs, "load_1min"),
-            "map_tiles": last_of(rs, "map_tiles"), "memory_tiles": last_of(rs, "memory_tiles"),
+            "map_tiles": last_of(rs, "map_tiles"),
+            "memory_tiles": last_of(rs, "memory_tiles"),
             "haptic_p99_ms": med(rs, "haptic_p99_ms"),
         }
     # every tenth, to tell a trend from noise: latency p99 and the summed RSS
@@ -289,13 +300,18 @@ def summarise(rows: list[dict], probe: Probe, t0: float, duration_s: float) -> d
     for k in range(10):
         lo, hi = k * tenth, (k + 1) * tenth if k < 9 else duration_s + 1e9
         rs = tenth_rows(rows, lo, hi)
-        out["tenths"].append({
-            "frame_map_p99_ms": pct(_in(probe.frame_map, t0 + lo, t0 + hi), 99),
-            "odom_force_p99_ms": pct(_in(probe.odom_force, t0 + lo, t0 + hi), 99),
-            "rss_total_mb": float(np.median([sum(r["rss_mb"].values()) for r in rs]))
-            if rs else None})
-    out["restarts"] = {n: rows[-1]["restarts"].get(n, 0) for n in rows[-1]["restarts"]} \
-        if rows else {}
+        out["tenths"].append(
+            {
+                "frame_map_p99_ms": pct(_in(probe.frame_map, t0 + lo, t0 + hi), 99),
+                "odom_force_p99_ms": pct(_in(probe.odom_force, t0 + lo, t0 + hi), 99),
+                "rss_total_mb": float(np.median([sum(r["rss_mb"].values()) for r in rs]))
+                if rs
+                else None,
+            }
+        )
+    out["restarts"] = (
+        {n: rows[-1]["restarts"].get(n, 0) for n in rows[-1]["restarts"]} if rows else {}
+    )
     return out
 
 
@@ -308,71 +324,148 @@ def print_table(s: dict, summaries: list[dict], note: str, rep: Report) -> None:
     minutes = s["duration_s"] / 60
     tenth_min = s["tenth_s"] / 60
     print(f"\nSoak: {minutes:.1f} min, first and last tenth ({tenth_min:.1f} min each). {note}")
-    table = rep.table("first and last tenth", [
-        Column("metric", width=44), Column("first tenth", width=12),
-        Column("last tenth", width=12), Column("change", width=9), Column("target", width=22),
-        "ok"])
+    table = rep.table(
+        "first and last tenth",
+        [
+            Column("metric", width=44),
+            Column("first tenth", width=12),
+            Column("last tenth", width=12),
+            Column("change", width=9),
+            Column("target", width=22),
+            "ok",
+        ],
+    )
 
     def line(name, a, b, change, target, ok):
         table.row(name, a, b, change, target, "-" if ok is None else ("yes" if ok else "NO"))
 
     for n, r in s["rss"].items():
         g = r["growth"]
-        line(f"RSS {n} MB (end of warm-up / median)", fmt(r["warm_mb"]), fmt(r["last_mb"]),
-             fmt(100 * g, "+.1f", " %"), "< +10 %", g < RSS_TARGET)
-    for which, label in (("frame_map", "frame -> map/visible"),
-                         ("odom_force", "odometry -> force")):
+        line(
+            f"RSS {n} MB (end of warm-up / median)",
+            fmt(r["warm_mb"]),
+            fmt(r["last_mb"]),
+            fmt(100 * g, "+.1f", " %"),
+            "< +10 %",
+            g < RSS_TARGET,
+        )
+    for which, label in (
+        ("frame_map", "frame -> map/visible"),
+        ("odom_force", "odometry -> force"),
+    ):
         lat = s["latency"][which]
         for q in ("p50_ms", "p99_ms"):
             a, b = lat["first"][q], lat["last"][q]
             ch = None if a is None or b is None or a == 0 else b / a - 1.0
             target = "within 20 % of first" if q == "p99_ms" else ""
             ok = (None if ch is None else ch <= LATENCY_TARGET) if q == "p99_ms" else None
-            line(f"{label} {q[:3]} ms (n {lat['first']['n']}/{lat['last']['n']})",
-                 fmt(a, ".2f"), fmt(b, ".2f"), fmt(None if ch is None else 100 * ch, "+.0f", " %"),
-                 target, ok)
+            line(
+                f"{label} {q[:3]} ms (n {lat['first']['n']}/{lat['last']['n']})",
+                fmt(a, ".2f"),
+                fmt(b, ".2f"),
+                fmt(None if ch is None else 100 * ch, "+.0f", " %"),
+                target,
+                ok,
+            )
     f, la = s["first"], s["last"]
-    line("haptic loop period p99 ms", fmt(f["haptic_p99_ms"], ".3f"),
-         fmt(la["haptic_p99_ms"], ".3f"), "", "(reported)", None)
-    line("frames published in the tenth", fmt(f["frames_sent"], "d"), fmt(la["frames_sent"], "d"),
-         "", "", None)
-    line("dropped frames in the tenth", fmt(f["dropped"], "d"), fmt(la["dropped"], "d"), "",
-         "(reported)", None)
-    line("map tiles (mapper)", fmt(f["map_tiles"], "d"), fmt(la["map_tiles"], "d"), "",
-         "bounded by the envs", None)
+    line(
+        "haptic loop period p99 ms",
+        fmt(f["haptic_p99_ms"], ".3f"),
+        fmt(la["haptic_p99_ms"], ".3f"),
+        "",
+        "(reported)",
+        None,
+    )
+    line(
+        "frames published in the tenth",
+        fmt(f["frames_sent"], "d"),
+        fmt(la["frames_sent"], "d"),
+        "",
+        "",
+        None,
+    )
+    line(
+        "dropped frames in the tenth",
+        fmt(f["dropped"], "d"),
+        fmt(la["dropped"], "d"),
+        "",
+        "(reported)",
+        None,
+    )
+    line(
+        "map tiles (mapper)",
+        fmt(f["map_tiles"], "d"),
+        fmt(la["map_tiles"], "d"),
+        "",
+        "bounded by the envs",
+        None,
+    )
     mt = [x["memory_tiles"] for x in (f, la)]
-    line("memory tiles (MB)", *(fmt(t, "d", "" if t is None else
-                                    f" ({t * MEMORY_BYTES_PER_TILE / 2**20:.1f})") for t in mt),
-         "", "bounded by the envs", None)
-    line("CPU % of a core: these services + bench", fmt(f["cpu_ours_pct"], ".0f"),
-         fmt(la["cpu_ours_pct"], ".0f"), "", "(machine is shared)", None)
-    line("CPU % of a core: everything else", fmt(f["cpu_others_pct"], ".0f"),
-         fmt(la["cpu_others_pct"], ".0f"), "", f"({psutil.cpu_count()} cores)", None)
-    line("load average (1 min)", fmt(f["load_1min"], ".2f"), fmt(la["load_1min"], ".2f"), "",
-         "", None)
+    line(
+        "memory tiles (MB)",
+        *(
+            fmt(t, "d", "" if t is None else f" ({t * MEMORY_BYTES_PER_TILE / 2**20:.1f})")
+            for t in mt
+        ),
+        "",
+        "bounded by the envs",
+        None,
+    )
+    line(
+        "CPU % of a core: these services + bench",
+        fmt(f["cpu_ours_pct"], ".0f"),
+        fmt(la["cpu_ours_pct"], ".0f"),
+        "",
+        "(machine is shared)",
+        None,
+    )
+    line(
+        "CPU % of a core: everything else",
+        fmt(f["cpu_others_pct"], ".0f"),
+        fmt(la["cpu_others_pct"], ".0f"),
+        "",
+        f"({psutil.cpu_count()} cores)",
+        None,
+    )
+    line(
+        "load average (1 min)",
+        fmt(f["load_1min"], ".2f"),
+        fmt(la["load_1min"], ".2f"),
+        "",
+        "",
+        None,
+    )
     total = sum(s["restarts"].values())
     line("restarts (all services)", "", fmt(total, "d"), "", "0", total == 0)
     print("\nper tenth (trend or noise?):")
-    tenths = rep.table("per tenth", [Column("series", width=26)] + [
-        Column(f"{k + 1}", width=6) for k in range(len(s["tenths"]))])
-    for key, label, spec in (("frame_map_p99_ms", "frame -> map p99 ms", ".0f"),
-                             ("odom_force_p99_ms", "odometry -> force p99 ms", ".1f"),
-                             ("rss_total_mb", "RSS all services MB", ".0f")):
+    tenths = rep.table(
+        "per tenth",
+        [Column("series", width=26)]
+        + [Column(f"{k + 1}", width=6) for k in range(len(s["tenths"]))],
+    )
+    for key, label, spec in (
+        ("frame_map_p99_ms", "frame -> map p99 ms", ".0f"),
+        ("odom_force_p99_ms", "odometry -> force p99 ms", ".1f"),
+        ("rss_total_mb", "RSS all services MB", ".0f"),
+    ):
         tenths.row(label, *(fmt(t[key], spec) for t in s["tenths"]))
     outcomes: dict[str, int] = {}
     for x in summaries:
         outcomes[x.get("outcome", "?")] = outcomes.get(x.get("outcome", "?"), 0) + 1
     print()
-    rep.note(f"trials finished: {len(summaries)} "
-             f"({', '.join(f'{k} {v}' for k, v in sorted(outcomes.items())) or 'none'})")
+    rep.note(
+        f"trials finished: {len(summaries)} "
+        f"({', '.join(f'{k} {v}' for k, v in sorted(outcomes.items())) or 'none'})"
+    )
     rep.save()
 
 
 # --------------------------------------------------------------------------- main
 
 
-def wait_until_up(launcher: Launcher, runner: threading.Thread, session, keys: Keys,
-                  deadline: float) -> bool:
+def wait_until_up(
+    launcher: Launcher, runner: threading.Thread, session, keys: Keys, deadline: float
+) -> bool:
     """Every service of the profile alive (False if not by ``deadline`` or the launcher
     stopped), then, until the deadline at most, the operator out of its waiting phase."""
     want = {s.name for s in launcher.profile.services}
@@ -380,10 +473,12 @@ def wait_until_up(launcher: Launcher, runner: threading.Thread, session, keys: K
         if time.monotonic() > deadline or not runner.is_alive():
             return False
         time.sleep(0.5)
-    while time.monotonic() < deadline:     # the operator knows the task
+    while time.monotonic() < deadline:  # the operator knows the task
         try:
-            if service_status(session, keys, "device").get("operator", {}).get(
-                    "phase") not in (None, "waiting"):
+            if service_status(session, keys, "device").get("operator", {}).get("phase") not in (
+                None,
+                "waiting",
+            ):
                 break
         except RuntimeError:
             pass
@@ -397,13 +492,21 @@ def main(argv=None) -> int:
     g.add_argument("--minutes", type=float, help="run this long (default 30)")
     g.add_argument("--hours", type=float, help="run this long")
     ap.add_argument("--sample-s", type=float, default=10.0, help="sampling period (10 s)")
-    ap.add_argument("--full-camera", action="store_true",
-                    help="640x480 camera as in the local profile (default 320x240, as ame demo)")
+    ap.add_argument(
+        "--full-camera",
+        action="store_true",
+        help="640x480 camera as in the local profile (default 320x240, as ame demo)",
+    )
     ap.add_argument("--out", help="samples as JSON (default reports/soak-<time>.json)")
     ap.add_argument("--note", default="", help="a line printed with the table (load, machine)")
     args = ap.parse_args(argv)
-    duration_s = 60.0 * (args.minutes if args.minutes is not None else
-                         60.0 * args.hours if args.hours is not None else 30.0)
+    duration_s = 60.0 * (
+        args.minutes
+        if args.minutes is not None
+        else 60.0 * args.hours
+        if args.hours is not None
+        else 30.0
+    )
     if duration_s <= 0 or args.sample_s <= 0:
         ap.error("--minutes/--hours and --sample-s must be > 0")
     stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -434,8 +537,9 @@ def main(argv=None) -> int:
             say("not every service came up; see the log")
             return 1
         probe = Probe(session, keys)
-        driver = threading.Thread(target=drive, args=(session, keys, probe, stop, say),
-                                  daemon=True, name="driver")
+        driver = threading.Thread(
+            target=drive, args=(session, keys, probe, stop, say), daemon=True, name="driver"
+        )
         driver.start()
         say(f"all up; soaking for {duration_s / 60:.1f} min, a sample every {args.sample_s:g} s")
         procs: dict = {}
@@ -451,17 +555,24 @@ def main(argv=None) -> int:
             if now >= next_line:
                 r = rows[-1]
                 fm = _in(probe.frame_map, now - 60, now)
-                say(f"t={r['t_s']:.0f} s  RSS {sum(r['rss_mb'].values()):.0f} MB  "
+                say(
+                    f"t={r['t_s']:.0f} s  RSS {sum(r['rss_mb'].values()):.0f} MB  "
                     f"frame->map p99 {fmt(pct(fm, 99))} ms  tiles {r['map_tiles']}/"
                     f"{r['memory_tiles']}  trials {len(probe.summaries)}  "
-                    f"restarts {sum(r['restarts'].values())}")
+                    f"restarts {sum(r['restarts'].values())}"
+                )
                 next_line += 60
             time.sleep(max(0.0, min(next_t, t0 + duration_s) - time.monotonic()))
         rows.append(sample(session, keys, launcher, procs, time.monotonic() - t0))
         stop.set()
         s = summarise(rows, probe, t0, duration_s)
-        out.write_text(json.dumps({"args": vars(args), "summary": s, "samples": rows,
-                                   "trials": probe.summaries}, indent=1, default=float))
+        out.write_text(
+            json.dumps(
+                {"args": vars(args), "summary": s, "samples": rows, "trials": probe.summaries},
+                indent=1,
+                default=float,
+            )
+        )
         print_table(s, probe.summaries, args.note, Report("bench_soak", args))
         print(f"\nsamples: {out}")
         return 0

@@ -35,8 +35,13 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec  # noqa: E402
-from services.study.study import (STUDY_CAMERA, STUDY_CAMERA_RATE_HZ, load_trials,  # noqa: E402
-                                  run_trials, trial_specs)
+from services.study.study import (  # noqa: E402
+    STUDY_CAMERA,
+    STUDY_CAMERA_RATE_HZ,
+    load_trials,
+    run_trials,
+    trial_specs,
+)
 
 STAGES = ("render", "saliency", "mapper", "memory", "haptics", "operator", "physics")
 
@@ -45,8 +50,11 @@ def short_trial(settings: PipelineSettings) -> dict:
     res = LockstepTrial(TrialSpec("e1", "amgpf", 1), settings).run()
     t = res.timing_s
     sim = res.metrics["sim_time_s"]
-    return {"wall_per_sim_s": t["wall"] / sim, "split": {k: t.get(k, 0.0) / t["wall"]
-                                                       for k in STAGES}, "sim_s": sim}
+    return {
+        "wall_per_sim_s": t["wall"] / sim,
+        "split": {k: t.get(k, 0.0) / t["wall"] for k in STAGES},
+        "sim_s": sim,
+    }
 
 
 def main() -> int:
@@ -64,10 +72,15 @@ def main() -> int:
         if args.awareness_only:
             return 0
 
-    study = PipelineSettings(camera_width_px=STUDY_CAMERA[0], camera_height_px=STUDY_CAMERA[1],
-                             max_trial_s=args.short_s, camera_rate_hz=args.camera_rate_hz)
-    live = PipelineSettings(camera_width_px=640, camera_height_px=480, device_rate_hz=1000.0,
-                            max_trial_s=args.short_s)
+    study = PipelineSettings(
+        camera_width_px=STUDY_CAMERA[0],
+        camera_height_px=STUDY_CAMERA[1],
+        max_trial_s=args.short_s,
+        camera_rate_hz=args.camera_rate_hz,
+    )
+    live = PipelineSettings(
+        camera_width_px=640, camera_height_px=480, device_rate_hz=1000.0, max_trial_s=args.short_s
+    )
     if not args.skip_short:
         _short(study, live, args)
     _batch(args)
@@ -78,22 +91,33 @@ def _short(study, live, args) -> None:
     a, b = short_trial(study), short_trial(live)
     print(f"\n1. one E1 trial, {args.short_s:.0f} s of sim time, one process")
     print(f"{'settings':<34}{'wall / sim s':>13}" + "".join(f"{s:>10}" for s in STAGES))
-    for name, r in ((f"study: {study.camera_width_px}x{study.camera_height_px}, "
-                     f"{study.camera_rate_hz:g} Hz cam", a),
-                    ("baseline: 640x480, 10 Hz, 1 kHz dev", b)):
-        print(f"{name:<34}{r['wall_per_sim_s']:>13.3f}"
-              + "".join(f"{100 * r['split'][s]:>9.1f}%" for s in STAGES))
-    print(f"speed-up of the study settings over the baseline: "
-          f"{b['wall_per_sim_s'] / a['wall_per_sim_s']:.2f}x")
+    for name, r in (
+        (
+            f"study: {study.camera_width_px}x{study.camera_height_px}, "
+            f"{study.camera_rate_hz:g} Hz cam",
+            a,
+        ),
+        ("baseline: 640x480, 10 Hz, 1 kHz dev", b),
+    ):
+        print(
+            f"{name:<34}{r['wall_per_sim_s']:>13.3f}"
+            + "".join(f"{100 * r['split'][s]:>9.1f}%" for s in STAGES)
+        )
+    print(
+        f"speed-up of the study settings over the baseline: "
+        f"{b['wall_per_sim_s'] / a['wall_per_sim_s']:.2f}x"
+    )
 
 
 def _batch(args) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         specs = trial_specs(args.subjects, 1)
         t0 = time.monotonic()
-        settings = PipelineSettings(camera_width_px=STUDY_CAMERA[0],
-                                    camera_height_px=STUDY_CAMERA[1],
-                                    camera_rate_hz=args.camera_rate_hz)
+        settings = PipelineSettings(
+            camera_width_px=STUDY_CAMERA[0],
+            camera_height_px=STUDY_CAMERA[1],
+            camera_rate_hz=args.camera_rate_hz,
+        )
         info = run_trials(specs, settings, Path(tmp), args.workers, quiet=True)
         wall = time.monotonic() - t0
         trials = load_trials(Path(tmp))
@@ -101,15 +125,16 @@ def _batch(args) -> None:
     per_min = len(trials) / wall * 60
     stage = info["stage_s"]
     busy = sum(stage.get(k, 0.0) for k in STAGES) or 1.0
-    print(f"\n2. {len(trials)} full trials ({args.subjects} subject(s) x E1, E2 x AMGPF, GPF, "
-          f"LH) with {args.workers} workers, camera {args.camera_rate_hz:g} Hz")
+    print(
+        f"\n2. {len(trials)} full trials ({args.subjects} subject(s) x E1, E2 x AMGPF, GPF, "
+        f"LH) with {args.workers} workers, camera {args.camera_rate_hz:g} Hz"
+    )
     from bench.report import Column, Report, Value
 
     rep = Report("bench_study", args)
     projected = 24 / per_min
     done = sum(t["metrics"]["completed"] for t in trials)
-    table = rep.table("full trials", [Column("what", width=28), Column("value", width=8),
-                                      "unit"])
+    table = rep.table("full trials", [Column("what", width=28), Column("value", width=8), "unit"])
     table.row("wall", Value(wall / 60, ".1f"), "min")
     table.row("trials per minute", Value(per_min, ".2f"), "")
     table.row("mean sim time per trial", Value(sum(sims) / len(sims), ".1f"), "s")
@@ -134,13 +159,20 @@ class _NoAwareness:
 
 
 def _awareness(args) -> None:
-    settings = PipelineSettings(camera_width_px=STUDY_CAMERA[0],
-                                camera_height_px=STUDY_CAMERA[1],
-                                camera_rate_hz=args.camera_rate_hz, max_trial_s=args.short_s)
-    print(f"\n3. awareness metrics: one E1 trial, {args.short_s:.0f} s of sim time, "
-          f"{settings.camera_width_px}x{settings.camera_height_px}, one process")
-    print(f"{'mode':<12}{'variant':<16}{'wall (s)':>10}{'awareness (s)':>15}{'share':>8}"
-          f"{'samples':>9}")
+    settings = PipelineSettings(
+        camera_width_px=STUDY_CAMERA[0],
+        camera_height_px=STUDY_CAMERA[1],
+        camera_rate_hz=args.camera_rate_hz,
+        max_trial_s=args.short_s,
+    )
+    print(
+        f"\n3. awareness metrics: one E1 trial, {args.short_s:.0f} s of sim time, "
+        f"{settings.camera_width_px}x{settings.camera_height_px}, one process"
+    )
+    print(
+        f"{'mode':<12}{'variant':<16}{'wall (s)':>10}{'awareness (s)':>15}{'share':>8}"
+        f"{'samples':>9}"
+    )
     for mode in ("amgpf", "amgpf-gaze"):
         walls = {}
         for variant in ("baseline", "with metrics"):
@@ -151,12 +183,16 @@ def _awareness(args) -> None:
             t = res.timing_s
             walls[variant] = t["wall"]
             n = res.metrics.get("awareness_samples", 0)
-            print(f"{mode:<12}{variant:<16}{t['wall']:>10.2f}{t['awareness']:>15.3f}"
-                  f"{100 * t['awareness'] / t['wall']:>7.1f}%{n:>9d}")
+            print(
+                f"{mode:<12}{variant:<16}{t['wall']:>10.2f}{t['awareness']:>15.3f}"
+                f"{100 * t['awareness'] / t['wall']:>7.1f}%{n:>9d}"
+            )
         d = walls["with metrics"] / walls["baseline"] - 1
         share = t["awareness"] / t["wall"]
-        print(f"{mode:<12}{'wall difference':<16}{100 * d:>+9.1f}%   timed share "
-              f"{100 * share:.1f}%   target <= 5 %: {'PASS' if share <= 0.05 else 'FAIL'}")
+        print(
+            f"{mode:<12}{'wall difference':<16}{100 * d:>+9.1f}%   timed share "
+            f"{100 * share:.1f}%   target <= 5 %: {'PASS' if share <= 0.05 else 'FAIL'}"
+        )
 
 
 if __name__ == "__main__":

@@ -78,59 +78,102 @@ class CryptographyBackend:
         if path.exists():
             return self.ser.load_pem_private_key(path.read_bytes(), password=None)
         key = self.ec.generate_private_key(self.ec.SECP256R1())
-        _write_private(path, key.private_bytes(self.ser.Encoding.PEM,
-                                               self.ser.PrivateFormat.PKCS8,
-                                               self.ser.NoEncryption()))
+        _write_private(
+            path,
+            key.private_bytes(
+                self.ser.Encoding.PEM, self.ser.PrivateFormat.PKCS8, self.ser.NoEncryption()
+            ),
+        )
         return key
 
     def _name(self, cn: str):
-        return self.x509.Name([self.x509.NameAttribute(self.NameOID.ORGANIZATION_NAME, "AME"),
-                               self.x509.NameAttribute(self.NameOID.COMMON_NAME, cn)])
+        return self.x509.Name(
+            [
+                self.x509.NameAttribute(self.NameOID.ORGANIZATION_NAME, "AME"),
+                self.x509.NameAttribute(self.NameOID.COMMON_NAME, cn),
+            ]
+        )
 
     def _builder(self, subject, issuer, pub, days: int):
         now = dt.datetime.now(dt.timezone.utc)
-        return (self.x509.CertificateBuilder().subject_name(subject).issuer_name(issuer)
-                .public_key(pub).serial_number(self.x509.random_serial_number())
-                .not_valid_before(now - dt.timedelta(minutes=5))
-                .not_valid_after(now + dt.timedelta(days=days)))
+        return (
+            self.x509.CertificateBuilder()
+            .subject_name(subject)
+            .issuer_name(issuer)
+            .public_key(pub)
+            .serial_number(self.x509.random_serial_number())
+            .not_valid_before(now - dt.timedelta(minutes=5))
+            .not_valid_after(now + dt.timedelta(days=days))
+        )
 
     def make_ca(self, key_path: Path, cert_path: Path, days: int) -> None:
         key = self._key(key_path)
         name = self._name("AME CA")
         x = self.x509
-        cert = (self._builder(name, name, key.public_key(), days)
-                .add_extension(x.BasicConstraints(ca=True, path_length=0), critical=True)
-                .add_extension(x.KeyUsage(digital_signature=True, key_cert_sign=True,
-                                          crl_sign=True, content_commitment=False,
-                                          key_encipherment=False, data_encipherment=False,
-                                          key_agreement=False, encipher_only=False,
-                                          decipher_only=False), critical=True)
-                .add_extension(x.SubjectKeyIdentifier.from_public_key(key.public_key()),
-                               critical=False)
-                .sign(key, self.hashes.SHA256()))
+        cert = (
+            self._builder(name, name, key.public_key(), days)
+            .add_extension(x.BasicConstraints(ca=True, path_length=0), critical=True)
+            .add_extension(
+                x.KeyUsage(
+                    digital_signature=True,
+                    key_cert_sign=True,
+                    crl_sign=True,
+                    content_commitment=False,
+                    key_encipherment=False,
+                    data_encipherment=False,
+                    key_agreement=False,
+                    encipher_only=False,
+                    decipher_only=False,
+                ),
+                critical=True,
+            )
+            .add_extension(x.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
+            .sign(key, self.hashes.SHA256())
+        )
         cert_path.write_bytes(cert.public_bytes(self.ser.Encoding.PEM))
 
-    def make_leaf(self, ca_key_path: Path, ca_cert_path: Path, key_path: Path,
-                  cert_path: Path, cn: str, sans: list[str], days: int) -> None:
+    def make_leaf(
+        self,
+        ca_key_path: Path,
+        ca_cert_path: Path,
+        key_path: Path,
+        cert_path: Path,
+        cn: str,
+        sans: list[str],
+        days: int,
+    ) -> None:
         x = self.x509
         ca_key = self.ser.load_pem_private_key(ca_key_path.read_bytes(), password=None)
         ca_cert = x.load_pem_x509_certificate(ca_cert_path.read_bytes())
         key = self._key(key_path)
         dns, ips = _split_sans(sans)
         alt = [x.DNSName(d) for d in dns] + [x.IPAddress(ipaddress.ip_address(i)) for i in ips]
-        cert = (self._builder(self._name(cn), ca_cert.subject, key.public_key(), days)
-                .add_extension(x.BasicConstraints(ca=False, path_length=None), critical=True)
-                .add_extension(x.KeyUsage(digital_signature=True, key_cert_sign=False,
-                                          crl_sign=False, content_commitment=False,
-                                          key_encipherment=False, data_encipherment=False,
-                                          key_agreement=True, encipher_only=False,
-                                          decipher_only=False), critical=True)
-                .add_extension(x.ExtendedKeyUsage([self.EKU.SERVER_AUTH, self.EKU.CLIENT_AUTH]),
-                               critical=False)
-                .add_extension(x.SubjectAlternativeName(alt), critical=False)
-                .add_extension(x.AuthorityKeyIdentifier.from_issuer_public_key(
-                    ca_key.public_key()), critical=False)
-                .sign(ca_key, self.hashes.SHA256()))
+        cert = (
+            self._builder(self._name(cn), ca_cert.subject, key.public_key(), days)
+            .add_extension(x.BasicConstraints(ca=False, path_length=None), critical=True)
+            .add_extension(
+                x.KeyUsage(
+                    digital_signature=True,
+                    key_cert_sign=False,
+                    crl_sign=False,
+                    content_commitment=False,
+                    key_encipherment=False,
+                    data_encipherment=False,
+                    key_agreement=True,
+                    encipher_only=False,
+                    decipher_only=False,
+                ),
+                critical=True,
+            )
+            .add_extension(
+                x.ExtendedKeyUsage([self.EKU.SERVER_AUTH, self.EKU.CLIENT_AUTH]), critical=False
+            )
+            .add_extension(x.SubjectAlternativeName(alt), critical=False)
+            .add_extension(
+                x.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False
+            )
+            .sign(ca_key, self.hashes.SHA256())
+        )
         cert_path.write_bytes(cert.public_bytes(self.ser.Encoding.PEM))
 
 
@@ -151,35 +194,75 @@ class OpensslBackend:
     def _key(self, path: Path) -> None:
         if path.exists():
             return
-        self._run("genpkey", "-algorithm", "EC", "-pkeyopt", "ec_paramgen_curve:P-256",
-                  "-out", str(path))
+        self._run(
+            "genpkey", "-algorithm", "EC", "-pkeyopt", "ec_paramgen_curve:P-256", "-out", str(path)
+        )
         os.chmod(path, 0o600)
 
     def make_ca(self, key_path: Path, cert_path: Path, days: int) -> None:
         self._key(key_path)
-        self._run("req", "-x509", "-new", "-key", str(key_path), "-sha256", "-days", str(days),
-                  "-subj", "/O=AME/CN=AME CA",
-                  "-addext", "basicConstraints=critical,CA:TRUE,pathlen:0",
-                  "-addext", "keyUsage=critical,digitalSignature,keyCertSign,cRLSign",
-                  "-out", str(cert_path))
+        self._run(
+            "req",
+            "-x509",
+            "-new",
+            "-key",
+            str(key_path),
+            "-sha256",
+            "-days",
+            str(days),
+            "-subj",
+            "/O=AME/CN=AME CA",
+            "-addext",
+            "basicConstraints=critical,CA:TRUE,pathlen:0",
+            "-addext",
+            "keyUsage=critical,digitalSignature,keyCertSign,cRLSign",
+            "-out",
+            str(cert_path),
+        )
 
-    def make_leaf(self, ca_key_path: Path, ca_cert_path: Path, key_path: Path,
-                  cert_path: Path, cn: str, sans: list[str], days: int) -> None:
+    def make_leaf(
+        self,
+        ca_key_path: Path,
+        ca_cert_path: Path,
+        key_path: Path,
+        cert_path: Path,
+        cn: str,
+        sans: list[str],
+        days: int,
+    ) -> None:
         self._key(key_path)
         dns, ips = _split_sans(sans)
         alt = ",".join([f"DNS:{d}" for d in dns] + [f"IP:{i}" for i in ips])
-        ext = ("basicConstraints=critical,CA:FALSE\n"
-               "keyUsage=critical,digitalSignature,keyAgreement\n"
-               "extendedKeyUsage=serverAuth,clientAuth\n"
-               f"subjectAltName={alt}\n")
+        ext = (
+            "basicConstraints=critical,CA:FALSE\n"
+            "keyUsage=critical,digitalSignature,keyAgreement\n"
+            "extendedKeyUsage=serverAuth,clientAuth\n"
+            f"subjectAltName={alt}\n"
+        )
         with tempfile.TemporaryDirectory() as tmp:
             csr, extfile = Path(tmp) / "leaf.csr", Path(tmp) / "leaf.ext"
             extfile.write_text(ext)
-            self._run("req", "-new", "-key", str(key_path), "-subj", f"/O=AME/CN={cn}",
-                      "-out", str(csr))
-            self._run("x509", "-req", "-in", str(csr), "-CA", str(ca_cert_path),
-                      "-CAkey", str(ca_key_path), "-CAcreateserial", "-sha256",
-                      "-days", str(days), "-extfile", str(extfile), "-out", str(cert_path))
+            self._run(
+                "req", "-new", "-key", str(key_path), "-subj", f"/O=AME/CN={cn}", "-out", str(csr)
+            )
+            self._run(
+                "x509",
+                "-req",
+                "-in",
+                str(csr),
+                "-CA",
+                str(ca_cert_path),
+                "-CAkey",
+                str(ca_key_path),
+                "-CAcreateserial",
+                "-sha256",
+                "-days",
+                str(days),
+                "-extfile",
+                str(extfile),
+                "-out",
+                str(cert_path),
+            )
         serial = ca_cert_path.with_suffix(".srl")
         if serial.exists():
             serial.unlink()
@@ -229,12 +312,14 @@ def host_zenoh_config(prefix: Path, host: str, password: str) -> dict:
         # a client waits up to 30 s for the router (started on another host, maybe later)
         "connect": {"timeout_ms": {"router": -1, "peer": -1, "client": 30000}},
         "transport": {
-            "link": {"tls": {
-                "root_ca_certificate": str(prefix / "ca.pem"),
-                "connect_certificate": str(prefix / f"{host}.pem"),
-                "connect_private_key": str(prefix / f"{host}.key"),
-                "enable_mtls": True,
-            }},
+            "link": {
+                "tls": {
+                    "root_ca_certificate": str(prefix / "ca.pem"),
+                    "connect_certificate": str(prefix / f"{host}.pem"),
+                    "connect_private_key": str(prefix / f"{host}.key"),
+                    "enable_mtls": True,
+                }
+            },
             "auth": {"usrpwd": {"user": host, "password": password}},
         },
     }
@@ -245,12 +330,14 @@ def router_zenoh_config(prefix: Path, acl: dict, host: str = ROUTER_HOST) -> dic
     return {
         "scouting": {"multicast": {"enabled": False}},
         "transport": {
-            "link": {"tls": {
-                "root_ca_certificate": str(prefix / "ca.pem"),
-                "listen_certificate": str(prefix / f"{host}.pem"),
-                "listen_private_key": str(prefix / f"{host}.key"),
-                "enable_mtls": True,
-            }},
+            "link": {
+                "tls": {
+                    "root_ca_certificate": str(prefix / "ca.pem"),
+                    "listen_certificate": str(prefix / f"{host}.pem"),
+                    "listen_private_key": str(prefix / f"{host}.key"),
+                    "enable_mtls": True,
+                }
+            },
             "auth": {"usrpwd": {"dictionary_file": str(prefix / "users.txt")}},
         },
         "access_control": acl,
@@ -279,9 +366,16 @@ def parse_sans(items: list[str]) -> dict[str, list[str]]:
     return extra
 
 
-def generate(out: Path, hosts: list[str], extra_sans: dict[str, list[str]] | None = None,
-             days: int = 825, force: bool = False, acl_path: Path | None = DEFAULT_ACL,
-             prefix: Path | None = None, backend: str = "auto") -> dict:
+def generate(
+    out: Path,
+    hosts: list[str],
+    extra_sans: dict[str, list[str]] | None = None,
+    days: int = 825,
+    force: bool = False,
+    acl_path: Path | None = DEFAULT_ACL,
+    prefix: Path | None = None,
+    backend: str = "auto",
+) -> dict:
     """Write everything into ``out``; returns a summary (backend, files, users)."""
     extra_sans = extra_sans or {}
     unknown = sorted(set(extra_sans) - set(hosts))
@@ -304,30 +398,60 @@ def generate(out: Path, hosts: list[str], extra_sans: dict[str, list[str]] | Non
     users = write_users(out / "users.txt", hosts, read_users(out / "users.txt"))
     prefix = Path(prefix) if prefix else out.resolve()
     for h in hosts:
-        _dump(out / f"{h}-zenoh.json5", host_zenoh_config(prefix, h, users[h]),
-              f"Zenoh settings for every process on the {h} host.", private=True)
+        _dump(
+            out / f"{h}-zenoh.json5",
+            host_zenoh_config(prefix, h, users[h]),
+            f"Zenoh settings for every process on the {h} host.",
+            private=True,
+        )
     if ROUTER_HOST in hosts:
         acl = read_json5(acl_path) if acl_path else {"enabled": False}
-        _dump(out / "router-zenoh.json5", router_zenoh_config(prefix, acl),
-              "Zenoh settings of the router on the mapping host.")
-    return {"backend": be.name, "out": str(out), "hosts": hosts,
-            "files": sorted(p.name for p in out.iterdir())}
+        _dump(
+            out / "router-zenoh.json5",
+            router_zenoh_config(prefix, acl),
+            "Zenoh settings of the router on the mapping host.",
+        )
+    return {
+        "backend": be.name,
+        "out": str(out),
+        "hosts": hosts,
+        "files": sorted(p.name for p in out.iterdir()),
+    }
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="ame certs", description=__doc__.split("\n\n")[0],
-                                epilog="See docs/deploy.md for where each file goes.")
-    p.add_argument("--out", "-o", default=str(REPO_ROOT / "secrets"),
-                   help="output folder (default: secrets/ in the repository)")
-    p.add_argument("--hosts", default=",".join(DEFAULT_HOSTS),
-                   help=f"comma-separated host names (default: {','.join(DEFAULT_HOSTS)})")
-    p.add_argument("--san", action="append", default=[], metavar="HOST=NAME[,NAME]",
-                   help="more DNS names or IP addresses for a host's certificate (repeatable)")
+    p = argparse.ArgumentParser(
+        prog="ame certs",
+        description=__doc__.split("\n\n")[0],
+        epilog="See docs/deploy.md for where each file goes.",
+    )
+    p.add_argument(
+        "--out",
+        "-o",
+        default=str(REPO_ROOT / "secrets"),
+        help="output folder (default: secrets/ in the repository)",
+    )
+    p.add_argument(
+        "--hosts",
+        default=",".join(DEFAULT_HOSTS),
+        help=f"comma-separated host names (default: {','.join(DEFAULT_HOSTS)})",
+    )
+    p.add_argument(
+        "--san",
+        action="append",
+        default=[],
+        metavar="HOST=NAME[,NAME]",
+        help="more DNS names or IP addresses for a host's certificate (repeatable)",
+    )
     p.add_argument("--days", type=int, default=825, help="validity in days (default 825)")
-    p.add_argument("--acl", default=str(DEFAULT_ACL),
-                   help="json5 file with the router's access_control object")
-    p.add_argument("--prefix", help="folder the files will live in on the hosts "
-                                    "(default: the output folder's absolute path)")
+    p.add_argument(
+        "--acl", default=str(DEFAULT_ACL), help="json5 file with the router's access_control object"
+    )
+    p.add_argument(
+        "--prefix",
+        help="folder the files will live in on the hosts "
+        "(default: the output folder's absolute path)",
+    )
     p.add_argument("--backend", choices=("auto", "cryptography", "openssl"), default="auto")
     p.add_argument("--force", action="store_true", help="replace the CA, keys and passwords")
     args = p.parse_args(argv)
@@ -336,13 +460,21 @@ def main(argv=None) -> int:
     if not hosts or bad:
         p.exit(2, f"ame certs: host names must be letters, digits, '-' or '_' (got {bad})\n")
     try:
-        summary = generate(Path(args.out), hosts, parse_sans(args.san), args.days, args.force,
-                           Path(args.acl) if args.acl else None,
-                           Path(args.prefix) if args.prefix else None, args.backend)
+        summary = generate(
+            Path(args.out),
+            hosts,
+            parse_sans(args.san),
+            args.days,
+            args.force,
+            Path(args.acl) if args.acl else None,
+            Path(args.prefix) if args.prefix else None,
+            args.backend,
+        )
     except (ValueError, RuntimeError, subprocess.CalledProcessError) as exc:
         p.exit(2, f"ame certs: {exc}\n")
-    print(f"wrote {', '.join(summary['files'])} to {summary['out']} "
-          f"(backend: {summary['backend']})")
+    print(
+        f"wrote {', '.join(summary['files'])} to {summary['out']} (backend: {summary['backend']})"
+    )
     return 0
 
 

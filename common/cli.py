@@ -10,8 +10,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("services.study.demo:main", "run one simulated trial through every service; report"),
     "study": ("services.study.study:main", "the paper's study with simulated operators"),
     "sweep": ("services.study.sweep:main", "the study over a grid or list of parameter values"),
-    "calibrate": ("services.study.calibrate:main",
-                  "force scale from the system's own maps (GPF ~10 N at the working areas)"),
+    "calibrate": (
+        "services.study.calibrate:main",
+        "force scale from the system's own maps (GPF ~10 N at the working areas)",
+    ),
     "up": ("common.launcher:main", "start the services of a profile (default: local)"),
     "router": ("common.router:main", "run a Zenoh router (for hosts without zenohd)"),
     "status": ("common.tools:cmd_status", "list live services and their counters"),
@@ -19,12 +21,18 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "certs": ("common.certs:main", "make a CA, host certificates, users and Zenoh TLS configs"),
     "record": ("common.recorder:cmd_record", "record Zenoh traffic to an MCAP file"),
     "replay": ("common.recorder:cmd_replay", "publish an MCAP recording again"),
-    "console": ("services.console.main:main",
-                "operator console in the browser: live view, maps, driving (:8080)"),
-    "foxglove": ("services.foxglove.main:main",
-                 "serve the live system to Foxglove (ws://127.0.0.1:8765; ame[foxglove])"),
-    "export": ("services.foxglove.main:cmd_export",
-               "convert an ame record MCAP file into Foxglove's schemas"),
+    "console": (
+        "services.console.main:main",
+        "operator console in the browser: live view, maps, driving (:8080)",
+    ),
+    "foxglove": (
+        "services.foxglove.main:main",
+        "serve the live system to Foxglove (ws://127.0.0.1:8765; ame[foxglove])",
+    ),
+    "export": (
+        "services.foxglove.main:cmd_export",
+        "convert an ame record MCAP file into Foxglove's schemas",
+    ),
 }
 
 

@@ -31,8 +31,17 @@ from typing import Any, ClassVar
 
 import json5
 
-from common.params import (NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, finite_number,
-                           param)
+from common.params import (
+    NON_NEGATIVE,
+    POSITIVE,
+    UNIT,
+    Int,
+    Num,
+    OneOf,
+    Params,
+    finite_number,
+    param,
+)
 from services.device.core import DeviceParams
 from services.eyetracker.core import GazeParams
 from services.haptics.core import HapticsParams
@@ -85,13 +94,16 @@ class RuntimeConfig(Section):
         from common.keys import check_robot_id
 
         check_robot_id(self.robot)
-        check_choice("runtime", "log_level", self.log_level.upper(),
-                     ("DEBUG", "INFO", "WARNING", "ERROR"))
+        check_choice(
+            "runtime", "log_level", self.log_level.upper(), ("DEBUG", "INFO", "WARNING", "ERROR")
+        )
         for name in ("connect", "listen"):
             eps = getattr(self, name)
             if not isinstance(eps, list) or not all(isinstance(e, str) and "/" in e for e in eps):
-                raise ValueError(f"runtime.{name}: must be a list of endpoints like "
-                                 f"'tcp/127.0.0.1:7447' (got {eps!r})")
+                raise ValueError(
+                    f"runtime.{name}: must be a list of endpoints like "
+                    f"'tcp/127.0.0.1:7447' (got {eps!r})"
+                )
 
 
 # --------------------------------------------------------------------------- services
@@ -108,16 +120,18 @@ class EyetrackerConfig(GazeParams, Section):
     core's fusion parameters with their checks) plus the gaze sources' fields."""
 
     SECTION: ClassVar[str] = "eyetracker"
-    source: str = param("sim", OneOf(("sim", "csv", "pupil", "operator")))  # operator: the simulated operator's gaze
-    csv_path: str = ""                # csv rows t,x,y,confidence (norm_pos, origin bottom-left)
-    csv_loop: bool = True             # csv source: start again at the end
+    source: str = param(
+        "sim", OneOf(("sim", "csv", "pupil", "operator"))
+    )  # operator: the simulated operator's gaze
+    csv_path: str = ""  # csv rows t,x,y,confidence (norm_pos, origin bottom-left)
+    csv_loop: bool = True  # csv source: start again at the end
     pupil_address: str = "127.0.0.1"  # Pupil Capture's Pupil Remote
     pupil_port: int = param(50020, Int(1, 65535))
-    surface_name: str = "screen"      # surface tracker surface = the operator's screen
-    sim_rate_hz: float = param(120.0, POSITIVE)     # sim source: sample rate
-    sim_period_s: float = param(8.0, POSITIVE)      # sim source: one loop of the scan path
+    surface_name: str = "screen"  # surface tracker surface = the operator's screen
+    sim_rate_hz: float = param(120.0, POSITIVE)  # sim source: sample rate
+    sim_period_s: float = param(8.0, POSITIVE)  # sim source: one loop of the scan path
     sim_blink_every_s: float = param(0.0, NON_NEGATIVE)  # sim source: a blink this often (0: never)
-    sim_blink_s: float = param(0.15, POSITIVE)      # sim source: blink length
+    sim_blink_s: float = param(0.15, POSITIVE)  # sim source: blink length
 
     def validate(self) -> None:
         if self.source == "csv" and not self.csv_path:
@@ -128,22 +142,25 @@ class EyetrackerConfig(GazeParams, Section):
 class MapperConfig(MapperParams, Section):
     """The mapper service: the core's :class:`MapperParams` plus the node's own fields."""
 
-    join_timeout_s: float = param(0.5, POSITIVE)      # a frame's saliency later than this: drop
-    join_buffer: int = param(8, Int(1, 1024))          # unmatched frames / saliency maps held
-    occupancy_period_s: float = param(0.5, POSITIVE)   # OccupancyGrid publication (~2 Hz)
-    saliency_source: str = ""                          # only SaliencyMaps of this source; "" = any
+    join_timeout_s: float = param(0.5, POSITIVE)  # a frame's saliency later than this: drop
+    join_buffer: int = param(8, Int(1, 1024))  # unmatched frames / saliency maps held
+    occupancy_period_s: float = param(0.5, POSITIVE)  # OccupancyGrid publication (~2 Hz)
+    saliency_source: str = ""  # only SaliencyMaps of this source; "" = any
 
     def validate(self) -> None:
-        self.require(isinstance(self.saliency_source, str) and len(self.saliency_source) <= 64,
-                     "saliency_source", "must be a short string")
+        self.require(
+            isinstance(self.saliency_source, str) and len(self.saliency_source) <= 64,
+            "saliency_source",
+            "must be a short string",
+        )
 
 
 @dataclass(frozen=True)
 class MemoryConfig(MemoryParams, Section):
     """The memory service: the core's :class:`MemoryParams` plus the node's own fields."""
 
-    publish_period_s: float = param(0.1, POSITIVE)    # AttentivenessMap window publication
-    snapshot_path: str = ""                           # "" = no persistence
+    publish_period_s: float = param(0.1, POSITIVE)  # AttentivenessMap window publication
+    snapshot_path: str = ""  # "" = no persistence
     snapshot_period_s: float = param(10.0, POSITIVE)
     max_query_cells: int = param(12_000_000, Int(1, 16_000_000))  # larger get replies refused
 
@@ -153,7 +170,7 @@ class HapticsConfig(HapticsParams, Section):
     """The haptics service: the core's :class:`HapticsParams` plus the node's own fields."""
 
     rate_hz: float = param(1000.0, POSITIVE)
-    realtime_priority: int = param(0, Int(0, 99))   # >0: SCHED_FIFO priority (Linux)
+    realtime_priority: int = param(0, Int(0, 99))  # >0: SCHED_FIFO priority (Linux)
 
 
 def _axis_signs() -> list[float]:
@@ -166,26 +183,29 @@ class DeviceConfig(DeviceParams, Section):
     plus the I/O rates and the backends' fields."""
 
     backend: str = param("sim-falcon", OneOf(("sim-falcon", "nifalcon", "keyboard")))
-    rate_hz: float = param(1000.0, POSITIVE)      # device I/O and force rendering
-    cmd_rate_hz: float = param(100.0, POSITIVE)   # cmd_vel and device/state
+    rate_hz: float = param(1000.0, POSITIVE)  # device I/O and force rendering
+    cmd_rate_hz: float = param(100.0, POSITIVE)  # cmd_vel and device/state
     sim_script: str = param("idle", OneOf(("idle", "forward", "turn", "square")))
-    sim_replay_path: str = ""         # CSV t_s,x_m,y_m,z_m; overrides sim_script
+    sim_replay_path: str = ""  # CSV t_s,x_m,y_m,z_m; overrides sim_script
     sim_loop: bool = False
     hand_stiffness_npm: float = param(200.0, POSITIVE)
     hand_damping_nspm: float = param(5.0, NON_NEGATIVE)
     hand_mass_kg: float = param(0.3, POSITIVE)
     nifalcon_index: int = param(0, Int(0, 15))
-    nifalcon_firmware: str = ""       # path to novint.bin (needed after power-on)
-    nifalcon_library: str = ""        # path to libame_falcon.so; "" = search
+    nifalcon_firmware: str = ""  # path to novint.bin (needed after power-on)
+    nifalcon_library: str = ""  # path to libame_falcon.so; "" = search
     nifalcon_z_center_m: float = 0.11
     nifalcon_axis_signs: list[float] = param(factory=_axis_signs)
     keyboard_readout_hz: float = param(5.0, POSITIVE)
     realtime_priority: int = param(0, Int(0, 99))  # >0: SCHED_FIFO for the I/O thread (Linux)
 
     def validate(self) -> None:
-        self.require(len(self.nifalcon_axis_signs) == 3
-                     and all(v in (-1.0, 1.0) for v in self.nifalcon_axis_signs),
-                     "nifalcon_axis_signs", "must be three of +1/-1")
+        self.require(
+            len(self.nifalcon_axis_signs) == 3
+            and all(v in (-1.0, 1.0) for v in self.nifalcon_axis_signs),
+            "nifalcon_axis_signs",
+            "must be three of +1/-1",
+        )
 
 
 @dataclass(frozen=True)
@@ -201,7 +221,7 @@ class SimConfig(SimParams, Section):
     depth_min_m: float = param(0.25, POSITIVE)
     depth_max_m: float = param(9.0, POSITIVE)
     cmd_stale_s: float = param(0.3, POSITIVE)
-    realtime: bool = True             # False: free-running, as fast as the CPU allows
+    realtime: bool = True  # False: free-running, as fast as the CPU allows
     realtime_factor: float = param(1.0, POSITIVE)
     max_linear_mps: float = param(1.0, POSITIVE)
     max_angular_radps: float = param(1.5, POSITIVE)
@@ -213,7 +233,7 @@ class SimConfig(SimParams, Section):
             raise ValueError(f"{s}.depth_min_m: must be below depth_max_m (got {self.depth_min_m})")
 
 
-_TOKEN_RE = re.compile(r"^[A-Za-z0-9._~+/=-]{12,256}$")   # safe in a cookie and a header
+_TOKEN_RE = re.compile(r"^[A-Za-z0-9._~+/=-]{12,256}$")  # safe in a cookie and a header
 
 
 def _browser_device() -> DeviceConfig:
@@ -225,16 +245,16 @@ def _browser_device() -> DeviceConfig:
 @dataclass
 class ConsoleConfig(Section):
     SECTION: ClassVar[str] = "console"
-    host: str = "127.0.0.1"               # HTTP bind address; loopback unless you mean it
+    host: str = "127.0.0.1"  # HTTP bind address; loopback unless you mean it
     port: int = param(8080, Int(0, 65535))  # 0 = any free port (tests)
     allowed_hosts: list[str] = field(default_factory=list)  # extra Host header names ("*": any)
-    token: str = ""                       # off loopback every request needs it; "" = a new one
-                                          # each start, printed in the log (loopback: none)
-    drive: bool = False                   # the page drives the robot (browser backend)
-    input_stale_s: float = param(0.25, POSITIVE)   # browser input older than this -> cmd_vel 0
+    token: str = ""  # off loopback every request needs it; "" = a new one
+    # each start, printed in the log (loopback: none)
+    drive: bool = False  # the page drives the robot (browser backend)
+    input_stale_s: float = param(0.25, POSITIVE)  # browser input older than this -> cmd_vel 0
     keyboard_deflection: float = param(0.6, UNIT)  # a held key moves the handle this far (0..1)
     device: DeviceConfig = field(default_factory=_browser_device)  # mapping + cmd_vel safety
-    camera_stale_s: float = param(1.0, POSITIVE)   # per-stream "down" thresholds (since last)
+    camera_stale_s: float = param(1.0, POSITIVE)  # per-stream "down" thresholds (since last)
     saliency_stale_s: float = param(2.0, POSITIVE)
     odom_stale_s: float = param(0.5, POSITIVE)
     occupancy_stale_s: float = param(3.0, POSITIVE)
@@ -242,10 +262,10 @@ class ConsoleConfig(Section):
     force_stale_s: float = param(0.5, POSITIVE)
     device_stale_s: float = param(0.5, POSITIVE)
     cmd_vel_stale_s: float = param(0.5, POSITIVE)
-    map_view_m: float = param(10.0, POSITIVE)      # side of the top-down view around the robot
-    map_px: int = param(480, Int(64, 2048))        # top-down image side
+    map_view_m: float = param(10.0, POSITIVE)  # side of the top-down view around the robot
+    map_px: int = param(480, Int(64, 2048))  # top-down image side
     jpeg_quality: int = param(80, Int(10, 100))
-    overlay_alpha: float = param(0.5, UNIT)        # saliency overlay opacity
+    overlay_alpha: float = param(0.5, UNIT)  # saliency overlay opacity
     sim_query_period_s: float = param(2.0, POSITIVE)  # ask config/sim for the geometry until known
 
     def validate(self):
@@ -253,8 +273,10 @@ class ConsoleConfig(Section):
         if not isinstance(self.host, str) or not self.host:
             raise ValueError(f"{s}.host: must be an address such as 127.0.0.1 (got {self.host!r})")
         if self.token and not _TOKEN_RE.match(self.token):
-            raise ValueError(f"{s}.token: 12-256 characters from A-Z a-z 0-9 . _ ~ + / = - "
-                             f"(got {len(self.token)} characters)")
+            raise ValueError(
+                f"{s}.token: 12-256 characters from A-Z a-z 0-9 . _ ~ + / = - "
+                f"(got {len(self.token)} characters)"
+            )
 
 
 _ROS_NAME_RE = re.compile(r"^/[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -262,8 +284,9 @@ _ROS_NAME_RE = re.compile(r"^/[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$"
 
 def check_ros_name(section: str, name: str, value) -> None:
     """A fully qualified ROS 2 topic or namespace name: ``/a/b_c`` (or ``/`` for a namespace)."""
-    if not isinstance(value, str) or not (value == "/" and name.endswith("namespace")
-                                          or _ROS_NAME_RE.match(value)):
+    if not isinstance(value, str) or not (
+        value == "/" and name.endswith("namespace") or _ROS_NAME_RE.match(value)
+    ):
         raise ValueError(f"{section}.{name}: must be a ROS name like '/odom' (got {value!r})")
 
 
@@ -273,11 +296,11 @@ class Ros2Config(Section):
 
     SECTION: ClassVar[str] = "ros2"
     mapping: str = param("rmw_zenoh", OneOf(("rmw_zenoh", "ros2dds")))
-                                          # rmw_zenoh | ros2dds (zenoh-bridge-ros2dds, key = topic)
+    # rmw_zenoh | ros2dds (zenoh-bridge-ros2dds, key = topic)
     distro: str = param("jazzy", OneOf(("jazzy", "kilted", "humble")))  # type hashes published with
     domain_id: int = param(0, Int(0, 232))  # ROS_DOMAIN_ID (rmw_zenoh keys start with it)
-    ros2dds_namespace: str = "/"          # the ros2dds bridge's `namespace` setting
-    node_name: str = "ame_bridge"         # as `ros2 node list` shows it
+    ros2dds_namespace: str = "/"  # the ros2dds bridge's `namespace` setting
+    node_name: str = "ame_bridge"  # as `ros2 node list` shows it
     node_namespace: str = "/"
     # into AME
     odom_topic: str = "/odom"
@@ -291,8 +314,8 @@ class Ros2Config(Section):
     # out of AME
     cmd_vel_topic: str = "/cmd_vel"
     cmd_vel_type: str = param("Twist", OneOf(("Twist", "TwistStamped")))
-    base_frame_id: str = "base_link"      # frame of TwistStamped and WrenchStamped
-    world_frame_id: str = "odom"          # frame of the OccupancyGrids (AME's world = odometry's)
+    base_frame_id: str = "base_link"  # frame of TwistStamped and WrenchStamped
+    world_frame_id: str = "odom"  # frame of the OccupancyGrids (AME's world = odometry's)
     cmd_stale_s: float = param(0.2, Num(0.01, 5.0))  # no AME cmd_vel this long -> one zero Twist
     occupancy_topic: str = "/ame/occupancy"
     attentiveness_topic: str = "/ame/attentiveness"
@@ -300,26 +323,36 @@ class Ros2Config(Section):
     force_topic: str = "/ame/haptic_force"
     force_rate_hz: float = param(50.0, Num(0.1, 1000.0))  # WrenchStamped at most this often
     # a SLAM system's map and pose (docs/ros2.md, "A SLAM system's map and pose")
-    map_topic: str = "/map"               # nav_msgs/OccupancyGrid -> map/occupancy; "" = off
-    map_resolution_m: float = 0.02        # resampled onto AME cells of this side; 0 = as sent
+    map_topic: str = "/map"  # nav_msgs/OccupancyGrid -> map/occupancy; "" = off
+    map_resolution_m: float = 0.02  # resampled onto AME cells of this side; 0 = as sent
     max_map_cells: int = param(16_000_000, Int(1, 64_000_000))  # larger grids refused
     map_window_m: float = param(20.0, NON_NEGATIVE)  # resampled: only this square around the
-                                                     # robot; 0 = all
+    # robot; 0 = all
     pose_source: str = param("odom", OneOf(("odom", "tf")))  # odom: /odom as is | tf: from /tf
     tf_topic: str = "/tf"
     tf_static_topic: str = "/tf_static"
-    map_frame_id: str = "map"             # pose_source tf: the root of the pose and AME's world
+    map_frame_id: str = "map"  # pose_source tf: the root of the pose and AME's world
     tf_max_age_s: float = param(0.5, Num(0.01, 60.0))  # a tf link this much older: no pose
 
     def validate(self):
         s = self.SECTION
-        for name in ("ros2dds_namespace", "node_namespace", "odom_topic", "color_topic",
-                     "depth_topic", "camera_info_topic", "cmd_vel_topic", "occupancy_topic",
-                     "attentiveness_topic", "force_topic"):
+        for name in (
+            "ros2dds_namespace",
+            "node_namespace",
+            "odom_topic",
+            "color_topic",
+            "depth_topic",
+            "camera_info_topic",
+            "cmd_vel_topic",
+            "occupancy_topic",
+            "attentiveness_topic",
+            "force_topic",
+        ):
             check_ros_name(s, name, getattr(self, name))
         if not re.match(r"^[A-Za-z_][A-Za-z0-9_]{0,63}$", self.node_name or ""):
-            raise ValueError(f"{s}.node_name: must be a ROS node name like 'ame_bridge' "
-                             f"(got {self.node_name!r})")
+            raise ValueError(
+                f"{s}.node_name: must be a ROS node name like 'ame_bridge' (got {self.node_name!r})"
+            )
         if self.depth_max_m <= self.depth_min_m:
             raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m!r})")
         for name in ("base_frame_id", "world_frame_id"):
@@ -332,8 +365,10 @@ class Ros2Config(Section):
         if self.map_topic != "":
             check_ros_name(s, "map_topic", self.map_topic)
             if self.map_topic in (self.occupancy_topic, self.attentiveness_topic):
-                raise ValueError(f"{s}.map_topic: must differ from the topics AME publishes "
-                                 f"(got {self.map_topic!r})")
+                raise ValueError(
+                    f"{s}.map_topic: must differ from the topics AME publishes "
+                    f"(got {self.map_topic!r})"
+                )
         for name in ("tf_topic", "tf_static_topic"):
             check_ros_name(s, name, getattr(self, name))
         if self.map_resolution_m != 0:
@@ -352,26 +387,28 @@ class CameraConfig(Section):
 
     SECTION: ClassVar[str] = "camera"
     backend: str = param("realsense", OneOf(("realsense",)))  # pyrealsense2, `ame[realsense]`
-    serial: str = ""                      # a device's serial number; "" = the first one
+    serial: str = ""  # a device's serial number; "" = the first one
     width_px: int = param(640, Int(16, 4096))
     height_px: int = param(480, Int(16, 4096))
-    stream_rate_hz: int = param(30, Int(1, 300))          # the sensor's frame rate
+    stream_rate_hz: int = param(30, Int(1, 300))  # the sensor's frame rate
     publish_rate_hz: float = param(10.0, Num(0.1, 300.0))  # camera/rgbd rate (the AME rate)
     depth_min_m: float = param(0.0, NON_NEGATIVE)  # depth outside [min, max] becomes 0 (no return)
-    depth_max_m: float = param(9.0, Num())         # L515/D4xx useful range
+    depth_max_m: float = param(9.0, Num())  # L515/D4xx useful range
     frame_timeout_s: float = param(1.0, POSITIVE)  # no frameset for this long -> lost, retry
-    retry_period_s: float = param(2.0, POSITIVE)   # between attempts to reopen a lost device
-    playback_path: str = ""               # replay a .bag instead of a device (--playback)
-    playback_realtime: bool = True        # replay at the recorded pace
-    record_path: str = ""                 # also record the device to this .bag (--record)
+    retry_period_s: float = param(2.0, POSITIVE)  # between attempts to reopen a lost device
+    playback_path: str = ""  # replay a .bag instead of a device (--playback)
+    playback_realtime: bool = True  # replay at the recorded pace
+    record_path: str = ""  # also record the device to this .bag (--record)
 
     def validate(self):
         s = self.SECTION
         if self.depth_max_m <= self.depth_min_m:
             raise ValueError(f"{s}.depth_max_m: must exceed depth_min_m (got {self.depth_max_m!r})")
         if self.playback_path and self.record_path:
-            raise ValueError(f"{s}.record_path: cannot record while playing back "
-                             f"(got playback_path {self.playback_path!r})")
+            raise ValueError(
+                f"{s}.record_path: cannot record while playing back "
+                f"(got playback_path {self.playback_path!r})"
+            )
 
 
 @dataclass
@@ -379,19 +416,19 @@ class FoxgloveConfig(Section):
     """``ame foxglove``: the AME keys served live to Foxglove (see docs/foxglove.md)."""
 
     SECTION: ClassVar[str] = "foxglove"
-    host: str = "127.0.0.1"               # WebSocket bind address; loopback unless you mean it
+    host: str = "127.0.0.1"  # WebSocket bind address; loopback unless you mean it
     port: int = param(8765, Int(0, 65535))  # Foxglove's default; 0 = any free port (tests)
     camera_format: str = param("jpeg", OneOf(("jpeg", "raw")))  # CompressedImage | RawImage rgb8
     jpeg_quality: int = param(80, Int(10, 100))
-    overlay_alpha: float = param(0.5, UNIT)        # saliency blended over the camera frame
-    arrow_m_per_n: float = param(0.1, POSITIVE)    # force arrow length in the 3-D view per newton
-    camera_max_hz: float = param(10.0, POSITIVE)   # rate bounds per Foxglove channel (newest wins)
+    overlay_alpha: float = param(0.5, UNIT)  # saliency blended over the camera frame
+    arrow_m_per_n: float = param(0.1, POSITIVE)  # force arrow length in the 3-D view per newton
+    camera_max_hz: float = param(10.0, POSITIVE)  # rate bounds per Foxglove channel (newest wins)
     saliency_max_hz: float = param(10.0, POSITIVE)
     map_max_hz: float = param(2.0, POSITIVE)
     force_max_hz: float = param(50.0, POSITIVE)
     tf_max_hz: float = param(50.0, POSITIVE)
     health_period_s: float = param(0.5, POSITIVE)  # /ame/health and "quiet" status messages
-    camera_stale_s: float = param(1.0, POSITIVE)   # a stream with no message this long is quiet
+    camera_stale_s: float = param(1.0, POSITIVE)  # a stream with no message this long is quiet
     saliency_stale_s: float = param(2.0, POSITIVE)
     odom_stale_s: float = param(0.5, POSITIVE)
     occupancy_stale_s: float = param(3.0, POSITIVE)
@@ -493,8 +530,12 @@ def read_json5(path: str | Path) -> dict:
     return data
 
 
-def load_service_config(cls, path: str | Path | None = None, overrides: dict | None = None,
-                        runtime_overrides: dict | None = None):
+def load_service_config(
+    cls,
+    path: str | Path | None = None,
+    overrides: dict | None = None,
+    runtime_overrides: dict | None = None,
+):
     """Read a service config file; returns ``(service_cfg, runtime_cfg)``.
 
     ``overrides`` replace fields of the service section, ``runtime_overrides``
@@ -504,8 +545,9 @@ def load_service_config(cls, path: str | Path | None = None, overrides: dict | N
     allowed = {"robot", "zenoh", "runtime", cls.SECTION}
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ValueError(f"{unknown[0]}: unknown top-level key in {path} "
-                         f"(allowed: {sorted(allowed)})")
+        raise ValueError(
+            f"{unknown[0]}: unknown top-level key in {path} (allowed: {sorted(allowed)})"
+        )
     section = dict(data.get(cls.SECTION) or {})
     section.update(overrides or {})
     service_cfg = build_section(cls, section)

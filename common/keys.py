@@ -55,8 +55,15 @@ def check_service_name(name: str) -> str:
 
 # --------------------------------------------------------------------------- registry
 
-PRIORITIES = ("real_time", "interactive_high", "interactive_low", "data_high", "data",
-              "data_low", "background")
+PRIORITIES = (
+    "real_time",
+    "interactive_high",
+    "interactive_low",
+    "data_high",
+    "data",
+    "data_low",
+    "background",
+)
 CONGESTION = ("drop", "block")
 
 
@@ -72,13 +79,12 @@ class Qos:
         if self.priority not in PRIORITIES:
             raise ValueError(f"Qos.priority: one of {list(PRIORITIES)} (got {self.priority!r})")
         if self.congestion not in CONGESTION:
-            raise ValueError(f"Qos.congestion: one of {list(CONGESTION)} "
-                             f"(got {self.congestion!r})")
+            raise ValueError(f"Qos.congestion: one of {list(CONGESTION)} (got {self.congestion!r})")
 
 
 DEFAULT_QOS = Qos()
-FRAME_QOS = Qos(congestion="block")               # MB-sized: never dropped by congestion
-HAPTIC_QOS = Qos(priority="real_time", express=True)   # 1 kHz, small: no batching
+FRAME_QOS = Qos(congestion="block")  # MB-sized: never dropped by congestion
+HAPTIC_QOS = Qos(priority="real_time", express=True)  # 1 kHz, small: no batching
 
 
 @dataclass(frozen=True)
@@ -115,31 +121,35 @@ def decode_mode(payload: bytes) -> HapticModeCommand:
     except UnicodeDecodeError:
         text = None
     if text not in HAPTIC_MODES:
-        raise SchemaError(f"not a HapticModeCommand nor one of {list(HAPTIC_MODES)}: "
-                          f"{bytes(payload[:40])!r}")
+        raise SchemaError(
+            f"not a HapticModeCommand nor one of {list(HAPTIC_MODES)}: {bytes(payload[:40])!r}"
+        )
     return HapticModeCommand(stamp=0.0, seq=0, mode=text)
 
 
-REGISTRY: dict[str, KeySpec] = {spec.name: spec for spec in (
-    # sensors
-    KeySpec("camera/rgbd", RgbdFrame, FRAME_QOS, frame_stream=True),
-    KeySpec("odom", Odometry),
-    # perception and maps (VisibleCells: every one is a memory update, none may be skipped)
-    KeySpec("saliency", SaliencyMap, FRAME_QOS, frame_stream=True),
-    KeySpec("map/visible", VisibleCells, FRAME_QOS),
-    KeySpec("map/occupancy", OccupancyGrid, FRAME_QOS, frame_stream=True),
-    KeySpec("map/attentiveness", AttentivenessMap, FRAME_QOS, frame_stream=True),
-    # haptics and device
-    KeySpec("haptics/force", HapticForce, HAPTIC_QOS),
-    KeySpec("haptics/mode", HapticModeCommand, decoder=decode_mode),
-    KeySpec("device/state", DeviceState),
-    KeySpec("cmd_vel", VelocityCommand),
-    # the simulated operator's gaze (services/study/operator_device.py), for the eye tracker
-    KeySpec("operator/gaze", GazePoint),
-    # simulation
-    KeySpec("sim/events", SimEvent),
-    KeySpec("sim/control", SimCommand),
-)}
+REGISTRY: dict[str, KeySpec] = {
+    spec.name: spec
+    for spec in (
+        # sensors
+        KeySpec("camera/rgbd", RgbdFrame, FRAME_QOS, frame_stream=True),
+        KeySpec("odom", Odometry),
+        # perception and maps (VisibleCells: every one is a memory update, none may be skipped)
+        KeySpec("saliency", SaliencyMap, FRAME_QOS, frame_stream=True),
+        KeySpec("map/visible", VisibleCells, FRAME_QOS),
+        KeySpec("map/occupancy", OccupancyGrid, FRAME_QOS, frame_stream=True),
+        KeySpec("map/attentiveness", AttentivenessMap, FRAME_QOS, frame_stream=True),
+        # haptics and device
+        KeySpec("haptics/force", HapticForce, HAPTIC_QOS),
+        KeySpec("haptics/mode", HapticModeCommand, decoder=decode_mode),
+        KeySpec("device/state", DeviceState),
+        KeySpec("cmd_vel", VelocityCommand),
+        # the simulated operator's gaze (services/study/operator_device.py), for the eye tracker
+        KeySpec("operator/gaze", GazePoint),
+        # simulation
+        KeySpec("sim/events", SimEvent),
+        KeySpec("sim/control", SimCommand),
+    )
+}
 
 
 @dataclass(frozen=True)
@@ -163,7 +173,7 @@ class Keys:
     def spec(self, key: str) -> KeySpec | None:
         """The registry entry of a full key of this robot (or of a bare name); None if
         the key is not a data key of the registry."""
-        name = key[len(self.prefix) + 1:] if key.startswith(self.prefix + "/") else key
+        name = key[len(self.prefix) + 1 :] if key.startswith(self.prefix + "/") else key
         return REGISTRY.get(name)
 
     def counter_name(self, key: str | KeySpec) -> str:

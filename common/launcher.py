@@ -55,10 +55,10 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 PROFILE_DIR = REPO_ROOT / "deploy"
 STOP_GRACE_S = 5.0
 TAIL_LINES = 20
-BACKOFF_FIRST_S = 0.5     # the first restart waits this long after the exit
-BACKOFF_MAX_S = 30.0      # doubling up to this
-HEALTHY_AFTER_S = 60.0    # up this long: the backoff and the restart streak start again
-REMIND_EVERY_S = 60.0     # "still down: ..." while a service is given up
+BACKOFF_FIRST_S = 0.5  # the first restart waits this long after the exit
+BACKOFF_MAX_S = 30.0  # doubling up to this
+HEALTHY_AFTER_S = 60.0  # up this long: the backoff and the restart streak start again
+REMIND_EVERY_S = 60.0  # "still down: ..." while a service is given up
 LAUNCHER_NAME = "launcher"  # ame/{robot}/config/launcher: the launcher's own state
 
 
@@ -75,15 +75,15 @@ class Backoff:
     first_s: float = BACKOFF_FIRST_S
     max_s: float = BACKOFF_MAX_S
     healthy_after_s: float = HEALTHY_AFTER_S
-    streak: int = 0           # restarts since the service last ran healthy_after_s
-    total: int = 0            # restarts since the launcher started
+    streak: int = 0  # restarts since the service last ran healthy_after_s
+    total: int = 0  # restarts since the launcher started
 
     def exited(self, ran_s: float) -> float | None:
         if ran_s >= self.healthy_after_s:
             self.streak = 0
         if self.streak >= self.max_restarts:
             return None
-        delay = min(self.max_s, self.first_s * 2.0 ** self.streak)
+        delay = min(self.max_s, self.first_s * 2.0**self.streak)
         self.streak += 1
         self.total += 1
         return delay
@@ -135,11 +135,13 @@ def parse_only(values: list[str] | None) -> list[str] | None:
     return list(dict.fromkeys(names))
 
 
-def load_profile(path: Path, robot: str | None = None, connect: str | None = None,
-                 only: list[str] | None = None) -> Profile:
+def load_profile(
+    path: Path, robot: str | None = None, connect: str | None = None, only: list[str] | None = None
+) -> Profile:
     data = read_json5(path)
-    unknown = sorted(set(data) - {"robot", "connect", "router", "services", "description",
-                                  "zenoh_config"})
+    unknown = sorted(
+        set(data) - {"robot", "connect", "router", "services", "description", "zenoh_config"}
+    )
     if unknown:
         raise ValueError(f"profile {path}: unknown key {unknown[0]!r}")
     robot = check_robot_id(robot or data.get("robot", "satyrr"))
@@ -156,28 +158,39 @@ def load_profile(path: Path, robot: str | None = None, connect: str | None = Non
     services = data.get("services", [])
     if not isinstance(services, list):
         raise ValueError(f"profile {path}: services must be a list")
-    in_profile = [sp.name for sp in specs]     # the router, when there is one
+    in_profile = [sp.name for sp in specs]  # the router, when there is one
     for k, s in enumerate(services):
         where = f"profile {path}: services[{k}]"
         name = _service_name(s, where)
         in_profile.append(name)
         if only and name not in only:
             continue
-        cmd = [sys.executable, "-m", s["module"], "--robot", robot, "--connect", connect,
-               *common_args]
+        cmd = [
+            sys.executable,
+            "-m",
+            s["module"],
+            "--robot",
+            robot,
+            "--connect",
+            connect,
+            *common_args,
+        ]
         specs.append(_service_spec(name, s, where, cmd, path))
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError(f"profile {path}: service names repeat: {names}")
     unknown = [n for n in (only or []) if n not in in_profile]
     if unknown:
-        raise ValueError(f"--only: {', '.join(unknown)} not in profile {path.name} "
-                         f"(its services: {', '.join(in_profile)})")
+        raise ValueError(
+            f"--only: {', '.join(unknown)} not in profile {path.name} "
+            f"(its services: {', '.join(in_profile)})"
+        )
     return Profile(robot, connect, specs, path, zenoh_file)
 
 
-def _router_spec(router, path: Path, robot: str, connect: str,
-                 common_args: list[str]) -> ServiceSpec:
+def _router_spec(
+    router, path: Path, robot: str, connect: str, common_args: list[str]
+) -> ServiceSpec:
     """The profile's ``router`` entry: zenohd where it is installed (and preferred), else
     ``python -m common.router``."""
     if not isinstance(router, dict):
@@ -193,16 +206,16 @@ def _router_spec(router, path: Path, robot: str, connect: str,
             cmd += ["--zenoh-config", _resolve_config(router["zenoh_config"], path.parent)]
         for ep in listen:
             cmd += ["--listen", ep]
-    return ServiceSpec("router", cmd, bool(router.get("restart", True)),
-                       int(router.get("max_restarts", 5)))
+    return ServiceSpec(
+        "router", cmd, bool(router.get("restart", True)), int(router.get("max_restarts", 5))
+    )
 
 
 def _service_name(s, where: str) -> str:
     """The checked name of one ``services`` entry, after its keys are checked."""
     if not isinstance(s, dict) or "name" not in s or "module" not in s:
         raise ValueError(f"{where}: needs at least name and module")
-    extra = sorted(set(s) - {"name", "module", "config", "args", "restart", "max_restarts",
-                             "env"})
+    extra = sorted(set(s) - {"name", "module", "config", "args", "restart", "max_restarts", "env"})
     if extra:
         raise ValueError(f"{where}: unknown key {extra[0]!r}")
     return check_service_name(s["name"])
@@ -216,8 +229,13 @@ def _service_spec(name: str, s: dict, where: str, cmd: list[str], path: Path) ->
     if not isinstance(args, list) or not all(isinstance(a, str) for a in args):
         raise ValueError(f"{where}: args must be a list of strings")
     cmd += args
-    return ServiceSpec(name, cmd, bool(s.get("restart", False)), int(s.get("max_restarts", 5)),
-                       dict(s.get("env", {})))
+    return ServiceSpec(
+        name,
+        cmd,
+        bool(s.get("restart", False)),
+        int(s.get("max_restarts", 5)),
+        dict(s.get("env", {})),
+    )
 
 
 class Child:
@@ -229,9 +247,9 @@ class Child:
         self.tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
         self.proc: subprocess.Popen | None = None
         self.backoff = Backoff(spec.max_restarts)
-        self.started_at: float | None = None      # monotonic, of the running process
-        self.restart_at: float | None = None      # monotonic: due to start again
-        self.down_since: float | None = None      # wall clock, while not running
+        self.started_at: float | None = None  # monotonic, of the running process
+        self.restart_at: float | None = None  # monotonic: due to start again
+        self.down_since: float | None = None  # wall clock, while not running
         self.gave_up = False
         self.last_exit: int | None = None
         self._pump: threading.Thread | None = None
@@ -247,13 +265,19 @@ class Child:
         env["PYTHONUNBUFFERED"] = "1"
         env.update(self.spec.env)
         self.proc = proc = subprocess.Popen(
-            self.spec.command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL, start_new_session=True, cwd=REPO_ROOT, env=env,
-            text=True, bufsize=1)
+            self.spec.command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            cwd=REPO_ROOT,
+            env=env,
+            text=True,
+            bufsize=1,
+        )
         self.started_at = time.monotonic()
         self.restart_at = self.down_since = None
-        self._pump = threading.Thread(target=self._read, daemon=True,
-                                      name=f"pump:{self.spec.name}")
+        self._pump = threading.Thread(target=self._read, daemon=True, name=f"pump:{self.spec.name}")
         self._pump.start()
         return proc.pid
 
@@ -298,21 +322,32 @@ class Child:
             st = "restarting"
         else:
             st = "exited"
-        out = {"state": st, "restarts": self.restarts, "streak": self.backoff.streak,
-               "max_restarts": self.spec.max_restarts, "restart": self.spec.restart,
-               "last_exit": self.last_exit,
-               "pid": None if self.proc is None else self.proc.pid,
-               "up_s": None if self.started_at is None or self.proc is None
-               else round(now - self.started_at, 1),
-               "down_since": self.down_since}
+        out = {
+            "state": st,
+            "restarts": self.restarts,
+            "streak": self.backoff.streak,
+            "max_restarts": self.spec.max_restarts,
+            "restart": self.spec.restart,
+            "last_exit": self.last_exit,
+            "pid": None if self.proc is None else self.proc.pid,
+            "up_s": None
+            if self.started_at is None or self.proc is None
+            else round(now - self.started_at, 1),
+            "down_since": self.down_since,
+        }
         if self.restart_at is not None:
             out["restart_in_s"] = round(max(0.0, self.restart_at - now), 2)
         return out
 
 
 class Launcher:
-    def __init__(self, profile: Profile, ready_timeout_s: float = 60.0, out=sys.stdout,
-                 remind_every_s: float = REMIND_EVERY_S):
+    def __init__(
+        self,
+        profile: Profile,
+        ready_timeout_s: float = 60.0,
+        out=sys.stdout,
+        remind_every_s: float = REMIND_EVERY_S,
+    ):
         self.profile = profile
         self.children = [Child(s, out) for s in profile.services]
         self.ready_timeout_s = ready_timeout_s
@@ -322,7 +357,7 @@ class Launcher:
         self.session: zenoh.Session | None = None
         self.exit_code = 0
         self._next_reminder: float | None = None
-        self._lock = threading.Lock()     # children's state vs. the status queryable
+        self._lock = threading.Lock()  # children's state vs. the status queryable
         self._queryable: zenoh.Queryable | None = None
 
     def say(self, msg: str) -> None:
@@ -353,11 +388,13 @@ class Launcher:
         try:
             self.session = zenoh.open(self._session_config())
         except zenoh.ZError as exc:
-            raise LauncherError(f"cannot reach Zenoh at {self.profile.connect}: "
-                                f"{zenoh_error_text(exc)}") from None
+            raise LauncherError(
+                f"cannot reach Zenoh at {self.profile.connect}: {zenoh_error_text(exc)}"
+            ) from None
         keys = Keys(self.profile.robot)
-        self._queryable = self.session.declare_queryable(keys.config(LAUNCHER_NAME),
-                                                         self._on_status_query)
+        self._queryable = self.session.declare_queryable(
+            keys.config(LAUNCHER_NAME), self._on_status_query
+        )
 
     def status(self) -> dict:
         """The launcher's view: every service's state, restarts and what is down."""
@@ -365,15 +402,21 @@ class Launcher:
         with self._lock:
             services = {c.spec.name: c.state(now) for c in self.children}
         down = sorted(n for n, s in services.items() if s["state"] != "running")
-        return {"service": LAUNCHER_NAME, "robot": self.profile.robot,
-                "profile": str(self.profile.path) if self.profile.path else None,
-                "services": services, "down": down}
+        return {
+            "service": LAUNCHER_NAME,
+            "robot": self.profile.robot,
+            "profile": str(self.profile.path) if self.profile.path else None,
+            "services": services,
+            "down": down,
+        }
 
     def _on_status_query(self, query: zenoh.Query) -> None:
         try:
-            query.reply(query.key_expr, msgpack.packb(self.status(), use_bin_type=True,
-                                                      default=str),
-                        encoding=zenoh.Encoding(ENCODING))
+            query.reply(
+                query.key_expr,
+                msgpack.packb(self.status(), use_bin_type=True, default=str),
+                encoding=zenoh.Encoding(ENCODING),
+            )
         except Exception as exc:  # a status query must never take the launcher down
             try:
                 query.reply_err(f"{exc.__class__.__name__}: {exc}")
@@ -389,8 +432,7 @@ class Launcher:
             conf = zenoh.Config.from_json5(json.dumps(read_json5(self.profile.zenoh_config)))
             conf.insert_json5("mode", json.dumps(mode))
             conf.insert_json5("connect/endpoints", json.dumps([self.profile.connect]))
-            conf.insert_json5("listen/endpoints",
-                              '["tcp/127.0.0.1:0"]' if mode == "peer" else "[]")
+            conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]' if mode == "peer" else "[]")
             conf.insert_json5("scouting/multicast/enabled", "false")
         if mode == "client":  # keep retrying while our router binds (TLS takes a moment)
             conf.insert_json5("connect/timeout_ms", "20000")
@@ -410,26 +452,35 @@ class Launcher:
                 self.say(f"all {len(want)} services up: {', '.join(sorted(want))}")
                 return True
             lost = {c.spec.name for c in self.down()}
-            if lost and seen | lost == want:     # no use waiting for those
-                self.say(f"{len(seen)} of {len(want)} services up; down for good: "
-                         f"{', '.join(sorted(lost))}")
+            if lost and seen | lost == want:  # no use waiting for those
+                self.say(
+                    f"{len(seen)} of {len(want)} services up; down for good: "
+                    f"{', '.join(sorted(lost))}"
+                )
                 return False
             self.stop.wait(0.2)
         if not self.stop.is_set():
-            self.say(f"not every service came up within {self.ready_timeout_s:.0f} s; "
-                     f"missing: {', '.join(sorted(want - seen))}")
+            self.say(
+                f"not every service came up within {self.ready_timeout_s:.0f} s; "
+                f"missing: {', '.join(sorted(want - seen))}"
+            )
         return False
 
     def check_children(self) -> None:
         now = time.monotonic()
         for child in self.children:
             if child.proc is None:
-                if child.restart_at is not None and now >= child.restart_at \
-                        and not self.stop.is_set():
+                if (
+                    child.restart_at is not None
+                    and now >= child.restart_at
+                    and not self.stop.is_set()
+                ):
                     with self._lock:
                         pid = child.start()
-                    self.say(f"started {child.spec.name} again (pid {pid}; "
-                             f"restart {child.backoff.streak}/{child.spec.max_restarts})")
+                    self.say(
+                        f"started {child.spec.name} again (pid {pid}; "
+                        f"restart {child.backoff.streak}/{child.spec.max_restarts})"
+                    )
                 continue
             code = child.poll()
             if code is None:
@@ -450,12 +501,16 @@ class Launcher:
             elif child.spec.restart:
                 child.gave_up = True
         if delay is not None:
-            self.say(f"restarting {child.spec.name} ({child.backoff.streak}/"
-                     f"{child.spec.max_restarts}) in {delay:g} s")
+            self.say(
+                f"restarting {child.spec.name} ({child.backoff.streak}/"
+                f"{child.spec.max_restarts}) in {delay:g} s"
+            )
             return
         if child.spec.restart:
-            self.say(f"{child.spec.name} restarted {child.backoff.streak} times in a row; "
-                     f"giving up on it, the other services keep running")
+            self.say(
+                f"{child.spec.name} restarted {child.backoff.streak} times in a row; "
+                f"giving up on it, the other services keep running"
+            )
         self.exit_code = 1
         if self._next_reminder is None:
             self._next_reminder = now + self.remind_every_s
@@ -471,8 +526,11 @@ class Launcher:
         if not down or len(down) == len(self.children):
             self._next_reminder = None
             return
-        parts = [f"{c.spec.name} (down since {_clock(c.down_since)}, exit code {c.last_exit}, "
-                 f"{c.restarts} restarts)" for c in down]
+        parts = [
+            f"{c.spec.name} (down since {_clock(c.down_since)}, exit code {c.last_exit}, "
+            f"{c.restarts} restarts)"
+            for c in down
+        ]
         self.say(f"still down: {'; '.join(parts)}")
         self._next_reminder = now + self.remind_every_s
 
@@ -501,11 +559,13 @@ class Launcher:
     def shutdown(self) -> None:
         self.say("stopping")
         for child in self.children:
-            child.restart_at = None          # nothing starts again while we stop
+            child.restart_at = None  # nothing starts again while we stop
         # Services first, the router last, so their sessions close cleanly.
         order = sorted(self.children, key=lambda c: c.spec.name == "router")
-        for group in ([c for c in order if c.spec.name != "router"],
-                      [c for c in order if c.spec.name == "router"]):
+        for group in (
+            [c for c in order if c.spec.name != "router"],
+            [c for c in order if c.spec.name == "router"],
+        ):
             for child in group:
                 child.signal(signal.SIGINT)
             deadline = time.monotonic() + STOP_GRACE_S
@@ -538,28 +598,47 @@ class LauncherError(RuntimeError):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="ame up", description=__doc__.split("\n\n")[0])
-    parser.add_argument("profile", nargs="?", default="local",
-                        help="profile name under deploy/ or a path (default: local)")
+    parser.add_argument(
+        "profile",
+        nargs="?",
+        default="local",
+        help="profile name under deploy/ or a path (default: local)",
+    )
     parser.add_argument("--robot", help="override the profile's robot id")
     parser.add_argument("--connect", help="override the profile's router endpoint")
-    parser.add_argument("--only", action="append", metavar="NAME[,NAME...]",
-                        help="start only these services (comma list, or repeat the flag); "
-                             "the profile's router always starts")
-    parser.add_argument("--for", dest="duration_s", type=float,
-                        help="stop by itself after this many seconds")
-    parser.add_argument("--ready-timeout", type=float, default=60.0,
-                        help="seconds to wait for every liveliness token (default 60)")
-    parser.add_argument("--remind-every", type=float, default=REMIND_EVERY_S, metavar="S",
-                        help="while a service is given up, say so every S seconds "
-                             f"(default {REMIND_EVERY_S:g})")
-    parser.add_argument("--print-commands", action="store_true",
-                        help="print the commands that would run, and exit")
+    parser.add_argument(
+        "--only",
+        action="append",
+        metavar="NAME[,NAME...]",
+        help="start only these services (comma list, or repeat the flag); "
+        "the profile's router always starts",
+    )
+    parser.add_argument(
+        "--for", dest="duration_s", type=float, help="stop by itself after this many seconds"
+    )
+    parser.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=60.0,
+        help="seconds to wait for every liveliness token (default 60)",
+    )
+    parser.add_argument(
+        "--remind-every",
+        type=float,
+        default=REMIND_EVERY_S,
+        metavar="S",
+        help=f"while a service is given up, say so every S seconds (default {REMIND_EVERY_S:g})",
+    )
+    parser.add_argument(
+        "--print-commands", action="store_true", help="print the commands that would run, and exit"
+    )
     args = parser.parse_args(argv)
     if args.remind_every <= 0:
         parser.error("--remind-every must be > 0")
     try:
-        profile = load_profile(resolve_profile_path(args.profile), args.robot, args.connect,
-                               parse_only(args.only))
+        profile = load_profile(
+            resolve_profile_path(args.profile), args.robot, args.connect, parse_only(args.only)
+        )
     except ValueError as exc:
         parser.exit(2, f"ame up: {exc}\n")
     if args.print_commands:

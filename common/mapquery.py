@@ -57,8 +57,9 @@ def parse_map_query(params: str) -> MapQuery:
         if name.startswith("_"):
             continue
         if name not in _QUERY_KEYS:
-            raise ValueError(f"unknown parameter {name!r}; use x0,y0,x1,y1 or x,y "
-                             f"and optionally format=json")
+            raise ValueError(
+                f"unknown parameter {name!r}; use x0,y0,x1,y1 or x,y and optionally format=json"
+            )
         if name in values:
             raise ValueError(f"parameter {name!r} given twice")
         if not sep and name != "format":
@@ -74,8 +75,10 @@ def parse_map_query(params: str) -> MapQuery:
         except ValueError:
             raise ValueError(f"parameter {name}={text!r} is not a number") from None
         if not math.isfinite(v) or abs(v) > _MAX_ABS_COORD_M:
-            raise ValueError(f"parameter {name}={text!r} must be a finite coordinate "
-                             f"within {_MAX_ABS_COORD_M:g} m")
+            raise ValueError(
+                f"parameter {name}={text!r} must be a finite coordinate "
+                f"within {_MAX_ABS_COORD_M:g} m"
+            )
         nums[name] = v
     win = {"x0", "y0", "x1", "y1"} & nums.keys()
     pt = {"x", "y"} & nums.keys()
@@ -83,12 +86,16 @@ def parse_map_query(params: str) -> MapQuery:
         raise ValueError("give either a window (x0,y0,x1,y1) or a point (x,y), not both")
     if win:
         if len(win) != 4:
-            raise ValueError(f"a window needs x0, y0, x1 and y1 (missing "
-                             f"{sorted({'x0', 'y0', 'x1', 'y1'} - win)})")
+            raise ValueError(
+                f"a window needs x0, y0, x1 and y1 (missing "
+                f"{sorted({'x0', 'y0', 'x1', 'y1'} - win)})"
+            )
         x0, y0, x1, y1 = nums["x0"], nums["y0"], nums["x1"], nums["y1"]
         if x1 <= x0 or y1 <= y0:
-            raise ValueError(f"a window needs x0 < x1 and y0 < y1 "
-                             f"(got x0={x0:g}, x1={x1:g}, y0={y0:g}, y1={y1:g})")
+            raise ValueError(
+                f"a window needs x0 < x1 and y0 < y1 "
+                f"(got x0={x0:g}, x1={x1:g}, y0={y0:g}, y1={y1:g})"
+            )
         return MapQuery("window", fmt, window=(x0, y0, x1, y1))
     if pt:
         if len(pt) != 2:
@@ -97,18 +104,27 @@ def parse_map_query(params: str) -> MapQuery:
     return MapQuery("whole", fmt)
 
 
-def grid_to_json(kind: str, stamp: float, seq: int, resolution_m: float, origin, data,
-                 **extra) -> str:
+def grid_to_json(
+    kind: str, stamp: float, seq: int, resolution_m: float, origin, data, **extra
+) -> str:
     """A map reply as JSON text (for ``format=json``, e.g. zenoh-cli)."""
-    body = {"type": kind, "stamp": stamp, "seq": seq, "resolution_m": resolution_m,
-            "origin": [float(origin[0]), float(origin[1])], "width": int(data.shape[1]),
-            "height": int(data.shape[0]), "layout": "rows along y, columns along x",
-            **extra, "data": _json_rows(data)}
+    body = {
+        "type": kind,
+        "stamp": stamp,
+        "seq": seq,
+        "resolution_m": resolution_m,
+        "origin": [float(origin[0]), float(origin[1])],
+        "width": int(data.shape[1]),
+        "height": int(data.shape[0]),
+        "layout": "rows along y, columns along x",
+        **extra,
+        "data": _json_rows(data),
+    }
     return json.dumps(body)
 
 
 def _json_rows(data: np.ndarray) -> list:
-    if data.dtype.kind == "f":       # 6 decimals: short text, far below any use of the value
+    if data.dtype.kind == "f":  # 6 decimals: short text, far below any use of the value
         return np.round(data.astype(np.float64), 6).tolist()
     return data.tolist()
 
@@ -116,11 +132,15 @@ def _json_rows(data: np.ndarray) -> list:
 Bounds = tuple[int, int, int, int]
 
 
-def answer_map_query(params: str, cls: type[OccupancyGrid] | type[AttentivenessMap],
-                     resolution_m: float, max_cells: int,
-                     bounds: Callable[[MapQuery], Bounds],
-                     render: Callable[[int, int, int, int], tuple[np.ndarray, float | None]],
-                     lock: AbstractContextManager | None = None) -> tuple[bytes | str, str]:
+def answer_map_query(
+    params: str,
+    cls: type[OccupancyGrid] | type[AttentivenessMap],
+    resolution_m: float,
+    max_cells: int,
+    bounds: Callable[[MapQuery], Bounds],
+    render: Callable[[int, int, int, int], tuple[np.ndarray, float | None]],
+    lock: AbstractContextManager | None = None,
+) -> tuple[bytes | str, str]:
     """The reply to a map query: ``(payload, encoding)``, or :class:`MapQueryError`.
 
     ``bounds(q)`` gives the cells ``[i0,i1) x [j0,j1)`` a query asks for, ``render`` their
@@ -137,14 +157,22 @@ def answer_map_query(params: str, cls: type[OccupancyGrid] | type[AttentivenessM
         i0, j0, i1, j1 = bounds(q)
         n = (i1 - i0) * (j1 - j0)
         if n > max_cells:
-            raise MapQueryError(f"the reply would hold {n} cells, more than max_query_cells "
-                                f"{max_cells}; ask for a window x0,y0,x1,y1")
+            raise MapQueryError(
+                f"the reply would hold {n} cells, more than max_query_cells "
+                f"{max_cells}; ask for a window x0,y0,x1,y1"
+            )
         data, stamp = render(i0, j0, i1, j1)
     origin = (i0 * resolution_m, j0 * resolution_m)
     if q.fmt == "json":
         extra = {"value": data[0, 0].item()} if q.kind == "point" else {}
-        return grid_to_json(cls.__name__, stamp, 0, resolution_m, origin, data,
-                            **extra), JSON_ENCODING
-    msg = cls(stamp=0.0 if stamp is None else stamp, seq=0, resolution_m=resolution_m,
-              origin=origin, data=data)
+        return grid_to_json(
+            cls.__name__, stamp, 0, resolution_m, origin, data, **extra
+        ), JSON_ENCODING
+    msg = cls(
+        stamp=0.0 if stamp is None else stamp,
+        seq=0,
+        resolution_m=resolution_m,
+        origin=origin,
+        data=data,
+    )
     return msg.encode(), ENCODING

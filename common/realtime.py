@@ -28,18 +28,22 @@ def set_realtime(priority: int, log: logging.Logger, what: str = "loop") -> bool
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError) as exc:
-        log.warning("realtime_priority %d refused (%s): %s at normal priority", priority, exc,
-                    what)
+        log.warning("realtime_priority %d refused (%s): %s at normal priority", priority, exc, what)
         return False
     log.info("%s thread at SCHED_FIFO priority %d", what, priority)
     return True
 
 
-def run_fixed_rate(period_s: float, tick: Callable[[float], None], stop: threading.Event, *,
-                   on_error: Callable[[Exception], None],
-                   max_lag_periods: float = 20.0,
-                   on_resync: Callable[[], None] | None = None,
-                   wait: Callable[[float], object] | None = None) -> None:
+def run_fixed_rate(
+    period_s: float,
+    tick: Callable[[float], None],
+    stop: threading.Event,
+    *,
+    on_error: Callable[[Exception], None],
+    max_lag_periods: float = 20.0,
+    on_resync: Callable[[], None] | None = None,
+    wait: Callable[[float], object] | None = None,
+) -> None:
     """Call ``tick(start_monotonic)`` every ``period_s`` until ``stop`` is set.
 
     Deadlines are absolute (``deadline += period_s``), so a slow tick shortens the next
@@ -101,8 +105,7 @@ class RingStats:
         with self._lock:
             return self._buf[: min(self._n, self._buf.size)].copy()
 
-    def summary_ms(self, count_name: str, percentiles: dict[str, float],
-                   decimals: int = 4) -> dict:
+    def summary_ms(self, count_name: str, percentiles: dict[str, float], decimals: int = 4) -> dict:
         """``{count_name: total}`` plus ``{name: percentile in ms}`` of the window.
 
         Only the count when nothing was added yet. Values are taken to be seconds.

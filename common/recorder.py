@@ -123,8 +123,9 @@ class McapRecorder(QueuedRecorder):
     def _write(self, key: str, payload: bytes, log_ns: int) -> None:
         ch = self._channels.get(key)
         if ch is None:
-            ch = self._writer.register_channel(key, MESSAGE_ENCODING, 0,
-                                               {"zenoh_encoding": ENCODING})
+            ch = self._writer.register_channel(
+                key, MESSAGE_ENCODING, 0, {"zenoh_encoding": ENCODING}
+            )
             self._channels[key] = ch
         seq = self._seq.get(key, 0)
         self._seq[key] = seq + 1
@@ -141,14 +142,21 @@ def read_messages(path: Path, only: list[str] | None = None):
     with open(path, "rb") as fh:
         reader = make_reader(fh)
         for _schema, channel, message in reader.iter_messages(log_time_order=True):
-            if only and not any(channel.topic.endswith("/" + o) or channel.topic == o
-                                for o in only):
+            if only and not any(
+                channel.topic.endswith("/" + o) or channel.topic == o for o in only
+            ):
                 continue
             yield channel.topic, message.log_time, message.data
 
 
-def replay(session: zenoh.Session, path: Path, rate: float = 1.0, only=None,
-           robot: str | None = None, stop: threading.Event | None = None) -> int:
+def replay(
+    session: zenoh.Session,
+    path: Path,
+    rate: float = 1.0,
+    only=None,
+    robot: str | None = None,
+    stop: threading.Event | None = None,
+) -> int:
     """Publish a recording again; returns how many samples were sent."""
     stop = stop or threading.Event()
     pubs: dict[str, zenoh.Publisher] = {}
@@ -172,8 +180,11 @@ def replay(session: zenoh.Session, path: Path, rate: float = 1.0, only=None,
                 break
         pub = pubs.get(key)
         if pub is None:
-            pub = session.declare_publisher(key, encoding=zenoh.Encoding(ENCODING),
-                                            congestion_control=zenoh.CongestionControl.BLOCK)
+            pub = session.declare_publisher(
+                key,
+                encoding=zenoh.Encoding(ENCODING),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
             pubs[key] = pub
         pub.put(payload)
         sent += 1
@@ -198,8 +209,9 @@ class RecorderNode(Service):
 
     name = "recorder"
 
-    def __init__(self, cfg, runtime, out: Path, exprs: list[str] | None = None,
-                 foxglove: bool = False):
+    def __init__(
+        self, cfg, runtime, out: Path, exprs: list[str] | None = None, foxglove: bool = False
+    ):
         super().__init__(cfg, runtime)
         self.out, self.exprs, self.foxglove = out, exprs, foxglove
         self.rec: QueuedRecorder | None = None
@@ -213,17 +225,22 @@ class RecorderNode(Service):
             self.rec = McapRecorder(self.out, self.keys.robot)
         skip = (self.keys.prefix + "/config/", self.keys.prefix + "/alive/")
         for expr in self.exprs or [self.keys.everything]:
+
             def on_sample(payload, sample, _skip=skip):
                 key = str(sample.key_expr)
                 if not key.startswith(_skip):
                     self.rec.offer(key, payload)
+
             self.subscribe_raw(expr, on_sample)
 
     def extra_status(self):
         rec = self.rec
-        return {"file": str(self.out), "written": rec.written if rec else 0,
-                "dropped": rec.dropped if rec else 0,
-                "format": "foxglove" if self.foxglove else "msgpack"}
+        return {
+            "file": str(self.out),
+            "written": rec.written if rec else 0,
+            "dropped": rec.dropped if rec else 0,
+            "format": "foxglove" if self.foxglove else "msgpack",
+        }
 
     def teardown(self):
         if self.rec is not None:
@@ -233,25 +250,34 @@ class RecorderNode(Service):
 def cmd_record(argv=None) -> int:
     def extra(p):
         p.add_argument("out", help="output .mcap file")
-        p.add_argument("--key", action="append",
-                       help="key expression to record (default ame/{robot}/**); repeatable")
-        p.add_argument("--for", dest="duration_s", type=float,
-                       help="stop after this many seconds")
-        p.add_argument("--foxglove", action="store_true",
-                       help="write Foxglove's schemas (images, grids, transforms, arrows) "
-                            "instead of msgpack; needs ame[foxglove]; such a file opens in "
-                            "Foxglove but cannot be replayed (ame export converts a msgpack "
-                            "recording later)")
+        p.add_argument(
+            "--key",
+            action="append",
+            help="key expression to record (default ame/{robot}/**); repeatable",
+        )
+        p.add_argument("--for", dest="duration_s", type=float, help="stop after this many seconds")
+        p.add_argument(
+            "--foxglove",
+            action="store_true",
+            help="write Foxglove's schemas (images, grids, transforms, arrows) "
+            "instead of msgpack; needs ame[foxglove]; such a file opens in "
+            "Foxglove but cannot be replayed (ame export converts a msgpack "
+            "recording later)",
+        )
 
-    args, cfg, rt = parse_service_args("Record AME traffic to an MCAP file.", EmptyConfig,
-                                       argv, extra, prog="ame record")
+    args, cfg, rt = parse_service_args(
+        "Record AME traffic to an MCAP file.", EmptyConfig, argv, extra, prog="ame record"
+    )
     if args.foxglove:
         try:
             import foxglove  # noqa: F401
         except ImportError:
-            print("ame record: --foxglove needs the foxglove-sdk package: "
-                  "bash deploy/install.sh --extras foxglove "
-                  "(in another environment: pip install 'ame[foxglove]')", file=sys.stderr)
+            print(
+                "ame record: --foxglove needs the foxglove-sdk package: "
+                "bash deploy/install.sh --extras foxglove "
+                "(in another environment: pip install 'ame[foxglove]')",
+                file=sys.stderr,
+            )
             return 2
     setup_logging(rt.log_level, "recorder")
     node = RecorderNode(cfg, rt, Path(args.out), args.key, foxglove=args.foxglove)
@@ -262,21 +288,31 @@ def cmd_record(argv=None) -> int:
     rec = node.rec
     assert rec is not None, "run_forever() calls setup(), which makes the recorder"
     what = "Foxglove messages on {} channels" if args.foxglove else "messages on {} keys"
-    print(f"ame record: {rec.written} {what.format(rec.n_channels)} written to "
-          f"{args.out}" + (f" ({rec.dropped} dropped: writer fell behind)" if rec.dropped else ""),
-          file=sys.stderr)
+    print(
+        f"ame record: {rec.written} {what.format(rec.n_channels)} written to "
+        f"{args.out}" + (f" ({rec.dropped} dropped: writer fell behind)" if rec.dropped else ""),
+        file=sys.stderr,
+    )
     return 0
 
 
 def cmd_replay(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="ame replay",
-                                description="Publish an MCAP recording on Zenoh again.")
+    p = argparse.ArgumentParser(
+        prog="ame replay", description="Publish an MCAP recording on Zenoh again."
+    )
     add_runtime_args(p)
     p.add_argument("file", help="an .mcap file written by ame record")
-    p.add_argument("--rate", type=float, default=1.0,
-                   help="1 = recorded speed, 4 = four times faster, 0 = as fast as possible")
-    p.add_argument("--only", action="append",
-                   help="replay only keys ending in this (e.g. camera/rgbd); repeatable")
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=1.0,
+        help="1 = recorded speed, 4 = four times faster, 0 = as fast as possible",
+    )
+    p.add_argument(
+        "--only",
+        action="append",
+        help="replay only keys ending in this (e.g. camera/rgbd); repeatable",
+    )
     args = p.parse_args(argv)
     if args.rate < 0:
         p.error("--rate must be >= 0")

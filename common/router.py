@@ -32,10 +32,14 @@ def main(argv=None) -> int:
     def make(cfg, rt, _args):
         return RouterNode(cfg, _force_router(rt))
 
-    return run_service(RouterNode, RouterConfig, argv,
-                       description="Zenoh router for AME (listens on tcp/127.0.0.1:7447 "
-                                   "unless --listen says otherwise)",
-                       make_node=make)
+    return run_service(
+        RouterNode,
+        RouterConfig,
+        argv,
+        description="Zenoh router for AME (listens on tcp/127.0.0.1:7447 "
+        "unless --listen says otherwise)",
+        make_node=make,
+    )
 
 
 if __name__ == "__main__":

@@ -45,22 +45,41 @@ def add_runtime_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
     """The flags every service and ``ame`` itself take."""
     g = parser.add_argument_group("zenoh")
     g.add_argument("--config", "-c", help="json5 config file (see deploy/config/)")
-    g.add_argument("--connect", "-e", action="append", metavar="ENDPOINT",
-                   help=f"endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
-    g.add_argument("--listen", "-l", action="append", metavar="ENDPOINT",
-                   help="endpoint to listen on (repeatable; default tcp/127.0.0.1:0)")
-    g.add_argument("--mode", "-m", choices=("peer", "client", "router"),
-                   help="Zenoh mode (default peer)")
-    g.add_argument("--zenoh-config", metavar="FILE.json5",
-                   help="a Zenoh config file (TLS, auth, ...); flags still win")
+    g.add_argument(
+        "--connect",
+        "-e",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"endpoint to connect to (repeatable; default {DEFAULT_ROUTER})",
+    )
+    g.add_argument(
+        "--listen",
+        "-l",
+        action="append",
+        metavar="ENDPOINT",
+        help="endpoint to listen on (repeatable; default tcp/127.0.0.1:0)",
+    )
+    g.add_argument(
+        "--mode", "-m", choices=("peer", "client", "router"), help="Zenoh mode (default peer)"
+    )
+    g.add_argument(
+        "--zenoh-config",
+        metavar="FILE.json5",
+        help="a Zenoh config file (TLS, auth, ...); flags still win",
+    )
     g.add_argument("--robot", "-r", help="robot id every key is built from (default satyrr)")
     g.add_argument("--log-level", help="DEBUG, INFO, WARNING or ERROR")
     return parser
 
 
 def runtime_overrides(args: argparse.Namespace) -> dict:
-    over = {"connect": args.connect, "listen": args.listen, "mode": args.mode,
-            "robot": args.robot, "log_level": args.log_level}
+    over = {
+        "connect": args.connect,
+        "listen": args.listen,
+        "mode": args.mode,
+        "robot": args.robot,
+        "log_level": args.log_level,
+    }
     if getattr(args, "zenoh_config", None):
         over["zenoh"] = read_json5(args.zenoh_config)
     return over
@@ -145,9 +164,15 @@ class Counters:
 
     def __init__(self):
         self._lock = threading.Lock()
-        self.inputs: dict[str, dict] = defaultdict(lambda: {
-            "received": 0, "decode_errors": 0, "handler_errors": 0, "dropped_stale": 0,
-            "last_rx_monotonic": None})
+        self.inputs: dict[str, dict] = defaultdict(
+            lambda: {
+                "received": 0,
+                "decode_errors": 0,
+                "handler_errors": 0,
+                "dropped_stale": 0,
+                "last_rx_monotonic": None,
+            }
+        )
         self.outputs: dict[str, int] = defaultdict(int)
         self.custom: dict[str, int] = defaultdict(int)
 
@@ -220,10 +245,12 @@ class Service:
         enc = zenoh.Encoding(ENCODING).with_schema(spec.message.SCHEMA)
         q = spec.qos
         pub = self.session.declare_publisher(
-            self.keys.of(spec), encoding=enc,
+            self.keys.of(spec),
+            encoding=enc,
             priority=getattr(zenoh.Priority, q.priority.upper()),
             congestion_control=getattr(zenoh.CongestionControl, q.congestion.upper()),
-            express=q.express)
+            express=q.express,
+        )
         self._entities.append(pub)
         return Publisher(pub, spec, self.keys.of(spec), self.counters)
 
@@ -246,12 +273,18 @@ class Service:
             handler(msg, sample)
         except Exception as exc:  # a bad message must never kill the service
             self.counters.rx(key, "handler_errors")
-            self.rlog.warning(f"handler:{key}", f"error handling {key}: "
-                                                f"{exc.__class__.__name__}: {exc}")
+            self.rlog.warning(
+                f"handler:{key}", f"error handling {key}: {exc.__class__.__name__}: {exc}"
+            )
             self.log.debug("handler traceback", exc_info=True)
 
-    def subscribe(self, key: str | KeySpec, handler: Callable | type[Message],
-                  *more: Callable, newest_only: bool | None = None) -> None:
+    def subscribe(
+        self,
+        key: str | KeySpec,
+        handler: Callable | type[Message],
+        *more: Callable,
+        newest_only: bool | None = None,
+    ) -> None:
         """``handler(msg, sample)`` for every valid message on a registry key.
 
         ``subscribe(key, handler)``; the form ``subscribe(key, MessageType, handler)``
@@ -269,14 +302,17 @@ class Service:
         full = self.keys.of(spec)
         if isinstance(handler, type):
             if handler is not spec.message or len(more) != 1:
-                raise TypeError(f"{full} carries {spec.message.__name__}: subscribe(key, "
-                                f"handler) or subscribe(key, {spec.message.__name__}, handler)")
+                raise TypeError(
+                    f"{full} carries {spec.message.__name__}: subscribe(key, "
+                    f"handler) or subscribe(key, {spec.message.__name__}, handler)"
+                )
             handler = more[0]
         elif more:
             raise TypeError("subscribe(key, handler): one handler")
         if newest_only is None:
             newest_only = spec.frame_stream
         if not newest_only:
+
             def on_sample(sample: zenoh.Sample) -> None:
                 self.counters.rx(full)
                 msg = self._decode(full, spec, sample)
@@ -332,8 +368,15 @@ class Service:
 
         self._entities.append(self.session.declare_queryable(key, on_query))
 
-    def map_queryable(self, key: str | KeySpec, resolution_m: float, max_cells: int,
-                      lock: threading.Lock, bounds: Callable, render: Callable) -> None:
+    def map_queryable(
+        self,
+        key: str | KeySpec,
+        resolution_m: float,
+        max_cells: int,
+        lock: threading.Lock,
+        bounds: Callable,
+        render: Callable,
+    ) -> None:
         """Answer ``get`` on a map key with the map-query protocol (common/mapquery.py).
 
         ``bounds(query) -> (i0, j0, i1, j1)`` and ``render(i0, j0, i1, j1) -> (data,
@@ -346,8 +389,14 @@ class Service:
         def on_query(query: zenoh.Query) -> None:
             try:
                 payload, encoding = answer_map_query(
-                    str(query.parameters), spec.message, resolution_m, max_cells, bounds,
-                    render, lock)
+                    str(query.parameters),
+                    spec.message,
+                    resolution_m,
+                    max_cells,
+                    bounds,
+                    render,
+                    lock,
+                )
             except MapQueryError as exc:
                 self.count("query_rejected")
                 query.reply_err(str(exc))
@@ -369,13 +418,21 @@ class Service:
 
         def failed(exc: Exception) -> None:
             self.counters.bump("timer_errors")
-            self.rlog.warning(f"timer:{fn.__name__}", f"periodic {fn.__name__} failed: "
-                                                    f"{exc.__class__.__name__}: {exc}")
+            self.rlog.warning(
+                f"timer:{fn.__name__}",
+                f"periodic {fn.__name__} failed: {exc.__class__.__name__}: {exc}",
+            )
 
         def loop() -> None:
             # behind by more than a period: skip, don't burst; stop_event.wait stops at once
-            run_fixed_rate(period_s, lambda _now: fn(), self.stop_event, on_error=failed,
-                           max_lag_periods=1.0, wait=self.stop_event.wait)
+            run_fixed_rate(
+                period_s,
+                lambda _now: fn(),
+                self.stop_event,
+                on_error=failed,
+                max_lag_periods=1.0,
+                wait=self.stop_event.wait,
+            )
 
         self.thread(loop, name or f"{self.name}:every")
 
@@ -399,8 +456,11 @@ class Service:
             "robot": self.runtime.robot,
             "uptime_s": round(time.monotonic() - self.started_monotonic, 3),
             "config": {self.cfg.SECTION: self.cfg.to_dict()},
-            "runtime": {"mode": self.runtime.mode, "connect": self.runtime.connect,
-                        "listen": self.runtime.listen},
+            "runtime": {
+                "mode": self.runtime.mode,
+                "connect": self.runtime.connect,
+                "listen": self.runtime.listen,
+            },
             "counters": self.counters.snapshot(),
             **self.extra_status(),
         }
@@ -409,11 +469,17 @@ class Service:
         fmt = query.parameters.get("format")
         body = self.status()
         if fmt == "json":
-            query.reply(query.key_expr, json.dumps(body, default=str),
-                        encoding=zenoh.Encoding("application/json"))
+            query.reply(
+                query.key_expr,
+                json.dumps(body, default=str),
+                encoding=zenoh.Encoding("application/json"),
+            )
         else:
-            query.reply(query.key_expr, msgpack.packb(body, use_bin_type=True, default=str),
-                        encoding=zenoh.Encoding(ENCODING))
+            query.reply(
+                query.key_expr,
+                msgpack.packb(body, use_bin_type=True, default=str),
+                encoding=zenoh.Encoding(ENCODING),
+            )
 
     # -- lifecycle
     def start(self) -> None:
@@ -480,20 +546,21 @@ class Publisher:
         self.pub, self.spec, self.key = pub, spec, key
         # bound once: the 1 kHz force goes through here (no per-message lookups)
         self._cls, self._put, self._tx = spec.message, pub.put, counters.tx
-        self._seq = itertools.count(1)    # next() is atomic: several threads may publish
+        self._seq = itertools.count(1)  # next() is atomic: several threads may publish
 
-    def publish(self, *, stamp: float | None = None, seq: int | None = None,
-                **fields) -> Message:
-        msg = self._cls(stamp=now_s() if stamp is None else stamp,
-                        seq=next(self._seq) if seq is None else seq, **fields)
+    def publish(self, *, stamp: float | None = None, seq: int | None = None, **fields) -> Message:
+        msg = self._cls(
+            stamp=now_s() if stamp is None else stamp,
+            seq=next(self._seq) if seq is None else seq,
+            **fields,
+        )
         self._put(msg.encode())
         self._tx(self.key)
         return msg
 
     def send(self, msg: Message) -> None:
         if type(msg) is not self._cls:
-            raise TypeError(f"{self.key} carries {self._cls.__name__}, "
-                            f"not {type(msg).__name__}")
+            raise TypeError(f"{self.key} carries {self._cls.__name__}, not {type(msg).__name__}")
         self._put(msg.encode())
         self._tx(self.key)
 
@@ -517,14 +584,23 @@ def install_stop_signals(stop: threading.Event) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def parse_service_args(description: str, config_cls, argv=None,
-                       extra: Callable[[argparse.ArgumentParser], None] | None = None,
-                       prog: str | None = None):
+def parse_service_args(
+    description: str,
+    config_cls,
+    argv=None,
+    extra: Callable[[argparse.ArgumentParser], None] | None = None,
+    prog: str | None = None,
+):
     """Flags and config of a service; errors exit 2 naming ``prog`` (the service)."""
     parser = argparse.ArgumentParser(prog=prog, description=description)
     add_runtime_args(parser)
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=JSON",
-                        help="override one config field, e.g. --set gamma=0.5")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=JSON",
+        help="override one config field, e.g. --set gamma=0.5",
+    )
     if extra:
         extra(parser)
     args = parser.parse_args(argv)
@@ -544,11 +620,22 @@ def parse_service_args(description: str, config_cls, argv=None,
     return args, cfg, rt
 
 
-def run_service(node_cls: type[Service], config_cls, argv=None, description: str | None = None,
-                extra_args: Callable | None = None, make_node: Callable | None = None) -> int:
+def run_service(
+    node_cls: type[Service],
+    config_cls,
+    argv=None,
+    description: str | None = None,
+    extra_args: Callable | None = None,
+    make_node: Callable | None = None,
+) -> int:
     """``python -m services.<name>``: parse flags, load config, run until a signal."""
-    args, cfg, rt = parse_service_args(description or node_cls.__doc__ or node_cls.name,
-                                       config_cls, argv, extra_args, prog=node_cls.name)
+    args, cfg, rt = parse_service_args(
+        description or node_cls.__doc__ or node_cls.name,
+        config_cls,
+        argv,
+        extra_args,
+        prog=node_cls.name,
+    )
     setup_logging(rt.log_level, node_cls.name)
     node = make_node(cfg, rt, args) if make_node else node_cls(cfg, rt)
     install_stop_signals(node.stop_event)
@@ -556,7 +643,10 @@ def run_service(node_cls: type[Service], config_cls, argv=None, description: str
         node.run_forever()
     except zenoh.ZError as exc:
         logging.getLogger(f"ame.{node.name}").error(
-            "%s: Zenoh failed (connect: %s): %s", node.name,
-            ", ".join(rt.connect) or "none", zenoh_error_text(exc))
+            "%s: Zenoh failed (connect: %s): %s",
+            node.name,
+            ", ".join(rt.connect) or "none",
+            zenoh_error_text(exc),
+        )
         return 1
     return 0

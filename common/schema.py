@@ -55,8 +55,13 @@ def array_to_wire(a: np.ndarray) -> dict:
     return {"dtype": a.dtype.str, "shape": list(a.shape), "data": a.tobytes()}
 
 
-def array_from_wire(d: Any, name: str, dtype: str | None = None, ndim: int | None = None,
-                    max_bytes: int = MAX_ARRAY_BYTES) -> np.ndarray:
+def array_from_wire(
+    d: Any,
+    name: str,
+    dtype: str | None = None,
+    ndim: int | None = None,
+    max_bytes: int = MAX_ARRAY_BYTES,
+) -> np.ndarray:
     """Decode and validate one wire array; the result owns its memory."""
     if not isinstance(d, dict):
         raise SchemaError(f"{name}: expected an array map, got {type(d).__name__}")
@@ -261,7 +266,7 @@ class Message:
     stamp: float = _f(Num())
     seq: int = _f(Int(lo=0))
 
-    SCHEMA: ClassVar[str] = ""   # "ame.<Type>/v<version>", the Zenoh encoding's schema
+    SCHEMA: ClassVar[str] = ""  # "ame.<Type>/v<version>", the Zenoh encoding's schema
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
@@ -288,8 +293,9 @@ class Message:
         if not isinstance(d, dict):
             raise SchemaError(f"{cls.__name__}: payload is not a map")
         if d.get("v") != SCHEMA_VERSION:
-            raise SchemaError(f"{cls.__name__}: schema version {d.get('v')!r}, "
-                              f"this side speaks {SCHEMA_VERSION}")
+            raise SchemaError(
+                f"{cls.__name__}: schema version {d.get('v')!r}, this side speaks {SCHEMA_VERSION}"
+            )
         tag = d.get("type", cls.__name__)
         if tag != cls.__name__:
             raise SchemaError(f"expected a {cls.__name__}, got a {tag!r}")
@@ -297,8 +303,10 @@ class Message:
         for f in dataclasses.fields(cls):
             name = f"{cls.__name__}.{f.name}"
             if f.name not in d or d[f.name] is None:
-                has_default = (f.default is not dataclasses.MISSING
-                               or f.default_factory is not dataclasses.MISSING)
+                has_default = (
+                    f.default is not dataclasses.MISSING
+                    or f.default_factory is not dataclasses.MISSING
+                )
                 if has_default:
                     continue
                 raise SchemaError(f"{name}: required field missing")
@@ -314,11 +322,13 @@ class Message:
         if len(payload) > MAX_PAYLOAD_BYTES:
             raise SchemaError(f"{cls.__name__}: payload of {len(payload)} bytes is too large")
         try:
-            d = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True,
-                                max_bin_len=MAX_PAYLOAD_BYTES)
+            d = msgpack.unpackb(
+                bytes(payload), raw=False, strict_map_key=True, max_bin_len=MAX_PAYLOAD_BYTES
+            )
         except Exception as exc:  # msgpack raises several unrelated types
-            raise SchemaError(f"{cls.__name__}: not valid msgpack ({exc.__class__.__name__}: "
-                              f"{exc})") from None
+            raise SchemaError(
+                f"{cls.__name__}: not valid msgpack ({exc.__class__.__name__}: {exc})"
+            ) from None
         return cls.from_dict(d)
 
     def check(self) -> None:
@@ -353,8 +363,10 @@ class RgbdFrame(Message):
     def check(self):
         h, w = self.depth.shape
         if self.rgb.shape[:2] != (h, w) or (h, w) != (self.height, self.width):
-            raise SchemaError(f"RgbdFrame: rgb {self.rgb.shape[:2]}, depth {(h, w)} and "
-                              f"width x height {self.width}x{self.height} disagree")
+            raise SchemaError(
+                f"RgbdFrame: rgb {self.rgb.shape[:2]}, depth {(h, w)} and "
+                f"width x height {self.width}x{self.height} disagree"
+            )
         fx, fy, _, _ = self.K
         if fx <= 0 or fy <= 0:
             raise SchemaError(f"RgbdFrame.K: focal lengths must be positive, got {self.K}")
@@ -383,14 +395,14 @@ class SaliencyMap(Message):
 class VisibleCells(Message):
     resolution_m: float = _f(Num(lo=1e-3, hi=10.0))
     cells: np.ndarray = _f(Arr("<i4", (None, 2), max_side=MAX_CELLS))
-    saliency: np.ndarray = _f(Arr("<f4", (None,), finite=True, lo=0.0, hi=1.0,
-                                  max_side=MAX_CELLS))
+    saliency: np.ndarray = _f(Arr("<f4", (None,), finite=True, lo=0.0, hi=1.0, max_side=MAX_CELLS))
     camera_xy: tuple | None = _f(Vec(2), None)
 
     def check(self):
         if len(self.cells) != len(self.saliency):
-            raise SchemaError(f"VisibleCells: {len(self.cells)} cells but "
-                              f"{len(self.saliency)} saliency values")
+            raise SchemaError(
+                f"VisibleCells: {len(self.cells)} cells but {len(self.saliency)} saliency values"
+            )
 
 
 @dataclass(frozen=True)

@@ -29,8 +29,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_for(predicate: Callable[[], object], timeout_s: float = 5.0, period_s: float = 0.02,
-             what: str = "condition"):
+def wait_for(
+    predicate: Callable[[], object],
+    timeout_s: float = 5.0,
+    period_s: float = 0.02,
+    what: str = "condition",
+):
     """Poll ``predicate`` until it returns something truthy; raise on timeout."""
     deadline = time.monotonic() + timeout_s
     while True:
@@ -67,9 +71,13 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 @contextmanager
 def service_process(module: str, *args: str):
     """``python -m module args`` in its own process group; killed at exit if still running."""
-    proc = subprocess.Popen([sys.executable, "-m", module, *args], cwd=REPO_ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", module, *args],
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     try:
         yield proc
     finally:
@@ -104,8 +112,12 @@ def client_config(endpoint: str, mode: str = "client") -> zenoh.Config:
 
 def runtime_for(endpoint: str, robot: str = "satyrr", mode: str = "peer") -> RuntimeConfig:
     """A RuntimeConfig that joins the test router at ``endpoint``."""
-    return RuntimeConfig(robot=robot, mode=mode, connect=[endpoint],
-                         listen=["tcp/127.0.0.1:0"] if mode == "peer" else [])
+    return RuntimeConfig(
+        robot=robot,
+        mode=mode,
+        connect=[endpoint],
+        listen=["tcp/127.0.0.1:0"] if mode == "peer" else [],
+    )
 
 
 class ServiceThread:
@@ -141,8 +153,9 @@ class ServiceThread:
         self.node.close()
 
 
-def start_service_thread(node_cls, cfg, endpoint: str, robot: str = "satyrr",
-                         **kwargs) -> ServiceThread:
+def start_service_thread(
+    node_cls, cfg, endpoint: str, robot: str = "satyrr", **kwargs
+) -> ServiceThread:
     """Build ``node_cls(cfg, runtime, **kwargs)`` joined to ``endpoint`` and start it."""
     node = node_cls(cfg, runtime_for(endpoint, robot), **kwargs)
     return ServiceThread(node).start()

@@ -27,9 +27,11 @@ def open_client(args) -> tuple[zenoh.Session, Keys]:
     try:
         return zenoh.open(zenoh_config(rt)), Keys(rt.robot)
     except zenoh.ZError as exc:
-        raise SystemExit(f"ame: cannot reach Zenoh at {', '.join(rt.connect)} "
-                         f"(is `ame up` or `ame router` running there?): "
-                         f"{zenoh_error_text(exc)}") from None
+        raise SystemExit(
+            f"ame: cannot reach Zenoh at {', '.join(rt.connect)} "
+            f"(is `ame up` or `ame router` running there?): "
+            f"{zenoh_error_text(exc)}"
+        ) from None
 
 
 def live_services(session: zenoh.Session, keys: Keys, timeout_s: float = 2.0) -> list[str]:
@@ -60,8 +62,9 @@ def service_status(session, keys, name, timeout_s=2.0) -> dict:
 def _fmt_counters(st: dict) -> str:
     c = st.get("counters", {})
     rx = sum(e.get("received", 0) for e in c.get("inputs", {}).values())
-    bad = sum(e.get("decode_errors", 0) + e.get("handler_errors", 0)
-              for e in c.get("inputs", {}).values())
+    bad = sum(
+        e.get("decode_errors", 0) + e.get("handler_errors", 0) for e in c.get("inputs", {}).values()
+    )
     drop = sum(e.get("dropped_stale", 0) for e in c.get("inputs", {}).values())
     tx = sum(c.get("outputs", {}).values())
     ages = [e["age_s"] for e in c.get("inputs", {}).values() if e.get("age_s") is not None]
@@ -88,15 +91,19 @@ def _fmt_launcher(entry: dict | None) -> str:
     elif state in ("gave_up", "exited"):
         since = entry.get("down_since")
         when = time.strftime("%H:%M:%S", time.localtime(since)) if since else "?"
-        why = (f"gave up after {entry.get('streak')} restarts in a row"
-               if state == "gave_up" else "exited")
+        why = (
+            f"gave up after {entry.get('streak')} restarts in a row"
+            if state == "gave_up"
+            else "exited"
+        )
         text += f"  DOWN since {when}: {why} (last exit code {entry.get('last_exit')})"
     return text
 
 
 def cmd_status(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="ame status",
-                                description="List live AME services with their counters.")
+    p = argparse.ArgumentParser(
+        prog="ame status", description="List live AME services with their counters."
+    )
     add_runtime_args(p)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--timeout", type=float, default=2.0)
@@ -115,14 +122,15 @@ def cmd_status(argv=None) -> int:
         session.close()
     launched = (up or {}).get("services", {})
     if args.json:
-        print(json.dumps({**statuses, **({"launcher": up} if up else {})}, indent=2,
-                         default=str))
+        print(json.dumps({**statuses, **({"launcher": up} if up else {})}, indent=2, default=str))
         return 0
     if not names and not launched:
         print(f"no live services for robot {keys.robot!r}")
         return 1
-    print(f"{'service':<12} {'in':>9} {'out':>9} {'dropped':>8} {'errors':>7} {'age_s':>8} "
-          f"{'uptime_s':>9} {'restarts':>8}")
+    print(
+        f"{'service':<12} {'in':>9} {'out':>9} {'dropped':>8} {'errors':>7} {'age_s':>8} "
+        f"{'uptime_s':>9} {'restarts':>8}"
+    )
     blank = " " * 55
     for n in sorted(set(names) | set(launched)):
         st = statuses.get(n)
@@ -139,29 +147,50 @@ def cmd_status(argv=None) -> int:
 
 def _map_summary(msg) -> dict:
     d = msg.data
-    out = {"type": type(msg).__name__, "stamp": msg.stamp, "seq": msg.seq,
-           "resolution_m": msg.resolution_m, "origin": list(msg.origin),
-           "shape": list(d.shape)}
+    out = {
+        "type": type(msg).__name__,
+        "stamp": msg.stamp,
+        "seq": msg.seq,
+        "resolution_m": msg.resolution_m,
+        "origin": list(msg.origin),
+        "shape": list(d.shape),
+    }
     if d.size:
         if isinstance(msg, OccupancyGrid):
-            out.update(unknown=int((d < 0).sum()), free=int((d == 0).sum()),
-                       occupied=int((d >= 50).sum()))
+            out.update(
+                unknown=int((d < 0).sum()), free=int((d == 0).sum()), occupied=int((d >= 50).sum())
+            )
         else:
-            out.update(min=float(d.min()), max=float(d.max()), mean=float(d.mean()),
-                       nonzero=int((d > 0).sum()))
+            out.update(
+                min=float(d.min()),
+                max=float(d.max()),
+                mean=float(d.mean()),
+                nonzero=int((d > 0).sum()),
+            )
     return out
 
 
 def cmd_get(argv=None) -> int:
     p = argparse.ArgumentParser(
-        prog="ame get", description="Print map state or a service's config and counters.")
+        prog="ame get", description="Print map state or a service's config and counters."
+    )
     add_runtime_args(p)
     p.add_argument("what", choices=("attentiveness", "occupancy", "config"))
     p.add_argument("service", nargs="?", help="with config: the service name")
-    p.add_argument("--window", nargs=4, type=float, metavar=("X0", "Y0", "X1", "Y1"),
-                   help="a window in world metres")
-    p.add_argument("--at", nargs=2, type=float, metavar=("X", "Y"),
-                   help="attentiveness: the value at one point")
+    p.add_argument(
+        "--window",
+        nargs=4,
+        type=float,
+        metavar=("X0", "Y0", "X1", "Y1"),
+        help="a window in world metres",
+    )
+    p.add_argument(
+        "--at",
+        nargs=2,
+        type=float,
+        metavar=("X", "Y"),
+        help="attentiveness: the value at one point",
+    )
     p.add_argument("--json", action="store_true", help="print the whole reply as JSON")
     p.add_argument("--save", metavar="FILE.npy", help="save the map data as .npy")
     p.add_argument("--timeout", type=float, default=3.0)
@@ -171,8 +200,11 @@ def cmd_get(argv=None) -> int:
         if args.what == "config":
             if not args.service:
                 p.error("config needs a SERVICE name")
-            print(json.dumps(service_status(session, keys, args.service, args.timeout),
-                             indent=2, default=str))
+            print(
+                json.dumps(
+                    service_status(session, keys, args.service, args.timeout), indent=2, default=str
+                )
+            )
             return 0
         key = keys.map_attentiveness if args.what == "attentiveness" else keys.map_occupancy
         params = []

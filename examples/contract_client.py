@@ -51,9 +51,17 @@ def decode(payload: bytes, expected_type: str | None = None) -> dict:
 
 
 def velocity_command(seq: int, linear: float, angular: float) -> bytes:
-    return msgpack.packb({"v": VERSION, "type": "VelocityCommand", "stamp": time.time(),
-                          "seq": seq, "linear": float(linear), "angular": float(angular)},
-                         use_bin_type=True)
+    return msgpack.packb(
+        {
+            "v": VERSION,
+            "type": "VelocityCommand",
+            "stamp": time.time(),
+            "seq": seq,
+            "linear": float(linear),
+            "angular": float(angular),
+        },
+        use_bin_type=True,
+    )
 
 
 def summary(d: dict) -> str:
@@ -85,8 +93,11 @@ def main():
             end = time.time() + args.seconds
             seq = 0
             while time.time() < end:
-                session.put(key, velocity_command(seq, *args.send_cmd_vel),
-                            encoding=zenoh.Encoding("application/msgpack"))
+                session.put(
+                    key,
+                    velocity_command(seq, *args.send_cmd_vel),
+                    encoding=zenoh.Encoding("application/msgpack"),
+                )
                 seq += 1
                 time.sleep(0.02)
             return 0

@@ -44,15 +44,20 @@ class FoxgloveClient:
     """Collects everything the server sends on a background thread."""
 
     def __init__(self, url: str, open_timeout_s: float = 10.0):
-        self.ws = connect(url, subprotocols=SUBPROTOCOLS, open_timeout=open_timeout_s,
-                          max_size=None, compression=None).__enter__()
+        self.ws = connect(
+            url,
+            subprotocols=SUBPROTOCOLS,
+            open_timeout=open_timeout_s,
+            max_size=None,
+            compression=None,
+        ).__enter__()
         self.subprotocol = self.ws.subprotocol
         self._lock = threading.Lock()
         self.server_info: dict | None = None
-        self.channels: dict[int, dict] = {}         # advertised, by channel id
+        self.channels: dict[int, dict] = {}  # advertised, by channel id
         self.statuses: list[dict] = []
-        self.frames: dict[int, list] = {}           # subscription id -> [(log_ns, payload)]
-        self.bad_frames: list[bytes] = []           # binary frames that break the framing
+        self.frames: dict[int, list] = {}  # subscription id -> [(log_ns, payload)]
+        self.bad_frames: list[bytes] = []  # binary frames that break the framing
         self._sub_ids: dict[str, int] = {}
         self._next_id = 1
         self.closed = threading.Event()
@@ -93,7 +98,7 @@ class FoxgloveClient:
             return
         _op, sub_id, log_ns = _HEADER.unpack_from(frame)
         with self._lock:
-            self.frames.setdefault(sub_id, []).append((log_ns, bytes(frame[_HEADER.size:])))
+            self.frames.setdefault(sub_id, []).append((log_ns, bytes(frame[_HEADER.size :])))
 
     # -- queries
     def channel(self, topic: str) -> dict | None:
@@ -137,4 +142,3 @@ class FoxgloveClient:
         """Drop the TCP connection without a closing handshake, as a crashed tab would."""
         self.ws.socket.close()
         self._thread.join(timeout=5)
-

@@ -13,14 +13,22 @@ def frame(seq: int, rng=None, h: int = 6, w: int = 8) -> RgbdFrame:
     t = np.eye(4)
     t[:3, :3] = [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]  # optical, looking +x
     t[:3, 3] = [1.1, 2.0, 0.9]
-    return RgbdFrame(10.0 + seq * 0.1, seq, w, h, (8.0, 8.0, 4.0, 3.0),
-                     rng.integers(0, 256, (h, w, 3), dtype=np.uint8),
-                     rng.uniform(0.3, 5.0, (h, w)).astype(np.float32), t)
+    return RgbdFrame(
+        10.0 + seq * 0.1,
+        seq,
+        w,
+        h,
+        (8.0, 8.0, 4.0, 3.0),
+        rng.integers(0, 256, (h, w, 3), dtype=np.uint8),
+        rng.uniform(0.3, 5.0, (h, w)).astype(np.float32),
+        t,
+    )
 
 
 def odom(seq: int = 1, x: float = 1.0, y: float = 2.0, yaw: float = 0.5) -> Odometry:
-    return Odometry(10.0 + seq * 0.1, seq, (x, y, 0.0), yaw_quaternion(yaw),
-                    (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    return Odometry(
+        10.0 + seq * 0.1, seq, (x, y, 0.0), yaw_quaternion(yaw), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    )
 
 
 def occupancy(seq: int = 1, value: int = 100) -> OccupancyGrid:

@@ -54,21 +54,31 @@ def expected_services(include_router: bool = True) -> set[str]:
     return names
 
 
-def make_profiles(out: Path, robot: str, router_listen: list[str], connect: dict[str, str],
-                  secrets: Path | None = None, real: bool = False,
-                  service_args: dict[str, list[str]] | None = None) -> dict[str, Path]:
+def make_profiles(
+    out: Path,
+    robot: str,
+    router_listen: list[str],
+    connect: dict[str, str],
+    secrets: Path | None = None,
+    real: bool = False,
+    service_args: dict[str, list[str]] | None = None,
+) -> dict[str, Path]:
     """One profile per host in ``out``, derived from the shipped ones."""
     src_dir = DEPLOY / "secure" if secrets else DEPLOY
     if real and service_args is None:
-        service_args = {n: [a for kv in sets for a in ("--set", kv)]
-                        for n, sets in LIGHT_SETTINGS.items()}
+        service_args = {
+            n: [a for kv in sets for a in ("--set", kv)] for n, sets in LIGHT_SETTINGS.items()
+        }
     paths = {}
     for host in HOSTS:
         prof = read_json5(src_dir / f"{host}.json5")
         prof["robot"] = robot
         prof["connect"] = connect[host]
-        prof["zenoh_config"] = str(secrets / f"{host}-zenoh.json5" if secrets
-                                   else (src_dir / prof["zenoh_config"]).resolve())
+        prof["zenoh_config"] = str(
+            secrets / f"{host}-zenoh.json5"
+            if secrets
+            else (src_dir / prof["zenoh_config"]).resolve()
+        )
         if "router" in prof:
             prof["router"]["listen"] = router_listen
             prof["router"]["prefer_zenohd"] = False
@@ -92,14 +102,33 @@ def make_profiles(out: Path, robot: str, router_listen: list[str], connect: dict
 class Up:
     """``ame up PROFILE`` as a process; ``prefix`` runs it elsewhere (``ip netns exec``)."""
 
-    def __init__(self, profile: Path, prefix: list[str] | None = None, ready_timeout_s=60,
-                 extra: list[str] | None = None):
+    def __init__(
+        self,
+        profile: Path,
+        prefix: list[str] | None = None,
+        ready_timeout_s=60,
+        extra: list[str] | None = None,
+    ):
         self.robot = read_json5(profile).get("robot")  # every service has --robot ROBOT
-        cmd = [*(prefix or []), sys.executable, "-m", "common.cli", "up", str(profile),
-               "--ready-timeout", str(ready_timeout_s), *(extra or [])]
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True,
-                                     start_new_session=True)
+        cmd = [
+            *(prefix or []),
+            sys.executable,
+            "-m",
+            "common.cli",
+            "up",
+            str(profile),
+            "--ready-timeout",
+            str(ready_timeout_s),
+            *(extra or []),
+        ]
+        self.proc = subprocess.Popen(
+            cmd,
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         self.lines: list[str] = []
         self._t = threading.Thread(target=self._pump, daemon=True)
         self._t.start()
@@ -130,8 +159,11 @@ class Up:
                 cmd = c.cmdline()
             except psutil.Error:
                 continue
-            if f"services.{name}" in cmd or (name in cmd and "--name" in cmd) or \
-                    (name == "router" and "common.router" in cmd):
+            if (
+                f"services.{name}" in cmd
+                or (name in cmd and "--name" in cmd)
+                or (name == "router" and "common.router" in cmd)
+            ):
                 return c
         raise LookupError(f"no {name} process under ame up (pid {self.proc.pid})")
 
@@ -182,8 +214,13 @@ class Up:
 
 def ame_json(*args: str, prefix: list[str] | None = None, timeout_s: float = 30.0):
     """Run ``ame ARGS --json`` (status/get) and parse its output; None on failure."""
-    r = subprocess.run([*(prefix or []), sys.executable, "-m", "common.cli", *args, "--json"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
+    r = subprocess.run(
+        [*(prefix or []), sys.executable, "-m", "common.cli", *args, "--json"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
     if r.returncode != 0:
         return None
     try:
@@ -192,8 +229,9 @@ def ame_json(*args: str, prefix: list[str] | None = None, timeout_s: float = 30.
         return None
 
 
-def wait_services(status_args: list[str], want: set[str], timeout_s: float,
-                  prefix: list[str] | None = None) -> dict:
+def wait_services(
+    status_args: list[str], want: set[str], timeout_s: float, prefix: list[str] | None = None
+) -> dict:
     """Poll ``ame status --json`` until every service in ``want`` answers with its status."""
     last: dict = {}
 
@@ -213,8 +251,7 @@ def wait_services(status_args: list[str], want: set[str], timeout_s: float,
 
 
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=20,
-                          check=check)
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=20, check=check)
 
 
 def netns_reason() -> str | None:
@@ -239,8 +276,12 @@ class NetnsLab:
     own interfaces. ``cut``/``restore`` take the haptic host's link down and up.
     """
 
-    ADDR = {"mapping-camera": "10.77.1.1", "camera": "10.77.1.2",
-            "mapping-haptic": "10.77.2.1", "haptic": "10.77.2.2"}
+    ADDR = {
+        "mapping-camera": "10.77.1.1",
+        "camera": "10.77.1.2",
+        "mapping-haptic": "10.77.2.1",
+        "haptic": "10.77.2.2",
+    }
 
     def __init__(self):
         tag = uuid.uuid4().hex[:6]
@@ -257,8 +298,20 @@ class NetnsLab:
             m = self.ns["mapping"]
             for host, net in (("camera", 1), ("haptic", 2)):
                 other = self.ns[host]
-                _ip("-n", m, "link", "add", f"to{host}", "type", "veth", "peer", "name",
-                    "tomapping", "netns", other)
+                _ip(
+                    "-n",
+                    m,
+                    "link",
+                    "add",
+                    f"to{host}",
+                    "type",
+                    "veth",
+                    "peer",
+                    "name",
+                    "tomapping",
+                    "netns",
+                    other,
+                )
                 _ip("-n", m, "addr", "add", f"10.77.{net}.1/24", "dev", f"to{host}")
                 _ip("-n", other, "addr", "add", f"10.77.{net}.2/24", "dev", "tomapping")
                 _ip("-n", m, "link", "set", f"to{host}", "up")
@@ -300,13 +353,19 @@ class NetnsLab:
 LIGHT_SETTINGS = {
     "sim": ["width_px=160", "height_px=120", "camera_rate_hz=5", "odom_rate_hz=100"],
     "haptics": ["rate_hz=250"],
-    "device": ["rate_hz=250", "cmd_rate_hz=50", "sim_script=\"square\""],  # loops
+    "device": ["rate_hz=250", "cmd_rate_hz=50", 'sim_script="square"'],  # loops
 }
 
 
-def pipeline_profile(out: Path, robot: str, port: int, snapshot: Path | None = None,
-                     services: tuple[str, ...] | None = None, light: bool = True,
-                     extra: dict[str, list[str]] | None = None) -> Path:
+def pipeline_profile(
+    out: Path,
+    robot: str,
+    port: int,
+    snapshot: Path | None = None,
+    services: tuple[str, ...] | None = None,
+    light: bool = True,
+    extra: dict[str, list[str]] | None = None,
+) -> Path:
     """A one-host profile of the real services (deploy/local.json5) on ``port``."""
     prof = read_json5(ROOT / "deploy" / "local.json5")
     prof["robot"] = robot
@@ -319,7 +378,7 @@ def pipeline_profile(out: Path, robot: str, port: int, snapshot: Path | None = N
         s["config"] = str((ROOT / "deploy" / s["config"]).resolve())
         sets = list(LIGHT_SETTINGS.get(s["name"], []) if light else [])
         if s["name"] == "memory" and snapshot:
-            sets += [f"snapshot_path=\"{snapshot}\"", "snapshot_period_s=0.5"]
+            sets += [f'snapshot_path="{snapshot}"', "snapshot_period_s=0.5"]
         sets += (extra or {}).get(s["name"], [])
         s["args"] = s.get("args", []) + [a for kv in sets for a in ("--set", kv)]
         s["max_restarts"] = 10

@@ -30,8 +30,11 @@ KINDS = ("random", "truncated", "envelope", "wrong_type", "huge", "nan")
 
 def _arr(a: np.ndarray) -> dict:
     a = np.ascontiguousarray(a)
-    return {"dtype": a.dtype.str if a.dtype.itemsize > 1 else "|" + a.dtype.str[1:],
-            "shape": list(a.shape), "data": a.tobytes()}
+    return {
+        "dtype": a.dtype.str if a.dtype.itemsize > 1 else "|" + a.dtype.str[1:],
+        "shape": list(a.shape),
+        "data": a.tobytes(),
+    }
 
 
 def _head(type_name: str) -> dict:
@@ -42,33 +45,61 @@ def valid(key: str) -> dict:
     """A small valid message for ``key`` (robot-relative key, e.g. ``"odom"``)."""
     h, w = 6, 8
     if key == "camera/rgbd":
-        return {**_head("RgbdFrame"), "width": w, "height": h, "K": [8.0, 8.0, 4.0, 3.0],
-                "rgb": _arr(np.zeros((h, w, 3), np.uint8)),
-                "depth": _arr(np.ones((h, w), np.float32))}
+        return {
+            **_head("RgbdFrame"),
+            "width": w,
+            "height": h,
+            "K": [8.0, 8.0, 4.0, 3.0],
+            "rgb": _arr(np.zeros((h, w, 3), np.uint8)),
+            "depth": _arr(np.ones((h, w), np.float32)),
+        }
     if key == "odom":
-        return {**_head("Odometry"), "position": [0.0, 0.0, 0.0],
-                "orientation": [1.0, 0.0, 0.0, 0.0], "linear_velocity": [0.0, 0.0, 0.0],
-                "angular_velocity": [0.0, 0.0, 0.0]}
+        return {
+            **_head("Odometry"),
+            "position": [0.0, 0.0, 0.0],
+            "orientation": [1.0, 0.0, 0.0, 0.0],
+            "linear_velocity": [0.0, 0.0, 0.0],
+            "angular_velocity": [0.0, 0.0, 0.0],
+        }
     if key == "saliency":
-        return {**_head("SaliencyMap"), "source": "itti",
-                "saliency": _arr(np.zeros((h, w), np.float32))}
+        return {
+            **_head("SaliencyMap"),
+            "source": "itti",
+            "saliency": _arr(np.zeros((h, w), np.float32)),
+        }
     if key == "map/visible":
-        return {**_head("VisibleCells"), "resolution_m": 0.02,
-                "cells": _arr(np.zeros((2, 2), np.int32)),
-                "saliency": _arr(np.zeros(2, np.float32))}
+        return {
+            **_head("VisibleCells"),
+            "resolution_m": 0.02,
+            "cells": _arr(np.zeros((2, 2), np.int32)),
+            "saliency": _arr(np.zeros(2, np.float32)),
+        }
     if key == "map/occupancy":
-        return {**_head("OccupancyGrid"), "resolution_m": 0.02, "origin": [0.0, 0.0],
-                "data": _arr(np.zeros((4, 4), np.int8))}
+        return {
+            **_head("OccupancyGrid"),
+            "resolution_m": 0.02,
+            "origin": [0.0, 0.0],
+            "data": _arr(np.zeros((4, 4), np.int8)),
+        }
     if key == "map/attentiveness":
-        return {**_head("AttentivenessMap"), "resolution_m": 0.02, "origin": [0.0, 0.0],
-                "data": _arr(np.zeros((4, 4), np.float32))}
+        return {
+            **_head("AttentivenessMap"),
+            "resolution_m": 0.02,
+            "origin": [0.0, 0.0],
+            "data": _arr(np.zeros((4, 4), np.float32)),
+        }
     if key == "haptics/mode":
         return {**_head("HapticModeCommand"), "mode": "gpf"}
     if key == "haptics/force":
         return {**_head("HapticForce"), "mode": "gpf", "force": [0.0, 0.0]}
     if key == "device/state":
-        return {**_head("DeviceState"), "backend": "sim-falcon", "position": [0.0, 0.0, 0.0],
-                "buttons": 0, "force": [0.0, 0.0, 0.0]}
+        return {
+            **_head("DeviceState"),
+            "backend": "sim-falcon",
+            "position": [0.0, 0.0, 0.0],
+            "buttons": 0,
+            "force": [0.0, 0.0, 0.0],
+        }
     if key == "cmd_vel":
         return {**_head("VelocityCommand"), "linear": 0.0, "angular": 0.0}
     if key == "sim/control":
@@ -76,8 +107,18 @@ def valid(key: str) -> dict:
     raise KeyError(key)
 
 
-INPUT_KEYS = ("camera/rgbd", "odom", "saliency", "map/visible", "map/occupancy",
-              "map/attentiveness", "haptics/mode", "haptics/force", "cmd_vel", "sim/control")
+INPUT_KEYS = (
+    "camera/rgbd",
+    "odom",
+    "saliency",
+    "map/visible",
+    "map/occupancy",
+    "map/attentiveness",
+    "haptics/mode",
+    "haptics/force",
+    "cmd_vel",
+    "sim/control",
+)
 
 _ENVELOPE = ("v", "type", "stamp", "seq")
 
@@ -112,13 +153,13 @@ def _huge(rng: random.Random, msg: dict) -> dict:
     k = rng.choice(arrays)
     a = dict(msg[k])
     how = rng.randrange(4)
-    if how == 0:    # a side above 8192 with data that does not match
+    if how == 0:  # a side above 8192 with data that does not match
         a["shape"] = [rng.choice([8193, 100_000, 2**31 - 1])] + a["shape"][1:]
     elif how == 1:  # billions of cells
         a["shape"] = [65_536] * len(a["shape"])
     elif how == 2:  # data shorter or longer than the shape says
         a["data"] = a["data"][:-1] if rng.random() < 0.5 else a["data"] + b"\x00" * 7
-    else:           # wrong dtype for the field
+    else:  # wrong dtype for the field
         a["dtype"] = rng.choice(["<c16", "|b1", "object", "<f2", ">f8", ""])
     msg[k] = a
     return msg
@@ -156,7 +197,7 @@ def one(rng: random.Random, key: str, kind: str) -> bytes:
     msg = valid(key)
     if kind == "truncated":
         packed = msgpack.packb(msg, use_bin_type=True)
-        return packed[:rng.randrange(0, len(packed))]
+        return packed[: rng.randrange(0, len(packed))]
     if kind == "envelope":
         how = rng.randrange(4)
         if how == 0:

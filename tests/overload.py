@@ -31,8 +31,9 @@ SERVICES = ("saliency", "mapper", "memory", "haptics")
 NOMINAL_HZ, WIDTH, HEIGHT, ODOM_HZ = 10.0, 640, 480, 200.0
 
 # camera 0.5 m above the floor looking along world +x (camera x right, y down, z forward)
-T_WORLD_CAMERA = np.array([[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0],
-                           [0.0, -1.0, 0.0, 0.5], [0.0, 0.0, 0.0, 1.0]])
+T_WORLD_CAMERA = np.array(
+    [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.5], [0.0, 0.0, 0.0, 1.0]]
+)
 
 
 def scene(k: int, width: int = WIDTH, height: int = HEIGHT) -> tuple[np.ndarray, np.ndarray]:
@@ -41,8 +42,8 @@ def scene(k: int, width: int = WIDTH, height: int = HEIGHT) -> tuple[np.ndarray,
     depth = np.full((height, width), 3.0, np.float32)
     x0 = (width // 8) * (k % 6)
     y0 = height // 3
-    rgb[y0:y0 + height // 3, x0:x0 + width // 6] = (230, 40, 30)
-    depth[y0:y0 + height // 3, x0:x0 + width // 6] = 1.5
+    rgb[y0 : y0 + height // 3, x0 : x0 + width // 6] = (230, 40, 30)
+    depth[y0 : y0 + height // 3, x0 : x0 + width // 6] = 1.5
     return rgb, depth
 
 
@@ -50,9 +51,13 @@ def percentiles(values: list[float]) -> dict:
     if not values:
         return {"n": 0}
     a = np.asarray(values) * 1e3
-    return {"n": len(values), "p50_ms": float(np.percentile(a, 50)),
-            "p95_ms": float(np.percentile(a, 95)), "p99_ms": float(np.percentile(a, 99)),
-            "max_ms": float(a.max())}
+    return {
+        "n": len(values),
+        "p50_ms": float(np.percentile(a, 50)),
+        "p95_ms": float(np.percentile(a, 95)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "max_ms": float(a.max()),
+    }
 
 
 @dataclass
@@ -74,15 +79,17 @@ class OverloadResult:
     def thirds(self, which: str) -> tuple[list[float], list[float]]:
         seqs = sorted(self.saliency_latency_s if which == "saliency" else self.visible_latency_s)
         n = len(seqs) // 3
-        return self.latencies(which, slice(0, n)), self.latencies(which, slice(len(seqs) - n,
-                                                                                None))
+        return self.latencies(which, slice(0, n)), self.latencies(which, slice(len(seqs) - n, None))
 
     def rss_summary(self, warmup_s: float) -> dict[str, dict]:
         out = {}
         for name, samples in self.rss_mb.items():
             after = [m for t, m in samples if t >= warmup_s] or [m for _, m in samples]
-            out[name] = {"after_warmup_mb": after[0], "peak_mb": max(m for _, m in samples),
-                         "end_mb": samples[-1][1]}
+            out[name] = {
+                "after_warmup_mb": after[0],
+                "peak_mb": max(m for _, m in samples),
+                "end_mb": samples[-1][1],
+            }
         return out
 
     def dropped(self) -> dict[str, int]:
@@ -93,20 +100,31 @@ class OverloadResult:
         return out
 
 
-def run_overload(tmp_path: Path, duration_s: float, rate_factor: float = 3.0,
-                 width: int = WIDTH, height: int = HEIGHT, light: bool = True) -> OverloadResult:
+def run_overload(
+    tmp_path: Path,
+    duration_s: float,
+    rate_factor: float = 3.0,
+    width: int = WIDTH,
+    height: int = HEIGHT,
+    light: bool = True,
+) -> OverloadResult:
     """``light``: haptics at 250 Hz instead of 1 kHz (frames stay full size)."""
     robot = f"load{uuid.uuid4().hex[:6]}"
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    profile = pipeline_profile(tmp_path, robot, port, services=SERVICES, light=light,
-                               extra={"mapper": ["max_rays=128"]})
+    profile = pipeline_profile(
+        tmp_path, robot, port, services=SERVICES, light=light, extra={"mapper": ["max_rays=128"]}
+    )
     up = Up(profile, ready_timeout_s=120)
     res = OverloadResult(NOMINAL_HZ * rate_factor, duration_s)
     session = None
     try:
-        wait_for(lambda: up.has(f"all {len(SERVICES) + 1} services up"), 120, period_s=0.2,
-                 what="services ready")
+        wait_for(
+            lambda: up.has(f"all {len(SERVICES) + 1} services up"),
+            120,
+            period_s=0.2,
+            what="services ready",
+        )
         session = zenoh.open(client_config(endpoint, mode="peer"))
         _play(session, up, robot, res, rate_factor, width, height)
         res.status = ame_json("status", "--robot", robot, "--connect", endpoint) or {}
@@ -118,8 +136,9 @@ def run_overload(tmp_path: Path, duration_s: float, rate_factor: float = 3.0,
     return res
 
 
-def _play(session, up: Up, robot: str, res: OverloadResult, rate_factor: float,
-          width: int, height: int) -> None:
+def _play(
+    session, up: Up, robot: str, res: OverloadResult, rate_factor: float, width: int, height: int
+) -> None:
     sent_at: dict[int, float] = {}
     lock = threading.Lock()
 
@@ -133,15 +152,21 @@ def _play(session, up: Up, robot: str, res: OverloadResult, rate_factor: float,
             with lock:
                 if msg.seq in sent_at and msg.seq not in store:
                     store[msg.seq] = t - sent_at[msg.seq]
+
         return cb
 
-    subs = [session.declare_subscriber(f"ame/{robot}/saliency",
-                                       on_result(SaliencyMap, res.saliency_latency_s)),
-            session.declare_subscriber(f"ame/{robot}/map/visible",
-                                       on_result(VisibleCells, res.visible_latency_s))]
+    subs = [
+        session.declare_subscriber(
+            f"ame/{robot}/saliency", on_result(SaliencyMap, res.saliency_latency_s)
+        ),
+        session.declare_subscriber(
+            f"ame/{robot}/map/visible", on_result(VisibleCells, res.visible_latency_s)
+        ),
+    ]
     enc = zenoh.Encoding(ENCODING)
-    frames = session.declare_publisher(f"ame/{robot}/camera/rgbd", encoding=enc,
-                                       congestion_control=zenoh.CongestionControl.BLOCK)
+    frames = session.declare_publisher(
+        f"ame/{robot}/camera/rgbd", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK
+    )
     odom = session.declare_publisher(f"ame/{robot}/odom", encoding=enc)
     K = (width * 0.9, width * 0.9, width / 2, height / 2)
     scenes = [scene(k, width, height) for k in range(6)]
@@ -153,10 +178,16 @@ def _play(session, up: Up, robot: str, res: OverloadResult, rate_factor: float,
         seq, period, t_next = 0, 1.0 / ODOM_HZ, time.monotonic()
         while not stop.is_set():
             seq += 1
-            odom.put(Odometry(stamp=time.time(), seq=seq, position=(0.0, 0.0, 0.0),
-                              orientation=(1.0, 0.0, 0.0, 0.0),
-                              linear_velocity=(0.0, 0.0, 0.0),
-                              angular_velocity=(0.0, 0.0, 0.0)).encode())
+            odom.put(
+                Odometry(
+                    stamp=time.time(),
+                    seq=seq,
+                    position=(0.0, 0.0, 0.0),
+                    orientation=(1.0, 0.0, 0.0, 0.0),
+                    linear_velocity=(0.0, 0.0, 0.0),
+                    angular_velocity=(0.0, 0.0, 0.0),
+                ).encode()
+            )
             t_next += period
             stop.wait(max(0.0, t_next - time.monotonic()))
 
@@ -179,8 +210,16 @@ def _play(session, up: Up, robot: str, res: OverloadResult, rate_factor: float,
         while time.monotonic() - t_start < res.duration_s:
             seq += 1
             rgb, depth = scenes[seq % len(scenes)]
-            payload = RgbdFrame(stamp=time.time(), seq=seq, width=width, height=height, K=K,
-                                rgb=rgb, depth=depth, T_world_camera=T_WORLD_CAMERA).encode()
+            payload = RgbdFrame(
+                stamp=time.time(),
+                seq=seq,
+                width=width,
+                height=height,
+                K=K,
+                rgb=rgb,
+                depth=depth,
+                T_world_camera=T_WORLD_CAMERA,
+            ).encode()
             with lock:
                 sent_at[seq] = time.monotonic()
             frames.put(payload)

@@ -16,12 +16,15 @@ from common.config import MapperConfig
 from services.mapper.scene import Box, intrinsics, render
 
 rs = __import__("pytest").importorskip(
-    "pyrealsense2", reason="pyrealsense2 (extra ame[realsense]) has no wheel for this Python "
-                           "or platform, or libusb-1.0 is missing", exc_type=ImportError)
+    "pyrealsense2",
+    reason="pyrealsense2 (extra ame[realsense]) has no wheel for this Python "
+    "or platform, or libusb-1.0 is missing",
+    exc_type=ImportError,
+)
 
 W, H, FPS = 160, 120, 30
 K = intrinsics(W, H, 70.0)
-BOX = Box((2.0, -0.25, 0.0), (2.4, 0.25, 1.0), 0.9)        # front face 2.0 m ahead of the base
+BOX = Box((2.0, -0.25, 0.0), (2.4, 0.25, 1.0), 0.9)  # front face 2.0 m ahead of the base
 WALL = Box((4.0, -3.0, 0.0), (4.2, 3.0, 1.4), 0.2)
 BASE_T_CAMERA = np.array(MapperConfig().base_T_camera, float).reshape(4, 4)
 
@@ -31,7 +34,7 @@ def scene():
     depth_m, _ = render([BOX, WALL], BASE_T_CAMERA, K, W, H)
     mm = np.rint(np.nan_to_num(depth_m, nan=0.0) * 1000.0).astype(np.uint16)
     rgb = np.full((H, W, 3), 90, np.uint8)
-    rgb[:, :, 0] = np.clip(mm // 20, 0, 255).astype(np.uint8)   # some structure per pixel
+    rgb[:, :, 0] = np.clip(mm // 20, 0, 255).astype(np.uint8)  # some structure per pixel
     return rgb, mm, depth_m
 
 
@@ -73,8 +76,10 @@ def record(path: str, frames: int = 20, start_ms: float = 5_000.0) -> int:
         if delay > 0:
             time.sleep(delay)
         t = start_ms + i * 1000.0 / FPS
-        for sensor, prof, pixels, bpp in ((depth_sensor, depth_profile, mm, 2),
-                                          (color_sensor, color_profile, rgb, 3)):
+        for sensor, prof, pixels, bpp in (
+            (depth_sensor, depth_profile, mm, 2),
+            (color_sensor, color_profile, rgb, 3),
+        ):
             f = rs.software_video_frame()
             f.pixels, f.bpp, f.stride = pixels, bpp, bpp * W
             f.timestamp, f.domain, f.frame_number = t, rs.timestamp_domain.hardware_clock, i
@@ -85,7 +90,7 @@ def record(path: str, frames: int = 20, start_ms: float = 5_000.0) -> int:
     for s in sensors.values():
         s.stop()
         s.close()
-    del rec, sensors          # the recorder writes the file when it goes
+    del rec, sensors  # the recorder writes the file when it goes
     return frames
 
 
@@ -93,6 +98,7 @@ def recording_suffix() -> str:
     """The extension this librealsense records to: .db3 (rosbag2) in 2.59, .bag before."""
     import tempfile
     from pathlib import Path
+
     with tempfile.TemporaryDirectory() as d:
         try:
             rs.recorder(str(Path(d) / "probe.bag"), rs.software_device())

@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 
 import pytest
 
-pycdr2 = pytest.importorskip("pycdr2", reason="pycdr2 (extra ame[ros2-test]) is the test "
-                                              "peer's independent CDR encoder")
+pycdr2 = pytest.importorskip(
+    "pycdr2", reason="pycdr2 (extra ame[ros2-test]) is the test peer's independent CDR encoder"
+)
 from pycdr2 import IdlStruct  # noqa: E402
 from pycdr2.types import array, float32, float64, int8, int32, sequence, uint8, uint32  # noqa: E402,E501
 
@@ -185,9 +186,16 @@ HASH = {
     "WrenchStamped": "RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77",
     "TFMessage": "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087",
 }
-PKG = {"Odometry": "nav_msgs", "Image": "sensor_msgs", "CameraInfo": "sensor_msgs",
-       "Twist": "geometry_msgs", "TwistStamped": "geometry_msgs", "OccupancyGrid": "nav_msgs",
-       "WrenchStamped": "geometry_msgs", "TFMessage": "tf2_msgs"}
+PKG = {
+    "Odometry": "nav_msgs",
+    "Image": "sensor_msgs",
+    "CameraInfo": "sensor_msgs",
+    "Twist": "geometry_msgs",
+    "TwistStamped": "geometry_msgs",
+    "OccupancyGrid": "nav_msgs",
+    "WrenchStamped": "geometry_msgs",
+    "TFMessage": "tf2_msgs",
+}
 
 
 def rmw_key(topic: str, type_name: str, domain: int = 0, type_hash: str | None = None) -> str:
@@ -198,10 +206,14 @@ def rmw_key(topic: str, type_name: str, domain: int = 0, type_hash: str | None =
 
 def attachment(seq: int, stamp_ns: int, gid: bytes = bytes(range(16))) -> bytes:
     """rmw_zenoh's publisher attachment, packed by hand from the design document."""
-    return seq.to_bytes(8, "little", signed=True) + stamp_ns.to_bytes(8, "little", signed=True) \
-        + bytes([len(gid)]) + gid
+    return (
+        seq.to_bytes(8, "little", signed=True)
+        + stamp_ns.to_bytes(8, "little", signed=True)
+        + bytes([len(gid)])
+        + gid
+    )
 
 
 def unpack_attachment(raw: bytes) -> tuple[int, int, bytes]:
     seq, ts, n = struct.unpack("<qqB", raw[:17])
-    return seq, ts, raw[17:17 + n]
+    return seq, ts, raw[17 : 17 + n]

@@ -25,27 +25,31 @@ def test_file_with_comments_and_overrides(tmp_path):
       memory: { decay_rate: 0.1, window_m: 4, },
       zenoh: { transport: { shared_memory: { enabled: false } } },
     }""")
-    cfg, rt = C.load_service_config(C.MemoryConfig, p, {"window_m": 6.0},
-                                    {"connect": ["tcp/10.0.0.1:7447"], "mode": None})
+    cfg, rt = C.load_service_config(
+        C.MemoryConfig, p, {"window_m": 6.0}, {"connect": ["tcp/10.0.0.1:7447"], "mode": None}
+    )
     assert cfg.decay_rate == 0.1 and cfg.window_m == 6.0
     assert rt.robot == "r2" and rt.connect == ["tcp/10.0.0.1:7447"] and rt.mode == "peer"
     assert rt.zenoh["transport"]["shared_memory"]["enabled"] is False
 
 
-@pytest.mark.parametrize("cls,values,needle", [
-    (C.MemoryConfig, {"decay_rate": 1.5}, "memory.decay_rate"),
-    (C.MemoryConfig, {"decay_rat": 0.1}, "memory.decay_rat: unknown field"),
-    (C.MemoryConfig, {"window_m": "big"}, "memory.window_m: must be a number"),
-    (C.SaliencyConfig, {"k_m": 0.7}, "saliency.k_m: k_m + k_d must be 1"),
-    (C.HapticsConfig, {"mode": "turbo"}, "haptics.mode"),
-    (C.HapticsConfig, {"gamma": float("nan")}, "haptics.gamma"),
-    (C.DeviceConfig, {"deadband_m": 0.1}, "device.deadband_m"),
-    (C.SimConfig, {"seed": -1}, "sim.seed"),
-    (C.MapperConfig, {"base_T_camera": [1.0] * 15}, "mapper.base_T_camera"),
-    (C.RuntimeConfig, {"mode": "server"}, "runtime.mode"),
-    (C.RuntimeConfig, {"robot": "a/b"}, "robot"),
-    (C.RuntimeConfig, {"connect": ["nonsense"]}, "runtime.connect"),
-])
+@pytest.mark.parametrize(
+    "cls,values,needle",
+    [
+        (C.MemoryConfig, {"decay_rate": 1.5}, "memory.decay_rate"),
+        (C.MemoryConfig, {"decay_rat": 0.1}, "memory.decay_rat: unknown field"),
+        (C.MemoryConfig, {"window_m": "big"}, "memory.window_m: must be a number"),
+        (C.SaliencyConfig, {"k_m": 0.7}, "saliency.k_m: k_m + k_d must be 1"),
+        (C.HapticsConfig, {"mode": "turbo"}, "haptics.mode"),
+        (C.HapticsConfig, {"gamma": float("nan")}, "haptics.gamma"),
+        (C.DeviceConfig, {"deadband_m": 0.1}, "device.deadband_m"),
+        (C.SimConfig, {"seed": -1}, "sim.seed"),
+        (C.MapperConfig, {"base_T_camera": [1.0] * 15}, "mapper.base_T_camera"),
+        (C.RuntimeConfig, {"mode": "server"}, "runtime.mode"),
+        (C.RuntimeConfig, {"robot": "a/b"}, "robot"),
+        (C.RuntimeConfig, {"connect": ["nonsense"]}, "runtime.connect"),
+    ],
+)
 def test_errors_name_the_field(cls, values, needle):
     with pytest.raises(ValueError, match=needle.replace(".", r"\.").replace("+", r"\+")):
         C.build_section(cls, values)
@@ -65,8 +69,16 @@ def test_file_errors(tmp_path):
 
 
 def test_every_service_config_round_trips_through_its_dict():
-    for cls in (C.SaliencyConfig, C.EyetrackerConfig, C.MapperConfig, C.MemoryConfig,
-                C.HapticsConfig, C.DeviceConfig, C.SimConfig, C.RuntimeConfig):
+    for cls in (
+        C.SaliencyConfig,
+        C.EyetrackerConfig,
+        C.MapperConfig,
+        C.MemoryConfig,
+        C.HapticsConfig,
+        C.DeviceConfig,
+        C.SimConfig,
+        C.RuntimeConfig,
+    ):
         cfg = cls()
         assert C.build_section(cls, cfg.to_dict()) == cfg
         assert dataclasses.is_dataclass(cfg)

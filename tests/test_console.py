@@ -17,7 +17,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.config import build_section
+from common.config import ConsoleConfig, build_section
 from common.keys import Keys
 from common.schema import (
     AttentivenessMap,
@@ -33,7 +33,6 @@ from common.schema import (
     VelocityCommand,
 )
 from common.testing import free_port, start_service_thread, wait_for
-from common.config import ConsoleConfig
 from services.console.node import ConsoleNode
 
 K = Keys()
@@ -86,26 +85,40 @@ def console(zenoh_router):
 def frame(seq, red=200, w=64, h=48, others=0):
     rgb = np.full((h, w, 3), others, np.uint8)
     rgb[..., 0] = red
-    return RgbdFrame(stamp=seq * 0.1, seq=seq, width=w, height=h, K=(50.0, 50.0, w / 2, h / 2),
-                     rgb=rgb, depth=np.full((h, w), 2.0, np.float32))
+    return RgbdFrame(
+        stamp=seq * 0.1,
+        seq=seq,
+        width=w,
+        height=h,
+        K=(50.0, 50.0, w / 2, h / 2),
+        rgb=rgb,
+        depth=np.full((h, w), 2.0, np.float32),
+    )
 
 
 def odom(x=1.0, y=2.0, seq=1):
-    return Odometry(stamp=seq * 0.005, seq=seq, position=(x, y, 0.0), orientation=(1, 0, 0, 0),
-                    linear_velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0))
+    return Odometry(
+        stamp=seq * 0.005,
+        seq=seq,
+        position=(x, y, 0.0),
+        orientation=(1, 0, 0, 0),
+        linear_velocity=(0.0, 0.0, 0.0),
+        angular_velocity=(0.0, 0.0, 0.0),
+    )
 
 
 def decode_image(raw: bytes) -> np.ndarray:
     img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
     assert img is not None
-    return img[:, :, ::-1]   # RGB
+    return img[:, :, ::-1]  # RGB
 
 
 class Collect:
     def __init__(self, session, key, decode):
         self.items = []
-        self.sub = session.declare_subscriber(key, lambda s: self.items.append(
-            decode(s.payload.to_bytes())))
+        self.sub = session.declare_subscriber(
+            key, lambda s: self.items.append(decode(s.payload.to_bytes()))
+        )
 
 
 class Repeat:
@@ -144,7 +157,7 @@ def test_page_and_static_files(console):
 
 def test_camera_jpeg_with_and_without_saliency_overlay(console, zsession):
     node, http = console()
-    assert http.request("/camera.jpg")[0] == 503                 # nothing yet: not a stale image
+    assert http.request("/camera.jpg")[0] == 503  # nothing yet: not a stale image
     s = zsession()
     s.put(K.camera_rgbd, frame(5).encode())
     wait_for(lambda: http.state()["camera"], 5.0, what="the frame")
@@ -155,22 +168,25 @@ def test_camera_jpeg_with_and_without_saliency_overlay(console, zsession):
     st = http.state()
     assert st["camera"] == {"seq": 5, "width": 64, "height": 48}
     assert st["streams"]["camera"]["ok"] and st["streams"]["camera"]["seq"] == 5
-    assert st["streams"]["saliency"]["after_camera_ms"] is not None     # camera -> saliency
+    assert st["streams"]["saliency"]["after_camera_ms"] is not None  # camera -> saliency
 
     status, headers, raw = http.request("/camera.jpg")
     assert status == 200 and headers["Content-Type"] == "image/jpeg"
     assert headers["X-Frame-Seq"] == "5" and float(headers["X-Frame-Age-Ms"]) >= 0
     plain = decode_image(raw)
     assert plain.shape == (48, 64, 3) and plain[..., 0].mean() > 180 and plain[..., 2].mean() < 30
-    s.put(K.camera_rgbd, frame(5, red=100, others=100).encode())      # grey, same seq
-    wait_for(lambda: decode_image(http.request("/camera.jpg")[2])[..., 0].mean() < 150, 5.0,
-             what="the grey frame")
+    s.put(K.camera_rgbd, frame(5, red=100, others=100).encode())  # grey, same seq
+    wait_for(
+        lambda: decode_image(http.request("/camera.jpg")[2])[..., 0].mean() < 150,
+        5.0,
+        what="the grey frame",
+    )
     plain = decode_image(http.request("/camera.jpg")[2])
     over = decode_image(http.request("/camera.jpg?overlay=1")[2])
-    assert abs(over[:, :24].astype(int) - plain[:, :24]).max() < 20     # not salient: as is
-    assert abs(over[:, 40:].astype(int) - plain[:, 40:]).mean() > 20    # salient: tinted
+    assert abs(over[:, :24].astype(int) - plain[:, :24]).max() < 20  # not salient: as is
+    assert abs(over[:, 40:].astype(int) - plain[:, 40:]).mean() > 20  # salient: tinted
 
-    s.put(K.camera_rgbd, frame(6, red=10).encode())                    # a new frame replaces
+    s.put(K.camera_rgbd, frame(6, red=10).encode())  # a new frame replaces
     wait_for(lambda: http.request("/camera.jpg")[1]["X-Frame-Seq"] == "6", 5.0, what="frame 6")
     assert decode_image(http.request("/camera.jpg")[2])[..., 0].mean() < 40
 
@@ -178,22 +194,26 @@ def test_camera_jpeg_with_and_without_saliency_overlay(console, zsession):
 def test_camera_long_poll_and_overlay_on_its_own_frame(console, zsession):
     node, http = console()
     s = zsession()
-    for seq in (10, 11, 12):   # one at a time: a frame subscriber keeps only the newest
+    for seq in (10, 11, 12):  # one at a time: a frame subscriber keeps only the newest
         s.put(K.camera_rgbd, frame(seq).encode())
-        wait_for(lambda seq=seq: (http.state()["camera"] or {}).get("seq") == seq, 5.0,
-                 what=f"frame {seq}")
+        wait_for(
+            lambda seq=seq: (http.state()["camera"] or {}).get("seq") == seq,
+            5.0,
+            what=f"frame {seq}",
+        )
+
     def custom():
         return node.counters.snapshot()["custom"]
 
     t0 = time.monotonic()
-    status, headers, _ = http.request("/camera.jpg?after=12")        # nothing newer: 204
-    assert status == 204 and time.monotonic() - t0 >= 1.0            # ... after the 1 s wait
+    status, headers, _ = http.request("/camera.jpg?after=12")  # nothing newer: 204
+    assert status == 204 and time.monotonic() - t0 >= 1.0  # ... after the 1 s wait
     assert custom().get("jpeg_encoded", 0) == 0 and custom()["camera_long_polls"] == 1
     assert http.request("/camera.jpg?after=x")[0] == 400
 
     got = {}
     t = threading.Thread(target=lambda: got.update(r=http.request("/camera.jpg?after=12")))
-    t.start()                                                        # waiting for a new frame...
+    t.start()  # waiting for a new frame...
     wait_for(lambda: custom()["camera_long_polls"] == 2, 5.0, what="the request waiting")
     s.put(K.camera_rgbd, frame(13).encode())
     t.join(5.0)
@@ -217,26 +237,66 @@ def test_state_and_topdown_map(console, zsession):
     s = zsession()
     occ = np.zeros((100, 100), np.int8)
     occ[:, 80:] = 100
-    s.put(K.map_occupancy, OccupancyGrid(stamp=1.0, seq=1, resolution_m=0.04, origin=(-1.0, 0.0),
-                                         data=occ).encode())
-    s.put(K.map_attentiveness, AttentivenessMap(stamp=1.0, seq=1, resolution_m=0.04,
-                                                origin=(-1.0, 0.0),
-                                                data=np.full((100, 100), 0.5, np.float32)).encode())
+    s.put(
+        K.map_occupancy,
+        OccupancyGrid(stamp=1.0, seq=1, resolution_m=0.04, origin=(-1.0, 0.0), data=occ).encode(),
+    )
+    s.put(
+        K.map_attentiveness,
+        AttentivenessMap(
+            stamp=1.0,
+            seq=1,
+            resolution_m=0.04,
+            origin=(-1.0, 0.0),
+            data=np.full((100, 100), 0.5, np.float32),
+        ).encode(),
+    )
     s.put(K.odom, odom(1.0, 2.0).encode())
-    s.put(K.haptics_force, HapticForce(stamp=1.0, seq=1, mode="gpf", force=(-3.0, 4.0),
-                                       status="ok").encode())
-    s.put(K.device_state, DeviceState(stamp=1.0, seq=1, backend="sim-falcon",
-                                      position=(0.01, 0.0, 0.0), buttons=0,
-                                      force=(0.0, 0.0, 0.0)).encode())
-    s.put(K.sim_events, SimEvent(stamp=2.0, seq=1, kind="env_loaded", data={
-        "env": "e1", "working_areas": [{"name": "ws1", "center": [1.5, 2.0],
-                                        "half_size": [0.3, 0.3], "yaw_deg": 0.0,
-                                        "dwell_s": 3.0}]}).encode())
+    s.put(
+        K.haptics_force,
+        HapticForce(stamp=1.0, seq=1, mode="gpf", force=(-3.0, 4.0), status="ok").encode(),
+    )
+    s.put(
+        K.device_state,
+        DeviceState(
+            stamp=1.0,
+            seq=1,
+            backend="sim-falcon",
+            position=(0.01, 0.0, 0.0),
+            buttons=0,
+            force=(0.0, 0.0, 0.0),
+        ).encode(),
+    )
+    s.put(
+        K.sim_events,
+        SimEvent(
+            stamp=2.0,
+            seq=1,
+            kind="env_loaded",
+            data={
+                "env": "e1",
+                "working_areas": [
+                    {
+                        "name": "ws1",
+                        "center": [1.5, 2.0],
+                        "half_size": [0.3, 0.3],
+                        "yaw_deg": 0.0,
+                        "dwell_s": 3.0,
+                    }
+                ],
+            },
+        ).encode(),
+    )
     hit = {"obstacle": "desk", "count": 1, "x": 1.0, "y": 2.0}
     s.put(K.sim_events, SimEvent(stamp=2.5, seq=2, kind="collision", data=hit).encode())
-    wait_for(lambda: all(http.state()["streams"][n]["ok"] for n in
-                         ("occupancy", "attentiveness", "odom", "force", "device")), 5.0,
-             what="all streams")
+    wait_for(
+        lambda: all(
+            http.state()["streams"][n]["ok"]
+            for n in ("occupancy", "attentiveness", "odom", "force", "device")
+        ),
+        5.0,
+        what="all streams",
+    )
     wait_for(lambda: http.state()["trial"]["collisions"] == 1, 5.0, what="the collision")
     st = http.state()
     assert st["odom"]["x"] == 1.0 and st["odom"]["y"] == 2.0 and st["odom"]["yaw"] == 0.0
@@ -251,22 +311,32 @@ def test_state_and_topdown_map(console, zsession):
     img = decode_image(raw)
     assert img.shape == (200, 200, 3)
     # view x in [-1, 3]: the occupied band x >= 2.2 m is right of pixel 160, tinted orange
-    assert 130 < img[60, 180, 0] < 200 and img[60, 180, 2] < 30   # black under half attention
-    assert img[60, 60, 0] > 200 and 60 < img[60, 60, 2] < 120     # free under half attention
+    assert 130 < img[60, 180, 0] < 200 and img[60, 180, 2] < 30  # black under half attention
+    assert img[60, 60, 0] > 200 and 60 < img[60, 60, 2] < 120  # free under half attention
     assert st["attentiveness"] == {"max": 0.5, "cells_above_half": 0, "shape": [100, 100]}
 
 
 def test_geometry_from_the_sims_config_reply_when_env_loaded_was_missed(console, zsession):
     node, http = console(sim_query_period_s=0.1)
     s = zsession()
-    env = {"env": "e2_warehouse", "working_areas": [{"name": "shelf", "center": [3.0, 1.0],
-                                                   "half_size": [0.4, 0.4], "yaw_deg": 0.0}]}
-    progress = {"running": True, "elapsed_s": 4.0, "collisions": 0,
-                "areas": [{"name": "shelf", "done": False, "inside": True, "dwell_s": 1.5}]}
+    env = {
+        "env": "e2_warehouse",
+        "working_areas": [
+            {"name": "shelf", "center": [3.0, 1.0], "half_size": [0.4, 0.4], "yaw_deg": 0.0}
+        ],
+    }
+    progress = {
+        "running": True,
+        "elapsed_s": 4.0,
+        "collisions": 0,
+        "areas": [{"name": "shelf", "done": False, "inside": True, "dwell_s": 1.5}],
+    }
 
     def reply(query):
-        query.reply(query.key_expr, msgpack.packb({"service": "sim",
-                                                   "sim": {"env": env, "progress": progress}}))
+        query.reply(
+            query.key_expr,
+            msgpack.packb({"service": "sim", "sim": {"env": env, "progress": progress}}),
+        )
 
     queryable = s.declare_queryable(K.config("sim"), reply)
     token = s.liveliness().declare_token(K.alive("sim"))
@@ -285,8 +355,9 @@ def test_mode_and_sim_buttons_publish(console, zsession):
     s = zsession()
     modes = Collect(s, K.haptics_mode, HapticModeCommand.decode)
     controls = Collect(s, K.sim_control, SimCommand.decode)
-    wait_for(lambda: http.json("/api/mode", {"mode": "lh"}) and modes.items, 5.0,
-             what="a mode command")
+    wait_for(
+        lambda: http.json("/api/mode", {"mode": "lh"}) and modes.items, 5.0, what="a mode command"
+    )
     assert modes.items[-1].mode == "lh"
     assert http.state()["mode"]["commanded"] == "lh"
     status, reply = http.json("/api/sim", {"command": "reset"})
@@ -295,21 +366,23 @@ def test_mode_and_sim_buttons_publish(console, zsession):
     assert controls.items[-1].command == "reset"
     assert http.json("/api/mode", {"mode": "turbo"})[0] == 400
     assert http.json("/api/sim", {"command": "explode"})[0] == 400
-    s.put(K.haptics_mode, "gpf")                                   # plain text is allowed too
+    s.put(K.haptics_mode, "gpf")  # plain text is allowed too
     wait_for(lambda: http.state()["mode"]["commanded"] == "gpf", 5.0, what="text mode")
 
 
 def test_requests_from_elsewhere_are_refused(console):
     _, http = console()
     assert http.request("/api/state", headers={"Host": "evil.example:8080"})[0] == 403
-    assert http.request("/api/mode", {"mode": "lh"}, headers={"Origin": "http://evil.example"}
-                        )[0] == 403
+    assert (
+        http.request("/api/mode", {"mode": "lh"}, headers={"Origin": "http://evil.example"})[0]
+        == 403
+    )
     assert http.request("/api/mode", b"mode=lh", headers={"Content-Type": "text/plain"})[0] == 415
     assert http.request("/api/mode", b"{not json")[0] == 400
     assert http.request("/api/mode", b"[1, 2]")[0] == 400
     assert http.request("/api/mode", b"x" * 5000)[0] == 400
     assert http.request("/api/nope", {})[0] == 404
-    origin = http.base                                              # the page itself: fine
+    origin = http.base  # the page itself: fine
     assert http.request("/api/mode", {"mode": "lh"}, headers={"Origin": origin})[0] == 200
 
 
@@ -338,8 +411,11 @@ def test_bad_payloads_are_counted_not_fatal(console, zsession):
     s = zsession()
     s.put(K.camera_rgbd, b"\x93garbage")
     s.put(K.odom, msgpack.packb({"v": 1, "type": "Odometry", "position": [0, 0]}))
-    wait_for(lambda: node.counters.snapshot()["inputs"].get(K.odom, {}).get("decode_errors"),
-             5.0, what="decode errors counted")
+    wait_for(
+        lambda: node.counters.snapshot()["inputs"].get(K.odom, {}).get("decode_errors"),
+        5.0,
+        what="decode errors counted",
+    )
     s.put(K.odom, odom().encode())
     wait_for(lambda: http.state()["odom"] is not None, 5.0, what="a good message after bad ones")
 
@@ -359,18 +435,19 @@ def test_input_without_drive_publishes_nothing(console, zsession):
 
 
 def test_browser_drive_maps_like_the_falcon_and_zeroes_when_input_stops(console, zsession):
-    node, http = console(drive=True, input_stale_s=0.25,
-                         device={"require_force": False, "rate_hz": 200.0})
+    node, http = console(
+        drive=True, input_stale_s=0.25, device={"require_force": False, "rate_hz": 200.0}
+    )
     s = zsession()
     cmds = Collect(s, K.cmd_vel, VelocityCommand.decode)
     states = Collect(s, K.device_state, DeviceState.decode)
     wait_for(lambda: cmds.items, 5.0, what="cmd_vel from the browser device")
-    assert cmds.items[-1].linear == 0.0                           # no input yet: zero
+    assert cmds.items[-1].linear == 0.0  # no input yet: zero
     assert http.state()["drive"]["safety"] == "device_stale"
 
     stop = threading.Event()
 
-    def page(x, y):   # what the page does: post the axes every 50 ms while a key is held
+    def page(x, y):  # what the page does: post the axes every 50 ms while a key is held
         while not stop.wait(0.05):
             http.json("/api/input", {"x": x, "y": y, "source": "keyboard"})
 
@@ -379,7 +456,7 @@ def test_browser_drive_maps_like_the_falcon_and_zeroes_when_input_stops(console,
     try:
         wait_for(lambda: cmds.items[-1].linear > 0.5, 5.0, what="forward cmd_vel")
         c = cmds.items[-1]
-        assert c.linear == pytest.approx(0.6)                     # full deflection = max
+        assert c.linear == pytest.approx(0.6)  # full deflection = max
         assert c.angular == pytest.approx((0.025 - 0.005) / 0.045)  # deadband, then linear
         assert states.items[-1].backend == "browser" and states.items[-1].ok
         st = http.state()
@@ -388,17 +465,20 @@ def test_browser_drive_maps_like_the_falcon_and_zeroes_when_input_stops(console,
     finally:
         stop.set()
         t.join(2.0)
-    wait_for(lambda: cmds.items[-1].linear == 0.0 and cmds.items[-1].angular == 0.0, 5.0,
-             what="cmd_vel zero once input stops")
+    wait_for(
+        lambda: cmds.items[-1].linear == 0.0 and cmds.items[-1].angular == 0.0,
+        5.0,
+        what="cmd_vel zero once input stops",
+    )
     assert http.state()["drive"]["safety"] == "device_stale"
 
-    http.json("/api/input", {"x": 1.0, "y": 0.0})                 # one post, then release
+    http.json("/api/input", {"x": 1.0, "y": 0.0})  # one post, then release
     wait_for(lambda: cmds.items[-1].linear > 0.5, 5.0, what="forward again")
     http.json("/api/input", {"release": True})
     wait_for(lambda: cmds.items[-1].linear == 0.0, 1.0, 0.005, "zero right after release")
     assert http.json("/api/input", {"x": "fast", "y": 0})[0] == 400
     assert http.state()["drive"]["conflict"] is False
-    token = s.liveliness().declare_token(K.alive("device"))          # a device service too
+    token = s.liveliness().declare_token(K.alive("device"))  # a device service too
     wait_for(lambda: http.state()["drive"]["conflict"], 5.0, what="the cmd_vel conflict warning")
     token.undeclare()
 
@@ -416,11 +496,18 @@ def test_browser_drive_needs_the_force_stream_like_the_device_service(console, z
     t = threading.Thread(target=page, daemon=True)
     t.start()
     try:
-        wait_for(lambda: http.state()["drive"]["safety"] == "force_stale", 5.0,
-                 what="zeroed without haptics")
+        wait_for(
+            lambda: http.state()["drive"]["safety"] == "force_stale",
+            5.0,
+            what="zeroed without haptics",
+        )
         assert cmds.items and max(abs(c.linear) for c in cmds.items) == 0.0
-        force = Repeat(s, K.haptics_force, lambda k: HapticForce(
-            stamp=k * 0.01, seq=k, mode="amgpf", force=(0.0, 0.0)), period_s=0.01)
+        force = Repeat(
+            s,
+            K.haptics_force,
+            lambda k: HapticForce(stamp=k * 0.01, seq=k, mode="amgpf", force=(0.0, 0.0)),
+            period_s=0.01,
+        )
         try:
             wait_for(lambda: cmds.items[-1].linear > 0.5, 5.0, what="enabled with haptics")
         finally:
@@ -436,11 +523,24 @@ def test_browser_drive_needs_the_force_stream_like_the_device_service(console, z
 
 def test_console_process_serves_and_stops_cleanly_on_sigint(zenoh_router, zsession):
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "services.console", "--connect", zenoh_router,
-                             "--port", str(port), "--drive", "--set",
-                             'device={"require_force": false}'],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "services.console",
+            "--connect",
+            zenoh_router,
+            "--port",
+            str(port),
+            "--drive",
+            "--set",
+            'device={"require_force": false}',
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     s = zsession()
     cmds = Collect(s, K.cmd_vel, VelocityCommand.decode)
     try:
@@ -466,7 +566,7 @@ def test_console_process_serves_and_stops_cleanly_on_sigint(zenoh_router, zsessi
             raise
     out = proc.stdout.read().decode()
     assert code == 0, out
-    assert cmds.items[-1].linear == 0.0                            # stopped with zero
+    assert cmds.items[-1].linear == 0.0  # stopped with zero
 
 
 def test_port_in_use_exits_3_with_a_clear_message(zenoh_router):
@@ -476,16 +576,33 @@ def test_port_in_use_exits_3_with_a_clear_message(zenoh_router):
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        r = subprocess.run([sys.executable, "-m", "services.console", "--connect", zenoh_router,
-                            "--port", str(port)], cwd=ROOT, capture_output=True, text=True,
-                           timeout=60)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "services.console",
+                "--connect",
+                zenoh_router,
+                "--port",
+                str(port),
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     assert r.returncode == 3, r.stderr
     assert f"cannot serve on http://127.0.0.1:{port}" in r.stderr
 
 
 def test_bad_config_exits_2():
-    r = subprocess.run([sys.executable, "-m", "services.console", "--set", "port=70000"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "services.console", "--set", "port=70000"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "console.port" in r.stderr
 
 
@@ -499,12 +616,19 @@ def test_off_loopback_every_request_needs_the_token(console, zsession):
     s = zsession()
     modes = Collect(s, K.haptics_mode, HapticModeCommand.decode)
     controls = Collect(s, K.sim_control, SimCommand.decode)
-    for path in ("/", "/index.html", "/console.js", "/api/state", "/camera.jpg", "/map.png",
-                 "/nope"):
+    for path in (
+        "/",
+        "/index.html",
+        "/console.js",
+        "/api/state",
+        "/camera.jpg",
+        "/map.png",
+        "/nope",
+    ):
         status, headers, _ = http.request(path)
         assert status == 401, path
         assert headers["WWW-Authenticate"].startswith("Bearer")
-    status, _, page = http.request("/", headers={"Accept": "text/html"})   # a browser: log in
+    status, _, page = http.request("/", headers={"Accept": "text/html"})  # a browser: log in
     assert status == 401 and b'id="login-form"' in page
     status, _, page = http.request("/login")
     assert status == 200 and b'id="login-form"' in page
@@ -514,21 +638,26 @@ def test_off_loopback_every_request_needs_the_token(console, zsession):
     assert http.request("/api/input", {"x": 1.0, "y": 0.0})[0] == 401
     wrong = {"X-AME-Token": "not-the-token-at-all"}
     assert http.request("/api/mode", {"mode": "lh"}, headers=wrong)[0] == 401
-    assert http.request("/api/state", headers={"Authorization": "Bearer nope-nope-nope"})[0] \
-        == 401
+    assert http.request("/api/state", headers={"Authorization": "Bearer nope-nope-nope"})[0] == 401
     # with the token (header, bearer): the same requests work
     ok = {"X-AME-Token": TOKEN}
     assert http.request("/api/state", headers=ok)[0] == 200
     assert http.request("/", headers={"Authorization": f"Bearer {TOKEN}"})[0] == 200
-    wait_for(lambda: http.json("/api/mode", {"mode": "gpf"}, headers=ok)[0] == 200
-             and modes.items, 5.0, what="a mode command with the token")
-    assert [m.mode for m in modes.items] == ["gpf"] * len(modes.items)   # never the refused lh
+    wait_for(
+        lambda: http.json("/api/mode", {"mode": "gpf"}, headers=ok)[0] == 200 and modes.items,
+        5.0,
+        what="a mode command with the token",
+    )
+    assert [m.mode for m in modes.items] == ["gpf"] * len(modes.items)  # never the refused lh
     assert http.json("/api/sim", {"command": "stop"}, headers=ok)[0] == 200
     wait_for(lambda: controls.items, 5.0, what="a sim command with the token")
     assert [c.command for c in controls.items] == ["stop"]
     assert node.counters.snapshot()["custom"]["http_unauthorized"] >= 10
-    wait_for(lambda: http.json("/api/state", headers=ok)[1]["services"]["console"]["alive"],
-             5.0, what="the console's own liveliness")
+    wait_for(
+        lambda: http.json("/api/state", headers=ok)[1]["services"]["console"]["alive"],
+        5.0,
+        what="the console's own liveliness",
+    )
 
 
 def test_login_sets_a_cookie_that_then_works(console):
@@ -536,8 +665,10 @@ def test_login_sets_a_cookie_that_then_works(console):
     status, headers, _ = http.request("/api/login", {"token": "guess-guess-guess"})
     assert status == 401 and "Set-Cookie" not in headers
     assert http.request("/api/login", {"token": 42})[0] == 400
-    assert http.request("/api/login", {"token": TOKEN},
-                        headers={"Origin": "http://evil.example"})[0] == 403
+    assert (
+        http.request("/api/login", {"token": TOKEN}, headers={"Origin": "http://evil.example"})[0]
+        == 403
+    )
     status, headers, _ = http.request("/api/login", {"token": TOKEN})
     assert status == 200
     cookie = headers["Set-Cookie"]
@@ -553,8 +684,11 @@ def test_login_sets_a_cookie_that_then_works(console):
 def test_the_token_never_leaves_in_the_config_reply(console, zsession):
     node, http = console(host="0.0.0.0", token=TOKEN)
     s = zsession()
-    replies = wait_for(lambda: [r for r in s.get(K.config("console"), timeout=2.0)
-                                if r.ok is not None], 5.0, what="the config reply")
+    replies = wait_for(
+        lambda: [r for r in s.get(K.config("console"), timeout=2.0) if r.ok is not None],
+        5.0,
+        what="the config reply",
+    )
     raw = replies[0].ok.payload.to_bytes()
     assert TOKEN.encode() not in raw
     body = msgpack.unpackb(raw)
@@ -571,48 +705,73 @@ def test_a_generated_token_is_printed_and_works(console, caplog):
     assert http.request("/api/state")[0] == 401
     assert http.request("/api/state", headers={"X-AME-Token": node.http_token})[0] == 200
     node2, _ = console(host="0.0.0.0")
-    assert node2.http_token != node.http_token             # a new one each start
+    assert node2.http_token != node.http_token  # a new one each start
 
 
 def test_loopback_needs_no_token(console):
-    node, http = console(token=TOKEN)        # a configured token is not asked for on loopback
+    node, http = console(token=TOKEN)  # a configured token is not asked for on loopback
     assert node.http_token is None
     assert http.request("/api/state")[0] == 200
     assert http.json("/api/mode", {"mode": "lh"})[0] == 200
-    status, _, page = http.request("/login")              # redirected (303) to the page
+    status, _, page = http.request("/login")  # redirected (303) to the page
     assert status == 200 and b"/console.js" in page and b"login-form" not in page
     assert node.status()["http"]["token_required"] is False
 
 
 def test_driving_without_the_token_is_refused(console, zsession):
-    node, http = console(host="0.0.0.0", token=TOKEN, drive=True,
-                         device={"require_force": False, "rate_hz": 200.0})
+    node, http = console(
+        host="0.0.0.0", token=TOKEN, drive=True, device={"require_force": False, "rate_hz": 200.0}
+    )
     s = zsession()
     cmds = Collect(s, K.cmd_vel, VelocityCommand.decode)
     wait_for(lambda: cmds.items, 5.0, what="cmd_vel from the browser device")
     ok = {"X-AME-Token": TOKEN}
-    for _ in range(10):                       # a page without the token holding a key down
+    for _ in range(10):  # a page without the token holding a key down
         assert http.request("/api/input", {"x": 1.0, "y": 0.0, "source": "keyboard"})[0] == 401
     assert http.json("/api/state", headers=ok)[1]["drive"]["safety"] == "device_stale"
     assert max(abs(c.linear) for c in cmds.items) == 0.0
-    wait_for(lambda: http.request("/api/input", {"x": 1.0, "y": 0.0}, headers=ok)[0] == 200
-             and cmds.items[-1].linear > 0.5, 5.0, what="forward with the token")
+    wait_for(
+        lambda: (
+            http.request("/api/input", {"x": 1.0, "y": 0.0}, headers=ok)[0] == 200
+            and cmds.items[-1].linear > 0.5
+        ),
+        5.0,
+        what="forward with the token",
+    )
 
 
 def test_process_off_loopback_prints_its_token(zenoh_router):
     import re
 
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "services.console", "--connect", zenoh_router,
-                             "--host", "0.0.0.0", "--port", str(port)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "services.console",
+            "--connect",
+            zenoh_router,
+            "--host",
+            "0.0.0.0",
+            "--port",
+            str(port),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     lines: list[str] = []
     t = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
     t.start()
     try:
-        line = wait_for(lambda: next((ln for ln in lines if "with the token" in ln), None),
-                        30.0, 0.1, "the token line")
+        line = wait_for(
+            lambda: next((ln for ln in lines if "with the token" in ln), None),
+            30.0,
+            0.1,
+            "the token line",
+        )
         token = re.search(r"with the token (\S+) ", line).group(1)
         http = Http(port)
         assert http.request("/api/state")[0] == 401

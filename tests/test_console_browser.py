@@ -51,15 +51,24 @@ K = Keys()
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHROMEDRIVER = shutil.which("chromedriver")
 SIM_NODE = ROOT / "services" / "sim" / "node.py"
-CHROME_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                "--window-size=1500,1250"]
+CHROME_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--window-size=1500,1250",
+]
 ARROW_UP = "\ue013"
 
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None or CHROMEDRIVER is None,
     reason="chromium / chromedriver not installed (Debian: apt-get install chromium "
-           "chromium-driver; deploy/install.sh does it)")
+    "chromium-driver; deploy/install.sh does it)",
+)
 
 
 # --------------------------------------------------------------------------- webdriver
@@ -78,8 +87,9 @@ class WebDriver:
 
     def call(self, method: str, path: str, body=None, timeout_s: float = 60.0):
         data = None if body is None else json.dumps(body).encode()
-        req = urllib.request.Request(self.base + path, data=data, method=method,
-                                     headers={"Content-Type": "application/json"})
+        req = urllib.request.Request(
+            self.base + path, data=data, method=method, headers={"Content-Type": "application/json"}
+        )
         try:
             with urllib.request.urlopen(req, timeout=timeout_s) as r:
                 return json.loads(r.read() or b"{}").get("value")
@@ -93,9 +103,15 @@ class WebDriver:
             return False
 
     def start(self, binary: str, args: list[str]) -> None:
-        caps = {"capabilities": {"alwaysMatch": {
-            "browserName": "chrome", "goog:loggingPrefs": {"browser": "ALL"},
-            "goog:chromeOptions": {"binary": binary, "args": args}}}}
+        caps = {
+            "capabilities": {
+                "alwaysMatch": {
+                    "browserName": "chrome",
+                    "goog:loggingPrefs": {"browser": "ALL"},
+                    "goog:chromeOptions": {"binary": binary, "args": args},
+                }
+            }
+        }
         self.sid = self.call("POST", "/session", caps, timeout_s=120.0)["sessionId"]
 
     def s(self, path: str) -> str:
@@ -109,12 +125,14 @@ class WebDriver:
 
     def js_async(self, script: str, *args):
         """``script`` calls ``arguments[arguments.length - 1](value)`` when it is done."""
-        return self.call("POST", self.s("/execute/async"), {"script": script,
-                                                             "args": list(args)})
+        return self.call("POST", self.s("/execute/async"), {"script": script, "args": list(args)})
 
     def keys(self, *actions) -> None:
-        self.call("POST", self.s("/actions"), {"actions": [
-            {"type": "key", "id": "keyboard", "actions": list(actions)}]})
+        self.call(
+            "POST",
+            self.s("/actions"),
+            {"actions": [{"type": "key", "id": "keyboard", "actions": list(actions)}]},
+        )
 
     def browser_log(self) -> list[dict]:
         """The page's console messages and uncaught errors so far (chromedriver extension)."""
@@ -136,11 +154,11 @@ class WebDriver:
 
 
 def spawn(args: list[str], log_path: Path) -> subprocess.Popen:
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-           "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONPATH": str(ROOT)}
     log = open(log_path, "wb")  # noqa: SIM115 - closed with the process
-    return subprocess.Popen(args, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+    return subprocess.Popen(
+        args, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+    )
 
 
 def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 10.0) -> int | None:
@@ -182,15 +200,32 @@ class FakeRobot:
             self.x += v * dt * math.cos(self.yaw)
             self.y += v * dt * math.sin(self.yaw)
             q = (math.cos(self.yaw / 2), 0.0, 0.0, math.sin(self.yaw / 2))
-            self.s.put(K.odom, Odometry(stamp=seq * dt, seq=seq, position=(self.x, self.y, 0.0),
-                                        orientation=q, linear_velocity=(v, 0.0, 0.0),
-                                        angular_velocity=(0.0, 0.0, w)).encode())
+            self.s.put(
+                K.odom,
+                Odometry(
+                    stamp=seq * dt,
+                    seq=seq,
+                    position=(self.x, self.y, 0.0),
+                    orientation=q,
+                    linear_velocity=(v, 0.0, 0.0),
+                    angular_velocity=(0.0, 0.0, w),
+                ).encode(),
+            )
             if seq % 5 == 0:
                 rgb = np.zeros((120, 160, 3), np.uint8)
                 rgb[:, :, 1] = (seq * 7) % 255
-                self.s.put(K.camera_rgbd, RgbdFrame(
-                    stamp=seq * dt, seq=seq // 5, width=160, height=120, K=(100, 100, 80, 60),
-                    rgb=rgb, depth=np.full((120, 160), 2.0, np.float32)).encode())
+                self.s.put(
+                    K.camera_rgbd,
+                    RgbdFrame(
+                        stamp=seq * dt,
+                        seq=seq // 5,
+                        width=160,
+                        height=120,
+                        K=(100, 100, 80, 60),
+                        rgb=rgb,
+                        depth=np.full((120, 160), 2.0, np.float32),
+                    ).encode(),
+                )
 
     def close(self):
         self._stop.set()
@@ -221,20 +256,50 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
     procs: list[subprocess.Popen] = []
     fake = None
     if SIM_NODE.exists():
-        procs.append(spawn([sys.executable, "-m", "services.sim", "--connect", zenoh_router,
-                            "--set", "width_px=320", "--set", "height_px=240",
-                            "--set", "camera_rate_hz=10"], logs / "sim.log"))
+        procs.append(
+            spawn(
+                [
+                    sys.executable,
+                    "-m",
+                    "services.sim",
+                    "--connect",
+                    zenoh_router,
+                    "--set",
+                    "width_px=320",
+                    "--set",
+                    "height_px=240",
+                    "--set",
+                    "camera_rate_hz=10",
+                ],
+                logs / "sim.log",
+            )
+        )
     else:
         fake = FakeRobot(session)
     port = free_port()
-    console = spawn([sys.executable, "-m", "services.console", "--connect", zenoh_router,
-                     "--port", str(port), "--drive", "--set", 'device={"require_force": false}'],
-                    logs / "console.log")
+    console = spawn(
+        [
+            sys.executable,
+            "-m",
+            "services.console",
+            "--connect",
+            zenoh_router,
+            "--port",
+            str(port),
+            "--drive",
+            "--set",
+            'device={"require_force": false}',
+        ],
+        logs / "console.log",
+    )
     procs.append(console)
     driver_port = free_port()
-    chromedriver = subprocess.Popen([CHROMEDRIVER, f"--port={driver_port}"],
-                                    stdout=open(logs / "chromedriver.log", "wb"),  # noqa: SIM115
-                                    stderr=subprocess.STDOUT, start_new_session=True)
+    chromedriver = subprocess.Popen(
+        [CHROMEDRIVER, f"--port={driver_port}"],
+        stdout=open(logs / "chromedriver.log", "wb"),  # noqa: SIM115
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     wd = WebDriver(driver_port)
     profile = tempfile.mkdtemp(prefix="ame-chromium-", dir=tmp_path)
     try:
@@ -245,24 +310,37 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
         wait_for(lambda: odom.msg is not None, 120.0, 0.2, "odometry from the sim")
         wd.get(url)
         assert "AME console" in wd.js("return document.title")
-        assert wd.js("return !document.getElementById('login-form')")   # loopback: no token
+        assert wd.js("return !document.getElementById('login-form')")  # loopback: no token
 
         # the camera view updates
         seq = lambda: int(wd.js("return document.getElementById('camera').dataset.seq"))  # noqa: E731
         first = wait_for(lambda: seq() > 0 and seq(), 90.0, 0.2, "a first camera frame on the page")
         wait_for(lambda: seq() > first, 30.0, 0.2, "the camera view to update")
-        wait_for(lambda: wd.js("return document.getElementById('camera').naturalWidth") > 0,
-                 10.0, 0.1, "a decoded camera image")
-        wait_for(lambda: wd.js("return !document.getElementById('camera')"
-                               ".classList.contains('stale')"), 10.0, 0.2, "camera shown as up")
+        wait_for(
+            lambda: wd.js("return document.getElementById('camera').naturalWidth") > 0,
+            10.0,
+            0.1,
+            "a decoded camera image",
+        )
+        wait_for(
+            lambda: wd.js("return !document.getElementById('camera').classList.contains('stale')"),
+            10.0,
+            0.2,
+            "camera shown as up",
+        )
 
         # holding ArrowUp drives forward; letting go stops
         p0 = odom.msg.position
         wd.keys({"type": "keyDown", "value": ARROW_UP})
-        wait_for(lambda: cmd.msg is not None and cmd.msg.linear > 0.1, 20.0, 0.05,
-                 "cmd_vel forward while ArrowUp is held")
-        wait_for(lambda: math.dist(odom.msg.position[:2], p0[:2]) > 0.05, 30.0, 0.1,
-                 "the robot to move")
+        wait_for(
+            lambda: cmd.msg is not None and cmd.msg.linear > 0.1,
+            20.0,
+            0.05,
+            "cmd_vel forward while ArrowUp is held",
+        )
+        wait_for(
+            lambda: math.dist(odom.msg.position[:2], p0[:2]) > 0.05, 30.0, 0.1, "the robot to move"
+        )
         shot = wd.screenshot()
         wd.keys({"type": "keyUp", "value": ARROW_UP})
         wait_for(lambda: cmd.msg.linear == 0.0, 10.0, 0.05, "cmd_vel zero after key release")
@@ -276,11 +354,17 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
 
         _gamepad_drives_and_rumbles(wd, session, cmd, port)
         wd.js("window.__pad.buttons[9] = {pressed: true, touched: true, value: 1};")  # Start
-        wait_for(lambda: control.msg is not None and control.msg.command == "reset", 10.0, 0.05,
-                 "a trial reset from the gamepad's Start button")
+        wait_for(
+            lambda: control.msg is not None and control.msg.command == "reset",
+            10.0,
+            0.05,
+            "a trial reset from the gamepad's Start button",
+        )
         wd.js("window.__pad.buttons[9] = {pressed: false, touched: false, value: 0};")
-        wd.js("Object.defineProperty(navigator, 'getGamepads', {value: () => [], "
-              "configurable: true});")
+        wd.js(
+            "Object.defineProperty(navigator, 'getGamepads', {value: () => [], "
+            "configurable: true});"
+        )
         _mode_button_publishes(wd, session)
 
         # a service that stops is shown as down, not as a frozen picture
@@ -288,15 +372,22 @@ def test_console_in_headless_chromium(zenoh_router, zsession, tmp_path):
             fake.close()
         else:
             stop(procs[0])
-        wait_for(lambda: wd.js("return document.getElementById('camera')"
-                               ".classList.contains('stale')"), 20.0, 0.2, "camera shown as down")
+        wait_for(
+            lambda: wd.js("return document.getElementById('camera').classList.contains('stale')"),
+            20.0,
+            0.2,
+            "camera shown as down",
+        )
         reason = wd.js("return document.getElementById('camera-down').innerText")
         assert "down" in reason or "no data" in reason, reason
         _keep_screenshot(wd.screenshot(), tmp_path, "console-sim-down.png")
         # no uncaught script errors (network replies such as a 503 before the first frame are
         # logged too, with source "network": those are expected)
-        errors = [e for e in wd.browser_log() if e.get("level") == "SEVERE"
-                  and e.get("source") in ("javascript", "console-api")]
+        errors = [
+            e
+            for e in wd.browser_log()
+            if e.get("level") == "SEVERE" and e.get("source") in ("javascript", "console-api")
+        ]
         assert errors == [], errors
     finally:
         wd.quit()
@@ -333,16 +424,23 @@ def _gamepad_drives_and_rumbles(wd: WebDriver, session, cmd: Latest, port: int) 
         k = 0
         while not stop_force.wait(0.01):
             k += 1
-            session.put(K.haptics_force, HapticForce(stamp=k * 0.01, seq=k, mode="amgpf",
-                                                     force=(-4.5, 0.0)).encode())
+            session.put(
+                K.haptics_force,
+                HapticForce(stamp=k * 0.01, seq=k, mode="amgpf", force=(-4.5, 0.0)).encode(),
+            )
 
     t = threading.Thread(target=force_stream, daemon=True)
     t.start()
     try:
-        wait_for(lambda: wd.js("return window.__rumble.length") > 2, 20.0, 0.1,
-                 "gamepad rumble while a force is rendered")
-        assert wd.js("return window.__rumble[window.__rumble.length - 1]") == \
-            pytest.approx(4.5 / 9.0, abs=0.01)
+        wait_for(
+            lambda: wd.js("return window.__rumble.length") > 2,
+            20.0,
+            0.1,
+            "gamepad rumble while a force is rendered",
+        )
+        assert wd.js("return window.__rumble[window.__rumble.length - 1]") == pytest.approx(
+            4.5 / 9.0, abs=0.01
+        )
     finally:
         stop_force.set()
         t.join(2.0)
@@ -352,10 +450,11 @@ def _gamepad_drives_and_rumbles(wd: WebDriver, session, cmd: Latest, port: int) 
 
 def _mode_button_publishes(wd: WebDriver, session) -> None:
     got = []
-    sub = session.declare_subscriber(K.haptics_mode, lambda s: got.append(
-        HapticModeCommand.decode(s.payload.to_bytes()).mode))
+    sub = session.declare_subscriber(
+        K.haptics_mode, lambda s: got.append(HapticModeCommand.decode(s.payload.to_bytes()).mode)
+    )
 
-    def click():   # again until seen: a new subscriber takes a moment to reach the router
+    def click():  # again until seen: a new subscriber takes a moment to reach the router
         wd.js("document.querySelector('#mode-buttons button[data-mode=\"lh\"]').click();")
         return wait_for_quietly(lambda: "lh" in got, 0.5)
 
@@ -401,51 +500,95 @@ def test_console_off_loopback_asks_for_its_token_in_chromium(zenoh_router, zsess
     logs.mkdir()
     session = zsession()
     modes: list[str] = []
-    session.declare_subscriber(K.haptics_mode, lambda s: modes.append(
-        HapticModeCommand.decode(s.payload.to_bytes()).mode))
+    session.declare_subscriber(
+        K.haptics_mode, lambda s: modes.append(HapticModeCommand.decode(s.payload.to_bytes()).mode)
+    )
     port = free_port()
     log_path = logs / "console.log"
-    console = spawn([sys.executable, "-m", "services.console", "--connect", zenoh_router,
-                     "--host", "0.0.0.0", "--port", str(port)], log_path)
+    console = spawn(
+        [
+            sys.executable,
+            "-m",
+            "services.console",
+            "--connect",
+            zenoh_router,
+            "--host",
+            "0.0.0.0",
+            "--port",
+            str(port),
+        ],
+        log_path,
+    )
     driver_port = free_port()
-    chromedriver = subprocess.Popen([CHROMEDRIVER, f"--port={driver_port}"],
-                                    stdout=open(logs / "chromedriver.log", "wb"),  # noqa: SIM115
-                                    stderr=subprocess.STDOUT, start_new_session=True)
+    chromedriver = subprocess.Popen(
+        [CHROMEDRIVER, f"--port={driver_port}"],
+        stdout=open(logs / "chromedriver.log", "wb"),  # noqa: SIM115
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     wd = WebDriver(driver_port)
     profile = tempfile.mkdtemp(prefix="ame-chromium-", dir=tmp_path)
     try:
-        line = wait_for(lambda: next((ln for ln in log_path.read_text().splitlines()
-                                      if "with the token " in ln), None), 60.0, 0.2,
-                        "the console to print its token")
+        line = wait_for(
+            lambda: next(
+                (ln for ln in log_path.read_text().splitlines() if "with the token " in ln), None
+            ),
+            60.0,
+            0.2,
+            "the console to print its token",
+        )
         token = line.split("with the token ", 1)[1].split()[0]
         wait_for(wd.ready, 30.0, 0.2, "chromedriver")
         wd.start(CHROMIUM, CHROME_FLAGS + [f"--user-data-dir={profile}"])
         wd.get(f"http://127.0.0.1:{port}/")
-        wait_for(lambda: wd.js("return !!document.getElementById('login-form')"), 20.0, 0.2,
-                 "the login page instead of the console")
+        wait_for(
+            lambda: wd.js("return !!document.getElementById('login-form')"),
+            20.0,
+            0.2,
+            "the login page instead of the console",
+        )
         # without the token the page's requests are refused and nothing is published
         assert wd.js_async(FETCH_STATUS, "/api/state", None) == 401
         assert wd.js_async(FETCH_STATUS, "/camera.jpg", None) == 401
         assert wd.js_async(FETCH_STATUS, "/api/mode", {"mode": "gpf"}) == 401
         assert wd.js_async(FETCH_STATUS, "/api/input", {"x": 1.0, "y": 0.0}) == 401
-        login = ("document.getElementById('token').value = arguments[0];"
-                 "document.getElementById('login').click();")
+        login = (
+            "document.getElementById('token').value = arguments[0];"
+            "document.getElementById('login').click();"
+        )
         wd.js(login, "not-the-token-1234")
-        wait_for(lambda: wd.js("return document.getElementById('login-error').textContent")
-                 == "wrong token", 10.0, 0.1, "a wrong token refused")
+        wait_for(
+            lambda: (
+                wd.js("return document.getElementById('login-error').textContent") == "wrong token"
+            ),
+            10.0,
+            0.1,
+            "a wrong token refused",
+        )
         wd.js(login, token)
-        wait_for(lambda: wd.js("return location.pathname === '/' && "
-                               "!!document.getElementById('camera')"), 20.0, 0.2,
-                 "the console page after logging in")
-        wait_for(lambda: "round trip" in wd.js("return document.getElementById('link')"
-                                               ".textContent"), 20.0, 0.2,
-                 "the page polling its state with the cookie")
-        assert "ame_console_token" not in wd.js("return document.cookie")   # HttpOnly
+        wait_for(
+            lambda: wd.js(
+                "return location.pathname === '/' && !!document.getElementById('camera')"
+            ),
+            20.0,
+            0.2,
+            "the console page after logging in",
+        )
+        wait_for(
+            lambda: "round trip" in wd.js("return document.getElementById('link').textContent"),
+            20.0,
+            0.2,
+            "the page polling its state with the cookie",
+        )
+        assert "ame_console_token" not in wd.js("return document.cookie")  # HttpOnly
         assert wd.js_async(FETCH_STATUS, "/api/state", None) == 200
         _mode_button_publishes(wd, session)
-        assert "gpf" not in modes, modes                  # the refused request sent nothing
-        errors = [e for e in wd.browser_log() if e.get("level") == "SEVERE"
-                  and e.get("source") in ("javascript", "console-api")]
+        assert "gpf" not in modes, modes  # the refused request sent nothing
+        errors = [
+            e
+            for e in wd.browser_log()
+            if e.get("level") == "SEVERE" and e.get("source") in ("javascript", "console-api")
+        ]
         assert errors == [], errors
     finally:
         wd.quit()

@@ -42,14 +42,17 @@ def test_client_decodes_every_payload_over_zenoh(zsession):
     client = load_client()
     pub, sub = zsession(), zsession()
     got = {}
-    s = sub.declare_subscriber("ame/satyrr/test/**",
-                               lambda smp: got.setdefault(str(smp.key_expr),
-                                                          smp.payload.to_bytes()))
+    s = sub.declare_subscriber(
+        "ame/satyrr/test/**", lambda smp: got.setdefault(str(smp.key_expr), smp.payload.to_bytes())
+    )
     msgs = samples()
     for k, m in enumerate(msgs):
         key = f"ame/satyrr/test/{k}"
-        wait_for(lambda key=key, m=m: pub.put(key, m.encode()) or key in got, timeout_s=5,
-                 what=f"{type(m).__name__} delivered")
+        wait_for(
+            lambda key=key, m=m: pub.put(key, m.encode()) or key in got,
+            timeout_s=5,
+            what=f"{type(m).__name__} delivered",
+        )
     s.undeclare()
     for k, m in enumerate(msgs):
         d = client.decode(got[f"ame/satyrr/test/{k}"], type(m).__name__)
@@ -58,8 +61,7 @@ def test_client_decodes_every_payload_over_zenoh(zsession):
             if isinstance(value, np.ndarray):
                 dtype, shape, flat = d[name]
                 assert shape == list(value.shape)
-                np.testing.assert_allclose(np.array(flat, dtype=value.dtype).reshape(shape),
-                                           value)
+                np.testing.assert_allclose(np.array(flat, dtype=value.dtype).reshape(shape), value)
 
 
 class CmdSink(Service):

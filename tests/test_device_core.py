@@ -19,10 +19,18 @@ from services.device.falcon_sim import (
 )
 from services.device.mapping import DeviceMapping, MappingParams, VelocityEstimator
 
-M = DeviceMapping(MappingParams(workspace_m=0.05, deadband_m=0.005, max_linear_mps=0.6,
-                                max_angular_radps=1.0, centering_stiffness_npm=40.0,
-                                centering_damping_nspm=2.0, z_damping_nspm=20.0,
-                                max_force_n=9.0))
+M = DeviceMapping(
+    MappingParams(
+        workspace_m=0.05,
+        deadband_m=0.005,
+        max_linear_mps=0.6,
+        max_angular_radps=1.0,
+        centering_stiffness_npm=40.0,
+        centering_damping_nspm=2.0,
+        z_damping_nspm=20.0,
+        max_force_n=9.0,
+    )
+)
 
 
 # ---------------------------------------------------------------- mapping

@@ -60,8 +60,9 @@ class ForceStream:
         seq = 0
         while not self._stop.is_set():
             seq += 1
-            msg = HapticForce(stamp=time.time(), seq=seq, mode="gpf", force=self.force,
-                              status=self.status)
+            msg = HapticForce(
+                stamp=time.time(), seq=seq, mode="gpf", force=self.force, status=self.status
+            )
             self._s.put(K.haptics_force, msg.encode())
             self._stop.wait(self._period)
 
@@ -106,14 +107,18 @@ def test_cmd_vel_follows_the_device_and_each_safety_rule(zenoh_router, zsession)
         stream.stop()
         wait_for(lambda: cmd.msg.linear == 0.0, what="zero on a stale force stream")
         spring = -DeviceConfig().centering_stiffness_npm * 0.0275
-        wait_for(lambda: abs(fake.forces[-1][0] - spring) < 1e-6,
-                 what="only the centering spring rendered")
+        wait_for(
+            lambda: abs(fake.forces[-1][0] - spring) < 1e-6,
+            what="only the centering spring rendered",
+        )
         stream = ForceStream(s)
         wait_for(lambda: cmd.msg.linear > 0, what="motion again")
         # 3. the device stops updating -> zero, state not ok
         fake.alive = False
-        wait_for(lambda: cmd.msg.linear == 0.0 and not state.msg.ok,
-                 what="zero when the device stops updating")
+        wait_for(
+            lambda: cmd.msg.linear == 0.0 and not state.msg.ok,
+            what="zero when the device stops updating",
+        )
         fake.alive = True
         wait_for(lambda: cmd.msg.linear > 0, what="motion again")
     finally:
@@ -127,10 +132,20 @@ def test_cmd_vel_follows_the_device_and_each_safety_rule(zenoh_router, zsession)
 def test_sim_falcon_process_exits_cleanly_and_sends_zero(zenoh_router, zsession):
     s = zsession()
     cmd = Latest(s, K.cmd_vel, VelocityCommand)
-    with service_process("services.device", "--connect", zenoh_router,
-                         "--set", 'sim_script="forward"', "--set", "require_force=false") as proc:
-        wait_for(lambda: cmd.msg and cmd.msg.linear > 0.05, timeout_s=15.0,
-                 what="scripted forward push from the process")
+    with service_process(
+        "services.device",
+        "--connect",
+        zenoh_router,
+        "--set",
+        'sim_script="forward"',
+        "--set",
+        "require_force=false",
+    ) as proc:
+        wait_for(
+            lambda: cmd.msg and cmd.msg.linear > 0.05,
+            timeout_s=15.0,
+            what="scripted forward push from the process",
+        )
         assert interrupt(proc) == 0
     wait_for(lambda: cmd.all[-1].linear == 0.0, what="zero cmd_vel at shutdown")
 
@@ -138,9 +153,23 @@ def test_sim_falcon_process_exits_cleanly_and_sends_zero(zenoh_router, zsession)
 def test_nifalcon_backend_missing_exits_with_a_clear_message(zenoh_router):
     env = dict(os.environ, AME_FALCON_SHIM="")
     proc = subprocess.run(
-        [sys.executable, "-m", "services.device", "--connect", zenoh_router,
-         "--set", 'backend="nifalcon"', "--set", 'nifalcon_library="/nonexistent/x.so"'],
-        cwd=ROOT, capture_output=True, text=True, timeout=20.0, env=env)
+        [
+            sys.executable,
+            "-m",
+            "services.device",
+            "--connect",
+            zenoh_router,
+            "--set",
+            'backend="nifalcon"',
+            "--set",
+            'nifalcon_library="/nonexistent/x.so"',
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=20.0,
+        env=env,
+    )
     if "Falcon(s) found" in proc.stderr or proc.returncode == 0:
         pytest.skip("a libnifalcon shim is installed here")
     assert proc.returncode == 3

@@ -25,8 +25,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 W, H = 96, 72
 INTRINSICS = (80.0, 80.0, 47.5, 35.5)
 # camera 0.9 m up, looking along world +x (columns: camera x, y, z in world)
-T_WORLD_CAMERA = np.array([[0, 0, 1, 0], [-1, 0, 0, 0], [0, -1, 0, 0.9], [0, 0, 0, 1]],
-                          np.float64)
+T_WORLD_CAMERA = np.array([[0, 0, 1, 0], [-1, 0, 0, 0], [0, -1, 0, 0.9], [0, 0, 0, 1]], np.float64)
 
 
 class FakeGaze:
@@ -40,8 +39,9 @@ class FakeGaze:
         self.started = True
 
     def latest(self):
-        return GazeSample(t_s=time.monotonic() - self.age_s, x=self.x, y=self.y,
-                          confidence=self.confidence)
+        return GazeSample(
+            t_s=time.monotonic() - self.age_s, x=self.x, y=self.y, confidence=self.confidence
+        )
 
     def close(self):
         self.closed = True
@@ -51,8 +51,16 @@ def frame(seq: int) -> RgbdFrame:
     rgb = np.full((H, W, 3), 90, np.uint8)
     depth = np.full((H, W), 2.0, np.float32)
     depth[:, : W // 3] = 1.2
-    return RgbdFrame(stamp=500.0 + seq * 0.1, seq=seq, width=W, height=H, K=INTRINSICS,
-                     rgb=rgb, depth=depth, T_world_camera=T_WORLD_CAMERA)
+    return RgbdFrame(
+        stamp=500.0 + seq * 0.1,
+        seq=seq,
+        width=W,
+        height=H,
+        K=INTRINSICS,
+        rgb=rgb,
+        depth=depth,
+        T_world_camera=T_WORLD_CAMERA,
+    )
 
 
 class Collector:
@@ -126,15 +134,21 @@ def test_depth_fusion_uses_the_saliency_rule(zenoh_router, zsession, gaze):
         seq, msg = next(iter(got.by_seq().items()))
         f = frame(seq)
         fovea = foveal_map(W, H, INTRINSICS, gaze_pixel(0.5, 0.5, W, H), 2.0)
-        np.testing.assert_allclose(msg.saliency, fuse(fovea, depth_saliency(f.depth), 0.6, 0.4),
-                                   atol=1e-6)
+        np.testing.assert_allclose(
+            msg.saliency, fuse(fovea, depth_saliency(f.depth), 0.6, 0.4), atol=1e-6
+        )
     finally:
         node.stop()
 
 
-@pytest.mark.parametrize("change,reason", [({"confidence": 0.1}, "low_confidence"),
-                                           ({"age_s": 5.0}, "timeout"),
-                                           ({"x": 1.5}, "off_screen")])
+@pytest.mark.parametrize(
+    "change,reason",
+    [
+        ({"confidence": 0.1}, "low_confidence"),
+        ({"age_s": 5.0}, "timeout"),
+        ({"x": 1.5}, "off_screen"),
+    ],
+)
 def test_lost_gaze_publishes_nothing_and_is_counted(zenoh_router, zsession, gaze, change, reason):
     node = start_node(zenoh_router, gaze)
     try:
@@ -144,8 +158,9 @@ def test_lost_gaze_publishes_nothing_and_is_counted(zenoh_router, zsession, gaze
         for name, value in change.items():
             setattr(gaze, name, value)
         lost_from = seq
-        publish_until(s, lambda: counters(s).get(f"gaze_lost:{reason}", 0) >= 3, seq,
-                      f"gaze_lost:{reason}")
+        publish_until(
+            s, lambda: counters(s).get(f"gaze_lost:{reason}", 0) >= 3, seq, f"gaze_lost:{reason}"
+        )
         assert not [q for q in got.by_seq() if q >= lost_from]
     finally:
         node.stop()
@@ -156,9 +171,11 @@ def test_mapper_and_memory_run_unchanged_on_gaze(zenoh_router, zsession, gaze):
     from services.mapper.node import MapperNode
     from services.memory.node import MemoryNode
 
-    nodes = [start_service_thread(MapperNode, MapperConfig(), zenoh_router),
-             start_service_thread(MemoryNode, MemoryConfig(), zenoh_router),
-             start_node(zenoh_router, gaze)]
+    nodes = [
+        start_service_thread(MapperNode, MapperConfig(), zenoh_router),
+        start_service_thread(MemoryNode, MemoryConfig(), zenoh_router),
+        start_node(zenoh_router, gaze),
+    ]
     try:
         s = zsession()
         visible = Collector(s, K.map_visible, VisibleCells)
@@ -170,10 +187,11 @@ def test_mapper_and_memory_run_unchanged_on_gaze(zenoh_router, zsession, gaze):
 
         seq = publish_until(s, attentive, 1, "attentiveness from gaze", timeout_s=20.0)
         assert visible.by_seq()
-        gaze.confidence = 0.0                                   # eyes closed
+        gaze.confidence = 0.0  # eyes closed
         lost_from = seq
-        publish_until(s, lambda: counters(s).get("gaze_lost:low_confidence", 0) >= 8, seq,
-                      "lost gaze")
+        publish_until(
+            s, lambda: counters(s).get("gaze_lost:low_confidence", 0) >= 8, seq, "lost gaze"
+        )
         assert not [q for q in visible.by_seq() if q >= lost_from]
     finally:
         for n in reversed(nodes):
@@ -183,8 +201,13 @@ def test_mapper_and_memory_run_unchanged_on_gaze(zenoh_router, zsession, gaze):
 def test_process_with_simulated_gaze_publishes_and_exits_on_sigint(zenoh_router, zsession):
     s = zsession()
     got = Collector(s, K.saliency, SaliencyMap)
-    with service_process("services.eyetracker", "--connect", zenoh_router, "--config",
-                         os.path.join(ROOT, "deploy/config/eyetracker.json5")) as proc:
+    with service_process(
+        "services.eyetracker",
+        "--connect",
+        zenoh_router,
+        "--config",
+        os.path.join(ROOT, "deploy/config/eyetracker.json5"),
+    ) as proc:
         publish_until(s, lambda: got.by_seq(), 1, "a map from the process", timeout_s=20.0)
         assert all(m.source == "gaze" for m in got.by_seq().values())
         assert interrupt(proc) == 0
@@ -194,19 +217,29 @@ def test_pupil_source_without_pyzmq_exits_with_the_install_hint(tmp_path):
     # Hide pyzmq from the service whether or not it is installed: a module named zmq that
     # fails to import, first on the path, is what a machine without the package looks like.
     (tmp_path / "zmq.py").write_text("raise ImportError(\"No module named 'zmq'\")\n")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (str(tmp_path), ROOT, os.environ.get("PYTHONPATH", "")) if p))
-    proc = subprocess.run([sys.executable, "-m", "services.eyetracker", "--set",
-                           "source=pupil"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=30, env=env)
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join(
+            p for p in (str(tmp_path), ROOT, os.environ.get("PYTHONPATH", "")) if p
+        ),
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.eyetracker", "--set", "source=pupil"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env=env,
+    )
     assert proc.returncode == 2, proc.stderr
     assert "bash deploy/install.sh --extras pupil" in proc.stderr
     assert "pip install 'ame[pupil]'" in proc.stderr
 
 
 def test_config_file_matches_the_defaults():
-    cfg, _ = load_service_config(EyetrackerConfig,
-                                 os.path.join(ROOT, "deploy/config/eyetracker.json5"))
+    cfg, _ = load_service_config(
+        EyetrackerConfig, os.path.join(ROOT, "deploy/config/eyetracker.json5")
+    )
     assert cfg == EyetrackerConfig()
     with pytest.raises(ValueError, match="eyetracker.csv_path"):
         load_service_config(EyetrackerConfig, None, {"source": "csv"})

@@ -17,10 +17,12 @@ import threading
 import numpy as np
 import pytest
 
-pytest.importorskip("foxglove", reason="the Foxglove bridge needs foxglove-sdk "
-                                       "(pip install 'ame[foxglove]')")
-pytest.importorskip("foxglove_schemas_protobuf",
-                    reason="the independent decoder is foxglove-schemas-protobuf")
+pytest.importorskip(
+    "foxglove", reason="the Foxglove bridge needs foxglove-sdk (pip install 'ame[foxglove]')"
+)
+pytest.importorskip(
+    "foxglove_schemas_protobuf", reason="the independent decoder is foxglove-schemas-protobuf"
+)
 pytest.importorskip("websockets", reason="the test client needs websockets")
 
 import cv2  # noqa: E402
@@ -29,8 +31,14 @@ import msgpack  # noqa: E402
 from common.config import FoxgloveConfig, build_section  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import HapticForce, SaliencyMap, SimEvent  # noqa: E402
-from common.testing import (Putter, free_port, interrupt, service_process,  # noqa: E402
-                            start_service_thread, wait_for)
+from common.testing import (  # noqa: E402
+    Putter,
+    free_port,
+    interrupt,
+    service_process,
+    start_service_thread,
+    wait_for,
+)
 from services.foxglove import core  # noqa: E402
 from services.foxglove.node import FoxgloveNode  # noqa: E402
 from tests import malformed  # noqa: E402
@@ -39,13 +47,19 @@ from tests.foxglove_samples import attentiveness, frame, occupancy, odom  # noqa
 
 K = Keys()
 EXPECTED_SCHEMAS = {
-    "/camera/image": "foxglove.RawImage", "/camera/depth": "foxglove.RawImage",
-    "/camera/calibration": "foxglove.CameraCalibration", "/saliency": "foxglove.RawImage",
-    "/saliency/heat": "foxglove.RawImage", "/saliency/overlay": "foxglove.CompressedImage",
+    "/camera/image": "foxglove.RawImage",
+    "/camera/depth": "foxglove.RawImage",
+    "/camera/calibration": "foxglove.CameraCalibration",
+    "/saliency": "foxglove.RawImage",
+    "/saliency/heat": "foxglove.RawImage",
+    "/saliency/overlay": "foxglove.CompressedImage",
     "/map/occupancy": "foxglove.Grid",
-    "/map/attentiveness": "foxglove.Grid", "/tf": "foxglove.FrameTransforms",
-    "/haptics/force": "foxglove.SceneUpdate", "/haptics/stats": "ame.HapticStats",
-    "/sim/events": "foxglove.Log", "/ame/health": "ame.BridgeHealth",
+    "/map/attentiveness": "foxglove.Grid",
+    "/tf": "foxglove.FrameTransforms",
+    "/haptics/force": "foxglove.SceneUpdate",
+    "/haptics/stats": "ame.HapticStats",
+    "/sim/events": "foxglove.Log",
+    "/ame/health": "ame.BridgeHealth",
     "/camera/annotations": "foxglove.ImageAnnotations",
 }
 
@@ -69,8 +83,11 @@ def bridge(zenoh_router):
         wait_for(lambda: set(EXPECTED_SCHEMAS) <= set(c.topics()), 10.0, what="advertisements")
         if topics:
             c.subscribe(*topics)
-            wait_for(lambda: all(node.chans.has_sinks(t) for t in topics), 10.0,
-                     what="the server to register the subscriptions")
+            wait_for(
+                lambda: all(node.chans.has_sinks(t) for t in topics),
+                10.0,
+                what="the server to register the subscriptions",
+            )
         return c
 
     yield make, client
@@ -94,8 +111,17 @@ def cell(grid_pb, row: int, col: int, fmt: str):
 def test_client_sees_schemas_and_decodes_grids_and_images(bridge, zsession):
     make, client = bridge
     node = make()
-    c = client(node, "/map/occupancy", "/map/attentiveness", "/camera/image", "/camera/depth",
-               "/camera/calibration", "/saliency", "/saliency/heat", "/saliency/overlay")
+    c = client(
+        node,
+        "/map/occupancy",
+        "/map/attentiveness",
+        "/camera/image",
+        "/camera/depth",
+        "/camera/calibration",
+        "/saliency",
+        "/saliency/heat",
+        "/saliency/overlay",
+    )
     assert c.subprotocol in ("foxglove.sdk.v1", "foxglove.websocket.v1")
     assert {t: c.topics()[t] for t in EXPECTED_SCHEMAS} == EXPECTED_SCHEMAS
 
@@ -105,11 +131,21 @@ def test_client_sees_schemas_and_decodes_grids_and_images(bridge, zsession):
     put.put(K.map_occupancy, occ.encode())
     put.put(K.map_attentiveness, att.encode())
     put.put(K.camera_rgbd, f.encode())
-    wait_for(lambda: node.counters.snapshot()["inputs"].get(K.camera_rgbd, {}).get("received"),
-             what="the frame at the bridge")
+    wait_for(
+        lambda: node.counters.snapshot()["inputs"].get(K.camera_rgbd, {}).get("received"),
+        what="the frame at the bridge",
+    )
     put.put(K.saliency, sal.encode())
-    for topic in ("/map/occupancy", "/map/attentiveness", "/camera/image", "/camera/depth",
-                  "/camera/calibration", "/saliency", "/saliency/heat", "/saliency/overlay"):
+    for topic in (
+        "/map/occupancy",
+        "/map/attentiveness",
+        "/camera/image",
+        "/camera/depth",
+        "/camera/calibration",
+        "/saliency",
+        "/saliency/heat",
+        "/saliency/overlay",
+    ):
         wait_for(lambda t=topic: c.count(t), 10.0, what=f"a message on {topic}")
 
     g = c.messages("/map/occupancy")[-1]
@@ -140,7 +176,7 @@ def test_client_sees_schemas_and_decodes_grids_and_images(bridge, zsession):
     heat = c.messages("/saliency/heat")[-1]
     assert (heat.width, heat.height, heat.encoding, heat.step) == (8, 6, "rgba8", 32)
     alpha = np.frombuffer(heat.data, np.uint8).reshape(6, 8, 4)[:, :, 3]
-    assert (alpha == round(0.25 * 255)).all()          # alpha = s, at the frame's size
+    assert (alpha == round(0.25 * 255)).all()  # alpha = s, at the frame's size
     ov = c.messages("/saliency/overlay")[-1]
     assert ov.format == "jpeg"
     assert cv2.imdecode(np.frombuffer(ov.data, np.uint8), cv2.IMREAD_COLOR).shape == (6, 8, 3)
@@ -157,27 +193,39 @@ def test_transforms_force_arrows_stats_and_log(bridge, zsession):
     wait_for(lambda: node.converter.m_under_robot() is not None, what="map and pose at bridge")
     f = frame(3)
     put.put(K.camera_rgbd, f.encode())
-    put.put(K.haptics_force, HapticForce(11.0, 4, "amgpf", (3.0, 4.0), force_gpf=(6.0, 8.0),
-                                         attentiveness_ok=True, n_obstacles=2).encode())
+    put.put(
+        K.haptics_force,
+        HapticForce(
+            11.0, 4, "amgpf", (3.0, 4.0), force_gpf=(6.0, 8.0), attentiveness_ok=True, n_obstacles=2
+        ).encode(),
+    )
     put.put(K.sim_events, SimEvent(11.0, 5, "collision", {"obstacle": "box_1"}).encode())
 
     def transforms():
-        return {(t.parent_frame_id, t.child_frame_id): t
-                for m in c.messages("/tf") for t in m.transforms}
+        return {
+            (t.parent_frame_id, t.child_frame_id): t
+            for m in c.messages("/tf")
+            for t in m.transforms
+        }
 
     tfs = wait_for(lambda: len(transforms()) == 2 and transforms(), 10.0, what="both transforms")
     wb = tfs[("world", "base_link")]
     assert (wb.translation.x, wb.translation.y) == pytest.approx((1.0, 2.0))
     w, x, y, z = o.orientation
     assert (wb.rotation.x, wb.rotation.y, wb.rotation.z, wb.rotation.w) == pytest.approx(
-        (x, y, z, w))
+        (x, y, z, w)
+    )
     bc = tfs[("base_link", "camera")]
     want = core.relative_transform(core.pose_matrix(o.position, o.orientation), f.T_world_camera)
     assert (bc.translation.x, bc.translation.y, bc.translation.z) == pytest.approx(
-        tuple(want[:3, 3]))
+        tuple(want[:3, 3])
+    )
 
-    wait_for(lambda: c.count("/haptics/force") and c.count("/haptics/stats")
-             and c.count("/sim/events"), 10.0, what="force, stats and the event")
+    wait_for(
+        lambda: c.count("/haptics/force") and c.count("/haptics/stats") and c.count("/sim/events"),
+        10.0,
+        what="force, stats and the event",
+    )
     ents = {e.id: e for e in c.messages("/haptics/force")[-1].entities}
     arrow = ents["force"].arrows[0]
     assert ents["force"].frame_id == "base_link"
@@ -198,12 +246,23 @@ def test_transforms_force_arrows_stats_and_log(bridge, zsession):
 def test_bad_input_never_reaches_the_websocket(bridge, zsession):
     make, client = bridge
     node = make(map_max_hz=100.0, camera_max_hz=100.0)
-    topics = ("/map/occupancy", "/map/attentiveness", "/camera/image", "/tf", "/haptics/stats",
-              "/sim/events")
+    topics = (
+        "/map/occupancy",
+        "/map/attentiveness",
+        "/camera/image",
+        "/tf",
+        "/haptics/stats",
+        "/sim/events",
+    )
     c = client(node, *topics)
     put = Putter(zsession())
-    keys = {"map/occupancy": K.map_occupancy, "map/attentiveness": K.map_attentiveness,
-            "camera/rgbd": K.camera_rgbd, "odom": K.odom, "haptics/force": K.haptics_force}
+    keys = {
+        "map/occupancy": K.map_occupancy,
+        "map/attentiveness": K.map_attentiveness,
+        "camera/rgbd": K.camera_rgbd,
+        "odom": K.odom,
+        "haptics/force": K.haptics_force,
+    }
     for suffix, key in keys.items():
         put.put(key, msgpack.packb(malformed.valid(suffix), use_bin_type=True))
     put.put(K.sim_events, SimEvent(1.0, 1, "reset", {}).encode())
@@ -212,18 +271,25 @@ def test_bad_input_never_reaches_the_websocket(bridge, zsession):
     for suffix, key in keys.items():
         for _kind, payload in malformed.payloads(suffix, 24, seed=3):
             put.put(key, payload)
-    bad_events = [b"\xc1", b"not msgpack at all", msgpack.packb([1, 2, 3]),
-                  msgpack.packb({"v": 1, "type": "SimEvent", "stamp": 1.0, "seq": 2, "kind": 7}),
-                  msgpack.packb({"v": 1, "type": "SimEvent", "stamp": float("nan"), "seq": 3,
-                                 "kind": "goal"}),
-                  msgpack.packb({"v": 1, "type": "SimEvent", "stamp": 1.0, "seq": 4,
-                                 "kind": "x" * 1000})]
+    bad_events = [
+        b"\xc1",
+        b"not msgpack at all",
+        msgpack.packb([1, 2, 3]),
+        msgpack.packb({"v": 1, "type": "SimEvent", "stamp": 1.0, "seq": 2, "kind": 7}),
+        msgpack.packb(
+            {"v": 1, "type": "SimEvent", "stamp": float("nan"), "seq": 3, "kind": "goal"}
+        ),
+        msgpack.packb({"v": 1, "type": "SimEvent", "stamp": 1.0, "seq": 4, "kind": "x" * 1000}),
+    ]
     for payload in bad_events:
         put.put(K.sim_events, payload)
     good = occupancy(seq=9, value=42)
     put.put(K.map_occupancy, good.encode())
-    wait_for(lambda: any(cell(g, 2, 3, "<b") == 42 for g in c.messages("/map/occupancy")),
-             10.0, what="the valid grid after the bad ones")
+    wait_for(
+        lambda: any(cell(g, 2, 3, "<b") == 42 for g in c.messages("/map/occupancy")),
+        10.0,
+        what="the valid grid after the bad ones",
+    )
 
     def decode_errors():
         inputs = node.counters.snapshot()["inputs"]
@@ -234,8 +300,13 @@ def test_bad_input_never_reaches_the_websocket(bridge, zsession):
     assert not c.bad_frames
     # every frame parses with its schema, and only the valid messages came through
     assert {t: len(c.messages(t)) for t in topics} == {
-        "/map/occupancy": 2, "/map/attentiveness": 1, "/camera/image": 1, "/tf": 1,
-        "/haptics/stats": 1, "/sim/events": 1}
+        "/map/occupancy": 2,
+        "/map/attentiveness": 1,
+        "/camera/image": 1,
+        "/tf": 1,
+        "/haptics/stats": 1,
+        "/sim/events": 1,
+    }
     grids = c.messages("/map/occupancy")
     assert [(len(g.data), g.column_count) for g in grids] == [(16, 4), (20, 5)]
     assert c.messages("/sim/events")[0].message.startswith("reset")
@@ -260,12 +331,18 @@ def test_a_client_that_drops_mid_stream_does_not_disturb_the_bridge(bridge, zses
     th = threading.Thread(target=stream, daemon=True)
     th.start()
     try:
-        wait_for(lambda: a.count("/camera/image") >= 3 and b.count("/camera/image") >= 3, 15.0,
-                 what="both clients streaming")
+        wait_for(
+            lambda: a.count("/camera/image") >= 3 and b.count("/camera/image") >= 3,
+            15.0,
+            what="both clients streaming",
+        )
         a.abort()
         n_b = b.count("/camera/image")
-        wait_for(lambda: b.count("/camera/image") >= n_b + 5, 15.0,
-                 what="the other client still streaming after the drop")
+        wait_for(
+            lambda: b.count("/camera/image") >= n_b + 5,
+            15.0,
+            what="the other client still streaming after the drop",
+        )
         c = client(node, "/camera/image")
         wait_for(lambda: c.count("/camera/image") >= 3, 15.0, what="a new client streaming")
     finally:
@@ -286,37 +363,52 @@ def test_a_quiet_stream_is_shown_as_quiet_and_its_arrow_removed(bridge, zsession
     put.put(K.haptics_force, HapticForce(1.0, 1, "gpf", (1.0, 0.0)).encode())
     put.put(K.camera_rgbd, frame(1).encode())
     wait_for(lambda: c.count("/haptics/force"), 10.0, what="the arrow")
-    notice = wait_for(lambda: c.messages("/camera/annotations"), 10.0,
-                      what="a notice on the camera picture")[-1]
+    notice = wait_for(
+        lambda: c.messages("/camera/annotations"), 10.0, what="a notice on the camera picture"
+    )[-1]
     assert notice.texts[0].text.startswith("camera quiet")
 
     def quiet_status():
         return [s for s in c.statuses if "force is quiet" in s["message"]]
 
     wait_for(quiet_status, 10.0, what="a 'force is quiet' status")
-    assert quiet_status()[0]["level"] == 1           # warning
-    wait_for(lambda: any(len(m.deletions) == 2 for m in c.messages("/haptics/force")), 10.0,
-             what="the arrows removed")
-    wait_for(lambda: c.messages("/ame/health")[-1]["streams"]["force"]["state"] == "quiet",
-             10.0, what="health to say quiet")
+    assert quiet_status()[0]["level"] == 1  # warning
+    wait_for(
+        lambda: any(len(m.deletions) == 2 for m in c.messages("/haptics/force")),
+        10.0,
+        what="the arrows removed",
+    )
+    wait_for(
+        lambda: c.messages("/ame/health")[-1]["streams"]["force"]["state"] == "quiet",
+        10.0,
+        what="health to say quiet",
+    )
     assert c.messages("/ame/health")[-1]["streams"]["saliency"]["state"] == "waiting"
     put.put(K.haptics_force, HapticForce(2.0, 2, "gpf", (1.0, 0.0)).encode())
     put.put(K.camera_rgbd, frame(2).encode())
-    wait_for(lambda: c.messages("/ame/health")[-1]["streams"]["force"]["state"] == "up", 10.0,
-             what="health to say up again")
-    wait_for(lambda: not c.messages("/camera/annotations")[-1].texts, 10.0,
-             what="the camera notice cleared")
+    wait_for(
+        lambda: c.messages("/ame/health")[-1]["streams"]["force"]["state"] == "up",
+        10.0,
+        what="health to say up again",
+    )
+    wait_for(
+        lambda: not c.messages("/camera/annotations")[-1].texts,
+        10.0,
+        what="the camera notice cleared",
+    )
 
 
 def test_process_serves_on_the_configured_port_and_exits_on_sigint(zenoh_router):
     port = free_port()
-    with service_process("services.foxglove", "--connect", zenoh_router,
-                         "--set", f"port={port}") as proc:
+    with service_process(
+        "services.foxglove", "--connect", zenoh_router, "--set", f"port={port}"
+    ) as proc:
         c = wait_for(lambda: _try_client(port), 30.0, 0.2, "the bridge's WebSocket")
         wait_for(lambda: "/map/occupancy" in c.topics(), 10.0, what="advertisements")
         assert c.server_info["name"] == "ame satyrr"
-        with service_process("services.foxglove", "--connect", zenoh_router,
-                             "--set", f"port={port}") as second:
+        with service_process(
+            "services.foxglove", "--connect", zenoh_router, "--set", f"port={port}"
+        ) as second:
             assert second.wait(timeout=30) == 3
             assert b"--set port=N" in second.stderr.read()
         c.close()
@@ -324,8 +416,12 @@ def test_process_serves_on_the_configured_port_and_exits_on_sigint(zenoh_router)
 
 
 def test_bad_port_is_a_config_error():
-    r = subprocess.run([sys.executable, "-m", "common.cli", "foxglove", "--set", "port=70000"],
-                       capture_output=True, text=True, timeout=30)     # as `ame foxglove`
+    r = subprocess.run(
+        [sys.executable, "-m", "common.cli", "foxglove", "--set", "port=70000"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )  # as `ame foxglove`
     assert r.returncode == 2 and "foxglove.port" in r.stderr
 
 

@@ -16,15 +16,15 @@ from services.foxglove import core
 
 
 def test_pacer_thins_a_burst_to_the_bound_and_keeps_the_newest():
-    p = core.Pacer.for_rate(10.0)           # 0.1 s
+    p = core.Pacer.for_rate(10.0)  # 0.1 s
     assert p.wait_s(0.0) is None and p.pop_due(0.0) is None
     p.put("a")
-    assert p.wait_s(0.0) == 0.0 and p.pop_due(0.0) == "a"   # an idle channel sends at once
+    assert p.wait_s(0.0) == 0.0 and p.pop_due(0.0) == "a"  # an idle channel sends at once
     for t, item in ((0.01, "b"), (0.02, "c"), (0.03, "d")):
         p.put(item)
         assert p.pop_due(t) is None
     assert p.wait_s(0.03) == pytest.approx(0.07)
-    assert p.pop_due(0.1) == "d"                              # the last of the burst goes out
+    assert p.pop_due(0.1) == "d"  # the last of the burst goes out
     assert (p.sent, p.replaced) == (2, 2)
     assert p.pop_due(0.5) is None
 
@@ -32,14 +32,14 @@ def test_pacer_thins_a_burst_to_the_bound_and_keeps_the_newest():
 def test_pacer_over_a_fast_stream_never_exceeds_its_rate():
     p = core.Pacer.for_rate(2.0)
     out = []
-    for k in range(1000):                   # 100 Hz for 10 s
+    for k in range(1000):  # 100 Hz for 10 s
         t = k * 0.01
         p.put(k)
         if (item := p.pop_due(t)) is not None:
             out.append((t, item))
     gaps = np.diff([t for t, _ in out])
     assert len(out) == 20 and gaps.min() >= 0.5 - 1e-9
-    assert all(item == round(t / 0.01) for t, item in out)   # always the newest
+    assert all(item == round(t / 0.01) for t, item in out)  # always the newest
 
 
 def test_pacer_rejects_nonsense_rates():
@@ -54,9 +54,8 @@ def test_stream_health_waiting_up_quiet_and_back():
     h.rx("force", 10.0)
     assert h.changes(10.2) == [] and h.summary(10.2)["force"]["state"] == "up"
     assert h.changes(10.6) == [("force", True)]
-    assert h.changes(11.0) == []                              # reported once
-    assert h.summary(11.0)["force"] == {"state": "quiet", "up": False, "age_s": 1.0,
-                                        "received": 1}
+    assert h.changes(11.0) == []  # reported once
+    assert h.summary(11.0)["force"] == {"state": "quiet", "up": False, "age_s": 1.0, "received": 1}
     h.rx("force", 11.1)
     assert h.changes(11.2) == [("force", False)]
     assert h.summary(11.2)["camera"]["state"] == "waiting"
@@ -82,12 +81,12 @@ def test_quaternion_matrix_round_trip_and_relative_transform():
 
 
 def test_cell_value_uses_the_contract_grid_convention():
-    data = np.arange(12, dtype=np.float32).reshape(3, 4)   # rows along y, columns along x
+    data = np.arange(12, dtype=np.float32).reshape(3, 4)  # rows along y, columns along x
     origin, res = (1.0, -1.0), 0.5
     assert core.cell_value(data, origin, res, 1.0, -1.0) == 0.0
     assert core.cell_value(data, origin, res, 2.7, -0.1) == data[1, 3]
     assert core.cell_value(data, origin, res, 0.99, -1.0) is None
-    assert core.cell_value(data, origin, res, 3.0, -1.0) is None     # x = origin + 4 cells
+    assert core.cell_value(data, origin, res, 3.0, -1.0) is None  # x = origin + 4 cells
     assert core.cell_value(data, origin, res, 1.0, 0.5) is None
 
 
@@ -102,8 +101,8 @@ def test_saliency_heat_is_frame_sized_with_alpha_from_saliency():
     sal = np.array([[0.0, 1.0], [0.5, 0.0]], np.float32)
     heat = core.saliency_heat_rgba(sal, 4, 4)
     assert heat.shape == (4, 4, 4) and heat.dtype == np.uint8
-    assert heat[0, 0, 3] == 0 and heat[0, 3, 3] == 255       # corners keep their values
-    assert tuple(heat[0, 3, :3]) == (128, 0, 0)              # JET at 1: dark red
+    assert heat[0, 0, 3] == 0 and heat[0, 3, 3] == 255  # corners keep their values
+    assert tuple(heat[0, 3, :3]) == (128, 0, 0)  # JET at 1: dark red
     same = core.saliency_heat_rgba(sal, 2, 2)
     assert same[:, :, 3].tolist() == [[0, 255], [128, 0]]
 
@@ -114,22 +113,39 @@ def test_deploy_config_is_the_defaults_and_bad_fields_name_themselves():
     path = Path(__file__).resolve().parent.parent / "deploy" / "config" / "foxglove.json5"
     cfg, _ = load_service_config(FoxgloveConfig, path)
     assert cfg == FoxgloveConfig() and (cfg.host, cfg.port) == ("127.0.0.1", 8765)
-    for field, value in (("port", 70000), ("camera_format", "png"), ("map_max_hz", 0),
-                         ("jpeg_quality", 5), ("host", "")):
+    for field, value in (
+        ("port", 70000),
+        ("camera_format", "png"),
+        ("map_max_hz", 0),
+        ("jpeg_quality", 5),
+        ("host", ""),
+    ):
         with pytest.raises(ValueError, match=f"foxglove.{field}"):
             build_section(FoxgloveConfig, {field: value})
 
 
-@pytest.mark.parametrize("argv, prefix", [
-    (["foxglove"], "foxglove:"), (["export", "a.mcap", "b.mcap"], "ame export:"),
-    (["record", "--foxglove", "x.mcap"], "ame record:")])
+@pytest.mark.parametrize(
+    "argv, prefix",
+    [
+        (["foxglove"], "foxglove:"),
+        (["export", "a.mcap", "b.mcap"], "ame export:"),
+        (["record", "--foxglove", "x.mcap"], "ame record:"),
+    ],
+)
 def test_without_the_sdk_each_command_says_what_to_install(argv, prefix, tmp_path):
     # sys.modules["foxglove"] = None makes "import foxglove" fail as if it were not installed
-    code = ("import sys; sys.modules['foxglove'] = None; from common.cli import main; "
-            f"sys.exit(main({argv!r}))")
-    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                       text=True, timeout=60,
-                       env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    code = (
+        "import sys; sys.modules['foxglove'] = None; from common.cli import main; "
+        f"sys.exit(main({argv!r}))"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
+    )
     assert r.returncode == 2, r.stderr
     assert r.stderr.startswith(prefix) and "pip install 'ame[foxglove]'" in r.stderr
 
@@ -140,6 +156,6 @@ def test_saliency_blend_weights_heat_by_alpha_times_saliency():
     out = core.saliency_blend(rgb, sal, 0.5)
     heat = core.saliency_heat_rgba(sal, 2, 2)[:, :, :3].astype(float)
     assert out.dtype == np.uint8 and out.shape == (2, 2, 3)
-    assert (out[0, 0] == 100).all() and (out[1, 1] == 100).all()     # s = 0: the frame as is
+    assert (out[0, 0] == 100).all() and (out[1, 1] == 100).all()  # s = 0: the frame as is
     np.testing.assert_allclose(out[0, 1], 0.5 * 100 + 0.5 * heat[0, 1], atol=1)
     assert (core.saliency_blend(rgb, sal, 0.0) == rgb).all()

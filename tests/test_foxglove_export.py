@@ -13,10 +13,12 @@ import msgpack
 import numpy as np
 import pytest
 
-pytest.importorskip("foxglove", reason="ame export needs foxglove-sdk (pip install "
-                                       "'ame[foxglove]')")
-pytest.importorskip("foxglove_schemas_protobuf",
-                    reason="the independent decoder is foxglove-schemas-protobuf")
+pytest.importorskip(
+    "foxglove", reason="ame export needs foxglove-sdk (pip install 'ame[foxglove]')"
+)
+pytest.importorskip(
+    "foxglove_schemas_protobuf", reason="the independent decoder is foxglove-schemas-protobuf"
+)
 
 from mcap.reader import make_reader  # noqa: E402
 
@@ -60,8 +62,10 @@ def write_msgpack_recording(path: Path, n_frames=3, n_odom=5, n_occ=2, n_att=2, 
     for i in range(n_att):
         rec.offer(K.map_attentiveness, attentiveness(i + 1).encode())
     for i in range(n_force):
-        rec.offer(K.haptics_force, HapticForce(1.0 + i, i, "amgpf", (1.0, float(i)),
-                                               force_gpf=(2.0, float(i))).encode())
+        rec.offer(
+            K.haptics_force,
+            HapticForce(1.0 + i, i, "amgpf", (1.0, float(i)), force_gpf=(2.0, float(i))).encode(),
+        )
     rec.offer(K.sim_events, SimEvent(2.0, 1, "goal", {"completion_time_s": 12.5}).encode())
     rec.offer(K.cmd_vel, VelocityCommand(2.0, 1, 0.1, 0.0).encode())
     rec.offer(K.map_occupancy, b"\x93broken")
@@ -72,26 +76,38 @@ def write_msgpack_recording(path: Path, n_frames=3, n_odom=5, n_occ=2, n_att=2, 
 def test_export_converts_a_msgpack_recording(tmp_path):
     src, dst = tmp_path / "run.mcap", tmp_path / "run-foxglove.mcap"
     n = write_msgpack_recording(src)
-    r = subprocess.run([sys.executable, "-m", "common.cli", "export", str(src), str(dst)],
-                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "common.cli", "export", str(src), str(dst)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     assert "1 bad payloads skipped" in r.stderr and "map/occupancy: 1" in r.stderr
 
     msgs, schemas = read_foxglove(dst)
     counts = {t: len(v) for t, v in msgs.items()}
     assert counts == {
-        "/camera/image": n["frames"], "/camera/depth": n["frames"],
+        "/camera/image": n["frames"],
+        "/camera/depth": n["frames"],
         "/camera/calibration": n["frames"],
-        "/tf": n["odom"] + n["frames"],            # world->base_link, base_link->camera
-        "/map/occupancy": n["occ"], "/map/attentiveness": n["att"],
-        "/haptics/force": n["force"], "/haptics/stats": n["force"], "/sim/events": 1}
+        "/tf": n["odom"] + n["frames"],  # world->base_link, base_link->camera
+        "/map/occupancy": n["occ"],
+        "/map/attentiveness": n["att"],
+        "/haptics/force": n["force"],
+        "/haptics/stats": n["force"],
+        "/sim/events": 1,
+    }
     assert schemas["/camera/image"] == "foxglove.CompressedImage"
     assert schemas["/map/occupancy"] == "foxglove.Grid"
     assert schemas["/haptics/stats"] == "ame.HapticStats"
 
     # values against the AME messages, and log times kept from the recording
-    src_times = {k: [t for key, t, _ in read_messages(src) if key == k]
-                 for k in (K.map_occupancy, K.camera_rgbd)}
+    src_times = {
+        k: [t for key, t, _ in read_messages(src) if key == k]
+        for k in (K.map_occupancy, K.camera_rgbd)
+    }
     (t0, g0), (t1, g1) = msgs["/map/occupancy"]
     assert [t0, t1] == src_times[K.map_occupancy][:2]
     occ = occupancy(2, value=51)
@@ -99,6 +115,7 @@ def test_export_converts_a_msgpack_recording(tmp_path):
     assert (g1.pose.position.x, g1.pose.position.y) == pytest.approx(occ.origin)
     assert np.frombuffer(g1.data, np.int8).reshape(4, 5)[2, 3] == 51
     import cv2
+
     img = msgs["/camera/image"][0][1]
     rgb = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1]
     assert rgb.shape == (6, 8, 3) and img.format == "jpeg"
@@ -112,8 +129,13 @@ def test_export_converts_a_msgpack_recording(tmp_path):
 
 def test_export_refuses_what_it_cannot_convert(tmp_path):
     def run(*args):
-        return subprocess.run([sys.executable, "-m", "common.cli", "export", *map(str, args)],
-                              cwd=ROOT, capture_output=True, text=True, timeout=60)
+        return subprocess.run(
+            [sys.executable, "-m", "common.cli", "export", *map(str, args)],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
 
     r = run(tmp_path / "missing.mcap", tmp_path / "out.mcap")
     assert r.returncode == 2 and "does not exist" in r.stderr
@@ -127,14 +149,15 @@ def test_export_refuses_what_it_cannot_convert(tmp_path):
     assert r.returncode == 2 and "different file" in r.stderr
     once = tmp_path / "once.mcap"
     assert run(src, once).returncode == 0
-    r = run(once, tmp_path / "twice.mcap")     # already Foxglove: nothing to convert
+    r = run(once, tmp_path / "twice.mcap")  # already Foxglove: nothing to convert
     assert r.returncode == 2 and "no msgpack channels" in r.stderr
 
 
 def test_record_foxglove_writes_foxglove_schemas(zenoh_router, zsession, tmp_path):
     out = tmp_path / "live.mcap"
-    with service_process("common.cli", "record", "--foxglove", str(out),
-                         "--connect", zenoh_router) as rec:
+    with service_process(
+        "common.cli", "record", "--foxglove", str(out), "--connect", zenoh_router
+    ) as rec:
         s = zsession()
         put = Putter(s)
         put.put(K.odom, odom(1).encode())
@@ -152,9 +175,15 @@ def test_record_foxglove_writes_foxglove_schemas(zenoh_router, zsession, tmp_pat
         assert interrupt(rec, 15.0) == 0
         assert b"Foxglove messages on" in rec.stderr.read()
     msgs, schemas = read_foxglove(out)
-    assert Counter({t: len(v) for t, v in msgs.items()}) == Counter({
-        "/tf": 2, "/map/occupancy": 3, "/camera/image": 1, "/camera/depth": 1,
-        "/camera/calibration": 1})
+    assert Counter({t: len(v) for t, v in msgs.items()}) == Counter(
+        {
+            "/tf": 2,
+            "/map/occupancy": 3,
+            "/camera/image": 1,
+            "/camera/depth": 1,
+            "/camera/calibration": 1,
+        }
+    )
     grids = [g for _, g in msgs["/map/occupancy"]]
     assert [np.frombuffer(g.data, np.int8).reshape(4, 5)[2, 3] for g in grids] == [10, 11, 12]
     assert schemas["/tf"] == "foxglove.FrameTransforms"
@@ -166,12 +195,19 @@ def test_the_layout_file_is_the_builders_and_reads_only_served_topics():
 
     path = ROOT / "deploy" / "foxglove" / "ame-layout.json"
     committed = json.loads(path.read_text())
-    assert committed == layout.build(), ("deploy/foxglove/ame-layout.json is stale: "
-                                         "python -m services.foxglove.layout > it")
+    assert committed == layout.build(), (
+        "deploy/foxglove/ame-layout.json is stale: python -m services.foxglove.layout > it"
+    )
     used = layout.topics_used(committed)
     assert used <= set(topic_types("jpeg")), used - set(topic_types("jpeg"))
-    assert {"/camera/image", "/saliency/heat", "/map/occupancy", "/map/attentiveness",
-            "/haptics/force", "/haptics/stats"} <= used
+    assert {
+        "/camera/image",
+        "/saliency/heat",
+        "/map/occupancy",
+        "/map/attentiveness",
+        "/haptics/force",
+        "/haptics/stats",
+    } <= used
 
     def leaves(node):
         return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])

@@ -14,15 +14,16 @@ import threading
 import numpy as np
 import pytest
 
-pytest.importorskip("foxglove", reason="the Foxglove bridge needs foxglove-sdk "
-                                       "(pip install 'ame[foxglove]')")
-pytest.importorskip("foxglove_schemas_protobuf",
-                    reason="the independent decoder is foxglove-schemas-protobuf")
+pytest.importorskip(
+    "foxglove", reason="the Foxglove bridge needs foxglove-sdk (pip install 'ame[foxglove]')"
+)
+pytest.importorskip(
+    "foxglove_schemas_protobuf", reason="the independent decoder is foxglove-schemas-protobuf"
+)
 pytest.importorskip("websockets", reason="the test client needs websockets")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from common.config import (FoxgloveConfig, MapperConfig, MemoryConfig,  # noqa: E402
-                           SaliencyConfig, SimConfig)
+from common.config import FoxgloveConfig, MapperConfig, MemoryConfig, SaliencyConfig, SimConfig  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import AttentivenessMap, OccupancyGrid, RgbdFrame  # noqa: E402
 from common.testing import start_service_thread, wait_for  # noqa: E402
@@ -46,7 +47,7 @@ class Seen:
     def _on(self, sample):
         msg = self._cls.decode(sample.payload.to_bytes())
         with self._lock:
-            self.items = (self.items + [msg])[-self._keep:]
+            self.items = (self.items + [msg])[-self._keep :]
 
     def snapshot(self):
         with self._lock:
@@ -58,9 +59,12 @@ def _grid_source(g, seen: Seen, dtype):
     rows = len(g.data) // g.row_stride if g.row_stride else 0
     data = np.frombuffer(g.data, dtype).reshape(rows, g.column_count)
     for m in reversed(seen.snapshot()):
-        if (m.data.shape == data.shape and np.array_equal(m.data, data)
-                and m.origin == pytest.approx((g.pose.position.x, g.pose.position.y))
-                and m.resolution_m == pytest.approx(g.cell_size.x)):
+        if (
+            m.data.shape == data.shape
+            and np.array_equal(m.data, data)
+            and m.origin == pytest.approx((g.pose.position.x, g.pose.position.y))
+            and m.resolution_m == pytest.approx(g.cell_size.x)
+        ):
             return m
     return None
 
@@ -79,8 +83,9 @@ def test_live_pipeline_in_foxglove(zenoh_router, zsession):
     frames_seen = Seen(s, K.camera_rgbd, RgbdFrame, keep=100)
     nodes = []
     try:
-        bridge = start_service_thread(FoxgloveNode, FoxgloveConfig(port=0, camera_format="raw"),
-                                      zenoh_router)
+        bridge = start_service_thread(
+            FoxgloveNode, FoxgloveConfig(port=0, camera_format="raw"), zenoh_router
+        )
         nodes.append(bridge)
         client = FoxgloveClient(f"ws://127.0.0.1:{bridge.node.port}")
         topics = ("/map/occupancy", "/map/attentiveness", "/camera/image", "/tf")
@@ -88,11 +93,17 @@ def test_live_pipeline_in_foxglove(zenoh_router, zsession):
         assert client.channel("/map/occupancy")["schemaName"] == "foxglove.Grid"
         assert client.channel("/camera/image")["schemaName"] == "foxglove.RawImage"
         client.subscribe(*topics)
-        wait_for(lambda: all(bridge.node.chans.has_sinks(t) for t in topics), 10.0,
-                 what="subscriptions at the server")
-        for cls, cfg in ((MemoryNode, MemoryConfig()), (MapperNode, MapperConfig()),
-                         (SaliencyNode, SaliencyConfig()),
-                         (SimNode, SimConfig(width_px=160, height_px=120))):
+        wait_for(
+            lambda: all(bridge.node.chans.has_sinks(t) for t in topics),
+            10.0,
+            what="subscriptions at the server",
+        )
+        for cls, cfg in (
+            (MemoryNode, MemoryConfig()),
+            (MapperNode, MapperConfig()),
+            (SaliencyNode, SaliencyConfig()),
+            (SimNode, SimConfig(width_px=160, height_px=120)),
+        ):
             nodes.append(start_service_thread(cls, cfg, zenoh_router))
 
         def decoded_with_source(topic, find):
@@ -103,16 +114,27 @@ def test_live_pipeline_in_foxglove(zenoh_router, zsession):
             return None
 
         occ, occ_src = wait_for(
-            lambda: decoded_with_source("/map/occupancy", lambda g: _grid_source(g, occ_seen,
-                                                                                   np.int8)),
-            60.0, 0.2, "a Foxglove Grid made from the mapper's occupancy")
+            lambda: decoded_with_source(
+                "/map/occupancy", lambda g: _grid_source(g, occ_seen, np.int8)
+            ),
+            60.0,
+            0.2,
+            "a Foxglove Grid made from the mapper's occupancy",
+        )
         img, frame_src = wait_for(
             lambda: decoded_with_source("/camera/image", lambda i: _frame_source(i, frames_seen)),
-            60.0, 0.2, "a Foxglove image made from a sim frame")
+            60.0,
+            0.2,
+            "a Foxglove image made from a sim frame",
+        )
         att, att_src = wait_for(
-            lambda: decoded_with_source("/map/attentiveness",
-                                        lambda g: _grid_source(g, att_seen, "<f4")),
-            60.0, 0.2, "a Foxglove Grid made from the memory's attentiveness map")
+            lambda: decoded_with_source(
+                "/map/attentiveness", lambda g: _grid_source(g, att_seen, "<f4")
+            ),
+            60.0,
+            0.2,
+            "a Foxglove Grid made from the memory's attentiveness map",
+        )
         tf = wait_for(lambda: client.messages("/tf"), 30.0, 0.2, "transforms")
     finally:
         for n in reversed(nodes):
@@ -122,7 +144,7 @@ def test_live_pipeline_in_foxglove(zenoh_router, zsession):
     assert (len(occ.data) // occ.row_stride, occ.column_count) == (h, w)
     assert occ.cell_size.x == pytest.approx(occ_src.resolution_m)
     assert (occ.pose.position.x, occ.pose.position.y) == pytest.approx(occ_src.origin)
-    r, c = np.argwhere(occ_src.data == occ_src.data.max())[0]       # a cell that says most
+    r, c = np.argwhere(occ_src.data == occ_src.data.max())[0]  # a cell that says most
     assert np.frombuffer(occ.data, np.int8)[r * occ.row_stride + c] == occ_src.data[r, c]
     assert (img.width, img.height, img.encoding) == (160, 120, "rgb8")
     assert img.data == frame_src.rgb.tobytes()

@@ -18,8 +18,7 @@ def test_yaw_round_trip(yaw):
 def test_quarter_turn_about_z():
     q = yaw_quaternion(math.pi / 2)
     np.testing.assert_allclose(quat_rotate(q, (1.0, 0.0, 0.0)), [0.0, 1.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(quat_to_matrix(q) @ [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0],
-                               atol=1e-12)
+    np.testing.assert_allclose(quat_to_matrix(q) @ [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], atol=1e-12)
 
 
 def test_matrix_normalises_and_refuses_a_zero_quaternion():
@@ -39,5 +38,5 @@ def test_rotate_does_not_normalise():
 def test_slerp_halfway_and_shortest_arc():
     q = slerp(yaw_quaternion(0.0), yaw_quaternion(1.0), 0.5)
     assert yaw_from_quaternion(q) == pytest.approx(0.5)
-    flipped = -np.asarray(yaw_quaternion(1.0))           # the same rotation, other sign
+    flipped = -np.asarray(yaw_quaternion(1.0))  # the same rotation, other sign
     assert yaw_from_quaternion(slerp(yaw_quaternion(0.0), flipped, 0.5)) == pytest.approx(0.5)

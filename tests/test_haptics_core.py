@@ -19,11 +19,29 @@ from services.haptics.core import (
 )
 
 # Simple numbers: footprint 0.2 m, d_safe 1 m, t_safe 2 s, alpha 0.2, G 1.5, 10 N scale.
-P = GpfParams(t_safe_s=2.0, d_safe_m=1.0, alpha=0.2, gain=1.5, n=1.0, gamma=0.65,
-              force_scale_n=10.0, footprint_radius_m=0.2, obstacle_radius_m=3.0)
+P = GpfParams(
+    t_safe_s=2.0,
+    d_safe_m=1.0,
+    alpha=0.2,
+    gain=1.5,
+    n=1.0,
+    gamma=0.65,
+    force_scale_n=10.0,
+    footprint_radius_m=0.2,
+    obstacle_radius_m=3.0,
+)
 # For the two-obstacle cases: alpha 1, G 1, static robot, so R = 1/d - 1/d_safe.
-P2 = GpfParams(t_safe_s=2.0, d_safe_m=1.0, alpha=1.0, gain=1.0, n=1.0, gamma=0.65,
-               force_scale_n=1.0, footprint_radius_m=0.2, obstacle_radius_m=3.0)
+P2 = GpfParams(
+    t_safe_s=2.0,
+    d_safe_m=1.0,
+    alpha=1.0,
+    gain=1.0,
+    n=1.0,
+    gamma=0.65,
+    force_scale_n=1.0,
+    footprint_radius_m=0.2,
+    obstacle_radius_m=3.0,
+)
 
 
 def one(x, y):
@@ -90,8 +108,9 @@ def test_two_obstacles_n0_uniform_weight():
     # f_y = (R_A * (-1) + R_B * (+1)) / 2 = (-1 + 3/7) / 2 = -2/7
     xs, ys = two_obstacles()
     p0 = GpfParams(**{**P2.__dict__, "n": 0.0})
-    np.testing.assert_allclose(forces(xs, ys, None, (0, 0), (0, 0), p0).gpf,
-                               [0.0, -2.0 / 7.0], atol=1e-12)
+    np.testing.assert_allclose(
+        forces(xs, ys, None, (0, 0), (0, 0), p0).gpf, [0.0, -2.0 / 7.0], atol=1e-12
+    )
 
 
 def test_attentiveness_m0_and_m1():
@@ -125,8 +144,9 @@ def test_amgpf_never_exceeds_gpf_for_uniform_m_and_equal_at_zero(seed):
     xs, ys, vel = random_scene(rng)
     for m in (0.0, 0.3, 0.7, 1.0):
         pair = forces(xs, ys, np.full(xs.size, m), (0, 0), vel, P)
-        np.testing.assert_allclose(np.hypot(*pair.amgpf), (1 - 0.65 * m) * np.hypot(*pair.gpf),
-                                   rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(
+            np.hypot(*pair.amgpf), (1 - 0.65 * m) * np.hypot(*pair.gpf), rtol=1e-9, atol=1e-12
+        )
     pair = forces(xs, ys, np.zeros(xs.size), (0, 0), vel, P)
     np.testing.assert_allclose(pair.amgpf, pair.gpf, atol=1e-12)
 
@@ -192,8 +212,9 @@ def test_extract_obstacles_window_and_radius():
 
 def test_lookup_attentiveness_outside_is_zero():
     att = np.array([[0.2, 0.4], [0.6, 0.8]], np.float32)
-    m = lookup_attentiveness(att, (0.0, 0.0), 1.0, np.array([0.5, 1.5, 5.0]),
-                             np.array([1.5, 0.5, 0.5]))
+    m = lookup_attentiveness(
+        att, (0.0, 0.0), 1.0, np.array([0.5, 1.5, 5.0]), np.array([1.5, 0.5, 0.5])
+    )
     np.testing.assert_allclose(m, [0.6, 0.4, 0.0], rtol=1e-6)
 
 
@@ -202,8 +223,7 @@ def test_frames():
     yaw = yaw_from_quaternion((math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)))
     assert yaw == pytest.approx(math.pi / 2)
     # robot facing +y: a world force along -y is "backward" in the robot frame
-    np.testing.assert_allclose(world_to_robot(np.array([0.0, -1.0]), yaw), [-1.0, 0.0],
-                               atol=1e-12)
+    np.testing.assert_allclose(world_to_robot(np.array([0.0, -1.0]), yaw), [-1.0, 0.0], atol=1e-12)
 
 
 # ---------------------------------------------------------------- engine
@@ -216,10 +236,11 @@ def grid_with_wall():
 
 
 def engine(mode="amgpf"):
-    return HapticsEngine(params=P, limits=StaleLimits(odom_stale_s=0.2,
-                                                      occupancy_stale_s=2.0,
-                                                      attentiveness_stale_s=1.0),
-                         mode=mode)
+    return HapticsEngine(
+        params=P,
+        limits=StaleLimits(odom_stale_s=0.2, occupancy_stale_s=2.0, attentiveness_stale_s=1.0),
+        mode=mode,
+    )
 
 
 def test_engine_statuses_and_modes():
@@ -289,8 +310,9 @@ def test_n0_uniform_weight_counts_zero_risk_cells_of_o():
     # A (R = 1) and a far cell C (d = 1.3 > d_safe, R = 0) both in O: f_y = -1 / 2
     xs, ys = np.array([0.0, 0.0]), np.array([0.7, 1.5])
     p0 = GpfParams(**{**P2.__dict__, "n": 0.0})
-    np.testing.assert_allclose(forces(xs, ys, None, (0, 0), (0, 0), p0).gpf, [0.0, -0.5],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        forces(xs, ys, None, (0, 0), (0, 0), p0).gpf, [0.0, -0.5], atol=1e-12
+    )
 
 
 def test_n2_weighting():
@@ -298,8 +320,11 @@ def test_n2_weighting():
     xs, ys = two_obstacles()
     p = GpfParams(**{**P2.__dict__, "n": 2.0})
     rb = 3.0 / 7.0
-    np.testing.assert_allclose(forces(xs, ys, None, (0, 0), (0, 0), p).gpf,
-                               [0.0, (-1.0 + rb ** 3) / (1.0 + rb ** 2)], atol=1e-12)
+    np.testing.assert_allclose(
+        forces(xs, ys, None, (0, 0), (0, 0), p).gpf,
+        [0.0, (-1.0 + rb**3) / (1.0 + rb**2)],
+        atol=1e-12,
+    )
 
 
 def test_workspace_reuse_gives_identical_results_and_fresh_outputs():

@@ -33,19 +33,28 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def wall_grid() -> OccupancyGrid:
     data = np.zeros((60, 60), np.int8)  # 3 m x 3 m, origin (-1.5, -1.5)
     data[:, 40] = 100  # wall at x = 0.525: 0.525 m ahead of a robot at the origin
-    return OccupancyGrid(stamp=time.time(), seq=1, resolution_m=RES, origin=(-1.5, -1.5),
-                         data=data)
+    return OccupancyGrid(stamp=time.time(), seq=1, resolution_m=RES, origin=(-1.5, -1.5), data=data)
 
 
 def attn_map(value: float) -> AttentivenessMap:
-    return AttentivenessMap(stamp=time.time(), seq=1, resolution_m=RES, origin=(-1.5, -1.5),
-                            data=np.full((60, 60), value, np.float32))
+    return AttentivenessMap(
+        stamp=time.time(),
+        seq=1,
+        resolution_m=RES,
+        origin=(-1.5, -1.5),
+        data=np.full((60, 60), value, np.float32),
+    )
 
 
 def odom(seq: int, vx: float = 0.0) -> Odometry:
-    return Odometry(stamp=time.time(), seq=seq, position=(0.0, 0.0, 0.0),
-                    orientation=(1.0, 0.0, 0.0, 0.0), linear_velocity=(vx, 0.0, 0.0),
-                    angular_velocity=(0.0, 0.0, 0.0))
+    return Odometry(
+        stamp=time.time(),
+        seq=seq,
+        position=(0.0, 0.0, 0.0),
+        orientation=(1.0, 0.0, 0.0, 0.0),
+        linear_velocity=(vx, 0.0, 0.0),
+        angular_velocity=(0.0, 0.0, 0.0),
+    )
 
 
 class Repeater:
@@ -101,8 +110,10 @@ def test_force_stream_modes_and_gpf(haptics, zsession):
     rep = Repeater(s, K.odom, odom, 0.02)
     try:
         s.put(K.map_occupancy, wall_grid().encode())
-        wait_for(lambda: forces.msg.status == "ok" and forces.msg.force[0] < -1.0,
-                 what="repulsion from the wall ahead")
+        wait_for(
+            lambda: forces.msg.status == "ok" and forces.msg.force[0] < -1.0,
+            what="repulsion from the wall ahead",
+        )
         m = forces.msg
         assert m.mode == "amgpf" and not m.attentiveness_ok and m.force == m.force_gpf
         assert m.n_obstacles > 0 and abs(m.force[1]) < 1e-9
@@ -128,8 +139,11 @@ def test_memory_stops_forces_return_to_gpf(haptics, zsession):
         assert m.force[0] == pytest.approx(0.35 * m.force_gpf[0], rel=1e-6)
         memory.stop()  # the memory service goes away
         t0 = time.monotonic()
-        wait_for(lambda: not forces.msg.attentiveness_ok, timeout_s=0.5 + 2.0,
-                 what="attentiveness considered stale")
+        wait_for(
+            lambda: not forces.msg.attentiveness_ok,
+            timeout_s=0.5 + 2.0,
+            what="attentiveness considered stale",
+        )
         elapsed = time.monotonic() - t0
         m = forces.msg
         assert m.force == m.force_gpf and m.force[0] < -1.0
@@ -147,13 +161,18 @@ def test_stop_odometry_zeroes_force_and_cmd_vel(zenoh_router, zsession):
     cmd = Latest(s, K.cmd_vel, VelocityCommand)
     rep = Repeater(s, K.odom, odom, 0.02)
     try:  # no map: no repulsion pushes the scripted hand back
-        wait_for(lambda: cmd.msg and cmd.msg.linear > 0.05, timeout_s=8.0,
-                 what="scripted operator driving forward")
+        wait_for(
+            lambda: cmd.msg and cmd.msg.linear > 0.05,
+            timeout_s=8.0,
+            what="scripted operator driving forward",
+        )
         rep.stop()
         wait_for(lambda: forces.msg.status == "stale_odom", what="stale odometry")
         assert forces.msg.force == (0.0, 0.0)
-        wait_for(lambda: cmd.msg.linear == 0.0 and cmd.msg.angular == 0.0,
-                 what="cmd_vel zeroed after odometry stopped")
+        wait_for(
+            lambda: cmd.msg.linear == 0.0 and cmd.msg.angular == 0.0,
+            what="cmd_vel zeroed after odometry stopped",
+        )
     finally:
         rep.stop()
         dev.stop()
@@ -183,7 +202,7 @@ def test_bad_input_on_every_key_is_counted_and_the_loop_keeps_running(haptics, z
         inputs = status["counters"]["inputs"]
         for key in (K.odom, K.map_occupancy, K.map_attentiveness):
             assert inputs[key]["decode_errors"] >= 1, key
-        assert inputs[K.haptics_mode]["decode_errors"] == 2     # neither message nor mode text
+        assert inputs[K.haptics_mode]["decode_errors"] == 2  # neither message nor mode text
         wait_for(lambda: forces.count > before + 200, what="forces still flowing")
         assert forces.msg.status == "ok" and forces.msg.mode == "amgpf"
         assert status["loop"]["ticks"] > 0
@@ -200,8 +219,10 @@ def _bad_counts(session):
     body = json.loads(replies[0].ok.payload.to_bytes())
     inputs = body["counters"]["inputs"]
     keys = (K.odom, K.map_occupancy, K.map_attentiveness)
-    if all(inputs.get(k, {}).get("decode_errors", 0) >= 1 for k in keys) and \
-            inputs.get(K.haptics_mode, {}).get("decode_errors", 0) >= 2:
+    if (
+        all(inputs.get(k, {}).get("decode_errors", 0) >= 1 for k in keys)
+        and inputs.get(K.haptics_mode, {}).get("decode_errors", 0) >= 2
+    ):
         return body
     return None
 
@@ -260,15 +281,22 @@ def test_backlog_of_old_odometry_counts_as_stale(haptics, zsession):
         wait_for(lambda: forces.msg and forces.msg.status == "ok", what="ok force")
         rep.stop()
         t_last = sent[-1].stamp
-        time.sleep(1.5)          # the cut itself: nothing arrives for 1.5 s
+        time.sleep(1.5)  # the cut itself: nothing arrives for 1.5 s
         wait_for(lambda: forces.msg.status == "stale_odom", what="stale during the cut")
         # the backlog: what was sent during the first second of the cut, delivered now
         during = []
         for k in range(1, 51):
-            s.put(K.odom, Odometry(stamp=t_last + 0.02 * k, seq=1000 + k,
-                                   position=(0.0, 0.0, 0.0), orientation=(1.0, 0.0, 0.0, 0.0),
-                                   linear_velocity=(0.3, 0.0, 0.0),
-                                   angular_velocity=(0.0, 0.0, 0.0)).encode())
+            s.put(
+                K.odom,
+                Odometry(
+                    stamp=t_last + 0.02 * k,
+                    seq=1000 + k,
+                    position=(0.0, 0.0, 0.0),
+                    orientation=(1.0, 0.0, 0.0, 0.0),
+                    linear_velocity=(0.3, 0.0, 0.0),
+                    angular_velocity=(0.0, 0.0, 0.0),
+                ).encode(),
+            )
             if k >= 10:
                 during.append(forces.msg.status)
             time.sleep(0.002)

@@ -36,9 +36,19 @@ def readme_commands() -> tuple[str, str, str]:
 
 def clean_env(**extra: str) -> dict[str, str]:
     """The caller's environment without what would let the clone import this checkout."""
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME", "AME_EXTRAS", "PYTHON",
-                    "AME_SYSTEM_PACKAGES")}
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k
+        not in (
+            "PYTHONPATH",
+            "VIRTUAL_ENV",
+            "PYTHONHOME",
+            "AME_EXTRAS",
+            "PYTHON",
+            "AME_SYSTEM_PACKAGES",
+        )
+    }
     env.update(extra)
     return env
 
@@ -58,8 +68,9 @@ def test_ci_runs_exactly_the_readme_test_command():
     assert ame == ".venv/bin/ame", "the README must name the ame just installed, not PATH's"
     ci = [ln.strip() for ln in (ROOT / ".ci" / "run").read_text().splitlines()]
     assert test_cmd in ci, f".ci/run does not run the README's test command {test_cmd!r}"
-    assert any(ln.endswith(install) for ln in ci[:ci.index(test_cmd)]), \
+    assert any(ln.endswith(install) for ln in ci[: ci.index(test_cmd)]), (
         ".ci/run must run the README's install command before the tests"
+    )
 
 
 # --------------------------------------------------------------------- unusable interpreters
@@ -83,14 +94,18 @@ def fake_python(tmp_path: Path, name: str, shadow: dict[str, str]) -> Path:
         (sdir / rel).write_text(body)
     bindir = tmp_path / f"{name}-bin"
     bindir.mkdir()
-    write_exe(bindir / "python3",
-              f'#!/bin/sh\nPYTHONPATH="{sdir}" exec "{sys.executable}" "$@"\n')
+    write_exe(bindir / "python3", f'#!/bin/sh\nPYTHONPATH="{sdir}" exec "{sys.executable}" "$@"\n')
     return bindir
 
 
 def run_install(repo: Path, env: dict[str, str], *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["bash", str(repo / "deploy" / "install.sh"), *args], env=env,
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        ["bash", str(repo / "deploy" / "install.sh"), *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def assert_one_line_error(r: subprocess.CompletedProcess, *words: str) -> str:
@@ -103,8 +118,11 @@ def assert_one_line_error(r: subprocess.CompletedProcess, *words: str) -> str:
 
 
 def test_python_older_than_3_11_on_path_gets_one_line_and_exit_2(tmp_path, bare_repo):
-    bindir = fake_python(tmp_path, "old", {
-        "sitecustomize.py": "import sys\nsys.version_info = (3, 10, 12, 'final', 0)\n"})
+    bindir = fake_python(
+        tmp_path,
+        "old",
+        {"sitecustomize.py": "import sys\nsys.version_info = (3, 10, 12, 'final', 0)\n"},
+    )
     env = clean_env(PATH=f"{bindir}{os.pathsep}{os.environ['PATH']}")
     r = run_install(bare_repo, env)
     assert_one_line_error(r, "Python 3.10.12", ">= 3.11", "PYTHON=")
@@ -112,8 +130,11 @@ def test_python_older_than_3_11_on_path_gets_one_line_and_exit_2(tmp_path, bare_
 
 
 def test_python_without_venv_module_gets_one_line_and_exit_2(tmp_path, bare_repo):
-    bindir = fake_python(tmp_path, "novenv", {
-        "ensurepip/__init__.py": "raise ModuleNotFoundError(\"No module named 'ensurepip'\")\n"})
+    bindir = fake_python(
+        tmp_path,
+        "novenv",
+        {"ensurepip/__init__.py": "raise ModuleNotFoundError(\"No module named 'ensurepip'\")\n"},
+    )
     mm = f"{sys.version_info[0]}.{sys.version_info[1]}"
     r = run_install(bare_repo, clean_env(PYTHON=str(bindir / "python3")))
     assert_one_line_error(r, "venv", f"python{mm}-venv")
@@ -135,10 +156,12 @@ def externally_managed_python() -> Path:
     """/usr/bin/python3 when it is >= 3.11, distribution-managed and has venv; else skip."""
     if not SYSTEM_PY.exists():
         pytest.skip("no /usr/bin/python3 on this machine")
-    probe = ("import sys, sysconfig, pathlib, importlib.util as u; "
-             "print(sys.version_info >= (3, 11), "
-             "(pathlib.Path(sysconfig.get_path('stdlib')) / 'EXTERNALLY-MANAGED').exists(), "
-             "all(u.find_spec(m) for m in ('venv', 'ensurepip')))")
+    probe = (
+        "import sys, sysconfig, pathlib, importlib.util as u; "
+        "print(sys.version_info >= (3, 11), "
+        "(pathlib.Path(sysconfig.get_path('stdlib')) / 'EXTERNALLY-MANAGED').exists(), "
+        "all(u.find_spec(m) for m in ('venv', 'ensurepip')))"
+    )
     r = subprocess.run([str(SYSTEM_PY), "-I", "-c", probe], capture_output=True, text=True)
     if r.returncode != 0:
         pytest.skip(f"/usr/bin/python3 does not run: {r.stderr.strip()[-200:]}")
@@ -160,10 +183,14 @@ def fresh_clone(dest: Path) -> Path:
     if subprocess.run([*git, "rev-parse", "--git-dir"], capture_output=True).returncode:
         pytest.skip("not a git checkout")
     subprocess.run(["git", "clone", "-q", str(ROOT), str(dest)], check=True, timeout=120)
-    changed = subprocess.run([*git, "ls-files", "-z", "--modified", "--others",
-                              "--exclude-standard"], capture_output=True, check=True).stdout
-    deleted = subprocess.run([*git, "ls-files", "-z", "--deleted"],
-                             capture_output=True, check=True).stdout
+    changed = subprocess.run(
+        [*git, "ls-files", "-z", "--modified", "--others", "--exclude-standard"],
+        capture_output=True,
+        check=True,
+    ).stdout
+    deleted = subprocess.run(
+        [*git, "ls-files", "-z", "--deleted"], capture_output=True, check=True
+    ).stdout
     for rel in filter(None, deleted.decode().split("\0")):
         (dest / rel).unlink(missing_ok=True)
     for rel in filter(None, changed.decode().split("\0")):
@@ -197,40 +224,77 @@ def test_readme_commands_work_in_a_fresh_clone_with_an_externally_managed_python
     # with a fake apt-get instead.
     env = clean_env(PYTHON=str(py), AME_SYSTEM_PACKAGES="0")
 
-    r = subprocess.run(["bash", "-c", install], cwd=clone, env=env, capture_output=True,
-                       text=True, timeout=900)
+    r = subprocess.run(
+        ["bash", "-c", install], cwd=clone, env=env, capture_output=True, text=True, timeout=900
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "externally-managed-environment" not in r.stderr
     assert "creating .venv" in r.stdout
 
-    r = subprocess.run([str(clone / ame), "--help"], cwd=tmp_path, env=env,
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [str(clone / ame), "--help"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0 and "usage: ame" in r.stdout, r.stdout + r.stderr
     venv_py = clone / ".venv" / "bin" / "python"
-    r = subprocess.run([str(venv_py), "-c", "import sys, common; print(common.__file__); "
-                        "print(sys.base_prefix)"], cwd=tmp_path, env=env,
-                       capture_output=True, text=True, timeout=60, check=True)
+    r = subprocess.run(
+        [str(venv_py), "-c", "import sys, common; print(common.__file__); print(sys.base_prefix)"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
     common_file, base = r.stdout.split()
     assert Path(common_file).is_relative_to(clone), "ame must run the clone's code"
-    real_base = subprocess.run([str(py), "-I", "-c", "import sys; print(sys.base_prefix)"],
-                               capture_output=True, text=True, check=True).stdout.strip()
+    real_base = subprocess.run(
+        [str(py), "-I", "-c", "import sys; print(sys.base_prefix)"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
     assert base == real_base, "the .venv is built from /usr/bin/python3"
-    r = subprocess.run([str(py), "-I", "-c", "import importlib.util as u; "
-                        "print(u.find_spec('common') is None)"], cwd=tmp_path,
-                       capture_output=True, text=True, check=True)
+    r = subprocess.run(
+        [str(py), "-I", "-c", "import importlib.util as u; print(u.find_spec('common') is None)"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert r.stdout.strip() == "True", "nothing may be installed into the system's Python"
 
     # The README's test command, on this file's quickest test only.
-    r = subprocess.run(["bash", "-c", f"{test_cmd} -p no:cacheprovider "
-                        "tests/test_install.py::test_ci_runs_exactly_the_readme_test_command"],
-                       cwd=clone, env=env, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            "bash",
+            "-c",
+            f"{test_cmd} -p no:cacheprovider "
+            "tests/test_install.py::test_ci_runs_exactly_the_readme_test_command",
+        ],
+        cwd=clone,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0 and "1 passed" in r.stdout, r.stdout + r.stderr
 
     # Again, as a user who is not root and has no sudo: nothing reinstalled, the missing
     # Debian packages named, apt-get never called, and the install still succeeds.
     path, apt_called = no_root_no_sudo_path(tmp_path)
-    r = subprocess.run(["bash", "-c", install], cwd=clone, capture_output=True, text=True,
-                       env=clean_env(PYTHON=str(py), PATH=path), timeout=120)
+    r = subprocess.run(
+        ["bash", "-c", install],
+        cwd=clone,
+        capture_output=True,
+        text=True,
+        env=clean_env(PYTHON=str(py), PATH=path),
+        timeout=120,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert ".venv is up to date" in r.stdout, r.stdout
     assert "not root and no sudo" in r.stderr
@@ -241,10 +305,17 @@ def test_readme_commands_work_in_a_fresh_clone_with_an_externally_managed_python
     # A changed pyproject.toml is picked up.
     with open(clone / "pyproject.toml", "a") as f:
         f.write("\n# changed by test_install\n")
-    r = subprocess.run(["bash", "-c", install], cwd=clone, env=env, capture_output=True,
-                       text=True, timeout=600)
+    r = subprocess.run(
+        ["bash", "-c", install], cwd=clone, env=env, capture_output=True, text=True, timeout=600
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "installing AME" in r.stdout and "creating" not in r.stdout, r.stdout
-    r = subprocess.run([str(clone / ame), "--help"], cwd=tmp_path, env=env,
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [str(clone / ame), "--help"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr

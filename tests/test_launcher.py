@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -68,17 +68,28 @@ def write_profile(tmp_path, port, marker):
 
 
 def ame(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=30, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "common.cli", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        **kw,
+    )
 
 
 def test_up_status_restart_and_clean_stop(tmp_path):
     port = free_port()
     marker = tmp_path / "crashed-once"
     profile = write_profile(tmp_path, port, marker)
-    proc = subprocess.Popen([sys.executable, "-m", "common.cli", "up", str(profile)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "common.cli", "up", str(profile)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     out = Output(proc)
     try:
         wait_for(lambda: out.has("all 3 services up"), timeout_s=40, what=f"ready\n{out}")
@@ -92,8 +103,9 @@ def test_up_status_restart_and_clean_stop(tmp_path):
             return r.returncode == 0 and all(n in r.stdout for n in ("alpha", "beta", "router"))
 
         wait_for(status_lists_all, timeout_s=20, what="status listing")
-        r = ame("get", "config", "alpha", "--robot", "launchtest",
-                "--connect", f"tcp/127.0.0.1:{port}")
+        r = ame(
+            "get", "config", "alpha", "--robot", "launchtest", "--connect", f"tcp/127.0.0.1:{port}"
+        )
         assert r.returncode == 0 and json.loads(r.stdout)["service"] == "alpha"
 
         # kill -9 alpha: reported and restarted
@@ -102,17 +114,26 @@ def test_up_status_restart_and_clean_stop(tmp_path):
         assert alpha
         alpha[0].kill()
         wait_for(lambda: out.has("alpha exited with code -9"), timeout_s=10, what="kill report")
-        wait_for(lambda: out.has("restarting alpha (1/5) in 0.5 s"), timeout_s=10,
-                 what="alpha restart")
+        wait_for(
+            lambda: out.has("restarting alpha (1/5) in 0.5 s"), timeout_s=10, what="alpha restart"
+        )
         wait_for(status_lists_all, timeout_s=20, what="alpha back")
 
         pids = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
         os.kill(proc.pid, signal.SIGINT)
         assert proc.wait(timeout=20) == 0, str(out)
         assert out.has("all stopped")
-        wait_for(lambda: not [p for p in pids if psutil.pid_exists(p)
-                              and psutil.Process(p).status() != psutil.STATUS_ZOMBIE],
-                 timeout_s=5, what="no orphans")
+        wait_for(
+            lambda: (
+                not [
+                    p
+                    for p in pids
+                    if psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE
+                ]
+            ),
+            timeout_s=5,
+            what="no orphans",
+        )
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -121,7 +142,7 @@ def test_up_status_restart_and_clean_stop(tmp_path):
 def test_status_without_a_router_says_so():
     r = ame("status", "--connect", f"tcp/127.0.0.1:{free_port()}")
     assert r.returncode != 0 and "cannot reach Zenoh" in r.stderr
-    assert ".rs:" not in r.stderr and "cargo" not in r.stderr, r.stderr   # no Rust source path
+    assert ".rs:" not in r.stderr and "cargo" not in r.stderr, r.stderr  # no Rust source path
     assert "Single(" not in r.stderr, r.stderr
 
 
@@ -132,14 +153,14 @@ def test_backoff_doubles_to_a_cap_gives_up_and_resets_after_a_healthy_minute():
     b = Backoff(max_restarts=9)
     delays = [b.exited(0.1) for _ in range(9)]
     assert delays == [0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 30.0, 30.0, 30.0]
-    assert b.exited(0.1) is None and b.streak == 9 and b.total == 9     # given up
+    assert b.exited(0.1) is None and b.streak == 9 and b.total == 9  # given up
     b = Backoff(max_restarts=3)
     assert [b.exited(1.0) for _ in range(3)] == [0.5, 1.0, 2.0]
-    assert b.exited(59.0) is None                    # up 59 s: still the same crash loop
+    assert b.exited(59.0) is None  # up 59 s: still the same crash loop
     b = Backoff(max_restarts=3)
     b.exited(1.0), b.exited(1.0)
-    assert b.exited(60.0) == 0.5 and b.streak == 1   # up a minute: a fresh start
-    assert b.total == 3                              # the restarts still count
+    assert b.exited(60.0) == 0.5 and b.streak == 1  # up a minute: a fresh start
+    assert b.total == 3  # the restarts still count
 
 
 def write_crash_profile(tmp_path, port, max_restarts):
@@ -164,15 +185,23 @@ def test_crash_loop_backs_off_gives_up_and_keeps_saying_so(tmp_path):
     the restarts and the down service."""
     port = free_port()
     profile = write_crash_profile(tmp_path, port, max_restarts=4)
-    proc = subprocess.Popen([sys.executable, "-m", "common.cli", "up", str(profile),
-                             "--remind-every", "1"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "common.cli", "up", str(profile), "--remind-every", "1"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     out = Output(proc)
     connect = ("--robot", "backofftest", "--connect", f"tcp/127.0.0.1:{port}")
     try:
         wait_for(lambda: out.has("giving up on it"), timeout_s=60, what=f"give-up\n{out}")
-        wait_for(lambda: out.has("2 of 3 services up; down for good: crashy"), timeout_s=10,
-                 what="the start-up wait to end without it")
+        wait_for(
+            lambda: out.has("2 of 3 services up; down for good: crashy"),
+            timeout_s=10,
+            what="the start-up wait to end without it",
+        )
         for k, delay in enumerate((0.5, 1, 2, 4), start=1):
             assert out.has(f"restarting crashy ({k}/4) in {delay:g} s"), str(out)
         # the recorded restart times: each start waited its delay after the exit report
@@ -180,8 +209,8 @@ def test_crash_loop_backs_off_gives_up_and_keeps_saying_so(tmp_path):
         assert len(exits) == 5 and len(starts) == 4, str(out)
         gaps = [s - e for e, s in zip(exits, starts, strict=False)]
         for gap, delay in zip(gaps, (0.5, 1.0, 2.0, 4.0), strict=True):
-            assert delay - 0.05 <= gap <= delay + 3.0, gaps   # loose above: a shared CPU
-        assert gaps[3] > gaps[0] + 2.0, gaps                  # it really backs off
+            assert delay - 0.05 <= gap <= delay + 3.0, gaps  # loose above: a shared CPU
+        assert gaps[3] > gaps[0] + 2.0, gaps  # it really backs off
 
         def status():
             r = ame("status", *connect)
@@ -201,11 +230,14 @@ def test_crash_loop_backs_off_gives_up_and_keeps_saying_so(tmp_path):
         assert js["launcher"]["down"] == ["crashy"] and "alpha" in js
         # the launcher keeps saying it, and keeps the rest running
         n = out.count("still down: crashy")
-        wait_for(lambda: out.count("still down: crashy") >= n + 2, timeout_s=10,
-                 what="periodic reminders")
+        wait_for(
+            lambda: out.count("still down: crashy") >= n + 2,
+            timeout_s=10,
+            what="periodic reminders",
+        )
         assert proc.poll() is None
         os.kill(proc.pid, signal.SIGINT)
-        assert proc.wait(timeout=20) == 1, str(out)   # a service was lost: not a clean run
+        assert proc.wait(timeout=20) == 1, str(out)  # a service was lost: not a clean run
         assert out.has("all stopped")
     finally:
         if proc.poll() is None:
@@ -220,13 +252,16 @@ def test_only_takes_comma_lists_and_repeats():
     assert parse_only(None) is None
     with pytest.raises(ValueError, match="empty service name"):
         parse_only(["sim,,mapper"])
-    prof = load_profile(resolve_profile_path("local"), only=parse_only(["sim, saliency",
-                                                                       "mapper"]))
+    prof = load_profile(resolve_profile_path("local"), only=parse_only(["sim, saliency", "mapper"]))
     assert [s.name for s in prof.services] == ["router", "sim", "saliency", "mapper"]
     r = ame("up", "local", "--only", "sim,saliency", "--only", "mapper", "--print-commands")
     assert r.returncode == 0, r.stderr
-    assert [json.loads(ln)["name"] for ln in r.stdout.splitlines()] == \
-        ["router", "sim", "saliency", "mapper"]
+    assert [json.loads(ln)["name"] for ln in r.stdout.splitlines()] == [
+        "router",
+        "sim",
+        "saliency",
+        "mapper",
+    ]
 
 
 def test_only_rejects_names_not_in_the_profile():
@@ -237,35 +272,51 @@ def test_only_rejects_names_not_in_the_profile():
 
 
 def service(*args):
-    return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
 
 
 def test_services_name_themselves_in_argument_and_config_errors():
     r = service("services.mapper", "--set", "max_rays=-3")
-    assert r.returncode == 2 and r.stderr.startswith("mapper: config error: mapper.max_rays"), \
+    assert r.returncode == 2 and r.stderr.startswith("mapper: config error: mapper.max_rays"), (
         r.stderr
+    )
     assert "__main__" not in r.stderr
     r = service("services.haptics", "--no-such-flag")
-    assert r.returncode == 2 and "haptics: error: unrecognized arguments: --no-such-flag" in \
-        r.stderr and "__main__" not in r.stderr, r.stderr
+    assert (
+        r.returncode == 2
+        and "haptics: error: unrecognized arguments: --no-such-flag" in r.stderr
+        and "__main__" not in r.stderr
+    ), r.stderr
     assert r.stderr.startswith("usage: haptics ")
 
 
 def test_a_service_that_cannot_reach_zenoh_says_so_without_rust_paths():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    r = service("tests.fixtures.dummy_service", "--name", "lonely", "--mode", "client",
-                "--connect", endpoint)
+    r = service(
+        "tests.fixtures.dummy_service",
+        "--name",
+        "lonely",
+        "--mode",
+        "client",
+        "--connect",
+        endpoint,
+    )
     assert r.returncode == 1, r.stderr
     line = next(ln for ln in r.stderr.splitlines() if "Zenoh" in ln)
-    assert f"lonely: Zenoh failed (connect: {endpoint}): Unable to connect to any of " \
-           f"[{endpoint}]" in line, line
+    assert (
+        f"lonely: Zenoh failed (connect: {endpoint}): Unable to connect to any of "
+        f"[{endpoint}]" in line
+    ), line
     assert ".rs:" not in r.stderr and "cargo" not in r.stderr, r.stderr
 
 
 def test_zenoh_error_text_drops_the_source_location():
-    raw = ("Unable to connect to any of [Single(tcp/127.0.0.1:1)]!  at /root/.cargo/git/"
-           "checkouts/zenoh-9c599d5ef3e0480e/cc83980/zenoh/src/net/runtime/orchestrator.rs:447.")
+    raw = (
+        "Unable to connect to any of [Single(tcp/127.0.0.1:1)]!  at /root/.cargo/git/"
+        "checkouts/zenoh-9c599d5ef3e0480e/cc83980/zenoh/src/net/runtime/orchestrator.rs:447."
+    )
     assert zenoh_error_text(RuntimeError(raw)) == "Unable to connect to any of [tcp/127.0.0.1:1]"
     assert zenoh_error_text(RuntimeError("bad key (at src/key_expr.rs:12)")) == "bad key"
     assert zenoh_error_text(RuntimeError("plain message")) == "plain message"
@@ -290,5 +341,6 @@ def test_shipped_profiles_resolve(name):
     for s in prof.services:
         if s.name != "router":
             module = s.command[s.command.index("-m") + 1]
-            assert (ROOT / module.replace(".", "/")).is_dir() or \
-                (ROOT / (module.replace(".", "/") + ".py")).is_file(), module
+            assert (ROOT / module.replace(".", "/")).is_dir() or (
+                ROOT / (module.replace(".", "/") + ".py")
+            ).is_file(), module

@@ -13,13 +13,27 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _loaded_after_import(module: str) -> set[str]:
     code = f"import sys, {module}; print('\\n'.join(sorted(sys.modules)))"
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                         text=True, timeout=60, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
     return set(out.stdout.split())
 
 
-@pytest.mark.parametrize("module", ["common.keys", "common.geometry", "common.realtime",
-                                    "common.mapquery", "services.mapper.tilegrid"])
+@pytest.mark.parametrize(
+    "module",
+    [
+        "common.keys",
+        "common.geometry",
+        "common.realtime",
+        "common.mapquery",
+        "services.mapper.tilegrid",
+    ],
+)
 def test_pure_modules_import_no_zenoh(module):
     loaded = _loaded_after_import(module)
     assert "zenoh" not in loaded, f"{module} pulls in zenoh"

@@ -8,8 +8,15 @@ import numpy as np
 import pytest
 
 from services.mapper import reference
-from services.mapper.core import (MapperParams, OccupancyMap, OdometryBuffer, Reprojector,
-                                  SeqJoiner, check_transform, slerp)
+from services.mapper.core import (
+    MapperParams,
+    OccupancyMap,
+    OdometryBuffer,
+    Reprojector,
+    SeqJoiner,
+    check_transform,
+    slerp,
+)
 from services.mapper.scene import Box, intrinsics, look_at, render, room
 
 P = MapperParams(resolution_m=0.1, floor_tolerance_m=0.05, max_height_m=1.5)
@@ -24,9 +31,9 @@ def cells_dict(proj):
 
 def test_look_at_is_the_expected_rotation():
     R = T_FWD[:3, :3]
-    assert np.allclose(R @ [0, 0, 1], [1, 0, 0])     # optical axis -> world x
-    assert np.allclose(R @ [1, 0, 0], [0, -1, 0])    # image right -> world -y
-    assert np.allclose(R @ [0, 1, 0], [0, 0, -1])    # image down -> world -z
+    assert np.allclose(R @ [0, 0, 1], [1, 0, 0])  # optical axis -> world x
+    assert np.allclose(R @ [1, 0, 0], [0, -1, 0])  # image right -> world -y
+    assert np.allclose(R @ [0, 1, 0], [0, 0, -1])  # image down -> world -z
 
 
 def test_eq2_hand_computed_pixel():
@@ -46,7 +53,7 @@ def test_eq2_with_translation_and_yaw():
     # yaw 90 deg: optical axis -> world +y; image right -> world +x
     T = look_at((1.0, 2.0, 0.5), math.pi / 2)
     depth = np.zeros((2, 2), np.float32)
-    depth[0, 1] = 2.0            # camera point (0.5, -0.5, 2) -> world (1.5, 4.0, 1.0)
+    depth[0, 1] = 2.0  # camera point (0.5, -0.5, 2) -> world (1.5, 4.0, 1.0)
     proj = Reprojector(P).project(depth, K2, T, np.ones((2, 2), np.float32))
     assert set(cells_dict(proj)) == {(15, 40)}
 
@@ -56,23 +63,24 @@ def test_minimum_saliency_per_cell():
     p = MapperParams(resolution_m=1.0, floor_tolerance_m=0.05, max_height_m=1.5)
     T = look_at((0.5, 0.5, 0.6), 0.0)
     K = (40.0, 40.0, 1.5, 1.5)
-    depth = np.full((4, 4), 1.0, np.float32)          # all points in cell (1, 0)
-    sal = np.array([[0.9, 0.8, 0.7, 0.6], [0.5, 0.4, 0.35, 0.9],
-                    [0.9, 0.9, 0.9, 0.9], [0.9, 0.9, 0.9, 0.9]], np.float32)
+    depth = np.full((4, 4), 1.0, np.float32)  # all points in cell (1, 0)
+    sal = np.array(
+        [[0.9, 0.8, 0.7, 0.6], [0.5, 0.4, 0.35, 0.9], [0.9, 0.9, 0.9, 0.9], [0.9, 0.9, 0.9, 0.9]],
+        np.float32,
+    )
     proj = Reprojector(p).project(depth, K, T, sal)
     assert cells_dict(proj) == pytest.approx({(1, 0): 0.35})
 
 
 def test_height_filter_floor_band_and_robot_height():
-    p = MapperParams(resolution_m=0.1, min_height_m=0.0, floor_tolerance_m=0.05,
-                     max_height_m=1.0)
-    T = look_at((0.0, 0.0, 0.0), 0.0)       # camera on the floor looking along +x
+    p = MapperParams(resolution_m=0.1, min_height_m=0.0, floor_tolerance_m=0.05, max_height_m=1.0)
+    T = look_at((0.0, 0.0, 0.0), 0.0)  # camera on the floor looking along +x
     heights = [-0.2, -0.04, 0.04, 0.06, 0.5, 0.99, 1.01, 2.0]
     depth = np.full((1, 1), 1.0, np.float32)
     rp = Reprojector(p)
     visible, floor = [], []
     for h in heights:
-        Kh = (1.0, 1.0, 0.0, h)       # v = 0 -> camera y = -h -> world z = h
+        Kh = (1.0, 1.0, 0.0, h)  # v = 0 -> camera y = -h -> world z = h
         proj = rp.project(depth, Kh, T, np.full((1, 1), 0.5, np.float32))
         visible.append(len(proj.cells) == 1)
         floor.append(proj.n_floor_points == 1)
@@ -89,8 +97,8 @@ def test_invalid_depth_pixels_are_ignored():
 def test_saliency_resampled_onto_depth_size():
     K = intrinsics(64, 48)
     T = look_at((0.0, 0.0, 0.6), 0.0)
-    depth = np.full((48, 64), 2.0, np.float32)      # a wall 2 m ahead
-    small = np.full((12, 16), 0.25, np.float32)     # a quarter-size saliency map
+    depth = np.full((48, 64), 2.0, np.float32)  # a wall 2 m ahead
+    small = np.full((12, 16), 0.25, np.float32)  # a quarter-size saliency map
     proj = Reprojector(P).project(depth, K, T, small)
     assert len(proj.cells) > 0
     assert np.allclose(proj.saliency, 0.25)
@@ -119,8 +127,8 @@ def test_occluded_cells_are_not_visible():
     W, H = 120, 90
     K = intrinsics(W, H)
     T = look_at((0.0, 0.0, 0.6), 0.0)
-    front = Box((2.0, -1.0, 0.0), (2.2, 1.0, 1.4), 0.2)     # wall taller than the camera
-    behind = Box((3.0, -0.2, 0.0), (3.4, 0.2, 0.5), 0.9)    # salient box behind it
+    front = Box((2.0, -1.0, 0.0), (2.2, 1.0, 1.4), 0.2)  # wall taller than the camera
+    behind = Box((3.0, -0.2, 0.0), (3.4, 0.2, 0.5), 0.9)  # salient box behind it
     depth, sal = render([front, behind], T, K, W, H)
     proj = Reprojector(MapperParams()).project(depth, K, T, sal)
     xs = (proj.cells[:, 0] + 0.5) * 0.02
@@ -179,11 +187,11 @@ def test_odometry_gap_and_extrapolation_limits():
     buf = OdometryBuffer(np.eye(4), max_gap_s=0.1)
     buf.add(0.0, (0.0, 0.0, 0.0), yaw_quat(0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     buf.add(0.5, (0.5, 0.0, 0.0), yaw_quat(0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-    assert buf.base_pose_at(0.25) is None            # gap 0.5 s > 0.1 s
-    assert buf.base_pose_at(-0.1) is None            # before the buffer
-    T = buf.base_pose_at(0.55)                       # extrapolated with the velocity
+    assert buf.base_pose_at(0.25) is None  # gap 0.5 s > 0.1 s
+    assert buf.base_pose_at(-0.1) is None  # before the buffer
+    T = buf.base_pose_at(0.55)  # extrapolated with the velocity
     assert np.allclose(T[:3, 3], (0.55, 0.0, 0.0))
-    assert buf.base_pose_at(0.7) is None             # too far past the newest sample
+    assert buf.base_pose_at(0.7) is None  # too far past the newest sample
 
 
 def test_slerp_midpoint():
@@ -208,9 +216,9 @@ def test_joiner_times_out_and_is_bounded():
     for seq in range(4):
         j.add_frame(seq, seq, float(seq) * 0.1)
     assert j.pending() == (2, 0) and j.evicted == 2
-    frames, sals = j.expire(0.75)                     # seq 2 waited 0.55 s, seq 3 0.45 s
+    frames, sals = j.expire(0.75)  # seq 2 waited 0.55 s, seq 3 0.45 s
     assert frames == [2] and sals == []
-    assert j.add_saliency(2, "late", 0.8) is None     # never paired with a dropped frame
+    assert j.add_saliency(2, "late", 0.8) is None  # never paired with a dropped frame
 
 
 # ---------------------------------------------------------------------- occupancy
@@ -233,11 +241,11 @@ def test_occupancy_marks_obstacles_floor_and_leaves_hidden_unknown():
     depth, sal = render([box], T, K, W, H)
     occ = occupancy_after([(depth, K, T, sal)] * 3)
     _, g = occ.window(-1, -2, 5, 2)
-    at = lambda x, y: g[int((y + 2) / 0.02), int((x + 1) / 0.02)]   # noqa: E731
-    assert at(2.01, 0.0) == 100          # front face of the box
-    assert at(1.5, 0.0) == 0             # floor in front of it
-    assert at(2.9, 0.0) == -1            # floor hidden behind the box
-    assert at(-0.5, 0.0) == -1           # behind the camera
+    at = lambda x, y: g[int((y + 2) / 0.02), int((x + 1) / 0.02)]  # noqa: E731
+    assert at(2.01, 0.0) == 100  # front face of the box
+    assert at(1.5, 0.0) == 0  # floor in front of it
+    assert at(2.9, 0.0) == -1  # floor hidden behind the box
+    assert at(-0.5, 0.0) == -1  # behind the camera
 
 
 def test_rays_clear_free_space_and_stop_at_obstacles():
@@ -251,8 +259,8 @@ def test_rays_clear_free_space_and_stop_at_obstacles():
     occ = occupancy_after([(depth, K, T, sal)] * 2, p)
     _, g = occ.window(0, -0.1, 3.1, 0.1)
     row = g[g.shape[0] // 2]
-    assert (row[5:140] == 0).all()                   # cleared by rays
-    assert (row[150:] == 100).any()                  # the wall face
+    assert (row[5:140] == 0).all()  # cleared by rays
+    assert (row[150:] == 100).any()  # the wall face
     assert (row[:150] != 100).all()
 
 

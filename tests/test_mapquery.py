@@ -11,7 +11,7 @@ import pytest
 from common.mapquery import JSON_ENCODING, MapQueryError, answer_map_query
 from common.schema import ENCODING, AttentivenessMap, OccupancyGrid
 
-DATA = np.arange(12, dtype=np.float32).reshape(3, 4) / 20.0    # rows along y, 4 x 3 cells
+DATA = np.arange(12, dtype=np.float32).reshape(3, 4) / 20.0  # rows along y, 4 x 3 cells
 
 
 def bounds(q):
@@ -45,22 +45,26 @@ def test_point_as_json_and_no_stamp_yet():
     assert body["stamp"] is None and body["value"] == pytest.approx(float(DATA[1, 2]))
     assert body["origin"] == [2.0, 1.0] and body["width"] == body["height"] == 1
     payload, _ = ask("x=2;y=1", stamp=None)
-    assert AttentivenessMap.decode(payload).stamp == 0.0        # msgpack: 0.0 before any
+    assert AttentivenessMap.decode(payload).stamp == 0.0  # msgpack: 0.0 before any
 
 
 def test_occupancy_point_value_is_an_int():
     occ = np.full((3, 4), 100, np.int8)
-    text, _ = answer_map_query("x=0;y=0;format=json", OccupancyGrid, 1.0, 10, bounds,
-                               lambda *_b: (occ[:1, :1], 1.0))
+    text, _ = answer_map_query(
+        "x=0;y=0;format=json", OccupancyGrid, 1.0, 10, bounds, lambda *_b: (occ[:1, :1], 1.0)
+    )
     value = json.loads(text)["value"]
     assert value == 100 and isinstance(value, int)
 
 
-@pytest.mark.parametrize("params, match", [
-    ("x0=1;y0=1", "bad parameters: a window needs"),
-    ("nope=1", "bad parameters: unknown parameter"),
-    ("x=1;y=nan", "bad parameters"),
-])
+@pytest.mark.parametrize(
+    "params, match",
+    [
+        ("x0=1;y0=1", "bad parameters: a window needs"),
+        ("nope=1", "bad parameters: unknown parameter"),
+        ("x=1;y=nan", "bad parameters"),
+    ],
+)
 def test_malformed_queries_are_errors(params, match):
     with pytest.raises(MapQueryError, match=match):
         ask(params)

@@ -8,9 +8,15 @@ import os
 import numpy as np
 import pytest
 
-from services.memory.core import (AttentivenessMemory, MemoryParams,
-                                  SnapshotError, StaleUpdateError, attention_rate, decay,
-                                  encode)
+from services.memory.core import (
+    AttentivenessMemory,
+    MemoryParams,
+    SnapshotError,
+    StaleUpdateError,
+    attention_rate,
+    decay,
+    encode,
+)
 from services.memory.reference import EagerMemory
 
 C = [[0, 0], [1, 0], [2, 0]]
@@ -43,18 +49,18 @@ def test_eq4_encoding_hand_computed():
 
 def test_eq5_decay_hand_computed():
     assert decay(np.array([0.5]), 0.04, 1.0) == pytest.approx([0.48])
-    assert decay(np.array([0.5]), 0.04, 10.0) == pytest.approx([0.5 * 0.96 ** 10])
-    assert decay(np.array([0.5]), 0.04, 0.5) == pytest.approx([0.5 * 0.96 ** 0.5])
+    assert decay(np.array([0.5]), 0.04, 10.0) == pytest.approx([0.5 * 0.96**10])
+    assert decay(np.array([0.5]), 0.04, 0.5) == pytest.approx([0.5 * 0.96**0.5])
     assert decay(np.array([0.5]), 1.0, 1.0) == pytest.approx([0.0])
 
 
 def test_update_applies_eq3_to_eq5_per_step():
     m = mem(encoding_scale=1.0, resolution_m=1.0)
-    m.update(0.0, C, [0.2, 0.3, 0.5])          # r = s (sum 1), c = 1: m = r
+    m.update(0.0, C, [0.2, 0.3, 0.5])  # r = s (sum 1), c = 1: m = r
     assert m.values_at_cells([0, 1, 2], [0, 0, 0]) == pytest.approx([0.2, 0.3, 0.5])
-    m.update(0.1, [[0, 0]], [0.4])             # r = 1 -> m = 1; others decay by 0.96
+    m.update(0.1, [[0, 0]], [0.4])  # r = 1 -> m = 1; others decay by 0.96
     assert m.values_at_cells([0, 1, 2], [0, 0, 0]) == pytest.approx([1.0, 0.288, 0.48])
-    m.update(0.2, [[1, 0], [2, 0]], [0.0, 0.0])   # zero saliency: r = 0, keep; (0,0) decays
+    m.update(0.2, [[1, 0], [2, 0]], [0.0, 0.0])  # zero saliency: r = 0, keep; (0,0) decays
     assert m.values_at_cells([0, 1, 2], [0, 0, 0]) == pytest.approx([0.96, 0.288, 0.48])
 
 
@@ -71,8 +77,8 @@ def test_values_stay_in_unit_interval():
 
 def test_encoding_interval_is_capped_after_a_pause():
     m = mem(encoding_scale=1.0, resolution_m=1.0, max_encode_dt_s=0.1)
-    m.update(0.0, [[0, 0], [1, 0]], [0.5, 0.5])      # r = 0.5: m = 0.5
-    m.update(5.0, [[0, 0], [1, 0]], [0.5, 0.5])      # encodes one step only: 0.75
+    m.update(0.0, [[0, 0], [1, 0]], [0.5, 0.5])  # r = 0.5: m = 0.5
+    m.update(5.0, [[0, 0], [1, 0]], [0.5, 0.5])  # encodes one step only: 0.75
     assert m.value_at(0.5, 0.5) == pytest.approx(0.75)
 
 
@@ -94,8 +100,8 @@ def test_lazy_equals_eager_over_random_sequences(seed):
         lazy.update(t, cells, sal)
         eager.update(t, cells, sal)
     got = lazy.window_cells(0, 0, 60, 40)
-    assert np.abs(got - eager.m).max() < 1e-5      # float32 storage
-    assert eager.m.max() > 0.5                      # the sequence did encode something
+    assert np.abs(got - eager.m).max() < 1e-5  # float32 storage
+    assert eager.m.max() > 0.5  # the sequence did encode something
 
 
 def scene_at(t):
@@ -143,16 +149,16 @@ def test_map_grows_sparsely_in_every_direction():
     m = mem()
     m.update(0.0, [[0, 0]], [1.0])
     n0 = m.n_tiles
-    m.update(0.1, [[-20000, 10000], [20000, -10000]], [1.0, 1.0])   # 800 m apart at 2 cm
+    m.update(0.1, [[-20000, 10000], [20000, -10000]], [1.0, 1.0])  # 800 m apart at 2 cm
     assert m.n_tiles == n0 + 2
     assert m.value_at(-400.0 + 0.01, 200.0 + 0.01) == pytest.approx(1.0)
     assert m.value_at(0.01, 0.01) == pytest.approx(0.96)
-    assert m.value_at(500.0, 500.0) == 0.0                    # never seen
+    assert m.value_at(500.0, 500.0) == 0.0  # never seen
 
 
 def test_window_and_point_queries_agree():
     m = mem(resolution_m=0.5)
-    m.update(0.0, [[2, 3], [-1, -1]], [0.5, 0.5])             # r c = 25 -> 1
+    m.update(0.0, [[2, 3], [-1, -1]], [0.5, 0.5])  # r c = 25 -> 1
     origin, w = m.window(-1.0, -1.0, 2.0, 2.0)
     assert origin == (-1.0, -1.0) and w.shape == (6, 6)
     assert w[5, 4] == pytest.approx(1.0) and w[1, 1] == pytest.approx(1.0)
@@ -166,7 +172,7 @@ def test_extent_limit_is_an_error_and_keeps_the_map():
     m = mem(max_extent_m=100.0)
     m.update(0.0, [[0, 0]], [1.0])
     with pytest.raises(ValueError, match="span"):
-        m.update(0.1, [[0, 0], [10 ** 7, 0]], [1.0, 1.0])
+        m.update(0.1, [[0, 0], [10**7, 0]], [1.0, 1.0])
     assert m.value_at(0.01, 0.01) == pytest.approx(1.0)
     assert m.t_map == 0.0
 
@@ -174,15 +180,18 @@ def test_extent_limit_is_an_error_and_keeps_the_map():
 # ---------------------------------------------------------------------- bad input
 
 
-@pytest.mark.parametrize("cells,sal,match", [
-    ([[0, 0], [1, 0]], [np.nan, 0.5], "NaN"),
-    ([[0, 0], [1, 0]], [np.inf, 0.5], "NaN or inf"),
-    ([[0, 0], [1, 0]], [-0.1, 0.5], r"\[0, 1\]"),
-    ([[0, 0], [1, 0]], [1.5, 0.5], r"\[0, 1\]"),
-    ([[0, 0], [1, 0]], [0.5], "shape"),
-    ([0, 0, 1, 0], [0.5, 0.5], "shape"),
-    ([[0.5, 0.0]], [0.5], "integers"),
-])
+@pytest.mark.parametrize(
+    "cells,sal,match",
+    [
+        ([[0, 0], [1, 0]], [np.nan, 0.5], "NaN"),
+        ([[0, 0], [1, 0]], [np.inf, 0.5], "NaN or inf"),
+        ([[0, 0], [1, 0]], [-0.1, 0.5], r"\[0, 1\]"),
+        ([[0, 0], [1, 0]], [1.5, 0.5], r"\[0, 1\]"),
+        ([[0, 0], [1, 0]], [0.5], "shape"),
+        ([0, 0, 1, 0], [0.5, 0.5], "shape"),
+        ([[0.5, 0.0]], [0.5], "integers"),
+    ],
+)
 def test_bad_updates_raise_and_keep_the_map(cells, sal, match):
     m = mem()
     m.update(0.0, [[3, 3]], [0.4])
@@ -199,7 +208,7 @@ def test_stale_update_rejected_and_rebase():
         m.update(9.9, [[0, 0]], [1.0])
     m.update(10.5, [], [])
     v = m.value_at(0.01, 0.01)
-    m.rebase_time(0.0)                      # source clock restarted at 0
+    m.rebase_time(0.0)  # source clock restarted at 0
     assert m.t_map == 0.0 and m.value_at(0.01, 0.01) == pytest.approx(v)
     m.update(0.1, [], [])
     assert m.value_at(0.01, 0.01) == pytest.approx(v * 0.96)
@@ -223,7 +232,7 @@ def test_snapshot_round_trip(tmp_path):
     a.update(1.0, [[0, 0], [-70, 40]], [0.3, 0.6])
     a.update(1.3, [[5, 5]], [0.6])
     a.save_snapshot(path)
-    assert sorted(os.listdir(tmp_path)) == ["att.snapshot"]       # no temporary left
+    assert sorted(os.listdir(tmp_path)) == ["att.snapshot"]  # no temporary left
     b = mem()
     b.load_snapshot(path)
     assert b.t_map == a.t_map

@@ -10,7 +10,7 @@ from services.mapper.tilegrid import TileGrid, window_to_cells
 
 
 def grid():
-    return TileGrid({"v": (np.float32, 0.0)}, tile_shift=2)     # 4 x 4 cell tiles
+    return TileGrid({"v": (np.float32, 0.0)}, tile_shift=2)  # 4 x 4 cell tiles
 
 
 def test_lookup_creates_tiles_for_any_sign_and_reads_back():
@@ -19,7 +19,7 @@ def test_lookup_creates_tiles_for_any_sign_and_reads_back():
     j = np.array([0, 3, -4, -1, 7, -1000])
     flat = g.lookup(i, j, create=True)
     assert len(set(flat.tolist())) == 6
-    assert g.n_tiles == 5             # (0,0) holds the first two cells
+    assert g.n_tiles == 5  # (0,0) holds the first two cells
     g.flat("v")[flat] = np.arange(6)
     assert g.flat("v")[g.lookup(i, j, create=False)] == pytest.approx(np.arange(6))
     assert (g.lookup(np.array([50]), np.array([50]), create=False) == -1).all()
@@ -40,7 +40,7 @@ def test_directory_grows_and_keeps_content():
     cells = []
     for k in range(200):
         i, j = (k * 37) % 500 - 250, (k * 91) % 300 - 150
-        idx = g.lookup(np.array([i]), np.array([j]), create=True)   # may grow the pools
+        idx = g.lookup(np.array([i]), np.array([j]), create=True)  # may grow the pools
         g.flat("v")[idx] = k + 1
         cells.append((i, j, k + 1))
     for i, j, v in cells:
@@ -54,8 +54,9 @@ def test_export_load_round_trip_and_validation():
     state = g.export()
     h = grid()
     h.load(state["tile_keys"], {"v": state["field_v"]})
-    assert h.flat("v")[h.lookup(np.array([1, 100]), np.array([1, -100]), False)] == \
-        pytest.approx([0.5, 0.25])
+    assert h.flat("v")[h.lookup(np.array([1, 100]), np.array([1, -100]), False)] == pytest.approx(
+        [0.5, 0.25]
+    )
     with pytest.raises(ValueError, match="shape"):
         h.load(state["tile_keys"], {"v": state["field_v"][:1]})
     with pytest.raises(ValueError, match="duplicate"):
@@ -70,10 +71,16 @@ def test_window_to_cells():
         window_to_cells(1.0, 0.0, 0.0, 1.0, 0.5)
 
 
-@pytest.mark.parametrize("text,kind", [
-    ("", "whole"), ("format=json", "whole"), ("x=1;y=-2", "point"),
-    ("x0=0;y0=0;x1=1.5;y1=2", "window"), ("_time=[now(-1s)..];x=0;y=0", "point"),
-])
+@pytest.mark.parametrize(
+    "text,kind",
+    [
+        ("", "whole"),
+        ("format=json", "whole"),
+        ("x=1;y=-2", "point"),
+        ("x0=0;y0=0;x1=1.5;y1=2", "window"),
+        ("_time=[now(-1s)..];x=0;y=0", "point"),
+    ],
+)
 def test_query_parameters_accepted(text, kind):
     assert parse_map_query(text).kind == kind
 
@@ -83,12 +90,22 @@ def test_query_parameter_values():
     assert q.window == (-1.0, -2.0, 3.0, 4.0) and q.fmt == "json"
 
 
-@pytest.mark.parametrize("text,match", [
-    ("x=1", "both x and y"), ("x0=1;y0=1;x1=2", "missing"), ("x0=2;y0=0;x1=1;y1=1", "x0 < x1"),
-    ("x=one;y=2", "not a number"), ("x=nan;y=0", "finite"), ("x=1e300;y=0", "finite"),
-    ("x=1;y=1;x0=0;y0=0;x1=1;y1=1", "not both"), ("z=1", "unknown"), ("x=1;x=2;y=0", "twice"),
-    ("format=xml", "format"), ("x;y=1", "needs a value"),
-])
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ("x=1", "both x and y"),
+        ("x0=1;y0=1;x1=2", "missing"),
+        ("x0=2;y0=0;x1=1;y1=1", "x0 < x1"),
+        ("x=one;y=2", "not a number"),
+        ("x=nan;y=0", "finite"),
+        ("x=1e300;y=0", "finite"),
+        ("x=1;y=1;x0=0;y0=0;x1=1;y1=1", "not both"),
+        ("z=1", "unknown"),
+        ("x=1;x=2;y=0", "twice"),
+        ("format=xml", "format"),
+        ("x;y=1", "needs a value"),
+    ],
+)
 def test_malformed_query_parameters_have_clear_errors(text, match):
     with pytest.raises(ValueError, match=match):
         parse_map_query(text)

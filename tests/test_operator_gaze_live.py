@@ -58,37 +58,57 @@ def test_simulated_gaze_drives_the_eyetracker(zenoh_router, zsession, world):
     f, odo, desc = world
     s = zsession("peer")
     sim_cfg = s.declare_queryable(
-        K.config("sim"), lambda q: q.reply(K.config("sim"),
-                                           msgpack.packb({"sim": {"env": desc}})))
+        K.config("sim"), lambda q: q.reply(K.config("sim"), msgpack.packb({"sim": {"env": desc}}))
+    )
     gaze = Collector(s, K.operator_gaze, GazePoint)
     maps = Collector(s, K.saliency, SaliencyMap)
-    device = start_service_thread(OperatorDeviceNode, DeviceConfig(), zenoh_router, subject=2,
-                                  gaze=True, gaze_rate_hz=60.0)
-    tracker = start_service_thread(EyetrackerNode, EyetrackerConfig(source="operator"),
-                                   zenoh_router)
+    device = start_service_thread(
+        OperatorDeviceNode, DeviceConfig(), zenoh_router, subject=2, gaze=True, gaze_rate_hz=60.0
+    )
+    tracker = start_service_thread(
+        EyetrackerNode, EyetrackerConfig(source="operator"), zenoh_router
+    )
     stop = threading.Event()
 
     def feed():
         t0, seq = time.monotonic(), 0
         while not stop.is_set():
-            t = 10.0 + time.monotonic() - t0           # sim time
+            t = 10.0 + time.monotonic() - t0  # sim time
             seq += 1
-            s.put(K.odom, Odometry(stamp=t, seq=seq, position=tuple(odo.position),
-                                   orientation=tuple(odo.orientation),
-                                   linear_velocity=(0.0, 0.0, 0.0),
-                                   angular_velocity=(0.0, 0.0, 0.0)).encode())
+            s.put(
+                K.odom,
+                Odometry(
+                    stamp=t,
+                    seq=seq,
+                    position=tuple(odo.position),
+                    orientation=tuple(odo.orientation),
+                    linear_velocity=(0.0, 0.0, 0.0),
+                    angular_velocity=(0.0, 0.0, 0.0),
+                ).encode(),
+            )
             if seq % 5 == 0:
-                s.put(K.camera_rgbd, RgbdFrame(stamp=t, seq=seq // 5, width=f.rgb.shape[1],
-                                               height=f.rgb.shape[0], K=tuple(f.K), rgb=f.rgb,
-                                               depth=f.depth,
-                                               T_world_camera=f.T_world_camera).encode())
+                s.put(
+                    K.camera_rgbd,
+                    RgbdFrame(
+                        stamp=t,
+                        seq=seq // 5,
+                        width=f.rgb.shape[1],
+                        height=f.rgb.shape[0],
+                        K=tuple(f.K),
+                        rgb=f.rgb,
+                        depth=f.depth,
+                        T_world_camera=f.T_world_camera,
+                    ).encode(),
+                )
             stop.wait(0.02)
 
     feeder = threading.Thread(target=feed, daemon=True)
     feeder.start()
     try:
-        assert wait_for(lambda: len(gaze.all()) >= 60 and len(maps.all()) >= 10,
-                        timeout_s=20.0), (len(gaze.all()), len(maps.all()))
+        assert wait_for(lambda: len(gaze.all()) >= 60 and len(maps.all()) >= 10, timeout_s=20.0), (
+            len(gaze.all()),
+            len(maps.all()),
+        )
     finally:
         stop.set()
         feeder.join(timeout=2.0)
@@ -98,7 +118,7 @@ def test_simulated_gaze_drives_the_eyetracker(zenoh_router, zsession, world):
     points = [g for g in gaze.all() if g.on_surface]
     assert len(points) > 30
     assert all(0.0 <= g.x <= 1.0 and 0.0 <= g.y <= 1.0 for g in points)
-    assert len({(round(g.x, 3), round(g.y, 3)) for g in points}) > 3     # it moves its eyes
+    assert len({(round(g.x, 3), round(g.y, 3)) for g in points}) > 3  # it moves its eyes
     # every map is a fovea around a gaze point the operator published
     w, h = f.rgb.shape[1], f.rgb.shape[0]
     uvs = np.array([gaze_pixel(g.x, g.y, w, h) for g in points])

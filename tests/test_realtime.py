@@ -35,14 +35,14 @@ def test_ticks_at_absolute_deadlines_and_survives_a_raising_tick(clock):
 
     def tick(now):
         starts.append(now)
-        clock.t += 0.003                    # each tick costs 3 ms of a 10 ms period
+        clock.t += 0.003  # each tick costs 3 ms of a 10 ms period
         if len(starts) == 3:
             raise RuntimeError("one bad tick")
         if len(starts) == 6:
             stop.set()
 
     run_fixed_rate(0.01, tick, stop, on_error=errors.append, wait=clock.sleep)
-    np.testing.assert_allclose(np.diff(starts), 0.01)          # no drift from the tick cost
+    np.testing.assert_allclose(np.diff(starts), 0.01)  # no drift from the tick cost
     assert len(starts) == 6 and [str(e) for e in errors] == ["one bad tick"]
 
 
@@ -52,14 +52,20 @@ def test_a_stall_resynchronises_instead_of_bursting(clock):
     def tick(now):
         starts.append(now)
         if len(starts) == 2:
-            clock.t += 1.0                  # a 1 s stall: 100 periods behind
+            clock.t += 1.0  # a 1 s stall: 100 periods behind
         if len(starts) == 5:
             stop.set()
 
-    run_fixed_rate(0.01, tick, stop, on_error=pytest.fail, wait=clock.sleep,
-                   on_resync=lambda: resyncs.append(clock.t))
+    run_fixed_rate(
+        0.01,
+        tick,
+        stop,
+        on_error=pytest.fail,
+        wait=clock.sleep,
+        on_resync=lambda: resyncs.append(clock.t),
+    )
     assert len(resyncs) == 1
-    np.testing.assert_allclose(np.diff(starts[2:]), 0.01)     # back to the rate, no burst
+    np.testing.assert_allclose(np.diff(starts[2:]), 0.01)  # back to the rate, no burst
 
 
 def test_small_lag_is_caught_up_not_resynchronised(clock):
@@ -68,14 +74,20 @@ def test_small_lag_is_caught_up_not_resynchronised(clock):
     def tick(now):
         starts.append(now)
         if len(starts) == 2:
-            clock.t += 0.035                # 3.5 periods late: within max_lag_periods 20
+            clock.t += 0.035  # 3.5 periods late: within max_lag_periods 20
         if len(starts) == 8:
             stop.set()
 
-    run_fixed_rate(0.01, tick, stop, on_error=pytest.fail, wait=clock.sleep,
-                   on_resync=lambda: resyncs.append(1))
+    run_fixed_rate(
+        0.01,
+        tick,
+        stop,
+        on_error=pytest.fail,
+        wait=clock.sleep,
+        on_resync=lambda: resyncs.append(1),
+    )
     assert not resyncs
-    assert starts[-1] == pytest.approx(starts[0] + 0.07)       # the deadlines held
+    assert starts[-1] == pytest.approx(starts[0] + 0.07)  # the deadlines held
 
 
 def test_refuses_a_bad_period():

@@ -20,16 +20,36 @@ KEYS = Keys("rec")
 
 
 def odom(seq):
-    return Odometry(100.0 + seq * 0.005, seq, (seq * 0.01, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
-                    (0.2, 0.0, 0.0), (0.0, 0.0, 0.0))
+    return Odometry(
+        100.0 + seq * 0.005,
+        seq,
+        (seq * 0.01, 0.0, 0.0),
+        (1.0, 0.0, 0.0, 0.0),
+        (0.2, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+    )
 
 
 def test_record_then_replay(zenoh_router, zsession, tmp_path):
     out = tmp_path / "run.mcap"
-    rec = subprocess.Popen([sys.executable, "-m", "common.cli", "record", str(out),
-                            "--robot", "rec", "--connect", zenoh_router], cwd=ROOT,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                           start_new_session=True)
+    rec = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "common.cli",
+            "record",
+            str(out),
+            "--robot",
+            "rec",
+            "--connect",
+            zenoh_router,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
         s = zsession()
         pub = s.declare_publisher(KEYS.odom)
@@ -53,11 +73,26 @@ def test_record_then_replay(zenoh_router, zsession, tmp_path):
 
     got = []
     sub_session = zsession()
-    sub = sub_session.declare_subscriber(KEYS.odom,
-                                         lambda smp: got.append(smp.payload.to_bytes()))
-    rp = subprocess.run([sys.executable, "-m", "common.cli", "replay", str(out), "--rate", "0",
-                         "--only", "odom", "--connect", zenoh_router], cwd=ROOT,
-                        capture_output=True, text=True, timeout=30)
+    sub = sub_session.declare_subscriber(KEYS.odom, lambda smp: got.append(smp.payload.to_bytes()))
+    rp = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "common.cli",
+            "replay",
+            str(out),
+            "--rate",
+            "0",
+            "--only",
+            "odom",
+            "--connect",
+            zenoh_router,
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert rp.returncode == 0, rp.stderr
     assert "50 messages sent" in rp.stderr
     wait_for(lambda: len(got) == 50, what="replayed odometry")
@@ -66,6 +101,11 @@ def test_record_then_replay(zenoh_router, zsession, tmp_path):
 
 
 def test_replay_of_missing_file_is_a_clear_error(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "common.cli", "replay", str(tmp_path / "x.mcap")],
-                       cwd=ROOT, capture_output=True, text=True, timeout=30)
+    r = subprocess.run(
+        [sys.executable, "-m", "common.cli", "replay", str(tmp_path / "x.mcap")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert r.returncode == 2 and "does not exist" in r.stderr

@@ -46,8 +46,9 @@ class Pipeline:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.snapshot = tmp_path / "memory.snapshot"
-        profile = pipeline_profile(tmp_path, self.robot, self.port, self.snapshot,
-                                   services, light, extra)
+        profile = pipeline_profile(
+            tmp_path, self.robot, self.port, self.snapshot, services, light, extra
+        )
         self.services = tuple(services)
         self.up = Up(profile, ready_timeout_s=READY_S)
         self.session = None
@@ -56,8 +57,12 @@ class Pipeline:
     def start(self) -> "Pipeline":
         n = len(self.services) + 1
         try:
-            wait_for(lambda: self.up.has(f"all {n} services up"), READY_S, period_s=0.2,
-                     what="pipeline ready")
+            wait_for(
+                lambda: self.up.has(f"all {n} services up"),
+                READY_S,
+                period_s=0.2,
+                what="pipeline ready",
+            )
         except TimeoutError as exc:
             raise AssertionError(f"{exc}\n{self.up}") from None
         self.session = zenoh.open(client_config(self.endpoint, mode="peer"))
@@ -65,8 +70,18 @@ class Pipeline:
         return self
 
     def status(self, timeout_s: float = 3.0) -> dict:
-        return ame_json("status", "--robot", self.robot, "--connect", self.endpoint,
-                        "--timeout", str(timeout_s)) or {}
+        return (
+            ame_json(
+                "status",
+                "--robot",
+                self.robot,
+                "--connect",
+                self.endpoint,
+                "--timeout",
+                str(timeout_s),
+            )
+            or {}
+        )
 
     def alive(self) -> set[str]:
         keys = f"ame/{self.robot}/alive/*"
@@ -117,8 +132,9 @@ def _others_survive(p: Pipeline, victim: str, before: dict[str, int]) -> None:
         if name == victim:
             continue
         now[name] = pid
-        assert psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE, \
+        assert psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE, (
             f"{name} died when {victim} was killed\n{p.up}"
+        )
 
 
 def _kill(p: Pipeline, victim: str) -> float:
@@ -126,15 +142,17 @@ def _kill(p: Pipeline, victim: str) -> float:
     n_exit = p.up.count(f"{victim} exited with code -9")
     os.kill(pid, 9)
     t_kill = time.monotonic()
-    wait_for(lambda: p.up.count(f"{victim} exited with code -9") > n_exit, 10,
-             what=f"launcher reports {victim} killed")
+    wait_for(
+        lambda: p.up.count(f"{victim} exited with code -9") > n_exit,
+        10,
+        what=f"launcher reports {victim} killed",
+    )
     wait_for(lambda: p.up.has(f"restarting {victim} ("), 10, what=f"{victim} restarted")
     return t_kill
 
 
 def _sim_stale_steps(p: Pipeline) -> int:
-    return p.status().get("sim", {}).get("counters", {}).get("custom", {}) \
-        .get("cmd_stale_steps", 0)
+    return p.status().get("sim", {}).get("counters", {}).get("custom", {}).get("cmd_stale_steps", 0)
 
 
 def test_kill_each_service_in_turn(pipeline_factory):
@@ -143,8 +161,10 @@ def test_kill_each_service_in_turn(pipeline_factory):
     try:
         _kill_each(p)
     except (AssertionError, TimeoutError, LookupError) as exc:
-        raise AssertionError(f"{exc}\nlast force: {p.watch.last('haptics/force')}\n"
-                             f"last cmd_vel: {p.watch.last('cmd_vel')}\n{p.up}") from None
+        raise AssertionError(
+            f"{exc}\nlast force: {p.watch.last('haptics/force')}\n"
+            f"last cmd_vel: {p.watch.last('cmd_vel')}\n{p.up}"
+        ) from None
     assert p.close() == 0
 
 
@@ -152,8 +172,12 @@ def _kill_each(p: Pipeline) -> None:
     w = p.watch
     # the live pipeline: a moving robot, AMGPF with a fresh attentiveness map
     w.wait("cmd_vel", is_moving_cmd, 60, what="cmd_vel moving")
-    w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is True, 60,
-           what="force using attentiveness")
+    w.wait(
+        "haptics/force",
+        lambda m: m.get("attentiveness_ok") is True,
+        60,
+        what="force using attentiveness",
+    )
     wait_for(lambda: p.snapshot.exists(), 20, what="memory snapshot")
     survived = []
 
@@ -164,44 +188,71 @@ def _kill_each(p: Pipeline) -> None:
             # freeze it first: attentiveness goes missing for as long as we like
             t_stop = time.monotonic()
             os.kill(before["memory"], signal.SIGSTOP)
-            t = w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is False, 10,
-                       t_stop, "GPF fallback without attentiveness")
+            t = w.wait(
+                "haptics/force",
+                lambda m: m.get("attentiveness_ok") is False,
+                10,
+                t_stop,
+                "GPF fallback without attentiveness",
+            )
             w.wait("haptics/force", lambda m: True, 5, t + 0.5, "forces during the outage")
         if victim == "device":
             # a warm restart can be back within the sim's 0.3 s cmd_vel threshold, so
             # freeze the device first: cmd_vel falls silent for as long as we like
             stale0 = _sim_stale_steps(p)
             os.kill(before["device"], signal.SIGSTOP)
-            wait_for(lambda s0=stale0: _sim_stale_steps(p) > s0, 20,
-                     what="sim zeroes its target without cmd_vel")
+            wait_for(
+                lambda s0=stale0: _sim_stale_steps(p) > s0,
+                20,
+                what="sim zeroes its target without cmd_vel",
+            )
         t0 = _kill(p, victim)
         _others_survive(p, victim, before)
         detail = ""
         if victim == "memory":
-            fallback = [m for m in w.since("haptics/force", t)
-                        if m.get("attentiveness_ok") is False]
+            fallback = [
+                m for m in w.since("haptics/force", t) if m.get("attentiveness_ok") is False
+            ]
             assert fallback and all("force_gpf" in m for m in fallback)
             for m in fallback:  # m = 0 everywhere: AMGPF is plain GPF
                 assert m["force"] == pytest.approx(m["force_gpf"], abs=1e-9), m
-            tiles = wait_for(lambda: (p.status().get("memory") or {}).get("counters", {})
-                             .get("custom", {}).get("snapshot_restored_tiles"), 60,
-                             what="memory restored its snapshot")
+            tiles = wait_for(
+                lambda: (
+                    (p.status().get("memory") or {})
+                    .get("counters", {})
+                    .get("custom", {})
+                    .get("snapshot_restored_tiles")
+                ),
+                60,
+                what="memory restored its snapshot",
+            )
             assert tiles > 0
-            w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is True, 60, t,
-                   "attentiveness back")
+            w.wait(
+                "haptics/force",
+                lambda m: m.get("attentiveness_ok") is True,
+                60,
+                t,
+                "attentiveness back",
+            )
             n_obs = max(m.get("n_obstacles", 0) for m in fallback)
-            detail = (f"frozen: GPF after {t - t_stop:.2f} s ({len(fallback)} forces = GPF, up "
-                      f"to {n_obs} obstacle cells); killed: restored {tiles} tiles")
+            detail = (
+                f"frozen: GPF after {t - t_stop:.2f} s ({len(fallback)} forces = GPF, up "
+                f"to {n_obs} obstacle cells); killed: restored {tiles} tiles"
+            )
         elif victim == "sim":
-            t = w.wait("haptics/force", lambda m: m.get("status") == "stale_odom", 10, t0,
-                       "stale_odom force")
+            t = w.wait(
+                "haptics/force",
+                lambda m: m.get("status") == "stale_odom",
+                10,
+                t0,
+                "stale_odom force",
+            )
             tz = w.wait("cmd_vel", is_zero_cmd, 10, t0, "cmd_vel zero without odometry")
             assert w.since("haptics/force", t)[0]["force"] == [0.0, 0.0]
             w.wait("cmd_vel", is_moving_cmd, 90, tz, "cmd_vel moving again")
             detail = f"stale_odom after {t - t0:.2f} s, cmd_vel 0 after {tz - t0:.2f} s"
         elif victim in ("saliency", "mapper"):
-            t = w.wait("map/attentiveness", lambda m: True, 10, t0 + 0.2,
-                       "memory keeps publishing")
+            t = w.wait("map/attentiveness", lambda m: True, 10, t0 + 0.2, "memory keeps publishing")
             detail = "memory kept publishing (decaying) meanwhile"
         elif victim == "haptics":
             tz = w.wait("cmd_vel", is_zero_cmd, 10, t0, "cmd_vel zero without force")
@@ -221,8 +272,13 @@ def _kill_each(p: Pipeline) -> None:
     # the pipeline recovered: moving again with attentiveness
     t_end = time.monotonic()
     w.wait("cmd_vel", is_moving_cmd, 60, t_end - 1.0, what="final cmd_vel moving")
-    w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is True, 60, t_end - 1.0,
-           what="final attentiveness")
+    w.wait(
+        "haptics/force",
+        lambda m: m.get("attentiveness_ok") is True,
+        60,
+        t_end - 1.0,
+        what="final attentiveness",
+    )
     report(f"kill -9: {len(survived)} faults survived", survived)
 
 
@@ -233,11 +289,18 @@ def test_every_malformed_payload_is_invalid_by_the_schema():
     """The fuzz corpus itself: the decoder rejects every payload with SchemaError only."""
     from common import schema as S
 
-    cls = {"camera/rgbd": S.RgbdFrame, "odom": S.Odometry, "saliency": S.SaliencyMap,
-           "map/visible": S.VisibleCells, "map/occupancy": S.OccupancyGrid,
-           "map/attentiveness": S.AttentivenessMap, "haptics/mode": S.HapticModeCommand,
-           "haptics/force": S.HapticForce, "cmd_vel": S.VelocityCommand,
-           "sim/control": S.SimCommand}
+    cls = {
+        "camera/rgbd": S.RgbdFrame,
+        "odom": S.Odometry,
+        "saliency": S.SaliencyMap,
+        "map/visible": S.VisibleCells,
+        "map/occupancy": S.OccupancyGrid,
+        "map/attentiveness": S.AttentivenessMap,
+        "haptics/mode": S.HapticModeCommand,
+        "haptics/force": S.HapticForce,
+        "cmd_vel": S.VelocityCommand,
+        "sim/control": S.SimCommand,
+    }
     for key in INPUT_KEYS:
         cls[key].decode(msgpack.packb(valid(key), use_bin_type=True))  # the base is valid
         for kind, payload in payloads(key, 600, seed=8):
@@ -263,14 +326,24 @@ def test_fuzz_every_input_key(pipeline_factory):
     p = pipeline_factory("fuzz")
     w = p.watch
     w.wait("cmd_vel", is_moving_cmd, 60, what="cmd_vel moving")
-    w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is True, 60,
-           what="force using attentiveness")
+    w.wait(
+        "haptics/force",
+        lambda m: m.get("attentiveness_ok") is True,
+        60,
+        what="force using attentiveness",
+    )
     pids = p.pids()
-    st0 = wait_for(lambda: (lambda s: s if set(ALL) <= set(s) else None)(p.status()), 30,
-                   what="status of every service")
-    pubs = {k: p.session.declare_publisher(f"ame/{p.robot}/{k}",
-                                           congestion_control=zenoh.CongestionControl.BLOCK)
-            for k in INPUT_KEYS}
+    st0 = wait_for(
+        lambda: (lambda s: s if set(ALL) <= set(s) else None)(p.status()),
+        30,
+        what="status of every service",
+    )
+    pubs = {
+        k: p.session.declare_publisher(
+            f"ame/{p.robot}/{k}", congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        for k in INPUT_KEYS
+    }
     t_fuzz = time.monotonic()
     sent = {}
     for key in INPUT_KEYS:
@@ -281,11 +354,16 @@ def test_fuzz_every_input_key(pipeline_factory):
         sent[key] = n
     # and a few frames that really are oversized: one array of ~69 MB (the contract's
     # limit is 64 MiB), consistent dtype and shape, so only the size check stops it
-    for key, field, dtype, shape in (("camera/rgbd", "rgb", "|u1", [4096, 5600, 3]),
-                                     ("saliency", "saliency", "<f4", [4096, 4200])):
+    for key, field, dtype, shape in (
+        ("camera/rgbd", "rgb", "|u1", [4096, 5600, 3]),
+        ("saliency", "saliency", "<f4", [4096, 4200]),
+    ):
         msg = valid(key)
-        msg[field] = {"dtype": dtype, "shape": shape,
-                      "data": bytes(int(np.prod(shape)) * (1 if dtype == "|u1" else 4))}
+        msg[field] = {
+            "dtype": dtype,
+            "shape": shape,
+            "data": bytes(int(np.prod(shape)) * (1 if dtype == "|u1" else 4)),
+        }
         big = msgpack.packb(msg, use_bin_type=True)
         del msg
         for _ in range(2):
@@ -315,8 +393,10 @@ def test_fuzz_every_input_key(pipeline_factory):
     try:
         wait_for(counted, 30, period_s=1.0, what="rejections counted")
     except TimeoutError:
-        pytest.fail(f"fewer than {n} rejections counted: {short}; "
-                    f"keys seen {sorted({r[0] for r in rows})}\n{p.up}")
+        pytest.fail(
+            f"fewer than {n} rejections counted: {short}; "
+            f"keys seen {sorted({r[0] for r in rows})}\n{p.up}"
+        )
     # no service died or restarted
     assert not p.up.has("exited with code"), str(p.up)
     assert p.pids() == pids
@@ -326,11 +406,19 @@ def test_fuzz_every_input_key(pipeline_factory):
     for m in w.since("cmd_vel", t_fuzz):
         assert abs(m["linear"]) <= 0.6 + 1e-9 and abs(m["angular"]) <= 1.0 + 1e-9, m
     w.wait("cmd_vel", is_moving_cmd, 30, t_sent, "cmd_vel moving after the fuzz")
-    w.wait("haptics/force", lambda m: m.get("attentiveness_ok") is True, 30, t_sent,
-           "attentiveness after the fuzz")
-    report(f"fuzz: {sum(sent.values())} malformed payloads ({n} per key, kinds "
-           f"{', '.join(KINDS)}; plus 2 arrays of ~69 MB on each frame key), "
-           f"{len(rows)} key/service pairs", rows)
+    w.wait(
+        "haptics/force",
+        lambda m: m.get("attentiveness_ok") is True,
+        30,
+        t_sent,
+        "attentiveness after the fuzz",
+    )
+    report(
+        f"fuzz: {sum(sent.values())} malformed payloads ({n} per key, kinds "
+        f"{', '.join(KINDS)}; plus 2 arrays of ~69 MB on each frame key), "
+        f"{len(rows)} key/service pairs",
+        rows,
+    )
     assert p.close() == 0
 
 
@@ -355,17 +443,23 @@ def test_overload_frames_at_three_times_nominal(tmp_path):
     for which in ("saliency", "visible"):
         first, last = res.thirds(which)
         if first and last:
-            assert np.median(last) <= 3 * np.median(first) + 1.0, \
+            assert np.median(last) <= 3 * np.median(first) + 1.0, (
                 f"{which} latency grew: {percentiles(first)} -> {percentiles(last)}"
+            )
     warm = min(5.0, duration_s / 3)
     rss = res.rss_summary(warm)
     for name, r in rss.items():
         assert r["peak_mb"] - r["after_warmup_mb"] < 150, f"{name} RSS grew: {r}"
-    report(f"overload: {res.frames_sent} frames at {res.rate_hz:.0f} Hz for {duration_s:.0f} s",
-           [("saliency latency", percentiles(sal)), ("map/visible latency", percentiles(vis)),
+    report(
+        f"overload: {res.frames_sent} frames at {res.rate_hz:.0f} Hz for {duration_s:.0f} s",
+        [
+            ("saliency latency", percentiles(sal)),
+            ("map/visible latency", percentiles(vis)),
             ("processed", f"saliency {len(sal)}, visible {len(vis)}"),
-            ("dropped_stale", dropped)] +
-           [(f"RSS {n}", {k: round(v, 1) for k, v in r.items()}) for n, r in rss.items()])
+            ("dropped_stale", dropped),
+        ]
+        + [(f"RSS {n}", {k: round(v, 1) for k, v in r.items()}) for n, r in rss.items()],
+    )
 
 
 # --------------------------------------------------------------------------- partition
@@ -377,8 +471,9 @@ def _changes(st: dict, service: str, field: str) -> list[tuple[float, str]]:
     return [(float(t), v) for t, v in (st.get(service) or {}).get(field, [])]
 
 
-def _first_change(changes: list[tuple[float, str]], match, t0: float,
-                  t1: float = float("inf")) -> float | None:
+def _first_change(
+    changes: list[tuple[float, str]], match, t0: float, t1: float = float("inf")
+) -> float | None:
     """The wall time of the first change in [t0, t1] whose new state ``match``-es."""
     return next((t for t, v in changes if t0 <= t <= t1 and match(v)), None)
 
@@ -394,11 +489,15 @@ class NsWatch:
         import threading
 
         self._loads = json.loads
-        self.proc = subprocess.Popen([*prefix, sys.executable, "-m", "tests.watch", robot,
-                                      "--connect", endpoint, *keys],
-                                     cwd=Path(__file__).parent.parent, stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                     text=True, start_new_session=True)
+        self.proc = subprocess.Popen(
+            [*prefix, sys.executable, "-m", "tests.watch", robot, "--connect", endpoint, *keys],
+            cwd=Path(__file__).parent.parent,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            start_new_session=True,
+        )
         self.msgs: list[dict] = []
         self._t = threading.Thread(target=self._pump, daemon=True)
         self._t.start()
@@ -432,8 +531,11 @@ def _late_odometry(msgs: list[dict], t_cut: float, t_restore: float, stale_s: fl
     base = sorted(before)[len(before) // 2]
     after = [(m["t"] - m["stamp"]) - base for m in odom if t_restore <= m["t"] < t_restore + 2]
     late = [a for a in after if a > stale_s]
-    return {"after_restore": len(after), "late": len(late),
-            "max_late_s": round(max(late), 3) if late else 0.0}
+    return {
+        "after_restore": len(after),
+        "late": len(late),
+        "max_late_s": round(max(late), 3) if late else 0.0,
+    }
 
 
 @pytest.mark.parametrize("length", ["short", "beyond-lease"])
@@ -462,15 +564,27 @@ def test_partition_haptic_host(tmp_path, length):
     args = {n: [a for kv in sets for a in ("--set", kv)] for n, sets in LIGHT_SETTINGS.items()}
     ups = {}
     with NetnsLab() as lab:
-        connect = {"mapping": "tcp/127.0.0.1:7447",
-                   "camera": f"tcp/{lab.router_address('camera')}:7447",
-                   "haptic": f"tcp/{lab.router_address('haptic')}:7447"}
-        profiles = make_profiles(tmp_path, robot, ["tcp/0.0.0.0:7447"], connect, real=True,
-                                 service_args=args)
+        connect = {
+            "mapping": "tcp/127.0.0.1:7447",
+            "camera": f"tcp/{lab.router_address('camera')}:7447",
+            "haptic": f"tcp/{lab.router_address('haptic')}:7447",
+        }
+        profiles = make_profiles(
+            tmp_path, robot, ["tcp/0.0.0.0:7447"], connect, real=True, service_args=args
+        )
 
         def status():
-            return ame_json("status", "--robot", robot, "--connect", connect["mapping"],
-                            prefix=lab.prefix("mapping")) or {}
+            return (
+                ame_json(
+                    "status",
+                    "--robot",
+                    robot,
+                    "--connect",
+                    connect["mapping"],
+                    prefix=lab.prefix("mapping"),
+                )
+                or {}
+            )
 
         def sim_stale_steps():
             st = status()
@@ -480,20 +594,31 @@ def test_partition_haptic_host(tmp_path, length):
 
         def haptic_host_ok():
             st = status()
-            ok = (st.get("haptics") or {}).get("status") == "ok" \
-                and (st.get("device") or {}).get("safety") == "ok"
+            ok = (st.get("haptics") or {}).get("status") == "ok" and (st.get("device") or {}).get(
+                "safety"
+            ) == "ok"
             return st if ok else None
 
         watch = None
         try:
             for host in HOSTS:
                 ups[host] = Up(profiles[host], lab.prefix(host), READY_S)
-            wait_for(haptic_host_ok, READY_S, period_s=0.5,
-                     what="haptics status ok and device cmd_vel enabled")
+            wait_for(
+                haptic_host_ok,
+                READY_S,
+                period_s=0.5,
+                what="haptics status ok and device cmd_vel enabled",
+            )
             watch = NsWatch(lab.prefix("haptic"), robot, connect["haptic"], ["odom"])
             wait_for(lambda: len(watch.msgs) > 200, 30, what="odometry at the haptic host")
-            stale0 = wait_for(lambda: (lambda n: None if n is None else n + 1)(sim_stale_steps()),
-                              30, what="sim status") - 1
+            stale0 = (
+                wait_for(
+                    lambda: (lambda n: None if n is None else n + 1)(sim_stale_steps()),
+                    30,
+                    what="sim status",
+                )
+                - 1
+            )
 
             t_cut = time.time()
             lab.cut("haptic")
@@ -511,8 +636,9 @@ def test_partition_haptic_host(tmp_path, length):
                 mv = _first_change(safety, lambda v: v == "ok", t_restore)
                 return (forces, safety, ok, mv) if ok and mv else None
 
-            forces, safety, t_ok, t_mv = wait_for(recovered, 60, period_s=0.5,
-                                                  what="haptics ok and cmd_vel enabled again")
+            forces, safety, t_ok, t_mv = wait_for(
+                recovered, 60, period_s=0.5, what="haptics ok and cmd_vel enabled again"
+            )
             t_f = _first_change(forces, lambda v: v == "stale_odom", t_cut, t_restore)
             t_v = _first_change(safety, lambda v: v != "ok", t_cut, t_restore)
             assert t_f is not None and t_v is not None, (forces, safety)
@@ -521,14 +647,18 @@ def test_partition_haptic_host(tmp_path, length):
             stale1 = sim_stale_steps()
             wait_for(lambda: time.time() > t_restore + 2.0, 3, what="odometry after restore")
             late = _late_odometry(watch.msgs, t_cut, t_restore, odom_stale_s)
-            report(f"partition of the haptic host for {cut_s:.1f} s "
-                   f"(haptics odom_stale_s {odom_stale_s})",
-                   [("haptics stale_odom (force 0) after the cut", f"{t_f - t_cut:.3f} s"),
+            report(
+                f"partition of the haptic host for {cut_s:.1f} s "
+                f"(haptics odom_stale_s {odom_stale_s})",
+                [
+                    ("haptics stale_odom (force 0) after the cut", f"{t_f - t_cut:.3f} s"),
                     ("device cmd_vel zeroed after the cut", f"{t_v - t_cut:.3f} s"),
                     ("sim steps without fresh cmd_vel during it", stale1 - stale0),
                     ("haptics ok after the restore", f"{t_ok - t_restore:.3f} s"),
                     ("device cmd_vel enabled after the restore", f"{t_mv - t_restore:.3f} s"),
-                    ("odometry reaching the haptic host late after the restore", late)])
+                    ("odometry reaching the haptic host late after the restore", late),
+                ],
+            )
             # within the stale threshold, plus scheduling slack
             assert t_f - t_cut < odom_stale_s + 0.5
             assert t_v - t_cut < odom_stale_s + 0.6
@@ -536,8 +666,9 @@ def test_partition_haptic_host(tmp_path, length):
             codes = {h: ups[h].stop() for h in ("camera", "haptic", "mapping")}
             assert codes == {h: 0 for h in HOSTS}, codes
         except (AssertionError, TimeoutError) as exc:
-            raise AssertionError(f"{exc}\n" + "\n".join(f"--- {h}\n{u}"
-                                                        for h, u in ups.items())) from None
+            raise AssertionError(
+                f"{exc}\n" + "\n".join(f"--- {h}\n{u}" for h, u in ups.items())
+            ) from None
         finally:
             for up in ups.values():
                 if up.proc.poll() is None:

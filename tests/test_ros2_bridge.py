@@ -15,8 +15,14 @@ pytest.importorskip("rosbags", reason="the ROS 2 bridge needs rosbags (extra ame
 
 from common.config import Ros2Config  # noqa: E402
 from common.keys import Keys  # noqa: E402
-from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid, Odometry,  # noqa: E402
-                           RgbdFrame, VelocityCommand)
+from common.schema import (  # noqa: E402
+    AttentivenessMap,
+    HapticForce,
+    OccupancyGrid,
+    Odometry,
+    RgbdFrame,
+    VelocityCommand,
+)
 from common.testing import Putter, interrupt, service_process, start_service_thread, wait_for  # noqa: E402,E501
 from services.ros2.node import Ros2Bridge  # noqa: E402
 from tests import ros2_peer as ros  # noqa: E402
@@ -35,6 +41,7 @@ class Listener:
                 self.msgs.append(decode(sample.payload.to_bytes()))
                 att = sample.attachment
                 self.atts.append(None if att is None else att.to_bytes())
+
         self.sub = session.declare_subscriber(key, on)
 
     def __len__(self):
@@ -45,6 +52,7 @@ class Listener:
 def status(session, service="ros2"):
     def one():
         return next(iter(session.get(KEYS.config(service) + "?format=json", timeout=3.0)), None)
+
     rep = wait_for(one, 10.0, what="the bridge's config reply")
     return json.loads(rep.ok.payload.to_bytes())
 
@@ -60,16 +68,25 @@ def bridge(zenoh_router, request):
 def odom(stamp_s=12.5, q=YAW90, x=1.0, vx=1.0, wz=0.5):
     sec, ns = int(stamp_s), int(round((stamp_s % 1) * 1e9))
     return ros.Odometry(
-        header=ros.Header(ros.Time(sec, ns), "odom"), child_frame_id="base_link",
+        header=ros.Header(ros.Time(sec, ns), "odom"),
+        child_frame_id="base_link",
         pose=ros.PoseWithCovariance(ros.Pose(ros.Point(x, 2.0, 0.0), q)),
-        twist=ros.TwistWithCovariance(ros.Twist(ros.Vector3(vx, 0, 0), ros.Vector3(0, 0, wz))))
+        twist=ros.TwistWithCovariance(ros.Twist(ros.Vector3(vx, 0, 0), ros.Vector3(0, 0, wz))),
+    )
 
 
 def image(stamp_s, h, w, encoding, pixels: np.ndarray):
     raw = np.ascontiguousarray(pixels).view(np.uint8).reshape(-1)
     sec, ns = int(stamp_s), int(round((stamp_s % 1) * 1e9))
-    return ros.Image(ros.Header(ros.Time(sec, ns), "camera_color_optical_frame"), h, w, encoding,
-                     0, raw.size // h if h else 0, raw.tolist())
+    return ros.Image(
+        ros.Header(ros.Time(sec, ns), "camera_color_optical_frame"),
+        h,
+        w,
+        encoding,
+        0,
+        raw.size // h if h else 0,
+        raw.tolist(),
+    )
 
 
 def camera_info(h, w, fx=50.0, fy=51.0, cx=3.5, cy=2.5):
@@ -80,7 +97,7 @@ def test_odometry_of_any_distro_becomes_world_frame_odom(bridge, zsession):
     z = Putter(zsession())
     got = Listener(z, KEYS.odom, Odometry.decode)
     key = ros.rmw_key("/odom", "Odometry")
-    z.put(key, odom(12.5).serialize())                         # no attachment
+    z.put(key, odom(12.5).serialize())  # no attachment
     wait_for(lambda: len(got) == 1, 10.0, what="odom")
     pub = z.declare_publisher(ros.rmw_key("/odom", "Odometry", type_hash="TypeHashNotSupported"))
     pub.put(odom(13.0, x=3.0).serialize(), attachment=ros.attachment(1, 13_000_000_000))
@@ -100,14 +117,26 @@ def test_colour_depth_and_camera_info_become_rgbd_frames(bridge, zsession):
     rgb = np.random.default_rng(1).integers(0, 255, (h, w, 3), dtype=np.uint8)
     mm = np.full((h, w), 1500, "<u2")
     mm[0, 0] = 0
-    z.put(ros.rmw_key("/camera/camera/color/camera_info", "CameraInfo"),
-          camera_info(h, w).serialize())
-    wait_for(lambda: status(z)["counters"]["inputs"].get(
-        "/camera/camera/color/camera_info", {}).get("received"), 10.0, what="camera info")
-    z.put(ros.rmw_key("/camera/camera/color/image_raw", "Image"),
-          image(5.0, h, w, "bgr8", rgb[:, :, ::-1]).serialize())
-    z.put(ros.rmw_key("/camera/camera/aligned_depth_to_color/image_raw", "Image"),
-          image(5.004, h, w, "16UC1", mm).serialize())         # 4 ms apart: a pair
+    z.put(
+        ros.rmw_key("/camera/camera/color/camera_info", "CameraInfo"), camera_info(h, w).serialize()
+    )
+    wait_for(
+        lambda: (
+            status(z)["counters"]["inputs"]
+            .get("/camera/camera/color/camera_info", {})
+            .get("received")
+        ),
+        10.0,
+        what="camera info",
+    )
+    z.put(
+        ros.rmw_key("/camera/camera/color/image_raw", "Image"),
+        image(5.0, h, w, "bgr8", rgb[:, :, ::-1]).serialize(),
+    )
+    z.put(
+        ros.rmw_key("/camera/camera/aligned_depth_to_color/image_raw", "Image"),
+        image(5.004, h, w, "16UC1", mm).serialize(),
+    )  # 4 ms apart: a pair
     wait_for(lambda: len(got) == 1, 10.0, what="camera/rgbd")
     f = got.msgs[0]
     assert (f.width, f.height) == (w, h) and f.K == (50.0, 51.0, 3.5, 2.5)
@@ -116,10 +145,14 @@ def test_colour_depth_and_camera_info_become_rgbd_frames(bridge, zsession):
     assert f.depth[0, 0] == 0.0 and np.allclose(f.depth[1:, 1:], 1.5)
     # a 32FC1 depth in metres, 0.2 s later (beyond the 10 Hz limit)
     metres = np.full((h, w), 2.25, "<f4")
-    z.put(ros.rmw_key("/camera/camera/aligned_depth_to_color/image_raw", "Image"),
-          image(5.2, h, w, "32FC1", metres).serialize())
-    z.put(ros.rmw_key("/camera/camera/color/image_raw", "Image"),
-          image(5.2, h, w, "rgb8", rgb).serialize())
+    z.put(
+        ros.rmw_key("/camera/camera/aligned_depth_to_color/image_raw", "Image"),
+        image(5.2, h, w, "32FC1", metres).serialize(),
+    )
+    z.put(
+        ros.rmw_key("/camera/camera/color/image_raw", "Image"),
+        image(5.2, h, w, "rgb8", rgb).serialize(),
+    )
     wait_for(lambda: len(got) == 2, 10.0, what="the second frame")
     assert np.allclose(got.msgs[1].depth, 2.25) and np.array_equal(got.msgs[1].rgb, rgb)
 
@@ -132,8 +165,11 @@ def _twists(session, type_name="Twist"):
 def test_cmd_vel_becomes_a_twist_then_one_zero_after_the_stale_threshold(bridge, zsession):
     z = Putter(zsession())
     twists = _twists(z)
-    wait_for(lambda: bridge.node.ros_cmd.pub.matching_status.matching, 10.0,
-             what="the bridge's Twist publisher to see the test's subscriber")
+    wait_for(
+        lambda: bridge.node.ros_cmd.pub.matching_status.matching,
+        10.0,
+        what="the bridge's Twist publisher to see the test's subscriber",
+    )
     for k in range(3):
         z.put(KEYS.cmd_vel, VelocityCommand(stamp=k, seq=k, linear=0.4, angular=-0.2).encode())
     wait_for(lambda: len(twists) >= 3, 10.0, what="three Twists")
@@ -154,8 +190,11 @@ def test_cmd_vel_becomes_a_twist_then_one_zero_after_the_stale_threshold(bridge,
     assert status(z)["counters"]["custom"]["cmd_zero_stale"] == 1
 
 
-@pytest.mark.parametrize("bridge", [Ros2Config(cmd_vel_type="TwistStamped",
-                                               base_frame_id="base_footprint")], indirect=True)
+@pytest.mark.parametrize(
+    "bridge",
+    [Ros2Config(cmd_vel_type="TwistStamped", base_frame_id="base_footprint")],
+    indirect=True,
+)
 def test_cmd_vel_as_twist_stamped(bridge, zsession):
     z = Putter(zsession())
     twists = _twists(z, "TwistStamped")
@@ -176,24 +215,33 @@ def test_humble_distro_publishes_with_humbles_placeholder_hash(bridge, zsession)
     z.put(KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.2, angular=0.0).encode())
     wait_for(lambda: len(twists), 10.0, what="a Twist on the Humble key of domain 7")
     got = Listener(z, KEYS.odom, Odometry.decode)
-    z.put(ros.rmw_key("/odom", "Odometry", domain=7), odom().serialize())   # a Jazzy publisher
+    z.put(ros.rmw_key("/odom", "Odometry", domain=7), odom().serialize())  # a Jazzy publisher
     wait_for(lambda: len(got), 10.0, what="odom of domain 7")
 
 
 def test_maps_become_occupancy_grids(bridge, zsession):
     z = Putter(zsession())
-    occ = Listener(z, ros.rmw_key("/ame/occupancy", "OccupancyGrid"),
-                   ros.OccupancyGrid.deserialize)
-    attn = Listener(z, ros.rmw_key("/ame/attentiveness", "OccupancyGrid"),
-                    ros.OccupancyGrid.deserialize)
-    wait_for(lambda: all(p.pub.matching_status.matching
-                         for p in bridge.node.ros_grids.values()), 10.0, what="a match")
-    grid = np.array([[-1, 0, 100], [0, 100, -1]], np.int8)            # 2 rows (y) x 3 cols (x)
-    z.put(KEYS.map_occupancy, OccupancyGrid(stamp=100.25, seq=1, resolution_m=0.02,
-                                            origin=(1.0, -2.0), data=grid).encode())
+    occ = Listener(z, ros.rmw_key("/ame/occupancy", "OccupancyGrid"), ros.OccupancyGrid.deserialize)
+    attn = Listener(
+        z, ros.rmw_key("/ame/attentiveness", "OccupancyGrid"), ros.OccupancyGrid.deserialize
+    )
+    wait_for(
+        lambda: all(p.pub.matching_status.matching for p in bridge.node.ros_grids.values()),
+        10.0,
+        what="a match",
+    )
+    grid = np.array([[-1, 0, 100], [0, 100, -1]], np.int8)  # 2 rows (y) x 3 cols (x)
+    z.put(
+        KEYS.map_occupancy,
+        OccupancyGrid(
+            stamp=100.25, seq=1, resolution_m=0.02, origin=(1.0, -2.0), data=grid
+        ).encode(),
+    )
     a = np.array([[0.0, 0.25], [0.5, 1.0]], np.float32)
-    z.put(KEYS.map_attentiveness, AttentivenessMap(stamp=101.0, seq=1, resolution_m=0.02,
-                                                   origin=(0.5, 0.5), data=a).encode())
+    z.put(
+        KEYS.map_attentiveness,
+        AttentivenessMap(stamp=101.0, seq=1, resolution_m=0.02, origin=(0.5, 0.5), data=a).encode(),
+    )
     wait_for(lambda: len(occ) and len(attn), 10.0, what="both OccupancyGrids")
     g = occ.msgs[0]
     assert (g.info.width, g.info.height) == (3, 2)
@@ -201,17 +249,19 @@ def test_maps_become_occupancy_grids(bridge, zsession):
     assert (g.info.origin.position.x, g.info.origin.position.y) == (1.0, -2.0)
     assert g.info.origin.orientation.w == 1.0 and g.header.frame_id == "odom"
     assert (g.header.stamp.sec, g.header.stamp.nanosec) == (100, 250_000_000)
-    assert g.data == [-1, 0, 100, 0, 100, -1]              # row-major: data[y * width + x]
+    assert g.data == [-1, 0, 100, 0, 100, -1]  # row-major: data[y * width + x]
     assert attn.msgs[0].data == [0, 25, 50, 100]
 
 
 def test_haptic_force_becomes_a_wrench(bridge, zsession):
     z = Putter(zsession())
-    wr = Listener(z, ros.rmw_key("/ame/haptic_force", "WrenchStamped"),
-                  ros.WrenchStamped.deserialize)
+    wr = Listener(
+        z, ros.rmw_key("/ame/haptic_force", "WrenchStamped"), ros.WrenchStamped.deserialize
+    )
     wait_for(lambda: bridge.node.ros_force.pub.matching_status.matching, 10.0, what="a match")
-    z.put(KEYS.haptics_force, HapticForce(stamp=3.5, seq=1, mode="amgpf",
-                                          force=(-2.0, 1.5)).encode())
+    z.put(
+        KEYS.haptics_force, HapticForce(stamp=3.5, seq=1, mode="amgpf", force=(-2.0, 1.5)).encode()
+    )
     wait_for(lambda: len(wr), 10.0, what="a WrenchStamped")
     m = wr.msgs[0]
     assert (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z) == (-2.0, 1.5, 0.0)
@@ -223,26 +273,37 @@ def custom(session):
 
 
 def ros_tokens(session):
-    return [str(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/0/**", timeout=2.0)
-            if r.ok is not None]
+    return [
+        str(r.ok.key_expr)
+        for r in session.liveliness().get("@ros2_lv/0/**", timeout=2.0)
+        if r.ok is not None
+    ]
 
 
 def test_liveliness_tokens_show_the_node_and_its_topics(bridge, zsession):
     z = zsession()
-    toks = wait_for(lambda: [t for t in ros_tokens(z) if "/ame_bridge" in t], 10.0,
-                    what="the bridge's liveliness tokens")
+    toks = wait_for(
+        lambda: [t for t in ros_tokens(z) if "/ame_bridge" in t],
+        10.0,
+        what="the bridge's liveliness tokens",
+    )
     zid = str(bridge.node.session.info.zid())
     assert f"@ros2_lv/0/{zid}/0/0/NN/%/%/ame_bridge" in toks
     pubs = {t.split("/")[9]: t for t in toks if t.split("/")[5] == "MP"}
     subs = {t.split("/")[9]: t for t in toks if t.split("/")[5] == "MS"}
     assert set(pubs) == {"%cmd_vel", "%ame%occupancy", "%ame%attentiveness", "%ame%haptic_force"}
-    assert set(subs) == {"%odom", "%map", "%camera%camera%color%image_raw",
-                         "%camera%camera%aligned_depth_to_color%image_raw",
-                         "%camera%camera%color%camera_info"}
+    assert set(subs) == {
+        "%odom",
+        "%map",
+        "%camera%camera%color%image_raw",
+        "%camera%camera%aligned_depth_to_color%image_raw",
+        "%camera%camera%color%camera_info",
+    }
     assert pubs["%cmd_vel"].endswith(
-        f"/geometry_msgs::msg::dds_::Twist_/{ros.HASH['Twist']}/::,10:,:,:,,")
+        f"/geometry_msgs::msg::dds_::Twist_/{ros.HASH['Twist']}/::,10:,:,:,,"
+    )
     ids = [t.split("/")[4] for t in toks]
-    assert len(set(ids)) == len(ids)                  # one entity id each
+    assert len(set(ids)) == len(ids)  # one entity id each
 
 
 def test_bad_input_is_counted_and_dropped_and_the_bridge_keeps_running(bridge, zsession):
@@ -253,37 +314,41 @@ def test_bad_input_is_counted_and_dropped_and_the_bridge_keeps_running(bridge, z
     ckey = ros.rmw_key("/camera/camera/color/image_raw", "Image")
     dkey = ros.rmw_key("/camera/camera/aligned_depth_to_color/image_raw", "Image")
     good = odom().serialize()
-    z.put(okey, good[: len(good) // 2])                                   # truncated CDR
-    z.put(okey, b"\x00\x03\x00\x00" + good[4:])                           # wrong encapsulation
-    z.put(okey, b"")                                                      # empty
-    z.put(okey, odom(x=math.nan).serialize())                             # NaN pose
-    z.put(okey, odom(q=ros.Quaternion(0, 0, 0, 0)).serialize())           # zero quaternion
+    z.put(okey, good[: len(good) // 2])  # truncated CDR
+    z.put(okey, b"\x00\x03\x00\x00" + good[4:])  # wrong encapsulation
+    z.put(okey, b"")  # empty
+    z.put(okey, odom(x=math.nan).serialize())  # NaN pose
+    z.put(okey, odom(q=ros.Quaternion(0, 0, 0, 0)).serialize())  # zero quaternion
     # image topics keep only their newest image (a busy bridge drops older ones as stale):
     # each bad image goes in once the one before it has been dealt with
     z.put(ckey, image(1.0, 0, 0, "rgb8", np.zeros(0, np.uint8)).serialize())  # 0x0 image
     wait_for(lambda: custom(z).get("rejected:/camera/camera/color/image_raw") == 1, 10.0)
-    z.put(ros.rmw_key("/camera/camera/color/camera_info", "CameraInfo"),
-          camera_info(6, 8).serialize())
+    z.put(
+        ros.rmw_key("/camera/camera/color/camera_info", "CameraInfo"), camera_info(6, 8).serialize()
+    )
     z.put(ckey, image(2.0, 6, 8, "rgb8", np.zeros((6, 8, 3), np.uint8)).serialize())
     z.put(dkey, image(2.0, 3, 4, "16UC1", np.ones((3, 4), "<u2")).serialize())  # sizes differ
     wait_for(lambda: custom(z).get(f"rejected:{KEYS.camera_rgbd}") == 1, 10.0)
     bad_rgb = image(3.0, 6, 8, "rgb8", np.zeros((6, 8, 3), np.uint8))
-    bad_rgb.data = bad_rgb.data[:-5]                                      # data shorter than h*step
+    bad_rgb.data = bad_rgb.data[:-5]  # data shorter than h*step
     z.put(ckey, bad_rgb.serialize())
     pub = z.declare_publisher(okey)
-    pub.put(good, attachment=b"\x01\x02")                                 # odd attachment: kept
+    pub.put(good, attachment=b"\x01\x02")  # odd attachment: kept
     wait_for(lambda: len(got_odom) == 1, 10.0, what="the good odometry after the bad")
 
     def counted():
         st = status(z)
         ins, custom = st["counters"]["inputs"], st["counters"]["custom"]
-        return (ins["/odom"]["decode_errors"] == 3
-                and custom.get("rejected:/odom") == 2
-                and custom.get("rejected:/camera/camera/color/image_raw") == 2
-                and custom.get(f"rejected:{KEYS.camera_rgbd}") == 1
-                and custom.get("bad_attachment:/odom") == 1) and st
+        return (
+            ins["/odom"]["decode_errors"] == 3
+            and custom.get("rejected:/odom") == 2
+            and custom.get("rejected:/camera/camera/color/image_raw") == 2
+            and custom.get(f"rejected:{KEYS.camera_rgbd}") == 1
+            and custom.get("bad_attachment:/odom") == 1
+        ) and st
+
     st = wait_for(counted, 10.0, what="every bad input counted")
-    assert st["counters"]["inputs"]["/odom"]["received"] == 6          # 5 bad, 1 good
+    assert st["counters"]["inputs"]["/odom"]["received"] == 6  # 5 bad, 1 good
     assert len(got_rgbd) == 0
     # still running: a good pair goes through
     rgb = np.zeros((6, 8, 3), np.uint8)
@@ -310,8 +375,9 @@ def test_ros2dds_mapping_uses_the_topic_name_as_key(bridge, zsession):
 def test_process_sends_a_zero_twist_on_sigint(zenoh_router, zsession):
     z = Putter(zsession())
     twists = _twists(z)
-    with service_process("services.ros2", "--connect", zenoh_router,
-                         "--set", "cmd_stale_s=5.0") as proc:
+    with service_process(
+        "services.ros2", "--connect", zenoh_router, "--set", "cmd_stale_s=5.0"
+    ) as proc:
         wait_for(lambda: status(z)["service"] == "ros2", 20.0, what="the bridge process")
         z.put(KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.5, angular=0.0).encode())
         wait_for(lambda: len(twists) == 1, 10.0, what="the command's Twist")
@@ -325,8 +391,8 @@ def test_bridge_joins_the_robots_router_and_ames(zenoh_router):
     bridge connects to both (two --connect), the two routers know nothing of each other."""
     import zenoh
 
-    from common.testing import (ServiceThread, client_config, free_port, router_config,
-                                runtime_for)
+    from common.testing import ServiceThread, client_config, free_port, router_config, runtime_for
+
     robot_ep = f"tcp/127.0.0.1:{free_port()}"
     robot_router = zenoh.open(router_config(robot_ep))
     rt = runtime_for(zenoh_router)
@@ -340,8 +406,9 @@ def test_bridge_joins_the_robots_router_and_ames(zenoh_router):
         Putter(ros_side).put(ros.rmw_key("/odom", "Odometry"), odom().serialize())
         wait_for(lambda: len(got), 10.0, what="robot odometry on the AME router")
         wait_for(lambda: h.node.ros_cmd.pub.matching_status.matching, 10.0, what="a match")
-        Putter(ame_side).put(KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.1,
-                                                           angular=0.0).encode())
+        Putter(ame_side).put(
+            KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.1, angular=0.0).encode()
+        )
         wait_for(lambda: len(twists), 10.0, what="the Twist on the robot's router")
         assert [t for t in ros_tokens(ros_side) if "/NN/%/%/ame_bridge" in t]
     finally:

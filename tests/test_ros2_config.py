@@ -14,26 +14,32 @@ ROOT = C.Path(__file__).resolve().parent.parent
 
 
 def test_shipped_configs_are_the_defaults():
-    assert C.load_service_config(C.Ros2Config, ROOT / "deploy/config/ros2.json5")[0] \
-        == C.Ros2Config()
-    assert C.load_service_config(C.CameraConfig, ROOT / "deploy/config/camera.json5")[0] \
+    assert (
+        C.load_service_config(C.Ros2Config, ROOT / "deploy/config/ros2.json5")[0] == C.Ros2Config()
+    )
+    assert (
+        C.load_service_config(C.CameraConfig, ROOT / "deploy/config/camera.json5")[0]
         == C.CameraConfig()
+    )
     for cls in (C.Ros2Config, C.CameraConfig):
         assert C.build_section(cls, cls().to_dict()) == cls()
 
 
-@pytest.mark.parametrize("cls,values,needle", [
-    (C.Ros2Config, {"mapping": "dds"}, "ros2.mapping"),
-    (C.Ros2Config, {"distro": "iron"}, "ros2.distro"),
-    (C.Ros2Config, {"odom_topic": "odom"}, "ros2.odom_topic"),
-    (C.Ros2Config, {"cmd_vel_topic": "/a//b"}, "ros2.cmd_vel_topic"),
-    (C.Ros2Config, {"map_period_s": 0.2}, "ros2.map_period_s"),     # > 2 Hz refused
-    (C.Ros2Config, {"domain_id": 300}, "ros2.domain_id"),
-    (C.Ros2Config, {"cmd_vel_type": "Twist3"}, "ros2.cmd_vel_type"),
-    (C.Ros2Config, {"node_name": "ame-bridge"}, "ros2.node_name"),
-    (C.CameraConfig, {"publish_rate_hz": 0}, "camera.publish_rate_hz"),
-    (C.CameraConfig, {"playback_path": "a.bag", "record_path": "b.bag"}, "camera.record_path"),
-])
+@pytest.mark.parametrize(
+    "cls,values,needle",
+    [
+        (C.Ros2Config, {"mapping": "dds"}, "ros2.mapping"),
+        (C.Ros2Config, {"distro": "iron"}, "ros2.distro"),
+        (C.Ros2Config, {"odom_topic": "odom"}, "ros2.odom_topic"),
+        (C.Ros2Config, {"cmd_vel_topic": "/a//b"}, "ros2.cmd_vel_topic"),
+        (C.Ros2Config, {"map_period_s": 0.2}, "ros2.map_period_s"),  # > 2 Hz refused
+        (C.Ros2Config, {"domain_id": 300}, "ros2.domain_id"),
+        (C.Ros2Config, {"cmd_vel_type": "Twist3"}, "ros2.cmd_vel_type"),
+        (C.Ros2Config, {"node_name": "ame-bridge"}, "ros2.node_name"),
+        (C.CameraConfig, {"publish_rate_hz": 0}, "camera.publish_rate_hz"),
+        (C.CameraConfig, {"playback_path": "a.bag", "record_path": "b.bag"}, "camera.record_path"),
+    ],
+)
 def test_errors_name_the_field(cls, values, needle):
     with pytest.raises(ValueError, match=needle):
         C.build_section(cls, values)
@@ -43,8 +49,14 @@ def test_robot_ros2_profile_loads_and_every_service_config_is_valid():
     prof = load_profile(resolve_profile_path("robot-ros2"))
     names = [s.name for s in prof.services]
     assert names == ["router", "ros2", "saliency", "mapper", "memory", "haptics", "device"]
-    classes = {"ros2": C.Ros2Config, "saliency": C.SaliencyConfig, "mapper": C.MapperConfig,
-               "memory": C.MemoryConfig, "haptics": C.HapticsConfig, "device": C.DeviceConfig}
+    classes = {
+        "ros2": C.Ros2Config,
+        "saliency": C.SaliencyConfig,
+        "mapper": C.MapperConfig,
+        "memory": C.MemoryConfig,
+        "haptics": C.HapticsConfig,
+        "device": C.DeviceConfig,
+    }
     for s in prof.services[1:]:
         cmd = s.command
         module = cmd[cmd.index("-m") + 1]
@@ -53,7 +65,7 @@ def test_robot_ros2_profile_loads_and_every_service_config_is_valid():
         for k, arg in enumerate(cmd):
             if arg == "--set":
                 name, _, value = cmd[k + 1].partition("=")
-                try:                                  # as parse_service_args reads it
+                try:  # as parse_service_args reads it
                     over[name] = json.loads(value)
                 except json.JSONDecodeError:
                     over[name] = value
@@ -61,13 +73,20 @@ def test_robot_ros2_profile_loads_and_every_service_config_is_valid():
         if s.name == "device":
             assert cfg.backend == "nifalcon"
     ros2 = prof.services[1].command
-    assert ros2.count("--connect") == 2              # AME's router and the robot's
+    assert ros2.count("--connect") == 2  # AME's router and the robot's
 
 
 def test_robot_ros2_slam_profile_takes_map_and_pose_from_the_slam():
     prof = load_profile(resolve_profile_path("robot-ros2-slam"))
-    assert [s.name for s in prof.services] == ["router", "ros2", "saliency", "mapper", "memory",
-                                               "haptics", "device"]
+    assert [s.name for s in prof.services] == [
+        "router",
+        "ros2",
+        "saliency",
+        "mapper",
+        "memory",
+        "haptics",
+        "device",
+    ]
     by_name = {s.name: s.command for s in prof.services}
     classes = {"ros2": C.Ros2Config, "mapper": C.MapperConfig, "haptics": C.HapticsConfig}
     cfgs = {}
@@ -88,15 +107,18 @@ def test_robot_ros2_slam_profile_takes_map_and_pose_from_the_slam():
     assert cfgs["mapper"].occupancy_source == "external"
 
 
-@pytest.mark.parametrize("values,needle", [
-    ({"map_topic": "/ame/occupancy"}, "ros2.map_topic"),
-    ({"map_topic": "map"}, "ros2.map_topic"),
-    ({"pose_source": "amcl"}, "ros2.pose_source"),
-    ({"map_resolution_m": 5.0}, "ros2.map_resolution_m"),
-    ({"tf_topic": "tf"}, "ros2.tf_topic"),
-    ({"tf_max_age_s": 0}, "ros2.tf_max_age_s"),
-    ({"map_frame_id": ""}, "ros2.map_frame_id"),
-])
+@pytest.mark.parametrize(
+    "values,needle",
+    [
+        ({"map_topic": "/ame/occupancy"}, "ros2.map_topic"),
+        ({"map_topic": "map"}, "ros2.map_topic"),
+        ({"pose_source": "amcl"}, "ros2.pose_source"),
+        ({"map_resolution_m": 5.0}, "ros2.map_resolution_m"),
+        ({"tf_topic": "tf"}, "ros2.tf_topic"),
+        ({"tf_max_age_s": 0}, "ros2.tf_max_age_s"),
+        ({"map_frame_id": ""}, "ros2.map_frame_id"),
+    ],
+)
 def test_slam_fields_name_themselves_when_wrong(values, needle):
     with pytest.raises(ValueError, match=needle):
         C.build_section(C.Ros2Config, values)

@@ -7,11 +7,21 @@ import math
 import numpy as np
 import pytest
 
-from services.ros2.core import (CommandGate, InputError, RgbdPairer, Throttle,
-                                attentiveness_to_ros, color_to_rgb, depth_to_metres,
-                                intrinsics, occupancy_to_ros, odometry_to_ame, split_stamp)
+from services.ros2.core import (
+    CommandGate,
+    InputError,
+    RgbdPairer,
+    Throttle,
+    attentiveness_to_ros,
+    color_to_rgb,
+    depth_to_metres,
+    intrinsics,
+    occupancy_to_ros,
+    odometry_to_ame,
+    split_stamp,
+)
 
-YAW90 = (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))   # x, y, z, w
+YAW90 = (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))  # x, y, z, w
 
 
 def test_odometry_twist_is_rotated_from_the_base_to_the_world():
@@ -36,7 +46,7 @@ def test_odometry_with_nan_is_refused():
 def test_colour_encodings_and_row_padding():
     rgb = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
     bgr = rgb[:, :, ::-1]
-    padded = np.zeros((2, 12), np.uint8)                 # step 12 > 9 bytes per row
+    padded = np.zeros((2, 12), np.uint8)  # step 12 > 9 bytes per row
     padded[:, :9] = bgr.reshape(2, 9)
     out = color_to_rgb(2, 3, "bgr8", 0, 12, padded.reshape(-1))
     assert np.array_equal(out, rgb) and out.flags.c_contiguous
@@ -51,19 +61,23 @@ def test_depth_in_millimetres_and_metres():
     d = depth_to_metres(2, 2, "16UC1", 0, 4, mm.view(np.uint8).reshape(-1), max_m=20.0)
     assert d.dtype == np.float32 and np.allclose(d, [[0, 1.0], [2.5, 0.0]])
     be = mm.astype(">u2")
-    assert np.array_equal(depth_to_metres(2, 2, "16UC1", 1, 4, be.view(np.uint8).reshape(-1),
-                                          max_m=20.0), d)
+    assert np.array_equal(
+        depth_to_metres(2, 2, "16UC1", 1, 4, be.view(np.uint8).reshape(-1), max_m=20.0), d
+    )
     m = np.array([[np.nan, 1.5], [np.inf, 0.1]], dtype="<f4")
     d = depth_to_metres(2, 2, "32FC1", 0, 8, m.view(np.uint8).reshape(-1), min_m=0.2)
     assert np.allclose(d, [[0, 1.5], [0, 0]])
 
 
-@pytest.mark.parametrize("h,w,enc,step,n,match", [
-    (0, 0, "rgb8", 0, 0, "0x0"),
-    (2, 2, "rgb8", 6, 11, "needs 12"),
-    (2, 2, "rgb8", 5, 10, "step"),
-    (2, 2, "yuv422", 4, 8, "encoding"),
-])
+@pytest.mark.parametrize(
+    "h,w,enc,step,n,match",
+    [
+        (0, 0, "rgb8", 0, 0, "0x0"),
+        (2, 2, "rgb8", 6, 11, "needs 12"),
+        (2, 2, "rgb8", 5, 10, "step"),
+        (2, 2, "yuv422", 4, 8, "encoding"),
+    ],
+)
 def test_bad_images_are_refused(h, w, enc, step, n, match):
     with pytest.raises(InputError, match=match):
         color_to_rgb(h, w, enc, 0, step, np.zeros(n, np.uint8))
@@ -81,21 +95,21 @@ def test_intrinsics_from_camera_info():
 def test_pairer_pairs_by_stamp_within_tolerance_and_limits_the_rate():
     p = RgbdPairer(tolerance_s=0.01, min_period_s=0.1)
     assert p.add("color", 1.000, "c0") is None
-    assert p.add("depth", 1.030, "d1") is None        # 30 ms off: no pair
+    assert p.add("depth", 1.030, "d1") is None  # 30 ms off: no pair
     assert p.add("color", 1.032, "c1") == (1.032, "c1", "d1")
-    assert p.unpaired == 1                            # c0 aged out
+    assert p.unpaired == 1  # c0 aged out
     assert p.add("depth", 1.066, "d2") is None
-    assert p.add("color", 1.065, "c2") is None        # a pair, but only 33 ms after the last
+    assert p.add("color", 1.065, "c2") is None  # a pair, but only 33 ms after the last
     assert p.rate_skipped == 1
     p.add("color", 1.133, "c3")
     assert p.add("depth", 1.134, "d3") == (1.134, "c3", "d3")
 
 
 def test_grids_keep_the_row_major_layout_from_the_origin():
-    occ = np.array([[-1, 0, 100], [50, 0, -1]], np.int8)          # rows along y
+    occ = np.array([[-1, 0, 100], [50, 0, -1]], np.int8)  # rows along y
     g = occupancy_to_ros(occ, 0.05, (1.0, -2.0))
     assert (g.width, g.height) == (3, 2) and g.origin_xy == (1.0, -2.0)
-    assert g.data.tolist() == [-1, 0, 100, 50, 0, -1]            # data[y * width + x]
+    assert g.data.tolist() == [-1, 0, 100, 50, 0, -1]  # data[y * width + x]
     a = attentiveness_to_ros(np.array([[0.0, 0.004, 0.5, 1.0]], np.float32), 0.02, (0, 0))
     assert a.data.tolist() == [0, 0, 50, 100] and a.data.dtype == np.int8
     with pytest.raises(InputError):
@@ -104,7 +118,7 @@ def test_grids_keep_the_row_major_layout_from_the_origin():
 
 def test_command_gate_sends_one_zero_when_stale_then_nothing():
     g = CommandGate(0.2)
-    assert g.tick(0.0) is None                        # never commanded: nothing to stop
+    assert g.tick(0.0) is None  # never commanded: nothing to stop
     assert g.command(0.3, 0.1, 1.0) == (0.3, 0.1)
     assert g.tick(1.1) is None
     assert g.tick(1.25) == (0.0, 0.0)

@@ -29,7 +29,7 @@ SLAM = Ros2Config(pose_source="tf")
 MAP_KEY = ros.rmw_key("/map", "OccupancyGrid")
 TF_KEY = ros.rmw_key("/tf", "TFMessage")
 ODOM_KEY = ros.rmw_key("/odom", "Odometry")
-ORIGIN = (-1.0, -2.0)                            # RTAB-Map-like 5 cm grid, 4 m x 4 m
+ORIGIN = (-1.0, -2.0)  # RTAB-Map-like 5 cm grid, 4 m x 4 m
 
 
 class Listener:
@@ -40,6 +40,7 @@ class Listener:
         def on(sample):
             with self._lock:
                 self.msgs.append(cls.decode(sample.payload.to_bytes()))
+
         self.sub = session.declare_subscriber(key, on)
 
     def last(self):
@@ -54,6 +55,7 @@ class Listener:
 def custom(session):
     def one():
         return next(iter(session.get(KEYS.config("ros2") + "?format=json", timeout=3.0)), None)
+
     rep = wait_for(one, 10.0, what="the bridge's config reply")
     return json.loads(rep.ok.payload.to_bytes())["counters"]["custom"]
 
@@ -69,16 +71,18 @@ def wall_raster(res):
     r = ORIGIN[1] + (np.arange(n) + 0.5) * res
     X, Y = np.meshgrid(c, r)
     data = np.where((X >= 1.0) & (X < 1.1) & (Y >= -1.0) & (Y < 1.0), 100, 0).astype(np.int8)
-    data[: n // 8] = -1                                           # an unknown strip
+    data[: n // 8] = -1  # an unknown strip
     return data
 
 
 def ros_map(data, res, t=50.0, frame="map", q=None, origin=ORIGIN):
     h, w = data.shape
     pose = ros.Pose(ros.Point(origin[0], origin[1], 0.0), q or ros.Quaternion())
-    return ros.OccupancyGrid(header=ros.Header(stamp(t), frame),
-                             info=ros.MapMetaData(stamp(t), res, w, h, pose),
-                             data=data.reshape(-1).tolist())
+    return ros.OccupancyGrid(
+        header=ros.Header(stamp(t), frame),
+        info=ros.MapMetaData(stamp(t), res, w, h, pose),
+        data=data.reshape(-1).tolist(),
+    )
 
 
 def tfs(t, *links):
@@ -86,15 +90,20 @@ def tfs(t, *links):
     out = []
     for parent, child, x, y, yaw in links:
         q = ros.Quaternion(0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
-        out.append(ros.TransformStamped(ros.Header(stamp(t), parent), child,
-                                        ros.Transform(ros.Vector3(x, y, 0.0), q)))
+        out.append(
+            ros.TransformStamped(
+                ros.Header(stamp(t), parent), child, ros.Transform(ros.Vector3(x, y, 0.0), q)
+            )
+        )
     return ros.TFMessage(out)
 
 
 def ros_odom(t, vx=0.0, wz=0.0):
-    return ros.Odometry(header=ros.Header(stamp(t), "odom"), child_frame_id="base_link",
-                        twist=ros.TwistWithCovariance(ros.Twist(ros.Vector3(vx, 0, 0),
-                                                                ros.Vector3(0, 0, wz))))
+    return ros.Odometry(
+        header=ros.Header(stamp(t), "odom"),
+        child_frame_id="base_link",
+        twist=ros.TwistWithCovariance(ros.Twist(ros.Vector3(vx, 0, 0), ros.Vector3(0, 0, wz))),
+    )
 
 
 @pytest.fixture
@@ -104,9 +113,11 @@ def bridge(zenoh_router, request):
     h.stop()
 
 
-@pytest.mark.parametrize("bridge,res_out", [(SLAM, 0.02),
-                                            (Ros2Config(pose_source="tf", map_resolution_m=0),
-                                             0.05)], indirect=["bridge"])
+@pytest.mark.parametrize(
+    "bridge,res_out",
+    [(SLAM, 0.02), (Ros2Config(pose_source="tf", map_resolution_m=0), 0.05)],
+    indirect=["bridge"],
+)
 def test_slam_map_with_a_wall_arrives_as_ame_occupancy(bridge, zsession, res_out):
     z = Putter(zsession())
     occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
@@ -115,7 +126,7 @@ def test_slam_map_with_a_wall_arrives_as_ame_occupancy(bridge, zsession, res_out
     g = occ.last()
     assert g.resolution_m == pytest.approx(res_out)
     assert g.origin == pytest.approx(ORIGIN) and g.stamp == pytest.approx(50.25)
-    assert np.array_equal(g.data, wall_raster(res_out))       # wall, free and unknown cells
+    assert np.array_equal(g.data, wall_raster(res_out))  # wall, free and unknown cells
     assert custom(z).get("map_resampled", 0) == (1 if res_out == 0.02 else 0)
 
 
@@ -123,7 +134,7 @@ def test_rotated_map_is_resampled_and_a_tilted_one_refused(bridge, zsession):
     z = Putter(zsession())
     occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
     data = np.zeros((2, 4), np.int8)
-    data[0, 3] = 100                              # grid x in [0.15, 0.2), y in [0, 0.05)
+    data[0, 3] = 100  # grid x in [0.15, 0.2), y in [0, 0.05)
     yaw90 = ros.Quaternion(0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
     z.put(MAP_KEY, ros_map(data, 0.05, q=yaw90, origin=(0.0, 0.0)).serialize())
     wait_for(lambda: len(occ), 10.0, what="the rotated map")
@@ -132,7 +143,7 @@ def test_rotated_map_is_resampled_and_a_tilted_one_refused(bridge, zsession):
     xs = g.origin[0] + (occupied[:, 1] + 0.5) * 0.02
     ys = g.origin[1] + (occupied[:, 0] + 0.5) * 0.02
     # turned 90 deg: grid +x is world +y, grid +y is world -x
-    assert len(occupied) == 6                     # centres on a border go to the upper cell
+    assert len(occupied) == 6  # centres on a border go to the upper cell
     assert ((xs > -0.05) & (xs < 0) & (ys > 0.15 - 1e-9) & (ys < 0.2)).all()
     tilt = ros.Quaternion(math.sin(0.1), 0.0, 0.0, math.cos(0.1))
     z.put(MAP_KEY, ros_map(data, 0.05, q=tilt).serialize())
@@ -141,7 +152,7 @@ def test_rotated_map_is_resampled_and_a_tilted_one_refused(bridge, zsession):
 
 
 def test_map_in_another_frame_than_ames_world_is_refused(zenoh_router, zsession):
-    h = start_service_thread(Ros2Bridge, Ros2Config(), zenoh_router)   # pose from /odom
+    h = start_service_thread(Ros2Bridge, Ros2Config(), zenoh_router)  # pose from /odom
     try:
         z = Putter(zsession())
         occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
@@ -154,10 +165,12 @@ def test_map_in_another_frame_than_ames_world_is_refused(zenoh_router, zsession)
 
 def tf_has(bridge, parent, child, t):
     """The bridge holds ``parent -> child`` at stamp ``t`` (its /tf handler has run)."""
+
     def held():
         with bridge.node.lock:
             link = bridge.node.tf._parent.get(child)
         return link is not None and link[0] == parent and link[1].stamp_s == pytest.approx(t)
+
     wait_for(held, 10.0, what=f"the bridge to hold {parent} -> {child}")
 
 
@@ -170,8 +183,10 @@ def test_tf_chain_gives_the_map_frame_pose_and_a_missing_link_none(bridge, zsess
     z.put(ODOM_KEY, ros_odom(10.0, vx=1.0).serialize())
     wait_for(lambda: custom(z).get("no_tf_pose") == 1, 10.0, what="the missing link counted")
     assert len(got) == 0
-    assert any("no pose published" in r.getMessage() and "'odom' has no parent"
-               in r.getMessage() for r in caplog.records)
+    assert any(
+        "no pose published" in r.getMessage() and "'odom' has no parent" in r.getMessage()
+        for r in caplog.records
+    )
     # the SLAM's map -> odom arrives: map -> odom -> base_link composed
     z.put(TF_KEY, tfs(10.0, ("map", "odom", 1.0, 2.0, math.pi / 2)).serialize())
     tf_has(bridge, "map", "odom", 10.0)
@@ -179,7 +194,7 @@ def test_tf_chain_gives_the_map_frame_pose_and_a_missing_link_none(bridge, zsess
     wait_for(lambda: len(got), 10.0, what="a pose in the map frame")
     m = got.last()
     assert m.stamp == pytest.approx(10.02)
-    assert m.position == pytest.approx((1.0, 2.5, 0.0))        # odom's x is map's y
+    assert m.position == pytest.approx((1.0, 2.5, 0.0))  # odom's x is map's y
     assert 2 * math.atan2(m.orientation[3], m.orientation[0]) == pytest.approx(3 * math.pi / 4)
     # forward at 1 m/s while heading 135 deg in the map frame
     assert m.linear_velocity == pytest.approx((-math.sqrt(0.5), math.sqrt(0.5), 0.0))
@@ -189,8 +204,10 @@ def test_tf_chain_gives_the_map_frame_pose_and_a_missing_link_none(bridge, zsess
 def test_stale_slam_transform_gives_no_pose(bridge, zsession):
     z = Putter(zsession())
     got = Listener(z, KEYS.odom, Odometry)
-    z.put(TF_KEY, tfs(20.0, ("map", "odom", 1.0, 0.0, 0.0),
-                      ("odom", "base_link", 0.0, 0.0, 0.0)).serialize())
+    z.put(
+        TF_KEY,
+        tfs(20.0, ("map", "odom", 1.0, 0.0, 0.0), ("odom", "base_link", 0.0, 0.0, 0.0)).serialize(),
+    )
     tf_has(bridge, "odom", "base_link", 20.0)
     z.put(ODOM_KEY, ros_odom(20.0).serialize())
     wait_for(lambda: len(got), 10.0, what="a pose")
@@ -214,8 +231,14 @@ class RobotStream:
     def _run(self):
         while not self._stop.is_set():
             t = time.time()
-            self._z.put(TF_KEY, tfs(t, ("map", "odom", self.xy[0] - 0.1, self.xy[1], 0.0),
-                                    ("odom", "base_link", 0.1, 0.0, 0.0)).serialize())
+            self._z.put(
+                TF_KEY,
+                tfs(
+                    t,
+                    ("map", "odom", self.xy[0] - 0.1, self.xy[1], 0.0),
+                    ("odom", "base_link", 0.1, 0.0, 0.0),
+                ).serialize(),
+            )
             self._z.put(ODOM_KEY, ros_odom(t).serialize())
             self._stop.wait(0.02)
 
@@ -257,38 +280,44 @@ def direct_force(data, res, xy):
 
 
 def test_haptic_force_on_the_slam_map_equals_the_force_on_the_grid_given_directly(
-        bridge, haptics, zsession):
+    bridge, haptics, zsession
+):
     z = Putter(zsession())
     forces = Listener(z, KEYS.haptics_force, HapticForce)
-    xy = (0.55, 0.2)                                           # 0.2 m from the wall's face
+    xy = (0.55, 0.2)  # 0.2 m from the wall's face
     robot = RobotStream(z, xy)
     slam_map = MapStream(z, wall_raster(0.05), 0.05)
     try:
-        wait_for(lambda: (f := forces.last()) is not None and f.status == "ok"
-                 and f.n_obstacles > 0, 15.0, what="a force on the SLAM's map")
+        wait_for(
+            lambda: (f := forces.last()) is not None and f.status == "ok" and f.n_obstacles > 0,
+            15.0,
+            what="a force on the SLAM's map",
+        )
         got = np.array(forces.last().force)
     finally:
         slam_map.stop()
         robot.stop()
-    want = direct_force(wall_raster(0.02), 0.02, xy)           # AME's own 2 cm cells
+    want = direct_force(wall_raster(0.02), 0.02, xy)  # AME's own 2 cm cells
     assert np.linalg.norm(want) > 5.0
     assert got == pytest.approx(want, abs=1e-6)
-    native = direct_force(wall_raster(0.05), 0.05, xy)         # the SLAM's 5 cm cells
+    native = direct_force(wall_raster(0.05), 0.05, xy)  # the SLAM's 5 cm cells
     assert np.linalg.norm(native - want) <= 0.05 * np.linalg.norm(want)
 
 
-def test_external_map_stopping_gives_stale_map_and_the_fail_safe_rules(bridge, haptics,
-                                                                       zsession):
+def test_external_map_stopping_gives_stale_map_and_the_fail_safe_rules(bridge, haptics, zsession):
     z = Putter(zsession())
     forces = Listener(z, KEYS.haptics_force, HapticForce)
     xy = (0.55, 0.2)
     robot = RobotStream(z, xy)
     try:
         slam_map = MapStream(z, wall_raster(0.05), 0.05)
-        wait_for(lambda: (f := forces.last()) is not None and f.status == "ok"
-                 and f.n_obstacles > 0, 15.0, what="a force on the SLAM's map")
+        wait_for(
+            lambda: (f := forces.last()) is not None and f.status == "ok" and f.n_obstacles > 0,
+            15.0,
+            what="a force on the SLAM's map",
+        )
         ok_force = np.array(forces.last().force)
-        slam_map.stop()                                        # the SLAM stops publishing
+        slam_map.stop()  # the SLAM stops publishing
         wait_for(lambda: forces.last().status == "stale_map", 10.0, what="stale_map")
         stale = forces.last()
         # the last map is kept: the wall is still felt, and said to be stale
@@ -305,10 +334,14 @@ def test_the_slam_map_is_not_sent_back_to_ros_as_ames_occupancy(bridge, zsession
     z = Putter(zsession())
     occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
     echoed = []
-    sub = z.declare_subscriber(ros.rmw_key("/ame/occupancy", "OccupancyGrid"),
-                               lambda s: echoed.append(s))
-    wait_for(lambda: bridge.node.ros_grids["/ame/occupancy"].pub.matching_status.matching,
-             10.0, what="a match")
+    sub = z.declare_subscriber(
+        ros.rmw_key("/ame/occupancy", "OccupancyGrid"), lambda s: echoed.append(s)
+    )
+    wait_for(
+        lambda: bridge.node.ros_grids["/ame/occupancy"].pub.matching_status.matching,
+        10.0,
+        what="a match",
+    )
     z.put(MAP_KEY, ros_map(wall_raster(0.05), 0.05).serialize())
     wait_for(lambda: len(occ), 10.0, what="map/occupancy from /map")
     # three map periods (0.5 s) later still nothing on /ame/occupancy
@@ -317,21 +350,22 @@ def test_the_slam_map_is_not_sent_back_to_ros_as_ames_occupancy(bridge, zsession
         assert not echoed, "the bridge sent the SLAM's own map back to ROS"
         time.sleep(0.05)
     # an occupancy grid from AME's own mapper still goes out
-    z.put(KEYS.map_occupancy, OccupancyGrid(stamp=1.0, seq=1, resolution_m=0.02,
-                                            origin=(0.0, 0.0),
-                                            data=np.zeros((2, 2), np.int8)).encode())
+    z.put(
+        KEYS.map_occupancy,
+        OccupancyGrid(
+            stamp=1.0, seq=1, resolution_m=0.02, origin=(0.0, 0.0), data=np.zeros((2, 2), np.int8)
+        ).encode(),
+    )
     wait_for(lambda: echoed, 10.0, what="AME's own grid on /ame/occupancy")
     sub.undeclare()
 
 
-@pytest.mark.parametrize("bridge", [Ros2Config(pose_source="tf", map_window_m=2.0)],
-                         indirect=True)
-def test_once_the_pose_is_known_only_the_window_around_the_robot_is_resampled(bridge,
-                                                                              zsession):
+@pytest.mark.parametrize("bridge", [Ros2Config(pose_source="tf", map_window_m=2.0)], indirect=True)
+def test_once_the_pose_is_known_only_the_window_around_the_robot_is_resampled(bridge, zsession):
     z = Putter(zsession())
     occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
     pose = Listener(z, KEYS.odom, Odometry)
-    z.put(MAP_KEY, ros_map(wall_raster(0.05), 0.05).serialize())      # no pose yet: whole
+    z.put(MAP_KEY, ros_map(wall_raster(0.05), 0.05).serialize())  # no pose yet: whole
     wait_for(lambda: len(occ), 10.0, what="the whole map")
     assert occ.last().data.shape == (200, 200)
     robot = RobotStream(z, (0.55, 0.2))
@@ -343,6 +377,6 @@ def test_once_the_pose_is_known_only_the_window_around_the_robot_is_resampled(br
         robot.stop()
     g = occ.last()
     assert g.origin == pytest.approx((-0.46, -0.8)) and g.data.shape == (100, 101)
-    whole = wall_raster(0.02)                                  # the same cells, cut out
+    whole = wall_raster(0.02)  # the same cells, cut out
     r0, c0 = round((g.origin[1] - ORIGIN[1]) / 0.02), round((g.origin[0] - ORIGIN[0]) / 0.02)
-    assert np.array_equal(g.data, whole[r0:r0 + 100, c0:c0 + 101])
+    assert np.array_equal(g.data, whole[r0 : r0 + 100, c0 : c0 + 101])

@@ -14,30 +14,50 @@ CHATTER = Topic("/chatter", "std_msgs/msg/String")
 DOC_KEY = f"0/chatter/std_msgs::msg::dds_::String_/{STRING_HASH}"
 DOC_KEY_NS = f"0/robot1/chatter/std_msgs::msg::dds_::String_/{STRING_HASH}"
 DOC_NODE = "@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/0/NN/%/%/listener"
-DOC_SUB = ("@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/10/MS/%/%/listener/%chatter/"
-           f"std_msgs::msg::dds_::String_/{STRING_HASH}/::,10:,:,:,,")
-DOC_PUB = ("@ros2_lv/2/8b20917502ee955ac4476e0266340d5c/0/10/MP/%/%/talker/%chatter/"
-           f"std_msgs::msg::dds_::String_/{STRING_HASH}/::,7:,:,:,,")
+DOC_SUB = (
+    "@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/10/MS/%/%/listener/%chatter/"
+    f"std_msgs::msg::dds_::String_/{STRING_HASH}/::,10:,:,:,,"
+)
+DOC_PUB = (
+    "@ros2_lv/2/8b20917502ee955ac4476e0266340d5c/0/10/MP/%/%/talker/%chatter/"
+    f"std_msgs::msg::dds_::String_/{STRING_HASH}/::,7:,:,:,,"
+)
 
 
 def test_data_keys_match_the_design_examples():
     assert wire.data_key(CHATTER, "rmw_zenoh") == DOC_KEY
-    assert wire.data_key(Topic("/robot1/chatter", "std_msgs/msg/String"), "rmw_zenoh") \
-        == DOC_KEY_NS
+    assert wire.data_key(Topic("/robot1/chatter", "std_msgs/msg/String"), "rmw_zenoh") == DOC_KEY_NS
     assert wire.data_key(CHATTER, "rmw_zenoh", domain_id=2).startswith("2/chatter/")
-    assert wire.data_key(CHATTER, "rmw_zenoh", wildcard_hash=True) \
+    assert (
+        wire.data_key(CHATTER, "rmw_zenoh", wildcard_hash=True)
         == "0/chatter/std_msgs::msg::dds_::String_/*"
-    assert wire.data_key(CHATTER, "rmw_zenoh", distro="humble").endswith(
-        "/TypeHashNotSupported")
+    )
+    assert wire.data_key(CHATTER, "rmw_zenoh", distro="humble").endswith("/TypeHashNotSupported")
 
 
 def test_liveliness_tokens_match_the_design_examples():
     zid = "aac3178e146ba6f1fc6e6a4085e77f21"
     assert wire.node_token(2, zid, 0, "listener") == DOC_NODE
-    assert wire.entity_token("MS", 2, zid, 0, 10, "listener", CHATTER, "jazzy",
-                             wire.qos_string(depth=10)) == DOC_SUB
-    assert wire.entity_token("MP", 2, "8b20917502ee955ac4476e0266340d5c", 0, 10, "talker",
-                             CHATTER, "jazzy", wire.qos_string(depth=7)) == DOC_PUB
+    assert (
+        wire.entity_token(
+            "MS", 2, zid, 0, 10, "listener", CHATTER, "jazzy", wire.qos_string(depth=10)
+        )
+        == DOC_SUB
+    )
+    assert (
+        wire.entity_token(
+            "MP",
+            2,
+            "8b20917502ee955ac4476e0266340d5c",
+            0,
+            10,
+            "talker",
+            CHATTER,
+            "jazzy",
+            wire.qos_string(depth=7),
+        )
+        == DOC_PUB
+    )
     # a namespace is mangled, '/' alone is '%'
     assert wire.node_token(0, zid, 3, "n", namespace="/robot1").endswith("/3/3/NN/%/%robot1/n")
 
@@ -51,8 +71,10 @@ def test_qos_string_leaves_rmw_zenoh_defaults_empty():
 def test_ros2dds_keys_are_the_topic_name():
     odom = Topic("/odom", "nav_msgs/msg/Odometry")
     assert wire.data_key(odom, "ros2dds") == "odom"
-    assert wire.data_key(Topic("/a/b", "nav_msgs/msg/Odometry"), "ros2dds",
-                         ros2dds_namespace="/bot1") == "bot1/a/b"
+    assert (
+        wire.data_key(Topic("/a/b", "nav_msgs/msg/Odometry"), "ros2dds", ros2dds_namespace="/bot1")
+        == "bot1/a/b"
+    )
 
 
 def test_attachment_layout_is_the_documented_33_bytes():

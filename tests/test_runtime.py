@@ -22,7 +22,7 @@ from common.testing import start_service_thread, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 KEYS = Keys("satyrr")
-SLOW = KeySpec("probe/slow", VelocityCommand, frame_stream=True)   # a newest-only key
+SLOW = KeySpec("probe/slow", VelocityCommand, frame_stream=True)  # a newest-only key
 
 
 class Probe(Service):
@@ -71,8 +71,13 @@ def test_bad_payloads_are_counted_and_service_keeps_running(zenoh_router, zsessi
         for payload in (b"junk", b"\x81\xa1v\x02", cmd(1, -1.0), cmd(2)):
             s.put(KEYS.cmd_vel, payload)
         wait_for(lambda: len(h.node.got) == 1, what="the good command")
-        st = wait_for(lambda: (c := config_reply(s))
-                      and c["counters"]["inputs"][KEYS.cmd_vel]["received"] == 4 and c)
+        st = wait_for(
+            lambda: (
+                (c := config_reply(s))
+                and c["counters"]["inputs"][KEYS.cmd_vel]["received"] == 4
+                and c
+            )
+        )
         entry = st["counters"]["inputs"][KEYS.cmd_vel]
         assert entry["decode_errors"] == 2 and entry["handler_errors"] == 1
         assert st["config"] == {"service": {}} and st["service"] == "probe"
@@ -116,8 +121,9 @@ def test_config_json_and_query_errors(zenoh_router, zsession):
 def test_liveliness_token_follows_the_service(zenoh_router, zsession):
     s = zsession()
     events = []
-    sub = s.liveliness().declare_subscriber(KEYS.alive_all,
-                                            lambda smp: events.append(str(smp.kind)))
+    sub = s.liveliness().declare_subscriber(
+        KEYS.alive_all, lambda smp: events.append(str(smp.kind))
+    )
     h = start_service_thread(Probe, EmptyConfig(), zenoh_router)
     wait_for(lambda: any("PUT" in e for e in events), what="token PUT")
     h.stop()
@@ -127,9 +133,21 @@ def test_liveliness_token_follows_the_service(zenoh_router, zsession):
 
 def _start(endpoint, *extra):
     return subprocess.Popen(
-        [sys.executable, "-m", "tests.fixtures.dummy_service", "--connect", endpoint,
-         "--name", "dummy", *extra],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+        [
+            sys.executable,
+            "-m",
+            "tests.fixtures.dummy_service",
+            "--connect",
+            endpoint,
+            "--name",
+            "dummy",
+            *extra,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
@@ -137,8 +155,11 @@ def test_process_stops_cleanly_on_signal(zenoh_router, zsession, sig):
     proc = _start(zenoh_router)
     try:
         s = zsession()
-        wait_for(lambda: list(s.liveliness().get(KEYS.alive("dummy"), timeout=1.0)),
-                 timeout_s=15, what="dummy token")
+        wait_for(
+            lambda: list(s.liveliness().get(KEYS.alive("dummy"), timeout=1.0)),
+            timeout_s=15,
+            what="dummy token",
+        )
         t0 = time.monotonic()
         os.killpg(proc.pid, sig)
         code = proc.wait(timeout=5)
@@ -156,7 +177,11 @@ def test_bad_config_exits_with_clear_error(tmp_path):
     bad.write_text("{ service: { nope: 1 } }")
     proc = subprocess.run(
         [sys.executable, "-m", "tests.fixtures.dummy_service", "--config", str(bad)],
-        cwd=ROOT, capture_output=True, text=True, timeout=30)
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert proc.returncode == 2
     assert "service.nope: unknown field" in proc.stderr
 
@@ -181,7 +206,7 @@ def test_publishers_use_the_msgpack_encoding(zenoh_router, zsession):
     h = start_service_thread(Talker, EmptyConfig(), zenoh_router)
     try:
         wait_for(lambda: seen, what="a haptic sample")
-        assert seen[0] == f"{ENCODING};{HapticForce.SCHEMA}"      # the schema is the type's
+        assert seen[0] == f"{ENCODING};{HapticForce.SCHEMA}"  # the schema is the type's
     finally:
         h.stop()
         sub.undeclare()

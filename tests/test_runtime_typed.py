@@ -11,8 +11,14 @@ import zenoh
 from common.config import EmptyConfig
 from common.keys import REGISTRY, Keys, KeySpec, Qos, decode_mode
 from common.runtime import Service
-from common.schema import (MESSAGE_TYPES, HapticForce, HapticModeCommand, Odometry, SchemaError,
-                           VelocityCommand)
+from common.schema import (
+    MESSAGE_TYPES,
+    HapticForce,
+    HapticModeCommand,
+    Odometry,
+    SchemaError,
+    VelocityCommand,
+)
 from common.testing import start_service_thread, wait_for
 
 KEYS = Keys("satyrr")
@@ -29,8 +35,8 @@ def test_every_registry_key_has_a_keys_property_and_a_contract_type():
 def test_one_counter_spelling_per_key():
     for form in ("camera/rgbd", KEYS.camera_rgbd, REGISTRY["camera/rgbd"]):
         assert KEYS.counter_name(form) == "ame/satyrr/camera/rgbd"
-    assert KEYS.counter_name("/odom") == "/odom"      # a ROS topic is not an AME key
-    assert KEYS.spec("ame/other/odom") is None        # nor is another robot's key
+    assert KEYS.counter_name("/odom") == "/odom"  # a ROS topic is not an AME key
+    assert KEYS.spec("ame/other/odom") is None  # nor is another robot's key
 
 
 def test_qos_names_are_checked():
@@ -72,28 +78,35 @@ def test_typed_publisher_fills_stamp_seq_schema_and_qos(zenoh_router, zsession):
     try:
         node = h.node
         t0 = time.time()
-        sent = wait_for(lambda: node.pub_force.publish(mode="gpf", force=(1.0, 2.0)) and seen,
-                        what="a force")
+        sent = wait_for(
+            lambda: node.pub_force.publish(mode="gpf", force=(1.0, 2.0)) and seen, what="a force"
+        )
         assert sent
         m1 = node.pub_force.publish(mode="amgpf", force=(0.0, 0.0))
         m2 = node.pub_force.publish(mode="amgpf", force=(0.0, 0.0), stamp=5.0, seq=77)
         assert m1.seq >= 2 and m2.seq == 77 and m2.stamp == 5.0
         assert t0 <= m1.stamp <= time.time()
-        node.pub_odom.publish(stamp=1.0, position=(0.0, 0.0, 0.0),
-                              orientation=(1.0, 0.0, 0.0, 0.0),
-                              linear_velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0))
+        node.pub_odom.publish(
+            stamp=1.0,
+            position=(0.0, 0.0, 0.0),
+            orientation=(1.0, 0.0, 0.0, 0.0),
+            linear_velocity=(0.0, 0.0, 0.0),
+            angular_velocity=(0.0, 0.0, 0.0),
+        )
         wait_for(lambda: any(str(x.key_expr) == KEYS.odom for x in seen), what="odometry")
         with lock:
             forces = [x for x in seen if str(x.key_expr) == KEYS.haptics_force]
             odom = [x for x in seen if str(x.key_expr) == KEYS.odom]
-        wait_for(lambda: len([x for x in seen if str(x.key_expr) == KEYS.haptics_force]) >= 3,
-                 what="three forces")
+        wait_for(
+            lambda: len([x for x in seen if str(x.key_expr) == KEYS.haptics_force]) >= 3,
+            what="three forces",
+        )
         f = HapticForce.decode(forces[0].payload.to_bytes())
         assert f.seq == 1 and f.mode == "gpf"
         assert str(forces[0].encoding) == "application/msgpack;ame.HapticForce/v1"
         assert forces[0].priority == zenoh.Priority.REAL_TIME and forces[0].express
         assert str(odom[0].encoding) == "application/msgpack;ame.Odometry/v1"
-        assert Odometry.decode(odom[0].payload.to_bytes()).seq == 1    # its own counter
+        assert Odometry.decode(odom[0].payload.to_bytes()).seq == 1  # its own counter
         assert odom[0].priority == zenoh.Priority.DATA and not odom[0].express
         with pytest.raises(TypeError, match="HapticForce"):
             node.pub_force.send(VelocityCommand(0.0, 0, 0.0, 0.0))
@@ -116,8 +129,12 @@ def test_typed_subscriber_decodes_by_the_registry(zenoh_router, zsession):
         wait_for(lambda: len(h.node.got) == 2, what="the command and the mode")
         by_type = {type(m): m for m in h.node.got}
         assert by_type[VelocityCommand].seq == 4 and by_type[HapticModeCommand].mode == "lh"
-        ins = wait_for(lambda: (lambda i: i if i[KEYS.haptics_mode]["decode_errors"] else None)(
-            h.node.counters.snapshot()["inputs"]), what="the bad mode counted")
+        ins = wait_for(
+            lambda: (lambda i: i if i[KEYS.haptics_mode]["decode_errors"] else None)(
+                h.node.counters.snapshot()["inputs"]
+            ),
+            what="the bad mode counted",
+        )
         assert ins[KEYS.cmd_vel]["decode_errors"] == 1 and ins[KEYS.cmd_vel]["received"] == 2
         assert ins[KEYS.haptics_mode]["decode_errors"] == 1
     finally:

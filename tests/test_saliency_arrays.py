@@ -16,13 +16,16 @@ import pytest
 from services.saliency import reference
 from services.saliency.core import IttiModel
 
-N = 8                                   # items per side
-GREY = 64                               # background of the equal-luminance displays
+N = 8  # items per side
+GREY = 64  # background of the equal-luminance displays
 # Equal (r+g+b)/3 = 64, the grey background's: only the colour channel can find these.
-EQUAL_LUMINANCE = {"red": (192, 0, 0), "green": (0, 192, 0), "blue": (0, 0, 192),
-                   "yellow": (96, 96, 0)}
-SATURATED = {"red": (255, 0, 0), "green": (0, 255, 0), "blue": (0, 0, 255),
-             "yellow": (255, 255, 0)}
+EQUAL_LUMINANCE = {
+    "red": (192, 0, 0),
+    "green": (0, 192, 0),
+    "blue": (0, 0, 192),
+    "yellow": (96, 96, 0),
+}
+SATURATED = {"red": (255, 0, 0), "green": (0, 255, 0), "blue": (0, 0, 255), "yellow": (255, 255, 0)}
 PAIRS = [("red", "green"), ("green", "red"), ("blue", "yellow"), ("yellow", "blue")]
 SIZES = [(640, 480), (320, 240), (160, 120)]
 MODEL = IttiModel()
@@ -32,14 +35,21 @@ def displays() -> dict[str, dict]:
     """The ten display types: name -> search_array keyword arguments."""
     out = {}
     for odd, other in PAIRS:
-        out[f"{odd}/{other} on black"] = dict(colour=SATURATED[other], odd_colour=SATURATED[odd],
-                                              background=(0, 0, 0))
+        out[f"{odd}/{other} on black"] = dict(
+            colour=SATURATED[other], odd_colour=SATURATED[odd], background=(0, 0, 0)
+        )
     for odd, other in PAIRS:
         out[f"{odd}/{other} equal luminance"] = dict(
-            colour=EQUAL_LUMINANCE[other], odd_colour=EQUAL_LUMINANCE[odd],
-            background=(GREY,) * 3)
-    out["orientation"] = dict(colour=(255,) * 3, odd_colour=(255,) * 3, background=(0, 0, 0),
-                              angle_deg=0.0, odd_angle_deg=90.0, shape="bar")
+            colour=EQUAL_LUMINANCE[other], odd_colour=EQUAL_LUMINANCE[odd], background=(GREY,) * 3
+        )
+    out["orientation"] = dict(
+        colour=(255,) * 3,
+        odd_colour=(255,) * 3,
+        background=(0, 0, 0),
+        angle_deg=0.0,
+        odd_angle_deg=90.0,
+        shape="bar",
+    )
     out["intensity"] = dict(colour=(110,) * 3, odd_colour=(255,) * 3, background=(0, 0, 0))
     return out
 
@@ -50,15 +60,31 @@ def _draw(img, cx, cy, cell, shape, colour, angle_deg):
         cv2.circle(img, (int(round(cx)), int(round(cy))), r, colour, -1, cv2.LINE_AA)
     elif shape == "square":
         h = cell * 0.25
-        cv2.rectangle(img, (int(round(cx - h)), int(round(cy - h))),
-                      (int(round(cx + h)), int(round(cy + h))), colour, -1)
+        cv2.rectangle(
+            img,
+            (int(round(cx - h)), int(round(cy - h))),
+            (int(round(cx + h)), int(round(cy + h))),
+            colour,
+            -1,
+        )
     else:
         box = cv2.boxPoints(((cx, cy), (max(1.0, cell * 0.14), cell * 0.6), angle_deg))
         cv2.fillConvexPoly(img, box.astype(np.int32), colour, cv2.LINE_AA)
 
 
-def search_array(w, h, odd_at, shape="disc", *, colour, odd_colour, background,
-                 angle_deg=0.0, odd_angle_deg=0.0, seed=0):
+def search_array(
+    w,
+    h,
+    odd_at,
+    shape="disc",
+    *,
+    colour,
+    odd_colour,
+    background,
+    angle_deg=0.0,
+    odd_angle_deg=0.0,
+    seed=0,
+):
     """An NxN array filling the frame, one odd item at ``odd_at`` = (column, row).
 
     Items sit at their cell centres, jittered by up to 8 % of a cell (``seed``).
@@ -73,8 +99,15 @@ def search_array(w, h, odd_at, shape="disc", *, colour, odd_colour, background,
             odd = (i, j) == tuple(odd_at)
             cx = (i + 0.5) * cw + rng.uniform(-jitter, jitter)
             cy = (j + 0.5) * ch + rng.uniform(-jitter, jitter)
-            _draw(img, cx, cy, cell, shape, odd_colour if odd else colour,
-                  odd_angle_deg if odd else angle_deg)
+            _draw(
+                img,
+                cx,
+                cy,
+                cell,
+                shape,
+                odd_colour if odd else colour,
+                odd_angle_deg if odd else angle_deg,
+            )
     i, j = odd_at
     return img, (i * cw, j * ch, (i + 1) * cw, (j + 1) * ch)
 
@@ -83,7 +116,7 @@ def margin(s: np.ndarray, box) -> float:
     """Peak saliency inside the odd item's cell over the peak everywhere else (> 1: found)."""
     x0, y0, x1, y1 = box
     inside = np.zeros(s.shape, bool)
-    inside[int(y0):int(np.ceil(y1)), int(x0):int(np.ceil(x1))] = True
+    inside[int(y0) : int(np.ceil(y1)), int(x0) : int(np.ceil(x1))] = True
     return float(s[inside].max() / max(float(s[~inside].max()), 1e-9))
 
 
@@ -100,8 +133,10 @@ def test_interior_singleton_beats_every_distractor(size, name):
     for at, seed, shape in DRAWS:
         img, box = search_array(*size, at, fixed_shape or shape, seed=seed, **spec)
         m = margin(MODEL(img), box)
-        assert m > 1.05, (f"{name} at {size}, item {at}, seed {seed}, {fixed_shape or shape}: "
-                          f"target/best distractor = {m:.2f}")
+        assert m > 1.05, (
+            f"{name} at {size}, item {at}, seed {seed}, {fixed_shape or shape}: "
+            f"target/best distractor = {m:.2f}"
+        )
 
 
 def test_equal_luminance_yellow_among_blue_is_as_strong_as_blue_among_yellow():
@@ -112,8 +147,9 @@ def test_equal_luminance_yellow_among_blue_is_as_strong_as_blue_among_yellow():
         img, box = search_array(640, 480, (3, 4), "disc", seed=4, **spec[name])
         ms[name] = margin(MODEL(img), box)
     assert ms["yellow/blue equal luminance"] > 1.5
-    assert ms["yellow/blue equal luminance"] == pytest.approx(ms["blue/yellow equal luminance"],
-                                                              rel=0.15)
+    assert ms["yellow/blue equal luminance"] == pytest.approx(
+        ms["blue/yellow equal luminance"], rel=0.15
+    )
 
 
 def test_blank_and_noise_stay_low_against_a_search_array():

@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 
 from services.saliency import reference
-from services.saliency.core import (IttiModel, IttiParams, depth_saliency, fuse,
-                                    normalise_maps)
+from services.saliency.core import IttiModel, IttiParams, depth_saliency, fuse, normalise_maps
 
 RED, GREEN, BLUE, YELLOW = (255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 0)
 GRID = (4, 3)
@@ -48,8 +47,17 @@ def assert_pops_out(img, box, model=MODEL):
 # -------------------------------------------------------------------------- pop-out
 
 COLOURS = {"red": RED, "green": GREEN, "blue": BLUE, "yellow": YELLOW}
-COLOUR_CASES = ["red-blue", "red-yellow", "green-blue", "green-yellow", "blue-red", "blue-green",
-                "yellow-red", "yellow-green", "yellow-blue"]       # singleton-distractors
+COLOUR_CASES = [
+    "red-blue",
+    "red-yellow",
+    "green-blue",
+    "green-yellow",
+    "blue-red",
+    "blue-green",
+    "yellow-red",
+    "yellow-green",
+    "yellow-blue",
+]  # singleton-distractors
 
 
 @pytest.mark.parametrize("size", SIZES, ids=lambda s: f"{s[0]}x{s[1]}")
@@ -61,9 +69,10 @@ def test_colour_singleton_pops_out(size, case):
         assert_pops_out(img, box)
 
 
-@pytest.mark.parametrize("odd,distractor", [((255, 0, 0), (0, 0, 255)),
-                                            ((0, 0, 255), (0, 255, 0)),
-                                            ((128, 128, 0), (255, 0, 0))])
+@pytest.mark.parametrize(
+    "odd,distractor",
+    [((255, 0, 0), (0, 0, 255)), ((0, 0, 255), (0, 255, 0)), ((128, 128, 0), (255, 0, 0))],
+)
 def test_equal_luminance_colour_singleton_pops_out(odd, distractor):
     """Same (r+g+b)/3 for singleton and distractors: only the colour channel can find it."""
     for size in [(64, 48), (640, 480)]:
@@ -100,8 +109,10 @@ def test_pop_out_survives_the_documented_downscale(start_level):
 
 # ------------------------------------------------------------------ blank frames
 
-@pytest.mark.parametrize("value", [(0, 0, 0), (128, 128, 128), (255, 255, 255),
-                                   (200, 30, 30), (20, 20, 180)])
+
+@pytest.mark.parametrize(
+    "value", [(0, 0, 0), (128, 128, 128), (255, 255, 255), (200, 30, 30), (20, 20, 180)]
+)
 def test_uniform_frame_is_not_salient(value):
     img = np.full((480, 640, 3), value, np.uint8)
     assert float(MODEL(img).max()) < 1e-3
@@ -123,8 +134,21 @@ def test_a_busy_frame_reaches_full_scale():
 
 # ------------------------------------------------------------ sizes, determinism
 
-@pytest.mark.parametrize("size", [(64, 48), (65, 49), (48, 64), (16, 16), (300, 17),
-                                  (1000, 64), (333, 250), (1024, 768), (4096, 16)])
+
+@pytest.mark.parametrize(
+    "size",
+    [
+        (64, 48),
+        (65, 49),
+        (48, 64),
+        (16, 16),
+        (300, 17),
+        (1000, 64),
+        (333, 250),
+        (1024, 768),
+        (4096, 16),
+    ],
+)
 def test_every_frame_size_gives_a_map_of_that_size(size):
     rng = np.random.default_rng(size[0] * 7 + size[1])
     img = rng.integers(0, 256, (size[1], size[0], 3), dtype=np.uint8)
@@ -142,16 +166,19 @@ def test_same_input_same_output_and_no_shared_memory():
     assert not np.shares_memory(a, b) and not np.shares_memory(a, img)
     other, _ = scene(320, 240, ("disk", RED, 0), ("disk", YELLOW, 0), (3, 0))
     MODEL(other)
-    np.testing.assert_array_equal(MODEL(img), a)          # nothing carried between frames
+    np.testing.assert_array_equal(MODEL(img), a)  # nothing carried between frames
 
 
-@pytest.mark.parametrize("bad,match", [
-    (np.zeros((48, 64, 3), np.float32), "uint8"),
-    (np.zeros((48, 64), np.uint8), "HxWx3"),
-    (np.zeros((48, 64, 4), np.uint8), "HxWx3"),
-    (np.zeros((0, 0, 3), np.uint8), ">= 16"),
-    (np.zeros((8, 64, 3), np.uint8), ">= 16"),
-])
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        (np.zeros((48, 64, 3), np.float32), "uint8"),
+        (np.zeros((48, 64), np.uint8), "HxWx3"),
+        (np.zeros((48, 64, 4), np.uint8), "HxWx3"),
+        (np.zeros((0, 0, 3), np.uint8), ">= 16"),
+        (np.zeros((8, 64, 3), np.uint8), ">= 16"),
+    ],
+)
 def test_bad_rgb_raises_a_clear_error(bad, match):
     with pytest.raises(ValueError, match=match):
         MODEL(bad)
@@ -182,6 +209,7 @@ def test_params_are_validated():
 
 # ---------------------------------------------------------------- N operator
 
+
 def test_normalisation_keeps_a_single_peak_and_suppresses_many():
     one = np.zeros((30, 40), np.float32)
     one[10, 10] = 1.0
@@ -193,10 +221,10 @@ def test_normalisation_keeps_a_single_peak_and_suppresses_many():
 
 def test_normalisation_counts_a_plateau_once_and_preserves_amplitude():
     plateau = np.zeros((30, 40), np.float32)
-    plateau[10, 10:12] = 0.5                           # one peak, two pixels wide
+    plateau[10, 10:12] = 0.5  # one peak, two pixels wide
     np.testing.assert_allclose(normalise_maps(plateau), plateau)
     two = np.zeros((30, 40), np.float32)
-    two[5, 5], two[20, 30] = 1.0, 0.5                  # m = 0.5 -> gain 0.25
+    two[5, 5], two[20, 30] = 1.0, 0.5  # m = 0.5 -> gain 0.25
     np.testing.assert_allclose(normalise_maps(two), two * 0.25, rtol=1e-6)
     np.testing.assert_allclose(normalise_maps(3 * two), 3 * normalise_maps(two), rtol=1e-6)
     assert not normalise_maps(np.zeros((5, 5), np.float32)).any()
@@ -204,25 +232,31 @@ def test_normalisation_counts_a_plateau_once_and_preserves_amplitude():
 
 # --------------------------------------------------------------------- depth eq. 1
 
+
 def test_depth_saliency_follows_eq1():
     z = np.array([[1.0, 2.0], [3.0, 5.0]], np.float32)
     expected = (1.0 / z) * (5.0 - z) / (5.0 - 1.0)
     np.testing.assert_allclose(depth_saliency(z), expected, rtol=1e-6)
-    assert depth_saliency(z)[0, 0] == pytest.approx(1.0)    # nearest is 1
-    assert depth_saliency(z)[1, 1] == 0.0                   # farthest is 0
+    assert depth_saliency(z)[0, 0] == pytest.approx(1.0)  # nearest is 1
+    assert depth_saliency(z)[1, 1] == 0.0  # farthest is 0
 
 
 def test_invalid_depth_gives_zero_and_is_ignored_for_the_range():
     z = np.array([[0.0, np.nan, np.inf, -1.0], [0.1, 12.0, 1.0, 3.0]], np.float32)
     s = depth_saliency(z, depth_min_m=0.25, depth_max_m=9.0)
     assert (s[0] == 0).all() and s[1, 0] == 0 and s[1, 1] == 0
-    assert s[1, 2] == pytest.approx(1.0) and s[1, 3] == 0.0   # z_n = 1, z_f = 3
+    assert s[1, 2] == pytest.approx(1.0) and s[1, 3] == 0.0  # z_n = 1, z_f = 3
 
 
-@pytest.mark.parametrize("z", [np.full((4, 4), 2.0, np.float32),
-                               np.array([[0, 0], [0, 1.5]], np.float32),
-                               np.zeros((3, 3), np.float32),
-                               np.full((3, 3), np.nan, np.float32)])
+@pytest.mark.parametrize(
+    "z",
+    [
+        np.full((4, 4), 2.0, np.float32),
+        np.array([[0, 0], [0, 1.5]], np.float32),
+        np.zeros((3, 3), np.float32),
+        np.full((3, 3), np.nan, np.float32),
+    ],
+)
 def test_degenerate_depth_gives_zero(z):
     s = depth_saliency(z)
     assert s.shape == z.shape and s.dtype == np.float32 and not s.any()
@@ -232,7 +266,7 @@ def test_depth_noise_on_a_flat_wall_is_not_stretched():
     rng = np.random.default_rng(3)
     z = (2.0 + rng.normal(0, 0.003, (48, 64))).astype(np.float32)
     assert float(depth_saliency(z, min_span_m=0.2).max()) < 0.15
-    assert float(depth_saliency(z, min_span_m=1e-9).max()) > 0.9   # eq. 1 unguarded
+    assert float(depth_saliency(z, min_span_m=1e-9).max()) > 0.9  # eq. 1 unguarded
 
 
 def test_fusion_is_the_weighted_sum():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-
 import json
 import os
 import threading
@@ -26,12 +25,22 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def frame(seq: int, w: int = 96, h: int = 72, depth_value: float | None = None) -> RgbdFrame:
     rgb = np.full((h, w, 3), 40, np.uint8)
-    rgb[h // 3: h // 2, w // 2: w // 2 + w // 8] = (255, 0, 0)
-    depth = np.full((h, w), 3.0, np.float32) if depth_value is None else \
-        np.full((h, w), depth_value, np.float32)
+    rgb[h // 3 : h // 2, w // 2 : w // 2 + w // 8] = (255, 0, 0)
+    depth = (
+        np.full((h, w), 3.0, np.float32)
+        if depth_value is None
+        else np.full((h, w), depth_value, np.float32)
+    )
     depth[:, : w // 4] = 1.0
-    return RgbdFrame(stamp=1000.0 + seq, seq=seq, width=w, height=h,
-                     K=(80.0, 80.0, w / 2, h / 2), rgb=rgb, depth=depth)
+    return RgbdFrame(
+        stamp=1000.0 + seq,
+        seq=seq,
+        width=w,
+        height=h,
+        K=(80.0, 80.0, w / 2, h / 2),
+        rgb=rgb,
+        depth=depth,
+    )
 
 
 class Collector:
@@ -83,7 +92,7 @@ def test_publishes_saliency_with_the_frames_seq_and_stamp(node, zsession):
     assert msg.saliency.shape == (72, 96) and msg.saliency.dtype == np.float32
     assert 0.0 <= msg.saliency.min() and msg.saliency.max() <= 1.0
     expected = SaliencyStep(SaliencyConfig()).frame(frame(7).rgb, frame(7).depth).saliency
-    np.testing.assert_allclose(msg.saliency, expected, atol=0.5 / 255 + 1e-6)   # 8-bit wire
+    np.testing.assert_allclose(msg.saliency, expected, atol=0.5 / 255 + 1e-6)  # 8-bit wire
 
 
 def test_bad_input_is_counted_and_the_service_keeps_running(node, zsession):
@@ -92,7 +101,7 @@ def test_bad_input_is_counted_and_the_service_keeps_running(node, zsession):
     put_until(s, lambda: 1 in got.seqs(), lambda: frame(1).encode(), "first map")
 
     def garbage_counted():
-        s.put(K.camera_rgbd, b"not msgpack at all")     # the node keeps only the newest
+        s.put(K.camera_rgbd, b"not msgpack at all")  # the node keeps only the newest
         b = status(s)
         return b and b["counters"]["inputs"][K.camera_rgbd]["decode_errors"] >= 1
 
@@ -100,8 +109,12 @@ def test_bad_input_is_counted_and_the_service_keeps_running(node, zsession):
     nan = frame(3)
     nan.depth[5, 5] = np.nan
     put_until(s, lambda: 3 in got.seqs(), lambda: nan.encode(), "map of the NaN-depth frame")
-    body = wait_for(lambda: (b := status(s)) and b["counters"]["custom"].get(
-        "depth_nonfinite_frames", 0) >= 1 and b, what="NaN counter")
+    body = wait_for(
+        lambda: (
+            (b := status(s)) and b["counters"]["custom"].get("depth_nonfinite_frames", 0) >= 1 and b
+        ),
+        what="NaN counter",
+    )
     assert np.isfinite(next(m for m in got.msgs if m.seq == 3).saliency).all()
     put_until(s, lambda: 4 in got.seqs(), lambda: frame(4).encode(), "map after bad input")
     assert body["compute"]["frames"] >= 2
@@ -115,8 +128,15 @@ def bad_payloads() -> list[bytes]:
     out.append(mismatch)
     out.append(dict(good, rgb=array_to_wire(np.zeros((72, 96, 3), np.float32))))
     out.append(dict(good, depth=array_to_wire(np.zeros((72, 96), np.uint16))))
-    out.append(dict(good, width=0, height=0, rgb=array_to_wire(np.zeros((0, 0, 3), np.uint8)),
-                    depth=array_to_wire(np.zeros((0, 0), np.float32))))
+    out.append(
+        dict(
+            good,
+            width=0,
+            height=0,
+            rgb=array_to_wire(np.zeros((0, 0, 3), np.uint8)),
+            depth=array_to_wire(np.zeros((0, 0), np.float32)),
+        )
+    )
     return [msgpack.packb(d, use_bin_type=True) for d in out]
 
 
@@ -127,7 +147,7 @@ def test_malformed_frames_are_counted_and_dropped(node, zsession):
     payloads = bad_payloads()
 
     def all_counted():
-        for p in payloads:                  # one at a time: the node keeps only the newest
+        for p in payloads:  # one at a time: the node keeps only the newest
             s.put(K.camera_rgbd, p)
         b = status(s)
         return b and b["counters"]["inputs"][K.camera_rgbd]["decode_errors"] >= 2 * len(payloads)
@@ -139,18 +159,29 @@ def test_malformed_frames_are_counted_and_dropped(node, zsession):
 
 def test_small_frame_is_rejected_with_a_counter(node, zsession):
     s = zsession()
-    put_until(s, lambda: (b := status(s)) and b["counters"]["custom"].get(
-        f"rejected:{K.camera_rgbd}", 0) >= 1, lambda: frame(9, w=12, h=12).encode(),
-        "rejection counter")
+    put_until(
+        s,
+        lambda: (
+            (b := status(s)) and b["counters"]["custom"].get(f"rejected:{K.camera_rgbd}", 0) >= 1
+        ),
+        lambda: frame(9, w=12, h=12).encode(),
+        "rejection counter",
+    )
 
 
 def test_process_publishes_and_exits_cleanly_on_sigint(zenoh_router, zsession):
     s = zsession()
     got = Collector(s)
-    with service_process("services.saliency", "--connect", zenoh_router, "--config",
-                         os.path.join(ROOT, "deploy/config/saliency.json5")) as proc:
-        put_until(s, lambda: got.seqs(), lambda: frame(5).encode(), "map from the process",
-                  timeout_s=20.0)
+    with service_process(
+        "services.saliency",
+        "--connect",
+        zenoh_router,
+        "--config",
+        os.path.join(ROOT, "deploy/config/saliency.json5"),
+    ) as proc:
+        put_until(
+            s, lambda: got.seqs(), lambda: frame(5).encode(), "map from the process", timeout_s=20.0
+        )
         assert interrupt(proc) == 0
 
 

@@ -9,8 +9,14 @@ import pytest
 
 from common.config import SaliencyConfig
 from common.keys import Keys
-from common.schema import (RgbdFrame, SaliencyMap, SchemaError, VisibleCells, array_to_wire,
-                           quantise_unit)
+from common.schema import (
+    RgbdFrame,
+    SaliencyMap,
+    SchemaError,
+    VisibleCells,
+    array_to_wire,
+    quantise_unit,
+)
 from common.testing import start_service_thread, wait_for
 from services.mapper.core import MapperParams, Reprojector
 from services.mapper.scene import Box, intrinsics, look_at, render, room
@@ -24,8 +30,10 @@ HALF_STEP = 0.5 / 255.0
 def scene_frame(seed: int, w: int = 640, h: int = 480):
     """A rendered room with boxes (depth) and a colourful RGB image of the same size."""
     rng = np.random.default_rng(seed)
-    boxes = room() + [Box((float(x), float(y), 0.0), (float(x) + 0.6, float(y) + 0.5, 0.9), 0.5)
-                      for x, y in rng.uniform(1.5, 6.0, (6, 2))]
+    boxes = room() + [
+        Box((float(x), float(y), 0.0), (float(x) + 0.6, float(y) + 0.5, 0.9), 0.5)
+        for x, y in rng.uniform(1.5, 6.0, (6, 2))
+    ]
     T = look_at((0.5, 4.0, 0.8), float(rng.uniform(-0.4, 0.4)), 0.15)
     Kc = intrinsics(w, h)
     depth, _ = render(boxes, T, Kc, w, h)
@@ -34,7 +42,7 @@ def scene_frame(seed: int, w: int = 640, h: int = 480):
     for _ in range(25):
         x, y = int(rng.integers(0, w - 40)), int(rng.integers(0, h - 40))
         bw, bh = (int(v) for v in rng.integers(8, 60, 2))
-        rgb[y:y + bh, x:x + bw] = rng.integers(0, 256, 3)
+        rgb[y : y + bh, x : x + bw] = rng.integers(0, 256, 3)
     return rgb, depth, Kc, T
 
 
@@ -49,7 +57,7 @@ def test_quantised_map_round_trips_to_float32_within_half_a_step():
     assert back.saliency[0, 0] == 0.0 and back.saliency[0, 1] == 1.0
     assert np.abs(back.saliency - x).max() <= HALF_STEP + 1e-7
     f32 = SaliencyMap.decode(SaliencyMap(stamp=1.0, seq=3, source="gaze", saliency=x).encode())
-    np.testing.assert_array_equal(f32.saliency, x)                  # float32 still travels as is
+    np.testing.assert_array_equal(f32.saliency, x)  # float32 still travels as is
 
 
 @pytest.mark.parametrize("bad", [np.zeros((4, 4, 3), np.uint8), np.zeros(5, np.uint8)])
@@ -62,8 +70,13 @@ def test_quantised_map_of_the_wrong_shape_is_rejected(bad):
 
 
 def test_only_the_saliency_map_accepts_8_bit_values():
-    cells = VisibleCells(stamp=1.0, seq=1, resolution_m=0.02,
-                         cells=np.zeros((2, 2), np.int32), saliency=np.zeros(2, np.float32))
+    cells = VisibleCells(
+        stamp=1.0,
+        seq=1,
+        resolution_m=0.02,
+        cells=np.zeros((2, 2), np.int32),
+        saliency=np.zeros(2, np.float32),
+    )
     d = msgpack.unpackb(cells.encode(), raw=False)
     d["saliency"] = array_to_wire(np.zeros(2, np.uint8))
     with pytest.raises(SchemaError):
@@ -79,11 +92,11 @@ def test_mapper_visible_cell_saliency_stays_within_0_02_of_float32(seed):
     mapper = Reprojector(MapperParams())
     a = mapper.project(depth, Kc, T, s)
     b = mapper.project(depth, Kc, T, received)
-    assert len(a.cells) > 300                                         # the boxes are seen
+    assert len(a.cells) > 300  # the boxes are seen
     np.testing.assert_array_equal(a.cells, b.cells)
     diff = np.abs(a.saliency - b.saliency)
-    assert diff.max() <= 0.02                                         # the issue's bound
-    assert diff.max() <= HALF_STEP + 1e-6                             # what rounding gives
+    assert diff.max() <= 0.02  # the issue's bound
+    assert diff.max() <= HALF_STEP + 1e-6  # what rounding gives
 
 
 def test_node_publishes_the_8_bit_form(zenoh_router, zsession):

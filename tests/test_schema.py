@@ -18,19 +18,37 @@ def samples() -> list[S.Message]:
     T = np.eye(4)
     T[:3, 3] = (1.0, 2.0, 0.9)
     return [
-        S.RgbdFrame(1.5, 7, w, h, (500.0, 500.0, 3.5, 2.5),
-                    rng.integers(0, 255, (h, w, 3), dtype=np.uint8),
-                    rng.random((h, w), dtype=np.float32), T),
-        S.RgbdFrame(1.5, 8, w, h, (500.0, 500.0, 3.5, 2.5),
-                    np.zeros((h, w, 3), np.uint8), np.zeros((h, w), np.float32)),
-        S.Odometry(2.0, 1, (1.0, 2.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0),
-                   (0.0, 0.0, 0.3)),
+        S.RgbdFrame(
+            1.5,
+            7,
+            w,
+            h,
+            (500.0, 500.0, 3.5, 2.5),
+            rng.integers(0, 255, (h, w, 3), dtype=np.uint8),
+            rng.random((h, w), dtype=np.float32),
+            T,
+        ),
+        S.RgbdFrame(
+            1.5,
+            8,
+            w,
+            h,
+            (500.0, 500.0, 3.5, 2.5),
+            np.zeros((h, w, 3), np.uint8),
+            np.zeros((h, w), np.float32),
+        ),
+        S.Odometry(2.0, 1, (1.0, 2.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.0, 0.0, 0.3)),
         S.SaliencyMap(1.5, 7, "itti", rng.random((h, w), dtype=np.float32)),
-        S.VisibleCells(1.5, 7, 0.02, np.array([[1, 2], [-3, 4]], np.int32),
-                       np.array([0.1, 0.9], np.float32), (0.5, 0.25)),
+        S.VisibleCells(
+            1.5,
+            7,
+            0.02,
+            np.array([[1, 2], [-3, 4]], np.int32),
+            np.array([0.1, 0.9], np.float32),
+            (0.5, 0.25),
+        ),
         S.VisibleCells(1.5, 9, 0.02, np.zeros((0, 2), np.int32), np.zeros(0, np.float32)),
-        S.OccupancyGrid(3.0, 2, 0.02, (-1.0, -2.0),
-                        np.array([[-1, 0], [100, 50]], np.int8)),
+        S.OccupancyGrid(3.0, 2, 0.02, (-1.0, -2.0), np.array([[-1, 0], [100, 50]], np.int8)),
         S.AttentivenessMap(3.0, 2, 0.02, (-1.0, -2.0), np.array([[0.0, 1.0]], np.float32)),
         S.HapticForce(4.0, 3, "amgpf", (1.0, -2.0), "ok", True, 12, (2.0, -3.0)),
         S.HapticForce(4.0, 4, "lh", (0.0, 0.0)),
@@ -119,8 +137,7 @@ BAD_CASES = [
     ("odd dtype", S.RgbdFrame, ["rgb", "dtype"], "<c16"),
     ("negative shape", S.RgbdFrame, ["rgb", "shape"], [-6, 8, 3]),
     ("huge array", S.RgbdFrame, ["depth", "shape"], [100000, 100000]),
-    ("pose nan", S.RgbdFrame, ["T_world_camera", "data"],
-     np.full((4, 4), np.nan).tobytes()),
+    ("pose nan", S.RgbdFrame, ["T_world_camera", "data"], np.full((4, 4), np.nan).tobytes()),
     ("seq negative", S.RgbdFrame, ["seq"], -1),
     ("seq bool", S.RgbdFrame, ["seq"], True),
     ("stamp inf", S.RgbdFrame, ["stamp"], float("inf")),
@@ -138,18 +155,22 @@ def test_malformed_other_types():
     cases = [
         (S.Odometry, mutate(base(odo), ["orientation"], [2.0, 0.0, 0.0, 0.0])),
         (S.Odometry, mutate(base(odo), ["position"], [0.0, float("nan"), 0.0])),
-        (S.VisibleCells, mutate(base(vis), ["saliency"],
-                                S.array_to_wire(np.zeros(3, np.float32)))),
-        (S.VisibleCells, mutate(base(vis), ["saliency"],
-                                S.array_to_wire(np.array([-0.1, 0.5], np.float32)))),
+        (S.VisibleCells, mutate(base(vis), ["saliency"], S.array_to_wire(np.zeros(3, np.float32)))),
+        (
+            S.VisibleCells,
+            mutate(base(vis), ["saliency"], S.array_to_wire(np.array([-0.1, 0.5], np.float32))),
+        ),
         (S.VisibleCells, mutate(base(vis), ["resolution_m"], 0.0)),
-        (S.VisibleCells, mutate(base(vis), ["cells"],
-                                S.array_to_wire(np.zeros((2, 3), np.int32)))),
+        (S.VisibleCells, mutate(base(vis), ["cells"], S.array_to_wire(np.zeros((2, 3), np.int32)))),
         (S.HapticForce, mutate(base(hf), ["mode"], "turbo")),
-        (S.SaliencyMap, mutate(base(sal), ["saliency"],
-                               S.array_to_wire(np.full((2, 2), np.inf, np.float32)))),
-        (S.SaliencyMap, mutate(base(sal), ["saliency"],
-                               S.array_to_wire(np.full((2, 2), 1.5, np.float32)))),
+        (
+            S.SaliencyMap,
+            mutate(base(sal), ["saliency"], S.array_to_wire(np.full((2, 2), np.inf, np.float32))),
+        ),
+        (
+            S.SaliencyMap,
+            mutate(base(sal), ["saliency"], S.array_to_wire(np.full((2, 2), 1.5, np.float32))),
+        ),
         (S.SimEvent, mutate(base(samples()[13]), ["data"], [1, 2])),
         (S.VelocityCommand, mutate(base(samples()[12]), ["linear"], 1e9)),
     ]
@@ -162,8 +183,20 @@ def test_garbage_raises_only_schema_error():
     """Random bytes, truncations and random msgpack values: SchemaError and nothing else."""
     rng = random.Random(1)
     encoded = [m.encode() for m in samples()]
-    junk_values = [None, 1, -1, 1.5, "x", b"x", [], {}, [1, 2], {"a": 1}, True,
-                   {"dtype": "<f4", "shape": [2], "data": b"\0" * 8}]
+    junk_values = [
+        None,
+        1,
+        -1,
+        1.5,
+        "x",
+        b"x",
+        [],
+        {},
+        [1, 2],
+        {"a": 1},
+        True,
+        {"dtype": "<f4", "shape": [2], "data": b"\0" * 8},
+    ]
     tried = 0
     for cls in S.MESSAGE_TYPES.values():
         for _ in range(60):

@@ -125,8 +125,12 @@ def test_certs_verify_and_keys_are_private(secrets_dir):
         cert = secrets_dir / f"{h}.pem"
         assert stat.S_IMODE((secrets_dir / f"{h}.key").stat().st_mode) == 0o600
         if shutil.which("openssl"):
-            r = subprocess.run(["openssl", "verify", "-CAfile", str(secrets_dir / "ca.pem"),
-                                str(cert)], capture_output=True, text=True, timeout=30)
+            r = subprocess.run(
+                ["openssl", "verify", "-CAfile", str(secrets_dir / "ca.pem"), str(cert)],
+                capture_output=True,
+                text=True,
+                timeout=30,
+            )
             assert r.returncode == 0, r.stdout + r.stderr
     users = read_users(secrets_dir / "users.txt")
     assert sorted(users) == sorted(HOSTS)
@@ -139,8 +143,9 @@ def test_certs_verify_and_keys_are_private(secrets_dir):
 def test_certs_rerun_keeps_ca_and_passwords_and_adds_sans(tmp_path):
     generate(tmp_path, ["mapping", "camera"], acl_path=None)
     ca, users = (tmp_path / "ca.pem").read_bytes(), read_users(tmp_path / "users.txt")
-    generate(tmp_path, ["mapping", "camera"], {"mapping": ["10.0.0.1", "mapper.lan"]},
-             acl_path=None)
+    generate(
+        tmp_path, ["mapping", "camera"], {"mapping": ["10.0.0.1", "mapper.lan"]}, acl_path=None
+    )
     assert (tmp_path / "ca.pem").read_bytes() == ca
     assert read_users(tmp_path / "users.txt") == users
     x509 = pytest.importorskip("cryptography.x509")
@@ -154,11 +159,13 @@ def test_certs_rerun_keeps_ca_and_passwords_and_adds_sans(tmp_path):
 def test_certs_openssl_backend_gives_working_tls(tmp_path):
     generate(tmp_path, ["mapping", "haptic"], backend="openssl")
     ep = f"tls/localhost:{free_port()}"
-    router = zenoh.open(session_config(read_json5(tmp_path / "router-zenoh.json5"), "router",
-                                       listen=[ep]))
+    router = zenoh.open(
+        session_config(read_json5(tmp_path / "router-zenoh.json5"), "router", listen=[ep])
+    )
     try:
-        s = zenoh.open(session_config(read_json5(tmp_path / "haptic-zenoh.json5"), "client",
-                                      connect=[ep]))
+        s = zenoh.open(
+            session_config(read_json5(tmp_path / "haptic-zenoh.json5"), "client", connect=[ep])
+        )
         try:
             assert list(s.info.routers_zid())
         finally:
@@ -170,8 +177,20 @@ def test_certs_openssl_backend_gives_working_tls(tmp_path):
 def test_ame_certs_command(tmp_path):
     from common.cli import main
 
-    assert main(["certs", "--out", str(tmp_path), "--hosts", "mapping,camera",
-                 "--san", "camera=10.1.2.3"]) == 0
+    assert (
+        main(
+            [
+                "certs",
+                "--out",
+                str(tmp_path),
+                "--hosts",
+                "mapping,camera",
+                "--san",
+                "camera=10.1.2.3",
+            ]
+        )
+        == 0
+    )
     assert (tmp_path / "camera-zenoh.json5").is_file()
     with pytest.raises(SystemExit) as exc:
         main(["certs", "--out", str(tmp_path), "--san", "nohost=1.2.3.4"])
@@ -187,13 +206,18 @@ def test_tls_session_with_host_certificate_and_password_works(clients):
     cam = clients.open("camera")
     inbox = Inbox(hap, f"{ROBOT}/**")
     t0 = time.monotonic()
-    wait_for(lambda: (cam.put(f"{ROBOT}/odom", b"o1"), b"o1" in inbox.payloads())[1], 5.0,
-             period_s=0.05, what="odom over TLS")
+    wait_for(
+        lambda: (cam.put(f"{ROBOT}/odom", b"o1"), b"o1" in inbox.payloads())[1],
+        5.0,
+        period_s=0.05,
+        what="odom over TLS",
+    )
     assert time.monotonic() - t0 < 5.0
 
 
-@pytest.mark.parametrize("how", ["no-credentials", "wrong-password", "no-client-cert",
-                                 "no-ca", "plain-tcp-no-password"])
+@pytest.mark.parametrize(
+    "how", ["no-credentials", "wrong-password", "no-client-cert", "no-ca", "plain-tcp-no-password"]
+)
 def test_unauthenticated_session_is_refused(clients, secure_router, how):
     raw = clients.raw("camera")
     tls, auth = raw["transport"]["link"]["tls"], raw["transport"]["auth"]["usrpwd"]
@@ -233,8 +257,9 @@ def test_wrong_role_cannot_command_robot(clients, intruder):
     inbox = Inbox(robot, f"{ROBOT}/**")
     bad = clients.open(intruder)
     for key in ("cmd_vel", "haptics/force", "device/state"):
-        put_then_sentinel(bad, f"{ROBOT}/{key}", f"{intruder}-{key}".encode(), inbox,
-                          f"{intruder}-{key}")
+        put_then_sentinel(
+            bad, f"{ROBOT}/{key}", f"{intruder}-{key}".encode(), inbox, f"{intruder}-{key}"
+        )
         assert inbox.payloads(f"{ROBOT}/{key}") == [], f"{intruder} put on {key} got through"
     hap = clients.open("haptic")
     put_then_sentinel(hap, f"{ROBOT}/cmd_vel", b"haptic-cmd", inbox, "haptic")
@@ -280,12 +305,16 @@ def test_queries_and_liveliness_pass_for_listed_hosts(clients):
     tool = clients.open("tool")
 
     def alive():
-        return [str(r.ok.key_expr) for r in tool.liveliness().get(f"{ROBOT}/alive/**",
-                                                                  timeout=1.0) if r.ok]
+        return [
+            str(r.ok.key_expr)
+            for r in tool.liveliness().get(f"{ROBOT}/alive/**", timeout=1.0)
+            if r.ok
+        ]
 
     wait_for(lambda: f"{ROBOT}/alive/memory" in alive(), 5.0, what="liveliness via ACL")
-    replies = [r.ok.payload.to_bytes() for r in tool.get(f"{ROBOT}/config/memory", timeout=2.0)
-               if r.ok]
+    replies = [
+        r.ok.payload.to_bytes() for r in tool.get(f"{ROBOT}/config/memory", timeout=2.0) if r.ok
+    ]
     assert replies == [b"status"]
     del token, qbl
 

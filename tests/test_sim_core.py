@@ -69,7 +69,7 @@ def test_balances_and_tracks_yaw_rate_step(core):
     assert not core.fallen
     assert settle < 1.5 and over < 15.0
     assert abs(np.mean(w[-200:]) - 1.0) < 0.05
-    assert math.hypot(st[-1].x, st[-1].y) < 0.3     # turned on the spot
+    assert math.hypot(st[-1].x, st[-1].y) < 0.3  # turned on the spot
 
 
 def test_stands_still_without_command(core):
@@ -81,7 +81,7 @@ def test_stands_still_without_command(core):
 
 def test_fall_is_detected_and_ends_the_trial(core):
     core.reset()
-    core.data.qvel[core.ix.dof_root + 4] = 12.0   # a hard shove in pitch
+    core.data.qvel[core.ix.dof_root + 4] = 12.0  # a hard shove in pitch
     kinds = [e.kind for e in core.step(0.0, 0.0, 3.0)]
     assert "fall" in kinds and core.fallen
     assert core.trial.summary()["outcome"] == "fall"
@@ -89,8 +89,9 @@ def test_fall_is_detected_and_ends_the_trial(core):
 
 
 def _run_noisy(seed: int):
-    st = SimSettings(camera=SMALL, depth_noise_m=0.01, odom_drift_mps=0.01,
-                     odom_yaw_drift_radps=0.005)
+    st = SimSettings(
+        camera=SMALL, depth_noise_m=0.01, odom_drift_mps=0.01, odom_yaw_drift_radps=0.005
+    )
     c = SimCore("e2_warehouse", st, seed=seed)
     odom = []
     for k in range(300):
@@ -108,7 +109,7 @@ def test_same_seed_same_trajectory_and_fresh_buffers():
     c, _ = _run_noisy(8)
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(fa[0].depth, fb[0].depth)
-    assert not np.array_equal(a, c)                      # the drift follows the seed
+    assert not np.array_equal(a, c)  # the drift follows the seed
     assert not np.shares_memory(fa[0].depth, fa[1].depth)
     assert not np.shares_memory(fa[0].rgb, fa[1].rgb)
     assert not np.array_equal(fa[0].depth, fa[1].depth)  # noise is fresh per frame
@@ -119,16 +120,16 @@ def test_collision_counted_once_per_contact_episode_trial_level():
     tr = Trial(env, collision_debounce_s=0.3, collision_separation_m=0.1)
     tr.start(0.0, (0.0, 0.0))
     events = []
-    for k in range(400):                       # 4 s at 100 Hz
+    for k in range(400):  # 4 s at 100 Hz
         t = k * 0.01
         touching, xy = set(), (0.0, 0.0)
-        if 0.5 <= t < 1.5 and not (0.9 <= t < 1.0):   # bouncing: a 0.1 s gap
+        if 0.5 <= t < 1.5 and not (0.9 <= t < 1.0):  # bouncing: a 0.1 s gap
             touching = {"wall_back"}
-        if 1.6 <= t < 2.0:                              # 0.5 s later but it has not moved
+        if 1.6 <= t < 2.0:  # 0.5 s later but it has not moved
             touching = {"wall_back"}
         if 2.0 <= t < 2.4:
-            xy = (0.5, 0.0)                             # drives away ...
-        if 2.4 <= t < 2.9:                              # ... and comes back: new episodes
+            xy = (0.5, 0.0)  # drives away ...
+        if 2.4 <= t < 2.9:  # ... and comes back: new episodes
             touching = {"wall_back", "bench"}
         events += tr.update(t, xy, touching)
     hits = [d["obstacle"] for k, d in events if k == "collision"]
@@ -138,11 +139,11 @@ def test_collision_counted_once_per_contact_episode_trial_level():
 
 def test_driving_into_a_wall_is_one_collision(core):
     core.reset()
-    events = core.step(-0.3, 0.0, 7.0)     # back into wall_back (1.5 m behind) and push
+    events = core.step(-0.3, 0.0, 7.0)  # back into wall_back (1.5 m behind) and push
     hits = [e.data["obstacle"] for e in events if e.kind == "collision"]
     assert hits == ["wall_back"], hits
-    events = core.step(0.4, 0.0, 2.0)      # drive away ...
-    events += core.step(-0.4, 0.0, 5.0)    # ... and back into it: a second episode
+    events = core.step(0.4, 0.0, 2.0)  # drive away ...
+    events += core.step(-0.4, 0.0, 5.0)  # ... and back into it: a second episode
     hits = [e.data["obstacle"] for e in events if e.kind == "collision"]
     assert hits == ["wall_back"], hits
     assert core.trial.collisions == 2
@@ -155,7 +156,7 @@ def test_dwell_timer_resets_when_leaving_trial_level():
     tr.start(0.0, (0.0, 0.0))
     inside, outside = area.center, (area.center[0] + 1.0, area.center[1])
     ev = []
-    for k in range(3000):                      # 30 s at 100 Hz
+    for k in range(3000):  # 30 s at 100 Hz
         t = k * 0.01
         xy = inside if (t < 10.0 or t >= 12.0) else outside
         ev += tr.update(t, xy)
@@ -172,7 +173,7 @@ def test_goal_needs_all_areas_and_summary_fields():
     env = envs.load_env("e1_hallway")
     tr = Trial(env)
     tr.start(0.0, (0.0, 0.0))
-    assert tr.update(1.0, env.goal.center) == []           # goal before the tasks: nothing
+    assert tr.update(1.0, env.goal.center) == []  # goal before the tasks: nothing
     t = 1.0
     for area in env.working_areas:
         for _ in range(1600):
@@ -222,10 +223,10 @@ def test_camera_floor_pixels_reproject_to_z0(core):
     f = core.render()
     assert f.rgb.shape == (120, 160, 3) and f.depth.dtype == np.float32
     pts, rows = _reproject(f)
-    floor = pts[rows >= 100]                     # bottom of the image: floor 1-2 m ahead
+    floor = pts[rows >= 100]  # bottom of the image: floor 1-2 m ahead
     assert len(floor) > 1000
     assert np.max(np.abs(floor[:, 2])) < 0.01
-    assert np.all(floor[:, 0] > 0.3)             # in front of the robot
+    assert np.all(floor[:, 0] > 0.3)  # in front of the robot
 
 
 def test_camera_finds_a_known_box(tmp_path):
@@ -233,11 +234,13 @@ def test_camera_finds_a_known_box(tmp_path):
         '<mujoco><worldbody><light directional="true" dir="0 0 -1"/>'
         '<geom name="floor" type="plane" size="0 0 1"/>'
         '<body name="box"><geom type="box" pos="3 0.5 0.25" size="0.25 0.25 0.25" '
-        'rgba="1 0 0 1"/></body></worldbody></mujoco>')
+        'rgba="1 0 0 1"/></body></worldbody></mujoco>'
+    )
     (tmp_path / "box.json5").write_text(
         '{name: "box_test", mjcf: "box.xml", start: {xy: [0, 0], yaw_deg: 0},'
         ' working_areas: [{center: [2.35, 0.5], half_size: [0.2, 0.2], obstacle: "box"}],'
-        ' goal: {center: [-2, 0], half_size: [0.5, 0.5]}}')
+        " goal: {center: [-2, 0], half_size: [0.5, 0.5]}}"
+    )
     c = SimCore(str(tmp_path / "box.json5"), SimSettings(camera=SMALL))
     f = c.render()
     pts, _ = _reproject(f)
@@ -245,7 +248,7 @@ def test_camera_finds_a_known_box(tmp_path):
     assert len(above) > 200
     lo, hi = np.array([2.75, 0.25, 0.0]) - 0.02, np.array([3.25, 0.75, 0.5]) + 0.02
     assert np.all((above >= lo) & (above <= hi))
-    assert abs(np.min(above[:, 0]) - 2.75) < 0.02     # the front face, where it stands
+    assert abs(np.min(above[:, 0]) - 2.75) < 0.02  # the front face, where it stands
     assert c.describe()["working_areas"][0]["distance_to_obstacle_m"] == pytest.approx(0.4)
     c.close()
 

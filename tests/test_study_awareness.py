@@ -7,8 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from services.study.awareness import (AwarenessRecorder, awareness_metrics, calibration,
-                                      footprint_cells, roc_auc)
+from services.study.awareness import (
+    AwarenessRecorder,
+    awareness_metrics,
+    calibration,
+    footprint_cells,
+    roc_auc,
+)
 from services.study.operator import ObstacleShape
 
 rng = np.random.default_rng(3)
@@ -17,7 +22,7 @@ DIST = rng.uniform(0.2, 1.5, 400)
 
 
 def test_a_map_equal_to_the_awareness_is_perfect():
-    m = KNOWN.astype(float)            # m = 1 where the operator knows, 0 where not
+    m = KNOWN.astype(float)  # m = 1 where the operator knows, 0 where not
     met = awareness_metrics(m, KNOWN, DIST)
     assert met["awareness_auc"] == 1.0
     assert met["unsafe_softening"] == 0.0 and met["missed_softening"] == 0.0
@@ -89,42 +94,49 @@ def test_recorder_samples_obstacles_in_range_on_the_map():
     known = np.array([True, False, False])
     since = np.array([0.5, np.nan, np.nan])
     assert rec.step(1.0, (0.0, 0.0), known, since, *grids) == 1
-    assert rec.step(1.1, (0.0, 0.0), np.array([False, False, True]),
-                    np.array([np.nan, np.nan, 1.1]), *grids) == 1
+    assert (
+        rec.step(
+            1.1, (0.0, 0.0), np.array([False, False, True]), np.array([np.nan, np.nan, 1.1]), *grids
+        )
+        == 1
+    )
     assert rec.m == [pytest.approx(0.8), pytest.approx(0.8)]
     assert rec.known == [True, False]
     assert rec.dist[0] == pytest.approx(0.9, abs=0.03)
     out = rec.finish()
     assert out["record"]["intervals"] == {"near": [[0.5, 1.1]], "unmapped": [[1.1, 1.1]]}
     assert out["metrics"]["awareness_samples"] == 2
-    assert out["metrics"]["unsafe_softening"] == 0.5      # m 0.8 while not known
+    assert out["metrics"]["unsafe_softening"] == 0.5  # m 0.8 while not known
 
 
 def test_operator_knows_what_it_saw_since_then_and_forgets_after_its_memory_span():
     from dataclasses import replace
 
-    from services.study.operator import (Area, Percept, SimulatedOperator, SubjectParams,
-                                         Task)
+    from services.study.operator import Area, Percept, SimulatedOperator, SubjectParams, Task
+
     box = ObstacleShape("box", boxes=((3.0, 0.0, 0.2, 0.2, 0.0),))
-    task = Task(((0.0, 0.0), (10.0, 0.0)), (Area("a", (8.0, 0.0), (0.3, 0.3)),),
-                Area("goal", (10.0, 0.0), (0.5, 0.5)), (box,))
+    task = Task(
+        ((0.0, 0.0), (10.0, 0.0)),
+        (Area("a", (8.0, 0.0), (0.3, 0.3)),),
+        Area("goal", (10.0, 0.0), (0.5, 0.5)),
+        (box,),
+    )
     subject = replace(SubjectParams(), memory_s=2.0, reaction_delay_s=0.2, view_range_m=6.0)
     op = SimulatedOperator(task, subject, 1, 0.05, 0.005, 0.6, 1.2)
 
     def drive(t0, t1, yaw):
         for t in np.arange(t0, t1, 0.01):
-            op.hand_target(Percept(float(t), 0.0, 0.0, yaw, (0.0, 0.0), (False,), (False,)),
-                           0.01)
+            op.hand_target(Percept(float(t), 0.0, 0.0, yaw, (0.0, 0.0), (False,), (False,)), 0.01)
 
     known, since = op.awareness(0.0)
     assert not known[0] and math.isnan(since[0])
-    drive(0.0, 1.0, 0.0)                       # facing it: seen at the first glance
+    drive(0.0, 1.0, 0.0)  # facing it: seen at the first glance
     known, since = op.awareness(1.0)
-    assert known[0] and since[0] == 0.0        # stamped with what it saw (0.2 s late)
-    drive(1.0, 2.5, math.pi)                   # turned away: still remembered ...
+    assert known[0] and since[0] == 0.0  # stamped with what it saw (0.2 s late)
+    drive(1.0, 2.5, math.pi)  # turned away: still remembered ...
     assert op.awareness(2.5)[0][0]
-    drive(2.5, 4.0, math.pi)                   # ... until memory_s after the last glance
+    drive(2.5, 4.0, math.pi)  # ... until memory_s after the last glance
     assert not op.awareness(4.0)[0][0]
-    drive(4.0, 5.0, 0.0)                       # seen again: a new episode
+    drive(4.0, 5.0, 0.0)  # seen again: a new episode
     known, since = op.awareness(5.0)
     assert known[0] and 3.99 <= since[0] <= 4.1

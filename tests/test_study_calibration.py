@@ -31,7 +31,7 @@ def test_the_haptics_default_is_the_committed_calibration():
     assert HapticsConfig().force_scale_n == pytest.approx(cal["force_scale_n"], rel=0.01)
     assert cal["camera"] == f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}"
     assert cal["camera_rate_hz"] == STUDY_CAMERA_RATE_HZ and cal["mode"] == "lh"
-    assert len(cal["gpf_per_unit_scale"]) == 6            # three areas in each course
+    assert len(cal["gpf_per_unit_scale"]) == 6  # three areas in each course
     mean = sum(cal["gpf_at_areas_n"].values()) / len(cal["gpf_at_areas_n"])
     assert mean == pytest.approx(cal["target_n"], rel=0.02)
     assert cal["target_n"] == pytest.approx(10.0)
@@ -40,8 +40,9 @@ def test_the_haptics_default_is_the_committed_calibration():
 def test_committed_calibration_has_not_drifted():
     cal = load_calibration()
     w, h = STUDY_CAMERA
-    settings = drift_check_settings(PipelineSettings(camera_width_px=w, camera_height_px=h,
-                                                     camera_rate_hz=STUDY_CAMERA_RATE_HZ))
+    settings = drift_check_settings(
+        PipelineSettings(camera_width_px=w, camera_height_px=h, camera_rate_hz=STUDY_CAMERA_RATE_HZ)
+    )
     trial = LockstepTrial(TrialSpec("e1", "lh", 1), settings)
     res = trial.run()
     assert res.metrics["areas_done"] >= 1, "subject 1 did not finish E1's first area in 45 s"
@@ -49,5 +50,7 @@ def test_committed_calibration_has_not_drifted():
     measured = res.metrics["gpf_at_areas_n"][name] / trial.cfg.haptics.force_scale_n
     committed = cal["gpf_per_unit_scale"][f"e1/{name}"]
     drift = measured / committed - 1
-    assert abs(drift) <= 0.20, (f"GPF at {name} drifted {100 * drift:+.0f} % from the "
-                                "committed calibration: run `ame calibrate --write`")
+    assert abs(drift) <= 0.20, (
+        f"GPF at {name} drifted {100 * drift:+.0f} % from the "
+        "committed calibration: run `ame calibrate --write`"
+    )

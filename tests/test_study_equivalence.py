@@ -22,8 +22,14 @@ import pytest
 
 from common.config import HapticsConfig, MapperConfig, MemoryConfig, SaliencyConfig
 from common.keys import Keys
-from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid, Odometry, RgbdFrame,
-                           SchemaError)
+from common.schema import (
+    AttentivenessMap,
+    HapticForce,
+    OccupancyGrid,
+    Odometry,
+    RgbdFrame,
+    SchemaError,
+)
 from common.testing import start_service_thread, wait_for
 from common.tools import get_one, service_status
 from services.haptics.core import HapticsStep
@@ -42,6 +48,7 @@ def recording():
     """Twelve frames (1.2 s at 10 Hz) of a drive toward the first workstation of E1."""
     from services.sim.core import SimCore, SimSettings
     from services.sim.render import CameraSpec
+
     core = SimCore("e1_hallway", SimSettings(camera=CameraSpec(width=96, height=72)))
     core.place((7.1, 0.1), 20.0)
     frames, odoms = [], []
@@ -56,8 +63,12 @@ def recording():
 
 
 def configs() -> Configs:
-    return Configs(saliency=SaliencyConfig(), mapper=MapperConfig(occupancy_period_s=0.2),
-                   memory=MemoryConfig(publish_period_s=0.05), haptics=HapticsConfig())
+    return Configs(
+        saliency=SaliencyConfig(),
+        mapper=MapperConfig(occupancy_period_s=0.2),
+        memory=MemoryConfig(publish_period_s=0.05),
+        haptics=HapticsConfig(),
+    )
 
 
 def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
@@ -72,9 +83,15 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
     lock_occ, lock_occ_origin, _ = lock.occupancy_window()
 
     # (b) the services over Zenoh
-    nodes = [start_service_thread(cls, c, zenoh_router, robot="eq") for cls, c in (
-        (SaliencyNode, cfg.saliency), (MapperNode, cfg.mapper), (MemoryNode, cfg.memory),
-        (HapticsNode, cfg.haptics))]
+    nodes = [
+        start_service_thread(cls, c, zenoh_router, robot="eq")
+        for cls, c in (
+            (SaliencyNode, cfg.saliency),
+            (MapperNode, cfg.mapper),
+            (MemoryNode, cfg.memory),
+            (HapticsNode, cfg.haptics),
+        )
+    ]
     try:
         s = zsession()
         for name in ("saliency", "mapper", "memory", "haptics"):
@@ -87,26 +104,39 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
                     got[kind] = cls.decode(sample.payload.to_bytes())
                 except SchemaError:
                     pass
+
             return cb
 
-        subs = [s.declare_subscriber(KEYS.map_occupancy, keep("occ", OccupancyGrid)),
-                s.declare_subscriber(KEYS.map_attentiveness, keep("attn", AttentivenessMap)),
-                s.declare_subscriber(KEYS.haptics_force, keep("force", HapticForce))]
+        subs = [
+            s.declare_subscriber(KEYS.map_occupancy, keep("occ", OccupancyGrid)),
+            s.declare_subscriber(KEYS.map_attentiveness, keep("attn", AttentivenessMap)),
+            s.declare_subscriber(KEYS.haptics_force, keep("force", HapticForce)),
+        ]
         for k, f in enumerate(frames):
-            s.put(KEYS.camera_rgbd, RgbdFrame(f.stamp_s, k, f.width, f.height, f.K, f.rgb,
-                                              f.depth, f.T_world_camera).encode())
+            s.put(
+                KEYS.camera_rgbd,
+                RgbdFrame(
+                    f.stamp_s, k, f.width, f.height, f.K, f.rgb, f.depth, f.T_world_camera
+                ).encode(),
+            )
             # one frame at a time, so that no frame is dropped as stale
             wait_for(lambda k=k: _updates(s) >= k + 1, timeout_s=20, what=f"frame {k} mapped")
         last = frames[-1].stamp_s
-        wait_for(lambda: "attn" in got and got["attn"].stamp == last, timeout_s=10,
-                 what="attentiveness of the last frame")
-        wait_for(lambda: "occ" in got and got["occ"].stamp == last, timeout_s=10,
-                 what="occupancy of the last frame")
+        wait_for(
+            lambda: "attn" in got and got["attn"].stamp == last,
+            timeout_s=10,
+            what="attentiveness of the last frame",
+        )
+        wait_for(
+            lambda: "occ" in got and got["occ"].stamp == last,
+            timeout_s=10,
+            what="occupancy of the last frame",
+        )
 
         # the same attentiveness map
         np.testing.assert_allclose(got["attn"].origin, lock_origin, atol=1e-9)
         np.testing.assert_allclose(got["attn"].data, lock_attn, rtol=1e-6, atol=1e-7)
-        assert float(lock_attn.max()) > 0.05          # the scene was attended to at all
+        assert float(lock_attn.max()) > 0.05  # the scene was attended to at all
         whole = AttentivenessMap.decode(get_one(s, KEYS.map_attentiveness))
         assert whole.data.max() == pytest.approx(float(lock_attn.max()), rel=1e-6)
         np.testing.assert_array_equal(got["occ"].data, lock_occ)
@@ -123,14 +153,26 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
         assert np.hypot(*expected.force) > 0.1
 
         def force_matches():
-            s.put(KEYS.odom, Odometry(time.time(), 1, o.position, o.orientation,
-                                      o.linear_velocity, o.angular_velocity).encode())
+            s.put(
+                KEYS.odom,
+                Odometry(
+                    time.time(), 1, o.position, o.orientation, o.linear_velocity, o.angular_velocity
+                ).encode(),
+            )
             f = got.get("force")
-            return f is not None and f.status == "ok" and f.attentiveness_ok and np.allclose(
-                f.force, expected.force, rtol=1e-5, atol=1e-6)
+            return (
+                f is not None
+                and f.status == "ok"
+                and f.attentiveness_ok
+                and np.allclose(f.force, expected.force, rtol=1e-5, atol=1e-6)
+            )
 
-        wait_for(force_matches, timeout_s=10, period_s=0.05,
-                 what=f"service force {got.get('force')} == lockstep {expected.force}")
+        wait_for(
+            force_matches,
+            timeout_s=10,
+            period_s=0.05,
+            what=f"service force {got.get('force')} == lockstep {expected.force}",
+        )
         for sub in subs:
             sub.undeclare()
     finally:

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from services.study.executors import LocalExecutor, TrialJob, drive, run_job
 from services.study.pipeline import PipelineSettings
 from services.study.study import trial_specs
@@ -28,6 +29,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 SHORT = PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=4.0)
 try:
     import ray  # noqa: F401
+
     HAVE_RAY = True
 except ImportError:
     HAVE_RAY = False
@@ -39,6 +41,7 @@ def executor(name: str, work=run_job, workers: int = 2):
     if name == "local":
         return LocalExecutor(workers, work=work)
     from services.study.executors import RayExecutor
+
     return RayExecutor(workers, work=work)
 
 
@@ -82,7 +85,7 @@ def test_same_four_trials_identical_on_local_and_ray(tmp_path):
         assert a["metrics"] == b["metrics"], key
         assert a["trace"] == b["trace"], key
         assert a["subject_params"] == b["subject_params"] and a["spec"] == b["spec"]
-        assert a["metrics"]["distance_m"] > 0.5      # the trial really ran
+        assert a["metrics"]["distance_m"] > 0.5  # the trial really ran
 
 
 @pytest.mark.parametrize("name", EXECUTORS)
@@ -99,7 +102,7 @@ def test_worker_killed_mid_trial_is_retried_and_study_completes(tmp_path, name):
         while time.monotonic() < deadline:
             if path.exists() and path.read_text().strip():
                 pid = int(path.read_text().split()[0])
-                time.sleep(0.3)                       # into the trial
+                time.sleep(0.3)  # into the trial
                 os.kill(pid, signal.SIGKILL)
                 killed.append(pid)
                 return
@@ -107,8 +110,7 @@ def test_worker_killed_mid_trial_is_retried_and_study_completes(tmp_path, name):
 
     t = threading.Thread(target=killer, daemon=True)
     t.start()
-    res = drive(jobs, executor(name, functools.partial(announce_then_run, str(marks))),
-                quiet=True)
+    res = drive(jobs, executor(name, functools.partial(announce_then_run, str(marks))), quiet=True)
     t.join(5)
     assert killed, "the victim trial never started"
     assert not res.failed, res.failed
@@ -116,7 +118,7 @@ def test_worker_killed_mid_trial_is_retried_and_study_completes(tmp_path, name):
     got = records(tmp_path / "study")
     assert sorted(got) == sorted(j.key for j in jobs)
     pids = (marks / f"{victim}.pids").read_text().split()
-    assert len(pids) == 2 and pids[0] != pids[1]     # ran again, in another process
+    assert len(pids) == 2 and pids[0] != pids[1]  # ran again, in another process
     assert not (tmp_path / "study" / "failed.json").exists()
 
 
@@ -134,8 +136,9 @@ def test_trial_that_keeps_dying_is_reported_not_lost(tmp_path, name):
 
 
 def test_trial_that_raises_is_reported_with_its_traceback(tmp_path):
-    bad = PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=4.0,
-                           camera_rate_hz=-1.0)
+    bad = PipelineSettings(
+        camera_width_px=64, camera_height_px=48, max_trial_s=4.0, camera_rate_hz=-1.0
+    )
     spec = trial_specs(2, 1, ["e1"], ["lh"])[0]
     res = drive([TrialJob(spec, bad, str(tmp_path))], LocalExecutor(1), quiet=True)
     assert res.new_trials == 0 and res.failed[0]["attempts"] == 1
@@ -143,18 +146,46 @@ def test_trial_that_raises_is_reported_with_its_traceback(tmp_path):
 
 
 def _study_cmd(out: Path, name: str) -> list[str]:
-    return [sys.executable, "-m", "common.cli", "study", "--subjects", "2", "--reps", "1",
-            "--envs", "e1", "--modes", "amgpf", "lh", "--camera", "64x48",
-            "--max-trial-s", "4", "--workers", "1", "--executor", name, "--out", str(out)]
+    return [
+        sys.executable,
+        "-m",
+        "common.cli",
+        "study",
+        "--subjects",
+        "2",
+        "--reps",
+        "1",
+        "--envs",
+        "e1",
+        "--modes",
+        "amgpf",
+        "lh",
+        "--camera",
+        "64x48",
+        "--max-trial-s",
+        "4",
+        "--workers",
+        "1",
+        "--executor",
+        name,
+        "--out",
+        str(out),
+    ]
 
 
 @pytest.mark.parametrize("name", EXECUTORS)
 def test_interrupted_study_resumes(tmp_path, name):
     out = tmp_path / "study"
     env = dict(os.environ, MUJOCO_GL="egl", PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen(_study_cmd(out, name), cwd=ROOT, env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        _study_cmd(out, name),
+        cwd=ROOT,
+        env=env,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and proc.poll() is None:
         if list((out / "trials").glob("*.json")):
@@ -168,8 +199,9 @@ def test_interrupted_study_resumes(tmp_path, name):
     done = len(list((out / "trials").glob("*.json")))
     assert 1 <= done < 4
     _no_leftovers(proc.pid)
-    r = subprocess.run(_study_cmd(out, name), cwd=ROOT, env=env, capture_output=True,
-                       text=True, timeout=300)
+    r = subprocess.run(
+        _study_cmd(out, name), cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
     assert r.returncode == 0, r.stderr
     assert f"resuming, {done} of 4 trials already done" in r.stderr
     assert len(list((out / "trials").glob("*.json"))) == 4
@@ -207,8 +239,17 @@ def test_sweep_of_two_points_writes_table_and_figures(tmp_path):
       parameter: "gamma", values: [0.3, 0.65],
     }""")
     out = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "common.cli", "sweep", str(spec), "--out", str(out),
-           "--workers", "2"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "common.cli",
+        "sweep",
+        str(spec),
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+    ]
     env = dict(os.environ, MUJOCO_GL="egl", PYTHONPATH=str(ROOT))
     r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -231,6 +272,7 @@ def test_sweep_of_two_points_writes_table_and_figures(tmp_path):
 
 def test_sweep_rejects_bad_files(tmp_path):
     from services.study.sweep import load_plan
+
     cases = {
         '{parameter: "gama", values: [1]}': "unknown study parameter",
         '{parameter: "gamma", values: [2.0]}': "haptics.gamma",
@@ -250,11 +292,14 @@ def test_sweep_points_grid_and_operator_traits(tmp_path):
     from services.study import knobs
     from services.study.operator import SubjectParams
     from services.study.sweep import load_plan
+
     f = tmp_path / "g.json5"
     f.write_text('{grid: {c: [25, 50], "operator.cruise_speed_mps": [0.5]}}')
     plan = load_plan(f)
     assert [p.label for p in plan.points] == [
-        "c=25,operator.cruise_speed_mps=0.5", "c=50,operator.cruise_speed_mps=0.5"]
+        "c=25,operator.cruise_speed_mps=0.5",
+        "c=50,operator.cruise_speed_mps=0.5",
+    ]
     assert knobs.default("c") == 50.0 and knobs.default("D") == 0.04
     assert knobs.default("operator.cruise_speed_mps") == (0.55, 0.60)
     spec = trial_specs(1, 1, ["e1"], ["lh"])[0]
@@ -262,26 +307,33 @@ def test_sweep_points_grid_and_operator_traits(tmp_path):
     assert cfg.memory.encoding_scale == 25 and subject.cruise_speed_mps == 0.5
     drawn = SubjectParams.from_seed(spec.subject, spec.study_seed)
     assert subject == dataclasses.replace(drawn, cruise_speed_mps=0.5)
-    assert knobs.resolve((), spec)[1] is None       # no trait overridden: drawn as usual
+    assert knobs.resolve((), spec)[1] is None  # no trait overridden: drawn as usual
 
 
 def test_example_sweep_file_loads():
     from services.study.sweep import load_plan
+
     plan = load_plan(ROOT / "examples" / "sweep-gamma.json5")
     assert [dict(p.overrides)["haptics.gamma"] for p in plan.points] == [
-        0.45, 0.55, 0.65, 0.75, 0.85]
+        0.45,
+        0.55,
+        0.65,
+        0.75,
+        0.85,
+    ]
     assert plan.options["subjects"] == 21 and plan.options["camera"] == "320x240"
 
 
 def test_presets_and_command_line_overrides():
     from services.study.presets import PRESETS, study_options
     from services.study.study import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
+
     paper = study_options("paper", {"subjects": None, "camera": None})
     assert paper["subjects"] * len(paper["envs"]) * paper["reps"] * len(paper["modes"]) == 252
     assert paper["camera"] == f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}"
     assert paper["camera_rate_hz"] == STUDY_CAMERA_RATE_HZ == 10.0
-    assert study_options("paper", {"subjects": 3})["subjects"] == 3     # the option wins
-    assert study_options(None, {})["subjects"] == 8                     # the old default
+    assert study_options("paper", {"subjects": 3})["subjects"] == 3  # the option wins
+    assert study_options(None, {})["subjects"] == 8  # the old default
     assert set(PRESETS) == {"paper", "quick"}
     with pytest.raises(ValueError, match="preset"):
         study_options("fast", {})

@@ -40,8 +40,9 @@ def scene():
 
 
 def operator_at_area(desc, phase="hold"):
-    op = SimulatedOperator(task_from_description(desc), SubjectParams.from_seed(1), 1,
-                           0.05, 0.005, 0.6, 1.2)
+    op = SimulatedOperator(
+        task_from_description(desc), SubjectParams.from_seed(1), 1, 0.05, 0.005, 0.6, 1.2
+    )
     op.phase, op.area_ix = phase, 0
     return op
 
@@ -68,12 +69,12 @@ def test_fixations_land_on_the_attended_obstacle(scene):
         s = gaze.sample(float(t), cam)
         fix = gaze.fix
         if s is None or t < fix.start_s + fix.saccade_s:
-            continue                     # mid-saccade samples are on their way
+            continue  # mid-saccade samples are on their way
         assert fix.target == "obstacle:workstation_1"
         total += 1
         on += ws.distance_m(world_point(cam, depth, s.x, s.y)[:2]) < 0.08
     assert total > 300 and on / total > 0.9, (on, total)
-    assert gaze.counts["fixations"] > 40       # ~0.3 s fixations over 20 s
+    assert gaze.counts["fixations"] > 40  # ~0.3 s fixations over 20 s
 
 
 def test_path_fixations_look_at_the_floor_ahead(scene):
@@ -114,9 +115,9 @@ def test_blinks_publish_nothing_and_the_tracker_holds_the_last_sample(scene):
         else:
             assert s is not None
     n = gaze.counts["blinks"]
-    assert 15 <= n <= 50                       # 30 a minute, Poisson
+    assert 15 <= n <= 50  # 30 a minute, Poisson
     assert blinked / 120 == pytest.approx(n * 0.3, rel=0.35)
-    assert lost > 0                            # blinks longer than the 0.2 s timeout
+    assert lost > 0  # blinks longer than the 0.2 s timeout
 
 
 def test_same_seed_same_scan_path(scene):
@@ -138,11 +139,36 @@ def test_same_seed_same_scan_path(scene):
 
 def test_one_subject_gaze_study_writes_the_awareness_table(tmp_path):
     out = tmp_path / "study"
-    cmd = [sys.executable, "-m", "common.cli", "study", "--subjects", "1", "--reps", "1",
-           "--envs", "e1", "--modes", "amgpf-gaze", "--out", str(out), "--workers", "1",
-           "--camera", "64x48", "--max-trial-s", "12"]
-    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600,
-                       env=dict(os.environ, MUJOCO_GL="egl"))
+    cmd = [
+        sys.executable,
+        "-m",
+        "common.cli",
+        "study",
+        "--subjects",
+        "1",
+        "--reps",
+        "1",
+        "--envs",
+        "e1",
+        "--modes",
+        "amgpf-gaze",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--camera",
+        "64x48",
+        "--max-trial-s",
+        "12",
+    ]
+    r = subprocess.run(
+        cmd,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=dict(os.environ, MUJOCO_GL="egl"),
+    )
     assert r.returncode == 0, r.stderr
     trial = json.loads(next((out / "trials").glob("*.json")).read_text())
     assert trial["spec"]["mode"] == "amgpf-gaze"

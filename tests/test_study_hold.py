@@ -19,14 +19,13 @@ import numpy as np
 import pytest
 
 from common.config import DeviceConfig
+from common.geometry import yaw_from_quaternion
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.device.mapping import DeviceMapping
 from services.haptics.core import GpfParams, HapticsEngine, extract_obstacles, forces
-from common.geometry import yaw_from_quaternion
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
-from services.study.operator import (Percept, SimulatedOperator, SubjectParams,
-                                     task_from_description)
+from services.study.operator import Percept, SimulatedOperator, SubjectParams, task_from_description
 
 RES = 0.02
 
@@ -63,13 +62,23 @@ def run_hold(subject: SubjectParams, resist: bool, limit_s: float = 60.0, mode: 
     engine = HapticsEngine(params=params, mode=mode)
     dc = DeviceConfig()
     mapping = DeviceMapping(dc)
-    falcon = FalconSim(FalconParams(workspace_m=dc.workspace_m, max_force_n=dc.max_force_n,
-                                    max_substep_s=0.002),
-                       HandParams(stiffness_n_per_m=subject.hand_stiffness_npm,
-                                  damping_n_s_per_m=subject.hand_damping_nspm))
-    op = SimulatedOperator(task_from_description(core.describe()), subject, 7, dc.workspace_m,
-                           dc.deadband_m, dc.max_linear_mps, dc.max_angular_radps,
-                           dc.centering_stiffness_npm)
+    falcon = FalconSim(
+        FalconParams(workspace_m=dc.workspace_m, max_force_n=dc.max_force_n, max_substep_s=0.002),
+        HandParams(
+            stiffness_n_per_m=subject.hand_stiffness_npm,
+            damping_n_s_per_m=subject.hand_damping_nspm,
+        ),
+    )
+    op = SimulatedOperator(
+        task_from_description(core.describe()),
+        subject,
+        7,
+        dc.workspace_m,
+        dc.deadband_m,
+        dc.max_linear_mps,
+        dc.max_angular_radps,
+        dc.centering_stiffness_npm,
+    )
     if not resist:
         op._means_to_stay = lambda seen: False
     dt, cmd = 0.01, (0.0, 0.0)
@@ -86,8 +95,15 @@ def run_hold(subject: SubjectParams, resist: bool, limit_s: float = 60.0, mode: 
         pos = falcon.position
         dev = mapping.device_force(pos, falcon.velocity, out.force)
         tr = core.trial
-        seen = Percept(now, odo.position[0], odo.position[1], yaw, (dev[0], dev[1]),
-                       tuple(a.done for a in tr.areas), tuple(a.inside for a in tr.areas))
+        seen = Percept(
+            now,
+            odo.position[0],
+            odo.position[1],
+            yaw,
+            (dev[0], dev[1]),
+            tuple(a.done for a in tr.areas),
+            tuple(a.inside for a in tr.areas),
+        )
         hand = op.hand_target(seen, dt)
         pos = falcon.step(dt, hand, dev, hand_stiffness_n_per_m=op.stiffness_npm)
         cmd = mapping.velocity_command(pos)

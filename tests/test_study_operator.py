@@ -8,23 +8,37 @@ import numpy as np
 import pytest
 
 from services.device.mapping import DeviceMapping, MappingParams
-from services.study.operator import (Area, ObstacleShape, Percept, SimulatedOperator,
-                                     SubjectParams, Task)
+from services.study.operator import (
+    Area,
+    ObstacleShape,
+    Percept,
+    SimulatedOperator,
+    SubjectParams,
+    Task,
+)
 
 AREA = Area("a", (5.0, 0.3), (0.35, 0.35))
 DESK = ObstacleShape("desk", boxes=((5.0, 1.0, 0.6, 0.3, 0.0),))
 CHAIR = ObstacleShape("chair", boxes=((5.3, -0.75, 0.22, 0.22, 0.0),))
 BEHIND = ObstacleShape("crate", boxes=((-3.0, 0.0, 0.3, 0.3, 0.0),))
-TASK = Task(((0.0, 0.0), (10.0, 0.0)), (AREA,), Area("goal", (10.0, 0.0), (0.8, 0.7)),
-            (DESK, CHAIR, BEHIND))
+TASK = Task(
+    ((0.0, 0.0), (10.0, 0.0)), (AREA,), Area("goal", (10.0, 0.0), (0.8, 0.7)), (DESK, CHAIR, BEHIND)
+)
 
 
 def make(subject=None, **over):
     p = subject or SubjectParams()
     if over:
         p = SubjectParams(**(p.to_dict() | over))
-    return SimulatedOperator(TASK, p, seed=3, workspace_half_m=0.05, deadband_m=0.005,
-                             max_linear_mps=0.6, max_angular_radps=1.0)
+    return SimulatedOperator(
+        TASK,
+        p,
+        seed=3,
+        workspace_half_m=0.05,
+        deadband_m=0.005,
+        max_linear_mps=0.6,
+        max_angular_radps=1.0,
+    )
 
 
 def percept(t, x=0.0, y=0.0, yaw=0.0, done=False, inside=False, force=(0.0, 0.0)):
@@ -45,12 +59,12 @@ def test_sees_what_is_in_front_not_behind_and_forgets():
     op.hand_target(percept(0.0), 0.01)
     op.hand_target(percept(0.1), 0.01)
     seen = op.remembered(0.1)
-    assert seen[0] and seen[1] and not seen[2]      # desk and chair ahead; crate behind
+    assert seen[0] and seen[1] and not seen[2]  # desk and chair ahead; crate behind
     # look away (face -x): the crate comes into view, the desk leaves it
     for k in range(2, 80):
         op.hand_target(percept(0.1 * k, yaw=math.pi), 0.01)
     assert op.remembered(7.9)[2]
-    assert not op.remembered(7.9)[0]                # last seen at ~0.1 s, memory 5 s
+    assert not op.remembered(7.9)[0]  # last seen at ~0.1 s, memory 5 s
 
 
 def test_reaction_delay():
@@ -91,11 +105,12 @@ def test_intent_maps_back_through_the_device_mapping():
 def test_drives_forward_then_backs_out_after_the_area_is_done():
     op = make(reaction_delay_s=0.01, steer_noise_radps=0.0, tremor_m=0.0, force_response=0.0)
     hand = op.hand_target(percept(0.0), 0.01)
-    assert hand[0] > 0.005                          # forward, past the deadband
+    assert hand[0] > 0.005  # forward, past the deadband
     # at the area, done: it reverses with its heading kept
     for k in range(1, 5):
-        hand = op.hand_target(percept(1.0 + 0.05 * k, x=5.0, y=0.3, yaw=math.pi / 2,
-                                      done=True, inside=True), 0.05)
+        hand = op.hand_target(
+            percept(1.0 + 0.05 * k, x=5.0, y=0.3, yaw=math.pi / 2, done=True, inside=True), 0.05
+        )
     assert op.phase == "backout" and hand[0] < -0.005
     assert op.log.backouts == 1
 
@@ -103,17 +118,18 @@ def test_drives_forward_then_backs_out_after_the_area_is_done():
 def test_backout_is_shortened_only_for_remembered_obstacles_behind():
     op = make(reaction_delay_s=0.01, backout_m=1.0, memory_s=100.0)
     # facing the desk (+y) at the area: the chair is behind, 0.83 m away
-    op.hand_target(percept(0.0, x=5.0, y=0.3, yaw=-math.pi / 2), 0.01)   # look at the chair
+    op.hand_target(percept(0.0, x=5.0, y=0.3, yaw=-math.pi / 2), 0.01)  # look at the chair
     op.hand_target(percept(0.2, x=5.0, y=0.3, yaw=math.pi / 2), 0.01)
-    for t in (0.3, 0.35):     # perceived late: the second look sees the area done
+    for t in (0.3, 0.35):  # perceived late: the second look sees the area done
         op.hand_target(percept(t, x=5.0, y=0.3, yaw=math.pi / 2, done=True, inside=True), 0.01)
     assert op.phase == "backout" and op.backout_len < 1.0
     forgetful = make(reaction_delay_s=0.01, backout_m=1.0, memory_s=0.05)
     forgetful.hand_target(percept(0.0, x=5.0, y=0.3, yaw=-math.pi / 2), 0.01)
     forgetful.hand_target(percept(0.5, x=5.0, y=0.3, yaw=math.pi / 2), 0.01)
     for t in (0.6, 0.65):
-        forgetful.hand_target(percept(t, x=5.0, y=0.3, yaw=math.pi / 2, done=True,
-                                      inside=True), 0.01)
+        forgetful.hand_target(
+            percept(t, x=5.0, y=0.3, yaw=math.pi / 2, done=True, inside=True), 0.01
+        )
     assert forgetful.phase == "backout" and forgetful.backout_len == 1.0
 
 

@@ -22,13 +22,14 @@ def test_twelve_trials_in_random_order_neither_env_nor_system_repeating():
             assert len(seq) == 12
             # each system in each environment twice, repetitions numbered in order
             assert Counter((e, m) for e, m, _ in seq) == {
-                (e, m): 2 for e in ("e1", "e2") for m in ("amgpf", "gpf", "lh")}
+                (e, m): 2 for e in ("e1", "e2") for m in ("amgpf", "gpf", "lh")
+            }
             for a, b in zip(seq, seq[1:], strict=False):
                 assert a[0] != b[0] and a[1] != b[1], seq
             for e, m, r in seq:
                 assert r == [x for x in seq if x[:2] == (e, m)].index((e, m, r))
             orders.add(tuple(seq))
-    assert len(orders) > 25     # random (192 valid orders in all), not one fixed pattern
+    assert len(orders) > 25  # random (192 valid orders in all), not one fixed pattern
 
 
 def test_specs_run_subject_by_subject_in_their_order():
@@ -51,8 +52,11 @@ def test_every_trait_is_drawn_from_its_documented_range():
 
 def test_seed_gives_other_subjects_and_the_same_seed_the_same_trials():
     default = trial_specs(2, 2)
-    s1, s1_again, s2 = trial_specs(2, 2, study_seed=1), trial_specs(2, 2, study_seed=1), \
-        trial_specs(2, 2, study_seed=2)
+    s1, s1_again, s2 = (
+        trial_specs(2, 2, study_seed=1),
+        trial_specs(2, 2, study_seed=1),
+        trial_specs(2, 2, study_seed=2),
+    )
     assert s1 == s1_again
     assert SubjectParams.from_seed(1) == SubjectParams.from_seed(1, None)
     assert SubjectParams.from_seed(1, 1) != SubjectParams.from_seed(1)
@@ -60,15 +64,20 @@ def test_seed_gives_other_subjects_and_the_same_seed_the_same_trials():
     assert {s.seed for s in s1}.isdisjoint({s.seed for s in default})
     assert [s.seed for s in s1] != [s.seed for s in s2]
     # the default keeps today's subjects and trial seeds
-    assert default[0].seed == 1000 * default[0].subject + 10 * default[0].repetition + {
-        "amgpf": 1, "gpf": 2, "lh": 3}[default[0].mode]
+    assert (
+        default[0].seed
+        == 1000 * default[0].subject
+        + 10 * default[0].repetition
+        + {"amgpf": 1, "gpf": 2, "lh": 3}[default[0].mode]
+    )
     # the same seed gives the same trial, step for step
     short = PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=4.0)
     spec = next(s for s in s1 if s.mode == "gpf")
     a, b = LockstepTrial(spec, short).run(), LockstepTrial(spec, short).run()
     assert a.metrics == b.metrics and a.subject_params == b.subject_params
     np.testing.assert_array_equal(a.trace["x"], b.trace["x"])
-    other = next(s for s in s2 if (s.env, s.mode, s.repetition) == (spec.env, spec.mode,
-                                                                    spec.repetition))
+    other = next(
+        s for s in s2 if (s.env, s.mode, s.repetition) == (spec.env, spec.mode, spec.repetition)
+    )
     c = LockstepTrial(other, short).run()
     assert c.subject_params != a.subject_params

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
 from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -25,12 +26,12 @@ def test_same_seed_same_trial_and_modes_differ_as_specified():
     assert a.metrics == b.metrics
     for k in ("x", "y", "fx", "fy"):
         np.testing.assert_array_equal(a.trace[k], b.trace[k])
-    assert a.metrics["distance_m"] > 1.0          # the operator drove
+    assert a.metrics["distance_m"] > 1.0  # the operator drove
     # GPF renders the plain GPF force; LH renders none
     np.testing.assert_allclose(a.trace["fx"], a.trace["fx_gpf"])
     lh = run("lh")
     assert not np.any(lh.trace["fx"]) and not np.any(lh.trace["fy"])
-    assert np.any(lh.trace["fx_gpf"])             # GPF would have pushed
+    assert np.any(lh.trace["fx_gpf"])  # GPF would have pushed
     assert lh.metrics["contention_ns"] == 0.0
     # AMGPF softens the push on the whole. (Not at every instant: with attentiveness
     # that differs between cells, eq. 11's weights can leave more net force than GPF's
@@ -43,9 +44,29 @@ def test_same_seed_same_trial_and_modes_differ_as_specified():
 
 def test_study_runs_resumes_and_reports(tmp_path):
     out = tmp_path / "study"
-    cmd = [sys.executable, "-m", "common.cli", "study", "--subjects", "2", "--reps", "1",
-           "--envs", "e1", "--modes", "amgpf", "lh", "--out", str(out), "--workers", "2",
-           "--camera", "64x48", "--max-trial-s", "4"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "common.cli",
+        "study",
+        "--subjects",
+        "2",
+        "--reps",
+        "1",
+        "--envs",
+        "e1",
+        "--modes",
+        "amgpf",
+        "lh",
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+        "--camera",
+        "64x48",
+        "--max-trial-s",
+        "4",
+    ]
     env = dict(os.environ, MUJOCO_GL="egl")
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr
@@ -65,16 +86,26 @@ def test_study_runs_resumes_and_reports(tmp_path):
 
 
 def test_study_rejects_bad_arguments():
-    r = subprocess.run([sys.executable, "-m", "common.cli", "study", "--camera", "big"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "common.cli", "study", "--camera", "big"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "--camera" in r.stderr
 
 
 def test_demo_short_trial_writes_a_report(tmp_path):
     out = tmp_path / "demo"
-    r = subprocess.run([sys.executable, "-m", "common.cli", "demo", "--out", str(out),
-                        "--timeout", "25"], cwd=ROOT, capture_output=True, text=True,
-                       timeout=300, env=dict(os.environ, MUJOCO_GL="egl"))
+    r = subprocess.run(
+        [sys.executable, "-m", "common.cli", "demo", "--out", str(out), "--timeout", "25"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=dict(os.environ, MUJOCO_GL="egl"),
+    )
     # 25 s is too short to finish the trial: exit 3, but the report is there
     assert r.returncode == 3, r.stdout + r.stderr
     assert f"report in {out}" in r.stdout

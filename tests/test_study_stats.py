@@ -38,7 +38,7 @@ def test_rm_anova_two_conditions_equals_paired_t_squared():
     y = rng.normal(size=(10, 2)) + [0.0, 0.7]
     t = stats.ttest_rel(y[:, 0], y[:, 1])
     r = rm_anova(y)
-    assert r.f == pytest.approx(t.statistic ** 2)
+    assert r.f == pytest.approx(t.statistic**2)
     assert r.p == pytest.approx(t.pvalue)
 
 
@@ -66,7 +66,7 @@ def test_posthoc_names_and_range():
 
 
 def test_degenerate_tables_give_undefined_not_significant():
-    y = np.array([[1.0, 2.0, 3.0], [2.0, 3.0, 4.0]])      # every subject shifted alike
+    y = np.array([[1.0, 2.0, 3.0], [2.0, 3.0, 4.0]])  # every subject shifted alike
     assert math.isnan(rm_anova(y).p)
     p = posthoc_paired(y, ["A", "B", "C"])
     assert all(math.isnan(v) for v in p.values())

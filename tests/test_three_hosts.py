@@ -54,8 +54,13 @@ def robot_id() -> str:
 
 
 # (service, input key): each crosses from one host to another
-CROSSING = (("haptics", "odom"), ("mapper", "camera/rgbd"), ("device", "haptics/force"),
-            ("sim", "cmd_vel"), ("haptics", "map/attentiveness"))
+CROSSING = (
+    ("haptics", "odom"),
+    ("mapper", "camera/rgbd"),
+    ("device", "haptics/force"),
+    ("sim", "cmd_vel"),
+    ("haptics", "map/attentiveness"),
+)
 
 
 def _crossed(status_args, prefix):
@@ -82,15 +87,23 @@ def run_layout(profiles, status_args, prefixes=None, status_prefix=None, real=Fa
         for host, up in ups.items():
             n = len(_names(profiles[host])) + (host == "mapping")  # the router too
             try:
-                wait_for(lambda up=up, n=n: up.has(f"all {n} services up"), READY_S,
-                         period_s=0.2, what=f"{host} host ready")
+                wait_for(
+                    lambda up=up, n=n: up.has(f"all {n} services up"),
+                    READY_S,
+                    period_s=0.2,
+                    what=f"{host} host ready",
+                )
             except TimeoutError as exc:
                 raise AssertionError(f"{exc}:\n{up}") from None
         status = wait_services(status_args, expected_services(), 30, status_prefix)
         assert set(status) >= expected_services()
         if real:
-            status = wait_for(lambda: _crossed(status_args, status_prefix), 90, period_s=1.0,
-                              what="data across the hosts")
+            status = wait_for(
+                lambda: _crossed(status_args, status_prefix),
+                90,
+                period_s=1.0,
+                what="data across the hosts",
+            )
         codes = {h: ups[h].stop() for h in ("camera", "haptic", "mapping")}
         assert codes == {h: 0 for h in HOSTS}, "\n".join(f"{h}:\n{u}" for h, u in ups.items())
         return status
@@ -124,10 +137,24 @@ def test_three_hosts_loopback_secure(tmp_path):
     tls = f"tls/localhost:{port}"
     robot = robot_id()
     real = use_real()
-    profiles = make_profiles(tmp_path, robot, [f"tls/127.0.0.1:{port}"],
-                             {h: tls for h in HOSTS}, secrets=secrets, real=real)
-    tool = ["--robot", robot, "--connect", tls, "--mode", "client",
-            "--zenoh-config", str(secrets / "tool-zenoh.json5")]
+    profiles = make_profiles(
+        tmp_path,
+        robot,
+        [f"tls/127.0.0.1:{port}"],
+        {h: tls for h in HOSTS},
+        secrets=secrets,
+        real=real,
+    )
+    tool = [
+        "--robot",
+        robot,
+        "--connect",
+        tls,
+        "--mode",
+        "client",
+        "--zenoh-config",
+        str(secrets / "tool-zenoh.json5"),
+    ]
     status = run_layout(profiles, tool, real=real)
     # Every service (not the router, not the launchers' own state) runs as a client.
     services = {n: st for n, st in status.items() if n not in ("router", LAUNCHER_NAME)}
@@ -142,21 +169,27 @@ def test_three_hosts_in_network_namespaces(tmp_path, secure):
     robot = robot_id()
     with NetnsLab() as lab:
         scheme = "tls" if secure else "tcp"
-        connect = {"mapping": f"{scheme}/localhost:7447" if secure else "tcp/127.0.0.1:7447",
-                   "camera": f"{scheme}/{lab.router_address('camera')}:7447",
-                   "haptic": f"{scheme}/{lab.router_address('haptic')}:7447"}
+        connect = {
+            "mapping": f"{scheme}/localhost:7447" if secure else "tcp/127.0.0.1:7447",
+            "camera": f"{scheme}/{lab.router_address('camera')}:7447",
+            "haptic": f"{scheme}/{lab.router_address('haptic')}:7447",
+        }
         secrets = None
         status_args = ["--robot", robot, "--connect", connect["haptic"]]
         if secure:
             secrets = tmp_path / "secrets"
-            generate(secrets, ["mapping", "camera", "haptic", "tool"],
-                     {"mapping": [lab.router_address("camera"), lab.router_address("haptic")]})
-            status_args += ["--mode", "client", "--zenoh-config",
-                            str(secrets / "tool-zenoh.json5")]
+            generate(
+                secrets,
+                ["mapping", "camera", "haptic", "tool"],
+                {"mapping": [lab.router_address("camera"), lab.router_address("haptic")]},
+            )
+            status_args += ["--mode", "client", "--zenoh-config", str(secrets / "tool-zenoh.json5")]
         real = use_real()
-        profiles = make_profiles(tmp_path, robot, [f"{scheme}/0.0.0.0:7447"], connect,
-                                 secrets=secrets, real=real)
+        profiles = make_profiles(
+            tmp_path, robot, [f"{scheme}/0.0.0.0:7447"], connect, secrets=secrets, real=real
+        )
         prefixes = {h: lab.prefix(h) for h in HOSTS}
-        status = run_layout(profiles, status_args, prefixes, status_prefix=lab.prefix("haptic"),
-                            real=real)
+        status = run_layout(
+            profiles, status_args, prefixes, status_prefix=lab.prefix("haptic"), real=real
+        )
         assert status["sim"]["runtime"]["connect"] == [connect["camera"]]

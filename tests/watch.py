@@ -17,14 +17,17 @@ from collections import deque
 import msgpack
 import zenoh
 
+from common import schema
 from common.testing import wait_for
 
-from common import schema
-
 KEYS = ("haptics/force", "cmd_vel", "odom", "map/attentiveness", "map/occupancy")
-TYPES = {"haptics/force": schema.HapticForce, "cmd_vel": schema.VelocityCommand,
-         "odom": schema.Odometry, "map/attentiveness": schema.AttentivenessMap,
-         "map/occupancy": schema.OccupancyGrid}
+TYPES = {
+    "haptics/force": schema.HapticForce,
+    "cmd_vel": schema.VelocityCommand,
+    "odom": schema.Odometry,
+    "map/attentiveness": schema.AttentivenessMap,
+    "map/occupancy": schema.OccupancyGrid,
+}
 
 
 class Watch:
@@ -47,6 +50,7 @@ class Watch:
                 msg = None
             with self.lock:
                 self.msgs[key].append((time.monotonic(), msg))
+
         return on
 
     def since(self, key: str, t0: float) -> list[dict]:
@@ -96,8 +100,9 @@ def main(argv=None) -> int:
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"' if how == "--listen" else '"client"')
     conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints" if how == "--listen" else "connect/endpoints",
-                      json.dumps([endpoint]))
+    conf.insert_json5(
+        "listen/endpoints" if how == "--listen" else "connect/endpoints", json.dumps([endpoint])
+    )
     session = zenoh.open(conf)
     lock = threading.Lock()
 
@@ -107,14 +112,25 @@ def main(argv=None) -> int:
                 msg = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
             except Exception:
                 return
-            keep = {k: msg.get(k) for k in ("status", "mode", "force", "linear", "angular",
-                                             "attentiveness_ok", "stamp") if k in msg}
+            keep = {
+                k: msg.get(k)
+                for k in (
+                    "status",
+                    "mode",
+                    "force",
+                    "linear",
+                    "angular",
+                    "attentiveness_ok",
+                    "stamp",
+                )
+                if k in msg
+            }
             with lock:
                 print(json.dumps({"t": time.time(), "key": key, **keep}), flush=True)
+
         return on
 
-    subs = [session.declare_subscriber(f"ame/{robot}/{k}", cb(k))
-            for k in keys]
+    subs = [session.declare_subscriber(f"ame/{robot}/{k}", cb(k)) for k in keys]
     print(json.dumps({"t": time.time(), "key": "ready"}), flush=True)
     try:
         sys.stdin.read()  # until the test closes our stdin

@@ -13,8 +13,11 @@ import sys
 def _extra(parser) -> None:
     g = parser.add_mutually_exclusive_group()
     g.add_argument("--playback", metavar="FILE", help="replay a RealSense recording (.bag/.db3)")
-    g.add_argument("--record", metavar="FILE", help="record the device to FILE while streaming "
-                                                   "(the extension librealsense asks for)")
+    g.add_argument(
+        "--record",
+        metavar="FILE",
+        help="record the device to FILE while streaming (the extension librealsense asks for)",
+    )
 
 
 def main(argv=None) -> int:
@@ -36,18 +39,33 @@ def main(argv=None) -> int:
         cfg = dataclasses.replace(cfg, **changes)
         if cfg.playback_path:
             from pathlib import Path
+
             if not Path(cfg.playback_path).is_file():
                 raise SystemExit(_fail(f"recording {cfg.playback_path} not found"))
         elif not realsense.devices():
-            raise SystemExit(_fail("no RealSense device found: plug one in (USB 3), "
-                                   "or replay a recording with --playback FILE"))
+            raise SystemExit(
+                _fail(
+                    "no RealSense device found: plug one in (USB 3), "
+                    "or replay a recording with --playback FILE"
+                )
+            )
         elif cfg.serial and cfg.serial not in realsense.devices():
-            raise SystemExit(_fail(f"no RealSense device with serial {cfg.serial} "
-                                   f"(found {', '.join(realsense.devices())})"))
+            raise SystemExit(
+                _fail(
+                    f"no RealSense device with serial {cfg.serial} "
+                    f"(found {', '.join(realsense.devices())})"
+                )
+            )
         return CameraNode(cfg, rt)
 
-    return run_service(CameraNode, CameraConfig, argv, extra_args=_extra, make_node=make_node,
-                       description="RealSense RGB-D camera -> camera/rgbd")
+    return run_service(
+        CameraNode,
+        CameraConfig,
+        argv,
+        extra_args=_extra,
+        make_node=make_node,
+        description="RealSense RGB-D camera -> camera/rgbd",
+    )
 
 
 def _fail(line: str) -> int:

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+
 class NoDevice(RuntimeError):
     """No RealSense device (or the recording cannot be opened)."""
 
@@ -25,8 +26,9 @@ SYSTEM_TIME = "system_time"
 GLOBAL_TIME = "global_time"
 
 
-def depth_to_metres(raw: np.ndarray, depth_scale_m: float, min_m: float = 0.0,
-                    max_m: float = math.inf) -> np.ndarray:
+def depth_to_metres(
+    raw: np.ndarray, depth_scale_m: float, min_m: float = 0.0, max_m: float = math.inf
+) -> np.ndarray:
     """uint16 depth units -> float32 metres; 0 (no return) and depth outside the range -> 0."""
     if raw.ndim != 2:
         raise ValueError(f"depth must be H x W, got shape {raw.shape}")

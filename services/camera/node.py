@@ -21,8 +21,14 @@ from __future__ import annotations
 
 from common.config import CameraConfig
 from common.runtime import Service
-from services.camera.core import (DeviceClock, EndOfRecording, NoDevice, RateLimiter,
-                                  depth_to_metres, intrinsics_K)
+from services.camera.core import (
+    DeviceClock,
+    EndOfRecording,
+    NoDevice,
+    RateLimiter,
+    depth_to_metres,
+    intrinsics_K,
+)
 
 
 class CameraNode(Service):
@@ -34,6 +40,7 @@ class CameraNode(Service):
         super().__init__(cfg, runtime)
         if source is None:
             from services.camera.realsense import RealSenseSource
+
             source = RealSenseSource(cfg)
         self.source = source
         self.clock = DeviceClock()
@@ -50,9 +57,14 @@ class CameraNode(Service):
         self._close()
 
     def extra_status(self) -> dict:
-        return {"camera": {"device": self.device_name, "open": self._open,
-                           "clock_resets": self.clock.resets,
-                           "rate_skipped": self.limiter.skipped}}
+        return {
+            "camera": {
+                "device": self.device_name,
+                "open": self._open,
+                "clock_resets": self.clock.resets,
+                "rate_skipped": self.limiter.skipped,
+            }
+        }
 
     # ------------------------------------------------------------------ loop
 
@@ -63,8 +75,10 @@ class CameraNode(Service):
                     self.source.open()
                 except NoDevice as exc:
                     self.count("open_failures")
-                    self.rlog.warning("open", f"camera not available ({exc}); retrying every "
-                                              f"{self.cfg.retry_period_s} s")
+                    self.rlog.warning(
+                        "open",
+                        f"camera not available ({exc}); retrying every {self.cfg.retry_period_s} s",
+                    )
                     self.stop_event.wait(self.cfg.retry_period_s)
                     continue
                 self._open, self.device_name = True, self.source.name
@@ -75,7 +89,7 @@ class CameraNode(Service):
                 self.log.info("playback of %s finished", self.cfg.playback_path)
                 self.stop_event.set()
                 return
-            except RuntimeError as exc:          # librealsense: device gone mid-read
+            except RuntimeError as exc:  # librealsense: device gone mid-read
                 self._lost(f"{exc.__class__.__name__}: {exc}")
                 continue
             if cap is None:
@@ -98,7 +112,7 @@ class CameraNode(Service):
             self._open = False
 
     def _publish(self, cap) -> None:
-        if cap.timestamp_ms == self._last_ts_ms:   # the syncer may hand a frameset out twice
+        if cap.timestamp_ms == self._last_ts_ms:  # the syncer may hand a frameset out twice
             self.count("repeated_framesets")
             return
         self._last_ts_ms = cap.timestamp_ms
@@ -106,13 +120,18 @@ class CameraNode(Service):
         if not self.limiter.ready(stamp):
             return
         cfg = self.cfg
-        depth = depth_to_metres(cap.depth_raw, cap.depth_scale_m, cfg.depth_min_m,
-                                cfg.depth_max_m)
+        depth = depth_to_metres(cap.depth_raw, cap.depth_scale_m, cfg.depth_min_m, cfg.depth_max_m)
         h, w = depth.shape
         if cap.color.shape != (h, w, 3):
             raise ValueError(f"colour {cap.color.shape} does not match depth {depth.shape}")
-        msg = self.pub_rgbd.publish(stamp=stamp, width=w, height=h,
-                                    K=intrinsics_K(*cap.intrinsics), rgb=cap.color, depth=depth)
+        msg = self.pub_rgbd.publish(
+            stamp=stamp,
+            width=w,
+            height=h,
+            K=intrinsics_K(*cap.intrinsics),
+            rgb=cap.color,
+            depth=depth,
+        )
         self.count("frames_published")
         if msg.seq == 1:
             self.log.info("first frame %dx%d at %.3f (%s clock)", w, h, stamp, cap.domain)

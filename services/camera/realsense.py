@@ -17,8 +17,10 @@ import numpy as np
 try:
     import pyrealsense2 as rs
 except ImportError as exc:  # pragma: no cover - depends on the installation
-    raise ImportError("the camera service needs pyrealsense2: pip install 'ame[realsense]' "
-                      "(Linux also needs libusb-1.0)") from exc
+    raise ImportError(
+        "the camera service needs pyrealsense2: pip install 'ame[realsense]' "
+        "(Linux also needs libusb-1.0)"
+    ) from exc
 
 from common.config import CameraConfig
 from services.camera.core import EndOfRecording, NoDevice
@@ -26,13 +28,13 @@ from services.camera.core import EndOfRecording, NoDevice
 
 @dataclass
 class Capture:
-    color: np.ndarray         # H x W x 3 uint8, RGB
-    depth_raw: np.ndarray     # H x W uint16, depth units, aligned to colour
+    color: np.ndarray  # H x W x 3 uint8, RGB
+    depth_raw: np.ndarray  # H x W uint16, depth units, aligned to colour
     depth_scale_m: float
-    intrinsics: tuple         # fx, fy, ppx, ppy of the colour stream
+    intrinsics: tuple  # fx, fy, ppx, ppy of the colour stream
     timestamp_ms: float
-    domain: str               # hardware_clock | system_time | global_time
-    host_s: float             # host clock when the frameset was taken
+    domain: str  # hardware_clock | system_time | global_time
+    host_s: float  # host clock when the frameset was taken
 
 
 def devices() -> list[str]:
@@ -43,9 +45,9 @@ def devices() -> list[str]:
 class RealSenseSource:
     def __init__(self, cfg: CameraConfig):
         self.cfg = cfg
-        self.pipe: Any = None          # rs.pipeline once open() started it
+        self.pipe: Any = None  # rs.pipeline once open() started it
         self.align = rs.align(rs.stream.color)
-        self.playback: Any = None      # rs.playback when reading a recording
+        self.playback: Any = None  # rs.playback when reading a recording
         self.name = "?"
 
     def open(self) -> None:
@@ -80,8 +82,10 @@ class RealSenseSource:
         ok, frames = self.pipe.try_wait_for_frames(int(timeout_s * 1000))
         host = time.time()
         if not ok:
-            if self.playback is not None and \
-                    self.playback.current_status() == rs.playback_status.stopped:
+            if (
+                self.playback is not None
+                and self.playback.current_status() == rs.playback_status.stopped
+            ):
                 raise EndOfRecording(self.cfg.playback_path)
             return None
         frames = self.align.process(frames)
@@ -90,11 +94,15 @@ class RealSenseSource:
             return None
         i = color.profile.as_video_stream_profile().get_intrinsics()
         domain = str(color.get_frame_timestamp_domain()).rsplit(".", 1)[-1]
-        return Capture(color=np.asanyarray(color.get_data()).copy(),
-                       depth_raw=np.asanyarray(depth.get_data()).copy(),
-                       depth_scale_m=float(depth.get_units()) or self.depth_scale,
-                       intrinsics=(i.fx, i.fy, i.ppx, i.ppy),
-                       timestamp_ms=float(color.get_timestamp()), domain=domain, host_s=host)
+        return Capture(
+            color=np.asanyarray(color.get_data()).copy(),
+            depth_raw=np.asanyarray(depth.get_data()).copy(),
+            depth_scale_m=float(depth.get_units()) or self.depth_scale,
+            intrinsics=(i.fx, i.fy, i.ppx, i.ppy),
+            timestamp_ms=float(color.get_timestamp()),
+            domain=domain,
+            host_s=host,
+        )
 
     def close(self) -> None:
         if self.pipe is not None:

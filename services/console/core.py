@@ -56,9 +56,14 @@ class StreamStats:
 
     def summary(self, now: float, wall_now: float | None = None) -> dict:
         age = self.age_s(now)
-        out = {"ok": self.ok(now), "rate_hz": round(self.rate_hz(now), 1),
-               "age_s": None if age is None else round(age, 3), "count": self.count,
-               "seq": self.last_seq, "source_latency_ms": None}
+        out = {
+            "ok": self.ok(now),
+            "rate_hz": round(self.rate_hz(now), 1),
+            "age_s": None if age is None else round(age, 3),
+            "count": self.count,
+            "seq": self.last_seq,
+            "source_latency_ms": None,
+        }
         # Hardware drivers stamp with Unix time; then source -> console latency is meaningful.
         # The simulator stamps with sim time, which says nothing about transport delay.
         if wall_now is not None and self.last_stamp is not None and age is not None:
@@ -127,8 +132,14 @@ class TrialView:
             self.env = env
 
     def to_dict(self) -> dict:
-        return {"env": self.env, "progress": self.progress, "collisions": self.collisions,
-                "outcome": self.outcome, "summary": self.summary, "events": list(self.events)}
+        return {
+            "env": self.env,
+            "progress": self.progress,
+            "collisions": self.collisions,
+            "outcome": self.outcome,
+            "summary": self.summary,
+            "events": list(self.events),
+        }
 
 
 def _short(data: dict) -> dict:
@@ -139,8 +150,9 @@ def _short(data: dict) -> dict:
 # --------------------------------------------------------------------------- camera
 
 
-def camera_image(rgb: np.ndarray, saliency: np.ndarray | None = None,
-                 alpha: float = 0.5) -> np.ndarray:
+def camera_image(
+    rgb: np.ndarray, saliency: np.ndarray | None = None, alpha: float = 0.5
+) -> np.ndarray:
     """RGB (H x W x 3, uint8), with the saliency (any size, [0, 1]) blended as a heat map."""
     if saliency is None or alpha <= 0:
         return rgb
@@ -154,16 +166,18 @@ def camera_image(rgb: np.ndarray, saliency: np.ndarray | None = None,
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int = 80) -> bytes:
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[:, :, ::-1]),
-                           [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    ok, buf = cv2.imencode(
+        ".jpg", np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
+    )
     if not ok:
         raise ValueError("JPEG encoding failed")
     return buf.tobytes()
 
 
 def encode_png(rgb: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[:, :, ::-1]),
-                           [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    ok, buf = cv2.imencode(
+        ".png", np.ascontiguousarray(rgb[:, :, ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    )
     if not ok:
         raise ValueError("PNG encoding failed")
     return buf.tobytes()
@@ -210,12 +224,14 @@ def sample_grid(grid: Grid, view: View, fill: float, dtype) -> np.ndarray:
     x0, y1 = view.cx - view.side_m / 2, view.cy + view.side_m / 2
     ox, oy = float(grid.origin[0]), float(grid.origin[1])
     # inverse map: output pixel (u, v) centre -> source (column, row) of cell centres
-    m = np.array([[s / r, 0.0, (x0 + 0.5 * s - ox) / r - 0.5],
-                  [0.0, -s / r, (y1 - 0.5 * s - oy) / r - 0.5]])
+    m = np.array(
+        [[s / r, 0.0, (x0 + 0.5 * s - ox) / r - 0.5], [0.0, -s / r, (y1 - 0.5 * s - oy) / r - 0.5]]
+    )
     src = np.ascontiguousarray(grid.data, dtype=dtype)
     flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
-    return cv2.warpAffine(src, m, (view.px, view.px), flags=flags,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=fill)
+    return cv2.warpAffine(
+        src, m, (view.px, view.px), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=fill
+    )
 
 
 def occupancy_gray(data: np.ndarray) -> np.ndarray:
@@ -225,7 +241,7 @@ def occupancy_gray(data: np.ndarray) -> np.ndarray:
     return np.where(d < 0, 110, gray).astype(np.uint8)
 
 
-ATT_COLOUR = np.array([255.0, 140.0, 0.0])   # attentiveness tint (orange)
+ATT_COLOUR = np.array([255.0, 140.0, 0.0])  # attentiveness tint (orange)
 
 
 def tint_attentiveness(img: np.ndarray, att: np.ndarray, floor: float = 0.02) -> np.ndarray:
@@ -234,16 +250,24 @@ def tint_attentiveness(img: np.ndarray, att: np.ndarray, floor: float = 0.02) ->
     Attentiveness lives on obstacle cells, often one cell thin; a 3 x 3 dilation keeps such
     walls visible when the view is about one cell per pixel.
     """
-    a = cv2.dilate(np.clip(np.nan_to_num(att), 0.0, 1.0).astype(np.float32),
-                   np.ones((3, 3), np.uint8))
+    a = cv2.dilate(
+        np.clip(np.nan_to_num(att), 0.0, 1.0).astype(np.float32), np.ones((3, 3), np.uint8)
+    )
     alpha = np.where(a > floor, 0.3 + 0.7 * a, 0.0)[:, :, None]
     return (img * (1.0 - alpha) + ATT_COLOUR * alpha).astype(np.uint8)
 
 
-def topdown_image(view: View, occupancy: Grid | None = None,
-                  attentiveness: Grid | None = None, robot: dict | None = None,
-                  force_xy=None, areas=(), goal: dict | None = None,
-                  footprint_m: float = 0.25, m_per_n: float = 0.1) -> np.ndarray:
+def topdown_image(
+    view: View,
+    occupancy: Grid | None = None,
+    attentiveness: Grid | None = None,
+    robot: dict | None = None,
+    force_xy=None,
+    areas=(),
+    goal: dict | None = None,
+    footprint_m: float = 0.25,
+    m_per_n: float = 0.1,
+) -> np.ndarray:
     """RGB picture of the maps around the robot.
 
     ``robot``: {x, y, yaw, ok}; ``force_xy``: robot-frame force (N), drawn from the robot
@@ -252,15 +276,24 @@ def topdown_image(view: View, occupancy: Grid | None = None,
     """
     img = np.full((view.px, view.px, 3), 70, np.uint8)
     if occupancy is not None:
-        g = sample_grid(Grid(occupancy_gray(occupancy.data), occupancy.origin,
-                             occupancy.resolution_m), view, 70, np.uint8)
+        g = sample_grid(
+            Grid(occupancy_gray(occupancy.data), occupancy.origin, occupancy.resolution_m),
+            view,
+            70,
+            np.uint8,
+        )
         img[:] = g[:, :, None]
     if attentiveness is not None:
         img[:] = tint_attentiveness(img, sample_grid(attentiveness, view, 0.0, np.float32))
     _grid_lines(img, view)
     for area in areas:
-        colour = (60, 200, 60) if area.get("done") else \
-            (255, 220, 0) if area.get("inside") else (0, 190, 255)
+        colour = (
+            (60, 200, 60)
+            if area.get("done")
+            else (255, 220, 0)
+            if area.get("inside")
+            else (0, 190, 255)
+        )
         _rect(img, view, area, colour, 2)
     if goal:
         _rect(img, view, goal, (230, 60, 230), 1)
@@ -289,8 +322,10 @@ def _rect(img, view: View, rect: dict, colour, thickness: int) -> None:
     except (KeyError, TypeError, ValueError):
         return
     c, s = math.cos(yaw), math.sin(yaw)
-    pts = [view.to_px(cx + c * dx - s * dy, cy + s * dx + c * dy)
-           for dx, dy in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
+    pts = [
+        view.to_px(cx + c * dx - s * dy, cy + s * dx + c * dy)
+        for dx, dy in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))
+    ]
     cv2.polylines(img, [np.array(pts, np.int32)], True, colour, thickness, cv2.LINE_AA)
 
 
@@ -308,7 +343,7 @@ def _robot(img, view: View, robot: dict, force_xy, footprint_m: float, m_per_n: 
     fx, fy = float(force_xy[0]), float(force_xy[1])
     if math.hypot(fx, fy) < 1e-3:
         return
-    wx = math.cos(yaw) * fx - math.sin(yaw) * fy    # robot frame -> world
+    wx = math.cos(yaw) * fx - math.sin(yaw) * fy  # robot frame -> world
     wy = math.sin(yaw) * fx + math.cos(yaw) * fy
     tip = view.to_px(x + m_per_n * wx, y + m_per_n * wy)
     cv2.arrowedLine(img, centre, tip, (230, 30, 30), 3, cv2.LINE_AA, tipLength=0.25)

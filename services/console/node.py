@@ -60,7 +60,7 @@ from services.device.node import DeviceNode
 
 EXPECTED_SERVICES = ("sim", "saliency", "mapper", "memory", "haptics", "device")
 SIM_COMMANDS = ("reset", "start", "stop")
-RECENT_FRAMES = 16      # frames kept to pair a late saliency map with its own frame
+RECENT_FRAMES = 16  # frames kept to pair a late saliency map with its own frame
 
 
 class BrowserDeviceNode(DeviceNode):
@@ -97,7 +97,7 @@ class ConsoleNode(Service):
         self.services: dict[str, dict] = {}
         self._frame: RgbdFrame | None = None
         self._saliency: SaliencyMap | None = None
-        self._recent: deque = deque(maxlen=RECENT_FRAMES)   # (frame, arrival) by age
+        self._recent: deque = deque(maxlen=RECENT_FRAMES)  # (frame, arrival) by age
         self._img_cond = threading.Condition()
         self._occupancy: OccupancyGrid | None = None
         self._attentiveness: AttentivenessMap | None = None
@@ -113,7 +113,7 @@ class ConsoleNode(Service):
         self.device: BrowserDeviceNode | None = None
         self.httpd = None
         self.http_port: int | None = None
-        self.http_token: str | None = None        # None: bound to loopback, no token needed
+        self.http_token: str | None = None  # None: bound to loopback, no token needed
         self.http_token_generated = False
 
     # ------------------------------------------------------------------ setup
@@ -122,24 +122,32 @@ class ConsoleNode(Service):
             self.http_token = self.cfg.token or secrets.token_urlsafe(24)
             self.http_token_generated = not self.cfg.token
         k = self.keys
-        for key, handler in ((k.camera_rgbd, self.on_camera), (k.saliency, self.on_saliency),
-                             (k.map_occupancy, self.on_occupancy),
-                             (k.map_attentiveness, self.on_attentiveness),
-                             (k.odom, self.on_odom), (k.haptics_force, self.on_force),
-                             (k.haptics_mode, self.on_mode), (k.device_state, self.on_device),
-                             (k.cmd_vel, self.on_cmd), (k.sim_events, self.on_sim_event)):
-            self.subscribe(key, handler)       # frames and maps: newest only (the registry)
-        self._entities.append(self.session.liveliness().declare_subscriber(
-            k.alive_all, self.on_alive, history=True))
+        for key, handler in (
+            (k.camera_rgbd, self.on_camera),
+            (k.saliency, self.on_saliency),
+            (k.map_occupancy, self.on_occupancy),
+            (k.map_attentiveness, self.on_attentiveness),
+            (k.odom, self.on_odom),
+            (k.haptics_force, self.on_force),
+            (k.haptics_mode, self.on_mode),
+            (k.device_state, self.on_device),
+            (k.cmd_vel, self.on_cmd),
+            (k.sim_events, self.on_sim_event),
+        ):
+            self.subscribe(key, handler)  # frames and maps: newest only (the registry)
+        self._entities.append(
+            self.session.liveliness().declare_subscriber(k.alive_all, self.on_alive, history=True)
+        )
         self.pub_mode = self.publisher(k.haptics_mode)
         self.pub_control = self.publisher(k.sim_control)
         self.every(self.cfg.sim_query_period_s, self.query_sim, "console:sim-query")
         try:
             self.httpd = make_server(self, self.cfg.host, self.cfg.port, self.http_token)
         except OSError as exc:
-            raise ConsoleUnavailable(f"cannot serve on http://{self.cfg.host}:{self.cfg.port}: "
-                                     f"{exc.strerror or exc} (another console? try --port)"
-                                     ) from None
+            raise ConsoleUnavailable(
+                f"cannot serve on http://{self.cfg.host}:{self.cfg.port}: "
+                f"{exc.strerror or exc} (another console? try --port)"
+            ) from None
         self.http_port = self.httpd.server_address[1]
         if self.cfg.drive:
             self._start_device()
@@ -148,10 +156,15 @@ class ConsoleNode(Service):
         if self.http_token is not None:
             self.log.warning(
                 "console is reachable beyond this machine (host %s): every request needs the "
-                "token; log in at http://%s:%d/login%s", self.cfg.host, self.cfg.host,
-                self.http_port, f" with the token {self.http_token} (made for this run; set "
-                "console.token in the config for a fixed one)" if self.http_token_generated
-                else " with console.token from the config")
+                "token; log in at http://%s:%d/login%s",
+                self.cfg.host,
+                self.cfg.host,
+                self.http_port,
+                f" with the token {self.http_token} (made for this run; set "
+                "console.token in the config for a fixed one)"
+                if self.http_token_generated
+                else " with console.token from the config",
+            )
 
     def _start_device(self) -> None:
         d = self.cfg.device
@@ -166,7 +179,7 @@ class ConsoleNode(Service):
 
     def teardown(self) -> None:
         if self.device is not None:
-            self.device.close()      # zero cmd_vel, release the session
+            self.device.close()  # zero cmd_vel, release the session
         if self.httpd is not None:
             self.httpd.server_close()
 
@@ -200,8 +213,11 @@ class ConsoleNode(Service):
     def on_attentiveness(self, msg: AttentivenessMap, _sample) -> None:
         self._rx("attentiveness", msg)
         d = msg.data
-        summary = {"max": round(float(d.max()), 3) if d.size else 0.0,
-                   "cells_above_half": int((d > 0.5).sum()), "shape": list(d.shape)}
+        summary = {
+            "max": round(float(d.max()), 3) if d.size else 0.0,
+            "cells_above_half": int((d > 0.5).sum()),
+            "shape": list(d.shape),
+        }
         with self._lock:
             self._attentiveness, self._att_summary = msg, summary
 
@@ -209,8 +225,13 @@ class ConsoleNode(Service):
         self._rx("odom", msg)
         vx, vy = msg.linear_velocity[0], msg.linear_velocity[1]
         yaw = yaw_from_quaternion(msg.orientation)
-        pose = {"x": msg.position[0], "y": msg.position[1], "yaw": yaw,
-                "v": vx * math.cos(yaw) + vy * math.sin(yaw), "w": msg.angular_velocity[2]}
+        pose = {
+            "x": msg.position[0],
+            "y": msg.position[1],
+            "yaw": yaw,
+            "v": vx * math.cos(yaw) + vy * math.sin(yaw),
+            "w": msg.angular_velocity[2],
+        }
         with self._lock:
             self._odom = pose
 
@@ -219,7 +240,7 @@ class ConsoleNode(Service):
         self._force = msg
 
     def on_mode(self, msg: HapticModeCommand, _sample) -> None:
-        self._mode_commanded = msg.mode     # the message or the plain text (common.keys)
+        self._mode_commanded = msg.mode  # the message or the plain text (common.keys)
 
     def on_device(self, msg: DeviceState, _sample) -> None:
         self._rx("device", msg)
@@ -286,29 +307,39 @@ class ConsoleNode(Service):
         now, wall = time.monotonic(), time.time()
         with self._lock:
             streams = {n: s.summary(now, wall) for n, s in self.streams.items()}
-            services = {n: {"alive": v["alive"], "for_s": round(now - v["since"], 1)}
-                        for n, v in self.services.items()}
+            services = {
+                n: {"alive": v["alive"], "for_s": round(now - v["since"], 1)}
+                for n, v in self.services.items()
+            }
             trial = self.trial.to_dict()
             odom = self._odom
         frame, sal = self._frame, self._saliency
-        expected = [n if n != "device" or self.device is None else self.device.name
-                    for n in EXPECTED_SERVICES]
+        expected = [
+            n if n != "device" or self.device is None else self.device.name
+            for n in EXPECTED_SERVICES
+        ]
         for name in expected:
             services.setdefault(name, {"alive": False, "for_s": None, "never_seen": True})
         streams["saliency"]["after_camera_ms"] = self.saliency_latency.last_ms
         return {
-            "robot": self.runtime.robot, "wall_time": wall,
-            "streams": streams, "services": services,
-            "camera": None if frame is None else {"seq": frame.seq, "width": frame.width,
-                                                  "height": frame.height},
+            "robot": self.runtime.robot,
+            "wall_time": wall,
+            "streams": streams,
+            "services": services,
+            "camera": None
+            if frame is None
+            else {"seq": frame.seq, "width": frame.width, "height": frame.height},
             "saliency": None if sal is None else {"seq": sal.seq, "source": sal.source},
             "odom": None if odom is None else {k: round(v, 4) for k, v in odom.items()},
             "force": self._force_state(streams["force"]["ok"]),
-            "mode": {"commanded": self._mode_commanded,
-                     "active": None if self._force is None else self._force.mode},
+            "mode": {
+                "commanded": self._mode_commanded,
+                "active": None if self._force is None else self._force.mode,
+            },
             "device": self._device_state(),
-            "cmd_vel": None if self._cmd is None else {"linear": round(self._cmd.linear, 4),
-                                                       "angular": round(self._cmd.angular, 4)},
+            "cmd_vel": None
+            if self._cmd is None
+            else {"linear": round(self._cmd.linear, 4), "angular": round(self._cmd.angular, 4)},
             "drive": self._drive_state(services),
             "trial": trial,
             "attentiveness": self._att_summary,
@@ -322,27 +353,44 @@ class ConsoleNode(Service):
         mag = math.hypot(*f.force)
         max_n = self.cfg.device.max_force_n
         rumble = round(min(1.0, mag / max_n), 3) if ok else 0.0
-        return {"mode": f.mode, "force": [round(v, 3) for v in f.force],
-                "magnitude_n": round(mag, 3), "status": f.status, "ok": ok, "rumble": rumble}
+        return {
+            "mode": f.mode,
+            "force": [round(v, 3) for v in f.force],
+            "magnitude_n": round(mag, 3),
+            "status": f.status,
+            "ok": ok,
+            "rumble": rumble,
+        }
 
     def _device_state(self) -> dict | None:
         d = self._device
         if d is None:
             return None
-        return {"backend": d.backend, "ok": d.ok, "position": [round(v, 4) for v in d.position],
-                "buttons": d.buttons}
+        return {
+            "backend": d.backend,
+            "ok": d.ok,
+            "position": [round(v, 4) for v in d.position],
+            "buttons": d.buttons,
+        }
 
     def _drive_state(self, services: dict) -> dict:
-        out = {"enabled": self.browser is not None,
-               "keyboard_deflection": self.cfg.keyboard_deflection,
-               "input_stale_s": self.cfg.input_stale_s}
+        out = {
+            "enabled": self.browser is not None,
+            "keyboard_deflection": self.cfg.keyboard_deflection,
+            "input_stale_s": self.cfg.input_stale_s,
+        }
         if self.browser is None:
             return out
         age = self.browser.input_age_s()
-        out.update({"safety": self.device._reason or "ok", "source": self.browser.source,
-                    "input_age_s": None if age is None else round(age, 3),
-                    "position": [round(v, 4) for v in self.browser.position()],
-                    "conflict": bool(services.get("device", {}).get("alive"))})
+        out.update(
+            {
+                "safety": self.device._reason or "ok",
+                "source": self.browser.source,
+                "input_age_s": None if age is None else round(age, 3),
+                "position": [round(v, 4) for v in self.browser.position()],
+                "conflict": bool(services.get("device", {}).get("alive")),
+            }
+        )
         return out
 
     def _view(self) -> core.View:
@@ -388,7 +436,7 @@ class ConsoleNode(Service):
                     return None if frame is None else UNCHANGED
                 if not waiting:
                     waiting = True
-                    self.count("camera_long_polls")     # requests that had to wait
+                    self.count("camera_long_polls")  # requests that had to wait
                 self._img_cond.wait(min(left, 0.2))
         waited_ms = 1000.0 * (time.monotonic() - t0)
         use_sal = sal
@@ -396,8 +444,9 @@ class ConsoleNode(Service):
         with self._img_lock:
             jpeg = self._jpeg_cache.get(key)
             if jpeg is None:
-                rgb = core.camera_image(frame.rgb, None if use_sal is None else use_sal.saliency,
-                                        self.cfg.overlay_alpha)
+                rgb = core.camera_image(
+                    frame.rgb, None if use_sal is None else use_sal.saliency, self.cfg.overlay_alpha
+                )
                 jpeg = core.encode_jpeg(rgb, self.cfg.jpeg_quality)
                 self._jpeg_cache = {key: jpeg, **dict(list(self._jpeg_cache.items())[:3])}
                 self.count("jpeg_encoded")
@@ -419,8 +468,10 @@ class ConsoleNode(Service):
             attentiveness=_grid(att) if ok["attentiveness"] else None,
             robot=None if odom is None else {**odom, "ok": ok["odom"]},
             force_xy=self._force.force if ok["force"] and self._force else None,
-            areas=_areas(env, progress), goal=(env or {}).get("goal"),
-            footprint_m=0.25)
+            areas=_areas(env, progress),
+            goal=(env or {}).get("goal"),
+            footprint_m=0.25,
+        )
         png = core.encode_png(img)
         with self._img_lock:
             self._map_cache = (now, png)
@@ -428,15 +479,20 @@ class ConsoleNode(Service):
         return png
 
     def extra_status(self) -> dict:
-        return {"http": {"host": self.cfg.host, "port": self.http_port,
-                         "token_required": self.http_token is not None},
-                "drive": self.browser is not None}
+        return {
+            "http": {
+                "host": self.cfg.host,
+                "port": self.http_port,
+                "token_required": self.http_token is not None,
+            },
+            "drive": self.browser is not None,
+        }
 
     def status(self) -> dict:
         body = super().status()
         section = body["config"][self.cfg.SECTION]
         if section.get("token"):
-            section["token"] = "(set)"      # the config reply is open to anyone on Zenoh
+            section["token"] = "(set)"  # the config reply is open to anyone on Zenoh
         return body
 
 

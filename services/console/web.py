@@ -38,17 +38,19 @@ from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
 STATIC_DIR = Path(__file__).with_name("static")
-STATIC = {"/": ("index.html", "text/html; charset=utf-8"),
-          "/index.html": ("index.html", "text/html; charset=utf-8"),
-          "/console.js": ("console.js", "text/javascript; charset=utf-8"),
-          "/console.css": ("console.css", "text/css; charset=utf-8")}
+STATIC = {
+    "/": ("index.html", "text/html; charset=utf-8"),
+    "/index.html": ("index.html", "text/html; charset=utf-8"),
+    "/console.js": ("console.js", "text/javascript; charset=utf-8"),
+    "/console.css": ("console.css", "text/css; charset=utf-8"),
+}
 MAX_BODY = 4096
 TOKEN_HEADER = "X-AME-Token"
 TOKEN_COOKIE = "ame_console_token"
 LOGIN_PAGE = "login.html"
 
 log = logging.getLogger("ame.console.http")
-UNCHANGED = "unchanged"     # camera_jpeg: no newer frame within the wait (a 204 reply)
+UNCHANGED = "unchanged"  # camera_jpeg: no newer frame within the wait (a 204 reply)
 
 
 class RequestError(ValueError):
@@ -62,9 +64,8 @@ class ConsoleServer(ThreadingHTTPServer):
     def __init__(self, node, host: str, port: int, token: str | None = None):
         super().__init__((host, port), ConsoleHandler)
         self.node = node
-        self.token = token          # None: no token needed (bound to loopback)
-        self.allowed_hosts = allowed_hosts(host, self.server_address[1],
-                                           node.cfg.allowed_hosts)
+        self.token = token  # None: no token needed (bound to loopback)
+        self.allowed_hosts = allowed_hosts(host, self.server_address[1], node.cfg.allowed_hosts)
 
 
 def is_loopback(host: str) -> bool:
@@ -74,7 +75,7 @@ def is_loopback(host: str) -> bool:
     try:
         return ipaddress.ip_address(host.strip("[]")).is_loopback
     except ValueError:
-        return False       # a name: it may resolve to anything
+        return False  # a name: it may resolve to anything
 
 
 def _own_names() -> set[str]:
@@ -93,7 +94,7 @@ def allowed_hosts(host: str, port: int, extra) -> set[str]:
     names = {"127.0.0.1", "localhost", "[::1]", *extra}
     if host not in ("0.0.0.0", "::", ""):
         names.add(f"[{host}]" if ":" in host else host)
-    else:                      # every interface: the names this machine goes by
+    else:  # every interface: the names this machine goes by
         names |= {f"[{n}]" if ":" in n else n for n in _own_names()}
     return {f"{n}:{port}" for n in names} | ({"*"} if "*" in extra else set())
 
@@ -150,20 +151,28 @@ class ConsoleHandler(BaseHTTPRequestHandler):
     def _unauthorized(self):
         node = self.server.node
         node.count("http_unauthorized")
-        node.rlog.warning("auth", f"refused a request without the console token from "
-                                  f"{self.client_address[0]} ({self.command} {self.path[:80]})")
+        node.rlog.warning(
+            "auth",
+            f"refused a request without the console token from "
+            f"{self.client_address[0]} ({self.command} {self.path[:80]})",
+        )
         if self.command == "POST":
-            self.close_connection = True            # the body was not read
+            self.close_connection = True  # the body was not read
         if "text/html" in self.headers.get("Accept", "") and self.command != "POST":
             return self._login_page(HTTPStatus.UNAUTHORIZED)
-        return self._send(HTTPStatus.UNAUTHORIZED, json.dumps(
-            {"error": "this console needs its token: log in at /login, or send "
-                      f"{TOKEN_HEADER}"}).encode(), "application/json",
-            {"WWW-Authenticate": 'Bearer realm="ame-console"'})
+        return self._send(
+            HTTPStatus.UNAUTHORIZED,
+            json.dumps(
+                {"error": f"this console needs its token: log in at /login, or send {TOKEN_HEADER}"}
+            ).encode(),
+            "application/json",
+            {"WWW-Authenticate": 'Bearer realm="ame-console"'},
+        )
 
     def _login_page(self, status: int):
-        return self._send(status, (STATIC_DIR / LOGIN_PAGE).read_bytes(),
-                          "text/html; charset=utf-8")
+        return self._send(
+            status, (STATIC_DIR / LOGIN_PAGE).read_bytes(), "text/html; charset=utf-8"
+        )
 
     def _login(self, body: dict) -> None:
         token = self.server.token
@@ -194,8 +203,9 @@ class ConsoleHandler(BaseHTTPRequestHandler):
             self.wfile.write(body)
 
     def _json(self, status: int, obj) -> None:
-        self._send(status, json.dumps(obj, default=str, allow_nan=False).encode(),
-                   "application/json")
+        self._send(
+            status, json.dumps(obj, default=str, allow_nan=False).encode(), "application/json"
+        )
 
     def _error(self, status: int, message: str) -> None:
         self._json(status, {"error": message})
@@ -207,7 +217,7 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         url = urlsplit(self.path)
         node = self.server.node
         if url.path == "/login":
-            if self.server.token is None:          # nothing to log in to
+            if self.server.token is None:  # nothing to log in to
                 return self._send(HTTPStatus.SEE_OTHER, b"", "text/plain", {"Location": "/"})
             return self._login_page(HTTPStatus.OK)
         if not self._authorized():
@@ -243,9 +253,16 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         if got == UNCHANGED:
             return self._send(HTTPStatus.NO_CONTENT, b"", "image/jpeg")
         jpeg, seq, age_ms, waited_ms = got
-        return self._send(HTTPStatus.OK, jpeg, "image/jpeg",
-                          {"X-Frame-Seq": str(seq), "X-Frame-Age-Ms": f"{age_ms:.1f}",
-                           "X-Wait-Ms": f"{waited_ms:.1f}"})
+        return self._send(
+            HTTPStatus.OK,
+            jpeg,
+            "image/jpeg",
+            {
+                "X-Frame-Seq": str(seq),
+                "X-Frame-Age-Ms": f"{age_ms:.1f}",
+                "X-Wait-Ms": f"{waited_ms:.1f}",
+            },
+        )
 
     # ------------------------------------------------------------------ POST
     def _body(self) -> dict:
@@ -278,10 +295,12 @@ class ConsoleHandler(BaseHTTPRequestHandler):
             except RequestError as exc:
                 return self._error(HTTPStatus.BAD_REQUEST, str(exc))
         if not self._authorized():
-            return self._unauthorized()            # driving, modes, trial: refused
-        routes = {"/api/input": node.browser_input,
-                  "/api/mode": lambda b: node.set_mode(b.get("mode")),
-                  "/api/sim": lambda b: node.sim_command(b.get("command"))}
+            return self._unauthorized()  # driving, modes, trial: refused
+        routes = {
+            "/api/input": node.browser_input,
+            "/api/mode": lambda b: node.set_mode(b.get("mode")),
+            "/api/sim": lambda b: node.sim_command(b.get("command")),
+        }
         if path not in routes:
             self.close_connection = True
             return self._error(HTTPStatus.NOT_FOUND, f"no such endpoint {path}")

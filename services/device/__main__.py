@@ -9,8 +9,13 @@ from services.device.node import DeviceNode
 
 if __name__ == "__main__":
     try:
-        sys.exit(run_service(DeviceNode, DeviceConfig,
-                             description="haptic device I/O (1 kHz) and cmd_vel (~100 Hz)"))
+        sys.exit(
+            run_service(
+                DeviceNode,
+                DeviceConfig,
+                description="haptic device I/O (1 kHz) and cmd_vel (~100 Hz)",
+            )
+        )
     except DeviceUnavailable as exc:
         sys.stderr.write(f"device: {exc}\n")
         sys.exit(3)

@@ -58,15 +58,13 @@ class DeviceBackend(ABC):
         """One I/O cycle: send the last written force, read position and buttons."""
 
     @abstractmethod
-    def position(self) -> tuple:
-        ...
+    def position(self) -> tuple: ...
 
     def buttons(self) -> int:
         return 0
 
     @abstractmethod
-    def write_force(self, force_xyz) -> None:
-        ...
+    def write_force(self, force_xyz) -> None: ...
 
     def rendered_force(self) -> tuple:
         """The force the device is rendering now (N, device frame)."""
@@ -81,8 +79,12 @@ class SimFalconBackend(DeviceBackend):
 
     name = "sim-falcon"
 
-    def __init__(self, operator: TrajectoryOperator, falcon: FalconParams | None = None,
-                 hand: HandParams | None = None):
+    def __init__(
+        self,
+        operator: TrajectoryOperator,
+        falcon: FalconParams | None = None,
+        hand: HandParams | None = None,
+    ):
         self.sim = FalconSim(falcon, hand)
         self.max_force_n = self.sim.falcon.max_force_n
         self.operator = operator
@@ -134,8 +136,9 @@ class KeyboardBackend(DeviceBackend):
     max_force_n = 9.0
     KEYS: ClassVar[dict] = {"w": (0, +1), "s": (0, -1), "a": (1, +1), "d": (1, -1)}
 
-    def __init__(self, step_m: float = 0.005, workspace_half_m: float = 0.05,
-                 read_stdin: bool = False):
+    def __init__(
+        self, step_m: float = 0.005, workspace_half_m: float = 0.05, read_stdin: bool = False
+    ):
         self.step_m, self.lim = step_m, workspace_half_m
         self._pos = [0.0, 0.0, 0.0]
         self._would = (0.0, 0.0, 0.0)
@@ -194,17 +197,21 @@ class KeyboardBackend(DeviceBackend):
     def readout(self) -> str:
         x, y, _ = self.position()
         fx, fy, fz = self._would
-        return (f"handle x={x * 100:+5.1f} cm y={y * 100:+5.1f} cm | would render "
-                f"fx={fx:+5.2f} fy={fy:+5.2f} fz={fz:+5.2f} N")
+        return (
+            f"handle x={x * 100:+5.1f} cm y={y * 100:+5.1f} cm | would render "
+            f"fx={fx:+5.2f} fy={fy:+5.2f} fz={fz:+5.2f} N"
+        )
 
 
 # ---------------------------------------------------------------- nifalcon
 
 SHIM_NAME = "libame_falcon.so"
 SHIM_DIR = Path(__file__).with_name("nifalcon")
-BUILD_HINT = (f"build the C shim with `make -C {SHIM_DIR}` (needs libnifalcon headers and "
-              "library, e.g. from https://github.com/libnifalcon/libnifalcon), or set "
-              "device.nifalcon_library to its path")
+BUILD_HINT = (
+    f"build the C shim with `make -C {SHIM_DIR}` (needs libnifalcon headers and "
+    "library, e.g. from https://github.com/libnifalcon/libnifalcon), or set "
+    "device.nifalcon_library to its path"
+)
 
 
 def find_shim(explicit: str = "") -> str | None:
@@ -219,14 +226,18 @@ def load_shim(explicit: str = ""):
     path = find_shim(explicit)
     if path is None:
         has_lib = ctypes.util.find_library("nifalcon")
-        what = ("libnifalcon is installed but the AME C shim is not built"
-                if has_lib else "libnifalcon is not installed")
+        what = (
+            "libnifalcon is installed but the AME C shim is not built"
+            if has_lib
+            else "libnifalcon is not installed"
+        )
         raise DeviceUnavailable(f"nifalcon backend: {what}; {BUILD_HINT}")
     try:
         lib = ctypes.CDLL(path)
     except OSError as exc:
-        raise DeviceUnavailable(f"nifalcon backend: cannot load {path}: {exc}; {BUILD_HINT}") \
-            from None
+        raise DeviceUnavailable(
+            f"nifalcon backend: cannot load {path}: {exc}; {BUILD_HINT}"
+        ) from None
     dp = ctypes.POINTER(ctypes.c_double)
     lib.ame_falcon_count.restype = ctypes.c_int
     lib.ame_falcon_open.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int]
@@ -256,8 +267,14 @@ class NiFalconBackend(DeviceBackend):
     name = "nifalcon"
     max_force_n = 9.0
 
-    def __init__(self, index: int = 0, firmware_path: str = "", library: str = "",
-                 z_center_m: float = 0.11, axis_signs=(-1.0, -1.0, 1.0)):
+    def __init__(
+        self,
+        index: int = 0,
+        firmware_path: str = "",
+        library: str = "",
+        z_center_m: float = 0.11,
+        axis_signs=(-1.0, -1.0, 1.0),
+    ):
         self.index, self.firmware_path, self.library = index, firmware_path, library
         self.z_center_m = z_center_m
         self.signs = tuple(float(s) for s in axis_signs)
@@ -272,13 +289,17 @@ class NiFalconBackend(DeviceBackend):
         self._lib = load_shim(self.library)
         count = self._lib.ame_falcon_count()
         if count <= self.index:
-            raise DeviceUnavailable(f"nifalcon backend: {count} Falcon(s) found, need index "
-                                    f"{self.index}; check USB and udev permissions")
+            raise DeviceUnavailable(
+                f"nifalcon backend: {count} Falcon(s) found, need index "
+                f"{self.index}; check USB and udev permissions"
+            )
         fw = self.firmware_path.encode() if self.firmware_path else None
         h = self._lib.ame_falcon_open(self.index, fw, 10)
         if not h:
-            raise DeviceUnavailable("nifalcon backend: could not open the Falcon or load its "
-                                    "firmware (set device.nifalcon_firmware to novint.bin)")
+            raise DeviceUnavailable(
+                "nifalcon backend: could not open the Falcon or load its "
+                "firmware (set device.nifalcon_firmware to novint.bin)"
+            )
         self._h = h
 
     def close(self) -> None:
@@ -291,8 +312,9 @@ class NiFalconBackend(DeviceBackend):
     def update(self, now_s: float) -> bool:
         if not self._h:
             return False
-        return self._lib.ame_falcon_io(self._h, self._force, self._pos,
-                                       ctypes.byref(self._btn)) == 0
+        return (
+            self._lib.ame_falcon_io(self._h, self._force, self._pos, ctypes.byref(self._btn)) == 0
+        )
 
     def position(self) -> tuple:
         sx, sy, sz = self.signs

@@ -49,8 +49,13 @@ class BrowserBackend(DeviceBackend):
 
     name = "browser"
 
-    def __init__(self, workspace_half_m: float = 0.05, input_stale_s: float = 0.25,
-                 max_force_n: float = 9.0, clock=time.monotonic):
+    def __init__(
+        self,
+        workspace_half_m: float = 0.05,
+        input_stale_s: float = 0.25,
+        max_force_n: float = 9.0,
+        clock=time.monotonic,
+    ):
         if not (math.isfinite(workspace_half_m) and workspace_half_m > 0):
             raise ValueError(f"workspace_half_m: must be positive (got {workspace_half_m!r})")
         if not (math.isfinite(input_stale_s) and input_stale_s > 0):

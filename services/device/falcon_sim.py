@@ -30,8 +30,10 @@ import numpy as np
 def _check_positive(name: str, value: float, allow_zero: bool = False) -> None:
     ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
     if not ok:
-        raise ValueError(f"{name}: must be a finite {'non-negative' if allow_zero else 'positive'}"
-                         f" number (got {value!r})")
+        raise ValueError(
+            f"{name}: must be a finite {'non-negative' if allow_zero else 'positive'}"
+            f" number (got {value!r})"
+        )
 
 
 @dataclass(frozen=True)
@@ -68,8 +70,12 @@ class FalconSim:
 
     MAX_STEP_S = 0.1
 
-    def __init__(self, falcon: FalconParams | None = None, hand: HandParams | None = None,
-                 position_xyz=(0.0, 0.0, 0.0)):
+    def __init__(
+        self,
+        falcon: FalconParams | None = None,
+        hand: HandParams | None = None,
+        position_xyz=(0.0, 0.0, 0.0),
+    ):
         self.falcon = falcon or FalconParams()
         self.hand = hand or HandParams()
         self._x0 = np.array(position_xyz, dtype=np.float64)
@@ -97,8 +103,9 @@ class FalconSim:
         """The device force actually applied in the last step (after clamping)."""
         return self._f.copy()
 
-    def step(self, dt_s: float, hand_target_xyz, force_xyz,
-             hand_stiffness_n_per_m: float | None = None) -> np.ndarray:
+    def step(
+        self, dt_s: float, hand_target_xyz, force_xyz, hand_stiffness_n_per_m: float | None = None
+    ) -> np.ndarray:
         """Advance ``dt_s`` with the hand aiming at ``hand_target_xyz`` and the device
         commanded to ``force_xyz``; returns the new handle position (a copy).
         ``hand_stiffness_n_per_m`` overrides the hand's stiffness for this step (a hand
@@ -115,8 +122,11 @@ class FalconSim:
         n = max(1, math.ceil(dt_s / self.falcon.max_substep_s - 1e-9))
         h = dt_s / n
         mass = self.falcon.handle_mass_kg + self.hand.mass_kg
-        k, b, lim = self.hand.stiffness_n_per_m, self.hand.damping_n_s_per_m, \
-            self.falcon.workspace_m
+        k, b, lim = (
+            self.hand.stiffness_n_per_m,
+            self.hand.damping_n_s_per_m,
+            self.falcon.workspace_m,
+        )
         if hand_stiffness_n_per_m is not None:
             k = float(hand_stiffness_n_per_m)
             if not (math.isfinite(k) and k > 0):
@@ -144,8 +154,9 @@ class TrajectoryOperator:
         t = np.asarray(times_s, dtype=np.float64)
         p = np.asarray(points_xyz, dtype=np.float64)
         if t.ndim != 1 or t.size == 0 or p.shape != (t.size, 3):
-            raise ValueError(f"trajectory: need N times and N x 3 points (got {t.shape}, "
-                             f"{p.shape})")
+            raise ValueError(
+                f"trajectory: need N times and N x 3 points (got {t.shape}, {p.shape})"
+            )
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):
             raise ValueError("trajectory: non-finite values")
         if np.any(np.diff(t) <= 0):
@@ -186,10 +197,14 @@ def scripted_operator(name: str) -> TrajectoryOperator:
         # push forward for 4 s, then let go
         "forward": ([0.0, 1.0, 5.0, 6.0], [[0, 0, 0], [c, 0, 0], [c, 0, 0], [0, 0, 0]]),
         # forward while turning left, then right
-        "turn": ([0.0, 1.0, 4.0, 5.0, 8.0, 9.0],
-                 [[0, 0, 0], [c, c, 0], [c, c, 0], [c, -c, 0], [c, -c, 0], [0, 0, 0]]),
-        "square": ([0.0, 2.0, 4.0, 6.0, 8.0],
-                   [[c, c, 0], [c, -c, 0], [-c, -c, 0], [-c, c, 0], [c, c, 0]]),
+        "turn": (
+            [0.0, 1.0, 4.0, 5.0, 8.0, 9.0],
+            [[0, 0, 0], [c, c, 0], [c, c, 0], [c, -c, 0], [c, -c, 0], [0, 0, 0]],
+        ),
+        "square": (
+            [0.0, 2.0, 4.0, 6.0, 8.0],
+            [[c, c, 0], [c, -c, 0], [-c, -c, 0], [-c, c, 0], [c, c, 0]],
+        ),
     }
     if name not in scripts:
         raise ValueError(f"script: must be one of {sorted(scripts)} (got {name!r})")

@@ -26,12 +26,15 @@ class DeviceTick:
 
 
 class SimulatedDevice:
-    def __init__(self, mapping: MappingParams | None = None, falcon: FalconParams | None = None,
-                 hand: HandParams | None = None):
+    def __init__(
+        self,
+        mapping: MappingParams | None = None,
+        falcon: FalconParams | None = None,
+        hand: HandParams | None = None,
+    ):
         self.mapping = DeviceMapping(mapping)
         m = self.mapping.p
-        falcon = falcon or FalconParams(workspace_m=m.workspace_m,
-                                        max_force_n=m.max_force_n)
+        falcon = falcon or FalconParams(workspace_m=m.workspace_m, max_force_n=m.max_force_n)
         self.sim = FalconSim(falcon, hand)
         self.velocity = VelocityEstimator()
 
@@ -41,10 +44,13 @@ class SimulatedDevice:
 
     def step(self, dt_s: float, hand_target_xyz, repulsion_robot_xy=(0.0, 0.0)) -> DeviceTick:
         pos = self.sim.position
-        force = self.mapping.device_force(pos, self.velocity.update(pos, dt_s),
-                                          repulsion_robot_xy)
+        force = self.mapping.device_force(pos, self.velocity.update(pos, dt_s), repulsion_robot_xy)
         new = self.sim.step(dt_s, hand_target_xyz, force)
         lin, ang = self.mapping.velocity_command(new)
         applied = self.sim.rendered_force
-        return DeviceTick(position=tuple(float(v) for v in new), linear_mps=lin,
-                          angular_radps=ang, force=tuple(float(v) for v in np.asarray(applied)))
+        return DeviceTick(
+            position=tuple(float(v) for v in new),
+            linear_mps=lin,
+            angular_radps=ang,
+            force=tuple(float(v) for v in np.asarray(applied)),
+        )

@@ -27,19 +27,18 @@ class MappingParams(Params):
     """Device <-> robot mapping; ``common.config.DeviceConfig`` embeds it (same names)."""
 
     SECTION: ClassVar[str] = "device"
-    deadband_m: float = param(0.005, NON_NEGATIVE)      # no motion within +-deadband
-    workspace_m: float = param(0.05, POSITIVE)          # half range: full deflection = max speed
+    deadband_m: float = param(0.005, NON_NEGATIVE)  # no motion within +-deadband
+    workspace_m: float = param(0.05, POSITIVE)  # half range: full deflection = max speed
     max_linear_mps: float = param(0.6, POSITIVE)
     max_angular_radps: float = param(1.0, POSITIVE)
-    max_force_n: float = param(9.0, POSITIVE)           # total device force clamped to this
+    max_force_n: float = param(9.0, POSITIVE)  # total device force clamped to this
     centering_stiffness_npm: float = param(60.0, NON_NEGATIVE)  # 3 N at the edge: LH ~2.4 N
     centering_damping_nspm: float = param(2.0, NON_NEGATIVE)
-    z_damping_nspm: float = param(20.0, NON_NEGATIVE)   # keeps the hand in the x-y plane
-    repulsion_gain: float = param(1.0, NON_NEGATIVE)    # robot-frame repulsion (N) -> device (N)
+    z_damping_nspm: float = param(20.0, NON_NEGATIVE)  # keeps the hand in the x-y plane
+    repulsion_gain: float = param(1.0, NON_NEGATIVE)  # robot-frame repulsion (N) -> device (N)
 
     def validate(self) -> None:
-        self.require(self.deadband_m < self.workspace_m, "deadband_m",
-                     "must be below workspace_m")
+        self.require(self.deadband_m < self.workspace_m, "deadband_m", "must be below workspace_m")
 
 
 class DeviceMapping:
@@ -53,8 +52,10 @@ class DeviceMapping:
 
     def velocity_command(self, position_xyz) -> tuple[float, float]:
         """(linear m/s, angular rad/s) for a device position."""
-        return (self._axis(float(position_xyz[0])) * self.p.max_linear_mps,
-                self._axis(float(position_xyz[1])) * self.p.max_angular_radps)
+        return (
+            self._axis(float(position_xyz[0])) * self.p.max_linear_mps,
+            self._axis(float(position_xyz[1])) * self.p.max_angular_radps,
+        )
 
     def base_force(self, position_xyz, velocity_xyz) -> np.ndarray:
         """Spring-damper to zero in x-y and z damping (what LH renders)."""

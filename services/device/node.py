@@ -39,17 +39,25 @@ from services.device.falcon_sim import FalconParams, HandParams
 def make_backend(cfg: DeviceConfig) -> DeviceBackend:
     if cfg.backend == "sim-falcon":
         falcon = FalconParams(workspace_m=cfg.workspace_m, max_force_n=cfg.max_force_n)
-        hand = HandParams(stiffness_n_per_m=cfg.hand_stiffness_npm,
-                          damping_n_s_per_m=cfg.hand_damping_nspm, mass_kg=cfg.hand_mass_kg)
+        hand = HandParams(
+            stiffness_n_per_m=cfg.hand_stiffness_npm,
+            damping_n_s_per_m=cfg.hand_damping_nspm,
+            mass_kg=cfg.hand_mass_kg,
+        )
         operator = make_operator(cfg.sim_script, cfg.sim_replay_path, cfg.sim_loop)
         return SimFalconBackend(operator, falcon, hand)
     if cfg.backend == "nifalcon":
-        return NiFalconBackend(cfg.nifalcon_index, cfg.nifalcon_firmware, cfg.nifalcon_library,
-                               cfg.nifalcon_z_center_m, cfg.nifalcon_axis_signs)
+        return NiFalconBackend(
+            cfg.nifalcon_index,
+            cfg.nifalcon_firmware,
+            cfg.nifalcon_library,
+            cfg.nifalcon_z_center_m,
+            cfg.nifalcon_axis_signs,
+        )
     return KeyboardBackend(workspace_half_m=cfg.workspace_m, read_stdin=True)
 
 
-CHANGES_KEPT = 32    # safety changes kept for the config reply, with their wall time
+CHANGES_KEPT = 32  # safety changes kept for the config reply, with their wall time
 
 
 class DeviceNode(Service):
@@ -58,7 +66,7 @@ class DeviceNode(Service):
     def __init__(self, cfg: DeviceConfig, runtime=None, backend: DeviceBackend | None = None):
         super().__init__(cfg, runtime)
         self._backend_override = backend
-        self.step = DeviceStep(cfg)   # the config section is the core's DeviceParams
+        self.step = DeviceStep(cfg)  # the config section is the core's DeviceParams
         self._reason = "starting"
         self.safety_changes: deque = deque(maxlen=CHANGES_KEPT)  # (wall s, reason or "ok")
 
@@ -114,23 +122,32 @@ class DeviceNode(Service):
         reason = cmd.reason
         if reason != self._reason:
             (self.log.info if reason is None else self.log.warning)(
-                "cmd_vel %s", "enabled" if reason is None else f"zeroed: {reason}")
+                "cmd_vel %s", "enabled" if reason is None else f"zeroed: {reason}"
+            )
             self._reason = reason
             self.safety_changes.append((round(time.time(), 4), reason or "ok"))
         vel = self.pub_cmd.publish(linear=cmd.linear_mps, angular=cmd.angular_radps)
         self.pub_state.publish(
-            stamp=vel.stamp, seq=vel.seq, backend=self.backend.name, position=cmd.position,
-            buttons=int(self.backend.buttons()), force=self.backend.rendered_force(),
-            ok=cmd.device_ok)
+            stamp=vel.stamp,
+            seq=vel.seq,
+            backend=self.backend.name,
+            position=cmd.position,
+            buttons=int(self.backend.buttons()),
+            force=self.backend.rendered_force(),
+            ok=cmd.device_ok,
+        )
 
     def _readout(self) -> None:
         sys.stderr.write("\r" + self.backend.readout() + f" | {self._reason or 'ok'}   ")
         sys.stderr.flush()
 
     def extra_status(self) -> dict:
-        return {"backend": self.backend.name, "safety": self._reason or "ok",
-                "position": self.step.position,
-                "safety_changes": [list(c) for c in self.safety_changes]}
+        return {
+            "backend": self.backend.name,
+            "safety": self._reason or "ok",
+            "position": self.step.position,
+            "safety_changes": [list(c) for c in self.safety_changes],
+        }
 
     def teardown(self) -> None:
         """Zero cmd_vel (a few times, in case one is lost), zero force, release the device."""

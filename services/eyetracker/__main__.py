@@ -9,8 +9,11 @@ from services.eyetracker.sources import GazeSourceError
 
 if __name__ == "__main__":
     try:
-        code = run_service(EyetrackerNode, EyetrackerConfig,
-                           description="foveal-Gaussian saliency from measured gaze")
+        code = run_service(
+            EyetrackerNode,
+            EyetrackerConfig,
+            description="foveal-Gaussian saliency from measured gaze",
+        )
     except GazeSourceError as exc:
         print(f"eyetracker: {exc}", file=sys.stderr)
         code = 2

@@ -31,9 +31,9 @@ class GazeSample:
     """One gaze estimate. ``t_s`` is on the local monotonic clock (time.monotonic)."""
 
     t_s: float
-    x: float               # norm_pos x, 0 = left edge of the screen, 1 = right edge
-    y: float               # norm_pos y, 0 = bottom edge, 1 = top edge
-    confidence: float      # 0..1 (Pupil's pupil-detection confidence)
+    x: float  # norm_pos x, 0 = left edge of the screen, 1 = right edge
+    y: float  # norm_pos y, 0 = bottom edge, 1 = top edge
+    confidence: float  # 0..1 (Pupil's pupil-detection confidence)
     on_surface: bool = True
 
 
@@ -43,8 +43,9 @@ LOST_LOW_CONFIDENCE = "low_confidence"
 LOST_OFF_SCREEN = "off_screen"
 
 
-def gaze_lost_reason(sample: GazeSample | None, now_s: float, confidence_min: float,
-                     timeout_s: float) -> str | None:
+def gaze_lost_reason(
+    sample: GazeSample | None, now_s: float, confidence_min: float, timeout_s: float
+) -> str | None:
     """Why ``sample`` cannot be used for a frame at ``now_s`` (None if it can).
 
     A blink shows up as low confidence. Gaze off the screen (the surface tracker's
@@ -52,8 +53,12 @@ def gaze_lost_reason(sample: GazeSample | None, now_s: float, confidence_min: fl
     """
     if sample is None:
         return LOST_NO_GAZE
-    if not (math.isfinite(sample.x) and math.isfinite(sample.y)
-            and math.isfinite(sample.confidence) and math.isfinite(sample.t_s)):
+    if not (
+        math.isfinite(sample.x)
+        and math.isfinite(sample.y)
+        and math.isfinite(sample.confidence)
+        and math.isfinite(sample.t_s)
+    ):
         return LOST_LOW_CONFIDENCE
     if now_s - sample.t_s > timeout_s:
         return LOST_TIMEOUT
@@ -69,8 +74,9 @@ def gaze_pixel(x: float, y: float, width: int, height: int) -> tuple[float, floa
     return x * width - 0.5, (1.0 - y) * height - 0.5
 
 
-def foveal_map(width: int, height: int, K: tuple, gaze_uv: tuple[float, float],
-               sigma_deg: float) -> np.ndarray:
+def foveal_map(
+    width: int, height: int, K: tuple, gaze_uv: tuple[float, float], sigma_deg: float
+) -> np.ndarray:
     """exp(-a^2 / (2 sigma^2)) over the frame, a = angle to the gaze ray; float32 HxW."""
     if width < 1 or height < 1:
         raise ValueError(f"frame size must be positive (got {width}x{height})")
@@ -106,10 +112,10 @@ class GazeParams(FusionParams):
     """The gaze map's parameters, and the saliency core's fusion ones (same names)."""
 
     SECTION: ClassVar[str] = "eyetracker"
-    confidence_min: float = param(0.6, UNIT)        # gaze below this confidence counts as lost
+    confidence_min: float = param(0.6, UNIT)  # gaze below this confidence counts as lost
     fovea_sigma_deg: float = param(2.0, Num(1e-3, 90.0))  # foveal sigma, degrees of visual angle
-    gaze_timeout_s: float = param(0.2, POSITIVE)    # no gaze sample newer than this -> lost
-    fuse_depth: bool = False                        # S = k_m fovea + k_d S_d
+    gaze_timeout_s: float = param(0.2, POSITIVE)  # no gaze sample newer than this -> lost
+    fuse_depth: bool = False  # S = k_m fovea + k_d S_d
 
 
 @dataclass(frozen=True)
@@ -130,8 +136,15 @@ class EyetrackerStep:
     def __init__(self, params: GazeParams | None = None):
         self.p = params or GazeParams()
 
-    def frame(self, sample: GazeSample | None, now_s: float, width: int, height: int, K,
-              depth: np.ndarray | None = None) -> GazeOutcome:
+    def frame(
+        self,
+        sample: GazeSample | None,
+        now_s: float,
+        width: int,
+        height: int,
+        K,
+        depth: np.ndarray | None = None,
+    ) -> GazeOutcome:
         p = self.p
         reason = gaze_lost_reason(sample, now_s, p.confidence_min, p.gaze_timeout_s)
         if reason is not None or sample is None:

@@ -44,34 +44,50 @@ class EyetrackerNode(Service):
         super().__init__(cfg, runtime)
         self.clock = clock
         self.gaze = source if source is not None else make_source(cfg, clock)
-        self.step = EyetrackerStep(cfg)    # the config section is the core's GazeParams
+        self.step = EyetrackerStep(cfg)  # the config section is the core's GazeParams
 
     def setup(self) -> None:
         self.gaze.start()
         self.pub = self.publisher(self.keys.saliency)
         if isinstance(self.gaze, StreamedGaze):
             gaze = self.gaze
-            self.subscribe(self.keys.operator_gaze,
-                           lambda m, _s: gaze.put(m.x, m.y, m.confidence, m.on_surface))
+            self.subscribe(
+                self.keys.operator_gaze,
+                lambda m, _s: gaze.put(m.x, m.y, m.confidence, m.on_surface),
+            )
         self.subscribe(self.keys.camera_rgbd, self.on_frame)
 
     def on_frame(self, frame: RgbdFrame, _sample) -> None:
-        out = self.step.frame(self.gaze.latest(), self.clock(), frame.width, frame.height,
-                              frame.K, frame.depth)
+        out = self.step.frame(
+            self.gaze.latest(), self.clock(), frame.width, frame.height, frame.K, frame.depth
+        )
         if out.saliency is None:
             self.count(f"gaze_lost:{out.lost}")
-            self.rlog.warning("gaze_lost", f"gaze lost ({out.lost}): frame {frame.seq} "
-                                           "gets no saliency map")
+            self.rlog.warning(
+                "gaze_lost", f"gaze lost ({out.lost}): frame {frame.seq} gets no saliency map"
+            )
             return
         self.count("gaze_used")
-        self.pub.publish(stamp=frame.stamp, seq=frame.seq, source=self.source_name,
-                         saliency=np.ascontiguousarray(out.saliency))
+        self.pub.publish(
+            stamp=frame.stamp,
+            seq=frame.seq,
+            source=self.source_name,
+            saliency=np.ascontiguousarray(out.saliency),
+        )
 
     def teardown(self) -> None:
         self.gaze.close()
 
     def extra_status(self) -> dict:
         s = self.gaze.latest()
-        return {"gaze": None if s is None else
-                {"x": s.x, "y": s.y, "confidence": s.confidence, "on_surface": s.on_surface,
-                 "age_s": round(self.clock() - s.t_s, 4)}}
+        return {
+            "gaze": None
+            if s is None
+            else {
+                "x": s.x,
+                "y": s.y,
+                "confidence": s.confidence,
+                "on_surface": s.on_surface,
+                "age_s": round(self.clock() - s.t_s, 4),
+            }
+        }

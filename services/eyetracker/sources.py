@@ -30,9 +30,11 @@ from services.eyetracker.core import GazeSample
 
 log = logging.getLogger("ame.eyetracker.sources")
 
-PUPIL_MISSING = ("the Pupil Core gaze source needs pyzmq, which is not installed: "
-                 "bash deploy/install.sh --extras pupil "
-                 "(in another environment: pip install 'ame[pupil]')")
+PUPIL_MISSING = (
+    "the Pupil Core gaze source needs pyzmq, which is not installed: "
+    "bash deploy/install.sh --extras pupil "
+    "(in another environment: pip install 'ame[pupil]')"
+)
 
 
 class GazeSourceError(RuntimeError):
@@ -46,9 +48,15 @@ class SimulatedGaze:
     ``rate_hz``; during a blink the confidence is 0.
     """
 
-    def __init__(self, rate_hz: float = 120.0, period_s: float = 8.0,
-                 blink_every_s: float = 0.0, blink_s: float = 0.15, confidence: float = 0.95,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        rate_hz: float = 120.0,
+        period_s: float = 8.0,
+        blink_every_s: float = 0.0,
+        blink_s: float = 0.15,
+        confidence: float = 0.95,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         if not (rate_hz > 0 and period_s > 0 and blink_s > 0 and blink_every_s >= 0):
             raise ValueError("rate_hz, period_s and blink_s must be > 0, blink_every_s >= 0")
         self.rate_hz, self.period_s = rate_hz, period_s
@@ -63,10 +71,13 @@ class SimulatedGaze:
         phase = 2.0 * math.pi * elapsed_s / self.period_s
         x = 0.5 + 0.35 * math.sin(phase)
         y = 0.5 + 0.30 * math.sin(2.0 * phase + math.pi / 4.0)
-        blinking = (self.blink_every_s > 0
-                    and (elapsed_s % self.blink_every_s) > self.blink_every_s - self.blink_s)
-        return GazeSample(t_s=self._t0 + elapsed_s, x=x, y=y,
-                          confidence=0.0 if blinking else self.confidence)
+        blinking = (
+            self.blink_every_s > 0
+            and (elapsed_s % self.blink_every_s) > self.blink_every_s - self.blink_s
+        )
+        return GazeSample(
+            t_s=self._t0 + elapsed_s, x=x, y=y, confidence=0.0 if blinking else self.confidence
+        )
 
     def latest(self) -> GazeSample | None:
         if self._t0 is None:
@@ -86,8 +97,9 @@ def read_gaze_csv(path: str | Path) -> list[tuple[float, float, float, float]]:
             reader = csv.DictReader(fh)
             missing = {"t", "x", "y", "confidence"} - set(reader.fieldnames or [])
             if missing:
-                raise GazeSourceError(f"{path}: missing columns {sorted(missing)} "
-                                      "(need t,x,y,confidence)")
+                raise GazeSourceError(
+                    f"{path}: missing columns {sorted(missing)} (need t,x,y,confidence)"
+                )
             for line, rec in enumerate(reader, start=2):
                 try:
                     row = tuple(float(rec[k]) for k in ("t", "x", "y", "confidence"))
@@ -111,8 +123,9 @@ class CsvGazeReplay:
     simply ages until the node's timeout declares gaze lost.
     """
 
-    def __init__(self, path: str | Path, loop: bool = True,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self, path: str | Path, loop: bool = True, clock: Callable[[], float] = time.monotonic
+    ):
         self.rows = read_gaze_csv(path)
         self.loop, self.clock = loop, clock
         self._times = [r[0] - self.rows[0][0] for r in self.rows]
@@ -140,16 +153,18 @@ class CsvGazeReplay:
         self._t0 = None
 
 
-def parse_surface_message(payload: bytes | dict, surface_name: str,
-                          received_s: float) -> GazeSample | None:
+def parse_surface_message(
+    payload: bytes | dict, surface_name: str, received_s: float
+) -> GazeSample | None:
     """The newest gaze of a Pupil ``surfaces.<name>`` message, or None if it has none.
 
     Pupil's surface tracker sends ``gaze_on_surfaces``: a list of dicts with
     ``norm_pos`` (origin bottom-left of the surface), ``confidence`` and
     ``on_surf``. The sample is stamped with the local receive time.
     """
-    msg = msgpack.unpackb(payload, raw=False) if isinstance(payload, (bytes, bytearray)) \
-        else payload
+    msg = (
+        msgpack.unpackb(payload, raw=False) if isinstance(payload, (bytes, bytearray)) else payload
+    )
     if not isinstance(msg, dict) or msg.get("name", surface_name) != surface_name:
         return None
     gazes = msg.get("gaze_on_surfaces") or []
@@ -159,8 +174,9 @@ def parse_surface_message(payload: bytes | dict, surface_name: str,
             conf = float(gaze.get("confidence", 0.0))
         except (KeyError, TypeError, ValueError):
             continue
-        return GazeSample(t_s=received_s, x=x, y=y, confidence=conf,
-                          on_surface=bool(gaze.get("on_surf", True)))
+        return GazeSample(
+            t_s=received_s, x=x, y=y, confidence=conf, on_surface=bool(gaze.get("on_surf", True))
+        )
     return None
 
 
@@ -175,9 +191,14 @@ def _import_zmq():
 class PupilSurfaceGaze:
     """Gaze on a named surface from Pupil Capture's Network API (needs pyzmq)."""
 
-    def __init__(self, address: str = "127.0.0.1", port: int = 50020,
-                 surface_name: str = "screen", timeout_s: float = 2.0,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        address: str = "127.0.0.1",
+        port: int = 50020,
+        surface_name: str = "screen",
+        timeout_s: float = 2.0,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         self.zmq = _import_zmq()
         self.address, self.port, self.surface_name = address, port, surface_name
         self.timeout_s, self.clock = timeout_s, clock
@@ -197,9 +218,11 @@ class PupilSurfaceGaze:
             req.send_string("SUB_PORT")
             return req.recv_string()
         except self.zmq.ZMQError as exc:
-            raise GazeSourceError(f"no answer from Pupil Remote at {self.address}:{self.port} "
-                                  f"in {self.timeout_s} s ({exc}); is Pupil Capture running "
-                                  "with the Network API plugin?") from None
+            raise GazeSourceError(
+                f"no answer from Pupil Remote at {self.address}:{self.port} "
+                f"in {self.timeout_s} s ({exc}); is Pupil Capture running "
+                "with the Network API plugin?"
+            ) from None
         finally:
             req.close()
 
@@ -211,8 +234,9 @@ class PupilSurfaceGaze:
         sub.setsockopt(self.zmq.RCVTIMEO, 100)
         sub.connect(f"tcp://{self.address}:{port}")
         sub.setsockopt_string(self.zmq.SUBSCRIBE, f"surfaces.{self.surface_name}")
-        self._thread = threading.Thread(target=self._run, args=(sub,), daemon=True,
-                                        name="eyetracker:pupil")
+        self._thread = threading.Thread(
+            target=self._run, args=(sub,), daemon=True, name="eyetracker:pupil"
+        )
         self._thread.start()
         log.info("subscribed to surfaces.%s at %s:%s", self.surface_name, self.address, port)
 
@@ -263,8 +287,13 @@ class StreamedGaze:
         pass
 
     def put(self, x: float, y: float, confidence: float, on_surface: bool = True) -> None:
-        sample = GazeSample(t_s=self.clock(), x=float(x), y=float(y),
-                            confidence=float(confidence), on_surface=bool(on_surface))
+        sample = GazeSample(
+            t_s=self.clock(),
+            x=float(x),
+            y=float(y),
+            confidence=float(confidence),
+            on_surface=bool(on_surface),
+        )
         with self._lock:
             self._latest = sample
             self.received += 1
@@ -281,9 +310,13 @@ class StreamedGaze:
 def make_source(cfg, clock: Callable[[], float] = time.monotonic):
     """The source an ``EyetrackerConfig`` names; GazeSourceError if it cannot be built."""
     if cfg.source == "sim":
-        return SimulatedGaze(rate_hz=cfg.sim_rate_hz, period_s=cfg.sim_period_s,
-                             blink_every_s=cfg.sim_blink_every_s, blink_s=cfg.sim_blink_s,
-                             clock=clock)
+        return SimulatedGaze(
+            rate_hz=cfg.sim_rate_hz,
+            period_s=cfg.sim_period_s,
+            blink_every_s=cfg.sim_blink_every_s,
+            blink_s=cfg.sim_blink_s,
+            clock=clock,
+        )
     if cfg.source == "csv":
         return CsvGazeReplay(cfg.csv_path, loop=cfg.csv_loop, clock=clock)
     if cfg.source == "pupil":

@@ -17,11 +17,19 @@ from services.foxglove import convert as cv
 
 # The schema each topic carries (the camera image's depends on camera_format).
 LIVE_TYPES = {
-    cv.T_DEPTH: fm.RawImage, cv.T_CALIB: fm.CameraCalibration, cv.T_SALIENCY: fm.RawImage,
-    cv.T_HEAT: fm.RawImage, cv.T_OVERLAY: fm.CompressedImage,
-    cv.T_OCCUPANCY: fm.Grid, cv.T_ATTENTIVENESS: fm.Grid,
-    cv.T_TF: fm.FrameTransforms, cv.T_FORCE: fm.SceneUpdate, cv.T_STATS: dict,
-    cv.T_EVENTS: fm.Log, cv.T_HEALTH: dict, cv.T_NOTICE: fm.ImageAnnotations,
+    cv.T_DEPTH: fm.RawImage,
+    cv.T_CALIB: fm.CameraCalibration,
+    cv.T_SALIENCY: fm.RawImage,
+    cv.T_HEAT: fm.RawImage,
+    cv.T_OVERLAY: fm.CompressedImage,
+    cv.T_OCCUPANCY: fm.Grid,
+    cv.T_ATTENTIVENESS: fm.Grid,
+    cv.T_TF: fm.FrameTransforms,
+    cv.T_FORCE: fm.SceneUpdate,
+    cv.T_STATS: dict,
+    cv.T_EVENTS: fm.Log,
+    cv.T_HEALTH: dict,
+    cv.T_NOTICE: fm.ImageAnnotations,
 }
 
 

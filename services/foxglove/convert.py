@@ -50,8 +50,16 @@ import numpy as np
 from foxglove import messages as fm
 
 from common.geometry import yaw_quaternion
-from common.schema import (AttentivenessMap, HapticForce, Message, OccupancyGrid, Odometry,
-                           RgbdFrame, SaliencyMap, SimEvent)
+from common.schema import (
+    AttentivenessMap,
+    HapticForce,
+    Message,
+    OccupancyGrid,
+    Odometry,
+    RgbdFrame,
+    SaliencyMap,
+    SimEvent,
+)
 from services.foxglove import core
 
 WORLD, BASE, CAMERA = "world", "base_link", "camera"
@@ -71,11 +79,14 @@ T_EVENTS = "/sim/events"
 T_NOTICE = "/camera/annotations"
 T_HEALTH = "/ame/health"
 
-GRID_Z_M = {T_OCCUPANCY: 0.0, T_ATTENTIVENESS: 0.01}   # m just above occupancy: no z-fight
-ARROW_Z_M = 0.3                                        # arrows drawn above the chassis
+GRID_Z_M = {T_OCCUPANCY: 0.0, T_ATTENTIVENESS: 0.01}  # m just above occupancy: no z-fight
+ARROW_Z_M = 0.3  # arrows drawn above the chassis
 MODE_CODES = {"lh": 0, "gpf": 1, "amgpf": 2}
-MODE_COLOURS = {"amgpf": (1.0, 0.55, 0.0, 1.0), "gpf": (0.2, 0.5, 1.0, 1.0),
-                "lh": (0.6, 0.6, 0.6, 1.0)}
+MODE_COLOURS = {
+    "amgpf": (1.0, 0.55, 0.0, 1.0),
+    "gpf": (0.2, 0.5, 1.0, 1.0),
+    "lh": (0.6, 0.6, 0.6, 1.0),
+}
 GPF_COLOUR = (1.0, 1.0, 1.0, 0.45)
 EVENT_WARNINGS = ("collision",)
 MAX_LOG_CHARS = 2000
@@ -85,35 +96,51 @@ STATS_SCHEMA = {
     "type": "object",
     "title": "ame.HapticStats",
     "properties": {
-        "stamp_s": {"type": "number"}, "seq": {"type": "integer"},
-        "mode": {"type": "string"}, "mode_code": {"type": "integer"},
-        "status": {"type": "string"}, "status_ok": {"type": "integer"},
-        "force_n": {"type": "number"}, "force_x_n": {"type": "number"},
+        "stamp_s": {"type": "number"},
+        "seq": {"type": "integer"},
+        "mode": {"type": "string"},
+        "mode_code": {"type": "integer"},
+        "status": {"type": "string"},
+        "status_ok": {"type": "integer"},
+        "force_n": {"type": "number"},
+        "force_x_n": {"type": "number"},
         "force_y_n": {"type": "number"},
-        "force_gpf_n": _num_or_null, "force_gpf_x_n": _num_or_null,
-        "force_gpf_y_n": _num_or_null, "force_ratio": _num_or_null,
-        "m": _num_or_null, "attentiveness_ok": {"type": "boolean"},
+        "force_gpf_n": _num_or_null,
+        "force_gpf_x_n": _num_or_null,
+        "force_gpf_y_n": _num_or_null,
+        "force_ratio": _num_or_null,
+        "m": _num_or_null,
+        "attentiveness_ok": {"type": "boolean"},
         "n_obstacles": {"type": "integer"},
     },
 }
-HEALTH_SCHEMA = {"type": "object", "title": "ame.BridgeHealth",
-                 "properties": {"streams": {"type": "object"},
-                                "services": {"type": "array", "items": {"type": "string"}}}}
+HEALTH_SCHEMA = {
+    "type": "object",
+    "title": "ame.BridgeHealth",
+    "properties": {
+        "streams": {"type": "object"},
+        "services": {"type": "array", "items": {"type": "string"}},
+    },
+}
 JSON_SCHEMAS = {T_STATS: STATS_SCHEMA, T_HEALTH: HEALTH_SCHEMA}
 
 
 @dataclass(frozen=True)
 class ConvertOptions:
-    camera_format: str = "jpeg"       # jpeg | raw
+    camera_format: str = "jpeg"  # jpeg | raw
     jpeg_quality: int = 80
     overlay_alpha: float = 0.5
     arrow_m_per_n: float = 0.1
-    odom_match_s: float = 0.05        # camera pose: odometry this close in stamp, else newest
+    odom_match_s: float = 0.05  # camera pose: odometry this close in stamp, else newest
 
     @classmethod
     def from_config(cls, cfg) -> "ConvertOptions":
-        return cls(camera_format=cfg.camera_format, jpeg_quality=cfg.jpeg_quality,
-                   overlay_alpha=cfg.overlay_alpha, arrow_m_per_n=cfg.arrow_m_per_n)
+        return cls(
+            camera_format=cfg.camera_format,
+            jpeg_quality=cfg.jpeg_quality,
+            overlay_alpha=cfg.overlay_alpha,
+            arrow_m_per_n=cfg.arrow_m_per_n,
+        )
 
 
 # --------------------------------------------------------------------------- small builders
@@ -138,86 +165,131 @@ def _colour(rgba) -> fm.Color:
 
 
 def _transform(ts, parent, child, t4: np.ndarray) -> fm.FrameTransform:
-    return fm.FrameTransform(timestamp=ts, parent_frame_id=parent, child_frame_id=child,
-                             translation=_vec3(*t4[:3, 3]),
-                             rotation=_quat(core.matrix_to_quat_wxyz(t4[:3, :3])))
+    return fm.FrameTransform(
+        timestamp=ts,
+        parent_frame_id=parent,
+        child_frame_id=child,
+        translation=_vec3(*t4[:3, 3]),
+        rotation=_quat(core.matrix_to_quat_wxyz(t4[:3, :3])),
+    )
 
 
 def raw_image(ts, frame_id: str, a: np.ndarray, encoding: str) -> fm.RawImage:
     a = np.ascontiguousarray(a)
     h, w = a.shape[:2]
-    return fm.RawImage(timestamp=ts, frame_id=frame_id, width=w, height=h, encoding=encoding,
-                       step=int(a.strides[0]), data=a.tobytes())
+    return fm.RawImage(
+        timestamp=ts,
+        frame_id=frame_id,
+        width=w,
+        height=h,
+        encoding=encoding,
+        step=int(a.strides[0]),
+        data=a.tobytes(),
+    )
 
 
 def jpeg_image(ts, frame_id: str, rgb: np.ndarray, quality: int) -> fm.CompressedImage:
-    return fm.CompressedImage(timestamp=ts, frame_id=frame_id, format="jpeg",
-                              data=core.encode_jpeg(rgb, quality))
+    return fm.CompressedImage(
+        timestamp=ts, frame_id=frame_id, format="jpeg", data=core.encode_jpeg(rgb, quality)
+    )
 
 
 def grid(ts, msg: OccupancyGrid | AttentivenessMap, z_m: float) -> fm.Grid:
     """A grid in the world frame: cell (0, 0)'s corner at ``origin``, columns along x."""
     if isinstance(msg, OccupancyGrid):
         data = np.ascontiguousarray(msg.data, dtype=np.int8)
-        fld = fm.PackedElementField(name="occupancy", offset=0,
-                                    type=fm.PackedElementFieldNumericType.Int8)
+        fld = fm.PackedElementField(
+            name="occupancy", offset=0, type=fm.PackedElementFieldNumericType.Int8
+        )
     else:
         data = np.ascontiguousarray(msg.data, dtype="<f4")
-        fld = fm.PackedElementField(name="m", offset=0,
-                                    type=fm.PackedElementFieldNumericType.Float32)
+        fld = fm.PackedElementField(
+            name="m", offset=0, type=fm.PackedElementFieldNumericType.Float32
+        )
     _, w = data.shape
     ox, oy = msg.origin
-    return fm.Grid(timestamp=ts, frame_id=WORLD,
-                   pose=fm.Pose(position=_vec3(ox, oy, z_m), orientation=_quat((1, 0, 0, 0))),
-                   column_count=w, cell_size=fm.Vector2(x=msg.resolution_m, y=msg.resolution_m),
-                   row_stride=w * data.itemsize, cell_stride=data.itemsize, fields=[fld],
-                   data=data.tobytes())
+    return fm.Grid(
+        timestamp=ts,
+        frame_id=WORLD,
+        pose=fm.Pose(position=_vec3(ox, oy, z_m), orientation=_quat((1, 0, 0, 0))),
+        column_count=w,
+        cell_size=fm.Vector2(x=msg.resolution_m, y=msg.resolution_m),
+        row_stride=w * data.itemsize,
+        cell_stride=data.itemsize,
+        fields=[fld],
+        data=data.tobytes(),
+    )
 
 
 def calibration(ts, frame: RgbdFrame) -> fm.CameraCalibration:
     fx, fy, cx, cy = frame.K
     return fm.CameraCalibration(
-        timestamp=ts, frame_id=CAMERA, width=frame.width, height=frame.height,
-        distortion_model="plumb_bob", D=[0.0] * 5,
+        timestamp=ts,
+        frame_id=CAMERA,
+        width=frame.width,
+        height=frame.height,
+        distortion_model="plumb_bob",
+        D=[0.0] * 5,
         K=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
         R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        P=[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+        P=[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    )
 
 
 def _arrow(length_m: float, yaw: float, rgba) -> fm.ArrowPrimitive:
     return fm.ArrowPrimitive(
-        pose=fm.Pose(position=_vec3(0.0, 0.0, ARROW_Z_M),
-                     orientation=_quat(yaw_quaternion(yaw))),
-        shaft_length=0.75 * length_m, head_length=0.25 * length_m,
-        shaft_diameter=0.03, head_diameter=0.08, color=_colour(rgba))
+        pose=fm.Pose(position=_vec3(0.0, 0.0, ARROW_Z_M), orientation=_quat(yaw_quaternion(yaw))),
+        shaft_length=0.75 * length_m,
+        head_length=0.25 * length_m,
+        shaft_diameter=0.03,
+        head_diameter=0.08,
+        color=_colour(rgba),
+    )
 
 
 def _entity(ts, ident: str, arrow, meta: dict) -> fm.SceneEntity:
-    return fm.SceneEntity(timestamp=ts, frame_id=BASE, id=ident, frame_locked=True,
-                          arrows=[arrow] if arrow is not None else [],
-                          metadata=[fm.KeyValuePair(key=k, value=str(v)) for k, v in meta.items()])
+    return fm.SceneEntity(
+        timestamp=ts,
+        frame_id=BASE,
+        id=ident,
+        frame_locked=True,
+        arrows=[arrow] if arrow is not None else [],
+        metadata=[fm.KeyValuePair(key=k, value=str(v)) for k, v in meta.items()],
+    )
 
 
 def forces_cleared() -> fm.SceneUpdate:
     """Removes both force arrows (the haptics went quiet: no frozen arrow)."""
-    return fm.SceneUpdate(deletions=[
-        fm.SceneEntityDeletion(type=fm.SceneEntityDeletionType.MatchingId, id=i)
-        for i in ("force", "force_gpf")])
+    return fm.SceneUpdate(
+        deletions=[
+            fm.SceneEntityDeletion(type=fm.SceneEntityDeletionType.MatchingId, id=i)
+            for i in ("force", "force_gpf")
+        ]
+    )
 
 
 def camera_notice(ts, text: str | None) -> fm.ImageAnnotations:
     """A notice written on the camera picture (None: clear it)."""
     if text is None:
         return fm.ImageAnnotations(timestamp=ts)
-    return fm.ImageAnnotations(timestamp=ts, texts=[fm.TextAnnotation(
-        timestamp=ts, position=fm.Point2(x=8.0, y=24.0), text=text, font_size=18.0,
-        text_color=_colour((1.0, 1.0, 1.0, 1.0)),
-        background_color=_colour((0.8, 0.0, 0.0, 0.8)))])
+    return fm.ImageAnnotations(
+        timestamp=ts,
+        texts=[
+            fm.TextAnnotation(
+                timestamp=ts,
+                position=fm.Point2(x=8.0, y=24.0),
+                text=text,
+                font_size=18.0,
+                text_color=_colour((1.0, 1.0, 1.0, 1.0)),
+                background_color=_colour((0.8, 0.0, 0.0, 0.8)),
+            )
+        ],
+    )
 
 
 def log_text(event: SimEvent) -> str:
     text = event.kind + " " + json.dumps(event.data, default=str, separators=(",", ":"))
-    return text if len(text) <= MAX_LOG_CHARS else text[:MAX_LOG_CHARS - 3] + "..."
+    return text if len(text) <= MAX_LOG_CHARS else text[: MAX_LOG_CHARS - 3] + "..."
 
 
 def _mag(v) -> float:
@@ -237,12 +309,13 @@ class Converter:
     ``wanted(topic)`` skips work for topics nobody watches. Thread-safe.
     """
 
-    def __init__(self, opts: ConvertOptions | None = None, odom_keep: int = 512,
-                 frames_keep: int = 16):
+    def __init__(
+        self, opts: ConvertOptions | None = None, odom_keep: int = 512, frames_keep: int = 16
+    ):
         self.opts = opts or ConvertOptions()
         self._lock = threading.Lock()
-        self._odom: deque = deque(maxlen=odom_keep)          # (stamp, T_world_base)
-        self._frames: deque = deque(maxlen=frames_keep)      # RgbdFrame by arrival
+        self._odom: deque = deque(maxlen=odom_keep)  # (stamp, T_world_base)
+        self._frames: deque = deque(maxlen=frames_keep)  # RgbdFrame by arrival
         self._attn: AttentivenessMap | None = None
 
     # -- state
@@ -305,10 +378,11 @@ class Converter:
             out.append((T_CALIB, calibration(ts, f)))
         if f.T_world_camera is not None and wanted(T_TF):
             base = self._base_pose(f.stamp)
-            if base is not None:   # camera hangs under base_link once the robot pose is known
+            if base is not None:  # camera hangs under base_link once the robot pose is known
                 t_bc = core.relative_transform(base, f.T_world_camera)
-                out.append((T_TF, fm.FrameTransforms(
-                    transforms=[_transform(ts, BASE, CAMERA, t_bc)])))
+                out.append(
+                    (T_TF, fm.FrameTransforms(transforms=[_transform(ts, BASE, CAMERA, t_bc)]))
+                )
         return out
 
     def _saliency(self, s: SaliencyMap, ts, wanted):
@@ -345,8 +419,11 @@ class Converter:
             ents = [_entity(ts, "force", arrow, meta)]
             if h.force_gpf is not None:
                 g = core.force_arrow(h.force_gpf, self.opts.arrow_m_per_n)
-                ents.append(_entity(ts, "force_gpf",
-                                    None if g is None else _arrow(g[0], g[1], GPF_COLOUR), meta))
+                ents.append(
+                    _entity(
+                        ts, "force_gpf", None if g is None else _arrow(g[0], g[1], GPF_COLOUR), meta
+                    )
+                )
             out.append((T_FORCE, fm.SceneUpdate(entities=ents)))
         if wanted(T_STATS):
             out.append((T_STATS, self.stats(h)))
@@ -357,14 +434,21 @@ class Converter:
         gpf = h.force_gpf
         g_n = None if gpf is None else _mag(gpf)
         return {
-            "stamp_s": h.stamp, "seq": h.seq, "mode": h.mode, "mode_code": MODE_CODES[h.mode],
-            "status": h.status, "status_ok": int(h.status == "ok"),
-            "force_n": f_n, "force_x_n": float(h.force[0]), "force_y_n": float(h.force[1]),
+            "stamp_s": h.stamp,
+            "seq": h.seq,
+            "mode": h.mode,
+            "mode_code": MODE_CODES[h.mode],
+            "status": h.status,
+            "status_ok": int(h.status == "ok"),
+            "force_n": f_n,
+            "force_x_n": float(h.force[0]),
+            "force_y_n": float(h.force[1]),
             "force_gpf_n": g_n,
             "force_gpf_x_n": None if gpf is None else float(gpf[0]),
             "force_gpf_y_n": None if gpf is None else float(gpf[1]),
             "force_ratio": None if not g_n else f_n / g_n,
-            "m": self.m_under_robot(), "attentiveness_ok": h.attentiveness_ok,
+            "m": self.m_under_robot(),
+            "attentiveness_ok": h.attentiveness_ok,
             "n_obstacles": h.n_obstacles,
         }
 
@@ -375,8 +459,14 @@ class Converter:
         return [(T_EVENTS, fm.Log(timestamp=ts, level=level, message=log_text(e), name="sim"))]
 
     _BY_TYPE: dict[type, Callable[..., list[tuple[str, object]]]] = {
-        RgbdFrame: _camera, SaliencyMap: _saliency, OccupancyGrid: _grid,
-        AttentivenessMap: _grid, Odometry: _odom_tf, HapticForce: _force, SimEvent: _event}
+        RgbdFrame: _camera,
+        SaliencyMap: _saliency,
+        OccupancyGrid: _grid,
+        AttentivenessMap: _grid,
+        Odometry: _odom_tf,
+        HapticForce: _force,
+        SimEvent: _event,
+    }
 
 
 def converted_types() -> tuple[type[Message], ...]:

@@ -83,7 +83,7 @@ class StreamState:
     stale_after_s: float
     last_rx: float | None = None
     received: int = 0
-    quiet: bool = False          # reported quiet (after having been heard at least once)
+    quiet: bool = False  # reported quiet (after having been heard at least once)
 
 
 class StreamHealth:
@@ -125,9 +125,12 @@ class StreamHealth:
         for name, st in self.streams.items():
             age = self.age_s(name, now)
             state = "waiting" if age is None else ("up" if self.up(name, now) else "quiet")
-            out[name] = {"state": state, "up": state == "up",
-                         "age_s": None if age is None else round(age, 3),
-                         "received": st.received}
+            out[name] = {
+                "state": state,
+                "up": state == "up",
+                "age_s": None if age is None else round(age, 3),
+                "received": st.received,
+            }
         return out
 
 
@@ -229,8 +232,11 @@ def saliency_blend(rgb: np.ndarray, saliency: np.ndarray, alpha: float) -> np.nd
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    ok, buf = cv2.imencode(
+        ".jpg",
+        cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR),
+        [cv2.IMWRITE_JPEG_QUALITY, int(quality)],
+    )
     if not ok:
         raise ValueError("JPEG encoding failed")
     return buf.tobytes()

@@ -23,8 +23,13 @@ STATS = cv.T_STATS
 
 
 def _series(path: str, label: str, color: str) -> dict:
-    return {"value": f"{STATS}.{path}", "enabled": True, "timestampMethod": "receiveTime",
-            "label": label, "color": color}
+    return {
+        "value": f"{STATS}.{path}",
+        "enabled": True,
+        "timestampMethod": "receiveTime",
+        "label": label,
+        "color": color,
+    }
 
 
 def panels() -> dict[str, dict]:
@@ -32,10 +37,20 @@ def panels() -> dict[str, dict]:
         "Image!camera": {
             "foxglovePanelTitle": "camera + saliency",
             "imageMode": {
-                "imageTopic": cv.T_IMAGE, "calibrationTopic": cv.T_CALIB,
+                "imageTopic": cv.T_IMAGE,
+                "calibrationTopic": cv.T_CALIB,
                 "annotations": {cv.T_NOTICE: {"visible": True}},
-                "overlayTopics": [{"id": "saliency", "topic": cv.T_HEAT, "visible": True,
-                                   "order": 1, "opacity": 0.6, "blendMode": "alpha"}]},
+                "overlayTopics": [
+                    {
+                        "id": "saliency",
+                        "topic": cv.T_HEAT,
+                        "visible": True,
+                        "order": 1,
+                        "opacity": 0.6,
+                        "blendMode": "alpha",
+                    }
+                ],
+            },
         },
         "Image!blended": {
             "foxglovePanelTitle": "saliency over its frame (pre-blended)",
@@ -43,59 +58,103 @@ def panels() -> dict[str, dict]:
         },
         "3D!world": {
             "foxglovePanelTitle": "maps, robot and force",
-            "followTf": "base_link", "followMode": "follow-position",
-            "cameraState": {"distance": 10.0, "perspective": True, "phi": 55.0,
-                            "thetaOffset": 0.0, "target": [0, 0, 0],
-                            "targetOffset": [0, 0, 0], "targetOrientation": [0, 0, 0, 1],
-                            "fovy": 45.0, "near": 0.05, "far": 500.0},
-            "scene": {}, "transforms": {}, "layers": {},
+            "followTf": "base_link",
+            "followMode": "follow-position",
+            "cameraState": {
+                "distance": 10.0,
+                "perspective": True,
+                "phi": 55.0,
+                "thetaOffset": 0.0,
+                "target": [0, 0, 0],
+                "targetOffset": [0, 0, 0],
+                "targetOrientation": [0, 0, 0, 1],
+                "fovy": 45.0,
+                "near": 0.05,
+                "far": 500.0,
+            },
+            "scene": {},
+            "transforms": {},
+            "layers": {},
             "topics": {
-                cv.T_OCCUPANCY: {"visible": True, "colorField": "occupancy",
-                                 "colorMode": "gradient",
-                                 "gradient": ["#ffffff00", "#202020ff"],
-                                 "minValue": 0, "maxValue": 100},
-                cv.T_ATTENTIVENESS: {"visible": True, "colorField": "m",
-                                     "colorMode": "gradient",
-                                     "gradient": ["#ff800000", "#ff8000e6"],
-                                     "minValue": 0, "maxValue": 1},
+                cv.T_OCCUPANCY: {
+                    "visible": True,
+                    "colorField": "occupancy",
+                    "colorMode": "gradient",
+                    "gradient": ["#ffffff00", "#202020ff"],
+                    "minValue": 0,
+                    "maxValue": 100,
+                },
+                cv.T_ATTENTIVENESS: {
+                    "visible": True,
+                    "colorField": "m",
+                    "colorMode": "gradient",
+                    "gradient": ["#ff800000", "#ff8000e6"],
+                    "minValue": 0,
+                    "maxValue": 1,
+                },
                 cv.T_FORCE: {"visible": True},
             },
         },
         "Plot!force": {
-            "foxglovePanelTitle": "|F| (N)", "showLegend": True, "legendDisplay": "floating",
+            "foxglovePanelTitle": "|F| (N)",
+            "showLegend": True,
+            "legendDisplay": "floating",
             "xAxisVal": "timestamp",
-            "paths": [_series("force_n", "|F| rendered", "#ff8c00"),
-                      _series("force_gpf_n", "|F| plain GPF", "#4080ff")],
+            "paths": [
+                _series("force_n", "|F| rendered", "#ff8c00"),
+                _series("force_gpf_n", "|F| plain GPF", "#4080ff"),
+            ],
         },
         "Plot!m": {
-            "foxglovePanelTitle": "m under the robot", "showLegend": True,
-            "legendDisplay": "floating", "xAxisVal": "timestamp", "minYValue": 0,
+            "foxglovePanelTitle": "m under the robot",
+            "showLegend": True,
+            "legendDisplay": "floating",
+            "xAxisVal": "timestamp",
+            "minYValue": 0,
             "maxYValue": 1,
-            "paths": [_series("m", "m", "#ff8000"),
-                      _series("force_ratio", "|F| / |F_GPF|", "#808080")],
+            "paths": [
+                _series("m", "m", "#ff8000"),
+                _series("force_ratio", "|F| / |F_GPF|", "#808080"),
+            ],
         },
         "StateTransitions!mode": {
             "foxglovePanelTitle": "mode and status",
-            "paths": [{"value": f"{STATS}.mode", "timestampMethod": "receiveTime"},
-                      {"value": f"{STATS}.status", "timestampMethod": "receiveTime"}],
+            "paths": [
+                {"value": f"{STATS}.mode", "timestampMethod": "receiveTime"},
+                {"value": f"{STATS}.status", "timestampMethod": "receiveTime"},
+            ],
         },
-        "RosOut!events": {"foxglovePanelTitle": "sim events", "searchTerms": [],
-                          "minLogLevel": 1, "topicToRender": cv.T_EVENTS},
-        "RawMessages!health": {"foxglovePanelTitle": "bridge health",
-                               "topicPath": cv.T_HEALTH, "expansion": "all"},
+        "RosOut!events": {
+            "foxglovePanelTitle": "sim events",
+            "searchTerms": [],
+            "minLogLevel": 1,
+            "topicToRender": cv.T_EVENTS,
+        },
+        "RawMessages!health": {
+            "foxglovePanelTitle": "bridge health",
+            "topicPath": cv.T_HEALTH,
+            "expansion": "all",
+        },
     }
 
 
 def _split(direction: str, first, second, percent: float) -> dict:
-    return {"direction": direction, "first": first, "second": second,
-            "splitPercentage": percent}
+    return {"direction": direction, "first": first, "second": second, "splitPercentage": percent}
 
 
 def build() -> dict:
     images = _split("column", "Image!camera", "Image!blended", 60)
-    plots = _split("row", _split("column", "Plot!force", "Plot!m", 50),
-                   _split("column", "StateTransitions!mode",
-                          _split("column", "RosOut!events", "RawMessages!health", 60), 40), 60)
+    plots = _split(
+        "row",
+        _split("column", "Plot!force", "Plot!m", 50),
+        _split(
+            "column",
+            "StateTransitions!mode",
+            _split("column", "RosOut!events", "RawMessages!health", 60),
+            40,
+        ),
+        60,
+    )
     return {
         "configById": panels(),
         "globalVariables": {},
@@ -114,8 +173,14 @@ def topics_used(layout: dict) -> set[str]:
             for k, x in v.items():
                 if k == "annotations" and isinstance(x, dict):
                     found.update(x)
-                if k in ("imageTopic", "calibrationTopic", "topic", "topicToRender",
-                         "topicPath", "value") and isinstance(x, str):
+                if k in (
+                    "imageTopic",
+                    "calibrationTopic",
+                    "topic",
+                    "topicToRender",
+                    "topicPath",
+                    "value",
+                ) and isinstance(x, str):
                     found.add(x.split(".", 1)[0])
                 elif k == "topics" and isinstance(x, dict):
                     found.update(x)

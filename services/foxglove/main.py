@@ -7,9 +7,11 @@ import sys
 from common.config import FoxgloveConfig
 from common.runtime import run_service
 
-MISSING_SDK = ("the Foxglove bridge needs the foxglove-sdk package: "
-               "bash deploy/install.sh --extras foxglove "
-               "(in another environment: pip install 'ame[foxglove]')")
+MISSING_SDK = (
+    "the Foxglove bridge needs the foxglove-sdk package: "
+    "bash deploy/install.sh --extras foxglove "
+    "(in another environment: pip install 'ame[foxglove]')"
+)
 
 
 def sdk_available() -> bool:
@@ -27,9 +29,13 @@ def main(argv=None) -> int:
     from services.foxglove.node import FoxgloveNode, FoxgloveUnavailable
 
     try:
-        return run_service(FoxgloveNode, FoxgloveConfig, argv,
-                           description="Serve the AME keys live to Foxglove on a WebSocket "
-                                       "(default ws://127.0.0.1:8765; --set port=N)")
+        return run_service(
+            FoxgloveNode,
+            FoxgloveConfig,
+            argv,
+            description="Serve the AME keys live to Foxglove on a WebSocket "
+            "(default ws://127.0.0.1:8765; --set port=N)",
+        )
     except FoxgloveUnavailable as exc:
         sys.stderr.write(f"foxglove: {exc}\n")
         return 3

@@ -40,7 +40,7 @@ import zenoh
 
 from common.config import FoxgloveConfig
 from common.runtime import Service
-from common.schema import (Message)
+from common.schema import Message
 from services.foxglove import convert as cv
 from services.foxglove.channels import ChannelSet, topic_types
 from services.foxglove.core import Pacer, StreamHealth
@@ -55,9 +55,9 @@ class FoxgloveUnavailable(RuntimeError):
 @dataclass
 class _Input:
     name: str
-    key: str                          # a registry key: its type decodes the payload
-    pacer: Pacer | None               # None: every message goes out (events)
-    group: str                        # which sender thread
+    key: str  # a registry key: its type decodes the payload
+    pacer: Pacer | None  # None: every message goes out (events)
+    group: str  # which sender thread
     events: list = field(default_factory=list)
 
 
@@ -67,10 +67,16 @@ class FoxgloveNode(Service):
     def __init__(self, cfg: FoxgloveConfig, runtime=None):
         super().__init__(cfg, runtime)
         self.converter = cv.Converter(cv.ConvertOptions.from_config(cfg))
-        self.health = StreamHealth({
-            "camera": cfg.camera_stale_s, "saliency": cfg.saliency_stale_s,
-            "occupancy": cfg.occupancy_stale_s, "attentiveness": cfg.attentiveness_stale_s,
-            "odom": cfg.odom_stale_s, "force": cfg.force_stale_s})
+        self.health = StreamHealth(
+            {
+                "camera": cfg.camera_stale_s,
+                "saliency": cfg.saliency_stale_s,
+                "occupancy": cfg.occupancy_stale_s,
+                "attentiveness": cfg.attentiveness_stale_s,
+                "odom": cfg.odom_stale_s,
+                "force": cfg.force_stale_s,
+            }
+        )
         self._lock = threading.Lock()
         self._wake = {g: threading.Event() for g in ("images", "maps", "fast")}
         self._services: set[str] = set()
@@ -97,24 +103,36 @@ class FoxgloveNode(Service):
         self.chans.declare(topic_types(self.cfg.camera_format))
         try:
             self.server = foxglove.start_server(
-                name=f"ame {self.keys.robot}", host=self.cfg.host, port=self.cfg.port,
-                context=ctx, message_backlog_size=self.cfg.message_backlog)
+                name=f"ame {self.keys.robot}",
+                host=self.cfg.host,
+                port=self.cfg.port,
+                context=ctx,
+                message_backlog_size=self.cfg.message_backlog,
+            )
         except RuntimeError as exc:
-            raise FoxgloveUnavailable(f"cannot serve on ws://{self.cfg.host}:{self.cfg.port}: "
-                                      f"{exc} (another bridge? try --set port=N)") from None
+            raise FoxgloveUnavailable(
+                f"cannot serve on ws://{self.cfg.host}:{self.cfg.port}: "
+                f"{exc} (another bridge? try --set port=N)"
+            ) from None
         self.port = self.server.port
         self.inputs = self._inputs()
         for inp in self.inputs:
             # every message: the pacer keeps the newest per channel (newest_only would
             # add a second hand-off thread per input for nothing)
             self.subscribe(inp.key, self._on_message(inp), newest_only=False)
-        self._entities.append(self.session.liveliness().declare_subscriber(
-            self.keys.alive_all, self._on_alive, history=True))
+        self._entities.append(
+            self.session.liveliness().declare_subscriber(
+                self.keys.alive_all, self._on_alive, history=True
+            )
+        )
         for group in self._wake:
             self.thread(lambda g=group: self._sender(g), f"foxglove:{group}")
         self.every(self.cfg.health_period_s, self.publish_health, "foxglove:health")
-        self.log.info("Foxglove bridge on ws://%s:%d (open it in Foxglove: Open connection)",
-                      self.cfg.host, self.port)
+        self.log.info(
+            "Foxglove bridge on ws://%s:%d (open it in Foxglove: Open connection)",
+            self.cfg.host,
+            self.port,
+        )
 
     def teardown(self) -> None:
         if self.server is not None:
@@ -126,11 +144,18 @@ class FoxgloveNode(Service):
         now = time.monotonic()
         with self._lock:
             streams = self.health.summary(now)
-            rates = {i.name: {"sent": i.pacer.sent, "replaced": i.pacer.replaced}
-                     for i in getattr(self, "inputs", []) if i.pacer is not None}
-        return {"url": f"ws://{self.cfg.host}:{self.port}", "port": self.port,
-                "streams": streams, "rates": rates,
-                "logged": dict(self.chans.logged) if self.chans else {}}
+            rates = {
+                i.name: {"sent": i.pacer.sent, "replaced": i.pacer.replaced}
+                for i in getattr(self, "inputs", [])
+                if i.pacer is not None
+            }
+        return {
+            "url": f"ws://{self.cfg.host}:{self.port}",
+            "port": self.port,
+            "streams": streams,
+            "rates": rates,
+            "logged": dict(self.chans.logged) if self.chans else {},
+        }
 
     # ------------------------------------------------------------------ inputs
     def _on_message(self, inp: _Input):
@@ -153,6 +178,7 @@ class FoxgloveNode(Service):
                     inp.pacer.put((msg, log_ns))
             if wake:
                 self._wake[inp.group].set()
+
         return handler
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
@@ -166,8 +192,9 @@ class FoxgloveNode(Service):
             if sample.kind == zenoh.SampleKind.PUT:
                 self.server.remove_status([f"left:{name}"])
             else:
-                self.server.publish_status(f"service {name} left", foxglove.StatusLevel.Warning,
-                                           id=f"left:{name}")
+                self.server.publish_status(
+                    f"service {name} left", foxglove.StatusLevel.Warning, id=f"left:{name}"
+                )
 
     # ------------------------------------------------------------------ output
     def _take_due(self, group: str) -> tuple[list, float]:
@@ -203,10 +230,11 @@ class FoxgloveNode(Service):
     def emit(self, msg: Message, log_ns: int) -> None:
         try:
             outs = self.converter.convert(msg, log_ns, wanted=self.chans.has_sinks)
-        except Exception as exc:   # a message that decodes but cannot be drawn: skip it
+        except Exception as exc:  # a message that decodes but cannot be drawn: skip it
             self.count("convert_errors")
-            self.rlog.warning(f"convert:{type(msg).__name__}",
-                              f"cannot convert a {type(msg).__name__}: {exc}")
+            self.rlog.warning(
+                f"convert:{type(msg).__name__}", f"cannot convert a {type(msg).__name__}: {exc}"
+            )
             return
         for topic, fmsg in outs:
             self.chans.log(topic, fmsg, log_ns)
@@ -226,8 +254,11 @@ class FoxgloveNode(Service):
             sid = f"quiet:{name}"
             if quiet:
                 limit = self.health.streams[name].stale_after_s
-                self.server.publish_status(f"{name} is quiet: no message for more than "
-                                           f"{limit:g} s", foxglove.StatusLevel.Warning, id=sid)
+                self.server.publish_status(
+                    f"{name} is quiet: no message for more than {limit:g} s",
+                    foxglove.StatusLevel.Warning,
+                    id=sid,
+                )
                 self.log.warning("%s went quiet", name)
                 if name == "force":
                     self.chans.log(cv.T_FORCE, cv.forces_cleared(), time.time_ns())

@@ -30,17 +30,18 @@ from services.foxglove.channels import ChannelSet
 
 @dataclass
 class ConvertCounts:
-    read: Counter = field(default_factory=Counter)        # by AME key
-    converted: Counter = field(default_factory=Counter)   # by AME key
-    bad: Counter = field(default_factory=Counter)         # by AME key: did not decode
-    skipped: Counter = field(default_factory=Counter)     # by AME key: nothing to draw
+    read: Counter = field(default_factory=Counter)  # by AME key
+    converted: Counter = field(default_factory=Counter)  # by AME key
+    bad: Counter = field(default_factory=Counter)  # by AME key: did not decode
+    skipped: Counter = field(default_factory=Counter)  # by AME key: nothing to draw
 
     def summary(self) -> str:
-        parts = [f"{sum(self.converted.values())} of {sum(self.read.values())} messages "
-                 f"converted"]
+        parts = [f"{sum(self.converted.values())} of {sum(self.read.values())} messages converted"]
         if self.bad:
-            parts.append(f"{sum(self.bad.values())} bad payloads skipped "
-                         f"({', '.join(f'{k}: {n}' for k, n in sorted(self.bad.items()))})")
+            parts.append(
+                f"{sum(self.bad.values())} bad payloads skipped "
+                f"({', '.join(f'{k}: {n}' for k, n in sorted(self.bad.items()))})"
+            )
         if self.skipped:
             parts.append(f"{len(self.skipped)} keys with no Foxglove view skipped")
         return "; ".join(parts)
@@ -52,10 +53,10 @@ class FoxgloveMcapWriter:
     def __init__(self, path: Path, robot: str = "", options: cv.ConvertOptions | None = None):
         self.path = Path(path)
         self.context = foxglove.Context()
-        self._mcap = foxglove.open_mcap(str(self.path), allow_overwrite=True,
-                                        context=self.context)
-        self._mcap.write_metadata("ame", {"robot": robot, "converted_unix_s": f"{time.time():.3f}",
-                                          "schemas": "foxglove"})
+        self._mcap = foxglove.open_mcap(str(self.path), allow_overwrite=True, context=self.context)
+        self._mcap.write_metadata(
+            "ame", {"robot": robot, "converted_unix_s": f"{time.time():.3f}", "schemas": "foxglove"}
+        )
         self.chans = ChannelSet(self.context)
         self.converter = cv.Converter(options)
         self.counts = ConvertCounts()
@@ -132,12 +133,16 @@ def export(src: Path, dst: Path) -> ConvertCounts:
         summary = reader.get_summary()
         encodings = {c.message_encoding for c in summary.channels.values()} if summary else set()
         if header.profile != PROFILE and "ame" not in meta:
-            raise ExportError(f"{src} was not written by ame record (profile "
-                              f"{header.profile!r}); nothing to convert")
+            raise ExportError(
+                f"{src} was not written by ame record (profile "
+                f"{header.profile!r}); nothing to convert"
+            )
         if summary is not None and encodings and MESSAGE_ENCODING not in encodings:
-            raise ExportError(f"{src} has no msgpack channels (encodings: "
-                              f"{sorted(encodings)}): not an ame record file, or already "
-                              f"converted")
+            raise ExportError(
+                f"{src} has no msgpack channels (encodings: "
+                f"{sorted(encodings)}): not an ame record file, or already "
+                f"converted"
+            )
         out = FoxgloveMcapWriter(dst, robot)
         try:
             for _schema, channel, message in reader.iter_messages(log_time_order=True):
@@ -154,7 +159,8 @@ def cmd_export(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="ame export",
         description="Convert an ame record (msgpack) MCAP file into Foxglove's schemas: "
-                    "images, grids, transforms, arrows and logs Foxglove can draw.")
+        "images, grids, transforms, arrows and logs Foxglove can draw.",
+    )
     p.add_argument("input", help="an .mcap file written by ame record")
     p.add_argument("output", help="the .mcap file to write (replaced if it exists)")
     args = p.parse_args(argv)

@@ -7,5 +7,6 @@ from common.runtime import run_service
 from services.haptics.node import HapticsNode
 
 if __name__ == "__main__":
-    sys.exit(run_service(HapticsNode, HapticsConfig,
-                         description="AMGPF/GPF/LH haptic force at 1 kHz"))
+    sys.exit(
+        run_service(HapticsNode, HapticsConfig, description="AMGPF/GPF/LH haptic force at 1 kHz")
+    )

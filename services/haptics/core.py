@@ -38,8 +38,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, OneOf, Params, param
 from common.geometry import yaw_from_quaternion
+from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, OneOf, Params, param
 
 MODES = ("amgpf", "gpf", "lh")
 
@@ -51,16 +51,16 @@ class GpfParams(Params):
     SECTION: ClassVar[str] = "haptics"
     t_safe_s: float = param(2.0, POSITIVE)
     d_safe_m: float = param(1.0, POSITIVE)
-    alpha: float = param(0.3, NON_NEGATIVE)           # calibrated: GPF ~10 N at a working area
-    gain: float = param(1.5, POSITIVE)                # G (see docs/haptics.md, calibration)
-    n: float = param(1.0, NON_NEGATIVE)               # risk emphasis of the weights (paper: 1)
-    gamma: float = param(0.65, UNIT)                  # attention reduction (paper: 0.65)
-    force_scale_n: float = param(19.67, POSITIVE)     # ame calibrate (study/calibration.json)
+    alpha: float = param(0.3, NON_NEGATIVE)  # calibrated: GPF ~10 N at a working area
+    gain: float = param(1.5, POSITIVE)  # G (see docs/haptics.md, calibration)
+    n: float = param(1.0, NON_NEGATIVE)  # risk emphasis of the weights (paper: 1)
+    gamma: float = param(0.65, UNIT)  # attention reduction (paper: 0.65)
+    force_scale_n: float = param(19.67, POSITIVE)  # ame calibrate (study/calibration.json)
     footprint_radius_m: float = param(0.25, NON_NEGATIVE)  # robot = disc (wheels at +-0.24 m)
-    min_distance_m: float = param(0.01, POSITIVE)     # d_i lower bound (inside the footprint)
-    obstacle_radius_m: float = param(1.5, POSITIVE)   # O: occupied cells within this
+    min_distance_m: float = param(0.01, POSITIVE)  # d_i lower bound (inside the footprint)
+    obstacle_radius_m: float = param(1.5, POSITIVE)  # O: occupied cells within this
     occupied_threshold: int = param(50, Int(1, 100))  # occupancy value counted as an obstacle
-    cap_amgpf_to_gpf: bool = False                    # bound |AMGPF| by |GPF| (not in the paper)
+    cap_amgpf_to_gpf: bool = False  # bound |AMGPF| by |GPF| (not in the paper)
 
 
 class Workspace:
@@ -95,8 +95,14 @@ class Repulsion:
     spare: np.ndarray  # a free buffer of the same length (used by combine)
 
 
-def repulsion(cells_x: np.ndarray, cells_y: np.ndarray, robot_xy, vel_xy, p: GpfParams,
-              ws: Workspace | None = None) -> Repulsion:
+def repulsion(
+    cells_x: np.ndarray,
+    cells_y: np.ndarray,
+    robot_xy,
+    vel_xy,
+    p: GpfParams,
+    ws: Workspace | None = None,
+) -> Repulsion:
     """Eqs. 6-8 for every cell; cells beyond obstacle_radius_m get R = 0 and are not in O."""
     n = cells_x.size
     dx, dy, dist, ux, uy, t, risk, mask = (ws or Workspace(n)).views(n)
@@ -134,8 +140,14 @@ def repulsion(cells_x: np.ndarray, cells_y: np.ndarray, robot_xy, vel_xy, p: Gpf
     return Repulsion(risk=risk, ux=ux, uy=uy, in_range=mask, count=count, spare=dx)
 
 
-def combine(risk_attn: np.ndarray, ux: np.ndarray, uy: np.ndarray, n: float,
-            in_range: np.ndarray | None = None, spare: np.ndarray | None = None) -> np.ndarray:
+def combine(
+    risk_attn: np.ndarray,
+    ux: np.ndarray,
+    uy: np.ndarray,
+    n: float,
+    in_range: np.ndarray | None = None,
+    spare: np.ndarray | None = None,
+) -> np.ndarray:
     """Eqs. 10-11: unitless total repulsion (2,), magnitude <= 1; t_i = -u_i.
 
     For n = 0 every cell of O (``in_range``; all cells when None) has the same weight.
@@ -175,9 +187,17 @@ def attention_factor(attn: np.ndarray, gamma: float) -> np.ndarray:
     return 1.0 - gamma * np.asarray(attn, dtype=np.float64)
 
 
-def forces(cells_x: np.ndarray, cells_y: np.ndarray, attn: np.ndarray | None, robot_xy,
-           vel_xy, p: GpfParams, gamma: float | None = None, ws: Workspace | None = None,
-           factor: np.ndarray | None = None) -> ForcePair:
+def forces(
+    cells_x: np.ndarray,
+    cells_y: np.ndarray,
+    attn: np.ndarray | None,
+    robot_xy,
+    vel_xy,
+    p: GpfParams,
+    gamma: float | None = None,
+    ws: Workspace | None = None,
+    factor: np.ndarray | None = None,
+) -> ForcePair:
     """AMGPF and GPF force (N, world frame) from one set of per-cell terms.
 
     ``attn`` is the attentiveness m_i per cell or None (m = 0); ``factor`` may instead give
@@ -193,8 +213,7 @@ def forces(cells_x: np.ndarray, cells_y: np.ndarray, attn: np.ndarray | None, ro
         amgpf = gpf.copy()
     else:
         np.multiply(rep.risk, factor, out=rep.risk)  # R_attn (R itself is no longer needed)
-        amgpf = combine(rep.risk, rep.ux, rep.uy, p.n, rep.in_range, rep.spare) \
-            * p.force_scale_n
+        amgpf = combine(rep.risk, rep.ux, rep.uy, p.n, rep.in_range, rep.spare) * p.force_scale_n
         if p.cap_amgpf_to_gpf:
             amgpf = _cap(amgpf, gpf)
     return ForcePair(amgpf=amgpf, gpf=gpf, n_obstacles=rep.count, max_risk=max_risk)
@@ -208,8 +227,14 @@ def _cap(f: np.ndarray, ref: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- maps
 
 
-def extract_obstacles(data: np.ndarray, origin_xy, resolution_m: float, center_xy,
-                      radius_m: float, occupied_threshold: int = 50):
+def extract_obstacles(
+    data: np.ndarray,
+    origin_xy,
+    resolution_m: float,
+    center_xy,
+    radius_m: float,
+    occupied_threshold: int = 50,
+):
     """Centres (x, y arrays) of the cells with value >= threshold within radius_m of center_xy.
 
     ``data`` rows along y, columns along x; cell [r, c] covers
@@ -232,8 +257,9 @@ def extract_obstacles(data: np.ndarray, origin_xy, resolution_m: float, center_x
     return np.ascontiguousarray(xs[keep]), np.ascontiguousarray(ys[keep])
 
 
-def lookup_attentiveness(data: np.ndarray, origin_xy, resolution_m: float,
-                         xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+def lookup_attentiveness(
+    data: np.ndarray, origin_xy, resolution_m: float, xs: np.ndarray, ys: np.ndarray
+) -> np.ndarray:
     """Attentiveness at each point; 0 outside the map or where the value is not finite."""
     h, w = data.shape
     cols = np.floor((xs - float(origin_xy[0])) / resolution_m).astype(np.int64)
@@ -267,8 +293,7 @@ class SourceLag:
     becomes the new floor.
     """
 
-    def __init__(self, tolerance_s: float, rise_per_s: float = 0.05,
-                 rebase_after_s: float = 0.2):
+    def __init__(self, tolerance_s: float, rise_per_s: float = 0.05, rebase_after_s: float = 0.2):
         self.tolerance_s, self.rise, self.rebase_after_s = tolerance_s, rise_per_s, rebase_after_s
         self.floor: float | None = None
         self._last_rx = self._last_stamp = None
@@ -276,7 +301,7 @@ class SourceLag:
 
     def age(self, stamp_s: float, rx_s: float) -> float:
         if self._last_stamp is not None and stamp_s < self._last_stamp - 1e-6:
-            self.floor = None                       # the source clock went back
+            self.floor = None  # the source clock went back
         lag = rx_s - stamp_s
         if self.floor is None or lag <= self.floor:
             self.floor, self._late_since = lag, None
@@ -301,17 +326,17 @@ class StaleLimits(Params):
     """How old each input may be (the fail-safe rules of :class:`HapticsEngine`)."""
 
     SECTION: ClassVar[str] = "haptics"
-    odom_stale_s: float = param(0.1, POSITIVE)            # older: zero force, "stale_odom"
-    attentiveness_stale_s: float = param(0.5, POSITIVE)   # older: m = 0 (plain GPF)
-    occupancy_stale_s: float = param(2.0, POSITIVE)       # older: kept, status "stale_map"
-    extraction_margin_m: float = param(0.5, POSITIVE)     # extra radius extracted per map
+    odom_stale_s: float = param(0.1, POSITIVE)  # older: zero force, "stale_odom"
+    attentiveness_stale_s: float = param(0.5, POSITIVE)  # older: m = 0 (plain GPF)
+    occupancy_stale_s: float = param(2.0, POSITIVE)  # older: kept, status "stale_map"
+    extraction_margin_m: float = param(0.5, POSITIVE)  # extra radius extracted per map
 
 
 @dataclass(frozen=True)
 class HapticsParams(StaleLimits, GpfParams):
     """Everything the haptics step needs: the force law, the limits, the start mode."""
 
-    mode: str = param("amgpf", OneOf(MODES))          # switch at run time: haptics/mode
+    mode: str = param("amgpf", OneOf(MODES))  # switch at run time: haptics/mode
 
 
 @dataclass(frozen=True)
@@ -399,15 +424,17 @@ class HapticsEngine:
         if self._grid is not None and (obs is None or math.dist(obs.center, xy) > half):
             self._extract()
 
-    def update_occupancy(self, data: np.ndarray, origin_xy, resolution_m: float,
-                         now_s: float) -> None:
+    def update_occupancy(
+        self, data: np.ndarray, origin_xy, resolution_m: float, now_s: float
+    ) -> None:
         grid = self._checked_grid("occupancy", data, origin_xy, resolution_m, now_s)
         self._grid = grid
         if self._odom is not None:
             self._extract()
 
-    def update_attentiveness(self, data: np.ndarray, origin_xy, resolution_m: float,
-                             now_s: float) -> None:
+    def update_attentiveness(
+        self, data: np.ndarray, origin_xy, resolution_m: float, now_s: float
+    ) -> None:
         grid = self._checked_grid("attentiveness", data, origin_xy, resolution_m, now_s)
         if not np.all(np.isfinite(grid.data)):
             raise ValueError("attentiveness.data: non-finite values")
@@ -433,17 +460,29 @@ class HapticsEngine:
         with self._extract_lock:
             grid, odom = self._grid, self._odom
             radius = self.params.obstacle_radius_m + self.limits.extraction_margin_m
-            xs, ys = extract_obstacles(grid.data, grid.origin, grid.resolution_m, odom.xy,
-                                       radius, self.params.occupied_threshold)
+            xs, ys = extract_obstacles(
+                grid.data,
+                grid.origin,
+                grid.resolution_m,
+                odom.xy,
+                radius,
+                self.params.occupied_threshold,
+            )
             obs = _Obstacles(xs=xs, ys=ys, center=odom.xy, map_rx_s=grid.rx_s)
             attn = self._attn
             self._obs = self._with_attn(obs, attn) if attn is not None else obs
 
     def _with_attn(self, obs: _Obstacles, attn: _Grid) -> _Obstacles:
         m = lookup_attentiveness(attn.data, attn.origin, attn.resolution_m, obs.xs, obs.ys)
-        return _Obstacles(xs=obs.xs, ys=obs.ys, center=obs.center, attn=m,
-                          factor=attention_factor(m, self.params.gamma),
-                          attn_rx_s=attn.rx_s, map_rx_s=obs.map_rx_s)
+        return _Obstacles(
+            xs=obs.xs,
+            ys=obs.ys,
+            center=obs.center,
+            attn=m,
+            factor=attention_factor(m, self.params.gamma),
+            attn_rx_s=attn.rx_s,
+            map_rx_s=obs.map_rx_s,
+        )
 
     # -- the tick
 
@@ -456,11 +495,13 @@ class HapticsEngine:
         if obs is None or grid is None:
             return self._zero(mode, "no_map")
         status = "stale_map" if now_s - grid.rx_s > self.limits.occupancy_stale_s else "ok"
-        attn_ok = (obs.attn is not None
-                   and now_s - obs.attn_rx_s <= self.limits.attentiveness_stale_s)
+        attn_ok = (
+            obs.attn is not None and now_s - obs.attn_rx_s <= self.limits.attentiveness_stale_s
+        )
         factor = obs.factor if (mode == "amgpf" and attn_ok) else None
-        pair = forces(obs.xs, obs.ys, None, odom.xy, odom.vel, self.params, ws=self._ws,
-                      factor=factor)
+        pair = forces(
+            obs.xs, obs.ys, None, odom.xy, odom.vel, self.params, ws=self._ws, factor=factor
+        )
         gpf = world_to_robot(pair.gpf, odom.yaw)
         if mode == "lh":
             force = np.zeros(2)
@@ -468,14 +509,25 @@ class HapticsEngine:
             force = gpf
         else:
             force = world_to_robot(pair.amgpf, odom.yaw)
-        return HapticOutput(mode=mode, force=(float(force[0]), float(force[1])),
-                            force_gpf=(float(gpf[0]), float(gpf[1])), status=status,
-                            attentiveness_ok=attn_ok, n_obstacles=pair.n_obstacles)
+        return HapticOutput(
+            mode=mode,
+            force=(float(force[0]), float(force[1])),
+            force_gpf=(float(gpf[0]), float(gpf[1])),
+            status=status,
+            attentiveness_ok=attn_ok,
+            n_obstacles=pair.n_obstacles,
+        )
 
     @staticmethod
     def _zero(mode: str, status: str) -> HapticOutput:
-        return HapticOutput(mode=mode, force=(0.0, 0.0), force_gpf=(0.0, 0.0), status=status,
-                            attentiveness_ok=False, n_obstacles=0)
+        return HapticOutput(
+            mode=mode,
+            force=(0.0, 0.0),
+            force_gpf=(0.0, 0.0),
+            status=status,
+            attentiveness_ok=False,
+            n_obstacles=0,
+        )
 
 
 # ---------------------------------------------------------------- the step
@@ -484,8 +536,8 @@ class HapticsEngine:
 @dataclass(frozen=True)
 class OdometryOutcome:
     age_s: float
-    late: bool             # older than odom_stale_s (a backlog delivered after a cut)
-    error: str = ""        # non-empty: refused (non-finite values), the previous one is kept
+    late: bool  # older than odom_stale_s (a backlog delivered after a cut)
+    error: str = ""  # non-empty: refused (non-finite values), the previous one is kept
 
 
 class HapticsStep:
@@ -510,8 +562,9 @@ class HapticsStep:
     def set_mode(self, mode: str) -> None:
         self.engine.set_mode(mode)
 
-    def odometry(self, stamp_s: float, position, orientation, linear_velocity,
-                 now_s: float) -> OdometryOutcome:
+    def odometry(
+        self, stamp_s: float, position, orientation, linear_velocity, now_s: float
+    ) -> OdometryOutcome:
         """One odometry sample: its age judged by the source stamp (its effective receive
         time is ``now_s - age``), whether that is late, and the error if it was refused."""
         age = self.odom_lag.age(stamp_s, now_s)
@@ -525,8 +578,7 @@ class HapticsStep:
     def occupancy(self, data: np.ndarray, origin_xy, resolution_m: float, now_s: float) -> None:
         self.engine.update_occupancy(data, origin_xy, resolution_m, now_s)
 
-    def attentiveness(self, data: np.ndarray, origin_xy, resolution_m: float,
-                      now_s: float) -> None:
+    def attentiveness(self, data: np.ndarray, origin_xy, resolution_m: float, now_s: float) -> None:
         self.engine.update_attentiveness(data, origin_xy, resolution_m, now_s)
 
     def tick(self, now_s: float) -> HapticOutput:

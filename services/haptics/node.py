@@ -27,20 +27,19 @@ from common.runtime import Service
 from common.schema import AttentivenessMap, HapticModeCommand, OccupancyGrid, Odometry
 from services.haptics.core import HapticsStep
 
-
-CHANGES_KEPT = 32    # status changes kept for the config reply, with their wall time
+CHANGES_KEPT = 32  # status changes kept for the config reply, with their wall time
 
 
 class HapticsNode(Service):
     name = "haptics"
 
     def setup(self) -> None:
-        self.step = HapticsStep(self.cfg)   # the config section is the core's HapticsParams
+        self.step = HapticsStep(self.cfg)  # the config section is the core's HapticsParams
         self.engine = self.step.engine
-        self.periods = RingStats(1 << 17)      # loop periods, no allocation per tick
+        self.periods = RingStats(1 << 17)  # loop periods, no allocation per tick
         self._last_status = None
         self._last_attn_ok = None
-        self.status_changes: deque = deque(maxlen=CHANGES_KEPT)   # (wall s, new status)
+        self.status_changes: deque = deque(maxlen=CHANGES_KEPT)  # (wall s, new status)
         self.pub = self.publisher(self.keys.haptics_force)
         self.subscribe(self.keys.odom, self.on_odom)
         self.subscribe(self.keys.map_occupancy, self.on_occupancy)
@@ -58,23 +57,30 @@ class HapticsNode(Service):
     def on_odom(self, msg: Odometry, _sample) -> None:
         # Judge freshness by the source stamp too: a backlog delivered after a network
         # cut arrives now but is old (SourceLag); its effective receive time is then old.
-        out = self.step.odometry(msg.stamp, msg.position, msg.orientation,
-                                 msg.linear_velocity, time.monotonic())
+        out = self.step.odometry(
+            msg.stamp, msg.position, msg.orientation, msg.linear_velocity, time.monotonic()
+        )
         if out.late:
             self.count("odom_late")
         if out.error:
             self.reject(out.error, self.keys.odom)
 
     def on_occupancy(self, msg: OccupancyGrid, _sample) -> None:
-        self._engine_call(self.keys.map_occupancy, self.step.occupancy, msg.data, msg.origin,
-                          msg.resolution_m)
+        self._engine_call(
+            self.keys.map_occupancy, self.step.occupancy, msg.data, msg.origin, msg.resolution_m
+        )
 
     def on_attentiveness(self, msg: AttentivenessMap, _sample) -> None:
-        self._engine_call(self.keys.map_attentiveness, self.step.attentiveness, msg.data,
-                          msg.origin, msg.resolution_m)
+        self._engine_call(
+            self.keys.map_attentiveness,
+            self.step.attentiveness,
+            msg.data,
+            msg.origin,
+            msg.resolution_m,
+        )
 
     def on_mode(self, msg: HapticModeCommand, _sample) -> None:
-        mode = msg.mode    # a bad one (neither the message nor the text) was counted already
+        mode = msg.mode  # a bad one (neither the message nor the text) was counted already
         if mode != self.step.mode:
             self.log.info("mode %s -> %s", self.step.mode, mode)
         self.step.set_mode(mode)
@@ -96,8 +102,13 @@ class HapticsNode(Service):
             self.rlog.warning("tick", f"tick failed: {exc.__class__.__name__}: {exc}")
 
         # fell far behind (suspended?): resynchronise
-        run_fixed_rate(1.0 / self.cfg.rate_hz, tick, self.stop_event, on_error=failed,
-                       on_resync=lambda: self.count("loop_resync"))
+        run_fixed_rate(
+            1.0 / self.cfg.rate_hz,
+            tick,
+            self.stop_event,
+            on_error=failed,
+            on_resync=lambda: self.count("loop_resync"),
+        )
 
     def _tick(self, now: float) -> None:
         out = self.step.tick(now)
@@ -108,17 +119,27 @@ class HapticsNode(Service):
             self.status_changes.append((round(time.time(), 4), out.status))
         if out.attentiveness_ok != self._last_attn_ok:
             (self.log.info if out.attentiveness_ok else self.log.warning)(
-                "attentiveness %s", "in use" if out.attentiveness_ok
-                else "missing or stale: m = 0 (plain GPF)")
+                "attentiveness %s",
+                "in use" if out.attentiveness_ok else "missing or stale: m = 0 (plain GPF)",
+            )
             self._last_attn_ok = out.attentiveness_ok
-        self.pub.publish(mode=out.mode, force=out.force, status=out.status,
-                         attentiveness_ok=out.attentiveness_ok, n_obstacles=out.n_obstacles,
-                         force_gpf=out.force_gpf)
+        self.pub.publish(
+            mode=out.mode,
+            force=out.force,
+            status=out.status,
+            attentiveness_ok=out.attentiveness_ok,
+            n_obstacles=out.n_obstacles,
+            force_gpf=out.force_gpf,
+        )
 
     def extra_status(self) -> dict:
-        return {"mode": self.step.mode, "status": self._last_status,
-                "attentiveness_ok": self._last_attn_ok, "loop": loop_summary(self.periods),
-                "status_changes": [list(c) for c in self.status_changes]}
+        return {
+            "mode": self.step.mode,
+            "status": self._last_status,
+            "attentiveness_ok": self._last_attn_ok,
+            "loop": loop_summary(self.periods),
+            "status_changes": [list(c) for c in self.status_changes],
+        }
 
 
 def loop_summary(periods: RingStats) -> dict:

@@ -7,5 +7,10 @@ from common.runtime import run_service
 from services.mapper.node import MapperNode
 
 if __name__ == "__main__":
-    sys.exit(run_service(MapperNode, MapperConfig,
-                         description="visible cells with saliency and occupancy map (paper eq. 2)"))
+    sys.exit(
+        run_service(
+            MapperNode,
+            MapperConfig,
+            description="visible cells with saliency and occupancy map (paper eq. 2)",
+        )
+    )

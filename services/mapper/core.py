@@ -35,16 +35,13 @@ from typing import ClassVar
 import cv2
 import numpy as np
 
-from common.params import NON_NEGATIVE, POSITIVE, Int, Num, OneOf, Params, finite_number, param
 from common.geometry import quat_to_matrix, slerp  # noqa: F401 (slerp: tests use it here)
+from common.params import NON_NEGATIVE, POSITIVE, Int, Num, OneOf, Params, finite_number, param
 from services.mapper.tilegrid import TileGrid, window_to_cells
 
 
 def _base_T_camera() -> list[float]:
-    return [0.0, 0.0, 1.0, 0.08,
-            -1.0, 0.0, 0.0, 0.0,
-            0.0, -1.0, 0.0, 0.9,
-            0.0, 0.0, 0.0, 1.0]
+    return [0.0, 0.0, 1.0, 0.08, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0]
 
 
 @dataclass(frozen=True)
@@ -52,42 +49,56 @@ class MapperParams(Params):
     """The mapper's parameters; ``common.config.MapperConfig`` is this plus the node's own."""
 
     SECTION: ClassVar[str] = "mapper"
-    resolution_m: float = param(0.02, Num(0.002, 1.0))    # beta (paper: 2 cm)
-    min_height_m: float = param(0.0, Num())                # ground plane height, world frame
-    floor_tolerance_m: float = param(0.03, NON_NEGATIVE)   # +- band around it counted as floor
-    max_height_m: float = param(1.2, Num())                # robot height: points above discarded
-    min_range_m: float = param(0.05, POSITIVE)             # depth below this is no return
-    max_ray_m: float = param(9.0, POSITIVE)                # depth beyond this is ignored
-    max_rays: int = param(256, Int(0, 100_000))            # free-space rays traced per frame
+    resolution_m: float = param(0.02, Num(0.002, 1.0))  # beta (paper: 2 cm)
+    min_height_m: float = param(0.0, Num())  # ground plane height, world frame
+    floor_tolerance_m: float = param(0.03, NON_NEGATIVE)  # +- band around it counted as floor
+    max_height_m: float = param(1.2, Num())  # robot height: points above discarded
+    min_range_m: float = param(0.05, POSITIVE)  # depth below this is no return
+    max_ray_m: float = param(9.0, POSITIVE)  # depth beyond this is ignored
+    max_rays: int = param(256, Int(0, 100_000))  # free-space rays traced per frame
     log_odds_hit: float = param(0.85, Num())
     log_odds_miss: float = param(-0.4, Num())
     log_odds_min: float = param(-2.0, Num())
     log_odds_max: float = param(3.5, Num())
-    occupied_threshold: float = param(0.6, Num())          # log-odds >= this renders 100
-    free_threshold: float = param(-0.4, Num())             # log-odds <= this renders 0; else -1
+    occupied_threshold: float = param(0.6, Num())  # log-odds >= this renders 100
+    free_threshold: float = param(-0.4, Num())  # log-odds <= this renders 0; else -1
     base_T_camera: list[float] = param(factory=_base_T_camera)  # base->camera, row-major 4x4
-    odom_gap_max_s: float = param(0.1, POSITIVE)           # larger odometry gap: no pose
-    clock_jump_back_s: float = param(1.0, POSITIVE)        # a frame this far before the last
-                                                           # = clock reset (else out of order)
+    odom_gap_max_s: float = param(0.1, POSITIVE)  # larger odometry gap: no pose
+    clock_jump_back_s: float = param(1.0, POSITIVE)  # a frame this far before the last
+    # = clock reset (else out of order)
     occupancy_source: str = param("mapper", OneOf(("mapper", "external")))
-                                                           # external: a SLAM's map, none here
+    # external: a SLAM's map, none here
     occupancy_window_m: float = param(20.0, NON_NEGATIVE)  # published window side; 0 = whole
     max_query_cells: int = param(12_000_000, Int(1, 16_000_000))  # larger grids are refused
-    max_extent_m: float = param(2000.0, POSITIVE)          # largest side of the mapped area
+    max_extent_m: float = param(2000.0, POSITIVE)  # largest side of the mapped area
 
     def validate(self) -> None:
-        self.require(self.max_height_m > self.min_height_m + self.floor_tolerance_m,
-                     "max_height_m", "must exceed min_height_m + floor_tolerance_m")
+        self.require(
+            self.max_height_m > self.min_height_m + self.floor_tolerance_m,
+            "max_height_m",
+            "must exceed min_height_m + floor_tolerance_m",
+        )
         self.require(self.max_ray_m > self.min_range_m, "max_ray_m", "must exceed min_range_m")
-        self.require(len(self.base_T_camera) == 16
-                     and all(finite_number(v) for v in self.base_T_camera),
-                     "base_T_camera", "must be 16 finite numbers (row-major 4x4)")
-        self.require(self.log_odds_min < 0 < self.log_odds_max, "log_odds_min",
-                     "needs log_odds_min < 0 < log_odds_max")
-        self.require(self.log_odds_hit > 0 > self.log_odds_miss, "log_odds_hit",
-                     "needs log_odds_hit > 0 > log_odds_miss")
-        self.require(self.free_threshold < self.occupied_threshold, "free_threshold",
-                     "must be below occupied_threshold")
+        self.require(
+            len(self.base_T_camera) == 16 and all(finite_number(v) for v in self.base_T_camera),
+            "base_T_camera",
+            "must be 16 finite numbers (row-major 4x4)",
+        )
+        self.require(
+            self.log_odds_min < 0 < self.log_odds_max,
+            "log_odds_min",
+            "needs log_odds_min < 0 < log_odds_max",
+        )
+        self.require(
+            self.log_odds_hit > 0 > self.log_odds_miss,
+            "log_odds_hit",
+            "needs log_odds_hit > 0 > log_odds_miss",
+        )
+        self.require(
+            self.free_threshold < self.occupied_threshold,
+            "free_threshold",
+            "must be below occupied_threshold",
+        )
 
 
 # ---------------------------------------------------------------------- poses
@@ -127,8 +138,9 @@ class OdometryBuffer:
         self.max_gap_s = float(max_gap_s)
         self._buf: deque = deque(maxlen=capacity)
 
-    def add(self, stamp, position, orientation, linear_velocity=(0, 0, 0),
-            angular_velocity=(0, 0, 0)) -> None:
+    def add(
+        self, stamp, position, orientation, linear_velocity=(0, 0, 0), angular_velocity=(0, 0, 0)
+    ) -> None:
         stamp = float(stamp)
         if self._buf and stamp <= self._buf[-1][0]:
             if stamp == self._buf[-1][0]:
@@ -139,8 +151,15 @@ class OdometryBuffer:
             items.sort(key=lambda s: s[0])
             self._buf = deque(items, maxlen=self._buf.maxlen)
             return
-        self._buf.append((stamp, np.asarray(position, float), np.asarray(orientation, float),
-                          np.asarray(linear_velocity, float), np.asarray(angular_velocity, float)))
+        self._buf.append(
+            (
+                stamp,
+                np.asarray(position, float),
+                np.asarray(orientation, float),
+                np.asarray(linear_velocity, float),
+                np.asarray(angular_velocity, float),
+            )
+        )
 
     def __len__(self) -> int:
         return len(self._buf)
@@ -156,7 +175,7 @@ class OdometryBuffer:
                 return None
             p = np.asarray(last[1], float) + np.asarray(last[3], float) * dt
             yaw = float(np.asarray(last[4], float)[2]) * dt
-            dq = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))    # world-frame yaw
+            dq = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))  # world-frame yaw
             q = _quat_mul(dq, last[2])
             return pose_matrix(p, q)
         stamps = [s[0] for s in buf]
@@ -176,10 +195,14 @@ class OdometryBuffer:
 def _quat_mul(a, b) -> np.ndarray:
     aw, ax, ay, az = a
     bw, bx, by, bz = np.asarray(b, float)
-    return np.array([aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw])
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
 
 
 # ---------------------------------------------------------------------- joining
@@ -194,8 +217,9 @@ class SeqJoiner:
 
     def __init__(self, capacity: int, timeout_s: float):
         if capacity < 1 or not timeout_s > 0:
-            raise ValueError(f"SeqJoiner needs capacity >= 1 and timeout_s > 0 "
-                             f"(got {capacity}, {timeout_s})")
+            raise ValueError(
+                f"SeqJoiner needs capacity >= 1 and timeout_s > 0 (got {capacity}, {timeout_s})"
+            )
         self.capacity = int(capacity)
         self.timeout_s = float(timeout_s)
         self._side: tuple[OrderedDict, OrderedDict] = (OrderedDict(), OrderedDict())
@@ -243,11 +267,11 @@ class SeqJoiner:
 class Projection:
     """Result of one frame: the visible set and the occupancy evidence."""
 
-    cells: np.ndarray          # int32 (N, 2) global (i, j) of visible (obstacle) cells
-    saliency: np.ndarray       # float32 (N,) minimum saliency of each cell
+    cells: np.ndarray  # int32 (N, 2) global (i, j) of visible (obstacle) cells
+    saliency: np.ndarray  # float32 (N,) minimum saliency of each cell
     camera_xy: tuple[float, float]
-    touched: np.ndarray        # int64 (M, 2) cells with occupancy evidence
-    occupied: np.ndarray       # bool (M,) True: hit, False: free
+    touched: np.ndarray  # int64 (M, 2) cells with occupancy evidence
+    occupied: np.ndarray  # bool (M,) True: hit, False: free
     n_obstacle_points: int = 0
     n_floor_points: int = 0
 
@@ -286,8 +310,9 @@ class Reprojector:
         self._au = ((np.arange(W, dtype=np.float64) - cx) / fx).astype(np.float32)
         self._bv = ((np.arange(H, dtype=np.float64) - cy) / fy).astype(np.float32)
         self._buf = (np.empty((H, W), np.float32), np.empty((H, W), np.float32))
-        ratio = math.sqrt(1 + float(np.abs(self._au).max()) ** 2
-                          + float(np.abs(self._bv).max()) ** 2)
+        ratio = math.sqrt(
+            1 + float(np.abs(self._au).max()) ** 2 + float(np.abs(self._bv).max()) ** 2
+        )
         self._reach = int(math.ceil(self.p.max_ray_m * ratio / self.p.resolution_m)) + 2
         self._side = 2 * self._reach + 1
         n = self._side * self._side
@@ -299,8 +324,9 @@ class Reprojector:
         """Reproject one frame. ``ValueError`` on malformed input."""
         depth = np.asarray(depth)
         if depth.ndim != 2 or depth.size == 0 or depth.dtype.kind != "f":
-            raise ValueError(f"depth must be a non-empty float HxW image (got "
-                             f"{depth.dtype} {depth.shape})")
+            raise ValueError(
+                f"depth must be a non-empty float HxW image (got {depth.dtype} {depth.shape})"
+            )
         H, W = depth.shape
         T = check_transform(T_world_camera)
         sal = self._saliency_on_depth(saliency, H, W)
@@ -323,7 +349,7 @@ class Reprojector:
             return out
 
         zw = axis(2, 1.0, t[2], self._buf[0])
-        valid = (z >= p.min_range_m) & (z <= p.max_ray_m)   # NaN/inf/0 fail here
+        valid = (z >= p.min_range_m) & (z <= p.max_ray_m)  # NaN/inf/0 fail here
         g, tol = p.min_height_m, p.floor_tolerance_m
         obst = valid & (zw > g + tol) & (zw <= p.max_height_m)
         floor = valid & (zw >= g - tol) & (zw <= g + tol)
@@ -348,13 +374,13 @@ class Reprojector:
             hi_j = max(hi_j, min(int(lj.max()), self._side - 1))
         w, h = hi_i - lo_i + 1, hi_j - lo_j + 1
         keys = self._keys(li, lj, lo_i, lo_j, w, h)
-        ko, kf = keys[: len(oi)], keys[len(oi):]
+        ko, kf = keys[: len(oi)], keys[len(oi) :]
 
         # minimum saliency per cell (eq. text after (2)); one survivor per distinct key
         so = sal.ravel()[oi]
         np.minimum.at(self._min, ko, so)
         box = self._min[: w * h]
-        vis_keys = np.flatnonzero(box < np.inf)        # the box is small: a scan is cheap
+        vis_keys = np.flatnonzero(box < np.inf)  # the box is small: a scan is cheap
         vis_sal = box[vis_keys]
         box[vis_keys] = np.inf
 
@@ -377,8 +403,15 @@ class Reprojector:
         qj, qi = np.divmod(touched, w)
         tc[:, 0] = qi + (lo_i + off_i)
         tc[:, 1] = qj + (lo_j + off_j)
-        return Projection(cells, vis_sal.astype(np.float32), (float(t[0]), float(t[1])),
-                          tc, occupied, len(oi), len(fi))
+        return Projection(
+            cells,
+            vis_sal.astype(np.float32),
+            (float(t[0]), float(t[1])),
+            tc,
+            occupied,
+            len(oi),
+            len(fi),
+        )
 
     def _at(self, R, k: int, scale: float, shift: float, sel: np.ndarray, zs: np.ndarray):
         """Axis ``k`` of eq. (2), scaled, at the selected pixels only."""
@@ -402,8 +435,9 @@ class Reprojector:
         keys -= lo_i
         return keys
 
-    def _ray_keys(self, end_keys: np.ndarray, ci: float, cj: float, w: int, h: int,
-                  state: np.ndarray) -> np.ndarray:
+    def _ray_keys(
+        self, end_keys: np.ndarray, ci: float, cj: float, w: int, h: int, state: np.ndarray
+    ) -> np.ndarray:
         """Local keys of the cells crossed by rays from the camera to up to
         ``max_rays`` endpoint cells, one sample per cell step. A ray stops at the
         first cell occupied in this frame (``state == 2``), so rays to points seen
@@ -424,7 +458,7 @@ class Reprojector:
             return np.zeros(0, np.int32)
         first = np.cumsum(steps) - steps
         k = np.arange(total, dtype=np.float32)
-        k -= np.repeat(first.astype(np.float32), steps)      # sample index along its ray
+        k -= np.repeat(first.astype(np.float32), steps)  # sample index along its ray
         ri = np.repeat(di, steps)
         ri *= k
         ri += np.float32(ci)
@@ -434,16 +468,17 @@ class Reprojector:
         rk = self._keys(ri, rj, 0, 0, w, h)
         hit = state[rk] == 2
         seen = np.cumsum(hit, dtype=np.int32)
-        before = seen[first] - hit[first]                    # hits before each ray starts
-        free = seen == np.repeat(before, steps)              # no hit yet along this ray
+        before = seen[first] - hit[first]  # hits before each ray starts
+        free = seen == np.repeat(before, steps)  # no hit yet along this ray
         return rk[free]
 
     @staticmethod
     def _saliency_on_depth(saliency, H: int, W: int) -> np.ndarray:
         s = np.asarray(saliency)
         if s.ndim != 2 or s.size == 0 or s.dtype.kind != "f":
-            raise ValueError(f"saliency must be a non-empty float HxW map (got "
-                             f"{s.dtype} {s.shape})")
+            raise ValueError(
+                f"saliency must be a non-empty float HxW map (got {s.dtype} {s.shape})"
+            )
         lo, hi = float(s.min()), float(s.max())
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0 or hi > 1:
             raise ValueError(f"saliency must be finite and in [0, 1] (got [{lo}, {hi}])")
@@ -470,8 +505,9 @@ class OccupancyMap:
             return
         flat = self.grid.lookup(cells[:, 0], cells[:, 1], create=True)
         fl = self.grid.flat("l")
-        delta = np.where(occupied, np.float32(self.p.log_odds_hit),
-                         np.float32(self.p.log_odds_miss))
+        delta = np.where(
+            occupied, np.float32(self.p.log_odds_hit), np.float32(self.p.log_odds_miss)
+        )
         fl[flat] = np.clip(fl[flat] + delta, self.p.log_odds_min, self.p.log_odds_max)
 
     def log_odds_window(self, i0, j0, i1, j1) -> np.ndarray:
@@ -524,7 +560,7 @@ class OccupancyWindow:
 
     stamp: float
     bounds: tuple[int, int, int, int]
-    data: np.ndarray | None          # None when the window exceeds max_query_cells
+    data: np.ndarray | None  # None when the window exceeds max_query_cells
 
     @property
     def too_big(self) -> bool:
@@ -553,12 +589,19 @@ class MapperStep:
         self.last_stamp = 0.0
         self.mapped_any = False
 
-    def odometry(self, stamp: float, position, orientation, linear_velocity=(0, 0, 0),
-                 angular_velocity=(0, 0, 0)) -> None:
+    def odometry(
+        self,
+        stamp: float,
+        position,
+        orientation,
+        linear_velocity=(0, 0, 0),
+        angular_velocity=(0, 0, 0),
+    ) -> None:
         self.odom.add(stamp, position, orientation, linear_velocity, angular_velocity)
 
-    def frame(self, stamp: float, depth: np.ndarray, K, T_world_camera,
-              saliency: np.ndarray) -> FrameOutcome:
+    def frame(
+        self, stamp: float, depth: np.ndarray, K, T_world_camera, saliency: np.ndarray
+    ) -> FrameOutcome:
         """Map one frame; ``T_world_camera`` None: the pose comes from odometry."""
         reset = None
         if self.mapped_any and stamp < self.last_stamp:
@@ -569,8 +612,11 @@ class MapperStep:
         if T is None:
             T = self.odom.camera_pose_at(stamp)
             if T is None:
-                return FrameOutcome("no_pose", f"no odometry within {self.p.odom_gap_max_s} s "
-                                               f"of stamp {stamp:.3f}", reset)
+                return FrameOutcome(
+                    "no_pose",
+                    f"no odometry within {self.p.odom_gap_max_s} s of stamp {stamp:.3f}",
+                    reset,
+                )
         try:
             proj = self.reproj.project(depth, K, T, saliency)
         except ValueError as exc:
@@ -602,8 +648,7 @@ class MapperStep:
         side = self.p.occupancy_window_m
         if side > 0:
             x, y = self.camera_xy
-            b = self.bounds_for("window", (x - side / 2, y - side / 2, x + side / 2,
-                                           y + side / 2))
+            b = self.bounds_for("window", (x - side / 2, y - side / 2, x + side / 2, y + side / 2))
         else:
             b = self.bounds_for("whole")
         if (b[2] - b[0]) * (b[3] - b[1]) > self.p.max_query_cells:

@@ -30,8 +30,8 @@ import time
 import numpy as np
 
 from common.config import MapperConfig
-from common.runtime import Service
 from common.mapquery import MapQuery
+from common.runtime import Service
 from common.schema import Odometry, RgbdFrame, SaliencyMap
 from services.mapper.core import MapperStep, SeqJoiner
 
@@ -43,10 +43,10 @@ class MapperNode(Service):
 
     def __init__(self, cfg: MapperConfig, runtime=None):
         super().__init__(cfg, runtime)
-        self.step = MapperStep(cfg)          # the config section is the core's MapperParams
+        self.step = MapperStep(cfg)  # the config section is the core's MapperParams
         self.occ = self.step.occ
         self.joiner = SeqJoiner(cfg.join_buffer, cfg.join_timeout_s)
-        self.lock = threading.Lock()        # joiner, step (odometry buffer, maps)
+        self.lock = threading.Lock()  # joiner, step (odometry buffer, maps)
 
     def setup(self) -> None:
         self.pub_visible = self.publisher(self.keys.map_visible)
@@ -57,29 +57,42 @@ class MapperNode(Service):
         self.subscribe(self.keys.camera_rgbd, self.on_frame)
         self.every(min(0.1, self.cfg.join_timeout_s / 2), self.expire, name="mapper:expire")
         if self.external_occupancy:
-            self.log.info("occupancy_source external: visible cells only; map/occupancy "
-                          "comes from the SLAM system")
+            self.log.info(
+                "occupancy_source external: visible cells only; map/occupancy "
+                "comes from the SLAM system"
+            )
             return
         self.pub_occ = self.publisher(self.keys.map_occupancy)
-        self.map_queryable(self.keys.map_occupancy, self.cfg.resolution_m,
-                           self.cfg.max_query_cells, self.lock, self._query_bounds,
-                           self._render)
+        self.map_queryable(
+            self.keys.map_occupancy,
+            self.cfg.resolution_m,
+            self.cfg.max_query_cells,
+            self.lock,
+            self._query_bounds,
+            self._render,
+        )
         self.every(self.cfg.occupancy_period_s, self.publish_occupancy, name="mapper:occupancy")
 
     def extra_status(self) -> dict:
         with self.lock:
-            return {"map": {"tiles": self.occ.grid.n_tiles, "camera_xy": self.step.camera_xy,
-                            "join_pending": self.joiner.pending()}}
+            return {
+                "map": {
+                    "tiles": self.occ.grid.n_tiles,
+                    "camera_xy": self.step.camera_xy,
+                    "join_pending": self.joiner.pending(),
+                }
+            }
 
     # ------------------------------------------------------------------ inputs
 
     def on_odom(self, msg: Odometry, _sample) -> None:
         with self.lock:
-            self.step.odometry(msg.stamp, msg.position, msg.orientation, msg.linear_velocity,
-                               msg.angular_velocity)
+            self.step.odometry(
+                msg.stamp, msg.position, msg.orientation, msg.linear_velocity, msg.angular_velocity
+            )
 
     def on_frame(self, msg: RgbdFrame, _sample) -> None:
-        item = (msg.stamp, msg.depth, msg.K, msg.T_world_camera)   # the RGB is not needed
+        item = (msg.stamp, msg.depth, msg.K, msg.T_world_camera)  # the RGB is not needed
         with self.lock:
             pair = self.joiner.add_frame(msg.seq, item, time.monotonic())
         if pair is not None:
@@ -100,9 +113,12 @@ class MapperNode(Service):
             evicted, self.joiner.evicted = self.joiner.evicted, 0
         if frames:
             self.count("dropped_no_saliency", len(frames))
-            self.rlog.warning("join", f"dropped {len(frames)} frame(s) whose saliency did not "
-                                      f"arrive within {self.cfg.join_timeout_s} s "
-                                      f"(last seq {frames[-1]})")
+            self.rlog.warning(
+                "join",
+                f"dropped {len(frames)} frame(s) whose saliency did not "
+                f"arrive within {self.cfg.join_timeout_s} s "
+                f"(last seq {frames[-1]})",
+            )
         if sals:
             self.count("dropped_saliency_without_frame", len(sals))
         if evicted:
@@ -115,17 +131,23 @@ class MapperNode(Service):
         with self.lock:
             out = self.step.frame(stamp, depth, K, T, saliency)
             if out.clock_reset_s is not None:
-                self.count("clock_resets")          # e.g. a restarted simulator
-                self.log.warning("source clock jumped back %.3f s (frame %d)",
-                                 out.clock_reset_s, seq)
+                self.count("clock_resets")  # e.g. a restarted simulator
+                self.log.warning(
+                    "source clock jumped back %.3f s (frame %d)", out.clock_reset_s, seq
+                )
             proj = out.projection
             if proj is not None:
                 # published under the lock so that VisibleCells leave in stamp order
-                self.pub_visible.publish(stamp=stamp, seq=seq, resolution_m=self.cfg.resolution_m,
-                                         cells=proj.cells, saliency=proj.saliency,
-                                         camera_xy=proj.camera_xy)
+                self.pub_visible.publish(
+                    stamp=stamp,
+                    seq=seq,
+                    resolution_m=self.cfg.resolution_m,
+                    cells=proj.cells,
+                    saliency=proj.saliency,
+                    camera_xy=proj.camera_xy,
+                )
         if out.result == "out_of_order":
-            self.count("dropped_out_of_order")      # memory would reject it as stale
+            self.count("dropped_out_of_order")  # memory would reject it as stale
         elif out.result == "no_pose":
             self.count("dropped_no_pose")
             self.rlog.warning("pose", f"dropped frame {seq}: {out.error}")
@@ -145,13 +167,15 @@ class MapperNode(Service):
         if win is None:
             return
         if win.too_big:
-            self.rlog.warning("occ_size", "occupancy map exceeds max_query_cells; "
-                                          "set occupancy_window_m")
+            self.rlog.warning(
+                "occ_size", "occupancy map exceeds max_query_cells; set occupancy_window_m"
+            )
             return
         b = win.bounds
         res = self.cfg.resolution_m
-        self.pub_occ.publish(stamp=win.stamp, resolution_m=res, origin=(b[0] * res, b[1] * res),
-                             data=win.data)
+        self.pub_occ.publish(
+            stamp=win.stamp, resolution_m=res, origin=(b[0] * res, b[1] * res), data=win.data
+        )
 
     def _query_bounds(self, q: MapQuery) -> tuple[int, int, int, int]:
         return self._bounds_for(q.kind, q.window, q.point)

@@ -21,7 +21,7 @@ def reproject(depth, K, T_world_camera) -> tuple[np.ndarray, np.ndarray]:
     z = depth.astype(np.float64).ravel()
     ok = np.isfinite(z) & (z > 0)
     uu, vv, zz = u.ravel()[ok], v.ravel()[ok], z[ok]
-    cam = np.stack([(uu - cx) * zz / fx, (vv - cy) * zz / fy, zz])      # diag(z/f) [u-c]
+    cam = np.stack([(uu - cx) * zz / fx, (vv - cy) * zz / fy, zz])  # diag(z/f) [u-c]
     R, t = T_world_camera[:3, :3], T_world_camera[:3, 3]
     pts = (R @ cam).T + t
     return pts, np.flatnonzero(ok)
@@ -39,12 +39,11 @@ def visible_cells(depth, K, T_world_camera, saliency, p: MapperParams) -> dict:
     pts, idx = pts[keep], idx[keep]
     cells = np.floor(pts[:, :2] / p.resolution_m).astype(np.int64)
     sal = saliency.ravel()[idx]
-    order = np.lexsort((sal, cells[:, 1], cells[:, 0]))   # by cell, then saliency
+    order = np.lexsort((sal, cells[:, 1], cells[:, 0]))  # by cell, then saliency
     cells, sal = cells[order], sal[order]
     first = np.ones(len(cells), bool)
     first[1:] = np.any(cells[1:] != cells[:-1], axis=1)
-    return {(int(i), int(j)): float(s) for (i, j), s in zip(cells[first], sal[first],
-                                                                        strict=True)}
+    return {(int(i), int(j)): float(s) for (i, j), s in zip(cells[first], sal[first], strict=True)}
 
 
 def floor_cells(depth, K, T_world_camera, p: MapperParams) -> set:

@@ -29,9 +29,9 @@ def look_at(camera_xyz, yaw_rad: float, pitch_down_rad: float = 0.0) -> np.ndarr
     left = np.array([-sy, cy, 0.0])
     up = np.cross(fwd, left)
     T = np.eye(4)
-    T[:3, 0] = -left      # camera x: right
-    T[:3, 1] = -up        # camera y: down
-    T[:3, 2] = fwd        # camera z: forward
+    T[:3, 0] = -left  # camera x: right
+    T[:3, 1] = -up  # camera y: down
+    T[:3, 2] = fwd  # camera z: forward
     T[:3, 3] = camera_xyz
     return T
 
@@ -41,18 +41,25 @@ def intrinsics(width: int, height: int, hfov_deg: float = 70.0):
     return (float(fx), float(fx), (width - 1) / 2, (height - 1) / 2)
 
 
-def render(boxes, T_world_camera, K, width: int, height: int,
-           floor_saliency: float = 0.1, max_range_m: float = 20.0):
+def render(
+    boxes,
+    T_world_camera,
+    K,
+    width: int,
+    height: int,
+    floor_saliency: float = 0.1,
+    max_range_m: float = 20.0,
+):
     """Depth (float32 HxW) and saliency (float32 HxW) of the scene."""
     fx, fy, cx, cy = K
     u, v = np.meshgrid(np.arange(width), np.arange(height))
     d_cam = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones_like(u, float)], -1)
     R, o = T_world_camera[:3, :3], T_world_camera[:3, 3]
-    d = d_cam @ R.T                                   # world direction with camera-z = 1
+    d = d_cam @ R.T  # world direction with camera-z = 1
     best = np.full((height, width), np.inf)
     sal = np.zeros((height, width), np.float32)
     with np.errstate(divide="ignore", invalid="ignore"):
-        tf = -o[2] / d[..., 2]                        # floor z = 0
+        tf = -o[2] / d[..., 2]  # floor z = 0
         hit = (tf > 0) & np.isfinite(tf)
         best[hit] = tf[hit]
         sal[hit] = floor_saliency
@@ -73,5 +80,9 @@ def render(boxes, T_world_camera, K, width: int, height: int,
 def room(size_m: float = 8.0, wall_h: float = 2.0, thickness: float = 0.1):
     """Four walls around ``[0, size]^2``."""
     s, t = size_m, thickness
-    return [Box((-t, -t, 0), (s + t, 0, wall_h), 0.3), Box((-t, s, 0), (s + t, s + t, wall_h), 0.3),
-            Box((-t, 0, 0), (0, s, wall_h), 0.3), Box((s, 0, 0), (s + t, s, wall_h), 0.3)]
+    return [
+        Box((-t, -t, 0), (s + t, 0, wall_h), 0.3),
+        Box((-t, s, 0), (s + t, s + t, wall_h), 0.3),
+        Box((-t, 0, 0), (0, s, wall_h), 0.3),
+        Box((s, 0, 0), (s + t, s, wall_h), 0.3),
+    ]

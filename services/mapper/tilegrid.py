@@ -35,8 +35,12 @@ class TileGrid:
     a cell that was never written (also what new tiles start with).
     """
 
-    def __init__(self, fields: dict[str, tuple[np.dtype, float]], tile_shift: int = 5,
-                 max_dir_side: int = 65536):
+    def __init__(
+        self,
+        fields: dict[str, tuple[np.dtype, float]],
+        tile_shift: int = 5,
+        max_dir_side: int = 65536,
+    ):
         if not 2 <= int(tile_shift) <= 10:
             raise ValueError(f"tile_shift must be in [2, 10] (got {tile_shift})")
         if not fields:
@@ -47,10 +51,12 @@ class TileGrid:
         self.fields = {k: (np.dtype(dt), fill) for k, (dt, fill) in fields.items()}
         self._n = 0
         cap = 16
-        self._pools = {k: np.full((cap, self.tile, self.tile), fill, dtype=dt)
-                       for k, (dt, fill) in self.fields.items()}
-        self._keys = np.zeros((cap, 2), dtype=np.int64)     # (ti, tj) of each tile id
-        self._dir = np.full((0, 0), -1, dtype=np.int32)     # [tj - tj0, ti - ti0]
+        self._pools = {
+            k: np.full((cap, self.tile, self.tile), fill, dtype=dt)
+            for k, (dt, fill) in self.fields.items()
+        }
+        self._keys = np.zeros((cap, 2), dtype=np.int64)  # (ti, tj) of each tile id
+        self._dir = np.full((0, 0), -1, dtype=np.int32)  # [tj - tj0, ti - ti0]
         self._ti0 = 0
         self._tj0 = 0
 
@@ -83,8 +89,12 @@ class TileGrid:
             return None
         k = self._keys[: self._n]
         t = self.tile
-        return (int(k[:, 0].min()) * t, int(k[:, 1].min()) * t,
-                (int(k[:, 0].max()) + 1) * t, (int(k[:, 1].max()) + 1) * t)
+        return (
+            int(k[:, 0].min()) * t,
+            int(k[:, 1].min()) * t,
+            (int(k[:, 0].max()) + 1) * t,
+            (int(k[:, 1].max()) + 1) * t,
+        )
 
     # ------------------------------------------------------------------ lookup
 
@@ -129,7 +139,7 @@ class TileGrid:
     def _tile_ids(self, ti: np.ndarray, tj: np.ndarray) -> np.ndarray:
         """Directory entries of tiles inside the directory (1-D gather)."""
         nj, ni = self._dir.shape
-        big = ni * nj >= 2 ** 31
+        big = ni * nj >= 2**31
         rj = (tj - self._tj0).astype(np.int64) if big else tj - self._tj0
         rj *= ni
         rj += ti - self._ti0
@@ -149,8 +159,9 @@ class TileGrid:
         a_i, b_i = max(ti_lo, self._ti0), min(ti_hi + 1, self._ti0 + ni)
         a_j, b_j = max(tj_lo, self._tj0), min(tj_hi + 1, self._tj0 + nj)
         if a_i < b_i and a_j < b_j:
-            out[a_j - tj_lo: b_j - tj_lo, a_i - ti_lo: b_i - ti_lo] = \
-                self._dir[a_j - self._tj0: b_j - self._tj0, a_i - self._ti0: b_i - self._ti0]
+            out[a_j - tj_lo : b_j - tj_lo, a_i - ti_lo : b_i - ti_lo] = self._dir[
+                a_j - self._tj0 : b_j - self._tj0, a_i - self._ti0 : b_i - self._ti0
+            ]
         return out, ti_lo, tj_lo
 
     def dense(self, i0: int, j0: int, i1: int, j1: int, fill, dtype, values) -> np.ndarray:
@@ -172,7 +183,7 @@ class TileGrid:
         full = blocks.transpose(0, 2, 1, 3).reshape(ntj * t, nti * t)
         r0 = j0 - tj_lo * t
         c0 = i0 - ti_lo * t
-        return np.ascontiguousarray(full[r0: r0 + (j1 - j0), c0: c0 + (i1 - i0)])
+        return np.ascontiguousarray(full[r0 : r0 + (j1 - j0), c0 : c0 + (i1 - i0)])
 
     # ------------------------------------------------------------------ state
 
@@ -198,10 +209,15 @@ class TileGrid:
             raise ValueError("duplicate tile keys")
         fresh = TileGrid(dict(self.fields), self.shift, self.max_dir_side)
         if n:
-            fresh._cover(int(keys[:, 0].min()), int(keys[:, 1].min()),
-                         int(keys[:, 0].max()), int(keys[:, 1].max()))
-            fresh._allocate(keys[:, 0].astype(np.int64), keys[:, 1].astype(np.int64),
-                            keep_order=True)
+            fresh._cover(
+                int(keys[:, 0].min()),
+                int(keys[:, 1].min()),
+                int(keys[:, 0].max()),
+                int(keys[:, 1].max()),
+            )
+            fresh._allocate(
+                keys[:, 0].astype(np.int64), keys[:, 1].astype(np.int64), keep_order=True
+            )
             for k, p in pools.items():
                 fresh._pools[k][:n] = p
         self.__dict__.update(fresh.__dict__)
@@ -210,8 +226,14 @@ class TileGrid:
 
     def _cover(self, ti_min: int, tj_min: int, ti_max: int, tj_max: int) -> None:
         nj, ni = self._dir.shape
-        if (ni and nj and ti_min >= self._ti0 and tj_min >= self._tj0
-                and ti_max < self._ti0 + ni and tj_max < self._tj0 + nj):
+        if (
+            ni
+            and nj
+            and ti_min >= self._ti0
+            and tj_min >= self._tj0
+            and ti_max < self._ti0 + ni
+            and tj_max < self._tj0 + nj
+        ):
             return
         if ni == 0 or nj == 0:
             lo_i, lo_j, hi_i, hi_j = ti_min - 2, tj_min - 2, ti_max + 3, tj_max + 3
@@ -233,12 +255,15 @@ class TileGrid:
                 lo_i, lo_j, hi_i, hi_j = ti_min, tj_min, ti_max + 1, tj_max + 1
             if hi_i - lo_i > self.max_dir_side or hi_j - lo_j > self.max_dir_side:
                 side = max(hi_i - lo_i, hi_j - lo_j) * self.tile
-                raise ValueError(f"cells would span {side} cells, more than the limit of "
-                                 f"{self.max_dir_side * self.tile} cells per side")
+                raise ValueError(
+                    f"cells would span {side} cells, more than the limit of "
+                    f"{self.max_dir_side * self.tile} cells per side"
+                )
         new = np.full((hi_j - lo_j, hi_i - lo_i), -1, dtype=np.int32)
         if ni and nj:
-            new[self._tj0 - lo_j: self._tj0 - lo_j + nj,
-                self._ti0 - lo_i: self._ti0 - lo_i + ni] = self._dir
+            new[
+                self._tj0 - lo_j : self._tj0 - lo_j + nj, self._ti0 - lo_i : self._ti0 - lo_i + ni
+            ] = self._dir
         self._dir, self._ti0, self._tj0 = new, lo_i, lo_j
 
     def _allocate(self, ti: np.ndarray, tj: np.ndarray, keep_order: bool = False) -> None:
@@ -258,7 +283,7 @@ class TileGrid:
             keys[: self._n] = self._keys[: self._n]
             self._keys = keys
         ids = np.arange(self._n, need, dtype=np.int32)
-        self._keys[self._n: need] = pairs
+        self._keys[self._n : need] = pairs
         self._dir[pairs[:, 1] - self._tj0, pairs[:, 0] - self._ti0] = ids
         self._n = need
 

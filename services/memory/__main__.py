@@ -7,5 +7,10 @@ from common.runtime import run_service
 from services.memory.node import MemoryNode
 
 if __name__ == "__main__":
-    sys.exit(run_service(MemoryNode, MemoryConfig,
-                         description="TBRS attentiveness memory (paper eqs. 3-5) over Zenoh"))
+    sys.exit(
+        run_service(
+            MemoryNode,
+            MemoryConfig,
+            description="TBRS attentiveness memory (paper eqs. 3-5) over Zenoh",
+        )
+    )

@@ -71,18 +71,18 @@ class MemoryParams(Params):
     """The memory's parameters; ``common.config.MemoryConfig`` is this plus the node's own."""
 
     SECTION: ClassVar[str] = "memory"
-    encoding_scale: float = param(50.0, NON_NEGATIVE)   # c (paper: 50), per step_s
-    decay_rate: float = param(0.04, UNIT)               # D (paper: 0.04), per step_s
-    step_s: float = param(0.1, POSITIVE)                # the paper's step (10 Hz)
-    max_encode_dt_s: float = param(0.5, POSITIVE)       # cap on one update's encoding interval
+    encoding_scale: float = param(50.0, NON_NEGATIVE)  # c (paper: 50), per step_s
+    decay_rate: float = param(0.04, UNIT)  # D (paper: 0.04), per step_s
+    step_s: float = param(0.1, POSITIVE)  # the paper's step (10 Hz)
+    max_encode_dt_s: float = param(0.5, POSITIVE)  # cap on one update's encoding interval
     resolution_m: float = param(0.02, Num(0.002, 1.0))  # beta; VisibleCells of another are rejected
     max_cells_per_update: int = param(4_000_000, Int(1, 2**31))
-    max_extent_m: float = param(2000.0, POSITIVE)       # largest side of the explored area
-    window_m: float = param(8.0, POSITIVE)              # side of the published window
-    clock_jump_back_s: float = param(1.0, POSITIVE)     # a stamp this far before map time
-                                                        # = source clock reset (rebase)
+    max_extent_m: float = param(2000.0, POSITIVE)  # largest side of the explored area
+    window_m: float = param(8.0, POSITIVE)  # side of the published window
+    clock_jump_back_s: float = param(1.0, POSITIVE)  # a stamp this far before map time
+    # = source clock reset (rebase)
     position_source: str = param("auto", OneOf(("auto", "visible", "odom")))
-                                                        # robot position: camera_xy, odom, auto
+    # robot position: camera_xy, odom, auto
 
     @property
     def log_keep(self) -> float:
@@ -105,8 +105,9 @@ def check_update(cells, saliency, params: MemoryParams) -> tuple[np.ndarray, np.
     if saliency.ndim != 1 or len(saliency) != len(cells):
         raise ValueError(f"saliency must have shape ({len(cells)},) (got {saliency.shape})")
     if len(cells) > params.max_cells_per_update:
-        raise ValueError(f"{len(cells)} cells exceed max_cells_per_update "
-                         f"{params.max_cells_per_update}")
+        raise ValueError(
+            f"{len(cells)} cells exceed max_cells_per_update {params.max_cells_per_update}"
+        )
     if len(cells) and not np.issubdtype(saliency.dtype, np.number):
         raise ValueError(f"saliency must be numeric (got {saliency.dtype})")
     s = saliency.astype(np.float64, copy=False)
@@ -154,8 +155,11 @@ class AttentivenessMemory:
     def __init__(self, params: MemoryParams | None = None, tile_shift: int = 5):
         self.p = params or MemoryParams()
         max_tiles = int(self.p.max_extent_m / (self.p.resolution_m * (1 << tile_shift))) + 1
-        self.grid = TileGrid({"m": (np.float32, 0.0), "t": (np.float64, _NEVER)},
-                             tile_shift=tile_shift, max_dir_side=max_tiles)
+        self.grid = TileGrid(
+            {"m": (np.float32, 0.0), "t": (np.float64, _NEVER)},
+            tile_shift=tile_shift,
+            max_dir_side=max_tiles,
+        )
         self.t_map: float | None = None
         self.n_updates = 0
 
@@ -191,15 +195,15 @@ class AttentivenessMemory:
         if p.decay_rate >= 1.0:
             m = np.where(t_prev > tu, 0.0, m).astype(np.float32)
         elif p.decay_rate > 0.0:
-            factor = (t_prev - tu) * (math.log1p(-p.decay_rate) / p.step_s)   # float64
+            factor = (t_prev - tu) * (math.log1p(-p.decay_rate) / p.step_s)  # float64
             m = m * np.exp(factor.astype(np.float32))
         steps = min(dt, p.max_encode_dt_s) / p.step_s
         total = float(s.sum())
         if steps <= 0.0 or total <= 0.0 or p.encoding_scale == 0.0:
-            return m                                        # r = 0: unchanged (eq. 4)
-        a = s * (p.encoding_scale / total)                  # r c, eq. (3) folded in
+            return m  # r = 0: unchanged (eq. 4)
+        a = s * (p.encoding_scale / total)  # r c, eq. (3) folded in
         np.minimum(a, 1.0, out=a)
-        with np.errstate(divide="ignore"):                  # a = 1: log 0 = -inf -> keep 0
+        with np.errstate(divide="ignore"):  # a = 1: log 0 = -inf -> keep 0
             keep = np.exp(np.log1p(-a) * steps)
         return 1.0 - (1.0 - m) * keep
 
@@ -245,7 +249,7 @@ class AttentivenessMemory:
             m = pool_m[tids]
             if self.p.decay_rate == 0.0:
                 return m
-            elapsed = (t_map - pool_t[tids]).astype(np.float32)   # >= 0; never-seen: inf
+            elapsed = (t_map - pool_t[tids]).astype(np.float32)  # >= 0; never-seen: inf
             elapsed *= log_keep
             np.exp(elapsed, out=elapsed)
             elapsed *= m
@@ -273,8 +277,15 @@ class AttentivenessMemory:
     def export_state(self) -> dict[str, np.ndarray]:
         """Copies of everything a snapshot holds (cheap enough to take under a lock)."""
         state = self.grid.export()
-        state["meta"] = np.array([SNAPSHOT_VERSION, self.p.resolution_m, self.grid.shift,
-                                  np.nan if self.t_map is None else self.t_map], dtype=np.float64)
+        state["meta"] = np.array(
+            [
+                SNAPSHOT_VERSION,
+                self.p.resolution_m,
+                self.grid.shift,
+                np.nan if self.t_map is None else self.t_map,
+            ],
+            dtype=np.float64,
+        )
         state["format"] = np.array(SNAPSHOT_FORMAT)
         return state
 
@@ -297,11 +308,14 @@ class AttentivenessMemory:
         if fmt != SNAPSHOT_FORMAT or meta.shape != (4,):
             raise SnapshotError(f"{path}: not an attentiveness snapshot")
         if int(meta[0]) != SNAPSHOT_VERSION:
-            raise SnapshotError(f"{path}: snapshot version {meta[0]:g}, "
-                                f"expected {SNAPSHOT_VERSION}")
+            raise SnapshotError(
+                f"{path}: snapshot version {meta[0]:g}, expected {SNAPSHOT_VERSION}"
+            )
         if abs(meta[1] - self.p.resolution_m) > 1e-12 or int(meta[2]) != self.grid.shift:
-            raise SnapshotError(f"{path}: resolution {meta[1]:g} m / tile shift {meta[2]:g} "
-                                f"do not match {self.p.resolution_m:g} m / {self.grid.shift}")
+            raise SnapshotError(
+                f"{path}: resolution {meta[1]:g} m / tile shift {meta[2]:g} "
+                f"do not match {self.p.resolution_m:g} m / {self.grid.shift}"
+            )
         if m.dtype != np.float32 or t.dtype != np.float64:
             raise SnapshotError(f"{path}: wrong field dtypes {m.dtype}, {t.dtype}")
         if m.size and (not np.isfinite(m).all() or m.min() < 0 or m.max() > 1):
@@ -367,13 +381,15 @@ class MemoryStep:
         self.robot_xy: tuple[float, float] | None = None
         self.odom_xy: tuple[float, float] | None = None
 
-    def visible(self, stamp: float, cells, saliency, resolution_m: float,
-                camera_xy=None) -> VisibleOutcome:
+    def visible(
+        self, stamp: float, cells, saliency, resolution_m: float, camera_xy=None
+    ) -> VisibleOutcome:
         """One VisibleCells message (already decoded)."""
         p = self.p
         if abs(resolution_m - p.resolution_m) > 1e-9:
-            return VisibleOutcome("rejected", f"resolution {resolution_m} m, expected "
-                                              f"{p.resolution_m} m")
+            return VisibleOutcome(
+                "rejected", f"resolution {resolution_m} m, expected {p.resolution_m} m"
+            )
         reset = None
         t_map = self.mem.t_map
         if t_map is not None and stamp < t_map - p.clock_jump_back_s:
@@ -406,4 +422,3 @@ class MemoryStep:
         half = self.p.window_m / 2
         origin, data = self.mem.window(x - half, y - half, x + half, y + half)
         return self.mem.t_map, origin, data
-

@@ -25,8 +25,8 @@ import threading
 import time
 
 from common.config import MemoryConfig
-from common.runtime import Service
 from common.mapquery import MapQuery
+from common.runtime import Service
 from common.schema import Odometry, VisibleCells
 from services.mapper.tilegrid import window_to_cells
 from services.memory.core import MemoryStep, SnapshotError, write_snapshot
@@ -39,7 +39,7 @@ class MemoryNode(Service):
 
     def __init__(self, cfg: MemoryConfig, runtime=None):
         super().__init__(cfg, runtime)
-        self.step = MemoryStep(cfg)         # the config section is the core's MemoryParams
+        self.step = MemoryStep(cfg)  # the config section is the core's MemoryParams
         self.mem = self.step.mem
         self.lock = threading.Lock()
         self._snap_lock = threading.Lock()
@@ -52,9 +52,14 @@ class MemoryNode(Service):
         self.pub = self.publisher(self.keys.map_attentiveness)
         self.subscribe(self.keys.map_visible, self.on_visible)
         self.subscribe(self.keys.odom, self.on_odom)
-        self.map_queryable(self.keys.map_attentiveness, self.cfg.resolution_m,
-                           self.cfg.max_query_cells, self.lock, self._query_bounds,
-                           self._render)
+        self.map_queryable(
+            self.keys.map_attentiveness,
+            self.cfg.resolution_m,
+            self.cfg.max_query_cells,
+            self.lock,
+            self._query_bounds,
+            self._render,
+        )
         self.every(self.cfg.publish_period_s, self.publish_window, name="memory:publish")
         if self.cfg.snapshot_path:
             self.every(self.cfg.snapshot_period_s, self.snapshot, name="memory:snapshot")
@@ -65,21 +70,31 @@ class MemoryNode(Service):
 
     def extra_status(self) -> dict:
         with self.lock:
-            return {"map": {"t_map": self.mem.t_map, "tiles": self.mem.n_tiles,
-                            "updates": self.mem.n_updates, "robot_xy": self.step.robot_xy}}
+            return {
+                "map": {
+                    "t_map": self.mem.t_map,
+                    "tiles": self.mem.n_tiles,
+                    "updates": self.mem.n_updates,
+                    "robot_xy": self.step.robot_xy,
+                }
+            }
 
     # ------------------------------------------------------------------ inputs
 
     def on_visible(self, msg: VisibleCells, _sample) -> None:
         with self.lock:
-            out = self.step.visible(msg.stamp, msg.cells, msg.saliency, msg.resolution_m,
-                                    msg.camera_xy)
+            out = self.step.visible(
+                msg.stamp, msg.cells, msg.saliency, msg.resolution_m, msg.camera_xy
+            )
             if out.result == "updated":
                 self._dirty = True
         if out.clock_reset is not None:
-            self.log.warning("source clock jumped back %.3f s (stamp %.3f, map time %.3f): "
-                             "rebasing map time", out.clock_reset - msg.stamp, msg.stamp,
-                             out.clock_reset)
+            self.log.warning(
+                "source clock jumped back %.3f s (stamp %.3f, map time %.3f): rebasing map time",
+                out.clock_reset - msg.stamp,
+                msg.stamp,
+                out.clock_reset,
+            )
             self.count("clock_resets")
         if out.result == "stale":
             self.count("stale_updates")
@@ -101,8 +116,7 @@ class MemoryNode(Service):
         if win is None:
             return
         stamp, origin, data = win
-        self.pub.publish(stamp=stamp, resolution_m=self.cfg.resolution_m, origin=origin,
-                         data=data)
+        self.pub.publish(stamp=stamp, resolution_m=self.cfg.resolution_m, origin=origin, data=data)
 
     def _query_bounds(self, q: MapQuery) -> tuple[int, int, int, int]:
         if q.kind == "whole":
@@ -114,7 +128,7 @@ class MemoryNode(Service):
         return i0, j0, i0 + 1, j0 + 1
 
     def _render(self, i0: int, j0: int, i1: int, j1: int):
-        return self.mem.window_cells(i0, j0, i1, j1), self.mem.t_map   # None: nothing seen
+        return self.mem.window_cells(i0, j0, i1, j1), self.mem.t_map  # None: nothing seen
 
     # ------------------------------------------------------------------ snapshots
 
@@ -132,11 +146,12 @@ class MemoryNode(Service):
             self.log.error("ignoring snapshot: %s", exc)
             return
         self.count("snapshot_restored_tiles", self.mem.n_tiles)
-        self.log.info("restored %d tiles from %s (map time %s)", self.mem.n_tiles, path,
-                      self.mem.t_map)
+        self.log.info(
+            "restored %d tiles from %s (map time %s)", self.mem.n_tiles, path, self.mem.t_map
+        )
 
     def snapshot(self, force: bool = False) -> None:
-        with self._snap_lock:           # one writer at a time; the map lock only for the copy
+        with self._snap_lock:  # one writer at a time; the map lock only for the copy
             with self.lock:
                 if not (self._dirty or force) or self.mem.t_map is None:
                     return
@@ -146,4 +161,3 @@ class MemoryNode(Service):
             write_snapshot(self.cfg.snapshot_path, state)
             self.count("snapshots")
             self.log.debug("snapshot written in %.1f ms", 1e3 * (time.monotonic() - t0))
-

@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core import (MemoryParams, StaleUpdateError, attention_rate, check_update, decay,
-                   encode)
+from .core import MemoryParams, StaleUpdateError, attention_rate, check_update, decay, encode
 
 
 class EagerMemory:
@@ -24,7 +23,7 @@ class EagerMemory:
 
     def __init__(self, nx: int, ny: int, params: MemoryParams | None = None):
         self.p = params or MemoryParams()
-        self.m = np.zeros((ny, nx), dtype=np.float64)   # rows along y
+        self.m = np.zeros((ny, nx), dtype=np.float64)  # rows along y
         self.t_map: float | None = None
 
     def update(self, t: float, cells, saliency) -> None:
@@ -38,7 +37,10 @@ class EagerMemory:
         old = self.m[cells[:, 1], cells[:, 0]].copy()
         self.m = decay(self.m, self.p.decay_rate, steps) if steps > 0 else self.m
         enc_steps = min(dt, self.p.max_encode_dt_s) / self.p.step_s
-        new = encode(old, attention_rate(s), self.p.encoding_scale, enc_steps) \
-            if enc_steps > 0 else old
+        new = (
+            encode(old, attention_rate(s), self.p.encoding_scale, enc_steps)
+            if enc_steps > 0
+            else old
+        )
         self.m[cells[:, 1], cells[:, 0]] = new
         self.t_map = t

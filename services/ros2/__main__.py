@@ -15,8 +15,12 @@ def main(argv=None) -> int:
     from common.config import Ros2Config
     from common.runtime import run_service
 
-    return run_service(Ros2Bridge, Ros2Config, argv,
-                       description="ROS 2 bridge over Zenoh (rmw_zenoh or zenoh-bridge-ros2dds)")
+    return run_service(
+        Ros2Bridge,
+        Ros2Config,
+        argv,
+        description="ROS 2 bridge over Zenoh (rmw_zenoh or zenoh-bridge-ros2dds)",
+    )
 
 
 if __name__ == "__main__":

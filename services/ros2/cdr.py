@@ -20,8 +20,7 @@ except ImportError as exc:  # pragma: no cover - exercised where rosbags is miss
 CDR_BE, CDR_LE = b"\x00\x00", b"\x00\x01"
 MAX_CDR_BYTES = 64 * 1024 * 1024
 
-_STORES = {"jazzy": Stores.ROS2_JAZZY, "kilted": Stores.ROS2_KILTED,
-           "humble": Stores.ROS2_HUMBLE}
+_STORES = {"jazzy": Stores.ROS2_JAZZY, "kilted": Stores.ROS2_KILTED, "humble": Stores.ROS2_HUMBLE}
 
 
 class CdrError(ValueError):
@@ -45,8 +44,9 @@ class Codec:
             raise CdrError(f"{ros_type}: {len(payload)} bytes is too large")
         head = bytes(payload[:2])
         if head not in (CDR_BE, CDR_LE):
-            raise CdrError(f"{ros_type}: encapsulation 0x{head.hex()} is not plain CDR "
-                           f"(0x0000 or 0x0001)")
+            raise CdrError(
+                f"{ros_type}: encapsulation 0x{head.hex()} is not plain CDR (0x0000 or 0x0001)"
+            )
         try:
             return self.store.deserialize_cdr(bytes(payload), ros_type)
         except Exception as exc:  # rosbags raises several types for bad bytes
@@ -59,7 +59,8 @@ class Codec:
     def header(self, sec: int, nanosec: int, frame_id: str):
         return self.T["std_msgs/msg/Header"](
             stamp=self.T["builtin_interfaces/msg/Time"](sec=int(sec), nanosec=int(nanosec)),
-            frame_id=frame_id)
+            frame_id=frame_id,
+        )
 
     def vector3(self, x=0.0, y=0.0, z=0.0):
         return self.T["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=float(z))
@@ -69,23 +70,32 @@ class Codec:
 
     def twist_stamped(self, v: float, w: float, sec: int, nanosec: int, frame_id: str):
         return self.T["geometry_msgs/msg/TwistStamped"](
-            header=self.header(sec, nanosec, frame_id), twist=self.twist(v, w))
+            header=self.header(sec, nanosec, frame_id), twist=self.twist(v, w)
+        )
 
     def wrench_stamped(self, fx: float, fy: float, sec: int, nanosec: int, frame_id: str):
         return self.T["geometry_msgs/msg/WrenchStamped"](
             header=self.header(sec, nanosec, frame_id),
-            wrench=self.T["geometry_msgs/msg/Wrench"](force=self.vector3(fx, fy),
-                                                      torque=self.vector3()))
+            wrench=self.T["geometry_msgs/msg/Wrench"](
+                force=self.vector3(fx, fy), torque=self.vector3()
+            ),
+        )
 
     def occupancy_grid(self, grid, sec: int, nanosec: int, frame_id: str):
         T = self.T
         pose = T["geometry_msgs/msg/Pose"](
             position=T["geometry_msgs/msg/Point"](x=grid.origin_xy[0], y=grid.origin_xy[1], z=0.0),
-            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
+            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        )
         info = T["nav_msgs/msg/MapMetaData"](
             map_load_time=T["builtin_interfaces/msg/Time"](sec=int(sec), nanosec=int(nanosec)),
-            resolution=float(grid.resolution_m), width=int(grid.width), height=int(grid.height),
-            origin=pose)
-        return T["nav_msgs/msg/OccupancyGrid"](header=self.header(sec, nanosec, frame_id),
-                                               info=info,
-                                               data=np.asarray(grid.data, dtype=np.int8))
+            resolution=float(grid.resolution_m),
+            width=int(grid.width),
+            height=int(grid.height),
+            origin=pose,
+        )
+        return T["nav_msgs/msg/OccupancyGrid"](
+            header=self.header(sec, nanosec, frame_id),
+            info=info,
+            data=np.asarray(grid.data, dtype=np.int8),
+        )

@@ -34,13 +34,14 @@ class OdomState:
     """AME Odometry fields: world-frame pose and world-frame velocities."""
 
     position: tuple
-    orientation: tuple          # w, x, y, z
-    linear_velocity: tuple      # world frame
-    angular_velocity: tuple     # world frame
+    orientation: tuple  # w, x, y, z
+    linear_velocity: tuple  # world frame
+    angular_velocity: tuple  # world frame
 
 
-def odometry_to_ame(position_xyz, orientation_xyzw, linear_child, angular_child,
-                    quat_tolerance: float = 1e-3) -> OdomState:
+def odometry_to_ame(
+    position_xyz, orientation_xyzw, linear_child, angular_child, quat_tolerance: float = 1e-3
+) -> OdomState:
     """nav_msgs/Odometry -> AME odometry.
 
     ROS gives the pose in ``header.frame_id`` and the twist in ``child_frame_id`` (the base);
@@ -48,8 +49,9 @@ def odometry_to_ame(position_xyz, orientation_xyzw, linear_child, angular_child,
     orientation. A quaternion whose norm is off by more than ``quat_tolerance`` is refused
     (an all-zero quaternion is a common 'not initialised' value), as are non-finite numbers.
     """
-    values = np.array([*position_xyz, *orientation_xyzw, *linear_child, *angular_child],
-                      dtype=np.float64)
+    values = np.array(
+        [*position_xyz, *orientation_xyzw, *linear_child, *angular_child], dtype=np.float64
+    )
     if values.shape != (13,):
         raise InputError(f"odometry: expected 13 numbers, got {values.shape[0]}")
     if not np.isfinite(values).all():
@@ -62,21 +64,38 @@ def odometry_to_ame(position_xyz, orientation_xyzw, linear_child, angular_child,
     q = tuple(c / norm for c in q)
     lin = quat_rotate(q, linear_child)
     ang = quat_rotate(q, angular_child)
-    return OdomState(tuple(float(v) for v in position_xyz), q,
-                     tuple(float(v) for v in lin), tuple(float(v) for v in ang))
+    return OdomState(
+        tuple(float(v) for v in position_xyz),
+        q,
+        tuple(float(v) for v in lin),
+        tuple(float(v) for v in ang),
+    )
 
 
 # --------------------------------------------------------------------------- images
 
 # encoding -> (channels, dtype) of sensor_msgs/Image that the bridge accepts
-COLOR_ENCODINGS = {"rgb8": (3, "u1"), "bgr8": (3, "u1"), "rgba8": (4, "u1"),
-                   "bgra8": (4, "u1"), "mono8": (1, "u1")}
+COLOR_ENCODINGS = {
+    "rgb8": (3, "u1"),
+    "bgr8": (3, "u1"),
+    "rgba8": (4, "u1"),
+    "bgra8": (4, "u1"),
+    "mono8": (1, "u1"),
+}
 DEPTH_ENCODINGS = {"16UC1": (1, "u2"), "mono16": (1, "u2"), "32FC1": (1, "f4")}
 MAX_SIDE_PX = 8192
 
 
-def _pixels(height: int, width: int, encoding: str, is_bigendian: int, step: int, data,
-            table: dict, what: str) -> np.ndarray:
+def _pixels(
+    height: int,
+    width: int,
+    encoding: str,
+    is_bigendian: int,
+    step: int,
+    data,
+    table: dict,
+    what: str,
+) -> np.ndarray:
     if encoding not in table:
         raise InputError(f"{what}: encoding {encoding!r} not one of {sorted(table)}")
     if not (0 < height <= MAX_SIDE_PX and 0 < width <= MAX_SIDE_PX):
@@ -88,8 +107,10 @@ def _pixels(height: int, width: int, encoding: str, is_bigendian: int, step: int
         raise InputError(f"{what}: step {step} shorter than a row of {row_bytes} bytes")
     buf = np.asarray(data, dtype=np.uint8).reshape(-1)
     if buf.size != step * height:
-        raise InputError(f"{what}: {buf.size} data bytes, {width}x{height} {encoding} with "
-                         f"step {step} needs {step * height}")
+        raise InputError(
+            f"{what}: {buf.size} data bytes, {width}x{height} {encoding} with "
+            f"step {step} needs {step * height}"
+        )
     rows = buf.reshape(height, step)[:, :row_bytes]
     img = np.ascontiguousarray(rows).view(dtype).reshape(height, width, channels)
     return img.astype(dtype.newbyteorder("="), copy=True)
@@ -105,8 +126,9 @@ def color_to_rgb(height, width, encoding, is_bigendian, step, data) -> np.ndarra
     return np.ascontiguousarray(img[:, :, :3])
 
 
-def depth_to_metres(height, width, encoding, is_bigendian, step, data, min_m: float = 0.0,
-                    max_m: float = math.inf) -> np.ndarray:
+def depth_to_metres(
+    height, width, encoding, is_bigendian, step, data, min_m: float = 0.0, max_m: float = math.inf
+) -> np.ndarray:
     """sensor_msgs/Image (depth) -> H x W float32 metres, 0 = no return.
 
     ``16UC1``/``mono16`` are millimetres (REP-118), ``32FC1`` metres; NaN, inf and depth
@@ -176,8 +198,11 @@ class RgbdPairer:
         while mine and mine[0][0] <= stamp_s:
             mine.popleft()
             self.unpaired += 1
-        if (self._last_emitted is not None and self.min_period_s > 0
-                and 0 <= stamp_s - self._last_emitted < self.min_period_s - 1e-6):
+        if (
+            self._last_emitted is not None
+            and self.min_period_s > 0
+            and 0 <= stamp_s - self._last_emitted < self.min_period_s - 1e-6
+        ):
             self.rate_skipped += 1
             return None
         self._last_emitted = stamp_s
@@ -193,10 +218,10 @@ class RosGrid:
     """nav_msgs/OccupancyGrid content: ``data`` is int8, row-major from the origin."""
 
     resolution_m: float
-    width: int                  # cells along x (columns)
-    height: int                 # cells along y (rows)
+    width: int  # cells along x (columns)
+    height: int  # cells along y (rows)
     origin_xy: tuple
-    data: np.ndarray            # int8, length width * height
+    data: np.ndarray  # int8, length width * height
 
 
 def occupancy_to_ros(data: np.ndarray, resolution_m: float, origin_xy) -> RosGrid:
@@ -205,8 +230,13 @@ def occupancy_to_ros(data: np.ndarray, resolution_m: float, origin_xy) -> RosGri
     if a.ndim != 2:
         raise InputError(f"occupancy: expected a 2-D grid, got shape {a.shape}")
     a = np.clip(a.astype(np.int16), -1, 100).astype(np.int8)
-    return RosGrid(float(resolution_m), a.shape[1], a.shape[0],
-                   (float(origin_xy[0]), float(origin_xy[1])), a.reshape(-1).copy())
+    return RosGrid(
+        float(resolution_m),
+        a.shape[1],
+        a.shape[0],
+        (float(origin_xy[0]), float(origin_xy[1])),
+        a.reshape(-1).copy(),
+    )
 
 
 def attentiveness_to_ros(data: np.ndarray, resolution_m: float, origin_xy) -> RosGrid:
@@ -220,8 +250,13 @@ def attentiveness_to_ros(data: np.ndarray, resolution_m: float, origin_xy) -> Ro
     if a.size and not np.isfinite(a).all():
         raise InputError("attentiveness: contains NaN or inf")
     v = np.rint(np.clip(a, 0.0, 1.0) * 100.0).astype(np.int8)
-    return RosGrid(float(resolution_m), a.shape[1], a.shape[0],
-                   (float(origin_xy[0]), float(origin_xy[1])), v.reshape(-1).copy())
+    return RosGrid(
+        float(resolution_m),
+        a.shape[1],
+        a.shape[0],
+        (float(origin_xy[0]), float(origin_xy[1])),
+        v.reshape(-1).copy(),
+    )
 
 
 # --------------------------------------------------------------------------- commands
@@ -238,7 +273,7 @@ class CommandGate:
     def __init__(self, stale_after_s: float):
         self.stale_after_s = stale_after_s
         self._last: float | None = None
-        self._zeroed = True          # nothing sent yet: nothing to stop
+        self._zeroed = True  # nothing sent yet: nothing to stop
         self.zeros_sent = 0
 
     def command(self, v: float, w: float, now_s: float) -> tuple[float, float]:

@@ -51,15 +51,25 @@ import numpy as np
 import zenoh
 
 from common.config import Ros2Config
-from common.runtime import LatestSlot, Service
 from common.geometry import quat_rotate
+from common.runtime import LatestSlot, Service
 from common.schema import AttentivenessMap, HapticForce, VelocityCommand
 from services.ros2 import wire
 from services.ros2.cdr import CdrError, Codec
-from services.ros2.core import (CommandGate, InputError, RgbdPairer, Throttle,
-                                attentiveness_to_ros, color_to_rgb, depth_to_metres,
-                                intrinsics, join_stamp, occupancy_to_ros, odometry_to_ame,
-                                split_stamp)
+from services.ros2.core import (
+    CommandGate,
+    InputError,
+    RgbdPairer,
+    Throttle,
+    attentiveness_to_ros,
+    color_to_rgb,
+    depth_to_metres,
+    intrinsics,
+    join_stamp,
+    occupancy_to_ros,
+    odometry_to_ame,
+    split_stamp,
+)
 from services.ros2.slam import TfTree, grid_from_ros, transform_from_ros
 
 ODOMETRY = "nav_msgs/msg/Odometry"
@@ -93,16 +103,16 @@ class Ros2Bridge(Service):
         period = 1.0 / cfg.max_frame_rate_hz if cfg.max_frame_rate_hz > 0 else 0.0
         self.pairer = RgbdPairer(cfg.pair_tolerance_s, period)
         self.force_throttle = Throttle(1.0 / cfg.force_rate_hz)
-        self.lock = threading.Lock()                  # pairer, camera info, gate, maps
-        self._info = None                             # ((fx, fy, cx, cy), width, height)
-        self._maps: dict[str, object] = {}            # newest AME grid per ROS topic
-        self._maps_sent: dict[str, int] = {}          # seq of the last one sent
-        self._ext_sent: tuple | None = None           # (seq, stamp) of the last SLAM map sent
-        self.tf = TfTree(cfg.tf_max_age_s)            # pose_source tf: /tf and /tf_static
+        self.lock = threading.Lock()  # pairer, camera info, gate, maps
+        self._info = None  # ((fx, fy, cx, cy), width, height)
+        self._maps: dict[str, object] = {}  # newest AME grid per ROS topic
+        self._maps_sent: dict[str, int] = {}  # seq of the last one sent
+        self._ext_sent: tuple | None = None  # (seq, stamp) of the last SLAM map sent
+        self.tf = TfTree(cfg.tf_max_age_s)  # pose_source tf: /tf and /tf_static
         self.world_frame = cfg.ame_world_frame()
-        self._robot_xy: tuple | None = None           # newest pose sent, for map_window_m
+        self._robot_xy: tuple | None = None  # newest pose sent, for map_window_m
         self._entity_ids = iter(range(1, 1 << 30))
-        self.ros_keys: dict[str, str] = {}            # ROS topic -> data key (for status)
+        self.ros_keys: dict[str, str] = {}  # ROS topic -> data key (for status)
         self.tokens: list[str] = []
 
     # ------------------------------------------------------------------ setup
@@ -111,14 +121,17 @@ class Ros2Bridge(Service):
         cfg = self.cfg
         self.zid = str(self.session.info.zid())
         if cfg.mapping == "rmw_zenoh":
-            self._token(wire.node_token(cfg.domain_id, self.zid, 0, cfg.node_name,
-                                        cfg.node_namespace))
+            self._token(
+                wire.node_token(cfg.domain_id, self.zid, 0, cfg.node_name, cfg.node_namespace)
+            )
         self.pub_odom = self.publisher(self.keys.odom)
         self.pub_rgbd = self.publisher(self.keys.camera_rgbd)
         cmd_type = f"geometry_msgs/msg/{cfg.cmd_vel_type}"
         self.ros_cmd = self._ros_pub(wire.Topic(cfg.cmd_vel_topic, cmd_type))
-        self.ros_grids = {t: self._ros_pub(wire.Topic(t, GRID), frame=True)
-                          for t in (cfg.occupancy_topic, cfg.attentiveness_topic)}
+        self.ros_grids = {
+            t: self._ros_pub(wire.Topic(t, GRID), frame=True)
+            for t in (cfg.occupancy_topic, cfg.attentiveness_topic)
+        }
         self.ros_force = self._ros_pub(wire.Topic(cfg.force_topic, WRENCH))
         self._ros_sub(wire.Topic(cfg.odom_topic, ODOMETRY), self.on_odom)
         self._ros_sub(wire.Topic(cfg.color_topic, IMAGE), self.on_color, latest=True)
@@ -126,17 +139,27 @@ class Ros2Bridge(Service):
         self._ros_sub(wire.Topic(cfg.camera_info_topic, CAMERA_INFO), self.on_camera_info)
         self.subscribe(self.keys.cmd_vel, self.on_cmd_vel)
         # maps: every one (cheap to keep; publish_maps sends the newest at map_period_s)
-        self.subscribe(self.keys.map_occupancy,
-                       lambda m, _s: self._keep_map(cfg.occupancy_topic, m), newest_only=False)
-        self.subscribe(self.keys.map_attentiveness,
-                       lambda m, _s: self._keep_map(cfg.attentiveness_topic, m),
-                       newest_only=False)
+        self.subscribe(
+            self.keys.map_occupancy,
+            lambda m, _s: self._keep_map(cfg.occupancy_topic, m),
+            newest_only=False,
+        )
+        self.subscribe(
+            self.keys.map_attentiveness,
+            lambda m, _s: self._keep_map(cfg.attentiveness_topic, m),
+            newest_only=False,
+        )
         self.subscribe(self.keys.haptics_force, self.on_force)
         self.every(STALE_CHECK_S, self.check_stale, name="ros2:stale")
         self.every(cfg.map_period_s, self.publish_maps, name="ros2:maps")
         self._setup_slam()
-        self.log.info("bridging %s (%s, domain %d) as node %s", cfg.mapping, cfg.distro,
-                      cfg.domain_id, cfg.node_name)
+        self.log.info(
+            "bridging %s (%s, domain %d) as node %s",
+            cfg.mapping,
+            cfg.distro,
+            cfg.domain_id,
+            cfg.node_name,
+        )
 
     def teardown(self) -> None:
         with self.lock:
@@ -145,12 +168,19 @@ class Ros2Bridge(Service):
         self.count("cmd_zero_shutdown")
 
     def extra_status(self) -> dict:
-        return {"ros2": {"zid": getattr(self, "zid", None), "keys": dict(self.ros_keys),
-                         "tokens": list(self.tokens),
-                         "pairer": {"unpaired": self.pairer.unpaired,
-                                    "rate_skipped": self.pairer.rate_skipped},
-                         "cmd_zeros_sent": self.gate.zeros_sent,
-                         "force_throttled": self.force_throttle.skipped}}
+        return {
+            "ros2": {
+                "zid": getattr(self, "zid", None),
+                "keys": dict(self.ros_keys),
+                "tokens": list(self.tokens),
+                "pairer": {
+                    "unpaired": self.pairer.unpaired,
+                    "rate_skipped": self.pairer.rate_skipped,
+                },
+                "cmd_zeros_sent": self.gate.zeros_sent,
+                "force_throttled": self.force_throttle.skipped,
+            }
+        }
 
     # ------------------------------------------------------------------ ROS plumbing
 
@@ -162,15 +192,31 @@ class Ros2Bridge(Service):
         cfg = self.cfg
         if cfg.mapping != "rmw_zenoh":
             return None
-        key = wire.entity_token(kind, cfg.domain_id, self.zid, 0, next(self._entity_ids),
-                                cfg.node_name, topic, cfg.distro, QOS, cfg.node_namespace)
+        key = wire.entity_token(
+            kind,
+            cfg.domain_id,
+            self.zid,
+            0,
+            next(self._entity_ids),
+            cfg.node_name,
+            topic,
+            cfg.distro,
+            QOS,
+            cfg.node_namespace,
+        )
         self._token(key)
         return key
 
     def _key(self, topic: wire.Topic, wildcard: bool) -> str:
         cfg = self.cfg
-        return wire.data_key(topic, cfg.mapping, cfg.domain_id, cfg.distro,
-                             cfg.ros2dds_namespace, wildcard_hash=wildcard)
+        return wire.data_key(
+            topic,
+            cfg.mapping,
+            cfg.domain_id,
+            cfg.distro,
+            cfg.ros2dds_namespace,
+            wildcard_hash=wildcard,
+        )
 
     def _ros_pub(self, topic: wire.Topic, frame: bool = False) -> _RosPub:
         key = self._key(topic, wildcard=False)
@@ -201,7 +247,7 @@ class Ros2Bridge(Service):
             if att is not None:
                 try:
                     wire.Attachment.decode(att.to_bytes())
-                except wire.WireError as exc:   # the payload may still be good: go on
+                except wire.WireError as exc:  # the payload may still be good: go on
                     self.count(f"bad_attachment:{name}")
                     self.rlog.warning(f"att:{name}", f"odd attachment on {name}: {exc}")
             try:
@@ -216,8 +262,9 @@ class Ros2Bridge(Service):
                 self.reject(str(exc), name)
             except Exception as exc:  # a bad message never kills the bridge
                 self.counters.rx(name, "handler_errors")
-                self.rlog.warning(f"handler:{name}", f"error handling {name}: "
-                                                     f"{exc.__class__.__name__}: {exc}")
+                self.rlog.warning(
+                    f"handler:{name}", f"error handling {name}: {exc.__class__.__name__}: {exc}"
+                )
 
         if latest:
             slot = LatestSlot()
@@ -237,6 +284,7 @@ class Ros2Bridge(Service):
 
             self.thread(worker, f"ros2:{name}")
         else:
+
             def on_sample(sample):
                 self.counters.rx(name)
                 handle(sample)
@@ -254,13 +302,18 @@ class Ros2Bridge(Service):
             return
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-        st = odometry_to_ame((p.x, p.y, p.z), (q.x, q.y, q.z, q.w),
-                             (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z))
+        st = odometry_to_ame(
+            (p.x, p.y, p.z), (q.x, q.y, q.z, q.w), (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z)
+        )
         stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
         self._robot_xy = st.position[:2]
-        self.pub_odom.publish(stamp=stamp, position=st.position, orientation=st.orientation,
-                              linear_velocity=st.linear_velocity,
-                              angular_velocity=st.angular_velocity)
+        self.pub_odom.publish(
+            stamp=stamp,
+            position=st.position,
+            orientation=st.orientation,
+            linear_velocity=st.linear_velocity,
+            angular_velocity=st.angular_velocity,
+        )
 
     def on_camera_info(self, msg) -> None:
         info = intrinsics(msg.height, msg.width, msg.k)
@@ -268,14 +321,23 @@ class Ros2Bridge(Service):
             self._info = info
 
     def on_color(self, msg) -> None:
-        rgb = color_to_rgb(msg.height, msg.width, msg.encoding, msg.is_bigendian, msg.step,
-                           msg.data)
+        rgb = color_to_rgb(
+            msg.height, msg.width, msg.encoding, msg.is_bigendian, msg.step, msg.data
+        )
         self._add_image("color", msg, rgb)
 
     def on_depth(self, msg) -> None:
         cfg = self.cfg
-        depth = depth_to_metres(msg.height, msg.width, msg.encoding, msg.is_bigendian,
-                                msg.step, msg.data, cfg.depth_min_m, cfg.depth_max_m)
+        depth = depth_to_metres(
+            msg.height,
+            msg.width,
+            msg.encoding,
+            msg.is_bigendian,
+            msg.step,
+            msg.data,
+            cfg.depth_min_m,
+            cfg.depth_max_m,
+        )
         self._add_image("depth", msg, depth)
 
     def _add_image(self, side: str, msg, pixels: np.ndarray) -> None:
@@ -289,19 +351,24 @@ class Ros2Bridge(Service):
     def _publish_rgbd(self, stamp: float, rgb: np.ndarray, depth: np.ndarray, info) -> None:
         where = self.keys.camera_rgbd
         if rgb.shape[:2] != depth.shape:
-            self.reject(f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth "
-                        f"{depth.shape[1]}x{depth.shape[0]} differ (is depth aligned "
-                        f"to colour?)", where)
+            self.reject(
+                f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth "
+                f"{depth.shape[1]}x{depth.shape[0]} differ (is depth aligned "
+                f"to colour?)",
+                where,
+            )
             return
         if info is None:
             self.count("dropped_no_camera_info")
-            self.rlog.warning("noinfo", f"no CameraInfo on {self.cfg.camera_info_topic} yet; "
-                                        f"frame dropped")
+            self.rlog.warning(
+                "noinfo", f"no CameraInfo on {self.cfg.camera_info_topic} yet; frame dropped"
+            )
             return
         K, w, h = info
         if (w, h) != (depth.shape[1], depth.shape[0]):
-            self.reject(f"CameraInfo is {w}x{h} but the images are "
-                        f"{depth.shape[1]}x{depth.shape[0]}", where)
+            self.reject(
+                f"CameraInfo is {w}x{h} but the images are {depth.shape[1]}x{depth.shape[0]}", where
+            )
             return
         self.pub_rgbd.publish(stamp=stamp, width=w, height=h, K=K, rgb=rgb, depth=depth)
 
@@ -318,8 +385,11 @@ class Ros2Bridge(Service):
         if zero is not None:
             self._send_cmd(*zero)
             self.count("cmd_zero_stale")
-            self.log.info("no AME cmd_vel for %.2f s: sent one zero %s", self.cfg.cmd_stale_s,
-                          self.cfg.cmd_vel_type)
+            self.log.info(
+                "no AME cmd_vel for %.2f s: sent one zero %s",
+                self.cfg.cmd_stale_s,
+                self.cfg.cmd_vel_type,
+            )
 
     def _send_cmd(self, v: float, w: float) -> None:
         if self.cfg.cmd_vel_type == "TwistStamped":
@@ -331,7 +401,7 @@ class Ros2Bridge(Service):
 
     def _keep_map(self, topic: str, msg) -> None:
         if topic == self.cfg.occupancy_topic and self._ext_sent == (msg.seq, msg.stamp):
-            return              # the SLAM's own map, forwarded by us: ROS has it already
+            return  # the SLAM's own map, forwarded by us: ROS has it already
         with self.lock:
             self._maps[topic] = msg
 
@@ -343,8 +413,9 @@ class Ros2Bridge(Service):
             if msg is None or self._maps_sent.get(topic) is msg:
                 continue
             self._maps_sent[topic] = msg
-            convert = attentiveness_to_ros if isinstance(msg, AttentivenessMap) \
-                else occupancy_to_ros
+            convert = (
+                attentiveness_to_ros if isinstance(msg, AttentivenessMap) else occupancy_to_ros
+            )
             grid = convert(msg.data, msg.resolution_m, msg.origin)
             sec, ns = split_stamp(msg.stamp)
             self._ros_put(rp, self.codec.occupancy_grid(grid, sec, ns, cfg.ame_world_frame()))
@@ -353,8 +424,10 @@ class Ros2Bridge(Service):
         if not self.force_throttle.ready(time.monotonic()):
             return
         sec, ns = split_stamp(msg.stamp)
-        self._ros_put(self.ros_force, self.codec.wrench_stamped(
-            msg.force[0], msg.force[1], sec, ns, self.cfg.base_frame_id))
+        self._ros_put(
+            self.ros_force,
+            self.codec.wrench_stamped(msg.force[0], msg.force[1], sec, ns, self.cfg.base_frame_id),
+        )
 
     # ------------------------------------------------------------------ SLAM map and pose
 
@@ -366,28 +439,46 @@ class Ros2Bridge(Service):
         if cfg.pose_source == "tf":
             self._ros_sub(wire.Topic(cfg.tf_topic, TF), lambda m: self.on_tf(m, False))
             self._ros_sub(wire.Topic(cfg.tf_static_topic, TF), lambda m: self.on_tf(m, True))
-            self.log.info("pose: %s -> %s from %s and %s", cfg.map_frame_id, cfg.base_frame_id,
-                          cfg.tf_topic, cfg.tf_static_topic)
+            self.log.info(
+                "pose: %s -> %s from %s and %s",
+                cfg.map_frame_id,
+                cfg.base_frame_id,
+                cfg.tf_topic,
+                cfg.tf_static_topic,
+            )
 
     def on_ros_map(self, msg) -> None:
         cfg = self.cfg
         frame = msg.header.frame_id.lstrip("/")
         if frame != self.world_frame:
-            hint = ("set ros2.pose_source: tf to use a SLAM map" if cfg.pose_source == "odom"
-                    else "is the SLAM's fixed frame map_frame_id?")
-            raise InputError(f"map in frame {frame!r}, but AME's world frame is "
-                             f"{self.world_frame!r} ({hint})")
+            hint = (
+                "set ros2.pose_source: tf to use a SLAM map"
+                if cfg.pose_source == "odom"
+                else "is the SLAM's fixed frame map_frame_id?"
+            )
+            raise InputError(
+                f"map in frame {frame!r}, but AME's world frame is {self.world_frame!r} ({hint})"
+            )
         info = msg.info
         p, q = info.origin.position, info.origin.orientation
         window, xy, half = None, self._robot_xy, cfg.map_window_m / 2
         if half > 0 and xy is not None:
             window = (xy[0] - half, xy[1] - half, xy[0] + half, xy[1] + half)
-        g = grid_from_ros(info.resolution, info.width, info.height, (p.x, p.y, p.z),
-                          (q.x, q.y, q.z, q.w), msg.data, cfg.map_resolution_m,
-                          cfg.max_map_cells, window)
+        g = grid_from_ros(
+            info.resolution,
+            info.width,
+            info.height,
+            (p.x, p.y, p.z),
+            (q.x, q.y, q.z, q.w),
+            msg.data,
+            cfg.map_resolution_m,
+            cfg.max_map_cells,
+            window,
+        )
         stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
-        sent = self.pub_ext_occ.publish(stamp=stamp, resolution_m=g.resolution_m,
-                                        origin=g.origin_xy, data=g.data)
+        sent = self.pub_ext_occ.publish(
+            stamp=stamp, resolution_m=g.resolution_m, origin=g.origin_xy, data=g.data
+        )
         self._ext_sent = (sent.seq, sent.stamp)
         if g.resampled:
             self.count("map_resampled")
@@ -397,12 +488,16 @@ class Ros2Bridge(Service):
         for ts in msg.transforms:
             tr, rot = ts.transform.translation, ts.transform.rotation
             try:
-                t = transform_from_ros((tr.x, tr.y, tr.z), (rot.x, rot.y, rot.z, rot.w),
-                                       join_stamp(ts.header.stamp.sec, ts.header.stamp.nanosec),
-                                       static, f"tf {ts.header.frame_id} -> {ts.child_frame_id}")
+                t = transform_from_ros(
+                    (tr.x, tr.y, tr.z),
+                    (rot.x, rot.y, rot.z, rot.w),
+                    join_stamp(ts.header.stamp.sec, ts.header.stamp.nanosec),
+                    static,
+                    f"tf {ts.header.frame_id} -> {ts.child_frame_id}",
+                )
                 with self.lock:
                     self.tf.set(ts.header.frame_id, ts.child_frame_id, t)
-            except InputError as exc:     # one bad transform does not drop the others
+            except InputError as exc:  # one bad transform does not drop the others
                 bad += 1
                 last = str(exc)
         if bad:
@@ -414,9 +509,14 @@ class Ros2Bridge(Service):
         with self.lock:
             pose, why = self.tf.lookup(cfg.map_frame_id, cfg.base_frame_id)
         if pose is not None and pose.stamp_s and stamp - pose.stamp_s > cfg.tf_max_age_s:
-            pose, why = None, (f"no transform {cfg.map_frame_id} -> {cfg.base_frame_id}: the "
-                               f"newest tf is {stamp - pose.stamp_s:.2f} s older than /odom "
-                               f"(tf_max_age_s {cfg.tf_max_age_s})")
+            pose, why = (
+                None,
+                (
+                    f"no transform {cfg.map_frame_id} -> {cfg.base_frame_id}: the "
+                    f"newest tf is {stamp - pose.stamp_s:.2f} s older than /odom "
+                    f"(tf_max_age_s {cfg.tf_max_age_s})"
+                ),
+            )
         if pose is None:
             self.count("no_tf_pose")
             self.rlog.warning("tfpose", f"no pose published: {why}")
@@ -428,6 +528,9 @@ class Ros2Bridge(Service):
         q = pose.orientation
         self._robot_xy = pose.position[:2]
         self.pub_odom.publish(
-            stamp=stamp, position=pose.position, orientation=q,
+            stamp=stamp,
+            position=pose.position,
+            orientation=q,
             linear_velocity=tuple(float(v) for v in quat_rotate(q, (lin.x, lin.y, lin.z))),
-            angular_velocity=tuple(float(v) for v in quat_rotate(q, (ang.x, ang.y, ang.z))))
+            angular_velocity=tuple(float(v) for v in quat_rotate(q, (ang.x, ang.y, ang.z))),
+        )

@@ -33,8 +33,8 @@ import numpy as np
 from common.geometry import yaw_from_quaternion
 from services.ros2.core import InputError
 
-TILT_TOLERANCE = 1e-3         # |roll|, |pitch| (rad) of a grid origin still counted as flat
-_EDGE_EPS = 1e-6              # in cells: a centre on a cell border falls on the upper side
+TILT_TOLERANCE = 1e-3  # |roll|, |pitch| (rad) of a grid origin still counted as flat
+_EDGE_EPS = 1e-6  # in cells: a centre on a cell border falls on the upper side
 
 
 def _quat_ok(q_xyzw, what: str) -> tuple[float, float, float, float]:
@@ -54,9 +54,11 @@ def _yaw_of_flat(q_xyzw, what: str) -> float:
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     if abs(roll) > TILT_TOLERANCE or abs(pitch) > TILT_TOLERANCE:
-        raise InputError(f"{what}: grid origin is tilted (roll {math.degrees(roll):.2f} deg, "
-                         f"pitch {math.degrees(pitch):.2f} deg); only a rotation about z can "
-                         f"be laid on the ground plane")
+        raise InputError(
+            f"{what}: grid origin is tilted (roll {math.degrees(roll):.2f} deg, "
+            f"pitch {math.degrees(pitch):.2f} deg); only a rotation about z can "
+            f"be laid on the ground plane"
+        )
     return yaw_from_quaternion((w, x, y, z))
 
 
@@ -66,13 +68,21 @@ class AmeGrid:
 
     origin_xy: tuple
     resolution_m: float
-    data: np.ndarray          # int8, -1 unknown, 0..100
+    data: np.ndarray  # int8, -1 unknown, 0..100
     resampled: bool
 
 
-def grid_from_ros(resolution_m: float, width: int, height: int, origin_xyz, origin_q_xyzw,
-                  data, target_resolution_m: float = 0.0,
-                  max_cells: int = 16_000_000, window=None) -> AmeGrid:
+def grid_from_ros(
+    resolution_m: float,
+    width: int,
+    height: int,
+    origin_xyz,
+    origin_q_xyzw,
+    data,
+    target_resolution_m: float = 0.0,
+    max_cells: int = 16_000_000,
+    window=None,
+) -> AmeGrid:
     """nav_msgs/OccupancyGrid (``info`` fields and ``data``) -> :class:`AmeGrid`.
 
     ``window`` ``(x0, y0, x1, y1)`` (world metres), when resampling: only the AME cells
@@ -117,8 +127,16 @@ def _aligned(ox: float, oy: float, res: float) -> bool:
     return all(abs(v / res - round(v / res)) <= 1e-6 for v in (ox, oy))
 
 
-def _resample(a: np.ndarray, res: float, ox: float, oy: float, yaw: float, t: float,
-              max_cells: int, window=None) -> AmeGrid:
+def _resample(
+    a: np.ndarray,
+    res: float,
+    ox: float,
+    oy: float,
+    yaw: float,
+    t: float,
+    max_cells: int,
+    window=None,
+) -> AmeGrid:
     h, w = a.shape
     c, s = math.cos(yaw), math.sin(yaw)
     corners = np.array([[0, 0], [w * res, 0], [0, h * res], [w * res, h * res]])
@@ -131,15 +149,21 @@ def _resample(a: np.ndarray, res: float, ox: float, oy: float, yaw: float, t: fl
         i0, i1 = max(i0, math.floor(x0 / t)), min(i1, math.ceil(x1 / t))
         j0, j1 = max(j0, math.floor(y0 / t)), min(j1, math.ceil(y1 / t))
         if i1 <= i0 or j1 <= j0:
-            return AmeGrid((math.floor(x0 / t) * t, math.floor(y0 / t) * t), t,
-                           np.full((1, 1), -1, np.int8), True)
+            return AmeGrid(
+                (math.floor(x0 / t) * t, math.floor(y0 / t) * t),
+                t,
+                np.full((1, 1), -1, np.int8),
+                True,
+            )
     nw, nh = i1 - i0, j1 - j0
     if nw * nh > max_cells:
-        raise InputError(f"map: resampled onto {t} m cells it would hold {nw} x {nh} cells, "
-                         f"more than max_map_cells {max_cells}")
-    cx = (np.arange(i0, i1, dtype=np.float64) + 0.5) * t - ox     # AME centres, from origin
+        raise InputError(
+            f"map: resampled onto {t} m cells it would hold {nw} x {nh} cells, "
+            f"more than max_map_cells {max_cells}"
+        )
+    cx = (np.arange(i0, i1, dtype=np.float64) + 0.5) * t - ox  # AME centres, from origin
     cy = (np.arange(j0, j1, dtype=np.float64) + 0.5) * t - oy
-    if abs(yaw) <= 1e-9:    # separable: the column depends on x only, the row on y only
+    if abs(yaw) <= 1e-9:  # separable: the column depends on x only, the row on y only
         return AmeGrid((i0 * t, j0 * t), t, _take_flat(a, cx / res, cy / res), True)
     # into the ROS grid's frame (rotate by -yaw), then to cell units
     gx = (c * cx[None, :] + s * cy[:, None]) / res + _EDGE_EPS
@@ -160,7 +184,7 @@ def _take_flat(a: np.ndarray, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
     out = np.full((gy.size, gx.size), -1, np.int8)
     ci, ri = np.flatnonzero(cin), np.flatnonzero(rin)
     if ci.size and ri.size:
-        out[ri[0]:ri[-1] + 1, ci[0]:ci[-1] + 1] = a[np.ix_(row[rin], col[cin])]
+        out[ri[0] : ri[-1] + 1, ci[0] : ci[-1] + 1] = a[np.ix_(row[rin], col[cin])]
     return out
 
 
@@ -171,28 +195,34 @@ def _take_flat(a: np.ndarray, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
 class Transform:
     """``parent_T_child``: the child frame's origin and axes in the parent frame."""
 
-    translation: tuple        # x, y, z
-    rotation: tuple           # w, x, y, z (unit)
+    translation: tuple  # x, y, z
+    rotation: tuple  # w, x, y, z (unit)
     stamp_s: float
     static: bool
 
 
-def transform_from_ros(translation_xyz, rotation_xyzw, stamp_s: float, static: bool,
-                       what: str = "tf") -> Transform:
+def transform_from_ros(
+    translation_xyz, rotation_xyzw, stamp_s: float, static: bool, what: str = "tf"
+) -> Transform:
     t = np.asarray(translation_xyz, dtype=np.float64)
     if t.shape != (3,) or not np.isfinite(t).all():
         raise InputError(f"{what}: translation must be 3 finite numbers")
     if not math.isfinite(stamp_s):
         raise InputError(f"{what}: stamp is not finite")
-    return Transform(tuple(float(v) for v in t), _quat_ok(rotation_xyzw, what), float(stamp_s),
-                     bool(static))
+    return Transform(
+        tuple(float(v) for v in t), _quat_ok(rotation_xyzw, what), float(stamp_s), bool(static)
+    )
 
 
 def _qmul(a, b) -> tuple:
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
 
 
 def _qrot(q, v) -> tuple:
@@ -212,10 +242,10 @@ def compose(a: Transform, b: Transform) -> tuple[tuple, tuple]:
 
 @dataclass(frozen=True)
 class Pose:
-    position: tuple           # x, y, z in the root frame
-    orientation: tuple        # w, x, y, z
-    stamp_s: float            # newest stamp of the dynamic links used (0 if all static)
-    chain: tuple              # frames from the root to the target
+    position: tuple  # x, y, z in the root frame
+    orientation: tuple  # w, x, y, z
+    stamp_s: float  # newest stamp of the dynamic links used (0 if all static)
+    chain: tuple  # frames from the root to the target
 
 
 class TfTree:
@@ -240,9 +270,8 @@ class TfTree:
         if parent == child:
             raise InputError(f"tf: frame {child!r} is its own parent")
         old = self._parent.get(child)
-        if old is not None and not tf.static and old[0] == parent \
-                and tf.stamp_s < old[1].stamp_s:
-            return                                      # older than what we hold
+        if old is not None and not tf.static and old[0] == parent and tf.stamp_s < old[1].stamp_s:
+            return  # older than what we hold
         self._parent[child] = (parent, tf)
 
     def frames(self) -> list[str]:
@@ -254,10 +283,15 @@ class TfTree:
         f = frame
         while f != root:
             if f not in self._parent:
-                where = f"{f!r} has no parent" if f != frame or f in self.frames() \
+                where = (
+                    f"{f!r} has no parent"
+                    if f != frame or f in self.frames()
                     else f"{f!r} was never seen"
-                return None, (f"no transform {root} -> {frame}: {where} on /tf or /tf_static "
-                              f"(chain so far: {' <- '.join([frame] + [p for p, _ in links])})")
+                )
+                return None, (
+                    f"no transform {root} -> {frame}: {where} on /tf or /tf_static "
+                    f"(chain so far: {' <- '.join([frame] + [p for p, _ in links])})"
+                )
             parent, tf = self._parent[f]
             links.append((parent, tf))
             f = parent
@@ -267,14 +301,15 @@ class TfTree:
         newest = max(dyn) if dyn else 0.0
         for (parent, tf), child in zip(links, [frame] + [p for p, _ in links[:-1]], strict=True):
             if not tf.static and newest - tf.stamp_s > self.max_age_s:
-                return None, (f"no transform {root} -> {frame}: link {parent} -> {child} is "
-                              f"{newest - tf.stamp_s:.2f} s older than the chain's newest "
-                              f"(tf_max_age_s {self.max_age_s})")
+                return None, (
+                    f"no transform {root} -> {frame}: link {parent} -> {child} is "
+                    f"{newest - tf.stamp_s:.2f} s older than the chain's newest "
+                    f"(tf_max_age_s {self.max_age_s})"
+                )
         t, q = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
         acc = Transform(t, q, 0.0, True)
         for _, tf in reversed(links):
             t, q = compose(acc, tf)
             acc = Transform(t, q, 0.0, True)
-        chain = tuple([root] + [p for p, _ in reversed(links[:-1])] + [frame]) if links \
-            else (root,)
+        chain = tuple([root] + [p for p, _ in reversed(links[:-1])] + [frame]) if links else (root,)
         return Pose(t, q, newest, chain), None

@@ -93,7 +93,7 @@ def type_hash(ros_type: str, distro: str) -> str:
     """The hash a publisher of ``distro`` puts in its key and token."""
     if distro == "humble":
         return HUMBLE_HASH
-    if distro not in ("jazzy", "kilted"):       # Kilted's definitions hash as Jazzy's (tested)
+    if distro not in ("jazzy", "kilted"):  # Kilted's definitions hash as Jazzy's (tested)
         raise WireError(f"distro {distro!r}: expected jazzy, kilted or humble")
     try:
         return JAZZY_HASHES[ros_type]
@@ -125,12 +125,18 @@ def qos_string(depth: int = 10, best_effort: bool = False, transient_local: bool
 class Topic:
     """One ROS 2 topic as the bridge sees it."""
 
-    name: str            # fully qualified: /camera/camera/color/image_raw
-    ros_type: str        # nav_msgs/msg/Odometry
+    name: str  # fully qualified: /camera/camera/color/image_raw
+    ros_type: str  # nav_msgs/msg/Odometry
 
 
-def data_key(topic: Topic, mapping: str, domain_id: int = 0, distro: str = "jazzy",
-             ros2dds_namespace: str = "/", wildcard_hash: bool = False) -> str:
+def data_key(
+    topic: Topic,
+    mapping: str,
+    domain_id: int = 0,
+    distro: str = "jazzy",
+    ros2dds_namespace: str = "/",
+    wildcard_hash: bool = False,
+) -> str:
     """The key expression a sample of ``topic`` travels on.
 
     ``wildcard_hash`` (rmw_zenoh only) matches publishers of every distro: ``*`` in place of
@@ -147,24 +153,64 @@ def data_key(topic: Topic, mapping: str, domain_id: int = 0, distro: str = "jazz
     return f"{int(domain_id)}/{name}/{dds_type_name(topic.ros_type)}/{h}"
 
 
-def node_token(domain_id: int, session_id: str, node_id: int, node: str,
-               namespace: str = "/", enclave: str = "/") -> str:
+def node_token(
+    domain_id: int,
+    session_id: str,
+    node_id: int,
+    node: str,
+    namespace: str = "/",
+    enclave: str = "/",
+) -> str:
     """The liveliness token that makes ``node`` show in ``ros2 node list``."""
-    return "/".join([ADMIN_SPACE, str(domain_id), session_id, str(node_id), str(node_id), "NN",
-                     _mangled_or_empty(enclave), _mangled_or_empty(namespace), node])
+    return "/".join(
+        [
+            ADMIN_SPACE,
+            str(domain_id),
+            session_id,
+            str(node_id),
+            str(node_id),
+            "NN",
+            _mangled_or_empty(enclave),
+            _mangled_or_empty(namespace),
+            node,
+        ]
+    )
 
 
-def entity_token(kind: str, domain_id: int, session_id: str, node_id: int, entity_id: int,
-                 node: str, topic: Topic, distro: str, qos: str, namespace: str = "/",
-                 enclave: str = "/") -> str:
+def entity_token(
+    kind: str,
+    domain_id: int,
+    session_id: str,
+    node_id: int,
+    entity_id: int,
+    node: str,
+    topic: Topic,
+    distro: str,
+    qos: str,
+    namespace: str = "/",
+    enclave: str = "/",
+) -> str:
     """The liveliness token of a publisher (``MP``) or subscription (``MS``)."""
     if kind not in ("MP", "MS"):
         raise WireError(f"entity kind {kind!r}: expected MP or MS")
     strip_name(topic.name)
-    return "/".join([ADMIN_SPACE, str(domain_id), session_id, str(node_id), str(entity_id), kind,
-                     _mangled_or_empty(enclave), _mangled_or_empty(namespace), node,
-                     mangle(topic.name), dds_type_name(topic.ros_type),
-                     type_hash(topic.ros_type, distro), qos])
+    return "/".join(
+        [
+            ADMIN_SPACE,
+            str(domain_id),
+            session_id,
+            str(node_id),
+            str(entity_id),
+            kind,
+            _mangled_or_empty(enclave),
+            _mangled_or_empty(namespace),
+            node,
+            mangle(topic.name),
+            dds_type_name(topic.ros_type),
+            type_hash(topic.ros_type, distro),
+            qos,
+        ]
+    )
 
 
 def _mangled_or_empty(name: str) -> str:
@@ -189,8 +235,9 @@ class Attachment:
     def encode(self) -> bytes:
         if len(self.gid) != GID_SIZE:
             raise WireError(f"attachment gid: expected {GID_SIZE} bytes, got {len(self.gid)}")
-        return struct.pack("<qqB", self.sequence_number, self.source_timestamp_ns,
-                           GID_SIZE) + bytes(self.gid)
+        return struct.pack(
+            "<qqB", self.sequence_number, self.source_timestamp_ns, GID_SIZE
+        ) + bytes(self.gid)
 
     @classmethod
     def decode(cls, raw: bytes) -> "Attachment":
@@ -199,4 +246,4 @@ class Attachment:
         seq, ts, n = struct.unpack_from("<qqB", raw)
         if n != GID_SIZE:
             raise WireError(f"attachment gid length {n}, expected {GID_SIZE}")
-        return cls(seq, ts, bytes(raw[17:17 + GID_SIZE]))
+        return cls(seq, ts, bytes(raw[17 : 17 + GID_SIZE]))

@@ -7,5 +7,10 @@ from common.runtime import run_service
 from services.saliency.node import SaliencyNode
 
 if __name__ == "__main__":
-    sys.exit(run_service(SaliencyNode, SaliencyConfig,
-                         description="Itti-Koch-Niebur + depth saliency on every RGB-D frame"))
+    sys.exit(
+        run_service(
+            SaliencyNode,
+            SaliencyConfig,
+            description="Itti-Koch-Niebur + depth saliency on every RGB-D frame",
+        )
+    )

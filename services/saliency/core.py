@@ -36,15 +36,15 @@ DELTAS = (3, 4)
 OUTPUT_LEVEL = 4
 ORIENTATIONS_DEG = (0.0, 45.0, 90.0, 135.0)
 MIN_FRAME_SIDE_PX = 16
-MAX_WORK_PIXELS = 1 << 22       # upsampling of small frames stops here (~4 Mpx)
-PEAK_THRESHOLD = 0.1           # local maxima below this fraction of M are not "peaks"
+MAX_WORK_PIXELS = 1 << 22  # upsampling of small frames stops here (~4 Mpx)
+PEAK_THRESHOLD = 0.1  # local maxima below this fraction of M are not "peaks"
 
 # 3x3 neighbourhoods for the local-maximum test of N(.): all 8 neighbours, and
 # the 4 already-scanned ones (so a plateau of equal maxima counts once).
 _NB8 = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], np.uint8)
 _NB_PREV = np.array([[1, 1, 1], [1, 0, 0], [0, 0, 0]], np.uint8)
-_N_FEATURES = 7     # per pyramid level: I, RG, BY, O0, O45, O90, O135
-_N_MAPS = 9         # per (c, s): |I|, R/G, B/Y, G/R, Y/B, |O0|..|O135|
+_N_FEATURES = 7  # per pyramid level: I, RG, BY, O0, O45, O90, O135
+_N_MAPS = 9  # per (c, s): |I|, R/G, B/Y, G/R, Y/B, |O0|..|O135|
 
 
 @functools.lru_cache(maxsize=4)
@@ -91,6 +91,7 @@ class IttiParams(Params):
 
 # --------------------------------------------------------------------- input checks
 
+
 def check_rgb(rgb: np.ndarray) -> None:
     """Raise ValueError unless ``rgb`` is a usable uint8 HxWx3 image."""
     if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8:
@@ -98,8 +99,9 @@ def check_rgb(rgb: np.ndarray) -> None:
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ValueError(f"rgb must be HxWx3 (got shape {rgb.shape})")
     if min(rgb.shape[:2]) < MIN_FRAME_SIDE_PX:
-        raise ValueError(f"rgb is {rgb.shape[1]}x{rgb.shape[0]}; both sides must be "
-                         f">= {MIN_FRAME_SIDE_PX} px")
+        raise ValueError(
+            f"rgb is {rgb.shape[1]}x{rgb.shape[0]}; both sides must be >= {MIN_FRAME_SIDE_PX} px"
+        )
 
 
 def check_depth(depth: np.ndarray, shape: tuple[int, int]) -> None:
@@ -111,6 +113,7 @@ def check_depth(depth: np.ndarray, shape: tuple[int, int]) -> None:
 
 
 # ----------------------------------------------------------------------- pyramids
+
 
 def level_sizes(width: int, height: int, n: int = N_LEVELS) -> list[tuple[int, int]]:
     """(width, height) of dyadic pyramid levels 0..n-1, as cv2.pyrDown makes them."""
@@ -149,7 +152,7 @@ def _aligned_empty(shape: tuple[int, int], align: int = 64) -> np.ndarray:
     nbytes = int(np.prod(shape)) * 4
     buf = np.empty(nbytes + align, np.uint8)
     offset = (-buf.__array_interface__["data"][0]) % align
-    return buf[offset:offset + nbytes].view(np.float32).reshape(shape)
+    return buf[offset : offset + nbytes].view(np.float32).reshape(shape)
 
 
 def _resize(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -167,6 +170,7 @@ def _resize(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
 # ----------------------------------------------------------------------- features
 
+
 def opponent_features(rgb: np.ndarray) -> np.ndarray:
     """Stack of I, RG and BY (float32 HxWx3) from a uint8 RGB image.
 
@@ -181,11 +185,15 @@ def opponent_features(rgb: np.ndarray) -> np.ndarray:
     rg = cv2.subtract(r8, g8, dtype=cv2.CV_16S)
     by = cv2.subtract(b8, cv2.min(r8, g8), dtype=cv2.CV_16S)
     lit = cv2.compare(total, 0.1 * cv2.minMaxLoc(total)[1], cv2.CMP_GT)
-    peak = cv2.bitwise_and(cv2.max(cv2.max(r8, g8), b8), lit)      # 0 where not lit
-    inv = cv2.divide(1.0, peak, dtype=cv2.CV_32F)                 # 1 / 0 = 0 for uint8 input
-    return cv2.merge([np.multiply(total, np.float32(1.0 / 765.0), dtype=np.float32),
-                      cv2.multiply(rg, inv, dtype=cv2.CV_32F),
-                      cv2.multiply(by, inv, dtype=cv2.CV_32F)])
+    peak = cv2.bitwise_and(cv2.max(cv2.max(r8, g8), b8), lit)  # 0 where not lit
+    inv = cv2.divide(1.0, peak, dtype=cv2.CV_32F)  # 1 / 0 = 0 for uint8 input
+    return cv2.merge(
+        [
+            np.multiply(total, np.float32(1.0 / 765.0), dtype=np.float32),
+            cv2.multiply(rg, inv, dtype=cv2.CV_32F),
+            cv2.multiply(by, inv, dtype=cv2.CV_32F),
+        ]
+    )
 
 
 def gabor_kernels(wavelength_px: float, sigma_px: float) -> list[list[tuple]]:
@@ -203,7 +211,7 @@ def gabor_kernels(wavelength_px: float, sigma_px: float) -> list[list[tuple]]:
     k = 2.0 * math.pi / wavelength_px
     out = []
     for theta in ORIENTATIONS_DEG:
-        phi = math.radians(theta + 90.0)       # wave vector normal to the preferred bar
+        phi = math.radians(theta + 90.0)  # wave vector normal to the preferred bar
         ux, uy = k * math.cos(phi), k * math.sin(phi)
         ar, ai = env * np.cos(ux * x), env * np.sin(ux * x)
         br, bi = env * np.cos(uy * x), env * np.sin(uy * x)
@@ -227,9 +235,9 @@ class GaborPlan:
     instead of 12 two-pass filters; the sums are the same).
     """
 
-    rows: tuple[np.ndarray, ...]                    # distinct horizontal kernels
-    cols: tuple[np.ndarray, ...]                    # distinct vertical kernels
-    products: tuple[tuple[int, int], ...]           # (row index, column index)
+    rows: tuple[np.ndarray, ...]  # distinct horizontal kernels
+    cols: tuple[np.ndarray, ...]  # distinct vertical kernels
+    products: tuple[tuple[int, int], ...]  # (row index, column index)
     terms: tuple[tuple[tuple[tuple[int, int], ...], ...], ...]
     """terms[orientation][part] = ((sign, product index), ...); part 0 real, 1 imaginary."""
 
@@ -258,12 +266,17 @@ class GaborPlan:
                     products.append((ix, iy))
                 per_part[part].append((sign * sx * sy, products.index((ix, iy))))
             terms.append(tuple(tuple(p) for p in per_part))
-        return cls(tuple(r.reshape(1, -1) for r in rows), tuple(c.reshape(-1, 1) for c in cols),
-                   tuple(products), tuple(terms))
+        return cls(
+            tuple(r.reshape(1, -1) for r in rows),
+            tuple(c.reshape(-1, 1) for c in cols),
+            tuple(products),
+            tuple(terms),
+        )
 
 
-def _signed_sum(terms: tuple[tuple[int, int], ...], resp: list[np.ndarray],
-                out: np.ndarray) -> np.ndarray:
+def _signed_sum(
+    terms: tuple[tuple[int, int], ...], resp: list[np.ndarray], out: np.ndarray
+) -> np.ndarray:
     """sum(sign * resp[i]) into ``out`` (an overall sign is irrelevant to the magnitude)."""
     if not terms:
         out.fill(0.0)
@@ -282,13 +295,21 @@ def orientation_planes(intensity: np.ndarray, plan: GaborPlan) -> list[np.ndarra
     h, w = intensity.shape
     border = cv2.BORDER_REFLECT
     rowed = [cv2.filter2D(intensity, cv2.CV_32F, k, borderType=border) for k in plan.rows]
-    resp = [cv2.filter2D(rowed[ix], cv2.CV_32F, plan.cols[iy], dst=_aligned_empty((h, w)),
-                         borderType=border)
-            for ix, iy in plan.products]
-    re, im = _aligned_empty((h, w)), _aligned_empty((h, w))        # see _aligned_empty
-    return [cv2.magnitude(_signed_sum(re_terms, resp, re), _signed_sum(im_terms, resp, im),
-                          magnitude=_aligned_empty((h, w)))
-            for re_terms, im_terms in plan.terms]
+    resp = [
+        cv2.filter2D(
+            rowed[ix], cv2.CV_32F, plan.cols[iy], dst=_aligned_empty((h, w)), borderType=border
+        )
+        for ix, iy in plan.products
+    ]
+    re, im = _aligned_empty((h, w)), _aligned_empty((h, w))  # see _aligned_empty
+    return [
+        cv2.magnitude(
+            _signed_sum(re_terms, resp, re),
+            _signed_sum(im_terms, resp, im),
+            magnitude=_aligned_empty((h, w)),
+        )
+        for re_terms, im_terms in plan.terms
+    ]
 
 
 def orientation_energy(intensity: np.ndarray, plan: GaborPlan) -> np.ndarray:
@@ -297,8 +318,9 @@ def orientation_energy(intensity: np.ndarray, plan: GaborPlan) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def _mosaic_layout(shapes: tuple[tuple[int, int], ...], pad: int
-                   ) -> tuple[tuple[int, int], tuple[tuple[int, int], ...]]:
+def _mosaic_layout(
+    shapes: tuple[tuple[int, int], ...], pad: int
+) -> tuple[tuple[int, int], tuple[tuple[int, int], ...]]:
     """Where each of several images goes in one mosaic, each with a border of ``pad``.
 
     Columns, left to right: each image goes under the previous one while the column
@@ -332,14 +354,18 @@ def orientation_pyramid(intensities: list[np.ndarray], plan: GaborPlan) -> list[
     mosaic.fill(0.0)
     for img, (y, x) in zip(intensities, places, strict=True):
         h, w = img.shape
-        mosaic[y - pad:y + h + pad, x - pad:x + w + pad] = cv2.copyMakeBorder(
-            img, pad, pad, pad, pad, cv2.BORDER_REFLECT)
+        mosaic[y - pad : y + h + pad, x - pad : x + w + pad] = cv2.copyMakeBorder(
+            img, pad, pad, pad, pad, cv2.BORDER_REFLECT
+        )
     planes = orientation_planes(mosaic, plan)
-    return [[p[y:y + h, x:x + w] for p in planes]
-            for (h, w), (y, x) in zip(shapes, places, strict=True)]
+    return [
+        [p[y : y + h, x : x + w] for p in planes]
+        for (h, w), (y, x) in zip(shapes, places, strict=True)
+    ]
 
 
 # ---------------------------------------------------------------- normalisation N
+
 
 def normalise_maps(x: np.ndarray) -> np.ndarray:
     """Itti's N(.) on every channel of ``x`` (HxW or HxWxC), amplitude-preserving.
@@ -381,10 +407,13 @@ def _normalise_stack(x: np.ndarray) -> np.ndarray:
     thresh = np.tile(np.float32(PEAK_THRESHOLD) * peak, w)[None, :]
     is_max = cv2.compare(x2, cv2.dilate(x2, prev_k), cv2.CMP_GT)
     cv2.bitwise_and(is_max, cv2.compare(x2, cv2.dilate(x2, later_k), cv2.CMP_GE), dst=is_max)
-    cv2.bitwise_and(is_max, (x2 >= thresh).view(np.uint8), dst=is_max)       # 0 or 1
+    cv2.bitwise_and(is_max, (x2 >= thresh).view(np.uint8), dst=is_max)  # 0 or 1
     count = cv2.reduce(is_max, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).reshape(w, c).sum(axis=0)
-    total = cv2.reduce(cv2.bitwise_and(x2, x2, mask=is_max), 0, cv2.REDUCE_SUM,
-                       dtype=cv2.CV_32F).reshape(w, c).sum(axis=0, dtype=np.float64)
+    total = (
+        cv2.reduce(cv2.bitwise_and(x2, x2, mask=is_max), 0, cv2.REDUCE_SUM, dtype=cv2.CV_32F)
+        .reshape(w, c)
+        .sum(axis=0, dtype=np.float64)
+    )
     peak = peak.astype(np.float64)
     alive = peak > 1e-12
     mean_others = np.where(count > 1, (total - peak) / np.maximum(count - 1, 1), 0.0)
@@ -408,13 +437,15 @@ def _normalise_one(x: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------------- the model
 
+
 class IttiModel:
     """Stateless Itti-Koch-Niebur saliency; call it with a uint8 RGB frame."""
 
     def __init__(self, params: IttiParams | None = None):
         self.params = params or IttiParams()
         self._plan = GaborPlan.from_kernels(
-            gabor_kernels(self.params.gabor_wavelength_px, self.params.gabor_sigma_px))
+            gabor_kernels(self.params.gabor_wavelength_px, self.params.gabor_sigma_px)
+        )
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         """S_m in [0, 1], float32, the frame's size."""
@@ -440,8 +471,7 @@ class IttiModel:
         feats = {min(CENTRE_LEVELS): level}
         for lev in range(min(CENTRE_LEVELS) + 1, N_LEVELS):
             feats[lev] = _pyr_down(feats[lev - 1], sizes[lev])
-        orient = orientation_pyramid([cv2.extractChannel(f, 0) for f in feats.values()],
-                                     self._plan)
+        orient = orientation_pyramid([cv2.extractChannel(f, 0) for f in feats.values()], self._plan)
         return {lev: cv2.merge([f, *o]) for (lev, f), o in zip(feats.items(), orient, strict=True)}
 
     def conspicuity(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
@@ -466,19 +496,24 @@ class IttiModel:
                 diff = cv2.subtract(pyr[c], _resize(pyr[c + delta], (wc, hc)))
                 mag = np.abs(diff)
                 pos = mag + diff
-                pos *= np.float32(0.5)                      # max(d, 0), exactly
+                pos *= np.float32(0.5)  # max(d, 0), exactly
                 parts += [mag, pos, np.subtract(mag, pos)]  # |d|, max(d, 0), max(-d, 0)
             maps = np.empty((hc, wc, per * len(DELTAS)), np.float32)
             cv2.mixChannels(parts, [maps], _map_channels(len(DELTAS)))
             acc += _resize(normalise_maps(maps), (w4, h4))
         n_pairs = np.float32(len(CENTRE_LEVELS) * len(DELTAS))
-        by_map = acc[..., :per] + acc[..., per:] if len(DELTAS) == 2 else \
-            acc.reshape(h4, w4, len(DELTAS), per).sum(axis=2)
+        by_map = (
+            acc[..., :per] + acc[..., per:]
+            if len(DELTAS) == 2
+            else acc.reshape(h4, w4, len(DELTAS), per).sum(axis=2)
+        )
         o_bar = normalise_maps(by_map[..., 5:] / n_pairs).mean(axis=2)
         o_bar *= np.float32(self.params.orientation_gain)
-        return {"intensity": by_map[..., 0] / n_pairs,
-                "colour": by_map[..., 1:5].sum(axis=2) / (2 * n_pairs),
-                "orientation": o_bar}
+        return {
+            "intensity": by_map[..., 0] / n_pairs,
+            "colour": by_map[..., 1:5].sum(axis=2) / (2 * n_pairs),
+            "orientation": o_bar,
+        }
 
     def raw_map(self, rgb: np.ndarray) -> np.ndarray:
         """S = (N(I) + N(C) + N(O)) / 3 at scale 4, in the model's own units."""
@@ -489,8 +524,10 @@ class IttiModel:
 
 # ------------------------------------------------------------------ depth, fusion
 
-def depth_saliency(depth: np.ndarray, depth_min_m: float = 0.25, depth_max_m: float = 9.0,
-                   min_span_m: float = 0.2) -> np.ndarray:
+
+def depth_saliency(
+    depth: np.ndarray, depth_min_m: float = 0.25, depth_max_m: float = 9.0, min_span_m: float = 0.2
+) -> np.ndarray:
     """S_d by the paper's eq. (1): (z_n / Z) * (z_f - Z) / (z_f - z_n), float32 in [0, 1].
 
     z_n and z_f are the nearest and farthest valid depth in the frame. Invalid
@@ -501,13 +538,13 @@ def depth_saliency(depth: np.ndarray, depth_min_m: float = 0.25, depth_max_m: fl
     """
     z = np.ascontiguousarray(depth, dtype=np.float32)
     valid = cv2.inRange(z, float(np.float32(depth_min_m)), float(np.float32(depth_max_m)))
-    if not cv2.countNonZero(valid):                              # (NaN is never in range)
+    if not cv2.countNonZero(valid):  # (NaN is never in range)
         return np.zeros(z.shape, np.float32)
     z_near, z_far = cv2.minMaxLoc(z, mask=valid)[:2]
     span = max(z_far - z_near, float(min_span_m))
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = cv2.divide(np.float32(z_far) - z, z, scale=z_near / span)
-    out = cv2.bitwise_and(ratio, ratio, mask=valid)             # invalid depth -> 0
+    out = cv2.bitwise_and(ratio, ratio, mask=valid)  # invalid depth -> 0
     return np.clip(out, 0.0, 1.0, out=out)
 
 
@@ -517,8 +554,9 @@ def fuse(s_m: np.ndarray, s_d: np.ndarray, k_m: float = 0.5, k_d: float = 0.5) -
         raise ValueError(f"k_m and k_d must be >= 0 and sum to 1 (got {k_m}, {k_d})")
     if s_m.shape != s_d.shape:
         raise ValueError(f"saliency shapes differ: {s_m.shape} vs {s_d.shape}")
-    out = cv2.addWeighted(s_m.astype(np.float32, copy=False), k_m,
-                          s_d.astype(np.float32, copy=False), k_d, 0.0)
+    out = cv2.addWeighted(
+        s_m.astype(np.float32, copy=False), k_m, s_d.astype(np.float32, copy=False), k_d, 0.0
+    )
     return np.clip(out, 0.0, 1.0, out=out)
 
 
@@ -527,16 +565,15 @@ class FusionParams(Params):
     """Depth saliency and fusion parameters (paper: k_m = k_d = 0.5)."""
 
     SECTION: ClassVar[str] = "saliency"
-    k_m: float = param(0.5, UNIT)                 # image-saliency weight (paper: 0.5)
-    k_d: float = param(0.5, UNIT)                 # depth-saliency weight (paper: 0.5)
-    depth_min_m: float = param(0.25, POSITIVE)    # valid depth range (L515)
+    k_m: float = param(0.5, UNIT)  # image-saliency weight (paper: 0.5)
+    k_d: float = param(0.5, UNIT)  # depth-saliency weight (paper: 0.5)
+    depth_min_m: float = param(0.25, POSITIVE)  # valid depth range (L515)
     depth_max_m: float = param(9.0, POSITIVE)
     depth_min_span_m: float = param(0.2, POSITIVE)  # eq. 1 denominator floor: flat -> S_d = 0
 
     def validate(self) -> None:
         check_sum_to_one(self)
-        self.require(self.depth_max_m > self.depth_min_m, "depth_max_m",
-                     "must exceed depth_min_m")
+        self.require(self.depth_max_m > self.depth_min_m, "depth_max_m", "must exceed depth_min_m")
 
     def depth(self, depth: np.ndarray) -> np.ndarray:
         return depth_saliency(depth, self.depth_min_m, self.depth_max_m, self.depth_min_span_m)
@@ -589,8 +626,8 @@ class SaliencyStep:
 
     def frame(self, rgb: np.ndarray, depth: np.ndarray) -> SaliencyOutcome:
         try:
-            nonfinite = not math.isfinite(cv2.sumElems(depth)[0])     # a NaN or inf anywhere
-        except cv2.error:                   # a shape OpenCV cannot sum: the pipeline says why
+            nonfinite = not math.isfinite(cv2.sumElems(depth)[0])  # a NaN or inf anywhere
+        except cv2.error:  # a shape OpenCV cannot sum: the pipeline says why
             nonfinite = False
         try:
             saliency = self.pipeline(rgb, depth)
@@ -604,4 +641,4 @@ def as_received(saliency: np.ndarray) -> np.ndarray:
     (:attr:`SaliencyStep.quantise`): round(255 S) / 255, float32. For in-process chains
     that must match the services (services/study/pipeline.py)."""
     q = cv2.convertScaleAbs(saliency, alpha=255.0)
-    return np.divide(q, np.float32(255.0), dtype=np.float32)      # as schema.UnitArr decodes
+    return np.divide(q, np.float32(255.0), dtype=np.float32)  # as schema.UnitArr decodes

@@ -43,8 +43,9 @@ def keep_freed_memory() -> bool:
     except OSError:
         return False
     m_trim_threshold, m_mmap_threshold = -1, -3
-    return bool(libc.mallopt(m_trim_threshold, 256 << 20)
-                and libc.mallopt(m_mmap_threshold, 32 << 20))
+    return bool(
+        libc.mallopt(m_trim_threshold, 256 << 20) and libc.mallopt(m_mmap_threshold, 32 << 20)
+    )
 
 
 class SaliencyNode(Service):
@@ -55,9 +56,9 @@ class SaliencyNode(Service):
 
     def __init__(self, cfg: SaliencyConfig, runtime=None):
         super().__init__(cfg, runtime)
-        self.step = SaliencyStep(cfg)      # the config section is the core's SaliencyParams
+        self.step = SaliencyStep(cfg)  # the config section is the core's SaliencyParams
         self.pipeline = self.step.pipeline
-        self.times = RingStats(512)            # per-frame compute times (s)
+        self.times = RingStats(512)  # per-frame compute times (s)
         self.publish_times = RingStats(512)
 
     def setup(self) -> None:
@@ -71,8 +72,10 @@ class SaliencyNode(Service):
         out = self.step.frame(frame.rgb, frame.depth)
         if out.depth_nonfinite:
             self.count("depth_nonfinite_frames")
-            self.rlog.warning("depth_nonfinite", f"frame {frame.seq}: depth has NaN/inf "
-                                                 "pixels; they get depth saliency 0")
+            self.rlog.warning(
+                "depth_nonfinite",
+                f"frame {frame.seq}: depth has NaN/inf pixels; they get depth saliency 0",
+            )
         saliency = out.saliency
         if saliency is None:
             self.reject(f"frame {frame.seq}: {out.error}", self.keys.camera_rgbd)
@@ -80,7 +83,7 @@ class SaliencyNode(Service):
         t1 = time.perf_counter()
         self.times.add(t1 - t0)
         if self.step.quantise:
-            saliency = cv2.convertScaleAbs(saliency, alpha=255.0)    # = schema.quantise_unit
+            saliency = cv2.convertScaleAbs(saliency, alpha=255.0)  # = schema.quantise_unit
         self.pub.publish(stamp=frame.stamp, seq=frame.seq, source=self.source, saliency=saliency)
         self.publish_times.add(time.perf_counter() - t1)
 

@@ -16,8 +16,18 @@ import math
 import cv2
 import numpy as np
 
-from .core import (CENTRE_LEVELS, DELTAS, N_LEVELS, ORIENTATIONS_DEG, OUTPUT_LEVEL,
-                   PEAK_THRESHOLD, IttiParams, check_rgb, level_sizes, upsample_exponent)
+from .core import (
+    CENTRE_LEVELS,
+    DELTAS,
+    N_LEVELS,
+    ORIENTATIONS_DEG,
+    OUTPUT_LEVEL,
+    PEAK_THRESHOLD,
+    IttiParams,
+    check_rgb,
+    level_sizes,
+    upsample_exponent,
+)
 
 _BINOMIAL = np.outer([1, 4, 6, 4, 1], [1, 4, 6, 4, 1]) / 256.0
 
@@ -37,7 +47,7 @@ def _pyramid(img: np.ndarray, sizes: list[tuple[int, int]], start: int) -> dict[
 
 def _gabor_2d(theta_deg: float, wavelength: float, sigma: float) -> tuple[np.ndarray, np.ndarray]:
     half = int(math.ceil(2.5 * sigma))
-    y, x = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float64)
+    y, x = np.mgrid[-half : half + 1, -half : half + 1].astype(np.float64)
     env1 = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
     env1 *= math.sqrt(2.0) / env1.sum()
     env = np.outer(env1, env1)
@@ -56,7 +66,7 @@ def _local_maxima(x: np.ndarray) -> np.ndarray:
         for dx in (-1, 0, 1):
             if dy == 0 and dx == 0:
                 continue
-            nb = padded[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+            nb = padded[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
             earlier = dy < 0 or (dy == 0 and dx < 0)
             is_max &= (x > nb) if earlier else (x >= nb)
     return x[is_max]
@@ -108,13 +118,14 @@ def raw_map(rgb: np.ndarray, params: IttiParams | None = None) -> np.ndarray:
     peak = np.where(keep, np.maximum(np.maximum(r, g), b), 1.0)
     channels = {
         "I": intensity,
-        "RG": np.where(keep, (r - g) / peak, 0.0),                    # Walther & Koch (2006)
+        "RG": np.where(keep, (r - g) / peak, 0.0),  # Walther & Koch (2006)
         "BY": np.where(keep, (b - np.minimum(r, g)) / peak, 0.0),
     }
     start = params.start_level
     pyr = {name: _pyramid(ch, sizes, start) for name, ch in channels.items()}
-    gabors = [_gabor_2d(t, params.gabor_wavelength_px, params.gabor_sigma_px)
-              for t in ORIENTATIONS_DEG]
+    gabors = [
+        _gabor_2d(t, params.gabor_wavelength_px, params.gabor_sigma_px) for t in ORIENTATIONS_DEG
+    ]
     orient = []
     for even, odd in gabors:
         levels = {}
@@ -122,7 +133,7 @@ def raw_map(rgb: np.ndarray, params: IttiParams | None = None) -> np.ndarray:
             img = pyr["I"][lev]
             re = cv2.filter2D(img, cv2.CV_64F, even, borderType=cv2.BORDER_REFLECT)
             im = cv2.filter2D(img, cv2.CV_64F, odd, borderType=cv2.BORDER_REFLECT)
-            levels[lev] = np.sqrt(re ** 2 + im ** 2)
+            levels[lev] = np.sqrt(re**2 + im**2)
         orient.append(levels)
 
     size4 = (pyr["I"][OUTPUT_LEVEL].shape[1], pyr["I"][OUTPUT_LEVEL].shape[0])
@@ -137,7 +148,7 @@ def raw_map(rgb: np.ndarray, params: IttiParams | None = None) -> np.ndarray:
         by = pyr["BY"][c] - _up(pyr["BY"][s], size_c)
         pairs4 = (np.maximum(rg, 0), np.maximum(-rg, 0), np.maximum(by, 0), np.maximum(-by, 0))
         i_bar += _down(normalise(i_cs), size4)
-        c_bar += _down(sum(normalise(m) for m in pairs4), size4)   # R/G, G/R, B/Y, Y/B
+        c_bar += _down(sum(normalise(m) for m in pairs4), size4)  # R/G, G/R, B/Y, Y/B
         for j, levels in enumerate(orient):
             o_cs = np.abs(levels[c] - _up(levels[s], size_c))
             o_parts[j] += _down(normalise(o_cs), size4)

@@ -25,8 +25,14 @@ import mujoco
 import numpy as np
 import scipy.linalg
 
-STATE_NAMES = ("pitch", "pitch_rate", "forward_velocity", "yaw_rate",
-               "wheel_speed_l", "wheel_speed_r")
+STATE_NAMES = (
+    "pitch",
+    "pitch_rate",
+    "forward_velocity",
+    "yaw_rate",
+    "wheel_speed_l",
+    "wheel_speed_r",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,9 +49,18 @@ class LqrWeights:
     torque: float = 0.5
 
     def q_matrix(self) -> np.ndarray:
-        return np.diag([self.pitch, self.pitch_rate, self.forward_velocity, self.yaw_rate,
-                        self.wheel_speed, self.wheel_speed,
-                        self.velocity_integral, self.yaw_integral])
+        return np.diag(
+            [
+                self.pitch,
+                self.pitch_rate,
+                self.forward_velocity,
+                self.yaw_rate,
+                self.wheel_speed,
+                self.wheel_speed,
+                self.velocity_integral,
+                self.yaw_integral,
+            ]
+        )
 
     def r_matrix(self) -> np.ndarray:
         return np.diag([self.torque, self.torque])
@@ -91,9 +106,12 @@ class RobotIndices:
         wheel_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, prefix + "wheel_l")
         wheel_body = model.jnt_bodyid[wl]
         return cls(
-            qpos_root=int(model.jnt_qposadr[root]), dof_root=int(model.jnt_dofadr[root]),
-            dof_wheel_l=int(model.jnt_dofadr[wl]), dof_wheel_r=int(model.jnt_dofadr[wr]),
-            act_wheel_l=aid("wheel_l"), act_wheel_r=aid("wheel_r"),
+            qpos_root=int(model.jnt_qposadr[root]),
+            dof_root=int(model.jnt_dofadr[root]),
+            dof_wheel_l=int(model.jnt_dofadr[wl]),
+            dof_wheel_r=int(model.jnt_dofadr[wr]),
+            act_wheel_l=aid("wheel_l"),
+            act_wheel_r=aid("wheel_r"),
             chassis_body=int(model.jnt_bodyid[root]),
             wheel_radius_m=float(model.geom_size[wheel_geom][0]),
             half_track_m=float(abs(model.body_pos[wheel_body][1])),
@@ -122,8 +140,14 @@ def measure(data: mujoco.MjData, ix: RobotIndices) -> tuple[float, ...]:
     a = ix.dof_root
     forward = qv[a] * math.cos(heading) + qv[a + 1] * math.sin(heading)
     yaw_rate = r20 * qv[a + 3] + r21 * qv[a + 4] + r22 * qv[a + 5]
-    return (float(pitch), float(qv[a + 4]), float(forward), float(yaw_rate),
-            float(qv[ix.dof_wheel_l]), float(qv[ix.dof_wheel_r]))
+    return (
+        float(pitch),
+        float(qv[a + 4]),
+        float(forward),
+        float(yaw_rate),
+        float(qv[ix.dof_wheel_l]),
+        float(qv[ix.dof_wheel_r]),
+    )
 
 
 def measure_state(model: mujoco.MjModel, data: mujoco.MjData, ix: RobotIndices) -> np.ndarray:
@@ -141,12 +165,12 @@ def _settle_upright(model: mujoco.MjModel, data: mujoco.MjData, ix: RobotIndices
     """Let the robot sink into the floor contacts while pitch and x/y are held fixed."""
     q, a = ix.qpos_root, ix.dof_root
     mujoco.mj_resetData(model, data)
-    data.qpos[q:q + 3] = (0.0, 0.0, ix.wheel_radius_m)
-    data.qpos[q + 3:q + 7] = (1.0, 0.0, 0.0, 0.0)
+    data.qpos[q : q + 3] = (0.0, 0.0, ix.wheel_radius_m)
+    data.qpos[q + 3 : q + 7] = (1.0, 0.0, 0.0, 0.0)
     for _ in range(400):
         mujoco.mj_step(model, data)
-        data.qpos[q:q + 2] = 0.0
-        data.qpos[q + 3:q + 7] = (1.0, 0.0, 0.0, 0.0)
+        data.qpos[q : q + 2] = 0.0
+        data.qpos[q + 3 : q + 7] = (1.0, 0.0, 0.0, 0.0)
         vz = data.qvel[a + 2]
         data.qvel[:] = 0.0
         data.qvel[a + 2] = vz
@@ -197,8 +221,9 @@ class WipController:
     Call :meth:`torques` once per physics step with the measured state.
     """
 
-    def __init__(self, gain: np.ndarray, ix: RobotIndices, dt_s: float,
-                 limits: DriveLimits = DriveLimits()):
+    def __init__(
+        self, gain: np.ndarray, ix: RobotIndices, dt_s: float, limits: DriveLimits = DriveLimits()
+    ):
         if gain.shape != (2, 8):
             raise ValueError(f"gain must be 2x8 (got {gain.shape})")
         self.gain = gain
@@ -254,9 +279,12 @@ class WipController:
         return out[0], out[1]
 
 
-def design_controller(model: mujoco.MjModel, ix: RobotIndices,
-                      weights: LqrWeights = LqrWeights(),
-                      limits: DriveLimits = DriveLimits()) -> WipController:
+def design_controller(
+    model: mujoco.MjModel,
+    ix: RobotIndices,
+    weights: LqrWeights = LqrWeights(),
+    limits: DriveLimits = DriveLimits(),
+) -> WipController:
     """Linearise ``model`` (robot on a bare floor) and build the LQR controller."""
     a_r, b_r = linearise(model, ix)
     dt = float(model.opt.timestep)

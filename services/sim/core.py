@@ -53,13 +53,16 @@ class SimParams(Params):
     collision_debounce_s: float = param(0.5, NON_NEGATIVE)
     collision_separation_m: float = param(0.1, NON_NEGATIVE)
     max_trial_s: float = param(900.0, POSITIVE)
-    autostart: bool = True                   # a reset also starts the trial
+    autostart: bool = True  # a reset also starts the trial
 
     def validate(self) -> None:
         steps = round(1.0 / (self.odom_rate_hz * self.timestep_s))
         if steps < 1 or abs(steps * self.timestep_s * self.odom_rate_hz - 1.0) > 1e-6:
-            self.fail("odom_rate_hz", f"1/{self.odom_rate_hz} s must be a whole number of "
-                                      f"timestep_s={self.timestep_s} steps")
+            self.fail(
+                "odom_rate_hz",
+                f"1/{self.odom_rate_hz} s must be a whole number of "
+                f"timestep_s={self.timestep_s} steps",
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,7 +70,7 @@ class SimSettings(SimParams):
     """Everything the core needs: the parameters, the camera and the drive limits."""
 
     camera: CameraSpec = CameraSpec()
-    trial_rate_hz: float = 100.0             # contacts and trial checked at this rate
+    trial_rate_hz: float = 100.0  # contacts and trial checked at this rate
     weights: control.LqrWeights = control.LqrWeights()
     limits: control.DriveLimits = control.DriveLimits()
 
@@ -81,8 +84,9 @@ def steps_per_sample(timestep_s: float, rate_hz: float, name: str = "rate") -> i
         raise ValueError(f"{name} must be > 0 (got {rate_hz})")
     n = round(1.0 / (rate_hz * timestep_s))
     if n < 1 or abs(n * timestep_s * rate_hz - 1.0) > 1e-6:
-        raise ValueError(f"{name}: 1/{rate_hz} s is not a whole number of "
-                         f"{timestep_s} s physics steps")
+        raise ValueError(
+            f"{name}: 1/{rate_hz} s is not a whole number of {timestep_s} s physics steps"
+        )
     return n
 
 
@@ -147,16 +151,18 @@ def _rotz(yaw: float) -> np.ndarray:
 class SimCore:
     """One robot in one environment, advanced only by :meth:`step`."""
 
-    def __init__(self, env: str = "e1_hallway", settings: SimSettings = SimSettings(),
-                 seed: int = 0):
+    def __init__(
+        self, env: str = "e1_hallway", settings: SimSettings = SimSettings(), seed: int = 0
+    ):
         self.settings = settings
         self.seed = int(seed)
         self.odom_every = steps_per_sample(settings.timestep_s, settings.odom_rate_hz)
         self.trial_every = steps_per_sample(settings.timestep_s, settings.trial_rate_hz)
         bare = envs.bare_floor_model(settings.timestep_s)
         self._bare_ix = control.RobotIndices.from_model(bare)
-        self.controller = control.design_controller(bare, self._bare_ix, settings.weights,
-                                                    settings.limits)
+        self.controller = control.design_controller(
+            bare, self._bare_ix, settings.weights, settings.limits
+        )
         self._renderer: RgbdRenderer | None = None
         self.model: mujoco.MjModel  # set by load()
         self.load(env)
@@ -172,16 +178,23 @@ class SimCore:
         self.ix = control.RobotIndices.from_model(model)
         if self.ix.dof_root != self._bare_ix.dof_root:
             raise ValueError("the environment must not add joints before the robot")
-        self._is_robot, self._floor, self._obstacle_of, self.obstacle_names = \
-            envs.classify_geoms(model)
-        wheels = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, envs.ROBOT_PREFIX + w)
-                  for w in ("wheel_l", "wheel_r")]
+        self._is_robot, self._floor, self._obstacle_of, self.obstacle_names = envs.classify_geoms(
+            model
+        )
+        wheels = [
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, envs.ROBOT_PREFIX + w)
+            for w in ("wheel_l", "wheel_r")
+        ]
         self._is_body_geom = self._is_robot.copy()
         self._is_body_geom[wheels] = False
         mujoco.mj_forward(model, self.data)
         self.obstacles = envs.extract_obstacles(model, self.data)
-        self.trial = Trial(spec, self.settings.collision_debounce_s, self.settings.max_trial_s,
-                           self.settings.collision_separation_m)
+        self.trial = Trial(
+            spec,
+            self.settings.collision_debounce_s,
+            self.settings.max_trial_s,
+            self.settings.collision_separation_m,
+        )
         self.reset()
 
     def reset(self, seed: int | None = None) -> list[SimEventRecord]:
@@ -192,8 +205,8 @@ class SimCore:
         mujoco.mj_resetData(m, d)
         yaw = math.radians(self.env.start_yaw_deg)
         q = ix.qpos_root
-        d.qpos[q:q + 3] = (*self.env.start_xy, ix.wheel_radius_m)
-        d.qpos[q + 3:q + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        d.qpos[q : q + 3] = (*self.env.start_xy, ix.wheel_radius_m)
+        d.qpos[q + 3 : q + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         mujoco.mj_forward(m, d)
         self.controller.reset()
         self._noise_rng = np.random.default_rng([self.seed, 1])
@@ -202,9 +215,13 @@ class SimCore:
         st = self.settings
         heading = self._drift_rng.uniform(-math.pi, math.pi)
         sign = 1.0 if self._drift_rng.uniform() < 0.5 else -1.0
-        self._drift_rate = st.timestep_s * np.array([
-            st.odom_drift_mps * math.cos(heading), st.odom_drift_mps * math.sin(heading),
-            sign * st.odom_yaw_drift_radps])
+        self._drift_rate = st.timestep_s * np.array(
+            [
+                st.odom_drift_mps * math.cos(heading),
+                st.odom_drift_mps * math.sin(heading),
+                sign * st.odom_yaw_drift_radps,
+            ]
+        )
         self._drifting = bool(st.odom_drift_mps or st.odom_yaw_drift_radps)
         self.step_count = 0
         self.fallen = False
@@ -219,8 +236,8 @@ class SimCore:
         """Put the robot upright and at rest at ``xy`` (for tests and scripted studies)."""
         d, q = self.data, self.ix.qpos_root
         yaw = math.radians(yaw_deg)
-        d.qpos[q:q + 3] = (float(xy[0]), float(xy[1]), self.ix.wheel_radius_m)
-        d.qpos[q + 3:q + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        d.qpos[q : q + 3] = (float(xy[0]), float(xy[1]), self.ix.wheel_radius_m)
+        d.qpos[q + 3 : q + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         d.qvel[:] = 0.0
         mujoco.mj_forward(self.model, d)
         self.controller.reset()
@@ -228,12 +245,24 @@ class SimCore:
     def progress(self) -> dict:
         """Trial progress now: dwell timers, collisions, distance (for UIs and logs)."""
         t, tr = self.sim_time_s, self.trial
-        return {"t_s": t, "running": tr.running, "elapsed_s": tr.elapsed_s(t),
-                "areas": [{"name": a.name, "done": p.done, "inside": p.inside,
-                           "dwell_s": p.dwell_s(t), "required_s": a.dwell_s}
-                          for a, p in zip(self.env.working_areas, tr.areas, strict=True)],
-                "collisions": tr.collisions, "distance_m": tr.distance_m,
-                "fallen": self.fallen}
+        return {
+            "t_s": t,
+            "running": tr.running,
+            "elapsed_s": tr.elapsed_s(t),
+            "areas": [
+                {
+                    "name": a.name,
+                    "done": p.done,
+                    "inside": p.inside,
+                    "dwell_s": p.dwell_s(t),
+                    "required_s": a.dwell_s,
+                }
+                for a, p in zip(self.env.working_areas, tr.areas, strict=True)
+            ],
+            "collisions": tr.collisions,
+            "distance_m": tr.distance_m,
+            "fallen": self.fallen,
+        }
 
     def start_trial(self) -> list[SimEventRecord]:
         st = self.state()
@@ -247,8 +276,9 @@ class SimCore:
         return float(self.data.time)
 
     # ------------------------------------------------------------------ step
-    def step(self, cmd_linear_mps: float = 0.0, cmd_angular_radps: float = 0.0,
-             dt_s: float | None = None) -> list[SimEventRecord]:
+    def step(
+        self, cmd_linear_mps: float = 0.0, cmd_angular_radps: float = 0.0, dt_s: float | None = None
+    ) -> list[SimEventRecord]:
         """Advance by ``dt_s`` (rounded to whole physics steps; default one step)
         holding the target velocities; returns the events that happened."""
         if dt_s is not None and not dt_s > 0:
@@ -290,7 +320,7 @@ class SimCore:
         d = self.data
         if d.ncon == 0:
             return set(), False
-        g = d.contact.geom[:d.ncon]
+        g = d.contact.geom[: d.ncon]
         r0, r1 = self._is_robot[g[:, 0]], self._is_robot[g[:, 1]]
         mixed = r0 ^ r1
         if not mixed.any():
@@ -331,8 +361,8 @@ class SimCore:
         qd = np.array([math.cos(self._drift[2] / 2), 0.0, 0.0, math.sin(self._drift[2] / 2)])
         mujoco.mju_mulQuat(quat, qd, d.xquat[b])
         a = ix.dof_root
-        lin = rot_drift @ d.qvel[a:a + 3]
-        ang = rot_drift @ (d.xmat[b].reshape(3, 3) @ d.qvel[a + 3:a + 6])
+        lin = rot_drift @ d.qvel[a : a + 3]
+        ang = rot_drift @ (d.xmat[b].reshape(3, 3) @ d.qvel[a + 3 : a + 6])
         w, x, y, z = map(float, quat)
         return OdomSample(self.sim_time_s, _xyz(pos), (w, x, y, z), _xyz(lin), _xyz(ang))
 
@@ -342,8 +372,16 @@ class SimCore:
         s = control.measure(d, ix)
         q = ix.qpos_root
         x, y = d.qpos[q], d.qpos[q + 1]
-        return RobotState(self.sim_time_s, float(x), float(y), control.heading_of(d, ix),
-                          float(s[0]), float(s[2]), float(s[3]), self.fallen)
+        return RobotState(
+            self.sim_time_s,
+            float(x),
+            float(y),
+            control.heading_of(d, ix),
+            float(s[0]),
+            float(s[2]),
+            float(s[3]),
+            self.fallen,
+        )
 
     def new_renderer(self) -> RgbdRenderer:
         """A renderer bound to the current model; use it on the thread that made it."""
@@ -368,8 +406,15 @@ class SimCore:
             depth[(depth < cam.min_depth_m) | (depth > cam.max_depth_m)] = 0.0
             depth = depth.astype(np.float32)
         cam = self.settings.camera
-        return RgbdSample(cap.stamp_s, cam.width, cam.height, cam.intrinsics(), rgb, depth,
-                          cap.T_world_camera.copy())
+        return RgbdSample(
+            cap.stamp_s,
+            cam.width,
+            cam.height,
+            cam.intrinsics(),
+            rgb,
+            depth,
+            cap.T_world_camera.copy(),
+        )
 
     def render(self) -> RgbdSample:
         """Capture and draw in one call (lockstep use)."""
@@ -395,12 +440,15 @@ class SimCore:
         wheel = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, envs.ROBOT_PREFIX + "wheel_l")
         half_width = ix.half_track_m + float(m.geom_size[wheel][1])
         cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
-        return {"wheel_radius_m": ix.wheel_radius_m, "half_track_m": ix.half_track_m,
-                "half_width_m": half_width,
-                "footprint_radius_m": round(math.hypot(ix.wheel_radius_m, half_width), 4),
-                "camera_height_m": round(ix.wheel_radius_m + float(m.cam_pos[cam][2]), 4),
-                "camera_forward_m": float(m.cam_pos[cam][0]),
-                "mass_kg": round(float(m.body_subtreemass[ix.chassis_body]), 3)}
+        return {
+            "wheel_radius_m": ix.wheel_radius_m,
+            "half_track_m": ix.half_track_m,
+            "half_width_m": half_width,
+            "footprint_radius_m": round(math.hypot(ix.wheel_radius_m, half_width), 4),
+            "camera_height_m": round(ix.wheel_radius_m + float(m.cam_pos[cam][2]), 4),
+            "camera_forward_m": float(m.cam_pos[cam][0]),
+            "mass_kg": round(float(m.body_subtreemass[ix.chassis_body]), 3),
+        }
 
     def describe(self) -> dict:
         """Environment geometry for other services (haptics calibration, mapping tests)."""
@@ -408,15 +456,30 @@ class SimCore:
         areas = []
         for a in self.env.working_areas:
             obs = by_name.get(a.obstacle)
-            areas.append({"name": a.name, "center": list(a.center), "half_size": list(a.half_size),
-                          "yaw_deg": a.yaw_deg, "dwell_s": a.dwell_s, "obstacle": a.obstacle,
-                          "distance_to_obstacle_m": None if obs is None
-                          else round(obs.distance_m(a.center), 4)})
+            areas.append(
+                {
+                    "name": a.name,
+                    "center": list(a.center),
+                    "half_size": list(a.half_size),
+                    "yaw_deg": a.yaw_deg,
+                    "dwell_s": a.dwell_s,
+                    "obstacle": a.obstacle,
+                    "distance_to_obstacle_m": None
+                    if obs is None
+                    else round(obs.distance_m(a.center), 4),
+                }
+            )
         g = self.env.goal
-        return {"env": self.env.name, "description": self.env.description,
-                "robot": self.robot_geometry(),
-                "start": {"xy": list(self.env.start_xy), "yaw_deg": self.env.start_yaw_deg},
-                "working_areas": areas,
-                "goal": {"center": list(g.center), "half_size": list(g.half_size),
-                         "yaw_deg": g.yaw_deg},
-                "obstacles": [o.to_dict() for o in self.obstacles]}
+        return {
+            "env": self.env.name,
+            "description": self.env.description,
+            "robot": self.robot_geometry(),
+            "start": {"xy": list(self.env.start_xy), "yaw_deg": self.env.start_yaw_deg},
+            "working_areas": areas,
+            "goal": {
+                "center": list(g.center),
+                "half_size": list(g.half_size),
+                "yaw_deg": g.yaw_deg,
+            },
+            "obstacles": [o.to_dict() for o in self.obstacles],
+        }

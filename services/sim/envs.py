@@ -84,10 +84,14 @@ def _area(raw: dict, i: int) -> WorkingArea:
     half = _pair(raw.get("half_size"), f + ".half_size")
     if min(half) <= 0:
         raise ValueError(f"{f}.half_size: must be positive (got {half})")
-    return WorkingArea(name=str(raw.get("name", f"area{i + 1}")),
-                       center=_pair(raw.get("center"), f + ".center"), half_size=half,
-                       yaw_deg=float(raw.get("yaw_deg", 0.0)),
-                       obstacle=str(raw.get("obstacle", "")), dwell_s=dwell)
+    return WorkingArea(
+        name=str(raw.get("name", f"area{i + 1}")),
+        center=_pair(raw.get("center"), f + ".center"),
+        half_size=half,
+        yaw_deg=float(raw.get("yaw_deg", 0.0)),
+        obstacle=str(raw.get("obstacle", "")),
+        dwell_s=dwell,
+    )
 
 
 def resolve_env_path(env: str | pathlib.Path) -> pathlib.Path:
@@ -119,14 +123,21 @@ def load_env(env: str | pathlib.Path) -> EnvSpec:
     goal_raw = raw.get("goal")
     if not isinstance(goal_raw, dict):
         raise ValueError(f"{path.name}.goal: missing")
-    goal = Region("goal", _pair(goal_raw.get("center"), "goal.center"),
-                  _pair(goal_raw.get("half_size"), "goal.half_size"),
-                  float(goal_raw.get("yaw_deg", 0.0)))
-    return EnvSpec(name=str(raw.get("name", path.stem)), mjcf_path=mjcf,
-                   start_xy=_pair(start.get("xy", [0.0, 0.0]), "start.xy"),
-                   start_yaw_deg=float(start.get("yaw_deg", 0.0)),
-                   working_areas=areas, goal=goal,
-                   description=str(raw.get("description", "")))
+    goal = Region(
+        "goal",
+        _pair(goal_raw.get("center"), "goal.center"),
+        _pair(goal_raw.get("half_size"), "goal.half_size"),
+        float(goal_raw.get("yaw_deg", 0.0)),
+    )
+    return EnvSpec(
+        name=str(raw.get("name", path.stem)),
+        mjcf_path=mjcf,
+        start_xy=_pair(start.get("xy", [0.0, 0.0]), "start.xy"),
+        start_yaw_deg=float(start.get("yaw_deg", 0.0)),
+        working_areas=areas,
+        goal=goal,
+        description=str(raw.get("description", "")),
+    )
 
 
 def list_envs() -> list[str]:
@@ -136,11 +147,16 @@ def list_envs() -> list[str]:
 def _add_marker(spec: mujoco.MjSpec, region: Region, rgba, name: str) -> None:
     yaw = math.radians(region.yaw_deg)
     spec.worldbody.add_geom(
-        name=name, type=mujoco.mjtGeom.mjGEOM_BOX,
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
         pos=[region.center[0], region.center[1], MARKER_HALF_HEIGHT_M],
         quat=[math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)],
         size=[region.half_size[0], region.half_size[1], MARKER_HALF_HEIGHT_M],
-        rgba=list(rgba), contype=0, conaffinity=0, group=1)
+        rgba=list(rgba),
+        contype=0,
+        conaffinity=0,
+        group=1,
+    )
 
 
 def build_spec(env: EnvSpec, timestep_s: float) -> mujoco.MjSpec:
@@ -158,11 +174,14 @@ def build_spec(env: EnvSpec, timestep_s: float) -> mujoco.MjSpec:
 def bare_floor_model(timestep_s: float) -> mujoco.MjModel:
     """The robot alone on an infinite floor, for linearisation."""
     spec = mujoco.MjSpec.from_string(
-        '<mujoco><worldbody><geom name="floor" type="plane" size="0 0 1"/>'
-        "</worldbody></mujoco>")
+        '<mujoco><worldbody><geom name="floor" type="plane" size="0 0 1"/></worldbody></mujoco>'
+    )
     spec.option.timestep = timestep_s
-    spec.attach(mujoco.MjSpec.from_file(str(ROBOT_XML)), prefix=ROBOT_PREFIX,
-                frame=spec.worldbody.add_frame())
+    spec.attach(
+        mujoco.MjSpec.from_file(str(ROBOT_XML)),
+        prefix=ROBOT_PREFIX,
+        frame=spec.worldbody.add_frame(),
+    )
     return spec.compile()
 
 
@@ -173,7 +192,7 @@ class Obstacle:
     name: str
     index: int
     boxes: tuple[tuple[float, float, float, float, float], ...]  # cx, cy, hx, hy, yaw_rad
-    discs: tuple[tuple[float, float, float], ...]                # cx, cy, radius
+    discs: tuple[tuple[float, float, float], ...]  # cx, cy, radius
     height_m: float
     rgba: tuple[float, float, float, float]
 
@@ -190,9 +209,13 @@ class Obstacle:
         return best
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "boxes": [list(b) for b in self.boxes],
-                "discs": [list(d) for d in self.discs], "height_m": self.height_m,
-                "rgba": list(self.rgba)}
+        return {
+            "name": self.name,
+            "boxes": [list(b) for b in self.boxes],
+            "discs": [list(d) for d in self.discs],
+            "height_m": self.height_m,
+            "rgba": list(self.rgba),
+        }
 
 
 def _top_body(model: mujoco.MjModel, body: int) -> int:
@@ -242,8 +265,9 @@ def extract_obstacles(model: mujoco.MjModel, data: mujoco.MjData) -> list[Obstac
             half_h = float(size[2])
         elif gtype in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE):
             discs[k].append((float(pos[0]), float(pos[1]), float(size[0])))
-            half_h = float(size[1]) + (float(size[0]) if gtype == mujoco.mjtGeom.mjGEOM_CAPSULE
-                                       else 0.0)
+            half_h = float(size[1]) + (
+                float(size[0]) if gtype == mujoco.mjtGeom.mjGEOM_CAPSULE else 0.0
+            )
         else:
             r = float(model.geom_rbound[g])
             discs[k].append((float(pos[0]), float(pos[1]), r))
@@ -252,5 +276,7 @@ def extract_obstacles(model: mujoco.MjModel, data: mujoco.MjData) -> list[Obstac
         mat = model.geom_matid[g]
         c = model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[g]
         rgba[k] = (float(c[0]), float(c[1]), float(c[2]), float(c[3]))
-    return [Obstacle(n, i, tuple(boxes[i]), tuple(discs[i]), top[i], rgba[i])
-            for i, n in enumerate(names)]
+    return [
+        Obstacle(n, i, tuple(boxes[i]), tuple(discs[i]), top[i], rgba[i])
+        for i, n in enumerate(names)
+    ]

@@ -46,10 +46,14 @@ MAX_LAG_S = 0.25  # behind wall time by more than this: resynchronise instead of
 def settings_from_config(cfg: SimConfig) -> SimSettings:
     """The core's settings: the config section is the core's SimParams; only the camera
     and the drive limits are objects of their own in the core."""
-    cam = CameraSpec(width=cfg.width_px, height=cfg.height_px, fovy_deg=cfg.fovy_deg,
-                     min_depth_m=cfg.depth_min_m, max_depth_m=cfg.depth_max_m)
-    limits = DriveLimits(max_linear_mps=cfg.max_linear_mps,
-                         max_angular_radps=cfg.max_angular_radps)
+    cam = CameraSpec(
+        width=cfg.width_px,
+        height=cfg.height_px,
+        fovy_deg=cfg.fovy_deg,
+        min_depth_m=cfg.depth_min_m,
+        max_depth_m=cfg.depth_max_m,
+    )
+    limits = DriveLimits(max_linear_mps=cfg.max_linear_mps, max_angular_radps=cfg.max_angular_radps)
     shared = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(SimParams)}
     return SimSettings(**shared, camera=cam, limits=limits)
 
@@ -65,7 +69,7 @@ class SimNode(Service):
         self.pub_rgbd = self.publisher(self.keys.camera_rgbd)
         self.pub_odom = self.publisher(self.keys.odom)
         self.pub_events = self.publisher(self.keys.sim_events)
-        self._cmd = (0.0, 0.0, -math.inf)      # linear, angular, monotonic arrival time
+        self._cmd = (0.0, 0.0, -math.inf)  # linear, angular, monotonic arrival time
         self._cmd_lock = threading.Lock()
         self._control: queue.Queue[SimCommand] = queue.Queue(maxsize=64)
         # render hand-off: the physics thread captures only while the render thread is idle
@@ -75,7 +79,7 @@ class SimNode(Service):
         self._frame_pending = False
         self._renderer = None
         self._renderer_for = None
-        self._model_lock = threading.Lock()   # core.load vs. making a renderer
+        self._model_lock = threading.Lock()  # core.load vs. making a renderer
         self._stats = {"frames": 0, "odom": 0, "steps": 0, "t0": time.monotonic()}
         self.subscribe(self.keys.cmd_vel, self.on_cmd_vel)
         self.subscribe(self.keys.sim_control, self.on_control)
@@ -111,9 +115,13 @@ class SimNode(Service):
 
     def _publish_odom(self) -> None:
         o = self.core.odometry()
-        self.pub_odom.publish(stamp=o.stamp_s, position=o.position, orientation=o.orientation,
-                              linear_velocity=o.linear_velocity,
-                              angular_velocity=o.angular_velocity)
+        self.pub_odom.publish(
+            stamp=o.stamp_s,
+            position=o.position,
+            orientation=o.orientation,
+            linear_velocity=o.linear_velocity,
+            angular_velocity=o.angular_velocity,
+        )
         self._stats["odom"] += 1
 
     def _apply_control(self, cmd: SimCommand) -> None:
@@ -135,8 +143,9 @@ class SimNode(Service):
         self.log.info("control: %s env=%s seed=%s", cmd.command, cmd.env, cmd.seed)
 
     def _publish_env(self) -> None:
-        self._publish_events([SimEventRecord(self.core.sim_time_s, "env_loaded",
-                                             self.core.describe())])
+        self._publish_events(
+            [SimEventRecord(self.core.sim_time_s, "env_loaded", self.core.describe())]
+        )
 
     # --------------------------------------------------------------- threads
     def _physics_loop(self) -> None:
@@ -160,7 +169,7 @@ class SimNode(Service):
                 cmd = self._control.get_nowait()
                 try:
                     self._apply_control(cmd)
-                except ValueError as exc:            # e.g. an unknown environment
+                except ValueError as exc:  # e.g. an unknown environment
                     self.reject(str(exc), self.keys.sim_control)
                 wall0, sim0 = time.monotonic(), core.sim_time_s
                 next_cam = next_progress = core.sim_time_s
@@ -171,10 +180,11 @@ class SimNode(Service):
             self._publish_odom()
             t = core.sim_time_s
             if t + 1e-9 >= next_cam:
-                next_cam += camera_period_s * max(1, math.floor((t - next_cam) / camera_period_s
-                                                                + 1.0))
+                next_cam += camera_period_s * max(
+                    1, math.floor((t - next_cam) / camera_period_s + 1.0)
+                )
                 if self._frame_pending:
-                    self.count("frames_skipped")     # the previous one never got rendered
+                    self.count("frames_skipped")  # the previous one never got rendered
                 self._frame_pending = True
             if self._frame_pending:
                 self._request_frame()
@@ -196,8 +206,11 @@ class SimNode(Service):
 
     def _request_frame(self) -> None:
         """Capture the due frame now if the render thread is free, else try next loop."""
-        if self._renderer is None or self._renderer_for is not self.core.model \
-                or not self._render_idle.is_set():
+        if (
+            self._renderer is None
+            or self._renderer_for is not self.core.model
+            or not self._render_idle.is_set()
+        ):
             return
         self._frame_pending = False
         self._render_idle.clear()
@@ -233,8 +246,15 @@ class SimNode(Service):
     def _draw_and_publish(self) -> None:
         cap = self._capture
         f = self.core.draw(cap, self._renderer)
-        self.pub_rgbd.publish(stamp=f.stamp_s, width=f.width, height=f.height, K=f.K, rgb=f.rgb,
-                              depth=f.depth, T_world_camera=f.T_world_camera)
+        self.pub_rgbd.publish(
+            stamp=f.stamp_s,
+            width=f.width,
+            height=f.height,
+            K=f.K,
+            rgb=f.rgb,
+            depth=f.depth,
+            T_world_camera=f.T_world_camera,
+        )
         self._stats["frames"] += 1
 
     # ---------------------------------------------------------------- status
@@ -244,7 +264,15 @@ class SimNode(Service):
             return {}
         st = self._stats
         wall = max(time.monotonic() - st["t0"], 1e-6)
-        return {"sim": {"env": core.describe(), "progress": core.progress(),
-                        "sim_time_s": core.sim_time_s,
-                        "rates_hz": {"camera": st["frames"] / wall, "odom": st["odom"] / wall,
-                                     "physics": st["steps"] / wall}}}
+        return {
+            "sim": {
+                "env": core.describe(),
+                "progress": core.progress(),
+                "sim_time_s": core.sim_time_s,
+                "rates_hz": {
+                    "camera": st["frames"] / wall,
+                    "odom": st["odom"] / wall,
+                    "physics": st["steps"] / wall,
+                },
+            }
+        }

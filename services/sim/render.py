@@ -32,7 +32,7 @@ class CameraSpec:
     min_depth_m: float = 0.25
     max_depth_m: float = 9.0
     hidden_geom_groups: tuple[int, ...] = (2,)
-    msaa_samples: int = 0      # 0: no anti-aliasing (like a real sensor; 2.5x faster on CPU)
+    msaa_samples: int = 0  # 0: no anti-aliasing (like a real sensor; 2.5x faster on CPU)
     skybox: bool = True
 
     def __post_init__(self):
@@ -41,8 +41,9 @@ class CameraSpec:
         if not 10.0 <= self.fovy_deg <= 150.0:
             raise ValueError(f"fovy_deg must be in [10, 150] (got {self.fovy_deg})")
         if not 0.0 < self.min_depth_m < self.max_depth_m:
-            raise ValueError("need 0 < min_depth_m < max_depth_m "
-                             f"(got {self.min_depth_m}, {self.max_depth_m})")
+            raise ValueError(
+                f"need 0 < min_depth_m < max_depth_m (got {self.min_depth_m}, {self.max_depth_m})"
+            )
 
     def intrinsics(self) -> tuple[float, float, float, float]:
         fy = 0.5 * self.height / math.tan(math.radians(self.fovy_deg) / 2.0)
@@ -66,8 +67,9 @@ class RgbdRenderer:
     thread that created the renderer.
     """
 
-    def __init__(self, model: mujoco.MjModel, camera_name: str, spec: CameraSpec,
-                 max_geoms: int = 4000):
+    def __init__(
+        self, model: mujoco.MjModel, camera_name: str, spec: CameraSpec, max_geoms: int = 4000
+    ):
         self.spec = spec
         self.cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera_name)
         if self.cam_id < 0:
@@ -103,8 +105,9 @@ class RgbdRenderer:
 
     def capture(self, data: mujoco.MjData) -> np.ndarray:
         """Snapshot the scene as seen now; returns ``T_world_camera`` at this instant."""
-        mujoco.mjv_updateScene(self._model, data, self._opt, None, self._cam,
-                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjv_updateScene(
+            self._model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+        )
         self.captured_pose = camera_pose(data, self.cam_id)
         return self.captured_pose
 

@@ -40,11 +40,18 @@ class AreaProgress:
 class Trial:
     """State of one trial in one environment."""
 
-    def __init__(self, env: EnvSpec, collision_debounce_s: float = 0.5,
-                 max_duration_s: float = 900.0, collision_separation_m: float = 0.1):
+    def __init__(
+        self,
+        env: EnvSpec,
+        collision_debounce_s: float = 0.5,
+        max_duration_s: float = 900.0,
+        collision_separation_m: float = 0.1,
+    ):
         if collision_debounce_s < 0 or collision_separation_m < 0:
-            raise ValueError("collision_debounce_s and collision_separation_m must be >= 0 "
-                             f"(got {collision_debounce_s}, {collision_separation_m})")
+            raise ValueError(
+                "collision_debounce_s and collision_separation_m must be >= 0 "
+                f"(got {collision_debounce_s}, {collision_separation_m})"
+            )
         self.env = env
         self.collision_debounce_s = collision_debounce_s
         self.collision_separation_m = collision_separation_m
@@ -83,8 +90,7 @@ class Trial:
         end = self.end_s if self.finished else (self.last_update_s if now_s is None else now_s)
         return end - self.start_s
 
-    def update(self, now_s: float, xy, touching: set[str] | frozenset = frozenset()
-               ) -> list[Event]:
+    def update(self, now_s: float, xy, touching: set[str] | frozenset = frozenset()) -> list[Event]:
         if not self.running:
             return []
         self.last_update_s = now_s
@@ -104,16 +110,23 @@ class Trial:
     def _collisions(self, now_s: float, xy, touching) -> list[Event]:
         events = []
         for name, (t, lx, ly, away) in self._last_contact.items():
-            if name not in touching and not away and \
-                    math.hypot(xy[0] - lx, xy[1] - ly) > self.collision_separation_m:
+            if (
+                name not in touching
+                and not away
+                and math.hypot(xy[0] - lx, xy[1] - ly) > self.collision_separation_m
+            ):
                 self._last_contact[name] = (t, lx, ly, True)
         for name in sorted(touching):
             last = self._last_contact.get(name)
             if last is None or (now_s - last[0] > self.collision_debounce_s and last[3]):
                 self.collisions += 1
                 self.collisions_by_obstacle[name] = self.collisions_by_obstacle.get(name, 0) + 1
-                events.append(("collision", {"obstacle": name, "count": self.collisions,
-                                             "x": xy[0], "y": xy[1]}))
+                events.append(
+                    (
+                        "collision",
+                        {"obstacle": name, "count": self.collisions, "x": xy[0], "y": xy[1]},
+                    )
+                )
             self._last_contact[name] = (now_s, xy[0], xy[1], False)
         return events
 
@@ -127,14 +140,26 @@ class Trial:
                 prog.inside, prog.entered_at_s = True, now_s
                 events.append(("area_entered", {"area": area.name, "index": i}))
             elif not inside and prog.inside:
-                events.append(("area_left", {"area": area.name, "index": i,
-                                             "dwell_s": now_s - prog.entered_at_s}))
+                events.append(
+                    (
+                        "area_left",
+                        {"area": area.name, "index": i, "dwell_s": now_s - prog.entered_at_s},
+                    )
+                )
                 prog.inside = False
             if prog.inside and now_s - prog.entered_at_s >= area.dwell_s:
                 prog.done, prog.done_at_s = True, now_s
-                events.append(("area_done", {"area": area.name, "index": i,
-                                             "dwell_s": now_s - prog.entered_at_s,
-                                             "areas_done": self.areas_done}))
+                events.append(
+                    (
+                        "area_done",
+                        {
+                            "area": area.name,
+                            "index": i,
+                            "dwell_s": now_s - prog.entered_at_s,
+                            "areas_done": self.areas_done,
+                        },
+                    )
+                )
         return events
 
     def finish(self, now_s: float, outcome: str) -> list[Event]:
@@ -158,6 +183,7 @@ class Trial:
             "average_speed_mps": self.distance_m / t if t > 0 else 0.0,
             "areas_done": self.areas_done,
             "areas_total": len(self.areas),
-            "area_done_times_s": [None if a.done_at_s is None else a.done_at_s - self.start_s
-                                  for a in self.areas],
+            "area_done_times_s": [
+                None if a.done_at_s is None else a.done_at_s - self.start_s for a in self.areas
+            ],
         }

@@ -37,9 +37,9 @@ import math
 
 import numpy as np
 
-SOFT_ABOVE = 0.5     # m above this: AMGPF softens the push markedly
-FULL_BELOW = 0.2     # m below this: AMGPF keeps (nearly) the full push
-NEAR_M = 1.0         # "working next to it": robot centre within this of the footprint
+SOFT_ABOVE = 0.5  # m above this: AMGPF softens the push markedly
+FULL_BELOW = 0.2  # m below this: AMGPF keeps (nearly) the full push
+NEAR_M = 1.0  # "working next to it": robot centre within this of the footprint
 N_BINS = 10
 
 
@@ -71,33 +71,46 @@ def calibration(m: np.ndarray, known: np.ndarray, n_bins: int = N_BINS) -> list[
     b = np.minimum((m * n_bins).astype(int), n_bins - 1)
     n = np.bincount(b, minlength=n_bins)
     k = np.bincount(b, weights=known.astype(float), minlength=n_bins)
-    return [{"lo": i / n_bins, "hi": (i + 1) / n_bins, "n": int(n[i]), "known": int(k[i])}
-            for i in range(n_bins)]
+    return [
+        {"lo": i / n_bins, "hi": (i + 1) / n_bins, "n": int(n[i]), "known": int(k[i])}
+        for i in range(n_bins)
+    ]
 
 
-def awareness_metrics(m, known, distance_m, near_m: float = NEAR_M,
-                      soft_above: float = SOFT_ABOVE, full_below: float = FULL_BELOW) -> dict:
+def awareness_metrics(
+    m,
+    known,
+    distance_m,
+    near_m: float = NEAR_M,
+    soft_above: float = SOFT_ABOVE,
+    full_below: float = FULL_BELOW,
+) -> dict:
     """The trial's metrics from its obstacle samples (one per obstacle and AME step)."""
     m = np.asarray(m, dtype=np.float64)
     known = np.asarray(known, dtype=bool)
     near = np.asarray(distance_m, dtype=np.float64) <= near_m
     n = len(m)
     if not (len(known) == n and len(near) == n):
-        raise ValueError(f"m, known and distance_m must have one length (got {len(m)}, "
-                         f"{len(known)}, {len(near)})")
+        raise ValueError(
+            f"m, known and distance_m must have one length (got {len(m)}, "
+            f"{len(known)}, {len(near)})"
+        )
     unsafe = (m > soft_above) & ~known
     missed = (m < full_below) & known & near
 
     def share(x, of):
         return float(x.sum() / of) if of else math.nan
 
-    return {"awareness_auc": roc_auc(m, known),
-            "unsafe_softening": share(unsafe, n),
-            "missed_softening": share(missed, n),
-            "unsafe_softening_of_unknown": share(unsafe, int((~known).sum())),
-            "missed_softening_of_known_near": share(missed, int((known & near).sum())),
-            "awareness_samples": n, "awareness_known": int(known.sum()),
-            "awareness_calibration": calibration(m, known)}
+    return {
+        "awareness_auc": roc_auc(m, known),
+        "unsafe_softening": share(unsafe, n),
+        "missed_softening": share(missed, n),
+        "unsafe_softening_of_unknown": share(unsafe, int((~known).sum())),
+        "missed_softening_of_known_near": share(missed, int((known & near).sum())),
+        "awareness_samples": n,
+        "awareness_known": int(known.sum()),
+        "awareness_calibration": calibration(m, known),
+    }
 
 
 # --------------------------------------------------------------------------- geometry
@@ -153,8 +166,9 @@ class AwarenessRecorder:
     """Samples, at each AME step, each obstacle's attentiveness against the operator's
     awareness, and keeps when the operator knew each obstacle (intervals)."""
 
-    def __init__(self, obstacles, resolution_m: float, radius_m: float,
-                 occupied_threshold: float = 50):
+    def __init__(
+        self, obstacles, resolution_m: float, radius_m: float, occupied_threshold: float = 50
+    ):
         """``obstacles``: shapes with ``name``, ``boxes``, ``discs`` (the simulator's
         description, as :class:`services.study.operator.ObstacleShape`)."""
         self.names = [o.name for o in obstacles]
@@ -165,7 +179,7 @@ class AwarenessRecorder:
         for o in obstacles:
             cells = footprint_cells(o.boxes, o.discs, resolution_m)
             xy = (cells + 0.5) * resolution_m
-            xy = xy[np.argsort(xy[:, 0], kind="stable")]      # sorted by x: a slice per step
+            xy = xy[np.argsort(xy[:, 0], kind="stable")]  # sorted by x: a slice per step
             self._xy.append(xy)
             self._lo.append(xy.min(axis=0) if len(xy) else np.full(2, np.inf))
             self._hi.append(xy.max(axis=0) if len(xy) else np.full(2, -np.inf))
@@ -185,8 +199,12 @@ class AwarenessRecorder:
         self._track(t_s, known, since)
         rx, ry = float(robot_xy[0]), float(robot_xy[1])
         rad = self.radius_m
-        near_box = ((self._lo[:, 0] <= rx + rad) & (self._hi[:, 0] >= rx - rad)
-                    & (self._lo[:, 1] <= ry + rad) & (self._hi[:, 1] >= ry - rad))
+        near_box = (
+            (self._lo[:, 0] <= rx + rad)
+            & (self._hi[:, 0] >= rx - rad)
+            & (self._lo[:, 1] <= ry + rad)
+            & (self._hi[:, 1] >= ry - rad)
+        )
         taken = 0
         for k in np.flatnonzero(near_box):
             xy = self._xy[k]
@@ -199,7 +217,7 @@ class AwarenessRecorder:
             xs, ys = xy[inr, 0], xy[inr, 1]
             occ = _lookup(*occupancy, xs, ys, -1.0) >= self.threshold
             if not occ.any():
-                continue          # nothing of it on the haptics' map: no push to modulate
+                continue  # nothing of it on the haptics' map: no push to modulate
             m = _lookup(*attentiveness, xs[occ], ys[occ], 0.0)
             m[~np.isfinite(m)] = 0.0
             self.t.append(t_s)
@@ -213,13 +231,15 @@ class AwarenessRecorder:
 
     def _track(self, t_s: float, known: np.ndarray, since) -> None:
         if len(self._is_open) != len(known):
-            raise ValueError(f"awareness of {len(known)} obstacles, recorder has "
-                             f"{len(self._is_open)}")
+            raise ValueError(
+                f"awareness of {len(known)} obstacles, recorder has {len(self._is_open)}"
+            )
         for k in np.flatnonzero(known & ~self._is_open):
             self._open[int(k)] = float(since[k])
         for k in np.flatnonzero(~known & self._is_open):
-            self.intervals[self.names[k]].append([round(self._open.pop(int(k)), 3),
-                                                  round(float(t_s), 3)])
+            self.intervals[self.names[k]].append(
+                [round(self._open.pop(int(k)), 3), round(float(t_s), 3)]
+            )
         self._is_open = known.copy()
         self._last_t = t_s
 
@@ -230,7 +250,9 @@ class AwarenessRecorder:
         self._open.clear()
         self._is_open[:] = False
         met = awareness_metrics(self.m, self.known, self.dist)
-        record = {"obstacles": self.names,
-                  "intervals": {n: v for n, v in self.intervals.items() if v},
-                  "radius_m": self.radius_m}
+        record = {
+            "obstacles": self.names,
+            "intervals": {n: v for n, v in self.intervals.items() if v},
+            "radius_m": self.radius_m,
+        }
         return {"metrics": met, "record": record}

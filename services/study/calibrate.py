@@ -53,18 +53,33 @@ def _one(args):
     spec, settings = args
     os.environ.setdefault("MUJOCO_GL", "egl")
     from services.study.pipeline import LockstepTrial
+
     t = LockstepTrial(spec, settings)
     res = t.run()
     scale = t.cfg.haptics.force_scale_n
     m = res.metrics
-    return {"env": spec.env, "subject": spec.subject, "force_scale_n": scale,
-            "per_area_unit": {k: v / scale for k, v in m["gpf_at_areas_n"].items()},
-            "lh": {k: m[k] for k in ("average_force_n", "average_speed_mps", "distance_m",
-                                     "completion_time_s", "collisions", "completed")}}
+    return {
+        "env": spec.env,
+        "subject": spec.subject,
+        "force_scale_n": scale,
+        "per_area_unit": {k: v / scale for k, v in m["gpf_at_areas_n"].items()},
+        "lh": {
+            k: m[k]
+            for k in (
+                "average_force_n",
+                "average_speed_mps",
+                "distance_m",
+                "completion_time_s",
+                "collisions",
+                "completed",
+            )
+        },
+    }
 
 
 def measure(envs, subjects, settings, workers: int = 2) -> list[dict]:
     from services.study.pipeline import TrialSpec
+
     specs = [TrialSpec(env, "lh", s) for s in subjects for env in envs]
     if workers <= 1:
         return [_one((s, settings)) for s in specs]
@@ -81,41 +96,62 @@ def summarise(runs: list[dict], target_n: float) -> dict:
     mean_unit = float(np.mean(list(unit.values())))
     scale = target_n / mean_unit
     lh = {k: float(np.mean([r["lh"][k] for r in runs])) for k in PAPER_LH}
-    return {"force_scale_n": round(scale, 2), "target_n": target_n,
-            "gpf_per_unit_scale": {k: round(v, 5) for k, v in unit.items()},
-            "gpf_at_areas_n": {k: round(v * scale, 2) for k, v in unit.items()},
-            "lh": lh, "trials": runs}
+    return {
+        "force_scale_n": round(scale, 2),
+        "target_n": target_n,
+        "gpf_per_unit_scale": {k: round(v, 5) for k, v in unit.items()},
+        "gpf_at_areas_n": {k: round(v * scale, 2) for k, v in unit.items()},
+        "lh": lh,
+        "trials": runs,
+    }
 
 
 def main(argv=None) -> int:
     from services.study.pipeline import PipelineSettings
     from services.study.study import ENVS, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
+
     p = argparse.ArgumentParser(prog="ame calibrate", description=__doc__.split("\n\n")[0])
     p.add_argument("--subjects", type=int, default=2, help="simulated subjects (default 2)")
     p.add_argument("--envs", nargs="+", default=ENVS, choices=ENVS)
-    p.add_argument("--target-n", type=float, default=10.0,
-                   help="mean unclamped GPF at the working-area centres (paper: ~10 N)")
+    p.add_argument(
+        "--target-n",
+        type=float,
+        default=10.0,
+        help="mean unclamped GPF at the working-area centres (paper: ~10 N)",
+    )
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--write", action="store_true",
-                   help=f"write the result to {CALIBRATION_PATH.name} (then set "
-                        "HapticsConfig.force_scale_n to the same value)")
+    p.add_argument(
+        "--write",
+        action="store_true",
+        help=f"write the result to {CALIBRATION_PATH.name} (then set "
+        "HapticsConfig.force_scale_n to the same value)",
+    )
     args = p.parse_args(argv)
     if not (args.target_n > 0 and args.subjects >= 1):
         p.error("--target-n must be > 0 and --subjects >= 1")
     w, h = STUDY_CAMERA
-    settings = PipelineSettings(camera_width_px=w, camera_height_px=h,
-                                camera_rate_hz=STUDY_CAMERA_RATE_HZ)
+    settings = PipelineSettings(
+        camera_width_px=w, camera_height_px=h, camera_rate_hz=STUDY_CAMERA_RATE_HZ
+    )
     t0 = time.monotonic()
     runs = measure(args.envs, range(1, args.subjects + 1), settings, args.workers)
     out = summarise(runs, args.target_n)
-    out |= {"camera": f"{w}x{h}", "camera_rate_hz": STUDY_CAMERA_RATE_HZ, "mode": "lh",
-            "subjects": args.subjects, "envs": args.envs,
-            "measured_unix_s": round(time.time()), "wall_s": round(time.monotonic() - t0, 1)}
+    out |= {
+        "camera": f"{w}x{h}",
+        "camera_rate_hz": STUDY_CAMERA_RATE_HZ,
+        "mode": "lh",
+        "subjects": args.subjects,
+        "envs": args.envs,
+        "measured_unix_s": round(time.time()),
+        "wall_s": round(time.monotonic() - t0, 1),
+    }
     print(f"{'area':<28} {'GPF/scale':>10} {'GPF at new scale (N)':>22}")
     for k, v in out["gpf_per_unit_scale"].items():
         print(f"{k:<28} {v:>10.4f} {out['gpf_at_areas_n'][k]:>22.2f}")
-    print(f"\nforce_scale_n = {out['force_scale_n']} N (mean over {len(out['gpf_per_unit_scale'])}"
-          f" areas: {args.target_n:g} N)")
+    print(
+        f"\nforce_scale_n = {out['force_scale_n']} N (mean over {len(out['gpf_per_unit_scale'])}"
+        f" areas: {args.target_n:g} N)"
+    )
     print("\nLH on the same trials (paper's LH beside it):")
     for k, v in out["lh"].items():
         print(f"  {k:<20} {v:8.3f}   paper {PAPER_LH[k]}")
@@ -126,9 +162,11 @@ def main(argv=None) -> int:
     except (OSError, KeyError, json.JSONDecodeError):
         pass
     from common.config import HapticsConfig
+
     if abs(HapticsConfig().force_scale_n - out["force_scale_n"]) > 0.01 * out["force_scale_n"]:
-        print(f"note: HapticsConfig.force_scale_n is {HapticsConfig().force_scale_n}",
-              file=sys.stderr)
+        print(
+            f"note: HapticsConfig.force_scale_n is {HapticsConfig().force_scale_n}", file=sys.stderr
+        )
     if args.write:
         CALIBRATION_PATH.write_text(json.dumps(out, indent=1) + "\n")
         print(f"written to {CALIBRATION_PATH}")

@@ -32,8 +32,17 @@ import zenoh
 from common.geometry import yaw_from_quaternion
 from common.keys import Keys
 from common.launcher import Launcher, load_profile, resolve_profile_path
-from common.schema import (AttentivenessMap, HapticForce, OccupancyGrid, Odometry, RgbdFrame,
-                           SaliencyMap, SchemaError, SimCommand, SimEvent)
+from common.schema import (
+    AttentivenessMap,
+    HapticForce,
+    OccupancyGrid,
+    Odometry,
+    RgbdFrame,
+    SaliencyMap,
+    SchemaError,
+    SimCommand,
+    SimEvent,
+)
 from common.testing import client_config, free_port
 from common.tools import get_one, service_status
 
@@ -137,8 +146,15 @@ def snapshot(session, keys, robot_xy, half_m: float = 4.0) -> dict | None:
         occ = OccupancyGrid.decode(get_one(session, f"{keys.map_occupancy}?{win}"))
     except (RuntimeError, SchemaError):
         return None
-    return {"t": attn.stamp, "robot_xy": (x, y), "attn": attn.data, "origin": attn.origin,
-            "res": attn.resolution_m, "occ": occ.data, "occ_origin": occ.origin}
+    return {
+        "t": attn.stamp,
+        "robot_xy": (x, y),
+        "attn": attn.data,
+        "origin": attn.origin,
+        "res": attn.resolution_m,
+        "occ": occ.data,
+        "occ_origin": occ.origin,
+    }
 
 
 def trace_from(col: Collector) -> dict:
@@ -158,29 +174,46 @@ def trace_from(col: Collector) -> dict:
 
 
 def write_report(out: Path, col: Collector, snaps: list, env: dict, metrics: dict) -> None:
-    from services.study.report import (plot_attentiveness_snapshots, plot_saliency_overlays,
-                                       plot_trajectory)
+    from services.study.report import (
+        plot_attentiveness_snapshots,
+        plot_saliency_overlays,
+        plot_trajectory,
+    )
+
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float))
     (out / "events.json").write_text(json.dumps(col.events, indent=1, default=float))
     tr = trace_from(col)
-    plot_trajectory(tr, env, out / "trajectory.png",
-                    title="E1, AMGPF: trajectory and force (red: rendered, grey: plain GPF)")
+    plot_trajectory(
+        tr,
+        env,
+        out / "trajectory.png",
+        title="E1, AMGPF: trajectory and force (red: rendered, grey: plain GPF)",
+    )
     if snaps:
         plot_attentiveness_snapshots(snaps, out / "attentiveness.png")
     if col.overlays:
         plot_saliency_overlays(col.overlays, out / "saliency.png")
-    lines = ["# AME demo report", "",
-             "One E1 trial, AMGPF, driven by a simulated operator through the distributed "
-             "services (each its own process, over Zenoh).", "",
-             "| metric | value |", "|---|---|"]
+    lines = [
+        "# AME demo report",
+        "",
+        "One E1 trial, AMGPF, driven by a simulated operator through the distributed "
+        "services (each its own process, over Zenoh).",
+        "",
+        "| metric | value |",
+        "|---|---|",
+    ]
     for k, v in metrics.items():
         if isinstance(v, (int, float, str, bool)):
             lines.append(f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |")
-    lines += ["", "- `trajectory.png`: top-down path with force arrows (paper Fig. 7)",
-              "- `attentiveness.png`: attentiveness map around the robot over time (Fig. 5)",
-              "- `saliency.png`: camera frames with their saliency", "- `metrics.json`, "
-              "`events.json`: the numbers and the simulator's events", ""]
+    lines += [
+        "",
+        "- `trajectory.png`: top-down path with force arrows (paper Fig. 7)",
+        "- `attentiveness.png`: attentiveness map around the robot over time (Fig. 5)",
+        "- `saliency.png`: camera frames with their saliency",
+        "- `metrics.json`, `events.json`: the numbers and the simulator's events",
+        "",
+    ]
     (out / "README.md").write_text("\n".join(lines))
 
 
@@ -189,10 +222,18 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="report folder (default reports/demo-<time>)")
     p.add_argument("--profile", default="demo", help="profile to start (default: demo)")
     p.add_argument("--subject", type=int, default=1, help="simulated subject (seed)")
-    p.add_argument("--timeout", type=float, default=480.0,
-                   help="give up after this many seconds of trial (default 480)")
-    p.add_argument("--port", type=int, default=0,
-                   help="router port (default: a free one, so a running system is untouched)")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=480.0,
+        help="give up after this many seconds of trial (default 480)",
+    )
+    p.add_argument(
+        "--port",
+        type=int,
+        default=0,
+        help="router port (default: a free one, so a running system is untouched)",
+    )
     args = p.parse_args(argv)
     out = Path(args.out or f"reports/demo-{time.strftime('%Y%m%d-%H%M%S')}")
     port = args.port or free_port()
@@ -251,9 +292,11 @@ def main(argv=None) -> int:
             areas = pr.get("areas") or []
             done = sum(bool(a.get("done")) for a in areas)
             dwell = max((a.get("dwell_s") or 0.0 for a in areas if a.get("inside")), default=0)
-            line = (f"  t={t:6.1f} s  areas {done}/{len(areas)}  dwell {dwell:4.1f} s  "
-                    f"collisions {pr.get('collisions', 0)}  "
-                    f"distance {pr.get('distance_m', 0):5.1f} m ")
+            line = (
+                f"  t={t:6.1f} s  areas {done}/{len(areas)}  dwell {dwell:4.1f} s  "
+                f"collisions {pr.get('collisions', 0)}  "
+                f"distance {pr.get('distance_m', 0):5.1f} m "
+            )
             if tty:
                 print("\r" + line, end="", flush=True)
             elif time.monotonic() >= next_line:
@@ -274,16 +317,20 @@ def main(argv=None) -> int:
         forces = np.array([f[1:3] for f in col.forces]) if col.forces else np.zeros((0, 2))
         gpf = np.array([f[3:5] for f in col.forces]) if col.forces else np.zeros((0, 2))
         metrics = dict(col.summary or {"outcome": "no summary"})
-        metrics["average_repulsive_force_n"] = float(np.linalg.norm(forces, axis=1).mean()) \
-            if len(forces) else 0.0
-        metrics["average_gpf_force_n"] = float(np.linalg.norm(gpf, axis=1).mean()) \
-            if len(gpf) else 0.0
+        metrics["average_repulsive_force_n"] = (
+            float(np.linalg.norm(forces, axis=1).mean()) if len(forces) else 0.0
+        )
+        metrics["average_gpf_force_n"] = (
+            float(np.linalg.norm(gpf, axis=1).mean()) if len(gpf) else 0.0
+        )
         metrics["subject"] = args.subject
         col.close()
         write_report(out, col, snaps, env or {}, metrics)
-        print(f"ame demo: {metrics.get('outcome')}: completion "
-              f"{metrics.get('completion_time_s', float('nan')):.1f} s, collisions "
-              f"{metrics.get('collisions')}, distance {metrics.get('distance_m', 0):.1f} m")
+        print(
+            f"ame demo: {metrics.get('outcome')}: completion "
+            f"{metrics.get('completion_time_s', float('nan')):.1f} s, collisions "
+            f"{metrics.get('collisions')}, distance {metrics.get('distance_m', 0):.1f} m"
+        )
         print(f"ame demo: report in {out}/")
         code = 0 if metrics.get("outcome") == "goal" else 3
     except KeyboardInterrupt:

@@ -46,17 +46,17 @@ from pathlib import Path
 # trace channels kept in a trial's record (10 Hz), for the report's by-phase ratios
 TRACE_KEYS = ("t", "x", "y", "yaw", "fx", "fy", "fx_gpf", "fy_gpf", "phase", "f_device")
 EXECUTORS = ("local", "ray")
-PACKAGE_ROOT = Path(__file__).resolve().parents[2]   # holds common/ and services/
+PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # holds common/ and services/
 
 
 @dataclass(frozen=True)
 class TrialJob:
     """One trial to run and the study folder its record goes to."""
 
-    spec: object                  # pipeline.TrialSpec
-    settings: object              # pipeline.PipelineSettings
+    spec: object  # pipeline.TrialSpec
+    settings: object  # pipeline.PipelineSettings
     out_dir: str
-    overrides: tuple = ()         # ((name, value), ...): study parameters, see knobs.py
+    overrides: tuple = ()  # ((name, value), ...): study parameters, see knobs.py
 
     @property
     def key(self) -> str:
@@ -70,7 +70,7 @@ class TrialJob:
 @dataclass
 class TrialOutcome:
     job: TrialJob
-    record: dict | None           # the trial's record; None when it failed
+    record: dict | None  # the trial's record; None when it failed
     error: str | None = None
     attempts: int = 1
 
@@ -84,6 +84,7 @@ def run_job(job: TrialJob) -> dict:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from services.study.knobs import resolve
     from services.study.pipeline import LockstepTrial
+
     cfg, subject = resolve(job.overrides, job.spec)
     res = LockstepTrial(job.spec, job.settings, cfg, subject=subject).run()
     record = res.to_json()
@@ -108,7 +109,7 @@ def write_record(job: TrialJob, record: dict) -> Path:
 
 def _worker_main(conn, work: Callable) -> None:
     """A spawned worker: run the jobs the driver sends until it sends None."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)    # Ctrl-C is the driver's to handle
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
     os.environ.setdefault("MUJOCO_GL", "egl")
     while True:
         try:
@@ -119,7 +120,7 @@ def _worker_main(conn, work: Callable) -> None:
             return
         try:
             reply = ("ok", work(job))
-        except Exception:   # noqa: BLE001 - reported to the driver as a failed trial
+        except Exception:  # noqa: BLE001 - reported to the driver as a failed trial
             reply = ("error", traceback.format_exc())
         try:
             conn.send(reply)
@@ -207,8 +208,7 @@ class LocalExecutor:
                 w.job = None
                 if kind == "ok":
                     return TrialOutcome(job, payload, attempts=deaths.get(job.key, 0) + 1)
-                return TrialOutcome(job, None, error=payload,
-                                    attempts=deaths.get(job.key, 0) + 1)
+                return TrialOutcome(job, None, error=payload, attempts=deaths.get(job.key, 0) + 1)
         elif w.proc.sentinel not in ready:
             return None
         # the process is gone (or its pipe broke) while it held the job
@@ -237,9 +237,15 @@ class RayExecutor:
 
     name = "ray"
 
-    def __init__(self, workers: int | None = None, address: str | None = None,
-                 cpus_per_trial: float = 1.0, gpus_per_trial: float = 0.0,
-                 work: Callable = run_job, retries: int = 1):
+    def __init__(
+        self,
+        workers: int | None = None,
+        address: str | None = None,
+        cpus_per_trial: float = 1.0,
+        gpus_per_trial: float = 0.0,
+        work: Callable = run_job,
+        retries: int = 1,
+    ):
         try:
             import ray  # noqa: F401
         except ImportError as e:
@@ -250,9 +256,11 @@ class RayExecutor:
         self.cpus_per_trial, self.gpus_per_trial = float(cpus_per_trial), float(gpus_per_trial)
         self.work, self.retries = work, int(retries)
         where = "a local Ray" if address is None else f"the Ray cluster at {address}"
-        self.describe = (f"ray, {where}, {self.cpus_per_trial:g} CPU"
-                         + (f" + {self.gpus_per_trial:g} GPU" if self.gpus_per_trial else "")
-                         + " per trial")
+        self.describe = (
+            f"ray, {where}, {self.cpus_per_trial:g} CPU"
+            + (f" + {self.gpus_per_trial:g} GPU" if self.gpus_per_trial else "")
+            + " per trial"
+        )
 
     def _init(self, ray) -> bool:
         """Start or join Ray unless this process already did; True when started here."""
@@ -262,19 +270,23 @@ class RayExecutor:
         for k in ("MUJOCO_EGL_DEVICE_ID", "PYOPENGL_PLATFORM"):
             if k in os.environ:
                 env[k] = os.environ[k]
-        kw: dict = {"include_dashboard": False, "log_to_driver": False,
-                    "logging_level": "WARNING"}
+        kw: dict = {"include_dashboard": False, "log_to_driver": False, "logging_level": "WARNING"}
         if self.address is None:
             # a private instance on this machine; its workers inherit this environment
             # (quicker than a runtime_env) and import this checkout
             env["PYTHONPATH"] = os.pathsep.join(
-                [str(PACKAGE_ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(
-                    os.pathsep) if p])
+                [str(PACKAGE_ROOT)]
+                + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+            )
             saved = {k: os.environ.get(k) for k in env}
             os.environ.update(env)
             try:
-                ray.init(address="local", num_cpus=self.workers or os.cpu_count(),
-                         object_store_memory=256 * 2 ** 20, **kw)
+                ray.init(
+                    address="local",
+                    num_cpus=self.workers or os.cpu_count(),
+                    object_store_memory=256 * 2**20,
+                    **kw,
+                )
             finally:
                 for k, v in saved.items():
                     if v is None:
@@ -282,19 +294,29 @@ class RayExecutor:
                     else:
                         os.environ[k] = v
         else:
-            ray.init(address=self.address, runtime_env={
-                "env_vars": env, "py_modules": [str(PACKAGE_ROOT / "common"),
-                                                str(PACKAGE_ROOT / "services")]}, **kw)
+            ray.init(
+                address=self.address,
+                runtime_env={
+                    "env_vars": env,
+                    "py_modules": [str(PACKAGE_ROOT / "common"), str(PACKAGE_ROOT / "services")],
+                },
+                **kw,
+            )
         return True
 
     def run(self, jobs: Iterable[TrialJob]) -> Iterator[TrialOutcome]:
         import ray
         from ray.exceptions import RayTaskError
+
         started = self._init(ray)
         pending: dict = {}
         try:
-            task = ray.remote(num_cpus=self.cpus_per_trial, num_gpus=self.gpus_per_trial,
-                              max_retries=self.retries, retry_exceptions=False)(_ray_entry)
+            task = ray.remote(
+                num_cpus=self.cpus_per_trial,
+                num_gpus=self.gpus_per_trial,
+                max_retries=self.retries,
+                retry_exceptions=False,
+            )(_ray_entry)
             work_ref = ray.put(self.work)
             for job in jobs:
                 pending[task.remote(work_ref, job)] = job
@@ -304,21 +326,27 @@ class RayExecutor:
                     job = pending.pop(ref)
                     try:
                         yield TrialOutcome(job, ray.get(ref))
-                    except RayTaskError as e:       # the trial raised
+                    except RayTaskError as e:  # the trial raised
                         yield TrialOutcome(job, None, error=str(e))
-                    except ray.exceptions.RayError as e:   # its worker died, twice
-                        yield TrialOutcome(job, None, error=f"{type(e).__name__}: {e}",
-                                           attempts=self.retries + 1)
+                    except ray.exceptions.RayError as e:  # its worker died, twice
+                        yield TrialOutcome(
+                            job, None, error=f"{type(e).__name__}: {e}", attempts=self.retries + 1
+                        )
         finally:
-            for ref in pending:             # interrupted: stop what still runs
+            for ref in pending:  # interrupted: stop what still runs
                 ray.cancel(ref, force=True)
             if started:
                 ray.shutdown()
 
 
-def make_executor(name: str, workers: int, address: str | None = None,
-                  cpus_per_trial: float = 1.0, gpus_per_trial: float = 0.0,
-                  work: Callable = run_job):
+def make_executor(
+    name: str,
+    workers: int,
+    address: str | None = None,
+    cpus_per_trial: float = 1.0,
+    gpus_per_trial: float = 0.0,
+    work: Callable = run_job,
+):
     if name == "local":
         if address is not None:
             raise ValueError("--address is for --executor ray")
@@ -333,27 +361,47 @@ def make_executor(name: str, workers: int, address: str | None = None,
 
 def add_executor_args(p: argparse.ArgumentParser) -> None:
     """--executor, --address, --workers, --cpus-per-trial, --gpus-per-trial (study, sweep)."""
-    p.add_argument("--executor", choices=EXECUTORS, default="local",
-                   help="local: spawned worker processes on this machine (default); "
-                        "ray: one Ray task per trial (pip install 'ame[ray]')")
-    p.add_argument("--address", default=None,
-                   help="ray only: omitted starts a local Ray on this machine; 'auto' or "
-                        "'ray://host:10001' joins a running cluster")
-    p.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1),
-                   help="local worker processes, or the CPUs of a local Ray (default: cores)")
-    p.add_argument("--cpus-per-trial", type=float, default=1.0,
-                   help="ray only: CPUs each trial task declares (default 1)")
-    p.add_argument("--gpus-per-trial", type=float, default=0.0,
-                   help="ray only: GPUs each trial task declares, for EGL rendering on a "
-                        "GPU node (e.g. 0.25: four trials share one GPU; default 0)")
+    p.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="local",
+        help="local: spawned worker processes on this machine (default); "
+        "ray: one Ray task per trial (pip install 'ame[ray]')",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="ray only: omitted starts a local Ray on this machine; 'auto' or "
+        "'ray://host:10001' joins a running cluster",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=max(1, os.cpu_count() or 1),
+        help="local worker processes, or the CPUs of a local Ray (default: cores)",
+    )
+    p.add_argument(
+        "--cpus-per-trial",
+        type=float,
+        default=1.0,
+        help="ray only: CPUs each trial task declares (default 1)",
+    )
+    p.add_argument(
+        "--gpus-per-trial",
+        type=float,
+        default=0.0,
+        help="ray only: GPUs each trial task declares, for EGL rendering on a "
+        "GPU node (e.g. 0.25: four trials share one GPU; default 0)",
+    )
 
 
 def executor_from_args(p: argparse.ArgumentParser, args):
     if args.workers < 1:
         p.error("--workers must be >= 1")
     try:
-        return make_executor(args.executor, args.workers, args.address, args.cpus_per_trial,
-                             args.gpus_per_trial)
+        return make_executor(
+            args.executor, args.workers, args.address, args.cpus_per_trial, args.gpus_per_trial
+        )
     except (ValueError, RuntimeError) as e:
         p.error(str(e))
 
@@ -366,22 +414,31 @@ class DriveResult:
     new_trials: int = 0
     wall_s: float = 0.0
     stage_s: dict = field(default_factory=dict)
-    failed: list = field(default_factory=list)    # [{key, out, error, attempts}]
+    failed: list = field(default_factory=list)  # [{key, out, error, attempts}]
 
     def info(self) -> dict:
         w = self.wall_s
-        return {"new_trials": self.new_trials, "wall_s": w, "stage_s": self.stage_s,
-                "trials_per_min": self.new_trials / w * 60 if self.new_trials and w > 0
-                else None, "failed": self.failed}
+        return {
+            "new_trials": self.new_trials,
+            "wall_s": w,
+            "stage_s": self.stage_s,
+            "trials_per_min": self.new_trials / w * 60 if self.new_trials and w > 0 else None,
+            "failed": self.failed,
+        }
 
 
-def drive(jobs: list[TrialJob], executor, quiet: bool = False,
-          on_record: Callable[[TrialJob, dict], None] | None = None) -> DriveResult:
+def drive(
+    jobs: list[TrialJob],
+    executor,
+    quiet: bool = False,
+    on_record: Callable[[TrialJob, dict], None] | None = None,
+) -> DriveResult:
     """Run ``jobs`` on ``executor``; write each record as it arrives; show progress.
 
     Failed trials are listed in ``failed.json`` of their study folder (a stale list from
     an earlier run is removed when the trials it named have now run)."""
     from services.study.study import progress_bar
+
     res = DriveResult()
     started = time.monotonic()
     for o in executor.run(jobs):
@@ -393,15 +450,23 @@ def drive(jobs: list[TrialJob], executor, quiet: bool = False,
             if on_record is not None:
                 on_record(o.job, o.record)
         else:
-            res.failed.append({"key": o.job.key, "out": o.job.out_dir, "error": o.error,
-                               "attempts": o.attempts})
+            res.failed.append(
+                {"key": o.job.key, "out": o.job.out_dir, "error": o.error, "attempts": o.attempts}
+            )
             if not quiet:
                 last = (o.error or "").strip().splitlines()[-1:] or [""]
-                print(f"\name study: trial {o.job.key} FAILED after {o.attempts} "
-                      f"attempt(s): {last[0]}", file=sys.stderr)
+                print(
+                    f"\name study: trial {o.job.key} FAILED after {o.attempts} "
+                    f"attempt(s): {last[0]}",
+                    file=sys.stderr,
+                )
         if not quiet:
-            print("\r" + progress_bar(res.new_trials + len(res.failed), len(jobs), started),
-                  end="", file=sys.stderr, flush=True)
+            print(
+                "\r" + progress_bar(res.new_trials + len(res.failed), len(jobs), started),
+                end="",
+                file=sys.stderr,
+                flush=True,
+            )
     if jobs and not quiet:
         print(file=sys.stderr)
     res.wall_s = time.monotonic() - started

@@ -34,31 +34,49 @@ from services.eyetracker.core import GazeSample
 
 # Per-subject traits, drawn uniformly; the source of each range (docs/study.md).
 GAZE_TRAIT_RANGES = {
-    "fixation_mean_s": ((0.25, 0.40), "mean fixation in scene viewing ~0.3 s (Rayner 1998; "
-                                      "Nuthmann 2017); a fixation lasts at least ~0.2 s "
-                                      "(Salthouse & Ellis 1980)"),
-    "blink_rate_per_min": ((5.0, 18.0), "spontaneous blink rate 8-21/min in primary gaze, "
-                                        "1.4-14.4/min reading (Doughty 2001); 17/min at rest,"
-                                        " 4.5/min reading (Bentivoglio et al. 1997)"),
-    "blink_mean_s": ((0.10, 0.30), "a blink lasts 100-400 ms, most 100-150 ms "
-                                   "(trackers count 80-900 ms as blinks: Ehinger et al. "
-                                   "2019)"),
-    "path_share": ((0.25, 0.45), "model: of the fixations not on the attended obstacle, "
-                                 "the share on the path ahead"),
-    "task_share": ((0.55, 0.80), "model: share of fixations on the attended obstacle "
-                                 "when there is one"),
-    "path_ahead_m": ((1.5, 3.0), "model: look-ahead fixations 1-2 s ahead when driving "
-                                 "or walking (Land & Horwood 1995; Land 2006)"),
-    "gaze_noise_deg": ((0.3, 1.0), "fixation offset and tracker error; Pupil Core's "
-                                   "accuracy ~0.6 deg"),
+    "fixation_mean_s": (
+        (0.25, 0.40),
+        "mean fixation in scene viewing ~0.3 s (Rayner 1998; "
+        "Nuthmann 2017); a fixation lasts at least ~0.2 s "
+        "(Salthouse & Ellis 1980)",
+    ),
+    "blink_rate_per_min": (
+        (5.0, 18.0),
+        "spontaneous blink rate 8-21/min in primary gaze, "
+        "1.4-14.4/min reading (Doughty 2001); 17/min at rest,"
+        " 4.5/min reading (Bentivoglio et al. 1997)",
+    ),
+    "blink_mean_s": (
+        (0.10, 0.30),
+        "a blink lasts 100-400 ms, most 100-150 ms "
+        "(trackers count 80-900 ms as blinks: Ehinger et al. "
+        "2019)",
+    ),
+    "path_share": (
+        (0.25, 0.45),
+        "model: of the fixations not on the attended obstacle, the share on the path ahead",
+    ),
+    "task_share": (
+        (0.55, 0.80),
+        "model: share of fixations on the attended obstacle when there is one",
+    ),
+    "path_ahead_m": (
+        (1.5, 3.0),
+        "model: look-ahead fixations 1-2 s ahead when driving "
+        "or walking (Land & Horwood 1995; Land 2006)",
+    ),
+    "gaze_noise_deg": (
+        (0.3, 1.0),
+        "fixation offset and tracker error; Pupil Core's accuracy ~0.6 deg",
+    ),
 }
 
-SACCADE_BASE_S = 0.021       # main sequence: duration ~ 21 ms + 2.2 ms per degree
-SACCADE_PER_DEG_S = 0.0022   # (Carpenter 1988); 30-120 ms for the amplitudes on a screen
-MIN_FIXATION_S = 0.10        # the shortest fixation drawn (gamma, shape 4, floored)
+SACCADE_BASE_S = 0.021  # main sequence: duration ~ 21 ms + 2.2 ms per degree
+SACCADE_PER_DEG_S = 0.0022  # (Carpenter 1988); 30-120 ms for the amplitudes on a screen
+MIN_FIXATION_S = 0.10  # the shortest fixation drawn (gamma, shape 4, floored)
 FIXATION_SHAPE = 4.0
-TRACKER_RATE_HZ = 120.0      # Pupil Core's gaze rate
-CONFIDENCE = 0.95            # a tracked pupil
+TRACKER_RATE_HZ = 120.0  # Pupil Core's gaze rate
+CONFIDENCE = 0.95  # a tracked pupil
 
 
 @dataclass(frozen=True)
@@ -76,8 +94,12 @@ class GazeParams:
         """The eyes of simulated subject ``seed`` (a stream apart from its other traits)."""
         key = [int(seed), 7412] if study_seed is None else [int(seed), 7412, int(study_seed)]
         r = np.random.default_rng(key)
-        return cls(**{name: float(r.uniform(lo, hi))
-                      for name, ((lo, hi), _src) in GAZE_TRAIT_RANGES.items()})
+        return cls(
+            **{
+                name: float(r.uniform(lo, hi))
+                for name, ((lo, hi), _src) in GAZE_TRAIT_RANGES.items()
+            }
+        )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -135,11 +157,11 @@ class Camera:
 class Fixation:
     start_s: float
     end_s: float
-    target: str               # "obstacle:<name>", "path", "scan:<name>", "centre"
-    obstacle: int             # obstacle index, -1 for the path or the screen centre
-    point: np.ndarray         # world point fixated
-    offset: tuple[float, float]   # norm_pos error of this fixation (noise)
-    saccade_s: float = 0.0    # the saccade that leads into it (part of [start, start + s))
+    target: str  # "obstacle:<name>", "path", "scan:<name>", "centre"
+    obstacle: int  # obstacle index, -1 for the path or the screen centre
+    point: np.ndarray  # world point fixated
+    offset: tuple[float, float]  # norm_pos error of this fixation (noise)
+    saccade_s: float = 0.0  # the saccade that leads into it (part of [start, start + s))
     from_xy: tuple[float, float] | None = None
 
 
@@ -148,8 +170,7 @@ class GazeModel:
     times; it advances the timeline, choosing each new fixation with the camera and the
     operator's state at that moment."""
 
-    def __init__(self, operator, params: GazeParams, seed: int,
-                 rate_hz: float = TRACKER_RATE_HZ):
+    def __init__(self, operator, params: GazeParams, seed: int, rate_hz: float = TRACKER_RATE_HZ):
         self.op, self.p, self.rate_hz = operator, params, float(rate_hz)
         self.rng = np.random.default_rng([int(seed), 4711])
         pts = [o.points() for o in operator.task.obstacles]
@@ -157,11 +178,17 @@ class GazeModel:
         self._heights = [o.height_m for o in operator.task.obstacles]
         self.fix: Fixation | None = None
         self.next_blink_s = self._blink_gap()
-        self.blink = (math.inf, math.inf)           # current / next blink [start, end)
+        self.blink = (math.inf, math.inf)  # current / next blink [start, end)
         self.log: list[Fixation] = []
         self.keep_log = False
-        self.counts = {"fixations": 0, "obstacle": 0, "path": 0, "scan": 0, "centre": 0,
-                       "blinks": 0}
+        self.counts = {
+            "fixations": 0,
+            "obstacle": 0,
+            "path": 0,
+            "scan": 0,
+            "centre": 0,
+            "blinks": 0,
+        }
         self._t = -math.inf
 
     # -- timeline
@@ -189,8 +216,7 @@ class GazeModel:
             # from the screen's edge where the point left it
             self._new_fixation(t_s, cam, self._edge_xy(self.fix, cam))
         while self.next_blink_s <= t_s:
-            dur = max(0.05, float(self.rng.normal(self.p.blink_mean_s,
-                                                  0.25 * self.p.blink_mean_s)))
+            dur = max(0.05, float(self.rng.normal(self.p.blink_mean_s, 0.25 * self.p.blink_mean_s)))
             self.blink = (self.next_blink_s, self.next_blink_s + dur)
             self.counts["blinks"] += 1
             self.next_blink_s = self.blink[1] + self._blink_gap()
@@ -198,9 +224,11 @@ class GazeModel:
 
     def _new_fixation(self, t0: float, cam: Camera, from_xy) -> None:
         target, k, point = self._choose(cam)
-        sd = self.p.gaze_noise_deg * cam.K[1] / cam.height / 57.2958   # deg -> norm units
-        off = (float(self.rng.normal(0, sd)) * cam.height / cam.width,
-               float(self.rng.normal(0, sd)))
+        sd = self.p.gaze_noise_deg * cam.K[1] / cam.height / 57.2958  # deg -> norm units
+        off = (
+            float(self.rng.normal(0, sd)) * cam.height / cam.width,
+            float(self.rng.normal(0, sd)),
+        )
         fix = Fixation(t0, 0.0, target, k, point, off, from_xy=from_xy)
         to_xy = self._xy(fix, cam)
         if from_xy is not None and to_xy is not None:
@@ -263,7 +291,7 @@ class GazeModel:
         s = op.route.project(c)
         ahead = self.p.path_ahead_m * float(self.rng.uniform(0.8, 1.2))
         p2 = op.route.at(s + ahead) if math.hypot(*(target - c)) > ahead else target
-        for z in (0.0, 0.3):        # the floor, or just above it when that is off-screen
+        for z in (0.0, 0.3):  # the floor, or just above it when that is off-screen
             p = np.array([p2[0], p2[1], z])
             if cam.project(p) is not None:
                 return p
@@ -278,9 +306,9 @@ class GazeModel:
                 continue
             d = float(np.min(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])))
             if d < self.op.p.view_range_m and any(
-                    cam.project((x, y, 0.5 * min(self._heights[k], 1.6))) is not None
-                    for x, y in pts[np.argsort(np.hypot(pts[:, 0] - c[0],
-                                                        pts[:, 1] - c[1]))[:3]]):
+                cam.project((x, y, 0.5 * min(self._heights[k], 1.6))) is not None
+                for x, y in pts[np.argsort(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]))[:3]]
+            ):
                 ks.append(k)
                 w.append(1.0 / max(d, 0.3))
         if not ks:
@@ -291,7 +319,7 @@ class GazeModel:
     @staticmethod
     def _centre_point(cam: Camera) -> np.ndarray:
         T = cam.T_world_camera
-        return T[:3, 3] + 3.0 * T[:3, 2]          # 3 m along the optical axis
+        return T[:3, 3] + 3.0 * T[:3, 2]  # 3 m along the optical axis
 
     # -- samples
     @staticmethod
@@ -310,8 +338,7 @@ class GazeModel:
         p = cam.project(fix.point)
         if p is None:
             return None
-        return (min(max(p[0] + fix.offset[0], 0.0), 1.0),
-                min(max(p[1] + fix.offset[1], 0.0), 1.0))
+        return (min(max(p[0] + fix.offset[0], 0.0), 1.0), min(max(p[1] + fix.offset[1], 0.0), 1.0))
 
     def position(self, t_s: float, cam: Camera) -> tuple[float, float] | None:
         """The eye's point on the screen at ``t_s`` (during a saccade, on its way);
@@ -322,8 +349,10 @@ class GazeModel:
         if to_xy is None or fix.from_xy is None or t_s >= fix.start_s + fix.saccade_s:
             return to_xy
         a = (t_s - fix.start_s) / max(fix.saccade_s, 1e-9)
-        return (fix.from_xy[0] + a * (to_xy[0] - fix.from_xy[0]),
-                fix.from_xy[1] + a * (to_xy[1] - fix.from_xy[1]))
+        return (
+            fix.from_xy[0] + a * (to_xy[0] - fix.from_xy[0]),
+            fix.from_xy[1] + a * (to_xy[1] - fix.from_xy[1]),
+        )
 
     def sample(self, t_s: float, cam: Camera) -> GazeSample | None:
         """What the tracker reports at ``t_s``: None during a blink (nothing is sent);
@@ -332,8 +361,7 @@ class GazeModel:
         if self.blinking(t_s):
             return None
         if xy is None:
-            return GazeSample(t_s=t_s, x=-1.0, y=-1.0, confidence=CONFIDENCE,
-                              on_surface=False)
+            return GazeSample(t_s=t_s, x=-1.0, y=-1.0, confidence=CONFIDENCE, on_surface=False)
         return GazeSample(t_s=t_s, x=xy[0], y=xy[1], confidence=CONFIDENCE)
 
     def latest(self, t_s: float, cam: Camera) -> GazeSample | None:
@@ -343,12 +371,11 @@ class GazeModel:
         t_grid = math.floor(t_s * self.rate_hz + 1e-6) / self.rate_hz
         s = self.sample(t_s, cam)
         if s is not None:
-            return GazeSample(t_s=t_grid, x=s.x, y=s.y, confidence=s.confidence,
-                              on_surface=s.on_surface)
-        before = math.ceil(self.blink[0] * self.rate_hz - 1e-6) / self.rate_hz - \
-            1.0 / self.rate_hz
+            return GazeSample(
+                t_s=t_grid, x=s.x, y=s.y, confidence=s.confidence, on_surface=s.on_surface
+            )
+        before = math.ceil(self.blink[0] * self.rate_hz - 1e-6) / self.rate_hz - 1.0 / self.rate_hz
         xy = self._xy(self.fix, cam)
         if xy is None:
-            return GazeSample(t_s=before, x=-1.0, y=-1.0, confidence=CONFIDENCE,
-                              on_surface=False)
+            return GazeSample(t_s=before, x=-1.0, y=-1.0, confidence=CONFIDENCE, on_surface=False)
         return GazeSample(t_s=before, x=xy[0], y=xy[1], confidence=CONFIDENCE)

@@ -21,16 +21,28 @@ from __future__ import annotations
 import dataclasses
 
 ALIASES = {
-    "gamma": "haptics.gamma", "n": "haptics.n",
-    "c": "memory.encoding_scale", "D": "memory.decay_rate",
-    "k_m": "saliency.k_m", "k_d": "saliency.k_d",
-    "force_scale": "haptics.force_scale_n", "force_scale_n": "haptics.force_scale_n",
-    "camera_rate": "settings.camera_rate_hz", "camera_rate_hz": "settings.camera_rate_hz",
+    "gamma": "haptics.gamma",
+    "n": "haptics.n",
+    "c": "memory.encoding_scale",
+    "D": "memory.decay_rate",
+    "k_m": "saliency.k_m",
+    "k_d": "saliency.k_d",
+    "force_scale": "haptics.force_scale_n",
+    "force_scale_n": "haptics.force_scale_n",
+    "camera_rate": "settings.camera_rate_hz",
+    "camera_rate_hz": "settings.camera_rate_hz",
 }
 # the short name tables and figures show for a full name
-SYMBOLS = {"haptics.gamma": "gamma", "haptics.n": "n", "memory.encoding_scale": "c",
-           "memory.decay_rate": "D", "saliency.k_m": "k_m", "saliency.k_d": "k_d",
-           "haptics.force_scale_n": "force_scale", "settings.camera_rate_hz": "camera_rate"}
+SYMBOLS = {
+    "haptics.gamma": "gamma",
+    "haptics.n": "n",
+    "memory.encoding_scale": "c",
+    "memory.decay_rate": "D",
+    "saliency.k_m": "k_m",
+    "saliency.k_d": "k_d",
+    "haptics.force_scale_n": "force_scale",
+    "settings.camera_rate_hz": "camera_rate",
+}
 CONFIG_SECTIONS = ("saliency", "mapper", "memory", "haptics", "device")
 
 
@@ -41,9 +53,11 @@ def canonical(name: str) -> str:
         return full
     head, _, tail = full.partition(".")
     if not tail:
-        raise ValueError(f"unknown study parameter {name!r}: use section.field "
-                         f"(sections {list(CONFIG_SECTIONS)}, settings, operator) or one "
-                         f"of {sorted(ALIASES)}")
+        raise ValueError(
+            f"unknown study parameter {name!r}: use section.field "
+            f"(sections {list(CONFIG_SECTIONS)}, settings, operator) or one "
+            f"of {sorted(ALIASES)}"
+        )
     fields = {f.name for f in dataclasses.fields(_owner(head, name))}
     if tail not in fields:
         raise ValueError(f"unknown study parameter {name!r}: {head} has no field {tail!r}")
@@ -53,6 +67,7 @@ def canonical(name: str) -> str:
 def _owner(head: str, name: str):
     from services.study.operator import SubjectParams
     from services.study.pipeline import Configs, PipelineSettings
+
     if head == "settings":
         return PipelineSettings
     if head == "operator":
@@ -67,13 +82,16 @@ def default(name: str):
     one); for an operator trait, its (lo, hi) range."""
     from services.study.operator import TRAIT_RANGES
     from services.study.pipeline import Configs, PipelineSettings
+
     full = canonical(name)
     if full == "camera":
         from services.study.study import STUDY_CAMERA
+
         return f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}"
     head, _, tail = full.partition(".")
     if head == "settings":
         from services.study.presets import PRESETS
+
         paper = PRESETS["paper"]
         return paper.get(tail, getattr(PipelineSettings(), tail))
     if head == "operator":
@@ -93,6 +111,7 @@ def normalise(overrides) -> tuple:
 def check(overrides: tuple) -> None:
     """Build everything the overrides touch once, so a bad value fails now."""
     from services.study.pipeline import PipelineSettings
+
     apply_settings(PipelineSettings(), overrides)
     resolve(overrides, None)
 
@@ -122,6 +141,7 @@ def resolve(overrides: tuple, spec):
     None when no operator trait is overridden (the trial draws its subject as usual)."""
     from services.study.operator import SubjectParams
     from services.study.pipeline import Configs
+
     cfg = Configs()
     traits = {}
     per_section: dict[str, dict] = {}
@@ -135,7 +155,10 @@ def resolve(overrides: tuple, spec):
         setattr(cfg, head, dataclasses.replace(getattr(cfg, head), **changes))
     subject = None
     if traits:
-        base = (SubjectParams.from_seed(spec.subject, spec.study_seed) if spec is not None
-                else SubjectParams())
+        base = (
+            SubjectParams.from_seed(spec.subject, spec.study_seed)
+            if spec is not None
+            else SubjectParams()
+        )
         subject = dataclasses.replace(base, **traits)
     return cfg, subject

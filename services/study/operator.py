@@ -43,15 +43,15 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-LOOK_PERIOD_S = 0.1        # the operator's glance rate: the camera's 10 Hz
-DECISION_PERIOD_S = 0.02   # re-planning (phase, steering) at 50 Hz
-MAX_EFFORT = 2.5           # how far beyond its nominal hand offset it will push
-EFFORT_RISE_PER_S = 1.0    # effort change per second of too little / too much progress
+LOOK_PERIOD_S = 0.1  # the operator's glance rate: the camera's 10 Hz
+DECISION_PERIOD_S = 0.02  # re-planning (phase, steering) at 50 Hz
+MAX_EFFORT = 2.5  # how far beyond its nominal hand offset it will push
+EFFORT_RISE_PER_S = 1.0  # effort change per second of too little / too much progress
 EFFORT_FALL_PER_S = 1.0
-COCONTRACTION_TAU_S = 0.15 # how fast co-contraction follows the force to resist
-STUCK_S = 8.0              # no progress for this long: back up and retry
-BACKOUT_GIVE_UP_S = 8.0    # a back-out that goes nowhere is abandoned after this
-BLOCKED_AFTER_S = 1.0      # ... and one that has stopped moving back, after this (it bumped)
+COCONTRACTION_TAU_S = 0.15  # how fast co-contraction follows the force to resist
+STUCK_S = 8.0  # no progress for this long: back up and retry
+BACKOUT_GIVE_UP_S = 8.0  # a back-out that goes nowhere is abandoned after this
+BLOCKED_AFTER_S = 1.0  # ... and one that has stopped moving back, after this (it bumped)
 
 # --------------------------------------------------------------------------- task
 
@@ -95,7 +95,7 @@ class ObstacleShape:
 class Task:
     """What the operator is told: the route, the working areas in order, the goal."""
 
-    route: tuple[tuple[float, float], ...]     # corridor centreline, start to goal
+    route: tuple[tuple[float, float], ...]  # corridor centreline, start to goal
     areas: tuple[Area, ...]
     goal: Area
     obstacles: tuple[ObstacleShape, ...]
@@ -112,15 +112,24 @@ ROUTES = {
 def task_from_description(d: dict) -> Task:
     """The operator's task from the simulator's environment description
     (``SimCore.describe()``, also in the sim service's config reply)."""
-    areas = tuple(Area(a["name"], tuple(a["center"]), tuple(a["half_size"]))
-                  for a in d["working_areas"])
+    areas = tuple(
+        Area(a["name"], tuple(a["center"]), tuple(a["half_size"])) for a in d["working_areas"]
+    )
     goal = Area("goal", tuple(d["goal"]["center"]), tuple(d["goal"]["half_size"]))
-    route = ROUTES.get(d["env"]) or (tuple(d["start"]["xy"]), *[a.center for a in areas],
-                                     goal.center)
-    obstacles = tuple(ObstacleShape(o["name"], tuple(tuple(b) for b in o["boxes"]),
-                                    tuple(tuple(c) for c in o["discs"]),
-                                    float(o.get("height_m", 1.0)))
-                      for o in d["obstacles"])
+    route = ROUTES.get(d["env"]) or (
+        tuple(d["start"]["xy"]),
+        *[a.center for a in areas],
+        goal.center,
+    )
+    obstacles = tuple(
+        ObstacleShape(
+            o["name"],
+            tuple(tuple(b) for b in o["boxes"]),
+            tuple(tuple(c) for c in o["discs"]),
+            float(o.get("height_m", 1.0)),
+        )
+        for o in d["obstacles"]
+    )
     return Task(tuple(tuple(p) for p in route), areas, goal, obstacles)
 
 
@@ -131,12 +140,20 @@ def task_from_description(d: dict) -> Task:
 # range comes from. "model" means a modelling choice, "LH" a value set so that the control
 # condition (no haptic guidance) matches the paper's people; see docs/study.md.
 TRAIT_RANGES = {
-    "reaction_delay_s": ((0.20, 0.35), "simple visual RT 0.2-0.25 s, choice RT 0.35-0.5 s "
-                                       "(Hick-Hyman); seeing the robot move is a simple one"),
-    "force_delay_s": ((0.08, 0.15), "long-latency stretch reflex 50-100 ms, voluntary "
-                                    "correction ~150 ms"),
-    "cruise_speed_mps": ((0.55, 0.60), "LH: the paper's subjects averaged 0.37 m/s over the "
-                                       "trial, dwells included (device maximum 0.6 m/s)"),
+    "reaction_delay_s": (
+        (0.20, 0.35),
+        "simple visual RT 0.2-0.25 s, choice RT 0.35-0.5 s "
+        "(Hick-Hyman); seeing the robot move is a simple one",
+    ),
+    "force_delay_s": (
+        (0.08, 0.15),
+        "long-latency stretch reflex 50-100 ms, voluntary correction ~150 ms",
+    ),
+    "cruise_speed_mps": (
+        (0.55, 0.60),
+        "LH: the paper's subjects averaged 0.37 m/s over the "
+        "trial, dwells included (device maximum 0.6 m/s)",
+    ),
     "lookahead_m": ((0.6, 1.0), "model"),
     "steer_gain": ((1.2, 2.0), "model"),
     "steer_noise_radps": ((0.03, 0.12), "model"),
@@ -151,11 +168,16 @@ TRAIT_RANGES = {
     "backout_m": ((0.6, 1.1), "model"),
     "backout_speed_mps": ((0.2, 0.4), "model"),
     "force_response": ((-0.5, 0.5), "model: yield (> 0) or push through (< 0) while driving"),
-    "hand_stiffness_npm": ((150.0, 300.0), "relaxed hand endpoint stiffness, a few hundred "
-                                           "N/m (Mussa-Ivaldi, Hogan, Bizzi 1985)"),
-    "stiffness_per_force_pm": ((60.0, 120.0), "stiffness rising linearly with the force "
-                                              "resisted (Tee et al. 2004): 9 N gives way "
-                                              "about 1 cm, as a co-contracted hand does"),
+    "hand_stiffness_npm": (
+        (150.0, 300.0),
+        "relaxed hand endpoint stiffness, a few hundred N/m (Mussa-Ivaldi, Hogan, Bizzi 1985)",
+    ),
+    "stiffness_per_force_pm": (
+        (60.0, 120.0),
+        "stiffness rising linearly with the force "
+        "resisted (Tee et al. 2004): 9 N gives way "
+        "about 1 cm, as a co-contracted hand does",
+    ),
     "hand_damping_nspm": ((4.0, 8.0), "model"),
     "max_lean_m": ((0.03, 0.045), "the hand's reach in the Falcon's +-5 cm workspace"),
 }
@@ -171,16 +193,16 @@ class SubjectParams:
     steer_noise_radps: float = 0.08
     steer_noise_tau_s: float = 0.8
     tremor_m: float = 0.0006
-    approach_gain: float = 0.8          # m/s of speed per m of distance near a target
-    hold_gain: float = 1.5              # position correction while holding in an area
+    approach_gain: float = 0.8  # m/s of speed per m of distance near a target
+    hold_gain: float = 1.5  # position correction while holding in an area
     fov_deg: float = 70.0
     view_range_m: float = 6.0
     memory_s: float = 20.0
-    caution_m: float = 0.45             # clearance kept from remembered obstacles
+    caution_m: float = 0.45  # clearance kept from remembered obstacles
     backout_m: float = 0.8
     backout_speed_mps: float = 0.3
-    force_response: float = 0.0         # > 0 yields to force, < 0 pushes through
-    hand_stiffness_npm: float = 220.0   # relaxed
+    force_response: float = 0.0  # > 0 yields to force, < 0 pushes through
+    hand_stiffness_npm: float = 220.0  # relaxed
     stiffness_per_force_pm: float = 90.0  # extra N/m per N resisted (co-contraction)
     hand_damping_nspm: float = 6.0
     max_lean_m: float = 0.04
@@ -193,8 +215,9 @@ class SubjectParams:
         the default one."""
         key = [int(seed), 7411] if study_seed is None else [int(seed), 7411, int(study_seed)]
         r = np.random.default_rng(key)
-        return cls(**{name: float(r.uniform(lo, hi))
-                      for name, ((lo, hi), _src) in TRAIT_RANGES.items()})
+        return cls(
+            **{name: float(r.uniform(lo, hi)) for name, ((lo, hi), _src) in TRAIT_RANGES.items()}
+        )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -253,7 +276,7 @@ class Percept:
     x: float
     y: float
     yaw: float
-    force_xy: tuple[float, float]                  # repulsive force felt on the handle, N
+    force_xy: tuple[float, float]  # repulsive force felt on the handle, N
     areas_done: tuple[bool, ...]
     inside: tuple[bool, ...]
 
@@ -270,9 +293,17 @@ class SimulatedOperator:
 
     PHASES = ("travel", "approach", "align", "hold", "backout", "unstick", "to_goal", "done")
 
-    def __init__(self, task: Task, subject: SubjectParams, seed: int, workspace_half_m: float,
-                 deadband_m: float, max_linear_mps: float, max_angular_radps: float,
-                 centering_npm: float = 0.0):
+    def __init__(
+        self,
+        task: Task,
+        subject: SubjectParams,
+        seed: int,
+        workspace_half_m: float,
+        deadband_m: float,
+        max_linear_mps: float,
+        max_angular_radps: float,
+        centering_npm: float = 0.0,
+    ):
         self.task, self.p = task, subject
         # the device's centring spring, learnt in training: the hand aims that much
         # further so the handle ends where it means it (feedforward, not effort)
@@ -283,8 +314,11 @@ class SimulatedOperator:
         self.vmax, self.wmax = max_linear_mps, max_angular_radps
         pts = [o.points() for o in task.obstacles]
         self._pts = np.concatenate(pts) if pts else np.zeros((0, 2))
-        self._owner = np.concatenate([np.full(len(q), k) for k, q in enumerate(pts)]) \
-            if pts else np.zeros(0, int)
+        self._owner = (
+            np.concatenate([np.full(len(q), k) for k, q in enumerate(pts)])
+            if pts
+            else np.zeros(0, int)
+        )
         # the obstacle next to each working area: the one nearest its centre
         self._area_obstacle = []
         for a in task.areas:
@@ -294,7 +328,7 @@ class SimulatedOperator:
         self.last_seen = np.full(len(task.obstacles), -math.inf)
         # start of the current episode of knowing each obstacle (-inf: never known)
         self.known_since = np.full(len(task.obstacles), -math.inf)
-        self.avoiding: tuple[int, ...] = ()   # obstacles it steers around now (in its path)
+        self.avoiding: tuple[int, ...] = ()  # obstacles it steers around now (in its path)
         self.delay: deque[Percept] = deque()
         self.noise = 0.0
         self.phase = "travel"
@@ -304,9 +338,9 @@ class SimulatedOperator:
         self.log = OperatorLog()
         self._progress_t = 0.0
         self._progress_best = math.inf
-        self.intent = np.zeros(2)    # the hand displacement the operator means, device x-y
+        self.intent = np.zeros(2)  # the hand displacement the operator means, device x-y
         self.effort = 1.0
-        self.stiffness_npm = subject.hand_stiffness_npm   # the hand's stiffness now
+        self.stiffness_npm = subject.hand_stiffness_npm  # the hand's stiffness now
         self.resisting = False
         self._felt: deque[tuple[float, np.ndarray]] = deque()
         self._decided_t = -math.inf
@@ -319,7 +353,7 @@ class SimulatedOperator:
     # -- perception
     def _perceive(self, now: Percept) -> Percept:
         if self.delay and now.t_s < self.delay[-1].t_s:
-            self.delay.clear()       # the clock went back (a new trial): the old line is void
+            self.delay.clear()  # the clock went back (a new trial): the old line is void
         self.delay.append(now)
         while len(self.delay) > 1 and self.delay[1].t_s <= now.t_s - self.p.reaction_delay_s:
             self.delay.popleft()
@@ -355,8 +389,12 @@ class SimulatedOperator:
     def attended_obstacles(self) -> tuple[int, ...]:
         """Obstacles its task makes it attend now: the working area's obstacle while it
         approaches, works at or backs out of it; the ones it steers around while driving."""
-        if self.area_ix < len(self.task.areas) and self.phase in ("approach", "align", "hold",
-                                                                  "backout"):
+        if self.area_ix < len(self.task.areas) and self.phase in (
+            "approach",
+            "align",
+            "hold",
+            "backout",
+        ):
             k = self._area_obstacle[self.area_ix]
             return (k,) if k >= 0 else ()
         return self.avoiding
@@ -385,19 +423,27 @@ class SimulatedOperator:
         d = self._pts - pos
         dist = np.hypot(d[:, 0], d[:, 1])
         fwd = np.array([math.cos(heading), math.sin(heading)])
-        skip = self._area_obstacle[self.area_ix] if (
-            self.phase == "approach" and self.area_ix < len(self.task.areas)) else -1
+        skip = (
+            self._area_obstacle[self.area_ix]
+            if (self.phase == "approach" and self.area_ix < len(self.task.areas))
+            else -1
+        )
         # in the path: ahead, and within the robot's half-width plus the clearance it keeps
         # of the line it drives along (walls and racks alongside do not slow it)
         lateral = np.abs(d[:, 0] * fwd[1] - d[:, 1] * fwd[0])
-        near = (dist - 0.3 < reach) & self.remembered(seen.t_s)[self._owner] & \
-            (d @ fwd > 0) & (lateral < 0.3 + self.p.caution_m) & (self._owner != skip)
+        near = (
+            (dist - 0.3 < reach)
+            & self.remembered(seen.t_s)[self._owner]
+            & (d @ fwd > 0)
+            & (lateral < 0.3 + self.p.caution_m)
+            & (self._owner != skip)
+        )
         w_corr, slow = 0.0, 1.0
         self.avoiding = tuple(int(k) for k in np.unique(self._owner[near]))
         for k in np.unique(self._owner[near]):
             idx = np.flatnonzero(near & (self._owner == k))
             j = idx[np.argmin(dist[idx])]
-            clearance = dist[j] - 0.3          # robot radius, roughly
+            clearance = dist[j] - 0.3  # robot radius, roughly
             side = math.copysign(1.0, fwd[0] * d[j, 1] - fwd[1] * d[j, 0])  # + = obstacle left
             strength = max(0.0, 1.0 - clearance / reach)
             w_corr -= side * 1.2 * strength
@@ -441,7 +487,8 @@ class SimulatedOperator:
         if self.area_ix >= len(self.task.areas):
             return False
         return self.phase in ("align", "hold") or (
-            self.phase == "approach" and seen.inside[self.area_ix])
+            self.phase == "approach" and seen.inside[self.area_ix]
+        )
 
     def hand_target(self, now: Percept, dt_s: float) -> np.ndarray:
         """Where the hand wants the handle (device x, y, z) given the current percept.
@@ -460,7 +507,8 @@ class SimulatedOperator:
         # steering wobble (Ornstein-Uhlenbeck) and tremor
         tau = self.p.steer_noise_tau_s
         self.noise += (-self.noise / tau) * dt_s + self.p.steer_noise_radps * math.sqrt(
-            2 * dt_s / tau) * self.rng.standard_normal()
+            2 * dt_s / tau
+        ) * self.rng.standard_normal()
         if self.phase in ("travel", "approach", "to_goal"):
             w += self.noise
         self._adapt_effort(seen, pos, v, dt_s)
@@ -469,10 +517,10 @@ class SimulatedOperator:
         self.resisting = self._means_to_stay(seen)
         p = self.p
         f_mag = float(np.hypot(*felt))
-        k_goal = p.hand_stiffness_npm + (p.stiffness_per_force_pm * f_mag if self.resisting
-                                         else 0.0)
-        self.stiffness_npm += (k_goal - self.stiffness_npm) * min(1.0,
-                                                                  dt_s / COCONTRACTION_TAU_S)
+        k_goal = p.hand_stiffness_npm + (
+            p.stiffness_per_force_pm * f_mag if self.resisting else 0.0
+        )
+        self.stiffness_npm += (k_goal - self.stiffness_npm) * min(1.0, dt_s / COCONTRACTION_TAU_S)
         if self.resisting:
             # lean into the felt force so the handle stays where it is meant to be:
             # the force displaces the handle by F / k from the hand's target
@@ -488,8 +536,11 @@ class SimulatedOperator:
             hand = hand * (1.0 + self.centering_npm / p.hand_stiffness_npm)
             # yield goes with the force, push-through leans against it; backing out blind
             # it never pushes through a push it cannot explain (from something unseen)
-            react = max(p.force_response, 0.0) if self.phase in ("backout", "unstick") \
+            react = (
+                max(p.force_response, 0.0)
+                if self.phase in ("backout", "unstick")
                 else p.force_response
+            )
             hand = hand + react * unexpected / p.hand_stiffness_npm
         hand += self.rng.normal(0.0, p.tremor_m, 2)
         return np.array([hand[0], hand[1], 0.0])
@@ -504,17 +555,17 @@ class SimulatedOperator:
         step = pos - self._last_pos
         self._last_pos = pos
         fwd = np.array([math.cos(seen.yaw), math.sin(seen.yaw)])
-        progress = float(step @ fwd) / max(dt_s, 1e-9)     # signed, along the heading
-        a = dt_s / (dt_s + 0.1)        # ~0.1 s smoothing, whatever the call rate
+        progress = float(step @ fwd) / max(dt_s, 1e-9)  # signed, along the heading
+        a = dt_s / (dt_s + 0.1)  # ~0.1 s smoothing, whatever the call rate
         self._speed += a * (progress - self._speed)
         # cruising it pushes for the speed it wants; near a target (approach) only when
         # it is held back; aligning and holding it corrects position and resists a push
         # by leaning and stiffening instead (see hand_target), not by pushing further
         short = {"travel": 0.85, "to_goal": 0.85, "approach": 0.4}.get(self.phase)
         if self.phase == "approach" and math.hypot(*(self._target() - pos)) < 0.5:
-            short = None          # the last half metre: fine positioning, no pushing
+            short = None  # the last half metre: fine positioning, no pushing
         if short is not None and abs(v_intent) > 0.03:
-            along = self._speed * math.copysign(1.0, v_intent)   # progress the way it means
+            along = self._speed * math.copysign(1.0, v_intent)  # progress the way it means
             if along < short * abs(v_intent):
                 self.effort = min(MAX_EFFORT, self.effort + EFFORT_RISE_PER_S * dt_s)
                 return
@@ -534,7 +585,7 @@ class SimulatedOperator:
 
     def _enter(self, phase: str, seen: Percept, pos: np.ndarray) -> None:
         self.phase = phase
-        self.effort = 1.0         # a new manoeuvre starts from the nominal hand offset
+        self.effort = 1.0  # a new manoeuvre starts from the nominal hand offset
         self._phase_t = seen.t_s
         self._progress_t, self._progress_best = seen.t_s, math.inf
         if phase in ("backout", "unstick"):
@@ -544,8 +595,11 @@ class SimulatedOperator:
     def _advance_phase(self, seen: Percept, pos: np.ndarray) -> None:
         n = len(self.task.areas)
         at_area = self.area_ix < n
-        if self.phase in ("travel", "approach", "align", "hold") and at_area and \
-                seen.areas_done[self.area_ix]:
+        if (
+            self.phase in ("travel", "approach", "align", "hold")
+            and at_area
+            and seen.areas_done[self.area_ix]
+        ):
             self._enter("backout", seen, pos)
             self.backout_len = min(self.p.backout_m, self._behind_clearance(seen))
             self.log.backouts += 1
@@ -575,8 +629,10 @@ class SimulatedOperator:
                 self._enter("travel" if self.area_ix < n else "to_goal", seen, pos)
         elif self.phase == "to_goal":
             g = self.task.goal
-            if abs(pos[0] - g.center[0]) < g.half_size[0] * 0.6 and \
-                    abs(pos[1] - g.center[1]) < g.half_size[1] * 0.6:
+            if (
+                abs(pos[0] - g.center[0]) < g.half_size[0] * 0.6
+                and abs(pos[1] - g.center[1]) < g.half_size[1] * 0.6
+            ):
                 self._enter("done", seen, pos)
         self._watch_progress(seen, pos)
 
@@ -584,7 +640,7 @@ class SimulatedOperator:
         """Pinned or stuck for a while: back up a little and try again."""
         if self.phase not in ("travel", "approach", "to_goal"):
             return
-        dist = math.hypot(*(self._target() - pos))   # after any change of target above
+        dist = math.hypot(*(self._target() - pos))  # after any change of target above
         if dist < self._progress_best - 0.1:
             self._progress_best, self._progress_t = dist, seen.t_s
         elif seen.t_s - self._progress_t > STUCK_S:
@@ -619,5 +675,5 @@ class SimulatedOperator:
         if self.phase == "approach":
             v = min(v, p.approach_gain * dist + 0.03)
             if abs(err) > 0.6 and dist > 0.2:
-                v = 0.0                      # turn in place toward the area first
+                v = 0.0  # turn in place toward the area first
         return v, float(np.clip(w, -self.wmax, self.wmax))

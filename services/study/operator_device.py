@@ -29,15 +29,14 @@ import msgpack
 import numpy as np
 
 from common.config import DeviceConfig
+from common.geometry import yaw_from_quaternion
 from common.runtime import run_service
 from common.schema import Odometry, RgbdFrame, SimEvent
 from services.device.backends import SimFalconBackend
 from services.device.falcon_sim import FalconParams, HandParams
 from services.device.node import DeviceNode
-from common.geometry import yaw_from_quaternion
 from services.study.gaze import Camera, GazeModel, GazeParams
-from services.study.operator import (Percept, SimulatedOperator, SubjectParams,
-                                     task_from_description)
+from services.study.operator import Percept, SimulatedOperator, SubjectParams, task_from_description
 
 
 class LiveOperator:
@@ -50,7 +49,7 @@ class LiveOperator:
         self.backend: SimFalconBackend | None = None
         self._lock = threading.Lock()
         self._op: SimulatedOperator | None = None
-        self._odom = None          # (stamp, x, y, yaw, rx monotonic)
+        self._odom = None  # (stamp, x, y, yaw, rx monotonic)
         self._done: tuple = ()
         self._inside: tuple = ()
         self._last_t: float | None = None
@@ -59,9 +58,16 @@ class LiveOperator:
         task = task_from_description(description)
         c = self.cfg
         with self._lock:
-            self._op = SimulatedOperator(task, self.params, self.subject, c.workspace_m,
-                                         c.deadband_m, c.max_linear_mps, c.max_angular_radps,
-                                         c.centering_stiffness_npm)
+            self._op = SimulatedOperator(
+                task,
+                self.params,
+                self.subject,
+                c.workspace_m,
+                c.deadband_m,
+                c.max_linear_mps,
+                c.max_angular_radps,
+                c.centering_stiffness_npm,
+            )
             self._done = tuple(False for _ in task.areas)
             self._inside = self._done
 
@@ -82,10 +88,18 @@ class LiveOperator:
         with self._lock:
             if self._op is not None:
                 op = self._op
-                self._op = SimulatedOperator(op.task, self.params, self.subject, op.ws, op.db,
-                                             op.vmax, op.wmax, op.centering_npm)
+                self._op = SimulatedOperator(
+                    op.task,
+                    self.params,
+                    self.subject,
+                    op.ws,
+                    op.db,
+                    op.vmax,
+                    op.wmax,
+                    op.centering_npm,
+                )
             self._last_t = None
-            self._odom = None        # the last trial's pose must not reach the new operator
+            self._odom = None  # the last trial's pose must not reach the new operator
 
     def sim_now(self) -> float | None:
         """Sim time now, extrapolated from the last odometry since it arrived."""
@@ -97,13 +111,15 @@ class LiveOperator:
         if odom is None or op is None or len(self._done) != len(op.task.areas):
             return np.zeros(3)
         stamp, x, y, yaw, rx = odom
-        now = stamp + (time.monotonic() - rx)       # sim time, extrapolated since arrival
+        now = stamp + (time.monotonic() - rx)  # sim time, extrapolated since arrival
         dt = 0.001 if self._last_t is None else min(max(t_s - self._last_t, 0.0), 0.05)
         self._last_t = t_s
         force = self.backend.rendered_force() if self.backend else (0.0, 0.0, 0.0)
         with self._lock:
-            return op.hand_target(Percept(now, x, y, yaw, (force[0], force[1]), self._done,
-                                          self._inside), max(dt, 1e-4))
+            return op.hand_target(
+                Percept(now, x, y, yaw, (force[0], force[1]), self._done, self._inside),
+                max(dt, 1e-4),
+            )
 
     @property
     def hand_stiffness_npm(self) -> float | None:
@@ -130,9 +146,10 @@ class LiveGaze:
 
     def on_frame(self, frame: RgbdFrame) -> None:
         if frame.T_world_camera is None:
-            return                    # a camera without a pose: nothing to aim at
-        self.camera = Camera(frame.width, frame.height, tuple(frame.K), frame.T_world_camera,
-                             frame.depth)
+            return  # a camera without a pose: nothing to aim at
+        self.camera = Camera(
+            frame.width, frame.height, tuple(frame.K), frame.T_world_camera, frame.depth
+        )
 
     def sample(self):
         """The tracker's sample now (services.eyetracker.core.GazeSample, t_s in sim
@@ -151,8 +168,14 @@ class OperatorDeviceNode(DeviceNode):
 
     name = "device"
 
-    def __init__(self, cfg: DeviceConfig, runtime=None, subject: int = 1, gaze: bool = False,
-                 gaze_rate_hz: float = 60.0):
+    def __init__(
+        self,
+        cfg: DeviceConfig,
+        runtime=None,
+        subject: int = 1,
+        gaze: bool = False,
+        gaze_rate_hz: float = 60.0,
+    ):
         self.operator = LiveOperator(subject, cfg)
         self.live_gaze = LiveGaze(self.operator, subject) if gaze else None
         self.gaze_rate_hz = float(gaze_rate_hz)
@@ -160,8 +183,12 @@ class OperatorDeviceNode(DeviceNode):
         backend = SimFalconBackend(
             self.operator,
             FalconParams(workspace_m=cfg.workspace_m, max_force_n=cfg.max_force_n),
-            HandParams(stiffness_n_per_m=params.hand_stiffness_npm,
-                       damping_n_s_per_m=params.hand_damping_nspm, mass_kg=cfg.hand_mass_kg))
+            HandParams(
+                stiffness_n_per_m=params.hand_stiffness_npm,
+                damping_n_s_per_m=params.hand_damping_nspm,
+                mass_kg=cfg.hand_mass_kg,
+            ),
+        )
         self.operator.backend = backend
         super().__init__(cfg, runtime, backend=backend)
 
@@ -179,10 +206,11 @@ class OperatorDeviceNode(DeviceNode):
     def _publish_gaze(self) -> None:
         s = self.live_gaze.sample()
         if s is None:
-            self.count("gaze_none")       # blinking, or no frame / task / odometry yet
+            self.count("gaze_none")  # blinking, or no frame / task / odometry yet
             return
-        self.gaze_pub.publish(stamp=s.t_s, x=s.x, y=s.y, confidence=s.confidence,
-                              on_surface=s.on_surface)
+        self.gaze_pub.publish(
+            stamp=s.t_s, x=s.x, y=s.y, confidence=s.confidence, on_surface=s.on_surface
+        )
 
     def on_event(self, msg: SimEvent, _sample) -> None:
         if msg.kind == "progress":
@@ -204,37 +232,54 @@ class OperatorDeviceNode(DeviceNode):
                     env = (body.get("sim") or {}).get("env")
                     if env:
                         self.operator.set_task(env)
-                        self.log.info("simulated operator (subject %d) knows the task in %s",
-                                      self.operator.subject, env.get("env"))
+                        self.log.info(
+                            "simulated operator (subject %d) knows the task in %s",
+                            self.operator.subject,
+                            env.get("env"),
+                        )
                         return
-            except Exception as exc:   # keep asking; the sim may not be up yet
+            except Exception as exc:  # keep asking; the sim may not be up yet
                 self.rlog.warning("task", f"no environment from the simulator yet: {exc}")
             self.stop_event.wait(0.5)
 
     def extra_status(self) -> dict:
-        return super().extra_status() | {"operator": {"subject": self.operator.subject,
-                                                      "phase": self.operator.phase}}
+        return super().extra_status() | {
+            "operator": {"subject": self.operator.subject, "phase": self.operator.phase}
+        }
 
 
 def main(argv=None) -> int:
     def extra(p):
         p.add_argument("--subject", type=int, default=1, help="simulated subject (seed)")
-        p.add_argument("--gaze", action="store_true",
-                       help="also simulate the operator's eyes: publish operator/gaze")
-        p.add_argument("--gaze-rate-hz", type=float, default=60.0,
-                       help="gaze sample rate with --gaze (default 60)")
+        p.add_argument(
+            "--gaze",
+            action="store_true",
+            help="also simulate the operator's eyes: publish operator/gaze",
+        )
+        p.add_argument(
+            "--gaze-rate-hz",
+            type=float,
+            default=60.0,
+            help="gaze sample rate with --gaze (default 60)",
+        )
 
     def make(cfg, rt, args):
         if not math.isfinite(args.subject) or args.subject < 0:
             raise SystemExit("--subject must be a non-negative integer")
         if not (math.isfinite(args.gaze_rate_hz) and 1.0 <= args.gaze_rate_hz <= 500.0):
             raise SystemExit("--gaze-rate-hz must be in [1, 500]")
-        return OperatorDeviceNode(cfg, rt, subject=args.subject, gaze=args.gaze,
-                                  gaze_rate_hz=args.gaze_rate_hz)
+        return OperatorDeviceNode(
+            cfg, rt, subject=args.subject, gaze=args.gaze, gaze_rate_hz=args.gaze_rate_hz
+        )
 
-    return run_service(OperatorDeviceNode, DeviceConfig, argv,
-                       description="device service with a simulated operator's hand",
-                       extra_args=extra, make_node=make)
+    return run_service(
+        OperatorDeviceNode,
+        DeviceConfig,
+        argv,
+        description="device service with a simulated operator's hand",
+        extra_args=extra,
+        make_node=make,
+    )
 
 
 if __name__ == "__main__":

@@ -31,23 +31,34 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from common.config import (DeviceConfig, EyetrackerConfig, HapticsConfig, MapperConfig,
-                           MemoryConfig, SaliencyConfig)
-from services.device.falcon_sim import FalconParams, FalconSim, HandParams
-from services.device.core import DeviceStep
+from common.config import (
+    DeviceConfig,
+    EyetrackerConfig,
+    HapticsConfig,
+    MapperConfig,
+    MemoryConfig,
+    SaliencyConfig,
+)
 from common.geometry import yaw_from_quaternion
+from services.device.core import DeviceStep
+from services.device.falcon_sim import FalconParams, FalconSim, HandParams
+from services.eyetracker.core import EyetrackerStep
 from services.haptics.core import HapticsStep, extract_obstacles, forces
 from services.mapper.core import MapperStep
-from services.memory.core import MemoryStep
 from services.mapper.tilegrid import window_to_cells
+from services.memory.core import MemoryStep
 from services.saliency.core import SaliencyStep, as_received
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
-from services.eyetracker.core import EyetrackerStep
 from services.study.awareness import AwarenessRecorder
 from services.study.gaze import Camera, GazeModel, GazeParams
-from services.study.operator import (Percept, SimulatedOperator, SubjectParams, Task,
-                                     task_from_description)
+from services.study.operator import (
+    Percept,
+    SimulatedOperator,
+    SubjectParams,
+    Task,
+    task_from_description,
+)
 
 ENV_ALIASES = {"e1": "e1_hallway", "e2": "e2_warehouse"}
 # Study conditions that are a haptic mode with another saliency source: amgpf-gaze is
@@ -115,16 +126,20 @@ class Perception:
             sal = saliency
         else:
             sal = self.saliency.frame(rgb, depth).saliency
-            if self.saliency.quantise:   # what the mapper gets from the node (8-bit wire)
+            if self.saliency.quantise:  # what the mapper gets from the node (8-bit wire)
                 sal = as_received(sal)
         t1 = time.perf_counter()
         # a rejected frame gets no saliency map; the mapper never maps it (as over Zenoh)
-        proj = None if sal is None else self.mapper.frame(stamp_s, depth, K, T_world_camera,
-                                                          sal).projection
+        proj = (
+            None
+            if sal is None
+            else self.mapper.frame(stamp_s, depth, K, T_world_camera, sal).projection
+        )
         t2 = time.perf_counter()
         if proj is not None:
-            self.memory.visible(stamp_s, proj.cells, proj.saliency, self.cfg.mapper.resolution_m,
-                                proj.camera_xy)
+            self.memory.visible(
+                stamp_s, proj.cells, proj.saliency, self.cfg.mapper.resolution_m, proj.camera_xy
+            )
         t3 = time.perf_counter()
         self.timing["saliency"] += t1 - t0
         self.timing["mapper"] += t2 - t1
@@ -153,17 +168,20 @@ class TrialSpec:
     mode: str
     subject: int
     repetition: int = 0
-    study_seed: int | None = None   # ``ame study --seed``; None: the default population
-    order: int = -1                 # position in the subject's trial sequence (0-11)
+    study_seed: int | None = None  # ``ame study --seed``; None: the default population
+    order: int = -1  # position in the subject's trial sequence (0-11)
 
     @property
     def seed(self) -> int:
         # amgpf-gaze shares AMGPF's seed: the same trial, with gaze in place of saliency
-        base = 1000 * self.subject + 10 * self.repetition + {"amgpf": 1, "gpf": 2, "lh": 3,
-                                                             "amgpf-gaze": 1}[self.mode]
+        base = (
+            1000 * self.subject
+            + 10 * self.repetition
+            + {"amgpf": 1, "gpf": 2, "lh": 3, "amgpf-gaze": 1}[self.mode]
+        )
         if self.study_seed is None:
             return base
-        return (base + 1_000_003 * (int(self.study_seed) + 1)) % (2 ** 31 - 1)
+        return (base + 1_000_003 * (int(self.study_seed) + 1)) % (2**31 - 1)
 
     @property
     def key(self) -> str:
@@ -183,42 +201,72 @@ class TrialResult:
     trace: dict
     events: list
     timing_s: dict
-    awareness: dict = field(default_factory=dict)   # when the operator knew each obstacle
+    awareness: dict = field(default_factory=dict)  # when the operator knew each obstacle
 
     def to_json(self) -> dict:
-        return {"spec": self.spec, "subject_params": self.subject_params, "metrics": self.metrics,
-                "events": self.events, "timing_s": self.timing_s, "awareness": self.awareness}
+        return {
+            "spec": self.spec,
+            "subject_params": self.subject_params,
+            "metrics": self.metrics,
+            "events": self.events,
+            "timing_s": self.timing_s,
+            "awareness": self.awareness,
+        }
 
 
 class LockstepTrial:
     """Runs one trial of one simulated subject with one haptic mode."""
 
-    def __init__(self, spec: TrialSpec, settings: PipelineSettings = PipelineSettings(),
-                 cfg: Configs | None = None, subject: SubjectParams | None = None):
+    def __init__(
+        self,
+        spec: TrialSpec,
+        settings: PipelineSettings = PipelineSettings(),
+        cfg: Configs | None = None,
+        subject: SubjectParams | None = None,
+    ):
         self.spec, self.settings = spec, settings
         self.cfg = cfg or Configs()
         cam = CameraSpec(width=settings.camera_width_px, height=settings.camera_height_px)
-        self.sim = SimCore(env_name(spec.env), SimSettings(
-            camera=cam, camera_rate_hz=settings.camera_rate_hz,
-            max_trial_s=settings.max_trial_s), seed=spec.seed)
+        self.sim = SimCore(
+            env_name(spec.env),
+            SimSettings(
+                camera=cam, camera_rate_hz=settings.camera_rate_hz, max_trial_s=settings.max_trial_s
+            ),
+            seed=spec.seed,
+        )
         self.perception = Perception(self.cfg)
         self.haptics = HapticsStep(replace(self.cfg.haptics, mode=haptic_mode(spec.mode)))
-        self.device = DeviceStep(self.cfg.device)   # the safety gate and the mapping
+        self.device = DeviceStep(self.cfg.device)  # the safety gate and the mapping
         self.mapping = self.device.mapping
         # ``subject``: a sweep over an operator trait (knobs.py); else drawn from the seed
         self.subject = subject or SubjectParams.from_seed(spec.subject, spec.study_seed)
         dc = self.cfg.device
         # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit
-        self.falcon = FalconSim(FalconParams(workspace_m=dc.workspace_m,
-                                             max_force_n=dc.max_force_n, max_substep_s=0.002),
-                                HandParams(stiffness_n_per_m=self.subject.hand_stiffness_npm,
-                                           damping_n_s_per_m=self.subject.hand_damping_nspm))
-        self.operator = SimulatedOperator(task_from_sim(self.sim), self.subject, spec.seed,
-                                          dc.workspace_m, dc.deadband_m, dc.max_linear_mps,
-                                          dc.max_angular_radps, dc.centering_stiffness_npm)
-        self.awareness = AwarenessRecorder(self.operator.task.obstacles,
-                                           self.cfg.mapper.resolution_m, self.cfg.haptics.obstacle_radius_m,
-                                           self.cfg.haptics.occupied_threshold)
+        self.falcon = FalconSim(
+            FalconParams(
+                workspace_m=dc.workspace_m, max_force_n=dc.max_force_n, max_substep_s=0.002
+            ),
+            HandParams(
+                stiffness_n_per_m=self.subject.hand_stiffness_npm,
+                damping_n_s_per_m=self.subject.hand_damping_nspm,
+            ),
+        )
+        self.operator = SimulatedOperator(
+            task_from_sim(self.sim),
+            self.subject,
+            spec.seed,
+            dc.workspace_m,
+            dc.deadband_m,
+            dc.max_linear_mps,
+            dc.max_angular_radps,
+            dc.centering_stiffness_npm,
+        )
+        self.awareness = AwarenessRecorder(
+            self.operator.task.obstacles,
+            self.cfg.mapper.resolution_m,
+            self.cfg.haptics.obstacle_radius_m,
+            self.cfg.haptics.occupied_threshold,
+        )
         self.gaze = GazeSaliency(self) if spec.mode in GAZE_MODES else None
 
     def run(self) -> TrialResult:
@@ -232,10 +280,25 @@ class LockstepTrial:
         n_areas = len(sim.env.working_areas)
         cmd = (0.0, 0.0)
         dev_force = np.zeros(3)
-        trace = {k: [] for k in ("t", "x", "y", "yaw", "v_cmd", "w_cmd", "fx", "fy",
-                                 "fx_gpf", "fy_gpf", "f_device", "phase", "attn_ok")}
-        timing = {"physics": 0.0, "render": 0.0, "haptics": 0.0, "operator": 0.0,
-                  "awareness": 0.0}
+        trace = {
+            k: []
+            for k in (
+                "t",
+                "x",
+                "y",
+                "yaw",
+                "v_cmd",
+                "w_cmd",
+                "fx",
+                "fy",
+                "fx_gpf",
+                "fy_gpf",
+                "f_device",
+                "phase",
+                "attn_ok",
+            )
+        }
+        timing = {"physics": 0.0, "render": 0.0, "haptics": 0.0, "operator": 0.0, "awareness": 0.0}
         occ_window = None
         force_sum = contention = 0.0
         clamped = gpf_over = 0
@@ -262,8 +325,14 @@ class LockstepTrial:
                 timing["render"] += t3 - t2
                 sal = self.gaze.frame(frame) if self.gaze else None
                 if self.gaze is None or sal is not None:
-                    self.perception.frame(frame.stamp_s, frame.rgb, frame.depth,
-                                          frame.K, frame.T_world_camera, saliency=sal)
+                    self.perception.frame(
+                        frame.stamp_s,
+                        frame.rgb,
+                        frame.depth,
+                        frame.K,
+                        frame.T_world_camera,
+                        saliency=sal,
+                    )
                 if self.perception.camera_xy is not None:
                     # (gaze mode: no map until the first frame with usable gaze)
                     if n_frames % occ_every == 0 or occ_window is None:
@@ -272,8 +341,13 @@ class LockstepTrial:
                     data, origin, res = self.perception.attentiveness_window()
                     self.haptics.attentiveness(data, origin, res, now)
                     t3 = time.perf_counter()
-                    self.awareness.step(now, odo.position[:2], *self.operator.awareness(now),
-                                        occ_window, (data, origin, res))
+                    self.awareness.step(
+                        now,
+                        odo.position[:2],
+                        *self.operator.awareness(now),
+                        occ_window,
+                        (data, origin, res),
+                    )
                     timing["awareness"] += time.perf_counter() - t3
                 n_frames += 1
             t4 = time.perf_counter()
@@ -282,22 +356,27 @@ class LockstepTrial:
             pos = self.falcon.position
             vel = self.falcon.velocity
             dev_force = self.mapping.device_force(pos, vel, out.force)
-            wanted = self.mapping.base_force(pos, vel) + self.mapping.repulsion_on_device(
-                out.force)
+            wanted = self.mapping.base_force(pos, vel) + self.mapping.repulsion_on_device(out.force)
             clamped += float(np.sqrt(wanted @ wanted)) > dc.max_force_n
             gpf_over += float(np.hypot(*out.force_gpf)) > dc.max_force_n
             t5 = time.perf_counter()
             timing["haptics"] += t5 - t4
             prog = sim.trial
-            percept = Percept(now, odo.position[0], odo.position[1], yaw,
-                              (float(dev_force[0]), float(dev_force[1])),
-                              tuple(a.done for a in prog.areas),
-                              tuple(a.inside for a in prog.areas))
+            percept = Percept(
+                now,
+                odo.position[0],
+                odo.position[1],
+                yaw,
+                (float(dev_force[0]), float(dev_force[1])),
+                tuple(a.done for a in prog.areas),
+                tuple(a.inside for a in prog.areas),
+            )
             hand = self.operator.hand_target(percept, dt_dev)
-            pos = self.falcon.step(dt_dev, hand, dev_force,
-                                   hand_stiffness_n_per_m=self.operator.stiffness_npm)
+            pos = self.falcon.step(
+                dt_dev, hand, dev_force, hand_stiffness_n_per_m=self.operator.stiffness_npm
+            )
             self.device.handle(pos, now)
-            gate = self.device.command(now)          # zero when the device's safety gate says so
+            gate = self.device.command(now)  # zero when the device's safety gate says so
             cmd = (gate.linear_mps, gate.angular_radps)
             timing["operator"] += time.perf_counter() - t5
             # metrics: average rendered force; control contention = repulsive force
@@ -309,12 +388,21 @@ class LockstepTrial:
                 rep_dev = self.mapping.repulsion_on_device(out.force)[:2]
                 contention += max(0.0, -float(rep_dev @ intent) / norm) * dt_dev
             if tick % trace_every == 0:
-                for k, v in (("t", now), ("x", odo.position[0]), ("y", odo.position[1]),
-                             ("yaw", yaw), ("v_cmd", cmd[0]), ("w_cmd", cmd[1]),
-                             ("fx", out.force[0]), ("fy", out.force[1]),
-                             ("fx_gpf", out.force_gpf[0]), ("fy_gpf", out.force_gpf[1]),
-                             ("f_device", float(np.linalg.norm(dev_force[:2]))),
-                             ("phase", self.operator.phase), ("attn_ok", out.attentiveness_ok)):
+                for k, v in (
+                    ("t", now),
+                    ("x", odo.position[0]),
+                    ("y", odo.position[1]),
+                    ("yaw", yaw),
+                    ("v_cmd", cmd[0]),
+                    ("w_cmd", cmd[1]),
+                    ("fx", out.force[0]),
+                    ("fy", out.force[1]),
+                    ("fx_gpf", out.force_gpf[0]),
+                    ("fy_gpf", out.force_gpf[1]),
+                    ("f_device", float(np.linalg.norm(dev_force[:2]))),
+                    ("phase", self.operator.phase),
+                    ("attn_ok", out.attentiveness_ok),
+                ):
                     trace[k].append(v)
             tick += 1
         if sim.trial.running:
@@ -357,9 +445,15 @@ class LockstepTrial:
             timing["gaze"] = self.gaze.time_s
         timing.update({k: v for k, v in self.perception.timing.items()})
         timing["wall"] = wall
-        res = TrialResult(asdict(self.spec) | {"key": self.spec.key, "seed": self.spec.seed},
-                          self.subject.to_dict(), metrics, trace, _jsonable(events), timing,
-                          aware["record"])
+        res = TrialResult(
+            asdict(self.spec) | {"key": self.spec.key, "seed": self.spec.seed},
+            self.subject.to_dict(),
+            metrics,
+            trace,
+            _jsonable(events),
+            timing,
+            aware["record"],
+        )
         sim.close()
         return res
 
@@ -398,18 +492,21 @@ class GazeSaliency:
     def metrics(self) -> dict:
         c = self.model.counts
         n = max(c["fixations"], 1)
-        return {"gaze_frames_used": self.used, "gaze_frames_lost": dict(self.lost),
-                "gaze_fixations": c["fixations"], "gaze_blinks": c["blinks"],
-                "gaze_fixation_share": {k: c[k] / n for k in ("obstacle", "path", "scan",
-                                                              "centre")},
-                "gaze_params": self.params.to_dict()}
+        return {
+            "gaze_frames_used": self.used,
+            "gaze_frames_lost": dict(self.lost),
+            "gaze_fixations": c["fixations"],
+            "gaze_blinks": c["blinks"],
+            "gaze_fixation_share": {k: c[k] / n for k in ("obstacle", "path", "scan", "centre")},
+            "gaze_params": self.params.to_dict(),
+        }
 
 
 def gpf_at_area_centres(perception: Perception, env, haptics_cfg: HapticsConfig) -> dict:
     """Unclamped |GPF| (N) with the robot at rest at each working-area centre, on the
     occupancy map ``perception`` has built: what the paper's "approximately 10 N in the
     middle of a working area" is calibrated on (``ame calibrate``)."""
-    gp = haptics_cfg                # the config section is the core's GpfParams
+    gp = haptics_cfg  # the config section is the core's GpfParams
     res = perception.cfg.mapper.resolution_m
     out = {}
     for area in env.working_areas:
@@ -417,8 +514,9 @@ def gpf_at_area_centres(perception: Perception, env, haptics_cfg: HapticsConfig)
         r = gp.obstacle_radius_m + 2 * res
         i0, j0, i1, j1 = window_to_cells(cx - r, cy - r, cx + r, cy + r, res)
         grid = perception.occ.render(i0, j0, i1, j1)
-        xs, ys = extract_obstacles(grid, (i0 * res, j0 * res), res, (cx, cy),
-                                   gp.obstacle_radius_m, gp.occupied_threshold)
+        xs, ys = extract_obstacles(
+            grid, (i0 * res, j0 * res), res, (cx, cy), gp.obstacle_radius_m, gp.occupied_threshold
+        )
         pair = forces(xs, ys, None, (cx, cy), (0.0, 0.0), gp)
         out[area.name] = float(np.hypot(*pair.gpf))
     return out

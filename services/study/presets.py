@@ -15,13 +15,26 @@ from __future__ import annotations
 
 from services.study.study import ENVS, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
 
-PAPER_MODES = ["amgpf", "gpf", "lh"]     # the paper's three systems
+PAPER_MODES = ["amgpf", "gpf", "lh"]  # the paper's three systems
 PRESETS: dict[str, dict] = {
-    "paper": {"subjects": 21, "reps": 2, "envs": list(ENVS), "modes": PAPER_MODES,
-              "camera": f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}",
-              "camera_rate_hz": STUDY_CAMERA_RATE_HZ, "max_trial_s": 420.0},
-    "quick": {"subjects": 2, "reps": 1, "envs": ["e1"], "modes": PAPER_MODES,
-              "camera": "160x120", "camera_rate_hz": 10.0, "max_trial_s": 30.0},
+    "paper": {
+        "subjects": 21,
+        "reps": 2,
+        "envs": list(ENVS),
+        "modes": PAPER_MODES,
+        "camera": f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}",
+        "camera_rate_hz": STUDY_CAMERA_RATE_HZ,
+        "max_trial_s": 420.0,
+    },
+    "quick": {
+        "subjects": 2,
+        "reps": 1,
+        "envs": ["e1"],
+        "modes": PAPER_MODES,
+        "camera": "160x120",
+        "camera_rate_hz": 10.0,
+        "max_trial_s": 30.0,
+    },
 }
 # without --preset: what `ame study` has always run (8 subjects, otherwise the paper's)
 DEFAULTS: dict = PRESETS["paper"] | {"subjects": 8}

@@ -27,26 +27,35 @@ def draw_environment(ax, env: dict) -> None:
         rgba = o.get("rgba") or [0.5, 0.5, 0.5, 1.0]
         colour = tuple(rgba[:3])
         for b in o.get("boxes", []):
-            ax.add_patch(Polygon(_box_corners(*b), closed=True, fc=colour, ec="k", lw=0.3,
-                                 alpha=0.8))
+            ax.add_patch(
+                Polygon(_box_corners(*b), closed=True, fc=colour, ec="k", lw=0.3, alpha=0.8)
+            )
         for cx, cy, r in o.get("discs", []):
             ax.add_patch(Circle((cx, cy), r, fc=colour, ec="k", lw=0.3, alpha=0.8))
     for a in env.get("working_areas", []):
         (cx, cy), (hx, hy) = a["center"], a["half_size"]
-        ax.add_patch(Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy, fc="#3498db", alpha=0.35,
-                               ec="#2471a3"))
+        ax.add_patch(
+            Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy, fc="#3498db", alpha=0.35, ec="#2471a3")
+        )
     g = env.get("goal")
     if g:
         (cx, cy), (hx, hy) = g["center"], g["half_size"]
-        ax.add_patch(Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy, fc="#2ecc71", alpha=0.35,
-                               ec="#1e8449"))
+        ax.add_patch(
+            Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy, fc="#2ecc71", alpha=0.35, ec="#1e8449")
+        )
     s = env.get("start")
     if s:
         ax.add_patch(Circle(tuple(s["xy"]), 0.3, fill=False, ec="red", lw=1.5))
 
 
-def plot_trajectory(trace: dict, env: dict, path: Path, title: str = "",
-                    arrow_every_s: float = 1.0, scale_m_per_n: float = 0.08) -> Path:
+def plot_trajectory(
+    trace: dict,
+    env: dict,
+    path: Path,
+    title: str = "",
+    arrow_every_s: float = 1.0,
+    scale_m_per_n: float = 0.08,
+) -> Path:
     """Top-down trajectory with force arrows, like the paper's Fig. 7.
 
     Red arrows: the force rendered (the trial's mode); grey: plain GPF at the same
@@ -62,12 +71,22 @@ def plot_trajectory(trace: dict, env: dict, path: Path, title: str = "",
         for k in range(0, len(t), step):
             yaw = trace["yaw"][k]
             c, s = math.cos(yaw), math.sin(yaw)
-            for fx, fy, colour in ((trace["fx_gpf"][k], trace["fy_gpf"][k], "#999"),
-                                   (trace["fx"][k], trace["fy"][k], "#c0392b")):
+            for fx, fy, colour in (
+                (trace["fx_gpf"][k], trace["fy_gpf"][k], "#999"),
+                (trace["fx"][k], trace["fy"][k], "#c0392b"),
+            ):
                 wx, wy = c * fx - s * fy, s * fx + c * fy
                 if math.hypot(wx, wy) > 0.3:
-                    ax.arrow(x[k], y[k], wx * scale_m_per_n, wy * scale_m_per_n,
-                             head_width=0.06, color=colour, lw=0.8, length_includes_head=True)
+                    ax.arrow(
+                        x[k],
+                        y[k],
+                        wx * scale_m_per_n,
+                        wy * scale_m_per_n,
+                        head_width=0.06,
+                        color=colour,
+                        lw=0.8,
+                        length_includes_head=True,
+                    )
     ax.plot([], [], color="#c0392b", label="rendered force")
     ax.plot([], [], color="#999", label="plain GPF force")
     ax.set_aspect("equal")
@@ -101,8 +120,14 @@ def plot_attentiveness_snapshots(snaps: list[dict], path: Path, title: str = "")
             occ = np.asarray(occ)
             ox2, oy2 = s["occ_origin"]
             ext2 = (ox2, ox2 + occ.shape[1] * res, oy2, oy2 + occ.shape[0] * res)
-            ax.contour((occ >= 50).astype(float), levels=[0.5], origin="lower", extent=ext2,
-                       colors="cyan", linewidths=0.4)
+            ax.contour(
+                (occ >= 50).astype(float),
+                levels=[0.5],
+                origin="lower",
+                extent=ext2,
+                colors="cyan",
+                linewidths=0.4,
+            )
         rx, ry = s["robot_xy"]
         ax.plot([rx], [ry], "o", color="lime", ms=5)
         ax.set_xlim(extent[0], extent[1])
@@ -135,17 +160,26 @@ def plot_saliency_overlays(frames: list[dict], path: Path) -> Path:
     return path
 
 
-def plot_study_bars(summary: dict, metrics: list[tuple[str, str]], modes: list[str],
-                    path: Path) -> Path:
+def plot_study_bars(
+    summary: dict, metrics: list[tuple[str, str]], modes: list[str], path: Path
+) -> Path:
     """Mean +- SEM of each metric per mode (one panel a metric)."""
     fig, axes = plt.subplots(1, len(metrics), figsize=(3.2 * len(metrics), 3.2))
     for ax, (key, label) in zip(np.atleast_1d(axes), metrics, strict=True):
         means = [summary[key][m][0] for m in modes]
         sems = [summary[key][m][1] for m in modes]
-        ax.bar(range(len(modes)), means, yerr=sems, capsize=4,
-               color=[MODE_COLOURS.get(m, "#888") for m in modes])
-        ax.set_xticks(range(len(modes)), [m.upper().replace("-", "-\n") for m in modes],
-                      fontsize=8 if len(modes) > 3 else None)
+        ax.bar(
+            range(len(modes)),
+            means,
+            yerr=sems,
+            capsize=4,
+            color=[MODE_COLOURS.get(m, "#888") for m in modes],
+        )
+        ax.set_xticks(
+            range(len(modes)),
+            [m.upper().replace("-", "-\n") for m in modes],
+            fontsize=8 if len(modes) > 3 else None,
+        )
         ax.set_title(label, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -41,13 +41,21 @@ import json5
 
 from services.study import knobs
 
-STUDY_KEYS = ("subjects", "reps", "envs", "modes", "camera", "camera_rate_hz", "max_trial_s",
-              "seed")
+STUDY_KEYS = (
+    "subjects",
+    "reps",
+    "envs",
+    "modes",
+    "camera",
+    "camera_rate_hz",
+    "max_trial_s",
+    "seed",
+)
 
 
 @dataclass(frozen=True)
 class Point:
-    overrides: tuple          # ((full name, value), ...)
+    overrides: tuple  # ((full name, value), ...)
 
     @property
     def label(self) -> str:
@@ -68,8 +76,8 @@ def _val(v) -> str:
 
 @dataclass
 class SweepPlan:
-    options: dict             # study options (presets.study_options)
-    names: list[str]          # swept parameters, full names, in the file's order
+    options: dict  # study options (presets.study_options)
+    names: list[str]  # swept parameters, full names, in the file's order
     points: list[Point]
     out: Path
 
@@ -77,6 +85,7 @@ class SweepPlan:
 def load_plan(path: Path, out: str | None = None) -> SweepPlan:
     """Read and check a sweep file; ValueError saying what is wrong."""
     from services.study.presets import study_options
+
     try:
         doc = json5.loads(Path(path).read_text())
     except (OSError, ValueError) as e:
@@ -117,12 +126,16 @@ def _raw_points(doc: dict, path) -> tuple[list[str], list[dict]]:
         return [doc["parameter"]], [{doc["parameter"]: v} for v in values]
     if "grid" in doc:
         grid = doc["grid"]
-        if not isinstance(grid, dict) or not grid or not all(
-                isinstance(v, list) and v for v in grid.values()):
+        if (
+            not isinstance(grid, dict)
+            or not grid
+            or not all(isinstance(v, list) and v for v in grid.values())
+        ):
             raise ValueError(f"{path}: grid maps each parameter to a non-empty list")
         names = list(grid)
-        return names, [dict(zip(names, combo, strict=True))
-                       for combo in itertools.product(*grid.values())]
+        return names, [
+            dict(zip(names, combo, strict=True)) for combo in itertools.product(*grid.values())
+        ]
     pts = doc["points"]
     if not isinstance(pts, list) or not pts or not all(isinstance(p, dict) and p for p in pts):
         raise ValueError(f"{path}: points is a non-empty list of objects")
@@ -135,11 +148,15 @@ def _raw_points(doc: dict, path) -> tuple[list[str], list[dict]]:
 
 def point_settings(plan: SweepPlan, point: Point):
     from services.study.pipeline import PipelineSettings
+
     o = plan.options
     w, h = (int(v) for v in str(o["camera"]).lower().split("x"))
-    base = PipelineSettings(camera_width_px=w, camera_height_px=h,
-                            camera_rate_hz=float(o["camera_rate_hz"]),
-                            max_trial_s=float(o["max_trial_s"]))
+    base = PipelineSettings(
+        camera_width_px=w,
+        camera_height_px=h,
+        camera_rate_hz=float(o["camera_rate_hz"]),
+        max_trial_s=float(o["max_trial_s"]),
+    )
     return knobs.apply_settings(base, point.overrides)
 
 
@@ -147,46 +164,69 @@ def jobs_for(plan: SweepPlan) -> list:
     """Every trial of every point that has no record yet, point by point."""
     from services.study.executors import TrialJob
     from services.study.study import trial_specs
+
     o = plan.options
-    specs = trial_specs(o["subjects"], o["reps"], o["envs"], o["modes"],
-                        study_seed=o.get("seed"))
+    specs = trial_specs(o["subjects"], o["reps"], o["envs"], o["modes"], study_seed=o.get("seed"))
     jobs = []
     for p in plan.points:
         out = plan.out / p.folder
         settings = point_settings(plan, p)
-        jobs += [TrialJob(s, settings, str(out), p.overrides) for s in specs
-                 if not (out / "trials" / f"{s.key}.json").exists()]
+        jobs += [
+            TrialJob(s, settings, str(out), p.overrides)
+            for s in specs
+            if not (out / "trials" / f"{s.key}.json").exists()
+        ]
     return jobs, len(specs) * len(plan.points)
 
 
 def summarise(plan: SweepPlan) -> dict:
     """Per point: its study's analysis (report.md written); the sweep table and figures."""
     from services.study.study import METRICS, analyse, load_trials, write_report
+
     rows = []
     for p in plan.points:
         out = plan.out / p.folder
         trials = load_trials(out) if (out / "trials").exists() else []
-        trials = [t for t in trials if tuple(sorted((t.get("overrides") or {}).items()))
-                  == p.overrides]
+        trials = [
+            t for t in trials if tuple(sorted((t.get("overrides") or {}).items())) == p.overrides
+        ]
         if not trials:
             rows.append({"point": dict(p.overrides), "label": p.label, "analysis": None})
             continue
         analysis = analyse(trials, plan.options["modes"])
         write_report(out, analysis, {}, point_settings(plan, p), plan.options["modes"])
         counts = {m: sum(t["spec"]["mode"] == m for t in trials) for m in plan.options["modes"]}
-        rows.append({"point": dict(p.overrides), "label": p.label, "folder": p.folder,
-                     "analysis": analysis, "counts": counts})
-    summary = {"parameters": plan.names, "paper": {n: knobs.default(n) for n in plan.names},
-               "study": plan.options, "points": [
-                   {"point": r["point"], "label": r["label"], "folder": r.get("folder"),
-                    "trials_by_mode": r.get("counts", {}),
-                    "by_mode": {k: r["analysis"]["metrics"][k]["by_mode"]
-                                for k, _l, _b in METRICS} if r["analysis"] else None}
-                   for r in rows]}
+        rows.append(
+            {
+                "point": dict(p.overrides),
+                "label": p.label,
+                "folder": p.folder,
+                "analysis": analysis,
+                "counts": counts,
+            }
+        )
+    summary = {
+        "parameters": plan.names,
+        "paper": {n: knobs.default(n) for n in plan.names},
+        "study": plan.options,
+        "points": [
+            {
+                "point": r["point"],
+                "label": r["label"],
+                "folder": r.get("folder"),
+                "trials_by_mode": r.get("counts", {}),
+                "by_mode": {k: r["analysis"]["metrics"][k]["by_mode"] for k, _l, _b in METRICS}
+                if r["analysis"]
+                else None,
+            }
+            for r in rows
+        ],
+    }
     plan.out.mkdir(parents=True, exist_ok=True)
     (plan.out / "sweep.json").write_text(json.dumps(summary, indent=1, default=float))
-    figures = [plot_metric(summary, key, label, plan.out / f"{key}.png")
-               for key, label, _b in METRICS]
+    figures = [
+        plot_metric(summary, key, label, plan.out / f"{key}.png") for key, label, _b in METRICS
+    ]
     write_table(summary, plan.out / "sweep.md", figures)
     return summary
 
@@ -202,34 +242,49 @@ def _is_paper(name: str, value, paper) -> bool:
 
 def write_table(summary: dict, path: Path, figures: list[Path]) -> Path:
     from services.study.study import METRICS, _fmt
+
     names = summary["parameters"]
     modes = summary["study"]["modes"]
     paper = summary["paper"]
-    lines = ["# Sweep over " + ", ".join(f"`{n}`" for n in names), "",
-             f"Each point: {summary['study']['subjects']} subjects x "
-             f"{len(summary['study']['envs'])} envs x {summary['study']['reps']} reps x "
-             f"{len(modes)} systems at {summary['study']['camera']}, camera "
-             f"{summary['study']['camera_rate_hz']:g} Hz. Mean ± SEM over trials; "
-             "**paper** marks the paper's setting "
-             "(" + ", ".join(f"{n} = {_paper_text(paper[n])}" for n in names) + "). "
-             "Each point's own report: `<point>/report.md`.", "",
-             "| " + " | ".join(_short(n) for n in names) + " | system | trials | "
-             + " | ".join(lbl for _k, lbl, _b in METRICS) + " |",
-             "|---" * (len(names) + 2 + len(METRICS)) + "|"]
+    lines = [
+        "# Sweep over " + ", ".join(f"`{n}`" for n in names),
+        "",
+        f"Each point: {summary['study']['subjects']} subjects x "
+        f"{len(summary['study']['envs'])} envs x {summary['study']['reps']} reps x "
+        f"{len(modes)} systems at {summary['study']['camera']}, camera "
+        f"{summary['study']['camera_rate_hz']:g} Hz. Mean ± SEM over trials; "
+        "**paper** marks the paper's setting "
+        "(" + ", ".join(f"{n} = {_paper_text(paper[n])}" for n in names) + "). "
+        "Each point's own report: `<point>/report.md`.",
+        "",
+        "| "
+        + " | ".join(_short(n) for n in names)
+        + " | system | trials | "
+        + " | ".join(lbl for _k, lbl, _b in METRICS)
+        + " |",
+        "|---" * (len(names) + 2 + len(METRICS)) + "|",
+    ]
     for pt in summary["points"]:
         vals = [pt["point"].get(n) for n in names]
-        cells = [(f"**{_val(v)}** (paper)" if _is_paper(n, v, paper[n]) else _val(v))
-                 for n, v in zip(names, vals, strict=True)]
+        cells = [
+            (f"**{_val(v)}** (paper)" if _is_paper(n, v, paper[n]) else _val(v))
+            for n, v in zip(names, vals, strict=True)
+        ]
         if pt["by_mode"] is None:
-            lines.append("| " + " | ".join(cells) + " | - | 0 | "
-                         + " | ".join("-" for _ in METRICS) + " |")
+            lines.append(
+                "| " + " | ".join(cells) + " | - | 0 | " + " | ".join("-" for _ in METRICS) + " |"
+            )
             continue
         for m in modes:
-            lines.append("| " + " | ".join(cells) + f" | {m.upper()} | "
-                         f"{pt['trials_by_mode'].get(m, 0)} | "
-                         + " | ".join(f"{_fmt(pt['by_mode'][k][m][0], k)} ± "
-                                      f"{_fmt(pt['by_mode'][k][m][1], k)}"
-                                      for k, _l, _b in METRICS) + " |")
+            lines.append(
+                "| " + " | ".join(cells) + f" | {m.upper()} | "
+                f"{pt['trials_by_mode'].get(m, 0)} | "
+                + " | ".join(
+                    f"{_fmt(pt['by_mode'][k][m][0], k)} ± {_fmt(pt['by_mode'][k][m][1], k)}"
+                    for k, _l, _b in METRICS
+                )
+                + " |"
+            )
     lines += [""] + [f"![{f.stem}]({f.name})" for f in figures] + [""]
     path.write_text("\n".join(lines))
     return path
@@ -254,19 +309,22 @@ def _xs(summary: dict) -> tuple[list, list[str], bool]:
 
 def plot_metric(summary: dict, key: str, label: str, path: Path) -> Path:
     from services.study.report import MODE_COLOURS, plt
+
     xs, ticks, numeric = _xs(summary)
     name = summary["parameters"][0]
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for m in summary["study"]["modes"]:
-        pts = [(x, pt["by_mode"][key][m]) for x, pt in zip(xs, summary["points"], strict=True)
-               if pt["by_mode"] is not None]
+        pts = [
+            (x, pt["by_mode"][key][m])
+            for x, pt in zip(xs, summary["points"], strict=True)
+            if pt["by_mode"] is not None
+        ]
         if not pts:
             continue
         x = [p[0] for p in pts]
         y = [p[1][0] for p in pts]
         e = [p[1][1] if math.isfinite(p[1][1]) else 0.0 for p in pts]
-        ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=m.upper(),
-                    color=MODE_COLOURS.get(m))
+        ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=m.upper(), color=MODE_COLOURS.get(m))
     paper = summary["paper"][name]
     if numeric and isinstance(paper, tuple):
         ax.axvspan(paper[0], paper[1], color="0.85", zorder=0, label="paper: drawn range")
@@ -274,8 +332,9 @@ def plot_metric(summary: dict, key: str, label: str, path: Path) -> Path:
         ax.axvline(float(paper), color="0.4", ls="--", lw=1, label=f"paper ({_val(paper)})")
     elif not numeric:
         for x, pt in zip(xs, summary["points"], strict=True):
-            if all(_is_paper(n, pt["point"].get(n), summary["paper"][n])
-                   for n in summary["parameters"]):
+            if all(
+                _is_paper(n, pt["point"].get(n), summary["paper"][n]) for n in summary["parameters"]
+            ):
                 ax.axvline(x, color="0.4", ls="--", lw=1, label="paper")
         ax.set_xticks(xs, ticks, rotation=20, fontsize=8)
     ax.set_xlabel(name if numeric else "point")
@@ -290,10 +349,11 @@ def plot_metric(summary: dict, key: str, label: str, path: Path) -> Path:
 
 
 def main(argv=None) -> int:
-    from services.study.executors import drive
-    from services.study.executors import add_executor_args, executor_from_args
-    p = argparse.ArgumentParser(prog="ame sweep", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    from services.study.executors import add_executor_args, drive, executor_from_args
+
+    p = argparse.ArgumentParser(
+        prog="ame sweep", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("file", help="sweep description (JSON5, the format above)")
     p.add_argument("--out", default=None, help="output folder (resumes if present)")
     add_executor_args(p)
@@ -304,11 +364,17 @@ def main(argv=None) -> int:
         p.error(str(e))
     executor = executor_from_args(p, args)
     jobs, total = jobs_for(plan)
-    print(f"ame sweep: {len(plan.points)} points x {total // len(plan.points)} trials over "
-          + ", ".join(plan.names) + f" on {executor.describe} -> {plan.out}", file=sys.stderr)
+    print(
+        f"ame sweep: {len(plan.points)} points x {total // len(plan.points)} trials over "
+        + ", ".join(plan.names)
+        + f" on {executor.describe} -> {plan.out}",
+        file=sys.stderr,
+    )
     if total - len(jobs):
-        print(f"ame sweep: resuming, {total - len(jobs)} of {total} trials already done",
-              file=sys.stderr)
+        print(
+            f"ame sweep: resuming, {total - len(jobs)} of {total} trials already done",
+            file=sys.stderr,
+        )
     try:
         res = drive(jobs, executor)
     except KeyboardInterrupt:
@@ -320,13 +386,17 @@ def main(argv=None) -> int:
             runs = json.loads(runs_path.read_text())
         except (OSError, ValueError):
             runs = []
-        runs_path.write_text(json.dumps(runs + [res.info() | {"executor": executor.describe}],
-                                        indent=1))
+        runs_path.write_text(
+            json.dumps(runs + [res.info() | {"executor": executor.describe}], indent=1)
+        )
     summarise(plan)
     print(f"ame sweep: table at {plan.out / 'sweep.md'}")
     if res.failed:
-        print(f"ame sweep: {len(res.failed)} trial(s) FAILED (failed.json in their point's "
-              "folder); run the same command again to retry them.", file=sys.stderr)
+        print(
+            f"ame sweep: {len(res.failed)} trial(s) FAILED (failed.json in their point's "
+            "folder); run the same command again to retry them.",
+            file=sys.stderr,
+        )
         return 1
     return 0
 

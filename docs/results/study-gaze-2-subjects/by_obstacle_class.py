@@ -2,6 +2,7 @@
 class (walls and racks vs the rest): one trial per env and mode (subject 1, seed 4242,
 rep 0), cut at argv[1] s.  python docs/results/study-gaze-2-subjects/by_obstacle_class.py 150
 Output: one JSON line per trial (by_obstacle_class.jsonl beside this file)."""
+
 import json
 import multiprocessing as mp
 import os
@@ -13,10 +14,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.a
 sys.path.insert(0, ROOT)
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+
 def one(args):
     env, mode = args
-    from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
     from services.study.awareness import roc_auc
+    from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
+
     st = PipelineSettings(camera_width_px=320, camera_height_px=240, max_trial_s=float(sys.argv[1]))
     tr = LockstepTrial(TrialSpec(env, mode, 1, 0, study_seed=4242), st)
     tr.run()
@@ -24,18 +27,27 @@ def one(args):
     names = np.array(a.names)[np.array(a.k)]
     m, known, dist = np.array(a.m), np.array(a.known), np.array(a.dist)
     side = np.array([n.startswith(("wall", "rack")) for n in names])
-    out = {"env": env, "mode": mode, "auc": roc_auc(m, known), "n": len(m),
-           "auc_without_walls_racks": roc_auc(m[~side], known[~side])}
+    out = {
+        "env": env,
+        "mode": mode,
+        "auc": roc_auc(m, known),
+        "n": len(m),
+        "auc_without_walls_racks": roc_auc(m[~side], known[~side]),
+    }
     for lab, sel in (("walls_racks", side), ("other", ~side)):
         k = sel & known
         u = sel & ~known
         near = k & (dist <= 1.0)
-        out[lab] = {"samples": int(sel.sum()), "known": int(k.sum()),
-                    "mean_m_known": float(m[k].mean()) if k.any() else None,
-                    "mean_m_unknown": float(m[u].mean()) if u.any() else None,
-                    "unknown_m_ge_0.1": float((m[u] >= 0.1).mean()) if u.any() else None,
-                    "missed_near_known": float((m[near] < 0.2).mean()) if near.any() else None}
+        out[lab] = {
+            "samples": int(sel.sum()),
+            "known": int(k.sum()),
+            "mean_m_known": float(m[k].mean()) if k.any() else None,
+            "mean_m_unknown": float(m[u].mean()) if u.any() else None,
+            "unknown_m_ge_0.1": float((m[u] >= 0.1).mean()) if u.any() else None,
+            "missed_near_known": float((m[near] < 0.2).mean()) if near.any() else None,
+        }
     return out
+
 
 if __name__ == "__main__":
     jobs = [(e, m) for e in ("e1", "e2") for m in ("amgpf", "amgpf-gaze")]
