@@ -57,6 +57,7 @@ from common.launcher import Launcher, load_profile, resolve_profile_path  # noqa
 from common.schema import SchemaError, SimCommand, SimEvent, VisibleCells  # noqa: E402
 from common.testing import client_config, free_port  # noqa: E402
 from common.tools import service_status  # noqa: E402
+from services.study.demo import wait_operator_ready  # noqa: E402
 
 ENVS = ("e1", "e2")
 MEMORY_BYTES_PER_TILE = 32 * 32 * (4 + 8)  # memory's TileGrid: 32x32 cells, m f32 + t f64
@@ -463,29 +464,6 @@ def print_table(s: dict, summaries: list[dict], note: str, rep: Report) -> None:
 # --------------------------------------------------------------------------- main
 
 
-def wait_until_up(
-    launcher: Launcher, runner: threading.Thread, session, keys: Keys, deadline: float
-) -> bool:
-    """Every service of the profile alive (False if not by ``deadline`` or the launcher
-    stopped), then, until the deadline at most, the operator out of its waiting phase."""
-    want = {s.name for s in launcher.profile.services}
-    while not want <= launcher.alive():
-        if time.monotonic() > deadline or not runner.is_alive():
-            return False
-        time.sleep(0.5)
-    while time.monotonic() < deadline:  # the operator knows the task
-        try:
-            if service_status(session, keys, "device").get("operator", {}).get("phase") not in (
-                None,
-                "waiting",
-            ):
-                break
-        except RuntimeError:
-            pass
-        time.sleep(0.5)
-    return True
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     g = ap.add_mutually_exclusive_group()
@@ -530,12 +508,11 @@ def main(argv=None) -> int:
     try:
         runner.start()
         deadline = time.monotonic() + 180
-        while launcher.session is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-        session = zenoh.open(client_config(endpoint))
-        if not wait_until_up(launcher, runner, session, keys, deadline):
+        if not launcher.wait_started(deadline, runner):
             say("not every service came up; see the log")
             return 1
+        session = zenoh.open(client_config(endpoint))
+        wait_operator_ready(session, keys, deadline)
         probe = Probe(session, keys)
         driver = threading.Thread(
             target=drive, args=(session, keys, probe, stop, say), daemon=True, name="driver"

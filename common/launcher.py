@@ -377,6 +377,20 @@ class Launcher:
             pass
         return names
 
+    def wait_started(self, deadline: float, runner: threading.Thread | None = None) -> bool:
+        """For a caller beside :meth:`run` (on another thread): True once the launcher's
+        session is open and every service of the profile is alive; False when
+        ``deadline`` (``time.monotonic()``) passes or ``runner``, the thread running
+        :meth:`run`, has ended."""
+        want = {s.name for s in self.profile.services}
+        while time.monotonic() < deadline:
+            if runner is not None and not runner.is_alive():
+                return False
+            if self.session is not None and want <= self.alive():
+                return True
+            time.sleep(0.3)
+        return False
+
     def start_all(self) -> None:
         # Processes first, then our own session: nothing is forked after Zenoh opens.
         # (Restarts later spawn with subprocess, which execs at once: safe with Zenoh open.)

@@ -217,6 +217,70 @@ def write_report(out: Path, col: Collector, snaps: list, env: dict, metrics: dic
     (out / "README.md").write_text("\n".join(lines))
 
 
+def sim_env(session, keys: Keys, deadline: float) -> dict | None:
+    """The simulator's environment description from its status (None by ``deadline``)."""
+    env = None
+    while env is None and time.monotonic() < deadline:
+        try:
+            env = service_status(session, keys, "sim").get("sim", {}).get("env")
+        except RuntimeError:
+            pass
+        if env is None:
+            time.sleep(0.5)
+    return env
+
+
+def wait_operator_ready(session, keys: Keys, deadline: float) -> bool:
+    """Until ``deadline`` at most: the simulated operator (device service) out of its
+    waiting phase, i.e. it knows the task."""
+    while time.monotonic() < deadline:
+        try:
+            phase = service_status(session, keys, "device").get("operator", {}).get("phase")
+            if phase not in (None, "waiting"):
+                return True
+        except RuntimeError:
+            pass
+        time.sleep(0.3)
+    return False
+
+
+def _progress_line(pr: dict) -> tuple[float, str]:
+    t = float(pr.get("elapsed_s") or 0.0)
+    areas = pr.get("areas") or []
+    done = sum(bool(a.get("done")) for a in areas)
+    dwell = max((a.get("dwell_s") or 0.0 for a in areas if a.get("inside")), default=0)
+    return t, (
+        f"  t={t:6.1f} s  areas {done}/{len(areas)}  dwell {dwell:4.1f} s  "
+        f"collisions {pr.get('collisions', 0)}  "
+        f"distance {pr.get('distance_m', 0):5.1f} m "
+    )
+
+
+def follow_trial(session, keys: Keys, col: Collector, timeout_s: float) -> list:
+    """Print the trial's progress until its summary arrives (or ``timeout_s``), taking
+    an attentiveness snapshot every SNAPSHOT_EVERY_S of trial time; returns them."""
+    snaps: list = []
+    next_snap = 5.0
+    tty, next_line = sys.stdout.isatty(), 0.0
+    t0 = time.monotonic()
+    while col.summary is None and time.monotonic() - t0 < timeout_s:
+        time.sleep(0.5)
+        t, line = _progress_line(col.progress or {})
+        if tty:
+            print("\r" + line, end="", flush=True)
+        elif time.monotonic() >= next_line:
+            print(line, flush=True)
+            next_line = time.monotonic() + 15.0
+        if t >= next_snap and col.odom:
+            snap = snapshot(session, keys, col.odom[-1][1:3])
+            if snap:
+                snaps.append(snap)
+            next_snap = t + SNAPSHOT_EVERY_S
+    if tty:
+        print()
+    return snaps
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="ame demo", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", help="report folder (default reports/demo-<time>)")
@@ -256,59 +320,16 @@ def main(argv=None) -> int:
     try:
         runner.start()
         deadline = time.monotonic() + 120
-        while launcher.session is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-        session = zenoh.open(client_config(endpoint))
-        want = {s.name for s in prof.services}
-        while time.monotonic() < deadline:
-            if want <= set(launcher.alive()):
-                break
-            time.sleep(0.5)
-        else:
+        if not launcher.wait_started(deadline, runner):
             print("ame demo: not every service came up; see the log", file=sys.stderr)
             return 1
-        env = None
-        while env is None and time.monotonic() < deadline:
-            try:
-                env = service_status(session, keys, "sim").get("sim", {}).get("env")
-            except RuntimeError:
-                time.sleep(0.5)
+        session = zenoh.open(client_config(endpoint))
+        env = sim_env(session, keys, deadline)
         col = Collector(session, keys)
-        # wait until the simulated operator knows the task, then start a fresh trial
-        while time.monotonic() < deadline:
-            st = service_status(session, keys, "device")
-            if st.get("operator", {}).get("phase") not in (None, "waiting"):
-                break
-            time.sleep(0.3)
+        wait_operator_ready(session, keys, deadline)  # it knows the task: start a fresh trial
         session.put(keys.sim_control, SimCommand(time.time(), 1, "reset").encode())
         print("ame demo: all services up; the simulated operator is driving E1 with AMGPF")
-        snaps, next_snap = [], 5.0
-        tty, next_line = sys.stdout.isatty(), 0.0
-        t0 = time.monotonic()
-        while col.summary is None and time.monotonic() - t0 < args.timeout:
-            time.sleep(0.5)
-            pr = col.progress or {}
-            t = float(pr.get("elapsed_s") or 0.0)
-            areas = pr.get("areas") or []
-            done = sum(bool(a.get("done")) for a in areas)
-            dwell = max((a.get("dwell_s") or 0.0 for a in areas if a.get("inside")), default=0)
-            line = (
-                f"  t={t:6.1f} s  areas {done}/{len(areas)}  dwell {dwell:4.1f} s  "
-                f"collisions {pr.get('collisions', 0)}  "
-                f"distance {pr.get('distance_m', 0):5.1f} m "
-            )
-            if tty:
-                print("\r" + line, end="", flush=True)
-            elif time.monotonic() >= next_line:
-                print(line, flush=True)
-                next_line = time.monotonic() + 15.0
-            if t >= next_snap and col.odom:
-                s = snapshot(session, keys, col.odom[-1][1:3])
-                if s:
-                    snaps.append(s)
-                next_snap = t + SNAPSHOT_EVERY_S
-        if tty:
-            print()
+        snaps = follow_trial(session, keys, col, args.timeout)
         if col.summary is None:
             session.put(keys.sim_control, SimCommand(time.time(), 2, "stop").encode())
             t1 = time.monotonic()
