@@ -25,6 +25,7 @@ import dataclasses
 import re
 import types
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -457,39 +458,57 @@ class EmptyConfig(Section):
 # --------------------------------------------------------------------------- loading
 
 
+def _is_bool(value) -> bool:
+    return isinstance(value, bool)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _is_str(value) -> bool:
+    return isinstance(value, str)
+
+
+# annotation -> (accepts the value, what the error says it must be, conversion)
+_SCALARS: dict[type, tuple[Callable[[Any], bool], str, Callable[[Any], Any]]] = {
+    bool: (_is_bool, "must be true or false", lambda v: v),
+    int: (_is_int, "must be an integer", lambda v: v),
+    float: (_is_number, "must be a number", float),
+    str: (_is_str, "must be a string", lambda v: v),
+}
+
+
+def _coerce_list(section: str, name: str, tp, value) -> list:
+    if not isinstance(value, (list, tuple)):
+        raise ValueError(f"{section}.{name}: must be a list (got {value!r})")
+    (item_tp,) = typing.get_args(tp) or (Any,)
+    if item_tp is Any:
+        return list(value)
+    return [_coerce(section, f"{name}[{k}]", item_tp, v) for k, v in enumerate(value)]
+
+
 def _coerce(section: str, name: str, tp, value):
     """Check ``value`` against the annotation ``tp`` (a small, strict subset of typing)."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
         if value is None:
             return None
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
         return _coerce(section, name, args[0], value)
     if dataclasses.is_dataclass(tp):
         return build_section(tp, value, prefix=f"{section}.{name}")
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"{section}.{name}: must be true or false (got {value!r})")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{section}.{name}: must be an integer (got {value!r})")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{section}.{name}: must be a number (got {value!r})")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ValueError(f"{section}.{name}: must be a string (got {value!r})")
-        return value
+    if tp in _SCALARS:
+        accepts, must, convert = _SCALARS[tp]
+        if not accepts(value):
+            raise ValueError(f"{section}.{name}: {must} (got {value!r})")
+        return convert(value)
     if origin is list:
-        if not isinstance(value, (list, tuple)):
-            raise ValueError(f"{section}.{name}: must be a list (got {value!r})")
-        (item_tp,) = typing.get_args(tp) or (Any,)
-        if item_tp is Any:
-            return list(value)
-        return [_coerce(section, f"{name}[{k}]", item_tp, v) for k, v in enumerate(value)]
+        return _coerce_list(section, name, tp, value)
     if origin is dict or tp is dict:
         if not isinstance(value, dict):
             raise ValueError(f"{section}.{name}: must be an object (got {value!r})")
