@@ -48,6 +48,24 @@ def parse_map_query(params: str) -> MapQuery:
     mixed with a window, or an inverted window. Names starting with ``_`` are
     Zenoh's own and ignored.
     """
+    values = _split_params(params)
+    fmt = _parse_format(values.pop("format", "msgpack"))
+    nums = {name: _parse_coord(name, text) for name, text in values.items()}
+    win = {"x0", "y0", "x1", "y1"} & nums.keys()
+    pt = {"x", "y"} & nums.keys()
+    if win and pt:
+        raise ValueError("give either a window (x0,y0,x1,y1) or a point (x,y), not both")
+    if win:
+        return MapQuery("window", fmt, window=_parse_window(nums, win))
+    if pt:
+        if len(pt) != 2:
+            raise ValueError("a point needs both x and y")
+        return MapQuery("point", fmt, point=(nums["x"], nums["y"]))
+    return MapQuery("whole", fmt)
+
+
+def _split_params(params: str) -> dict[str, str]:
+    """``name=value`` pairs of the selector, Zenoh's own ``_`` names left out."""
     values: dict[str, str] = {}
     for part in (params or "").split(";"):
         if not part.strip():
@@ -65,49 +83,48 @@ def parse_map_query(params: str) -> MapQuery:
         if not sep and name != "format":
             raise ValueError(f"parameter {name!r} needs a value")
         values[name] = value.strip()
-    fmt = values.pop("format", "msgpack") or "msgpack"
+    return values
+
+
+def _parse_format(text: str) -> str:
+    fmt = text or "msgpack"
     if fmt not in ("msgpack", "json"):
         raise ValueError(f"format must be 'json' or 'msgpack' (got {fmt!r})")
-    nums = {}
-    for name, text in values.items():
-        try:
-            v = float(text)
-        except ValueError:
-            raise ValueError(f"parameter {name}={text!r} is not a number") from None
-        if not math.isfinite(v) or abs(v) > _MAX_ABS_COORD_M:
-            raise ValueError(
-                f"parameter {name}={text!r} must be a finite coordinate "
-                f"within {_MAX_ABS_COORD_M:g} m"
-            )
-        nums[name] = v
-    win = {"x0", "y0", "x1", "y1"} & nums.keys()
-    pt = {"x", "y"} & nums.keys()
-    if win and pt:
-        raise ValueError("give either a window (x0,y0,x1,y1) or a point (x,y), not both")
-    if win:
-        if len(win) != 4:
-            raise ValueError(
-                f"a window needs x0, y0, x1 and y1 (missing "
-                f"{sorted({'x0', 'y0', 'x1', 'y1'} - win)})"
-            )
-        x0, y0, x1, y1 = nums["x0"], nums["y0"], nums["x1"], nums["y1"]
-        if x1 <= x0 or y1 <= y0:
-            raise ValueError(
-                f"a window needs x0 < x1 and y0 < y1 "
-                f"(got x0={x0:g}, x1={x1:g}, y0={y0:g}, y1={y1:g})"
-            )
-        return MapQuery("window", fmt, window=(x0, y0, x1, y1))
-    if pt:
-        if len(pt) != 2:
-            raise ValueError("a point needs both x and y")
-        return MapQuery("point", fmt, point=(nums["x"], nums["y"]))
-    return MapQuery("whole", fmt)
+    return fmt
+
+
+def _parse_coord(name: str, text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"parameter {name}={text!r} is not a number") from None
+    if not math.isfinite(v) or abs(v) > _MAX_ABS_COORD_M:
+        raise ValueError(
+            f"parameter {name}={text!r} must be a finite coordinate within {_MAX_ABS_COORD_M:g} m"
+        )
+    return v
+
+
+def _parse_window(nums: dict[str, float], win: set[str]) -> tuple[float, float, float, float]:
+    if len(win) != 4:
+        raise ValueError(
+            f"a window needs x0, y0, x1 and y1 (missing {sorted({'x0', 'y0', 'x1', 'y1'} - win)})"
+        )
+    x0, y0, x1, y1 = nums["x0"], nums["y0"], nums["x1"], nums["y1"]
+    if x1 <= x0 or y1 <= y0:
+        raise ValueError(
+            f"a window needs x0 < x1 and y0 < y1 (got x0={x0:g}, x1={x1:g}, y0={y0:g}, y1={y1:g})"
+        )
+    return x0, y0, x1, y1
 
 
 def grid_to_json(
-    kind: str, stamp: float, seq: int, resolution_m: float, origin, data, **extra
+    kind: str, stamp: float | None, seq: int, resolution_m: float, origin, data, **extra
 ) -> str:
-    """A map reply as JSON text (for ``format=json``, e.g. zenoh-cli)."""
+    """A map reply as JSON text (for ``format=json``, e.g. zenoh-cli).
+
+    ``stamp`` None (nothing mapped yet) is JSON null.
+    """
     body = {
         "type": kind,
         "stamp": stamp,

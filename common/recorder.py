@@ -217,19 +217,21 @@ class RecorderNode(Service):
         self.rec: QueuedRecorder | None = None
 
     def setup(self):
+        rec: QueuedRecorder
         if self.foxglove:
             from services.foxglove.recording import FoxgloveRecorder
 
-            self.rec = FoxgloveRecorder(self.out, self.keys.robot)
+            rec = FoxgloveRecorder(self.out, self.keys.robot)
         else:
-            self.rec = McapRecorder(self.out, self.keys.robot)
+            rec = McapRecorder(self.out, self.keys.robot)
+        self.rec = rec
         skip = (self.keys.prefix + "/config/", self.keys.prefix + "/alive/")
         for expr in self.exprs or [self.keys.everything]:
 
-            def on_sample(payload, sample, _skip=skip):
+            def on_sample(payload, sample, _skip=skip, _rec=rec):
                 key = str(sample.key_expr)
                 if not key.startswith(_skip):
-                    self.rec.offer(key, payload)
+                    _rec.offer(key, payload)
 
             self.subscribe_raw(expr, on_sample)
 

@@ -32,7 +32,14 @@ from common.config import RuntimeConfig, Section, load_service_config, read_json
 from common.keys import Keys, KeySpec
 from common.mapquery import MapQueryError, answer_map_query
 from common.realtime import run_fixed_rate
-from common.schema import ENCODING, Message, SchemaError, now_s
+from common.schema import (
+    ENCODING,
+    AttentivenessMap,
+    Message,
+    OccupancyGrid,
+    SchemaError,
+    now_s,
+)
 
 log = logging.getLogger("ame")
 
@@ -244,7 +251,7 @@ class Service:
         spec = self._spec(key)
         enc = zenoh.Encoding(ENCODING).with_schema(spec.message.SCHEMA)
         q = spec.qos
-        pub = self.session.declare_publisher(
+        pub = self._live_session.declare_publisher(
             self.keys.of(spec),
             encoding=enc,
             priority=getattr(zenoh.Priority, q.priority.upper()),
@@ -253,6 +260,14 @@ class Service:
         )
         self._entities.append(pub)
         return Publisher(pub, spec, self.keys.of(spec), self.counters)
+
+    @property
+    def _live_session(self) -> zenoh.Session:
+        """The open session; declarations need one (made in :meth:`start`)."""
+        session = self.session
+        if session is None:
+            raise RuntimeError(f"{self.name}: no Zenoh session; declare from setup() after start()")
+        return session
 
     def _spec(self, key: str | KeySpec) -> KeySpec:
         spec = key if isinstance(key, KeySpec) else self.keys.spec(key)
@@ -319,7 +334,7 @@ class Service:
                 if msg is not None:
                     self._handle(full, handler, msg, sample)
 
-            self._entities.append(self.session.declare_subscriber(full, on_sample))
+            self._entities.append(self._live_session.declare_subscriber(full, on_sample))
             return
         slot = LatestSlot()
 
@@ -339,7 +354,7 @@ class Service:
                 if msg is not None:
                     self._handle(full, handler, msg, sample)
 
-        self._entities.append(self.session.declare_subscriber(full, on_latest))
+        self._entities.append(self._live_session.declare_subscriber(full, on_latest))
         self.thread(worker, f"{self.name}:{spec.name}")
 
     def subscribe_raw(self, key_expr: str, handler: Callable) -> None:
@@ -350,7 +365,7 @@ class Service:
             self.counters.rx(key_expr)
             self._handle(key_expr, handler, sample.payload.to_bytes(), sample)
 
-        self._entities.append(self.session.declare_subscriber(key_expr, on_sample))
+        self._entities.append(self._live_session.declare_subscriber(key_expr, on_sample))
 
     def queryable(self, key: str, handler: Callable) -> None:
         """``handler(query)`` must reply; an exception becomes an error reply."""
@@ -366,7 +381,7 @@ class Service:
                 except Exception:
                     pass
 
-        self._entities.append(self.session.declare_queryable(key, on_query))
+        self._entities.append(self._live_session.declare_queryable(key, on_query))
 
     def map_queryable(
         self,
@@ -385,12 +400,15 @@ class Service:
         ``queries``.
         """
         spec = self._spec(key)
+        message = spec.message
+        if not issubclass(message, (OccupancyGrid, AttentivenessMap)):
+            raise TypeError(f"{key!r} carries {message.__name__}, not a map")
 
         def on_query(query: zenoh.Query) -> None:
             try:
                 payload, encoding = answer_map_query(
                     str(query.parameters),
-                    spec.message,
+                    message,
                     resolution_m,
                     max_cells,
                     bounds,

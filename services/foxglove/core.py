@@ -153,11 +153,12 @@ def matrix_to_quat_wxyz(r: np.ndarray) -> tuple[float, float, float, float]:
     else:
         s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
         q = ((r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s)
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    if q[0] < 0:
-        q = -q
-    return tuple(float(v) for v in q)
+    qa = np.array(q, dtype=np.float64)
+    qa /= np.linalg.norm(qa)
+    if qa[0] < 0:
+        qa = -qa
+    w, x, y, z = (float(v) for v in qa)
+    return w, x, y, z
 
 
 def pose_matrix(position, orientation_wxyz) -> np.ndarray:
@@ -200,7 +201,7 @@ def force_arrow(force_xy, arrow_m_per_n: float, min_force_n: float = 1e-6):
 
 def _saliency_u8(saliency: np.ndarray, height: int, width: int):
     """Saliency resized to the frame, as float32 in [0, 1] and as uint8 0..255."""
-    s = np.clip(np.nan_to_num(np.asarray(saliency, dtype=np.float32)), 0.0, 1.0)
+    s: np.ndarray = np.clip(np.nan_to_num(np.asarray(saliency, dtype=np.float32)), 0.0, 1.0)
     if s.shape != (height, width):
         s = cv2.resize(s, (width, height), interpolation=cv2.INTER_LINEAR)
     return s, cv2.convertScaleAbs(s, alpha=255.0)

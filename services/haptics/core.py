@@ -296,7 +296,8 @@ class SourceLag:
     def __init__(self, tolerance_s: float, rise_per_s: float = 0.05, rebase_after_s: float = 0.2):
         self.tolerance_s, self.rise, self.rebase_after_s = tolerance_s, rise_per_s, rebase_after_s
         self.floor: float | None = None
-        self._last_rx = self._last_stamp = None
+        self._last_rx: float | None = None
+        self._last_stamp: float | None = None
         self._late_since: tuple[float, float] | None = None
 
     def age(self, stamp_s: float, rx_s: float) -> float:
@@ -306,7 +307,9 @@ class SourceLag:
         if self.floor is None or lag <= self.floor:
             self.floor, self._late_since = lag, None
         else:
-            self.floor = min(lag, self.floor + self.rise * max(0.0, rx_s - self._last_rx))
+            # a floor comes with a previous sample, so _last_rx is set here
+            since_last = 0.0 if self._last_rx is None else rx_s - self._last_rx
+            self.floor = min(lag, self.floor + self.rise * max(0.0, since_last))
             if lag - self.floor > self.tolerance_s:
                 if self._late_since is None:
                     self._late_since = (rx_s, stamp_s)
@@ -459,6 +462,8 @@ class HapticsEngine:
         # serialised: an odometry-triggered re-extraction must not overwrite a newer map's
         with self._extract_lock:
             grid, odom = self._grid, self._odom
+            if grid is None or odom is None:  # callers extract only once both arrived
+                return
             radius = self.params.obstacle_radius_m + self.limits.extraction_margin_m
             xs, ys = extract_obstacles(
                 grid.data,

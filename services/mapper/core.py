@@ -248,7 +248,7 @@ class SeqJoiner:
 
     def expire(self, now: float) -> tuple[list[int], list[int]]:
         """Drop entries waiting longer than the timeout: ``(frame_seqs, saliency_seqs)``."""
-        out = ([], [])
+        out: tuple[list[int], list[int]] = ([], [])
         for side in (0, 1):
             d = self._side[side]
             for seq in [s for s, (_, t) in d.items() if now - t > self.timeout_s]:
@@ -294,9 +294,10 @@ class Reprojector:
 
     def __init__(self, params: MapperParams):
         self.p = params
-        self._cam_key = None
-        self._au = self._bv = None
-        self._buf = ()
+        self._cam_key: tuple[int, int, tuple[float, ...]] | None = None
+        self._au: np.ndarray | None = None  # per-column (u - cx) / fx, set by _prepare
+        self._bv: np.ndarray | None = None  # per-row (v - cy) / fy, set by _prepare
+        self._buf: tuple[np.ndarray, ...] = ()
         self._reach = 0
         self._side = 0
         self._min = np.zeros(0, np.float32)
@@ -497,7 +498,9 @@ class OccupancyMap:
     def __init__(self, params: MapperParams, tile_shift: int = 6, max_extent_m: float = 2000.0):
         self.p = params
         side = int(max_extent_m / (params.resolution_m * (1 << tile_shift))) + 1
-        self.grid = TileGrid({"l": (np.float32, 0.0)}, tile_shift=tile_shift, max_dir_side=side)
+        self.grid = TileGrid(
+            {"l": (np.dtype(np.float32), 0.0)}, tile_shift=tile_shift, max_dir_side=side
+        )
 
     def integrate(self, cells: np.ndarray, occupied: np.ndarray) -> None:
         """One observation per cell: ``+hit`` where occupied, ``+miss`` elsewhere."""

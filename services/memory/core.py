@@ -156,7 +156,7 @@ class AttentivenessMemory:
         self.p = params or MemoryParams()
         max_tiles = int(self.p.max_extent_m / (self.p.resolution_m * (1 << tile_shift))) + 1
         self.grid = TileGrid(
-            {"m": (np.float32, 0.0), "t": (np.float64, _NEVER)},
+            {"m": (np.dtype(np.float32), 0.0), "t": (np.dtype(np.float64), _NEVER)},
             tile_shift=tile_shift,
             max_dir_side=max_tiles,
         )
@@ -338,7 +338,8 @@ def write_snapshot(path: str, state: dict[str, np.ndarray]) -> None:
     fd, tmp = tempfile.mkstemp(prefix=".snapshot-", suffix=".tmp", dir=folder)
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, **state)
+            # allow_pickle named (its default) so that mypy does not match **state to it
+            np.savez(f, allow_pickle=True, **state)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)

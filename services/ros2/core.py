@@ -61,7 +61,8 @@ def odometry_to_ame(
     norm = math.sqrt(sum(c * c for c in q))
     if abs(norm - 1.0) > quat_tolerance:
         raise InputError(f"odometry: orientation quaternion norm {norm:.4f} is not 1")
-    q = tuple(c / norm for c in q)
+    w, x, y, z = (c / norm for c in q)
+    q = (w, x, y, z)
     lin = quat_rotate(q, linear_child)
     ang = quat_rotate(q, angular_child)
     return OdomState(

@@ -184,7 +184,9 @@ def opponent_features(rgb: np.ndarray) -> np.ndarray:
     total = cv2.add(cv2.add(r8, g8, dtype=cv2.CV_16S), b8, dtype=cv2.CV_16S)  # = 765 I
     rg = cv2.subtract(r8, g8, dtype=cv2.CV_16S)
     by = cv2.subtract(b8, cv2.min(r8, g8), dtype=cv2.CV_16S)
-    lit = cv2.compare(total, 0.1 * cv2.minMaxLoc(total)[1], cv2.CMP_GT)
+    # cv2.compare takes a scalar src2 (OpenCV docs); the stubs only allow arrays
+    threshold = 0.1 * cv2.minMaxLoc(total)[1]
+    lit = cv2.compare(total, threshold, cv2.CMP_GT)  # type: ignore[call-overload]
     peak = cv2.bitwise_and(cv2.max(cv2.max(r8, g8), b8), lit)  # 0 where not lit
     inv = cv2.divide(1.0, peak, dtype=cv2.CV_32F)  # 1 / 0 = 0 for uint8 input
     return cv2.merge(
@@ -427,7 +429,9 @@ def _normalise_one(x: np.ndarray) -> np.ndarray:
         return np.zeros_like(x)
     is_max = cv2.compare(x, cv2.dilate(x, _NB8), cv2.CMP_GE)
     cv2.bitwise_and(is_max, cv2.compare(x, cv2.dilate(x, _NB_PREV), cv2.CMP_GT), dst=is_max)
-    cv2.bitwise_and(is_max, cv2.compare(x, PEAK_THRESHOLD * peak, cv2.CMP_GE), dst=is_max)
+    # cv2.compare takes a scalar src2 (OpenCV docs); the stubs only allow arrays
+    above = cv2.compare(x, PEAK_THRESHOLD * peak, cv2.CMP_GE)  # type: ignore[call-overload]
+    cv2.bitwise_and(is_max, above, dst=is_max)
     count = cv2.countNonZero(is_max)
     if count <= 1:
         return x.copy()
@@ -495,7 +499,7 @@ class IttiModel:
             for delta in DELTAS:
                 diff = cv2.subtract(pyr[c], _resize(pyr[c + delta], (wc, hc)))
                 mag = np.abs(diff)
-                pos = mag + diff
+                pos: np.ndarray = mag + diff
                 pos *= np.float32(0.5)  # max(d, 0), exactly
                 parts += [mag, pos, np.subtract(mag, pos)]  # |d|, max(d, 0), max(-d, 0)
             maps = np.empty((hc, wc, per * len(DELTAS)), np.float32)
