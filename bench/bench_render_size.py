@@ -52,7 +52,7 @@ def time_to_half(
     w, h = size
     sim = SimCore(
         "e1_hallway",
-        SimSettings(camera=CameraSpec(width=w, height=h), camera_rate_hz=rate_hz),
+        SimSettings(camera=CameraSpec(width_px=w, height_px=h), camera_rate_hz=rate_hz),
         seed=1,
     )
     ws = next(o for o in sim.obstacles if o.name == "workstation_1")

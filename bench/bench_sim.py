@@ -187,7 +187,7 @@ def main() -> None:
     short = max(5.0, args.sim_s / 6)
     for spec in specs:
         rtf, _ = core_rtf("e1_hallway", short, spec)
-        name = f"lockstep + RGB-D {spec.width}x{spec.height} @10 Hz sim, e1"
+        name = f"lockstep + RGB-D {spec.width_px}x{spec.height_px} @10 Hz sim, e1"
         rows.append((name, rtf, "x RT", "-"))
     if not args.skip_live:
         r = live(args.live_s, args.core)

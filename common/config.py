@@ -49,7 +49,9 @@ from services.haptics.core import HapticsParams
 from services.mapper.core import MapperParams
 from services.memory.core import MemoryParams
 from services.saliency.core import SaliencyParams
+from services.sim.control import DriveParams
 from services.sim.core import SimParams
+from services.sim.render import SimCameraParams
 
 # --------------------------------------------------------------------------- checks
 
@@ -210,28 +212,17 @@ class DeviceConfig(DeviceParams, Section):
 
 
 @dataclass(frozen=True)
-class SimConfig(SimParams, Section):
-    """The simulator: the core's :class:`SimParams` plus the scenario, the camera and
-    drive limits (built into the core's CameraSpec and DriveLimits) and the pacing."""
+class SimConfig(SimParams, SimCameraParams, DriveParams, Section):
+    """The simulator: the core's :class:`SimParams`, the camera's :class:`SimCameraParams`
+    and the drive limits' :class:`DriveParams` (each declared once, in the core), plus
+    the scenario and the pacing."""
 
     env: str = "e1"
     seed: int = param(0, Int(0))
-    width_px: int = param(640, Int(16, 4096))
-    height_px: int = param(480, Int(16, 4096))
-    fovy_deg: float = param(55.0, Num(10.0, 150.0))
-    depth_min_m: float = param(0.25, POSITIVE)
-    depth_max_m: float = param(9.0, POSITIVE)
     cmd_stale_s: float = param(0.3, POSITIVE)
     realtime: bool = True  # False: free-running, as fast as the CPU allows
     realtime_factor: float = param(1.0, POSITIVE)
-    max_linear_mps: float = param(1.0, POSITIVE)
-    max_angular_radps: float = param(1.5, POSITIVE)
     progress_rate_hz: float = param(2.0, NON_NEGATIVE)  # "progress" events (dwell timers); 0 = off
-
-    def validate(self):
-        s = self.SECTION
-        if self.depth_min_m >= self.depth_max_m:
-            raise ValueError(f"{s}.depth_min_m: must be below depth_max_m (got {self.depth_min_m})")
 
 
 _TOKEN_RE = re.compile(r"^[A-Za-z0-9._~+/=-]{12,256}$")  # safe in a cookie and a header

@@ -28,7 +28,7 @@ K = Keys()
 
 @pytest.fixture(scope="module")
 def world():
-    sim = SimCore("e1_hallway", SimSettings(camera=CameraSpec(width=96, height=72)), seed=1)
+    sim = SimCore("e1_hallway", SimSettings(camera=CameraSpec(width_px=96, height_px=72)), seed=1)
     area = sim.env.working_areas[0]
     sim.place((area.center[0], area.center[1] + 0.40 - 1.5), yaw_deg=90.0)
     sim.step(0.0, 0.0, 0.1)

@@ -18,7 +18,9 @@ from services.haptics.core import HapticsParams
 from services.mapper.core import MapperParams
 from services.memory.core import MemoryParams
 from services.saliency.core import SaliencyParams
+from services.sim.control import DriveParams
 from services.sim.core import SimParams
+from services.sim.render import SimCameraParams
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -31,6 +33,8 @@ SECTIONS = [
     (C.SaliencyConfig, SaliencyParams),
     (C.EyetrackerConfig, GazeParams),
     (C.SimConfig, SimParams),
+    (C.SimConfig, SimCameraParams),
+    (C.SimConfig, DriveParams),
 ]
 
 

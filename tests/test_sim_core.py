@@ -15,7 +15,7 @@ from services.sim.core import SimCore, SimSettings, steps_per_sample  # noqa: E4
 from services.sim.render import CameraSpec  # noqa: E402
 from services.sim.trial import Trial  # noqa: E402
 
-SMALL = CameraSpec(width=160, height=120)
+SMALL = CameraSpec(width_px=160, height_px=120)
 
 
 def step_response(core: SimCore, v: float, w: float, duration_s: float, t_step_s: float = 0.5):
@@ -254,12 +254,12 @@ def test_camera_finds_a_known_box(tmp_path):
 
 
 def test_depth_range_and_intrinsics_from_fov():
-    spec = CameraSpec(width=640, height=480, fovy_deg=55.0)
+    spec = CameraSpec(width_px=640, height_px=480, fovy_deg=55.0)
     fx, fy, cx, cy = spec.intrinsics()
     assert fx == fy and cx == 319.5 and cy == 239.5
     assert math.degrees(2 * math.atan(240 / fy)) == pytest.approx(55.0)
     with pytest.raises(ValueError):
-        CameraSpec(min_depth_m=10.0, max_depth_m=9.0)
+        CameraSpec(depth_min_m=10.0, depth_max_m=9.0)
 
 
 def test_settings_validation_and_env_errors(tmp_path):

@@ -49,7 +49,7 @@ def recording():
     from services.sim.core import SimCore, SimSettings
     from services.sim.render import CameraSpec
 
-    core = SimCore("e1_hallway", SimSettings(camera=CameraSpec(width=96, height=72)))
+    core = SimCore("e1_hallway", SimSettings(camera=CameraSpec(width_px=96, height_px=72)))
     core.place((7.1, 0.1), 20.0)
     frames, odoms = [], []
     for _ in range(12):

@@ -20,10 +20,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import ClassVar
 
 import mujoco
 import numpy as np
 import scipy.linalg
+
+from common.params import POSITIVE, Params, param
 
 STATE_NAMES = (
     "pitch",
@@ -67,11 +70,18 @@ class LqrWeights:
 
 
 @dataclasses.dataclass(frozen=True)
-class DriveLimits:
+class DriveParams(Params):
+    """The drive limits a config file sets; ``common.config.SimConfig`` derives from this."""
+
+    SECTION: ClassVar[str] = "sim"
+    max_linear_mps: float = param(1.0, POSITIVE)  # targets are clipped to these
+    max_angular_radps: float = param(1.5, POSITIVE)
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveLimits(DriveParams):
     """Command limits and reference shaping applied before the LQR."""
 
-    max_linear_mps: float = 1.0
-    max_angular_radps: float = 1.5
     max_linear_accel_mps2: float = 1.0
     max_angular_accel_radps2: float = 4.0
     max_torque_nm: float = 12.0

@@ -39,8 +39,9 @@ CAMERA_NAME = envs.ROBOT_PREFIX + "head_cam"
 
 @dataclasses.dataclass(frozen=True)
 class SimParams(Params):
-    """The simulation's scalar parameters; ``common.config.SimConfig`` is this plus the
-    node's own fields (the camera and drive limits come from it as objects)."""
+    """The simulation's scalar parameters; ``common.config.SimConfig`` is this, the
+    camera's and the drive limits' parameters (``render.SimCameraParams``,
+    ``control.DriveParams``) and the node's own fields."""
 
     SECTION: ClassVar[str] = "sim"
     timestep_s: float = param(0.0025, Num(1e-4, 0.01))  # physics and LQR step
@@ -403,13 +404,13 @@ class SimCore:
             noise = self._noise_rng.normal(0.0, 1.0, depth.shape).astype(np.float32)
             depth = np.where(valid, depth + noise * sigma * depth * depth, 0.0)
             cam = self.settings.camera
-            depth[(depth < cam.min_depth_m) | (depth > cam.max_depth_m)] = 0.0
+            depth[(depth < cam.depth_min_m) | (depth > cam.depth_max_m)] = 0.0
             depth = depth.astype(np.float32)
         cam = self.settings.camera
         return RgbdSample(
             cap.stamp_s,
-            cam.width,
-            cam.height,
+            cam.width_px,
+            cam.height_px,
             cam.intrinsics(),
             rgb,
             depth,

@@ -36,26 +36,25 @@ from common.config import SimConfig
 from common.runtime import Service
 from common.schema import SimCommand, VelocityCommand
 
-from .control import DriveLimits
+from .control import DriveLimits, DriveParams
 from .core import CameraCapture, SimCore, SimEventRecord, SimParams, SimSettings
-from .render import CameraSpec
+from .render import CameraSpec, SimCameraParams
 
 MAX_LAG_S = 0.25  # behind wall time by more than this: resynchronise instead of bursting
 
 
 def settings_from_config(cfg: SimConfig) -> SimSettings:
-    """The core's settings: the config section is the core's SimParams; only the camera
-    and the drive limits are objects of their own in the core."""
-    cam = CameraSpec(
-        width=cfg.width_px,
-        height=cfg.height_px,
-        fovy_deg=cfg.fovy_deg,
-        min_depth_m=cfg.depth_min_m,
-        max_depth_m=cfg.depth_max_m,
+    """The core's settings: the config section is the core's SimParams, SimCameraParams
+    and DriveParams, so each object takes its fields from it by name."""
+
+    def pick(params: type) -> dict:
+        return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(params)}
+
+    return SimSettings(
+        **pick(SimParams),
+        camera=CameraSpec(**pick(SimCameraParams)),
+        limits=DriveLimits(**pick(DriveParams)),
     )
-    limits = DriveLimits(max_linear_mps=cfg.max_linear_mps, max_angular_radps=cfg.max_angular_radps)
-    shared = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(SimParams)}
-    return SimSettings(**shared, camera=cam, limits=limits)
 
 
 class SimNode(Service):

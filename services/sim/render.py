@@ -9,45 +9,53 @@ Conventions
 - Camera axes: x right, y down, z forward (optical axis). ``T_world_camera`` maps
   camera coordinates to world coordinates.
 - Depth is planar (distance along the optical axis) in metres; outside
-  ``[min_depth_m, max_depth_m]`` it is 0 ("no return").
+  ``[depth_min_m, depth_max_m]`` it is 0 ("no return").
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from typing import ClassVar
 
 import mujoco
 import numpy as np
+
+from common.params import POSITIVE, Int, Num, Params, param
 
 # MuJoCo cameras look along -z with y up; ours look along +z with y down.
 _MJ_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclasses.dataclass(frozen=True)
-class CameraSpec:
-    width: int = 640
-    height: int = 480
-    fovy_deg: float = 55.0
-    min_depth_m: float = 0.25
-    max_depth_m: float = 9.0
+class SimCameraParams(Params):
+    """The camera parameters a config file sets; ``common.config.SimConfig`` derives
+    from this, so each has one name, one default and one limit."""
+
+    SECTION: ClassVar[str] = "sim"
+    width_px: int = param(640, Int(16, 4096))
+    height_px: int = param(480, Int(16, 4096))
+    fovy_deg: float = param(55.0, Num(10.0, 150.0))  # vertical field of view
+    depth_min_m: float = param(0.25, POSITIVE)  # outside [min, max] the depth is 0
+    depth_max_m: float = param(9.0, POSITIVE)
+
+    def validate(self) -> None:
+        self.require(
+            self.depth_min_m < self.depth_max_m, "depth_min_m", "must be below depth_max_m"
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraSpec(SimCameraParams):
+    """The rendered camera: the configurable parameters plus the renderer's own."""
+
     hidden_geom_groups: tuple[int, ...] = (2,)
     msaa_samples: int = 0  # 0: no anti-aliasing (like a real sensor; 2.5x faster on CPU)
     skybox: bool = True
 
-    def __post_init__(self):
-        if self.width < 8 or self.height < 8:
-            raise ValueError(f"camera size must be at least 8x8 (got {self.width}x{self.height})")
-        if not 10.0 <= self.fovy_deg <= 150.0:
-            raise ValueError(f"fovy_deg must be in [10, 150] (got {self.fovy_deg})")
-        if not 0.0 < self.min_depth_m < self.max_depth_m:
-            raise ValueError(
-                f"need 0 < min_depth_m < max_depth_m (got {self.min_depth_m}, {self.max_depth_m})"
-            )
-
     def intrinsics(self) -> tuple[float, float, float, float]:
-        fy = 0.5 * self.height / math.tan(math.radians(self.fovy_deg) / 2.0)
-        return (fy, fy, (self.width - 1) / 2.0, (self.height - 1) / 2.0)
+        fy = 0.5 * self.height_px / math.tan(math.radians(self.fovy_deg) / 2.0)
+        return (fy, fy, (self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0)
 
 
 def camera_pose(data: mujoco.MjData, cam_id: int) -> np.ndarray:
@@ -75,16 +83,16 @@ class RgbdRenderer:
         if self.cam_id < 0:
             raise ValueError(f"model has no camera {camera_name!r}")
         model.cam_fovy[self.cam_id] = spec.fovy_deg
-        model.vis.global_.offwidth = max(model.vis.global_.offwidth, spec.width)
-        model.vis.global_.offheight = max(model.vis.global_.offheight, spec.height)
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, spec.width_px)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, spec.height_px)
         extent = float(model.stat.extent)
-        model.vis.map.znear = 0.5 * spec.min_depth_m / extent
-        model.vis.map.zfar = 2.0 * spec.max_depth_m / extent
+        model.vis.map.znear = 0.5 * spec.depth_min_m / extent
+        model.vis.map.zfar = 2.0 * spec.depth_max_m / extent
         model.vis.quality.offsamples = spec.msaa_samples
         self._near = model.vis.map.znear * extent
         self._far = model.vis.map.zfar * extent
         self._model = model
-        self._gl = mujoco.GLContext(spec.width, spec.height)
+        self._gl = mujoco.GLContext(spec.width_px, spec.height_px)
         self._gl.make_current()
         self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
         self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
@@ -98,9 +106,9 @@ class RgbdRenderer:
         self._cam = mujoco.MjvCamera()
         self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._cam.fixedcamid = self.cam_id
-        self._rect = mujoco.MjrRect(0, 0, spec.width, spec.height)
-        self._rgb = np.empty((spec.height, spec.width, 3), np.uint8)
-        self._zbuf = np.empty((spec.height, spec.width), np.float32)
+        self._rect = mujoco.MjrRect(0, 0, spec.width_px, spec.height_px)
+        self._rgb = np.empty((spec.height_px, spec.width_px, 3), np.uint8)
+        self._zbuf = np.empty((spec.height_px, spec.width_px), np.float32)
         self.captured_pose: np.ndarray | None = None
 
     def capture(self, data: mujoco.MjData) -> np.ndarray:
@@ -119,7 +127,7 @@ class RgbdRenderer:
         zf = np.flipud(self._zbuf)
         near, far = self._near, self._far
         depth = (near * far / (zf * (far - near) + near)).astype(np.float32)
-        depth[(depth < self.spec.min_depth_m) | (depth > self.spec.max_depth_m)] = 0.0
+        depth[(depth < self.spec.depth_min_m) | (depth > self.spec.depth_max_m)] = 0.0
         return rgb, depth
 
     def close(self) -> None:

@@ -226,7 +226,7 @@ class LockstepTrial:
     ):
         self.spec, self.settings = spec, settings
         self.cfg = cfg or Configs()
-        cam = CameraSpec(width=settings.camera_width_px, height=settings.camera_height_px)
+        cam = CameraSpec(width_px=settings.camera_width_px, height_px=settings.camera_height_px)
         self.sim = SimCore(
             env_name(spec.env),
             SimSettings(
