@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from services.sim.render import SimCameraParams
+
 ALIASES = {
     "gamma": "haptics.gamma",
     "n": "haptics.n",
@@ -131,7 +133,9 @@ def apply_settings(settings, overrides: tuple):
     if not changes:
         return settings
     out = dataclasses.replace(settings, **changes)
-    if out.camera_width_px < 8 or out.camera_height_px < 8 or not out.camera_rate_hz > 0:
+    # the camera size within the simulator's own limits (sim.width_px, sim.height_px)
+    SimCameraParams(width_px=out.camera_width_px, height_px=out.camera_height_px)
+    if not out.camera_rate_hz > 0:
         raise ValueError(f"bad pipeline settings {changes}")
     return out
 
