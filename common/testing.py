@@ -46,6 +46,33 @@ def wait_for(
         time.sleep(period_s)
 
 
+class Collector:
+    """Decodes every message of type ``cls`` on ``key`` into ``msgs`` (from the
+    subscriber's thread); the accessors copy under the lock."""
+
+    def __init__(self, session, key: str, cls):
+        self.msgs: list = []
+        self._cls, self._lock = cls, threading.Lock()
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample) -> None:
+        msg = self._cls.decode(sample.payload.to_bytes())
+        with self._lock:
+            self.msgs.append(msg)
+
+    def all(self) -> list:
+        with self._lock:
+            return list(self.msgs)
+
+    def seqs(self) -> list[int]:
+        with self._lock:
+            return [m.seq for m in self.msgs]
+
+    def by_seq(self) -> dict:
+        with self._lock:
+            return {m.seq: m for m in self.msgs}
+
+
 class Putter:
     """A session whose ``put`` goes through a declared publisher and first waits until a
     subscriber matches, so a first message is never lost to route propagation."""

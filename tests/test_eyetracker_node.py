@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -15,7 +14,7 @@ import pytest
 from common.config import EyetrackerConfig, MapperConfig, MemoryConfig, load_service_config
 from common.keys import Keys
 from common.schema import AttentivenessMap, RgbdFrame, SaliencyMap, VisibleCells
-from common.testing import interrupt, service_process, start_service_thread
+from common.testing import Collector, interrupt, service_process, start_service_thread
 from services.eyetracker.core import GazeSample, foveal_map, gaze_pixel
 from services.eyetracker.node import EyetrackerNode
 from services.saliency.core import depth_saliency, fuse
@@ -61,21 +60,6 @@ def frame(seq: int) -> RgbdFrame:
         depth=depth,
         T_world_camera=T_WORLD_CAMERA,
     )
-
-
-class Collector:
-    def __init__(self, session, key, cls):
-        self.msgs, self._cls, self._lock = [], cls, threading.Lock()
-        self.sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, sample):
-        msg = self._cls.decode(sample.payload.to_bytes())
-        with self._lock:
-            self.msgs.append(msg)
-
-    def by_seq(self):
-        with self._lock:
-            return {m.seq: m for m in self.msgs}
 
 
 def counters(session, name="eyetracker"):

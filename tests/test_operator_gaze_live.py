@@ -15,7 +15,7 @@ import pytest
 from common.config import DeviceConfig, EyetrackerConfig
 from common.keys import Keys
 from common.schema import GazePoint, Odometry, RgbdFrame, SaliencyMap
-from common.testing import start_service_thread, wait_for
+from common.testing import Collector, start_service_thread, wait_for
 from services.eyetracker.core import gaze_pixel
 from services.eyetracker.node import EyetrackerNode
 from services.sim.core import SimCore, SimSettings
@@ -37,21 +37,6 @@ def world():
     desc = sim.describe()
     sim.close()
     return f, odo, desc
-
-
-class Collector:
-    def __init__(self, session, key, cls):
-        self.msgs, self._cls, self._lock = [], cls, threading.Lock()
-        self.sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, sample):
-        msg = self._cls.decode(sample.payload.to_bytes())
-        with self._lock:
-            self.msgs.append(msg)
-
-    def all(self):
-        with self._lock:
-            return list(self.msgs)
 
 
 def test_simulated_gaze_drives_the_eyetracker(zenoh_router, zsession, world):

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import threading
 import time
 
 import msgpack
@@ -15,7 +14,13 @@ import pytest
 from common.config import SaliencyConfig, load_service_config
 from common.keys import Keys
 from common.schema import RgbdFrame, SaliencyMap, array_to_wire
-from common.testing import interrupt, service_process, start_service_thread, wait_for
+from common.testing import (
+    Collector,
+    interrupt,
+    service_process,
+    start_service_thread,
+    wait_for,
+)
 from services.saliency.core import FusionParams, IttiParams, SaliencyStep
 from services.saliency.node import SaliencyNode
 
@@ -41,22 +46,6 @@ def frame(seq: int, w: int = 96, h: int = 72, depth_value: float | None = None) 
         rgb=rgb,
         depth=depth,
     )
-
-
-class Collector:
-    def __init__(self, session, key=K.saliency):
-        self.msgs: list[SaliencyMap] = []
-        self._lock = threading.Lock()
-        self.sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, sample):
-        msg = SaliencyMap.decode(sample.payload.to_bytes())
-        with self._lock:
-            self.msgs.append(msg)
-
-    def seqs(self):
-        with self._lock:
-            return [m.seq for m in self.msgs]
 
 
 def status(session, name="saliency"):
@@ -85,7 +74,7 @@ def put_until(session, predicate, make, what, timeout_s=10.0):
 
 def test_publishes_saliency_with_the_frames_seq_and_stamp(node, zsession):
     s = zsession()
-    got = Collector(s)
+    got = Collector(s, K.saliency, SaliencyMap)
     put_until(s, lambda: 7 in got.seqs(), lambda: frame(7).encode(), "saliency for seq 7")
     msg = next(m for m in got.msgs if m.seq == 7)
     assert msg.source == "itti" and msg.stamp == 1007.0
@@ -97,7 +86,7 @@ def test_publishes_saliency_with_the_frames_seq_and_stamp(node, zsession):
 
 def test_bad_input_is_counted_and_the_service_keeps_running(node, zsession):
     s = zsession()
-    got = Collector(s)
+    got = Collector(s, K.saliency, SaliencyMap)
     put_until(s, lambda: 1 in got.seqs(), lambda: frame(1).encode(), "first map")
 
     def garbage_counted():
@@ -142,7 +131,7 @@ def bad_payloads() -> list[bytes]:
 
 def test_malformed_frames_are_counted_and_dropped(node, zsession):
     s = zsession()
-    got = Collector(s)
+    got = Collector(s, K.saliency, SaliencyMap)
     put_until(s, lambda: 1 in got.seqs(), lambda: frame(1).encode(), "first map")
     payloads = bad_payloads()
 
@@ -171,7 +160,7 @@ def test_small_frame_is_rejected_with_a_counter(node, zsession):
 
 def test_process_publishes_and_exits_cleanly_on_sigint(zenoh_router, zsession):
     s = zsession()
-    got = Collector(s)
+    got = Collector(s, K.saliency, SaliencyMap)
     with service_process(
         "services.saliency",
         "--connect",
