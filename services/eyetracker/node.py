@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from common.config import EyetrackerConfig
 from common.runtime import Service
 from common.schema import RgbdFrame
@@ -72,7 +70,7 @@ class EyetrackerNode(Service):
             stamp=frame.stamp,
             seq=frame.seq,
             source=self.source_name,
-            saliency=np.ascontiguousarray(out.saliency),
+            saliency=out.saliency,  # contiguous: EyetrackerStep makes it so
         )
 
     def teardown(self) -> None:
