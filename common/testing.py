@@ -74,8 +74,9 @@ class Collector:
 
 
 class Putter:
-    """A session whose ``put`` goes through a declared publisher and first waits until a
-    subscriber matches, so a first message is never lost to route propagation."""
+    """A session whose ``put`` goes through a declared publisher (congestion control
+    BLOCK) and first waits until a subscriber matches, so no message is lost to route
+    propagation or to a congested queue."""
 
     def __init__(self, session):
         self._s = session
@@ -84,7 +85,11 @@ class Putter:
     def put(self, key, payload):
         pub = self._pubs.get(key)
         if pub is None:
-            pub = self._pubs[key] = self._s.declare_publisher(key)
+            # BLOCK: under load a DROP publisher may shed a large payload, and a test that
+            # counts what it sent would then wait for a message that never left
+            pub = self._pubs[key] = self._s.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK
+            )
             wait_for(lambda: pub.matching_status.matching, 10.0, what=f"a subscriber on {key}")
         pub.put(payload)
 
