@@ -330,6 +330,27 @@ def test_external_map_stopping_gives_stale_map_and_the_fail_safe_rules(bridge, h
     assert forces.last().force == (0.0, 0.0)
 
 
+def test_the_slam_map_seen_by_the_bridge_before_its_put_returns_is_not_sent_back(bridge, zsession):
+    """Zenoh may hand our own put to our own subscriber before ``put`` returns (CI saw the
+    echo once): the bridge must know the map is the SLAM's before it puts it."""
+    node = bridge.node
+    pub = node.pub_ext_occ
+    real_put = pub._put
+
+    def put_delivering_first(payload):
+        node._keep_map(node.cfg.occupancy_topic, OccupancyGrid.decode(payload))
+        real_put(payload)
+
+    pub._put = put_delivering_first
+    z = Putter(zsession())
+    occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
+    z.put(MAP_KEY, ros_map(wall_raster(0.05), 0.05).serialize())
+    wait_for(lambda: len(occ), 10.0, what="map/occupancy from /map")
+    with node.lock:
+        kept = node._maps.get(node.cfg.occupancy_topic)
+    assert kept is None, "the SLAM's own map was kept to be sent back to ROS"
+
+
 def test_the_slam_map_is_not_sent_back_to_ros_as_ames_occupancy(bridge, zsession):
     z = Putter(zsession())
     occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
