@@ -6,7 +6,7 @@
 1. Per-frame time of the saliency core (Itti S_m + depth S_d + fusion) at 640x480 and
    1024x768, pinned to one CPU with cv2.setNumThreads(1): the fast core at start_level 0
    (the faithful model), 1 and 2, with the default glibc allocator and with the allocator
-   setting the node uses (services.saliency.node.keep_freed_memory), against the
+   setting the node uses (common.tuning.keep_freed_memory), against the
    straightforward full-resolution float64 implementation of the same model
    (services.saliency.reference) in the same run.
 2. Effect of start_level 1 and 2 on the output, against start_level 0: correlation, mean
@@ -51,6 +51,7 @@ sys.path.insert(0, str(ROOT))
 from common.keys import Keys  # noqa: E402
 from common.schema import RgbdFrame, SaliencyMap, quantise_unit  # noqa: E402
 from common.testing import client_config, free_port, router_config, wait_for  # noqa: E402
+from common.tuning import keep_freed_memory  # noqa: E402
 from services.saliency import reference  # noqa: E402
 from services.saliency.core import (  # noqa: E402
     FusionParams,
@@ -60,7 +61,6 @@ from services.saliency.core import (  # noqa: E402
     depth_saliency,
     fuse,
 )
-from services.saliency.node import keep_freed_memory  # noqa: E402
 
 K = Keys()
 SIZES = [(640, 480), (1024, 768)]

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from common.tuning import limit_compute_threads, share_of_cores
 from services.study.executors import LocalExecutor, TrialJob, drive, run_job
 from services.study.pipeline import PipelineSettings
 from services.study.study import trial_specs
@@ -70,6 +71,41 @@ def always_dies(key: str, job: TrialJob) -> dict:
     if job.key == key:
         os.kill(os.getpid(), signal.SIGKILL)
     return run_job(job)
+
+
+def threads_then_run(job: TrialJob) -> dict:
+    """The trial, with the worker's OpenCV and llvmpipe thread settings in its record."""
+    import cv2
+
+    rec = run_job(job)
+    rec["threads"] = {"opencv": cv2.getNumThreads(), "llvmpipe": os.environ.get("LP_NUM_THREADS")}
+    return rec
+
+
+def test_workers_keep_to_their_share_of_the_cores_and_that_changes_no_result(tmp_path):
+    job = four_jobs(tmp_path)[0]
+    here = run_job(job)  # this process: OpenCV's default pool, glibc's default allocator
+    ex = LocalExecutor(2, work=threads_then_run)
+    [outcome] = list(ex.run([job]))
+    assert outcome.ok, outcome.error
+    share = share_of_cores(2)
+    assert outcome.record["threads"] == {
+        "opencv": share,
+        "llvmpipe": os.environ.get("LP_NUM_THREADS", str(share)),  # a user's setting wins
+    }
+    assert f"{share} compute thread(s) each" in ex.describe
+    for part in ("metrics", "trace"):  # as JSON: a NaN metric equals itself there
+        assert json.dumps(outcome.record[part], sort_keys=True) == json.dumps(
+            here[part], sort_keys=True
+        ), part
+    assert here["metrics"]["distance_m"] > 0.5  # the trial really ran
+
+
+def test_share_of_cores():
+    assert share_of_cores(2, 2) == 1 and share_of_cores(2, 16) == 8 and share_of_cores(3, 16) == 5
+    assert share_of_cores(8, 2) == 1 and share_of_cores(0, 4) == 4
+    with pytest.raises(ValueError, match="threads must be >= 1"):
+        limit_compute_threads(0)
 
 
 @needs_ray

@@ -18,7 +18,6 @@ The model keeps no state between frames.
 
 from __future__ import annotations
 
-import ctypes
 import time
 
 import cv2
@@ -27,25 +26,8 @@ from common.config import SaliencyConfig
 from common.realtime import RingStats
 from common.runtime import Service
 from common.schema import RgbdFrame
+from common.tuning import keep_freed_memory
 from services.saliency.core import SaliencyStep
-
-
-def keep_freed_memory() -> bool:
-    """Ask glibc to keep freed buffers instead of returning them to the OS.
-
-    The model allocates a few dozen frame-sized temporaries per frame; with the
-    default allocator each one is fresh memory from the kernel, and the page
-    faults cost more than the arithmetic on a VM (see docs/saliency.md).
-    Returns False where there is no glibc.
-    """
-    try:
-        libc = ctypes.CDLL("libc.so.6")
-    except OSError:
-        return False
-    m_trim_threshold, m_mmap_threshold = -1, -3
-    return bool(
-        libc.mallopt(m_trim_threshold, 256 << 20) and libc.mallopt(m_mmap_threshold, 32 << 20)
-    )
 
 
 class SaliencyNode(Service):

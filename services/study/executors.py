@@ -43,6 +43,8 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import wait
 from pathlib import Path
 
+from common.tuning import keep_freed_memory, limit_compute_threads, share_of_cores
+
 # trace channels kept in a trial's record (10 Hz), for the report's by-phase ratios
 TRACE_KEYS = ("t", "x", "y", "yaw", "fx", "fy", "fx_gpf", "fy_gpf", "phase", "f_device")
 EXECUTORS = ("local", "ray")
@@ -107,10 +109,19 @@ def write_record(job: TrialJob, record: dict) -> Path:
 # --------------------------------------------------------------------------- local
 
 
-def _worker_main(conn, work: Callable) -> None:
+def prepare_worker(threads: int) -> None:
+    """What a worker process sets before its first trial: the saliency service's
+    allocator setting, and OpenCV and CPU rendering kept to ``threads`` threads (its
+    share of the cores). Neither changes a result (tests/test_study_executors.py)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    keep_freed_memory()
+    limit_compute_threads(threads)
+
+
+def _worker_main(conn, work: Callable, threads: int = 1) -> None:
     """A spawned worker: run the jobs the driver sends until it sends None."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    prepare_worker(threads)
     while True:
         try:
             job = conn.recv()
@@ -160,11 +171,14 @@ class LocalExecutor:
         if workers < 1:
             raise ValueError(f"workers must be >= 1 (got {workers})")
         self.workers, self.work, self.retries = int(workers), work, int(retries)
-        self.describe = f"local, {self.workers} worker process(es)"
+        self.threads = share_of_cores(self.workers)
+        self.describe = (
+            f"local, {self.workers} worker process(es), {self.threads} compute thread(s) each"
+        )
 
     def _spawn(self, ctx) -> _Worker:
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_worker_main, args=(child, self.work), daemon=True)
+        proc = ctx.Process(target=_worker_main, args=(child, self.work, self.threads), daemon=True)
         proc.start()
         child.close()
         return _Worker(proc, parent)
@@ -228,7 +242,14 @@ class LocalExecutor:
 # --------------------------------------------------------------------------- ray
 
 
-def _ray_entry(work: Callable, job: TrialJob) -> dict:
+_prepared = False
+
+
+def _ray_entry(work: Callable, job: TrialJob, threads: int = 1) -> dict:
+    global _prepared
+    if not _prepared:  # once per Ray worker process (they run many tasks)
+        prepare_worker(threads)
+        _prepared = True
     return work(job)
 
 
@@ -318,8 +339,9 @@ class RayExecutor:
                 retry_exceptions=False,
             )(_ray_entry)
             work_ref = ray.put(self.work)
+            threads = max(1, int(self.cpus_per_trial))
             for job in jobs:
-                pending[task.remote(work_ref, job)] = job
+                pending[task.remote(work_ref, job, threads)] = job
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
