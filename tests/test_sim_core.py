@@ -253,6 +253,45 @@ def test_camera_finds_a_known_box(tmp_path):
     c.close()
 
 
+def _frames(env: str, bounded: bool, monkeypatch, n: int = 6):
+    """``n`` frames along a drive through ``env``, with the floor drawn finite or not."""
+    import services.sim.render as render
+
+    with monkeypatch.context() as m:
+        if not bounded:
+            m.setattr(render, "bound_infinite_planes", lambda model, far_m: [])
+        c = SimCore(env, SimSettings(camera=SMALL), seed=3)
+        c.reset(3)
+        out = []
+        for i in range(n):
+            c.step(0.35, 0.25 * math.sin(i), 1.0)
+            out.append(c.render())
+        floor = c.model.geom_size[c._floor].copy()
+        qpos = c.data.qpos.copy()
+        c.close()
+    return out, floor, qpos
+
+
+@pytest.mark.parametrize("env", ["e1", "e2"])
+def test_floor_drawn_finite_looks_the_same_and_collides_the_same(env, monkeypatch):
+    new, floor, q_new = _frames(env, True, monkeypatch)
+    old, floor_old, q_old = _frames(env, False, monkeypatch)
+    assert np.all(floor_old[..., :2] == 0)  # the environment's floor is infinite
+    half = floor[..., 0]
+    assert np.all(half == np.round(half)) and np.all(half > 18.0)  # whole metres, past far
+    assert np.array_equal(q_new, q_old)  # the physics did not notice
+    ranged = np.concatenate([f.depth for f in old]) > 0
+    depth_new = np.concatenate([f.depth for f in new])
+    depth_old = np.concatenate([f.depth for f in old])
+    same_depth = np.isclose(depth_new, depth_old, atol=1e-3)
+    assert same_depth[ranged].mean() > 0.99
+    rgb_diff = np.abs(
+        np.concatenate([f.rgb for f in new]).astype(int)
+        - np.concatenate([f.rgb for f in old]).astype(int)
+    ).max(axis=-1)
+    assert (rgb_diff[ranged] > 8).mean() < 0.01  # in the sensor's range: the same picture
+
+
 def test_depth_range_and_intrinsics_from_fov():
     spec = CameraSpec(width_px=640, height_px=480, fovy_deg=55.0)
     fx, fy, cx, cy = spec.intrinsics()

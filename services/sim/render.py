@@ -25,6 +25,8 @@ from common.params import POSITIVE, Int, Num, Params, param
 
 # MuJoCo cameras look along -z with y up; ours look along +z with y down.
 _MJ_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
+# Grid of a floor drawn as a finite plane (m): MuJoCo lights planes per vertex of this grid
+FLOOR_GRID_M = 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +58,35 @@ class CameraSpec(SimCameraParams):
     def intrinsics(self) -> tuple[float, float, float, float]:
         fy = 0.5 * self.height_px / math.tan(math.radians(self.fovy_deg) / 2.0)
         return (fy, fy, (self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0)
+
+
+def bound_infinite_planes(model: mujoco.MjModel, far_m: float) -> list[int]:
+    """Draw each infinite plane (size 0 0) of the world as a finite one reaching ``far_m``
+    past the model's extent in every direction; returns the planes changed.
+
+    Only the drawing changes: MuJoCo collides with a plane as an infinite one whatever its
+    size (tests/test_sim_render.py). On a CPU (llvmpipe) MuJoCo's infinite plane costs
+    about 9 ms a frame whatever the image size, two thirds of a 320x240 render; the
+    finite one about 1 ms. Within the far clip the two look the same, except that the
+    infinite one fades into a bright band at the horizon, which a real floor does not.
+    """
+    reach = float(model.stat.extent) + far_m  # the extent is about the model's diagonal
+    changed = []
+    for g in range(model.ngeom):
+        size = model.geom_size[g]
+        if (
+            model.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE
+            and model.geom_bodyid[g] == 0
+            and size[0] <= 0
+            and size[1] <= 0
+        ):
+            # about its own origin (moving it would move its texture)
+            # and whole metres, so that a texture repeated n times a metre keeps its phase
+            off = float(np.hypot(*(model.stat.center[:2] - model.geom_pos[g][:2])))
+            half = float(math.ceil(off + reach))
+            model.geom_size[g] = (half, half, FLOOR_GRID_M)
+            changed.append(g)
+    return changed
 
 
 def camera_pose(data: mujoco.MjData, cam_id: int) -> np.ndarray:
@@ -91,6 +122,7 @@ class RgbdRenderer:
         model.vis.quality.offsamples = spec.msaa_samples
         self._near = model.vis.map.znear * extent
         self._far = model.vis.map.zfar * extent
+        bound_infinite_planes(model, self._far)
         self._model = model
         self._gl = mujoco.GLContext(spec.width_px, spec.height_px)
         self._gl.make_current()
