@@ -213,14 +213,19 @@ class Up:
 
 
 def ame_json(*args: str, prefix: list[str] | None = None, timeout_s: float = 30.0):
-    """Run ``ame ARGS --json`` (status/get) and parse its output; None on failure."""
-    r = subprocess.run(
-        [*(prefix or []), sys.executable, "-m", "common.cli", *args, "--json"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-    )
+    """Run ``ame ARGS --json`` (status/get) and parse its output; None on failure, and on
+    a call that outlasts ``timeout_s`` (a machine loaded by starting services: the caller
+    polls to its own deadline)."""
+    try:
+        r = subprocess.run(
+            [*(prefix or []), sys.executable, "-m", "common.cli", *args, "--json"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+        )
+    except subprocess.TimeoutExpired:
+        return None
     if r.returncode != 0:
         return None
     try:

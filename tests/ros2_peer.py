@@ -217,3 +217,12 @@ def attachment(seq: int, stamp_ns: int, gid: bytes = bytes(range(16))) -> bytes:
 def unpack_attachment(raw: bytes) -> tuple[int, int, bytes]:
     seq, ts, n = struct.unpack("<qqB", raw[:17])
     return seq, ts, raw[17 : 17 + n]
+
+
+# pycdr2 builds a type's (de)serialiser on first use and marks it built before it is:
+# a second callback thread decoding at that moment finds no machine (seen as
+# "'NoneType' object has no attribute 'deserialize'" with two subscribers). Build them
+# all here, on import, in one thread.
+for _cls in list(globals().values()):
+    if isinstance(_cls, type) and issubclass(_cls, IdlStruct) and _cls is not IdlStruct:
+        _cls.__idl__.populate()
