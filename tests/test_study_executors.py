@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from common.testing import wait_for
 from common.tuning import limit_compute_threads, share_of_cores
 from services.study.executors import LocalExecutor, TrialJob, drive, run_job
 from services.study.pipeline import PipelineSettings
@@ -242,6 +243,102 @@ def test_interrupted_study_resumes(tmp_path, name):
     assert f"resuming, {done} of 4 trials already done" in r.stderr
     assert len(list((out / "trials").glob("*.json"))) == 4
     assert json.loads((out / "analysis.json").read_text())["n_trials"] == 4
+
+
+@needs_ray
+def test_study_joins_a_running_ray_cluster(tmp_path):
+    """``--address HOST:PORT``: the trials run on a cluster started with ``ray start
+    --head`` (one node, this machine), not on a private Ray of the study's own."""
+    import re
+    import secrets
+
+    from common.testing import free_port
+
+    ray_bin = Path(sys.executable).with_name("ray")
+    if not ray_bin.exists():
+        pytest.skip(f"no ray command next to {sys.executable}")
+    # Ray >= 2.59 asks for a token: the head and the driver share this one, as a
+    # cluster's nodes and drivers would (RAY_AUTH_TOKEN, Ray's token authentication)
+    env = dict(
+        os.environ,
+        MUJOCO_GL="egl",
+        PYTHONPATH=str(ROOT),
+        RAY_AUTH_MODE="token",
+        RAY_AUTH_TOKEN=secrets.token_hex(32),
+    )
+    log = tmp_path / "head.log"
+    with open(log, "w") as f:
+        head = subprocess.Popen(
+            [
+                str(ray_bin),
+                "start",
+                "--head",
+                "--block",
+                "--port",
+                str(free_port()),
+                "--num-cpus",
+                "2",
+                "--include-dashboard",
+                "false",
+                "--disable-usage-stats",
+                "--object-store-memory",
+                str(200 * 2**20),
+            ],  # fmt: skip
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            env=env,
+            start_new_session=True,
+        )
+    try:
+        found = wait_for(
+            lambda: re.search(r"ray start --address='([^']+)'", log.read_text()),
+            90,
+            what="the head node's address",
+        )
+        address = found.group(1)
+        out = tmp_path / "study"
+        cmd = [*_study_cmd(out, "ray"), "--address", address]
+        r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        assert f"the Ray cluster at {address}" in r.stderr
+        assert len(list((out / "trials").glob("*.json"))) == 4
+        assert json.loads((out / "analysis.json").read_text())["n_trials"] == 4
+    finally:
+        head.send_signal(signal.SIGTERM)
+        try:
+            head.wait(30)
+        except subprocess.TimeoutExpired:
+            head.kill()
+        _stop_session(head.pid)
+
+
+def _stop_session(sid: int) -> None:
+    """Terminate what is left of session ``sid`` (a Ray head's daemons), then kill it."""
+    psutil = pytest.importorskip("psutil")
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        left = [p for p in psutil.process_iter(["pid"]) if _sid(p.pid) == sid]
+        if not left:
+            return
+        for p in left:
+            try:
+                p.terminate()
+            except psutil.Error:
+                pass
+        time.sleep(0.5)
+    for p in psutil.process_iter(["pid"]):
+        if _sid(p.pid) == sid:
+            try:
+                p.kill()
+            except psutil.Error:
+                pass
+
+
+def _sid(pid: int) -> int | None:
+    try:
+        return os.getsid(pid)
+    except (ProcessLookupError, PermissionError):
+        return None
 
 
 def _no_leftovers(sid: int) -> None:
