@@ -555,7 +555,8 @@ class Publisher:
     ``publish(**fields)`` builds the key's message with ``stamp`` (default: now, wall
     clock) and ``seq`` (default: this publisher's own counter, 1, 2, ...; give it to
     repeat a source's seq, as derived messages do), encodes it once and puts it.
-    ``send(msg)`` puts a message built elsewhere. Both count on ``outputs``.
+    ``make(**fields)`` builds it the same way without putting it; ``send(msg)`` puts a
+    message built elsewhere. ``publish`` and ``send`` count on ``outputs``.
     """
 
     __slots__ = ("pub", "spec", "key", "_cls", "_put", "_tx", "_seq")
@@ -566,12 +567,17 @@ class Publisher:
         self._cls, self._put, self._tx = spec.message, pub.put, counters.tx
         self._seq = itertools.count(1)  # next() is atomic: several threads may publish
 
-    def publish(self, *, stamp: float | None = None, seq: int | None = None, **fields) -> Message:
-        msg = self._cls(
+    def make(self, *, stamp: float | None = None, seq: int | None = None, **fields) -> Message:
+        """The message ``publish`` would put, stamped and numbered, not yet put: for a
+        caller that must note what it sends before its own subscriber can see it."""
+        return self._cls(
             stamp=now_s() if stamp is None else stamp,
             seq=next(self._seq) if seq is None else seq,
             **fields,
         )
+
+    def publish(self, *, stamp: float | None = None, seq: int | None = None, **fields) -> Message:
+        msg = self.make(stamp=stamp, seq=seq, **fields)
         self._put(msg.encode())
         self._tx(self.key)
         return msg

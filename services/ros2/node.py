@@ -44,7 +44,6 @@ NaN, 0x0 image, mismatched sizes); bad input is logged (rate-limited) and droppe
 
 from __future__ import annotations
 
-import itertools
 import threading
 import time
 
@@ -109,7 +108,6 @@ class Ros2Bridge(Service):
         self._maps: dict[str, object] = {}  # newest AME grid per ROS topic
         self._maps_sent: dict[str, int] = {}  # seq of the last one sent
         self._ext_sent: tuple | None = None  # (seq, stamp) of the last SLAM map sent
-        self._ext_seq = itertools.count(1)
         self.tf = TfTree(cfg.tf_max_age_s)  # pose_source tf: /tf and /tf_static
         self.world_frame = cfg.ame_world_frame()
         self._robot_xy: tuple | None = None  # newest pose sent, for map_window_m
@@ -478,12 +476,12 @@ class Ros2Bridge(Service):
             window,
         )
         stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
-        # marked before the put: our own subscriber may see the map before put returns
-        seq = next(self._ext_seq)
-        self._ext_sent = (seq, stamp)
-        self.pub_ext_occ.publish(
-            stamp=stamp, seq=seq, resolution_m=g.resolution_m, origin=g.origin_xy, data=g.data
+        grid = self.pub_ext_occ.make(
+            stamp=stamp, resolution_m=g.resolution_m, origin=g.origin_xy, data=g.data
         )
+        # marked before the put: our own subscriber may see the map before put returns
+        self._ext_sent = (grid.seq, grid.stamp)
+        self.pub_ext_occ.send(grid)
         if g.resampled:
             self.count("map_resampled")
 
