@@ -42,19 +42,15 @@ def share_of_cores(workers: int, cores: int | None = None) -> int:
     return max(1, cores // max(1, workers))
 
 
-def limit_compute_threads(threads: int) -> dict[str, str]:
+def limit_compute_threads(threads: int) -> None:
     """Keep OpenCV and llvmpipe (CPU rendering) of this process to ``threads`` threads.
 
     Call it before the process makes its first GL context: llvmpipe sizes its pool then.
-    A ``LP_NUM_THREADS`` the user has set is left alone. Returns what was set.
+    A ``LP_NUM_THREADS`` the user has set is left alone.
     """
     if threads < 1:
         raise ValueError(f"threads must be >= 1 (got {threads})")
     import cv2
 
     cv2.setNumThreads(threads)
-    done = {"opencv_threads": str(threads)}
-    if LLVMPIPE_THREADS_ENV not in os.environ:
-        os.environ[LLVMPIPE_THREADS_ENV] = str(threads)
-        done[LLVMPIPE_THREADS_ENV] = str(threads)
-    return done
+    os.environ.setdefault(LLVMPIPE_THREADS_ENV, str(threads))

@@ -65,7 +65,7 @@ def bound_infinite_planes(model: mujoco.MjModel, far_m: float) -> list[int]:
     past the model's extent in every direction; returns the planes changed.
 
     Only the drawing changes: MuJoCo collides with a plane as an infinite one whatever its
-    size (tests/test_sim_render.py). On a CPU (llvmpipe) MuJoCo's infinite plane costs
+    size (tests/test_sim_core.py). On a CPU (llvmpipe) MuJoCo's infinite plane costs
     about 9 ms a frame whatever the image size, two thirds of a 320x240 render; the
     finite one about 1 ms. Within the far clip the two look the same, except that the
     infinite one fades into a bright band at the horizon, which a real floor does not.
