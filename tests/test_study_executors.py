@@ -312,55 +312,46 @@ def test_study_joins_a_running_ray_cluster(tmp_path):
         _stop_session(head.pid)
 
 
+def _in_session(sid: int) -> list:
+    """The processes of session ``sid`` still running."""
+    psutil = pytest.importorskip("psutil")
+    left = []
+    for p in psutil.process_iter(["pid"]):
+        try:
+            if os.getsid(p.pid) == sid:
+                left.append(p)
+        except (ProcessLookupError, PermissionError):
+            continue
+    return left
+
+
+def _signal_all(procs: list, how: str) -> None:
+    psutil = pytest.importorskip("psutil")
+    for p in procs:
+        try:
+            getattr(p, how)()
+        except psutil.Error:
+            pass
+
+
 def _stop_session(sid: int) -> None:
     """Terminate what is left of session ``sid`` (a Ray head's daemons), then kill it."""
-    psutil = pytest.importorskip("psutil")
     deadline = time.monotonic() + 20
-    while time.monotonic() < deadline:
-        left = [p for p in psutil.process_iter(["pid"]) if _sid(p.pid) == sid]
-        if not left:
-            return
-        for p in left:
-            try:
-                p.terminate()
-            except psutil.Error:
-                pass
+    while (left := _in_session(sid)) and time.monotonic() < deadline:
+        _signal_all(left, "terminate")
         time.sleep(0.5)
-    for p in psutil.process_iter(["pid"]):
-        if _sid(p.pid) == sid:
-            try:
-                p.kill()
-            except psutil.Error:
-                pass
-
-
-def _sid(pid: int) -> int | None:
-    try:
-        return os.getsid(pid)
-    except (ProcessLookupError, PermissionError):
-        return None
+    _signal_all(left, "kill")
 
 
 def _no_leftovers(sid: int) -> None:
     """No process of the interrupted study's session is left (workers, Ray's daemons)."""
-    psutil = pytest.importorskip("psutil")
     deadline = time.monotonic() + 30
-    left = []
-    while time.monotonic() < deadline:
-        left = []
-        for p in psutil.process_iter(["pid"]):
-            try:
-                if os.getsid(p.pid) == sid:
-                    left.append(p)
-            except (ProcessLookupError, PermissionError):
-                continue
-        if not left:
-            return
+    while (left := _in_session(sid)) and time.monotonic() < deadline:
         time.sleep(0.2)
-    names = [p.name() for p in left]
-    for p in left:
-        p.kill()
-    raise AssertionError(f"processes left behind: {names}")
+    if left:
+        names = [p.name() for p in left]
+        _signal_all(left, "kill")
+        raise AssertionError(f"processes left behind: {names}")
 
 
 def test_sweep_of_two_points_writes_table_and_figures(tmp_path):
