@@ -38,6 +38,8 @@ PRESETS: dict[str, dict] = {
 }
 # without --preset: what `ame study` has always run (8 subjects, otherwise the paper's)
 DEFAULTS: dict = PRESETS["paper"] | {"subjects": 8}
+# the options a preset sets: what `ame study` and a sweep file's `study` section give
+OPTION_KEYS: tuple[str, ...] = tuple(PRESETS["paper"])
 
 
 def study_options(preset: str | None, given: dict) -> dict:

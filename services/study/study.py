@@ -592,7 +592,7 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
 def main(argv=None) -> int:
     from services.study.executors import add_executor_args, executor_from_args
     from services.study.pipeline import PipelineSettings
-    from services.study.presets import PRESETS, study_options
+    from services.study.presets import OPTION_KEYS, PRESETS, study_options
 
     p = argparse.ArgumentParser(prog="ame study", description=__doc__.split("\n\n")[0])
     p.add_argument(
@@ -637,18 +637,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     opt = study_options(
         args.preset,
-        {
-            k: getattr(args, k)
-            for k in (
-                "subjects",
-                "reps",
-                "envs",
-                "modes",
-                "camera",
-                "camera_rate_hz",
-                "max_trial_s",
-            )
-        },
+        {k: getattr(args, k) for k in OPTION_KEYS},
     )
     if opt["subjects"] < 2 and len(opt["modes"]) > 1:
         p.error("the ANOVA needs at least 2 subjects")

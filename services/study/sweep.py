@@ -40,17 +40,9 @@ from pathlib import Path
 import json5
 
 from services.study import knobs
+from services.study.presets import OPTION_KEYS, study_options
 
-STUDY_KEYS = (
-    "subjects",
-    "reps",
-    "envs",
-    "modes",
-    "camera",
-    "camera_rate_hz",
-    "max_trial_s",
-    "seed",
-)
+STUDY_KEYS = (*OPTION_KEYS, "seed")
 
 
 @dataclass(frozen=True)
@@ -84,8 +76,6 @@ class SweepPlan:
 
 def load_plan(path: Path, out: str | None = None) -> SweepPlan:
     """Read and check a sweep file; ValueError saying what is wrong."""
-    from services.study.presets import study_options
-
     try:
         doc = json5.loads(Path(path).read_text())
     except (OSError, ValueError) as e:
