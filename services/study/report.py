@@ -1,4 +1,11 @@
-"""Figures for the demo and the study (matplotlib, headless)."""
+"""Figures for the demo and the study (matplotlib, headless), and the study's tables.
+
+The study's part: Table I from ``stats.analyse_metrics`` (mean +- SEM over subjects,
+the ANOVA uncorrected and Greenhouse-Geisser-corrected, post-hoc tests marked where the
+corrected ANOVA is not significant), the paper's Table I beside it with the speed its own
+distance and time rows imply, the two spreads of each system, and the metrics figure with
+the paper's values beside ours.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Polygon, Rectangle  # noqa: E402
+
+from services.study.stats import ALPHA, stars  # noqa: E402
 
 MODE_COLOURS = {"amgpf": "#c0392b", "gpf": "#2c3e50", "lh": "#27ae60", "amgpf-gaze": "#e67e22"}
 
@@ -160,27 +169,295 @@ def plot_saliency_overlays(frames: list[dict], path: Path) -> Path:
     return path
 
 
-def plot_study_bars(
-    summary: dict, metrics: list[tuple[str, str]], modes: list[str], path: Path
-) -> Path:
-    """Mean +- SEM of each metric per mode (one panel a metric)."""
-    fig, axes = plt.subplots(1, len(metrics), figsize=(3.2 * len(metrics), 3.2))
-    for ax, (key, label) in zip(np.atleast_1d(axes), metrics, strict=True):
-        means = [summary[key][m][0] for m in modes]
-        sems = [summary[key][m][1] for m in modes]
-        ax.bar(
-            range(len(modes)),
-            means,
-            yerr=sems,
-            capsize=4,
-            color=[MODE_COLOURS.get(m, "#888") for m in modes],
+# The paper's Table I (N = 21 people, 2 environments x 2 repetitions: 84 trials a system):
+# mean and its "+-" (the paper does not say over what), per metric and system.
+PAPER_TABLE: dict[str, dict[str, tuple[float, float]]] = {
+    "completion_time_s": {"amgpf": (162.3, 4.9), "gpf": (181.8, 5.9), "lh": (167.9, 6.4)},
+    "collisions": {"amgpf": (0.56, 0.12), "gpf": (0.67, 0.18), "lh": (1.81, 0.31)},
+    "distance_m": {"amgpf": (54.11, 0.82), "gpf": (55.82, 1.03), "lh": (53.54, 0.69)},
+    "average_speed_mps": {"amgpf": (0.372, 0.011), "gpf": (0.342, 0.010), "lh": (0.366, 0.012)},
+    "average_force_n": {"amgpf": (5.11, 0.00), "gpf": (6.93, 0.01), "lh": (2.40, 0.00)},
+}
+# NASA-TLX (0-100), the paper's row where the study has its contention proxy: a
+# questionnaire score, so compared by direction only and never drawn on the same axis.
+PAPER_TLX: dict[str, tuple[float, float]] = {
+    "amgpf": (36.78, 1.86),
+    "gpf": (45.49, 1.87),
+    "lh": (34.66, 1.61),
+}
+# The paper's ANOVA F and p and its post-hoc p-values, as printed ("-": not reported).
+PAPER_ANOVA: dict[str, tuple[str, str]] = {
+    "completion_time_s": ("12.5449", "0.0001***"),
+    "collisions": ("9.5770", "0.0004***"),
+    "distance_m": ("2.8758", "0.0681"),
+    "average_speed_mps": ("3.1802", "0.0523"),
+    "contention_n": ("20.0867", "<0.0001***"),
+    "average_force_n": ("464.1455", "<0.0001***"),
+}
+PAPER_POSTHOC: dict[str, tuple[str, str, str]] = {  # AMGPF v. GPF, AMGPF v. LH, GPF v. LH
+    "completion_time_s": ("0.0433*", "0.7635", "0.2084"),
+    "collisions": ("0.9339", "0.0002***", "0.0008***"),
+    "distance_m": ("-", "-", "-"),
+    "average_speed_mps": ("-", "-", "-"),
+    "contention_n": ("0.0018**", "0.6792", "0.0001***"),
+    "average_force_n": ("<0.0001***", "<0.0001***", "<0.0001***"),
+}
+PAPER_SUBJECTS = 21
+PAPER_TRIALS_PER_SYSTEM = 84
+INFO_ONLY = "†"  # beside a post-hoc p whose ANOVA is not significant
+
+
+def paper_distance_over_time() -> dict[str, float]:
+    """The paper's mean distance / mean completion time per system (m/s).
+
+    Its reported average speed (0.372 / 0.342 / 0.366) is higher: a mean of per-trial
+    speeds, or a speed over moving time only; the paper does not say which."""
+    dist, time_s = PAPER_TABLE["distance_m"], PAPER_TABLE["completion_time_s"]
+    return {m: dist[m][0] / time_s[m][0] for m in dist}
+
+
+def paper_sd_readings(key: str = "completion_time_s") -> dict[str, dict[str, float]]:
+    """The SD the paper's "+-" implies per system, read as an SEM over its subjects
+    (SD of subject means = +- * sqrt(21)) or over its trials (+- * sqrt(84))."""
+    return {
+        m: {
+            "sd_subject_means": pm * math.sqrt(PAPER_SUBJECTS),
+            "sd_trials": pm * math.sqrt(PAPER_TRIALS_PER_SYSTEM),
+        }
+        for m, (_mean, pm) in PAPER_TABLE[key].items()
+    }
+
+
+def fmt_value(v: float, key: str) -> str:
+    if not math.isfinite(v):
+        return "-"
+    return f"{v:.{3 if key == 'average_speed_mps' else 2}f}"
+
+
+def fmt_p(p: float) -> str:
+    if not math.isfinite(p):
+        return "-"
+    return ("<0.0001" if p < 1e-4 else f"{p:.4f}") + stars(p)
+
+
+def _cell(pair, key: str) -> str:
+    if not pair:
+        return "-"
+    return f"{fmt_value(pair[0], key)} ± {fmt_value(pair[1], key)}"
+
+
+def _pairs(modes) -> list[str]:
+    return [f"{a.upper()} v. {b.upper()}" for i, a in enumerate(modes) for b in modes[i + 1 :]]
+
+
+def _anova_cells(e: dict) -> list[str]:
+    """F (df), p, GG epsilon and GG p of one metric ('-' where there is no ANOVA)."""
+    an = e.get("anova")
+    if not an:
+        return ["-"] * 4
+    f, eps = an["F"], an.get("epsilon_gg", math.nan)
+    return [
+        f"{f:.3f} ({', '.join(str(d) for d in an['df'])})" if math.isfinite(f) else "-",
+        fmt_p(an["p"]),
+        f"{eps:.3f}" if math.isfinite(eps) else "-",
+        fmt_p(an.get("p_gg", math.nan)),
+    ]
+
+
+def _posthoc_cells(e: dict, pairs: list[str]) -> list[str]:
+    mark = INFO_ONLY if e.get("posthoc_information_only") else ""
+    post = e.get("posthoc", {})
+    return [
+        "-" if not math.isfinite(post.get(p, math.nan)) else fmt_p(post[p]) + mark for p in pairs
+    ]
+
+
+def results_lines(analysis: dict, metrics, modes) -> list[str]:
+    """Table I of the study: cells over subjects, ANOVA with and without correction."""
+    pairs = _pairs(modes)
+    n = analysis.get("n_subjects", "?")
+    lines = [
+        f"Mean ± SEM over subjects: each subject's mean per system, SEM = SD of the "
+        f"{n} subject means / √{n}; the SEM over trials is in analysis.json (`by_mode`). "
+        "ANOVA: one-way repeated measures over the systems on the subject means, F (df); "
+        "p uncorrected and Greenhouse-Geisser-corrected (ε: its sphericity estimate, "
+        "1 = none needed). Post-hoc: paired t-tests on the subject means, Holm-corrected; "
+        f"{INFO_ONLY} ANOVA n.s. (corrected p > {ALPHA:g}): post-hoc for information only. "
+        "`*` p <= 0.05, `**` p <= 0.01, `***` p <= 0.001.",
+        "",
+        "| metric | "
+        + " | ".join(m.upper() for m in modes)
+        + " | ANOVA F (df) | p | ε (GG) | p (GG) | "
+        + " | ".join(pairs)
+        + " |",
+        "|---" * (5 + len(modes) + len(pairs)) + "|",
+    ]
+    reasons = []
+    for key, label, better in metrics:
+        e = analysis["metrics"][key]
+        cells = e.get("by_subject_mean") or e["by_mode"]
+        row = [_cell(cells.get(m), key) for m in modes] + _anova_cells(e)
+        row += _posthoc_cells(e, pairs)
+        lines.append(f"| {label} {'↓' if better == 'down' else '↑'} | " + " | ".join(row) + " |")
+        if e.get("no_anova"):
+            reasons.append(e["no_anova"])
+    lines.append("")
+    if reasons:  # one reason for the whole table, as a rule: the same subjects and systems
+        lines += ["; ".join(r[0].upper() + r[1:] for r in dict.fromkeys(reasons)) + ".", ""]
+    return lines
+
+
+def _paper_cell(key: str, mode: str) -> str:
+    if key == "contention_n":
+        v = PAPER_TLX.get(mode)
+        return f"TLX {v[0]:.2f} ± {v[1]:.2f}" if v else "-"
+    v = PAPER_TABLE.get(key, {}).get(mode)
+    return _cell(v, key) if v else "-"
+
+
+def paper_lines(analysis: dict, metrics, modes) -> list[str]:
+    """The paper's Table I beside ours, and the speed its distance and time rows imply."""
+    pairs = _pairs(modes)
+    paper_pairs = ["AMGPF v. GPF", "AMGPF v. LH", "GPF v. LH"]
+    lines = [
+        "## The paper's Table I (21 people) beside it",
+        "",
+        "| metric | "
+        + " | ".join(m.upper() for m in modes)
+        + " | ANOVA F | p | "
+        + " | ".join(pairs)
+        + " |",
+        "|---" * (3 + len(modes) + len(pairs)) + "|",
+    ]
+    for key, label, _ in metrics:
+        f, p = PAPER_ANOVA.get(key, ("-", "-"))
+        post = dict(zip(paper_pairs, PAPER_POSTHOC.get(key, ("-",) * 3), strict=True))
+        row = [_paper_cell(key, m) for m in modes] + [f, p] + [post.get(q, "-") for q in pairs]
+        lines.append(f"| {label} | " + " | ".join(row) + " |")
+    ours = analysis.get("distance_over_time_mps", {})
+    speed = analysis["metrics"].get("average_speed_mps", {})
+    speed_cells = speed.get("by_subject_mean") or speed.get("by_mode") or {}
+    paper_ratio = paper_distance_over_time()
+
+    def row(label, values):
+        return f"| {label} | " + " | ".join(
+            fmt_value(values.get(m, math.nan), "average_speed_mps") for m in modes
         )
+
+    lines += [
+        "",
+        "The paper's ± is not said to be over subjects or over trials. Its average speed is "
+        "not its mean distance over its mean time; both are below, beside ours (m/s):",
+        "",
+        "| average speed (m/s) | " + " | ".join(m.upper() for m in modes) + " |",
+        "|---" * (1 + len(modes)) + "|",
+        row("paper, reported", {m: v[0] for m, v in PAPER_TABLE["average_speed_mps"].items()})
+        + " |",
+        row("paper, mean distance / mean time", paper_ratio) + " |",
+        row("here, mean of each trial's distance / time", {m: v[0] for m, v in speed_cells.items()})
+        + " |",
+        row("here, mean distance / mean time", ours) + " |",
+        "",
+        "The paper's TLX row is a questionnaire score (0-100); the contention row "
+        "is its proxy here (see `docs/study.md`), so compare directions, not numbers.",
+        "",
+    ]
+    return lines
+
+
+def spread_lines(
+    analysis: dict, modes, key: str = "completion_time_s", label: str = "completion time"
+) -> list[str]:
+    """Both spreads of one metric per system, beside the two the paper's ± can mean."""
+    e = analysis["metrics"].get(key, {})
+    if "sd_subject_means" not in e:
+        return []
+    paper = paper_sd_readings(key) if key in PAPER_TABLE else {}
+
+    def row(name, values):
+        return (
+            f"| {name} | "
+            + " | ".join(fmt_value(values.get(m, math.nan), key) for m in modes)
+            + " |"
+        )
+
+    return [
+        f"## Spread of {label}",
+        "",
+        "Between subjects (SD of each subject's mean) and over trials (SD of all trials), "
+        f"beside the SD the paper's ± implies if it is an SEM over its {PAPER_SUBJECTS} "
+        f"subjects (± × √{PAPER_SUBJECTS}) or over its {PAPER_TRIALS_PER_SYSTEM} trials a "
+        f"system (± × √{PAPER_TRIALS_PER_SYSTEM}).",
+        "",
+        "| SD | " + " | ".join(m.upper() for m in modes) + " |",
+        "|---" * (1 + len(modes)) + "|",
+        row("here, of subject means", e["sd_subject_means"]),
+        row("here, over trials", e["sd_trials"]),
+        row(
+            f"paper, ± as SEM over {PAPER_SUBJECTS} subjects",
+            {m: v["sd_subject_means"] for m, v in paper.items()},
+        ),
+        row(
+            f"paper, ± as SEM over {PAPER_TRIALS_PER_SYSTEM} trials",
+            {m: v["sd_trials"] for m, v in paper.items()},
+        ),
+        "",
+    ]
+
+
+def plot_study_bars(
+    summary: dict,
+    metrics: list[tuple[str, str]],
+    modes: list[str],
+    path: Path,
+    paper: dict | None = None,
+    error_label: str = "SEM",
+) -> Path:
+    """Mean +- SEM of each metric per mode (one panel a metric); with ``paper`` (as
+    PAPER_TABLE), the paper's mean +- its "+-" hatched beside ours where it has the
+    metric in the same unit."""
+    paper = paper or {}
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.2 * len(metrics), 3.4))
+    x = np.arange(len(modes))
+    for ax, (key, label) in zip(np.atleast_1d(axes), metrics, strict=True):
+        colours = [MODE_COLOURS.get(m, "#888") for m in modes]
+        theirs = paper.get(key, {})
+        width = 0.4 if theirs else 0.8
+        shift = width / 2 if theirs else 0.0
+        ours = [summary[key][m] for m in modes]
+        ax.bar(
+            x - shift,
+            [v[0] for v in ours],
+            width,
+            yerr=[v[1] for v in ours],
+            capsize=3,
+            color=colours,
+            label="here",
+        )
+        if theirs:
+            ax.bar(
+                x + shift,
+                [theirs.get(m, (math.nan, 0.0))[0] for m in modes],
+                width,
+                yerr=[theirs.get(m, (math.nan, 0.0))[1] for m in modes],
+                capsize=3,
+                color="white",
+                edgecolor=colours,
+                hatch="///",
+                label="paper (21 people, its ±)",
+            )
+        elif paper:
+            label += "\n(paper: TLX, not drawn)" if key == "contention_n" else "\n(not in paper)"
         ax.set_xticks(
-            range(len(modes)),
+            x,
             [m.upper().replace("-", "-\n") for m in modes],
             fontsize=8 if len(modes) > 3 else None,
         )
         ax.set_title(label, fontsize=9)
+    if paper:
+        first = np.atleast_1d(axes)[0]
+        first.legend(fontsize=7, loc="lower left")
+    fig.suptitle(f"mean ± {error_label}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
