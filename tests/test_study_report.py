@@ -136,6 +136,9 @@ def test_one_subject_reports_without_anova():
     a = _analysis(_rows(1))
     text = "\n".join(report.results_lines(a, METRICS, MODES))
     assert "No ANOVA possible with 1 subject." in text
+    assert "Mean ± SEM over trials (1 subject: no SEM over subjects)" in text
+    e = a["metrics"]["completion_time_s"]
+    assert f"{e['by_mode']['lh'][0]:.2f} ± {e['by_mode']['lh'][1]:.2f}" in text
     time_row = next(ln for ln in text.splitlines() if ln.startswith("| Completion time"))
     assert time_row.endswith("| - | - | - | - | - | - | - |")
     assert report.spread_lines(a, MODES)  # the SD over trials still exists

@@ -275,11 +275,16 @@ def _posthoc_cells(e: dict, pairs: list[str]) -> list[str]:
 def results_lines(analysis: dict, metrics, modes) -> list[str]:
     """Table I of the study: cells over subjects, ANOVA with and without correction."""
     pairs = _pairs(modes)
-    n = analysis.get("n_subjects", "?")
-    lines = [
+    n = int(analysis.get("n_subjects", 0))
+    over_subjects = n >= 2  # one subject has no spread between subjects
+    spread = (
         f"Mean ± SEM over subjects: each subject's mean per system, SEM = SD of the "
         f"{n} subject means / √{n}; the SEM over trials is in analysis.json (`by_mode`). "
-        "ANOVA: one-way repeated measures over the systems on the subject means, F (df); "
+        if over_subjects
+        else f"Mean ± SEM over trials ({n} subject: no SEM over subjects). "
+    )
+    lines = [
+        spread + "ANOVA: one-way repeated measures over the systems on the subject means, F (df); "
         "p uncorrected and Greenhouse-Geisser-corrected (ε: its sphericity estimate, "
         "1 = none needed). Post-hoc: paired t-tests on the subject means, Holm-corrected; "
         f"{INFO_ONLY} ANOVA n.s. (corrected p > {ALPHA:g}): post-hoc for information only. "
@@ -295,7 +300,7 @@ def results_lines(analysis: dict, metrics, modes) -> list[str]:
     reasons = []
     for key, label, better in metrics:
         e = analysis["metrics"][key]
-        cells = e.get("by_subject_mean") or e["by_mode"]
+        cells = e["by_subject_mean"] if over_subjects and "by_subject_mean" in e else e["by_mode"]
         row = [_cell(cells.get(m), key) for m in modes] + _anova_cells(e)
         row += _posthoc_cells(e, pairs)
         lines.append(f"| {label} {'↓' if better == 'down' else '↑'} | " + " | ".join(row) + " |")
