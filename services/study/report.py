@@ -339,35 +339,42 @@ def paper_lines(analysis: dict, metrics, modes) -> list[str]:
         post = dict(zip(paper_pairs, PAPER_POSTHOC.get(key, ("-",) * 3), strict=True))
         row = [_paper_cell(key, m) for m in modes] + [f, p] + [post.get(q, "-") for q in pairs]
         lines.append(f"| {label} | " + " | ".join(row) + " |")
-    ours = analysis.get("distance_over_time_mps", {})
+    return (
+        lines
+        + speed_lines(analysis, modes)
+        + [
+            "The paper's TLX row is a questionnaire score (0-100); the contention row "
+            "is its proxy here (see `docs/study.md`), so compare directions, not numbers.",
+            "",
+        ]
+    )
+
+
+def speed_lines(analysis: dict, modes) -> list[str]:
+    """The paper's reported speed and its mean distance / mean time, beside both of ours."""
     speed = analysis["metrics"].get("average_speed_mps", {})
-    speed_cells = speed.get("by_subject_mean") or speed.get("by_mode") or {}
-    paper_ratio = paper_distance_over_time()
+    cells = speed.get("by_subject_mean") or speed.get("by_mode") or {}
 
-    def row(label, values):
-        return f"| {label} | " + " | ".join(
-            fmt_value(values.get(m, math.nan), "average_speed_mps") for m in modes
-        )
+    def speed_row(label: str, values: dict) -> str:
+        vals = [fmt_value(values.get(m, math.nan), "average_speed_mps") for m in modes]
+        return f"| {label} | " + " | ".join(vals) + " |"
 
-    lines += [
+    reported = {m: v[0] for m, v in PAPER_TABLE["average_speed_mps"].items()}
+    return [
         "",
         "The paper's ± is not said to be over subjects or over trials. Its average speed is "
         "not its mean distance over its mean time; both are below, beside ours (m/s):",
         "",
         "| average speed (m/s) | " + " | ".join(m.upper() for m in modes) + " |",
         "|---" * (1 + len(modes)) + "|",
-        row("paper, reported", {m: v[0] for m, v in PAPER_TABLE["average_speed_mps"].items()})
-        + " |",
-        row("paper, mean distance / mean time", paper_ratio) + " |",
-        row("here, mean of each trial's distance / time", {m: v[0] for m, v in speed_cells.items()})
-        + " |",
-        row("here, mean distance / mean time", ours) + " |",
-        "",
-        "The paper's TLX row is a questionnaire score (0-100); the contention row "
-        "is its proxy here (see `docs/study.md`), so compare directions, not numbers.",
+        speed_row("paper, reported", reported),
+        speed_row("paper, mean distance / mean time", paper_distance_over_time()),
+        speed_row(
+            "here, mean of each trial's distance / time", {m: v[0] for m, v in cells.items()}
+        ),
+        speed_row("here, mean distance / mean time", analysis.get("distance_over_time_mps", {})),
         "",
     ]
-    return lines
 
 
 def spread_lines(
