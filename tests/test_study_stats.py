@@ -234,3 +234,23 @@ def test_distance_over_time_is_a_ratio_of_means():
     # mean distance 60 over mean time 200 = 0.3; the mean of the ratios would be 0.333
     assert distance_over_time(rows, ["a", "b"])["a"] == pytest.approx(0.3)
     assert math.isnan(distance_over_time(rows, ["a", "b"])["b"])
+
+
+def test_rm_anova_matches_an_ols_fit():
+    """F from two least-squares fits (subject + condition dummies v. subject only)."""
+    rng = np.random.default_rng(8)
+    n, k = 7, 3
+    y = rng.normal(size=(n, k)) + rng.normal(size=(n, 1)) * 3 + [0.0, 0.4, 1.1]
+    subj = np.repeat(np.eye(n), k, axis=0)
+    cond = np.tile(np.eye(k)[:, 1:], (n, 1))
+    obs = y.reshape(-1)
+
+    def rss(x):
+        beta, *_ = np.linalg.lstsq(x, obs, rcond=None)
+        return float(((obs - x @ beta) ** 2).sum())
+
+    full, reduced = rss(np.hstack([subj, cond])), rss(subj)
+    df_e = (n - 1) * (k - 1)
+    f = ((reduced - full) / (k - 1)) / (full / df_e)
+    r = rm_anova(y)
+    assert r.f == pytest.approx(f, rel=1e-10) and r.df_error == df_e
