@@ -179,6 +179,13 @@ def test_cmd_vel_becomes_a_twist_then_one_zero_after_the_stale_threshold(bridge,
     assert seqs == [1, 2, 3]
     _, stamp_ns, gid = ros.unpack_attachment(twists.atts[0])
     assert len(gid) == 16 and abs(stamp_ns / 1e9 - time.time()) < 60
+    # the GID rmw_zenoh would give this publisher: XXH3-128 of its token, low64 then high64
+    xxhash = pytest.importorskip("xxhash")
+    (token,) = [t for t in status(z)["ros2"]["tokens"] if "/MP/" in t and "%cmd_vel/" in t]
+    h = xxhash.xxh3_128(token.encode())
+    assert gid == (h.intdigest() & (1 << 64) - 1).to_bytes(8, "little") + (
+        h.intdigest() >> 64
+    ).to_bytes(8, "little")
     wait_for(lambda: len(twists) == 4, 5.0, what="the zero Twist after 0.2 s")
     z4 = twists.msgs[3]
     assert (z4.linear.x, z4.angular.z) == (0.0, 0.0)

@@ -95,6 +95,24 @@ def test_gids_differ_per_entity_and_are_16_bytes():
     assert len(a) == len(b) == 16 and a != b
 
 
+# XXH3-128 (seed 0) test vectors published with xxHash (Cyan4973/xxHash, the sanity checks
+# of xxhsum): (input, low64, high64). Typed in from there, not computed by the xxhash package.
+XXH3_128_VECTORS = [
+    ("", 0x6001C324468D497F, 0x99AA06D3014798D8),
+    ("abc", 0x78AF5F94892F3950, 0x06B05AB6733A6185),
+]
+
+
+@pytest.mark.parametrize(("token", "low64", "high64"), XXH3_128_VECTORS)
+def test_gid_is_rmw_zenohs_xxh3_128_of_the_token(token, low64, high64):
+    # rmw_zenoh (liveliness_utils.cpp, Entity::Entity) hashes the whole liveliness key
+    # expression with XXH3-128 and copies low64 then high64 into the 16 GID bytes, each in
+    # the host's (little-endian) byte order
+    pytest.importorskip("xxhash", reason="xxhash (extra ame[ros2])")
+    expected = low64.to_bytes(8, "little") + high64.to_bytes(8, "little")
+    assert wire.gid_for(token) == expected
+
+
 def test_bad_names_are_refused():
     for name in ("odom", "/", "/a//b", "/a/"):
         with pytest.raises(WireError):

@@ -16,7 +16,7 @@ rmw_zenoh liveliness token of a publisher (MP) or subscription (MS)
     an unset enclave or namespace is ``%``.
 rmw_zenoh attachment of every published sample (33 bytes)
     int64 LE sequence number, int64 LE source timestamp (ns since the Unix epoch), one byte
-    GID length (16), the 16 GID bytes.
+    GID length (16), the 16 GID bytes (XXH3-128 of the entity's liveliness token).
 zenoh-bridge-ros2dds ("plain") key
     the bridge's namespace (without its leading ``/``, if not ``/``) then the topic name
     without its leading ``/``; the payload is the same CDR.
@@ -24,7 +24,6 @@ zenoh-bridge-ros2dds ("plain") key
 
 from __future__ import annotations
 
-import hashlib
 import struct
 from dataclasses import dataclass
 
@@ -218,12 +217,17 @@ def _mangled_or_empty(name: str) -> str:
 
 
 def gid_for(token: str) -> bytes:
-    """A 16-byte publisher GID derived from its liveliness token (unique per entity).
+    """The 16-byte GID rmw_zenoh gives the entity of this liveliness token.
 
-    rmw_zenoh derives its GIDs from the token with XXH3-128; any unique value serves the
-    attachment, so this uses the first 16 bytes of SHA-256.
+    rmw_zenoh (``liveliness_utils.cpp``, ``Entity::Entity``) hashes the whole token with
+    XXH3-128 (seed 0) and copies the hash's low 64 bits, then its high 64 bits, each in
+    little-endian order: the 128-bit value as 16 little-endian bytes. So ``ros2 topic info
+    -v`` and a subscriber's ``message_info.publisher_gid`` show the GID the attachment
+    carries.
     """
-    return hashlib.sha256(token.encode()).digest()[:GID_SIZE]
+    import xxhash  # extra ame[ros2]; imported here so the key formats need no extension
+
+    return xxhash.xxh3_128_intdigest(token.encode()).to_bytes(GID_SIZE, "little")
 
 
 @dataclass(frozen=True)
