@@ -260,6 +260,57 @@ def test_maps_become_occupancy_grids(bridge, zsession):
     assert attn.msgs[0].data == [0, 25, 50, 100]
 
 
+def test_a_ros_stamp_comes_back_to_ros_exactly_on_the_maps_derived_from_its_frame(bridge, zsession):
+    # camera stamps with nanoseconds that no float64 near 1.7e9 s holds; the maps AME
+    # derives from a frame carry the frame's (float) stamp, as the mapper and memory do
+    z = Putter(zsession())
+    frames = Listener(z, KEYS.camera_rgbd, RgbdFrame.decode)
+    occ = Listener(z, ros.rmw_key("/ame/occupancy", "OccupancyGrid"), ros.OccupancyGrid.deserialize)
+    attn = Listener(
+        z, ros.rmw_key("/ame/attentiveness", "OccupancyGrid"), ros.OccupancyGrid.deserialize
+    )
+    wait_for(
+        lambda: all(p.pub.matching_status.matching for p in bridge.node.ros_grids.values()),
+        10.0,
+        what="a match",
+    )
+    h, w = 2, 2
+    z.put(
+        ros.rmw_key("/camera/camera/color/camera_info", "CameraInfo"), camera_info(h, w).serialize()
+    )
+    wait_for(
+        lambda: bridge.node._info is not None,
+        10.0,
+        what="camera info",  # noqa: SLF001
+    )
+    stamps = [(1_700_000_001, 123_456_789), (1_700_000_002, 750_000_001)]
+    for sec, ns in stamps:
+        for topic, enc, px in (
+            ("color/image_raw", "rgb8", np.zeros((h, w, 3), np.uint8)),
+            ("aligned_depth_to_color/image_raw", "16UC1", np.full((h, w), 900, "<u2")),
+        ):
+            msg = image(0.0, h, w, enc, px)
+            msg.header.stamp = ros.Time(sec, ns)
+            z.put(ros.rmw_key(f"/camera/camera/{topic}", "Image"), msg.serialize())
+        n = len(frames) + 1
+        wait_for(lambda n=n: len(frames) == n, 10.0, what="camera/rgbd")
+        stamp = frames.msgs[-1].stamp
+        data = np.zeros((1, 1), np.int8)
+        z.put(
+            KEYS.map_occupancy,
+            OccupancyGrid(stamp=stamp, seq=n, resolution_m=0.02, origin=(0, 0), data=data).encode(),
+        )
+        z.put(
+            KEYS.map_attentiveness,
+            AttentivenessMap(
+                stamp=stamp, seq=n, resolution_m=0.02, origin=(0, 0), data=np.zeros((1, 1), "f4")
+            ).encode(),
+        )
+        wait_for(lambda n=n: len(occ) == n and len(attn) == n, 10.0, what="both grids")
+        for got in (occ.msgs[-1], attn.msgs[-1]):
+            assert (got.header.stamp.sec, got.header.stamp.nanosec) == (sec, ns)
+
+
 def test_haptic_force_becomes_a_wrench(bridge, zsession):
     z = Putter(zsession())
     wr = Listener(

@@ -11,11 +11,13 @@ from services.ros2.core import (
     CommandGate,
     InputError,
     RgbdPairer,
+    RosStamps,
     Throttle,
     attentiveness_to_ros,
     color_to_rgb,
     depth_to_metres,
     intrinsics,
+    join_stamp,
     occupancy_to_ros,
     odometry_to_ame,
     split_stamp,
@@ -135,3 +137,56 @@ def test_throttle_and_stamps():
     assert [t.ready(x) for x in (0.0, 0.05, 0.1, 0.15)] == [True, False, True, False]
     assert split_stamp(1.5) == (1, 500_000_000)
     assert split_stamp(1700000000.000000001)[0] == 1700000000
+
+
+def test_split_stamp_keeps_the_floats_own_nanoseconds():
+    # 1700000001.75 is exact in float64; multiplying it by 1e9 first gave 750000128
+    assert split_stamp(1700000001.75) == (1700000001, 750_000_000)
+    assert split_stamp(-0.25) == (-1, 750_000_000)
+    assert split_stamp(2.9999999999) == (3, 0)  # rounds up into the next second
+    assert join_stamp(1700000001, 750_000_000) == 1700000001.75
+
+
+def _round_trip_share(stamps, through) -> float:
+    """The share of ``(sec, nanosec)`` that come back equal through ``through``."""
+    from common.schema import Odometry
+
+    ok = 0
+    for sec, ns in stamps:
+        f = through.add(sec, ns) if through else join_stamp(sec, ns)
+        # as AME carries it: a msgpack float64 in a message
+        f = Odometry.decode(
+            Odometry(
+                stamp=f,
+                seq=1,
+                position=(0, 0, 0),
+                orientation=(1, 0, 0, 0),
+                linear_velocity=(0, 0, 0),
+                angular_velocity=(0, 0, 0),
+            ).encode()
+        ).stamp
+        ok += (through.to_ros(f) if through else split_stamp(f)) == (sec, ns)
+    return ok / len(stamps)
+
+
+@pytest.mark.parametrize("step_ns", [1000, 1])  # microsecond-aligned, any nanosecond
+def test_ros_stamps_come_back_exactly_through_ame(step_ns):
+    rng = np.random.default_rng(7)
+    secs = rng.integers(1_600_000_000, 1_800_000_000, 2000)
+    nss = rng.integers(0, 1_000_000_000 // step_ns, 2000) * step_ns
+    stamps = [(int(a), int(b)) for a, b in zip(secs, nss, strict=True)]
+    book = RosStamps()
+    assert _round_trip_share(stamps, book) == 1.0
+    assert book.hits == len(stamps) and book.misses == 0
+    # through the float alone a stamp near 1.7e9 s is only good to 238 ns
+    assert _round_trip_share(stamps, None) < 0.05
+
+
+def test_ros_stamps_keep_the_newest_and_fall_back_to_the_nearest_nanosecond():
+    book = RosStamps(keep=2)
+    f1, f2, f3 = book.add(10, 1), book.add(20, 2), book.add(30, 3)
+    assert book.to_ros(f3) == (30, 3) and book.to_ros(f2) == (20, 2)
+    assert book.to_ros(f1) == split_stamp(f1) and book.misses == 1  # aged out
+    assert book.to_ros(1700000001.75) == (1700000001, 750_000_000)  # AME's own stamp
+    with pytest.raises(InputError):
+        book.add(1, 1_000_000_000)

@@ -14,6 +14,7 @@ that cannot be carried over (non-finite, empty, inconsistent sizes); the node co
 from __future__ import annotations
 
 import math
+import threading
 from collections import deque
 from dataclasses import dataclass
 
@@ -312,13 +313,68 @@ class Throttle:
         return True
 
 
+NS_PER_S = 1_000_000_000
+
+
 def split_stamp(stamp_s: float) -> tuple[int, int]:
-    """Seconds -> builtin_interfaces/Time (sec, nanosec)."""
+    """Seconds -> builtin_interfaces/Time (sec, nanosec): the nanosecond nearest the float.
+
+    The whole seconds are taken off first (exact in float64), so the float's own value is
+    kept to the nanosecond: 1700000001.75 -> (1700000001, 750000000). A float64 near 1.7e9 s
+    is only good to 238 ns, though, so a ROS stamp that went through a float comes back
+    exactly only through :class:`RosStamps`.
+    """
     if not math.isfinite(stamp_s):
         raise InputError(f"stamp {stamp_s} is not finite")
-    ns = int(round(stamp_s * 1e9))
-    return ns // 1_000_000_000, ns % 1_000_000_000
+    sec = math.floor(stamp_s)
+    ns = round((stamp_s - sec) * NS_PER_S)
+    if ns >= NS_PER_S:
+        sec, ns = sec + 1, ns - NS_PER_S
+    return int(sec), int(ns)
 
 
 def join_stamp(sec: int, nanosec: int) -> float:
-    return float(sec) + float(nanosec) * 1e-9
+    """builtin_interfaces/Time -> the float64 nearest it (integer division rounds once)."""
+    return (int(sec) * NS_PER_S + int(nanosec)) / NS_PER_S
+
+
+class RosStamps:
+    """The exact ROS stamps behind the float seconds AME carries.
+
+    AME's ``stamp`` is a float64, good to 238 ns near today's Unix time, so a ROS stamp
+    that enters AME (``add``) and comes back in a message AME derives from it (a map
+    stamped with its frame's stamp) cannot be rebuilt from the float alone. ``add`` keeps
+    ``float -> (sec, nanosec)`` for the ``keep`` newest stamps; ``to_ros(stamp_s)`` gives
+    the stamp back exactly when ``stamp_s`` is one of them, else :func:`split_stamp`'s
+    nearest nanosecond (a stamp AME made itself). Two ROS stamps that round to one float
+    (less than ~240 ns apart) share an entry: the newer wins. Thread-safe.
+    """
+
+    def __init__(self, keep: int = 16384):
+        self.keep = int(keep)
+        self._exact: dict[float, tuple[int, int]] = {}
+        self._lock = threading.Lock()
+        self.hits = 0  # to_ros answered exactly
+        self.misses = 0  # to_ros fell back to the nearest nanosecond
+
+    def add(self, sec: int, nanosec: int) -> float:
+        """Note one ROS stamp; returns the float seconds AME carries for it."""
+        sec, nanosec = int(sec), int(nanosec)
+        if not 0 <= nanosec < NS_PER_S:
+            raise InputError(f"stamp nanosec {nanosec} outside 0..999999999")
+        stamp_s = join_stamp(sec, nanosec)
+        with self._lock:
+            self._exact.pop(stamp_s, None)  # re-inserted as the newest
+            self._exact[stamp_s] = (sec, nanosec)
+            while len(self._exact) > self.keep:
+                del self._exact[next(iter(self._exact))]
+        return stamp_s
+
+    def to_ros(self, stamp_s: float) -> tuple[int, int]:
+        with self._lock:
+            exact = self._exact.get(stamp_s)
+            if exact is not None:
+                self.hits += 1
+                return exact
+            self.misses += 1
+        return split_stamp(stamp_s)

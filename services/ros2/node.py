@@ -60,6 +60,7 @@ from services.ros2.core import (
     CommandGate,
     InputError,
     RgbdPairer,
+    RosStamps,
     Throttle,
     attentiveness_to_ros,
     color_to_rgb,
@@ -103,6 +104,7 @@ class Ros2Bridge(Service):
         period = 1.0 / cfg.max_frame_rate_hz if cfg.max_frame_rate_hz > 0 else 0.0
         self.pairer = RgbdPairer(cfg.pair_tolerance_s, period)
         self.force_throttle = Throttle(1.0 / cfg.force_rate_hz)
+        self.stamps = RosStamps()  # the exact ROS stamps behind AME's float stamps
         self.lock = threading.Lock()  # pairer, camera info, gate, maps
         self._info = None  # ((fx, fy, cx, cy), width, height)
         self._maps: dict[str, object] = {}  # newest AME grid per ROS topic
@@ -178,6 +180,7 @@ class Ros2Bridge(Service):
                     "rate_skipped": self.pairer.rate_skipped,
                 },
                 "cmd_zeros_sent": self.gate.zeros_sent,
+                "stamps": {"exact": self.stamps.hits, "nearest_ns": self.stamps.misses},
                 "force_throttled": self.force_throttle.skipped,
             }
         }
@@ -305,7 +308,7 @@ class Ros2Bridge(Service):
         st = odometry_to_ame(
             (p.x, p.y, p.z), (q.x, q.y, q.z, q.w), (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z)
         )
-        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        stamp = self._stamp_in(msg.header.stamp)
         self._robot_xy = st.position[:2]
         self.pub_odom.publish(
             stamp=stamp,
@@ -340,8 +343,12 @@ class Ros2Bridge(Service):
         )
         self._add_image("depth", msg, depth)
 
+    def _stamp_in(self, stamp) -> float:
+        """A ROS header stamp as AME's float seconds, kept exactly for the way back."""
+        return self.stamps.add(stamp.sec, stamp.nanosec)
+
     def _add_image(self, side: str, msg, pixels: np.ndarray) -> None:
-        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        stamp = self._stamp_in(msg.header.stamp)
         with self.lock:
             pair = self.pairer.add(side, stamp, pixels)
             info = self._info
@@ -417,13 +424,13 @@ class Ros2Bridge(Service):
                 attentiveness_to_ros if isinstance(msg, AttentivenessMap) else occupancy_to_ros
             )
             grid = convert(msg.data, msg.resolution_m, msg.origin)
-            sec, ns = split_stamp(msg.stamp)
+            sec, ns = self.stamps.to_ros(msg.stamp)  # a frame's stamp: the camera's own
             self._ros_put(rp, self.codec.occupancy_grid(grid, sec, ns, cfg.ame_world_frame()))
 
     def on_force(self, msg: HapticForce, _sample) -> None:
         if not self.force_throttle.ready(time.monotonic()):
             return
-        sec, ns = split_stamp(msg.stamp)
+        sec, ns = self.stamps.to_ros(msg.stamp)
         self._ros_put(
             self.ros_force,
             self.codec.wrench_stamped(msg.force[0], msg.force[1], sec, ns, self.cfg.base_frame_id),
@@ -475,7 +482,7 @@ class Ros2Bridge(Service):
             cfg.max_map_cells,
             window,
         )
-        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        stamp = self._stamp_in(msg.header.stamp)
         grid = self.pub_ext_occ.make(
             stamp=stamp, resolution_m=g.resolution_m, origin=g.origin_xy, data=g.data
         )
@@ -507,7 +514,7 @@ class Ros2Bridge(Service):
 
     def _publish_tf_pose(self, msg) -> None:
         cfg = self.cfg
-        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        stamp = self._stamp_in(msg.header.stamp)
         with self.lock:
             pose, why = self.tf.lookup(cfg.map_frame_id, cfg.base_frame_id)
         if pose is not None and pose.stamp_s and stamp - pose.stamp_s > cfg.tf_max_age_s:
