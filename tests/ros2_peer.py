@@ -214,6 +214,41 @@ def attachment(seq: int, stamp_ns: int, gid: bytes = bytes(range(16))) -> bytes:
     )
 
 
+def _raw(session):
+    """The zenoh.Session under common.testing.Putter (zenoh-ext wants the session itself)."""
+    return getattr(session, "_s", session)
+
+
+def latched_publisher(session, key: str, depth: int = 1):
+    """A transient-local, reliable publisher as rmw_zenoh declares one (zenoh-ext
+    AdvancedPublisher: a cache of ``depth`` samples, publisher detection, sporadic heartbeat
+    every 500 ms): Nav2's map_server, RTAB-Map's latched /map, a static tf broadcaster."""
+    import zenoh.ext
+
+    return zenoh.ext.declare_advanced_publisher(
+        _raw(session),
+        key,
+        cache=zenoh.ext.CacheConfig(depth),
+        publisher_detection=True,
+        sample_miss_detection=zenoh.ext.MissDetectionConfig(sporadic_heartbeat=0.5),
+    )
+
+
+def latched_subscriber(session, key: str, callback, depth: int = 1):
+    """A transient-local, reliable subscription as rmw_zenoh declares one (RViz's map
+    display): history of each publisher's last ``depth`` samples, late publishers too."""
+    import zenoh.ext
+
+    return zenoh.ext.declare_advanced_subscriber(
+        _raw(session),
+        key,
+        callback,
+        history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=depth),
+        recovery=zenoh.ext.RecoveryConfig(heartbeat=True),
+        subscriber_detection=True,
+    )
+
+
 def unpack_attachment(raw: bytes) -> tuple[int, int, bytes]:
     seq, ts, n = struct.unpack("<qqB", raw[:17])
     return seq, ts, raw[17 : 17 + n]

@@ -32,7 +32,10 @@ YAW90 = ros.Quaternion(0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
 
 
 class Listener:
-    def __init__(self, session, key, decode):
+    """Every sample on ``key``, decoded; ``latched``: as a transient-local ROS subscription
+    (the last sample a publisher cached before this listener joined comes too)."""
+
+    def __init__(self, session, key, decode, latched=False):
         self.msgs, self.atts = [], []
         self._lock = threading.Lock()
 
@@ -42,7 +45,10 @@ class Listener:
                 att = sample.attachment
                 self.atts.append(None if att is None else att.to_bytes())
 
-        self.sub = session.declare_subscriber(key, on)
+        if latched:
+            self.sub = ros.latched_subscriber(session, key, on)
+        else:
+            self.sub = session.declare_subscriber(key, on)
 
     def __len__(self):
         with self._lock:
@@ -226,17 +232,17 @@ def test_humble_distro_publishes_with_humbles_placeholder_hash(bridge, zsession)
     wait_for(lambda: len(got), 10.0, what="odom of domain 7")
 
 
+def _grids(session, topic):
+    # transient local, as the bridge publishes its grids: no need to wait for a match
+    return Listener(
+        session, ros.rmw_key(topic, "OccupancyGrid"), ros.OccupancyGrid.deserialize, latched=True
+    )
+
+
 def test_maps_become_occupancy_grids(bridge, zsession):
     z = Putter(zsession())
-    occ = Listener(z, ros.rmw_key("/ame/occupancy", "OccupancyGrid"), ros.OccupancyGrid.deserialize)
-    attn = Listener(
-        z, ros.rmw_key("/ame/attentiveness", "OccupancyGrid"), ros.OccupancyGrid.deserialize
-    )
-    wait_for(
-        lambda: all(p.pub.matching_status.matching for p in bridge.node.ros_grids.values()),
-        10.0,
-        what="a match",
-    )
+    occ = _grids(z, "/ame/occupancy")
+    attn = _grids(z, "/ame/attentiveness")
     grid = np.array([[-1, 0, 100], [0, 100, -1]], np.int8)  # 2 rows (y) x 3 cols (x)
     z.put(
         KEYS.map_occupancy,
@@ -265,24 +271,14 @@ def test_a_ros_stamp_comes_back_to_ros_exactly_on_the_maps_derived_from_its_fram
     # derives from a frame carry the frame's (float) stamp, as the mapper and memory do
     z = Putter(zsession())
     frames = Listener(z, KEYS.camera_rgbd, RgbdFrame.decode)
-    occ = Listener(z, ros.rmw_key("/ame/occupancy", "OccupancyGrid"), ros.OccupancyGrid.deserialize)
-    attn = Listener(
-        z, ros.rmw_key("/ame/attentiveness", "OccupancyGrid"), ros.OccupancyGrid.deserialize
-    )
-    wait_for(
-        lambda: all(p.pub.matching_status.matching for p in bridge.node.ros_grids.values()),
-        10.0,
-        what="a match",
-    )
+    occ = _grids(z, "/ame/occupancy")
+    attn = _grids(z, "/ame/attentiveness")
     h, w = 2, 2
     z.put(
         ros.rmw_key("/camera/camera/color/camera_info", "CameraInfo"), camera_info(h, w).serialize()
     )
-    wait_for(
-        lambda: bridge.node._info is not None,
-        10.0,
-        what="camera info",  # noqa: SLF001
-    )
+    wait_for(lambda: bridge.node._info is not None, 10.0, what="camera info")
+    wait_for(lambda: bridge.node.pub_rgbd.pub.matching_status.matching, 10.0, what="a match")
     stamps = [(1_700_000_001, 123_456_789), (1_700_000_002, 750_000_001)]
     for sec, ns in stamps:
         for topic, enc, px in (
@@ -309,6 +305,26 @@ def test_a_ros_stamp_comes_back_to_ros_exactly_on_the_maps_derived_from_its_fram
         wait_for(lambda n=n: len(occ) == n and len(attn) == n, 10.0, what="both grids")
         for got in (occ.msgs[-1], attn.msgs[-1]):
             assert (got.header.stamp.sec, got.header.stamp.nanosec) == (sec, ns)
+
+
+def test_a_ros_subscription_that_joins_later_gets_the_last_grid(bridge, zsession):
+    # AME's maps go out transient local, as rmw_zenoh does it: RViz's map display or a
+    # planner started after the bridge sent its last grid still gets that grid
+    z = Putter(zsession())
+    early = _grids(z, "/ame/occupancy")
+    data = np.array([[0, 100]], np.int8)
+    z.put(
+        KEYS.map_occupancy,
+        OccupancyGrid(stamp=7.0, seq=1, resolution_m=0.05, origin=(0, 0), data=data).encode(),
+    )
+    wait_for(lambda: len(early), 10.0, what="the grid")
+    late = _grids(zsession(), "/ame/occupancy")  # a new session, after the grid went out
+    wait_for(lambda: len(late), 10.0, what="the cached grid for the late subscription")
+    assert late.msgs[0].data == [0, 100] and late.msgs[0].header.stamp.sec == 7
+    seq, _, gid = ros.unpack_attachment(late.atts[0])
+    assert seq == 1 and gid == ros.unpack_attachment(early.atts[0])[2]
+    toks = [t for t in status(z)["ros2"]["tokens"] if "/MP/" in t and "OccupancyGrid_" in t]
+    assert len(toks) == 2 and all(t.endswith("/:1:,1:,:,:,,") for t in toks)  # durability 1
 
 
 def test_haptic_force_becomes_a_wrench(bridge, zsession):

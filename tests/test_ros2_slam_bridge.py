@@ -174,6 +174,47 @@ def tf_has(bridge, parent, child, t):
     wait_for(held, 10.0, what=f"the bridge to hold {parent} -> {child}")
 
 
+def test_a_map_and_static_tf_latched_before_the_bridge_starts_reach_it(zenoh_router, zsession):
+    # Nav2's map_server (or RTAB-Map's latched /map) and a static tf broadcaster publish once,
+    # transient local, long before the bridge joins; a volatile subscriber never sees them
+    robot = zsession()
+    map_pub = ros.latched_publisher(robot, MAP_KEY)
+    map_pub.put(
+        ros_map(wall_raster(0.05), 0.05, t=7.5).serialize(), attachment=ros.attachment(1, 7)
+    )
+    static_pub = ros.latched_publisher(robot, ros.rmw_key("/tf_static", "TFMessage"))
+    static_pub.put(tfs(0.0, ("map", "odom", 1.0, 2.0, 0.0)).serialize())
+    z = Putter(zsession())
+    occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
+    got = Listener(z, KEYS.odom, Odometry)
+    h = start_service_thread(Ros2Bridge, SLAM, zenoh_router)
+    try:
+        wait_for(lambda: len(occ), 10.0, what="the latched /map as map/occupancy")
+        assert occ.last().stamp == 7.5
+        assert np.array_equal(occ.last().data, wall_raster(0.02))
+        tf_has(h, "map", "odom", 0.0)  # the static link, from the broadcaster's cache
+        z.put(TF_KEY, tfs(30.0, ("odom", "base_link", 0.5, 0.0, 0.0)).serialize())
+        tf_has(h, "odom", "base_link", 30.0)
+        z.put(ODOM_KEY, ros_odom(30.0).serialize())
+        wait_for(lambda: len(got), 10.0, what="a pose through the static map -> odom")
+        assert got.last().position == pytest.approx((1.5, 2.0, 0.0))
+        # the bridge says so in the graph: its /map and /tf_static subscriptions are
+        # transient local (durability 1) with tf2's and map_server's depths
+        toks = status_tokens(z)
+        assert any("/MS/" in t and "%map/" in t and t.endswith("/:1:,1:,:,:,,") for t in toks)
+        assert any("%tf_static/" in t and t.endswith("/:1:,100:,:,:,,") for t in toks)
+    finally:
+        h.stop()
+
+
+def status_tokens(session):
+    def one():
+        return next(iter(session.get(KEYS.config("ros2") + "?format=json", timeout=3.0)), None)
+
+    rep = wait_for(one, 10.0, what="the bridge's config reply")
+    return json.loads(rep.ok.payload.to_bytes())["ros2"]["tokens"]
+
+
 def test_tf_chain_gives_the_map_frame_pose_and_a_missing_link_none(bridge, zsession, caplog):
     z = Putter(zsession())
     got = Listener(z, KEYS.odom, Odometry)
@@ -355,13 +396,9 @@ def test_the_slam_map_is_not_sent_back_to_ros_as_ames_occupancy(bridge, zsession
     z = Putter(zsession())
     occ = Listener(z, KEYS.map_occupancy, OccupancyGrid)
     echoed = []
-    sub = z.declare_subscriber(
-        ros.rmw_key("/ame/occupancy", "OccupancyGrid"), lambda s: echoed.append(s)
-    )
-    wait_for(
-        lambda: bridge.node.ros_grids["/ame/occupancy"].pub.matching_status.matching,
-        10.0,
-        what="a match",
+    # transient local, as the bridge publishes it: a grid sent before this matched comes too
+    sub = ros.latched_subscriber(
+        z, ros.rmw_key("/ame/occupancy", "OccupancyGrid"), lambda s: echoed.append(s)
     )
     z.put(MAP_KEY, ros_map(wall_raster(0.05), 0.05).serialize())
     wait_for(lambda: len(occ), 10.0, what="map/occupancy from /map")

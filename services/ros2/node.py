@@ -49,6 +49,7 @@ import time
 
 import numpy as np
 import zenoh
+import zenoh.ext
 
 from common.config import Ros2Config
 from common.geometry import quat_rotate
@@ -81,6 +82,14 @@ WRENCH = "geometry_msgs/msg/WrenchStamped"
 TF = "tf2_msgs/msg/TFMessage"
 STALE_CHECK_S = 0.02
 QOS = wire.qos_string(depth=10)
+# Transient local ("latched"), as rmw_zenoh does it (rmw_publisher_data.cpp,
+# rmw_subscription_data.cpp): the publisher keeps its last `depth` samples in a zenoh-ext
+# AdvancedPublisher cache and announces itself (publisher detection); the subscription is an
+# AdvancedSubscriber that queries every such publisher's cache when it starts and whenever a
+# new one appears (detect_late_publishers), with heartbeat recovery of a missed last sample.
+MAP_DEPTH = 1  # nav2 map_server, RTAB-Map, slam_toolbox: /map keep last 1
+TF_STATIC_DEPTH = 100  # tf2_ros' static transform listener
+HEARTBEAT_S = 0.5  # rmw_zenoh's SAMPLE_MISS_DETECTION_HEARTBEAT_PERIOD (500 ms)
 
 
 class _RosPub:
@@ -131,7 +140,7 @@ class Ros2Bridge(Service):
         cmd_type = f"geometry_msgs/msg/{cfg.cmd_vel_type}"
         self.ros_cmd = self._ros_pub(wire.Topic(cfg.cmd_vel_topic, cmd_type))
         self.ros_grids = {
-            t: self._ros_pub(wire.Topic(t, GRID), frame=True)
+            t: self._ros_pub(wire.Topic(t, GRID), frame=True, latched=MAP_DEPTH)
             for t in (cfg.occupancy_topic, cfg.attentiveness_topic)
         }
         self.ros_force = self._ros_pub(wire.Topic(cfg.force_topic, WRENCH))
@@ -191,7 +200,7 @@ class Ros2Bridge(Service):
         self._entities.append(self.session.liveliness().declare_token(key))
         self.tokens.append(key)
 
-    def _entity_token(self, kind: str, topic: wire.Topic) -> str | None:
+    def _entity_token(self, kind: str, topic: wire.Topic, qos: str = QOS) -> str | None:
         cfg = self.cfg
         if cfg.mapping != "rmw_zenoh":
             return None
@@ -204,7 +213,7 @@ class Ros2Bridge(Service):
             cfg.node_name,
             topic,
             cfg.distro,
-            QOS,
+            qos,
             cfg.node_namespace,
         )
         self._token(key)
@@ -221,12 +230,25 @@ class Ros2Bridge(Service):
             wildcard_hash=wildcard,
         )
 
-    def _ros_pub(self, topic: wire.Topic, frame: bool = False) -> _RosPub:
+    def _ros_pub(self, topic: wire.Topic, frame: bool = False, latched: int = 0) -> _RosPub:
+        """A ROS 2 publisher; ``latched`` > 0: transient local, the last ``latched`` samples
+        kept for subscriptions that join later (as an rmw_zenoh transient-local publisher)."""
         key = self._key(topic, wildcard=False)
         opts = {"congestion_control": zenoh.CongestionControl.BLOCK} if frame else {}
-        pub = self.session.declare_publisher(key, **opts)
+        if latched:
+            pub = zenoh.ext.declare_advanced_publisher(
+                self.session,
+                key,
+                cache=zenoh.ext.CacheConfig(latched),
+                publisher_detection=True,
+                sample_miss_detection=zenoh.ext.MissDetectionConfig(sporadic_heartbeat=HEARTBEAT_S),
+                **opts,
+            )
+        else:
+            pub = self.session.declare_publisher(key, **opts)
         self._entities.append(pub)
-        token = self._entity_token("MP", topic)
+        qos = wire.qos_string(depth=latched, transient_local=True) if latched else QOS
+        token = self._entity_token("MP", topic, qos)
         self.ros_keys[topic.name] = key
         return _RosPub(topic, pub, wire.gid_for(token) if token else None)
 
@@ -241,8 +263,12 @@ class Ros2Bridge(Service):
                 rp.pub.put(payload, attachment=att)
         self.counters.tx(rp.topic.name)
 
-    def _ros_sub(self, topic: wire.Topic, handler, latest: bool = False) -> None:
-        """``handler(msg)`` for every sample of ``topic`` that decodes as its type."""
+    def _ros_sub(self, topic: wire.Topic, handler, latest: bool = False, latched: int = 0) -> None:
+        """``handler(msg)`` for every sample of ``topic`` that decodes as its type.
+
+        ``latched`` > 0: a transient-local subscription that also gets the last ``latched``
+        samples each publisher cached before it joined (or before the publisher was seen).
+        """
         name = topic.name
 
         def handle(sample: zenoh.Sample) -> None:
@@ -293,8 +319,20 @@ class Ros2Bridge(Service):
                 handle(sample)
 
         key = self._key(topic, wildcard=True)
-        self._entities.append(self.session.declare_subscriber(key, on_sample))
-        self._entity_token("MS", topic)
+        if latched:
+            sub = zenoh.ext.declare_advanced_subscriber(
+                self.session,
+                key,
+                on_sample,
+                history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=latched),
+                recovery=zenoh.ext.RecoveryConfig(heartbeat=True),
+                subscriber_detection=True,
+            )
+            qos = wire.qos_string(depth=latched, transient_local=True)
+        else:
+            sub, qos = self.session.declare_subscriber(key, on_sample), QOS
+        self._entities.append(sub)
+        self._entity_token("MS", topic, qos)
         self.ros_keys[name] = key
 
     # ------------------------------------------------------------------ into AME
@@ -442,10 +480,16 @@ class Ros2Bridge(Service):
         cfg = self.cfg
         if cfg.map_topic:
             self.pub_ext_occ = self.publisher(self.keys.map_occupancy)
-            self._ros_sub(wire.Topic(cfg.map_topic, GRID), self.on_ros_map, latest=True)
+            self._ros_sub(
+                wire.Topic(cfg.map_topic, GRID), self.on_ros_map, latest=True, latched=MAP_DEPTH
+            )
         if cfg.pose_source == "tf":
             self._ros_sub(wire.Topic(cfg.tf_topic, TF), lambda m: self.on_tf(m, False))
-            self._ros_sub(wire.Topic(cfg.tf_static_topic, TF), lambda m: self.on_tf(m, True))
+            self._ros_sub(
+                wire.Topic(cfg.tf_static_topic, TF),
+                lambda m: self.on_tf(m, True),
+                latched=TF_STATIC_DEPTH,
+            )
             self.log.info(
                 "pose: %s -> %s from %s and %s",
                 cfg.map_frame_id,
