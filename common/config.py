@@ -306,6 +306,10 @@ class Ros2Config(Section):
     # out of AME
     cmd_vel_topic: str = "/cmd_vel"
     cmd_vel_type: str = param("Twist", OneOf(("Twist", "TwistStamped")))
+    # TwistStamped's stamp: host (AME host's clock; the clocks must agree, docs/ros2.md) |
+    # odom (host clock + the robot-minus-host offset seen on /odom) | zero (ros2_controllers
+    # stamp a zero stamp on arrival with their own clock)
+    cmd_vel_stamp: str = param("host", OneOf(("host", "odom", "zero")))
     base_frame_id: str = "base_link"  # frame of TwistStamped and WrenchStamped
     world_frame_id: str = "odom"  # frame of the OccupancyGrids (AME's world = odometry's)
     cmd_stale_s: float = param(0.2, Num(0.01, 5.0))  # no AME cmd_vel this long -> one zero Twist

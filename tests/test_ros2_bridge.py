@@ -219,6 +219,52 @@ def test_cmd_vel_as_twist_stamped(bridge, zsession):
     assert abs(m.header.stamp.sec - time.time()) < 60
 
 
+ROBOT_BEHIND_S = 1000.0  # the robot's clock, 1000 s behind the AME host's
+
+
+def _stamped_cmd(bridge, z):
+    twists = _twists(z, "TwistStamped")
+    wait_for(lambda: bridge.node.ros_cmd.pub.matching_status.matching, 10.0, what="a match")
+    z.put(KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.3, angular=0.1).encode())
+    wait_for(lambda: len(twists) >= 1, 10.0, what="a TwistStamped")
+    t = twists.msgs[0].header.stamp
+    return t.sec + t.nanosec * 1e-9
+
+
+@pytest.mark.parametrize(
+    "bridge", [Ros2Config(cmd_vel_type="TwistStamped", cmd_vel_stamp="odom")], indirect=True
+)
+def test_twist_stamped_on_the_robots_clock_from_odom(bridge, zsession):
+    z = Putter(zsession())
+    key = ros.rmw_key("/odom", "Odometry")
+    for _ in range(5):  # odometry stamped on the robot's clock, as it leaves the robot
+        z.put(key, odom(time.time() - ROBOT_BEHIND_S).serialize())
+    wait_for(lambda: bridge.node._robot_clock_ahead() is not None, 10.0, what="the offset")
+    stamp = _stamped_cmd(bridge, z)
+    # on the robot's clock, early by at most the smallest /odom delay; a 0.5 s
+    # cmd_vel_timeout would have dropped a host-clock stamp 1000 s in its future
+    assert -0.5 < stamp - (time.time() - ROBOT_BEHIND_S) <= 0.0
+    assert status(z)["ros2"]["robot_clock_ahead_s"] == pytest.approx(-ROBOT_BEHIND_S, abs=0.5)
+
+
+@pytest.mark.parametrize(
+    "bridge", [Ros2Config(cmd_vel_type="TwistStamped", cmd_vel_stamp="odom")], indirect=True
+)
+def test_twist_stamped_without_odom_falls_back_to_the_host_clock(bridge, zsession):
+    z = Putter(zsession())
+    assert abs(_stamped_cmd(bridge, z) - time.time()) < 5.0
+    assert custom(z)["cmd_stamp_no_odom"] >= 1
+
+
+@pytest.mark.parametrize(
+    "bridge", [Ros2Config(cmd_vel_type="TwistStamped", cmd_vel_stamp="zero")], indirect=True
+)
+def test_twist_stamped_zero_for_the_controller_to_stamp(bridge, zsession):
+    # ros2_controllers (diff_drive_controller and others) stamp a zero stamp with their own
+    # clock on arrival, so no clock needs to agree
+    assert _stamped_cmd(bridge, Putter(zsession())) == 0.0
+
+
 @pytest.mark.parametrize("bridge", [Ros2Config(distro="humble", domain_id=7)], indirect=True)
 def test_humble_distro_publishes_with_humbles_placeholder_hash(bridge, zsession):
     z = Putter(zsession())
@@ -280,7 +326,7 @@ def test_a_ros_stamp_comes_back_to_ros_exactly_on_the_maps_derived_from_its_fram
     wait_for(lambda: bridge.node._info is not None, 10.0, what="camera info")
     wait_for(lambda: bridge.node.pub_rgbd.pub.matching_status.matching, 10.0, what="a match")
     stamps = [(1_700_000_001, 123_456_789), (1_700_000_002, 750_000_001)]
-    for sec, ns in stamps:
+    for n, (sec, ns) in enumerate(stamps, start=1):
         for topic, enc, px in (
             ("color/image_raw", "rgb8", np.zeros((h, w, 3), np.uint8)),
             ("aligned_depth_to_color/image_raw", "16UC1", np.full((h, w), 900, "<u2")),
@@ -288,7 +334,6 @@ def test_a_ros_stamp_comes_back_to_ros_exactly_on_the_maps_derived_from_its_fram
             msg = image(0.0, h, w, enc, px)
             msg.header.stamp = ros.Time(sec, ns)
             z.put(ros.rmw_key(f"/camera/camera/{topic}", "Image"), msg.serialize())
-        n = len(frames) + 1
         wait_for(lambda n=n: len(frames) == n, 10.0, what="camera/rgbd")
         stamp = frames.msgs[-1].stamp
         data = np.zeros((1, 1), np.int8)

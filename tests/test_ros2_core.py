@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from services.ros2.core import (
+    ClockOffset,
     CommandGate,
     InputError,
     RgbdPairer,
@@ -190,3 +191,21 @@ def test_ros_stamps_keep_the_newest_and_fall_back_to_the_nearest_nanosecond():
     assert book.to_ros(1700000001.75) == (1700000001, 750_000_000)  # AME's own stamp
     with pytest.raises(InputError):
         book.add(1, 1_000_000_000)
+
+
+def test_clock_offset_is_the_remote_clock_less_the_smallest_delay():
+    rng = np.random.default_rng(3)
+    c = ClockOffset(window_s=2.0)
+    assert c.offset(0.0) is None
+    ahead = -1000.0  # the robot's clock is 1000 s behind ours
+    for k in range(200):  # 100 Hz, delays of 1..20 ms
+        rx = 10.0 + k * 0.01
+        c.add(rx + ahead - rng.uniform(0.001, 0.020), rx)
+    off = c.offset(12.0)
+    assert ahead - 0.0015 < off < ahead
+    # the robot's clock drifts by +0.5 s: after one window the estimate follows
+    for k in range(300):
+        rx = 12.0 + k * 0.01
+        c.add(rx + ahead + 0.5 - 0.002, rx)
+    assert c.offset(15.0) == pytest.approx(ahead + 0.498)
+    assert c.offset(17.5) is None  # nothing for longer than the window

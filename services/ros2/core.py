@@ -297,6 +297,38 @@ class CommandGate:
         return 0.0, 0.0
 
 
+class ClockOffset:
+    """How far a remote clock is ahead of ours, from the stamps of its messages.
+
+    Each message gives ``stamp - received`` = offset - delay (its transport and queueing
+    delay, >= 0), so the largest value over the last ``window_s`` (of our clock) is the
+    offset less the smallest delay seen: ``now + offset()`` is then the remote clock's now,
+    early by that delay. The window follows a drifting offset and forgets a stopped stream:
+    ``offset()`` is None when no message arrived within it.
+    """
+
+    def __init__(self, window_s: float = 2.0):
+        self.window_s = float(window_s)
+        self._best: deque = deque()  # (received_s, stamp - received), values decreasing
+
+    def add(self, stamp_s: float, received_s: float) -> None:
+        d = float(stamp_s) - float(received_s)
+        if not math.isfinite(d):
+            return
+        while self._best and self._best[-1][1] <= d:
+            self._best.pop()  # never the max again: older and no larger
+        self._best.append((float(received_s), d))
+        self._forget(received_s)
+
+    def offset(self, now_s: float) -> float | None:
+        self._forget(now_s)
+        return self._best[0][1] if self._best else None
+
+    def _forget(self, now_s: float) -> None:
+        while self._best and now_s - self._best[0][0] > self.window_s:
+            self._best.popleft()
+
+
 class Throttle:
     """True at most once per ``period_s`` (stamps in seconds, any monotonic clock)."""
 

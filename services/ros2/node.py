@@ -27,7 +27,8 @@ A SLAM system's map and pose (docs/ros2.md, "A SLAM system's map and pose")
 ROS 2 topics written (Jazzy or Humble type hashes, rmw_zenoh attachment on every sample)
     ``cmd_vel_topic``      geometry_msgs/msg/Twist or TwistStamped <- ``ame/{robot}/cmd_vel``;
                             one zero Twist after ``cmd_stale_s`` without an AME command,
-                            then nothing; a zero Twist on shutdown
+                            then nothing; a zero Twist on shutdown; TwistStamped stamped
+                            as ``cmd_vel_stamp`` says (host clock, robot's via /odom, zero)
     ``occupancy_topic``    nav_msgs/msg/OccupancyGrid <- ``ame/{robot}/map/occupancy``
     ``attentiveness_topic`` nav_msgs/msg/OccupancyGrid <- ``ame/{robot}/map/attentiveness``
                             (round(100 m)); each grid at most every ``map_period_s``
@@ -58,6 +59,7 @@ from common.schema import AttentivenessMap, HapticForce, VelocityCommand
 from services.ros2 import wire
 from services.ros2.cdr import CdrError, Codec
 from services.ros2.core import (
+    ClockOffset,
     CommandGate,
     InputError,
     RgbdPairer,
@@ -114,6 +116,7 @@ class Ros2Bridge(Service):
         self.pairer = RgbdPairer(cfg.pair_tolerance_s, period)
         self.force_throttle = Throttle(1.0 / cfg.force_rate_hz)
         self.stamps = RosStamps()  # the exact ROS stamps behind AME's float stamps
+        self.robot_clock = ClockOffset()  # robot minus host clock, from /odom (cmd_vel_stamp)
         self.lock = threading.Lock()  # pairer, camera info, gate, maps
         self._info = None  # ((fx, fy, cx, cy), width, height)
         self._maps: dict[str, object] = {}  # newest AME grid per ROS topic
@@ -190,6 +193,7 @@ class Ros2Bridge(Service):
                 },
                 "cmd_zeros_sent": self.gate.zeros_sent,
                 "stamps": {"exact": self.stamps.hits, "nearest_ns": self.stamps.misses},
+                "robot_clock_ahead_s": self._robot_clock_ahead(),
                 "force_throttled": self.force_throttle.skipped,
             }
         }
@@ -346,7 +350,7 @@ class Ros2Bridge(Service):
         st = odometry_to_ame(
             (p.x, p.y, p.z), (q.x, q.y, q.z, q.w), (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z)
         )
-        stamp = self._stamp_in(msg.header.stamp)
+        stamp = self._odom_stamp(msg.header.stamp)
         self._robot_xy = st.position[:2]
         self.pub_odom.publish(
             stamp=stamp,
@@ -384,6 +388,18 @@ class Ros2Bridge(Service):
     def _stamp_in(self, stamp) -> float:
         """A ROS header stamp as AME's float seconds, kept exactly for the way back."""
         return self.stamps.add(stamp.sec, stamp.nanosec)
+
+    def _odom_stamp(self, stamp) -> float:
+        """An /odom stamp: kept exactly, and a sample of the robot's clock."""
+        received = time.time()
+        stamp_s = self._stamp_in(stamp)
+        with self.lock:
+            self.robot_clock.add(stamp_s, received)
+        return stamp_s
+
+    def _robot_clock_ahead(self) -> float | None:
+        with self.lock:
+            return self.robot_clock.offset(time.time())
 
     def _add_image(self, side: str, msg, pixels: np.ndarray) -> None:
         stamp = self._stamp_in(msg.header.stamp)
@@ -438,11 +454,31 @@ class Ros2Bridge(Service):
 
     def _send_cmd(self, v: float, w: float) -> None:
         if self.cfg.cmd_vel_type == "TwistStamped":
-            sec, ns = split_stamp(time.time())
+            sec, ns = self._cmd_stamp()
             msg = self.codec.twist_stamped(v, w, sec, ns, self.cfg.base_frame_id)
         else:
             msg = self.codec.twist(v, w)
         self._ros_put(self.ros_cmd, msg)
+
+    def _cmd_stamp(self) -> tuple[int, int]:
+        """TwistStamped's stamp as ``cmd_vel_stamp`` says (docs/ros2.md, "Clocks")."""
+        mode = self.cfg.cmd_vel_stamp
+        if mode == "zero":  # ros2_controllers stamp it on arrival with their own clock
+            return 0, 0
+        now = time.time()
+        if mode == "odom":
+            with self.lock:
+                ahead = self.robot_clock.offset(now)
+            if ahead is None:
+                self.count("cmd_stamp_no_odom")
+                self.rlog.warning(
+                    "cmdstamp",
+                    f"no {self.cfg.odom_topic} in the last {self.robot_clock.window_s:.0f} s: "
+                    f"TwistStamped stamped with the AME host's clock",
+                )
+            else:
+                now += ahead
+        return split_stamp(now)
 
     def _keep_map(self, topic: str, msg) -> None:
         if topic == self.cfg.occupancy_topic and self._ext_sent == (msg.seq, msg.stamp):
@@ -558,7 +594,7 @@ class Ros2Bridge(Service):
 
     def _publish_tf_pose(self, msg) -> None:
         cfg = self.cfg
-        stamp = self._stamp_in(msg.header.stamp)
+        stamp = self._odom_stamp(msg.header.stamp)
         with self.lock:
             pose, why = self.tf.lookup(cfg.map_frame_id, cfg.base_frame_id)
         if pose is not None and pose.stamp_s and stamp - pose.stamp_s > cfg.tf_max_age_s:
