@@ -32,7 +32,10 @@ YAW90 = ros.Quaternion(0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
 
 
 class Listener:
-    def __init__(self, session, key, decode):
+    """Every sample on ``key``, decoded; ``latched``: as a transient-local ROS subscription
+    (the last sample a publisher cached before this listener joined comes too)."""
+
+    def __init__(self, session, key, decode, latched=False):
         self.msgs, self.atts = [], []
         self._lock = threading.Lock()
 
@@ -42,7 +45,10 @@ class Listener:
                 att = sample.attachment
                 self.atts.append(None if att is None else att.to_bytes())
 
-        self.sub = session.declare_subscriber(key, on)
+        if latched:
+            self.sub = ros.latched_subscriber(session, key, on)
+        else:
+            self.sub = session.declare_subscriber(key, on)
 
     def __len__(self):
         with self._lock:
@@ -179,6 +185,13 @@ def test_cmd_vel_becomes_a_twist_then_one_zero_after_the_stale_threshold(bridge,
     assert seqs == [1, 2, 3]
     _, stamp_ns, gid = ros.unpack_attachment(twists.atts[0])
     assert len(gid) == 16 and abs(stamp_ns / 1e9 - time.time()) < 60
+    # the GID rmw_zenoh would give this publisher: XXH3-128 of its token, low64 then high64
+    xxhash = pytest.importorskip("xxhash")
+    (token,) = [t for t in status(z)["ros2"]["tokens"] if "/MP/" in t and "%cmd_vel/" in t]
+    h = xxhash.xxh3_128(token.encode())
+    assert gid == (h.intdigest() & (1 << 64) - 1).to_bytes(8, "little") + (
+        h.intdigest() >> 64
+    ).to_bytes(8, "little")
     wait_for(lambda: len(twists) == 4, 5.0, what="the zero Twist after 0.2 s")
     z4 = twists.msgs[3]
     assert (z4.linear.x, z4.angular.z) == (0.0, 0.0)
@@ -206,6 +219,52 @@ def test_cmd_vel_as_twist_stamped(bridge, zsession):
     assert abs(m.header.stamp.sec - time.time()) < 60
 
 
+ROBOT_BEHIND_S = 1000.0  # the robot's clock, 1000 s behind the AME host's
+
+
+def _stamped_cmd(bridge, z):
+    twists = _twists(z, "TwistStamped")
+    wait_for(lambda: bridge.node.ros_cmd.pub.matching_status.matching, 10.0, what="a match")
+    z.put(KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.3, angular=0.1).encode())
+    wait_for(lambda: len(twists) >= 1, 10.0, what="a TwistStamped")
+    t = twists.msgs[0].header.stamp
+    return t.sec + t.nanosec * 1e-9
+
+
+@pytest.mark.parametrize(
+    "bridge", [Ros2Config(cmd_vel_type="TwistStamped", cmd_vel_stamp="odom")], indirect=True
+)
+def test_twist_stamped_on_the_robots_clock_from_odom(bridge, zsession):
+    z = Putter(zsession())
+    key = ros.rmw_key("/odom", "Odometry")
+    for _ in range(5):  # odometry stamped on the robot's clock, as it leaves the robot
+        z.put(key, odom(time.time() - ROBOT_BEHIND_S).serialize())
+    wait_for(lambda: bridge.node._robot_clock_ahead() is not None, 10.0, what="the offset")
+    stamp = _stamped_cmd(bridge, z)
+    # on the robot's clock, early by at most the smallest /odom delay; a 0.5 s
+    # cmd_vel_timeout would have dropped a host-clock stamp 1000 s in its future
+    assert -0.5 < stamp - (time.time() - ROBOT_BEHIND_S) <= 0.0
+    assert status(z)["ros2"]["robot_clock_ahead_s"] == pytest.approx(-ROBOT_BEHIND_S, abs=0.5)
+
+
+@pytest.mark.parametrize(
+    "bridge", [Ros2Config(cmd_vel_type="TwistStamped", cmd_vel_stamp="odom")], indirect=True
+)
+def test_twist_stamped_without_odom_falls_back_to_the_host_clock(bridge, zsession):
+    z = Putter(zsession())
+    assert abs(_stamped_cmd(bridge, z) - time.time()) < 5.0
+    assert custom(z)["cmd_stamp_no_odom"] >= 1
+
+
+@pytest.mark.parametrize(
+    "bridge", [Ros2Config(cmd_vel_type="TwistStamped", cmd_vel_stamp="zero")], indirect=True
+)
+def test_twist_stamped_zero_for_the_controller_to_stamp(bridge, zsession):
+    # ros2_controllers (diff_drive_controller and others) stamp a zero stamp with their own
+    # clock on arrival, so no clock needs to agree
+    assert _stamped_cmd(bridge, Putter(zsession())) == 0.0
+
+
 @pytest.mark.parametrize("bridge", [Ros2Config(distro="humble", domain_id=7)], indirect=True)
 def test_humble_distro_publishes_with_humbles_placeholder_hash(bridge, zsession):
     z = Putter(zsession())
@@ -219,17 +278,17 @@ def test_humble_distro_publishes_with_humbles_placeholder_hash(bridge, zsession)
     wait_for(lambda: len(got), 10.0, what="odom of domain 7")
 
 
+def _grids(session, topic):
+    # transient local, as the bridge publishes its grids: no need to wait for a match
+    return Listener(
+        session, ros.rmw_key(topic, "OccupancyGrid"), ros.OccupancyGrid.deserialize, latched=True
+    )
+
+
 def test_maps_become_occupancy_grids(bridge, zsession):
     z = Putter(zsession())
-    occ = Listener(z, ros.rmw_key("/ame/occupancy", "OccupancyGrid"), ros.OccupancyGrid.deserialize)
-    attn = Listener(
-        z, ros.rmw_key("/ame/attentiveness", "OccupancyGrid"), ros.OccupancyGrid.deserialize
-    )
-    wait_for(
-        lambda: all(p.pub.matching_status.matching for p in bridge.node.ros_grids.values()),
-        10.0,
-        what="a match",
-    )
+    occ = _grids(z, "/ame/occupancy")
+    attn = _grids(z, "/ame/attentiveness")
     grid = np.array([[-1, 0, 100], [0, 100, -1]], np.int8)  # 2 rows (y) x 3 cols (x)
     z.put(
         KEYS.map_occupancy,
@@ -251,6 +310,66 @@ def test_maps_become_occupancy_grids(bridge, zsession):
     assert (g.header.stamp.sec, g.header.stamp.nanosec) == (100, 250_000_000)
     assert g.data == [-1, 0, 100, 0, 100, -1]  # row-major: data[y * width + x]
     assert attn.msgs[0].data == [0, 25, 50, 100]
+
+
+def test_a_ros_stamp_comes_back_to_ros_exactly_on_the_maps_derived_from_its_frame(bridge, zsession):
+    # camera stamps with nanoseconds that no float64 near 1.7e9 s holds; the maps AME
+    # derives from a frame carry the frame's (float) stamp, as the mapper and memory do
+    z = Putter(zsession())
+    frames = Listener(z, KEYS.camera_rgbd, RgbdFrame.decode)
+    occ = _grids(z, "/ame/occupancy")
+    attn = _grids(z, "/ame/attentiveness")
+    h, w = 2, 2
+    z.put(
+        ros.rmw_key("/camera/camera/color/camera_info", "CameraInfo"), camera_info(h, w).serialize()
+    )
+    wait_for(lambda: bridge.node._info is not None, 10.0, what="camera info")
+    wait_for(lambda: bridge.node.pub_rgbd.pub.matching_status.matching, 10.0, what="a match")
+    stamps = [(1_700_000_001, 123_456_789), (1_700_000_002, 750_000_001)]
+    for n, (sec, ns) in enumerate(stamps, start=1):
+        for topic, enc, px in (
+            ("color/image_raw", "rgb8", np.zeros((h, w, 3), np.uint8)),
+            ("aligned_depth_to_color/image_raw", "16UC1", np.full((h, w), 900, "<u2")),
+        ):
+            msg = image(0.0, h, w, enc, px)
+            msg.header.stamp = ros.Time(sec, ns)
+            z.put(ros.rmw_key(f"/camera/camera/{topic}", "Image"), msg.serialize())
+        wait_for(lambda n=n: len(frames) == n, 10.0, what="camera/rgbd")
+        stamp = frames.msgs[-1].stamp
+        data = np.zeros((1, 1), np.int8)
+        z.put(
+            KEYS.map_occupancy,
+            OccupancyGrid(stamp=stamp, seq=n, resolution_m=0.02, origin=(0, 0), data=data).encode(),
+        )
+        z.put(
+            KEYS.map_attentiveness,
+            AttentivenessMap(
+                stamp=stamp, seq=n, resolution_m=0.02, origin=(0, 0), data=np.zeros((1, 1), "f4")
+            ).encode(),
+        )
+        wait_for(lambda n=n: len(occ) == n and len(attn) == n, 10.0, what="both grids")
+        for got in (occ.msgs[-1], attn.msgs[-1]):
+            assert (got.header.stamp.sec, got.header.stamp.nanosec) == (sec, ns)
+
+
+def test_a_ros_subscription_that_joins_later_gets_the_last_grid(bridge, zsession):
+    # AME's maps go out transient local, as rmw_zenoh does it: RViz's map display or a
+    # planner started after the bridge sent its last grid still gets that grid
+    z = Putter(zsession())
+    early = _grids(z, "/ame/occupancy")
+    data = np.array([[0, 100]], np.int8)
+    z.put(
+        KEYS.map_occupancy,
+        OccupancyGrid(stamp=7.0, seq=1, resolution_m=0.05, origin=(0, 0), data=data).encode(),
+    )
+    wait_for(lambda: len(early), 10.0, what="the grid")
+    late = _grids(zsession(), "/ame/occupancy")  # a new session, after the grid went out
+    wait_for(lambda: len(late), 10.0, what="the cached grid for the late subscription")
+    assert late.msgs[0].data == [0, 100] and late.msgs[0].header.stamp.sec == 7
+    seq, _, gid = ros.unpack_attachment(late.atts[0])
+    assert seq == 1 and gid == ros.unpack_attachment(early.atts[0])[2]
+    toks = [t for t in status(z)["ros2"]["tokens"] if "/MP/" in t and "OccupancyGrid_" in t]
+    assert len(toks) == 2 and all(t.endswith("/:1:,1:,:,:,,") for t in toks)  # durability 1
 
 
 def test_haptic_force_becomes_a_wrench(bridge, zsession):

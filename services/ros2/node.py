@@ -27,7 +27,8 @@ A SLAM system's map and pose (docs/ros2.md, "A SLAM system's map and pose")
 ROS 2 topics written (Jazzy or Humble type hashes, rmw_zenoh attachment on every sample)
     ``cmd_vel_topic``      geometry_msgs/msg/Twist or TwistStamped <- ``ame/{robot}/cmd_vel``;
                             one zero Twist after ``cmd_stale_s`` without an AME command,
-                            then nothing; a zero Twist on shutdown
+                            then nothing; a zero Twist on shutdown; TwistStamped stamped
+                            as ``cmd_vel_stamp`` says (host clock, robot's via /odom, zero)
     ``occupancy_topic``    nav_msgs/msg/OccupancyGrid <- ``ame/{robot}/map/occupancy``
     ``attentiveness_topic`` nav_msgs/msg/OccupancyGrid <- ``ame/{robot}/map/attentiveness``
                             (round(100 m)); each grid at most every ``map_period_s``
@@ -49,6 +50,7 @@ import time
 
 import numpy as np
 import zenoh
+import zenoh.ext
 
 from common.config import Ros2Config
 from common.geometry import quat_rotate
@@ -57,9 +59,11 @@ from common.schema import AttentivenessMap, HapticForce, VelocityCommand
 from services.ros2 import wire
 from services.ros2.cdr import CdrError, Codec
 from services.ros2.core import (
+    ClockOffset,
     CommandGate,
     InputError,
     RgbdPairer,
+    RosStamps,
     Throttle,
     attentiveness_to_ros,
     color_to_rgb,
@@ -80,6 +84,14 @@ WRENCH = "geometry_msgs/msg/WrenchStamped"
 TF = "tf2_msgs/msg/TFMessage"
 STALE_CHECK_S = 0.02
 QOS = wire.qos_string(depth=10)
+# Transient local ("latched"), as rmw_zenoh does it (rmw_publisher_data.cpp,
+# rmw_subscription_data.cpp): the publisher keeps its last `depth` samples in a zenoh-ext
+# AdvancedPublisher cache and announces itself (publisher detection); the subscription is an
+# AdvancedSubscriber that queries every such publisher's cache when it starts and whenever a
+# new one appears (detect_late_publishers), with heartbeat recovery of a missed last sample.
+MAP_DEPTH = 1  # nav2 map_server, RTAB-Map, slam_toolbox: /map keep last 1
+TF_STATIC_DEPTH = 100  # tf2_ros' static transform listener
+HEARTBEAT_S = 0.5  # rmw_zenoh's SAMPLE_MISS_DETECTION_HEARTBEAT_PERIOD (500 ms)
 
 
 class _RosPub:
@@ -103,6 +115,8 @@ class Ros2Bridge(Service):
         period = 1.0 / cfg.max_frame_rate_hz if cfg.max_frame_rate_hz > 0 else 0.0
         self.pairer = RgbdPairer(cfg.pair_tolerance_s, period)
         self.force_throttle = Throttle(1.0 / cfg.force_rate_hz)
+        self.stamps = RosStamps()  # the exact ROS stamps behind AME's float stamps
+        self.robot_clock = ClockOffset()  # robot minus host clock, from /odom (cmd_vel_stamp)
         self.lock = threading.Lock()  # pairer, camera info, gate, maps
         self._info = None  # ((fx, fy, cx, cy), width, height)
         self._maps: dict[str, object] = {}  # newest AME grid per ROS topic
@@ -129,7 +143,7 @@ class Ros2Bridge(Service):
         cmd_type = f"geometry_msgs/msg/{cfg.cmd_vel_type}"
         self.ros_cmd = self._ros_pub(wire.Topic(cfg.cmd_vel_topic, cmd_type))
         self.ros_grids = {
-            t: self._ros_pub(wire.Topic(t, GRID), frame=True)
+            t: self._ros_pub(wire.Topic(t, GRID), frame=True, latched=MAP_DEPTH)
             for t in (cfg.occupancy_topic, cfg.attentiveness_topic)
         }
         self.ros_force = self._ros_pub(wire.Topic(cfg.force_topic, WRENCH))
@@ -178,6 +192,8 @@ class Ros2Bridge(Service):
                     "rate_skipped": self.pairer.rate_skipped,
                 },
                 "cmd_zeros_sent": self.gate.zeros_sent,
+                "stamps": {"exact": self.stamps.hits, "nearest_ns": self.stamps.misses},
+                "robot_clock_ahead_s": self._robot_clock_ahead(),
                 "force_throttled": self.force_throttle.skipped,
             }
         }
@@ -188,7 +204,7 @@ class Ros2Bridge(Service):
         self._entities.append(self.session.liveliness().declare_token(key))
         self.tokens.append(key)
 
-    def _entity_token(self, kind: str, topic: wire.Topic) -> str | None:
+    def _entity_token(self, kind: str, topic: wire.Topic, qos: str = QOS) -> str | None:
         cfg = self.cfg
         if cfg.mapping != "rmw_zenoh":
             return None
@@ -201,7 +217,7 @@ class Ros2Bridge(Service):
             cfg.node_name,
             topic,
             cfg.distro,
-            QOS,
+            qos,
             cfg.node_namespace,
         )
         self._token(key)
@@ -218,12 +234,25 @@ class Ros2Bridge(Service):
             wildcard_hash=wildcard,
         )
 
-    def _ros_pub(self, topic: wire.Topic, frame: bool = False) -> _RosPub:
+    def _ros_pub(self, topic: wire.Topic, frame: bool = False, latched: int = 0) -> _RosPub:
+        """A ROS 2 publisher; ``latched`` > 0: transient local, the last ``latched`` samples
+        kept for subscriptions that join later (as an rmw_zenoh transient-local publisher)."""
         key = self._key(topic, wildcard=False)
         opts = {"congestion_control": zenoh.CongestionControl.BLOCK} if frame else {}
-        pub = self.session.declare_publisher(key, **opts)
+        if latched:
+            pub = zenoh.ext.declare_advanced_publisher(
+                self.session,
+                key,
+                cache=zenoh.ext.CacheConfig(latched),
+                publisher_detection=True,
+                sample_miss_detection=zenoh.ext.MissDetectionConfig(sporadic_heartbeat=HEARTBEAT_S),
+                **opts,
+            )
+        else:
+            pub = self.session.declare_publisher(key, **opts)
         self._entities.append(pub)
-        token = self._entity_token("MP", topic)
+        qos = wire.qos_string(depth=latched, transient_local=True) if latched else QOS
+        token = self._entity_token("MP", topic, qos)
         self.ros_keys[topic.name] = key
         return _RosPub(topic, pub, wire.gid_for(token) if token else None)
 
@@ -238,8 +267,12 @@ class Ros2Bridge(Service):
                 rp.pub.put(payload, attachment=att)
         self.counters.tx(rp.topic.name)
 
-    def _ros_sub(self, topic: wire.Topic, handler, latest: bool = False) -> None:
-        """``handler(msg)`` for every sample of ``topic`` that decodes as its type."""
+    def _ros_sub(self, topic: wire.Topic, handler, latest: bool = False, latched: int = 0) -> None:
+        """``handler(msg)`` for every sample of ``topic`` that decodes as its type.
+
+        ``latched`` > 0: a transient-local subscription that also gets the last ``latched``
+        samples each publisher cached before it joined (or before the publisher was seen).
+        """
         name = topic.name
 
         def handle(sample: zenoh.Sample) -> None:
@@ -290,8 +323,20 @@ class Ros2Bridge(Service):
                 handle(sample)
 
         key = self._key(topic, wildcard=True)
-        self._entities.append(self.session.declare_subscriber(key, on_sample))
-        self._entity_token("MS", topic)
+        if latched:
+            sub = zenoh.ext.declare_advanced_subscriber(
+                self.session,
+                key,
+                on_sample,
+                history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=latched),
+                recovery=zenoh.ext.RecoveryConfig(heartbeat=True),
+                subscriber_detection=True,
+            )
+            qos = wire.qos_string(depth=latched, transient_local=True)
+        else:
+            sub, qos = self.session.declare_subscriber(key, on_sample), QOS
+        self._entities.append(sub)
+        self._entity_token("MS", topic, qos)
         self.ros_keys[name] = key
 
     # ------------------------------------------------------------------ into AME
@@ -305,7 +350,7 @@ class Ros2Bridge(Service):
         st = odometry_to_ame(
             (p.x, p.y, p.z), (q.x, q.y, q.z, q.w), (lin.x, lin.y, lin.z), (ang.x, ang.y, ang.z)
         )
-        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        stamp = self._odom_stamp(msg.header.stamp)
         self._robot_xy = st.position[:2]
         self.pub_odom.publish(
             stamp=stamp,
@@ -340,8 +385,24 @@ class Ros2Bridge(Service):
         )
         self._add_image("depth", msg, depth)
 
+    def _stamp_in(self, stamp) -> float:
+        """A ROS header stamp as AME's float seconds, kept exactly for the way back."""
+        return self.stamps.add(stamp.sec, stamp.nanosec)
+
+    def _odom_stamp(self, stamp) -> float:
+        """An /odom stamp: kept exactly, and a sample of the robot's clock."""
+        received = time.time()
+        stamp_s = self._stamp_in(stamp)
+        with self.lock:
+            self.robot_clock.add(stamp_s, received)
+        return stamp_s
+
+    def _robot_clock_ahead(self) -> float | None:
+        with self.lock:
+            return self.robot_clock.offset(time.time())
+
     def _add_image(self, side: str, msg, pixels: np.ndarray) -> None:
-        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        stamp = self._stamp_in(msg.header.stamp)
         with self.lock:
             pair = self.pairer.add(side, stamp, pixels)
             info = self._info
@@ -393,11 +454,31 @@ class Ros2Bridge(Service):
 
     def _send_cmd(self, v: float, w: float) -> None:
         if self.cfg.cmd_vel_type == "TwistStamped":
-            sec, ns = split_stamp(time.time())
+            sec, ns = self._cmd_stamp()
             msg = self.codec.twist_stamped(v, w, sec, ns, self.cfg.base_frame_id)
         else:
             msg = self.codec.twist(v, w)
         self._ros_put(self.ros_cmd, msg)
+
+    def _cmd_stamp(self) -> tuple[int, int]:
+        """TwistStamped's stamp as ``cmd_vel_stamp`` says (docs/ros2.md, "Clocks")."""
+        mode = self.cfg.cmd_vel_stamp
+        if mode == "zero":  # ros2_controllers stamp it on arrival with their own clock
+            return 0, 0
+        now = time.time()
+        if mode == "odom":
+            with self.lock:
+                ahead = self.robot_clock.offset(now)
+            if ahead is None:
+                self.count("cmd_stamp_no_odom")
+                self.rlog.warning(
+                    "cmdstamp",
+                    f"no {self.cfg.odom_topic} in the last {self.robot_clock.window_s:.0f} s: "
+                    f"TwistStamped stamped with the AME host's clock",
+                )
+            else:
+                now += ahead
+        return split_stamp(now)
 
     def _keep_map(self, topic: str, msg) -> None:
         if topic == self.cfg.occupancy_topic and self._ext_sent == (msg.seq, msg.stamp):
@@ -417,13 +498,13 @@ class Ros2Bridge(Service):
                 attentiveness_to_ros if isinstance(msg, AttentivenessMap) else occupancy_to_ros
             )
             grid = convert(msg.data, msg.resolution_m, msg.origin)
-            sec, ns = split_stamp(msg.stamp)
+            sec, ns = self.stamps.to_ros(msg.stamp)  # a frame's stamp: the camera's own
             self._ros_put(rp, self.codec.occupancy_grid(grid, sec, ns, cfg.ame_world_frame()))
 
     def on_force(self, msg: HapticForce, _sample) -> None:
         if not self.force_throttle.ready(time.monotonic()):
             return
-        sec, ns = split_stamp(msg.stamp)
+        sec, ns = self.stamps.to_ros(msg.stamp)
         self._ros_put(
             self.ros_force,
             self.codec.wrench_stamped(msg.force[0], msg.force[1], sec, ns, self.cfg.base_frame_id),
@@ -435,10 +516,16 @@ class Ros2Bridge(Service):
         cfg = self.cfg
         if cfg.map_topic:
             self.pub_ext_occ = self.publisher(self.keys.map_occupancy)
-            self._ros_sub(wire.Topic(cfg.map_topic, GRID), self.on_ros_map, latest=True)
+            self._ros_sub(
+                wire.Topic(cfg.map_topic, GRID), self.on_ros_map, latest=True, latched=MAP_DEPTH
+            )
         if cfg.pose_source == "tf":
             self._ros_sub(wire.Topic(cfg.tf_topic, TF), lambda m: self.on_tf(m, False))
-            self._ros_sub(wire.Topic(cfg.tf_static_topic, TF), lambda m: self.on_tf(m, True))
+            self._ros_sub(
+                wire.Topic(cfg.tf_static_topic, TF),
+                lambda m: self.on_tf(m, True),
+                latched=TF_STATIC_DEPTH,
+            )
             self.log.info(
                 "pose: %s -> %s from %s and %s",
                 cfg.map_frame_id,
@@ -475,7 +562,7 @@ class Ros2Bridge(Service):
             cfg.max_map_cells,
             window,
         )
-        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        stamp = self._stamp_in(msg.header.stamp)
         grid = self.pub_ext_occ.make(
             stamp=stamp, resolution_m=g.resolution_m, origin=g.origin_xy, data=g.data
         )
@@ -507,7 +594,7 @@ class Ros2Bridge(Service):
 
     def _publish_tf_pose(self, msg) -> None:
         cfg = self.cfg
-        stamp = join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        stamp = self._odom_stamp(msg.header.stamp)
         with self.lock:
             pose, why = self.tf.lookup(cfg.map_frame_id, cfg.base_frame_id)
         if pose is not None and pose.stamp_s and stamp - pose.stamp_s > cfg.tf_max_age_s:
