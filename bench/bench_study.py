@@ -34,14 +34,10 @@ from pathlib import Path
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from services.study.design import load_trials, trial_specs  # noqa: E402
+from services.study.executors import run_trials  # noqa: E402
 from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec  # noqa: E402
-from services.study.study import (  # noqa: E402
-    STUDY_CAMERA,
-    STUDY_CAMERA_RATE_HZ,
-    load_trials,
-    run_trials,
-    trial_specs,
-)
+from services.study.protocol import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ  # noqa: E402
 
 STAGES = ("render", "saliency", "mapper", "memory", "haptics", "operator", "physics")
 

@@ -50,6 +50,10 @@ STUDY = [
     "services.study.sweep",
     "services.study.knobs",
     "services.study.presets",
+    "services.study.protocol",
+    "services.study.design",
+    "services.study.analysis",
+    "services.study.tables",
 ]
 LIVE_STUDY_TOOLS = {"services.study.demo", "services.study.operator_device"}
 

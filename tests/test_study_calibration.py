@@ -21,7 +21,7 @@ import pytest
 from common.config import HapticsConfig
 from services.study.calibrate import drift_check_settings, load_calibration
 from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
-from services.study.study import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
+from services.study.protocol import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 

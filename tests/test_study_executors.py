@@ -22,9 +22,9 @@ import pytest
 
 from common.testing import wait_for
 from common.tuning import limit_compute_threads, share_of_cores
+from services.study.design import trial_specs
 from services.study.executors import LocalExecutor, TrialJob, drive, run_job
 from services.study.pipeline import PipelineSettings
-from services.study.study import trial_specs
 
 ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -450,7 +450,7 @@ def test_example_sweep_file_loads():
 
 def test_presets_and_command_line_overrides():
     from services.study.presets import PRESETS, study_options
-    from services.study.study import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
+    from services.study.protocol import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
 
     paper = study_options("paper", {"subjects": None, "camera": None})
     assert paper["subjects"] * len(paper["envs"]) * paper["reps"] * len(paper["modes"]) == 252

@@ -7,9 +7,10 @@ from collections import Counter
 
 import numpy as np
 
+from services.study.design import trial_specs
 from services.study.operator import TRAIT_RANGES, SubjectParams
 from services.study.pipeline import LockstepTrial, PipelineSettings
-from services.study.study import trial_order, trial_specs
+from services.study.protocol import trial_order
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 

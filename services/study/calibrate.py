@@ -41,6 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
+from common.config import HapticsConfig
+from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
+from services.study.protocol import ENVS, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
+
 CALIBRATION_PATH = Path(__file__).resolve().parent / "calibration.json"
 PAPER_LH = {"average_force_n": 2.40, "average_speed_mps": 0.366, "distance_m": 53.54}
 
@@ -52,8 +56,6 @@ def load_calibration(path: Path = CALIBRATION_PATH) -> dict:
 def _one(args):
     spec, settings = args
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from services.study.pipeline import LockstepTrial
-
     t = LockstepTrial(spec, settings)
     res = t.run()
     scale = t.cfg.haptics.force_scale_n
@@ -78,8 +80,6 @@ def _one(args):
 
 
 def measure(envs, subjects, settings, workers: int = 2) -> list[dict]:
-    from services.study.pipeline import TrialSpec
-
     specs = [TrialSpec(env, "lh", s) for s in subjects for env in envs]
     if workers <= 1:
         return [_one((s, settings)) for s in specs]
@@ -107,12 +107,9 @@ def summarise(runs: list[dict], target_n: float) -> dict:
 
 
 def main(argv=None) -> int:
-    from services.study.pipeline import PipelineSettings
-    from services.study.study import ENVS, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
-
     p = argparse.ArgumentParser(prog="ame calibrate", description=__doc__.split("\n\n")[0])
     p.add_argument("--subjects", type=int, default=2, help="simulated subjects (default 2)")
-    p.add_argument("--envs", nargs="+", default=ENVS, choices=ENVS)
+    p.add_argument("--envs", nargs="+", default=list(ENVS), choices=ENVS)
     p.add_argument(
         "--target-n",
         type=float,
@@ -161,8 +158,6 @@ def main(argv=None) -> int:
         print(f"\ncommitted force_scale_n = {old} N: drift {drift:+.1f} %")
     except (OSError, KeyError, json.JSONDecodeError):
         pass
-    from common.config import HapticsConfig
-
     if abs(HapticsConfig().force_scale_n - out["force_scale_n"]) > 0.01 * out["force_scale_n"]:
         print(
             f"note: HapticsConfig.force_scale_n is {HapticsConfig().force_scale_n}", file=sys.stderr

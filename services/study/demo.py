@@ -45,6 +45,11 @@ from common.schema import (
 )
 from common.testing import client_config, free_port
 from common.tools import get_one, service_status
+from services.study.report import (
+    plot_attentiveness_snapshots,
+    plot_saliency_overlays,
+    plot_trajectory,
+)
 
 SNAPSHOT_EVERY_S = 20.0
 FRAMES_TO_KEEP = 3
@@ -174,12 +179,6 @@ def trace_from(col: Collector) -> dict:
 
 
 def write_report(out: Path, col: Collector, snaps: list, env: dict, metrics: dict) -> None:
-    from services.study.report import (
-        plot_attentiveness_snapshots,
-        plot_saliency_overlays,
-        plot_trajectory,
-    )
-
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float))
     (out / "events.json").write_text(json.dumps(col.events, indent=1, default=float))

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing as mp
 import os
 import signal
@@ -44,6 +45,8 @@ from multiprocessing.connection import wait
 from pathlib import Path
 
 from common.tuning import keep_freed_memory, limit_compute_threads, share_of_cores
+from services.study.knobs import resolve
+from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
 
 # trace channels kept in a trial's record (10 Hz), for the report's by-phase ratios
 TRACE_KEYS = ("t", "x", "y", "yaw", "fx", "fy", "fx_gpf", "fy_gpf", "phase", "f_device")
@@ -55,8 +58,8 @@ PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # holds common/ and services
 class TrialJob:
     """One trial to run and the study folder its record goes to."""
 
-    spec: object  # pipeline.TrialSpec
-    settings: object  # pipeline.PipelineSettings
+    spec: TrialSpec
+    settings: PipelineSettings
     out_dir: str
     overrides: tuple = ()  # ((name, value), ...): study parameters, see knobs.py
 
@@ -84,9 +87,6 @@ class TrialOutcome:
 def run_job(job: TrialJob) -> dict:
     """Worker side: run one trial, return its record (what ``<key>.json`` holds)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from services.study.knobs import resolve
-    from services.study.pipeline import LockstepTrial
-
     cfg, subject = resolve(job.overrides, job.spec)
     res = LockstepTrial(job.spec, job.settings, cfg, subject=subject).run()
     record = res.to_json()
@@ -459,8 +459,6 @@ def drive(
 
     Failed trials are listed in ``failed.json`` of their study folder (a stale list from
     an earlier run is removed when the trials it named have now run)."""
-    from services.study.study import progress_bar
-
     res = DriveResult()
     started = time.monotonic()
     for o in executor.run(jobs):
@@ -504,3 +502,35 @@ def _write_failed(jobs: list[TrialJob], failed: list[dict]) -> None:
             path.write_text(json.dumps(mine, indent=1))
         elif path.exists():
             path.unlink()
+
+
+def run_trials(
+    specs,
+    settings,
+    out_dir: Path,
+    workers: int,
+    quiet: bool = False,
+    executor=None,
+    overrides: tuple = (),
+) -> dict:
+    """Run the specs that have no record in ``out_dir`` yet on ``executor`` (default: local
+    worker processes), writing each record as it arrives (``drive``)."""
+    (out_dir / "trials").mkdir(parents=True, exist_ok=True)
+    todo = [s for s in specs if not (out_dir / "trials" / f"{s.key}.json").exists()]
+    done = len(specs) - len(todo)
+    if done and not quiet:
+        print(f"ame study: resuming, {done} of {len(specs)} trials already done", file=sys.stderr)
+    executor = executor or LocalExecutor(workers)
+    # in subject order: an interrupted study has whole subjects
+    jobs = [TrialJob(s, settings, str(out_dir), overrides) for s in todo]
+    return drive(jobs, executor, quiet=quiet).info()
+
+
+def progress_bar(done: int, total: int, started: float, width: int = 30) -> str:
+    """``[####....] 3/12 trials, 1.2 min elapsed, ETA 3.6 min`` (``started``: monotonic)."""
+    frac = done / max(total, 1)
+    elapsed = time.monotonic() - started
+    eta = (elapsed / done * (total - done)) if done else math.nan
+    bar = "#" * int(frac * width) + "." * (width - int(frac * width))
+    eta_s = "--" if math.isnan(eta) else f"{eta / 60:.1f} min"
+    return f"[{bar}] {done}/{total} trials, {elapsed / 60:.1f} min elapsed, ETA {eta_s}"

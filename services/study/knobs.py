@@ -3,8 +3,11 @@
 Three kinds, told apart by their prefix:
 
 - ``<section>.<field>`` of a service config (``saliency``, ``mapper``, ``memory``,
-  ``haptics``, ``device``): the lockstep chain builds its stages from these, so the
-  name is the config file's, e.g. ``haptics.gamma``, ``memory.decay_rate``;
+  ``haptics``, ``device``, ``eyetracker``): the lockstep chain builds its stages from
+  these, so the name is the config file's, e.g. ``haptics.gamma``, ``memory.decay_rate``.
+  Only the fields the study reads (``STUDY_FIELDS``) can be set: a node's own field
+  (a thread priority, a backend, a query limit) changes no trial, and a sweep over it
+  is refused, naming it and saying why (``UNUSED``);
 - ``settings.<field>`` of ``PipelineSettings`` (``settings.camera_rate_hz``,
   ``settings.camera_width_px``; ``camera`` takes ``"WxH"`` and sets both);
 - ``operator.<trait>`` of ``SubjectParams``: every subject gets that value for the
@@ -21,6 +24,10 @@ from __future__ import annotations
 import dataclasses
 
 from services.sim.render import SimCameraParams
+from services.study.operator import TRAIT_RANGES, SubjectParams
+from services.study.pipeline import Configs, PipelineSettings
+from services.study.presets import PRESETS
+from services.study.protocol import STUDY_CAMERA
 
 ALIASES = {
     "gamma": "haptics.gamma",
@@ -45,11 +52,168 @@ SYMBOLS = {
     "haptics.force_scale_n": "force_scale",
     "settings.camera_rate_hz": "camera_rate",
 }
-CONFIG_SECTIONS = ("saliency", "mapper", "memory", "haptics", "device")
+CONFIG_SECTIONS = ("saliency", "mapper", "memory", "haptics", "device", "eyetracker")
+
+# The fields of each section that a lockstep trial reads: the parameters of the steps its
+# chain runs (SaliencyStep, MapperStep, MemoryStep, HapticsStep, DeviceStep, and in
+# amgpf-gaze trials EyetrackerStep), the schedule's periods, and what the trial reads
+# itself (the device's workspace and limits for the simulated Falcon and the operator).
+STUDY_FIELDS: dict[str, tuple[str, ...]] = {
+    "saliency": (
+        "start_level",
+        "min_map_side_px",
+        "peak_floor",
+        "orientation_gain",
+        "gabor_wavelength_px",
+        "gabor_sigma_px",
+        "k_m",
+        "k_d",
+        "depth_min_m",
+        "depth_max_m",
+        "depth_min_span_m",
+    ),
+    "mapper": (
+        "resolution_m",
+        "min_height_m",
+        "floor_tolerance_m",
+        "max_height_m",
+        "min_range_m",
+        "max_ray_m",
+        "max_rays",
+        "log_odds_hit",
+        "log_odds_miss",
+        "log_odds_min",
+        "log_odds_max",
+        "occupied_threshold",
+        "free_threshold",
+        "clock_jump_back_s",
+        "occupancy_source",
+        "occupancy_window_m",
+        "max_query_cells",  # the occupancy window's size limit
+        "max_extent_m",
+        "occupancy_period_s",  # the schedule's occupancy rate
+    ),
+    "memory": (
+        "encoding_scale",
+        "decay_rate",
+        "step_s",
+        "max_encode_dt_s",
+        "resolution_m",
+        "max_cells_per_update",
+        "max_extent_m",
+        "window_m",
+        "clock_jump_back_s",
+        "position_source",
+        "publish_period_s",  # the schedule's attentiveness rate
+    ),
+    "haptics": (
+        "t_safe_s",
+        "d_safe_m",
+        "alpha",
+        "gain",
+        "n",
+        "gamma",
+        "force_scale_n",
+        "footprint_radius_m",
+        "min_distance_m",
+        "obstacle_radius_m",
+        "occupied_threshold",
+        "cap_amgpf_to_gpf",
+        "odom_stale_s",
+        "attentiveness_stale_s",
+        "occupancy_stale_s",
+        "extraction_margin_m",
+    ),
+    "device": (
+        "deadband_m",
+        "workspace_m",
+        "max_linear_mps",
+        "max_angular_radps",
+        "max_force_n",
+        "centering_stiffness_npm",
+        "centering_damping_nspm",
+        "z_damping_nspm",
+        "repulsion_gain",
+        "force_stale_s",
+        "device_stale_s",
+        "require_force",
+        "unsafe_force_status",
+    ),
+    "eyetracker": (
+        "k_m",
+        "k_d",
+        "depth_min_m",
+        "depth_max_m",
+        "depth_min_span_m",
+        "confidence_min",
+        "fovea_sigma_deg",
+        "gaze_timeout_s",
+        "fuse_depth",
+    ),
+}
+_RATE = "the lockstep's device, haptics and hand run at settings.device_rate_hz"
+_HAND = "the lockstep's hand is the subject's (operator.hand_stiffness_npm, ...)"
+_HW = "a hardware backend's; the lockstep's device is the simulated Falcon"
+_GAZE = "a gaze source of the node; the lockstep's gaze is the simulated operator's"
+# Every other field, and why a trial does not read it.
+UNUSED: dict[str, dict[str, str]] = {
+    "saliency": {},
+    "mapper": {
+        "base_T_camera": "the lockstep gives the mapper each frame's camera pose",
+        "odom_gap_max_s": "the lockstep gives the mapper each frame's camera pose",
+        "join_timeout_s": "the node's join of frames and saliency maps",
+        "join_buffer": "the node's join of frames and saliency maps",
+        "saliency_source": "the node's subscription filter",
+    },
+    "memory": {
+        "snapshot_path": "the node's persistence",
+        "snapshot_period_s": "the node's persistence",
+        "max_query_cells": "the node's replies to get queries",
+    },
+    "haptics": {
+        "mode": "each trial's system sets it (the study's modes)",
+        "rate_hz": _RATE,
+        "realtime_priority": "the node's thread priority",
+    },
+    "device": {
+        "backend": "the lockstep's device is the simulated Falcon",
+        "rate_hz": _RATE,
+        "cmd_rate_hz": _RATE,
+        "sim_script": "the sim backend's scripted hand; the lockstep's is the operator",
+        "sim_replay_path": "the sim backend's scripted hand; the lockstep's is the operator",
+        "sim_loop": "the sim backend's scripted hand; the lockstep's is the operator",
+        "hand_stiffness_npm": _HAND,
+        "hand_damping_nspm": _HAND,
+        "hand_mass_kg": _HAND,
+        "nifalcon_index": _HW,
+        "nifalcon_firmware": _HW,
+        "nifalcon_library": _HW,
+        "nifalcon_z_center_m": _HW,
+        "nifalcon_axis_signs": _HW,
+        "keyboard_readout_hz": _HW,
+        "realtime_priority": "the node's thread priority",
+    },
+    "eyetracker": {
+        f: _GAZE
+        for f in (
+            "source",
+            "csv_path",
+            "csv_loop",
+            "pupil_address",
+            "pupil_port",
+            "surface_name",
+            "sim_rate_hz",
+            "sim_period_s",
+            "sim_blink_every_s",
+            "sim_blink_s",
+        )
+    },
+}
 
 
 def canonical(name: str) -> str:
-    """The full name of a parameter (aliases resolved); ValueError if there is none."""
+    """The full name of a parameter (aliases resolved); ValueError if there is none, or if
+    the study does not use it (a sweep over it would run trials that all equal)."""
     full = ALIASES.get(name, name)
     if full == "camera":
         return full
@@ -63,13 +227,16 @@ def canonical(name: str) -> str:
     fields = {f.name for f in dataclasses.fields(_owner(head, name))}
     if tail not in fields:
         raise ValueError(f"unknown study parameter {name!r}: {head} has no field {tail!r}")
+    if head in CONFIG_SECTIONS and tail not in STUDY_FIELDS[head]:
+        why = UNUSED[head].get(tail, "no step of the lockstep chain reads it")
+        raise ValueError(
+            f"study parameter {full!r} is not used by the lockstep study ({why}): "
+            "every trial would be the same"
+        )
     return full
 
 
 def _owner(head: str, name: str):
-    from services.study.operator import SubjectParams
-    from services.study.pipeline import Configs, PipelineSettings
-
     if head == "settings":
         return PipelineSettings
     if head == "operator":
@@ -82,20 +249,12 @@ def _owner(head: str, name: str):
 def default(name: str):
     """The value the study uses when nothing overrides ``name`` (the paper's where it has
     one); for an operator trait, its (lo, hi) range."""
-    from services.study.operator import TRAIT_RANGES
-    from services.study.pipeline import Configs, PipelineSettings
-
     full = canonical(name)
     if full == "camera":
-        from services.study.study import STUDY_CAMERA
-
         return f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}"
     head, _, tail = full.partition(".")
     if head == "settings":
-        from services.study.presets import PRESETS
-
-        paper = PRESETS["paper"]
-        return paper.get(tail, getattr(PipelineSettings(), tail))
+        return PRESETS["paper"].get(tail, getattr(PipelineSettings(), tail))
     if head == "operator":
         return TRAIT_RANGES[tail][0] if tail in TRAIT_RANGES else None
     return getattr(getattr(Configs(), head), tail)
@@ -112,8 +271,6 @@ def normalise(overrides) -> tuple:
 
 def check(overrides: tuple) -> None:
     """Build everything the overrides touch once, so a bad value fails now."""
-    from services.study.pipeline import PipelineSettings
-
     apply_settings(PipelineSettings(), overrides)
     resolve(overrides, None)
 
@@ -143,9 +300,6 @@ def apply_settings(settings, overrides: tuple):
 def resolve(overrides: tuple, spec):
     """(Configs, SubjectParams or None) for a trial of ``spec`` with ``overrides``;
     None when no operator trait is overridden (the trial draws its subject as usual)."""
-    from services.study.operator import SubjectParams
-    from services.study.pipeline import Configs
-
     cfg = Configs()
     traits = {}
     per_section: dict[str, dict] = {}

@@ -3,34 +3,41 @@
 A preset fills in what the command line leaves unset; an option given on the
 command line wins over the preset.
 
-- ``paper``: the paper's protocol and rates: 21 subjects x 2 environments x 2
-  repetitions x 3 systems (252 trials), AME (camera, saliency, mapping, memory) at
-  10 Hz, rendered at 320x240 (the study-fidelity choice, ``docs/study.md``, "Render
-  size"), the 420 s trial limit.
+- ``paper``: the paper's protocol and rates (``protocol.py``): 21 subjects x 2
+  environments x 2 repetitions x 3 systems (252 trials), AME (camera, saliency,
+  mapping, memory) at 10 Hz, rendered at 320x240 (the study-fidelity choice,
+  ``docs/study.md``, "Render size"), the 420 s trial limit.
 - ``quick``: a smoke run of a few minutes: 2 subjects, E1 only, one repetition
   (6 trials), 160x120, trials stopped after 30 s of sim time.
 """
 
 from __future__ import annotations
 
-from services.study.study import ENVS, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
+from services.study.protocol import (
+    ENVS,
+    MAX_TRIAL_S,
+    MODES,
+    PAPER_SUBJECTS,
+    REPS,
+    STUDY_CAMERA,
+    STUDY_CAMERA_RATE_HZ,
+)
 
-PAPER_MODES = ["amgpf", "gpf", "lh"]  # the paper's three systems
 PRESETS: dict[str, dict] = {
     "paper": {
-        "subjects": 21,
-        "reps": 2,
+        "subjects": PAPER_SUBJECTS,
+        "reps": REPS,
         "envs": list(ENVS),
-        "modes": PAPER_MODES,
+        "modes": list(MODES),
         "camera": f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}",
         "camera_rate_hz": STUDY_CAMERA_RATE_HZ,
-        "max_trial_s": 420.0,
+        "max_trial_s": MAX_TRIAL_S,
     },
     "quick": {
         "subjects": 2,
         "reps": 1,
         "envs": ["e1"],
-        "modes": PAPER_MODES,
+        "modes": list(MODES),
         "camera": "160x120",
         "camera_rate_hz": 10.0,
         "max_trial_s": 30.0,

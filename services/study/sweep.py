@@ -40,7 +40,13 @@ from pathlib import Path
 import json5
 
 from services.study import knobs
+from services.study.analysis import METRICS, analyse
+from services.study.design import load_trials, trial_specs
+from services.study.executors import TrialJob, add_executor_args, drive, executor_from_args
+from services.study.pipeline import PipelineSettings
 from services.study.presets import OPTION_KEYS, study_options
+from services.study.report import MODE_COLOURS, plt
+from services.study.tables import fmt, write_report
 
 STUDY_KEYS = (*OPTION_KEYS, "seed")
 
@@ -137,8 +143,6 @@ def _raw_points(doc: dict, path) -> tuple[list[str], list[dict]]:
 
 
 def point_settings(plan: SweepPlan, point: Point):
-    from services.study.pipeline import PipelineSettings
-
     o = plan.options
     w, h = (int(v) for v in str(o["camera"]).lower().split("x"))
     base = PipelineSettings(
@@ -152,9 +156,6 @@ def point_settings(plan: SweepPlan, point: Point):
 
 def jobs_for(plan: SweepPlan) -> list:
     """Every trial of every point that has no record yet, point by point."""
-    from services.study.executors import TrialJob
-    from services.study.study import trial_specs
-
     o = plan.options
     specs = trial_specs(o["subjects"], o["reps"], o["envs"], o["modes"], study_seed=o.get("seed"))
     jobs = []
@@ -171,8 +172,6 @@ def jobs_for(plan: SweepPlan) -> list:
 
 def summarise(plan: SweepPlan) -> dict:
     """Per point: its study's analysis (report.md written); the sweep table and figures."""
-    from services.study.study import METRICS, analyse, load_trials, write_report
-
     rows = []
     for p in plan.points:
         out = plan.out / p.folder
@@ -231,8 +230,6 @@ def _is_paper(name: str, value, paper) -> bool:
 
 
 def write_table(summary: dict, path: Path, figures: list[Path]) -> Path:
-    from services.study.study import METRICS, _fmt
-
     names = summary["parameters"]
     modes = summary["study"]["modes"]
     paper = summary["paper"]
@@ -270,7 +267,7 @@ def write_table(summary: dict, path: Path, figures: list[Path]) -> Path:
                 "| " + " | ".join(cells) + f" | {m.upper()} | "
                 f"{pt['trials_by_mode'].get(m, 0)} | "
                 + " | ".join(
-                    f"{_fmt(pt['by_mode'][k][m][0], k)} ± {_fmt(pt['by_mode'][k][m][1], k)}"
+                    f"{fmt(pt['by_mode'][k][m][0], k)} ± {fmt(pt['by_mode'][k][m][1], k)}"
                     for k, _l, _b in METRICS
                 )
                 + " |"
@@ -298,8 +295,6 @@ def _xs(summary: dict) -> tuple[list, list[str], bool]:
 
 
 def plot_metric(summary: dict, key: str, label: str, path: Path) -> Path:
-    from services.study.report import MODE_COLOURS, plt
-
     xs, ticks, numeric = _xs(summary)
     name = summary["parameters"][0]
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
@@ -339,8 +334,6 @@ def plot_metric(summary: dict, key: str, label: str, path: Path) -> Path:
 
 
 def main(argv=None) -> int:
-    from services.study.executors import add_executor_args, drive, executor_from_args
-
     p = argparse.ArgumentParser(
         prog="ame sweep", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
