@@ -54,6 +54,7 @@ STUDY = [
     "services.study.design",
     "services.study.analysis",
     "services.study.tables",
+    "services.study.traits",
 ]
 LIVE_STUDY_TOOLS = {"services.study.demo", "services.study.operator_device"}
 

@@ -17,7 +17,7 @@ from common.config import EyetrackerConfig
 from services.eyetracker.core import EyetrackerStep, gaze_pixel
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
-from services.study.gaze import Camera, GazeModel, GazeParams
+from services.study.gaze import Camera, GazeModel, GazeModelParams
 from services.study.operator import SimulatedOperator, SubjectParams, task_from_description
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -62,7 +62,7 @@ def test_fixations_land_on_the_attended_obstacle(scene):
     cam, depth, ws, desc = scene
     op = operator_at_area(desc)
     assert [op.task.obstacles[k].name for k in op.attended_obstacles()] == ["workstation_1"]
-    params = replace(GazeParams(), task_share=1.0, gaze_noise_deg=0.3, blink_rate_per_min=1e-6)
+    params = replace(GazeModelParams(), task_share=1.0, gaze_noise_deg=0.3, blink_rate_per_min=1e-6)
     gaze = GazeModel(op, params, seed=5)
     on, total = 0, 0
     for t in np.arange(0.0, 20.0, 0.05):
@@ -81,7 +81,7 @@ def test_path_fixations_look_at_the_floor_ahead(scene):
     cam, depth, _ws, desc = scene
     op = operator_at_area(desc, phase="travel")
     op.avoiding = ()
-    params = replace(GazeParams(), path_share=1.0, gaze_noise_deg=0.3, blink_rate_per_min=1e-6)
+    params = replace(GazeModelParams(), path_share=1.0, gaze_noise_deg=0.3, blink_rate_per_min=1e-6)
     gaze = GazeModel(op, params, seed=2)
     s = gaze.sample(0.0, cam)
     assert gaze.fix.target in ("path", "centre")
@@ -92,7 +92,7 @@ def test_path_fixations_look_at_the_floor_ahead(scene):
 
 def test_blinks_publish_nothing_and_the_tracker_holds_the_last_sample(scene):
     cam, _depth, _ws, desc = scene
-    params = replace(GazeParams(), blink_rate_per_min=30.0, blink_mean_s=0.3)
+    params = replace(GazeModelParams(), blink_rate_per_min=30.0, blink_mean_s=0.3)
     gaze = GazeModel(operator_at_area(desc), params, seed=9)
     p = EyetrackerConfig()
     step = EyetrackerStep(p)
@@ -124,7 +124,7 @@ def test_same_seed_same_scan_path(scene):
     cam, _depth, _ws, desc = scene
 
     def path(seed):
-        g = GazeModel(operator_at_area(desc), GazeParams.from_seed(3), seed=seed)
+        g = GazeModel(operator_at_area(desc), GazeModelParams.from_seed(3), seed=seed)
         out = []
         for t in np.arange(0.0, 10.0, 0.1):
             s = g.sample(float(t), cam)
@@ -134,7 +134,9 @@ def test_same_seed_same_scan_path(scene):
     a, b, c = path(11), path(11), path(12)
     assert a == b
     assert a != c
-    assert GazeParams.from_seed(3) == GazeParams.from_seed(3) != GazeParams.from_seed(4)
+    assert (
+        GazeModelParams.from_seed(3) == GazeModelParams.from_seed(3) != GazeModelParams.from_seed(4)
+    )
 
 
 def test_one_subject_gaze_study_writes_the_awareness_table(tmp_path):

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections import Counter
 
 import numpy as np
+import pytest
 
 from services.study.design import trial_specs
+from services.study.gaze import GAZE_TRAIT_RANGES, GazeModelParams
 from services.study.operator import TRAIT_RANGES, SubjectParams
 from services.study.pipeline import LockstepTrial, PipelineSettings
 from services.study.protocol import trial_order
+from services.study.traits import trait
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -49,6 +53,25 @@ def test_every_trait_is_drawn_from_its_documented_range():
             p = SubjectParams.from_seed(k, seed).to_dict()
             for name, ((lo, hi), source) in TRAIT_RANGES.items():
                 assert lo <= p[name] <= hi and source
+
+
+def test_each_trait_is_declared_once_on_its_field():
+    """The ranges tables are read off the fields: same names, order, range and source."""
+    for cls, ranges in ((SubjectParams, TRAIT_RANGES), (GazeModelParams, GAZE_TRAIT_RANGES)):
+        fields = dataclasses.fields(cls)
+        assert list(ranges) == [f.name for f in fields]
+        for f in fields:
+            lo, hi = f.metadata["range"]
+            assert ranges[f.name] == ((lo, hi), f.metadata["source"]) and lo <= f.default <= hi
+    with pytest.raises(ValueError, match="outside its range"):
+        trait(2.0, 0.0, 1.0, "model")
+
+
+def test_the_same_seeds_draw_the_same_people_as_before():
+    """Values drawn before the traits moved onto the fields (commit 083250e)."""
+    assert SubjectParams.from_seed(1).reaction_delay_s == 0.2492858952019822
+    assert SubjectParams.from_seed(1, 4242).memory_s == 12.467886109738043
+    assert GazeModelParams.from_seed(1).fixation_mean_s == 0.3169609254145096
 
 
 def test_seed_gives_other_subjects_and_the_same_seed_the_same_trials():

@@ -31,45 +31,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from services.eyetracker.core import GazeSample
-
-# Per-subject traits, drawn uniformly; the source of each range (docs/study.md).
-GAZE_TRAIT_RANGES = {
-    "fixation_mean_s": (
-        (0.25, 0.40),
-        "mean fixation in scene viewing ~0.3 s (Rayner 1998; "
-        "Nuthmann 2017); a fixation lasts at least ~0.2 s "
-        "(Salthouse & Ellis 1980)",
-    ),
-    "blink_rate_per_min": (
-        (5.0, 18.0),
-        "spontaneous blink rate 8-21/min in primary gaze, "
-        "1.4-14.4/min reading (Doughty 2001); 17/min at rest,"
-        " 4.5/min reading (Bentivoglio et al. 1997)",
-    ),
-    "blink_mean_s": (
-        (0.10, 0.30),
-        "a blink lasts 100-400 ms, most 100-150 ms "
-        "(trackers count 80-900 ms as blinks: Ehinger et al. "
-        "2019)",
-    ),
-    "path_share": (
-        (0.25, 0.45),
-        "model: of the fixations not on the attended obstacle, the share on the path ahead",
-    ),
-    "task_share": (
-        (0.55, 0.80),
-        "model: share of fixations on the attended obstacle when there is one",
-    ),
-    "path_ahead_m": (
-        (1.5, 3.0),
-        "model: look-ahead fixations 1-2 s ahead when driving "
-        "or walking (Land & Horwood 1995; Land 2006)",
-    ),
-    "gaze_noise_deg": (
-        (0.3, 1.0),
-        "fixation offset and tracker error; Pupil Core's accuracy ~0.6 deg",
-    ),
-}
+from services.study.traits import draw, trait, trait_ranges
 
 SACCADE_BASE_S = 0.021  # main sequence: duration ~ 21 ms + 2.2 ms per degree
 SACCADE_PER_DEG_S = 0.0022  # (Carpenter 1988); 30-120 ms for the amplitudes on a screen
@@ -79,30 +41,70 @@ TRACKER_RATE_HZ = 120.0  # Pupil Core's gaze rate
 CONFIDENCE = 0.95  # a tracked pupil
 
 
+# Per-subject traits (docs/study.md): the default, the range each is drawn from
+# (uniform) and the source of that range.
 @dataclass(frozen=True)
-class GazeParams:
-    fixation_mean_s: float = 0.30
-    blink_rate_per_min: float = 12.0
-    blink_mean_s: float = 0.15
-    path_share: float = 0.35
-    task_share: float = 0.70
-    path_ahead_m: float = 2.0
-    gaze_noise_deg: float = 0.6
+class GazeModelParams:
+    """The eyes of a simulated subject (the eye tracker's own parameters are
+    ``services.eyetracker.core.GazeParams``)."""
+
+    fixation_mean_s: float = trait(
+        0.30,
+        0.25,
+        0.40,
+        "mean fixation in scene viewing ~0.3 s (Rayner 1998; "
+        "Nuthmann 2017); a fixation lasts at least ~0.2 s "
+        "(Salthouse & Ellis 1980)",
+    )
+    blink_rate_per_min: float = trait(
+        12.0,
+        5.0,
+        18.0,
+        "spontaneous blink rate 8-21/min in primary gaze, "
+        "1.4-14.4/min reading (Doughty 2001); 17/min at rest,"
+        " 4.5/min reading (Bentivoglio et al. 1997)",
+    )
+    blink_mean_s: float = trait(
+        0.15,
+        0.10,
+        0.30,
+        "a blink lasts 100-400 ms, most 100-150 ms "
+        "(trackers count 80-900 ms as blinks: Ehinger et al. "
+        "2019)",
+    )
+    path_share: float = trait(
+        0.35,
+        0.25,
+        0.45,
+        "model: of the fixations not on the attended obstacle, the share on the path ahead",
+    )
+    task_share: float = trait(
+        0.70, 0.55, 0.80, "model: share of fixations on the attended obstacle when there is one"
+    )
+    path_ahead_m: float = trait(
+        2.0,
+        1.5,
+        3.0,
+        "model: look-ahead fixations 1-2 s ahead when driving "
+        "or walking (Land & Horwood 1995; Land 2006)",
+    )
+    gaze_noise_deg: float = trait(
+        0.6, 0.3, 1.0, "fixation offset and tracker error; Pupil Core's accuracy ~0.6 deg"
+    )
 
     @classmethod
-    def from_seed(cls, seed: int, study_seed: int | None = None) -> "GazeParams":
+    def from_seed(cls, seed: int, study_seed: int | None = None) -> "GazeModelParams":
         """The eyes of simulated subject ``seed`` (a stream apart from its other traits)."""
         key = [int(seed), 7412] if study_seed is None else [int(seed), 7412, int(study_seed)]
-        r = np.random.default_rng(key)
-        return cls(
-            **{
-                name: float(r.uniform(lo, hi))
-                for name, ((lo, hi), _src) in GAZE_TRAIT_RANGES.items()
-            }
-        )
+        return draw(cls, np.random.default_rng(key))
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+GAZE_TRAIT_RANGES = trait_ranges(GazeModelParams)  # {trait: ((lo, hi), source)}
+# the old name, until services/study/pipeline.py imports GazeModelParams
+GazeParams = GazeModelParams
 
 
 @dataclass(frozen=True)
@@ -170,7 +172,9 @@ class GazeModel:
     times; it advances the timeline, choosing each new fixation with the camera and the
     operator's state at that moment."""
 
-    def __init__(self, operator, params: GazeParams, seed: int, rate_hz: float = TRACKER_RATE_HZ):
+    def __init__(
+        self, operator, params: GazeModelParams, seed: int, rate_hz: float = TRACKER_RATE_HZ
+    ):
         self.op, self.p, self.rate_hz = operator, params, float(rate_hz)
         self.rng = np.random.default_rng([int(seed), 4711])
         pts = [o.points() for o in operator.task.obstacles]

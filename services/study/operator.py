@@ -43,6 +43,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from services.study.traits import draw, trait, trait_ranges
+
 LOOK_PERIOD_S = 0.1  # the operator's glance rate: the camera's 10 Hz
 DECISION_PERIOD_S = 0.02  # re-planning (phase, steering) at 50 Hz
 MAX_EFFORT = 2.5  # how far beyond its nominal hand offset it will push
@@ -136,76 +138,66 @@ def task_from_description(d: dict) -> Task:
 # --------------------------------------------------------------------------- subject
 
 
-# Every trait of a simulated subject with the range it is drawn from (uniform) and where the
-# range comes from. "model" means a modelling choice, "LH" a value set so that the control
-# condition (no haptic guidance) matches the paper's people; see docs/study.md.
-TRAIT_RANGES = {
-    "reaction_delay_s": (
-        (0.20, 0.35),
+# Every trait of a simulated subject: its default, the range it is drawn from (uniform) and
+# where the range comes from. "model" means a modelling choice, "LH" a value set so that the
+# control condition (no haptic guidance) matches the paper's people; see docs/study.md.
+@dataclass(frozen=True)
+class SubjectParams:
+    reaction_delay_s: float = trait(
+        0.25,
+        0.20,
+        0.35,
         "simple visual RT 0.2-0.25 s, choice RT 0.35-0.5 s "
         "(Hick-Hyman); seeing the robot move is a simple one",
-    ),
-    "force_delay_s": (
-        (0.08, 0.15),
-        "long-latency stretch reflex 50-100 ms, voluntary correction ~150 ms",
-    ),
-    "cruise_speed_mps": (
-        (0.55, 0.60),
+    )
+    force_delay_s: float = trait(
+        0.1, 0.08, 0.15, "long-latency stretch reflex 50-100 ms, voluntary correction ~150 ms"
+    )
+    cruise_speed_mps: float = trait(
+        0.55,
+        0.55,
+        0.60,
         "LH: the paper's subjects averaged 0.37 m/s over the "
         "trial, dwells included (device maximum 0.6 m/s)",
-    ),
-    "lookahead_m": ((0.6, 1.0), "model"),
-    "steer_gain": ((1.2, 2.0), "model"),
-    "steer_noise_radps": ((0.03, 0.12), "model"),
-    "steer_noise_tau_s": ((0.5, 1.2), "model"),
-    "tremor_m": ((0.0003, 0.001), "physiological tremor, a fraction of a millimetre"),
-    "approach_gain": ((0.6, 1.0), "model"),
-    "hold_gain": ((1.0, 2.0), "model"),
-    "fov_deg": ((60.0, 80.0), "the camera's view on the operator's screen"),
-    "view_range_m": ((4.0, 7.0), "model"),
-    "memory_s": ((8.0, 40.0), "model (what the simulated person remembers, not the AME map)"),
-    "caution_m": ((0.35, 0.55), "model"),
-    "backout_m": ((0.6, 1.1), "model"),
-    "backout_speed_mps": ((0.2, 0.4), "model"),
-    "force_response": ((-0.5, 0.5), "model: yield (> 0) or push through (< 0) while driving"),
-    "hand_stiffness_npm": (
-        (150.0, 300.0),
+    )
+    lookahead_m: float = trait(0.8, 0.6, 1.0, "model")
+    steer_gain: float = trait(1.6, 1.2, 2.0, "model")
+    steer_noise_radps: float = trait(0.08, 0.03, 0.12, "model")
+    steer_noise_tau_s: float = trait(0.8, 0.5, 1.2, "model")
+    tremor_m: float = trait(
+        0.0006, 0.0003, 0.001, "physiological tremor, a fraction of a millimetre"
+    )
+    approach_gain: float = trait(0.8, 0.6, 1.0, "model")  # m/s of speed per m to a target
+    hold_gain: float = trait(1.5, 1.0, 2.0, "model")  # position correction holding in an area
+    fov_deg: float = trait(70.0, 60.0, 80.0, "the camera's view on the operator's screen")
+    view_range_m: float = trait(6.0, 4.0, 7.0, "model")
+    memory_s: float = trait(
+        20.0, 8.0, 40.0, "model (what the simulated person remembers, not the AME map)"
+    )
+    caution_m: float = trait(0.45, 0.35, 0.55, "model")  # clearance kept from known obstacles
+    backout_m: float = trait(0.8, 0.6, 1.1, "model")
+    backout_speed_mps: float = trait(0.3, 0.2, 0.4, "model")
+    force_response: float = trait(
+        0.0, -0.5, 0.5, "model: yield (> 0) or push through (< 0) while driving"
+    )
+    hand_stiffness_npm: float = trait(
+        220.0,
+        150.0,
+        300.0,
         "relaxed hand endpoint stiffness, a few hundred N/m (Mussa-Ivaldi, Hogan, Bizzi 1985)",
-    ),
-    "stiffness_per_force_pm": (
-        (60.0, 120.0),
+    )
+    stiffness_per_force_pm: float = trait(  # extra N/m per N resisted (co-contraction)
+        90.0,
+        60.0,
+        120.0,
         "stiffness rising linearly with the force "
         "resisted (Tee et al. 2004): 9 N gives way "
         "about 1 cm, as a co-contracted hand does",
-    ),
-    "hand_damping_nspm": ((4.0, 8.0), "model"),
-    "max_lean_m": ((0.03, 0.045), "the hand's reach in the Falcon's +-5 cm workspace"),
-}
-
-
-@dataclass(frozen=True)
-class SubjectParams:
-    reaction_delay_s: float = 0.25
-    force_delay_s: float = 0.1
-    cruise_speed_mps: float = 0.55
-    lookahead_m: float = 0.8
-    steer_gain: float = 1.6
-    steer_noise_radps: float = 0.08
-    steer_noise_tau_s: float = 0.8
-    tremor_m: float = 0.0006
-    approach_gain: float = 0.8  # m/s of speed per m of distance near a target
-    hold_gain: float = 1.5  # position correction while holding in an area
-    fov_deg: float = 70.0
-    view_range_m: float = 6.0
-    memory_s: float = 20.0
-    caution_m: float = 0.45  # clearance kept from remembered obstacles
-    backout_m: float = 0.8
-    backout_speed_mps: float = 0.3
-    force_response: float = 0.0  # > 0 yields to force, < 0 pushes through
-    hand_stiffness_npm: float = 220.0  # relaxed
-    stiffness_per_force_pm: float = 90.0  # extra N/m per N resisted (co-contraction)
-    hand_damping_nspm: float = 6.0
-    max_lean_m: float = 0.04
+    )
+    hand_damping_nspm: float = trait(6.0, 4.0, 8.0, "model")
+    max_lean_m: float = trait(
+        0.04, 0.03, 0.045, "the hand's reach in the Falcon's +-5 cm workspace"
+    )
 
     @classmethod
     def from_seed(cls, seed: int, study_seed: int | None = None) -> "SubjectParams":
@@ -214,13 +206,13 @@ class SubjectParams:
         ``study_seed`` (``ame study --seed``) draws a different population; None keeps
         the default one."""
         key = [int(seed), 7411] if study_seed is None else [int(seed), 7411, int(study_seed)]
-        r = np.random.default_rng(key)
-        return cls(
-            **{name: float(r.uniform(lo, hi)) for name, ((lo, hi), _src) in TRAIT_RANGES.items()}
-        )
+        return draw(cls, np.random.default_rng(key))
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+TRAIT_RANGES = trait_ranges(SubjectParams)  # {trait: ((lo, hi), source)}, read off the fields
 
 
 # --------------------------------------------------------------------------- geometry

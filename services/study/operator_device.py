@@ -35,7 +35,8 @@ from common.schema import Odometry, RgbdFrame, SimEvent
 from services.device.backends import SimFalconBackend
 from services.device.falcon_sim import FalconParams, HandParams
 from services.device.node import DeviceNode
-from services.study.gaze import Camera, GazeModel, GazeParams
+from services.study.gaze import Camera, GazeModel
+from services.study.gaze import GazeModelParams as GazeParams  # the eye tracker has its own
 from services.study.operator import Percept, SimulatedOperator, SubjectParams, task_from_description
 
 
