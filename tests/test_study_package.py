@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import json
 import math
 from pathlib import Path
 
 import pytest
 
 from common.schema import HAPTIC_MODES
-from services.study import knobs, pipeline, presets, protocol, sweep
+from services.study import knobs, pipeline, presets, protocol, study, sweep
 from services.study.analysis import METRICS, analyse, no_anova_reason
 from services.study.design import trial_specs
 from services.study.executors import TrialJob, run_job
@@ -170,3 +171,25 @@ def test_one_subject_is_analysed_and_says_no_anova(tmp_path):
         "anova" in two["metrics"]["distance_m"] and "no_anova" not in two["metrics"]["distance_m"]
     )
     assert no_anova_reason(3, 1).startswith("no ANOVA possible with 1 system")
+
+
+def test_ame_study_with_one_subject_runs_and_reports(tmp_path, monkeypatch, capsys):
+    """The command (not refused any more) up to its report; the trials are stand-ins
+    written where the executor would write them."""
+    out = tmp_path / "one"
+
+    def fake_run(specs, settings, out_dir, workers, executor=None):
+        (out_dir / "trials").mkdir(parents=True)
+        for k, s in enumerate(specs):
+            rec = _record(s.subject, s.mode, s.repetition, 10.0 + k)
+            rec["spec"] |= {"key": s.key, "env": s.env}
+            (out_dir / "trials" / f"{s.key}.json").write_text(json.dumps(rec))
+        return {"new_trials": 0, "failed": []}
+
+    monkeypatch.setattr(study, "run_trials", fake_run)
+    args = ["--subjects", "1", "--reps", "1", "--envs", "e1", "--out", str(out)]
+    assert study.main(args + ["--modes", "gpf", "lh"]) == 0
+    assert "no ANOVA possible with 1 subject" in capsys.readouterr().err
+    report = (out / "report.md").read_text()
+    assert "1 simulated subject, 2 trials" in report
+    assert "no ANOVA possible with 1 subject" in report

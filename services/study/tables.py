@@ -200,7 +200,8 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
     lines = [
         "# AME study with simulated operators",
         "",
-        f"{analysis['n_subjects']} simulated subjects, {analysis['n_trials']} trials "
+        f"{analysis['n_subjects']} simulated subject{'s' * (analysis['n_subjects'] != 1)}, "
+        f"{analysis['n_trials']} trials "
         f"({analysis['completed_trials']} reached the goal), lockstep at "
         f"{settings.camera_width_px}x{settings.camera_height_px} px, camera "
         f"{settings.camera_rate_hz:g} Hz, device {settings.device_rate_hz:g} Hz.",
