@@ -44,7 +44,7 @@ def analyse(trials: list[dict], modes=MODES) -> dict:
     system and there are 2 systems or more; otherwise its entry's ``no_anova`` says
     why not (``no_anova_reason``), and only the means are there."""
     subjects = sorted({t["spec"]["subject"] for t in trials})
-    out = {"n_subjects": len(subjects), "n_trials": len(trials), "metrics": {}}
+    out: dict = {"n_subjects": len(subjects), "n_trials": len(trials), "metrics": {}}
     for key, _label, _better in METRICS:
         table = np.full((len(subjects), len(modes)), np.nan)
         for i, s in enumerate(subjects):
@@ -61,7 +61,7 @@ def analyse(trials: list[dict], modes=MODES) -> dict:
             for m in modes
         }
         complete = table[np.isfinite(table).all(axis=1)]
-        entry = {
+        entry: dict = {
             "by_mode": per_trial,
             "by_subject_mean": {m: mean_sem(table[:, j]) for j, m in enumerate(modes)},
         }
@@ -76,7 +76,7 @@ def analyse(trials: list[dict], modes=MODES) -> dict:
     done = [t for t in trials if t["metrics"]["completed"]]
     out["completed_trials"] = len(done)
     out |= by_system(trials, modes)
-    by = {}
+    by: dict[str, dict[str, tuple[int, int]]] = {}
     for t in trials:
         env, mode = t["spec"]["env"], t["spec"]["mode"]
         ok, n = by.setdefault(env, {}).get(mode, (0, 0))
@@ -98,7 +98,7 @@ def no_anova_reason(n_subjects: int, n_systems: int) -> str | None:
 def by_system(trials: list[dict], modes=MODES) -> dict:
     """Per system: time-limit trials, the device clamp, GPF at the working-area centres,
     completion time over finished trials and with unfinished ones at the limit."""
-    out = {
+    out: dict[str, dict] = {
         "timeouts": {},
         "force_clamped_fraction": {},
         "gpf_at_area_centres_n": {},

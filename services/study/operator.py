@@ -132,7 +132,7 @@ def task_from_description(d: dict) -> Task:
         )
         for o in d["obstacles"]
     )
-    return Task(tuple(tuple(p) for p in route), areas, goal, obstacles)
+    return Task(tuple((float(p[0]), float(p[1])) for p in route), areas, goal, obstacles)
 
 
 # --------------------------------------------------------------------------- subject
