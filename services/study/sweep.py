@@ -24,6 +24,9 @@ The file (JSON5)::
 Parameter names are ``knobs.py``'s: ``section.field`` of a service config
 (``haptics.gamma``), ``settings.<field>``, ``camera``, ``operator.<trait>``, or the
 paper's symbols ``gamma``, ``n``, ``c``, ``D``, ``k_m``, ``k_d``, ``force_scale``.
+Only a field the lockstep study reads can be swept (``knobs.STUDY_FIELDS``): a sweep
+over any other (a node's thread priority, say) is refused when the file is loaded,
+before any trial runs, naming the field.
 """
 
 from __future__ import annotations
@@ -154,8 +157,9 @@ def point_settings(plan: SweepPlan, point: Point):
     return knobs.apply_settings(base, point.overrides)
 
 
-def jobs_for(plan: SweepPlan) -> list:
-    """Every trial of every point that has no record yet, point by point."""
+def jobs_for(plan: SweepPlan) -> tuple[list[TrialJob], int]:
+    """Every trial of every point that has no record yet, point by point, and the number
+    of trials in all points."""
     o = plan.options
     specs = trial_specs(o["subjects"], o["reps"], o["envs"], o["modes"], study_seed=o.get("seed"))
     jobs = []
