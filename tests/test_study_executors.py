@@ -83,6 +83,25 @@ def threads_then_run(job: TrialJob) -> dict:
     return rec
 
 
+def gl_backend(job: TrialJob) -> dict:
+    """The worker's MUJOCO_GL and the OpenGL backend MuJoCo chose when it was imported."""
+    import mujoco
+
+    return {"MUJOCO_GL": os.environ.get("MUJOCO_GL"), "gl": mujoco.GLContext.__module__}
+
+
+def test_a_worker_renders_headless_even_when_the_driver_has_no_mujoco_gl(tmp_path, monkeypatch):
+    """A worker imports MuJoCo as it starts (the executor module imports the trial), and
+    MuJoCo picks its OpenGL backend then: the worker must start with MUJOCO_GL=egl."""
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    [outcome] = list(LocalExecutor(1, work=gl_backend).run(four_jobs(tmp_path)[:1]))
+    assert outcome.record == {"MUJOCO_GL": "egl", "gl": "mujoco.egl"}, outcome.error
+    assert "MUJOCO_GL" not in os.environ  # the driver's own environment is left as it was
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")  # a user's choice wins (here without OSMesa)
+    [outcome] = list(LocalExecutor(1, work=gl_backend).run(four_jobs(tmp_path)[:1]))
+    assert outcome.record["MUJOCO_GL"] == "osmesa", outcome.error
+
+
 def test_workers_keep_to_their_share_of_the_cores_and_that_changes_no_result(tmp_path):
     job = four_jobs(tmp_path)[0]
     here = run_job(job)  # this process: OpenCV's default pool, glibc's default allocator

@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
-import os
 import sys
 import time
 from dataclasses import replace
@@ -42,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from common.config import HapticsConfig
+from services.study.executors import worker_environment
 from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
 from services.study.protocol import ENVS, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
 
@@ -55,7 +55,6 @@ def load_calibration(path: Path = CALIBRATION_PATH) -> dict:
 
 def _one(args):
     spec, settings = args
-    os.environ.setdefault("MUJOCO_GL", "egl")
     t = LockstepTrial(spec, settings)
     res = t.run()
     scale = t.cfg.haptics.force_scale_n
@@ -83,7 +82,7 @@ def measure(envs, subjects, settings, workers: int = 2) -> list[dict]:
     specs = [TrialSpec(env, "lh", s) for s in subjects for env in envs]
     if workers <= 1:
         return [_one((s, settings)) for s in specs]
-    with mp.get_context("spawn").Pool(min(workers, len(specs))) as pool:
+    with worker_environment(), mp.get_context("spawn").Pool(min(workers, len(specs))) as pool:
         return pool.map(_one, [(s, settings) for s in specs])
 
 

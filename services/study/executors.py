@@ -40,6 +40,7 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
 from pathlib import Path
@@ -52,6 +53,9 @@ from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
 TRACE_KEYS = ("t", "x", "y", "yaw", "fx", "fy", "fx_gpf", "fy_gpf", "phase", "f_device")
 EXECUTORS = ("local", "ray")
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # holds common/ and services/
+# what a worker's environment has unless the user set it: MuJoCo picks its OpenGL backend
+# when it is imported, and a spawned worker imports it (with this module) on start
+WORKER_ENV = {"MUJOCO_GL": "egl"}
 
 
 @dataclass(frozen=True)
@@ -86,7 +90,6 @@ class TrialOutcome:
 
 def run_job(job: TrialJob) -> dict:
     """Worker side: run one trial, return its record (what ``<key>.json`` holds)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
     cfg, subject = resolve(job.overrides, job.spec)
     res = LockstepTrial(job.spec, job.settings, cfg, subject=subject).run()
     record = res.to_json()
@@ -109,11 +112,24 @@ def write_record(job: TrialJob, record: dict) -> Path:
 # --------------------------------------------------------------------------- local
 
 
+@contextmanager
+def worker_environment(defaults: dict[str, str] = WORKER_ENV):
+    """``os.environ`` with ``defaults`` for the variables it lacks, as long as the block
+    runs: what a process started inside it inherits. Restored on exit."""
+    added = {k: v for k, v in defaults.items() if k not in os.environ}
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
 def prepare_worker(threads: int) -> None:
     """What a worker process sets before its first trial: the saliency service's
     allocator setting, and OpenCV and CPU rendering kept to ``threads`` threads (its
-    share of the cores). Neither changes a result (tests/test_study_executors.py)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    share of the cores). Neither changes a result (tests/test_study_executors.py).
+    (Its environment, ``WORKER_ENV``, it has from its start.)"""
     keep_freed_memory()
     limit_compute_threads(threads)
 
@@ -179,7 +195,8 @@ class LocalExecutor:
     def _spawn(self, ctx) -> _Worker:
         parent, child = ctx.Pipe()
         proc = ctx.Process(target=_worker_main, args=(child, self.work, self.threads), daemon=True)
-        proc.start()
+        with worker_environment():
+            proc.start()
         child.close()
         return _Worker(proc, parent)
 
@@ -287,7 +304,7 @@ class RayExecutor:
         """Start or join Ray unless this process already did; True when started here."""
         if ray.is_initialized():
             return False
-        env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        env = {k: os.environ.get(k, v) for k, v in WORKER_ENV.items()}
         for k in ("MUJOCO_EGL_DEVICE_ID", "PYOPENGL_PLATFORM"):
             if k in os.environ:
                 env[k] = os.environ[k]
