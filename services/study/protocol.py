@@ -6,8 +6,9 @@ the system is the same in two consecutive trials. AME (camera, saliency, mapping
 memory) runs at ``STUDY_CAMERA_RATE_HZ``, the paper's 10 Hz; the render size is the
 study-fidelity choice of ``docs/study.md`` ("Render size").
 
-Pure numpy: the design, the presets, the sweep's parameters and the command line
-read these constants; nothing here builds a trial.
+The design, the presets, the sweep's parameters and the command line read these
+constants; nothing here builds a trial (numpy, and the systems' names from
+``common.schema``).
 """
 
 from __future__ import annotations
