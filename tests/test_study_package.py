@@ -9,6 +9,7 @@ import ast
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 
 import pytest
@@ -193,3 +194,44 @@ def test_ame_study_with_one_subject_runs_and_reports(tmp_path, monkeypatch, caps
     report = (out / "report.md").read_text()
     assert "1 simulated subject, 2 trials" in report
     assert "no ANOVA possible with 1 subject" in report
+
+
+def _audited(section: str, cfg, reads: set):
+    """``cfg`` as an instance of a subclass that notes which fields the code reads (not
+    the dataclass machinery, nor the checks run at construction)."""
+    names = {f.name for f in dataclasses.fields(cfg)}
+    skip_code = {"validate", "__post_init__", "__eq__", "__repr__", "__hash__", "replace"}
+
+    def __getattribute__(self, name):  # noqa: N807 - the hook itself
+        if name in names:
+            code = sys._getframe(1).f_code
+            if code.co_name not in skip_code and not code.co_filename.endswith(
+                ("dataclasses.py", "params.py", "copy.py")
+            ):
+                reads.add(f"{section}.{name}")
+        return object.__getattribute__(self, name)
+
+    cls = type(type(cfg).__name__, (type(cfg),), {"__getattribute__": __getattribute__})
+    return cls(**{n: getattr(cfg, n) for n in names})
+
+
+def test_a_trial_reads_no_field_the_table_calls_unused():
+    """Short AMGPF and gaze trials on audited config sections: every field they read is
+    in knobs.STUDY_FIELDS (a field a trial starts to read must move there)."""
+    reads: set[str] = set()
+    short = pipeline.PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=3.0)
+    for mode in ("amgpf", "amgpf-gaze"):
+        cfg = pipeline.Configs()
+        for section in knobs.CONFIG_SECTIONS:
+            setattr(cfg, section, _audited(section, getattr(cfg, section), reads))
+        spec = trial_specs(1, 1, ["e1"], [mode])[0]
+        pipeline.LockstepTrial(spec, short, cfg).run()
+    used = {f"{s}.{n}" for s, names in knobs.STUDY_FIELDS.items() for n in names}
+    # read, but what a sweep sets there changes nothing (knobs.UNUSED says why)
+    inert = {
+        "haptics.mode",  # each trial sets it to its system
+        "mapper.base_T_camera",  # the odometry buffer is built; every sim frame has a pose
+        "mapper.odom_gap_max_s",
+    }
+    assert reads and not reads - used - inert, sorted(reads - used - inert)
+    assert {"haptics.gamma", "memory.decay_rate", "eyetracker.fovea_sigma_deg"} <= reads

@@ -58,6 +58,8 @@ CONFIG_SECTIONS = ("saliency", "mapper", "memory", "haptics", "device", "eyetrac
 # chain runs (SaliencyStep, MapperStep, MemoryStep, HapticsStep, DeviceStep, and in
 # amgpf-gaze trials EyetrackerStep), the schedule's periods, and what the trial reads
 # itself (the device's workspace and limits for the simulated Falcon and the operator).
+# tests/test_study_package.py runs short trials on audited sections: a field they read
+# must be here (or be one whose value the trial replaces, like haptics.mode).
 STUDY_FIELDS: dict[str, tuple[str, ...]] = {
     "saliency": (
         "start_level",
@@ -139,7 +141,7 @@ STUDY_FIELDS: dict[str, tuple[str, ...]] = {
         "require_force",
         "unsafe_force_status",
     ),
-    "eyetracker": (
+    "eyetracker": (  # amgpf-gaze trials; k_m, k_d and depth_* when fuse_depth is on
         "k_m",
         "k_d",
         "depth_min_m",
