@@ -174,17 +174,24 @@ class AwarenessRecorder:
         self.names = [o.name for o in obstacles]
         self.radius_m, self.res = float(radius_m), float(resolution_m)
         self.threshold = occupied_threshold
-        self._xy = []
-        self._lo, self._hi = [], []
+        self._xy: list[np.ndarray] = []
+        lo: list[np.ndarray] = []
+        hi: list[np.ndarray] = []
         for o in obstacles:
             cells = footprint_cells(o.boxes, o.discs, resolution_m)
             xy = (cells + 0.5) * resolution_m
             xy = xy[np.argsort(xy[:, 0], kind="stable")]  # sorted by x: a slice per step
             self._xy.append(xy)
-            self._lo.append(xy.min(axis=0) if len(xy) else np.full(2, np.inf))
-            self._hi.append(xy.max(axis=0) if len(xy) else np.full(2, -np.inf))
-        self._lo, self._hi = np.array(self._lo).reshape(-1, 2), np.array(self._hi).reshape(-1, 2)
-        self.t, self.k, self.m, self.known, self.dist, self.since = [], [], [], [], [], []
+            lo.append(xy.min(axis=0) if len(xy) else np.full(2, np.inf))
+            hi.append(xy.max(axis=0) if len(xy) else np.full(2, -np.inf))
+        self._lo, self._hi = np.array(lo).reshape(-1, 2), np.array(hi).reshape(-1, 2)
+        # one entry per obstacle sample: time, obstacle, m, known, distance, known since
+        self.t: list[float] = []
+        self.k: list[int] = []
+        self.m: list[float] = []
+        self.known: list[bool] = []
+        self.dist: list[float] = []
+        self.since: list[float] = []
         self._open: dict[int, float] = {}
         self._is_open = np.zeros(len(self.names), bool)
         self.intervals: dict[str, list[list[float]]] = {n: [] for n in self.names}
@@ -205,6 +212,8 @@ class AwarenessRecorder:
             & (self._lo[:, 1] <= ry + rad)
             & (self._hi[:, 1] >= ry - rad)
         )
+        occ_data, occ_origin, occ_res = occupancy
+        att_data, att_origin, att_res = attentiveness
         taken = 0
         for k in np.flatnonzero(near_box):
             xy = self._xy[k]
@@ -215,10 +224,10 @@ class AwarenessRecorder:
             if not inr.any():
                 continue
             xs, ys = xy[inr, 0], xy[inr, 1]
-            occ = _lookup(*occupancy, xs, ys, -1.0) >= self.threshold
+            occ = _lookup(occ_data, occ_origin, occ_res, xs, ys, -1.0) >= self.threshold
             if not occ.any():
                 continue  # nothing of it on the haptics' map: no push to modulate
-            m = _lookup(*attentiveness, xs[occ], ys[occ], 0.0)
+            m = _lookup(att_data, att_origin, att_res, xs[occ], ys[occ], 0.0)
             m[~np.isfinite(m)] = 0.0
             self.t.append(t_s)
             self.k.append(int(k))
@@ -245,8 +254,9 @@ class AwarenessRecorder:
 
     def finish(self) -> dict:
         """Close the open intervals; the trial's metrics and awareness record."""
+        end = 0.0 if self._last_t is None else self._last_t  # None: no step, nothing open
         for k, t0 in sorted(self._open.items()):
-            self.intervals[self.names[k]].append([round(t0, 3), round(self._last_t, 3)])
+            self.intervals[self.names[k]].append([round(t0, 3), round(end, 3)])
         self._open.clear()
         self._is_open[:] = False
         met = awareness_metrics(self.m, self.known, self.dist)

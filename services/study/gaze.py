@@ -195,6 +195,13 @@ class GazeModel:
         }
         self._t = -math.inf
 
+    @property
+    def current(self) -> Fixation:
+        """The fixation now (there is one from the first sample on)."""
+        if self.fix is None:
+            raise RuntimeError("no fixation before the first sample")
+        return self.fix
+
     # -- timeline
     def _blink_gap(self) -> float:
         return float(self.rng.exponential(60.0 / self.p.blink_rate_per_min))
@@ -212,13 +219,13 @@ class GazeModel:
         if self.fix is None:
             self.next_blink_s += t_s
             self._new_fixation(t_s, cam, None)
-        while self.fix.end_s <= t_s:
-            prev = self._xy(self.fix, cam) or (0.5, 0.5)
-            self._new_fixation(self.fix.end_s, cam, prev)
-        if self.fix.start_s < t_s and self._xy(self.fix, cam) is None:
+        while self.current.end_s <= t_s:
+            prev = self._xy(self.current, cam) or (0.5, 0.5)
+            self._new_fixation(self.current.end_s, cam, prev)
+        if self.current.start_s < t_s and self._xy(self.current, cam) is None:
             # what it looked at has left the screen (the robot turned): look elsewhere now,
             # from the screen's edge where the point left it
-            self._new_fixation(t_s, cam, self._edge_xy(self.fix, cam))
+            self._new_fixation(t_s, cam, self._edge_xy(self.current, cam))
         while self.next_blink_s <= t_s:
             dur = max(0.05, float(self.rng.normal(self.p.blink_mean_s, 0.25 * self.p.blink_mean_s)))
             self.blink = (self.next_blink_s, self.next_blink_s + dur)
@@ -317,8 +324,8 @@ class GazeModel:
                 w.append(1.0 / max(d, 0.3))
         if not ks:
             return None
-        w = np.asarray(w) / sum(w)
-        return ks[int(self.rng.choice(len(ks), p=w))]
+        share = np.asarray(w) / sum(w)
+        return ks[int(self.rng.choice(len(ks), p=share))]
 
     @staticmethod
     def _centre_point(cam: Camera) -> np.ndarray:
@@ -348,7 +355,7 @@ class GazeModel:
         """The eye's point on the screen at ``t_s`` (during a saccade, on its way);
         None when it looks off the screen (nothing it could fixate shows)."""
         self._advance(t_s, cam)
-        fix = self.fix
+        fix = self.current
         to_xy = self._xy(fix, cam)
         if to_xy is None or fix.from_xy is None or t_s >= fix.start_s + fix.saccade_s:
             return to_xy
@@ -379,7 +386,7 @@ class GazeModel:
                 t_s=t_grid, x=s.x, y=s.y, confidence=s.confidence, on_surface=s.on_surface
             )
         before = math.ceil(self.blink[0] * self.rate_hz - 1e-6) / self.rate_hz - 1.0 / self.rate_hz
-        xy = self._xy(self.fix, cam)
+        xy = self._xy(self.current, cam)
         if xy is None:
             return GazeSample(t_s=before, x=-1.0, y=-1.0, confidence=CONFIDENCE, on_surface=False)
         return GazeSample(t_s=before, x=xy[0], y=xy[1], confidence=CONFIDENCE)
