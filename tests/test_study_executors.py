@@ -22,9 +22,9 @@ import pytest
 
 from common.testing import wait_for
 from common.tuning import limit_compute_threads, share_of_cores
+from services.study.design import trial_specs
 from services.study.executors import LocalExecutor, TrialJob, drive, run_job
 from services.study.pipeline import PipelineSettings
-from services.study.study import trial_specs
 
 ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -81,6 +81,25 @@ def threads_then_run(job: TrialJob) -> dict:
     rec = run_job(job)
     rec["threads"] = {"opencv": cv2.getNumThreads(), "llvmpipe": os.environ.get("LP_NUM_THREADS")}
     return rec
+
+
+def gl_backend(job: TrialJob) -> dict:
+    """The worker's MUJOCO_GL and the OpenGL backend MuJoCo chose when it was imported."""
+    import mujoco
+
+    return {"MUJOCO_GL": os.environ.get("MUJOCO_GL"), "gl": mujoco.GLContext.__module__}
+
+
+def test_a_worker_renders_headless_even_when_the_driver_has_no_mujoco_gl(tmp_path, monkeypatch):
+    """A worker imports MuJoCo as it starts (the executor module imports the trial), and
+    MuJoCo picks its OpenGL backend then: the worker must start with MUJOCO_GL=egl."""
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    [outcome] = list(LocalExecutor(1, work=gl_backend).run(four_jobs(tmp_path)[:1]))
+    assert outcome.record == {"MUJOCO_GL": "egl", "gl": "mujoco.egl"}, outcome.error
+    assert "MUJOCO_GL" not in os.environ  # the driver's own environment is left as it was
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")  # a user's choice wins (here without OSMesa)
+    [outcome] = list(LocalExecutor(1, work=gl_backend).run(four_jobs(tmp_path)[:1]))
+    assert outcome.record["MUJOCO_GL"] == "osmesa", outcome.error
 
 
 def test_workers_keep_to_their_share_of_the_cores_and_that_changes_no_result(tmp_path):
@@ -450,7 +469,7 @@ def test_example_sweep_file_loads():
 
 def test_presets_and_command_line_overrides():
     from services.study.presets import PRESETS, study_options
-    from services.study.study import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
+    from services.study.protocol import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
 
     paper = study_options("paper", {"subjects": None, "camera": None})
     assert paper["subjects"] * len(paper["envs"]) * paper["reps"] * len(paper["modes"]) == 252

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing as mp
 import os
 import signal
@@ -39,24 +40,30 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
 from pathlib import Path
 
 from common.tuning import keep_freed_memory, limit_compute_threads, share_of_cores
+from services.study.knobs import resolve
+from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
 
 # trace channels kept in a trial's record (10 Hz), for the report's by-phase ratios
 TRACE_KEYS = ("t", "x", "y", "yaw", "fx", "fy", "fx_gpf", "fy_gpf", "phase", "f_device")
 EXECUTORS = ("local", "ray")
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # holds common/ and services/
+# what a worker's environment has unless the user set it: MuJoCo picks its OpenGL backend
+# when it is imported, and a spawned worker imports it (with this module) on start
+WORKER_ENV = {"MUJOCO_GL": "egl"}
 
 
 @dataclass(frozen=True)
 class TrialJob:
     """One trial to run and the study folder its record goes to."""
 
-    spec: object  # pipeline.TrialSpec
-    settings: object  # pipeline.PipelineSettings
+    spec: TrialSpec
+    settings: PipelineSettings
     out_dir: str
     overrides: tuple = ()  # ((name, value), ...): study parameters, see knobs.py
 
@@ -83,10 +90,6 @@ class TrialOutcome:
 
 def run_job(job: TrialJob) -> dict:
     """Worker side: run one trial, return its record (what ``<key>.json`` holds)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    from services.study.knobs import resolve
-    from services.study.pipeline import LockstepTrial
-
     cfg, subject = resolve(job.overrides, job.spec)
     res = LockstepTrial(job.spec, job.settings, cfg, subject=subject).run()
     record = res.to_json()
@@ -109,11 +112,24 @@ def write_record(job: TrialJob, record: dict) -> Path:
 # --------------------------------------------------------------------------- local
 
 
+@contextmanager
+def worker_environment(defaults: dict[str, str] = WORKER_ENV):
+    """``os.environ`` with ``defaults`` for the variables it lacks, as long as the block
+    runs: what a process started inside it inherits. Restored on exit."""
+    added = {k: v for k, v in defaults.items() if k not in os.environ}
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
 def prepare_worker(threads: int) -> None:
     """What a worker process sets before its first trial: the saliency service's
     allocator setting, and OpenCV and CPU rendering kept to ``threads`` threads (its
-    share of the cores). Neither changes a result (tests/test_study_executors.py)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    share of the cores). Neither changes a result (tests/test_study_executors.py).
+    (Its environment, ``WORKER_ENV``, it has from its start.)"""
     keep_freed_memory()
     limit_compute_threads(threads)
 
@@ -179,7 +195,8 @@ class LocalExecutor:
     def _spawn(self, ctx) -> _Worker:
         parent, child = ctx.Pipe()
         proc = ctx.Process(target=_worker_main, args=(child, self.work, self.threads), daemon=True)
-        proc.start()
+        with worker_environment():
+            proc.start()
         child.close()
         return _Worker(proc, parent)
 
@@ -287,7 +304,7 @@ class RayExecutor:
         """Start or join Ray unless this process already did; True when started here."""
         if ray.is_initialized():
             return False
-        env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        env = {k: os.environ.get(k, v) for k, v in WORKER_ENV.items()}
         for k in ("MUJOCO_EGL_DEVICE_ID", "PYOPENGL_PLATFORM"):
             if k in os.environ:
                 env[k] = os.environ[k]
@@ -459,8 +476,6 @@ def drive(
 
     Failed trials are listed in ``failed.json`` of their study folder (a stale list from
     an earlier run is removed when the trials it named have now run)."""
-    from services.study.study import progress_bar
-
     res = DriveResult()
     started = time.monotonic()
     for o in executor.run(jobs):
@@ -504,3 +519,35 @@ def _write_failed(jobs: list[TrialJob], failed: list[dict]) -> None:
             path.write_text(json.dumps(mine, indent=1))
         elif path.exists():
             path.unlink()
+
+
+def run_trials(
+    specs,
+    settings,
+    out_dir: Path,
+    workers: int,
+    quiet: bool = False,
+    executor=None,
+    overrides: tuple = (),
+) -> dict:
+    """Run the specs that have no record in ``out_dir`` yet on ``executor`` (default: local
+    worker processes), writing each record as it arrives (``drive``)."""
+    (out_dir / "trials").mkdir(parents=True, exist_ok=True)
+    todo = [s for s in specs if not (out_dir / "trials" / f"{s.key}.json").exists()]
+    done = len(specs) - len(todo)
+    if done and not quiet:
+        print(f"ame study: resuming, {done} of {len(specs)} trials already done", file=sys.stderr)
+    executor = executor or LocalExecutor(workers)
+    # in subject order: an interrupted study has whole subjects
+    jobs = [TrialJob(s, settings, str(out_dir), overrides) for s in todo]
+    return drive(jobs, executor, quiet=quiet).info()
+
+
+def progress_bar(done: int, total: int, started: float, width: int = 30) -> str:
+    """``[####....] 3/12 trials, 1.2 min elapsed, ETA 3.6 min`` (``started``: monotonic)."""
+    frac = done / max(total, 1)
+    elapsed = time.monotonic() - started
+    eta = (elapsed / done * (total - done)) if done else math.nan
+    bar = "#" * int(frac * width) + "." * (width - int(frac * width))
+    eta_s = "--" if math.isnan(eta) else f"{eta / 60:.1f} min"
+    return f"[{bar}] {done}/{total} trials, {elapsed / 60:.1f} min elapsed, ETA {eta_s}"
