@@ -16,9 +16,10 @@ import pytest
 
 from common.schema import HAPTIC_MODES
 from services.study import knobs, pipeline, presets, protocol, study, sweep
-from services.study.analysis import METRICS, analyse, no_anova_reason
+from services.study.analysis import METRICS, analyse
 from services.study.design import trial_specs
 from services.study.executors import TrialJob, run_job
+from services.study.stats import no_anova_reason
 from services.study.sweep import load_plan
 from services.study.tables import write_report
 
@@ -165,7 +166,7 @@ def test_one_subject_is_analysed_and_says_no_anova(tmp_path):
         assert math.isclose(e["by_mode"]["gpf"][0], 11.05)
     settings = pipeline.PipelineSettings()
     text = write_report(tmp_path, a, {}, settings, HAPTIC_MODES).read_text()
-    assert "no ANOVA possible with 1 subject" in text and "one-way repeated" not in text
+    assert "No ANOVA possible with 1 subject" in text and "one-way repeated" not in text
     # two subjects: the ANOVA is back
     two = analyse(trials + [_record(2, t["spec"]["mode"], 0, 5.0) for t in trials[::2]])
     assert (
@@ -193,7 +194,7 @@ def test_ame_study_with_one_subject_runs_and_reports(tmp_path, monkeypatch, caps
     assert "no ANOVA possible with 1 subject" in capsys.readouterr().err
     report = (out / "report.md").read_text()
     assert "1 simulated subject, 2 trials" in report
-    assert "no ANOVA possible with 1 subject" in report
+    assert "No ANOVA possible with 1 subject" in report
 
 
 def _audited(section: str, cfg, reads: set):

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from services.study.protocol import MODES
-from services.study.stats import mean_sem, posthoc_paired, rm_anova
+from services.study.stats import analyse_metrics, distance_over_time, mean_sem
 
 # (key in a trial's metrics, label, which way is better)
 METRICS = [
@@ -38,41 +38,18 @@ AWARENESS = [
 
 
 def analyse(trials: list[dict], modes=MODES) -> dict:
-    """Table I from trial records: per-mode mean +- SEM, ANOVA, post-hoc.
+    """Table I from trial records (``stats.metric_entry`` per metric: means and SEMs
+    over subjects and over trials, both SDs, the ANOVA with its Greenhouse-Geisser
+    correction and the post-hoc tests), then the per-system extras.
 
     A metric gets an ANOVA and post-hoc tests when at least 2 subjects ran every
     system and there are 2 systems or more; otherwise its entry's ``no_anova`` says
-    why not (``no_anova_reason``), and only the means are there."""
+    why not (``stats.no_anova_reason``), and only the means are there."""
+    modes = list(modes)
     subjects = sorted({t["spec"]["subject"] for t in trials})
-    out: dict = {"n_subjects": len(subjects), "n_trials": len(trials), "metrics": {}}
-    for key, _label, _better in METRICS:
-        table = np.full((len(subjects), len(modes)), np.nan)
-        for i, s in enumerate(subjects):
-            for j, m in enumerate(modes):
-                vals = [
-                    t["metrics"][key]
-                    for t in trials
-                    if t["spec"]["subject"] == s and t["spec"]["mode"] == m
-                ]
-                if vals:
-                    table[i, j] = float(np.mean(vals))
-        per_trial = {
-            m: mean_sem([t["metrics"][key] for t in trials if t["spec"]["mode"] == m])
-            for m in modes
-        }
-        complete = table[np.isfinite(table).all(axis=1)]
-        entry: dict = {
-            "by_mode": per_trial,
-            "by_subject_mean": {m: mean_sem(table[:, j]) for j, m in enumerate(modes)},
-        }
-        why = no_anova_reason(len(complete), len(modes))
-        if why:
-            entry["no_anova"] = why
-        else:
-            a = rm_anova(complete)
-            entry["anova"] = {"F": a.f, "p": a.p, "df": [a.df_effect, a.df_error]}
-            entry["posthoc"] = posthoc_paired(complete, [m.upper() for m in modes])
-        out["metrics"][key] = entry
+    out: dict = {"n_subjects": len(subjects), "n_trials": len(trials)}
+    out["metrics"] = analyse_metrics(trials, [k for k, _l, _b in METRICS], modes)
+    out["distance_over_time_mps"] = distance_over_time(trials, modes)
     done = [t for t in trials if t["metrics"]["completed"]]
     out["completed_trials"] = len(done)
     out |= by_system(trials, modes)
@@ -83,16 +60,6 @@ def analyse(trials: list[dict], modes=MODES) -> dict:
         by[env][mode] = (ok + bool(t["metrics"]["completed"]), n + 1)
     out["completion_by_env_mode"] = by
     return out
-
-
-def no_anova_reason(n_subjects: int, n_systems: int) -> str | None:
-    """Why a repeated-measures ANOVA cannot be run (None when it can): it needs at
-    least 2 subjects who ran every system, and 2 systems to compare."""
-    if n_systems < 2:
-        return f"no ANOVA possible with {n_systems} system (nothing to compare)"
-    if n_subjects < 2:
-        return f"no ANOVA possible with {n_subjects} subject" + ("s" if n_subjects != 1 else "")
-    return None
 
 
 def by_system(trials: list[dict], modes=MODES) -> dict:

@@ -283,12 +283,18 @@ def results_lines(analysis: dict, metrics, modes) -> list[str]:
         if over_subjects
         else f"Mean ± SEM over trials ({n} subject: no SEM over subjects). "
     )
-    lines = [
-        spread + "ANOVA: one-way repeated measures over the systems on the subject means, F (df); "
+    tested = any("anova" in analysis["metrics"][key] for key, _l, _b in metrics)
+    method = (
+        "ANOVA: one-way repeated measures over the systems on the subject means, F (df); "
         "p uncorrected and Greenhouse-Geisser-corrected (ε: its sphericity estimate, "
         "1 = none needed). Post-hoc: paired t-tests on the subject means, Holm-corrected; "
         f"{INFO_ONLY} ANOVA n.s. (corrected p > {ALPHA:g}): post-hoc for information only. "
-        "`*` p <= 0.05, `**` p <= 0.01, `***` p <= 0.001.",
+        "`*` p <= 0.05, `**` p <= 0.01, `***` p <= 0.001."
+        if tested
+        else "The means only (the reason is under the table)."
+    )
+    lines = [
+        spread + method,
         "",
         "| metric | "
         + " | ".join(m.upper() for m in modes)

@@ -10,27 +10,17 @@ from __future__ import annotations
 import json
 import math
 import time
-from itertools import combinations
 from pathlib import Path
 
 from services.study.analysis import AWARENESS, METRICS
 from services.study.protocol import MODES
-from services.study.report import plot_study_bars
-from services.study.stats import stars
-
-# The paper's Table I (N = 21 people), mean +- SEM, for the report.
-PAPER = {
-    "completion_time_s": {"amgpf": "162.3 ± 4.9", "gpf": "181.8 ± 5.9", "lh": "167.9 ± 6.4"},
-    "collisions": {"amgpf": "0.56 ± 0.12", "gpf": "0.67 ± 0.18", "lh": "1.81 ± 0.31"},
-    "distance_m": {"amgpf": "54.11 ± 0.82", "gpf": "55.82 ± 1.03", "lh": "53.54 ± 0.69"},
-    "average_speed_mps": {"amgpf": "0.372 ± 0.011", "gpf": "0.342 ± 0.010", "lh": "0.366 ± 0.012"},
-    "contention_n": {
-        "amgpf": "TLX 36.78 ± 1.86",
-        "gpf": "TLX 45.49 ± 1.87",
-        "lh": "TLX 34.66 ± 1.61",
-    },
-    "average_force_n": {"amgpf": "5.11 ± 0.00", "gpf": "6.93 ± 0.01", "lh": "2.40 ± 0.00"},
-}
+from services.study.report import (
+    PAPER_TABLE,
+    paper_lines,
+    plot_study_bars,
+    results_lines,
+    spread_lines,
+)
 
 
 def load_runs(out_dir: Path) -> list[dict]:
@@ -59,12 +49,6 @@ def fmt(v: float, key: str) -> str:
         return "-"
     digits = 3 if key == "average_speed_mps" else 2
     return f"{v:.{digits}f}"
-
-
-def _p(p: float) -> str:
-    if not math.isfinite(p):
-        return "-"
-    return ("<0.0001" if p < 1e-4 else f"{p:.4f}") + stars(p)
 
 
 def _system_lines(analysis: dict, modes) -> list[str]:
@@ -182,21 +166,8 @@ def _awareness_lines(analysis: dict, modes) -> list[str]:
     return lines
 
 
-def _method_line(analysis: dict, modes) -> str:
-    """How the table was tested, or why it was not (analysis.no_anova_reason)."""
-    why = sorted({e["no_anova"] for e in analysis["metrics"].values() if e.get("no_anova")})
-    if why:
-        return "Mean ± SEM over trials; " + "; ".join(why) + ", so the table has the means only."
-    return (
-        "Mean ± SEM over trials. ANOVA: one-way repeated measures over the "
-        f"{len(modes)} systems, "
-        "on each subject's mean; post-hoc: paired t-tests, Holm-corrected. "
-        "`*` p <= 0.05, `**` p <= 0.01, `***` p <= 0.001."
-    )
-
-
 def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=MODES) -> Path:
-    pairs = [f"{a.upper()} v. {b.upper()}" for a, b in combinations(modes, 2)]
+    modes = list(modes)
     lines = [
         "# AME study with simulated operators",
         "",
@@ -206,52 +177,23 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
         f"{settings.camera_width_px}x{settings.camera_height_px} px, camera "
         f"{settings.camera_rate_hz:g} Hz, device {settings.device_rate_hz:g} Hz.",
         "",
-        _method_line(analysis, modes),
-        "",
-        "| metric | "
-        + " | ".join(m.upper() for m in modes)
-        + " | ANOVA F | ANOVA p | "
-        + " | ".join(pairs)
-        + " |",
-        "|---" * (3 + len(modes) + len(pairs)) + "|",
     ]
-    summary = {}
-    for key, label, better in METRICS:
-        e = analysis["metrics"][key]
-        arrow = "↓" if better == "down" else "↑"
-        cells = [f"{fmt(e['by_mode'][m][0], key)} ± {fmt(e['by_mode'][m][1], key)}" for m in modes]
-        summary[key] = e["by_mode"]
-        an = e.get("anova")
-        post = e.get("posthoc", {})
-        lines.append(
-            f"| {label} {arrow} | "
-            + " | ".join(cells)
-            + " | "
-            + (f"{an['F']:.3f} | {_p(an['p'])}" if an else "- | -")
-            + " | "
-            + " | ".join(_p(post.get(p, math.nan)) for p in pairs)
-            + " |"
-        )
-    lines += [
-        "",
-        "## The paper's Table I (21 people) beside it",
-        "",
-        "| metric | " + " | ".join(m.upper() for m in modes) + " |",
-        "|---" * (1 + len(modes)) + "|",
-    ]
-    for key, label, _ in METRICS:
-        lines.append(f"| {label} | " + " | ".join(PAPER[key].get(m, "-") for m in modes) + " |")
-    lines += [
-        "",
-        "The paper's TLX row is a questionnaire score (0-100); the contention row "
-        "above is its proxy here (see `docs/study.md`), so compare directions, not "
-        "numbers.",
-        "",
-    ]
+    lines += results_lines(analysis, METRICS, modes)
+    lines += paper_lines(analysis, METRICS, modes)
+    over_subjects = analysis["n_subjects"] >= 2
     plot = plot_study_bars(
-        summary, [(k, lbl) for k, lbl, _ in METRICS], modes, out_dir / "metrics.png"
+        {
+            k: analysis["metrics"][k]["by_subject_mean" if over_subjects else "by_mode"]
+            for k, _l, _b in METRICS
+        },
+        [(k, lbl) for k, lbl, _ in METRICS],
+        modes,
+        out_dir / "metrics.png",
+        paper=PAPER_TABLE,
+        error_label="SEM over subjects" if over_subjects else "SEM over trials",
     )
     lines += [f"![metrics]({plot.name})", ""]
+    lines += spread_lines(analysis, modes)
     lines += _system_lines(analysis, modes)
     lines += _awareness_lines(analysis, modes)
     counts = analysis.get("completion_by_env_mode", {})
