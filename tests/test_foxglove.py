@@ -8,7 +8,10 @@ the same with the sim and the pipeline producing them.
 
 from __future__ import annotations
 
+import json
+import logging
 import math
+import re
 import struct
 import subprocess
 import sys
@@ -430,3 +433,31 @@ def _try_client(port: int):
         return FoxgloveClient(f"ws://127.0.0.1:{port}", open_timeout_s=1.0)
     except OSError:
         return None
+
+
+def test_a_subscribe_with_many_unknown_channel_ids_logs_two_lines_not_thousands(bridge, caplog):
+    """issue 27.14: the SDK logged one ERROR line per unknown id (10 000 for one request)."""
+    make, client = bridge
+    node = make(health_period_s=0.1)
+    c = client(node)
+    n_ids = 3000
+    caplog.set_level(logging.INFO, logger="foxglove")
+    subs = [{"id": 100_000 + i, "channelId": 900_000 + i} for i in range(n_ids)]
+    c.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def unknown_lines():
+        return [r for r in caplog.records if "unknown channel" in r.getMessage()]
+
+    def accounted():
+        lines = unknown_lines()
+        counted = [re.match(r"(\d+) more like this", r.getMessage()) for r in lines]
+        return len(lines) + sum(int(m.group(1)) - 1 for m in counted if m) >= n_ids
+
+    wait_for(accounted, 20.0, what="every unknown id logged or counted")
+    lines = unknown_lines()
+    assert len(lines) <= 3, [r.getMessage() for r in lines[:5]]
+    assert all(r.levelno == logging.ERROR for r in lines)
+    # the SDK answers each unknown id with a status message, which overruns this client's
+    # backlog and disconnects it; the bridge goes on serving everyone else
+    d = client(node, "/ame/health")
+    wait_for(lambda: d.count("/ame/health") >= 2, 10.0, what="health after the bad subscribe")

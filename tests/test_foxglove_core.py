@@ -159,3 +159,46 @@ def test_saliency_blend_weights_heat_by_alpha_times_saliency():
     assert (out[0, 0] == 100).all() and (out[1, 1] == 100).all()  # s = 0: the frame as is
     np.testing.assert_allclose(out[0, 1], 0.5 * 100 + 0.5 * heat[0, 1], atol=1)
     assert (core.saliency_blend(rgb, sal, 0.0) == rgb).all()
+
+
+def test_repeat_filter_lets_one_line_of_a_kind_through_and_counts_the_rest():
+    import logging
+
+    from services.foxglove.sdklog import RepeatFilter
+
+    now = [0.0]
+    flt = RepeatFilter(period_s=1.0, clock=lambda: now[0])
+    logger = logging.getLogger("test.repeat_filter")
+    logger.propagate = False
+    seen: list[str] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            seen.append(record.getMessage())
+
+    logger.addHandler(Keep())
+    logger.addFilter(flt)
+    try:
+        for i in range(10_000):
+            logger.error("Client 127.0.0.1:%d attempted to subscribe to unknown channel: %d", 5, i)
+        logger.error("another complaint")
+        assert seen == [
+            "Client 127.0.0.1:5 attempted to subscribe to unknown channel: 0",
+            "another complaint",
+        ]
+        assert flt.flush() == 0  # the period is not over: still counting
+        assert flt.flush(force=True) == 1
+        assert seen[-1].startswith("9999 more like this were not logged (the first: Client")
+        assert flt.flush(force=True) == 0  # counted once
+        now[0] = 0.5
+        logger.error("Client 127.0.0.1:6 attempted to subscribe to unknown channel: 7")
+        now[0] = 1.5  # a new period: the line passes, after the count of the one before
+        logger.error("Client 127.0.0.1:6 attempted to subscribe to unknown channel: 8")
+        assert seen[-2].startswith("1 more like this")
+        assert seen[-1].endswith("channel: 8")
+        logger.error("Client 127.0.0.1:6 attempted to subscribe to unknown channel: 9")
+        now[0] = 2.5  # the period is over: flush says how many, without waiting for a line
+        assert flt.flush() == 1 and seen[-1].startswith("1 more like this")
+    finally:
+        logger.removeFilter(flt)
+        logger.handlers.clear()

@@ -27,6 +27,8 @@ client subscribes to. Quiet inputs: when a stream that was heard stops for longe
 the force arrows rather than leave them frozen.
 Bad input: every payload is decoded and validated first (common.schema); a bad one is
 counted and dropped, so only the SDK's own serialisation of valid messages reaches a client.
+The SDK's own log lines (one per unknown channel id in a subscribe, ...) go through
+sdklog.RepeatFilter: the first of a kind, then one line with the count per second.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from common.config import FoxgloveConfig
 from common.runtime import Service
 from common.schema import Message
 from services.foxglove import convert as cv
+from services.foxglove import sdklog
 from services.foxglove.channels import ChannelSet, topic_types
 from services.foxglove.core import Pacer, StreamHealth
 
@@ -101,6 +104,7 @@ class FoxgloveNode(Service):
         ctx = foxglove.Context()
         self.chans = ChannelSet(ctx)
         self.chans.declare(topic_types(self.cfg.camera_format))
+        self.sdk_log = sdklog.install()  # one line per kind of SDK complaint, with a count
         try:
             self.server = foxglove.start_server(
                 name=f"ame {self.keys.robot}",
@@ -110,6 +114,7 @@ class FoxgloveNode(Service):
                 message_backlog_size=self.cfg.message_backlog,
             )
         except RuntimeError as exc:
+            sdklog.uninstall()
             raise FoxgloveUnavailable(
                 f"cannot serve on ws://{self.cfg.host}:{self.cfg.port}: "
                 f"{exc} (another bridge? try --set port=N)"
@@ -139,6 +144,8 @@ class FoxgloveNode(Service):
             self.server.stop()
         if self.chans is not None:
             self.chans.close()
+        if self.server is not None:
+            sdklog.uninstall()
 
     def extra_status(self) -> dict:
         now = time.monotonic()
@@ -270,3 +277,4 @@ class FoxgloveNode(Service):
                 if name == "camera":
                     self._camera_notice(None)
         self.chans.log(cv.T_HEALTH, {"streams": summary, "services": services}, time.time_ns())
+        self.sdk_log.flush()
