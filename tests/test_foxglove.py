@@ -185,6 +185,24 @@ def test_client_sees_schemas_and_decodes_grids_and_images(bridge, zsession):
     assert cv2.imdecode(np.frombuffer(ov.data, np.uint8), cv2.IMREAD_COLOR).shape == (6, 8, 3)
 
 
+def test_a_saliency_map_that_comes_before_its_frame_is_drawn_when_the_frame_comes(bridge, zsession):
+    """issue 27.5: live, the map can beat its frame by a few ms; it lost its heat image."""
+    make, client = bridge
+    node = make()
+    c = client(node, "/saliency", "/saliency/heat", "/saliency/overlay")
+    put = Putter(zsession())
+    f = frame(11)
+    sal = SaliencyMap(f.stamp, f.seq, "itti", np.full((3, 4), 0.75, np.float32))
+    put.put(K.saliency, sal.encode())
+    wait_for(lambda: c.count("/saliency"), 10.0, what="the saliency map drawn alone")
+    assert c.count("/saliency/heat") == 0
+    put.put(K.camera_rgbd, f.encode())
+    wait_for(lambda: c.count("/saliency/overlay"), 10.0, what="the overlay once the frame came")
+    heat = c.messages("/saliency/heat")[-1]
+    assert (heat.width, heat.height) == (8, 6)
+    assert c.raw("/saliency/heat")[-1][0] == c.raw("/saliency")[-1][0]  # its map's log time
+
+
 def test_transforms_force_arrows_stats_and_log(bridge, zsession):
     make, client = bridge
     node = make(arrow_m_per_n=0.2)

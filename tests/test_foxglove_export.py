@@ -24,7 +24,7 @@ from mcap.reader import make_reader  # noqa: E402
 
 from common.keys import Keys  # noqa: E402
 from common.recorder import McapRecorder, read_messages  # noqa: E402
-from common.schema import HapticForce, SimEvent, VelocityCommand  # noqa: E402
+from common.schema import HapticForce, SaliencyMap, SimEvent, VelocityCommand  # noqa: E402
 from common.testing import Putter, interrupt, service_process, wait_for  # noqa: E402
 from tests.foxglove_client import protobuf_class  # noqa: E402
 from tests.foxglove_samples import attentiveness, frame, occupancy, odom  # noqa: E402
@@ -125,6 +125,34 @@ def test_export_converts_a_msgpack_recording(tmp_path):
 
     # the msgpack input is untouched and still replayable
     assert sum(1 for _ in read_messages(src)) == 19
+
+
+def write_saliency_stream(path: Path, n: int, early_every: int):
+    """``n`` frames, each with its saliency map; every ``early_every``-th map was recorded
+    before its frame (the saliency service can beat the frame to the recorder by ms)."""
+    rec = McapRecorder(path, "satyrr")
+    for i in range(1, n + 1):
+        f = frame(i, h=12, w=16)
+        s = SaliencyMap(f.stamp, f.seq, "itti", np.full((3, 4), 0.5, np.float32))
+        pair = [(K.camera_rgbd, f), (K.saliency, s)]
+        for key, msg in pair[::-1] if i % early_every == 0 else pair:
+            rec.offer(key, msg.encode())
+    rec.close()
+
+
+def test_export_draws_heat_and_overlay_for_saliency_recorded_before_its_frame(tmp_path):
+    """issue 27.5: 5 of 150 maps had no /saliency/heat in an export (look-back only)."""
+    from services.foxglove.recording import export
+
+    src, dst = tmp_path / "run.mcap", tmp_path / "run-foxglove.mcap"
+    write_saliency_stream(src, n=60, early_every=6)  # 10 maps before their frame
+    counts = export(src, dst)
+    msgs, _ = read_foxglove(dst)
+    assert len(msgs["/saliency"]) == 60
+    assert len(msgs["/saliency/heat"]) == 60 and len(msgs["/saliency/overlay"]) == 60
+    # each heat image carries its saliency map's log time
+    assert [t for t, _ in msgs["/saliency/heat"]] == [t for t, _ in msgs["/saliency"]]
+    assert counts.converted[K.saliency] == 60
 
 
 def test_export_refuses_what_it_cannot_convert(tmp_path):

@@ -292,6 +292,11 @@ def log_text(event: SimEvent) -> str:
     return text if len(text) <= MAX_LOG_CHARS else text[: MAX_LOG_CHARS - 3] + "..."
 
 
+def _same_frame(f: RgbdFrame, s: SaliencyMap) -> bool:
+    """A saliency map carries its frame's seq and stamp (services/saliency)."""
+    return f.seq == s.seq and abs(f.stamp - s.stamp) <= 1e-6
+
+
 def _mag(v) -> float:
     return math.hypot(float(v[0]), float(v[1]))
 
@@ -310,13 +315,22 @@ class Converter:
     """
 
     def __init__(
-        self, opts: ConvertOptions | None = None, odom_keep: int = 512, frames_keep: int = 16
+        self,
+        opts: ConvertOptions | None = None,
+        odom_keep: int = 512,
+        frames_keep: int = 16,
+        saliency_hold: int = 4,
     ):
         self.opts = opts or ConvertOptions()
         self._lock = threading.Lock()
         self._odom: deque = deque(maxlen=odom_keep)  # (stamp, T_world_base)
         self._frames: deque = deque(maxlen=frames_keep)  # RgbdFrame by arrival
         self._attn: AttentivenessMap | None = None
+        # saliency maps that came before their frame: (map, ts, wanted), oldest first
+        self._held: deque = deque()
+        self._hold_max = int(saliency_hold)
+        self._joined: list[tuple[SaliencyMap, object, Callable]] = []  # frame came: due out
+        self.unpaired = 0  # saliency maps whose frame never came (no heat, no overlay)
 
     # -- state
     def observe(self, msg: Message) -> None:
@@ -327,6 +341,7 @@ class Converter:
         elif isinstance(msg, RgbdFrame):
             with self._lock:
                 self._frames.append(msg)
+                self._release_held(msg)
         elif isinstance(msg, AttentivenessMap):
             with self._lock:
                 self._attn = msg
@@ -342,12 +357,54 @@ class Converter:
                     return best[1]
             return self._odom[-1][1]
 
-    def _frame_for(self, seq: int):
+    def _frame_for(self, s: SaliencyMap):
         with self._lock:
             for f in reversed(self._frames):
-                if f.seq == seq:
+                if _same_frame(f, s):
                     return f
         return None
+
+    def _hold(self, s: SaliencyMap, ts, wanted) -> None:
+        """Keep a saliency map that came before its frame (at most ``saliency_hold``)."""
+        with self._lock:
+            for f in reversed(self._frames):  # the frame came meanwhile (another thread)
+                if _same_frame(f, s):
+                    self._joined.append((s, ts, wanted))
+                    return
+            self._held.append((s, ts, wanted))
+            while len(self._held) > self._hold_max:
+                self._held.popleft()
+                self.unpaired += 1
+
+    def _release_held(self, f: RgbdFrame) -> None:
+        """A frame came: its held saliency map is due; ones for older frames never will be."""
+        keep: deque = deque()
+        for item in self._held:
+            s = item[0]
+            if _same_frame(f, s):
+                self._joined.append(item)
+            elif s.stamp < f.stamp:  # a newer frame went by: that map's frame was lost
+                self.unpaired += 1
+            else:
+                keep.append(item)
+        self._held = keep
+
+    def has_joined(self) -> bool:
+        with self._lock:
+            return bool(self._joined)
+
+    def take_joined(self) -> list[tuple[str, object, int]]:
+        """``(topic, message, log_ns)`` of the heat and overlay of every saliency map whose
+        frame came after it; their log time is the saliency map's own."""
+        with self._lock:
+            joined, self._joined = self._joined, []
+        out = []
+        for s, ts, wanted in joined:
+            log_ns = ts.sec * 1_000_000_000 + ts.nsec
+            frame = self._frame_for(s)
+            if frame is not None:
+                out.extend((t, m, log_ns) for t, m in self._heat(s, frame, ts, wanted))
+        return out
 
     def m_under_robot(self) -> float | None:
         """The attentiveness m in the cell under the newest robot position, if known."""
@@ -389,9 +446,16 @@ class Converter:
         out: list[tuple[str, object]] = []
         if wanted(T_SALIENCY):
             out.append((T_SALIENCY, raw_image(ts, CAMERA, s.saliency.astype("<f4"), "32FC1")))
-        frame = self._frame_for(s.seq) if (wanted(T_HEAT) or wanted(T_OVERLAY)) else None
-        if frame is None:
+        if not (wanted(T_HEAT) or wanted(T_OVERLAY)):
             return out
+        frame = self._frame_for(s)
+        if frame is None:  # it can come a few ms after its saliency map: wait for it
+            self._hold(s, ts, wanted)
+            return out
+        return out + self._heat(s, frame, ts, wanted)
+
+    def _heat(self, s: SaliencyMap, frame: RgbdFrame, ts, wanted):
+        out: list[tuple[str, object]] = []
         if wanted(T_HEAT):
             heat = core.saliency_heat_rgba(s.saliency, frame.height, frame.width)
             out.append((T_HEAT, raw_image(ts, CAMERA, heat, "rgba8")))

@@ -3,7 +3,9 @@
 Reads (robot namespace ``ame/{robot}/``)
   camera/rgbd         RgbdFrame         -> /camera/image, /camera/depth, /camera/calibration,
                                            /tf (base_link -> camera)      <= camera_max_hz
-  saliency            SaliencyMap       -> /saliency, /saliency/overlay   <= saliency_max_hz
+  saliency            SaliencyMap       -> /saliency, /saliency/heat, /saliency/overlay
+                                           (with its frame, which may come after it)
+                                                                          <= saliency_max_hz
   map/occupancy       OccupancyGrid     -> /map/occupancy (Grid, world)   <= map_max_hz
   map/attentiveness   AttentivenessMap  -> /map/attentiveness (Grid)      <= map_max_hz
   odom                Odometry          -> /tf (world -> base_link)       <= tf_max_hz
@@ -169,6 +171,8 @@ class FoxgloveNode(Service):
         def handler(msg: Message, _sample) -> None:
             log_ns, now = time.time_ns(), time.monotonic()
             self.converter.observe(msg)
+            if self.converter.has_joined():  # a frame came for a saliency map waiting on it
+                self._wake["images"].set()
             with self._lock:
                 if inp.name in self.health.streams:
                     self.health.rx(inp.name, now)
@@ -230,7 +234,11 @@ class FoxgloveNode(Service):
             due, wait = self._take_due(group)
             for msg, log_ns in due:
                 self.emit(msg, log_ns)
-            if not due:
+            joined = self.converter.take_joined() if group == "images" else []
+            for topic, fmsg, log_ns in joined:
+                self.chans.log(topic, fmsg, log_ns)
+                self.counters.tx(topic)
+            if not (due or joined):
                 wake.wait(wait)
                 wake.clear()
 

@@ -70,14 +70,16 @@ class FoxgloveMcapWriter:
             self.counts.bad[key] += 1
             return 0
         self.converter.observe(msg)
-        outs = self.converter.convert(msg, log_ns)
-        if not outs:
+        outs = [(t, m, log_ns) for t, m in self.converter.convert(msg, log_ns)]
+        joined = self.converter.take_joined()  # saliency maps whose frame is this one
+        if not outs and not joined:
             self.counts.skipped[key] += 1
             return 0
-        for topic, fmsg in outs:
-            self.chans.log(topic, fmsg, log_ns)
-        self.counts.converted[key] += 1
-        return len(outs)
+        for topic, fmsg, ns in outs + joined:
+            self.chans.log(topic, fmsg, ns)
+        if outs:
+            self.counts.converted[key] += 1
+        return len(outs) + len(joined)
 
     def close(self) -> None:
         self.chans.close()
