@@ -21,16 +21,22 @@ such a file opens in Foxglove as pictures but is not for ``ame replay``;
 from __future__ import annotations
 
 import argparse
+import os
 import queue
 import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import msgpack
 import zenoh
+from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Message, Metadata
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from common.config import EmptyConfig
@@ -62,9 +68,13 @@ def _stamp_ns(payload: bytes, fallback_ns: int) -> int:
 class QueuedRecorder:
     """Takes samples from the Zenoh callback thread and writes them on its own thread.
 
-    Subclasses implement ``_write(key, payload, log_ns)``, ``_finish()`` and ``n_channels``;
-    the queue is bounded, a full queue drops (and counts) rather than stall Zenoh.
+    Subclasses implement ``_write(key, payload, log_ns)``, ``_finish()`` and ``n_channels``,
+    and may implement ``_flush()``, called at most every ``flush_period_s`` while there is
+    something new; the queue is bounded, a full queue drops (and counts) rather than stall
+    Zenoh.
     """
+
+    flush_period_s = 1.0
 
     def __init__(self):
         self._queue: queue.Queue = queue.Queue(maxsize=10_000)
@@ -85,14 +95,27 @@ class QueuedRecorder:
             self.dropped += 1
 
     def _drain(self) -> None:
+        last_flush, dirty = time.monotonic(), False
         while True:
-            item = self._queue.get()
+            try:
+                item = self._queue.get(timeout=self.flush_period_s)
+            except queue.Empty:
+                item = ()
             if item is None:
                 return
-            self._write(*item)
+            if item:
+                self._write(*item)
+                dirty = True
+            now = time.monotonic()
+            if dirty and now - last_flush >= self.flush_period_s:
+                self._flush()
+                last_flush, dirty = now, False
 
     def _write(self, key: str, payload: bytes, log_ns: int) -> None:
         raise NotImplementedError
+
+    def _flush(self) -> None:
+        """Put what was written so far on disk (a killed recorder loses at most that)."""
 
     def _finish(self) -> None:
         raise NotImplementedError
@@ -109,7 +132,9 @@ class McapRecorder(QueuedRecorder):
     def __init__(self, path: Path, robot: str):
         self.path = path
         self._fh = open(path, "wb")
-        self._writer = Writer(self._fh, compression=CompressionType.ZSTD)
+        # enable_data_crcs: the mcap writer's own data-section CRC (DataEnd), which it
+        # leaves at 0 (= not computed) unless asked
+        self._writer = Writer(self._fh, compression=CompressionType.ZSTD, enable_data_crcs=True)
         self._writer.start(profile=PROFILE, library="ame-recorder")
         self._writer.add_metadata("ame", {"robot": robot, "started_unix_s": f"{time.time():.3f}"})
         self._channels: dict[str, int] = {}
@@ -132,32 +157,206 @@ class McapRecorder(QueuedRecorder):
         self._writer.add_message(ch, log_ns, payload, _stamp_ns(payload, log_ns), seq)
         self.written += 1
 
+    def _flush(self) -> None:
+        # ends the chunk in progress: a recorder killed after this loses nothing before it
+        self._writer.flush()
+
     def _finish(self) -> None:
         self._writer.finish()
         self._fh.close()
 
 
-def read_messages(path: Path, only: list[str] | None = None):
-    """(key, log_time_ns, payload) in log-time order."""
-    with open(path, "rb") as fh:
-        reader = make_reader(fh)
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
-            if only and not any(
-                channel.topic.endswith("/" + o) or channel.topic == o for o in only
-            ):
-                continue
-            yield channel.topic, message.log_time, message.data
+# --------------------------------------------------------------------------- reading
+
+
+class RecordingError(ValueError):
+    """The file is not an MCAP recording, or not one any of which can be read."""
+
+
+@dataclass
+class ReadReport:
+    """How much of a recording was read; for a truncated one, what was recovered."""
+
+    complete: bool  # footer and summary read: the recorder closed the file
+    size_bytes: int
+    messages: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+    read_bytes: int = 0  # up to the end of the last complete record (truncated files)
+    stopped: str = ""  # why reading stopped before the end of the file
+
+    def count(self, log_ns: int) -> None:
+        self.messages += 1
+        self.first_ns = log_ns if self.first_ns is None else min(self.first_ns, log_ns)
+        self.last_ns = log_ns if self.last_ns is None else max(self.last_ns, log_ns)
+
+    @property
+    def span_s(self) -> float:
+        if self.first_ns is None or self.last_ns is None:
+            return 0.0
+        return (self.last_ns - self.first_ns) / 1e9
+
+    def describe(self) -> str:
+        """One sentence: what a truncated file gave (empty for a complete one)."""
+        if self.complete:
+            return ""
+        if self.first_ns is None or self.last_ns is None:
+            got = "recovered no messages (no chunk was complete)"
+        else:
+            got = (
+                f"recovered {self.messages} messages over {self.span_s:.1f} s "
+                f"(log times {_utc(self.first_ns)} to {_utc(self.last_ns)} UTC)"
+            )
+        lost = self.size_bytes - self.read_bytes
+        end = (
+            f"the last {lost} bytes could not be read ({self.stopped})"
+            if lost
+            else "the file ends before its footer"
+        )
+        return (
+            f"incomplete recording (no footer: the recorder did not close it); {got}, "
+            f"up to its last complete chunk; {end}"
+        )
+
+
+def _utc(ns: int) -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(ns // 1_000_000_000)) + (
+        f".{ns % 1_000_000_000 // 1_000_000:03d}"
+    )
+
+
+class Recording:
+    """An MCAP recording opened for reading, whole or truncated.
+
+    A file the recorder closed is read through its index (``mcap``'s seeking reader, in
+    log-time order). A file without a footer (the recorder was killed, the disk filled)
+    is read with ``mcap``'s own streaming reader, record by record, CRCs checked, up to
+    the last chunk that is complete; ``report`` says how much that gave. Its messages
+    come chunk by chunk, each chunk in log-time order (the recorder writes in arrival
+    order, so that is log-time order too).
+    """
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        try:
+            self._fh = open(self.path, "rb")
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: {exc.strerror or exc}") from None
+        try:
+            self.header = make_reader(self._fh).get_header()
+        except Exception as exc:
+            self._fh.close()
+            raise RecordingError(f"{self.path} is not an MCAP file ({_why(exc)})") from None
+        size = os.fstat(self._fh.fileno()).st_size
+        self._fh.seek(0)
+        self._seeking = make_reader(self._fh)
+        try:
+            self.summary = self._seeking.get_summary()
+            complete = True
+        except Exception:  # no footer, or a footer cut short: read it as a stream
+            self.summary, complete = None, False
+        self.report = ReadReport(complete=complete, size_bytes=size)
+
+    def __enter__(self) -> "Recording":
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._fh.close()
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        if self.report.complete:
+            return {m.name: dict(m.metadata) for m in self._seeking.iter_metadata()}
+        out = {}
+        for batch in self._stream_records():
+            if isinstance(batch[0], Metadata):
+                out[batch[0].name] = dict(batch[0].metadata)
+            elif any(isinstance(r, Message) for r in batch):
+                break  # the recorder writes its metadata before any message
+        return out
+
+    def messages(self) -> Iterator[tuple[Channel, Message]]:
+        """Every message that can be read, counted in ``report``."""
+        if self.report.complete:
+            for _schema, channel, message in self._seeking.iter_messages(log_time_order=True):
+                self.report.count(message.log_time)
+                yield channel, message
+            return
+        channels: dict[int, Channel] = {}
+        for batch in self._stream_records(recover=True):
+            found = []
+            for r in batch:
+                if isinstance(r, Channel):
+                    channels[r.id] = r
+                elif isinstance(r, Message) and r.channel_id in channels:
+                    found.append(r)
+            for m in sorted(found, key=lambda m: m.log_time):
+                self.report.count(m.log_time)
+                yield channels[m.channel_id], m
+
+    def _stream_records(self, recover: bool = False) -> Iterator[list]:
+        """Top-level records in file order, a chunk as the list of its records (checked
+        whole, CRC included, before any of it is handed out). With ``recover``, notes in
+        ``report`` where and why reading stopped before the end."""
+        self._fh.seek(0)
+        records = StreamReader(self._fh, emit_chunks=True, validate_crcs=True).records
+        while True:
+            try:
+                record = next(records)
+                batch = (
+                    breakup_chunk(record, validate_crc=True)
+                    if isinstance(record, Chunk)
+                    else [record]
+                )
+            except StopIteration:
+                return
+            except Exception as exc:  # whatever a cut or damaged record raises
+                if recover:
+                    self.report.stopped = _why(exc)
+                return
+            if recover:
+                self.report.read_bytes = self._fh.tell()
+            if batch:
+                yield batch
+
+
+def _why(exc: Exception) -> str:
+    if isinstance(exc, EndOfFile):
+        return "the file ends inside a record"
+    if isinstance(exc, CRCValidationError):
+        return f"a record fails its CRC: {exc}"
+    return f"{exc.__class__.__name__}: {exc}" if str(exc) else exc.__class__.__name__
+
+
+def _matches(topic: str, only: list[str] | None) -> bool:
+    return not only or any(topic.endswith("/" + o) or topic == o for o in only)
+
+
+def read_messages(recording: Path | Recording, only: list[str] | None = None):
+    """(key, log_time_ns, payload) in log-time order; a truncated file up to its last
+    complete chunk (see :class:`Recording`)."""
+    rec = recording if isinstance(recording, Recording) else Recording(recording)
+    try:
+        for channel, message in rec.messages():
+            if _matches(channel.topic, only):
+                yield channel.topic, message.log_time, message.data
+    finally:
+        if rec is not recording:
+            rec.close()
 
 
 def replay(
     session: zenoh.Session,
-    path: Path,
+    path: Path | Recording,
     rate: float = 1.0,
     only=None,
     robot: str | None = None,
     stop: threading.Event | None = None,
 ) -> int:
-    """Publish a recording again; returns how many samples were sent."""
+    """Publish a recording again (a truncated one up to its last complete chunk); returns
+    how many samples were sent."""
     stop = stop or threading.Event()
     pubs: dict[str, zenoh.Publisher] = {}
     t0_wall = time.monotonic()
@@ -321,11 +520,23 @@ def cmd_replay(argv=None) -> int:
     path = Path(args.file)
     if not path.is_file():
         p.error(f"{path} does not exist")
+    try:
+        rec = Recording(path)
+    except RecordingError as exc:
+        p.exit(2, f"ame replay: {exc}\n")
+    if not rec.report.complete:
+        print(
+            f"ame replay: {path} has no footer; reading it up to its last complete chunk",
+            file=sys.stderr,
+        )
     session, _keys = open_client(args)
     stop = _stop_on_signals()
     try:
-        sent = replay(session, path, args.rate, args.only, args.robot, stop)
+        with rec:
+            sent = replay(session, rec, args.rate, args.only, args.robot, stop)
     finally:
         session.close()
+    if not rec.report.complete:
+        print(f"ame replay: {path}: {rec.report.describe()}", file=sys.stderr)
     print(f"ame replay: {sent} messages sent from {path}", file=sys.stderr)
     return 0

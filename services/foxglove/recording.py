@@ -7,7 +7,9 @@ exported from the msgpack recording of the same run line up.
 
 A payload that does not decode is counted and skipped; keys the converter has no picture
 for (cmd_vel, device/state, haptics/mode, ...) are counted as skipped, not errors. Use
-the msgpack recording (plain ``ame record``) for ``ame replay``.
+the msgpack recording (plain ``ame record``) for ``ame replay``. A recording whose
+recorder was killed (no footer) is exported up to its last complete chunk, and the
+summary says how much that was (common.recorder.Recording).
 """
 
 from __future__ import annotations
@@ -20,9 +22,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import foxglove
-from mcap.reader import make_reader
 
-from common.recorder import MESSAGE_ENCODING, PROFILE, QueuedRecorder
+from common.recorder import (
+    MESSAGE_ENCODING,
+    PROFILE,
+    QueuedRecorder,
+    ReadReport,
+    Recording,
+    RecordingError,
+)
 from common.schema import SchemaError, decode_any
 from services.foxglove import convert as cv
 from services.foxglove.channels import ChannelSet
@@ -34,9 +42,12 @@ class ConvertCounts:
     converted: Counter = field(default_factory=Counter)  # by AME key
     bad: Counter = field(default_factory=Counter)  # by AME key: did not decode
     skipped: Counter = field(default_factory=Counter)  # by AME key: nothing to draw
+    source: ReadReport | None = None  # how much of the input could be read (ame export)
 
     def summary(self) -> str:
         parts = [f"{sum(self.converted.values())} of {sum(self.read.values())} messages converted"]
+        if self.source is not None and not self.source.complete:
+            parts.insert(0, self.source.describe())
         if self.bad:
             parts.append(
                 f"{sum(self.bad.values())} bad payloads skipped "
@@ -124,20 +135,18 @@ def export(src: Path, dst: Path) -> ConvertCounts:
     if src.resolve() == dst.resolve():
         raise ExportError("the output must be a different file from the input")
     try:
-        fh = open(src, "rb")
-        reader = make_reader(fh)
-        header = reader.get_header()
-    except Exception as exc:
-        raise ExportError(f"{src} is not an MCAP file ({exc.__class__.__name__}: {exc})") from None
-    with fh:
-        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        rec = Recording(src)
+    except RecordingError as exc:
+        raise ExportError(str(exc)) from None
+    with rec:
+        meta = rec.metadata()
         robot = meta.get("ame", {}).get("robot", "")
-        summary = reader.get_summary()
+        summary = rec.summary
         encodings = {c.message_encoding for c in summary.channels.values()} if summary else set()
-        if header.profile != PROFILE and "ame" not in meta:
+        if rec.header.profile != PROFILE and "ame" not in meta:
             raise ExportError(
                 f"{src} was not written by ame record (profile "
-                f"{header.profile!r}); nothing to convert"
+                f"{rec.header.profile!r}); nothing to convert"
             )
         if summary is not None and encodings and MESSAGE_ENCODING not in encodings:
             raise ExportError(
@@ -146,8 +155,9 @@ def export(src: Path, dst: Path) -> ConvertCounts:
                 f"converted"
             )
         out = FoxgloveMcapWriter(dst, robot)
+        out.counts.source = rec.report
         try:
-            for _schema, channel, message in reader.iter_messages(log_time_order=True):
+            for channel, message in rec.messages():
                 if channel.message_encoding != MESSAGE_ENCODING:
                     out.counts.skipped[channel.topic] += 1
                     continue
