@@ -21,6 +21,7 @@ such a file opens in Foxglove as pictures but is not for ``ame replay``;
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import queue
 import signal
@@ -52,6 +53,7 @@ from common.tools import open_client
 
 PROFILE = "ame"
 MESSAGE_ENCODING = "msgpack"
+MOUNT_METADATA = "mapper"  # {"base_T_camera": JSON list of 16}: the mapper's, when it ran
 
 
 def _stamp_ns(payload: bytes, fallback_ns: int) -> int:
@@ -94,6 +96,10 @@ class QueuedRecorder:
         except queue.Full:
             self.dropped += 1
 
+    def offer_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record (written in turn with the messages, on the writer thread)."""
+        self._queue.put((None, name, data))
+
     def _drain(self) -> None:
         last_flush, dirty = time.monotonic(), False
         while True:
@@ -103,7 +109,10 @@ class QueuedRecorder:
                 item = ()
             if item is None:
                 return
-            if item:
+            if item and item[0] is None:
+                self._write_metadata(item[1], item[2])
+                dirty = True
+            elif item:
                 self._write(*item)
                 dirty = True
             now = time.monotonic()
@@ -116,6 +125,9 @@ class QueuedRecorder:
 
     def _flush(self) -> None:
         """Put what was written so far on disk (a killed recorder loses at most that)."""
+
+    def _write_metadata(self, name: str, data: dict[str, str]) -> None:
+        raise NotImplementedError
 
     def _finish(self) -> None:
         raise NotImplementedError
@@ -156,6 +168,9 @@ class McapRecorder(QueuedRecorder):
         self._seq[key] = seq + 1
         self._writer.add_message(ch, log_ns, payload, _stamp_ns(payload, log_ns), seq)
         self.written += 1
+
+    def _write_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._writer.add_metadata(name, data)
 
     def _flush(self) -> None:
         # ends the chunk in progress: a recorder killed after this loses nothing before it
@@ -270,11 +285,9 @@ class Recording:
         if self.report.complete:
             return {m.name: dict(m.metadata) for m in self._seeking.iter_metadata()}
         out = {}
-        for batch in self._stream_records():
+        for batch in self._stream_records(open_chunks=False):  # metadata is outside chunks
             if isinstance(batch[0], Metadata):
                 out[batch[0].name] = dict(batch[0].metadata)
-            elif any(isinstance(r, Message) for r in batch):
-                break  # the recorder writes its metadata before any message
         return out
 
     def messages(self) -> Iterator[tuple[Channel, Message]]:
@@ -296,20 +309,21 @@ class Recording:
                 self.report.count(m.log_time)
                 yield channels[m.channel_id], m
 
-    def _stream_records(self, recover: bool = False) -> Iterator[list]:
+    def _stream_records(self, recover: bool = False, open_chunks: bool = True) -> Iterator[list]:
         """Top-level records in file order, a chunk as the list of its records (checked
-        whole, CRC included, before any of it is handed out). With ``recover``, notes in
-        ``report`` where and why reading stopped before the end."""
+        whole, CRC included, before any of it is handed out; ``open_chunks=False`` skips
+        them). With ``recover``, notes in ``report`` where and why reading stopped."""
         self._fh.seek(0)
         records = StreamReader(self._fh, emit_chunks=True, validate_crcs=True).records
         while True:
             try:
                 record = next(records)
-                batch = (
-                    breakup_chunk(record, validate_crc=True)
-                    if isinstance(record, Chunk)
-                    else [record]
-                )
+                if not isinstance(record, Chunk):
+                    batch = [record]
+                elif open_chunks:
+                    batch = breakup_chunk(record, validate_crc=True)
+                else:
+                    batch = []
             except StopIteration:
                 return
             except Exception as exc:  # whatever a cut or damaged record raises
@@ -424,6 +438,7 @@ class RecorderNode(Service):
         else:
             rec = McapRecorder(self.out, self.keys.robot)
         self.rec = rec
+        self._watch_mount(rec)
         skip = (self.keys.prefix + "/config/", self.keys.prefix + "/alive/")
         for expr in self.exprs or [self.keys.everything]:
 
@@ -433,6 +448,17 @@ class RecorderNode(Service):
                     _rec.offer(key, payload)
 
             self.subscribe_raw(expr, on_sample)
+
+    def _watch_mount(self, rec: QueuedRecorder) -> None:
+        """The mapper's base_T_camera into the file (metadata ``mapper``), so ame export and
+        Foxglove place a real camera, which sends no pose, on the robot."""
+        from services.foxglove.mount import MountWatcher
+
+        def on_mount(t) -> None:
+            rec.offer_metadata(MOUNT_METADATA, {"base_T_camera": json.dumps(t.ravel().tolist())})
+
+        watcher = MountWatcher(self._live_session, self.keys, on_mount, self.stop_event)
+        self.thread(watcher.run, "recorder:mount")
 
     def extra_status(self):
         rec = self.rec

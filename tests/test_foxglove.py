@@ -8,6 +8,7 @@ the same with the sim and the pipeline producing them.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -262,6 +263,50 @@ def test_transforms_force_arrows_stats_and_log(bridge, zsession):
     assert stats["m"] == pytest.approx(core.cell_value(att.data, att.origin, 0.1, 1.0, 2.0))
     log = c.messages("/sim/events")[-1]
     assert log.level == 3 and log.message.startswith("collision") and "box_1" in log.message
+
+
+def camera_transforms(c) -> list:
+    return [
+        t
+        for m in c.messages("/tf")
+        for t in m.transforms
+        if (t.parent_frame_id, t.child_frame_id) == ("base_link", "camera")
+    ]
+
+
+def test_a_real_cameras_frames_hang_the_camera_at_the_mappers_mount(bridge, zsession, zenoh_router):
+    """issue 27.4: frames with no pose (RealSense, ROS 2) left the camera out of the 3-D view."""
+    from common.config import MapperConfig
+    from services.mapper.node import MapperNode
+
+    mount = [0.0, 0.0, 1.0, 0.2, -1.0, 0.0, 0.0, 0.05, 0.0, -1.0, 0.0, 0.7, 0.0, 0.0, 0.0, 1.0]
+    make, client = bridge
+    node = make()
+    c = client(node, "/tf", "/camera/image")
+    put = Putter(zsession())
+
+    def real(seq):
+        return dataclasses.replace(frame(seq), T_world_camera=None).encode()
+
+    put.put(K.camera_rgbd, real(1))
+    wait_for(lambda: c.count("/camera/image"), 10.0, what="the first frame drawn")
+    assert camera_transforms(c) == []  # no mapper, no mount: no made-up camera pose
+    mapper = start_service_thread(
+        MapperNode, build_section(MapperConfig, {"base_T_camera": mount}), zenoh_router
+    )
+    try:
+        wait_for(lambda: node.converter.camera_mount is not None, 15.0, what="the mount")
+        put.put(K.camera_rgbd, real(2))
+        (t,) = wait_for(lambda: camera_transforms(c), 10.0, what="base_link -> camera")
+        assert (t.translation.x, t.translation.y, t.translation.z) == pytest.approx(
+            (0.2, 0.05, 0.7)
+        )
+        assert node.extra_status()["camera_mount"] == mount
+        late = client(node, "/tf")  # a viewer that joins later gets it with the next frame
+        put.put(K.camera_rgbd, real(3))
+        wait_for(lambda: camera_transforms(late), 10.0, what="the mount for a late viewer")
+    finally:
+        mapper.stop()
 
 
 def test_bad_input_never_reaches_the_websocket(bridge, zsession):

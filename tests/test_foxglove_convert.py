@@ -4,6 +4,8 @@ foxglove-schemas-protobuf; no server, no Zenoh."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -17,9 +19,11 @@ pytest.importorskip(
 
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage  # noqa: E402
 
+from common.geometry import quat_to_matrix  # noqa: E402
 from common.schema import SaliencyMap  # noqa: E402
 from services.foxglove import convert as cv  # noqa: E402
-from tests.foxglove_samples import frame  # noqa: E402
+from services.foxglove import core  # noqa: E402
+from tests.foxglove_samples import frame, odom  # noqa: E402
 
 
 def saliency_of(f, value: float = 0.5) -> SaliencyMap:
@@ -84,3 +88,48 @@ def test_nothing_is_held_when_nobody_wants_heat_or_overlay():
     conv.convert(saliency_of(frame(9)), 1, wanted=lambda t: t == cv.T_SALIENCY)
     conv.observe(frame(9))
     assert not conv.has_joined()
+
+
+MOUNT = [0.0, 0.0, 1.0, 0.08, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0]
+
+
+def camera_transform(outs):
+    """The base_link -> camera transform in the converter's /tf output, decoded; or None."""
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+
+    for topic, m in outs:
+        if topic == cv.T_TF:
+            tf = FrameTransforms()
+            tf.ParseFromString(m.encode())
+            (t,) = tf.transforms
+            return t
+    return None
+
+
+def test_a_frame_without_a_pose_hangs_the_camera_at_the_mappers_mount():
+    """issue 27.4: a real robot's frames carry no pose, so /tf had no base_link -> camera."""
+    real = dataclasses.replace(frame(1), T_world_camera=None)
+    conv = cv.Converter()
+    conv.observe(odom(1))
+    assert camera_transform(conv.convert(real, 5)) is None  # no mount known: nothing made up
+    conv.set_camera_mount(MOUNT)
+    t = camera_transform(conv.convert(real, 5))
+    assert (t.parent_frame_id, t.child_frame_id) == ("base_link", "camera")
+    assert (t.translation.x, t.translation.y, t.translation.z) == pytest.approx((0.08, 0.0, 0.9))
+    q = (t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z)
+    np.testing.assert_allclose(quat_to_matrix(q), np.reshape(MOUNT, (4, 4))[:3, :3], atol=1e-9)
+    assert t.timestamp.nanos == 5  # the frame's own log time, as its image
+    with pytest.raises(ValueError, match="not a rotation"):
+        conv.set_camera_mount([1.0] * 16)
+
+
+def test_a_frame_with_a_pose_still_hangs_the_camera_by_that_pose():
+    conv = cv.Converter()
+    conv.set_camera_mount(MOUNT)
+    f, o = frame(1), odom(1)
+    conv.observe(o)
+    t = camera_transform(conv.convert(f, 5))
+    base = core.pose_matrix(o.position, o.orientation)
+    expected = core.relative_transform(base, f.T_world_camera)
+    assert t.translation.x == pytest.approx(expected[0, 3])
+    assert t.translation.y == pytest.approx(expected[1, 3])

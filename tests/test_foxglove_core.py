@@ -202,3 +202,32 @@ def test_repeat_filter_lets_one_line_of_a_kind_through_and_counts_the_rest():
     finally:
         logger.removeFilter(flt)
         logger.handlers.clear()
+
+
+MOUNT = [0.0, 0.0, 1.0, 0.08, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0]
+
+
+def test_camera_mount_takes_a_rigid_row_major_transform_and_names_what_is_wrong():
+    t = core.camera_mount(MOUNT)
+    assert t.shape == (4, 4) and t[0, 3] == 0.08 and t[2, 3] == 0.9 and t[0, 2] == 1.0
+    for bad, why in (
+        (MOUNT[:15], "16 numbers"),
+        ([2.0 * v for v in MOUNT[:12]] + MOUNT[12:], "not a rotation"),
+        (MOUNT[:12] + [0.0, 0.0, 1.0, 1.0], "last row"),
+        (MOUNT[:3] + [math.nan] + MOUNT[4:], "NaN"),
+        ("0,0,1", "16 numbers"),
+    ):
+        with pytest.raises(ValueError, match=why):
+            core.camera_mount(bad)
+
+
+def test_the_camera_hangs_by_its_own_pose_else_by_the_mount():
+    base = core.pose_matrix((1.0, 2.0, 0.0), yaw_quaternion(0.5))
+    mount = core.camera_mount(MOUNT)
+    world_camera = base @ mount
+    # a frame with a pose (the sim) and the robot's pose: the pose relative to the robot
+    np.testing.assert_allclose(core.camera_in_base(world_camera, base, None), mount, atol=1e-12)
+    # a real camera's frame carries none: the mapper's mount
+    assert core.camera_in_base(None, base, mount) is mount
+    assert core.camera_in_base(world_camera, None, mount) is mount
+    assert core.camera_in_base(None, base, None) is None

@@ -3,6 +3,7 @@ with the ``mcap`` reader and decoded with foxglove-schemas-protobuf (not the SDK
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -153,6 +154,61 @@ def test_export_draws_heat_and_overlay_for_saliency_recorded_before_its_frame(tm
     # each heat image carries its saliency map's log time
     assert [t for t, _ in msgs["/saliency/heat"]] == [t for t, _ in msgs["/saliency"]]
     assert counts.converted[K.saliency] == 60
+
+
+MOUNT = [0.0, 0.0, 1.0, 0.2, -1.0, 0.0, 0.0, 0.05, 0.0, -1.0, 0.0, 0.7, 0.0, 0.0, 0.0, 1.0]
+
+
+def camera_transforms(msgs) -> list:
+    return [
+        t
+        for _ns, m in msgs.get("/tf", [])
+        for t in m.transforms
+        if (t.parent_frame_id, t.child_frame_id) == ("base_link", "camera")
+    ]
+
+
+def test_a_recording_of_a_real_camera_exports_the_camera_at_the_mappers_mount(
+    zenoh_router, zsession, tmp_path
+):
+    """issue 27.4: ame record keeps the mapper's base_T_camera, ame export places the camera."""
+    from common.config import MapperConfig, build_section
+    from common.testing import start_service_thread
+    from services.foxglove.recording import export
+    from services.mapper.node import MapperNode
+
+    src, dst = tmp_path / "real.mcap", tmp_path / "real-foxglove.mcap"
+    mapper = start_service_thread(
+        MapperNode, build_section(MapperConfig, {"base_T_camera": MOUNT}), zenoh_router
+    )
+    try:
+        with service_process("common.cli", "record", str(src), "--connect", zenoh_router) as rec:
+            s = zsession()
+            put = Putter(s)
+
+            def status():
+                replies = [r for r in s.get(K.config("recorder"), timeout=1.0) if r.ok]
+                return replies and msgpack.unpackb(replies[0].ok.payload.to_bytes())
+
+            wait_for(status, 30.0, what="the recorder")
+            for i in range(3):
+                put.put(
+                    K.camera_rgbd, dataclasses.replace(frame(i + 1), T_world_camera=None).encode()
+                )
+            wait_for(lambda: status()["written"] >= 3, 15.0, what="the frames recorded")
+            assert interrupt(rec, 15.0) == 0
+    finally:
+        mapper.stop()
+    with open(src, "rb") as fh:
+        meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
+    assert json.loads(meta["mapper"]["base_T_camera"]) == MOUNT
+    counts = export(src, dst)
+    assert counts.mount
+    msgs, _ = read_foxglove(dst)
+    placed = camera_transforms(msgs)
+    assert len(placed) == 3  # one with every frame
+    t = placed[0]
+    assert (t.translation.x, t.translation.y, t.translation.z) == pytest.approx((0.2, 0.05, 0.7))
 
 
 def test_export_refuses_what_it_cannot_convert(tmp_path):

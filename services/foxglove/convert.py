@@ -24,6 +24,8 @@ topic                       schema                   from
 /map/attentiveness          Grid (float32 m)         map/attentiveness
 /tf                         FrameTransforms          odom: world -> base_link;
                                                      camera/rgbd: base_link -> camera
+                                                     (the frame's own pose, else the
+                                                     mapper's base_T_camera)
 /haptics/force              SceneUpdate (arrows)     haptics/force (rendered and GPF)
 /haptics/stats              JSON                     haptics/force + m under the robot
 /sim/events                 Log                      sim/events
@@ -329,8 +331,21 @@ class Converter:
         # saliency maps that came before their frame: (map, ts, wanted), oldest first
         self._held: deque = deque()
         self._hold_max = int(saliency_hold)
-        self._joined: list[tuple[SaliencyMap, object, Callable]] = []  # frame came: due out
+        self._joined: list[tuple[SaliencyMap, fm.Timestamp, Callable]] = []  # frame came
         self.unpaired = 0  # saliency maps whose frame never came (no heat, no overlay)
+        self._mount: np.ndarray | None = None  # base_T_camera, the mapper's
+
+    def set_camera_mount(self, base_T_camera) -> None:
+        """The camera's place on the robot for frames that carry no pose of their own
+        (16 numbers or a 4x4; None forgets it). ``ValueError`` for a non-rigid one."""
+        mount = None if base_T_camera is None else core.camera_mount(base_T_camera)
+        with self._lock:
+            self._mount = mount
+
+    @property
+    def camera_mount(self) -> np.ndarray | None:
+        with self._lock:
+            return self._mount
 
     # -- state
     def observe(self, msg: Message) -> None:
@@ -398,7 +413,7 @@ class Converter:
         frame came after it; their log time is the saliency map's own."""
         with self._lock:
             joined, self._joined = self._joined, []
-        out = []
+        out: list[tuple[str, object, int]] = []
         for s, ts, wanted in joined:
             log_ns = ts.sec * 1_000_000_000 + ts.nsec
             frame = self._frame_for(s)
@@ -433,10 +448,10 @@ class Converter:
             out.append((T_DEPTH, raw_image(ts, CAMERA, f.depth.astype("<f4"), "32FC1")))
         if wanted(T_CALIB):
             out.append((T_CALIB, calibration(ts, f)))
-        if f.T_world_camera is not None and wanted(T_TF):
-            base = self._base_pose(f.stamp)
-            if base is not None:  # camera hangs under base_link once the robot pose is known
-                t_bc = core.relative_transform(base, f.T_world_camera)
+        if wanted(T_TF):
+            base = None if f.T_world_camera is None else self._base_pose(f.stamp)
+            t_bc = core.camera_in_base(f.T_world_camera, base, self.camera_mount)
+            if t_bc is not None:  # with every frame, so a late viewer has it at once
                 out.append(
                     (T_TF, fm.FrameTransforms(transforms=[_transform(ts, BASE, CAMERA, t_bc)]))
                 )

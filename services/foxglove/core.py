@@ -177,6 +177,38 @@ def relative_transform(t_world_parent: np.ndarray, t_world_child: np.ndarray) ->
     return inv @ np.asarray(t_world_child, dtype=np.float64)
 
 
+def camera_mount(values) -> np.ndarray:
+    """``base_T_camera`` (16 numbers, row-major, as the mapper's config holds it) as a rigid
+    4x4, or ``ValueError`` saying what is wrong with it."""
+    try:
+        t = np.asarray(values, dtype=np.float64).reshape(4, 4)
+    except (TypeError, ValueError):
+        raise ValueError(f"base_T_camera must be 16 numbers (got {values!r:.80})") from None
+    if not np.isfinite(t).all():
+        raise ValueError("base_T_camera has a NaN or infinite entry")
+    r = t[:3, :3]
+    if np.abs(r.T @ r - np.eye(3)).max() > 1e-3 or abs(np.linalg.det(r) - 1.0) > 1e-3:
+        raise ValueError("base_T_camera: its rotation is not a rotation (orthonormal, det 1)")
+    if np.abs(t[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9:
+        raise ValueError("base_T_camera: its last row must be 0, 0, 0, 1")
+    return t
+
+
+def camera_in_base(
+    t_world_camera: np.ndarray | None, t_world_base: np.ndarray | None, mount: np.ndarray | None
+) -> np.ndarray | None:
+    """Where the camera sits under ``base_link``, from the best source there is.
+
+    A frame that carries its own pose (the sim) gives it relative to the robot pose at its
+    stamp; a frame without one (a real camera, the ROS 2 bridge) hangs at the mount the
+    mapper is configured with (``base_T_camera``), the same one the mapper maps with.
+    None when neither is known.
+    """
+    if t_world_camera is not None and t_world_base is not None:
+        return relative_transform(t_world_base, t_world_camera)
+    return mount
+
+
 # --------------------------------------------------------------------------- maps, forces
 
 

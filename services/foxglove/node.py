@@ -13,6 +13,9 @@ Reads (robot namespace ``ame/{robot}/``)
                                                                           <= force_max_hz
   sim/events          SimEvent          -> /sim/events (Log), every event
   alive/*             liveliness        -> /ame/health ``services``
+  config/mapper       get (on start, every 5 s, when the mapper appears): its
+                      ``base_T_camera``, the camera's mount for frames without a pose
+                      (a real camera): /tf base_link -> camera with every frame
 Writes
   alive/foxglove      liveliness token; config/foxglove answers get (port, streams, rates)
 Serves
@@ -49,6 +52,7 @@ from services.foxglove import convert as cv
 from services.foxglove import sdklog
 from services.foxglove.channels import ChannelSet, topic_types
 from services.foxglove.core import Pacer, StreamHealth
+from services.foxglove.mount import MountWatcher
 
 MAX_PENDING_EVENTS = 256
 
@@ -122,6 +126,9 @@ class FoxgloveNode(Service):
                 f"{exc} (another bridge? try --set port=N)"
             ) from None
         self.port = self.server.port
+        self.mount = MountWatcher(
+            self._live_session, self.keys, self.converter.set_camera_mount, self.stop_event
+        )
         self.inputs = self._inputs()
         for inp in self.inputs:
             # every message: the pacer keeps the newest per channel (newest_only would
@@ -132,6 +139,7 @@ class FoxgloveNode(Service):
                 self.keys.alive_all, self._on_alive, history=True
             )
         )
+        self.thread(self.mount.run, "foxglove:mount")
         for group in self._wake:
             self.thread(lambda g=group: self._sender(g), f"foxglove:{group}")
         self.every(self.cfg.health_period_s, self.publish_health, "foxglove:health")
@@ -151,6 +159,7 @@ class FoxgloveNode(Service):
 
     def extra_status(self) -> dict:
         now = time.monotonic()
+        mount = self.converter.camera_mount
         with self._lock:
             streams = self.health.summary(now)
             rates = {
@@ -164,6 +173,8 @@ class FoxgloveNode(Service):
             "streams": streams,
             "rates": rates,
             "logged": dict(self.chans.logged) if self.chans else {},
+            "camera_mount": None if mount is None else mount.ravel().tolist(),
+            "saliency_unpaired": self.converter.unpaired,
         }
 
     # ------------------------------------------------------------------ inputs
@@ -199,6 +210,8 @@ class FoxgloveNode(Service):
                 self._services.add(name)
             else:
                 self._services.discard(name)
+        if name == "mapper" and sample.kind == zenoh.SampleKind.PUT:
+            self.mount.poke()  # a mapper came: ask it where the camera is
         if self.server is not None and name != self.name:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.server.remove_status([f"left:{name}"])

@@ -15,6 +15,7 @@ summary says how much that was (common.recorder.Recording).
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections import Counter
@@ -25,6 +26,7 @@ import foxglove
 
 from common.recorder import (
     MESSAGE_ENCODING,
+    MOUNT_METADATA,
     PROFILE,
     QueuedRecorder,
     ReadReport,
@@ -43,6 +45,7 @@ class ConvertCounts:
     bad: Counter = field(default_factory=Counter)  # by AME key: did not decode
     skipped: Counter = field(default_factory=Counter)  # by AME key: nothing to draw
     source: ReadReport | None = None  # how much of the input could be read (ame export)
+    mount: bool = False  # the camera's mount (the mapper's base_T_camera) was known
 
     def summary(self) -> str:
         parts = [f"{sum(self.converted.values())} of {sum(self.read.values())} messages converted"]
@@ -55,6 +58,8 @@ class ConvertCounts:
             )
         if self.skipped:
             parts.append(f"{len(self.skipped)} keys with no Foxglove view skipped")
+        if self.mount:
+            parts.append("frames without a pose placed at the mapper's base_T_camera")
         return "; ".join(parts)
 
 
@@ -71,6 +76,22 @@ class FoxgloveMcapWriter:
         self.chans = ChannelSet(self.context)
         self.converter = cv.Converter(options)
         self.counts = ConvertCounts()
+
+    def write_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record; ``mapper``'s base_T_camera also places the camera from now on."""
+        self._mcap.write_metadata(name, data)
+        if name == MOUNT_METADATA:
+            self.set_camera_mount(data.get("base_T_camera", ""))
+
+    def set_camera_mount(self, base_T_camera_json: str) -> bool:
+        """The camera's mount from its JSON (16 numbers); False if it is not usable."""
+        try:
+            self.converter.set_camera_mount(json.loads(base_T_camera_json))
+        except ValueError:
+            self.counts.bad[f"metadata:{MOUNT_METADATA}"] += 1
+            return False
+        self.counts.mount = True
+        return True
 
     def write(self, key: str, payload: bytes, log_ns: int) -> int:
         """Convert one AME payload; returns how many Foxglove messages it gave."""
@@ -112,6 +133,9 @@ class FoxgloveRecorder(QueuedRecorder):
     @property
     def counts(self) -> ConvertCounts:
         return self._out.counts
+
+    def _write_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._out.write_metadata(name, data)
 
     def _write(self, key: str, payload: bytes, log_ns: int) -> None:
         try:
@@ -156,6 +180,8 @@ def export(src: Path, dst: Path) -> ConvertCounts:
             )
         out = FoxgloveMcapWriter(dst, robot)
         out.counts.source = rec.report
+        if MOUNT_METADATA in meta:  # the camera's place on the robot, for frames with no pose
+            out.set_camera_mount(meta[MOUNT_METADATA].get("base_T_camera", ""))
         try:
             for channel, message in rec.messages():
                 if channel.message_encoding != MESSAGE_ENCODING:
