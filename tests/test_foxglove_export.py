@@ -211,6 +211,22 @@ def test_a_recording_of_a_real_camera_exports_the_camera_at_the_mappers_mount(
     assert (t.translation.x, t.translation.y, t.translation.z) == pytest.approx((0.2, 0.05, 0.7))
 
 
+def test_record_foxglove_places_frames_after_the_mapper_answered(tmp_path):
+    """ame record --foxglove: the mapper's mount, as metadata, places the later frames."""
+    from services.foxglove.recording import FoxgloveMcapWriter
+
+    out = FoxgloveMcapWriter(tmp_path / "live.mcap", "satyrr")
+    real = [dataclasses.replace(frame(i), T_world_camera=None).encode() for i in (1, 2)]
+    out.write(K.camera_rgbd, real[0], 1_000)
+    out.write_metadata("mapper", {"base_T_camera": json.dumps(MOUNT)})
+    out.write(K.camera_rgbd, real[1], 2_000)
+    out.close()
+    msgs, _ = read_foxglove(tmp_path / "live.mcap")
+    (t,) = camera_transforms(msgs)  # the second frame only: the first came before the mount
+    assert t.timestamp.nanos == 2_000 and t.translation.z == pytest.approx(0.7)
+    assert out.counts.mount
+
+
 def test_export_refuses_what_it_cannot_convert(tmp_path):
     def run(*args):
         return subprocess.run(
