@@ -31,6 +31,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import msgpack
 import zenoh
@@ -50,6 +51,9 @@ from common.runtime import (
 )
 from common.schema import ENCODING
 from common.tools import open_client
+
+if TYPE_CHECKING:
+    from services.foxglove.mount import MountWatcher
 
 PROFILE = "ame"
 MESSAGE_ENCODING = "msgpack"
@@ -428,6 +432,7 @@ class RecorderNode(Service):
         super().__init__(cfg, runtime)
         self.out, self.exprs, self.foxglove = out, exprs, foxglove
         self.rec: QueuedRecorder | None = None
+        self.mount_watcher: MountWatcher | None = None
 
     def setup(self):
         rec: QueuedRecorder
@@ -458,15 +463,19 @@ class RecorderNode(Service):
             rec.offer_metadata(MOUNT_METADATA, {"base_T_camera": json.dumps(t.ravel().tolist())})
 
         watcher = MountWatcher(self._live_session, self.keys, on_mount, self.stop_event)
+        self._entities.append(watcher.poke_when_the_mapper_comes())
         self.thread(watcher.run, "recorder:mount")
+        self.mount_watcher = watcher
 
     def extra_status(self):
         rec = self.rec
+        mount = None if self.mount_watcher is None else self.mount_watcher.mount
         return {
             "file": str(self.out),
             "written": rec.written if rec else 0,
             "dropped": rec.dropped if rec else 0,
             "format": "foxglove" if self.foxglove else "msgpack",
+            "camera_mount": None if mount is None else mount.ravel().tolist(),
         }
 
     def teardown(self):

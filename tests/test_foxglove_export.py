@@ -196,6 +196,7 @@ def test_a_recording_of_a_real_camera_exports_the_camera_at_the_mappers_mount(
                     K.camera_rgbd, dataclasses.replace(frame(i + 1), T_world_camera=None).encode()
                 )
             wait_for(lambda: status()["written"] >= 3, 15.0, what="the frames recorded")
+            wait_for(lambda: status()["camera_mount"] == MOUNT, 15.0, what="the mapper's mount")
             assert interrupt(rec, 15.0) == 0
     finally:
         mapper.stop()

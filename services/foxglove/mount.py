@@ -75,6 +75,19 @@ class MountWatcher:
     def poke(self) -> None:
         self._poke.set()
 
+    def poke_when_the_mapper_comes(self):
+        """A liveliness subscriber that pokes when the mapper's token appears (also one
+        already there: a first ask can come before the router has its queryable); keep it
+        and undeclare it with the session's other entities."""
+
+        def on_token(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.poke()
+
+        return self._session.liveliness().declare_subscriber(
+            self._keys.alive("mapper"), on_token, history=True
+        )
+
     def run(self) -> None:
         while not self._stop.is_set():
             self._poke.clear()
