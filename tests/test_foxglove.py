@@ -8,7 +8,11 @@ the same with the sim and the pipeline producing them.
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import logging
 import math
+import re
 import struct
 import subprocess
 import sys
@@ -182,6 +186,24 @@ def test_client_sees_schemas_and_decodes_grids_and_images(bridge, zsession):
     assert cv2.imdecode(np.frombuffer(ov.data, np.uint8), cv2.IMREAD_COLOR).shape == (6, 8, 3)
 
 
+def test_a_saliency_map_that_comes_before_its_frame_is_drawn_when_the_frame_comes(bridge, zsession):
+    """issue 27.5: live, the map can beat its frame by a few ms; it lost its heat image."""
+    make, client = bridge
+    node = make()
+    c = client(node, "/saliency", "/saliency/heat", "/saliency/overlay")
+    put = Putter(zsession())
+    f = frame(11)
+    sal = SaliencyMap(f.stamp, f.seq, "itti", np.full((3, 4), 0.75, np.float32))
+    put.put(K.saliency, sal.encode())
+    wait_for(lambda: c.count("/saliency"), 10.0, what="the saliency map drawn alone")
+    assert c.count("/saliency/heat") == 0
+    put.put(K.camera_rgbd, f.encode())
+    wait_for(lambda: c.count("/saliency/overlay"), 10.0, what="the overlay once the frame came")
+    heat = c.messages("/saliency/heat")[-1]
+    assert (heat.width, heat.height) == (8, 6)
+    assert c.raw("/saliency/heat")[-1][0] == c.raw("/saliency")[-1][0]  # its map's log time
+
+
 def test_transforms_force_arrows_stats_and_log(bridge, zsession):
     make, client = bridge
     node = make(arrow_m_per_n=0.2)
@@ -241,6 +263,50 @@ def test_transforms_force_arrows_stats_and_log(bridge, zsession):
     assert stats["m"] == pytest.approx(core.cell_value(att.data, att.origin, 0.1, 1.0, 2.0))
     log = c.messages("/sim/events")[-1]
     assert log.level == 3 and log.message.startswith("collision") and "box_1" in log.message
+
+
+def camera_transforms(c) -> list:
+    return [
+        t
+        for m in c.messages("/tf")
+        for t in m.transforms
+        if (t.parent_frame_id, t.child_frame_id) == ("base_link", "camera")
+    ]
+
+
+def test_a_real_cameras_frames_hang_the_camera_at_the_mappers_mount(bridge, zsession, zenoh_router):
+    """issue 27.4: frames with no pose (RealSense, ROS 2) left the camera out of the 3-D view."""
+    from common.config import MapperConfig
+    from services.mapper.node import MapperNode
+
+    mount = [0.0, 0.0, 1.0, 0.2, -1.0, 0.0, 0.0, 0.05, 0.0, -1.0, 0.0, 0.7, 0.0, 0.0, 0.0, 1.0]
+    make, client = bridge
+    node = make()
+    c = client(node, "/tf", "/camera/image")
+    put = Putter(zsession())
+
+    def real(seq):
+        return dataclasses.replace(frame(seq), T_world_camera=None).encode()
+
+    put.put(K.camera_rgbd, real(1))
+    wait_for(lambda: c.count("/camera/image"), 10.0, what="the first frame drawn")
+    assert camera_transforms(c) == []  # no mapper, no mount: no made-up camera pose
+    mapper = start_service_thread(
+        MapperNode, build_section(MapperConfig, {"base_T_camera": mount}), zenoh_router
+    )
+    try:
+        wait_for(lambda: node.converter.camera_mount is not None, 15.0, what="the mount")
+        put.put(K.camera_rgbd, real(2))
+        (t,) = wait_for(lambda: camera_transforms(c), 10.0, what="base_link -> camera")
+        assert (t.translation.x, t.translation.y, t.translation.z) == pytest.approx(
+            (0.2, 0.05, 0.7)
+        )
+        assert node.extra_status()["camera_mount"] == mount
+        late = client(node, "/tf")  # a viewer that joins later gets it with the next frame
+        put.put(K.camera_rgbd, real(3))
+        wait_for(lambda: camera_transforms(late), 10.0, what="the mount for a late viewer")
+    finally:
+        mapper.stop()
 
 
 def test_bad_input_never_reaches_the_websocket(bridge, zsession):
@@ -430,3 +496,31 @@ def _try_client(port: int):
         return FoxgloveClient(f"ws://127.0.0.1:{port}", open_timeout_s=1.0)
     except OSError:
         return None
+
+
+def test_a_subscribe_with_many_unknown_channel_ids_logs_two_lines_not_thousands(bridge, caplog):
+    """issue 27.14: the SDK logged one ERROR line per unknown id (10 000 for one request)."""
+    make, client = bridge
+    node = make(health_period_s=0.1)
+    c = client(node)
+    n_ids = 3000
+    caplog.set_level(logging.INFO, logger="foxglove")
+    subs = [{"id": 100_000 + i, "channelId": 900_000 + i} for i in range(n_ids)]
+    c.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def unknown_lines():
+        return [r for r in caplog.records if "unknown channel" in r.getMessage()]
+
+    def accounted():
+        lines = unknown_lines()
+        counted = [re.match(r"(\d+) more like this", r.getMessage()) for r in lines]
+        return len(lines) + sum(int(m.group(1)) - 1 for m in counted if m) >= n_ids
+
+    wait_for(accounted, 20.0, what="every unknown id logged or counted")
+    lines = unknown_lines()
+    assert len(lines) <= 3, [r.getMessage() for r in lines[:5]]
+    assert all(r.levelno == logging.ERROR for r in lines)
+    # the SDK answers each unknown id with a status message, which overruns this client's
+    # backlog and disconnects it; the bridge goes on serving everyone else
+    d = client(node, "/ame/health")
+    wait_for(lambda: d.count("/ame/health") >= 2, 10.0, what="health after the bad subscribe")

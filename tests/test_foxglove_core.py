@@ -159,3 +159,75 @@ def test_saliency_blend_weights_heat_by_alpha_times_saliency():
     assert (out[0, 0] == 100).all() and (out[1, 1] == 100).all()  # s = 0: the frame as is
     np.testing.assert_allclose(out[0, 1], 0.5 * 100 + 0.5 * heat[0, 1], atol=1)
     assert (core.saliency_blend(rgb, sal, 0.0) == rgb).all()
+
+
+def test_repeat_filter_lets_one_line_of_a_kind_through_and_counts_the_rest():
+    import logging
+
+    from services.foxglove.sdklog import RepeatFilter
+
+    now = [0.0]
+    flt = RepeatFilter(period_s=1.0, clock=lambda: now[0])
+    logger = logging.getLogger("test.repeat_filter")
+    logger.propagate = False
+    seen: list[str] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            seen.append(record.getMessage())
+
+    logger.addHandler(Keep())
+    logger.addFilter(flt)
+    try:
+        for i in range(10_000):
+            logger.error("Client 127.0.0.1:%d attempted to subscribe to unknown channel: %d", 5, i)
+        logger.error("another complaint")
+        assert seen == [
+            "Client 127.0.0.1:5 attempted to subscribe to unknown channel: 0",
+            "another complaint",
+        ]
+        assert flt.flush() == 0  # the period is not over: still counting
+        assert flt.flush(force=True) == 1
+        assert seen[-1].startswith("9999 more like this were not logged (the first: Client")
+        assert flt.flush(force=True) == 0  # counted once
+        now[0] = 0.5
+        logger.error("Client 127.0.0.1:6 attempted to subscribe to unknown channel: 7")
+        now[0] = 1.5  # a new period: the line passes, after the count of the one before
+        logger.error("Client 127.0.0.1:6 attempted to subscribe to unknown channel: 8")
+        assert seen[-2].startswith("1 more like this")
+        assert seen[-1].endswith("channel: 8")
+        logger.error("Client 127.0.0.1:6 attempted to subscribe to unknown channel: 9")
+        now[0] = 2.5  # the period is over: flush says how many, without waiting for a line
+        assert flt.flush() == 1 and seen[-1].startswith("1 more like this")
+    finally:
+        logger.removeFilter(flt)
+        logger.handlers.clear()
+
+
+MOUNT = [0.0, 0.0, 1.0, 0.08, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0]
+
+
+def test_camera_mount_takes_a_rigid_row_major_transform_and_names_what_is_wrong():
+    t = core.camera_mount(MOUNT)
+    assert t.shape == (4, 4) and t[0, 3] == 0.08 and t[2, 3] == 0.9 and t[0, 2] == 1.0
+    for bad, why in (
+        (MOUNT[:15], "16 numbers"),
+        ([2.0 * v for v in MOUNT[:12]] + MOUNT[12:], "not a rotation"),
+        (MOUNT[:12] + [0.0, 0.0, 1.0, 1.0], "last row"),
+        (MOUNT[:3] + [math.nan] + MOUNT[4:], "NaN"),
+        ("0,0,1", "16 numbers"),
+    ):
+        with pytest.raises(ValueError, match=why):
+            core.camera_mount(bad)
+
+
+def test_the_camera_hangs_by_its_own_pose_else_by_the_mount():
+    base = core.pose_matrix((1.0, 2.0, 0.0), yaw_quaternion(0.5))
+    mount = core.camera_mount(MOUNT)
+    world_camera = base @ mount
+    # a frame with a pose (the sim) and the robot's pose: the pose relative to the robot
+    np.testing.assert_allclose(core.camera_in_base(world_camera, base, None), mount, atol=1e-12)
+    # a real camera's frame carries none: the mapper's mount
+    assert core.camera_in_base(None, base, mount) is mount
+    assert core.camera_in_base(world_camera, None, mount) is mount
+    assert core.camera_in_base(None, base, None) is None

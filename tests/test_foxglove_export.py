@@ -3,6 +3,7 @@ with the ``mcap`` reader and decoded with foxglove-schemas-protobuf (not the SDK
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -24,7 +25,7 @@ from mcap.reader import make_reader  # noqa: E402
 
 from common.keys import Keys  # noqa: E402
 from common.recorder import McapRecorder, read_messages  # noqa: E402
-from common.schema import HapticForce, SimEvent, VelocityCommand  # noqa: E402
+from common.schema import HapticForce, SaliencyMap, SimEvent, VelocityCommand  # noqa: E402
 from common.testing import Putter, interrupt, service_process, wait_for  # noqa: E402
 from tests.foxglove_client import protobuf_class  # noqa: E402
 from tests.foxglove_samples import attentiveness, frame, occupancy, odom  # noqa: E402
@@ -125,6 +126,106 @@ def test_export_converts_a_msgpack_recording(tmp_path):
 
     # the msgpack input is untouched and still replayable
     assert sum(1 for _ in read_messages(src)) == 19
+
+
+def write_saliency_stream(path: Path, n: int, early_every: int):
+    """``n`` frames, each with its saliency map; every ``early_every``-th map was recorded
+    before its frame (the saliency service can beat the frame to the recorder by ms)."""
+    rec = McapRecorder(path, "satyrr")
+    for i in range(1, n + 1):
+        f = frame(i, h=12, w=16)
+        s = SaliencyMap(f.stamp, f.seq, "itti", np.full((3, 4), 0.5, np.float32))
+        pair = [(K.camera_rgbd, f), (K.saliency, s)]
+        for key, msg in pair[::-1] if i % early_every == 0 else pair:
+            rec.offer(key, msg.encode())
+    rec.close()
+
+
+def test_export_draws_heat_and_overlay_for_saliency_recorded_before_its_frame(tmp_path):
+    """issue 27.5: 5 of 150 maps had no /saliency/heat in an export (look-back only)."""
+    from services.foxglove.recording import export
+
+    src, dst = tmp_path / "run.mcap", tmp_path / "run-foxglove.mcap"
+    write_saliency_stream(src, n=60, early_every=6)  # 10 maps before their frame
+    counts = export(src, dst)
+    msgs, _ = read_foxglove(dst)
+    assert len(msgs["/saliency"]) == 60
+    assert len(msgs["/saliency/heat"]) == 60 and len(msgs["/saliency/overlay"]) == 60
+    # each heat image carries its saliency map's log time
+    assert [t for t, _ in msgs["/saliency/heat"]] == [t for t, _ in msgs["/saliency"]]
+    assert counts.converted[K.saliency] == 60
+
+
+MOUNT = [0.0, 0.0, 1.0, 0.2, -1.0, 0.0, 0.0, 0.05, 0.0, -1.0, 0.0, 0.7, 0.0, 0.0, 0.0, 1.0]
+
+
+def camera_transforms(msgs) -> list:
+    return [
+        t
+        for _ns, m in msgs.get("/tf", [])
+        for t in m.transforms
+        if (t.parent_frame_id, t.child_frame_id) == ("base_link", "camera")
+    ]
+
+
+def test_a_recording_of_a_real_camera_exports_the_camera_at_the_mappers_mount(
+    zenoh_router, zsession, tmp_path
+):
+    """issue 27.4: ame record keeps the mapper's base_T_camera, ame export places the camera."""
+    from common.config import MapperConfig, build_section
+    from common.testing import start_service_thread
+    from services.foxglove.recording import export
+    from services.mapper.node import MapperNode
+
+    src, dst = tmp_path / "real.mcap", tmp_path / "real-foxglove.mcap"
+    mapper = start_service_thread(
+        MapperNode, build_section(MapperConfig, {"base_T_camera": MOUNT}), zenoh_router
+    )
+    try:
+        with service_process("common.cli", "record", str(src), "--connect", zenoh_router) as rec:
+            s = zsession()
+            put = Putter(s)
+
+            def status():
+                replies = [r for r in s.get(K.config("recorder"), timeout=1.0) if r.ok]
+                return replies and msgpack.unpackb(replies[0].ok.payload.to_bytes())
+
+            wait_for(status, 30.0, what="the recorder")
+            for i in range(3):
+                put.put(
+                    K.camera_rgbd, dataclasses.replace(frame(i + 1), T_world_camera=None).encode()
+                )
+            wait_for(lambda: status()["written"] >= 3, 15.0, what="the frames recorded")
+            wait_for(lambda: status()["camera_mount"] == MOUNT, 15.0, what="the mapper's mount")
+            assert interrupt(rec, 15.0) == 0
+    finally:
+        mapper.stop()
+    with open(src, "rb") as fh:
+        meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
+    assert json.loads(meta["mapper"]["base_T_camera"]) == MOUNT
+    counts = export(src, dst)
+    assert counts.mount
+    msgs, _ = read_foxglove(dst)
+    placed = camera_transforms(msgs)
+    assert len(placed) == 3  # one with every frame
+    t = placed[0]
+    assert (t.translation.x, t.translation.y, t.translation.z) == pytest.approx((0.2, 0.05, 0.7))
+
+
+def test_record_foxglove_places_frames_after_the_mapper_answered(tmp_path):
+    """ame record --foxglove: the mapper's mount, as metadata, places the later frames."""
+    from services.foxglove.recording import FoxgloveMcapWriter
+
+    out = FoxgloveMcapWriter(tmp_path / "live.mcap", "satyrr")
+    real = [dataclasses.replace(frame(i), T_world_camera=None).encode() for i in (1, 2)]
+    out.write(K.camera_rgbd, real[0], 1_000)
+    out.write_metadata("mapper", {"base_T_camera": json.dumps(MOUNT)})
+    out.write(K.camera_rgbd, real[1], 2_000)
+    out.close()
+    msgs, _ = read_foxglove(tmp_path / "live.mcap")
+    (t,) = camera_transforms(msgs)  # the second frame only: the first came before the mount
+    assert t.timestamp.nanos == 2_000 and t.translation.z == pytest.approx(0.7)
+    assert out.counts.mount
 
 
 def test_export_refuses_what_it_cannot_convert(tmp_path):

@@ -24,6 +24,8 @@ topic                       schema                   from
 /map/attentiveness          Grid (float32 m)         map/attentiveness
 /tf                         FrameTransforms          odom: world -> base_link;
                                                      camera/rgbd: base_link -> camera
+                                                     (the frame's own pose, else the
+                                                     mapper's base_T_camera)
 /haptics/force              SceneUpdate (arrows)     haptics/force (rendered and GPF)
 /haptics/stats              JSON                     haptics/force + m under the robot
 /sim/events                 Log                      sim/events
@@ -292,6 +294,11 @@ def log_text(event: SimEvent) -> str:
     return text if len(text) <= MAX_LOG_CHARS else text[: MAX_LOG_CHARS - 3] + "..."
 
 
+def _same_frame(f: RgbdFrame, s: SaliencyMap) -> bool:
+    """A saliency map carries its frame's seq and stamp (services/saliency)."""
+    return f.seq == s.seq and abs(f.stamp - s.stamp) <= 1e-6
+
+
 def _mag(v) -> float:
     return math.hypot(float(v[0]), float(v[1]))
 
@@ -310,13 +317,35 @@ class Converter:
     """
 
     def __init__(
-        self, opts: ConvertOptions | None = None, odom_keep: int = 512, frames_keep: int = 16
+        self,
+        opts: ConvertOptions | None = None,
+        odom_keep: int = 512,
+        frames_keep: int = 16,
+        saliency_hold: int = 4,
     ):
         self.opts = opts or ConvertOptions()
         self._lock = threading.Lock()
         self._odom: deque = deque(maxlen=odom_keep)  # (stamp, T_world_base)
         self._frames: deque = deque(maxlen=frames_keep)  # RgbdFrame by arrival
         self._attn: AttentivenessMap | None = None
+        # saliency maps that came before their frame: (map, ts, wanted), oldest first
+        self._held: deque = deque()
+        self._hold_max = int(saliency_hold)
+        self._joined: list[tuple[SaliencyMap, fm.Timestamp, Callable]] = []  # frame came
+        self.unpaired = 0  # saliency maps whose frame never came (no heat, no overlay)
+        self._mount: np.ndarray | None = None  # base_T_camera, the mapper's
+
+    def set_camera_mount(self, base_T_camera) -> None:
+        """The camera's place on the robot for frames that carry no pose of their own
+        (16 numbers or a 4x4; None forgets it). ``ValueError`` for a non-rigid one."""
+        mount = None if base_T_camera is None else core.camera_mount(base_T_camera)
+        with self._lock:
+            self._mount = mount
+
+    @property
+    def camera_mount(self) -> np.ndarray | None:
+        with self._lock:
+            return self._mount
 
     # -- state
     def observe(self, msg: Message) -> None:
@@ -327,6 +356,7 @@ class Converter:
         elif isinstance(msg, RgbdFrame):
             with self._lock:
                 self._frames.append(msg)
+                self._release_held(msg)
         elif isinstance(msg, AttentivenessMap):
             with self._lock:
                 self._attn = msg
@@ -342,12 +372,54 @@ class Converter:
                     return best[1]
             return self._odom[-1][1]
 
-    def _frame_for(self, seq: int):
+    def _frame_for(self, s: SaliencyMap):
         with self._lock:
             for f in reversed(self._frames):
-                if f.seq == seq:
+                if _same_frame(f, s):
                     return f
         return None
+
+    def _hold(self, s: SaliencyMap, ts, wanted) -> None:
+        """Keep a saliency map that came before its frame (at most ``saliency_hold``)."""
+        with self._lock:
+            for f in reversed(self._frames):  # the frame came meanwhile (another thread)
+                if _same_frame(f, s):
+                    self._joined.append((s, ts, wanted))
+                    return
+            self._held.append((s, ts, wanted))
+            while len(self._held) > self._hold_max:
+                self._held.popleft()
+                self.unpaired += 1
+
+    def _release_held(self, f: RgbdFrame) -> None:
+        """A frame came: its held saliency map is due; ones for older frames never will be."""
+        keep: deque = deque()
+        for item in self._held:
+            s = item[0]
+            if _same_frame(f, s):
+                self._joined.append(item)
+            elif s.stamp < f.stamp:  # a newer frame went by: that map's frame was lost
+                self.unpaired += 1
+            else:
+                keep.append(item)
+        self._held = keep
+
+    def has_joined(self) -> bool:
+        with self._lock:
+            return bool(self._joined)
+
+    def take_joined(self) -> list[tuple[str, object, int]]:
+        """``(topic, message, log_ns)`` of the heat and overlay of every saliency map whose
+        frame came after it; their log time is the saliency map's own."""
+        with self._lock:
+            joined, self._joined = self._joined, []
+        out: list[tuple[str, object, int]] = []
+        for s, ts, wanted in joined:
+            log_ns = ts.sec * 1_000_000_000 + ts.nsec
+            frame = self._frame_for(s)
+            if frame is not None:
+                out.extend((t, m, log_ns) for t, m in self._heat(s, frame, ts, wanted))
+        return out
 
     def m_under_robot(self) -> float | None:
         """The attentiveness m in the cell under the newest robot position, if known."""
@@ -376,10 +448,10 @@ class Converter:
             out.append((T_DEPTH, raw_image(ts, CAMERA, f.depth.astype("<f4"), "32FC1")))
         if wanted(T_CALIB):
             out.append((T_CALIB, calibration(ts, f)))
-        if f.T_world_camera is not None and wanted(T_TF):
-            base = self._base_pose(f.stamp)
-            if base is not None:  # camera hangs under base_link once the robot pose is known
-                t_bc = core.relative_transform(base, f.T_world_camera)
+        if wanted(T_TF):
+            base = None if f.T_world_camera is None else self._base_pose(f.stamp)
+            t_bc = core.camera_in_base(f.T_world_camera, base, self.camera_mount)
+            if t_bc is not None:  # with every frame, so a late viewer has it at once
                 out.append(
                     (T_TF, fm.FrameTransforms(transforms=[_transform(ts, BASE, CAMERA, t_bc)]))
                 )
@@ -389,9 +461,16 @@ class Converter:
         out: list[tuple[str, object]] = []
         if wanted(T_SALIENCY):
             out.append((T_SALIENCY, raw_image(ts, CAMERA, s.saliency.astype("<f4"), "32FC1")))
-        frame = self._frame_for(s.seq) if (wanted(T_HEAT) or wanted(T_OVERLAY)) else None
-        if frame is None:
+        if not (wanted(T_HEAT) or wanted(T_OVERLAY)):
             return out
+        frame = self._frame_for(s)
+        if frame is None:  # it can come a few ms after its saliency map: wait for it
+            self._hold(s, ts, wanted)
+            return out
+        return out + self._heat(s, frame, ts, wanted)
+
+    def _heat(self, s: SaliencyMap, frame: RgbdFrame, ts, wanted):
+        out: list[tuple[str, object]] = []
         if wanted(T_HEAT):
             heat = core.saliency_heat_rgba(s.saliency, frame.height, frame.width)
             out.append((T_HEAT, raw_image(ts, CAMERA, heat, "rgba8")))

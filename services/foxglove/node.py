@@ -3,7 +3,9 @@
 Reads (robot namespace ``ame/{robot}/``)
   camera/rgbd         RgbdFrame         -> /camera/image, /camera/depth, /camera/calibration,
                                            /tf (base_link -> camera)      <= camera_max_hz
-  saliency            SaliencyMap       -> /saliency, /saliency/overlay   <= saliency_max_hz
+  saliency            SaliencyMap       -> /saliency, /saliency/heat, /saliency/overlay
+                                           (with its frame, which may come after it)
+                                                                          <= saliency_max_hz
   map/occupancy       OccupancyGrid     -> /map/occupancy (Grid, world)   <= map_max_hz
   map/attentiveness   AttentivenessMap  -> /map/attentiveness (Grid)      <= map_max_hz
   odom                Odometry          -> /tf (world -> base_link)       <= tf_max_hz
@@ -11,6 +13,9 @@ Reads (robot namespace ``ame/{robot}/``)
                                                                           <= force_max_hz
   sim/events          SimEvent          -> /sim/events (Log), every event
   alive/*             liveliness        -> /ame/health ``services``
+  config/mapper       get (on start, every 5 s, when the mapper appears): its
+                      ``base_T_camera``, the camera's mount for frames without a pose
+                      (a real camera): /tf base_link -> camera with every frame
 Writes
   alive/foxglove      liveliness token; config/foxglove answers get (port, streams, rates)
 Serves
@@ -27,6 +32,8 @@ client subscribes to. Quiet inputs: when a stream that was heard stops for longe
 the force arrows rather than leave them frozen.
 Bad input: every payload is decoded and validated first (common.schema); a bad one is
 counted and dropped, so only the SDK's own serialisation of valid messages reaches a client.
+The SDK's own log lines (one per unknown channel id in a subscribe, ...) go through
+sdklog.RepeatFilter: the first of a kind, then one line with the count per second.
 """
 
 from __future__ import annotations
@@ -42,8 +49,10 @@ from common.config import FoxgloveConfig
 from common.runtime import Service
 from common.schema import Message
 from services.foxglove import convert as cv
+from services.foxglove import sdklog
 from services.foxglove.channels import ChannelSet, topic_types
 from services.foxglove.core import Pacer, StreamHealth
+from services.foxglove.mount import MountWatcher
 
 MAX_PENDING_EVENTS = 256
 
@@ -101,6 +110,7 @@ class FoxgloveNode(Service):
         ctx = foxglove.Context()
         self.chans = ChannelSet(ctx)
         self.chans.declare(topic_types(self.cfg.camera_format))
+        self.sdk_log = sdklog.install()  # one line per kind of SDK complaint, with a count
         try:
             self.server = foxglove.start_server(
                 name=f"ame {self.keys.robot}",
@@ -110,11 +120,15 @@ class FoxgloveNode(Service):
                 message_backlog_size=self.cfg.message_backlog,
             )
         except RuntimeError as exc:
+            sdklog.uninstall()
             raise FoxgloveUnavailable(
                 f"cannot serve on ws://{self.cfg.host}:{self.cfg.port}: "
                 f"{exc} (another bridge? try --set port=N)"
             ) from None
         self.port = self.server.port
+        self.mount = MountWatcher(
+            self._live_session, self.keys, self.converter.set_camera_mount, self.stop_event
+        )
         self.inputs = self._inputs()
         for inp in self.inputs:
             # every message: the pacer keeps the newest per channel (newest_only would
@@ -125,6 +139,7 @@ class FoxgloveNode(Service):
                 self.keys.alive_all, self._on_alive, history=True
             )
         )
+        self.thread(self.mount.run, "foxglove:mount")
         for group in self._wake:
             self.thread(lambda g=group: self._sender(g), f"foxglove:{group}")
         self.every(self.cfg.health_period_s, self.publish_health, "foxglove:health")
@@ -139,9 +154,12 @@ class FoxgloveNode(Service):
             self.server.stop()
         if self.chans is not None:
             self.chans.close()
+        if self.server is not None:
+            sdklog.uninstall()
 
     def extra_status(self) -> dict:
         now = time.monotonic()
+        mount = self.converter.camera_mount
         with self._lock:
             streams = self.health.summary(now)
             rates = {
@@ -155,6 +173,8 @@ class FoxgloveNode(Service):
             "streams": streams,
             "rates": rates,
             "logged": dict(self.chans.logged) if self.chans else {},
+            "camera_mount": None if mount is None else mount.ravel().tolist(),
+            "saliency_unpaired": self.converter.unpaired,
         }
 
     # ------------------------------------------------------------------ inputs
@@ -162,6 +182,8 @@ class FoxgloveNode(Service):
         def handler(msg: Message, _sample) -> None:
             log_ns, now = time.time_ns(), time.monotonic()
             self.converter.observe(msg)
+            if self.converter.has_joined():  # a frame came for a saliency map waiting on it
+                self._wake["images"].set()
             with self._lock:
                 if inp.name in self.health.streams:
                     self.health.rx(inp.name, now)
@@ -188,6 +210,8 @@ class FoxgloveNode(Service):
                 self._services.add(name)
             else:
                 self._services.discard(name)
+        if name == "mapper" and sample.kind == zenoh.SampleKind.PUT:
+            self.mount.poke()  # a mapper came: ask it where the camera is
         if self.server is not None and name != self.name:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.server.remove_status([f"left:{name}"])
@@ -223,7 +247,11 @@ class FoxgloveNode(Service):
             due, wait = self._take_due(group)
             for msg, log_ns in due:
                 self.emit(msg, log_ns)
-            if not due:
+            joined = self.converter.take_joined() if group == "images" else []
+            for topic, fmsg, log_ns in joined:
+                self.chans.log(topic, fmsg, log_ns)
+                self.counters.tx(topic)
+            if not (due or joined):
                 wake.wait(wait)
                 wake.clear()
 
@@ -270,3 +298,4 @@ class FoxgloveNode(Service):
                 if name == "camera":
                     self._camera_notice(None)
         self.chans.log(cv.T_HEALTH, {"streams": summary, "services": services}, time.time_ns())
+        self.sdk_log.flush()

@@ -7,12 +7,15 @@ exported from the msgpack recording of the same run line up.
 
 A payload that does not decode is counted and skipped; keys the converter has no picture
 for (cmd_vel, device/state, haptics/mode, ...) are counted as skipped, not errors. Use
-the msgpack recording (plain ``ame record``) for ``ame replay``.
+the msgpack recording (plain ``ame record``) for ``ame replay``. A recording whose
+recorder was killed (no footer) is exported up to its last complete chunk, and the
+summary says how much that was (common.recorder.Recording).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections import Counter
@@ -20,9 +23,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import foxglove
-from mcap.reader import make_reader
 
-from common.recorder import MESSAGE_ENCODING, PROFILE, QueuedRecorder
+from common.recorder import (
+    MESSAGE_ENCODING,
+    MOUNT_METADATA,
+    PROFILE,
+    QueuedRecorder,
+    ReadReport,
+    Recording,
+    RecordingError,
+)
 from common.schema import SchemaError, decode_any
 from services.foxglove import convert as cv
 from services.foxglove.channels import ChannelSet
@@ -34,9 +44,13 @@ class ConvertCounts:
     converted: Counter = field(default_factory=Counter)  # by AME key
     bad: Counter = field(default_factory=Counter)  # by AME key: did not decode
     skipped: Counter = field(default_factory=Counter)  # by AME key: nothing to draw
+    source: ReadReport | None = None  # how much of the input could be read (ame export)
+    mount: bool = False  # the camera's mount (the mapper's base_T_camera) was known
 
     def summary(self) -> str:
         parts = [f"{sum(self.converted.values())} of {sum(self.read.values())} messages converted"]
+        if self.source is not None and not self.source.complete:
+            parts.insert(0, self.source.describe())
         if self.bad:
             parts.append(
                 f"{sum(self.bad.values())} bad payloads skipped "
@@ -44,6 +58,8 @@ class ConvertCounts:
             )
         if self.skipped:
             parts.append(f"{len(self.skipped)} keys with no Foxglove view skipped")
+        if self.mount:
+            parts.append("frames without a pose placed at the mapper's base_T_camera")
         return "; ".join(parts)
 
 
@@ -61,6 +77,22 @@ class FoxgloveMcapWriter:
         self.converter = cv.Converter(options)
         self.counts = ConvertCounts()
 
+    def write_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record; ``mapper``'s base_T_camera also places the camera from now on."""
+        self._mcap.write_metadata(name, data)
+        if name == MOUNT_METADATA:
+            self.set_camera_mount(data.get("base_T_camera", ""))
+
+    def set_camera_mount(self, base_T_camera_json: str) -> bool:
+        """The camera's mount from its JSON (16 numbers); False if it is not usable."""
+        try:
+            self.converter.set_camera_mount(json.loads(base_T_camera_json))
+        except ValueError:
+            self.counts.bad[f"metadata:{MOUNT_METADATA}"] += 1
+            return False
+        self.counts.mount = True
+        return True
+
     def write(self, key: str, payload: bytes, log_ns: int) -> int:
         """Convert one AME payload; returns how many Foxglove messages it gave."""
         self.counts.read[key] += 1
@@ -70,14 +102,16 @@ class FoxgloveMcapWriter:
             self.counts.bad[key] += 1
             return 0
         self.converter.observe(msg)
-        outs = self.converter.convert(msg, log_ns)
-        if not outs:
+        outs = [(t, m, log_ns) for t, m in self.converter.convert(msg, log_ns)]
+        joined = self.converter.take_joined()  # saliency maps whose frame is this one
+        if not outs and not joined:
             self.counts.skipped[key] += 1
             return 0
-        for topic, fmsg in outs:
-            self.chans.log(topic, fmsg, log_ns)
-        self.counts.converted[key] += 1
-        return len(outs)
+        for topic, fmsg, ns in outs + joined:
+            self.chans.log(topic, fmsg, ns)
+        if outs:
+            self.counts.converted[key] += 1
+        return len(outs) + len(joined)
 
     def close(self) -> None:
         self.chans.close()
@@ -99,6 +133,9 @@ class FoxgloveRecorder(QueuedRecorder):
     @property
     def counts(self) -> ConvertCounts:
         return self._out.counts
+
+    def _write_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._out.write_metadata(name, data)
 
     def _write(self, key: str, payload: bytes, log_ns: int) -> None:
         try:
@@ -122,20 +159,18 @@ def export(src: Path, dst: Path) -> ConvertCounts:
     if src.resolve() == dst.resolve():
         raise ExportError("the output must be a different file from the input")
     try:
-        fh = open(src, "rb")
-        reader = make_reader(fh)
-        header = reader.get_header()
-    except Exception as exc:
-        raise ExportError(f"{src} is not an MCAP file ({exc.__class__.__name__}: {exc})") from None
-    with fh:
-        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        rec = Recording(src)
+    except RecordingError as exc:
+        raise ExportError(str(exc)) from None
+    with rec:
+        meta = rec.metadata()
         robot = meta.get("ame", {}).get("robot", "")
-        summary = reader.get_summary()
+        summary = rec.summary
         encodings = {c.message_encoding for c in summary.channels.values()} if summary else set()
-        if header.profile != PROFILE and "ame" not in meta:
+        if rec.header.profile != PROFILE and "ame" not in meta:
             raise ExportError(
                 f"{src} was not written by ame record (profile "
-                f"{header.profile!r}); nothing to convert"
+                f"{rec.header.profile!r}); nothing to convert"
             )
         if summary is not None and encodings and MESSAGE_ENCODING not in encodings:
             raise ExportError(
@@ -144,8 +179,11 @@ def export(src: Path, dst: Path) -> ConvertCounts:
                 f"converted"
             )
         out = FoxgloveMcapWriter(dst, robot)
+        out.counts.source = rec.report
+        if MOUNT_METADATA in meta:  # the camera's place on the robot, for frames with no pose
+            out.set_camera_mount(meta[MOUNT_METADATA].get("base_T_camera", ""))
         try:
-            for _schema, channel, message in reader.iter_messages(log_time_order=True):
+            for channel, message in rec.messages():
                 if channel.message_encoding != MESSAGE_ENCODING:
                     out.counts.skipped[channel.topic] += 1
                     continue
