@@ -10,7 +10,8 @@ declares ``Num(lo, hi)`` for message fields::
         decay_rate: float = param(0.04, Num(0.0, 1.0))     # D, per step_s
         step_s: float = param(0.1, POSITIVE)
 
-Construction checks every limit and then each class's own :meth:`Params.validate`
+Construction checks every limit (a ``float`` field declared without one must still be
+finite: no NaN or inf) and then each class's own :meth:`Params.validate`
 (the checks that involve several fields), and raises ``ValueError`` whose text starts with the
 dotted field name, e.g. ``memory.decay_rate: must be in [0.0, 1.0] (got 1.5)``.
 The service's config section in ``common/config.py`` *is* this dataclass (it
@@ -27,6 +28,11 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
+
+
+class ConfigError(ValueError):
+    """A value the user gave (a config file, a profile, a flag) is wrong; the text says
+    which value and why. Command lines print it as one line and exit with code 2."""
 
 
 def finite_number(value: Any) -> bool:
@@ -59,6 +65,8 @@ class Num(Limit):
             and value <= self.hi
         ):
             return None
+        if self.lo == -math.inf and self.hi == math.inf:
+            return "must be a finite number"
         if self.lo == 0 and self.hi == math.inf:
             return (
                 "must be a finite " + ("positive" if self.lo_open else "non-negative") + " number"
@@ -92,6 +100,7 @@ class OneOf(Limit):
 POSITIVE = Num(0.0, lo_open=True)
 NON_NEGATIVE = Num(0.0)
 UNIT = Num(0.0, 1.0)
+FINITE = Num()  # what a float field without a limit of its own must still be
 
 
 def param(
@@ -128,6 +137,8 @@ class Params:
     def check_limits(self) -> None:
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
             limit = f.metadata.get("limit")
+            if limit is None and f.type in (float, "float"):
+                limit = FINITE  # no NaN or inf slips in where a field declares no range
             if limit is None:
                 continue
             value = getattr(self, f.name)

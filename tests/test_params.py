@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -89,6 +91,44 @@ def test_a_subclass_keeps_every_check_of_its_bases():
         Derived(lo_m=2.0, hi_m=1.0)
     with pytest.raises(ValueError, match="demo.extra_s"):
         Derived(extra_s=-1.0)
+
+
+@dataclass(frozen=True)
+class Unlimited(Params):
+    SECTION: ClassVar[str] = "demo"
+    offset_m: float = 0.11  # a float declared without a limit of its own
+    label: str = "x"
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_float_without_a_limit_is_still_finite(bad):
+    with pytest.raises(ValueError) as exc:
+        Unlimited(offset_m=bad)
+    assert str(exc.value) == f"demo.offset_m: must be a finite number (got {bad!r})"
+    assert Unlimited(offset_m=-3.0).offset_m == -3.0  # any finite value: no range implied
+
+
+def _float_fields_without_a_limit():
+    """(section, field) for every float of a config section that declares no limit."""
+    out = []
+    for section in {s for s, _ in SECTIONS} | {C.Ros2Config, C.ConsoleConfig, C.FoxgloveConfig}:
+        hints = typing.get_type_hints(section)
+        for f in dataclasses.fields(section):
+            if hints[f.name] is float and "limit" not in f.metadata:
+                out.append((section, f.name))
+    return out
+
+
+@pytest.mark.parametrize("section,name", _float_fields_without_a_limit())
+@pytest.mark.parametrize("text", ["NaN", "Infinity", "-Infinity"])
+def test_no_config_float_takes_nan_or_inf(section, name, text):
+    """Before: nifalcon_z_center_m (no limit of its own) took --set nifalcon_z_center_m=NaN."""
+    with pytest.raises(ValueError, match=rf"^{section.SECTION}\.{name}: "):
+        C.build_section(section, {name: json.loads(text)})
+
+
+def test_the_unlimited_floats_include_the_falcon_centre():
+    assert (C.DeviceConfig, "nifalcon_z_center_m") in _float_fields_without_a_limit()
 
 
 @pytest.mark.parametrize("section,core", SECTIONS)
