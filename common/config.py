@@ -15,8 +15,10 @@ core. A config file is json5 with three kinds of top-level keys:
     the service's own parameters, named by the dataclass's ``SECTION``.
 
 Unknown keys anywhere are errors: a typo must not silently fall back to a
-default. Every error is a ``ValueError`` whose text starts with the dotted field
-name, e.g. ``memory.decay_rate: must be in [0, 1] (got 1.5)``.
+default. Every error the loader raises is a :class:`ConfigError` (a ``ValueError``)
+whose text starts with the dotted field name, e.g. ``memory.decay_rate: must be in
+[0, 1] (got 1.5)``, or, for a file that cannot be read as json5 at all (missing,
+binary, malformed, nested too deeply), names the file.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from common.params import (
     NON_NEGATIVE,
     POSITIVE,
     UNIT,
+    ConfigError,
     Int,
     Num,
     OneOf,
@@ -476,7 +479,7 @@ _SCALARS: dict[type, tuple[Callable[[Any], bool], str, Callable[[Any], Any]]] = 
 
 def _coerce_list(section: str, name: str, tp, value) -> list:
     if not isinstance(value, (list, tuple)):
-        raise ValueError(f"{section}.{name}: must be a list (got {value!r})")
+        raise ConfigError(f"{section}.{name}: must be a list (got {_short(value)})")
     (item_tp,) = typing.get_args(tp) or (Any,)
     if item_tp is Any:
         return list(value)
@@ -496,13 +499,13 @@ def _coerce(section: str, name: str, tp, value):
     if tp in _SCALARS:
         accepts, must, convert = _SCALARS[tp]
         if not accepts(value):
-            raise ValueError(f"{section}.{name}: {must} (got {value!r})")
+            raise ConfigError(f"{section}.{name}: {must} (got {_short(value)})")
         return convert(value)
     if origin is list:
         return _coerce_list(section, name, tp, value)
     if origin is dict or tp is dict:
         if not isinstance(value, dict):
-            raise ValueError(f"{section}.{name}: must be an object (got {value!r})")
+            raise ConfigError(f"{section}.{name}: must be an object (got {_short(value)})")
         return dict(value)
     return value
 
@@ -510,34 +513,61 @@ def _coerce(section: str, name: str, tp, value):
 def build_section(cls, values: dict | None, prefix: str | None = None):
     """A validated ``cls`` from a plain dict; unknown keys are errors."""
     section = prefix or cls.SECTION
+    if not isinstance(values, (dict, type(None))):
+        raise ConfigError(f"{section}: must be an object (got {_short(values)})")
     values = dict(values or {})
-    if not isinstance(values, dict):
-        raise ValueError(f"{section}: must be an object (got {values!r})")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - names)
     if unknown:
-        raise ValueError(f"{section}.{unknown[0]}: unknown field (known: {sorted(names)})")
+        raise ConfigError(f"{section}.{unknown[0]}: unknown field (known: {sorted(names)})")
     kwargs = {k: _coerce(section, k, hints[k], v) for k, v in values.items()}
     try:
         return cls(**kwargs)
+    except ConfigError:
+        raise
+    except ValueError as exc:  # a field's limit or a cross-field check: it names the field
+        raise ConfigError(str(exc)) from None
     except TypeError as exc:
-        raise ValueError(f"{section}: {exc}") from None
+        raise ConfigError(f"{section}: {exc}") from None
+
+
+def _short(value, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a value may be a whole file's worth)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def read_json5(path: str | Path) -> dict:
+    """A json5 file holding an object. Every way it can fail is a :class:`ConfigError`
+    naming the file: unreadable, not UTF-8 text, not json5, nested too deeply."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise ValueError(f"config: cannot read {path}: {exc.strerror}") from None
+        raise ConfigError(f"config: cannot read {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"config: {path} is not UTF-8 text (byte {exc.start}: {exc.reason}); "
+            f"a config file is json5"
+        ) from None
     try:
         data = json5.loads(text)
+    except RecursionError:
+        raise ConfigError(f"config: {path} is nested too deeply to read") from None
     except ValueError as exc:
-        raise ValueError(f"config: {path} is not valid json5: {exc}") from None
+        raise ConfigError(f"config: {path} is not valid json5: {exc}") from None
     if not isinstance(data, dict):
-        raise ValueError(f"config: {path} must hold an object at the top level")
+        raise ConfigError(f"config: {path} must hold an object at the top level")
     return data
+
+
+def _file_section(data: dict, key: str, path) -> dict:
+    """A top-level section of a config file: an object, or absent."""
+    value = data.get(key)
+    if value is not None and not isinstance(value, dict):
+        raise ConfigError(f"{key}: must be an object (got {_short(value)}) in {path}")
+    return dict(value or {})
 
 
 def load_service_config(
@@ -555,17 +585,17 @@ def load_service_config(
     allowed = {"robot", "zenoh", "runtime", cls.SECTION}
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ValueError(
+        raise ConfigError(
             f"{unknown[0]}: unknown top-level key in {path} (allowed: {sorted(allowed)})"
         )
-    section = dict(data.get(cls.SECTION) or {})
+    section = _file_section(data, cls.SECTION, path)
     section.update(overrides or {})
     service_cfg = build_section(cls, section)
 
-    runtime = dict(data.get("runtime") or {})
+    runtime = _file_section(data, "runtime", path)
     if "robot" in data:
         runtime["robot"] = data["robot"]
     if "zenoh" in data:
-        runtime["zenoh"] = data["zenoh"]
+        runtime["zenoh"] = _file_section(data, "zenoh", path)
     runtime.update({k: v for k, v in (runtime_overrides or {}).items() if v is not None})
     return service_cfg, build_section(RuntimeConfig, runtime)

@@ -28,7 +28,7 @@ from typing import Callable
 import msgpack
 import zenoh
 
-from common.config import RuntimeConfig, Section, load_service_config, read_json5
+from common.config import ConfigError, RuntimeConfig, Section, load_service_config, read_json5
 from common.keys import Keys, KeySpec
 from common.mapquery import MapQueryError, answer_map_query
 from common.realtime import run_fixed_rate
@@ -661,7 +661,11 @@ def run_service(
         prog=node_cls.name,
     )
     setup_logging(rt.log_level, node_cls.name)
-    node = make_node(cfg, rt, args) if make_node else node_cls(cfg, rt)
+    try:
+        node = make_node(cfg, rt, args) if make_node else node_cls(cfg, rt)
+    except ConfigError as exc:  # a flag that changes the config after it was loaded
+        sys.stderr.write(f"{node_cls.name}: config error: {exc}\n")
+        return 2
     install_stop_signals(node.stop_event)
     try:
         node.run_forever()

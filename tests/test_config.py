@@ -82,3 +82,45 @@ def test_every_service_config_round_trips_through_its_dict():
         cfg = cls()
         assert C.build_section(cls, cfg.to_dict()) == cfg
         assert dataclasses.is_dataclass(cfg)
+
+
+@pytest.mark.parametrize(
+    "text,needle",
+    [
+        ("{ memory: 5 }", "memory: must be an object (got 5) in "),
+        ("{ memory: [1, 2] }", "memory: must be an object (got [1, 2]) in "),
+        ("{ runtime: 'peer' }", "runtime: must be an object (got 'peer') in "),
+        ("{ zenoh: 7 }", "zenoh: must be an object (got 7) in "),
+        ("{ memory: { decay_rate: 0.1, nested: 5 } }", "memory.nested: unknown field"),
+    ],
+)
+def test_a_section_that_is_not_an_object_is_a_config_error(tmp_path, text, needle):
+    """Before: ``{memory: 5}`` raised TypeError ('int' object is not iterable)."""
+    p = tmp_path / "c.json5"
+    p.write_text(text)
+    with pytest.raises(C.ConfigError) as exc:
+        C.load_service_config(C.MemoryConfig, p)
+    assert needle in str(exc.value)
+
+
+def test_files_that_are_not_json5_text_are_config_errors_naming_the_file(tmp_path):
+    """Before: a binary file gave "'utf-8' codec can't decode byte ..." without the file's
+    name; a 200 000-deep file a RecursionError."""
+    binary = tmp_path / "binary.json5"
+    binary.write_bytes(bytes(range(256)))
+    deep = tmp_path / "deep.json5"
+    deep.write_text("{ memory: " + "[" * 200_000 + "]" * 200_000 + " }")
+    for path, why in ((binary, "is not UTF-8 text"), (deep, "is nested too deeply")):
+        with pytest.raises(C.ConfigError) as exc:
+            C.load_service_config(C.MemoryConfig, path)
+        assert f"config: {path} {why}" in str(exc.value)
+    with pytest.raises(C.ConfigError, match="cannot read"):
+        C.read_json5(tmp_path)  # a folder
+
+
+def test_every_loader_error_is_a_config_error():
+    for values in ({"decay_rate": 1.5}, {"decay_rat": 0.1}, {"window_m": "big"}):
+        with pytest.raises(C.ConfigError):
+            C.build_section(C.MemoryConfig, values)
+    with pytest.raises(C.ConfigError, match="memory: must be an object"):
+        C.build_section(C.MemoryConfig, 5)  # type: ignore[arg-type]
