@@ -1,9 +1,20 @@
-"""``ame``: one command for every AME tool. ``ame <command> --help`` tells more."""
+"""``ame``: one command for every AME tool. ``ame <command> --help`` tells more.
+
+Also the pieces every command's argument parsing shares: :func:`number_arg` (a flag
+checked by the same limits as a config field, so ``--for nan`` is refused like
+``period_s: NaN``) and :class:`~common.params.ConfigError`, which :func:`main` turns
+into one line and exit code 2 for any command.
+"""
 
 from __future__ import annotations
 
+import argparse
 import importlib
+import math
 import sys
+from collections.abc import Callable
+
+from common.params import NON_NEGATIVE, POSITIVE, ConfigError, Int, Num
 
 # command -> (module:function, one-line help). Modules load only when used.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -36,6 +47,44 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def number_arg(limit: Num) -> Callable[[str], float]:
+    """An argparse ``type`` for a number within ``limit`` (a :class:`common.params.Num`):
+    ``--for nan``, ``--port 70000`` exit 2 with ``argument --for: must be ... (got 'nan')``."""
+
+    def parse(text: str) -> float:
+        try:
+            value: float = int(text) if limit.integer else float(text)
+        except ValueError:
+            value = math.nan  # "abc": refused with the limit's own words
+        why = limit.why(value)
+        if why is not None:
+            raise argparse.ArgumentTypeError(f"{why} (got {text!r})")
+        return value
+
+    parse.__name__ = "integer" if limit.integer else "number"
+    return parse
+
+
+def checked_arg(check: Callable[[str], str], what: str) -> Callable[[str], str]:
+    """An argparse ``type`` from a check that raises ``ValueError`` (``check_service_name``):
+    its message, not a traceback, and exit 2."""
+
+    def parse(text: str) -> str:
+        try:
+            return check(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parse.__name__ = what
+    return parse
+
+
+SECONDS = number_arg(POSITIVE)  # --for, --timeout, --remind-every: finite, > 0
+RATE = number_arg(NON_NEGATIVE)  # --rate: finite, >= 0 (0: as fast as possible)
+FINITE = number_arg(Num())  # a coordinate
+PORT = number_arg(Int(0, 65535))
+
+
 def usage() -> str:
     lines = ["usage: ame <command> [options]", "", "commands:"]
     lines += [f"  {name:<10} {help_}" for name, (_, help_) in COMMANDS.items()]
@@ -52,7 +101,11 @@ def main(argv=None) -> int:
         print(f"ame: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
         return 2
     module, func = COMMANDS[name][0].split(":")
-    return int(getattr(importlib.import_module(module), func)(rest) or 0)
+    try:
+        return int(getattr(importlib.import_module(module), func)(rest) or 0)
+    except ConfigError as exc:  # a bad value the user gave: one line, no traceback
+        print(f"ame {name}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

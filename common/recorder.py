@@ -21,6 +21,7 @@ such a file opens in Foxglove as pictures but is not for ``ame replay``;
 from __future__ import annotations
 
 import argparse
+import os
 import queue
 import signal
 import sys
@@ -33,6 +34,7 @@ import zenoh
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
+from common.cli import RATE, SECONDS
 from common.config import EmptyConfig
 from common.runtime import (
     Service,
@@ -257,7 +259,9 @@ def cmd_record(argv=None) -> int:
             action="append",
             help="key expression to record (default ame/{robot}/**); repeatable",
         )
-        p.add_argument("--for", dest="duration_s", type=float, help="stop after this many seconds")
+        p.add_argument(
+            "--for", dest="duration_s", type=SECONDS, help="stop after this many seconds"
+        )
         p.add_argument(
             "--foxglove",
             action="store_true",
@@ -281,12 +285,24 @@ def cmd_record(argv=None) -> int:
                 file=sys.stderr,
             )
             return 2
+    out = Path(args.out)
+    why = _unwritable(out)
+    if why:
+        print(f"ame record: cannot write {out}: {why}", file=sys.stderr)
+        return 2
     setup_logging(rt.log_level, "recorder")
-    node = RecorderNode(cfg, rt, Path(args.out), args.key, foxglove=args.foxglove)
+    node = RecorderNode(cfg, rt, out, args.key, foxglove=args.foxglove)
     install_stop_signals(node.stop_event)
-    if args.duration_s is not None:
-        threading.Timer(args.duration_s, node.stop_event.set).start()
-    node.run_forever()
+    timer = None
+    if args.duration_s is not None:  # a daemon, cancelled: Ctrl-C before it ends the process now
+        timer = threading.Timer(args.duration_s, node.stop_event.set)
+        timer.daemon = True
+        timer.start()
+    try:
+        node.run_forever()
+    finally:
+        if timer is not None:
+            timer.cancel()
     rec = node.rec
     assert rec is not None, "run_forever() calls setup(), which makes the recorder"
     what = "Foxglove messages on {} channels" if args.foxglove else "messages on {} keys"
@@ -298,6 +314,21 @@ def cmd_record(argv=None) -> int:
     return 0
 
 
+def _unwritable(path: Path) -> str | None:
+    """Why ``ame record`` could not create ``path``, checked before it joins Zenoh; None: fine."""
+    folder = path.parent
+    if path.is_dir():
+        return "it is a folder"
+    if not folder.is_dir():
+        return f"no folder {folder}"
+    if not os.access(folder, os.W_OK):
+        return f"folder {folder} is not writable"
+    return None
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
 def cmd_replay(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="ame replay", description="Publish an MCAP recording on Zenoh again."
@@ -306,7 +337,7 @@ def cmd_replay(argv=None) -> int:
     p.add_argument("file", help="an .mcap file written by ame record")
     p.add_argument(
         "--rate",
-        type=float,
+        type=RATE,
         default=1.0,
         help="1 = recorded speed, 4 = four times faster, 0 = as fast as possible",
     )
@@ -321,6 +352,9 @@ def cmd_replay(argv=None) -> int:
     path = Path(args.file)
     if not path.is_file():
         p.error(f"{path} does not exist")
+    with open(path, "rb") as fh:
+        if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            p.error(f"{path} is not an MCAP file (ame record writes them)")
     session, _keys = open_client(args)
     stop = _stop_on_signals()
     try:

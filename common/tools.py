@@ -11,8 +11,9 @@ import msgpack
 import numpy as np
 import zenoh
 
-from common.config import RuntimeConfig
-from common.keys import Keys
+from common.cli import FINITE, SECONDS, checked_arg
+from common.config import ConfigError, RuntimeConfig
+from common.keys import Keys, check_service_name
 from common.runtime import add_runtime_args, runtime_overrides, zenoh_config, zenoh_error_text
 from common.schema import AttentivenessMap, OccupancyGrid, SchemaError
 
@@ -23,7 +24,10 @@ def open_client(args) -> tuple[zenoh.Session, Keys]:
     over.setdefault("mode", "client")
     if over["mode"] == "client":
         over.setdefault("listen", [])
-    rt = RuntimeConfig(**over)
+    try:
+        rt = RuntimeConfig(**over)  # --robot a/b: ConfigError, `ame` prints it and exits 2
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     try:
         return zenoh.open(zenoh_config(rt)), Keys(rt.robot)
     except zenoh.ZError as exc:
@@ -106,7 +110,7 @@ def cmd_status(argv=None) -> int:
     )
     add_runtime_args(p)
     p.add_argument("--json", action="store_true", help="print JSON")
-    p.add_argument("--timeout", type=float, default=2.0)
+    p.add_argument("--timeout", type=SECONDS, default=2.0, help="seconds to wait (default 2)")
     args = p.parse_args(argv)
     session, keys = open_client(args)
     try:
@@ -176,30 +180,35 @@ def cmd_get(argv=None) -> int:
     )
     add_runtime_args(p)
     p.add_argument("what", choices=("attentiveness", "occupancy", "config"))
-    p.add_argument("service", nargs="?", help="with config: the service name")
+    p.add_argument(
+        "service",
+        nargs="?",
+        type=checked_arg(check_service_name, "service name"),
+        help="with config: the service name",
+    )
     p.add_argument(
         "--window",
         nargs=4,
-        type=float,
+        type=FINITE,
         metavar=("X0", "Y0", "X1", "Y1"),
         help="a window in world metres",
     )
     p.add_argument(
         "--at",
         nargs=2,
-        type=float,
+        type=FINITE,
         metavar=("X", "Y"),
         help="attentiveness: the value at one point",
     )
     p.add_argument("--json", action="store_true", help="print the whole reply as JSON")
     p.add_argument("--save", metavar="FILE.npy", help="save the map data as .npy")
-    p.add_argument("--timeout", type=float, default=3.0)
+    p.add_argument("--timeout", type=SECONDS, default=3.0, help="seconds to wait (default 3)")
     args = p.parse_args(argv)
+    if args.what == "config" and not args.service:
+        p.error("config needs a SERVICE name")
     session, keys = open_client(args)
     try:
         if args.what == "config":
-            if not args.service:
-                p.error("config needs a SERVICE name")
             print(
                 json.dumps(
                     service_status(session, keys, args.service, args.timeout), indent=2, default=str

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from common.config import ConsoleConfig
+from common.config import ConfigError, ConsoleConfig
 from common.runtime import run_service
 
 
@@ -34,8 +34,8 @@ def _make_node(cfg: ConsoleConfig, rt, args):
         over["drive"] = True
     try:
         cfg = dataclasses.replace(cfg, **over)
-    except ValueError as exc:
-        raise SystemExit(f"console: config error: {exc}") from None
+    except ValueError as exc:  # run_service: one line, exit 2
+        raise ConfigError(str(exc)) from None
     return ConsoleNode(cfg, rt)
 
 
