@@ -17,7 +17,14 @@ Zenoh is open), in its own process group so that the launcher alone decides how
 it stops. Output lines are prefixed with the service's name. The launcher waits
 until every service's liveliness token is up and says so, reports a service that
 dies (exit code and its last lines) and restarts it when the profile says so.
-Ctrl-C (or SIGTERM) sends SIGINT to every service, waits, and kills what is left.
+Ctrl-C (or SIGTERM, SIGHUP) sends SIGINT to every service, waits, and kills what is left.
+Should the launcher die without that (kill -9, a crash), the kernel sends each service
+SIGTERM (Linux: ``PR_SET_PDEATHSIG``, see :func:`die_with_launcher`), so nothing is left
+running. Before starting anything ``ame up`` checks that its router's listen addresses
+are free, and says so (exit 2) when another ``ame up`` or router holds one.
+
+``--connect`` moves the services, and the profile's router with them
+(:func:`router_listen`): its listen endpoints on the profile's port take the new port.
 
 Restarts back off: the first comes 0.5 s after the exit, each further one waits twice
 as long, up to 30 s; a service that then stays up for a minute starts again from 0.5 s
@@ -31,10 +38,13 @@ from __future__ import annotations
 
 import argparse
 import collections
+import errno
 import json
 import os
+import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -45,7 +55,8 @@ from pathlib import Path
 import msgpack
 import zenoh
 
-from common.config import read_json5
+from common.cli import SECONDS
+from common.config import ConfigError, read_json5
 from common.keys import Keys, check_robot_id, check_service_name
 from common.runtime import zenoh_error_text
 from common.schema import ENCODING
@@ -105,6 +116,7 @@ class Profile:
     services: list[ServiceSpec]
     path: Path | None = None
     zenoh_config: str | None = None  # the profile's Zenoh file; the launcher's session uses it too
+    router_listen: list[str] = field(default_factory=list)  # where the profile's router listens
 
 
 def resolve_profile_path(name: str | None) -> Path:
@@ -145,16 +157,23 @@ def load_profile(
     if unknown:
         raise ValueError(f"profile {path}: unknown key {unknown[0]!r}")
     robot = check_robot_id(robot or data.get("robot", "satyrr"))
-    connect = connect or data.get("connect", "tcp/127.0.0.1:7447")
+    own_connect = _typed(data, "connect", str, "tcp/127.0.0.1:7447", f"profile {path}")
+    connect = connect or own_connect
     common_args: list[str] = []
     zenoh_file = None
     if data.get("zenoh_config"):
         zenoh_file = _resolve_config(data["zenoh_config"], path.parent)
+        read_json5(zenoh_file)  # a broken file: said now, not by every service in turn
         common_args = ["--zenoh-config", zenoh_file]
     specs: list[ServiceSpec] = []
     router = data.get("router")
+    listen: list[str] = []
     if router is not None:
-        specs.append(_router_spec(router, path, robot, connect, common_args))
+        where = f"profile {path}: router"
+        if not isinstance(router, dict):
+            raise ConfigError(f"{where}: must be an object (got {router!r})")
+        listen = router_listen(router, own_connect, connect, where)
+        specs.append(_router_spec(router, listen, path, robot, common_args))
     services = data.get("services", [])
     if not isinstance(services, list):
         raise ValueError(f"profile {path}: services must be a list")
@@ -185,18 +204,16 @@ def load_profile(
             f"--only: {', '.join(unknown)} not in profile {path.name} "
             f"(its services: {', '.join(in_profile)})"
         )
-    return Profile(robot, connect, specs, path, zenoh_file)
+    return Profile(robot, connect, specs, path, zenoh_file, listen)
 
 
 def _router_spec(
-    router, path: Path, robot: str, connect: str, common_args: list[str]
+    router: dict, listen: list[str], path: Path, robot: str, common_args: list[str]
 ) -> ServiceSpec:
     """The profile's ``router`` entry: zenohd where it is installed (and preferred), else
     ``python -m common.router``."""
-    if not isinstance(router, dict):
-        raise ValueError(f"profile {path}: router must be an object")
-    listen = router.get("listen", [connect])
-    if shutil.which("zenohd") and router.get("prefer_zenohd", True):
+    where = f"profile {path}: router"
+    if shutil.which("zenohd") and _typed(router, "prefer_zenohd", bool, True, where):
         cmd = ["zenohd", "--no-multicast-scouting"]
         for ep in listen:
             cmd += ["-l", ep]
@@ -207,8 +224,123 @@ def _router_spec(
         for ep in listen:
             cmd += ["--listen", ep]
     return ServiceSpec(
-        "router", cmd, bool(router.get("restart", True)), int(router.get("max_restarts", 5))
+        "router",
+        cmd,
+        _typed(router, "restart", bool, True, where),
+        _max_restarts(router, where),
     )
+
+
+# --------------------------------------------------------------------------- endpoints
+
+_ENDPOINT_RE = re.compile(r"^(?P<proto>[a-z0-9]+)/(?P<host>\[[^\]]*\]|[^:/?#\[]*):(?P<port>\d+)")
+_LOOPBACK = {"localhost", "127.0.0.1", "::1"}
+
+
+def parse_endpoint(ep: str) -> tuple[str, str, int] | None:
+    """``tcp/127.0.0.1:7447`` -> ("tcp", "127.0.0.1", 7447); None for a form without a port."""
+    m = _ENDPOINT_RE.match(ep) if isinstance(ep, str) else None
+    if m is None:
+        return None
+    return m["proto"], m["host"].strip("[]"), int(m["port"])
+
+
+def _with_port(ep: str, port: int) -> str:
+    m = _ENDPOINT_RE.match(ep)
+    assert m is not None
+    return f"{ep[: m.start('port')]}{port}{ep[m.end('port') :]}"
+
+
+def router_listen(router: dict, own_connect: str, connect: str, where: str) -> list[str]:
+    """Where the profile's router listens, once ``--connect`` may have moved its services.
+
+    The router follows them: each listen endpoint on the port of the profile's own
+    ``connect`` takes the port of ``--connect`` (its protocol and address stay, so
+    ``tcp/0.0.0.0:7447`` becomes ``tcp/0.0.0.0:27447``). Refused, as a ConfigError: a
+    ``--connect`` the router could not serve (another protocol; another host while the
+    router listens on loopback only; a router not listening on the profile's port).
+    """
+    listen = router.get("listen")
+    if listen is None:
+        return [connect]  # no listen of its own: it listens where the services connect
+    if not isinstance(listen, list) or not all(parse_endpoint(e) for e in listen) or not listen:
+        raise ConfigError(
+            f"{where}.listen: must be a list of endpoints like 'tcp/127.0.0.1:7447' "
+            f"(got {listen!r})"
+        )
+    if connect == own_connect:
+        return list(listen)
+    old, new = parse_endpoint(own_connect), parse_endpoint(connect)
+    if old is None or new is None:
+        raise ConfigError(f"--connect {connect}: must be an endpoint like tcp/127.0.0.1:7447")
+    eps = {e: parse_endpoint(e) or ("", "", 0) for e in listen}  # all parse: checked above
+    moved = [
+        _with_port(e, new[2]) if (p[0], p[2]) == (old[0], old[2]) else e for e, p in eps.items()
+    ]
+    refusal = None
+    if new[0] != old[0]:
+        refusal = f"the profile's router speaks {old[0]} ({', '.join(listen)})"
+    elif not any(p[2] == old[2] for p in eps.values()):
+        refusal = f"the profile's router does not listen on its port {old[2]} ({', '.join(listen)})"
+    elif new[1] not in _LOOPBACK and all(p[1] in _LOOPBACK for p in eps.values()):
+        refusal = f"the profile's router listens on loopback only ({', '.join(moved)})"
+    if refusal:
+        raise ConfigError(
+            f"--connect {connect}: {refusal}, so its services could not reach it there; "
+            f"use a profile without a router, or edit router.listen"
+        )
+    return moved
+
+
+def busy_endpoints(endpoints: list[str]) -> list[str]:
+    """Those of ``endpoints`` (where a router is to listen) whose address is already taken
+    on this host: another ``ame up`` or router is there."""
+    busy = []
+    for ep in endpoints:
+        parsed = parse_endpoint(ep)
+        if parsed is None or parsed[2] == 0:
+            continue
+        proto, host, port = parsed
+        kind = socket.SOCK_DGRAM if proto in ("udp", "quic") else socket.SOCK_STREAM
+        if _taken(host, port, kind):
+            busy.append(ep)
+    return busy
+
+
+def _taken(host: str, port: int, kind: int) -> bool:
+    try:
+        infos = socket.getaddrinfo(host or None, port, type=kind, flags=socket.AI_PASSIVE)
+    except socket.gaierror:
+        return False  # not an address of this host: the router will say so itself
+    for family, _type, _proto, _name, addr in infos:
+        with socket.socket(family, kind) as sock:
+            if kind == socket.SOCK_STREAM:  # like the router's listener: TIME_WAIT is no owner
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                sock.bind(addr)
+            except OSError as exc:
+                if exc.errno == errno.EADDRINUSE:
+                    return True
+    return False
+
+
+# --------------------------------------------------------------------------- services
+
+
+def _typed(entry: dict, key: str, kind: type, default, where: str):
+    """``entry[key]`` (or ``default``) when it is a ``kind``; else a ConfigError naming it."""
+    value = entry.get(key, default)
+    if isinstance(value, kind) and not (kind is not bool and isinstance(value, bool)):
+        return value
+    what = {bool: "true or false", str: "a string", int: "an integer"}[kind]
+    raise ConfigError(f"{where}.{key}: must be {what} (got {value!r})")
+
+
+def _max_restarts(entry: dict, where: str) -> int:
+    value = _typed(entry, "max_restarts", int, 5, where)
+    if value < 0:
+        raise ConfigError(f"{where}.max_restarts: must be an integer >= 0 (got {value!r})")
+    return value
 
 
 def _service_name(s, where: str) -> str:
@@ -229,13 +361,41 @@ def _service_spec(name: str, s: dict, where: str, cmd: list[str], path: Path) ->
     if not isinstance(args, list) or not all(isinstance(a, str) for a in args):
         raise ValueError(f"{where}: args must be a list of strings")
     cmd += args
+    env = s.get("env", {})
+    if not isinstance(env, dict) or not all(isinstance(v, str) for v in env.values()):
+        raise ConfigError(
+            f'{where}.env: must be an object of strings like {{ MUJOCO_GL: "egl" }} (got {env!r})'
+        )
     return ServiceSpec(
         name,
         cmd,
-        bool(s.get("restart", False)),
-        int(s.get("max_restarts", 5)),
-        dict(s.get("env", {})),
+        _typed(s, "restart", bool, False, where),
+        _max_restarts(s, where),
+        dict(env),
     )
+
+
+# Run before each service's own program (Linux): ask the kernel to send SIGTERM to the
+# process when the launcher dies, however it dies (kill -9 included), then exec the
+# service; the request survives the exec. A launcher already gone by then: exit at once.
+# (A small program of its own rather than subprocess's preexec_fn, which is unsafe in a
+# process with threads, as the launcher's Zenoh session has.) The kernel sends it when
+# the *thread* that started the process ends: the launcher starts and restarts every
+# service from the one thread that runs :meth:`Launcher.run`.
+_DIE_WITH_PARENT = """\
+import ctypes, os, signal, sys
+ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # 1: PR_SET_PDEATHSIG
+if os.getppid() != int(sys.argv[1]):
+    sys.exit(0)
+os.execvp(sys.argv[2], sys.argv[2:])
+"""
+
+
+def die_with_launcher(command: list[str]) -> list[str]:
+    """``command`` as started by the launcher: on Linux, through :data:`_DIE_WITH_PARENT`."""
+    if not sys.platform.startswith("linux"):
+        return list(command)
+    return [sys.executable, "-I", "-S", "-c", _DIE_WITH_PARENT, str(os.getpid()), *command]
 
 
 class Child:
@@ -265,7 +425,7 @@ class Child:
         env["PYTHONUNBUFFERED"] = "1"
         env.update(self.spec.env)
         self.proc = proc = subprocess.Popen(
-            self.spec.command,
+            die_with_launcher(self.spec.command),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
@@ -628,17 +788,17 @@ def main(argv=None) -> int:
         "the profile's router always starts",
     )
     parser.add_argument(
-        "--for", dest="duration_s", type=float, help="stop by itself after this many seconds"
+        "--for", dest="duration_s", type=SECONDS, help="stop by itself after this many seconds"
     )
     parser.add_argument(
         "--ready-timeout",
-        type=float,
+        type=SECONDS,
         default=60.0,
         help="seconds to wait for every liveliness token (default 60)",
     )
     parser.add_argument(
         "--remind-every",
-        type=float,
+        type=SECONDS,
         default=REMIND_EVERY_S,
         metavar="S",
         help=f"while a service is given up, say so every S seconds (default {REMIND_EVERY_S:g})",
@@ -647,8 +807,6 @@ def main(argv=None) -> int:
         "--print-commands", action="store_true", help="print the commands that would run, and exit"
     )
     args = parser.parse_args(argv)
-    if args.remind_every <= 0:
-        parser.error("--remind-every must be > 0")
     try:
         profile = load_profile(
             resolve_profile_path(args.profile), args.robot, args.connect, parse_only(args.only)
@@ -659,13 +817,21 @@ def main(argv=None) -> int:
         for s in profile.services:
             print(json.dumps({"name": s.name, "command": s.command, "restart": s.restart}))
         return 0
+    busy = busy_endpoints(profile.router_listen)
+    if busy:
+        parser.exit(
+            2,
+            f"ame up: {', '.join(busy)} is already in use: another `ame up` or router runs "
+            f"there (`ame status --connect {busy[0]}` shows it); stop it, or move this one "
+            f"with --connect\n",
+        )
     launcher = Launcher(profile, args.ready_timeout, remind_every_s=args.remind_every)
 
     def on_signal(signum, _frame):
         launcher.stop.set()
 
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # SIGHUP: its terminal closed
+        signal.signal(sig, on_signal)
     return launcher.run(args.duration_s)
 
 

@@ -6,6 +6,7 @@ import json
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -15,7 +16,15 @@ from pathlib import Path
 import psutil
 import pytest
 
-from common.launcher import Backoff, load_profile, parse_only, resolve_profile_path
+from common.config import ConfigError
+from common.launcher import (
+    Backoff,
+    busy_endpoints,
+    load_profile,
+    parse_only,
+    resolve_profile_path,
+    router_listen,
+)
 from common.runtime import zenoh_error_text
 from common.testing import free_port, wait_for
 
@@ -134,6 +143,112 @@ def test_up_status_restart_and_clean_stop(tmp_path):
             timeout_s=5,
             what="no orphans",
         )
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def _children(pid: int) -> list[psutil.Process]:
+    try:
+        return psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+
+
+def _living(pids) -> list[int]:
+    """Those of ``pids`` still running (a zombie has ended; its parent just has not reaped it)."""
+    alive = []
+    for pid in pids:
+        try:
+            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                alive.append(pid)
+        except psutil.NoSuchProcess:
+            pass
+    return alive
+
+
+def test_kill_9_of_up_ends_its_children_and_a_second_up_says_the_port_is_taken(tmp_path):
+    """Before: the router and the services stayed up (parent 1) after kill -9 of ``ame up``,
+    and a second ``ame up`` said "all services up" while its own router looped on
+    "Address already in use"."""
+    port = free_port()
+    profile = tmp_path / "one.json5"
+    profile.write_text(f"""{{
+      robot: "orphantest",
+      connect: "tcp/127.0.0.1:{port}",
+      router: {{ listen: ["tcp/127.0.0.1:{port}"], prefer_zenohd: false }},
+      services: [
+        {{ name: "alpha", module: "tests.fixtures.dummy_service", args: ["--name", "alpha"] }},
+      ],
+    }}""")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "common.cli", "up", str(profile)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    out = Output(proc)
+    pids: list[int] = []
+    try:
+        wait_for(lambda: out.has("all 2 services up"), timeout_s=40, what=f"ready\n{out}")
+        pids = [c.pid for c in _children(proc.pid)]
+        assert len(pids) == 2, pids  # the router and alpha, each exec'd in place
+
+        second = subprocess.Popen(
+            [sys.executable, "-m", "common.cli", "up", str(profile), "--ready-timeout", "5"],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
+        try:
+            stdout, stderr = second.communicate(timeout=20)
+        finally:  # before the fix it started a router of its own, which stayed behind
+            pids += [c.pid for c in _children(second.pid)]
+            if second.poll() is None:
+                os.killpg(second.pid, signal.SIGKILL)
+        assert second.returncode == 2, stdout + stderr
+        assert stdout == "" and "Traceback" not in stderr, stderr
+        assert stderr.splitlines() == [stderr.strip()], stderr  # one line
+        assert f"tcp/127.0.0.1:{port} is already in use" in stderr, stderr
+
+        proc.kill()  # kill -9: no handler of the launcher runs
+        proc.wait(timeout=10)
+        wait_for(lambda: not _living(pids), timeout_s=20, what="the children to end")
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        for pid in _living(pids):  # each child is in a process group of its own
+            os.killpg(pid, signal.SIGKILL)
+
+
+def test_record_for_600_s_stopped_by_sigint_ends_at_once_with_a_valid_file(tmp_path):
+    """Before: the file was closed, but a non-daemon ``--for`` timer kept the process
+    alive for the rest of the 600 s."""
+    from mcap.reader import make_reader
+
+    out = tmp_path / "short.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "common.cli", "record", str(out), "--for", "600"]
+        + ["--robot", "recordtest", "--connect", f"tcp/127.0.0.1:{free_port()}"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        # the file exists once the recorder is set up, after its signal handlers are
+        wait_for(out.is_file, timeout_s=30, what="the recording to start")
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+        assert proc.returncode == 0, err
+        assert f"written to {out}" in err, err
+        with open(out, "rb") as fh:
+            assert make_reader(fh).get_summary() is not None  # finished: footer and summary
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -332,6 +447,70 @@ def test_profile_errors(tmp_path):
     p.write_text('{ services: [ { name: "a", module: "m", restart: true, colour: 1 } ] }')
     with pytest.raises(ValueError, match="unknown key 'colour'"):
         load_profile(p)
+
+
+def _router_listen(commands: str) -> list[str]:
+    router = next(json.loads(ln) for ln in commands.splitlines() if '"router"' in ln)
+    cmd = router["command"]
+    return [cmd[k + 1] for k, a in enumerate(cmd) if a in ("--listen", "-l")]
+
+
+def test_the_profiles_router_follows_connect():
+    """Before: ``ame up --connect tcp/127.0.0.1:27447`` moved the services, while the
+    profile's router stayed on 7447."""
+    r = ame("up", "local", "--connect", "tcp/127.0.0.1:27447", "--print-commands")
+    assert r.returncode == 0, r.stderr
+    assert _router_listen(r.stdout) == ["tcp/127.0.0.1:27447"]
+    services = [json.loads(ln)["command"] for ln in r.stdout.splitlines()][1:]
+    assert all(c[c.index("--connect") + 1] == "tcp/127.0.0.1:27447" for c in services)
+    # the mapping host's router keeps listening on every interface, on the new port
+    mapping = resolve_profile_path("deploy/three-hosts/mapping.json5")
+    prof = load_profile(mapping, connect="tcp/127.0.0.1:27447")
+    assert prof.router_listen == ["tcp/0.0.0.0:27447"] and prof.connect == "tcp/127.0.0.1:27447"
+    assert load_profile(mapping).router_listen == ["tcp/0.0.0.0:7447"]  # no --connect
+
+
+@pytest.mark.parametrize(
+    "own,listen,connect,expect",
+    [
+        (
+            "tcp/127.0.0.1:7447",
+            ["tcp/127.0.0.1:7447"],
+            "tcp/localhost:9000",
+            ["tcp/127.0.0.1:9000"],
+        ),
+        (
+            "tls/localhost:7447",
+            ["tls/0.0.0.0:7447", "tcp/127.0.0.1:7448"],
+            "tls/10.0.0.2:7500",
+            ["tls/0.0.0.0:7500", "tcp/127.0.0.1:7448"],
+        ),
+        (
+            "tcp/[::1]:7447",
+            ["tcp/[::1]:7447#iface=lo"],
+            "tcp/[::1]:8000",
+            ["tcp/[::1]:8000#iface=lo"],
+        ),
+        ("tcp/127.0.0.1:7447", ["tcp/127.0.0.1:7447"], "tls/127.0.0.1:7447", "speaks tcp"),
+        ("tcp/127.0.0.1:7447", ["tcp/127.0.0.1:7447"], "tcp/10.0.0.5:7447", "loopback only"),
+        ("tcp/127.0.0.1:7447", ["tcp/127.0.0.1:7000"], "tcp/127.0.0.1:9000", "not listen on its"),
+    ],
+)
+def test_router_listen_moves_to_the_connect_port_or_refuses(own, listen, connect, expect):
+    if isinstance(expect, list):
+        assert router_listen({"listen": listen}, own, connect, "router") == expect
+    else:
+        with pytest.raises(ConfigError, match=f"--connect {connect}: .*{expect}"):
+            router_listen({"listen": listen}, own, connect, "router")
+
+
+def test_busy_endpoints_finds_a_listener():
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.listen()
+        taken = f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+        free = f"tcp/127.0.0.1:{free_port()}"
+        assert busy_endpoints([taken, free, "tcp/127.0.0.1:0"]) == [taken]
 
 
 @pytest.mark.parametrize("name", ["local"])
