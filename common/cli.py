@@ -72,8 +72,11 @@ def checked_arg(check: Callable[[str], str], what: str) -> Callable[[str], str]:
     def parse(text: str) -> str:
         try:
             return check(text)
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
+        except ValueError as exc:  # "service: must be ..." -> "argument service: must be ..."
+            head, sep, rest = str(exc).partition(": ")
+            raise argparse.ArgumentTypeError(
+                rest if sep and head.isidentifier() else str(exc)
+            ) from None
 
     parse.__name__ = what
     return parse

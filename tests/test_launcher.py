@@ -20,6 +20,7 @@ from common.config import ConfigError
 from common.launcher import (
     Backoff,
     busy_endpoints,
+    die_with_launcher,
     load_profile,
     parse_only,
     resolve_profile_path,
@@ -223,6 +224,18 @@ def test_kill_9_of_up_ends_its_children_and_a_second_up_says_the_port_is_taken(t
             os.killpg(proc.pid, signal.SIGKILL)
         for pid in _living(pids):  # each child is in a process group of its own
             os.killpg(pid, signal.SIGKILL)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_child_whose_launcher_is_already_gone_does_not_start():
+    """The wrapper execs the service only while its parent is the launcher that started it
+    (a launcher killed between the fork and the prctl would otherwise leave it behind)."""
+    ran = [sys.executable, "-c", "print('ran')"]
+    assert subprocess.run(die_with_launcher(ran), capture_output=True, text=True).stdout == "ran\n"
+    gone = die_with_launcher(ran)
+    gone[gone.index(str(os.getpid()))] = "1"  # as if the launcher had died: parent is not it
+    r = subprocess.run(gone, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0 and r.stdout == "", r
 
 
 def test_record_for_600_s_stopped_by_sigint_ends_at_once_with_a_valid_file(tmp_path):
