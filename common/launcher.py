@@ -39,6 +39,7 @@ from __future__ import annotations
 import argparse
 import collections
 import errno
+import ipaddress
 import json
 import os
 import re
@@ -234,7 +235,14 @@ def _router_spec(
 # --------------------------------------------------------------------------- endpoints
 
 _ENDPOINT_RE = re.compile(r"^(?P<proto>[a-z0-9]+)/(?P<host>\[[^\]]*\]|[^:/?#\[]*):(?P<port>\d+)")
-_LOOPBACK = {"localhost", "127.0.0.1", "::1"}
+
+
+def _loopback(host: str) -> bool:
+    """127.0.0.0/8, ::1 or localhost: reachable from this host only."""
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name: maybe this host's, maybe not
 
 
 def parse_endpoint(ep: str) -> tuple[str, str, int] | None:
@@ -282,7 +290,7 @@ def router_listen(router: dict, own_connect: str, connect: str, where: str) -> l
         refusal = f"the profile's router speaks {old[0]} ({', '.join(listen)})"
     elif not any(p[2] == old[2] for p in eps.values()):
         refusal = f"the profile's router does not listen on its port {old[2]} ({', '.join(listen)})"
-    elif new[1] not in _LOOPBACK and all(p[1] in _LOOPBACK for p in eps.values()):
+    elif not _loopback(new[1]) and all(_loopback(p[1]) for p in eps.values()):
         refusal = f"the profile's router listens on loopback only ({', '.join(moved)})"
     if refusal:
         raise ConfigError(
@@ -779,7 +787,12 @@ def main(argv=None) -> int:
         help="profile name under deploy/ or a path (default: local)",
     )
     parser.add_argument("--robot", help="override the profile's robot id")
-    parser.add_argument("--connect", help="override the profile's router endpoint")
+    parser.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        help="where the services connect, instead of the profile's endpoint; the profile's "
+        "own router, if it has one, moves to this port (docs/deploy.md)",
+    )
     parser.add_argument(
         "--only",
         action="append",
