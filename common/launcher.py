@@ -20,8 +20,9 @@ dies (exit code and its last lines) and restarts it when the profile says so.
 Ctrl-C (or SIGTERM, SIGHUP) sends SIGINT to every service, waits, and kills what is left.
 Should the launcher die without that (kill -9, a crash), the kernel sends each service
 SIGTERM (Linux: ``PR_SET_PDEATHSIG``, see :func:`die_with_launcher`), so nothing is left
-running. Before starting anything ``ame up`` checks that its router's listen addresses
-are free, and says so (exit 2) when another ``ame up`` or router holds one.
+running. Before starting anything ``ame up`` says so (exit 2) when another ``ame up`` on
+this host runs any of the same services (same robot, endpoint and name: a lock file per
+service, :func:`claim_services`) or something else holds its router's listen address.
 
 ``--connect`` moves the services, and the profile's router with them
 (:func:`router_listen`): its listen endpoints on the profile's port take the new port.
@@ -39,6 +40,8 @@ from __future__ import annotations
 import argparse
 import collections
 import errno
+import fcntl
+import hashlib
 import ipaddress
 import json
 import os
@@ -48,6 +51,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -330,6 +334,48 @@ def _taken(host: str, port: int, kind: int) -> bool:
                 if exc.errno == errno.EADDRINUSE:
                     return True
     return False
+
+
+# --------------------------------------------------------------------------- one launcher each
+
+LOCK_DIR = Path(tempfile.gettempdir()) / f"ame-up-{os.getuid()}"
+
+
+class AlreadyRunning(RuntimeError):
+    """Another ``ame up`` on this host runs some of the profile's services already."""
+
+
+def claim_services(profile: Profile) -> list[int]:
+    """Lock each service of ``profile`` (robot, endpoint and name) on this host, so that a
+    second ``ame up`` for the same services says so instead of starting copies. The kernel
+    drops a lock when its holder dies, however it dies. Returns the lock files' descriptors
+    (keep them open while the services run); raises :class:`AlreadyRunning` naming the
+    services and the other launcher's pid."""
+    LOCK_DIR.mkdir(mode=0o700, exist_ok=True)
+    fds: list[int] = []
+    held: list[str] = []
+    owner = "?"
+    for spec in profile.services:
+        key = hashlib.sha256(f"{profile.robot}\0{profile.connect}\0{spec.name}".encode())
+        fd = os.open(LOCK_DIR / f"{key.hexdigest()[:32]}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            held.append(spec.name)
+            owner = os.pread(fd, 16, 0).decode(errors="replace").strip() or owner
+            os.close(fd)
+            continue
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        fds.append(fd)
+    if held:
+        for fd in fds:
+            os.close(fd)
+        raise AlreadyRunning(
+            f"{', '.join(held)} already run under another `ame up` (pid {owner}) for robot "
+            f"{profile.robot!r} at {profile.connect}; stop it first"
+        )
+    return fds
 
 
 # --------------------------------------------------------------------------- services
@@ -830,6 +876,10 @@ def main(argv=None) -> int:
         for s in profile.services:
             print(json.dumps({"name": s.name, "command": s.command, "restart": s.restart}))
         return 0
+    try:
+        locks = claim_services(profile)  # held until this process ends
+    except AlreadyRunning as exc:
+        parser.exit(2, f"ame up: {exc}\n")
     busy = busy_endpoints(profile.router_listen)
     if busy:
         parser.exit(
@@ -845,7 +895,11 @@ def main(argv=None) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # SIGHUP: its terminal closed
         signal.signal(sig, on_signal)
-    return launcher.run(args.duration_s)
+    try:
+        return launcher.run(args.duration_s)
+    finally:
+        for fd in locks:
+            os.close(fd)
 
 
 if __name__ == "__main__":

@@ -18,8 +18,10 @@ import pytest
 
 from common.config import ConfigError
 from common.launcher import (
+    AlreadyRunning,
     Backoff,
     busy_endpoints,
+    claim_services,
     die_with_launcher,
     load_profile,
     parse_only,
@@ -168,7 +170,7 @@ def _living(pids) -> list[int]:
     return alive
 
 
-def test_kill_9_of_up_ends_its_children_and_a_second_up_says_the_port_is_taken(tmp_path):
+def test_kill_9_of_up_ends_its_children_and_a_second_up_says_the_first_runs(tmp_path):
     """Before: the router and the services stayed up (parent 1) after kill -9 of ``ame up``,
     and a second ``ame up`` said "all services up" while its own router looped on
     "Address already in use"."""
@@ -214,11 +216,16 @@ def test_kill_9_of_up_ends_its_children_and_a_second_up_says_the_port_is_taken(t
         assert second.returncode == 2, stdout + stderr
         assert stdout == "" and "Traceback" not in stderr, stderr
         assert stderr.splitlines() == [stderr.strip()], stderr  # one line
-        assert f"tcp/127.0.0.1:{port} is already in use" in stderr, stderr
+        assert (
+            f"ame up: router, alpha already run under another `ame up` (pid {proc.pid}) "
+            f"for robot 'orphantest' at tcp/127.0.0.1:{port}; stop it first"
+        ) in stderr, stderr
 
         proc.kill()  # kill -9: no handler of the launcher runs
         proc.wait(timeout=10)
         wait_for(lambda: not _living(pids), timeout_s=20, what="the children to end")
+        for fd in claim_services(load_profile(profile)):  # its locks went with it
+            os.close(fd)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -522,6 +529,37 @@ def test_router_listen_moves_to_the_connect_port_or_refuses(own, listen, connect
     else:
         with pytest.raises(ConfigError, match=f"--connect {connect}: .*{expect}"):
             router_listen({"listen": listen}, own, connect, "router")
+
+
+def test_a_second_claim_of_the_same_services_names_the_first(tmp_path):
+    port = free_port()
+    profile = load_profile(write_profile(tmp_path, port, tmp_path / "m"))
+    fds = claim_services(profile)
+    try:
+        with pytest.raises(AlreadyRunning) as exc:
+            claim_services(profile)
+        assert str(exc.value).startswith(
+            f"router, alpha, beta already run under another `ame up` (pid {os.getpid()})"
+        )
+        other = load_profile(write_profile(tmp_path, free_port(), tmp_path / "m"))
+        for fd in claim_services(other):  # another endpoint: other services
+            os.close(fd)
+    finally:
+        for fd in fds:
+            os.close(fd)
+    for fd in claim_services(profile):  # released
+        os.close(fd)
+
+
+def test_up_on_a_port_something_else_holds_says_so(tmp_path):
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.listen()
+        port = sock.getsockname()[1]
+        r = ame("up", str(write_profile(tmp_path, port, tmp_path / "m")))
+    assert r.returncode == 2 and r.stdout == "" and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.startswith(f"ame up: tcp/127.0.0.1:{port} is already in use: another"), r
+    assert len(r.stderr.splitlines()) == 1, r.stderr
 
 
 def test_busy_endpoints_finds_a_listener():
