@@ -41,6 +41,7 @@ from mcap.records import Channel, Chunk, Message, Metadata
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
+from common.cli import RATE, SECONDS
 from common.config import EmptyConfig
 from common.runtime import (
     Service,
@@ -491,7 +492,9 @@ def cmd_record(argv=None) -> int:
             action="append",
             help="key expression to record (default ame/{robot}/**); repeatable",
         )
-        p.add_argument("--for", dest="duration_s", type=float, help="stop after this many seconds")
+        p.add_argument(
+            "--for", dest="duration_s", type=SECONDS, help="stop after this many seconds"
+        )
         p.add_argument(
             "--foxglove",
             action="store_true",
@@ -515,12 +518,24 @@ def cmd_record(argv=None) -> int:
                 file=sys.stderr,
             )
             return 2
+    out = Path(args.out)
+    why = _unwritable(out)
+    if why:
+        print(f"ame record: cannot write {out}: {why}", file=sys.stderr)
+        return 2
     setup_logging(rt.log_level, "recorder")
-    node = RecorderNode(cfg, rt, Path(args.out), args.key, foxglove=args.foxglove)
+    node = RecorderNode(cfg, rt, out, args.key, foxglove=args.foxglove)
     install_stop_signals(node.stop_event)
-    if args.duration_s is not None:
-        threading.Timer(args.duration_s, node.stop_event.set).start()
-    node.run_forever()
+    timer = None
+    if args.duration_s is not None:  # a daemon, cancelled: Ctrl-C before it ends the process now
+        timer = threading.Timer(args.duration_s, node.stop_event.set)
+        timer.daemon = True
+        timer.start()
+    try:
+        node.run_forever()
+    finally:
+        if timer is not None:
+            timer.cancel()
     rec = node.rec
     assert rec is not None, "run_forever() calls setup(), which makes the recorder"
     what = "Foxglove messages on {} channels" if args.foxglove else "messages on {} keys"
@@ -532,6 +547,18 @@ def cmd_record(argv=None) -> int:
     return 0
 
 
+def _unwritable(path: Path) -> str | None:
+    """Why ``ame record`` could not create ``path``, checked before it joins Zenoh; None: fine."""
+    folder = path.parent
+    if path.is_dir():
+        return "it is a folder"
+    if not folder.is_dir():
+        return f"no folder {folder}"
+    if not os.access(folder, os.W_OK):
+        return f"folder {folder} is not writable"
+    return None
+
+
 def cmd_replay(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="ame replay", description="Publish an MCAP recording on Zenoh again."
@@ -540,7 +567,7 @@ def cmd_replay(argv=None) -> int:
     p.add_argument("file", help="an .mcap file written by ame record")
     p.add_argument(
         "--rate",
-        type=float,
+        type=RATE,
         default=1.0,
         help="1 = recorded speed, 4 = four times faster, 0 = as fast as possible",
     )
