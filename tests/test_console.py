@@ -784,3 +784,95 @@ def test_process_off_loopback_prints_its_token(zenoh_router):
             os.killpg(proc.pid, signal.SIGKILL)
             raise
     assert code == 0, "".join(lines)
+
+
+# --------------------------------------------------------------------------- load and bad input
+
+
+def _raw(port: int, data: bytes, timeout_s: float = 5.0) -> bytes:
+    """Send ``data`` on a fresh connection and read until the server closes it."""
+    import socket
+
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout_s) as sock:
+        sock.sendall(data)
+        chunks = []
+        while True:
+            try:
+                got = sock.recv(65536)
+            except (ConnectionResetError, TimeoutError):
+                break
+            if not got:
+                break
+            chunks.append(got)
+    return b"".join(chunks)
+
+
+def _closed_by_server(sock) -> bool:
+    """True once the server closed ``sock`` (reads EOF or a reset), False while it waits."""
+    try:
+        return sock.recv(1024) == b""
+    except TimeoutError:
+        return False
+    except ConnectionError:
+        return True
+
+
+def test_a_half_sent_request_is_dropped_after_the_timeout(console):
+    import socket
+
+    node, http = console()
+    node.httpd.request_timeout_s = 0.3  # REQUEST_TIMEOUT_S in production
+    port = node.http_port
+    half = socket.create_connection(("127.0.0.1", port))  # headers never finished
+    half.sendall(f"GET /api/state HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n".encode())
+    half.settimeout(0.05)
+    drip = socket.create_connection(("127.0.0.1", port))  # one byte at a time, never done
+    drip.settimeout(0.05)
+    request = f"POST /api/mode HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n".encode()
+    try:
+        sent = 0
+
+        def both_closed():
+            nonlocal sent
+            if sent < len(request) and not _closed_by_server(drip):
+                drip.sendall(request[sent : sent + 1])
+                sent += 1
+            return _closed_by_server(half) and (sent >= len(request) or _closed_by_server(drip))
+
+        wait_for(both_closed, 10.0, 0.03, "the server to drop the unfinished requests")
+        assert sent < len(request)  # cut while still dripping, not after it ran out
+    finally:
+        half.close()
+        drip.close()
+    assert http.state()["robot"]  # the server still answers
+    assert node.counters.snapshot()["custom"]["http_timeouts"] >= 2
+
+
+def test_clients_that_leave_early_are_counted_not_traced(console, zsession, capfd, caplog):
+    import socket
+    import struct
+
+    caplog.set_level("DEBUG", logger="ame")
+    node, http = console()
+    s = zsession()
+    wait_for(
+        lambda: s.put(K.camera_rgbd, frame(1).encode()) or http.state()["camera"],
+        5.0,
+        what="a frame",
+    )
+    port = node.http_port
+    for _ in range(5):  # a long poll, then the tab closes (a reset) before the answer
+        sock = socket.create_connection(("127.0.0.1", port))
+        sock.sendall(f"GET /camera.jpg?after=1 HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode())
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        sock.close()
+    wait_for(
+        lambda: node.counters.snapshot()["custom"].get("http_disconnects", 0) >= 5,
+        10.0,
+        what="five disconnects counted",
+    )
+    assert "Traceback" not in capfd.readouterr().err
+    loud = [r for r in caplog.records if r.levelno >= 30 and "Pipe" in r.getMessage()]
+    assert not loud, [r.getMessage() for r in loud]
+    quiet = [r for r in caplog.records if r.levelno == 10 and "went away" in r.getMessage()]
+    assert len(quiet) >= 5

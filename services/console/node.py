@@ -173,9 +173,7 @@ class ConsoleNode(Service):
         self.device.start()
 
     def _serve(self) -> None:
-        self.httpd.timeout = 0.2
-        while not self.stop_event.is_set():
-            self.httpd.handle_request()
+        self.httpd.serve_until(self.stop_event)
 
     def teardown(self) -> None:
         if self.device is not None:

@@ -15,6 +15,12 @@ Routes
   GET  /login            the login page (off loopback)
   POST /api/login        {"token": "..."} -> sets the token cookie
 
+Under load and bad input: a listen backlog of ``BACKLOG`` (the standard library's is 5), at
+most ``MAX_CONNECTIONS`` connections served at once (more wait in the backlog), a request's
+line, headers and body must arrive within ``REQUEST_TIMEOUT_S`` (else the connection is
+closed), and a client that goes away early is counted (``http_disconnects``) and
+logged at debug level, not as a traceback.
+
 A request whose Host header is not this server (DNS rebinding) gets 403; a POST must be
 ``application/json`` (so another web site cannot post a plain form) and, when the browser
 sends an Origin, come from this server.
@@ -31,6 +37,9 @@ import ipaddress
 import json
 import logging
 import socket
+import sys
+import threading
+import time
 from http import HTTPStatus
 from http.cookies import CookieError, SimpleCookie
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -45,6 +54,9 @@ STATIC = {
     "/console.css": ("console.css", "text/css; charset=utf-8"),
 }
 MAX_BODY = 4096
+BACKLOG = 1024  # listen queue; the kernel caps it at net.core.somaxconn
+MAX_CONNECTIONS = 512  # connections served at once (a thread each); more wait in the backlog
+REQUEST_TIMEOUT_S = 10.0  # a request's line, headers and body must arrive within this
 TOKEN_HEADER = "X-AME-Token"
 TOKEN_COOKIE = "ame_console_token"
 LOGIN_PAGE = "login.html"
@@ -58,14 +70,117 @@ class RequestError(ValueError):
 
 
 class ConsoleServer(ThreadingHTTPServer):
+    """ThreadingHTTPServer with a real backlog, a bound on connections served at once and a
+    deadline for each request's head and body (a watchdog thread shuts a late one down)."""
+
     daemon_threads = True
+    block_on_close = False  # closing does not wait for a slow client's thread
     allow_reuse_address = True
 
-    def __init__(self, node, host: str, port: int, token: str | None = None):
+    def __init__(
+        self,
+        node,
+        host: str,
+        port: int,
+        token: str | None = None,
+        *,
+        backlog: int = BACKLOG,
+        max_connections: int | None = MAX_CONNECTIONS,
+        request_timeout_s: float | None = REQUEST_TIMEOUT_S,
+    ):
+        self.request_queue_size = backlog  # read by server_activate (listen)
+        self.request_timeout_s = request_timeout_s  # None: wait for ever (the old behaviour)
+        self._slots = (
+            None if max_connections is None else threading.BoundedSemaphore(max_connections)
+        )
+        self._reading: dict = {}  # connection -> deadline of the request being read
+        self._expired: set = set()
+        self._watch_lock = threading.Lock()
+        self._closed = threading.Event()
         super().__init__((host, port), ConsoleHandler)
         self.node = node
         self.token = token  # None: no token needed (bound to loopback)
         self.allowed_hosts = allowed_hosts(host, self.server_address[1], node.cfg.allowed_hosts)
+        self._watchdog = threading.Thread(
+            target=self._watch_deadlines, name="console:http-deadlines", daemon=True
+        )
+        self._watchdog.start()
+
+    # -- connections at once
+    def process_request(self, request, client_address):
+        if self._slots is not None and not self._slots.acquire(timeout=1.0):
+            self.node.count("http_busy")  # every slot held for a second: let this one go
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            if self._slots is not None:
+                self._slots.release()
+            raise
+
+    def process_request_thread(self, request, client_address):
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            with self._watch_lock:
+                self._reading.pop(request, None)
+                self._expired.discard(request)
+            if self._slots is not None:
+                self._slots.release()
+
+    # -- request deadlines
+    def reading(self, conn) -> None:
+        """``conn`` starts sending a request: it has ``request_timeout_s`` to finish it."""
+        if self.request_timeout_s is not None:
+            with self._watch_lock:
+                self._reading[conn] = time.monotonic() + self.request_timeout_s
+
+    def received(self, conn) -> bool:
+        """The request on ``conn`` is read; False if its deadline had passed (it was cut)."""
+        with self._watch_lock:
+            self._reading.pop(conn, None)
+            return conn not in self._expired
+
+    def _watch_deadlines(self) -> None:
+        while not self._closed.wait(0.05 if (self.request_timeout_s or 1) < 1 else 0.25):
+            now = time.monotonic()
+            with self._watch_lock:
+                late = [c for c, t in self._reading.items() if now > t]
+                for c in late:
+                    del self._reading[c]
+                    self._expired.add(c)
+            for c in late:
+                self.node.count("http_timeouts")
+                log.debug("dropped a request not sent within %s s", self.request_timeout_s)
+                try:
+                    c.shutdown(socket.SHUT_RDWR)  # the handler's blocked read returns at once
+                except OSError:
+                    pass
+
+    def serve_until(self, stop: threading.Event, poll_s: float = 0.2) -> None:
+        """Accept and serve until ``stop`` is set (checked every ``poll_s``)."""
+        self.timeout = poll_s
+        while not stop.is_set():
+            self.handle_request()
+
+    def server_close(self) -> None:
+        self._closed.set()
+        super().server_close()
+
+    # -- errors outside the handlers' own
+    def handle_error(self, request, client_address):
+        exc = sys.exc_info()[1]
+        if isinstance(exc, (ConnectionError, TimeoutError)):
+            self.node.count("http_disconnects")  # the client went away: routine
+            log.debug("client %s went away: %r", client_address[0], exc)
+            return
+        self.node.count("http_errors")
+        self.node.rlog.warning(
+            "http-error",
+            f"request from {client_address[0]} failed: {exc.__class__.__name__}: {exc}",
+        )
+        log.debug("request traceback", exc_info=True)
 
 
 def is_loopback(host: str) -> bool:
@@ -121,16 +236,35 @@ def token_matches(presented: str | None, token: str) -> bool:
     return presented is not None and hmac.compare_digest(presented.encode(), token.encode())
 
 
-def make_server(node, host: str, port: int, token: str | None = None) -> ConsoleServer:
-    return ConsoleServer(node, host, port, token)
+def make_server(node, host: str, port: int, token: str | None = None, **limits) -> ConsoleServer:
+    """The console's server; ``limits`` override ConsoleServer's backlog, max_connections
+    and request_timeout_s (the benchmark's old configuration, tests)."""
+    return ConsoleServer(node, host, port, token, **limits)
 
 
 class ConsoleHandler(BaseHTTPRequestHandler):
     server: ConsoleServer
     protocol_version = "HTTP/1.1"
 
+    def setup(self):
+        super().setup()
+        limit = self.server.request_timeout_s
+        if limit is not None:  # each read and write, as a backstop to the deadline
+            self.connection.settimeout(2 * limit)
+
     def log_message(self, fmt, *args):  # http.server prints to stderr otherwise
         log.debug("%s " + fmt, self.address_string(), *args)
+
+    def handle_one_request(self):
+        self.server.reading(self.connection)  # the deadline for this request's head and body
+        super().handle_one_request()
+
+    def _received(self) -> bool:
+        """The request is read; False (and the connection is closed) if it came too late."""
+        if self.server.received(self.connection):
+            return True
+        self.close_connection = True
+        return False
 
     # ------------------------------------------------------------------ checks
     def _host_ok(self) -> bool:
@@ -212,6 +346,8 @@ class ConsoleHandler(BaseHTTPRequestHandler):
 
     # ------------------------------------------------------------------ GET
     def do_GET(self):  # noqa: N802 - http.server's naming
+        if not self._received():
+            return None
         if not self._host_ok():
             return self._error(HTTPStatus.FORBIDDEN, "unexpected Host header")
         url = urlsplit(self.path)
@@ -232,6 +368,8 @@ class ConsoleHandler(BaseHTTPRequestHandler):
                 return self._camera(node, parse_qs(url.query))
             if url.path == "/map.png":
                 return self._send(HTTPStatus.OK, node.map_png(), "image/png")
+        except (ConnectionError, TimeoutError):
+            raise  # the client went away: ConsoleServer.handle_error notes it quietly
         except Exception as exc:  # a page request must never take the console down
             node.count("http_errors")
             node.rlog.warning("http", f"GET {url.path} failed: {exc.__class__.__name__}: {exc}")
@@ -271,6 +409,8 @@ class ConsoleHandler(BaseHTTPRequestHandler):
             self.close_connection = True
             raise RequestError(f"body larger than {MAX_BODY} bytes")
         raw = self.rfile.read(length) if length > 0 else b""
+        if not self._received() or len(raw) < length:
+            raise ConnectionAbortedError("the body did not arrive in time")
         try:
             body = json.loads(raw or b"{}")
         except ValueError:
@@ -309,6 +449,8 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         except RequestError as exc:
             node.count("http_bad_requests")
             return self._error(HTTPStatus.BAD_REQUEST, str(exc))
+        except (ConnectionError, TimeoutError):
+            raise  # the client went away: ConsoleServer.handle_error notes it quietly
         except Exception as exc:
             node.count("http_errors")
             node.rlog.warning("http", f"POST {path} failed: {exc.__class__.__name__}: {exc}")
