@@ -180,6 +180,8 @@ class ConsoleNode(Service):
             self.device.close()  # zero cmd_vel, release the session
         if self.httpd is not None:
             self.httpd.server_close()
+        with self._img_cond:
+            self._img_cond.notify_all()  # long-polls still waiting return now
 
     # ------------------------------------------------------------------ inputs
     def _rx(self, name: str, msg) -> float:
@@ -435,20 +437,28 @@ class ConsoleNode(Service):
                 if not waiting:
                     waiting = True
                     self.count("camera_long_polls")  # requests that had to wait
-                self._img_cond.wait(min(left, 0.2))
+                self._img_cond.wait(left)  # a frame, a saliency map or teardown wakes it
         waited_ms = 1000.0 * (time.monotonic() - t0)
-        use_sal = sal
-        key = (frame.seq, id(frame), None if use_sal is None else use_sal.seq)
+        return self._jpeg(frame, sal), frame.seq, 1000.0 * (time.monotonic() - rx), waited_ms
+
+    def _jpeg(self, frame: RgbdFrame, sal: SaliencyMap | None) -> bytes:
+        """The frame (with the overlay) as JPEG, encoded once: a crowd of long-polls woken by
+        the same frame reads the cache without a lock (the dict is replaced whole), and only a
+        miss takes the lock to encode."""
+        key = (frame.seq, id(frame), None if sal is None else sal.seq)
+        jpeg = self._jpeg_cache.get(key)
+        if jpeg is not None:
+            return jpeg
         with self._img_lock:
-            jpeg = self._jpeg_cache.get(key)
+            jpeg = self._jpeg_cache.get(key)  # encoded while this one waited for the lock
             if jpeg is None:
                 rgb = core.camera_image(
-                    frame.rgb, None if use_sal is None else use_sal.saliency, self.cfg.overlay_alpha
+                    frame.rgb, None if sal is None else sal.saliency, self.cfg.overlay_alpha
                 )
                 jpeg = core.encode_jpeg(rgb, self.cfg.jpeg_quality)
                 self._jpeg_cache = {key: jpeg, **dict(list(self._jpeg_cache.items())[:3])}
                 self.count("jpeg_encoded")
-        return jpeg, frame.seq, 1000.0 * (time.monotonic() - rx), waited_ms
+        return jpeg
 
     def map_png(self) -> bytes:
         now = time.monotonic()
