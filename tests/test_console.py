@@ -848,6 +848,31 @@ def test_a_half_sent_request_is_dropped_after_the_timeout(console):
     assert node.counters.snapshot()["custom"]["http_timeouts"] >= 2
 
 
+def test_bodies_that_are_not_small_json_objects_get_400(console, capfd):
+    node, http = console(drive=True, device={"require_force": False})
+    port = node.http_port
+    digits = "1" * 4000
+    for path, body in (
+        ("/api/input", f'{{"x": {digits}, "y": 0}}'.encode()),
+        ("/api/mode", f'{{"mode": {digits}}}'.encode()),
+        ("/api/input", b'{"x": ' + b"[" * 1500 + b"]" * 1500 + b"}"),
+        ("/api/login", b"[" * 1500 + b"]" * 1500),
+    ):
+        status, _, raw = http.request(path, body)
+        assert status == 400, (path, status, raw[:200])
+        assert b"digits" in raw or b"nested too deeply" in raw, raw[:200]
+    for path in ("/api/mode", "/api/login", "/api/input"):
+        reply = _raw(
+            port,
+            f"POST {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+            "Content-Type: application/json\r\nContent-Length: abc\r\n\r\n{}".encode(),
+        )
+        assert reply.startswith(b"HTTP/1.1 400 "), (path, reply[:200])
+        assert b"Content-Length" in reply
+    assert "http_errors" not in node.counters.snapshot()["custom"]
+    assert "Traceback" not in capfd.readouterr().err
+
+
 def test_clients_that_leave_early_are_counted_not_traced(console, zsession, capfd, caplog):
     import socket
     import struct

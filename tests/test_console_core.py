@@ -152,6 +152,13 @@ def test_parse_axes_clamps_and_rejects():
         parse_axes(0, 0, "joystick")
 
 
+def test_parse_axes_refuses_an_int_too_large_for_a_float():
+    with pytest.raises(BrowserInputError, match="finite number .*an int of 1329 bits"):
+        parse_axes(int("9" * 400), 0)  # float() of it raises OverflowError (was a 500)
+    with pytest.raises(BrowserInputError, match="an int of"):
+        parse_axes(0, 10**5000)  # too long even for repr()
+
+
 class Clock:
     def __init__(self):
         self.t = 0.0
@@ -192,6 +199,25 @@ def test_browser_backend_renders_nothing_but_remembers_the_force():
     b.write_force((30.0, 40.0, 0.0))
     assert b.rendered_force() == (0.0, 0.0, 0.0)
     assert math.hypot(*b.would_render()) == pytest.approx(9.0)
+
+
+def test_body_and_content_length_parsing_say_what_is_wrong():
+    from services.console.web import RequestError, content_length, parse_body
+
+    assert parse_body(b"") == {} and parse_body(b'{"x": 12}') == {"x": 12}
+    for raw, why in (
+        (b'{"x": ' + b"1" * 4000 + b"}", "digits"),
+        (b"[" * 1500 + b"]" * 1500, "nested too deeply"),
+        (b'{"x": ' + b"[" * 1500 + b"]" * 1500 + b"}", "nested too deeply"),
+        (b"{nope", "not JSON"),
+        (b"[1]", "JSON object"),
+    ):
+        with pytest.raises(RequestError, match=why):
+            parse_body(raw)
+    assert content_length(None) == 0 and content_length(" 12 ") == 12
+    for bad in ("abc", "-1", "1_000", "\u00b2", "9" * 5000):
+        with pytest.raises(RequestError, match="Content-Length"):
+            content_length(bad)
 
 
 # --------------------------------------------------------------------------- config

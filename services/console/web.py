@@ -18,7 +18,9 @@ Routes
 Under load and bad input: a listen backlog of ``BACKLOG`` (the standard library's is 5), at
 most ``MAX_CONNECTIONS`` connections served at once (more wait in the backlog), a request's
 line, headers and body must arrive within ``REQUEST_TIMEOUT_S`` (else the connection is
-closed), and a client that goes away early is counted (``http_disconnects``) and
+closed), a body that is not a small JSON object gets 400 with the reason (``Content-Length``
+not a number, numbers longer than ``MAX_INT_DIGITS`` digits, nesting deeper than Python
+parses), and a client that goes away early is counted (``http_disconnects``) and
 logged at debug level, not as a traceback.
 
 A request whose Host header is not this server (DNS rebinding) gets 403; a POST must be
@@ -57,6 +59,7 @@ MAX_BODY = 4096
 BACKLOG = 1024  # listen queue; the kernel caps it at net.core.somaxconn
 MAX_CONNECTIONS = 512  # connections served at once (a thread each); more wait in the backlog
 REQUEST_TIMEOUT_S = 10.0  # a request's line, headers and body must arrive within this
+MAX_INT_DIGITS = 40  # a JSON integer longer than this is refused (no input needs one)
 TOKEN_HEADER = "X-AME-Token"
 TOKEN_COOKIE = "ame_console_token"
 LOGIN_PAGE = "login.html"
@@ -242,6 +245,37 @@ def make_server(node, host: str, port: int, token: str | None = None, **limits) 
     return ConsoleServer(node, host, port, token, **limits)
 
 
+def _parse_int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_INT_DIGITS:
+        raise RequestError(f"a number longer than {MAX_INT_DIGITS} digits")
+    return int(text)
+
+
+def parse_body(raw: bytes) -> dict:
+    """A POST body: a JSON object, or RequestError saying why not."""
+    try:
+        body = json.loads(raw or b"{}", parse_int=_parse_int)
+    except RequestError:
+        raise
+    except RecursionError:
+        raise RequestError("body is nested too deeply") from None
+    except ValueError:
+        raise RequestError("body is not JSON") from None
+    if not isinstance(body, dict):
+        raise RequestError("body must be a JSON object")
+    return body
+
+
+def content_length(value: str | None) -> int:
+    """The Content-Length header as a byte count (0 when absent), or RequestError."""
+    if value is None:
+        return 0
+    text = value.strip()
+    if not (text.isascii() and text.isdigit()) or len(text) > 12:
+        raise RequestError(f"Content-Length: must be a byte count (got {text[:20]!r})")
+    return int(text)
+
+
 class ConsoleHandler(BaseHTTPRequestHandler):
     server: ConsoleServer
     protocol_version = "HTTP/1.1"
@@ -404,20 +438,18 @@ class ConsoleHandler(BaseHTTPRequestHandler):
 
     # ------------------------------------------------------------------ POST
     def _body(self) -> dict:
-        length = int(self.headers.get("Content-Length") or 0)
+        try:
+            length = content_length(self.headers.get("Content-Length"))
+        except RequestError:
+            self.close_connection = True  # where the body ends is unknown
+            raise
         if length > MAX_BODY:
             self.close_connection = True
             raise RequestError(f"body larger than {MAX_BODY} bytes")
         raw = self.rfile.read(length) if length > 0 else b""
         if not self._received() or len(raw) < length:
             raise ConnectionAbortedError("the body did not arrive in time")
-        try:
-            body = json.loads(raw or b"{}")
-        except ValueError:
-            raise RequestError("body is not JSON") from None
-        if not isinstance(body, dict):
-            raise RequestError("body must be a JSON object")
-        return body
+        return parse_body(raw)
 
     def do_POST(self):  # noqa: N802
         if not self._host_ok() or not self._origin_ok():
@@ -433,6 +465,7 @@ class ConsoleHandler(BaseHTTPRequestHandler):
             try:
                 return self._login(self._body())
             except RequestError as exc:
+                node.count("http_bad_requests")
                 return self._error(HTTPStatus.BAD_REQUEST, str(exc))
         if not self._authorized():
             return self._unauthorized()  # driving, modes, trial: refused

@@ -38,10 +38,24 @@ def parse_axes(x, y, source: str = "keyboard") -> tuple[float, float, str]:
         raise BrowserInputError(f"source: must be one of {list(INPUT_SOURCES)} (got {source!r})")
     out = []
     for name, v in (("x", x), ("y", y)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise BrowserInputError(f"{name}: must be a finite number (got {v!r})")
-        out.append(min(1.0, max(-1.0, float(v))))
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise BrowserInputError(f"{name}: must be a finite number (got {_short(v)})")
+        try:
+            f = float(v)  # an int too large for a float raises OverflowError
+        except OverflowError:
+            f = math.inf
+        if not math.isfinite(f):
+            raise BrowserInputError(f"{name}: must be a finite number (got {_short(v)})")
+        out.append(min(1.0, max(-1.0, f)))
     return out[0], out[1], source
+
+
+def _short(v) -> str:
+    """``repr(v)`` cut to 60 characters; a huge int by its size (its repr may not exist)."""
+    if isinstance(v, int) and v.bit_length() > 128:
+        return f"an int of {v.bit_length()} bits"
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 class BrowserBackend(DeviceBackend):
