@@ -873,6 +873,28 @@ def test_bodies_that_are_not_small_json_objects_get_400(console, capfd):
     assert "Traceback" not in capfd.readouterr().err
 
 
+def test_wrong_tokens_are_throttled_per_client(console):
+    from services.console.web import AuthThrottle
+
+    node, http = console(host="0.0.0.0", token=TOKEN)
+    now = [100.0]
+    node.httpd.throttle = AuthThrottle(burst=5, refill_s=1.0, clock=lambda: now[0])
+    wrong = {"X-AME-Token": "not-the-token-at-all"}
+    statuses = [http.request("/api/state", headers=wrong)[0] for _ in range(200)]
+    assert statuses[:5] == [401] * 5 and set(statuses[5:]) == {429}
+    status, headers, _ = http.request("/api/state", headers={"X-AME-Token": TOKEN})
+    assert status == 429 and headers["Retry-After"] == "1"  # even the right one, for now
+    assert http.request("/api/login", {"token": TOKEN})[0] == 429
+    assert http.request("/api/state")[0] == 401  # no token: nothing guessed, not throttled
+    now[0] += 1.0  # one more try comes back
+    assert http.request("/api/state", headers={"X-AME-Token": TOKEN})[0] == 200
+    assert http.request("/api/login", {"token": "guess-guess-guess"})[0] == 401
+    assert http.request("/api/login", {"token": TOKEN})[0] == 429  # that was the try
+    now[0] += 5.0
+    assert http.request("/api/login", {"token": TOKEN})[0] == 200
+    assert node.counters.snapshot()["custom"]["http_throttled"] == 198
+
+
 def test_clients_that_leave_early_are_counted_not_traced(console, zsession, capfd, caplog):
     import socket
     import struct

@@ -201,6 +201,27 @@ def test_browser_backend_renders_nothing_but_remembers_the_force():
     assert math.hypot(*b.would_render()) == pytest.approx(9.0)
 
 
+def test_auth_throttle_allows_a_burst_then_one_try_per_refill():
+    from services.console.web import AuthThrottle
+
+    clock = Clock()
+    t = AuthThrottle(burst=3, refill_s=2.0, clock=clock, max_clients=2)
+    for _ in range(3):
+        assert t.retry_after_s("a") is None
+        t.failed("a")
+    assert t.retry_after_s("a") == pytest.approx(2.0)
+    assert t.retry_after_s("b") is None  # per client
+    clock.t = 1.0
+    assert t.retry_after_s("a") == pytest.approx(1.0)
+    clock.t = 2.0
+    assert t.retry_after_s("a") is None
+    t.failed("a")
+    assert t.retry_after_s("a") == pytest.approx(2.0)
+    t.failed("b")
+    t.failed("c")  # a third client: the oldest one ("a") is forgotten
+    assert t.retry_after_s("a") is None
+
+
 def test_body_and_content_length_parsing_say_what_is_wrong():
     from services.console.web import RequestError, content_length, parse_body
 

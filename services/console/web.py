@@ -20,7 +20,8 @@ most ``MAX_CONNECTIONS`` connections served at once (more wait in the backlog), 
 line, headers and body must arrive within ``REQUEST_TIMEOUT_S`` (else the connection is
 closed), a body that is not a small JSON object gets 400 with the reason (``Content-Length``
 not a number, numbers longer than ``MAX_INT_DIGITS`` digits, nesting deeper than Python
-parses), and a client that goes away early is counted (``http_disconnects``) and
+parses), a client whose token was wrong ``AuthThrottle.burst`` times gets 429 until its
+allowance refills, and a client that goes away early is counted (``http_disconnects``) and
 logged at debug level, not as a traceback.
 
 A request whose Host header is not this server (DNS rebinding) gets 403; a POST must be
@@ -38,10 +39,12 @@ import hmac
 import ipaddress
 import json
 import logging
+import math
 import socket
 import sys
 import threading
 import time
+from collections import OrderedDict
 from http import HTTPStatus
 from http.cookies import CookieError, SimpleCookie
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -70,6 +73,46 @@ UNCHANGED = "unchanged"  # camera_jpeg: no newer frame within the wait (a 204 re
 
 class RequestError(ValueError):
     """A bad request from the page; the message goes back as a 400."""
+
+
+class AuthThrottle:
+    """Failed token checks per client address, as a leaky allowance.
+
+    A client starts with ``burst`` wrong tokens it may send; each one uses one up and one comes
+    back every ``refill_s``. While it has none left, every request of its that carries a token
+    (or a login) gets 429 with ``Retry-After`` and its token is not even compared, so guessing
+    runs at one try per ``refill_s`` at most. ``clock`` is injectable (tests). At most
+    ``max_clients`` addresses are remembered (the oldest is forgotten first).
+    """
+
+    def __init__(
+        self, burst: int = 5, refill_s: float = 1.0, clock=time.monotonic, max_clients=4096
+    ):
+        self.burst = burst
+        self.refill_s = refill_s
+        self.clock = clock
+        self.max_clients = max_clients
+        self._lock = threading.Lock()
+        self._left: OrderedDict[str, tuple[float, float]] = OrderedDict()  # client: (left, at)
+
+    def _allowance(self, client: str, now: float) -> float:
+        left, at = self._left.get(client, (float(self.burst), now))
+        return min(float(self.burst), left + (now - at) / self.refill_s)
+
+    def retry_after_s(self, client: str) -> float | None:
+        """None when ``client`` may try a token now, else the seconds until it may."""
+        with self._lock:
+            left = self._allowance(client, self.clock())
+        return None if left >= 1.0 else (1.0 - left) * self.refill_s
+
+    def failed(self, client: str) -> None:
+        """``client`` sent a wrong token."""
+        with self._lock:
+            now = self.clock()
+            self._left[client] = (self._allowance(client, now) - 1.0, now)
+            self._left.move_to_end(client)
+            while len(self._left) > self.max_clients:
+                self._left.popitem(last=False)
 
 
 class ConsoleServer(ThreadingHTTPServer):
@@ -104,6 +147,7 @@ class ConsoleServer(ThreadingHTTPServer):
         self.node = node
         self.token = token  # None: no token needed (bound to loopback)
         self.allowed_hosts = allowed_hosts(host, self.server_address[1], node.cfg.allowed_hosts)
+        self.throttle = AuthThrottle()
         self._watchdog = threading.Thread(
             target=self._watch_deadlines, name="console:http-deadlines", daemon=True
         )
@@ -279,6 +323,7 @@ def content_length(value: str | None) -> int:
 class ConsoleHandler(BaseHTTPRequestHandler):
     server: ConsoleServer
     protocol_version = "HTTP/1.1"
+    _retry_after: float | None = None  # set by _throttled: this client must wait so long
 
     def setup(self):
         super().setup()
@@ -313,10 +358,43 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         return "*" in allowed or urlsplit(origin).netloc in allowed
 
     def _authorized(self) -> bool:
+        self._retry_after = None
         token = self.server.token
-        return token is None or token_matches(presented_token(self.headers), token)
+        if token is None:
+            return True
+        presented = presented_token(self.headers)
+        if presented is None:
+            return False
+        if self._throttled():
+            return False
+        if token_matches(presented, token):
+            return True
+        self.server.throttle.failed(self.client_address[0])
+        return False
+
+    def _throttled(self) -> bool:
+        """True when this client used up its wrong tokens (AuthThrottle); then it is told
+        so with a 429 and ``_unauthorized`` answers with that."""
+        self._retry_after = self.server.throttle.retry_after_s(self.client_address[0])
+        return self._retry_after is not None
+
+    def _too_many(self):
+        node = self.server.node
+        node.count("http_throttled")
+        node.rlog.warning(
+            "throttle", f"throttled {self.client_address[0]}: too many wrong console tokens"
+        )
+        self.close_connection = True
+        return self._send(
+            HTTPStatus.TOO_MANY_REQUESTS,
+            json.dumps({"error": "too many wrong tokens; wait and try again"}).encode(),
+            "application/json",
+            {"Retry-After": str(max(1, math.ceil(self._retry_after or 1)))},
+        )
 
     def _unauthorized(self):
+        if self._retry_after is not None:
+            return self._too_many()
         node = self.server.node
         node.count("http_unauthorized")
         node.rlog.warning(
@@ -349,7 +427,10 @@ class ConsoleHandler(BaseHTTPRequestHandler):
         given = body.get("token")
         if not isinstance(given, str):
             raise RequestError("token: must be a string")
+        if self._throttled():
+            return self._too_many()
         if not token_matches(given.strip(), token):
+            self.server.throttle.failed(self.client_address[0])
             node = self.server.node
             node.count("http_bad_logins")
             node.rlog.warning("login", f"wrong console token from {self.client_address[0]}")
