@@ -923,3 +923,16 @@ def test_clients_that_leave_early_are_counted_not_traced(console, zsession, capf
     assert not loud, [r.getMessage() for r in loud]
     quiet = [r for r in caplog.records if r.levelno == 10 and "went away" in r.getMessage()]
     assert len(quiet) >= 5
+
+
+def test_the_console_drives_through_the_device_step_not_the_device_node(console):
+    probe = "import sys, services.console.node as n\nprint('services.device.node' in sys.modules)\n"
+    r = subprocess.run(
+        [sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "False"
+    from services.device.core import DeviceStep
+
+    node, _ = console(drive=True, device={"require_force": False})
+    assert isinstance(node.device.drive.step, DeviceStep)

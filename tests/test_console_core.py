@@ -201,6 +201,39 @@ def test_browser_backend_renders_nothing_but_remembers_the_force():
     assert math.hypot(*b.would_render()) == pytest.approx(9.0)
 
 
+def test_browser_drive_runs_the_device_step_and_its_gate():
+    from services.device.browser import BrowserDrive
+    from services.device.core import DeviceParams
+
+    clock = Clock()
+    b = BrowserBackend(workspace_half_m=0.05, input_stale_s=0.25, clock=clock)
+    wall = Clock()
+    drive = BrowserDrive(DeviceParams(require_force=True), b, wall_clock=wall)
+    assert drive.safety == "starting"
+    assert drive.io_tick(0.0, 0.001) is False  # no input yet
+    assert drive.command(0.0).reason == "device_stale" and drive.safety == "device_stale"
+    b.set_input(1.0, 0.0, now_s=0.0)
+    assert drive.io_tick(0.01, 0.001) is True
+    cmd = drive.command(0.01)
+    assert cmd.reason == "force_stale" and cmd.linear_mps == 0.0  # no haptics: zero
+    drive.haptic_force((0.0, 0.0), "ok", 0.01)
+    wall.t = 5.0
+    cmd = drive.command(0.02)
+    assert cmd.reason is None and cmd.linear_mps > 0.5 and drive.safety == "ok"
+    drive.haptic_force((-100.0, 0.0), "ok", 0.02)  # a strong push back, clamped
+    drive.io_tick(0.03, 0.001)
+    assert math.hypot(*b.would_render()) == pytest.approx(b.max_force_n)
+    drive.haptic_force((0.0, 0.0), "stale_odom", 0.03)
+    assert drive.command(0.03).reason == "haptics_stale_odom"
+    assert [c[1] for c in drive.changes] == [
+        "device_stale",
+        "force_stale",
+        "ok",
+        "haptics_stale_odom",
+    ]
+    assert drive.changes[2][0] == 5.0
+
+
 def test_auth_throttle_allows_a_burst_then_one_try_per_refill():
     from services.console.web import AuthThrottle
 

@@ -17,8 +17,9 @@ Writes
   ame/{robot}/haptics/mode        HapticModeCommand page buttons
   ame/{robot}/sim/control         SimCommand        reset / start / stop buttons
   ame/{robot}/alive/console       liveliness token; config/console answers get
-With ``drive: true`` it also runs a device node (``device-browser``) on the browser backend:
-  ame/{robot}/cmd_vel, ame/{robot}/device/state (the device service's safety rules)
+With ``drive: true`` it also runs the browser device (drive.py, service ``device-browser``):
+the device's own DeviceStep on the page's input, publishing ame/{robot}/cmd_vel and
+ame/{robot}/device/state under the device service's safety rules
 
 HTTP (web.py), bound to console.host:console.port (default 127.0.0.1:8080): the page, its
 state as JSON, the camera as JPEG and the top-down view as PNG, and the input endpoints.
@@ -54,20 +55,13 @@ from common.schema import (
     VelocityCommand,
 )
 from services.console import core
+from services.console.drive import BrowserDevice
 from services.console.web import UNCHANGED, RequestError, is_loopback, make_server
 from services.device.browser import BrowserBackend, BrowserInputError
-from services.device.node import DeviceNode
 
 EXPECTED_SERVICES = ("sim", "saliency", "mapper", "memory", "haptics", "device")
 SIM_COMMANDS = ("reset", "start", "stop")
 RECENT_FRAMES = 16  # frames kept to pair a late saliency map with its own frame
-
-
-class BrowserDeviceNode(DeviceNode):
-    """The device node on the browser backend, under its own name (it may share a host with
-    the device service; both publishing cmd_vel would fight, so the page warns about that)."""
-
-    name = "device-browser"
 
 
 class ConsoleUnavailable(RuntimeError):
@@ -110,7 +104,7 @@ class ConsoleNode(Service):
         self._jpeg_cache: dict = {}
         self._map_cache: tuple[float, bytes] | None = None
         self.browser: BrowserBackend | None = None
-        self.device: BrowserDeviceNode | None = None
+        self.device: BrowserDevice | None = None
         self.httpd = None
         self.http_port: int | None = None
         self.http_token: str | None = None  # None: bound to loopback, no token needed
@@ -169,7 +163,7 @@ class ConsoleNode(Service):
     def _start_device(self) -> None:
         d = self.cfg.device
         self.browser = BrowserBackend(d.workspace_m, self.cfg.input_stale_s, d.max_force_n)
-        self.device = BrowserDeviceNode(d, self.runtime, backend=self.browser)
+        self.device = BrowserDevice(d, self.browser, self.runtime)
         self.device.start()
 
     def _serve(self) -> None:
@@ -287,7 +281,10 @@ class ConsoleNode(Service):
                 self.browser.set_input(body.get("x"), body.get("y"), body.get("source", "keyboard"))
             except BrowserInputError as exc:
                 raise RequestError(str(exc)) from None
-        return {"drive": True, "safety": self.device._reason or "ok"}
+        return {"drive": True, "safety": self._safety()}
+
+    def _safety(self) -> str:
+        return "off" if self.device is None else self.device.safety
 
     def set_mode(self, mode) -> dict:
         if mode not in HAPTIC_MODES:
@@ -384,7 +381,7 @@ class ConsoleNode(Service):
         age = self.browser.input_age_s()
         out.update(
             {
-                "safety": self.device._reason or "ok",
+                "safety": self._safety(),
                 "source": self.browser.source,
                 "input_age_s": None if age is None else round(age, 3),
                 "position": [round(v, 4) for v in self.browser.position()],

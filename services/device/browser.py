@@ -3,8 +3,9 @@
 The operator console (``services/console``) serves a page whose keyboard (arrows / WASD) and
 Gamepad API input arrive as two axes in [-1, 1]: ``x`` forward, ``y`` left (the device frame of
 services/device/mapping.py). The backend turns them into a handle position
-``axis * workspace_half_m`` so the rest is exactly the Falcon path: DeviceNode maps the position
-through DeviceMapping (deadband, linear, limits) and applies the same cmd_vel safety.
+``axis * workspace_half_m`` so the rest is exactly the Falcon path: :class:`BrowserDrive` runs
+the device's own step on it (services/device/core.py ``DeviceStep``: DeviceMapping's deadband,
+linear, limits, and the same cmd_vel safety gate), as the device node does for a Falcon.
 
 Safety: input older than ``input_stale_s`` puts the handle back at the centre and makes
 ``update`` report the device as not answering, so the device node zeroes cmd_vel
@@ -19,10 +20,12 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 
 import numpy as np
 
-from services.device.backends import DeviceBackend
+from services.device.backends import DeviceBackend, is_finite3
+from services.device.core import DeviceCommand, DeviceParams, DeviceStep
 from services.device.falcon_sim import clamp_magnitude
 
 INPUT_SOURCES = ("keyboard", "gamepad", "none")
@@ -83,7 +86,7 @@ class BrowserBackend(DeviceBackend):
         self._source = "none"
         self._rx: float | None = None
         self._fresh = False
-        self._would = (0.0, 0.0, 0.0)
+        self._would: tuple = (0.0, 0.0, 0.0)
         self.inputs = 0
 
     # -- input side (HTTP handler threads)
@@ -139,3 +142,48 @@ class BrowserBackend(DeviceBackend):
     def close(self) -> None:
         with self._lock:
             self._axes, self._source, self._rx = (0.0, 0.0), "none", None
+
+
+CHANGES_KEPT = 32  # safety changes kept for the config reply, with their wall time
+
+
+class BrowserDrive:
+    """The device's :class:`DeviceStep` on a :class:`BrowserBackend`, without transport.
+
+    What the console runs when it drives (services/console/drive.py puts it on Zenoh):
+    ``io_tick`` on the I/O loop (the handle position through the step's velocity estimate,
+    fresh-force gate and mapping; the force it would render goes to the backend for display),
+    ``haptic_force`` from the force subscriber and ``command`` on the command timer (the
+    step's safety gate and velocity command). ``safety`` is why cmd_vel is zero ("ok" when it
+    is not), ``changes`` the recent changes of it as ``(wall s, safety)``.
+    """
+
+    def __init__(self, params: DeviceParams, backend: BrowserBackend, wall_clock=time.time):
+        self.step = DeviceStep(params)
+        self.backend = backend
+        self._wall = wall_clock
+        self.safety = "starting"
+        self.changes: deque = deque(maxlen=CHANGES_KEPT)
+
+    def haptic_force(self, force_robot_xy, status: str, now_s: float) -> None:
+        self.step.haptic_force(force_robot_xy, status, now_s)
+
+    def io_tick(self, now_s: float, dt_s: float) -> bool:
+        """One I/O cycle; False when the page's input is stale (the step then sees no
+        handle, and the gate says ``device_stale`` once ``device_stale_s`` passed)."""
+        if not self.backend.update(now_s):
+            return False
+        pos = self.backend.position()
+        if not is_finite3(pos):
+            return False
+        self.backend.write_force(self.step.device_sample(pos, dt_s, now_s))
+        return True
+
+    def command(self, now_s: float) -> DeviceCommand:
+        """The step's gate and velocity command; notes a change of ``safety``."""
+        cmd = self.step.command(now_s)
+        safety = cmd.reason or "ok"
+        if safety != self.safety:
+            self.safety = safety
+            self.changes.append((round(self._wall(), 4), safety))
+        return cmd
