@@ -33,7 +33,6 @@ import math
 import secrets
 import threading
 import time
-from collections import deque
 
 import msgpack
 import zenoh
@@ -91,8 +90,9 @@ class ConsoleNode(Service):
         self.services: dict[str, dict] = {}
         self._frame: RgbdFrame | None = None
         self._saliency: SaliencyMap | None = None
-        self._recent: deque = deque(maxlen=RECENT_FRAMES)  # (frame, arrival) by age
-        self._img_cond = threading.Condition()
+        self._recent: tuple = ()  # (frame, arrival) by age, newest last; replaced whole
+        self._waiters_lock = threading.Lock()
+        self._waiters: list[threading.Event] = []  # long-polls waiting for the next image
         self._occupancy: OccupancyGrid | None = None
         self._attentiveness: AttentivenessMap | None = None
         self._odom: dict | None = None
@@ -174,8 +174,7 @@ class ConsoleNode(Service):
             self.device.close()  # zero cmd_vel, release the session
         if self.httpd is not None:
             self.httpd.server_close()
-        with self._img_cond:
-            self._img_cond.notify_all()  # long-polls still waiting return now
+        self._wake_waiters()  # long-polls still waiting return now
 
     # ------------------------------------------------------------------ inputs
     def _rx(self, name: str, msg) -> float:
@@ -187,17 +186,23 @@ class ConsoleNode(Service):
     def on_camera(self, msg: RgbdFrame, _sample) -> None:
         now = self._rx("camera", msg)
         self.saliency_latency.source(msg.seq, now)
-        with self._img_cond:
-            self._frame = msg
-            self._recent.append((msg, now))
-            self._img_cond.notify_all()
+        self._frame = msg
+        self._recent = (*self._recent[1 - RECENT_FRAMES :], (msg, now))
+        self._wake_waiters()
 
     def on_saliency(self, msg: SaliencyMap, _sample) -> None:
         now = self._rx("saliency", msg)
         self.saliency_latency.derived(msg.seq, now)
-        with self._img_cond:
-            self._saliency = msg
-            self._img_cond.notify_all()
+        self._saliency = msg
+        self._wake_waiters()
+
+    def _wake_waiters(self) -> None:
+        """Wake the long-polls waiting now (after the new image is in place). Each waits on
+        an Event of its own, so a crowd of them woken at once does not queue for one lock."""
+        with self._waiters_lock:
+            waiters, self._waiters = self._waiters, []
+        for ev in waiters:
+            ev.set()
 
     def on_occupancy(self, msg: OccupancyGrid, _sample) -> None:
         self._rx("occupancy", msg)
@@ -405,13 +410,14 @@ class ConsoleNode(Service):
     def _pick_frame(self, overlay: bool):
         """(frame, arrival, saliency or None) to show. With the overlay, the frame the newest
         saliency map was computed from (same seq), so the heat map sits on its own image."""
-        if not self._recent:
+        recent = self._recent  # one snapshot: the tuple is replaced, never changed
+        if not recent:
             return None, None, None
-        frame, rx = self._recent[-1]
+        frame, rx = recent[-1]
         sal = self._saliency
         if not overlay or sal is None or not self.streams["saliency"].ok(time.monotonic()):
             return frame, rx, None
-        for f, t in reversed(self._recent):
+        for f, t in reversed(recent):
             if f.seq == sal.seq:
                 return f, t, sal
         return frame, rx, sal
@@ -423,20 +429,31 @@ class ConsoleNode(Service):
         arrive, without a request per state poll)."""
         t0 = time.monotonic()
         waiting = False
-        with self._img_cond:
-            while True:
-                frame, rx, sal = self._pick_frame(overlay)
-                if frame is not None and (after is None or frame.seq != after):
-                    break
-                left = t0 + wait_s - time.monotonic()
-                if after is None or left <= 0 or self.stop_event.is_set():
-                    return None if frame is None else UNCHANGED
-                if not waiting:
-                    waiting = True
-                    self.count("camera_long_polls")  # requests that had to wait
-                self._img_cond.wait(left)  # a frame, a saliency map or teardown wakes it
+        while True:
+            frame, rx, sal = self._pick_frame(overlay)
+            if frame is not None and (after is None or frame.seq != after):
+                break
+            left = t0 + wait_s - time.monotonic()
+            if after is None or left <= 0 or self.stop_event.is_set():
+                return None if frame is None else UNCHANGED
+            if not waiting:
+                waiting = True
+                self.count("camera_long_polls")  # requests that had to wait
+            woken = threading.Event()
+            with self._waiters_lock:
+                self._waiters.append(woken)
+            frame, rx, sal = self._pick_frame(overlay)  # in before it was listed: not woken
+            if frame is not None and frame.seq != after:
+                break
+            if not woken.wait(left):  # woken by a frame, a saliency map or the teardown
+                self._unlist(woken)  # timed out: a camera that is down must not grow the list
         waited_ms = 1000.0 * (time.monotonic() - t0)
         return self._jpeg(frame, sal), frame.seq, 1000.0 * (time.monotonic() - rx), waited_ms
+
+    def _unlist(self, woken: threading.Event) -> None:
+        with self._waiters_lock:
+            if woken in self._waiters:
+                self._waiters.remove(woken)
 
     def _jpeg(self, frame: RgbdFrame, sal: SaliencyMap | None) -> bytes:
         """The frame (with the overlay) as JPEG, encoded once: a crowd of long-polls woken by
