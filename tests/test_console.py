@@ -936,3 +936,42 @@ def test_the_console_drives_through_the_device_step_not_the_device_node(console)
 
     node, _ = console(drive=True, device={"require_force": False})
     assert isinstance(node.device.drive.step, DeviceStep)
+
+
+def test_connections_beyond_the_bound_wait_for_one_of_its_pool_threads(console):
+    import socket
+
+    from services.console.web import make_server
+
+    node, _ = console()
+    server = make_server(node, "127.0.0.1", 0, None, max_connections=2)
+    port = server.server_address[1]
+    stop = threading.Event()
+    serving = threading.Thread(target=server.serve_until, args=(stop, 0.05), daemon=True)
+    serving.start()
+
+    def pool():
+        return [t for t in threading.enumerate() if t.name == f"console:http:{port}"]
+
+    request = f"GET /api/state HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode()
+    try:
+        held = [socket.create_connection(("127.0.0.1", port)) for _ in range(2)]
+        wait_for(lambda: len(pool()) == 2, 5.0, what="two pool threads, one per connection")
+        third = socket.create_connection(("127.0.0.1", port))
+        third.sendall(request)
+        third.settimeout(0.3)
+        with pytest.raises(TimeoutError):  # both threads held: it waits (a short look)
+            third.recv(1)
+        held[0].close()  # one thread free: the third is served by it
+        third.settimeout(5.0)
+        assert third.recv(12) == b"HTTP/1.1 200"
+        third.close()
+        held[1].close()
+        closing = request.replace(b"\r\n\r\n", b"\r\nConnection: close\r\n\r\n")
+        for _ in range(5):  # more connections, one after the other: the same two threads
+            assert _raw(port, closing).startswith(b"HTTP/1.1 200")
+        assert len(pool()) == 2
+    finally:
+        stop.set()
+        serving.join(2.0)
+        server.server_close()

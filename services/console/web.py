@@ -40,6 +40,7 @@ import ipaddress
 import json
 import logging
 import math
+import queue
 import socket
 import sys
 import threading
@@ -116,8 +117,16 @@ class AuthThrottle:
 
 
 class ConsoleServer(ThreadingHTTPServer):
-    """ThreadingHTTPServer with a real backlog, a bound on connections served at once and a
-    deadline for each request's head and body (a watchdog thread shuts a late one down)."""
+    """ThreadingHTTPServer with a real backlog, a pool of at most ``max_connections`` threads
+    (grown on demand, kept) and a deadline for each request's head and body (a watchdog
+    thread shuts a late one down).
+
+    The pool matters under a crowd: starting a thread per connection makes the accept loop
+    wait until the new thread runs, which with a few hundred busy threads in one interpreter
+    can take long; handing the connection to a waiting pool thread is a queue put.
+    ``max_connections=None`` is the standard library's way (a new thread per connection,
+    no bound), kept for the benchmark's old configuration.
+    """
 
     daemon_threads = True
     block_on_close = False  # closing does not wait for a slow client's thread
@@ -136,9 +145,14 @@ class ConsoleServer(ThreadingHTTPServer):
     ):
         self.request_queue_size = backlog  # read by server_activate (listen)
         self.request_timeout_s = request_timeout_s  # None: wait for ever (the old behaviour)
+        self.max_connections = max_connections
         self._slots = (
             None if max_connections is None else threading.BoundedSemaphore(max_connections)
         )
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()  # accepted, for the pool
+        self._pool_lock = threading.Lock()
+        self._workers = 0
+        self._idle = 0
         self._reading: dict = {}  # connection -> deadline of the request being read
         self._expired: set = set()
         self._watch_lock = threading.Lock()
@@ -159,12 +173,28 @@ class ConsoleServer(ThreadingHTTPServer):
             self.node.count("http_busy")  # every slot held for a second: let this one go
             self.shutdown_request(request)
             return
-        try:
-            super().process_request(request, client_address)
-        except BaseException:
-            if self._slots is not None:
-                self._slots.release()
-            raise
+        if self.max_connections is None:
+            return super().process_request(request, client_address)  # a thread of its own
+        self._queue.put((request, client_address))
+        with self._pool_lock:
+            grow = self._idle < self._queue.qsize() and self._workers < self.max_connections
+            if grow:
+                self._workers += 1
+        if grow:
+            name = f"console:http:{self.server_address[1]}"
+            threading.Thread(target=self._work, name=name, daemon=True).start()
+        return None
+
+    def _work(self) -> None:
+        while True:
+            with self._pool_lock:
+                self._idle += 1
+            item = self._queue.get()
+            with self._pool_lock:
+                self._idle -= 1
+            if item is None:  # server_close
+                return
+            self.process_request_thread(*item)
 
     def process_request_thread(self, request, client_address):
         try:
@@ -214,6 +244,8 @@ class ConsoleServer(ThreadingHTTPServer):
     def server_close(self) -> None:
         self._closed.set()
         super().server_close()
+        for _ in range(self._workers):
+            self._queue.put(None)
 
     # -- errors outside the handlers' own
     def handle_error(self, request, client_address):
