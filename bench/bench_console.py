@@ -5,15 +5,16 @@ behind two server configurations in the same run, on a free loopback port each:
 
 * ``old``: what the console shipped with: the standard library's listen backlog (5), a
   thread per connection without a bound, no request timeout;
-* ``new``: services/console/web.py's defaults (``BACKLOG``, ``MAX_CONNECTIONS``,
-  ``REQUEST_TIMEOUT_S``).
+* ``new``: services/console/web.py's defaults (``BACKLOG``, a pool of at most
+  ``MAX_CONNECTIONS`` threads, ``REQUEST_TIMEOUT_S``).
 
 Clients (one asyncio loop in a process of its own, a new connection per request, as a
-browser tab without keep-alive does): ``--pollers`` long-polls at once, each ``--rounds`` times ``GET /camera.jpg?after=SEQ``
-(answers when the next frame is in), and ``--staters`` clients asking ``GET /api/state``
-``--rounds * 2`` times each. A request is unanswered when no complete reply came within
-``--timeout`` seconds. Latency is from the connect to the last byte of the reply. The kernel's
-``ListenOverflows`` (TcpExt, whole host) during each run is printed beside it.
+browser tab without keep-alive does): ``--pollers`` long-polls at once, each ``--rounds``
+times ``GET /camera.jpg?after=SEQ`` (answers when the next frame is in), and ``--staters``
+clients asking ``GET /api/state`` ``--rounds * 2`` times each. A request is unanswered
+when no complete reply came within ``--timeout`` seconds. Latency is from the connect to
+the last byte of the reply. The kernel's ``ListenOverflows`` (TcpExt, whole host) during
+each run is printed beside it.
 
     python bench/bench_console.py                       # 200 long-polls, 50 state clients
     python bench/bench_console.py --pollers 100 --rounds 3
