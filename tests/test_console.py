@@ -784,3 +784,194 @@ def test_process_off_loopback_prints_its_token(zenoh_router):
             os.killpg(proc.pid, signal.SIGKILL)
             raise
     assert code == 0, "".join(lines)
+
+
+# --------------------------------------------------------------------------- load and bad input
+
+
+def _raw(port: int, data: bytes, timeout_s: float = 5.0) -> bytes:
+    """Send ``data`` on a fresh connection and read until the server closes it."""
+    import socket
+
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout_s) as sock:
+        sock.sendall(data)
+        chunks = []
+        while True:
+            try:
+                got = sock.recv(65536)
+            except (ConnectionResetError, TimeoutError):
+                break
+            if not got:
+                break
+            chunks.append(got)
+    return b"".join(chunks)
+
+
+def _closed_by_server(sock) -> bool:
+    """True once the server closed ``sock`` (reads EOF or a reset), False while it waits."""
+    try:
+        return sock.recv(1024) == b""
+    except TimeoutError:
+        return False
+    except ConnectionError:
+        return True
+
+
+def test_a_half_sent_request_is_dropped_after_the_timeout(console):
+    import socket
+
+    node, http = console()
+    node.httpd.request_timeout_s = 0.3  # REQUEST_TIMEOUT_S in production
+    port = node.http_port
+    half = socket.create_connection(("127.0.0.1", port))  # headers never finished
+    half.sendall(f"GET /api/state HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n".encode())
+    half.settimeout(0.05)
+    drip = socket.create_connection(("127.0.0.1", port))  # one byte at a time, never done
+    drip.settimeout(0.05)
+    request = f"POST /api/mode HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n".encode()
+    try:
+        sent = 0
+
+        def both_closed():
+            nonlocal sent
+            if sent < len(request) and not _closed_by_server(drip):
+                drip.sendall(request[sent : sent + 1])
+                sent += 1
+            return _closed_by_server(half) and (sent >= len(request) or _closed_by_server(drip))
+
+        wait_for(both_closed, 10.0, 0.03, "the server to drop the unfinished requests")
+        assert sent < len(request)  # cut while still dripping, not after it ran out
+    finally:
+        half.close()
+        drip.close()
+    assert http.state()["robot"]  # the server still answers
+    assert node.counters.snapshot()["custom"]["http_timeouts"] >= 2
+
+
+def test_bodies_that_are_not_small_json_objects_get_400(console, capfd):
+    node, http = console(drive=True, device={"require_force": False})
+    port = node.http_port
+    digits = "1" * 4000
+    for path, body in (
+        ("/api/input", f'{{"x": {digits}, "y": 0}}'.encode()),
+        ("/api/mode", f'{{"mode": {digits}}}'.encode()),
+        ("/api/input", b'{"x": ' + b"[" * 1500 + b"]" * 1500 + b"}"),
+        ("/api/login", b"[" * 1500 + b"]" * 1500),
+    ):
+        status, _, raw = http.request(path, body)
+        assert status == 400, (path, status, raw[:200])
+        assert b"digits" in raw or b"nested too deeply" in raw, raw[:200]
+    for path in ("/api/mode", "/api/login", "/api/input"):
+        reply = _raw(
+            port,
+            f"POST {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+            "Content-Type: application/json\r\nContent-Length: abc\r\n\r\n{}".encode(),
+        )
+        assert reply.startswith(b"HTTP/1.1 400 "), (path, reply[:200])
+        assert b"Content-Length" in reply
+    assert "http_errors" not in node.counters.snapshot()["custom"]
+    assert "Traceback" not in capfd.readouterr().err
+
+
+def test_wrong_tokens_are_throttled_per_client(console):
+    from services.console.web import AuthThrottle
+
+    node, http = console(host="0.0.0.0", token=TOKEN)
+    now = [100.0]
+    node.httpd.throttle = AuthThrottle(burst=5, refill_s=1.0, clock=lambda: now[0])
+    wrong = {"X-AME-Token": "not-the-token-at-all"}
+    statuses = [http.request("/api/state", headers=wrong)[0] for _ in range(200)]
+    assert statuses[:5] == [401] * 5 and set(statuses[5:]) == {429}
+    status, headers, _ = http.request("/api/state", headers={"X-AME-Token": TOKEN})
+    assert status == 429 and headers["Retry-After"] == "1"  # even the right one, for now
+    assert http.request("/api/login", {"token": TOKEN})[0] == 429
+    assert http.request("/api/state")[0] == 401  # no token: nothing guessed, not throttled
+    now[0] += 1.0  # one more try comes back
+    assert http.request("/api/state", headers={"X-AME-Token": TOKEN})[0] == 200
+    assert http.request("/api/login", {"token": "guess-guess-guess"})[0] == 401
+    assert http.request("/api/login", {"token": TOKEN})[0] == 429  # that was the try
+    now[0] += 5.0
+    assert http.request("/api/login", {"token": TOKEN})[0] == 200
+    assert node.counters.snapshot()["custom"]["http_throttled"] == 198
+
+
+def test_clients_that_leave_early_are_counted_not_traced(console, zsession, capfd, caplog):
+    import socket
+    import struct
+
+    caplog.set_level("DEBUG", logger="ame")
+    node, http = console()
+    s = zsession()
+    wait_for(
+        lambda: s.put(K.camera_rgbd, frame(1).encode()) or http.state()["camera"],
+        5.0,
+        what="a frame",
+    )
+    port = node.http_port
+    for _ in range(5):  # a long poll, then the tab closes (a reset) before the answer
+        sock = socket.create_connection(("127.0.0.1", port))
+        sock.sendall(f"GET /camera.jpg?after=1 HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode())
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        sock.close()
+    wait_for(
+        lambda: node.counters.snapshot()["custom"].get("http_disconnects", 0) >= 5,
+        10.0,
+        what="five disconnects counted",
+    )
+    assert "Traceback" not in capfd.readouterr().err
+    loud = [r for r in caplog.records if r.levelno >= 30 and "Pipe" in r.getMessage()]
+    assert not loud, [r.getMessage() for r in loud]
+    quiet = [r for r in caplog.records if r.levelno == 10 and "went away" in r.getMessage()]
+    assert len(quiet) >= 5
+
+
+def test_the_console_drives_through_the_device_step_not_the_device_node(console):
+    probe = "import sys, services.console.node as n\nprint('services.device.node' in sys.modules)\n"
+    r = subprocess.run(
+        [sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "False"
+    from services.device.core import DeviceStep
+
+    node, _ = console(drive=True, device={"require_force": False})
+    assert isinstance(node.device.drive.step, DeviceStep)
+
+
+def test_connections_beyond_the_bound_wait_for_one_of_its_pool_threads(console):
+    import socket
+
+    from services.console.web import make_server
+
+    node, _ = console()
+    server = make_server(node, "127.0.0.1", 0, None, max_connections=2)
+    port = server.server_address[1]
+    stop = threading.Event()
+    serving = threading.Thread(target=server.serve_until, args=(stop, 0.05), daemon=True)
+    serving.start()
+
+    def pool():
+        return [t for t in threading.enumerate() if t.name == f"console:http:{port}"]
+
+    request = f"GET /api/state HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode()
+    try:
+        held = [socket.create_connection(("127.0.0.1", port)) for _ in range(2)]
+        wait_for(lambda: len(pool()) == 2, 5.0, what="two pool threads, one per connection")
+        third = socket.create_connection(("127.0.0.1", port))
+        third.sendall(request)
+        third.settimeout(0.3)
+        with pytest.raises(TimeoutError):  # both threads held: it waits (a short look)
+            third.recv(1)
+        held[0].close()  # one thread free: the third is served by it
+        third.settimeout(5.0)
+        assert third.recv(12) == b"HTTP/1.1 200"
+        third.close()
+        held[1].close()
+        closing = request.replace(b"\r\n\r\n", b"\r\nConnection: close\r\n\r\n")
+        for _ in range(5):  # more connections, one after the other: the same two threads
+            assert _raw(port, closing).startswith(b"HTTP/1.1 200")
+        assert len(pool()) == 2
+    finally:
+        stop.set()
+        serving.join(2.0)
+        server.server_close()

@@ -152,6 +152,13 @@ def test_parse_axes_clamps_and_rejects():
         parse_axes(0, 0, "joystick")
 
 
+def test_parse_axes_refuses_an_int_too_large_for_a_float():
+    with pytest.raises(BrowserInputError, match="finite number .*an int of 1329 bits"):
+        parse_axes(int("9" * 400), 0)  # float() of it raises OverflowError (was a 500)
+    with pytest.raises(BrowserInputError, match="an int of"):
+        parse_axes(0, 10**5000)  # too long even for repr()
+
+
 class Clock:
     def __init__(self):
         self.t = 0.0
@@ -192,6 +199,79 @@ def test_browser_backend_renders_nothing_but_remembers_the_force():
     b.write_force((30.0, 40.0, 0.0))
     assert b.rendered_force() == (0.0, 0.0, 0.0)
     assert math.hypot(*b.would_render()) == pytest.approx(9.0)
+
+
+def test_browser_drive_runs_the_device_step_and_its_gate():
+    from services.device.browser import BrowserDrive
+    from services.device.core import DeviceParams
+
+    clock = Clock()
+    b = BrowserBackend(workspace_half_m=0.05, input_stale_s=0.25, clock=clock)
+    wall = Clock()
+    drive = BrowserDrive(DeviceParams(require_force=True), b, wall_clock=wall)
+    assert drive.safety == "starting"
+    assert drive.io_tick(0.0, 0.001) is False  # no input yet
+    assert drive.command(0.0).reason == "device_stale" and drive.safety == "device_stale"
+    b.set_input(1.0, 0.0, now_s=0.0)
+    assert drive.io_tick(0.01, 0.001) is True
+    cmd = drive.command(0.01)
+    assert cmd.reason == "force_stale" and cmd.linear_mps == 0.0  # no haptics: zero
+    drive.haptic_force((0.0, 0.0), "ok", 0.01)
+    wall.t = 5.0
+    cmd = drive.command(0.02)
+    assert cmd.reason is None and cmd.linear_mps > 0.5 and drive.safety == "ok"
+    drive.haptic_force((-100.0, 0.0), "ok", 0.02)  # a strong push back, clamped
+    drive.io_tick(0.03, 0.001)
+    assert math.hypot(*b.would_render()) == pytest.approx(b.max_force_n)
+    drive.haptic_force((0.0, 0.0), "stale_odom", 0.03)
+    assert drive.command(0.03).reason == "haptics_stale_odom"
+    assert [c[1] for c in drive.changes] == [
+        "device_stale",
+        "force_stale",
+        "ok",
+        "haptics_stale_odom",
+    ]
+    assert drive.changes[2][0] == 5.0
+
+
+def test_auth_throttle_allows_a_burst_then_one_try_per_refill():
+    from services.console.web import AuthThrottle
+
+    clock = Clock()
+    t = AuthThrottle(burst=3, refill_s=2.0, clock=clock, max_clients=2)
+    for _ in range(3):
+        assert t.retry_after_s("a") is None
+        t.failed("a")
+    assert t.retry_after_s("a") == pytest.approx(2.0)
+    assert t.retry_after_s("b") is None  # per client
+    clock.t = 1.0
+    assert t.retry_after_s("a") == pytest.approx(1.0)
+    clock.t = 2.0
+    assert t.retry_after_s("a") is None
+    t.failed("a")
+    assert t.retry_after_s("a") == pytest.approx(2.0)
+    t.failed("b")
+    t.failed("c")  # a third client: the oldest one ("a") is forgotten
+    assert t.retry_after_s("a") is None
+
+
+def test_body_and_content_length_parsing_say_what_is_wrong():
+    from services.console.web import RequestError, content_length, parse_body
+
+    assert parse_body(b"") == {} and parse_body(b'{"x": 12}') == {"x": 12}
+    for raw, why in (
+        (b'{"x": ' + b"1" * 4000 + b"}", "digits"),
+        (b"[" * 1500 + b"]" * 1500, "nested too deeply"),
+        (b'{"x": ' + b"[" * 1500 + b"]" * 1500 + b"}", "nested too deeply"),
+        (b"{nope", "not JSON"),
+        (b"[1]", "JSON object"),
+    ):
+        with pytest.raises(RequestError, match=why):
+            parse_body(raw)
+    assert content_length(None) == 0 and content_length(" 12 ") == 12
+    for bad in ("abc", "-1", "1_000", "\u00b2", "9" * 5000):
+        with pytest.raises(RequestError, match="Content-Length"):
+            content_length(bad)
 
 
 # --------------------------------------------------------------------------- config

@@ -17,8 +17,9 @@ Writes
   ame/{robot}/haptics/mode        HapticModeCommand page buttons
   ame/{robot}/sim/control         SimCommand        reset / start / stop buttons
   ame/{robot}/alive/console       liveliness token; config/console answers get
-With ``drive: true`` it also runs a device node (``device-browser``) on the browser backend:
-  ame/{robot}/cmd_vel, ame/{robot}/device/state (the device service's safety rules)
+With ``drive: true`` it also runs the browser device (drive.py, service ``device-browser``):
+the device's own DeviceStep on the page's input, publishing ame/{robot}/cmd_vel and
+ame/{robot}/device/state under the device service's safety rules
 
 HTTP (web.py), bound to console.host:console.port (default 127.0.0.1:8080): the page, its
 state as JSON, the camera as JPEG and the top-down view as PNG, and the input endpoints.
@@ -32,7 +33,6 @@ import math
 import secrets
 import threading
 import time
-from collections import deque
 
 import msgpack
 import zenoh
@@ -54,20 +54,13 @@ from common.schema import (
     VelocityCommand,
 )
 from services.console import core
+from services.console.drive import BrowserDevice
 from services.console.web import UNCHANGED, RequestError, is_loopback, make_server
 from services.device.browser import BrowserBackend, BrowserInputError
-from services.device.node import DeviceNode
 
 EXPECTED_SERVICES = ("sim", "saliency", "mapper", "memory", "haptics", "device")
 SIM_COMMANDS = ("reset", "start", "stop")
 RECENT_FRAMES = 16  # frames kept to pair a late saliency map with its own frame
-
-
-class BrowserDeviceNode(DeviceNode):
-    """The device node on the browser backend, under its own name (it may share a host with
-    the device service; both publishing cmd_vel would fight, so the page warns about that)."""
-
-    name = "device-browser"
 
 
 class ConsoleUnavailable(RuntimeError):
@@ -97,8 +90,9 @@ class ConsoleNode(Service):
         self.services: dict[str, dict] = {}
         self._frame: RgbdFrame | None = None
         self._saliency: SaliencyMap | None = None
-        self._recent: deque = deque(maxlen=RECENT_FRAMES)  # (frame, arrival) by age
-        self._img_cond = threading.Condition()
+        self._recent: tuple = ()  # (frame, arrival) by age, newest last; replaced whole
+        self._waiters_lock = threading.Lock()
+        self._waiters: list[threading.Event] = []  # long-polls waiting for the next image
         self._occupancy: OccupancyGrid | None = None
         self._attentiveness: AttentivenessMap | None = None
         self._odom: dict | None = None
@@ -110,7 +104,7 @@ class ConsoleNode(Service):
         self._jpeg_cache: dict = {}
         self._map_cache: tuple[float, bytes] | None = None
         self.browser: BrowserBackend | None = None
-        self.device: BrowserDeviceNode | None = None
+        self.device: BrowserDevice | None = None
         self.httpd = None
         self.http_port: int | None = None
         self.http_token: str | None = None  # None: bound to loopback, no token needed
@@ -169,19 +163,18 @@ class ConsoleNode(Service):
     def _start_device(self) -> None:
         d = self.cfg.device
         self.browser = BrowserBackend(d.workspace_m, self.cfg.input_stale_s, d.max_force_n)
-        self.device = BrowserDeviceNode(d, self.runtime, backend=self.browser)
+        self.device = BrowserDevice(d, self.browser, self.runtime)
         self.device.start()
 
     def _serve(self) -> None:
-        self.httpd.timeout = 0.2
-        while not self.stop_event.is_set():
-            self.httpd.handle_request()
+        self.httpd.serve_until(self.stop_event)
 
     def teardown(self) -> None:
         if self.device is not None:
             self.device.close()  # zero cmd_vel, release the session
         if self.httpd is not None:
             self.httpd.server_close()
+        self._wake_waiters()  # long-polls still waiting return now
 
     # ------------------------------------------------------------------ inputs
     def _rx(self, name: str, msg) -> float:
@@ -193,17 +186,23 @@ class ConsoleNode(Service):
     def on_camera(self, msg: RgbdFrame, _sample) -> None:
         now = self._rx("camera", msg)
         self.saliency_latency.source(msg.seq, now)
-        with self._img_cond:
-            self._frame = msg
-            self._recent.append((msg, now))
-            self._img_cond.notify_all()
+        self._frame = msg
+        self._recent = (*self._recent[1 - RECENT_FRAMES :], (msg, now))
+        self._wake_waiters()
 
     def on_saliency(self, msg: SaliencyMap, _sample) -> None:
         now = self._rx("saliency", msg)
         self.saliency_latency.derived(msg.seq, now)
-        with self._img_cond:
-            self._saliency = msg
-            self._img_cond.notify_all()
+        self._saliency = msg
+        self._wake_waiters()
+
+    def _wake_waiters(self) -> None:
+        """Wake the long-polls waiting now (after the new image is in place). Each waits on
+        an Event of its own, so a crowd of them woken at once does not queue for one lock."""
+        with self._waiters_lock:
+            waiters, self._waiters = self._waiters, []
+        for ev in waiters:
+            ev.set()
 
     def on_occupancy(self, msg: OccupancyGrid, _sample) -> None:
         self._rx("occupancy", msg)
@@ -287,7 +286,10 @@ class ConsoleNode(Service):
                 self.browser.set_input(body.get("x"), body.get("y"), body.get("source", "keyboard"))
             except BrowserInputError as exc:
                 raise RequestError(str(exc)) from None
-        return {"drive": True, "safety": self.device._reason or "ok"}
+        return {"drive": True, "safety": self._safety()}
+
+    def _safety(self) -> str:
+        return "off" if self.device is None else self.device.safety
 
     def set_mode(self, mode) -> dict:
         if mode not in HAPTIC_MODES:
@@ -384,7 +386,7 @@ class ConsoleNode(Service):
         age = self.browser.input_age_s()
         out.update(
             {
-                "safety": self.device._reason or "ok",
+                "safety": self._safety(),
                 "source": self.browser.source,
                 "input_age_s": None if age is None else round(age, 3),
                 "position": [round(v, 4) for v in self.browser.position()],
@@ -408,13 +410,14 @@ class ConsoleNode(Service):
     def _pick_frame(self, overlay: bool):
         """(frame, arrival, saliency or None) to show. With the overlay, the frame the newest
         saliency map was computed from (same seq), so the heat map sits on its own image."""
-        if not self._recent:
+        recent = self._recent  # one snapshot: the tuple is replaced, never changed
+        if not recent:
             return None, None, None
-        frame, rx = self._recent[-1]
+        frame, rx = recent[-1]
         sal = self._saliency
         if not overlay or sal is None or not self.streams["saliency"].ok(time.monotonic()):
             return frame, rx, None
-        for f, t in reversed(self._recent):
+        for f, t in reversed(recent):
             if f.seq == sal.seq:
                 return f, t, sal
         return frame, rx, sal
@@ -426,31 +429,50 @@ class ConsoleNode(Service):
         arrive, without a request per state poll)."""
         t0 = time.monotonic()
         waiting = False
-        with self._img_cond:
-            while True:
-                frame, rx, sal = self._pick_frame(overlay)
-                if frame is not None and (after is None or frame.seq != after):
-                    break
-                left = t0 + wait_s - time.monotonic()
-                if after is None or left <= 0 or self.stop_event.is_set():
-                    return None if frame is None else UNCHANGED
-                if not waiting:
-                    waiting = True
-                    self.count("camera_long_polls")  # requests that had to wait
-                self._img_cond.wait(min(left, 0.2))
+        while True:
+            frame, rx, sal = self._pick_frame(overlay)
+            if frame is not None and (after is None or frame.seq != after):
+                break
+            left = t0 + wait_s - time.monotonic()
+            if after is None or left <= 0 or self.stop_event.is_set():
+                return None if frame is None else UNCHANGED
+            if not waiting:
+                waiting = True
+                self.count("camera_long_polls")  # requests that had to wait
+            woken = threading.Event()
+            with self._waiters_lock:
+                self._waiters.append(woken)
+            frame, rx, sal = self._pick_frame(overlay)  # in before it was listed: not woken
+            if frame is not None and frame.seq != after:
+                break
+            if not woken.wait(left):  # woken by a frame, a saliency map or the teardown
+                self._unlist(woken)  # timed out: a camera that is down must not grow the list
         waited_ms = 1000.0 * (time.monotonic() - t0)
-        use_sal = sal
-        key = (frame.seq, id(frame), None if use_sal is None else use_sal.seq)
+        return self._jpeg(frame, sal), frame.seq, 1000.0 * (time.monotonic() - rx), waited_ms
+
+    def _unlist(self, woken: threading.Event) -> None:
+        with self._waiters_lock:
+            if woken in self._waiters:
+                self._waiters.remove(woken)
+
+    def _jpeg(self, frame: RgbdFrame, sal: SaliencyMap | None) -> bytes:
+        """The frame (with the overlay) as JPEG, encoded once: a crowd of long-polls woken by
+        the same frame reads the cache without a lock (the dict is replaced whole), and only a
+        miss takes the lock to encode."""
+        key = (frame.seq, id(frame), None if sal is None else sal.seq)
+        jpeg = self._jpeg_cache.get(key)
+        if jpeg is not None:
+            return jpeg
         with self._img_lock:
-            jpeg = self._jpeg_cache.get(key)
+            jpeg = self._jpeg_cache.get(key)  # encoded while this one waited for the lock
             if jpeg is None:
                 rgb = core.camera_image(
-                    frame.rgb, None if use_sal is None else use_sal.saliency, self.cfg.overlay_alpha
+                    frame.rgb, None if sal is None else sal.saliency, self.cfg.overlay_alpha
                 )
                 jpeg = core.encode_jpeg(rgb, self.cfg.jpeg_quality)
                 self._jpeg_cache = {key: jpeg, **dict(list(self._jpeg_cache.items())[:3])}
                 self.count("jpeg_encoded")
-        return jpeg, frame.seq, 1000.0 * (time.monotonic() - rx), waited_ms
+        return jpeg
 
     def map_png(self) -> bytes:
         now = time.monotonic()
