@@ -31,7 +31,7 @@ def _loaded_after_import(module: str) -> set[str]:
         "common.geometry",
         "common.realtime",
         "common.mapquery",
-        "services.mapper.tilegrid",
+        "common.tilegrid",
     ],
 )
 def test_pure_modules_import_no_zenoh(module):

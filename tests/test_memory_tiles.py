@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from common.mapquery import parse_map_query
-from services.mapper.tilegrid import TileGrid, window_to_cells
+from common.tilegrid import TileGrid, window_to_cells
 
 
 def grid():

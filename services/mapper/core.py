@@ -37,7 +37,7 @@ import numpy as np
 
 from common.geometry import quat_to_matrix, slerp  # noqa: F401 (slerp: tests use it here)
 from common.params import NON_NEGATIVE, POSITIVE, Int, Num, OneOf, Params, finite_number, param
-from services.mapper.tilegrid import TileGrid, window_to_cells
+from common.tilegrid import TileGrid, window_to_cells
 
 
 def _base_T_camera() -> list[float]:

@@ -51,7 +51,7 @@ from typing import ClassVar
 import numpy as np
 
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
-from services.mapper.tilegrid import TileGrid, window_to_cells
+from common.tilegrid import TileGrid, window_to_cells
 
 SNAPSHOT_FORMAT = "ame-attentiveness-snapshot"
 SNAPSHOT_VERSION = 1

@@ -28,7 +28,7 @@ from common.config import MemoryConfig
 from common.mapquery import MapQuery
 from common.runtime import Service
 from common.schema import Odometry, VisibleCells
-from services.mapper.tilegrid import window_to_cells
+from common.tilegrid import window_to_cells
 from services.memory.core import MemoryStep, SnapshotError, write_snapshot
 
 

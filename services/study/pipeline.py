@@ -40,12 +40,12 @@ from common.config import (
     SaliencyConfig,
 )
 from common.geometry import yaw_from_quaternion
+from common.tilegrid import window_to_cells
 from services.device.core import DeviceStep
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.eyetracker.core import EyetrackerStep
 from services.haptics.core import HapticsStep, extract_obstacles, forces
 from services.mapper.core import MapperStep
-from services.mapper.tilegrid import window_to_cells
 from services.memory.core import MemoryStep
 from services.saliency.core import SaliencyStep, as_received
 from services.sim.core import SimCore, SimSettings
