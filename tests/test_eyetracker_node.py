@@ -13,11 +13,11 @@ import pytest
 
 from common.config import EyetrackerConfig, MapperConfig, MemoryConfig, load_service_config
 from common.keys import Keys
+from common.perception import depth_saliency, fuse
 from common.schema import AttentivenessMap, RgbdFrame, SaliencyMap, VisibleCells
 from common.testing import Collector, interrupt, service_process, start_service_thread
 from services.eyetracker.core import GazeSample, foveal_map, gaze_pixel
 from services.eyetracker.node import EyetrackerNode
-from services.saliency.core import depth_saliency, fuse
 
 K = Keys()
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

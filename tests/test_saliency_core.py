@@ -4,8 +4,9 @@ import cv2
 import numpy as np
 import pytest
 
+from common.perception import depth_saliency, fuse
 from services.saliency import reference
-from services.saliency.core import IttiModel, IttiParams, depth_saliency, fuse, normalise_maps
+from services.saliency.core import IttiModel, IttiParams, normalise_maps
 
 RED, GREEN, BLUE, YELLOW = (255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 0)
 GRID = (4, 3)

@@ -13,6 +13,7 @@ import pytest
 
 from common.config import SaliencyConfig, load_service_config
 from common.keys import Keys
+from common.perception import FusionParams
 from common.schema import RgbdFrame, SaliencyMap, array_to_wire
 from common.testing import (
     Collector,
@@ -21,7 +22,7 @@ from common.testing import (
     start_service_thread,
     wait_for,
 )
-from services.saliency.core import FusionParams, IttiParams, SaliencyStep
+from services.saliency.core import IttiParams, SaliencyStep
 from services.saliency.node import SaliencyNode
 
 K = Keys()

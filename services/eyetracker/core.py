@@ -2,7 +2,7 @@
 
 Pure numpy; no middleware. The map replaces the Itti saliency S_m of the
 saliency service, so it is optionally fused with the same depth saliency by
-the same rule (``services.saliency.core.fuse``).
+the same rule (``common.perception.fuse``).
 
 Conventions
   * Gaze arrives as Pupil's ``norm_pos`` on the operator's screen, which shows
@@ -23,7 +23,7 @@ from typing import ClassVar
 import numpy as np
 
 from common.params import POSITIVE, UNIT, Num, param
-from services.saliency.core import FusionParams, fuse
+from common.perception import FusionParams, fuse
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,9 @@ always gives the same map, and no array is shared between calls.
   centre-surround differences at c in {2, 3, 4}, s = c + {3, 4}, the map
   normalisation operator N(.), conspicuity maps at scale 4 and
   S = (N(I) + N(C) + N(O)) / 3, upsampled to the frame size.
-* :func:`depth_saliency` -- the paper's eq. (1).
-* :func:`fuse` -- S = k_m * S_m + k_d * S_d.
+* the depth saliency S_d (eq. 1) and the fusion S = k_m * S_m + k_d * S_d are
+  :mod:`common.perception`'s, because the eye tracker fuses its gaze map by the
+  same rule.
 
 Where the 1998 paper leaves a choice open, the choice is made here and explained
 in ``docs/saliency.md`` (amplitude-preserving N(.), the floor that keeps blank
@@ -28,7 +29,8 @@ from typing import ClassVar
 import cv2
 import numpy as np
 
-from common.params import POSITIVE, UNIT, Int, OneOf, Params, check_sum_to_one, param
+from common.params import POSITIVE, Int, OneOf, Params, param
+from common.perception import FusionParams, fuse
 
 N_LEVELS = 9
 CENTRE_LEVELS = (2, 3, 4)
@@ -524,63 +526,6 @@ class IttiModel:
         maps = self.conspicuity(rgb)
         stack = np.dstack([maps["intensity"], maps["colour"], maps["orientation"]])
         return normalise_maps(stack).mean(axis=2)
-
-
-# ------------------------------------------------------------------ depth, fusion
-
-
-def depth_saliency(
-    depth: np.ndarray, depth_min_m: float = 0.25, depth_max_m: float = 9.0, min_span_m: float = 0.2
-) -> np.ndarray:
-    """S_d by the paper's eq. (1): (z_n / Z) * (z_f - Z) / (z_f - z_n), float32 in [0, 1].
-
-    z_n and z_f are the nearest and farthest valid depth in the frame. Invalid
-    depth (0, NaN, inf, outside [depth_min_m, depth_max_m]) gives 0. The
-    denominator is held at ``min_span_m`` when the valid span is smaller, so a
-    flat frame (z_n = z_f, including a single valid pixel) gives 0 everywhere
-    and sensor noise on a flat wall is not stretched into [0, 1].
-    """
-    z = np.ascontiguousarray(depth, dtype=np.float32)
-    valid = cv2.inRange(z, float(np.float32(depth_min_m)), float(np.float32(depth_max_m)))
-    if not cv2.countNonZero(valid):  # (NaN is never in range)
-        return np.zeros(z.shape, np.float32)
-    z_near, z_far = cv2.minMaxLoc(z, mask=valid)[:2]
-    span = max(z_far - z_near, float(min_span_m))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = cv2.divide(np.float32(z_far) - z, z, scale=z_near / span)
-    out = cv2.bitwise_and(ratio, ratio, mask=valid)  # invalid depth -> 0
-    return np.clip(out, 0.0, 1.0, out=out)
-
-
-def fuse(s_m: np.ndarray, s_d: np.ndarray, k_m: float = 0.5, k_d: float = 0.5) -> np.ndarray:
-    """S = k_m * S_m + k_d * S_d (float32, clipped to [0, 1]); k_m + k_d must be 1."""
-    if abs(k_m + k_d - 1.0) > 1e-6 or k_m < 0 or k_d < 0:
-        raise ValueError(f"k_m and k_d must be >= 0 and sum to 1 (got {k_m}, {k_d})")
-    if s_m.shape != s_d.shape:
-        raise ValueError(f"saliency shapes differ: {s_m.shape} vs {s_d.shape}")
-    out = cv2.addWeighted(
-        s_m.astype(np.float32, copy=False), k_m, s_d.astype(np.float32, copy=False), k_d, 0.0
-    )
-    return np.clip(out, 0.0, 1.0, out=out)
-
-
-@dataclass(frozen=True)
-class FusionParams(Params):
-    """Depth saliency and fusion parameters (paper: k_m = k_d = 0.5)."""
-
-    SECTION: ClassVar[str] = "saliency"
-    k_m: float = param(0.5, UNIT)  # image-saliency weight (paper: 0.5)
-    k_d: float = param(0.5, UNIT)  # depth-saliency weight (paper: 0.5)
-    depth_min_m: float = param(0.25, POSITIVE)  # valid depth range (L515)
-    depth_max_m: float = param(9.0, POSITIVE)
-    depth_min_span_m: float = param(0.2, POSITIVE)  # eq. 1 denominator floor: flat -> S_d = 0
-
-    def validate(self) -> None:
-        check_sum_to_one(self)
-        self.require(self.depth_max_m > self.depth_min_m, "depth_max_m", "must exceed depth_min_m")
-
-    def depth(self, depth: np.ndarray) -> np.ndarray:
-        return depth_saliency(depth, self.depth_min_m, self.depth_max_m, self.depth_min_span_m)
 
 
 class SaliencyPipeline:
