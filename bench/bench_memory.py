@@ -30,10 +30,10 @@ import numpy as np  # noqa: E402
 import zenoh  # noqa: E402
 
 from bench.report import Column, Report  # noqa: E402
-from common.config import MemoryConfig  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import AttentivenessMap  # noqa: E402
 from common.testing import client_config, free_port, router_config, start_service_thread  # noqa: E402,E501
+from services.memory.config import MemoryConfig  # noqa: E402
 from services.memory.core import AttentivenessMemory, MemoryParams  # noqa: E402
 from services.memory.node import MemoryNode  # noqa: E402
 from services.memory.reference import EagerMemory  # noqa: E402

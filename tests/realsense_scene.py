@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from common.config import MapperConfig
+from services.mapper.config import MapperConfig
 from services.mapper.scene import Box, intrinsics, render
 
 rs = __import__("pytest").importorskip(

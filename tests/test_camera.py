@@ -11,7 +11,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from common.config import CameraConfig, MapperConfig
 from common.keys import Keys
 from common.schema import Odometry, RgbdFrame, SaliencyMap, VisibleCells
 from common.testing import (
@@ -22,8 +21,10 @@ from common.testing import (
     start_service_thread,
     wait_for,
 )
+from services.camera.config import CameraConfig
 from services.camera.core import DeviceClock, NoDevice, RateLimiter, depth_to_metres, intrinsics_K
 from services.camera.node import CameraNode
+from services.mapper.config import MapperConfig
 
 KEYS = Keys()
 

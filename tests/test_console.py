@@ -17,7 +17,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.config import ConsoleConfig, build_section
+from common.config import build_section
 from common.keys import Keys
 from common.schema import (
     AttentivenessMap,
@@ -33,6 +33,7 @@ from common.schema import (
     VelocityCommand,
 )
 from common.testing import free_port, start_service_thread, wait_for
+from services.console.config import ConsoleConfig
 from services.console.node import ConsoleNode
 
 K = Keys()

@@ -200,7 +200,9 @@ def test_browser_backend_renders_nothing_but_remembers_the_force():
 def test_commented_config_file_matches_the_defaults():
     from pathlib import Path
 
-    from common.config import ConsoleConfig, DeviceConfig, load_service_config
+    from common.config import load_service_config
+    from services.console.config import ConsoleConfig
+    from services.device.config import DeviceConfig
 
     path = Path(__file__).resolve().parents[1] / "deploy" / "config" / "console.json5"
     cfg, rt = load_service_config(ConsoleConfig, path)
@@ -224,7 +226,8 @@ def test_commented_config_file_matches_the_defaults():
 
 
 def test_config_errors_name_the_field():
-    from common.config import ConsoleConfig, build_section
+    from common.config import build_section
+    from services.console.config import ConsoleConfig
 
     for field, value in (
         ("port", 70000),
@@ -273,7 +276,8 @@ def test_token_from_header_bearer_or_cookie():
 
 
 def test_console_token_config_is_checked():
-    from common.config import ConsoleConfig, build_section
+    from common.config import build_section
+    from services.console.config import ConsoleConfig
 
     assert build_section(ConsoleConfig, {"token": "a" * 12}).token == "a" * 12
     for bad in ("short", "has space in it!", "semi;colon;token", "x" * 257):

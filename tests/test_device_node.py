@@ -10,11 +10,11 @@ import time
 
 import pytest
 
-from common.config import DeviceConfig
 from common.keys import Keys
 from common.schema import DeviceState, HapticForce, VelocityCommand
 from common.testing import interrupt, service_process, start_service_thread, wait_for
 from services.device.backends import DeviceBackend
+from services.device.config import DeviceConfig
 from services.device.node import DeviceNode
 
 K = Keys()

@@ -28,7 +28,7 @@ pytest.importorskip("websockets", reason="the test client needs websockets")
 import cv2  # noqa: E402
 import msgpack  # noqa: E402
 
-from common.config import FoxgloveConfig, build_section  # noqa: E402
+from common.config import build_section  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import HapticForce, SaliencyMap, SimEvent  # noqa: E402
 from common.testing import (  # noqa: E402
@@ -40,6 +40,7 @@ from common.testing import (  # noqa: E402
     wait_for,
 )
 from services.foxglove import core  # noqa: E402
+from services.foxglove.config import FoxgloveConfig  # noqa: E402
 from services.foxglove.node import FoxgloveNode  # noqa: E402
 from tests import malformed  # noqa: E402
 from tests.foxglove_client import FoxgloveClient  # noqa: E402

@@ -108,7 +108,8 @@ def test_saliency_heat_is_frame_sized_with_alpha_from_saliency():
 
 
 def test_deploy_config_is_the_defaults_and_bad_fields_name_themselves():
-    from common.config import FoxgloveConfig, build_section, load_service_config
+    from common.config import build_section, load_service_config
+    from services.foxglove.config import FoxgloveConfig
 
     path = Path(__file__).resolve().parent.parent / "deploy" / "config" / "foxglove.json5"
     cfg, _ = load_service_config(FoxgloveConfig, path)

@@ -23,14 +23,18 @@ pytest.importorskip(
 pytest.importorskip("websockets", reason="the test client needs websockets")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from common.config import FoxgloveConfig, MapperConfig, MemoryConfig, SaliencyConfig, SimConfig  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import AttentivenessMap, OccupancyGrid, RgbdFrame  # noqa: E402
 from common.testing import start_service_thread, wait_for  # noqa: E402
+from services.foxglove.config import FoxgloveConfig  # noqa: E402
 from services.foxglove.node import FoxgloveNode  # noqa: E402
+from services.mapper.config import MapperConfig  # noqa: E402
 from services.mapper.node import MapperNode  # noqa: E402
+from services.memory.config import MemoryConfig  # noqa: E402
 from services.memory.node import MemoryNode  # noqa: E402
+from services.saliency.config import SaliencyConfig  # noqa: E402
 from services.saliency.node import SaliencyNode  # noqa: E402
+from services.sim.config import SimConfig  # noqa: E402
 from services.sim.node import SimNode  # noqa: E402
 from tests.foxglove_client import FoxgloveClient  # noqa: E402
 

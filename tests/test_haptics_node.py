@@ -11,7 +11,6 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.config import DeviceConfig, HapticsConfig
 from common.keys import Keys
 from common.schema import (
     AttentivenessMap,
@@ -22,7 +21,9 @@ from common.schema import (
     VelocityCommand,
 )
 from common.testing import interrupt, service_process, start_service_thread, wait_for
+from services.device.config import DeviceConfig
 from services.device.node import DeviceNode
+from services.haptics.config import HapticsConfig
 from services.haptics.node import HapticsNode
 
 K = Keys()

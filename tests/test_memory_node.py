@@ -12,10 +12,10 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.config import MemoryConfig
 from common.keys import Keys
 from common.schema import AttentivenessMap, Odometry, VisibleCells
 from common.testing import Putter, start_service_thread, wait_for
+from services.memory.config import MemoryConfig
 from services.memory.node import MemoryNode
 
 KEYS = Keys()

@@ -12,10 +12,11 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.config import DeviceConfig, EyetrackerConfig
 from common.keys import Keys
 from common.schema import GazePoint, Odometry, RgbdFrame, SaliencyMap
 from common.testing import Collector, start_service_thread, wait_for
+from services.device.config import DeviceConfig
+from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import gaze_pixel
 from services.eyetracker.node import EyetrackerNode
 from services.sim.core import SimCore, SimSettings

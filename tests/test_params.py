@@ -12,12 +12,19 @@ import pytest
 
 from common import config as C
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
+from services.device.config import DeviceConfig
 from services.device.core import DeviceParams
+from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import GazeParams
+from services.haptics.config import HapticsConfig
 from services.haptics.core import HapticsParams
+from services.mapper.config import MapperConfig
 from services.mapper.core import MapperParams
+from services.memory.config import MemoryConfig
 from services.memory.core import MemoryParams
+from services.saliency.config import SaliencyConfig
 from services.saliency.core import SaliencyParams
+from services.sim.config import SimConfig
 from services.sim.control import DriveParams
 from services.sim.core import SimParams
 from services.sim.render import SimCameraParams
@@ -26,15 +33,15 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # each service config section and the core parameters it is made of
 SECTIONS = [
-    (C.MemoryConfig, MemoryParams),
-    (C.MapperConfig, MapperParams),
-    (C.HapticsConfig, HapticsParams),
-    (C.DeviceConfig, DeviceParams),
-    (C.SaliencyConfig, SaliencyParams),
-    (C.EyetrackerConfig, GazeParams),
-    (C.SimConfig, SimParams),
-    (C.SimConfig, SimCameraParams),
-    (C.SimConfig, DriveParams),
+    (MemoryConfig, MemoryParams),
+    (MapperConfig, MapperParams),
+    (HapticsConfig, HapticsParams),
+    (DeviceConfig, DeviceParams),
+    (SaliencyConfig, SaliencyParams),
+    (EyetrackerConfig, GazeParams),
+    (SimConfig, SimParams),
+    (SimConfig, SimCameraParams),
+    (SimConfig, DriveParams),
 ]
 
 
@@ -113,11 +120,11 @@ def test_each_config_section_is_its_cores_parameters(section, core):
 @pytest.mark.parametrize(
     "old,new,section",
     [
-        ("max_range_m", "max_ray_m", C.MapperConfig),
-        ("map_stale_after_s", "occupancy_stale_s", C.HapticsConfig),
-        ("odom_stale_after_s", "odom_stale_s", C.HapticsConfig),
-        ("workspace_half_m", "workspace_m", C.DeviceConfig),
-        ("centering_stiffness_n_per_m", "centering_stiffness_npm", C.DeviceConfig),
+        ("max_range_m", "max_ray_m", MapperConfig),
+        ("map_stale_after_s", "occupancy_stale_s", HapticsConfig),
+        ("odom_stale_after_s", "odom_stale_s", HapticsConfig),
+        ("workspace_half_m", "workspace_m", DeviceConfig),
+        ("centering_stiffness_n_per_m", "centering_stiffness_npm", DeviceConfig),
     ],
 )
 def test_one_name_per_parameter(old, new, section):
@@ -128,12 +135,12 @@ def test_one_name_per_parameter(old, new, section):
 
 
 def test_resolved_drifts_keep_what_the_services_ran_with():
-    h = C.HapticsConfig()
+    h = HapticsConfig()
     assert (h.odom_stale_s, h.attentiveness_stale_s, h.occupancy_stale_s) == (0.1, 0.5, 2.0)
     with pytest.raises(ValueError, match="memory.resolution_m: must be in"):
         MemoryParams(resolution_m=0.001)
     with pytest.raises(ValueError, match="eyetracker.depth_max_m"):
-        C.EyetrackerConfig(depth_max_m=math.nan)
+        EyetrackerConfig(depth_max_m=math.nan)
 
 
 @pytest.mark.parametrize("section,core", SECTIONS)

@@ -13,7 +13,6 @@ import pytest
 
 pytest.importorskip("rosbags", reason="the ROS 2 bridge needs rosbags (extra ame[ros2])")
 
-from common.config import Ros2Config  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import (  # noqa: E402
     AttentivenessMap,
@@ -24,6 +23,7 @@ from common.schema import (  # noqa: E402
     VelocityCommand,
 )
 from common.testing import Putter, interrupt, service_process, start_service_thread, wait_for  # noqa: E402,E501
+from services.ros2.config import Ros2Config  # noqa: E402
 from services.ros2.node import Ros2Bridge  # noqa: E402
 from tests import ros2_peer as ros  # noqa: E402
 

@@ -9,35 +9,40 @@ import pytest
 
 from common import config as C
 from common.launcher import load_profile, resolve_profile_path
+from services.camera.config import CameraConfig
+from services.device.config import DeviceConfig
+from services.haptics.config import HapticsConfig
+from services.mapper.config import MapperConfig
+from services.memory.config import MemoryConfig
+from services.ros2.config import Ros2Config
+from services.saliency.config import SaliencyConfig
 
 ROOT = C.Path(__file__).resolve().parent.parent
 
 
 def test_shipped_configs_are_the_defaults():
+    assert C.load_service_config(Ros2Config, ROOT / "deploy/config/ros2.json5")[0] == Ros2Config()
     assert (
-        C.load_service_config(C.Ros2Config, ROOT / "deploy/config/ros2.json5")[0] == C.Ros2Config()
+        C.load_service_config(CameraConfig, ROOT / "deploy/config/camera.json5")[0]
+        == CameraConfig()
     )
-    assert (
-        C.load_service_config(C.CameraConfig, ROOT / "deploy/config/camera.json5")[0]
-        == C.CameraConfig()
-    )
-    for cls in (C.Ros2Config, C.CameraConfig):
+    for cls in (Ros2Config, CameraConfig):
         assert C.build_section(cls, cls().to_dict()) == cls()
 
 
 @pytest.mark.parametrize(
     "cls,values,needle",
     [
-        (C.Ros2Config, {"mapping": "dds"}, "ros2.mapping"),
-        (C.Ros2Config, {"distro": "iron"}, "ros2.distro"),
-        (C.Ros2Config, {"odom_topic": "odom"}, "ros2.odom_topic"),
-        (C.Ros2Config, {"cmd_vel_topic": "/a//b"}, "ros2.cmd_vel_topic"),
-        (C.Ros2Config, {"map_period_s": 0.2}, "ros2.map_period_s"),  # > 2 Hz refused
-        (C.Ros2Config, {"domain_id": 300}, "ros2.domain_id"),
-        (C.Ros2Config, {"cmd_vel_type": "Twist3"}, "ros2.cmd_vel_type"),
-        (C.Ros2Config, {"node_name": "ame-bridge"}, "ros2.node_name"),
-        (C.CameraConfig, {"publish_rate_hz": 0}, "camera.publish_rate_hz"),
-        (C.CameraConfig, {"playback_path": "a.bag", "record_path": "b.bag"}, "camera.record_path"),
+        (Ros2Config, {"mapping": "dds"}, "ros2.mapping"),
+        (Ros2Config, {"distro": "iron"}, "ros2.distro"),
+        (Ros2Config, {"odom_topic": "odom"}, "ros2.odom_topic"),
+        (Ros2Config, {"cmd_vel_topic": "/a//b"}, "ros2.cmd_vel_topic"),
+        (Ros2Config, {"map_period_s": 0.2}, "ros2.map_period_s"),  # > 2 Hz refused
+        (Ros2Config, {"domain_id": 300}, "ros2.domain_id"),
+        (Ros2Config, {"cmd_vel_type": "Twist3"}, "ros2.cmd_vel_type"),
+        (Ros2Config, {"node_name": "ame-bridge"}, "ros2.node_name"),
+        (CameraConfig, {"publish_rate_hz": 0}, "camera.publish_rate_hz"),
+        (CameraConfig, {"playback_path": "a.bag", "record_path": "b.bag"}, "camera.record_path"),
     ],
 )
 def test_errors_name_the_field(cls, values, needle):
@@ -50,12 +55,12 @@ def test_robot_ros2_profile_loads_and_every_service_config_is_valid():
     names = [s.name for s in prof.services]
     assert names == ["router", "ros2", "saliency", "mapper", "memory", "haptics", "device"]
     classes = {
-        "ros2": C.Ros2Config,
-        "saliency": C.SaliencyConfig,
-        "mapper": C.MapperConfig,
-        "memory": C.MemoryConfig,
-        "haptics": C.HapticsConfig,
-        "device": C.DeviceConfig,
+        "ros2": Ros2Config,
+        "saliency": SaliencyConfig,
+        "mapper": MapperConfig,
+        "memory": MemoryConfig,
+        "haptics": HapticsConfig,
+        "device": DeviceConfig,
     }
     for s in prof.services[1:]:
         cmd = s.command
@@ -88,7 +93,7 @@ def test_robot_ros2_slam_profile_takes_map_and_pose_from_the_slam():
         "device",
     ]
     by_name = {s.name: s.command for s in prof.services}
-    classes = {"ros2": C.Ros2Config, "mapper": C.MapperConfig, "haptics": C.HapticsConfig}
+    classes = {"ros2": Ros2Config, "mapper": MapperConfig, "haptics": HapticsConfig}
     cfgs = {}
     for name, cls in classes.items():
         cmd = by_name[name]
@@ -121,7 +126,7 @@ def test_robot_ros2_slam_profile_takes_map_and_pose_from_the_slam():
 )
 def test_slam_fields_name_themselves_when_wrong(values, needle):
     with pytest.raises(ValueError, match=needle):
-        C.build_section(C.Ros2Config, values)
-    assert C.build_section(C.Ros2Config, {"map_topic": ""}).map_topic == ""
+        C.build_section(Ros2Config, values)
+    assert C.build_section(Ros2Config, {"map_topic": ""}).map_topic == ""
     with pytest.raises(ValueError, match="mapper.occupancy_source"):
-        C.build_section(C.MapperConfig, {"occupancy_source": "slam"})
+        C.build_section(MapperConfig, {"occupancy_source": "slam"})

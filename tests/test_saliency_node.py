@@ -11,7 +11,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.config import SaliencyConfig, load_service_config
+from common.config import load_service_config
 from common.keys import Keys
 from common.perception import FusionParams
 from common.schema import RgbdFrame, SaliencyMap, array_to_wire
@@ -22,6 +22,7 @@ from common.testing import (
     start_service_thread,
     wait_for,
 )
+from services.saliency.config import SaliencyConfig
 from services.saliency.core import IttiParams, SaliencyStep
 from services.saliency.node import SaliencyNode
 

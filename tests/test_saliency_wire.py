@@ -7,7 +7,6 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.config import SaliencyConfig
 from common.keys import Keys
 from common.schema import (
     RgbdFrame,
@@ -20,6 +19,7 @@ from common.schema import (
 from common.testing import start_service_thread, wait_for
 from services.mapper.core import MapperParams, Reprojector
 from services.mapper.scene import Box, intrinsics, look_at, render, room
+from services.saliency.config import SaliencyConfig
 from services.saliency.core import SaliencyStep
 from services.saliency.node import SaliencyNode
 

@@ -12,20 +12,18 @@ import math
 import numpy as np
 import pytest
 
-from common.config import (
-    DeviceConfig,
-    EyetrackerConfig,
-    HapticsConfig,
-    MapperConfig,
-    MemoryConfig,
-    SaliencyConfig,
-)
+from services.device.config import DeviceConfig
 from services.device.core import DeviceStep
+from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import LOST_LOW_CONFIDENCE, LOST_NO_GAZE, EyetrackerStep, GazeSample
+from services.haptics.config import HapticsConfig
 from services.haptics.core import HapticsStep
+from services.mapper.config import MapperConfig
 from services.mapper.core import MapperStep
 from services.mapper.scene import look_at
+from services.memory.config import MemoryConfig
 from services.memory.core import MemoryStep
+from services.saliency.config import SaliencyConfig
 from services.saliency.core import SaliencyStep
 
 RES = 0.02

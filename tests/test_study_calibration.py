@@ -18,7 +18,7 @@ import os
 
 import pytest
 
-from common.config import HapticsConfig
+from services.haptics.config import HapticsConfig
 from services.study.calibrate import drift_check_settings, load_calibration
 from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
 from services.study.study import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ

@@ -20,7 +20,6 @@ import time
 import numpy as np
 import pytest
 
-from common.config import HapticsConfig, MapperConfig, MemoryConfig, SaliencyConfig
 from common.keys import Keys
 from common.schema import (
     AttentivenessMap,
@@ -32,10 +31,14 @@ from common.schema import (
 )
 from common.testing import start_service_thread, wait_for
 from common.tools import get_one, service_status
+from services.haptics.config import HapticsConfig
 from services.haptics.core import HapticsStep
 from services.haptics.node import HapticsNode
+from services.mapper.config import MapperConfig
 from services.mapper.node import MapperNode
+from services.memory.config import MemoryConfig
 from services.memory.node import MemoryNode
+from services.saliency.config import SaliencyConfig
 from services.saliency.node import SaliencyNode
 from services.study.pipeline import Configs, Perception
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.config import EyetrackerConfig
+from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import EyetrackerStep, gaze_pixel
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec

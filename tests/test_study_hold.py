@@ -18,8 +18,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from common.config import DeviceConfig
 from common.geometry import yaw_from_quaternion
+from services.device.config import DeviceConfig
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.device.mapping import DeviceMapping
 from services.haptics.core import GpfParams, HapticsEngine, extract_obstacles, forces

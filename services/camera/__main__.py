@@ -26,8 +26,8 @@ def main(argv=None) -> int:
     except ImportError as exc:
         print(f"camera: {exc}", file=sys.stderr)
         return 3
-    from common.config import CameraConfig
     from common.runtime import run_service
+    from services.camera.config import CameraConfig
     from services.camera.node import CameraNode
 
     def make_node(cfg, rt, args):

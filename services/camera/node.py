@@ -19,8 +19,8 @@ reaches its end stops the service (exit code 0).
 
 from __future__ import annotations
 
-from common.config import CameraConfig
 from common.runtime import Service
+from services.camera.config import CameraConfig
 from services.camera.core import (
     DeviceClock,
     EndOfRecording,

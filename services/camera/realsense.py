@@ -22,7 +22,7 @@ except ImportError as exc:  # pragma: no cover - depends on the installation
         "(Linux also needs libusb-1.0)"
     ) from exc
 
-from common.config import CameraConfig
+from services.camera.config import CameraConfig
 from services.camera.core import EndOfRecording, NoDevice
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from common.config import ConsoleConfig
 from common.runtime import run_service
+from services.console.config import ConsoleConfig
 
 
 def _extra(parser) -> None:

@@ -37,7 +37,6 @@ from collections import deque
 import msgpack
 import zenoh
 
-from common.config import ConsoleConfig
 from common.geometry import yaw_from_quaternion
 from common.runtime import Service
 from common.schema import (
@@ -54,6 +53,7 @@ from common.schema import (
     VelocityCommand,
 )
 from services.console import core
+from services.console.config import ConsoleConfig
 from services.console.web import UNCHANGED, RequestError, is_loopback, make_server
 from services.device.browser import BrowserBackend, BrowserInputError
 from services.device.node import DeviceNode

@@ -2,9 +2,9 @@
 
 import sys
 
-from common.config import DeviceConfig
 from common.runtime import run_service
 from services.device.backends import DeviceUnavailable
+from services.device.config import DeviceConfig
 from services.device.node import DeviceNode
 
 if __name__ == "__main__":

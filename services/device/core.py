@@ -51,7 +51,7 @@ class SafetyParams(Params):
 
 @dataclass(frozen=True)
 class DeviceParams(SafetyParams, MappingParams):
-    """Everything the device step needs; ``common.config.DeviceConfig`` is this plus the
+    """Everything the device step needs; ``services.device.config.DeviceConfig`` is this plus the
     backends' own fields."""
 
 

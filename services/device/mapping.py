@@ -24,7 +24,7 @@ from common.params import NON_NEGATIVE, POSITIVE, Params, param
 
 @dataclass(frozen=True)
 class MappingParams(Params):
-    """Device <-> robot mapping; ``common.config.DeviceConfig`` embeds it (same names)."""
+    """Device <-> robot mapping; ``services.device.config.DeviceConfig`` embeds it (same names)."""
 
     SECTION: ClassVar[str] = "device"
     deadband_m: float = param(0.005, NON_NEGATIVE)  # no motion within +-deadband

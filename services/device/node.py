@@ -20,7 +20,6 @@ import sys
 import time
 from collections import deque
 
-from common.config import DeviceConfig
 from common.realtime import run_fixed_rate, set_realtime
 from common.runtime import Service
 from common.schema import HapticForce
@@ -32,6 +31,7 @@ from services.device.backends import (
     is_finite3,
     make_operator,
 )
+from services.device.config import DeviceConfig
 from services.device.core import DeviceStep
 from services.device.falcon_sim import FalconParams, HandParams
 

@@ -2,8 +2,8 @@
 
 import sys
 
-from common.config import EyetrackerConfig
 from common.runtime import run_service
+from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.node import EyetrackerNode
 from services.eyetracker.sources import GazeSourceError
 

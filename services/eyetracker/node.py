@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import time
 
-from common.config import EyetrackerConfig
 from common.runtime import Service
 from common.schema import RgbdFrame
+from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import EyetrackerStep
 from services.eyetracker.sources import StreamedGaze, make_source
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from common.config import FoxgloveConfig
 from common.runtime import run_service
+from services.foxglove.config import FoxgloveConfig
 
 MISSING_SDK = (
     "the Foxglove bridge needs the foxglove-sdk package: "

@@ -38,11 +38,11 @@ from dataclasses import dataclass, field
 import foxglove
 import zenoh
 
-from common.config import FoxgloveConfig
 from common.runtime import Service
 from common.schema import Message
 from services.foxglove import convert as cv
 from services.foxglove.channels import ChannelSet, topic_types
+from services.foxglove.config import FoxgloveConfig
 from services.foxglove.core import Pacer, StreamHealth
 
 MAX_PENDING_EVENTS = 256

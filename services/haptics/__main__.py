@@ -2,8 +2,8 @@
 
 import sys
 
-from common.config import HapticsConfig
 from common.runtime import run_service
+from services.haptics.config import HapticsConfig
 from services.haptics.node import HapticsNode
 
 if __name__ == "__main__":

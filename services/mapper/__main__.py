@@ -2,8 +2,8 @@
 
 import sys
 
-from common.config import MapperConfig
 from common.runtime import run_service
+from services.mapper.config import MapperConfig
 from services.mapper.node import MapperNode
 
 if __name__ == "__main__":

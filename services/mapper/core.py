@@ -46,7 +46,8 @@ def _base_T_camera() -> list[float]:
 
 @dataclass(frozen=True)
 class MapperParams(Params):
-    """The mapper's parameters; ``common.config.MapperConfig`` is this plus the node's own."""
+    """The mapper's parameters; ``MapperConfig`` (services/mapper/config.py) is this plus
+    the node's own."""
 
     SECTION: ClassVar[str] = "mapper"
     resolution_m: float = param(0.02, Num(0.002, 1.0))  # beta (paper: 2 cm)

@@ -29,10 +29,10 @@ import time
 
 import numpy as np
 
-from common.config import MapperConfig
 from common.mapquery import MapQuery
 from common.runtime import Service
 from common.schema import Odometry, RgbdFrame, SaliencyMap
+from services.mapper.config import MapperConfig
 from services.mapper.core import MapperStep, SeqJoiner
 
 

@@ -2,8 +2,8 @@
 
 import sys
 
-from common.config import MemoryConfig
 from common.runtime import run_service
+from services.memory.config import MemoryConfig
 from services.memory.node import MemoryNode
 
 if __name__ == "__main__":

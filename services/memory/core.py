@@ -68,7 +68,8 @@ class SnapshotError(ValueError):
 
 @dataclass(frozen=True)
 class MemoryParams(Params):
-    """The memory's parameters; ``common.config.MemoryConfig`` is this plus the node's own."""
+    """The memory's parameters; ``MemoryConfig`` (services/memory/config.py) is this plus
+    the node's own."""
 
     SECTION: ClassVar[str] = "memory"
     encoding_scale: float = param(50.0, NON_NEGATIVE)  # c (paper: 50), per step_s

@@ -24,11 +24,11 @@ import os
 import threading
 import time
 
-from common.config import MemoryConfig
 from common.mapquery import MapQuery
 from common.runtime import Service
 from common.schema import Odometry, VisibleCells
 from common.tilegrid import window_to_cells
+from services.memory.config import MemoryConfig
 from services.memory.core import MemoryStep, SnapshotError, write_snapshot
 
 

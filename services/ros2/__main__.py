@@ -12,8 +12,8 @@ def main(argv=None) -> int:
     except ImportError as exc:
         print(f"ros2: {exc}", file=sys.stderr)
         return 3
-    from common.config import Ros2Config
     from common.runtime import run_service
+    from services.ros2.config import Ros2Config
 
     return run_service(
         Ros2Bridge,

@@ -50,12 +50,12 @@ import time
 import numpy as np
 import zenoh
 
-from common.config import Ros2Config
 from common.geometry import quat_rotate
 from common.runtime import LatestSlot, Service
 from common.schema import AttentivenessMap, HapticForce, VelocityCommand
 from services.ros2 import wire
 from services.ros2.cdr import CdrError, Codec
+from services.ros2.config import Ros2Config
 from services.ros2.core import (
     CommandGate,
     InputError,

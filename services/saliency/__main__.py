@@ -2,8 +2,8 @@
 
 import sys
 
-from common.config import SaliencyConfig
 from common.runtime import run_service
+from services.saliency.config import SaliencyConfig
 from services.saliency.node import SaliencyNode
 
 if __name__ == "__main__":

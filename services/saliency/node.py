@@ -22,11 +22,11 @@ import time
 
 import cv2
 
-from common.config import SaliencyConfig
 from common.realtime import RingStats
 from common.runtime import Service
 from common.schema import RgbdFrame
 from common.tuning import keep_freed_memory
+from services.saliency.config import SaliencyConfig
 from services.saliency.core import SaliencyStep
 
 

@@ -36,8 +36,8 @@ def main(argv=None) -> int:
         print(json.dumps(core.describe(), indent=1))
         return 0
 
-    from common.config import SimConfig
     from common.runtime import run_service
+    from services.sim.config import SimConfig
     from services.sim.node import SimNode
 
     return run_service(SimNode, SimConfig, argv, extra_args=_extra)

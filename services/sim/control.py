@@ -71,7 +71,7 @@ class LqrWeights:
 
 @dataclasses.dataclass(frozen=True)
 class DriveParams(Params):
-    """The drive limits a config file sets; ``common.config.SimConfig`` derives from this."""
+    """The drive limits a config file sets; ``services.sim.config.SimConfig`` derives from this."""
 
     SECTION: ClassVar[str] = "sim"
     max_linear_mps: float = param(1.0, POSITIVE)  # targets are clipped to these

@@ -39,7 +39,7 @@ CAMERA_NAME = envs.ROBOT_PREFIX + "head_cam"
 
 @dataclasses.dataclass(frozen=True)
 class SimParams(Params):
-    """The simulation's scalar parameters; ``common.config.SimConfig`` is this, the
+    """The simulation's scalar parameters; ``services.sim.config.SimConfig`` is this, the
     camera's and the drive limits' parameters (``render.SimCameraParams``,
     ``control.DriveParams``) and the node's own fields."""
 

@@ -32,9 +32,9 @@ import queue
 import threading
 import time
 
-from common.config import SimConfig
 from common.runtime import Service
 from common.schema import SimCommand, VelocityCommand
+from services.sim.config import SimConfig
 
 from .control import DriveLimits, DriveParams
 from .core import CameraCapture, SimCore, SimEventRecord, SimParams, SimSettings

@@ -31,7 +31,7 @@ FLOOR_GRID_M = 1.0
 
 @dataclasses.dataclass(frozen=True)
 class SimCameraParams(Params):
-    """The camera parameters a config file sets; ``common.config.SimConfig`` derives
+    """The camera parameters a config file sets; ``services.sim.config.SimConfig`` derives
     from this, so each has one name, one default and one limit."""
 
     SECTION: ClassVar[str] = "sim"

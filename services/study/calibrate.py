@@ -161,7 +161,7 @@ def main(argv=None) -> int:
         print(f"\ncommitted force_scale_n = {old} N: drift {drift:+.1f} %")
     except (OSError, KeyError, json.JSONDecodeError):
         pass
-    from common.config import HapticsConfig
+    from services.haptics.config import HapticsConfig
 
     if abs(HapticsConfig().force_scale_n - out["force_scale_n"]) > 0.01 * out["force_scale_n"]:
         print(

@@ -28,11 +28,11 @@ import time
 import msgpack
 import numpy as np
 
-from common.config import DeviceConfig
 from common.geometry import yaw_from_quaternion
 from common.runtime import run_service
 from common.schema import Odometry, RgbdFrame, SimEvent
 from services.device.backends import SimFalconBackend
+from services.device.config import DeviceConfig
 from services.device.falcon_sim import FalconParams, HandParams
 from services.device.node import DeviceNode
 from services.study.gaze import Camera, GazeModel, GazeParams

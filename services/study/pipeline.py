@@ -31,22 +31,20 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from common.config import (
-    DeviceConfig,
-    EyetrackerConfig,
-    HapticsConfig,
-    MapperConfig,
-    MemoryConfig,
-    SaliencyConfig,
-)
 from common.geometry import yaw_from_quaternion
 from common.tilegrid import window_to_cells
+from services.device.config import DeviceConfig
 from services.device.core import DeviceStep
 from services.device.falcon_sim import FalconParams, FalconSim, HandParams
+from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import EyetrackerStep
+from services.haptics.config import HapticsConfig
 from services.haptics.core import HapticsStep, extract_obstacles, forces
+from services.mapper.config import MapperConfig
 from services.mapper.core import MapperStep
+from services.memory.config import MemoryConfig
 from services.memory.core import MemoryStep
+from services.saliency.config import SaliencyConfig
 from services.saliency.core import SaliencyStep, as_received
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
