@@ -51,12 +51,12 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from ame.launcher import Launcher, load_profile, resolve_profile_path  # noqa: E402
+from ame.tools import service_status  # noqa: E402
 from bench.report import Column, Report, Value  # noqa: E402
 from common.keys import Keys  # noqa: E402
-from common.launcher import Launcher, load_profile, resolve_profile_path  # noqa: E402
 from common.schema import SchemaError, SimCommand, SimEvent, VisibleCells  # noqa: E402
 from common.testing import client_config, free_port  # noqa: E402
-from common.tools import service_status  # noqa: E402
 from services.study.demo import wait_operator_ready  # noqa: E402
 
 ENVS = ("e1", "e2")

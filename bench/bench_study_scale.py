@@ -66,7 +66,7 @@ def run_study(
     cmd = [
         sys.executable,
         "-m",
-        "common.cli",
+        "ame.cli",
         "study",
         "--subjects",
         str(subjects),

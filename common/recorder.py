@@ -33,6 +33,7 @@ import zenoh
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
+from ame.tools import open_client
 from common.config import EmptyConfig
 from common.runtime import (
     Service,
@@ -42,7 +43,6 @@ from common.runtime import (
     setup_logging,
 )
 from common.schema import ENCODING
-from common.tools import open_client
 
 PROFILE = "ame"
 MESSAGE_ENCODING = "msgpack"

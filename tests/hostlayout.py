@@ -114,7 +114,7 @@ class Up:
             *(prefix or []),
             sys.executable,
             "-m",
-            "common.cli",
+            "ame.cli",
             "up",
             str(profile),
             "--ready-timeout",
@@ -162,7 +162,7 @@ class Up:
             if (
                 f"services.{name}" in cmd
                 or (name in cmd and "--name" in cmd)
-                or (name == "router" and "common.router" in cmd)
+                or (name == "router" and "ame.router" in cmd)
             ):
                 return c
         raise LookupError(f"no {name} process under ame up (pid {self.proc.pid})")
@@ -218,7 +218,7 @@ def ame_json(*args: str, prefix: list[str] | None = None, timeout_s: float = 30.
     polls to its own deadline)."""
     try:
         r = subprocess.run(
-            [*(prefix or []), sys.executable, "-m", "common.cli", *args, "--json"],
+            [*(prefix or []), sys.executable, "-m", "ame.cli", *args, "--json"],
             cwd=ROOT,
             capture_output=True,
             text=True,

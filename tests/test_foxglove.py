@@ -418,7 +418,7 @@ def test_process_serves_on_the_configured_port_and_exits_on_sigint(zenoh_router)
 
 def test_bad_port_is_a_config_error():
     r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "foxglove", "--set", "port=70000"],
+        [sys.executable, "-m", "ame.cli", "foxglove", "--set", "port=70000"],
         capture_output=True,
         text=True,
         timeout=30,

@@ -136,7 +136,7 @@ def test_deploy_config_is_the_defaults_and_bad_fields_name_themselves():
 def test_without_the_sdk_each_command_says_what_to_install(argv, prefix, tmp_path):
     # sys.modules["foxglove"] = None makes "import foxglove" fail as if it were not installed
     code = (
-        "import sys; sys.modules['foxglove'] = None; from common.cli import main; "
+        "import sys; sys.modules['foxglove'] = None; from ame.cli import main; "
         f"sys.exit(main({argv!r}))"
     )
     r = subprocess.run(

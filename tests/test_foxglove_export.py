@@ -77,7 +77,7 @@ def test_export_converts_a_msgpack_recording(tmp_path):
     src, dst = tmp_path / "run.mcap", tmp_path / "run-foxglove.mcap"
     n = write_msgpack_recording(src)
     r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "export", str(src), str(dst)],
+        [sys.executable, "-m", "ame.cli", "export", str(src), str(dst)],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -130,7 +130,7 @@ def test_export_converts_a_msgpack_recording(tmp_path):
 def test_export_refuses_what_it_cannot_convert(tmp_path):
     def run(*args):
         return subprocess.run(
-            [sys.executable, "-m", "common.cli", "export", *map(str, args)],
+            [sys.executable, "-m", "ame.cli", "export", *map(str, args)],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -156,7 +156,7 @@ def test_export_refuses_what_it_cannot_convert(tmp_path):
 def test_record_foxglove_writes_foxglove_schemas(zenoh_router, zsession, tmp_path):
     out = tmp_path / "live.mcap"
     with service_process(
-        "common.cli", "record", "--foxglove", str(out), "--connect", zenoh_router
+        "ame.cli", "record", "--foxglove", str(out), "--connect", zenoh_router
     ) as rec:
         s = zsession()
         put = Putter(s)

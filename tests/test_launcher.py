@@ -15,7 +15,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from common.launcher import Backoff, load_profile, parse_only, resolve_profile_path
+from ame.launcher import Backoff, load_profile, parse_only, resolve_profile_path
 from common.runtime import zenoh_error_text
 from common.testing import free_port, wait_for
 
@@ -69,7 +69,7 @@ def write_profile(tmp_path, port, marker):
 
 def ame(*args, **kw):
     return subprocess.run(
-        [sys.executable, "-m", "common.cli", *args],
+        [sys.executable, "-m", "ame.cli", *args],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -83,7 +83,7 @@ def test_up_status_restart_and_clean_stop(tmp_path):
     marker = tmp_path / "crashed-once"
     profile = write_profile(tmp_path, port, marker)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "up", str(profile)],
+        [sys.executable, "-m", "ame.cli", "up", str(profile)],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -186,7 +186,7 @@ def test_crash_loop_backs_off_gives_up_and_keeps_saying_so(tmp_path):
     port = free_port()
     profile = write_crash_profile(tmp_path, port, max_restarts=4)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "up", str(profile), "--remind-every", "1"],
+        [sys.executable, "-m", "ame.cli", "up", str(profile), "--remind-every", "1"],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

@@ -36,7 +36,7 @@ def test_record_then_replay(zenoh_router, zsession, tmp_path):
         [
             sys.executable,
             "-m",
-            "common.cli",
+            "ame.cli",
             "record",
             str(out),
             "--robot",
@@ -78,7 +78,7 @@ def test_record_then_replay(zenoh_router, zsession, tmp_path):
         [
             sys.executable,
             "-m",
-            "common.cli",
+            "ame.cli",
             "replay",
             str(out),
             "--rate",
@@ -102,7 +102,7 @@ def test_record_then_replay(zenoh_router, zsession, tmp_path):
 
 def test_replay_of_missing_file_is_a_clear_error(tmp_path):
     r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "replay", str(tmp_path / "x.mcap")],
+        [sys.executable, "-m", "ame.cli", "replay", str(tmp_path / "x.mcap")],
         cwd=ROOT,
         capture_output=True,
         text=True,

@@ -7,8 +7,8 @@ import json
 
 import pytest
 
+from ame.launcher import load_profile, resolve_profile_path
 from common import config as C
-from common.launcher import load_profile, resolve_profile_path
 from services.camera.config import CameraConfig
 from services.device.config import DeviceConfig
 from services.haptics.config import HapticsConfig

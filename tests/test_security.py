@@ -21,7 +21,7 @@ import time
 import pytest
 import zenoh
 
-from common.certs import generate, read_users
+from ame.certs import generate, read_users
 from common.config import read_json5
 from common.testing import free_port, wait_for
 
@@ -175,7 +175,7 @@ def test_certs_openssl_backend_gives_working_tls(tmp_path):
 
 
 def test_ame_certs_command(tmp_path):
-    from common.cli import main
+    from ame.cli import main
 
     assert (
         main(

@@ -20,6 +20,7 @@ import time
 import numpy as np
 import pytest
 
+from ame.tools import get_one, service_status
 from common.keys import Keys
 from common.schema import (
     AttentivenessMap,
@@ -30,7 +31,6 @@ from common.schema import (
     SchemaError,
 )
 from common.testing import start_service_thread, wait_for
-from common.tools import get_one, service_status
 from services.haptics.config import HapticsConfig
 from services.haptics.core import HapticsStep
 from services.haptics.node import HapticsNode

@@ -186,7 +186,7 @@ def _study_cmd(out: Path, name: str) -> list[str]:
     return [
         sys.executable,
         "-m",
-        "common.cli",
+        "ame.cli",
         "study",
         "--subjects",
         "2",
@@ -366,7 +366,7 @@ def test_sweep_of_two_points_writes_table_and_figures(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "common.cli",
+        "ame.cli",
         "sweep",
         str(spec),
         "--out",

@@ -142,7 +142,7 @@ def test_one_subject_gaze_study_writes_the_awareness_table(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "common.cli",
+        "ame.cli",
         "study",
         "--subjects",
         "1",

@@ -47,7 +47,7 @@ def test_study_runs_resumes_and_reports(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "common.cli",
+        "ame.cli",
         "study",
         "--subjects",
         "2",
@@ -87,7 +87,7 @@ def test_study_runs_resumes_and_reports(tmp_path):
 
 def test_study_rejects_bad_arguments():
     r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "study", "--camera", "big"],
+        [sys.executable, "-m", "ame.cli", "study", "--camera", "big"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -99,7 +99,7 @@ def test_study_rejects_bad_arguments():
 def test_demo_short_trial_writes_a_report(tmp_path):
     out = tmp_path / "demo"
     r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "demo", "--out", str(out), "--timeout", "25"],
+        [sys.executable, "-m", "ame.cli", "demo", "--out", str(out), "--timeout", "25"],
         cwd=ROOT,
         capture_output=True,
         text=True,

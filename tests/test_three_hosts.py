@@ -19,9 +19,9 @@ import uuid
 
 import pytest
 
-from common.certs import generate
+from ame.certs import generate
+from ame.launcher import LAUNCHER_NAME
 from common.config import read_json5
-from common.launcher import LAUNCHER_NAME
 from common.testing import free_port, wait_for
 from tests.hostlayout import (
     HOSTS,

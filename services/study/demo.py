@@ -29,9 +29,10 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from ame.launcher import Launcher, load_profile, resolve_profile_path
+from ame.tools import get_one, service_status
 from common.geometry import yaw_from_quaternion
 from common.keys import Keys
-from common.launcher import Launcher, load_profile, resolve_profile_path
 from common.schema import (
     AttentivenessMap,
     HapticForce,
@@ -44,7 +45,6 @@ from common.schema import (
     SimEvent,
 )
 from common.testing import client_config, free_port
-from common.tools import get_one, service_status
 
 SNAPSHOT_EVERY_S = 20.0
 FRAMES_TO_KEEP = 3

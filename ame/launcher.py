@@ -192,7 +192,7 @@ def _router_spec(
     router, path: Path, robot: str, connect: str, common_args: list[str]
 ) -> ServiceSpec:
     """The profile's ``router`` entry: zenohd where it is installed (and preferred), else
-    ``python -m common.router``."""
+    ``python -m ame.router``."""
     if not isinstance(router, dict):
         raise ValueError(f"profile {path}: router must be an object")
     listen = router.get("listen", [connect])
@@ -201,7 +201,7 @@ def _router_spec(
         for ep in listen:
             cmd += ["-l", ep]
     else:
-        cmd = [sys.executable, "-m", "common.router", "--robot", robot, *common_args]
+        cmd = [sys.executable, "-m", "ame.router", "--robot", robot, *common_args]
         if router.get("zenoh_config"):
             cmd += ["--zenoh-config", _resolve_config(router["zenoh_config"], path.parent)]
         for ep in listen:
