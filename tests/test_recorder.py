@@ -11,9 +11,9 @@ from pathlib import Path
 import msgpack
 
 from common.keys import Keys
-from common.recorder import read_messages
 from common.schema import Odometry, VelocityCommand
 from common.testing import wait_for
+from services.recorder.main import read_messages
 
 ROOT = Path(__file__).resolve().parent.parent
 KEYS = Keys("rec")
