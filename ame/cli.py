@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "status": ("ame.tools:cmd_status", "list live services and their counters"),
     "get": ("ame.tools:cmd_get", "print attentiveness/occupancy map state or a config"),
     "certs": ("ame.certs:main", "make a CA, host certificates, users and Zenoh TLS configs"),
-    "record": ("services.recorder.main:cmd_record", "record Zenoh traffic to an MCAP file"),
+    "record": ("ame.record:cmd_record", "record Zenoh traffic to an MCAP file"),
     "replay": ("services.recorder.main:cmd_replay", "publish an MCAP recording again"),
     "console": (
         "services.console.main:main",

@@ -11,27 +11,9 @@ import msgpack
 import numpy as np
 import zenoh
 
-from common.config import RuntimeConfig
 from common.keys import Keys
-from common.runtime import add_runtime_args, runtime_overrides, zenoh_config, zenoh_error_text
+from common.runtime import add_runtime_args, open_client
 from common.schema import AttentivenessMap, OccupancyGrid, SchemaError
-
-
-def open_client(args) -> tuple[zenoh.Session, Keys]:
-    """A client session from the standard flags (default: the local router)."""
-    over = {k: v for k, v in runtime_overrides(args).items() if v is not None}
-    over.setdefault("mode", "client")
-    if over["mode"] == "client":
-        over.setdefault("listen", [])
-    rt = RuntimeConfig(**over)
-    try:
-        return zenoh.open(zenoh_config(rt)), Keys(rt.robot)
-    except zenoh.ZError as exc:
-        raise SystemExit(
-            f"ame: cannot reach Zenoh at {', '.join(rt.connect)} "
-            f"(is `ame up` or `ame router` running there?): "
-            f"{zenoh_error_text(exc)}"
-        ) from None
 
 
 def live_services(session: zenoh.Session, keys: Keys, timeout_s: float = 2.0) -> list[str]:

@@ -106,6 +106,23 @@ def zenoh_config(rt: RuntimeConfig) -> zenoh.Config:
     return conf
 
 
+def open_client(args) -> tuple[zenoh.Session, Keys]:
+    """A client session from the standard flags (default: the local router)."""
+    over = {k: v for k, v in runtime_overrides(args).items() if v is not None}
+    over.setdefault("mode", "client")
+    if over["mode"] == "client":
+        over.setdefault("listen", [])
+    rt = RuntimeConfig(**over)
+    try:
+        return zenoh.open(zenoh_config(rt)), Keys(rt.robot)
+    except zenoh.ZError as exc:
+        raise SystemExit(
+            f"ame: cannot reach Zenoh at {', '.join(rt.connect)} "
+            f"(is `ame up` or `ame router` running there?): "
+            f"{zenoh_error_text(exc)}"
+        ) from None
+
+
 _RS_SOURCE = re.compile(r"\s*\(?\s*at\s+\S+\.rs:\d+\)?\.?\s*$")
 _SINGLE = re.compile(r"Single\(([^()]*)\)")
 

@@ -22,10 +22,10 @@ from pathlib import Path
 import foxglove
 from mcap.reader import make_reader
 
+from common.recording import MESSAGE_ENCODING, PROFILE, QueuedRecorder
 from common.schema import SchemaError, decode_any
 from services.foxglove import convert as cv
 from services.foxglove.channels import ChannelSet
-from services.recorder.main import MESSAGE_ENCODING, PROFILE, QueuedRecorder
 
 
 @dataclass

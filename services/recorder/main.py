@@ -12,8 +12,10 @@ sends as fast as it can (``--rate 0``). ``--only camera/rgbd --only odom``
 replays just the sensors, so saliency, mapper and memory can be rerun on the
 recorded input.
 
+The writers are :mod:`common.recording`'s, the node :mod:`services.recorder.node`'s.
 ``ame record --foxglove`` writes Foxglove's schemas instead (images, grids,
-transforms, arrows; services/foxglove/recording.py, needs ``ame[foxglove]``):
+transforms, arrows; services/foxglove/recording.py, needs ``ame[foxglove]``; the
+application, ``ame/record.py``, hands that writer in):
 such a file opens in Foxglove as pictures but is not for ``ame replay``;
 ``ame export`` converts a msgpack recording afterwards.
 """
@@ -21,120 +23,26 @@ such a file opens in Foxglove as pictures but is not for ``ame replay``;
 from __future__ import annotations
 
 import argparse
-import queue
 import signal
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
-import msgpack
 import zenoh
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 
-from ame.tools import open_client
 from common.config import EmptyConfig
 from common.runtime import (
-    Service,
     add_runtime_args,
     install_stop_signals,
+    open_client,
     parse_service_args,
     setup_logging,
 )
 from common.schema import ENCODING
-
-PROFILE = "ame"
-MESSAGE_ENCODING = "msgpack"
-
-
-def _stamp_ns(payload: bytes, fallback_ns: int) -> int:
-    try:
-        d = msgpack.unpackb(payload, raw=False)
-        stamp = d.get("stamp") if isinstance(d, dict) else None
-        if isinstance(stamp, (int, float)) and 0 <= stamp < 1e11:
-            return int(stamp * 1e9)
-    except Exception:
-        pass
-    return fallback_ns
-
-
-class QueuedRecorder:
-    """Takes samples from the Zenoh callback thread and writes them on its own thread.
-
-    Subclasses implement ``_write(key, payload, log_ns)``, ``_finish()`` and ``n_channels``;
-    the queue is bounded, a full queue drops (and counts) rather than stall Zenoh.
-    """
-
-    def __init__(self):
-        self._queue: queue.Queue = queue.Queue(maxsize=10_000)
-        self.written = 0
-        self.dropped = 0
-        self._thread = threading.Thread(target=self._drain, daemon=True, name="mcap-writer")
-        self._thread.start()
-
-    @property
-    def n_channels(self) -> int:
-        """How many channels the file has so far."""
-        raise NotImplementedError
-
-    def offer(self, key: str, payload: bytes) -> None:
-        try:
-            self._queue.put_nowait((key, payload, time.time_ns()))
-        except queue.Full:
-            self.dropped += 1
-
-    def _drain(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            self._write(*item)
-
-    def _write(self, key: str, payload: bytes, log_ns: int) -> None:
-        raise NotImplementedError
-
-    def _finish(self) -> None:
-        raise NotImplementedError
-
-    def close(self) -> None:
-        self._queue.put(None)
-        self._thread.join(timeout=30)
-        self._finish()
-
-
-class McapRecorder(QueuedRecorder):
-    """Writes samples to an MCAP file as they came (msgpack), off the Zenoh callback thread."""
-
-    def __init__(self, path: Path, robot: str):
-        self.path = path
-        self._fh = open(path, "wb")
-        self._writer = Writer(self._fh, compression=CompressionType.ZSTD)
-        self._writer.start(profile=PROFILE, library="ame-recorder")
-        self._writer.add_metadata("ame", {"robot": robot, "started_unix_s": f"{time.time():.3f}"})
-        self._channels: dict[str, int] = {}
-        self._seq: dict[str, int] = {}
-        super().__init__()
-
-    @property
-    def n_channels(self) -> int:
-        return len(self._channels)
-
-    def _write(self, key: str, payload: bytes, log_ns: int) -> None:
-        ch = self._channels.get(key)
-        if ch is None:
-            ch = self._writer.register_channel(
-                key, MESSAGE_ENCODING, 0, {"zenoh_encoding": ENCODING}
-            )
-            self._channels[key] = ch
-        seq = self._seq.get(key, 0)
-        self._seq[key] = seq + 1
-        self._writer.add_message(ch, log_ns, payload, _stamp_ns(payload, log_ns), seq)
-        self.written += 1
-
-    def _finish(self) -> None:
-        self._writer.finish()
-        self._fh.close()
+from services.recorder.node import MakeRecorder, RecorderNode
 
 
 def read_messages(path: Path, only: list[str] | None = None):
@@ -200,56 +108,10 @@ def _stop_on_signals() -> threading.Event:
     return stop
 
 
-class RecorderNode(Service):
-    """Records every key under ame/{robot}/ (or the given expressions) to MCAP.
+def cmd_record(argv=None, formats: Mapping[str, MakeRecorder] | None = None) -> int:
+    """``ame record``; ``formats`` holds the writers other than msgpack that the caller
+    offers (the application passes the Foxglove service's as ``"foxglove"``)."""
 
-    It is a service like the others, so ``ame status`` and ``ame get config
-    recorder`` show how many messages it has written.
-    """
-
-    name = "recorder"
-
-    def __init__(
-        self, cfg, runtime, out: Path, exprs: list[str] | None = None, foxglove: bool = False
-    ):
-        super().__init__(cfg, runtime)
-        self.out, self.exprs, self.foxglove = out, exprs, foxglove
-        self.rec: QueuedRecorder | None = None
-
-    def setup(self):
-        rec: QueuedRecorder
-        if self.foxglove:
-            from services.foxglove.recording import FoxgloveRecorder
-
-            rec = FoxgloveRecorder(self.out, self.keys.robot)
-        else:
-            rec = McapRecorder(self.out, self.keys.robot)
-        self.rec = rec
-        skip = (self.keys.prefix + "/config/", self.keys.prefix + "/alive/")
-        for expr in self.exprs or [self.keys.everything]:
-
-            def on_sample(payload, sample, _skip=skip, _rec=rec):
-                key = str(sample.key_expr)
-                if not key.startswith(_skip):
-                    _rec.offer(key, payload)
-
-            self.subscribe_raw(expr, on_sample)
-
-    def extra_status(self):
-        rec = self.rec
-        return {
-            "file": str(self.out),
-            "written": rec.written if rec else 0,
-            "dropped": rec.dropped if rec else 0,
-            "format": "foxglove" if self.foxglove else "msgpack",
-        }
-
-    def teardown(self):
-        if self.rec is not None:
-            self.rec.close()
-
-
-def cmd_record(argv=None) -> int:
     def extra(p):
         p.add_argument("out", help="output .mcap file")
         p.add_argument(
@@ -270,6 +132,10 @@ def cmd_record(argv=None) -> int:
     args, cfg, rt = parse_service_args(
         "Record AME traffic to an MCAP file.", EmptyConfig, argv, extra, prog="ame record"
     )
+    make_foxglove = (formats or {}).get("foxglove")
+    if args.foxglove and make_foxglove is None:
+        print("ame record: --foxglove: run it as `ame record --foxglove`", file=sys.stderr)
+        return 2
     if args.foxglove:
         try:
             import foxglove  # noqa: F401
@@ -282,7 +148,10 @@ def cmd_record(argv=None) -> int:
             )
             return 2
     setup_logging(rt.log_level, "recorder")
-    node = RecorderNode(cfg, rt, Path(args.out), args.key, foxglove=args.foxglove)
+    if make_foxglove is not None and args.foxglove:
+        node = RecorderNode(cfg, rt, Path(args.out), args.key, make_foxglove, "foxglove")
+    else:
+        node = RecorderNode(cfg, rt, Path(args.out), args.key)
     install_stop_signals(node.stop_event)
     if args.duration_s is not None:
         threading.Timer(args.duration_s, node.stop_event.set).start()

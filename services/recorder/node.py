@@ -1,0 +1,70 @@
+"""The recorder service: every key under ``ame/{robot}/`` (or the given expressions)
+into a recording, as it arrives.
+
+Reads: ``ame/{robot}/**`` undecoded (``subscribe_raw``), less the ``config/`` and
+``alive/`` keys. Writes: nothing on Zenoh; a file. It is a service like the others,
+so ``ame status`` and ``ame get config recorder`` show what it has written. What the
+file holds is the ``make_recorder`` it is given: :class:`common.recording.McapRecorder`
+(msgpack, for ``ame replay``) unless ``ame record --foxglove`` hands it the Foxglove
+service's writer (the application chooses; services do not import each other).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from common.recording import McapRecorder, QueuedRecorder
+from common.runtime import Service
+
+MakeRecorder = Callable[[Path, str], QueuedRecorder]  # (file, robot id) -> a recorder
+
+
+class RecorderNode(Service):
+    """Records every key under ame/{robot}/ (or the given expressions) to MCAP.
+
+    It is a service like the others, so ``ame status`` and ``ame get config
+    recorder`` show how many messages it has written.
+    """
+
+    name = "recorder"
+
+    def __init__(
+        self,
+        cfg,
+        runtime,
+        out: Path,
+        exprs: list[str] | None = None,
+        make_recorder: MakeRecorder = McapRecorder,
+        fmt: str = "msgpack",
+    ):
+        super().__init__(cfg, runtime)
+        self.out, self.exprs = out, exprs
+        self.make_recorder, self.fmt = make_recorder, fmt
+        self.rec: QueuedRecorder | None = None
+
+    def setup(self):
+        rec = self.make_recorder(self.out, self.keys.robot)
+        self.rec = rec
+        skip = (self.keys.prefix + "/config/", self.keys.prefix + "/alive/")
+        for expr in self.exprs or [self.keys.everything]:
+
+            def on_sample(payload, sample, _skip=skip, _rec=rec):
+                key = str(sample.key_expr)
+                if not key.startswith(_skip):
+                    _rec.offer(key, payload)
+
+            self.subscribe_raw(expr, on_sample)
+
+    def extra_status(self):
+        rec = self.rec
+        return {
+            "file": str(self.out),
+            "written": rec.written if rec else 0,
+            "dropped": rec.dropped if rec else 0,
+            "format": self.fmt,
+        }
+
+    def teardown(self):
+        if self.rec is not None:
+            self.rec.close()
