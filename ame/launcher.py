@@ -47,9 +47,8 @@ import zenoh
 
 from common.config import read_json5
 from common.keys import Keys, check_robot_id, check_service_name
-from common.runtime import zenoh_error_text
+from common.runtime import client_config, zenoh_error_text
 from common.schema import ENCODING
-from common.testing import client_config
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 PROFILE_DIR = REPO_ROOT / "deploy"
@@ -440,14 +439,8 @@ class Launcher:
     def _session_config(self) -> zenoh.Config:
         """Our own session: the profile's Zenoh file (TLS, user) under mode and endpoints."""
         mode = "client" if self._router_in_profile() else "peer"
-        if not self.profile.zenoh_config:
-            conf = client_config(self.profile.connect, mode=mode)
-        else:
-            conf = zenoh.Config.from_json5(json.dumps(read_json5(self.profile.zenoh_config)))
-            conf.insert_json5("mode", json.dumps(mode))
-            conf.insert_json5("connect/endpoints", json.dumps([self.profile.connect]))
-            conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]' if mode == "peer" else "[]")
-            conf.insert_json5("scouting/multicast/enabled", "false")
+        raw = read_json5(self.profile.zenoh_config) if self.profile.zenoh_config else {}
+        conf = client_config(self.profile.connect, mode=mode, raw=raw)
         if mode == "client":  # keep retrying while our router binds (TLS takes a moment)
             conf.insert_json5("connect/timeout_ms", "20000")
         return conf

@@ -19,6 +19,7 @@ import json
 import logging
 import re
 import signal
+import socket
 import sys
 import threading
 import time
@@ -96,7 +97,9 @@ def zenoh_config(rt: RuntimeConfig) -> zenoh.Config:
     """A Zenoh config: the file's raw ``zenoh`` object, then the runtime fields on top.
 
     Multicast scouting is always off: AME sessions find each other through the
-    explicit endpoints only (see ZENOH-NOTES).
+    explicit endpoints only (see ZENOH-NOTES). Every Zenoh config in AME is made here:
+    the services', the tools' (:func:`open_client`), the launcher's and the tests'
+    (:func:`client_config`).
     """
     conf = zenoh.Config.from_json5(json.dumps(rt.zenoh or {}))
     conf.insert_json5("mode", json.dumps(rt.mode))
@@ -104,6 +107,22 @@ def zenoh_config(rt: RuntimeConfig) -> zenoh.Config:
     conf.insert_json5("listen/endpoints", json.dumps(rt.listen))
     conf.insert_json5("scouting/multicast/enabled", "false")
     return conf
+
+
+def client_config(endpoint: str, mode: str = "client", raw: dict | None = None) -> zenoh.Config:
+    """A session that joins ``endpoint``: a client, or a peer that also listens on a free
+    loopback port; ``raw`` is a Zenoh config object (TLS, user) beneath. Built by
+    :func:`zenoh_config`, the one place a Zenoh config is made."""
+    listen = ["tcp/127.0.0.1:0"] if mode == "peer" else []
+    rt = RuntimeConfig(mode=mode, connect=[endpoint], listen=listen, zenoh=dict(raw or {}))
+    return zenoh_config(rt)
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on now (for a router of our own)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def open_client(args) -> tuple[zenoh.Session, Keys]:

@@ -6,10 +6,8 @@ deadline instead of sleeping a fixed time.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -21,12 +19,21 @@ from typing import Callable
 import zenoh
 
 from common.config import RuntimeConfig
+from common.runtime import client_config, free_port, zenoh_config
 
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+__all__ = [  # client_config and free_port are common.runtime's; tests find them here too
+    "Collector",
+    "Putter",
+    "ServiceThread",
+    "client_config",
+    "free_port",
+    "interrupt",
+    "router_config",
+    "runtime_for",
+    "service_process",
+    "start_service_thread",
+    "wait_for",
+]
 
 
 def wait_for(
@@ -125,21 +132,8 @@ def interrupt(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
 
 
 def router_config(endpoint: str) -> zenoh.Config:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"router"')
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return conf
-
-
-def client_config(endpoint: str, mode: str = "client") -> zenoh.Config:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    if mode == "peer":
-        conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return conf
+    """A test router listening on ``endpoint`` (made by the one builder, zenoh_config)."""
+    return zenoh_config(RuntimeConfig(mode="router", connect=[], listen=[endpoint]))
 
 
 def runtime_for(endpoint: str, robot: str = "satyrr", mode: str = "peer") -> RuntimeConfig:

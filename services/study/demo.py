@@ -33,6 +33,7 @@ from ame.launcher import Launcher, load_profile, resolve_profile_path
 from ame.tools import get_one, service_status
 from common.geometry import yaw_from_quaternion
 from common.keys import Keys
+from common.runtime import client_config, free_port
 from common.schema import (
     AttentivenessMap,
     HapticForce,
@@ -44,7 +45,6 @@ from common.schema import (
     SimCommand,
     SimEvent,
 )
-from common.testing import client_config, free_port
 
 SNAPSHOT_EVERY_S = 20.0
 FRAMES_TO_KEEP = 3
