@@ -37,7 +37,6 @@ sys.path.insert(0, str(ROOT))
 from bench.report import Column, Report  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import AttentivenessMap, HapticForce, OccupancyGrid, Odometry  # noqa: E402
-from common.testing import client_config, free_port, router_config, wait_for  # noqa: E402
 from services.haptics.config import HapticsConfig  # noqa: E402
 from services.haptics.core import (  # noqa: E402
     GpfParams,
@@ -46,6 +45,7 @@ from services.haptics.core import (  # noqa: E402
     extract_obstacles,
     forces,
 )
+from tests.kit import client_config, free_port, router_config, wait_for  # noqa: E402
 
 K = Keys()
 

@@ -32,11 +32,11 @@ import zenoh  # noqa: E402
 from bench.report import Column, Report  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import AttentivenessMap  # noqa: E402
-from common.testing import client_config, free_port, router_config, start_service_thread  # noqa: E402,E501
 from services.memory.config import MemoryConfig  # noqa: E402
 from services.memory.core import AttentivenessMemory, MemoryParams  # noqa: E402
 from services.memory.node import MemoryNode  # noqa: E402
 from services.memory.reference import EagerMemory  # noqa: E402
+from tests.kit import client_config, free_port, router_config, start_service_thread  # noqa: E402,E501
 
 RES = 0.02
 N_VISIBLE = 20_000

@@ -51,10 +51,10 @@ sys.path.insert(0, str(ROOT))
 from common.keys import Keys  # noqa: E402
 from common.perception import FusionParams, depth_saliency, fuse  # noqa: E402
 from common.schema import RgbdFrame, SaliencyMap, quantise_unit  # noqa: E402
-from common.testing import client_config, free_port, router_config, wait_for  # noqa: E402
 from common.tuning import keep_freed_memory  # noqa: E402
 from services.saliency import reference  # noqa: E402
 from services.saliency.core import IttiModel, IttiParams, SaliencyPipeline  # noqa: E402
+from tests.kit import client_config, free_port, router_config, wait_for  # noqa: E402
 
 K = Keys()
 SIZES = [(640, 480), (1024, 768)]

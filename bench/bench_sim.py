@@ -38,9 +38,9 @@ import zenoh  # noqa: E402
 from bench.report import Column, Report  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import Odometry, RgbdFrame, VelocityCommand, now_s  # noqa: E402
-from common.testing import client_config, free_port, router_config, wait_for  # noqa: E402
 from services.sim.core import SimCore, SimSettings  # noqa: E402
 from services.sim.render import CameraSpec  # noqa: E402
+from tests.kit import client_config, free_port, router_config, wait_for  # noqa: E402
 
 K = Keys()
 

@@ -56,8 +56,8 @@ from ame.tools import service_status  # noqa: E402
 from bench.report import Column, Report, Value  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import SchemaError, SimCommand, SimEvent, VisibleCells  # noqa: E402
-from common.testing import client_config, free_port  # noqa: E402
 from services.study.demo import wait_operator_ready  # noqa: E402
+from tests.kit import client_config, free_port  # noqa: E402
 
 ENVS = ("e1", "e2")
 MEMORY_BYTES_PER_TILE = 32 * 32 * (4 + 8)  # memory's TileGrid: 32x32 cells, m f32 + t f64

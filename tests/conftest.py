@@ -7,7 +7,7 @@ import os
 import pytest
 import zenoh
 
-from common.testing import client_config, free_port, router_config, wait_for  # noqa: F401
+from tests.kit import client_config, free_port, router_config, wait_for  # noqa: F401
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 

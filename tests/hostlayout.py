@@ -25,7 +25,7 @@ from pathlib import Path
 import psutil
 
 from common.config import read_json5
-from common.testing import wait_for
+from tests.kit import wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 DEPLOY = ROOT / "deploy" / "three-hosts"

@@ -24,8 +24,8 @@ import psutil
 import zenoh
 
 from common.schema import ENCODING, Odometry, RgbdFrame, SaliencyMap, VisibleCells
-from common.testing import client_config, free_port, wait_for
 from tests.hostlayout import Up, ame_json, pipeline_profile
+from tests.kit import client_config, free_port, wait_for
 
 SERVICES = ("saliency", "mapper", "memory", "haptics")
 NOMINAL_HZ, WIDTH, HEIGHT, ODOM_HZ = 10.0, 640, 480, 200.0

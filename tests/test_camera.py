@@ -13,7 +13,11 @@ import pytest
 
 from common.keys import Keys
 from common.schema import Odometry, RgbdFrame, SaliencyMap, VisibleCells
-from common.testing import (
+from services.camera.config import CameraConfig
+from services.camera.core import DeviceClock, NoDevice, RateLimiter, depth_to_metres, intrinsics_K
+from services.camera.node import CameraNode
+from services.mapper.config import MapperConfig
+from tests.kit import (
     Putter,
     ServiceThread,
     runtime_for,
@@ -21,10 +25,6 @@ from common.testing import (
     start_service_thread,
     wait_for,
 )
-from services.camera.config import CameraConfig
-from services.camera.core import DeviceClock, NoDevice, RateLimiter, depth_to_metres, intrinsics_K
-from services.camera.node import CameraNode
-from services.mapper.config import MapperConfig
 
 KEYS = Keys()
 

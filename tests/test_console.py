@@ -32,9 +32,9 @@ from common.schema import (
     SimEvent,
     VelocityCommand,
 )
-from common.testing import free_port, start_service_thread, wait_for
 from services.console.config import ConsoleConfig
 from services.console.node import ConsoleNode
+from tests.kit import free_port, start_service_thread, wait_for
 
 K = Keys()
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -44,7 +44,7 @@ from common.schema import (
     SimCommand,
     VelocityCommand,
 )
-from common.testing import free_port, wait_for
+from tests.kit import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 K = Keys()

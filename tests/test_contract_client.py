@@ -13,7 +13,7 @@ from common.config import EmptyConfig
 from common.keys import Keys
 from common.runtime import Service
 from common.schema import VelocityCommand
-from common.testing import start_service_thread, wait_for
+from tests.kit import start_service_thread, wait_for
 from tests.test_schema import samples
 
 ROOT = Path(__file__).resolve().parent.parent

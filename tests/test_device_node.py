@@ -12,10 +12,10 @@ import pytest
 
 from common.keys import Keys
 from common.schema import DeviceState, HapticForce, VelocityCommand
-from common.testing import interrupt, service_process, start_service_thread, wait_for
 from services.device.backends import DeviceBackend
 from services.device.config import DeviceConfig
 from services.device.node import DeviceNode
+from tests.kit import interrupt, service_process, start_service_thread, wait_for
 
 K = Keys()
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

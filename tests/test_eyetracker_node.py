@@ -15,12 +15,12 @@ from common.config import load_service_config
 from common.keys import Keys
 from common.perception import depth_saliency, fuse
 from common.schema import AttentivenessMap, RgbdFrame, SaliencyMap, VisibleCells
-from common.testing import Collector, interrupt, service_process, start_service_thread
 from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import GazeSample, foveal_map, gaze_pixel
 from services.eyetracker.node import EyetrackerNode
 from services.mapper.config import MapperConfig
 from services.memory.config import MemoryConfig
+from tests.kit import Collector, interrupt, service_process, start_service_thread
 
 K = Keys()
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

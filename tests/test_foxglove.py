@@ -31,7 +31,13 @@ import msgpack  # noqa: E402
 from common.config import build_section  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import HapticForce, SaliencyMap, SimEvent  # noqa: E402
-from common.testing import (  # noqa: E402
+from services.foxglove import core  # noqa: E402
+from services.foxglove.config import FoxgloveConfig  # noqa: E402
+from services.foxglove.node import FoxgloveNode  # noqa: E402
+from tests import malformed  # noqa: E402
+from tests.foxglove_client import FoxgloveClient  # noqa: E402
+from tests.foxglove_samples import attentiveness, frame, occupancy, odom  # noqa: E402
+from tests.kit import (  # noqa: E402
     Putter,
     free_port,
     interrupt,
@@ -39,12 +45,6 @@ from common.testing import (  # noqa: E402
     start_service_thread,
     wait_for,
 )
-from services.foxglove import core  # noqa: E402
-from services.foxglove.config import FoxgloveConfig  # noqa: E402
-from services.foxglove.node import FoxgloveNode  # noqa: E402
-from tests import malformed  # noqa: E402
-from tests.foxglove_client import FoxgloveClient  # noqa: E402
-from tests.foxglove_samples import attentiveness, frame, occupancy, odom  # noqa: E402
 
 K = Keys()
 EXPECTED_SCHEMAS = {

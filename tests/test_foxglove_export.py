@@ -25,10 +25,10 @@ from mcap.reader import make_reader  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.recording import McapRecorder  # noqa: E402
 from common.schema import HapticForce, SimEvent, VelocityCommand  # noqa: E402
-from common.testing import Putter, interrupt, service_process, wait_for  # noqa: E402
 from services.recorder.main import read_messages  # noqa: E402
 from tests.foxglove_client import protobuf_class  # noqa: E402
 from tests.foxglove_samples import attentiveness, frame, occupancy, odom  # noqa: E402
+from tests.kit import Putter, interrupt, service_process, wait_for  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 K = Keys()

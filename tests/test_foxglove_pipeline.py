@@ -25,7 +25,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from common.keys import Keys  # noqa: E402
 from common.schema import AttentivenessMap, OccupancyGrid, RgbdFrame  # noqa: E402
-from common.testing import start_service_thread, wait_for  # noqa: E402
 from services.foxglove.config import FoxgloveConfig  # noqa: E402
 from services.foxglove.node import FoxgloveNode  # noqa: E402
 from services.mapper.config import MapperConfig  # noqa: E402
@@ -37,6 +36,7 @@ from services.saliency.node import SaliencyNode  # noqa: E402
 from services.sim.config import SimConfig  # noqa: E402
 from services.sim.node import SimNode  # noqa: E402
 from tests.foxglove_client import FoxgloveClient  # noqa: E402
+from tests.kit import start_service_thread, wait_for  # noqa: E402
 
 K = Keys()
 

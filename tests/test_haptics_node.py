@@ -20,11 +20,11 @@ from common.schema import (
     Odometry,
     VelocityCommand,
 )
-from common.testing import interrupt, service_process, start_service_thread, wait_for
 from services.device.config import DeviceConfig
 from services.device.node import DeviceNode
 from services.haptics.config import HapticsConfig
 from services.haptics.node import HapticsNode
+from tests.kit import interrupt, service_process, start_service_thread, wait_for
 
 K = Keys()
 RES = 0.05

@@ -17,7 +17,7 @@ import pytest
 
 from ame.launcher import Backoff, load_profile, parse_only, resolve_profile_path
 from common.runtime import zenoh_error_text
-from common.testing import free_port, wait_for
+from tests.kit import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 

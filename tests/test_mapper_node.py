@@ -16,13 +16,13 @@ import pytest
 
 from common.keys import Keys
 from common.schema import OccupancyGrid, Odometry, RgbdFrame, SaliencyMap, VisibleCells
-from common.testing import Putter, start_service_thread, wait_for
 from services.mapper.config import MapperConfig
 from services.mapper.core import MapperParams, Reprojector
 from services.mapper.node import MapperNode
 from services.mapper.scene import Box, intrinsics, look_at, render
 from services.memory.config import MemoryConfig
 from services.memory.node import MemoryNode
+from tests.kit import Putter, start_service_thread, wait_for
 
 KEYS = Keys()
 W, H = 120, 90

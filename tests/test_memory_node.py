@@ -14,9 +14,9 @@ import pytest
 
 from common.keys import Keys
 from common.schema import AttentivenessMap, Odometry, VisibleCells
-from common.testing import Putter, start_service_thread, wait_for
 from services.memory.config import MemoryConfig
 from services.memory.node import MemoryNode
+from tests.kit import Putter, start_service_thread, wait_for
 
 KEYS = Keys()
 RES = 0.02

@@ -14,7 +14,6 @@ import pytest
 
 from common.keys import Keys
 from common.schema import GazePoint, Odometry, RgbdFrame, SaliencyMap
-from common.testing import Collector, start_service_thread, wait_for
 from services.device.config import DeviceConfig
 from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import gaze_pixel
@@ -22,6 +21,7 @@ from services.eyetracker.node import EyetrackerNode
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.operator_device import OperatorDeviceNode
+from tests.kit import Collector, start_service_thread, wait_for
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 K = Keys()

@@ -12,8 +12,8 @@ import msgpack
 
 from common.keys import Keys
 from common.schema import Odometry, VelocityCommand
-from common.testing import wait_for
 from services.recorder.main import read_messages
+from tests.kit import wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 KEYS = Keys("rec")

@@ -24,8 +24,8 @@ import psutil
 import pytest
 import zenoh
 
-from common.testing import client_config, free_port, wait_for
 from tests.hostlayout import Up, ame_json, pipeline_profile
+from tests.kit import client_config, free_port, wait_for
 from tests.malformed import INPUT_KEYS, KINDS, payloads, valid
 from tests.overload import percentiles, run_overload
 from tests.watch import Watch, is_moving_cmd, is_zero_cmd

@@ -22,10 +22,10 @@ from common.schema import (  # noqa: E402
     RgbdFrame,
     VelocityCommand,
 )
-from common.testing import Putter, interrupt, service_process, start_service_thread, wait_for  # noqa: E402,E501
 from services.ros2.config import Ros2Config  # noqa: E402
 from services.ros2.node import Ros2Bridge  # noqa: E402
 from tests import ros2_peer as ros  # noqa: E402
+from tests.kit import Putter, interrupt, service_process, start_service_thread, wait_for  # noqa: E402,E501
 
 KEYS = Keys()
 YAW90 = ros.Quaternion(0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
@@ -391,7 +391,7 @@ def test_bridge_joins_the_robots_router_and_ames(zenoh_router):
     bridge connects to both (two --connect), the two routers know nothing of each other."""
     import zenoh
 
-    from common.testing import ServiceThread, client_config, free_port, router_config, runtime_for
+    from tests.kit import ServiceThread, client_config, free_port, router_config, runtime_for
 
     robot_ep = f"tcp/127.0.0.1:{free_port()}"
     robot_router = zenoh.open(router_config(robot_ep))

@@ -17,13 +17,13 @@ pytest.importorskip("rosbags", reason="the ROS 2 bridge needs rosbags (extra ame
 
 from common.keys import Keys  # noqa: E402
 from common.schema import HapticForce, OccupancyGrid, Odometry  # noqa: E402
-from common.testing import Putter, start_service_thread, wait_for  # noqa: E402
 from services.haptics.config import HapticsConfig  # noqa: E402
 from services.haptics.core import HapticsEngine  # noqa: E402
 from services.haptics.node import HapticsNode  # noqa: E402
 from services.ros2.config import Ros2Config  # noqa: E402
 from services.ros2.node import Ros2Bridge  # noqa: E402
 from tests import ros2_peer as ros  # noqa: E402
+from tests.kit import Putter, start_service_thread, wait_for  # noqa: E402
 
 KEYS = Keys()
 SLAM = Ros2Config(pose_source="tf")

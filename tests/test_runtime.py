@@ -18,7 +18,7 @@ from common.config import EmptyConfig
 from common.keys import Keys, KeySpec
 from common.runtime import Service
 from common.schema import ENCODING, HapticForce, VelocityCommand
-from common.testing import start_service_thread, wait_for
+from tests.kit import start_service_thread, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 KEYS = Keys("satyrr")

@@ -19,7 +19,7 @@ from common.schema import (
     SchemaError,
     VelocityCommand,
 )
-from common.testing import start_service_thread, wait_for
+from tests.kit import start_service_thread, wait_for
 
 KEYS = Keys("satyrr")
 

@@ -15,16 +15,16 @@ from common.config import load_service_config
 from common.keys import Keys
 from common.perception import FusionParams
 from common.schema import RgbdFrame, SaliencyMap, array_to_wire
-from common.testing import (
+from services.saliency.config import SaliencyConfig
+from services.saliency.core import IttiParams, SaliencyStep
+from services.saliency.node import SaliencyNode
+from tests.kit import (
     Collector,
     interrupt,
     service_process,
     start_service_thread,
     wait_for,
 )
-from services.saliency.config import SaliencyConfig
-from services.saliency.core import IttiParams, SaliencyStep
-from services.saliency.node import SaliencyNode
 
 K = Keys()
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

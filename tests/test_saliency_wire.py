@@ -16,12 +16,12 @@ from common.schema import (
     array_to_wire,
     quantise_unit,
 )
-from common.testing import start_service_thread, wait_for
 from services.mapper.core import MapperParams, Reprojector
 from services.mapper.scene import Box, intrinsics, look_at, render, room
 from services.saliency.config import SaliencyConfig
 from services.saliency.core import SaliencyStep
 from services.saliency.node import SaliencyNode
+from tests.kit import start_service_thread, wait_for
 
 K = Keys()
 HALF_STEP = 0.5 / 255.0

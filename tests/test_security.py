@@ -23,7 +23,7 @@ import zenoh
 
 from ame.certs import generate, read_users
 from common.config import read_json5
-from common.testing import free_port, wait_for
+from tests.kit import free_port, wait_for
 
 HOSTS = ["mapping", "camera", "haptic", "tool", "guest"]  # guest: a valid login the ACL omits
 ROBOT = "ame/satyrr"

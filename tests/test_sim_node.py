@@ -16,9 +16,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from common.keys import Keys  # noqa: E402
 from common.schema import Odometry, RgbdFrame, SimCommand, SimEvent, VelocityCommand, now_s  # noqa: E402
-from common.testing import start_service_thread, wait_for  # noqa: E402
 from services.sim.config import SimConfig  # noqa: E402
 from services.sim.node import SimNode  # noqa: E402
+from tests.kit import start_service_thread, wait_for  # noqa: E402
 
 KEYS = Keys("satyrr")
 SMALL = {"width_px": 160, "height_px": 120}

@@ -30,7 +30,6 @@ from common.schema import (
     RgbdFrame,
     SchemaError,
 )
-from common.testing import start_service_thread, wait_for
 from services.haptics.config import HapticsConfig
 from services.haptics.core import HapticsStep
 from services.haptics.node import HapticsNode
@@ -41,6 +40,7 @@ from services.memory.node import MemoryNode
 from services.saliency.config import SaliencyConfig
 from services.saliency.node import SaliencyNode
 from services.study.pipeline import Configs, Perception
+from tests.kit import start_service_thread, wait_for
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 KEYS = Keys("eq")

@@ -20,11 +20,11 @@ from pathlib import Path
 
 import pytest
 
-from common.testing import wait_for
 from common.tuning import limit_compute_threads, share_of_cores
 from services.study.executors import LocalExecutor, TrialJob, drive, run_job
 from services.study.pipeline import PipelineSettings
 from services.study.study import trial_specs
+from tests.kit import wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -252,7 +252,7 @@ def test_study_joins_a_running_ray_cluster(tmp_path):
     import re
     import secrets
 
-    from common.testing import free_port
+    from tests.kit import free_port
 
     ray_bin = Path(sys.executable).with_name("ray")
     if not ray_bin.exists():

@@ -22,7 +22,6 @@ import pytest
 from ame.certs import generate
 from ame.launcher import LAUNCHER_NAME
 from common.config import read_json5
-from common.testing import free_port, wait_for
 from tests.hostlayout import (
     HOSTS,
     NetnsLab,
@@ -33,6 +32,7 @@ from tests.hostlayout import (
     real_services_missing,
     wait_services,
 )
+from tests.kit import free_port, wait_for
 
 READY_S = 90  # generous: two shared cores start seven Python processes
 

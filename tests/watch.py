@@ -18,7 +18,7 @@ import msgpack
 import zenoh
 
 from common import schema
-from common.testing import wait_for
+from tests.kit import wait_for
 
 KEYS = ("haptics/force", "cmd_vel", "odom", "map/attentiveness", "map/occupancy")
 TYPES = {

@@ -1,4 +1,4 @@
-"""Helpers for tests and benchmarks: free ports, routers, polling, in-thread nodes.
+"""The test kit (tests and benchmarks only): routers, polling, in-thread nodes, processes.
 
 Tests use real Zenoh sessions on loopback with multicast off, and poll until a
 deadline instead of sleeping a fixed time.
