@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("ame.router:main", "run a Zenoh router (for hosts without zenohd)"),
     "status": ("ame.tools:cmd_status", "list live services and their counters"),
     "get": ("ame.tools:cmd_get", "print attentiveness/occupancy map state or a config"),
+    "config": ("ame.sections:main", "list the config sections, show one, check files or a profile"),
     "certs": ("ame.certs:main", "make a CA, host certificates, users and Zenoh TLS configs"),
     "record": ("ame.record:cmd_record", "record Zenoh traffic to an MCAP file"),
     "replay": ("services.recorder.main:cmd_replay", "publish an MCAP recording again"),

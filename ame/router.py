@@ -7,10 +7,21 @@ ZENOH-NOTES). It declares ``ame/{robot}/alive/router`` like every service.
 
 from __future__ import annotations
 
-from common.config import RouterConfig
+from dataclasses import dataclass
+from typing import ClassVar
+
+from common.config import Section, register
 from common.runtime import Service, run_service
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+
+
+@register
+@dataclass
+class RouterConfig(Section):
+    """The router has no fields of its own (``runtime`` says where it listens)."""
+
+    SECTION: ClassVar[str] = "router"
 
 
 class RouterNode(Service):

@@ -8,7 +8,7 @@ field declared on the field (:mod:`common.params`). A service with a pure core
 default and one check from the file to the core. The section registers itself
 here (:func:`register`, :data:`SECTIONS`); this module imports no service, so
 reading a config file loads no MuJoCo. Here live only the sections that belong to
-no service: :class:`RuntimeConfig`, ``RouterConfig`` and :class:`EmptyConfig`.
+no service: :class:`RuntimeConfig` and :class:`EmptyConfig`.
 
 A config file is json5 with three kinds of top-level keys:
 
@@ -134,13 +134,7 @@ class RuntimeConfig(Section):
                 )
 
 
-# --------------------------------------------------------------------------- no fields
-
-
-@register
-@dataclass
-class RouterConfig(Section):
-    SECTION: ClassVar[str] = "router"
+# --------------------------------------------------------------------------- tools
 
 
 @dataclass

@@ -27,6 +27,8 @@ def _browser_device() -> DeviceConfig:
 @register
 @dataclass
 class ConsoleConfig(Section):
+    """The operator console (``ame console``): the page, its driving and its views."""
+
     SECTION: ClassVar[str] = "console"
     host: str = "127.0.0.1"  # HTTP bind address; loopback unless you mean it
     port: int = param(8080, Int(0, 65535))  # 0 = any free port (tests)
