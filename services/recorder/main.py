@@ -15,8 +15,8 @@ recorded input.
 The writers are :mod:`common.recording`'s, the node :mod:`services.recorder.node`'s.
 ``ame record --foxglove`` writes Foxglove's schemas instead (images, grids,
 transforms, arrows; services/foxglove/recording.py, needs ``ame[foxglove]``; the
-application, ``ame/record.py``, hands that writer in):
-such a file opens in Foxglove as pictures but is not for ``ame replay``;
+application, ``ame/record.py``, hands that writer in). Such a file opens in Foxglove
+as pictures but is not for ``ame replay``;
 ``ame export`` converts a msgpack recording afterwards.
 """
 
