@@ -66,3 +66,20 @@ def slerp(q0: Sequence[float], q1: Sequence[float], a: float) -> np.ndarray:
         return q / np.linalg.norm(q)
     th = math.acos(d)
     return (math.sin((1 - a) * th) * p0 + math.sin(a * th) * p1) / math.sin(th)
+
+
+def camera_mount(values) -> np.ndarray:
+    """``base_T_camera`` (16 numbers, row-major, as the mapper's config holds it) as a rigid
+    4x4, or ``ValueError`` saying what is wrong with it."""
+    try:
+        t = np.asarray(values, dtype=np.float64).reshape(4, 4)
+    except (TypeError, ValueError):
+        raise ValueError(f"base_T_camera must be 16 numbers (got {values!r:.80})") from None
+    if not np.isfinite(t).all():
+        raise ValueError("base_T_camera has a NaN or infinite entry")
+    r = t[:3, :3]
+    if np.abs(r.T @ r - np.eye(3)).max() > 1e-3 or abs(np.linalg.det(r) - 1.0) > 1e-3:
+        raise ValueError("base_T_camera: its rotation is not a rotation (orthonormal, det 1)")
+    if np.abs(t[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9:
+        raise ValueError("base_T_camera: its last row must be 0, 0, 0, 1")
+    return t

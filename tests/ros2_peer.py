@@ -215,7 +215,7 @@ def attachment(seq: int, stamp_ns: int, gid: bytes = bytes(range(16))) -> bytes:
 
 
 def _raw(session):
-    """The zenoh.Session under common.testing.Putter (zenoh-ext wants the session itself)."""
+    """The zenoh.Session under tests.kit.Putter (zenoh-ext wants the session itself)."""
     return getattr(session, "_s", session)
 
 

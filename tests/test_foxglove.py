@@ -32,10 +32,16 @@ pytest.importorskip("websockets", reason="the test client needs websockets")
 import cv2  # noqa: E402
 import msgpack  # noqa: E402
 
-from common.config import FoxgloveConfig, build_section  # noqa: E402
+from common.config import build_section  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import HapticForce, SaliencyMap, SimEvent  # noqa: E402
-from common.testing import (  # noqa: E402
+from services.foxglove import core  # noqa: E402
+from services.foxglove.config import FoxgloveConfig  # noqa: E402
+from services.foxglove.node import FoxgloveNode  # noqa: E402
+from tests import malformed  # noqa: E402
+from tests.foxglove_client import FoxgloveClient  # noqa: E402
+from tests.foxglove_samples import attentiveness, frame, occupancy, odom  # noqa: E402
+from tests.kit import (  # noqa: E402
     Putter,
     free_port,
     interrupt,
@@ -43,11 +49,6 @@ from common.testing import (  # noqa: E402
     start_service_thread,
     wait_for,
 )
-from services.foxglove import core  # noqa: E402
-from services.foxglove.node import FoxgloveNode  # noqa: E402
-from tests import malformed  # noqa: E402
-from tests.foxglove_client import FoxgloveClient  # noqa: E402
-from tests.foxglove_samples import attentiveness, frame, occupancy, odom  # noqa: E402
 
 K = Keys()
 EXPECTED_SCHEMAS = {
@@ -276,7 +277,7 @@ def camera_transforms(c) -> list:
 
 def test_a_real_cameras_frames_hang_the_camera_at_the_mappers_mount(bridge, zsession, zenoh_router):
     """issue 27.4: frames with no pose (RealSense, ROS 2) left the camera out of the 3-D view."""
-    from common.config import MapperConfig
+    from services.mapper.config import MapperConfig
     from services.mapper.node import MapperNode
 
     mount = [0.0, 0.0, 1.0, 0.2, -1.0, 0.0, 0.0, 0.05, 0.0, -1.0, 0.0, 0.7, 0.0, 0.0, 0.0, 1.0]
@@ -483,7 +484,7 @@ def test_process_serves_on_the_configured_port_and_exits_on_sigint(zenoh_router)
 
 def test_bad_port_is_a_config_error():
     r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "foxglove", "--set", "port=70000"],
+        [sys.executable, "-m", "ame.cli", "foxglove", "--set", "port=70000"],
         capture_output=True,
         text=True,
         timeout=30,

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.geometry import quat_to_matrix, yaw_quaternion
+from common.geometry import camera_mount, quat_to_matrix, yaw_quaternion
 from services.foxglove import core
 
 
@@ -108,7 +108,8 @@ def test_saliency_heat_is_frame_sized_with_alpha_from_saliency():
 
 
 def test_deploy_config_is_the_defaults_and_bad_fields_name_themselves():
-    from common.config import FoxgloveConfig, build_section, load_service_config
+    from common.config import build_section, load_service_config
+    from services.foxglove.config import FoxgloveConfig
 
     path = Path(__file__).resolve().parent.parent / "deploy" / "config" / "foxglove.json5"
     cfg, _ = load_service_config(FoxgloveConfig, path)
@@ -135,7 +136,7 @@ def test_deploy_config_is_the_defaults_and_bad_fields_name_themselves():
 def test_without_the_sdk_each_command_says_what_to_install(argv, prefix, tmp_path):
     # sys.modules["foxglove"] = None makes "import foxglove" fail as if it were not installed
     code = (
-        "import sys; sys.modules['foxglove'] = None; from common.cli import main; "
+        "import sys; sys.modules['foxglove'] = None; from ame.cli import main; "
         f"sys.exit(main({argv!r}))"
     )
     r = subprocess.run(
@@ -208,7 +209,7 @@ MOUNT = [0.0, 0.0, 1.0, 0.08, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.9, 0.0, 0.0
 
 
 def test_camera_mount_takes_a_rigid_row_major_transform_and_names_what_is_wrong():
-    t = core.camera_mount(MOUNT)
+    t = camera_mount(MOUNT)
     assert t.shape == (4, 4) and t[0, 3] == 0.08 and t[2, 3] == 0.9 and t[0, 2] == 1.0
     for bad, why in (
         (MOUNT[:15], "16 numbers"),
@@ -218,12 +219,12 @@ def test_camera_mount_takes_a_rigid_row_major_transform_and_names_what_is_wrong(
         ("0,0,1", "16 numbers"),
     ):
         with pytest.raises(ValueError, match=why):
-            core.camera_mount(bad)
+            camera_mount(bad)
 
 
 def test_the_camera_hangs_by_its_own_pose_else_by_the_mount():
     base = core.pose_matrix((1.0, 2.0, 0.0), yaw_quaternion(0.5))
-    mount = core.camera_mount(MOUNT)
+    mount = camera_mount(MOUNT)
     world_camera = base @ mount
     # a frame with a pose (the sim) and the robot's pose: the pose relative to the robot
     np.testing.assert_allclose(core.camera_in_base(world_camera, base, None), mount, atol=1e-12)

@@ -24,11 +24,11 @@ pytest.importorskip(
 from mcap.reader import make_reader  # noqa: E402
 
 from common.keys import Keys  # noqa: E402
-from common.recorder import McapRecorder, read_messages  # noqa: E402
+from common.recording import McapRecorder, read_messages  # noqa: E402
 from common.schema import HapticForce, SaliencyMap, SimEvent, VelocityCommand  # noqa: E402
-from common.testing import Putter, interrupt, service_process, wait_for  # noqa: E402
 from tests.foxglove_client import protobuf_class  # noqa: E402
 from tests.foxglove_samples import attentiveness, frame, occupancy, odom  # noqa: E402
+from tests.kit import Putter, interrupt, service_process, wait_for  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 K = Keys()
@@ -78,7 +78,7 @@ def test_export_converts_a_msgpack_recording(tmp_path):
     src, dst = tmp_path / "run.mcap", tmp_path / "run-foxglove.mcap"
     n = write_msgpack_recording(src)
     r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "export", str(src), str(dst)],
+        [sys.executable, "-m", "ame.cli", "export", str(src), str(dst)],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -172,17 +172,18 @@ def test_a_recording_of_a_real_camera_exports_the_camera_at_the_mappers_mount(
     zenoh_router, zsession, tmp_path
 ):
     """issue 27.4: ame record keeps the mapper's base_T_camera, ame export places the camera."""
-    from common.config import MapperConfig, build_section
-    from common.testing import start_service_thread
+    from common.config import build_section
     from services.foxglove.recording import export
+    from services.mapper.config import MapperConfig
     from services.mapper.node import MapperNode
+    from tests.kit import start_service_thread
 
     src, dst = tmp_path / "real.mcap", tmp_path / "real-foxglove.mcap"
     mapper = start_service_thread(
         MapperNode, build_section(MapperConfig, {"base_T_camera": MOUNT}), zenoh_router
     )
     try:
-        with service_process("common.cli", "record", str(src), "--connect", zenoh_router) as rec:
+        with service_process("ame.cli", "record", str(src), "--connect", zenoh_router) as rec:
             s = zsession()
             put = Putter(s)
 
@@ -231,7 +232,7 @@ def test_record_foxglove_places_frames_after_the_mapper_answered(tmp_path):
 def test_export_refuses_what_it_cannot_convert(tmp_path):
     def run(*args):
         return subprocess.run(
-            [sys.executable, "-m", "common.cli", "export", *map(str, args)],
+            [sys.executable, "-m", "ame.cli", "export", *map(str, args)],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -257,7 +258,7 @@ def test_export_refuses_what_it_cannot_convert(tmp_path):
 def test_record_foxglove_writes_foxglove_schemas(zenoh_router, zsession, tmp_path):
     out = tmp_path / "live.mcap"
     with service_process(
-        "common.cli", "record", "--foxglove", str(out), "--connect", zenoh_router
+        "ame.cli", "record", "--foxglove", str(out), "--connect", zenoh_router
     ) as rec:
         s = zsession()
         put = Putter(s)

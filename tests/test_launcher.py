@@ -16,8 +16,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from common.config import ConfigError
-from common.launcher import (
+from ame.launcher import (
     AlreadyRunning,
     Backoff,
     busy_endpoints,
@@ -28,8 +27,9 @@ from common.launcher import (
     resolve_profile_path,
     router_listen,
 )
+from common.config import ConfigError
 from common.runtime import zenoh_error_text
-from common.testing import free_port, wait_for
+from tests.kit import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -81,7 +81,7 @@ def write_profile(tmp_path, port, marker):
 
 def ame(*args, **kw):
     return subprocess.run(
-        [sys.executable, "-m", "common.cli", *args],
+        [sys.executable, "-m", "ame.cli", *args],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -95,7 +95,7 @@ def test_up_status_restart_and_clean_stop(tmp_path):
     marker = tmp_path / "crashed-once"
     profile = write_profile(tmp_path, port, marker)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "up", str(profile)],
+        [sys.executable, "-m", "ame.cli", "up", str(profile)],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -185,7 +185,7 @@ def test_kill_9_of_up_ends_its_children_and_a_second_up_says_the_first_runs(tmp_
       ],
     }}""")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "up", str(profile)],
+        [sys.executable, "-m", "ame.cli", "up", str(profile)],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -200,7 +200,7 @@ def test_kill_9_of_up_ends_its_children_and_a_second_up_says_the_first_runs(tmp_
         assert len(pids) == 2, pids  # the router and alpha, each exec'd in place
 
         second = subprocess.Popen(
-            [sys.executable, "-m", "common.cli", "up", str(profile), "--ready-timeout", "5"],
+            [sys.executable, "-m", "ame.cli", "up", str(profile), "--ready-timeout", "5"],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -252,7 +252,7 @@ def test_record_for_600_s_stopped_by_sigint_ends_at_once_with_a_valid_file(tmp_p
 
     out = tmp_path / "short.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "record", str(out), "--for", "600"]
+        [sys.executable, "-m", "ame.cli", "record", str(out), "--for", "600"]
         + ["--robot", "recordtest", "--connect", f"tcp/127.0.0.1:{free_port()}"],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
@@ -321,7 +321,7 @@ def test_crash_loop_backs_off_gives_up_and_keeps_saying_so(tmp_path):
     port = free_port()
     profile = write_crash_profile(tmp_path, port, max_restarts=4)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "up", str(profile), "--remind-every", "1"],
+        [sys.executable, "-m", "ame.cli", "up", str(profile), "--remind-every", "1"],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

@@ -12,15 +12,16 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.config import DeviceConfig, EyetrackerConfig
 from common.keys import Keys
 from common.schema import GazePoint, Odometry, RgbdFrame, SaliencyMap
-from common.testing import Collector, start_service_thread, wait_for
+from services.device.config import DeviceConfig
+from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import gaze_pixel
 from services.eyetracker.node import EyetrackerNode
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.operator_device import OperatorDeviceNode
+from tests.kit import Collector, start_service_thread, wait_for
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 K = Keys()

@@ -19,9 +19,9 @@ from mcap.records import Chunk, DataEnd, Footer, Message
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 
 from common.keys import Keys
-from common.recorder import McapRecorder, Recording, RecordingError, read_messages
+from common.recording import McapRecorder, Recording, RecordingError, read_messages
 from common.schema import Odometry, RgbdFrame, VelocityCommand
-from common.testing import wait_for
+from tests.kit import wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 KEYS = Keys("rec")
@@ -44,7 +44,7 @@ def test_record_then_replay(zenoh_router, zsession, tmp_path):
         [
             sys.executable,
             "-m",
-            "common.cli",
+            "ame.cli",
             "record",
             str(out),
             "--robot",
@@ -86,7 +86,7 @@ def test_record_then_replay(zenoh_router, zsession, tmp_path):
         [
             sys.executable,
             "-m",
-            "common.cli",
+            "ame.cli",
             "replay",
             str(out),
             "--rate",
@@ -110,7 +110,7 @@ def test_record_then_replay(zenoh_router, zsession, tmp_path):
 
 def test_replay_of_missing_file_is_a_clear_error(tmp_path):
     r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "replay", str(tmp_path / "x.mcap")],
+        [sys.executable, "-m", "ame.cli", "replay", str(tmp_path / "x.mcap")],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -195,7 +195,7 @@ def test_replay_and_export_of_a_cut_recording_say_what_they_recovered(
     got = []
     sub = zsession().declare_subscriber(KEYS.odom, lambda smp: got.append(1))
     rp = subprocess.run(
-        [sys.executable, "-m", "common.cli", "replay", str(part), "--rate", "0"]
+        [sys.executable, "-m", "ame.cli", "replay", str(part), "--rate", "0"]
         + ["--connect", zenoh_router],
         cwd=ROOT,
         capture_output=True,
@@ -212,7 +212,7 @@ def test_replay_and_export_of_a_cut_recording_say_what_they_recovered(
 
     if importlib.util.find_spec("foxglove") is not None:
         r = subprocess.run(
-            [sys.executable, "-m", "common.cli", "export", str(part), str(tmp_path / "f.mcap")],
+            [sys.executable, "-m", "ame.cli", "export", str(part), str(tmp_path / "f.mcap")],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -225,7 +225,7 @@ def test_replay_and_export_of_a_cut_recording_say_what_they_recovered(
     stub = tmp_path / "stub.mcap"
     stub.write_bytes(full.read_bytes()[:12])  # cut inside the header: nothing to read
     r = subprocess.run(
-        [sys.executable, "-m", "common.cli", "replay", str(stub), "--connect", zenoh_router],
+        [sys.executable, "-m", "ame.cli", "replay", str(stub), "--connect", zenoh_router],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -240,7 +240,7 @@ def test_a_killed_recorder_leaves_what_it_wrote_more_than_a_second_ago(
     """The recorder ends its chunk every second, so kill -9 loses at most the last one."""
     out = tmp_path / "killed.mcap"
     rec = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "record", str(out), "--robot", "rec"]
+        [sys.executable, "-m", "ame.cli", "record", str(out), "--robot", "rec"]
         + ["--connect", zenoh_router],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,

@@ -21,9 +21,9 @@ import time
 import pytest
 import zenoh
 
-from common.certs import generate, read_users
+from ame.certs import generate, read_users
 from common.config import read_json5
-from common.testing import free_port, wait_for
+from tests.kit import free_port, wait_for
 
 HOSTS = ["mapping", "camera", "haptic", "tool", "guest"]  # guest: a valid login the ACL omits
 ROBOT = "ame/satyrr"
@@ -175,7 +175,7 @@ def test_certs_openssl_backend_gives_working_tls(tmp_path):
 
 
 def test_ame_certs_command(tmp_path):
-    from common.cli import main
+    from ame.cli import main
 
     assert (
         main(

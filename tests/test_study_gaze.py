@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.config import EyetrackerConfig
+from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import EyetrackerStep, gaze_pixel
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
@@ -144,7 +144,7 @@ def test_one_subject_gaze_study_writes_the_awareness_table(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "common.cli",
+        "ame.cli",
         "study",
         "--subjects",
         "1",

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import time
 
-from common.config import DeviceConfig
 from common.realtime import run_fixed_rate, set_realtime
 from common.runtime import RuntimeConfig, Service
 from common.schema import HapticForce
 from services.device.browser import BrowserBackend, BrowserDrive
+from services.device.config import DeviceConfig
 
 
 class BrowserDevice(Service):

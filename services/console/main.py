@@ -5,8 +5,9 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from common.config import ConfigError, ConsoleConfig
+from common.config import ConfigError
 from common.runtime import run_service
+from services.console.config import ConsoleConfig
 
 
 def _extra(parser) -> None:

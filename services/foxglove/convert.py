@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 from foxglove import messages as fm
 
-from common.geometry import yaw_quaternion
+from common.geometry import camera_mount, yaw_quaternion
 from common.schema import (
     AttentivenessMap,
     HapticForce,
@@ -338,7 +338,7 @@ class Converter:
     def set_camera_mount(self, base_T_camera) -> None:
         """The camera's place on the robot for frames that carry no pose of their own
         (16 numbers or a 4x4; None forgets it). ``ValueError`` for a non-rigid one."""
-        mount = None if base_T_camera is None else core.camera_mount(base_T_camera)
+        mount = None if base_T_camera is None else camera_mount(base_T_camera)
         with self._lock:
             self._mount = mount
 

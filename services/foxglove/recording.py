@@ -9,7 +9,7 @@ A payload that does not decode is counted and skipped; keys the converter has no
 for (cmd_vel, device/state, haptics/mode, ...) are counted as skipped, not errors. Use
 the msgpack recording (plain ``ame record``) for ``ame replay``. A recording whose
 recorder was killed (no footer) is exported up to its last complete chunk, and the
-summary says how much that was (common.recorder.Recording).
+summary says how much that was (common.recording.Recording).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import foxglove
 
-from common.recorder import (
+from common.recording import (
     MESSAGE_ENCODING,
     MOUNT_METADATA,
     PROFILE,

@@ -51,7 +51,7 @@ from typing import ClassVar
 import numpy as np
 
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
-from services.mapper.tilegrid import TileGrid, window_to_cells
+from common.tilegrid import TileGrid, window_to_cells
 
 SNAPSHOT_FORMAT = "ame-attentiveness-snapshot"
 SNAPSHOT_VERSION = 1
@@ -68,7 +68,8 @@ class SnapshotError(ValueError):
 
 @dataclass(frozen=True)
 class MemoryParams(Params):
-    """The memory's parameters; ``common.config.MemoryConfig`` is this plus the node's own."""
+    """The memory's parameters; ``MemoryConfig`` (services/memory/config.py) is this plus
+    the node's own."""
 
     SECTION: ClassVar[str] = "memory"
     encoding_scale: float = param(50.0, NON_NEGATIVE)  # c (paper: 50), per step_s

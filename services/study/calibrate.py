@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.config import HapticsConfig
+from services.haptics.config import HapticsConfig
 from services.study.executors import worker_environment
 from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
 from services.study.protocol import ENVS, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ

@@ -11,31 +11,10 @@ import msgpack
 import numpy as np
 import zenoh
 
-from common.cli import FINITE, SECONDS, checked_arg
-from common.config import ConfigError, RuntimeConfig
+from common.args import FINITE, SECONDS, checked_arg
 from common.keys import Keys, check_service_name
-from common.runtime import add_runtime_args, runtime_overrides, zenoh_config, zenoh_error_text
+from common.runtime import add_runtime_args, open_client
 from common.schema import AttentivenessMap, OccupancyGrid, SchemaError
-
-
-def open_client(args) -> tuple[zenoh.Session, Keys]:
-    """A client session from the standard flags (default: the local router)."""
-    over = {k: v for k, v in runtime_overrides(args).items() if v is not None}
-    over.setdefault("mode", "client")
-    if over["mode"] == "client":
-        over.setdefault("listen", [])
-    try:
-        rt = RuntimeConfig(**over)  # --robot a/b: ConfigError, `ame` prints it and exits 2
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    try:
-        return zenoh.open(zenoh_config(rt)), Keys(rt.robot)
-    except zenoh.ZError as exc:
-        raise SystemExit(
-            f"ame: cannot reach Zenoh at {', '.join(rt.connect)} "
-            f"(is `ame up` or `ame router` running there?): "
-            f"{zenoh_error_text(exc)}"
-        ) from None
 
 
 def live_services(session: zenoh.Session, keys: Keys, timeout_s: float = 2.0) -> list[str]:

@@ -18,13 +18,13 @@ import msgpack
 import numpy as np
 import zenoh
 
+from common.geometry import camera_mount
 from common.keys import Keys
-from services.foxglove.core import camera_mount
 
 ASK_PERIOD_S = 5.0  # ask again this often (a mapper restarted with another mount)
 ASK_TIMEOUT_S = 1.0
 
-log = logging.getLogger("ame.foxglove.mount")
+log = logging.getLogger("ame.mount")
 
 
 def mount_from_status(status) -> np.ndarray | None:
