@@ -106,7 +106,7 @@ def test_a_section_that_is_not_an_object_is_a_config_error(tmp_path, text, needl
     p = tmp_path / "c.json5"
     p.write_text(text)
     with pytest.raises(C.ConfigError) as exc:
-        C.load_service_config(C.MemoryConfig, p)
+        C.load_service_config(MemoryConfig, p)
     assert needle in str(exc.value)
 
 
@@ -119,7 +119,7 @@ def test_files_that_are_not_json5_text_are_config_errors_naming_the_file(tmp_pat
     deep.write_text("{ memory: " + "[" * 200_000 + "]" * 200_000 + " }")
     for path, why in ((binary, "is not UTF-8 text"), (deep, "is nested too deeply")):
         with pytest.raises(C.ConfigError) as exc:
-            C.load_service_config(C.MemoryConfig, path)
+            C.load_service_config(MemoryConfig, path)
         assert f"config: {path} {why}" in str(exc.value)
     with pytest.raises(C.ConfigError, match="cannot read"):
         C.read_json5(tmp_path)  # a folder
@@ -128,6 +128,6 @@ def test_files_that_are_not_json5_text_are_config_errors_naming_the_file(tmp_pat
 def test_every_loader_error_is_a_config_error():
     for values in ({"decay_rate": 1.5}, {"decay_rat": 0.1}, {"window_m": "big"}):
         with pytest.raises(C.ConfigError):
-            C.build_section(C.MemoryConfig, values)
+            C.build_section(MemoryConfig, values)
     with pytest.raises(C.ConfigError, match="memory: must be an object"):
-        C.build_section(C.MemoryConfig, 5)  # type: ignore[arg-type]
+        C.build_section(MemoryConfig, 5)  # type: ignore[arg-type]
