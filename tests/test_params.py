@@ -14,16 +14,19 @@ import pytest
 
 from common import config as C
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
+from services.console.config import ConsoleConfig
 from services.device.config import DeviceConfig
 from services.device.core import DeviceParams
 from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import GazeParams
+from services.foxglove.config import FoxgloveConfig
 from services.haptics.config import HapticsConfig
 from services.haptics.core import HapticsParams
 from services.mapper.config import MapperConfig
 from services.mapper.core import MapperParams
 from services.memory.config import MemoryConfig
 from services.memory.core import MemoryParams
+from services.ros2.config import Ros2Config
 from services.saliency.config import SaliencyConfig
 from services.saliency.core import SaliencyParams
 from services.sim.config import SimConfig
@@ -118,7 +121,7 @@ def test_a_float_without_a_limit_is_still_finite(bad):
 def _float_fields_without_a_limit():
     """(section, field) for every float of a config section that declares no limit."""
     out = []
-    for section in {s for s, _ in SECTIONS} | {C.Ros2Config, C.ConsoleConfig, C.FoxgloveConfig}:
+    for section in {s for s, _ in SECTIONS} | {Ros2Config, ConsoleConfig, FoxgloveConfig}:
         hints = typing.get_type_hints(section)
         for f in dataclasses.fields(section):
             if hints[f.name] is float and "limit" not in f.metadata:
@@ -135,7 +138,7 @@ def test_no_config_float_takes_nan_or_inf(section, name, text):
 
 
 def test_the_unlimited_floats_include_the_falcon_centre():
-    assert (C.DeviceConfig, "nifalcon_z_center_m") in _float_fields_without_a_limit()
+    assert (DeviceConfig, "nifalcon_z_center_m") in _float_fields_without_a_limit()
 
 
 @pytest.mark.parametrize("section,core", SECTIONS)

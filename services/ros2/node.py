@@ -319,8 +319,10 @@ class Ros2Bridge(Service):
         else:
 
             def on_sample(sample):
-                self.counters.rx(name)
-                handle(sample)
+                try:
+                    handle(sample)
+                finally:  # counted once handled: "received" means its effect is in place
+                    self.counters.rx(name)
 
         key = self._key(topic, wildcard=True)
         if latched:
