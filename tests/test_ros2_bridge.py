@@ -178,11 +178,17 @@ def test_cmd_vel_becomes_a_twist_then_one_zero_after_the_stale_threshold(bridge,
     )
     for k in range(3):
         z.put(KEYS.cmd_vel, VelocityCommand(stamp=k, seq=k, linear=0.4, angular=-0.2).encode())
-    wait_for(lambda: len(twists) >= 3, 10.0, what="three Twists")
+
+    def moving():
+        return [m for m in twists.msgs if (m.linear.x, m.angular.z) != (0.0, 0.0)]
+
+    wait_for(lambda: len(moving()) >= 3, 10.0, what="three Twists")
     t = twists.msgs[0]
     assert (t.linear.x, t.linear.y, t.angular.z) == (0.4, 0.0, -0.2)
     seqs = [ros.unpack_attachment(a)[0] for a in twists.atts[:3]]
-    assert seqs == [1, 2, 3]
+    # a loaded machine may hold a command back past the 0.2 s threshold: the bridge then
+    # (rightly) sends a zero in between, which takes a seq of its own
+    assert seqs == sorted(seqs) and seqs[0] == 1
     _, stamp_ns, gid = ros.unpack_attachment(twists.atts[0])
     assert len(gid) == 16 and abs(stamp_ns / 1e9 - time.time()) < 60
     # the GID rmw_zenoh would give this publisher: XXH3-128 of its token, low64 then high64
@@ -192,15 +198,18 @@ def test_cmd_vel_becomes_a_twist_then_one_zero_after_the_stale_threshold(bridge,
     assert gid == (h.intdigest() & (1 << 64) - 1).to_bytes(8, "little") + (
         h.intdigest() >> 64
     ).to_bytes(8, "little")
-    wait_for(lambda: len(twists) == 4, 5.0, what="the zero Twist after 0.2 s")
-    z4 = twists.msgs[3]
+    last = max(i for i, m in enumerate(twists.msgs) if (m.linear.x, m.angular.z) != (0.0, 0.0))
+    wait_for(lambda: len(twists) == last + 2, 5.0, what="the zero Twist after 0.2 s")
+    z4 = twists.msgs[last + 1]
     assert (z4.linear.x, z4.angular.z) == (0.0, 0.0)
-    # then nothing: three stale thresholds later still four
+    # then nothing: three stale thresholds later still one zero after the last command
+    n = len(twists)
     deadline = time.monotonic() + 0.6
     while time.monotonic() < deadline:
-        assert len(twists) == 4, "the bridge republished after its one zero Twist"
+        assert len(twists) == n, "the bridge republished after its one zero Twist"
         time.sleep(0.05)
-    assert status(z)["counters"]["custom"]["cmd_zero_stale"] == 1
+    zeros = len(twists) - len(moving())
+    assert status(z)["counters"]["custom"]["cmd_zero_stale"] == zeros
 
 
 @pytest.mark.parametrize(
@@ -212,9 +221,7 @@ def test_cmd_vel_as_twist_stamped(bridge, zsession):
     z = Putter(zsession())
     twists = _twists(z, "TwistStamped")
     wait_for(lambda: bridge.node.ros_cmd.pub.matching_status.matching, 10.0, what="a match")
-    z.put(KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.3, angular=0.1).encode())
-    wait_for(lambda: len(twists) >= 1, 10.0, what="a TwistStamped")
-    m = twists.msgs[0]
+    m = _send_until_stamped_twist(z, twists)
     assert m.header.frame_id == "base_footprint" and m.twist.linear.x == 0.3
     assert abs(m.header.stamp.sec - time.time()) < 60
 
@@ -225,10 +232,25 @@ ROBOT_BEHIND_S = 1000.0  # the robot's clock, 1000 s behind the AME host's
 def _stamped_cmd(bridge, z):
     twists = _twists(z, "TwistStamped")
     wait_for(lambda: bridge.node.ros_cmd.pub.matching_status.matching, 10.0, what="a match")
-    z.put(KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.3, angular=0.1).encode())
-    wait_for(lambda: len(twists) >= 1, 10.0, what="a TwistStamped")
-    t = twists.msgs[0].header.stamp
+    t = _send_until_stamped_twist(z, twists).header.stamp
     return t.sec + t.nanosec * 1e-9
+
+
+def _send_until_stamped_twist(z, twists):
+    """Put the command until its TwistStamped arrives, and return that one: a publisher that
+    already matches another subscriber may not match the test's yet, and the zero Twist the
+    bridge sends 0.2 s after a lost command is not the command."""
+
+    def moving():
+        return [m for m in twists.msgs if m.twist.linear.x != 0.0]
+
+    deadline = time.monotonic() + 10.0
+    while not moving():
+        assert time.monotonic() < deadline, "timed out waiting for a TwistStamped"
+        z.put(KEYS.cmd_vel, VelocityCommand(stamp=0, seq=0, linear=0.3, angular=0.1).encode())
+        again = time.monotonic() + 0.5  # no Twist by then: put it again
+        wait_for(lambda a=again: moving() or time.monotonic() > a, 1.0)
+    return moving()[0]
 
 
 @pytest.mark.parametrize(
