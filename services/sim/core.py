@@ -195,6 +195,7 @@ class SimCore:
             self.settings.collision_debounce_s,
             self.settings.max_trial_s,
             self.settings.collision_separation_m,
+            obstacles=self.obstacles,
         )
         self.reset()
 

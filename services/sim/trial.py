@@ -8,10 +8,14 @@ returns the events that happened, each ``(kind, data)``:
 - ``area_entered``   {area, index}
 - ``area_left``      {area, index, dwell_s}     (left before the dwell was complete)
 - ``area_done``      {area, index, dwell_s, areas_done}
-- ``collision``      {obstacle, count, x, y}    (once per contact episode: a new episode
-  with the same obstacle needs ``collision_debounce_s`` without contact *and* a move of
-  more than ``collision_separation_m`` away from the last contact point, so a robot
-  leaning and bouncing against a wall counts once)
+- ``collision``      {obstacle, hit, area, count, x, y}    (once per contact episode: a
+  new episode with the same obstacle needs ``collision_debounce_s`` without contact
+  *and* a move of more than ``collision_separation_m`` away from the last contact point,
+  so a robot leaning and bouncing against a wall counts once). ``hit`` says what the
+  obstacle is to the task (:func:`obstacle_roles`): ``target`` (a working area's own
+  obstacle), ``behind_area`` (one within ``BEHIND_AREA_M`` of an area's centre on the
+  side away from its target, where a blind back-out goes) or ``other``; ``area`` names
+  the working area for the first two (else None)
 - ``goal``           {completion_time_s}
 - ``trial_summary``  see :meth:`Trial.summary` (also after :meth:`finish`, e.g. on a fall)
 """
@@ -21,9 +25,52 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from .envs import EnvSpec
+from .envs import EnvSpec, Obstacle, WorkingArea
 
 Event = tuple[str, dict]
+# An obstacle this close to a working area's centre (m, footprint to centre), on the far
+# side from the area's target, is "behind" the area. Both courses place one there 0.67-0.83
+# m from the centre; the next nearest (the other wall or rack of the aisle) is 1.36 m away.
+BEHIND_AREA_M = 1.2
+HIT_KINDS = ("target", "behind_area", "other")
+
+
+def _toward(obstacle: Obstacle, xy, step_m: float = 1e-3) -> tuple[float, float]:
+    """Unit vector from ``xy`` toward the nearest point of ``obstacle``'s footprint (the
+    negative gradient of its distance, by central differences); (0, 0) inside it."""
+    x, y = float(xy[0]), float(xy[1])
+    gx = obstacle.distance_m((x + step_m, y)) - obstacle.distance_m((x - step_m, y))
+    gy = obstacle.distance_m((x, y + step_m)) - obstacle.distance_m((x, y - step_m))
+    n = math.hypot(gx, gy)
+    return (-gx / n, -gy / n) if n > 0 else (0.0, 0.0)
+
+
+def obstacle_roles(
+    areas: tuple[WorkingArea, ...] | list[WorkingArea],
+    obstacles,
+    behind_m: float = BEHIND_AREA_M,
+) -> dict[str, tuple[str, str]]:
+    """What each obstacle is to the task: ``{name: (hit, area)}`` with ``hit`` ``target``
+    (the obstacle a working area is at) or ``behind_area`` (within ``behind_m`` of the
+    area's centre, in the half-plane away from its target); obstacles not named are
+    ``other``. A target wins over being behind another area."""
+    by_name = {o.name: o for o in obstacles}
+    roles: dict[str, tuple[str, str]] = {}
+    for area in areas:
+        target = by_name.get(area.obstacle)
+        if target is None:
+            continue
+        front = _toward(target, area.center)
+        for o in obstacles:
+            if o.name == area.obstacle or o.distance_m(area.center) > behind_m:
+                continue
+            to_o = _toward(o, area.center)
+            if to_o[0] * front[0] + to_o[1] * front[1] < 0 and o.name not in roles:
+                roles[o.name] = ("behind_area", area.name)
+    for area in areas:
+        if area.obstacle in by_name:
+            roles[area.obstacle] = ("target", area.name)
+    return roles
 
 
 @dataclasses.dataclass
@@ -46,6 +93,7 @@ class Trial:
         collision_debounce_s: float = 0.5,
         max_duration_s: float = 900.0,
         collision_separation_m: float = 0.1,
+        obstacles=(),
     ):
         if collision_debounce_s < 0 or collision_separation_m < 0:
             raise ValueError(
@@ -56,6 +104,8 @@ class Trial:
         self.collision_debounce_s = collision_debounce_s
         self.collision_separation_m = collision_separation_m
         self.max_duration_s = max_duration_s
+        # obstacle footprints (``envs.extract_obstacles``): what a collision hit
+        self.obstacle_roles = obstacle_roles(env.working_areas, obstacles)
         self.reset()
 
     def reset(self) -> None:
@@ -67,6 +117,7 @@ class Trial:
         self.areas = [AreaProgress() for _ in self.env.working_areas]
         self.collisions = 0
         self.collisions_by_obstacle: dict[str, int] = {}
+        self.collisions_by_hit: dict[str, int] = {}
         # obstacle -> (time, x, y of the last contact, moved away since)
         self._last_contact: dict[str, tuple[float, float, float, bool]] = {}
         self.distance_m = 0.0
@@ -121,10 +172,19 @@ class Trial:
             if last is None or (now_s - last[0] > self.collision_debounce_s and last[3]):
                 self.collisions += 1
                 self.collisions_by_obstacle[name] = self.collisions_by_obstacle.get(name, 0) + 1
+                hit, area = self.obstacle_roles.get(name, ("other", None))
+                self.collisions_by_hit[hit] = self.collisions_by_hit.get(hit, 0) + 1
                 events.append(
                     (
                         "collision",
-                        {"obstacle": name, "count": self.collisions, "x": xy[0], "y": xy[1]},
+                        {
+                            "obstacle": name,
+                            "hit": hit,
+                            "area": area,
+                            "count": self.collisions,
+                            "x": xy[0],
+                            "y": xy[1],
+                        },
                     )
                 )
             self._last_contact[name] = (now_s, xy[0], xy[1], False)
@@ -179,6 +239,7 @@ class Trial:
             "completion_time_s": t,
             "collisions": self.collisions,
             "collisions_by_obstacle": dict(self.collisions_by_obstacle),
+            "collisions_by_hit": dict(self.collisions_by_hit),
             "distance_m": self.distance_m,
             "average_speed_mps": self.distance_m / t if t > 0 else 0.0,
             "areas_done": self.areas_done,

@@ -49,6 +49,7 @@ from services.saliency.core import SaliencyStep, as_received
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.awareness import AwarenessRecorder
+from services.study.collisions import with_phase
 from services.study.gaze import Camera, GazeModel, GazeParams
 from services.study.operator import (
     Percept,
@@ -307,8 +308,8 @@ class LockstepTrial:
         while sim.trial.running and not sim.fallen and self.operator.phase != "done":
             t0 = time.perf_counter()
             for _ in range(dev_every):
-                for e in sim.step(*cmd):
-                    events.append(e.__dict__)
+                for e in sim.step(*cmd):  # a collision gets the phase it happened in
+                    events.append(with_phase(e.__dict__, self.operator.phase))
             t1 = time.perf_counter()
             timing["physics"] += t1 - t0
             now = sim.sim_time_s
