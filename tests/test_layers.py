@@ -66,6 +66,9 @@ STUDY = [
     "services.study.analysis",
     "services.study.tables",
     "services.study.traits",
+    "services.study.collisions",
+    "services.study.records",
+    "services.study.verify",
 ]
 LIVE_STUDY_TOOLS = {"services.study.demo", "services.study.operator_device"}
 

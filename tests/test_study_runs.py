@@ -77,7 +77,12 @@ def test_study_runs_resumes_and_reports(tmp_path):
     assert (out / "metrics.png").stat().st_size > 1000
     analysis = json.loads((out / "analysis.json").read_text())
     assert analysis["n_subjects"] == 2 and analysis["n_trials"] == 4
-    # resume: delete one trial; only that one runs again
+    # resume: delete one trial (its record and its line); only that one runs again
+    lines = (out / "trials.jsonl").read_text().splitlines()
+    assert len(lines) == 4
+    (out / "trials.jsonl").write_text(
+        "".join(x + "\n" for x in lines if json.loads(x)["key"] != trials[0].stem)
+    )
     trials[0].unlink()
     r2 = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     assert r2.returncode == 0, r2.stderr

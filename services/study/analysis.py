@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from services.study.collisions import collision_split
 from services.study.protocol import MODES
 from services.study.stats import analyse_metrics, distance_over_time, mean_sem
 
@@ -53,6 +54,7 @@ def analyse(trials: list[dict], modes=MODES) -> dict:
     done = [t for t in trials if t["metrics"]["completed"]]
     out["completed_trials"] = len(done)
     out |= by_system(trials, modes)
+    out["collisions_by_place"] = collision_split(trials, modes)
     by: dict[str, dict[str, tuple[int, int]]] = {}
     for t in trials:
         env, mode = t["spec"]["env"], t["spec"]["mode"]
@@ -132,22 +134,33 @@ def _awareness_by_system(out: dict, mode: str, ts: list[dict]) -> None:
     )
 
 
+PHASES = ("travel", "approach", "align", "hold", "backout", "to_goal")
+
+
+def repulsion_sums(trace: dict) -> dict[str, list[float]]:
+    """``{phase: [sum |rendered repulsion|, sum |GPF|]}`` over a trial's 10 Hz trace, over
+    the whole trial (``all``) and by the operator's phase; {} without a force trace. What
+    a compact record keeps of the trace (``records.py``)."""
+    if not trace.get("fx") or "phase" not in trace:
+        return {}
+    f = np.hypot(trace["fx"], trace["fy"])
+    g = np.hypot(trace["fx_gpf"], trace["fy_gpf"])
+    phases = np.asarray(trace["phase"])
+    out = {}
+    for name, sel in [("all", np.ones(len(f), bool))] + [(ph, phases == ph) for ph in PHASES]:
+        out[name] = [float(f[sel].sum()), float(g[sel].sum())]
+    return out
+
+
 def _repulsion_over_gpf(trials: list[dict]) -> dict:
     """Mean |rendered repulsion| over mean |GPF| at the same instants (10 Hz trace), over
-    whole trials and by the operator's phase: where AMGPF softens GPF and where not."""
+    whole trials and by the operator's phase: where AMGPF softens GPF and where not.
+    From each record's ``repulsion_by_phase`` (a compact record) or its trace."""
     num: dict[str, float] = {}
     den: dict[str, float] = {}
     for t in trials:
-        tr = t.get("trace") or {}
-        if not tr.get("fx") or "phase" not in tr:
-            continue
-        f = np.hypot(tr["fx"], tr["fy"])
-        g = np.hypot(tr["fx_gpf"], tr["fy_gpf"])
-        phases = np.asarray(tr["phase"])
-        for name, sel in [("all", np.ones(len(f), bool))] + [
-            (ph, phases == ph)
-            for ph in ("travel", "approach", "align", "hold", "backout", "to_goal")
-        ]:
-            num[name] = num.get(name, 0.0) + float(f[sel].sum())
-            den[name] = den.get(name, 0.0) + float(g[sel].sum())
+        sums = t["repulsion_by_phase"] if "repulsion_by_phase" in t else None
+        for name, (f, g) in (sums or repulsion_sums(t.get("trace") or {})).items():
+            num[name] = num.get(name, 0.0) + f
+            den[name] = den.get(name, 0.0) + g
     return {k: num[k] / den[k] for k in num if den[k] > 0}

@@ -54,12 +54,26 @@ def place(hit: str | None, phase: str | None) -> str:
     return PHASE_PLACE.get(phase, UNKNOWN)
 
 
+def events_of(record: dict) -> list[dict]:
+    """A trial's collisions, each ``{t_s, obstacle, hit, area, phase, x, y}``: a compact
+    record's ``collision_events`` (``records.py``), or those of a full record's events
+    (``hit`` and ``phase`` None where the record predates them)."""
+    if "collision_events" in record:
+        return record["collision_events"]
+    out = []
+    for e in record.get("events", []):
+        if e.get("kind") == "collision":
+            d = e["data"]
+            out.append(
+                {"t_s": e["stamp_s"], "obstacle": d["obstacle"]}
+                | {k: d.get(k) for k in ("hit", "area", "phase", "x", "y")}
+            )
+    return out
+
+
 def collision_split(trials: list[dict], modes) -> dict:
     """Per system: trials, collisions in all, by place (count and mean per trial) and
-    by what was hit and the operator's phase.
-
-    Each trial record has ``collision_events`` (``records.compact``): dicts with
-    ``hit`` and ``phase`` (None where the record predates them)."""
+    by what was hit and the operator's phase (:func:`events_of` each trial)."""
     out: dict[str, dict] = {}
     for m in modes:
         ts = [t for t in trials if t["spec"]["mode"] == m]
@@ -68,7 +82,7 @@ def collision_split(trials: list[dict], modes) -> dict:
         by_place = dict.fromkeys(PLACES, 0)
         by_hit_phase: dict[str, dict[str, int]] = {}
         for t in ts:
-            for c in t.get("collision_events", []):
+            for c in events_of(t):
                 where = place(c.get("hit"), c.get("phase"))
                 by_place[where] = by_place.get(where, 0) + 1
                 row = by_hit_phase.setdefault(c.get("hit") or UNKNOWN, {})

@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Polygon, Rectangle  # noqa: E402
 
+from services.study.collisions import PLACE_LABELS, PLACES, UNKNOWN  # noqa: E402
 from services.study.stats import ALPHA, stars  # noqa: E402
 
 MODE_COLOURS = {"amgpf": "#c0392b", "gpf": "#2c3e50", "lh": "#27ae60", "amgpf-gaze": "#e67e22"}
@@ -421,6 +422,64 @@ def spread_lines(
         ),
         "",
     ]
+
+
+def collision_lines(analysis: dict, modes) -> list[str]:
+    """Collisions by where they happen (``collisions.py``), per system: count and mean
+    per trial by place, then the count by what was hit and the operator's phase."""
+    split = analysis.get("collisions_by_place") or {}
+    ms = [m for m in modes if m in split]
+    if not ms or not any(split[m]["total"] for m in ms):
+        return []
+
+    def cell(m, k):
+        n, t = split[m]["by_place"].get(k, 0), split[m]["trials"]
+        return f"{n} ({n / t:.2f})"
+
+    places = list(PLACES) + (
+        [UNKNOWN] if any(split[m]["by_place"].get(UNKNOWN) for m in ms) else []
+    )
+    lines = [
+        "## Collisions by where they happen",
+        "",
+        "Each collision once: on a working area's own obstacle, on the obstacle the course "
+        "places behind an area (`services/sim/trial.py`, `obstacle_roles`), else by the "
+        "operator's phase when it happened. Count (mean per trial).",
+        "",
+        "| where | " + " | ".join(m.upper() for m in ms) + " |",
+        "|---" * (1 + len(ms)) + "|",
+    ]
+    lines += [
+        f"| {PLACE_LABELS.get(k, 'phase or obstacle not recorded')} | "
+        + " | ".join(cell(m, k) for m in ms)
+        + " |"
+        for k in places
+    ]
+    lines.append(
+        "| all | "
+        + " | ".join(
+            f"{split[m]['total']} ({split[m]['total'] / split[m]['trials']:.2f})" for m in ms
+        )
+        + " |"
+    )
+    pairs = sorted(
+        {(h, ph) for m in ms for h, row in split[m]["by_hit_phase"].items() for ph in row}
+    )
+    lines += [
+        "",
+        "By what was hit and the operator's phase (count):",
+        "",
+        "| hit | phase | " + " | ".join(m.upper() for m in ms) + " |",
+        "|---" * (2 + len(ms)) + "|",
+    ]
+    lines += [
+        f"| {h} | {ph} | "
+        + " | ".join(str(split[m]["by_hit_phase"].get(h, {}).get(ph, 0)) for m in ms)
+        + " |"
+        for h, ph in pairs
+    ]
+    lines.append("")
+    return lines
 
 
 def plot_study_bars(

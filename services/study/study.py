@@ -4,8 +4,13 @@ Every subject runs AMGPF, GPF and LH in E1 and E2, twice each (12 trials a
 subject, as in the paper; ``protocol.py``). Trials run faster than real time in
 worker processes (spawned, each with its own MuJoCo context) or as Ray tasks
 (``--executor ray``, ``executors.py``). Each finished trial is written to
-``<out>/trials/<key>.json`` at once, so an interrupted study resumes where it
-stopped: run the same command again.
+``<out>/trials/<key>.json`` at once, and gets its compact line in
+``<out>/trials.jsonl`` (``records.py``) with the run's commit; an interrupted study
+resumes where it stopped: run the same command again. A trial with a line or a full
+record is done, so a folder that keeps only ``trials.jsonl`` resumes too.
+
+``--report-only DIR`` rewrites a folder's report from its records; ``--verify DIR``
+runs a sample of its trials again and says whether they match (``verify.py``).
 
 The analysis follows the paper (``analysis.py``): per subject, the mean of each
 metric over the subject's trials with a system; one-way repeated-measures ANOVA
@@ -20,16 +25,20 @@ the report each have their module.
 from __future__ import annotations
 
 import argparse
+import json
+import shlex
 import sys
 from pathlib import Path
 
 from services.study.analysis import analyse
-from services.study.design import load_trials, trial_specs
+from services.study.design import trial_specs
 from services.study.executors import add_executor_args, executor_from_args, run_trials
 from services.study.pipeline import PipelineSettings
 from services.study.presets import OPTION_KEYS, PRESETS, study_options
 from services.study.protocol import ALL_MODES, ENVS, MAX_TRIAL_S, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
+from services.study.records import full_record_keys, git_state, inferred_settings, read_lines, sync
 from services.study.tables import record_run, write_report
+from services.study.verify import DEFAULT_RTOL, DEFAULT_SAMPLE, verify
 
 
 def main(argv=None) -> int:
@@ -75,7 +84,47 @@ def main(argv=None) -> int:
     p.add_argument(
         "--max-trial-s", type=float, default=None, help=f"trial time limit ({MAX_TRIAL_S:g})"
     )
+    p.add_argument(
+        "--report-only",
+        metavar="DIR",
+        default=None,
+        help="rewrite DIR's report.md and analysis.json from its trial records "
+        "(trials.jsonl, trials/); runs nothing",
+    )
+    p.add_argument(
+        "--verify",
+        metavar="DIR",
+        default=None,
+        help="run a sample of DIR's recorded trials again and compare every metric; "
+        "exit 1 when one moved",
+    )
+    p.add_argument(
+        "--sample",
+        type=int,
+        default=DEFAULT_SAMPLE,
+        help=f"--verify: how many trials (default {DEFAULT_SAMPLE}; more than recorded: all)",
+    )
+    p.add_argument(
+        "--sample-seed", type=int, default=0, help="--verify: the draw of the sample (default 0)"
+    )
+    p.add_argument(
+        "--rtol",
+        type=float,
+        default=DEFAULT_RTOL,
+        help=f"--verify: relative float tolerance (default {DEFAULT_RTOL:g}; 0: exact)",
+    )
+    raw_argv = list(sys.argv[1:] if argv is None else argv)
     args = p.parse_args(argv)
+    if args.report_only and args.verify:
+        p.error("--report-only and --verify do not go together")
+    if args.verify:
+        if args.sample < 1 or args.rtol < 0:
+            p.error("--sample must be >= 1 and --rtol >= 0")
+        return verify(
+            Path(args.verify), executor_from_args(p, args), args.sample, args.sample_seed, args.rtol
+        )
+    if args.report_only:
+        return report_only(Path(args.report_only))
     opt = study_options(
         args.preset,
         {k: getattr(args, k) for k in OPTION_KEYS},
@@ -103,23 +152,34 @@ def main(argv=None) -> int:
         f"-> {out}",
         file=sys.stderr,
     )
+    commit = git_state(exclude=out)
+    lines = read_lines(out)
+    before = full_record_keys(out)
+    todo = [s for s in specs if s.key not in lines and s.key not in before]
+    if len(todo) < len(specs):
+        print(
+            f"ame study: resuming, {len(specs) - len(todo)} of {len(specs)} trials already done",
+            file=sys.stderr,
+        )
     try:
-        info = run_trials(specs, settings, out, args.workers, executor=executor)
+        info = run_trials(todo, settings, out, args.workers, executor=executor)
     except KeyboardInterrupt:
+        sync(out, settings, commit, full_record_keys(out) - before)
         print("\name study: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+    lines = sync(out, settings, commit, full_record_keys(out) - before)
     if info["new_trials"]:
-        record_run(out, info | {"executor": executor.describe}, settings)
-    keys = {s.key for s in specs}
-    trials = [t for t in load_trials(out) if t["spec"]["key"] in keys]
+        command = "ame study " + shlex.join(raw_argv)
+        record_run(
+            out,
+            info | {"executor": executor.describe, "commit": commit, "command": command},
+            settings,
+        )
+    trials = [lines[s.key] for s in specs if s.key in lines]
     if not trials:
         print("ame study: no trial finished; nothing to report", file=sys.stderr)
         return 1
-    analysis = analyse(trials, opt["modes"])
-    report = write_report(out, analysis, info, settings, opt["modes"])
-    why = sorted({e["no_anova"] for e in analysis["metrics"].values() if e.get("no_anova")})
-    if why:
-        print(f"ame study: {'; '.join(why)}; the report has the means only", file=sys.stderr)
+    report = _report(out, trials, info, settings, opt["modes"])
     print(f"ame study: report at {report}")
     if info["failed"]:
         print(
@@ -129,6 +189,31 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 1
+    return 0
+
+
+def _report(out: Path, trials: list[dict], info: dict, settings, modes) -> Path:
+    analysis = analyse(trials, modes)
+    report = write_report(out, analysis, info, settings, modes)
+    why = sorted({e["no_anova"] for e in analysis["metrics"].values() if e.get("no_anova")})
+    if why:
+        print(f"ame study: {'; '.join(why)}; the report has the means only", file=sys.stderr)
+    return report
+
+
+def report_only(out: Path) -> int:
+    """The report of every trial recorded in ``out``, with the settings they ran at."""
+    lines = sync(out)
+    if not lines:
+        print(f"ame study: no trial records in {out}", file=sys.stderr)
+        return 1
+    trials = list(lines.values())
+    modes = [m for m in ALL_MODES if any(t["spec"]["mode"] == m for t in trials)]
+    kinds = {json.dumps(t.get("settings"), sort_keys=True) for t in trials}
+    if len(kinds) > 1:
+        print(f"ame study: {out}'s trials ran at {len(kinds)} different settings", file=sys.stderr)
+    settings = inferred_settings(out, trials[0])
+    print(f"ame study: report at {_report(out, trials, {}, settings, modes)}")
     return 0
 
 

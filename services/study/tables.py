@@ -16,6 +16,7 @@ from services.study.analysis import AWARENESS, METRICS
 from services.study.protocol import MODES
 from services.study.report import (
     PAPER_TABLE,
+    collision_lines,
     paper_lines,
     plot_study_bars,
     results_lines,
@@ -42,6 +43,31 @@ def record_run(out_dir: Path, info: dict, settings) -> None:
         }
     )
     (out_dir / "runs.json").write_text(json.dumps(runs, indent=1))
+
+
+def provenance_lines(out_dir: Path) -> list[str]:
+    """The runs that made the folder's trials: when, how many, on which commit, by which
+    command (``runs.json``; each trial's own commit is in ``trials.jsonl``)."""
+    runs = [r for r in load_runs(out_dir) if r.get("command")]
+    if not runs:
+        return []
+    lines = [
+        "## Provenance",
+        "",
+        "Per-trial records: `trials.jsonl` (one line a trial: spec, subject traits, "
+        "settings, every metric, collisions, the run's commit). "
+        "`ame study --report-only DIR` rewrites this report from them; "
+        "`ame study --verify DIR` reruns a sample and compares.",
+        "",
+        "| finished (UTC) | new trials | commit | command |",
+        "|---|---|---|---|",
+    ]
+    for r in runs:
+        c = r.get("commit") or {}
+        sha = (c.get("sha") or "unknown")[:12] + (" (dirty)" if c.get("dirty") else "")
+        when = time.strftime("%Y-%m-%d %H:%M", time.gmtime(r.get("finished_unix_s", 0)))
+        lines.append(f"| {when} | {r.get('new_trials', 0)} | {sha} | `{r['command']}` |")
+    return lines + [""]
 
 
 def fmt(v: float, key: str) -> str:
@@ -195,6 +221,7 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
     lines += [f"![metrics]({plot.name})", ""]
     lines += spread_lines(analysis, modes)
     lines += _system_lines(analysis, modes)
+    lines += collision_lines(analysis, modes)
     lines += _awareness_lines(analysis, modes)
     counts = analysis.get("completion_by_env_mode", {})
     if counts:
@@ -247,6 +274,7 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
             if k in stage:
                 lines.append(f"| {k} | {100 * stage[k] / total:.1f} % |")
         lines.append("")
+    lines += provenance_lines(out_dir)
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     (out_dir / "analysis.json").write_text(json.dumps(analysis, indent=2, default=float))
