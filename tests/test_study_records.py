@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 from services.sim.envs import Obstacle, WorkingArea, load_env
@@ -14,6 +15,7 @@ from services.sim.trial import Trial, obstacle_roles
 from services.study import study
 from services.study.collisions import collision_split, place, with_phase
 from services.study.records import RECORDS, _roles, compact, read_lines
+from services.study.report import collision_lines
 from services.study.verify import compare, sample_keys
 
 
@@ -101,6 +103,27 @@ def test_places_and_the_split_per_system():
     assert split["gpf"]["by_place"]["target"] == 1
 
 
+def test_the_report_has_the_collision_table():
+    trials = [
+        {"spec": {"mode": "lh"}, "collision_events": [{"hit": "behind_area", "phase": "backout"}]},
+        {"spec": {"mode": "lh"}, "collision_events": []},
+        {"spec": {"mode": "gpf"}, "collision_events": []},
+    ]
+    lines = collision_lines(
+        {"collisions_by_place": collision_split(trials, ["gpf", "lh"])}, ["gpf", "lh"]
+    )
+    text = "\n".join(lines)
+    assert "| on the obstacle behind an area | 0 (0.00) | 1 (0.50) |" in text
+    assert "| all | 0 (0.00) | 1 (0.50) |" in text
+    assert "| behind_area | backout | 0 | 1 |" in text
+    assert (
+        collision_lines(
+            {"collisions_by_place": collision_split(trials[1:], ["gpf", "lh"])}, ["gpf", "lh"]
+        )
+        == []
+    )
+
+
 def test_an_older_record_gets_the_role_and_the_phase_from_its_trace():
     record = {
         "spec": {"key": "k", "env": "e1", "mode": "lh", "subject": 1},
@@ -164,7 +187,8 @@ def test_a_tiny_study_is_recorded_rewritten_resumed_and_verified(tmp_path, capsy
     # rerun: every value matches
     assert study.main(["--verify", str(out), "--workers", "1"]) == 0
     said = capsys.readouterr().out
-    assert "e1_hallway-lh-s01-r0: match (" in said and "all match" in said
+    assert re.search(r"e1_hallway-lh-s01-r0: match \(\d+ values exact\)\n", said), said
+    assert "all match" in said
 
     # a tampered metric is named, with both values
     true_distance = line["metrics"]["distance_m"]
