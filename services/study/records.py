@@ -31,6 +31,7 @@ from services.sim.trial import obstacle_roles
 from services.study.analysis import repulsion_sums
 from services.study.collisions import events_of
 from services.study.pipeline import PipelineSettings, env_name
+from services.study.protocol import MAX_TRIAL_S, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
 
 RECORDS = "trials.jsonl"
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]
@@ -183,14 +184,19 @@ def sync(
 def inferred_settings(out_dir: Path, line: dict) -> PipelineSettings:
     """The line's lockstep settings; for a line without them (a full record compacted
     later), what the folder's last run says: its render size and camera rate
-    (``runs.json``) and the trial's own time limit, the rest the defaults."""
+    (``runs.json``) and the trial's own time limit, the rest ``ame study``'s defaults."""
     if line.get("settings"):
         return PipelineSettings(**line["settings"])
-    kw: dict = {}
+    kw: dict = {
+        "camera_width_px": STUDY_CAMERA[0],
+        "camera_height_px": STUDY_CAMERA[1],
+        "camera_rate_hz": STUDY_CAMERA_RATE_HZ,
+        "max_trial_s": MAX_TRIAL_S,
+    }
     try:
         runs = json.loads((Path(out_dir) / "runs.json").read_text())
         w, h = (int(v) for v in runs[-1]["camera"].split("x"))
-        kw = {"camera_width_px": w, "camera_height_px": h}
+        kw |= {"camera_width_px": w, "camera_height_px": h}
         kw["camera_rate_hz"] = float(runs[-1]["camera_rate_hz"])
     except (OSError, ValueError, KeyError, IndexError, TypeError):
         pass
