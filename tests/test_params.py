@@ -121,7 +121,9 @@ def test_a_float_without_a_limit_is_still_finite(bad):
 def _float_fields_without_a_limit():
     """(section, field) for every float of a config section that declares no limit."""
     out = []
-    for section in {s for s, _ in SECTIONS} | {Ros2Config, ConsoleConfig, FoxgloveConfig}:
+    sections = {s for s, _ in SECTIONS} | {Ros2Config, ConsoleConfig, FoxgloveConfig}
+    # in a fixed order: pytest-xdist's workers must collect the same parameters
+    for section in sorted(sections, key=lambda cls: cls.SECTION):
         hints = typing.get_type_hints(section)
         for f in dataclasses.fields(section):
             if hints[f.name] is float and "limit" not in f.metadata:
