@@ -1,4 +1,7 @@
-"""Pure device pieces: mapping, simulated Falcon + hand, operators, keyboard, nifalcon loading."""
+"""Pure device pieces: mapping, simulated Falcon + hand, the I/O cycle, operators, keyboard,
+nifalcon loading."""
+
+import math
 
 import numpy as np
 import pytest
@@ -10,6 +13,7 @@ from services.device.backends import (
     SimFalconBackend,
     load_shim,
 )
+from services.device.core import IO_BAD_POSITION, IO_MISS, DeviceParams, DeviceStep
 from services.device.falcon_sim import (
     FalconParams,
     FalconSim,
@@ -209,17 +213,49 @@ def test_nifalcon_axis_mapping_round_trip():
     assert tuple(be._force) == pytest.approx((-2.0, 3.0, -1.0))
 
 
-def test_simulated_device_lockstep_is_deterministic_and_slowed_by_repulsion():
-    from services.device.lockstep import SimulatedDevice
+def test_io_cycle_on_the_simulated_falcon_is_deterministic_and_slowed_by_repulsion():
+    """The device step's I/O cycle (the node's and the lockstep study's) on sim-falcon."""
 
     def run(rep):
-        dev = SimulatedDevice()
-        out = [dev.step(1e-3, (0.03, 0.01, 0.0), rep) for _ in range(2000)]
+        step = DeviceStep(DeviceParams(force_stale_s=1.0))
+        be = SimFalconBackend(scripted_operator("turn"))
+        out = []
+        for k in range(2000):
+            step.haptic_force(rep, "ok", k * 1e-3)
+            assert step.io_cycle(be, 1e-3, k * 1e-3) is None
+            out.append((step.sample, step.command(k * 1e-3)))
         return out
 
     a, b = run((0.0, 0.0)), run((0.0, 0.0))
     assert a == b
     pushed = run((-4.0, 0.0))
-    assert pushed[-1].linear_mps < a[-1].linear_mps
-    assert a[-1].angular_radps > 0  # hand aims left -> turn left
-    assert all(np.linalg.norm(s.force) <= 9.0 + 1e-9 for s in pushed)
+    assert pushed[-1][1].linear_mps < a[-1][1].linear_mps
+    assert a[-1][1].angular_radps > 0  # hand aims left -> turn left
+    assert all(np.linalg.norm(s.force) <= 9.0 + 1e-9 for s, _ in pushed)
+    assert any(s.wanted_n > 9.0 for s, _ in run((-12.0, 0.0)))  # clamped, and said so
+    assert pushed[-1][0].repulsion == (-4.0, 0.0)
+
+
+class _Glitch:
+    """A backend that misses a cycle, then answers with a non-finite position."""
+
+    def __init__(self):
+        self.answers = [False, True]
+        self.written = []
+
+    def update(self, now_s):
+        return self.answers.pop(0)
+
+    def position(self):
+        return (math.nan, 0.0, 0.0)
+
+    def write_force(self, f):
+        self.written.append(f)
+
+
+def test_io_cycle_writes_no_force_and_keeps_no_position_from_a_glitching_device():
+    step, be = DeviceStep(), _Glitch()
+    assert step.io_cycle(be, 1e-3, 0.0) == IO_MISS
+    assert step.io_cycle(be, 1e-3, 0.001) == IO_BAD_POSITION
+    assert be.written == [] and step.sample is None
+    assert step.command(0.001).reason == "device_stale"

@@ -35,10 +35,10 @@ PURE = CORES + [
     "services.saliency.reference",
     "services.device.mapping",
     "services.device.falcon_sim",
-    "services.device.lockstep",
 ]
 STUDY = [
     "services.study.pipeline",
+    "services.study.chain",
     "services.study.study",
     "services.study.calibrate",
     "services.study.operator",

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
-import math
 import os
 import select
 import sys
@@ -333,7 +332,3 @@ class NiFalconBackend(DeviceBackend):
 
     def rendered_force(self) -> tuple:
         return self._last_force
-
-
-def is_finite3(values) -> bool:
-    return len(values) == 3 and all(math.isfinite(float(v)) for v in values)

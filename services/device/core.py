@@ -4,10 +4,13 @@ Pure; no middleware, no clocks (every time is passed in). :class:`DeviceStep` is
 what the device node runs on its 1 kHz I/O loop and its ~100 Hz command timer,
 and what a lockstep study can run at sim time:
 
+* ``io_cycle``: one cycle of the device's I/O loop on a backend (services/device/backends.py
+  or anything with the same four methods): update, read the handle, refuse a non-finite
+  position, render ``device_sample``'s force. The device node runs it at 1 kHz on the real
+  or simulated Falcon; the lockstep study runs it at sim time on the simulated Falcon;
 * ``device_sample``: a new handle position -> its velocity estimate and the force to
-  render (spring-damper, z damping, the latest *fresh* repulsion, clamped); ``handle``
-  records the position only (the lockstep study's simulated handle renders its force
-  from its own velocity);
+  render (spring-damper, z damping, the latest *fresh* repulsion, clamped); the last
+  sample's parts are kept in ``sample``; ``handle`` records a position only;
 * ``haptic_force``: the latest HapticForce (robot-frame repulsion and status);
 * ``command``: the safety gate and the velocity command. cmd_vel is zero when the
   device stopped updating (``device_stale_s``), when the force stream is stale
@@ -16,9 +19,10 @@ and what a lockstep study can run at sim time:
 
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -70,6 +74,33 @@ class DeviceCommand:
         return not (self.reason or "").startswith("device")
 
 
+@dataclass(frozen=True)
+class DeviceSample:
+    """One rendered sample: the handle velocity estimated from the positions, the repulsion
+    it rendered (None: none was fresh), the force before the clamp and the force rendered."""
+
+    velocity: tuple
+    repulsion: tuple | None
+    wanted_n: float  # |spring-damper + z damping + repulsion| before the clamp
+    force: tuple
+
+
+class Backend(Protocol):
+    """What the I/O cycle needs of a device backend (services/device/backends.py)."""
+
+    def update(self, now_s: float) -> bool: ...
+    def position(self) -> tuple: ...
+    def write_force(self, force_xyz) -> None: ...
+
+
+IO_MISS = "device_misses"  # the device did not answer this cycle
+IO_BAD_POSITION = "device_bad_position"  # it answered with a non-finite position
+
+
+def is_finite3(values) -> bool:
+    return len(values) == 3 and all(math.isfinite(float(v)) for v in values)
+
+
 class DeviceStep:
     """The device's mapping and safety gate over the latest inputs.
 
@@ -86,6 +117,20 @@ class DeviceStep:
         self._force: tuple | None = None  # (force_robot_xy, status, receive time)
         self.position: tuple = (0.0, 0.0, 0.0)
         self._dev_rx: float | None = None
+        self.sample: DeviceSample | None = None  # the last device_sample's parts
+
+    def io_cycle(self, backend: Backend, dt_s: float, now_s: float) -> str | None:
+        """One cycle of the device I/O loop: the backend sends the force written last cycle
+        and reads the handle; a fresh, finite position gets the force to render now.
+        Returns None, or why no force was written (``IO_MISS``, ``IO_BAD_POSITION``: a
+        glitching device must not command motion, so its position is not recorded)."""
+        if not backend.update(now_s):
+            return IO_MISS
+        pos = backend.position()
+        if not is_finite3(pos):
+            return IO_BAD_POSITION
+        backend.write_force(self.device_sample(pos, dt_s, now_s))
+        return None
 
     def haptic_force(self, force_robot_xy, status: str, now_s: float) -> None:
         self._force = (force_robot_xy, status, now_s)
@@ -103,11 +148,19 @@ class DeviceStep:
         vel = self.vel.update(position, dt_s)
         self.handle(position, now_s)
         rep = self.fresh_force(now_s)
-        return self.mapping.device_force(position, vel, rep or (0.0, 0.0))
+        wanted = self.mapping.wanted_force(position, vel, rep or (0.0, 0.0))
+        force = self.mapping.clamp(wanted)
+        self.sample = DeviceSample(
+            tuple(float(v) for v in vel),
+            None if rep is None else (float(rep[0]), float(rep[1])),
+            float(math.sqrt(wanted @ wanted)),
+            tuple(float(v) for v in force),
+        )
+        return force
 
     def handle(self, position, now_s: float) -> None:
-        """The handle answered at ``now_s`` with ``position`` (a simulated handle that
-        renders its own force, as in the lockstep study, reports only this)."""
+        """The handle answered at ``now_s`` with ``position`` (a backend that renders no
+        force of its own may report only this)."""
         with self._lock:
             self.position, self._dev_rx = position, now_s
 

@@ -1,4 +1,4 @@
-"""Device <-> robot mapping of the paper's set-up (pure; reused by lockstep studies).
+"""Device <-> robot mapping of the paper's set-up (pure; used by services/device/core.py).
 
 Device frame: x forward, y left, z up (metres, newtons), origin at the workspace centre.
 
@@ -71,13 +71,23 @@ class DeviceMapping:
         g = self.p.repulsion_gain
         return np.array([g * float(force_robot_xy[0]), g * float(force_robot_xy[1]), 0.0])
 
-    def device_force(self, position_xyz, velocity_xyz, force_robot_xy=(0.0, 0.0)) -> np.ndarray:
-        """Total device force (N), clamped to max_force_n in magnitude."""
-        f = self.base_force(position_xyz, velocity_xyz) + self.repulsion_on_device(force_robot_xy)
+    def wanted_force(self, position_xyz, velocity_xyz, force_robot_xy=(0.0, 0.0)) -> np.ndarray:
+        """Spring-damper, z damping and repulsion (N), before the clamp."""
+        return self.base_force(position_xyz, velocity_xyz) + self.repulsion_on_device(
+            force_robot_xy
+        )
+
+    def clamp(self, force_xyz: np.ndarray) -> np.ndarray:
+        """``force_xyz`` scaled down to max_force_n in magnitude (a copy)."""
+        f = np.array(force_xyz, dtype=np.float64)
         mag = float(np.sqrt(f @ f))
         if mag > self.p.max_force_n:
             f *= self.p.max_force_n / mag
         return f
+
+    def device_force(self, position_xyz, velocity_xyz, force_robot_xy=(0.0, 0.0)) -> np.ndarray:
+        """Total device force (N), clamped to max_force_n in magnitude."""
+        return self.clamp(self.wanted_force(position_xyz, velocity_xyz, force_robot_xy))
 
 
 class VelocityEstimator:

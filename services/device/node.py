@@ -29,7 +29,6 @@ from services.device.backends import (
     KeyboardBackend,
     NiFalconBackend,
     SimFalconBackend,
-    is_finite3,
     make_operator,
 )
 from services.device.core import DeviceStep
@@ -103,14 +102,9 @@ class DeviceNode(Service):
         run_fixed_rate(1.0 / self.cfg.rate_hz, tick, self.stop_event, on_error=failed)
 
     def _io_tick(self, now: float, dt: float) -> None:
-        if not self.backend.update(now):
-            self.count("device_misses")
-            return
-        pos = self.backend.position()
-        if not is_finite3(pos):  # a glitching device must not command motion
-            self.count("device_bad_position")
-            return
-        self.backend.write_force(self.step.device_sample(pos, dt, now))
+        missed = self.step.io_cycle(self.backend, dt, now)  # the lockstep study's cycle too
+        if missed is not None:
+            self.count(missed)  # device_misses, device_bad_position
 
     # -- ~100 Hz command
     def safety_reason(self, now: float) -> str | None:

@@ -40,10 +40,8 @@ from common.config import (
     SaliencyConfig,
 )
 from common.geometry import yaw_from_quaternion
-from services.device.core import DeviceStep
-from services.device.falcon_sim import FalconParams, FalconSim, HandParams
 from services.eyetracker.core import EyetrackerStep
-from services.haptics.core import HapticsStep, extract_obstacles, forces
+from services.haptics.core import extract_obstacles, forces
 from services.mapper.core import MapperStep
 from services.mapper.tilegrid import window_to_cells
 from services.memory.core import MemoryStep
@@ -51,6 +49,7 @@ from services.saliency.core import SaliencyStep, as_received
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.awareness import AwarenessRecorder
+from services.study.chain import HapticDevice
 from services.study.gaze import Camera, GazeModel, GazeParams
 from services.study.operator import (
     Percept,
@@ -235,22 +234,9 @@ class LockstepTrial:
             seed=spec.seed,
         )
         self.perception = Perception(self.cfg)
-        self.haptics = HapticsStep(replace(self.cfg.haptics, mode=haptic_mode(spec.mode)))
-        self.device = DeviceStep(self.cfg.device)  # the safety gate and the mapping
-        self.mapping = self.device.mapping
         # ``subject``: a sweep over an operator trait (knobs.py); else drawn from the seed
         self.subject = subject or SubjectParams.from_seed(spec.subject, spec.study_seed)
         dc = self.cfg.device
-        # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit
-        self.falcon = FalconSim(
-            FalconParams(
-                workspace_m=dc.workspace_m, max_force_n=dc.max_force_n, max_substep_s=0.002
-            ),
-            HandParams(
-                stiffness_n_per_m=self.subject.hand_stiffness_npm,
-                damping_n_s_per_m=self.subject.hand_damping_nspm,
-            ),
-        )
         self.operator = SimulatedOperator(
             task_from_sim(self.sim),
             self.subject,
@@ -261,6 +247,16 @@ class LockstepTrial:
             dc.max_angular_radps,
             dc.centering_stiffness_npm,
         )
+        self.chain = HapticDevice(
+            replace(self.cfg.haptics, mode=haptic_mode(spec.mode)),
+            dc,
+            self.operator,
+            self.subject.hand_stiffness_npm,
+            self.subject.hand_damping_nspm,
+        )
+        self.haptics = self.chain.haptics
+        self.device = self.chain.device  # the safety gate, the mapping, the I/O cycle
+        self.mapping = self.device.mapping
         self.awareness = AwarenessRecorder(
             self.operator.task.obstacles,
             self.cfg.mapper.resolution_m,
@@ -298,13 +294,14 @@ class LockstepTrial:
                 "attn_ok",
             )
         }
-        timing = {"physics": 0.0, "render": 0.0, "haptics": 0.0, "operator": 0.0, "awareness": 0.0}
+        timing = {"physics": 0.0, "render": 0.0, "haptics": 0.0, "awareness": 0.0}
         occ_window = None
         force_sum = contention = 0.0
         clamped = gpf_over = 0
         dc = self.cfg.device
         tick = n_frames = 0
         next_frame_t = sim.sim_time_s
+        self.chain.start(sim.sim_time_s)
         wall0 = time.perf_counter()
         while sim.trial.running and not sim.fallen and self.operator.phase != "done":
             t0 = time.perf_counter()
@@ -351,37 +348,28 @@ class LockstepTrial:
                     timing["awareness"] += time.perf_counter() - t3
                 n_frames += 1
             t4 = time.perf_counter()
-            out = self.haptics.tick(now)
-            self.device.haptic_force(out.force, out.status, now)
-            pos = self.falcon.position
-            vel = self.falcon.velocity
-            dev_force = self.mapping.device_force(pos, vel, out.force)
-            wanted = self.mapping.base_force(pos, vel) + self.mapping.repulsion_on_device(out.force)
-            clamped += float(np.sqrt(wanted @ wanted)) > dc.max_force_n
-            gpf_over += float(np.hypot(*out.force_gpf)) > dc.max_force_n
-            t5 = time.perf_counter()
-            timing["haptics"] += t5 - t4
             prog = sim.trial
-            percept = Percept(
-                now,
-                odo.position[0],
-                odo.position[1],
-                yaw,
-                (float(dev_force[0]), float(dev_force[1])),
-                tuple(a.done for a in prog.areas),
-                tuple(a.inside for a in prog.areas),
-            )
-            hand = self.operator.hand_target(percept, dt_dev)
-            pos = self.falcon.step(
-                dt_dev, hand, dev_force, hand_stiffness_n_per_m=self.operator.stiffness_npm
-            )
-            self.device.handle(pos, now)
-            gate = self.device.command(now)  # zero when the device's safety gate says so
-            cmd = (gate.linear_mps, gate.angular_radps)
-            timing["operator"] += time.perf_counter() - t5
+
+            def see(force, odo=odo, yaw=yaw, now=now, prog=prog):
+                return Percept(
+                    now,
+                    odo.position[0],
+                    odo.position[1],
+                    yaw,
+                    (float(force[0]), float(force[1])),
+                    tuple(a.done for a in prog.areas),
+                    tuple(a.inside for a in prog.areas),
+                )
+
+            dev = self.chain.tick(now, dt_dev, see)
+            out, dev_force = dev.haptics, dev.rendered
+            clamped += dev.sample is not None and dev.sample.wanted_n > dc.max_force_n
+            gpf_over += float(np.hypot(*out.force_gpf)) > dc.max_force_n
+            cmd = (dev.command.linear_mps, dev.command.angular_radps)  # zero when gated
+            timing["haptics"] += time.perf_counter() - t4
             # metrics: average rendered force; control contention = repulsive force
             # against the operator's intended hand displacement (N s)
-            force_sum += float(np.linalg.norm(self.falcon.rendered_force[:2])) * dt_dev
+            force_sum += float(np.hypot(*self.chain.falcon.rendered_force()[:2])) * dt_dev
             intent = self.operator.intent
             norm = float(np.hypot(*intent))
             if norm > 1e-4:

@@ -1,0 +1,106 @@
+"""The system's step objects, chained in the services' order, without transport.
+
+    frame --> SaliencyStep --> MapperStep --> MemoryStep      (Perception)
+    odometry, maps --> HapticsStep --> DeviceStep.io_cycle   (HapticDevice)
+        on the simulated Falcon (SimFalconBackend) held by the simulated operator's hand
+
+Each step is the one its node runs; the device's force goes through the same I/O cycle
+(``DeviceStep.io_cycle``: update, read the handle, velocity estimate, fresh-force gate,
+mapping, clamp) on the same ``sim-falcon`` backend the device node runs with
+``device.backend: sim-falcon``. Only the clock differs: the caller passes sim time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.config import DeviceConfig, HapticsConfig
+from services.device.backends import SimFalconBackend
+from services.device.core import DeviceCommand, DeviceSample, DeviceStep
+from services.device.falcon_sim import FalconParams, HandParams
+from services.haptics.core import HapticOutput, HapticsStep
+from services.study.operator import Percept, SimulatedOperator
+
+
+class OperatorHand:
+    """The hand target a SimFalconBackend follows (its ``target(t)`` operator): the
+    simulated operator's aim for the coming I/O cycle, set by :class:`HapticDevice`, and its
+    stiffness (a hand that co-contracts)."""
+
+    def __init__(self, operator: SimulatedOperator):
+        self.operator = operator
+        self.aim = np.zeros(3)
+
+    def target(self, _t_s: float) -> np.ndarray:
+        return self.aim
+
+    @property
+    def hand_stiffness_npm(self) -> float:
+        return self.operator.stiffness_npm
+
+
+@dataclass(frozen=True)
+class DeviceTick:
+    """What one haptic/device tick did: the haptics output, the force the device rendered
+    over the cycle (N, device frame, clamped), the sample it computed for the next cycle
+    and the gated velocity command from the handle's new position."""
+
+    haptics: HapticOutput
+    rendered: np.ndarray
+    sample: DeviceSample | None
+    command: DeviceCommand
+
+
+class HapticDevice:
+    """Haptics -> device on the simulated Falcon, with the simulated operator's hand on it.
+
+    One :meth:`tick` is, in order: the haptics tick (its force and status reach the
+    device step as a HapticForce does), the operator's hand target from what it sees
+    and the force the device renders now, one device I/O cycle (the backend integrates
+    the handle under that force and that hand, the device step renders the next force
+    from the new position), then the device's safety gate and velocity command.
+    """
+
+    def __init__(
+        self,
+        haptics: HapticsConfig,
+        device: DeviceConfig,
+        operator: SimulatedOperator,
+        hand_stiffness_npm: float,
+        hand_damping_nspm: float,
+    ):
+        self.haptics = HapticsStep(haptics)
+        self.device = DeviceStep(device)  # the config section is the core's DeviceParams
+        self.mapping = self.device.mapping
+        self.operator = operator
+        self.hand = OperatorHand(operator)
+        # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit
+        self.falcon = SimFalconBackend(
+            self.hand,
+            FalconParams(
+                workspace_m=device.workspace_m, max_force_n=device.max_force_n, max_substep_s=0.002
+            ),
+            HandParams(stiffness_n_per_m=hand_stiffness_npm, damping_n_s_per_m=hand_damping_nspm),
+        )
+        self.force = np.zeros(3)  # what the device renders until the next I/O cycle
+
+    def start(self, now_s: float) -> None:
+        """The first I/O cycle: starts the backend's clock (the handle at rest, no force)."""
+        self.device.io_cycle(self.falcon, 0.0, now_s)
+        self.force = np.asarray(self.device.sample.force) if self.device.sample else self.force
+
+    def tick(self, now_s: float, dt_s: float, see: Callable[[np.ndarray], Percept]) -> DeviceTick:
+        """``see(force)``: the operator's percept with the device force it feels now."""
+        out = self.haptics.tick(now_s)
+        self.device.haptic_force(out.force, out.status, now_s)
+        rendered = self.force
+        self.hand.aim = np.asarray(self.operator.hand_target(see(rendered), dt_s))
+        if self.device.io_cycle(self.falcon, dt_s, now_s) is None:
+            sample = self.device.sample
+            self.force = np.asarray(sample.force) if sample is not None else self.force
+        else:  # not with the simulated Falcon: it always answers with a finite position
+            sample = None
+        return DeviceTick(out, rendered, sample, self.device.command(now_s))
