@@ -3,13 +3,15 @@
 A short drive is recorded from the simulator (RGB-D frames with their poses, and
 odometry). The same frames go (a) through the lockstep chain of
 services/study/pipeline.py and (b) over Zenoh through the saliency, mapper, memory
-and haptics services. Both must give the same attentiveness map and, for the same
-odometry, the same force.
+haptics and device services. Both must give the same attentiveness map and, for the
+same odometry and handle position, the same haptic force and the same force on the
+device.
 
 Both paths run the same step objects (SaliencyStep, MapperStep, MemoryStep,
-HapticsStep), so this checks the transport: encoding and decoding, the mapper's
-join of frames with their saliency, the publication of the windows, the haptics
-loop; not two copies of the logic.
+HapticsStep, DeviceStep's I/O cycle), so this checks the transport: encoding and
+decoding, the mapper's join of frames with their saliency, the publication of the
+windows, the haptics loop, the device's force subscription and I/O loop; not two copies
+of the logic.
 """
 
 from __future__ import annotations
@@ -20,10 +22,11 @@ import time
 import numpy as np
 import pytest
 
-from common.config import HapticsConfig, MapperConfig, MemoryConfig, SaliencyConfig
+from common.config import DeviceConfig, HapticsConfig, MapperConfig, MemoryConfig, SaliencyConfig
 from common.keys import Keys
 from common.schema import (
     AttentivenessMap,
+    DeviceState,
     HapticForce,
     OccupancyGrid,
     Odometry,
@@ -32,15 +35,39 @@ from common.schema import (
 )
 from common.testing import start_service_thread, wait_for
 from common.tools import get_one, service_status
-from services.haptics.core import HapticsStep
+from services.device.backends import DeviceBackend
+from services.device.node import DeviceNode
 from services.haptics.node import HapticsNode
 from services.mapper.node import MapperNode
 from services.memory.node import MemoryNode
 from services.saliency.node import SaliencyNode
+from services.study.chain import HapticDevice
 from services.study.pipeline import Configs, Perception
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 KEYS = Keys("eq")
+HANDLE = (0.012, -0.02, 0.004)  # the handle, held still, off centre (the spring pulls)
+
+
+class HeldHandle(DeviceBackend):
+    """A handle held still at ``position``; renders what it is told (device frame, N)."""
+
+    name = "held"
+
+    def __init__(self, position=HANDLE):
+        self.pos, self.force = tuple(position), (0.0, 0.0, 0.0)
+
+    def update(self, now_s: float) -> bool:
+        return True
+
+    def position(self) -> tuple:
+        return self.pos
+
+    def write_force(self, force_xyz) -> None:
+        self.force = tuple(float(v) for v in force_xyz)
+
+    def rendered_force(self) -> tuple:
+        return self.force
 
 
 @pytest.fixture(scope="module")
@@ -68,6 +95,7 @@ def configs() -> Configs:
         mapper=MapperConfig(occupancy_period_s=0.2),
         memory=MemoryConfig(publish_period_s=0.05),
         haptics=HapticsConfig(),
+        device=DeviceConfig(),
     )
 
 
@@ -92,9 +120,12 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
             (HapticsNode, cfg.haptics),
         )
     ]
+    nodes.append(
+        start_service_thread(DeviceNode, cfg.device, zenoh_router, robot="eq", backend=HeldHandle())
+    )
     try:
         s = zsession()
-        for name in ("saliency", "mapper", "memory", "haptics"):
+        for name in ("saliency", "mapper", "memory", "haptics", "device"):
             wait_for(lambda n=name: _status(s, n), timeout_s=10, what=f"{name} up")
         got = {}
 
@@ -111,6 +142,7 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
             s.declare_subscriber(KEYS.map_occupancy, keep("occ", OccupancyGrid)),
             s.declare_subscriber(KEYS.map_attentiveness, keep("attn", AttentivenessMap)),
             s.declare_subscriber(KEYS.haptics_force, keep("force", HapticForce)),
+            s.declare_subscriber(KEYS.device_state, keep("device", DeviceState)),
         ]
         for k, f in enumerate(frames):
             s.put(
@@ -142,15 +174,21 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
         np.testing.assert_array_equal(got["occ"].data, lock_occ)
         np.testing.assert_allclose(got["occ"].origin, lock_occ_origin, atol=1e-9)
 
-        # the same force for the same odometry
+        # the same force for the same odometry, on the same handle: the study's chain
         o = odoms[-1]
-        step = HapticsStep(cfg.haptics)
-        step.occupancy(lock_occ, lock_occ_origin, cfg.mapper.resolution_m, 0.0)
-        step.attentiveness(lock_attn, lock_origin, cfg.memory.resolution_m, 0.0)
-        step.odometry(0.0, o.position, o.orientation, o.linear_velocity, 0.0)
-        expected = step.tick(0.0)
+        chain = HapticDevice(cfg.haptics, cfg.device, HeldHandle())
+        chain.haptics.occupancy(lock_occ, lock_occ_origin, cfg.mapper.resolution_m, 0.0)
+        chain.haptics.attentiveness(lock_attn, lock_origin, cfg.memory.resolution_m, 0.0)
+        chain.haptics.odometry(0.0, o.position, o.orientation, o.linear_velocity, 0.0)
+        chain.start(0.0)
+        lock_tick = chain.tick(0.001, 0.001)
+        expected = lock_tick.haptics
         assert expected.attentiveness_ok and expected.n_obstacles > 0
         assert np.hypot(*expected.force) > 0.1
+        lock_device = np.asarray(lock_tick.sample.force)
+        spring = chain.mapping.base_force(HANDLE, (0.0, 0.0, 0.0))
+        assert np.linalg.norm(lock_device - spring) > 0.1  # the repulsion reached the device
+        assert lock_tick.command.reason is None
 
         def force_matches():
             s.put(
@@ -172,6 +210,23 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
             timeout_s=10,
             period_s=0.05,
             what=f"service force {got.get('force')} == lockstep {expected.force}",
+        )
+
+        def device_matches():
+            force_matches()  # keep the odometry, and so the haptic force, fresh
+            d = got.get("device")
+            return (
+                d is not None
+                and d.ok
+                and np.allclose(d.position, HANDLE)
+                and np.allclose(d.force, lock_device, rtol=1e-5, atol=1e-6)
+            )
+
+        wait_for(
+            device_matches,
+            timeout_s=10,
+            period_s=0.05,
+            what=f"device service force {got.get('device')} == lockstep {lock_device}",
         )
         for sub in subs:
             sub.undeclare()

@@ -2,12 +2,14 @@
 
 Closed loop on the real robot physics (SimCore, no rendering): E1's first working
 area, a filled ground-truth occupancy grid of the obstacles around it, GPF (the
-haptics core) scaled so that it gives exactly 10 N with the robot at rest at the
-area centre (the paper's set-up), the device mapping and clamp, the simulated Falcon
-with the operator's hand. The operator drives in from the corridor, aligns, and must
-stay inside for the 15 s dwell, near the centre where the push is 10 N. Without
-resisting (no lean, no co-contraction) the same push moves it to the back of the
-area, where GPF is much weaker (the defect issue 13 describes), or out of it.
+haptics step) scaled so that it gives exactly 10 N with the robot at rest at the
+area centre (the paper's set-up), and the study's haptics -> device chain
+(``services.study.chain.HapticDevice``: the device step's I/O cycle, gate and clamp on
+the simulated Falcon with the operator's hand). The operator drives in from the
+corridor, aligns, and must stay inside for the 15 s dwell, near the centre where the
+push is 10 N. Without resisting (no lean, no co-contraction) the same push moves it to
+the back of the area, where GPF is much weaker (the defect issue 13 describes), or out
+of it.
 """
 
 from __future__ import annotations
@@ -18,13 +20,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from common.config import DeviceConfig
+from common.config import DeviceConfig, HapticsConfig
 from common.geometry import yaw_from_quaternion
-from services.device.falcon_sim import FalconParams, FalconSim, HandParams
-from services.device.mapping import DeviceMapping
-from services.haptics.core import GpfParams, HapticsEngine, extract_obstacles, forces
+from services.haptics.core import extract_obstacles, forces
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
+from services.study.chain import HapticDevice
 from services.study.operator import Percept, SimulatedOperator, SubjectParams, task_from_description
 
 RES = 0.02
@@ -45,8 +46,8 @@ def ground_truth_grid(core: SimCore, center, half_m: float = 2.5):
     return grid, (x0, y0)
 
 
-def calibrated_params(grid, origin, center, target_n: float = 10.0) -> GpfParams:
-    p = GpfParams()
+def calibrated_params(grid, origin, center, mode: str, target_n: float = 10.0) -> HapticsConfig:
+    p = HapticsConfig(mode=mode)
     xs, ys = extract_obstacles(grid, origin, RES, center, p.obstacle_radius_m)
     unit = float(np.hypot(*forces(xs, ys, None, center, (0.0, 0.0), p).gpf)) / p.force_scale_n
     return replace(p, force_scale_n=target_n / unit)
@@ -58,17 +59,7 @@ def run_hold(subject: SubjectParams, resist: bool, limit_s: float = 60.0, mode: 
     core.place((area.center[0] - 1.6, 0.0), yaw_deg=0.0)
     core.start_trial()
     grid, origin = ground_truth_grid(core, area.center)
-    params = calibrated_params(grid, origin, area.center)
-    engine = HapticsEngine(params=params, mode=mode)
     dc = DeviceConfig()
-    mapping = DeviceMapping(dc)
-    falcon = FalconSim(
-        FalconParams(workspace_m=dc.workspace_m, max_force_n=dc.max_force_n, max_substep_s=0.002),
-        HandParams(
-            stiffness_n_per_m=subject.hand_stiffness_npm,
-            damping_n_s_per_m=subject.hand_damping_nspm,
-        ),
-    )
     op = SimulatedOperator(
         task_from_description(core.describe()),
         subject,
@@ -81,34 +72,42 @@ def run_hold(subject: SubjectParams, resist: bool, limit_s: float = 60.0, mode: 
     )
     if not resist:
         op._means_to_stay = lambda seen: False
+    chain = HapticDevice.operated(
+        calibrated_params(grid, origin, area.center, mode),
+        dc,
+        op,
+        subject.hand_stiffness_npm,
+        subject.hand_damping_nspm,
+    )
     dt, cmd = 0.01, (0.0, 0.0)
     pushes, offsets = [], []
+    chain.start(core.sim_time_s)
     while core.sim_time_s < limit_s and not core.trial.areas[0].done:
         core.step(*cmd, dt)
         odo = core.odometry()
         yaw = yaw_from_quaternion(odo.orientation)
         now = core.sim_time_s
-        engine.update_odometry(odo.position[:2], yaw, odo.linear_velocity[:2], now)
+        chain.haptics.odometry(now, odo.position, odo.orientation, odo.linear_velocity, now)
         if not pushes:
-            engine.update_occupancy(grid, origin, RES, now)
-        out = engine.compute(now)
-        pos = falcon.position
-        dev = mapping.device_force(pos, falcon.velocity, out.force)
+            chain.haptics.occupancy(grid, origin, RES, now)
         tr = core.trial
-        seen = Percept(
-            now,
-            odo.position[0],
-            odo.position[1],
-            yaw,
-            (dev[0], dev[1]),
-            tuple(a.done for a in tr.areas),
-            tuple(a.inside for a in tr.areas),
-        )
-        hand = op.hand_target(seen, dt)
-        pos = falcon.step(dt, hand, dev, hand_stiffness_n_per_m=op.stiffness_npm)
-        cmd = mapping.velocity_command(pos)
+
+        def see(force, odo=odo, yaw=yaw, now=now, tr=tr):
+            return Percept(
+                now,
+                odo.position[0],
+                odo.position[1],
+                yaw,
+                (float(force[0]), float(force[1])),
+                tuple(a.done for a in tr.areas),
+                tuple(a.inside for a in tr.areas),
+            )
+
+        tick = chain.tick(now, dt, see)
+        assert tick.command.reason is None, tick.command.reason  # the gate lets it drive
+        cmd = (tick.command.linear_mps, tick.command.angular_radps)
         if tr.areas[0].inside:
-            pushes.append(math.hypot(*out.force_gpf))
+            pushes.append(math.hypot(*tick.haptics.force_gpf))
             # toward / away from the desk (its normal is y): what the push changes
             offsets.append(abs(odo.position[1] - area.center[1]))
     return core.trial.areas[0].done, core.sim_time_s, np.array(pushes), np.array(offsets)

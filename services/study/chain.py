@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.config import DeviceConfig, HapticsConfig
-from services.device.backends import SimFalconBackend
+from services.device.backends import DeviceBackend, SimFalconBackend
 from services.device.core import DeviceCommand, DeviceSample, DeviceStep
 from services.device.falcon_sim import FalconParams, HandParams
 from services.haptics.core import HapticOutput, HapticsStep
@@ -55,7 +55,8 @@ class DeviceTick:
 
 
 class HapticDevice:
-    """Haptics -> device on the simulated Falcon, with the simulated operator's hand on it.
+    """Haptics -> device on one backend: the study's is the simulated Falcon with the
+    simulated operator's hand on it (:meth:`operated`).
 
     One :meth:`tick` is, in order: the haptics tick (its force and status reach the
     device step as a HapticForce does), the operator's hand target from what it sees
@@ -68,39 +69,56 @@ class HapticDevice:
         self,
         haptics: HapticsConfig,
         device: DeviceConfig,
-        operator: SimulatedOperator,
-        hand_stiffness_npm: float,
-        hand_damping_nspm: float,
+        backend: DeviceBackend,
+        hand: OperatorHand | None = None,
     ):
         self.haptics = HapticsStep(haptics)
         self.device = DeviceStep(device)  # the config section is the core's DeviceParams
         self.mapping = self.device.mapping
-        self.operator = operator
-        self.hand = OperatorHand(operator)
+        self.backend, self.hand = backend, hand
+        self.force = np.zeros(3)  # what the device renders until the next I/O cycle
+
+    @classmethod
+    def operated(
+        cls,
+        haptics: HapticsConfig,
+        device: DeviceConfig,
+        operator: SimulatedOperator,
+        hand_stiffness_npm: float,
+        hand_damping_nspm: float,
+    ) -> HapticDevice:
+        """On the sim-falcon backend, held by ``operator``'s hand."""
+        hand = OperatorHand(operator)
         # 2 ms substeps: the handle+hand resonance (~25 rad/s) is far below their limit
-        self.falcon = SimFalconBackend(
-            self.hand,
+        falcon = SimFalconBackend(
+            hand,
             FalconParams(
                 workspace_m=device.workspace_m, max_force_n=device.max_force_n, max_substep_s=0.002
             ),
             HandParams(stiffness_n_per_m=hand_stiffness_npm, damping_n_s_per_m=hand_damping_nspm),
         )
-        self.force = np.zeros(3)  # what the device renders until the next I/O cycle
+        return cls(haptics, device, falcon, hand)
 
     def start(self, now_s: float) -> None:
         """The first I/O cycle: starts the backend's clock (the handle at rest, no force)."""
-        self.device.io_cycle(self.falcon, 0.0, now_s)
-        self.force = np.asarray(self.device.sample.force) if self.device.sample else self.force
+        self._cycle(0.0, now_s)
 
-    def tick(self, now_s: float, dt_s: float, see: Callable[[np.ndarray], Percept]) -> DeviceTick:
+    def _cycle(self, dt_s: float, now_s: float) -> DeviceSample | None:
+        if self.device.io_cycle(self.backend, dt_s, now_s) is not None:
+            return None  # not with the simulated Falcon: it always answers, finite
+        sample = self.device.sample
+        if sample is not None:
+            self.force = np.asarray(sample.force)
+        return sample
+
+    def tick(
+        self, now_s: float, dt_s: float, see: Callable[[np.ndarray], Percept] | None = None
+    ) -> DeviceTick:
         """``see(force)``: the operator's percept with the device force it feels now."""
         out = self.haptics.tick(now_s)
         self.device.haptic_force(out.force, out.status, now_s)
         rendered = self.force
-        self.hand.aim = np.asarray(self.operator.hand_target(see(rendered), dt_s))
-        if self.device.io_cycle(self.falcon, dt_s, now_s) is None:
-            sample = self.device.sample
-            self.force = np.asarray(sample.force) if sample is not None else self.force
-        else:  # not with the simulated Falcon: it always answers with a finite position
-            sample = None
+        if self.hand is not None and see is not None:
+            self.hand.aim = np.asarray(self.hand.operator.hand_target(see(rendered), dt_s))
+        sample = self._cycle(dt_s, now_s)
         return DeviceTick(out, rendered, sample, self.device.command(now_s))

@@ -247,7 +247,7 @@ class LockstepTrial:
             dc.max_angular_radps,
             dc.centering_stiffness_npm,
         )
-        self.chain = HapticDevice(
+        self.chain = HapticDevice.operated(
             replace(self.cfg.haptics, mode=haptic_mode(spec.mode)),
             dc,
             self.operator,
@@ -369,7 +369,7 @@ class LockstepTrial:
             timing["haptics"] += time.perf_counter() - t4
             # metrics: average rendered force; control contention = repulsive force
             # against the operator's intended hand displacement (N s)
-            force_sum += float(np.hypot(*self.chain.falcon.rendered_force()[:2])) * dt_dev
+            force_sum += float(np.hypot(*self.chain.backend.rendered_force()[:2])) * dt_dev
             intent = self.operator.intent
             norm = float(np.hypot(*intent))
             if norm > 1e-4:
