@@ -20,8 +20,10 @@ Rates: physics at the sim's timestep (2.5 ms); device, hand and haptic force at
 model integrates in 0.5 ms substeps inside each tick, and the force only changes
 as fast as the robot moves; the live device loop runs at 1 kHz); camera,
 saliency, mapping and memory at ``camera_rate_hz`` (10 Hz, the paper's AME
-rate); the occupancy map reaches haptics at ``occupancy_rate_hz`` (2 Hz) and
-the attentiveness map at 10 Hz, as the services publish them.
+rate); the occupancy map reaches haptics every ``mapper.occupancy_period_s``
+(0.5 s) and the attentiveness map every ``memory.publish_period_s`` (0.1 s), the
+periods the services publish them on. Each rate must be a whole number of the tick
+below it (services/study/schedule.py refuses one that is not).
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ from services.study.operator import (
     Task,
     task_from_description,
 )
+from services.study.schedule import Schedule
 
 ENV_ALIASES = {"e1": "e1_hallway", "e2": "e2_warehouse"}
 # Study conditions that are a haptic mode with another saliency source: amgpf-gaze is
@@ -80,7 +83,6 @@ class PipelineSettings:
     camera_height_px: int = 120
     camera_rate_hz: float = 10.0
     device_rate_hz: float = 100.0
-    occupancy_rate_hz: float = 2.0
     max_trial_s: float = 420.0
     trace_rate_hz: float = 10.0
 
@@ -226,13 +228,18 @@ class LockstepTrial:
         self.spec, self.settings = spec, settings
         self.cfg = cfg or Configs()
         cam = CameraSpec(width_px=settings.camera_width_px, height_px=settings.camera_height_px)
-        self.sim = SimCore(
-            env_name(spec.env),
-            SimSettings(
-                camera=cam, camera_rate_hz=settings.camera_rate_hz, max_trial_s=settings.max_trial_s
-            ),
-            seed=spec.seed,
+        sim_settings = SimSettings(
+            camera=cam, camera_rate_hz=settings.camera_rate_hz, max_trial_s=settings.max_trial_s
         )
+        self.schedule = Schedule.of(  # before the simulator: refused rates leave nothing open
+            physics_step_s=sim_settings.timestep_s,
+            device_rate_hz=settings.device_rate_hz,
+            camera_rate_hz=settings.camera_rate_hz,
+            occupancy_period_s=self.cfg.mapper.occupancy_period_s,
+            attentiveness_period_s=self.cfg.memory.publish_period_s,
+            trace_rate_hz=settings.trace_rate_hz,
+        )
+        self.sim = SimCore(env_name(spec.env), sim_settings, seed=spec.seed)
         self.perception = Perception(self.cfg)
         # ``subject``: a sweep over an operator trait (knobs.py); else drawn from the seed
         self.subject = subject or SubjectParams.from_seed(spec.subject, spec.study_seed)
@@ -267,11 +274,8 @@ class LockstepTrial:
 
     def run(self) -> TrialResult:
         st, sim = self.settings, self.sim
-        dt_phys = sim.settings.timestep_s
-        dev_every = max(1, round(1.0 / (st.device_rate_hz * dt_phys)))
-        dt_dev = dev_every * dt_phys
-        occ_every = max(1, round(st.camera_rate_hz / st.occupancy_rate_hz))
-        trace_every = max(1, round(st.device_rate_hz / st.trace_rate_hz))
+        sched = self.schedule
+        dt_dev = sched.tick_s
         events = [e.__dict__ for e in sim.reset(self.spec.seed)]
         n_areas = len(sim.env.working_areas)
         cmd = (0.0, 0.0)
@@ -300,12 +304,12 @@ class LockstepTrial:
         clamped = gpf_over = 0
         dc = self.cfg.device
         tick = n_frames = 0
-        next_frame_t = sim.sim_time_s
+        attn_window = None
         self.chain.start(sim.sim_time_s)
         wall0 = time.perf_counter()
         while sim.trial.running and not sim.fallen and self.operator.phase != "done":
             t0 = time.perf_counter()
-            for _ in range(dev_every):
+            for _ in range(sched.physics_per_tick):
                 for e in sim.step(*cmd):
                     events.append(e.__dict__)
             t1 = time.perf_counter()
@@ -314,8 +318,7 @@ class LockstepTrial:
             odo = sim.odometry()
             yaw = yaw_from_quaternion(odo.orientation)
             self.haptics.odometry(now, odo.position, odo.orientation, odo.linear_velocity, now)
-            if now + 1e-9 >= next_frame_t:
-                next_frame_t += 1.0 / st.camera_rate_hz
+            if sched.frame_due(tick + 1):
                 t2 = time.perf_counter()
                 frame = sim.render()
                 t3 = time.perf_counter()
@@ -332,18 +335,19 @@ class LockstepTrial:
                     )
                 if self.perception.camera_xy is not None:
                     # (gaze mode: no map until the first frame with usable gaze)
-                    if n_frames % occ_every == 0 or occ_window is None:
+                    if sched.occupancy_due(n_frames) or occ_window is None:
                         occ_window = self.perception.occupancy_window()
                         self.haptics.occupancy(*occ_window, now)
-                    data, origin, res = self.perception.attentiveness_window()
-                    self.haptics.attentiveness(data, origin, res, now)
+                    if sched.attentiveness_due(n_frames) or attn_window is None:
+                        attn_window = self.perception.attentiveness_window()
+                        self.haptics.attentiveness(*attn_window, now)
                     t3 = time.perf_counter()
                     self.awareness.step(
                         now,
                         odo.position[:2],
                         *self.operator.awareness(now),
                         occ_window,
-                        (data, origin, res),
+                        attn_window,
                     )
                     timing["awareness"] += time.perf_counter() - t3
                 n_frames += 1
@@ -375,7 +379,7 @@ class LockstepTrial:
             if norm > 1e-4:
                 rep_dev = self.mapping.repulsion_on_device(out.force)[:2]
                 contention += max(0.0, -float(rep_dev @ intent) / norm) * dt_dev
-            if tick % trace_every == 0:
+            if sched.trace_due(tick):
                 for k, v in (
                     ("t", now),
                     ("x", odo.position[0]),
