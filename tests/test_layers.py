@@ -39,6 +39,8 @@ PURE = CORES + [
 STUDY = [
     "services.study.pipeline",
     "services.study.chain",
+    "services.study.schedule",
+    "services.study.trial",
     "services.study.study",
     "services.study.calibrate",
     "services.study.operator",

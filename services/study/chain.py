@@ -12,17 +12,98 @@ mapping, clamp) on the same ``sim-falcon`` backend the device node runs with
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from common.config import DeviceConfig, HapticsConfig
+from common.config import (
+    DeviceConfig,
+    EyetrackerConfig,
+    HapticsConfig,
+    MapperConfig,
+    MemoryConfig,
+    SaliencyConfig,
+)
 from services.device.backends import DeviceBackend, SimFalconBackend
 from services.device.core import DeviceCommand, DeviceSample, DeviceStep
 from services.device.falcon_sim import FalconParams, HandParams
 from services.haptics.core import HapticOutput, HapticsStep
+from services.mapper.core import MapperStep
+from services.memory.core import MemoryStep
+from services.saliency.core import SaliencyStep, as_received
 from services.study.operator import Percept, SimulatedOperator
+
+
+@dataclass
+class Configs:
+    """Service configs the lockstep chain uses (the same dataclasses as the services)."""
+
+    saliency: SaliencyConfig = field(default_factory=SaliencyConfig)
+    mapper: MapperConfig = field(default_factory=MapperConfig)
+    memory: MemoryConfig = field(default_factory=MemoryConfig)
+    haptics: HapticsConfig = field(default_factory=HapticsConfig)
+    device: DeviceConfig = field(default_factory=DeviceConfig)
+    eyetracker: EyetrackerConfig = field(default_factory=EyetrackerConfig)
+
+
+class Perception:
+    """Saliency -> mapper -> memory, as the three services chain them."""
+
+    def __init__(self, cfg: Configs):
+        self.cfg = cfg
+        self.saliency = SaliencyStep(cfg.saliency)
+        self.mapper = MapperStep(cfg.mapper)
+        self.memory = MemoryStep(cfg.memory)
+        self.occ = self.mapper.occ
+        self.mem = self.memory.mem
+        self.timing = {"saliency": 0.0, "mapper": 0.0, "memory": 0.0}
+
+    @property
+    def camera_xy(self) -> tuple[float, float] | None:
+        return self.mapper.camera_xy
+
+    def frame(self, stamp_s: float, rgb, depth, K, T_world_camera, saliency=None):
+        """One frame through the chain; returns (saliency map, projection or None).
+        ``saliency``: a map from another source (the eye tracker's) in place of the image
+        saliency."""
+        t0 = time.perf_counter()
+        if saliency is not None:
+            sal = saliency
+        else:
+            sal = self.saliency.frame(rgb, depth).saliency
+            if self.saliency.quantise:  # what the mapper gets from the node (8-bit wire)
+                sal = as_received(sal)
+        t1 = time.perf_counter()
+        # a rejected frame gets no saliency map; the mapper never maps it (as over Zenoh)
+        proj = (
+            None
+            if sal is None
+            else self.mapper.frame(stamp_s, depth, K, T_world_camera, sal).projection
+        )
+        t2 = time.perf_counter()
+        if proj is not None:
+            self.memory.visible(
+                stamp_s, proj.cells, proj.saliency, self.cfg.mapper.resolution_m, proj.camera_xy
+            )
+        t3 = time.perf_counter()
+        self.timing["saliency"] += t1 - t0
+        self.timing["mapper"] += t2 - t1
+        self.timing["memory"] += t3 - t2
+        return sal, proj
+
+    def occupancy_window(self):
+        """(data, origin, resolution) as the mapper publishes it (window around the camera)."""
+        win = self.mapper.occupancy_window()
+        res = self.cfg.mapper.resolution_m
+        return win.data, (win.bounds[0] * res, win.bounds[1] * res), res
+
+    def attentiveness_window(self):
+        """(data, origin, resolution) as the memory publishes it: a window around the
+        robot, whose position the memory takes from VisibleCells.camera_xy."""
+        _stamp, origin, data = self.memory.window()
+        return data, origin, self.cfg.memory.resolution_m
 
 
 class OperatorHand:
