@@ -156,10 +156,32 @@ def test_map_grows_sparsely_in_every_direction():
     assert m.value_at(500.0, 500.0) == 0.0  # never seen
 
 
+def test_full_decay_clears_all_but_the_cells_seen_at_map_time():
+    """D = 1: every cell not seen in the latest update is 0, and a cell seen at map time
+    keeps its value (the window once gave NaN there: -inf * 0 s of decay)."""
+    m = mem(decay_rate=1.0)
+    m.update(0.0, C, [1.0, 0.5, 0.25])
+    m.update(0.1, [[0, 0]], [1.0])
+    w, _origin, _res = m.window(0.0, 0.0, 0.06, 0.02)
+    assert np.all(np.isfinite(w)) and w[0].tolist() == pytest.approx([1.0, 0.0, 0.0])
+    assert m.values_at_cells([0, 1, 2], [0, 0, 0]) == pytest.approx([1.0, 0.0, 0.0])
+
+
+def test_the_window_and_the_point_queries_decay_as_eq_5():
+    m = mem()
+    m.update(0.0, C, [1.0, 0.5, 0.25])
+    v0 = m.values_at_cells([0, 1, 2], [0, 0, 0])
+    m.update(0.73, [[50, 50]], [1.0])  # elsewhere: 7.3 steps of decay for the first three
+    expected = decay(v0, 0.04, 7.3)  # eq. (5) in paper steps, as the reference has it
+    np.testing.assert_allclose(m.values_at_cells([0, 1, 2], [0, 0, 0]), expected, rtol=1e-12)
+    w, _origin, _res = m.window(0.0, 0.0, 0.06, 0.02)
+    np.testing.assert_allclose(w[0], expected, rtol=1e-6)  # float32
+
+
 def test_window_and_point_queries_agree():
     m = mem(resolution_m=0.5)
     m.update(0.0, [[2, 3], [-1, -1]], [0.5, 0.5])  # r c = 25 -> 1
-    origin, w = m.window(-1.0, -1.0, 2.0, 2.0)
+    w, origin, _res = m.window(-1.0, -1.0, 2.0, 2.0)
     assert origin == (-1.0, -1.0) and w.shape == (6, 6)
     assert w[5, 4] == pytest.approx(1.0) and w[1, 1] == pytest.approx(1.0)
     assert w.sum() == pytest.approx(2.0)

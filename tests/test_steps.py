@@ -25,7 +25,7 @@ from services.eyetracker.core import LOST_LOW_CONFIDENCE, LOST_NO_GAZE, Eyetrack
 from services.haptics.core import HapticsStep
 from services.mapper.core import MapperStep
 from services.mapper.scene import look_at
-from services.memory.core import MemoryStep
+from services.memory.core import MapWindow, MemoryStep
 from services.saliency.core import SaliencyStep
 
 RES = 0.02
@@ -52,8 +52,8 @@ def test_memory_step_drops_stale_and_rebases_after_a_clock_reset():
     reset = step.visible(2.0, CELLS, SAL, RES, (0.0, 0.0))  # 8 s back: a new clock
     assert reset.result == "updated" and reset.clock_reset == 10.0
     assert step.mem.t_map == 2.0
-    stamp, _origin, data = step.window()
-    assert stamp == 2.0 and data.max() > 0.9
+    stamp, win = step.window()
+    assert stamp == 2.0 and win.data.max() > 0.9 and win.resolution_m == RES
 
 
 def test_memory_step_window_follows_the_position_source():
@@ -61,8 +61,8 @@ def test_memory_step_window_follows_the_position_source():
     step.visible(1.0, CELLS, SAL, RES, camera_xy=(0.0, 0.0))
     assert step.window() is None  # no odometry yet: nothing to centre on
     step.odometry((5.0, 5.0, 0.0))
-    _stamp, origin, data = step.window()
-    assert origin[0] == pytest.approx(4.5) and data.max() == 0.0  # far from the cells
+    _stamp, win = step.window()
+    assert win.origin_xy[0] == pytest.approx(4.5) and win.data.max() == 0.0  # far from the cells
     auto = MemoryStep(MemoryConfig(window_m=1.0))
     auto.odometry((5.0, 5.0, 0.0))
     auto.visible(1.0, CELLS, SAL, RES, camera_xy=(0.0, 0.0))  # camera_xy wins in auto
@@ -148,7 +148,7 @@ def test_haptics_step_judges_odometry_age_by_its_stamp():
 
 def test_haptics_step_uses_the_configured_stale_limits():
     step = HapticsStep(HapticsConfig())  # odometry stale after 0.1 s
-    step.occupancy(wall_grid(), (-1.0, -1.0), 0.05, 0.0)
+    step.occupancy(MapWindow(wall_grid(), (-1.0, -1.0), 0.05), 0.0)
     step.odometry(0.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
     assert step.tick(0.05).status == "ok"
     assert step.tick(0.15).status == "stale_odom" and step.tick(0.15).force == (0.0, 0.0)

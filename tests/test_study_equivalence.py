@@ -107,8 +107,9 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
     lock = Perception(cfg)
     for f in frames:
         lock.frame(f.stamp_s, f.rgb, f.depth, f.K, f.T_world_camera)
-    lock_attn, lock_origin, _ = lock.attentiveness_window()
-    lock_occ, lock_occ_origin, _ = lock.occupancy_window()
+    lock_attn_win, lock_occ_win = lock.attentiveness_window(), lock.occupancy_window()
+    lock_attn, lock_origin, _ = lock_attn_win
+    lock_occ, lock_occ_origin, _ = lock_occ_win
 
     # (b) the services over Zenoh
     nodes = [
@@ -177,8 +178,8 @@ def test_lockstep_and_services_agree(recording, zenoh_router, zsession):
         # the same force for the same odometry, on the same handle: the study's chain
         o = odoms[-1]
         chain = HapticDevice(cfg.haptics, cfg.device, HeldHandle())
-        chain.haptics.occupancy(lock_occ, lock_occ_origin, cfg.mapper.resolution_m, 0.0)
-        chain.haptics.attentiveness(lock_attn, lock_origin, cfg.memory.resolution_m, 0.0)
+        chain.haptics.occupancy(lock_occ_win, 0.0)
+        chain.haptics.attentiveness(lock_attn_win, 0.0)
         chain.haptics.odometry(0.0, o.position, o.orientation, o.linear_velocity, 0.0)
         chain.start(0.0)
         lock_tick = chain.tick(0.001, 0.001)

@@ -23,6 +23,7 @@ import pytest
 from common.config import DeviceConfig, HapticsConfig
 from common.geometry import yaw_from_quaternion
 from services.haptics.core import extract_obstacles, forces
+from services.memory.core import MapWindow
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.chain import HapticDevice
@@ -89,7 +90,7 @@ def run_hold(subject: SubjectParams, resist: bool, limit_s: float = 60.0, mode: 
         now = core.sim_time_s
         chain.haptics.odometry(now, odo.position, odo.orientation, odo.linear_velocity, now)
         if not pushes:
-            chain.haptics.occupancy(grid, origin, RES, now)
+            chain.haptics.occupancy(MapWindow(grid, origin, RES), now)
         tr = core.trial
 
         def see(force, odo=odo, yaw=yaw, now=now, tr=tr):

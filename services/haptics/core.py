@@ -40,6 +40,7 @@ import numpy as np
 
 from common.geometry import yaw_from_quaternion
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, OneOf, Params, param
+from services.memory.core import MapWindow
 
 MODES = ("amgpf", "gpf", "lh")
 
@@ -580,11 +581,13 @@ class HapticsStep:
             return OdometryOutcome(age, age > self.p.odom_stale_s, str(exc))
         return OdometryOutcome(age, age > self.p.odom_stale_s)
 
-    def occupancy(self, data: np.ndarray, origin_xy, resolution_m: float, now_s: float) -> None:
-        self.engine.update_occupancy(data, origin_xy, resolution_m, now_s)
+    def occupancy(self, window: MapWindow, now_s: float) -> None:
+        """The mapper's occupancy window (values -1 unknown, 0..100), received at ``now_s``."""
+        self.engine.update_occupancy(*window, now_s)
 
-    def attentiveness(self, data: np.ndarray, origin_xy, resolution_m: float, now_s: float) -> None:
-        self.engine.update_attentiveness(data, origin_xy, resolution_m, now_s)
+    def attentiveness(self, window: MapWindow, now_s: float) -> None:
+        """The memory's attentiveness window (values in [0, 1]), received at ``now_s``."""
+        self.engine.update_attentiveness(*window, now_s)
 
     def tick(self, now_s: float) -> HapticOutput:
         return self.engine.compute(now_s)

@@ -25,7 +25,7 @@ from collections import deque
 from common.realtime import RingStats, run_fixed_rate, set_realtime
 from common.runtime import Service
 from common.schema import AttentivenessMap, HapticModeCommand, OccupancyGrid, Odometry
-from services.haptics.core import HapticsStep
+from services.haptics.core import HapticsStep, MapWindow
 
 CHANGES_KEPT = 32  # status changes kept for the config reply, with their wall time
 
@@ -66,18 +66,12 @@ class HapticsNode(Service):
             self.reject(out.error, self.keys.odom)
 
     def on_occupancy(self, msg: OccupancyGrid, _sample) -> None:
-        self._engine_call(
-            self.keys.map_occupancy, self.step.occupancy, msg.data, msg.origin, msg.resolution_m
-        )
+        window = MapWindow(msg.data, msg.origin, msg.resolution_m)
+        self._engine_call(self.keys.map_occupancy, self.step.occupancy, window)
 
     def on_attentiveness(self, msg: AttentivenessMap, _sample) -> None:
-        self._engine_call(
-            self.keys.map_attentiveness,
-            self.step.attentiveness,
-            msg.data,
-            msg.origin,
-            msg.resolution_m,
-        )
+        window = MapWindow(msg.data, msg.origin, msg.resolution_m)
+        self._engine_call(self.keys.map_attentiveness, self.step.attentiveness, window)
 
     def on_mode(self, msg: HapticModeCommand, _sample) -> None:
         mode = msg.mode  # a bad one (neither the message nor the text) was counted already

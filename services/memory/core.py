@@ -46,7 +46,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
@@ -56,6 +56,16 @@ from services.mapper.tilegrid import TileGrid, window_to_cells
 SNAPSHOT_FORMAT = "ame-attentiveness-snapshot"
 SNAPSHOT_VERSION = 1
 _NEVER = -1e30  # t_u of a never-written cell (m = 0): finite even as float32 elapsed time
+
+
+class MapWindow(NamedTuple):
+    """A window of a 2-D grid map, as the memory publishes it and haptics reads it:
+    ``data[j, i]`` is the cell whose lower-left corner is ``origin_xy + (i, j) *
+    resolution_m`` (world frame, metres). Immutable; unpacks as ``data, origin, res``."""
+
+    data: np.ndarray
+    origin_xy: tuple[float, float]
+    resolution_m: float
 
 
 class StaleUpdateError(ValueError):
@@ -86,7 +96,8 @@ class MemoryParams(Params):
 
     @property
     def log_keep(self) -> float:
-        """ln(1 - D) per second (``-inf`` when D = 1)."""
+        """ln(1 - D) per second (``-inf`` when D = 1): eq. (5)'s decay over ``dt`` seconds
+        is ``exp(log_keep * dt)``. The one place the fast core takes it from."""
         if self.decay_rate >= 1.0:
             return -math.inf
         return math.log1p(-self.decay_rate) / self.step_s
@@ -195,7 +206,7 @@ class AttentivenessMemory:
         if p.decay_rate >= 1.0:
             m = np.where(t_prev > tu, 0.0, m).astype(np.float32)
         elif p.decay_rate > 0.0:
-            factor = (t_prev - tu) * (math.log1p(-p.decay_rate) / p.step_s)  # float64
+            factor = (t_prev - tu) * p.log_keep  # float64
             m = m * np.exp(factor.astype(np.float32))
         steps = min(dt, p.max_encode_dt_s) / p.step_s
         total = float(s.sum())
@@ -231,8 +242,11 @@ class AttentivenessMemory:
         ok = flat >= 0
         if ok.any() and self.t_map is not None:
             m = self.grid.flat("m")[flat[ok]].astype(np.float64)
-            tu = self.grid.flat("t")[flat[ok]]
-            out[ok] = decay(m, self.p.decay_rate, (self.t_map - tu) / self.p.step_s)
+            elapsed = self.t_map - self.grid.flat("t")[flat[ok]].astype(np.float64)
+            if self.p.decay_rate >= 1.0:
+                out[ok] = np.where(elapsed > 0, 0.0, m)
+            else:
+                out[ok] = m * np.exp(self.p.log_keep * elapsed)
         return out
 
     def value_at(self, x: float, y: float) -> float:
@@ -250,6 +264,8 @@ class AttentivenessMemory:
             if self.p.decay_rate == 0.0:
                 return m
             elapsed = (t_map - pool_t[tids]).astype(np.float32)  # >= 0; never-seen: inf
+            if self.p.decay_rate >= 1.0:  # -inf * 0 would be NaN at map time
+                return np.where(elapsed > 0, np.float32(0.0), m)
             elapsed *= log_keep
             np.exp(elapsed, out=elapsed)
             elapsed *= m
@@ -258,11 +274,11 @@ class AttentivenessMemory:
         # m in [0, 1] times a factor in [0, 1]: no clipping needed
         return self.grid.dense(i0, j0, i1, j1, 0.0, np.float32, values)
 
-    def window(self, x0: float, y0: float, x1: float, y1: float):
-        """Map of the cells overlapping ``[x0,x1] x [y0,y1]``: ``(origin_xy, data)``."""
+    def window(self, x0: float, y0: float, x1: float, y1: float) -> MapWindow:
+        """Map of the cells overlapping ``[x0,x1] x [y0,y1]`` at map time."""
         i0, j0, i1, j1 = window_to_cells(x0, y0, x1, y1, self.p.resolution_m)
         r = self.p.resolution_m
-        return (i0 * r, j0 * r), self.window_cells(i0, j0, i1, j1)
+        return MapWindow(self.window_cells(i0, j0, i1, j1), (i0 * r, j0 * r), r)
 
     def bounds_cells(self):
         """Cell bounds ``(i0, j0, i1, j1)`` of the explored tiles, or None."""
@@ -415,11 +431,10 @@ class MemoryStep:
         if self.p.position_source == "odom":
             self.robot_xy = xy
 
-    def window(self) -> tuple[float, tuple[float, float], np.ndarray] | None:
-        """``(stamp, origin, data)`` of the window to publish, or None (nothing yet)."""
+    def window(self) -> tuple[float, MapWindow] | None:
+        """``(map time, window)`` to publish, or None (nothing yet)."""
         if self.mem.t_map is None or self.robot_xy is None:
             return None
         x, y = self.robot_xy
         half = self.p.window_m / 2
-        origin, data = self.mem.window(x - half, y - half, x + half, y + half)
-        return self.mem.t_map, origin, data
+        return self.mem.t_map, self.mem.window(x - half, y - half, x + half, y + half)

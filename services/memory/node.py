@@ -115,8 +115,8 @@ class MemoryNode(Service):
             win = self.step.window()
         if win is None:
             return
-        stamp, origin, data = win
-        self.pub.publish(stamp=stamp, resolution_m=self.cfg.resolution_m, origin=origin, data=data)
+        stamp, w = win
+        self.pub.publish(stamp=stamp, resolution_m=w.resolution_m, origin=w.origin_xy, data=w.data)
 
     def _query_bounds(self, q: MapQuery) -> tuple[int, int, int, int]:
         if q.kind == "whole":

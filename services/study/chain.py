@@ -31,7 +31,7 @@ from services.device.core import DeviceCommand, DeviceSample, DeviceStep
 from services.device.falcon_sim import FalconParams, HandParams
 from services.haptics.core import HapticOutput, HapticsStep
 from services.mapper.core import MapperStep
-from services.memory.core import MemoryStep
+from services.memory.core import MapWindow, MemoryStep
 from services.saliency.core import SaliencyStep, as_received
 from services.study.operator import Percept, SimulatedOperator
 
@@ -93,17 +93,19 @@ class Perception:
         self.timing["memory"] += t3 - t2
         return sal, proj
 
-    def occupancy_window(self):
-        """(data, origin, resolution) as the mapper publishes it (window around the camera)."""
+    def occupancy_window(self) -> MapWindow:
+        """The window the mapper publishes (around the camera); call after a mapped frame."""
         win = self.mapper.occupancy_window()
+        assert win is not None, "no frame mapped yet"
         res = self.cfg.mapper.resolution_m
-        return win.data, (win.bounds[0] * res, win.bounds[1] * res), res
+        return MapWindow(win.data, (win.bounds[0] * res, win.bounds[1] * res), res)
 
-    def attentiveness_window(self):
-        """(data, origin, resolution) as the memory publishes it: a window around the
-        robot, whose position the memory takes from VisibleCells.camera_xy."""
-        _stamp, origin, data = self.memory.window()
-        return data, origin, self.cfg.memory.resolution_m
+    def attentiveness_window(self) -> MapWindow:
+        """The window the memory publishes: around the robot, whose position the memory
+        takes from VisibleCells.camera_xy; call after a mapped frame."""
+        out = self.memory.window()
+        assert out is not None, "no frame mapped yet"
+        return out[1]
 
 
 class OperatorHand:

@@ -22,6 +22,7 @@ from common.geometry import yaw_from_quaternion
 from services.eyetracker.core import EyetrackerStep
 from services.haptics.core import extract_obstacles, forces
 from services.mapper.tilegrid import window_to_cells
+from services.memory.core import MapWindow
 from services.sim.core import SimCore, SimSettings
 from services.sim.render import CameraSpec
 from services.study.awareness import AwarenessRecorder
@@ -212,10 +213,10 @@ class LockstepTrial:
             # (gaze mode: no map until the first frame with usable gaze)
             if self.schedule.occupancy_due(maps.frames) or maps.occupancy is None:
                 maps.occupancy = self.perception.occupancy_window()
-                self.haptics.occupancy(*maps.occupancy, now)
+                self.haptics.occupancy(maps.occupancy, now)
             if self.schedule.attentiveness_due(maps.frames) or maps.attentiveness is None:
                 maps.attentiveness = self.perception.attentiveness_window()
-                self.haptics.attentiveness(*maps.attentiveness, now)
+                self.haptics.attentiveness(maps.attentiveness, now)
             with timers("awareness"):
                 self.awareness.step(
                     now,
@@ -318,8 +319,8 @@ class Tick:
 class Maps:
     """The windows haptics holds now, and how many frames the camera gave."""
 
-    occupancy: tuple | None = None
-    attentiveness: tuple | None = None
+    occupancy: MapWindow | None = None
+    attentiveness: MapWindow | None = None
     frames: int = 0
 
 
