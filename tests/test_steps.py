@@ -20,13 +20,14 @@ from common.config import (
     MemoryConfig,
     SaliencyConfig,
 )
+from common.schema import SaliencyMap, quantise_unit
 from services.device.core import DeviceStep
 from services.eyetracker.core import LOST_LOW_CONFIDENCE, LOST_NO_GAZE, EyetrackerStep, GazeSample
 from services.haptics.core import HapticsStep
 from services.mapper.core import MapperStep
 from services.mapper.scene import look_at
 from services.memory.core import MapWindow, MemoryStep
-from services.saliency.core import SaliencyStep
+from services.saliency.core import SaliencyStep, as_received, to_8bit
 
 RES = 0.02
 CELLS = np.array([[0, 0], [1, 0], [2, 0]], np.int64)
@@ -203,6 +204,19 @@ def test_saliency_step_flags_nonfinite_depth_and_rejects_bad_frames():
     assert out.depth_nonfinite and out.saliency.shape == (48, 64)
     bad = step.frame(rgb[:8], depth[:8])
     assert bad.saliency is None and bad.error
+
+
+def test_the_8bit_rule_is_the_wire_schemas():
+    """What the saliency node publishes (to_8bit) is common.schema's 8-bit form, and the
+    lockstep's as_received is what a subscriber decodes from it."""
+    s = np.random.default_rng(3).random((48, 64), dtype=np.float32)
+    s[0, :4] = (0.0, 1.0, 0.5 / 255, 1.5 / 255)  # the ends and two halves
+    q = to_8bit(s)
+    assert q.dtype == np.uint8
+    np.testing.assert_array_equal(q, quantise_unit(s))
+    wire = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=q).encode()
+    np.testing.assert_array_equal(SaliencyMap.decode(wire).saliency, as_received(s))
+    assert np.abs(as_received(s) - s).max() <= 1 / 510 + 1e-7
 
 
 def test_eyetracker_step_says_why_gaze_is_lost():

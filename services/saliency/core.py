@@ -640,9 +640,19 @@ class SaliencyStep:
         return SaliencyOutcome(saliency, depth_nonfinite=nonfinite)
 
 
+def to_8bit(saliency: np.ndarray) -> np.ndarray:
+    """The map's 8-bit wire form, round(255 S) as uint8 (S in [0, 1]): what the node
+    publishes when :attr:`SaliencyStep.quantise` (``common.schema.UnitArr`` carries it
+    as ``|u1``; ``common.schema.quantise_unit`` is the same rule for other arrays)."""
+    return cv2.convertScaleAbs(saliency, alpha=255.0)
+
+
+def from_8bit(q: np.ndarray) -> np.ndarray:
+    """q / 255 as float32: an 8-bit map as subscribers decode it (as UnitArr does)."""
+    return np.divide(q, np.float32(255.0), dtype=np.float32)
+
+
 def as_received(saliency: np.ndarray) -> np.ndarray:
-    """The map as subscribers decode it when the node publishes it quantised
-    (:attr:`SaliencyStep.quantise`): round(255 S) / 255, float32. For in-process chains
-    that must match the services (services/study/pipeline.py)."""
-    q = cv2.convertScaleAbs(saliency, alpha=255.0)
-    return np.divide(q, np.float32(255.0), dtype=np.float32)  # as schema.UnitArr decodes
+    """The map as subscribers decode it when the node publishes it quantised, at most
+    1/510 off. For in-process chains that must match the services (services/study)."""
+    return from_8bit(to_8bit(saliency))

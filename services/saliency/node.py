@@ -20,14 +20,12 @@ from __future__ import annotations
 
 import time
 
-import cv2
-
 from common.config import SaliencyConfig
 from common.realtime import RingStats
 from common.runtime import Service
 from common.schema import RgbdFrame
 from common.tuning import keep_freed_memory
-from services.saliency.core import SaliencyStep
+from services.saliency.core import SaliencyStep, to_8bit
 
 
 class SaliencyNode(Service):
@@ -65,7 +63,7 @@ class SaliencyNode(Service):
         t1 = time.perf_counter()
         self.times.add(t1 - t0)
         if self.step.quantise:
-            saliency = cv2.convertScaleAbs(saliency, alpha=255.0)  # = schema.quantise_unit
+            saliency = to_8bit(saliency)
         self.pub.publish(stamp=frame.stamp, seq=frame.seq, source=self.source, saliency=saliency)
         self.publish_times.add(time.perf_counter() - t1)
 
