@@ -91,7 +91,7 @@ def settle(sim, target, force, seconds=3.0, dt=1e-3):
 
 
 def test_constant_force_displaces_the_hand_by_f_over_k():
-    sim = FalconSim(hand=HandParams(stiffness_n_per_m=200.0, damping_n_s_per_m=5.0))
+    sim = FalconSim(hand=HandParams(stiffness_npm=200.0, damping_nspm=5.0))
     pos = settle(sim, (0, 0, 0), (2.0, 0.0, 0.0))
     assert pos[0] == pytest.approx(0.01, abs=1e-5)
 

@@ -101,7 +101,7 @@ class SimFalconBackend(DeviceBackend):
             target = self.operator.target(now_s - self._t0)
             # an operator model may stiffen its hand (co-contraction); scripts do not
             k = getattr(self.operator, "hand_stiffness_npm", None)
-            self.sim.step(dt, target, self._force, hand_stiffness_n_per_m=k)
+            self.sim.step(dt, target, self._force, hand_stiffness_npm=k)
         return True
 
     def position(self) -> tuple:

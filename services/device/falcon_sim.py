@@ -50,13 +50,13 @@ class FalconParams:
 
 @dataclass(frozen=True)
 class HandParams:
-    stiffness_n_per_m: float = 200.0  # a relaxed grip: 9 N moves the hand ~4.5 cm
-    damping_n_s_per_m: float = 5.0
+    stiffness_npm: float = 200.0  # a relaxed grip: 9 N moves the hand ~4.5 cm
+    damping_nspm: float = 5.0
     mass_kg: float = 0.3
 
     def __post_init__(self) -> None:
-        _check_positive("stiffness_n_per_m", self.stiffness_n_per_m)
-        _check_positive("damping_n_s_per_m", self.damping_n_s_per_m, allow_zero=True)
+        _check_positive("stiffness_npm", self.stiffness_npm)
+        _check_positive("damping_nspm", self.damping_nspm, allow_zero=True)
         _check_positive("mass_kg", self.mass_kg)
 
 
@@ -104,12 +104,12 @@ class FalconSim:
         return self._f.copy()
 
     def step(
-        self, dt_s: float, hand_target_xyz, force_xyz, hand_stiffness_n_per_m: float | None = None
+        self, dt_s: float, hand_target_xyz, force_xyz, hand_stiffness_npm: float | None = None
     ) -> np.ndarray:
         """Advance ``dt_s`` with the hand aiming at ``hand_target_xyz`` and the device
         commanded to ``force_xyz``; returns the new handle position (a copy).
-        ``hand_stiffness_n_per_m`` overrides the hand's stiffness for this step (a hand
-        that co-contracts); None keeps ``HandParams.stiffness_n_per_m``."""
+        ``hand_stiffness_npm`` overrides the hand's stiffness for this step (a hand
+        that co-contracts); None keeps ``HandParams.stiffness_npm``."""
         if not (math.isfinite(dt_s) and 0.0 < dt_s <= self.MAX_STEP_S):
             raise ValueError(f"dt_s: must be in (0, {self.MAX_STEP_S}] (got {dt_s!r})")
         target = np.asarray(hand_target_xyz, dtype=np.float64)
@@ -123,14 +123,14 @@ class FalconSim:
         h = dt_s / n
         mass = self.falcon.handle_mass_kg + self.hand.mass_kg
         k, b, lim = (
-            self.hand.stiffness_n_per_m,
-            self.hand.damping_n_s_per_m,
+            self.hand.stiffness_npm,
+            self.hand.damping_nspm,
             self.falcon.workspace_m,
         )
-        if hand_stiffness_n_per_m is not None:
-            k = float(hand_stiffness_n_per_m)
+        if hand_stiffness_npm is not None:
+            k = float(hand_stiffness_npm)
             if not (math.isfinite(k) and k > 0):
-                raise ValueError(f"hand_stiffness_n_per_m: must be positive (got {k!r})")
+                raise ValueError(f"hand_stiffness_npm: must be positive (got {k!r})")
         for _ in range(n):
             acc = (self._f + k * (target - self._x) - b * self._v) / mass
             self._v = self._v + h * acc

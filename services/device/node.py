@@ -39,8 +39,8 @@ def make_backend(cfg: DeviceConfig) -> DeviceBackend:
     if cfg.backend == "sim-falcon":
         falcon = FalconParams(workspace_m=cfg.workspace_m, max_force_n=cfg.max_force_n)
         hand = HandParams(
-            stiffness_n_per_m=cfg.hand_stiffness_npm,
-            damping_n_s_per_m=cfg.hand_damping_nspm,
+            stiffness_npm=cfg.hand_stiffness_npm,
+            damping_nspm=cfg.hand_damping_nspm,
             mass_kg=cfg.hand_mass_kg,
         )
         operator = make_operator(cfg.sim_script, cfg.sim_replay_path, cfg.sim_loop)

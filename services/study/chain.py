@@ -178,7 +178,7 @@ class HapticDevice:
             FalconParams(
                 workspace_m=device.workspace_m, max_force_n=device.max_force_n, max_substep_s=0.002
             ),
-            HandParams(stiffness_n_per_m=hand_stiffness_npm, damping_n_s_per_m=hand_damping_nspm),
+            HandParams(stiffness_npm=hand_stiffness_npm, damping_nspm=hand_damping_nspm),
         )
         return cls(haptics, device, falcon, hand)
 

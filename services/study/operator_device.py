@@ -184,8 +184,8 @@ class OperatorDeviceNode(DeviceNode):
             self.operator,
             FalconParams(workspace_m=cfg.workspace_m, max_force_n=cfg.max_force_n),
             HandParams(
-                stiffness_n_per_m=params.hand_stiffness_npm,
-                damping_n_s_per_m=params.hand_damping_nspm,
+                stiffness_npm=params.hand_stiffness_npm,
+                damping_nspm=params.hand_damping_nspm,
                 mass_kg=cfg.hand_mass_kg,
             ),
         )
