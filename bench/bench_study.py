@@ -6,7 +6,7 @@ In the same run:
 
 1. one short trial (``--short-s`` of sim time) in one process at the study's
    settings (320x240 render, AME at 10 Hz, device/haptics at 100 Hz) against the live
-   system's settings as a baseline (640x480 render, device/haptics at 1 kHz):
+   system's settings as a baseline (640x480 render, device/haptics at 400 Hz):
    wall time per simulated second and the split by stage;
 2. a real batch through ``ame study``'s own runner: ``--subjects`` subjects x E1,
    E2 x 1 repetition x AMGPF, GPF, LH in ``--workers`` spawned workers, from
@@ -79,7 +79,7 @@ def main() -> int:
         camera_rate_hz=args.camera_rate_hz,
     )
     live = PipelineSettings(
-        camera_width_px=640, camera_height_px=480, device_rate_hz=1000.0, max_trial_s=args.short_s
+        camera_width_px=640, camera_height_px=480, device_rate_hz=400.0, max_trial_s=args.short_s
     )
     if not args.skip_short:
         _short(study, live, args)
@@ -97,7 +97,7 @@ def _short(study, live, args) -> None:
             f"{study.camera_rate_hz:g} Hz cam",
             a,
         ),
-        ("baseline: 640x480, 10 Hz, 1 kHz dev", b),
+        ("baseline: 640x480, 10 Hz, 400 Hz dev", b),
     ):
         print(
             f"{name:<34}{r['wall_per_sim_s']:>13.3f}"

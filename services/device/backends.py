@@ -32,6 +32,7 @@ from services.device.falcon_sim import (
     FalconParams,
     FalconSim,
     HandParams,
+    HandTarget,
     TrajectoryOperator,
     clamp_magnitude,
     scripted_operator,
@@ -80,7 +81,7 @@ class SimFalconBackend(DeviceBackend):
 
     def __init__(
         self,
-        operator: TrajectoryOperator,
+        operator: HandTarget,
         falcon: FalconParams | None = None,
         hand: HandParams | None = None,
     ):

@@ -23,6 +23,7 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -144,6 +145,13 @@ class FalconSim:
 
 
 # ---------------------------------------------------------------- operators (hand targets)
+
+
+class HandTarget(Protocol):
+    """Where the hand aims at ``t_s`` (device frame, m): a script, a replay, or a
+    simulated operator's aim (services/study/chain.py)."""
+
+    def target(self, t_s: float) -> np.ndarray: ...
 
 
 class TrajectoryOperator:

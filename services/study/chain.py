@@ -73,7 +73,7 @@ class Perception:
             sal = saliency
         else:
             sal = self.saliency.frame(rgb, depth).saliency
-            if self.saliency.quantise:  # what the mapper gets from the node (8-bit wire)
+            if sal is not None and self.saliency.quantise:  # the node's 8-bit wire
                 sal = as_received(sal)
         t1 = time.perf_counter()
         # a rejected frame gets no saliency map; the mapper never maps it (as over Zenoh)
@@ -96,7 +96,7 @@ class Perception:
     def occupancy_window(self) -> MapWindow:
         """The window the mapper publishes (around the camera); call after a mapped frame."""
         win = self.mapper.occupancy_window()
-        assert win is not None, "no frame mapped yet"
+        assert win is not None and win.data is not None, "no frame mapped, or too big"
         res = self.cfg.mapper.resolution_m
         return MapWindow(win.data, (win.bounds[0] * res, win.bounds[1] * res), res)
 
