@@ -153,15 +153,15 @@ class LockstepTrial:
             dc.max_angular_radps,
             dc.centering_stiffness_npm,
         )
-        self.chain = HapticDevice.operated(
+        self.haptic_device = HapticDevice.operated(
             replace(self.cfg.haptics, mode=haptic_mode(spec.mode)),
             dc,
             self.operator,
             self.subject.hand_stiffness_npm,
             self.subject.hand_damping_nspm,
         )
-        self.haptics = self.chain.haptics
-        self.device = self.chain.device  # the safety gate, the mapping, the I/O cycle
+        self.haptics = self.haptic_device.haptics
+        self.device = self.haptic_device.device  # the safety gate, the mapping, the I/O cycle
         self.mapping = self.device.mapping
         self.awareness = AwarenessRecorder(
             self.operator.task.obstacles,
@@ -178,7 +178,7 @@ class LockstepTrial:
         device = DeviceMetrics(self.cfg.device.max_force_n, self.mapping, sched.tick_s)
         trace = Trace(sched)
         observers = (device, trace)
-        self.chain.start(sim.sim_time_s)
+        self.haptic_device.start(sim.sim_time_s)
         cmd, maps = (0.0, 0.0), Maps()
         wall0 = time.perf_counter()
         while sim.trial.running and not sim.fallen and self.operator.phase != "done":
@@ -242,12 +242,12 @@ class LockstepTrial:
                 tuple(a.inside for a in prog.areas),
             )
 
-        dev = self.chain.tick(now, self.schedule.tick_s, see)
+        dev = self.haptic_device.tick(now, self.schedule.tick_s, see)
         return Tick(
             now,
             (float(odo.position[0]), float(odo.position[1]), yaw),
             dev,
-            np.asarray(self.chain.backend.rendered_force()),
+            np.asarray(self.haptic_device.backend.rendered_force()),
             self.operator.intent,
             self.operator.phase,
         )
