@@ -2,6 +2,7 @@
 nifalcon loading."""
 
 import math
+from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ from services.device.falcon_sim import (
 )
 from services.device.mapping import DeviceMapping, MappingParams, VelocityEstimator
 
+MAPPING = [f.name for f in fields(MappingParams)]
 M = DeviceMapping(
     MappingParams(
         workspace_m=0.05,
@@ -140,16 +142,18 @@ def test_step_validation():
         sim.step(1e-3, (np.nan, 0, 0), (0, 0, 0))
 
 
-def test_lockstep_repulsion_slows_the_commanded_velocity():
-    """A simulated operator aiming at x = 3 cm, with and without a 6 N repulsion."""
+def test_repulsion_slows_the_commanded_velocity_through_the_device_step():
+    """A hand aiming at x = 3 cm on sim-falcon, through the device step's I/O cycle (the
+    node's and the study's), with and without a 6 N repulsion."""
+    hold = TrajectoryOperator([0.0, 1.0], [[0.03, 0.0, 0.0], [0.03, 0.0, 0.0]])
     results = []
     for rep in ((0.0, 0.0), (-6.0, 0.0)):
-        sim, est = FalconSim(), VelocityEstimator()
-        for _ in range(3000):
-            pos = sim.position
-            f = M.device_force(pos, est.update(pos, 1e-3), rep)
-            sim.step(1e-3, (0.03, 0.0, 0.0), f)
-        results.append(M.velocity_command(sim.position)[0])
+        step = DeviceStep(DeviceParams(**{f: getattr(M.p, f) for f in MAPPING}))
+        be = SimFalconBackend(hold)
+        for k in range(3001):
+            step.haptic_force(rep, "ok", k * 1e-3)
+            step.io_cycle(be, 1e-3, k * 1e-3)
+        results.append(step.command(3.0).linear_mps)
     free, pushed = results
     # equilibrium x = k_h * 0.03 / (k_h + k_c) without, (k_h * 0.03 - 6) / (k_h + k_c) with
     assert free == pytest.approx((200 * 0.03 / 240 - 0.005) / 0.045 * 0.6, rel=1e-3)
