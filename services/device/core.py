@@ -2,12 +2,13 @@
 
 Pure; no middleware, no clocks (every time is passed in). :class:`DeviceStep` is
 what the device node runs on its 1 kHz I/O loop and its ~100 Hz command timer,
-and what a lockstep study can run at sim time:
+and what the lockstep study runs at sim time:
 
 * ``io_cycle``: one cycle of the device's I/O loop on a backend (services/device/backends.py
-  or anything with the same four methods): update, read the handle, refuse a non-finite
-  position, render ``device_sample``'s force. The device node runs it at 1 kHz on the real
-  or simulated Falcon; the lockstep study runs it at sim time on the simulated Falcon;
+  or anything with the three methods of :class:`Backend`): update, read the handle, refuse
+  a non-finite position, render ``device_sample``'s force. The device node runs it at
+  1 kHz on the configured backend; the lockstep study (services/study/chain.py) at sim
+  time on the simulated Falcon;
 * ``device_sample``: a new handle position -> its velocity estimate and the force to
   render (spring-damper, z damping, the latest *fresh* repulsion, clamped); the last
   sample's parts are kept in ``sample``; ``handle`` records a position only;
