@@ -36,8 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 
 from bench.report import Column, Report  # noqa: E402
-from common.config import ConsoleConfig  # noqa: E402
 from common.schema import RgbdFrame  # noqa: E402
+from services.console.config import ConsoleConfig  # noqa: E402
 from services.console.node import ConsoleNode  # noqa: E402
 from services.console.web import make_server  # noqa: E402
 

@@ -1,4 +1,8 @@
-"""Pure device pieces: mapping, simulated Falcon + hand, operators, keyboard, nifalcon loading."""
+"""Pure device pieces: mapping, simulated Falcon + hand, the I/O cycle, operators, keyboard,
+nifalcon loading."""
+
+import math
+from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -10,6 +14,7 @@ from services.device.backends import (
     SimFalconBackend,
     load_shim,
 )
+from services.device.core import IO_BAD_POSITION, IO_MISS, DeviceParams, DeviceStep
 from services.device.falcon_sim import (
     FalconParams,
     FalconSim,
@@ -19,6 +24,7 @@ from services.device.falcon_sim import (
 )
 from services.device.mapping import DeviceMapping, MappingParams, VelocityEstimator
 
+MAPPING = [f.name for f in fields(MappingParams)]
 M = DeviceMapping(
     MappingParams(
         workspace_m=0.05,
@@ -87,7 +93,7 @@ def settle(sim, target, force, seconds=3.0, dt=1e-3):
 
 
 def test_constant_force_displaces_the_hand_by_f_over_k():
-    sim = FalconSim(hand=HandParams(stiffness_n_per_m=200.0, damping_n_s_per_m=5.0))
+    sim = FalconSim(hand=HandParams(stiffness_npm=200.0, damping_nspm=5.0))
     pos = settle(sim, (0, 0, 0), (2.0, 0.0, 0.0))
     assert pos[0] == pytest.approx(0.01, abs=1e-5)
 
@@ -136,16 +142,18 @@ def test_step_validation():
         sim.step(1e-3, (np.nan, 0, 0), (0, 0, 0))
 
 
-def test_lockstep_repulsion_slows_the_commanded_velocity():
-    """A simulated operator aiming at x = 3 cm, with and without a 6 N repulsion."""
+def test_repulsion_slows_the_commanded_velocity_through_the_device_step():
+    """A hand aiming at x = 3 cm on sim-falcon, through the device step's I/O cycle (the
+    node's and the study's), with and without a 6 N repulsion."""
+    hold = TrajectoryOperator([0.0, 1.0], [[0.03, 0.0, 0.0], [0.03, 0.0, 0.0]])
     results = []
     for rep in ((0.0, 0.0), (-6.0, 0.0)):
-        sim, est = FalconSim(), VelocityEstimator()
-        for _ in range(3000):
-            pos = sim.position
-            f = M.device_force(pos, est.update(pos, 1e-3), rep)
-            sim.step(1e-3, (0.03, 0.0, 0.0), f)
-        results.append(M.velocity_command(sim.position)[0])
+        step = DeviceStep(DeviceParams(**{f: getattr(M.p, f) for f in MAPPING}))
+        be = SimFalconBackend(hold)
+        for k in range(3001):
+            step.haptic_force(rep, "ok", k * 1e-3)
+            step.io_cycle(be, 1e-3, k * 1e-3)
+        results.append(step.command(3.0).linear_mps)
     free, pushed = results
     # equilibrium x = k_h * 0.03 / (k_h + k_c) without, (k_h * 0.03 - 6) / (k_h + k_c) with
     assert free == pytest.approx((200 * 0.03 / 240 - 0.005) / 0.045 * 0.6, rel=1e-3)
@@ -209,17 +217,49 @@ def test_nifalcon_axis_mapping_round_trip():
     assert tuple(be._force) == pytest.approx((-2.0, 3.0, -1.0))
 
 
-def test_simulated_device_lockstep_is_deterministic_and_slowed_by_repulsion():
-    from services.device.lockstep import SimulatedDevice
+def test_io_cycle_on_the_simulated_falcon_is_deterministic_and_slowed_by_repulsion():
+    """The device step's I/O cycle (the node's and the lockstep study's) on sim-falcon."""
 
     def run(rep):
-        dev = SimulatedDevice()
-        out = [dev.step(1e-3, (0.03, 0.01, 0.0), rep) for _ in range(2000)]
+        step = DeviceStep(DeviceParams(force_stale_s=1.0))
+        be = SimFalconBackend(scripted_operator("turn"))
+        out = []
+        for k in range(2000):
+            step.haptic_force(rep, "ok", k * 1e-3)
+            assert step.io_cycle(be, 1e-3, k * 1e-3) is None
+            out.append((step.sample, step.command(k * 1e-3)))
         return out
 
     a, b = run((0.0, 0.0)), run((0.0, 0.0))
     assert a == b
     pushed = run((-4.0, 0.0))
-    assert pushed[-1].linear_mps < a[-1].linear_mps
-    assert a[-1].angular_radps > 0  # hand aims left -> turn left
-    assert all(np.linalg.norm(s.force) <= 9.0 + 1e-9 for s in pushed)
+    assert pushed[-1][1].linear_mps < a[-1][1].linear_mps
+    assert a[-1][1].angular_radps > 0  # hand aims left -> turn left
+    assert all(np.linalg.norm(s.force) <= 9.0 + 1e-9 for s, _ in pushed)
+    assert any(s.wanted_n > 9.0 for s, _ in run((-12.0, 0.0)))  # clamped, and said so
+    assert pushed[-1][0].repulsion == (-4.0, 0.0)
+
+
+class _Glitch:
+    """A backend that misses a cycle, then answers with a non-finite position."""
+
+    def __init__(self):
+        self.answers = [False, True]
+        self.written = []
+
+    def update(self, now_s):
+        return self.answers.pop(0)
+
+    def position(self):
+        return (math.nan, 0.0, 0.0)
+
+    def write_force(self, f):
+        self.written.append(f)
+
+
+def test_io_cycle_writes_no_force_and_keeps_no_position_from_a_glitching_device():
+    step, be = DeviceStep(), _Glitch()
+    assert step.io_cycle(be, 1e-3, 0.0) == IO_MISS
+    assert step.io_cycle(be, 1e-3, 0.001) == IO_BAD_POSITION
+    assert be.written == [] and step.sample is None
+    assert step.command(0.001).reason == "device_stale"

@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from common.schema import SaliencyMap, quantise_unit
 from services.device.config import DeviceConfig
 from services.device.core import DeviceStep
 from services.eyetracker.config import EyetrackerConfig
@@ -22,9 +23,9 @@ from services.mapper.config import MapperConfig
 from services.mapper.core import MapperStep
 from services.mapper.scene import look_at
 from services.memory.config import MemoryConfig
-from services.memory.core import MemoryStep
+from services.memory.core import MapWindow, MemoryStep
 from services.saliency.config import SaliencyConfig
-from services.saliency.core import SaliencyStep
+from services.saliency.core import SaliencyStep, as_received, to_8bit
 
 RES = 0.02
 CELLS = np.array([[0, 0], [1, 0], [2, 0]], np.int64)
@@ -50,8 +51,8 @@ def test_memory_step_drops_stale_and_rebases_after_a_clock_reset():
     reset = step.visible(2.0, CELLS, SAL, RES, (0.0, 0.0))  # 8 s back: a new clock
     assert reset.result == "updated" and reset.clock_reset == 10.0
     assert step.mem.t_map == 2.0
-    stamp, _origin, data = step.window()
-    assert stamp == 2.0 and data.max() > 0.9
+    stamp, win = step.window()
+    assert stamp == 2.0 and win.data.max() > 0.9 and win.resolution_m == RES
 
 
 def test_memory_step_window_follows_the_position_source():
@@ -59,8 +60,8 @@ def test_memory_step_window_follows_the_position_source():
     step.visible(1.0, CELLS, SAL, RES, camera_xy=(0.0, 0.0))
     assert step.window() is None  # no odometry yet: nothing to centre on
     step.odometry((5.0, 5.0, 0.0))
-    _stamp, origin, data = step.window()
-    assert origin[0] == pytest.approx(4.5) and data.max() == 0.0  # far from the cells
+    _stamp, win = step.window()
+    assert win.origin_xy[0] == pytest.approx(4.5) and win.data.max() == 0.0  # far from the cells
     auto = MemoryStep(MemoryConfig(window_m=1.0))
     auto.odometry((5.0, 5.0, 0.0))
     auto.visible(1.0, CELLS, SAL, RES, camera_xy=(0.0, 0.0))  # camera_xy wins in auto
@@ -146,7 +147,7 @@ def test_haptics_step_judges_odometry_age_by_its_stamp():
 
 def test_haptics_step_uses_the_configured_stale_limits():
     step = HapticsStep(HapticsConfig())  # odometry stale after 0.1 s
-    step.occupancy(wall_grid(), (-1.0, -1.0), 0.05, 0.0)
+    step.occupancy(MapWindow(wall_grid(), (-1.0, -1.0), 0.05), 0.0)
     step.odometry(0.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
     assert step.tick(0.05).status == "ok"
     assert step.tick(0.15).status == "stale_odom" and step.tick(0.15).force == (0.0, 0.0)
@@ -201,6 +202,19 @@ def test_saliency_step_flags_nonfinite_depth_and_rejects_bad_frames():
     assert out.depth_nonfinite and out.saliency.shape == (48, 64)
     bad = step.frame(rgb[:8], depth[:8])
     assert bad.saliency is None and bad.error
+
+
+def test_the_8bit_rule_is_the_wire_schemas():
+    """What the saliency node publishes (to_8bit) is common.schema's 8-bit form, and the
+    lockstep's as_received is what a subscriber decodes from it."""
+    s = np.random.default_rng(3).random((48, 64), dtype=np.float32)
+    s[0, :4] = (0.0, 1.0, 0.5 / 255, 1.5 / 255)  # the ends and two halves
+    q = to_8bit(s)
+    assert q.dtype == np.uint8
+    np.testing.assert_array_equal(q, quantise_unit(s))
+    wire = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=q).encode()
+    np.testing.assert_array_equal(SaliencyMap.decode(wire).saliency, as_received(s))
+    assert np.abs(as_received(s) - s).max() <= 1 / 510 + 1e-7
 
 
 def test_eyetracker_step_says_why_gaze_is_lost():

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
-import math
 import os
 import select
 import sys
@@ -33,6 +32,7 @@ from services.device.falcon_sim import (
     FalconParams,
     FalconSim,
     HandParams,
+    HandTarget,
     TrajectoryOperator,
     clamp_magnitude,
     scripted_operator,
@@ -81,7 +81,7 @@ class SimFalconBackend(DeviceBackend):
 
     def __init__(
         self,
-        operator: TrajectoryOperator,
+        operator: HandTarget,
         falcon: FalconParams | None = None,
         hand: HandParams | None = None,
     ):
@@ -102,7 +102,7 @@ class SimFalconBackend(DeviceBackend):
             target = self.operator.target(now_s - self._t0)
             # an operator model may stiffen its hand (co-contraction); scripts do not
             k = getattr(self.operator, "hand_stiffness_npm", None)
-            self.sim.step(dt, target, self._force, hand_stiffness_n_per_m=k)
+            self.sim.step(dt, target, self._force, hand_stiffness_npm=k)
         return True
 
     def position(self) -> tuple:
@@ -333,7 +333,3 @@ class NiFalconBackend(DeviceBackend):
 
     def rendered_force(self) -> tuple:
         return self._last_force
-
-
-def is_finite3(values) -> bool:
-    return len(values) == 3 and all(math.isfinite(float(v)) for v in values)

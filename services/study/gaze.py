@@ -103,8 +103,6 @@ class GazeModelParams:
 
 
 GAZE_TRAIT_RANGES = trait_ranges(GazeModelParams)  # {trait: ((lo, hi), source)}
-# the old name, until services/study/pipeline.py imports GazeModelParams
-GazeParams = GazeModelParams
 
 
 @dataclass(frozen=True)

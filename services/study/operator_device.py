@@ -35,8 +35,7 @@ from services.device.backends import SimFalconBackend
 from services.device.config import DeviceConfig
 from services.device.falcon_sim import FalconParams, HandParams
 from services.device.node import DeviceNode
-from services.study.gaze import Camera, GazeModel
-from services.study.gaze import GazeModelParams as GazeParams  # the eye tracker has its own
+from services.study.gaze import Camera, GazeModel, GazeModelParams
 from services.study.operator import Percept, SimulatedOperator, SubjectParams, task_from_description
 
 
@@ -141,7 +140,7 @@ class LiveGaze:
 
     def __init__(self, operator: LiveOperator, seed: int):
         self.operator, self.seed = operator, int(seed)
-        self.params = GazeParams.from_seed(operator.subject)
+        self.params = GazeModelParams.from_seed(operator.subject)
         self.camera: Camera | None = None
         self.model: GazeModel | None = None
 
@@ -185,8 +184,8 @@ class OperatorDeviceNode(DeviceNode):
             self.operator,
             FalconParams(workspace_m=cfg.workspace_m, max_force_n=cfg.max_force_n),
             HandParams(
-                stiffness_n_per_m=params.hand_stiffness_npm,
-                damping_n_s_per_m=params.hand_damping_nspm,
+                stiffness_npm=params.hand_stiffness_npm,
+                damping_nspm=params.hand_damping_nspm,
                 mass_kg=cfg.hand_mass_kg,
             ),
         )
