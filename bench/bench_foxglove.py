@@ -107,7 +107,7 @@ def run(reps: int, rep: Report) -> None:
         ],
     )
     for variant in ("jpeg", "raw"):
-        conv = cv.Converter(cv.ConvertOptions(camera_format=variant))
+        conv = cv.Converter(cv.ConvertParams(camera_format=variant))
         conv.observe(frame)
         conv.observe(rows[4][1])
         for name, msg, bound_hz, pub_hz in rows:

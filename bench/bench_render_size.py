@@ -26,9 +26,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from bench.report import Column, Report  # noqa: E402
-from services.sim.core import SimCore, SimSettings  # noqa: E402
+from services.sim.core import SimCore, SimCoreParams  # noqa: E402
 from services.sim.render import CameraSpec  # noqa: E402
-from services.study.pipeline import Configs, Perception  # noqa: E402
+from services.study.pipeline import ChainParams, Perception  # noqa: E402
 
 
 def obstacle_cells(perception: Perception, obstacle, margin_m: float = 0.06):
@@ -52,14 +52,14 @@ def time_to_half(
     w, h = size
     sim = SimCore(
         "e1_hallway",
-        SimSettings(camera=CameraSpec(width_px=w, height_px=h), camera_rate_hz=rate_hz),
+        SimCoreParams(camera=CameraSpec(width_px=w, height_px=h), camera_rate_hz=rate_hz),
         seed=1,
     )
     ws = next(o for o in sim.obstacles if o.name == "workstation_1")
     area = sim.env.working_areas[0]
     face_y = area.center[1] + 0.40  # the workstation's front face
     sim.place((area.center[0], face_y - distance_m), yaw_deg=90.0)
-    perception = Perception(Configs())
+    perception = Perception(ChainParams())
     period = 1.0 / rate_hz
     t, t_half, at = 0.0, math.nan, {}
     wall0 = time.perf_counter()

@@ -49,8 +49,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common.keys import Keys  # noqa: E402
-from common.perception import FusionParams, depth_saliency, fuse  # noqa: E402
-from common.schema import RgbdFrame, SaliencyMap, quantise_unit  # noqa: E402
+from common.perception import (  # noqa: E402
+    FusionParams,
+    depth_saliency,
+    fuse,
+    to_8bit,  # noqa: E402
+)
+from common.schema import RgbdFrame, SaliencyMap  # noqa: E402
 from common.tuning import keep_freed_memory  # noqa: E402
 from services.saliency import reference  # noqa: E402
 from services.saliency.core import IttiModel, IttiParams, SaliencyPipeline  # noqa: E402
@@ -386,7 +391,7 @@ def _echo_main(endpoint: str) -> None:
     ready-made 640x480 SaliencyMap payload in the node's wire form (8-bit; no decode,
     no model)."""
     reply = SaliencyMap(
-        stamp=0.0, seq=0, source="echo", saliency=quantise_unit(np.zeros((480, 640), np.float32))
+        stamp=0.0, seq=0, source="echo", saliency=to_8bit(np.zeros((480, 640), np.float32))
     ).encode()
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -433,7 +438,7 @@ def _stage_rows(reps: int) -> list[tuple[str, float]]:
     pipe = SaliencyPipeline()
     s = pipe(rgb, depth)
     smap = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=s)
-    qmap = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=quantise_unit(s))
+    qmap = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=to_8bit(s))
     out, qout = smap.encode(), qmap.encode()
     steps = [
         ("frame payload.to_bytes() (2.1 MB)", zb.to_bytes),

@@ -38,7 +38,7 @@ import zenoh  # noqa: E402
 from bench.report import Column, Report  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import Odometry, RgbdFrame, VelocityCommand, now_s  # noqa: E402
-from services.sim.core import SimCore, SimSettings  # noqa: E402
+from services.sim.core import SimCore, SimCoreParams  # noqa: E402
 from services.sim.render import CameraSpec  # noqa: E402
 from tests.kit import client_config, free_port, router_config, wait_for  # noqa: E402
 
@@ -68,7 +68,7 @@ def bare_rtf(env: str, sim_s: float) -> float:
 
 
 def core_rtf(env: str, sim_s: float, render: CameraSpec | None = None) -> tuple[float, bool]:
-    core = SimCore(env, SimSettings(camera=render or CameraSpec()))
+    core = SimCore(env, SimCoreParams(camera=render or CameraSpec()))
     chunk = 0.1 if render else 0.01
     steps = round(sim_s / chunk)
     if render:

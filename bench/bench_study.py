@@ -36,13 +36,13 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from services.study.design import load_trials, trial_specs  # noqa: E402
 from services.study.executors import run_trials  # noqa: E402
-from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec  # noqa: E402
+from services.study.pipeline import LockstepParams, LockstepTrial, TrialSpec  # noqa: E402
 from services.study.protocol import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ  # noqa: E402
 
 STAGES = ("render", "saliency", "mapper", "memory", "haptics", "operator", "physics")
 
 
-def short_trial(settings: PipelineSettings) -> dict:
+def short_trial(settings: LockstepParams) -> dict:
     res = LockstepTrial(TrialSpec("e1", "amgpf", 1), settings).run()
     t = res.timing_s
     sim = res.metrics["sim_time_s"]
@@ -68,13 +68,13 @@ def main() -> int:
         if args.awareness_only:
             return 0
 
-    study = PipelineSettings(
+    study = LockstepParams(
         camera_width_px=STUDY_CAMERA[0],
         camera_height_px=STUDY_CAMERA[1],
         max_trial_s=args.short_s,
         camera_rate_hz=args.camera_rate_hz,
     )
-    live = PipelineSettings(
+    live = LockstepParams(
         camera_width_px=640, camera_height_px=480, device_rate_hz=400.0, max_trial_s=args.short_s
     )
     if not args.skip_short:
@@ -109,7 +109,7 @@ def _batch(args) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         specs = trial_specs(args.subjects, 1)
         t0 = time.monotonic()
-        settings = PipelineSettings(
+        settings = LockstepParams(
             camera_width_px=STUDY_CAMERA[0],
             camera_height_px=STUDY_CAMERA[1],
             camera_rate_hz=args.camera_rate_hz,
@@ -155,7 +155,7 @@ class _NoAwareness:
 
 
 def _awareness(args) -> None:
-    settings = PipelineSettings(
+    settings = LockstepParams(
         camera_width_px=STUDY_CAMERA[0],
         camera_height_px=STUDY_CAMERA[1],
         camera_rate_hz=args.camera_rate_hz,

@@ -29,6 +29,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+# The haptic modes (the paper's three systems): the haptics core's mode field, the wire's
+# mode messages and the study all take them from here.
+HAPTIC_MODES: tuple[str, ...] = ("amgpf", "gpf", "lh")
+
 
 class ConfigError(ValueError):
     """A value the user gave (a config file, a profile, a flag) is wrong; the text says

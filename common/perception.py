@@ -77,3 +77,15 @@ class FusionParams(Params):
 
     def depth(self, depth: np.ndarray) -> np.ndarray:
         return depth_saliency(depth, self.depth_min_m, self.depth_max_m, self.depth_min_span_m)
+
+
+def to_8bit(x: np.ndarray) -> np.ndarray:
+    """The 8-bit form of a [0, 1] map, round(255 x) as uint8 (x clipped to [0, 1] first):
+    what the saliency service publishes and ``common.schema.UnitArr`` carries as ``|u1``.
+    The one home of the rule; :func:`from_8bit` undoes it to within 1/510."""
+    return np.rint(np.clip(x, 0.0, 1.0) * np.float32(255.0)).astype(np.uint8)
+
+
+def from_8bit(q: np.ndarray) -> np.ndarray:
+    """q / 255 as float32: an 8-bit map as a subscriber decodes it."""
+    return np.divide(q, np.float32(255.0), dtype=np.float32)

@@ -22,6 +22,9 @@ from typing import Any, ClassVar
 import msgpack
 import numpy as np
 
+from common.params import HAPTIC_MODES
+from common.perception import from_8bit
+
 SCHEMA_VERSION = 1
 ENCODING = "application/msgpack"
 
@@ -215,7 +218,7 @@ class UnitArr(Arr):
 
     On the wire it is either the float array itself or ``|u1`` holding
     q = round(255 x); the publisher chooses by passing a float or a uint8 array
-    (see :func:`quantise_unit`). Decoded it is always float32 in [0, 1]
+    (:func:`common.perception.to_8bit`). Decoded it is always float32 in [0, 1]
     (q / 255 for ``|u1``, so the error is at most 1/510)."""
 
     def to_wire(self, value):
@@ -226,13 +229,8 @@ class UnitArr(Arr):
     def from_wire(self, value, name):
         if isinstance(value, dict) and value.get("dtype") == "|u1":
             q = Arr("|u1", self.shape, max_side=self.max_side).from_wire(value, name)
-            return np.divide(q, np.float32(255.0), dtype=np.float32)
+            return from_8bit(q)
         return super().from_wire(value, name)
-
-
-def quantise_unit(x: np.ndarray) -> np.ndarray:
-    """round(255 x) as uint8, the 8-bit wire form of a [0, 1] array (see UnitArr)."""
-    return np.rint(np.clip(x, 0.0, 1.0) * np.float32(255.0)).astype(np.uint8)
 
 
 @dataclass(frozen=True)
@@ -347,8 +345,6 @@ def decode_any(payload: bytes) -> Message:
 
 
 # --------------------------------------------------------------------------- messages
-
-HAPTIC_MODES = ("amgpf", "gpf", "lh")
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ least half its size in the direction it has to.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -311,3 +312,13 @@ def window_to_cells(x0, y0, x1, y1, resolution_m: float) -> tuple[int, int, int,
     i1 = max(math.ceil(x1 / r), i0 + 1)
     j1 = max(math.ceil(y1 / r), j0 + 1)
     return i0, j0, i1, j1
+
+
+class MapWindow(NamedTuple):
+    """A window of a 2-D grid map, as the memory publishes it and haptics reads it:
+    ``data[j, i]`` is the cell whose lower-left corner is ``origin_xy + (i, j) *
+    resolution_m`` (world frame, metres). Immutable; unpacks as ``data, origin, res``."""
+
+    data: np.ndarray
+    origin_xy: tuple[float, float]
+    resolution_m: float

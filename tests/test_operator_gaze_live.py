@@ -18,7 +18,7 @@ from services.device.config import DeviceConfig
 from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import gaze_pixel
 from services.eyetracker.node import EyetrackerNode
-from services.sim.core import SimCore, SimSettings
+from services.sim.core import SimCore, SimCoreParams
 from services.sim.render import CameraSpec
 from services.study.operator_device import OperatorDeviceNode
 from tests.kit import Collector, start_service_thread, wait_for
@@ -29,7 +29,7 @@ K = Keys()
 
 @pytest.fixture(scope="module")
 def world():
-    sim = SimCore("e1_hallway", SimSettings(camera=CameraSpec(width_px=96, height_px=72)), seed=1)
+    sim = SimCore("e1_hallway", SimCoreParams(camera=CameraSpec(width_px=96, height_px=72)), seed=1)
     area = sim.env.working_areas[0]
     sim.place((area.center[0], area.center[1] + 0.40 - 1.5), yaw_deg=90.0)
     sim.step(0.0, 0.0, 0.1)

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from common.keys import Keys
+from common.perception import to_8bit
 from common.schema import (
     RgbdFrame,
     SaliencyMap,
     SchemaError,
     VisibleCells,
     array_to_wire,
-    quantise_unit,
 )
 from services.mapper.core import MapperParams, Reprojector
 from services.mapper.scene import Box, intrinsics, look_at, render, room
@@ -49,7 +49,7 @@ def scene_frame(seed: int, w: int = 640, h: int = 480):
 def test_quantised_map_round_trips_to_float32_within_half_a_step():
     x = np.random.default_rng(0).random((48, 64)).astype(np.float32)
     x[0, :3] = (0.0, 1.0, 0.5)
-    msg = SaliencyMap(stamp=1.0, seq=3, source="itti", saliency=quantise_unit(x))
+    msg = SaliencyMap(stamp=1.0, seq=3, source="itti", saliency=to_8bit(x))
     wire = msgpack.unpackb(msg.encode(), raw=False)
     assert wire["saliency"]["dtype"] == "|u1" and len(wire["saliency"]["data"]) == 48 * 64
     back = SaliencyMap.decode(msg.encode())
@@ -87,7 +87,7 @@ def test_only_the_saliency_map_accepts_8_bit_values():
 def test_mapper_visible_cell_saliency_stays_within_0_02_of_float32(seed):
     rgb, depth, Kc, T = scene_frame(seed)
     s = SaliencyStep(SaliencyConfig()).pipeline(rgb, depth)
-    wire = SaliencyMap(stamp=1.0, seq=seed, source="itti", saliency=quantise_unit(s)).encode()
+    wire = SaliencyMap(stamp=1.0, seq=seed, source="itti", saliency=to_8bit(s)).encode()
     received = SaliencyMap.decode(wire).saliency
     mapper = Reprojector(MapperParams())
     a = mapper.project(depth, Kc, T, s)

@@ -11,7 +11,7 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from services.sim import envs  # noqa: E402
-from services.sim.core import SimCore, SimSettings, steps_per_sample  # noqa: E402
+from services.sim.core import SimCore, SimCoreParams, steps_per_sample  # noqa: E402
 from services.sim.render import CameraSpec  # noqa: E402
 from services.sim.trial import Trial  # noqa: E402
 
@@ -42,7 +42,7 @@ def settling_and_overshoot(t, y, target, t_step_s, band=0.05):
 
 @pytest.fixture(scope="module")
 def core():
-    c = SimCore("e1_hallway", SimSettings(camera=SMALL), seed=0)
+    c = SimCore("e1_hallway", SimCoreParams(camera=SMALL), seed=0)
     yield c
     c.close()
 
@@ -89,7 +89,7 @@ def test_fall_is_detected_and_ends_the_trial(core):
 
 
 def _run_noisy(seed: int):
-    st = SimSettings(
+    st = SimCoreParams(
         camera=SMALL, depth_noise_m=0.01, odom_drift_mps=0.01, odom_yaw_drift_radps=0.005
     )
     c = SimCore("e2_warehouse", st, seed=seed)
@@ -198,7 +198,7 @@ def test_dwell_in_physics_working_area(core):
 
 def test_working_areas_are_0p4_m_from_their_obstacles():
     for name in ("e1_hallway", "e2_warehouse"):
-        c = SimCore(name, SimSettings(camera=SMALL))
+        c = SimCore(name, SimCoreParams(camera=SMALL))
         d = c.describe()
         assert len(d["working_areas"]) == 3
         for a in d["working_areas"]:
@@ -241,7 +241,7 @@ def test_camera_finds_a_known_box(tmp_path):
         ' working_areas: [{center: [2.35, 0.5], half_size: [0.2, 0.2], obstacle: "box"}],'
         " goal: {center: [-2, 0], half_size: [0.5, 0.5]}}"
     )
-    c = SimCore(str(tmp_path / "box.json5"), SimSettings(camera=SMALL))
+    c = SimCore(str(tmp_path / "box.json5"), SimCoreParams(camera=SMALL))
     f = c.render()
     pts, _ = _reproject(f)
     above = pts[pts[:, 2] > 0.05]
@@ -260,7 +260,7 @@ def _frames(env: str, bounded: bool, monkeypatch, n: int = 6):
     with monkeypatch.context() as m:
         if not bounded:
             m.setattr(render, "bound_infinite_planes", lambda model, far_m: [])
-        c = SimCore(env, SimSettings(camera=SMALL), seed=3)
+        c = SimCore(env, SimCoreParams(camera=SMALL), seed=3)
         c.reset(3)
         out = []
         for i in range(n):
@@ -304,9 +304,9 @@ def test_depth_range_and_intrinsics_from_fov():
 def test_settings_validation_and_env_errors(tmp_path):
     assert steps_per_sample(0.0025, 200.0) == 2
     with pytest.raises(ValueError, match="dt_s"):
-        SimCore("e1", SimSettings(camera=SMALL)).step(0.0, 0.0, -1.0)
+        SimCore("e1", SimCoreParams(camera=SMALL)).step(0.0, 0.0, -1.0)
     with pytest.raises(ValueError, match="odom_rate_hz"):
-        SimSettings(odom_rate_hz=300.0)
+        SimCoreParams(odom_rate_hz=300.0)
     with pytest.raises(ValueError, match="unknown environment"):
         envs.load_env("nowhere")
     (tmp_path / "bad.json5").write_text('{mjcf: "x.xml", colour: 1}')

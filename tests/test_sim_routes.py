@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from services.sim.core import SimCore, SimSettings
+from services.sim.core import SimCore, SimCoreParams
 from services.sim.render import CameraSpec
 
 # ("go", x, y) drive to a point; ("back", x, y) reverse to it; ("face", yaw_deg); ("wait", s)
@@ -100,7 +100,7 @@ def drive(core: SimCore, route, dt_s: float = 0.05, leg_limit_s: float = 120.0):
 
 @pytest.mark.parametrize("env,route", [("e1_hallway", E1_ROUTE), ("e2_warehouse", E2_ROUTE)])
 def test_scripted_driver_completes_the_trial(env, route):
-    core = SimCore(env, SimSettings(camera=CameraSpec(160, 120)))
+    core = SimCore(env, SimCoreParams(camera=CameraSpec(160, 120)))
     events = drive(core, route)
     kinds = [e.kind for e in events]
     s = core.trial.summary()

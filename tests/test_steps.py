@@ -12,7 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from common.schema import SaliencyMap, quantise_unit
+from common.perception import to_8bit
+from common.schema import SaliencyMap
+from common.tilegrid import MapWindow
 from services.device.config import DeviceConfig
 from services.device.core import DeviceStep
 from services.eyetracker.config import EyetrackerConfig
@@ -23,9 +25,9 @@ from services.mapper.config import MapperConfig
 from services.mapper.core import MapperStep
 from services.mapper.scene import look_at
 from services.memory.config import MemoryConfig
-from services.memory.core import MapWindow, MemoryStep
+from services.memory.core import MemoryStep
 from services.saliency.config import SaliencyConfig
-from services.saliency.core import SaliencyStep, as_received, to_8bit
+from services.saliency.core import SaliencyStep, as_received
 
 RES = 0.02
 CELLS = np.array([[0, 0], [1, 0], [2, 0]], np.int64)
@@ -205,13 +207,14 @@ def test_saliency_step_flags_nonfinite_depth_and_rejects_bad_frames():
 
 
 def test_the_8bit_rule_is_the_wire_schemas():
-    """What the saliency node publishes (to_8bit) is common.schema's 8-bit form, and the
-    lockstep's as_received is what a subscriber decodes from it."""
+    """What the saliency node publishes (common.perception.to_8bit, the one 8-bit rule) is
+    round(255 S), and the lockstep's as_received is what a subscriber decodes from it."""
     s = np.random.default_rng(3).random((48, 64), dtype=np.float32)
     s[0, :4] = (0.0, 1.0, 0.5 / 255, 1.5 / 255)  # the ends and two halves
     q = to_8bit(s)
     assert q.dtype == np.uint8
-    np.testing.assert_array_equal(q, quantise_unit(s))
+    assert tuple(q[0, :2]) == (0, 255)
+    assert np.abs(q / 255.0 - s).max() <= 1 / 510 + 1e-7  # the nearest of the 256 levels
     wire = SaliencyMap(stamp=1.0, seq=1, source="itti", saliency=q).encode()
     np.testing.assert_array_equal(SaliencyMap.decode(wire).saliency, as_received(s))
     assert np.abs(as_received(s) - s).max() <= 1 / 510 + 1e-7

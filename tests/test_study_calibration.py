@@ -20,7 +20,7 @@ import pytest
 
 from services.haptics.config import HapticsConfig
 from services.study.calibrate import drift_check_settings, load_calibration
-from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
+from services.study.pipeline import LockstepParams, LockstepTrial, TrialSpec
 from services.study.protocol import STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -41,7 +41,7 @@ def test_committed_calibration_has_not_drifted():
     cal = load_calibration()
     w, h = STUDY_CAMERA
     settings = drift_check_settings(
-        PipelineSettings(camera_width_px=w, camera_height_px=h, camera_rate_hz=STUDY_CAMERA_RATE_HZ)
+        LockstepParams(camera_width_px=w, camera_height_px=h, camera_rate_hz=STUDY_CAMERA_RATE_HZ)
     )
     trial = LockstepTrial(TrialSpec("e1", "lh", 1), settings)
     res = trial.run()

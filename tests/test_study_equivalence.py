@@ -45,7 +45,7 @@ from services.memory.node import MemoryNode
 from services.saliency.config import SaliencyConfig
 from services.saliency.node import SaliencyNode
 from services.study.chain import HapticDevice
-from services.study.pipeline import Configs, Perception
+from services.study.pipeline import ChainParams, Perception
 from tests.kit import start_service_thread, wait_for
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -77,10 +77,10 @@ class HeldHandle(DeviceBackend):
 @pytest.fixture(scope="module")
 def recording():
     """Twelve frames (1.2 s at 10 Hz) of a drive toward the first workstation of E1."""
-    from services.sim.core import SimCore, SimSettings
+    from services.sim.core import SimCore, SimCoreParams
     from services.sim.render import CameraSpec
 
-    core = SimCore("e1_hallway", SimSettings(camera=CameraSpec(width_px=96, height_px=72)))
+    core = SimCore("e1_hallway", SimCoreParams(camera=CameraSpec(width_px=96, height_px=72)))
     core.place((7.1, 0.1), 20.0)
     frames, odoms = [], []
     for _ in range(12):
@@ -93,8 +93,8 @@ def recording():
     return frames, odoms
 
 
-def configs() -> Configs:
-    return Configs(
+def configs() -> ChainParams:
+    return ChainParams(
         saliency=SaliencyConfig(),
         mapper=MapperConfig(occupancy_period_s=0.2),
         memory=MemoryConfig(publish_period_s=0.05),

@@ -23,12 +23,12 @@ import pytest
 from common.tuning import limit_compute_threads, share_of_cores
 from services.study.design import trial_specs
 from services.study.executors import LocalExecutor, TrialJob, drive, run_job
-from services.study.pipeline import PipelineSettings
+from services.study.pipeline import LockstepParams
 from tests.kit import wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("MUJOCO_GL", "egl")
-SHORT = PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=4.0)
+SHORT = LockstepParams(camera_width_px=64, camera_height_px=48, max_trial_s=4.0)
 try:
     import ray  # noqa: F401
 
@@ -192,7 +192,7 @@ def test_trial_that_keeps_dying_is_reported_not_lost(tmp_path, name):
 
 
 def test_trial_that_raises_is_reported_with_its_traceback(tmp_path):
-    bad = PipelineSettings(
+    bad = LockstepParams(
         camera_width_px=64, camera_height_px=48, max_trial_s=4.0, camera_rate_hz=-1.0
     )
     spec = trial_specs(2, 1, ["e1"], ["lh"])[0]

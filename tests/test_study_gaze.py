@@ -15,7 +15,7 @@ import pytest
 
 from services.eyetracker.config import EyetrackerConfig
 from services.eyetracker.core import EyetrackerStep, gaze_pixel
-from services.sim.core import SimCore, SimSettings
+from services.sim.core import SimCore, SimCoreParams
 from services.sim.render import CameraSpec
 from services.study.gaze import Camera, GazeModel, GazeModelParams
 from services.study.operator import SimulatedOperator, SubjectParams, task_from_description
@@ -27,7 +27,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 @pytest.fixture(scope="module")
 def scene():
     """The robot 1.5 m in front of E1's workstation 1, facing it; one rendered frame."""
-    sim = SimCore("e1_hallway", SimSettings(camera=CameraSpec(width_px=160, height_px=120)), seed=1)
+    sim = SimCore(
+        "e1_hallway", SimCoreParams(camera=CameraSpec(width_px=160, height_px=120)), seed=1
+    )
     area = sim.env.working_areas[0]
     sim.place((area.center[0], area.center[1] + 0.40 - 1.5), yaw_deg=90.0)
     sim.step(0.0, 0.0, 0.1)

@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 
 from common.geometry import yaw_from_quaternion
+from common.tilegrid import MapWindow
 from services.device.config import DeviceConfig
 from services.haptics.config import HapticsConfig
 from services.haptics.core import extract_obstacles, forces
-from services.memory.core import MapWindow
-from services.sim.core import SimCore, SimSettings
+from services.sim.core import SimCore, SimCoreParams
 from services.sim.render import CameraSpec
 from services.study.chain import HapticDevice
 from services.study.operator import Percept, SimulatedOperator, SubjectParams, task_from_description
@@ -56,7 +56,7 @@ def calibrated_params(grid, origin, center, mode: str, target_n: float = 10.0) -
 
 
 def run_hold(subject: SubjectParams, resist: bool, limit_s: float = 60.0, mode: str = "gpf"):
-    core = SimCore("e1_hallway", SimSettings(camera=CameraSpec(64, 48), max_trial_s=900.0))
+    core = SimCore("e1_hallway", SimCoreParams(camera=CameraSpec(64, 48), max_trial_s=900.0))
     area = core.env.working_areas[0]
     core.place((area.center[0] - 1.6, 0.0), yaw_deg=0.0)
     core.start_trial()

@@ -12,7 +12,7 @@ import pytest
 from services.study.design import trial_specs
 from services.study.gaze import GAZE_TRAIT_RANGES, GazeModelParams
 from services.study.operator import TRAIT_RANGES, SubjectParams
-from services.study.pipeline import LockstepTrial, PipelineSettings
+from services.study.pipeline import LockstepParams, LockstepTrial
 from services.study.protocol import trial_order
 from services.study.traits import trait
 
@@ -95,7 +95,7 @@ def test_seed_gives_other_subjects_and_the_same_seed_the_same_trials():
         + {"amgpf": 1, "gpf": 2, "lh": 3}[default[0].mode]
     )
     # the same seed gives the same trial, step for step
-    short = PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=4.0)
+    short = LockstepParams(camera_width_px=64, camera_height_px=48, max_trial_s=4.0)
     spec = next(s for s in s1 if s.mode == "gpf")
     a, b = LockstepTrial(spec, short).run(), LockstepTrial(spec, short).run()
     assert a.metrics == b.metrics and a.subject_params == b.subject_params

@@ -101,7 +101,7 @@ def test_one_home_for_the_systems():
 
 
 def test_every_section_field_is_classed_as_read_or_not_by_the_study():
-    cfg = pipeline.Configs()
+    cfg = pipeline.ChainParams()
     for section in knobs.CONFIG_SECTIONS:
         fields = {f.name for f in dataclasses.fields(getattr(cfg, section))}
         used, unused = set(knobs.STUDY_FIELDS[section]), set(knobs.UNUSED[section])
@@ -138,7 +138,7 @@ def test_a_field_the_study_reads_changes_the_trials(tmp_path):
     f.write_text('{parameter: "device.max_linear_mps", values: [0.3, 0.6]}')
     plan = load_plan(f)
     spec = trial_specs(1, 1, ["e1"], ["lh"])[0]
-    short = pipeline.PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=3.0)
+    short = pipeline.LockstepParams(camera_width_px=64, camera_height_px=48, max_trial_s=3.0)
     recs = [run_job(TrialJob(spec, short, str(tmp_path), p.overrides)) for p in plan.points]
     slow, fast = (r["metrics"]["distance_m"] for r in recs)
     assert [r["overrides"] for r in recs] == [{"device.max_linear_mps": v} for v in (0.3, 0.6)]
@@ -164,7 +164,7 @@ def test_one_subject_is_analysed_and_says_no_anova(tmp_path):
         assert e["no_anova"] == "no ANOVA possible with 1 subject"
         assert "anova" not in e and "posthoc" not in e
         assert math.isclose(e["by_mode"]["gpf"][0], 11.05)
-    settings = pipeline.PipelineSettings()
+    settings = pipeline.LockstepParams()
     text = write_report(tmp_path, a, {}, settings, HAPTIC_MODES).read_text()
     assert "No ANOVA possible with 1 subject" in text and "one-way repeated" not in text
     # two subjects: the ANOVA is back
@@ -220,9 +220,9 @@ def test_a_trial_reads_no_field_the_table_calls_unused():
     """Short AMGPF and gaze trials on audited config sections: every field they read is
     in knobs.STUDY_FIELDS (a field a trial starts to read must move there)."""
     reads: set[str] = set()
-    short = pipeline.PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=3.0)
+    short = pipeline.LockstepParams(camera_width_px=64, camera_height_px=48, max_trial_s=3.0)
     for mode in ("amgpf", "amgpf-gaze"):
-        cfg = pipeline.Configs()
+        cfg = pipeline.ChainParams()
         for section in knobs.CONFIG_SECTIONS:
             setattr(cfg, section, _audited(section, getattr(cfg, section), reads))
         spec = trial_specs(1, 1, ["e1"], [mode])[0]

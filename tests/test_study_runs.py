@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
+from services.study.pipeline import LockstepParams, LockstepTrial, TrialSpec
 
 ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("MUJOCO_GL", "egl")
-SHORT = PipelineSettings(camera_width_px=64, camera_height_px=48, max_trial_s=8.0)
+SHORT = LockstepParams(camera_width_px=64, camera_height_px=48, max_trial_s=8.0)
 
 
 def run(mode, subject=1, settings=SHORT):

@@ -8,7 +8,7 @@ import pytest
 
 from services.mapper.config import MapperConfig
 from services.memory.config import MemoryConfig
-from services.study.pipeline import Configs, LockstepTrial, PipelineSettings, TrialSpec
+from services.study.pipeline import ChainParams, LockstepParams, LockstepTrial, TrialSpec
 from services.study.schedule import Schedule
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -34,11 +34,11 @@ def test_the_default_rates_are_whole_ticks():
 @pytest.mark.parametrize(
     "change, field",
     [
-        ({"camera_rate_hz": 7.0}, "PipelineSettings.camera_rate_hz"),  # 1/7 s: 14.3 ticks
-        ({"device_rate_hz": 1000.0}, "PipelineSettings.device_rate_hz"),  # 0.4 physics steps
+        ({"camera_rate_hz": 7.0}, "LockstepParams.camera_rate_hz"),  # 1/7 s: 14.3 ticks
+        ({"device_rate_hz": 1000.0}, "LockstepParams.device_rate_hz"),  # 0.4 physics steps
         ({"occupancy_period_s": 0.35}, "mapper.occupancy_period_s"),  # 3.5 frames
         ({"attentiveness_period_s": 0.05}, "memory.publish_period_s"),  # half a frame
-        ({"trace_rate_hz": 30.0}, "PipelineSettings.trace_rate_hz"),
+        ({"trace_rate_hz": 30.0}, "LockstepParams.trace_rate_hz"),
     ],
 )
 def test_a_rate_that_is_not_whole_ticks_is_refused_by_name(change, field):
@@ -48,8 +48,8 @@ def test_a_rate_that_is_not_whole_ticks_is_refused_by_name(change, field):
 
 
 def test_the_trial_takes_its_publication_periods_from_the_services_config():
-    cfg = Configs(mapper=MapperConfig(occupancy_period_s=0.2))
-    settings = PipelineSettings(camera_width_px=32, camera_height_px=24, max_trial_s=1.0)
+    cfg = ChainParams(mapper=MapperConfig(occupancy_period_s=0.2))
+    settings = LockstepParams(camera_width_px=32, camera_height_px=24, max_trial_s=1.0)
     trial = LockstepTrial(TrialSpec("e1", "gpf", 1), settings, cfg)
     assert trial.schedule.frames_per_occupancy == 2
     published = []
@@ -60,5 +60,7 @@ def test_the_trial_takes_its_publication_periods_from_the_services_config():
     assert frames >= 9 and len(published) == (frames + 1) // 2  # every second frame
     with pytest.raises(ValueError, match=r"memory\.publish_period_s"):
         LockstepTrial(
-            TrialSpec("e1", "gpf", 1), settings, Configs(memory=MemoryConfig(publish_period_s=0.15))
+            TrialSpec("e1", "gpf", 1),
+            settings,
+            ChainParams(memory=MemoryConfig(publish_period_s=0.15)),
         )

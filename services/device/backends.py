@@ -93,7 +93,7 @@ class SimFalconBackend(DeviceBackend):
         self._last: float | None = None
 
     def update(self, now_s: float) -> bool:
-        if self._t0 is None:
+        if self._t0 is None or self._last is None:
             self._t0 = self._last = now_s
             return True
         dt = min(now_s - self._last, FalconSim.MAX_STEP_S)
@@ -145,7 +145,7 @@ class KeyboardBackend(DeviceBackend):
         self._lock = threading.Lock()
         self._read_stdin = read_stdin
         self._stop = threading.Event()
-        self._term = None
+        self._term: tuple[int, list] | None = None
 
     def feed(self, ch: str) -> None:
         with self._lock:
@@ -189,7 +189,7 @@ class KeyboardBackend(DeviceBackend):
 
     def write_force(self, force_xyz) -> None:
         f = clamp_magnitude(np.array(force_xyz, dtype=np.float64), self.max_force_n)
-        self._would = tuple(float(v) for v in f)
+        self._would = (float(f[0]), float(f[1]), float(f[2]))
 
     def would_render(self) -> tuple:
         return self._would
@@ -286,15 +286,15 @@ class NiFalconBackend(DeviceBackend):
         self._last_force = (0.0, 0.0, 0.0)
 
     def open(self) -> None:
-        self._lib = load_shim(self.library)
-        count = self._lib.ame_falcon_count()
+        lib = self._lib = load_shim(self.library)
+        count = lib.ame_falcon_count()
         if count <= self.index:
             raise DeviceUnavailable(
                 f"nifalcon backend: {count} Falcon(s) found, need index "
                 f"{self.index}; check USB and udev permissions"
             )
         fw = self.firmware_path.encode() if self.firmware_path else None
-        h = self._lib.ame_falcon_open(self.index, fw, 10)
+        h = lib.ame_falcon_open(self.index, fw, 10)
         if not h:
             raise DeviceUnavailable(
                 "nifalcon backend: could not open the Falcon or load its "
@@ -329,7 +329,7 @@ class NiFalconBackend(DeviceBackend):
         sx, sy, sz = self.signs
         # inverse of position(): device x -> falcon z, device y -> falcon x, device z -> falcon y
         self._force[0], self._force[1], self._force[2] = sy * f[1], sz * f[2], sx * f[0]
-        self._last_force = tuple(float(v) for v in f)
+        self._last_force = (float(f[0]), float(f[1]), float(f[2]))
 
     def rendered_force(self) -> tuple:
         return self._last_force

@@ -128,7 +128,7 @@ JSON_SCHEMAS = {T_STATS: STATS_SCHEMA, T_HEALTH: HEALTH_SCHEMA}
 
 
 @dataclass(frozen=True)
-class ConvertOptions:
+class ConvertParams:
     camera_format: str = "jpeg"  # jpeg | raw
     jpeg_quality: int = 80
     overlay_alpha: float = 0.5
@@ -136,7 +136,7 @@ class ConvertOptions:
     odom_match_s: float = 0.05  # camera pose: odometry this close in stamp, else newest
 
     @classmethod
-    def from_config(cls, cfg) -> "ConvertOptions":
+    def from_config(cls, cfg) -> "ConvertParams":
         return cls(
             camera_format=cfg.camera_format,
             jpeg_quality=cfg.jpeg_quality,
@@ -318,12 +318,12 @@ class Converter:
 
     def __init__(
         self,
-        opts: ConvertOptions | None = None,
+        opts: ConvertParams | None = None,
         odom_keep: int = 512,
         frames_keep: int = 16,
         saliency_hold: int = 4,
     ):
-        self.opts = opts or ConvertOptions()
+        self.opts = opts or ConvertParams()
         self._lock = threading.Lock()
         self._odom: deque = deque(maxlen=odom_keep)  # (stamp, T_world_base)
         self._frames: deque = deque(maxlen=frames_keep)  # RgbdFrame by arrival

@@ -75,7 +75,7 @@ class FoxgloveNode(Service):
 
     def __init__(self, cfg: FoxgloveConfig, runtime=None):
         super().__init__(cfg, runtime)
-        self.converter = cv.Converter(cv.ConvertOptions.from_config(cfg))
+        self.converter = cv.Converter(cv.ConvertParams.from_config(cfg))
         self.health = StreamHealth(
             {
                 "camera": cfg.camera_stale_s,

@@ -66,7 +66,7 @@ class ConvertCounts:
 class FoxgloveMcapWriter:
     """AME payloads in, Foxglove-schema MCAP out (synchronous; see FoxgloveRecorder)."""
 
-    def __init__(self, path: Path, robot: str = "", options: cv.ConvertOptions | None = None):
+    def __init__(self, path: Path, robot: str = "", options: cv.ConvertParams | None = None):
         self.path = Path(path)
         self.context = foxglove.Context()
         self._mcap = foxglove.open_mcap(str(self.path), allow_overwrite=True, context=self.context)

@@ -39,10 +39,10 @@ from typing import ClassVar
 import numpy as np
 
 from common.geometry import yaw_from_quaternion
-from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, OneOf, Params, param
-from services.memory.core import MapWindow
+from common.params import HAPTIC_MODES, NON_NEGATIVE, POSITIVE, UNIT, Int, OneOf, Params, param
+from common.tilegrid import MapWindow
 
-MODES = ("amgpf", "gpf", "lh")
+MODES = HAPTIC_MODES
 
 
 @dataclass(frozen=True)

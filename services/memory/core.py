@@ -46,26 +46,16 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass
-from typing import ClassVar, NamedTuple
+from typing import ClassVar
 
 import numpy as np
 
 from common.params import NON_NEGATIVE, POSITIVE, UNIT, Int, Num, OneOf, Params, param
-from common.tilegrid import TileGrid, window_to_cells
+from common.tilegrid import MapWindow, TileGrid, window_to_cells
 
 SNAPSHOT_FORMAT = "ame-attentiveness-snapshot"
 SNAPSHOT_VERSION = 1
 _NEVER = -1e30  # t_u of a never-written cell (m = 0): finite even as float32 elapsed time
-
-
-class MapWindow(NamedTuple):
-    """A window of a 2-D grid map, as the memory publishes it and haptics reads it:
-    ``data[j, i]`` is the cell whose lower-left corner is ``origin_xy + (i, j) *
-    resolution_m`` (world frame, metres). Immutable; unpacks as ``data, origin, res``."""
-
-    data: np.ndarray
-    origin_xy: tuple[float, float]
-    resolution_m: float
 
 
 class StaleUpdateError(ValueError):

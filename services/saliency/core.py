@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from common.params import POSITIVE, Int, OneOf, Params, param
-from common.perception import FusionParams, fuse
+from common.perception import FusionParams, from_8bit, fuse, to_8bit
 
 N_LEVELS = 9
 CENTRE_LEVELS = (2, 3, 4)
@@ -583,18 +583,6 @@ class SaliencyStep:
         except ValueError as exc:
             return SaliencyOutcome(None, str(exc), nonfinite)
         return SaliencyOutcome(saliency, depth_nonfinite=nonfinite)
-
-
-def to_8bit(saliency: np.ndarray) -> np.ndarray:
-    """The map's 8-bit wire form, round(255 S) as uint8 (S in [0, 1]): what the node
-    publishes when :attr:`SaliencyStep.quantise` (``common.schema.UnitArr`` carries it
-    as ``|u1``; ``common.schema.quantise_unit`` is the same rule for other arrays)."""
-    return cv2.convertScaleAbs(saliency, alpha=255.0)
-
-
-def from_8bit(q: np.ndarray) -> np.ndarray:
-    """q / 255 as float32: an 8-bit map as subscribers decode it (as UnitArr does)."""
-    return np.divide(q, np.float32(255.0), dtype=np.float32)
 
 
 def as_received(saliency: np.ndarray) -> np.ndarray:

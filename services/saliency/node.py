@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import time
 
+from common.perception import to_8bit
 from common.realtime import RingStats
 from common.runtime import Service
 from common.schema import RgbdFrame
 from common.tuning import keep_freed_memory
 from services.saliency.config import SaliencyConfig
-from services.saliency.core import SaliencyStep, to_8bit
+from services.saliency.core import SaliencyStep
 
 
 class SaliencyNode(Service):

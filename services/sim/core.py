@@ -7,7 +7,7 @@ same core at real-time factor 1.
 
 Typical batch use::
 
-    core = SimCore("e1_hallway", SimSettings(), seed=0)
+    core = SimCore("e1_hallway", SimCoreParams(), seed=0)
     core.reset()
     while not core.trial.finished:
         events = core.step(cmd_linear_mps=0.4, cmd_angular_radps=0.0, dt_s=0.1)
@@ -67,7 +67,7 @@ class SimParams(Params):
 
 
 @dataclasses.dataclass(frozen=True)
-class SimSettings(SimParams):
+class SimCoreParams(SimParams):
     """Everything the core needs: the parameters, the camera and the drive limits."""
 
     camera: CameraSpec = CameraSpec()
@@ -153,7 +153,7 @@ class SimCore:
     """One robot in one environment, advanced only by :meth:`step`."""
 
     def __init__(
-        self, env: str = "e1_hallway", settings: SimSettings = SimSettings(), seed: int = 0
+        self, env: str = "e1_hallway", settings: SimCoreParams = SimCoreParams(), seed: int = 0
     ):
         self.settings = settings
         self.seed = int(seed)

@@ -37,20 +37,20 @@ from common.schema import SimCommand, VelocityCommand
 from services.sim.config import SimConfig
 
 from .control import DriveLimits, DriveParams
-from .core import CameraCapture, SimCore, SimEventRecord, SimParams, SimSettings
+from .core import CameraCapture, SimCore, SimCoreParams, SimEventRecord, SimParams
 from .render import CameraSpec, SimCameraParams
 
 MAX_LAG_S = 0.25  # behind wall time by more than this: resynchronise instead of bursting
 
 
-def settings_from_config(cfg: SimConfig) -> SimSettings:
+def settings_from_config(cfg: SimConfig) -> SimCoreParams:
     """The core's settings: the config section is the core's SimParams, SimCameraParams
     and DriveParams, so each object takes its fields from it by name."""
 
     def pick(params: type) -> dict:
         return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(params)}
 
-    return SimSettings(
+    return SimCoreParams(
         **pick(SimParams),
         camera=CameraSpec(**pick(SimCameraParams)),
         limits=DriveLimits(**pick(DriveParams)),

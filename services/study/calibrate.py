@@ -42,7 +42,7 @@ import numpy as np
 
 from services.haptics.config import HapticsConfig
 from services.study.executors import worker_environment
-from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
+from services.study.pipeline import LockstepParams, LockstepTrial, TrialSpec
 from services.study.protocol import ENVS, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
 
 CALIBRATION_PATH = Path(__file__).resolve().parent / "calibration.json"
@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     if not (args.target_n > 0 and args.subjects >= 1):
         p.error("--target-n must be > 0 and --subjects >= 1")
     w, h = STUDY_CAMERA
-    settings = PipelineSettings(
+    settings = LockstepParams(
         camera_width_px=w, camera_height_px=h, camera_rate_hz=STUDY_CAMERA_RATE_HZ
     )
     t0 = time.monotonic()

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from common.tilegrid import MapWindow
 from services.device.backends import DeviceBackend, SimFalconBackend
 from services.device.config import DeviceConfig
 from services.device.core import DeviceCommand, DeviceSample, DeviceStep
@@ -28,14 +29,14 @@ from services.haptics.core import HapticOutput, HapticsStep
 from services.mapper.config import MapperConfig
 from services.mapper.core import MapperStep
 from services.memory.config import MemoryConfig
-from services.memory.core import MapWindow, MemoryStep
+from services.memory.core import MemoryStep
 from services.saliency.config import SaliencyConfig
 from services.saliency.core import SaliencyStep, as_received
 from services.study.operator import Percept, SimulatedOperator
 
 
 @dataclass
-class Configs:
+class ChainParams:
     """Service configs the lockstep chain uses (the same dataclasses as the services)."""
 
     saliency: SaliencyConfig = field(default_factory=SaliencyConfig)
@@ -49,7 +50,7 @@ class Configs:
 class Perception:
     """Saliency -> mapper -> memory, as the three services chain them."""
 
-    def __init__(self, cfg: Configs):
+    def __init__(self, cfg: ChainParams):
         self.cfg = cfg
         self.saliency = SaliencyStep(cfg.saliency)
         self.mapper = MapperStep(cfg.mapper)

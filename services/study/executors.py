@@ -47,7 +47,7 @@ from pathlib import Path
 
 from common.tuning import keep_freed_memory, limit_compute_threads, share_of_cores
 from services.study.knobs import resolve
-from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
+from services.study.pipeline import LockstepParams, LockstepTrial, TrialSpec
 
 # trace channels kept in a trial's record (10 Hz), for the report's by-phase ratios
 TRACE_KEYS = ("t", "x", "y", "yaw", "fx", "fy", "fx_gpf", "fy_gpf", "phase", "f_device")
@@ -63,7 +63,7 @@ class TrialJob:
     """One trial to run and the study folder its record goes to."""
 
     spec: TrialSpec
-    settings: PipelineSettings
+    settings: LockstepParams
     out_dir: str
     overrides: tuple = ()  # ((name, value), ...): study parameters, see knobs.py
 

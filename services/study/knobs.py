@@ -8,7 +8,7 @@ Three kinds, told apart by their prefix:
   Only the fields the study reads (``STUDY_FIELDS``) can be set: a node's own field
   (a thread priority, a backend, a query limit) changes no trial, and a sweep over it
   is refused, naming it and saying why (``UNUSED``);
-- ``settings.<field>`` of ``PipelineSettings`` (``settings.camera_rate_hz``,
+- ``settings.<field>`` of ``LockstepParams`` (``settings.camera_rate_hz``,
   ``settings.camera_width_px``; ``camera`` takes ``"WxH"`` and sets both);
 - ``operator.<trait>`` of ``SubjectParams``: every subject gets that value for the
   trait instead of drawing it from its range (``operator.TRAIT_RANGES``).
@@ -25,7 +25,7 @@ import dataclasses
 
 from services.sim.render import SimCameraParams
 from services.study.operator import TRAIT_RANGES, SubjectParams
-from services.study.pipeline import Configs, PipelineSettings
+from services.study.pipeline import ChainParams, LockstepParams
 from services.study.presets import PRESETS
 from services.study.protocol import STUDY_CAMERA
 
@@ -240,11 +240,11 @@ def canonical(name: str) -> str:
 
 def _owner(head: str, name: str):
     if head == "settings":
-        return PipelineSettings
+        return LockstepParams
     if head == "operator":
         return SubjectParams
     if head in CONFIG_SECTIONS:
-        return type(getattr(Configs(), head))
+        return type(getattr(ChainParams(), head))
     raise ValueError(f"unknown study parameter {name!r}: no section {head!r}")
 
 
@@ -256,10 +256,10 @@ def default(name: str):
         return f"{STUDY_CAMERA[0]}x{STUDY_CAMERA[1]}"
     head, _, tail = full.partition(".")
     if head == "settings":
-        return PRESETS["paper"].get(tail, getattr(PipelineSettings(), tail))
+        return PRESETS["paper"].get(tail, getattr(LockstepParams(), tail))
     if head == "operator":
         return TRAIT_RANGES[tail][0] if tail in TRAIT_RANGES else None
-    return getattr(getattr(Configs(), head), tail)
+    return getattr(getattr(ChainParams(), head), tail)
 
 
 def normalise(overrides) -> tuple:
@@ -273,7 +273,7 @@ def normalise(overrides) -> tuple:
 
 def check(overrides: tuple) -> None:
     """Build everything the overrides touch once, so a bad value fails now."""
-    apply_settings(PipelineSettings(), overrides)
+    apply_settings(LockstepParams(), overrides)
     resolve(overrides, None)
 
 
@@ -300,9 +300,9 @@ def apply_settings(settings, overrides: tuple):
 
 
 def resolve(overrides: tuple, spec):
-    """(Configs, SubjectParams or None) for a trial of ``spec`` with ``overrides``;
+    """(ChainParams, SubjectParams or None) for a trial of ``spec`` with ``overrides``;
     None when no operator trait is overridden (the trial draws its subject as usual)."""
-    cfg = Configs()
+    cfg = ChainParams()
     traits = {}
     per_section: dict[str, dict] = {}
     for name, value in overrides:

@@ -18,27 +18,27 @@ same recorded input.
 
 The pieces, by concern (this module gathers their names for the rest of the study):
 
-* services/study/chain.py: the step objects in the services' order (``Configs``,
+* services/study/chain.py: the step objects in the services' order (``ChainParams``,
   ``Perception``: saliency -> mapper -> memory; ``HapticDevice``: haptics -> device
   on the simulated Falcon);
 * services/study/schedule.py: the rates, from the services' own config fields, in
   whole ticks (physics 2.5 ms; device ``device_rate_hz``, 100 Hz; camera
   ``camera_rate_hz``, 10 Hz; ``mapper.occupancy_period_s``, 0.5 s;
   ``memory.publish_period_s``, 0.1 s);
-* services/study/trial.py: one trial (``TrialSpec``, ``PipelineSettings``,
+* services/study/trial.py: one trial (``TrialSpec``, ``LockstepParams``,
   ``LockstepTrial``, ``TrialResult``): runs the chain on the schedule; the metrics and
   the trace observe each tick.
 """
 
 from __future__ import annotations
 
-from services.study.chain import Configs, Perception
+from services.study.chain import ChainParams, Perception
 from services.study.trial import (
     ENV_ALIASES,
     GAZE_MODES,
     GazeSaliency,
+    LockstepParams,
     LockstepTrial,
-    PipelineSettings,
     TrialResult,
     TrialSpec,
     env_name,
@@ -50,11 +50,11 @@ from services.study.trial import (
 __all__ = [
     "ENV_ALIASES",
     "GAZE_MODES",
-    "Configs",
+    "ChainParams",
     "GazeSaliency",
     "LockstepTrial",
     "Perception",
-    "PipelineSettings",
+    "LockstepParams",
     "TrialResult",
     "TrialSpec",
     "env_name",

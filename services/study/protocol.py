@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.schema import HAPTIC_MODES
+from common.params import HAPTIC_MODES
 
 ENVS: tuple[str, ...] = ("e1", "e2")
-MODES: tuple[str, ...] = HAPTIC_MODES  # the paper's three systems (one home: common.schema)
+MODES: tuple[str, ...] = HAPTIC_MODES  # the paper's three systems (one home: common.params)
 # amgpf-gaze: AMGPF on the eye tracker's map around the simulated operator's gaze (the
 # paper's future work); not in the paper's protocol, so only when asked for (--modes).
 # The lockstep maps it to its haptic mode (pipeline.GAZE_MODES; tests/test_study_package.py)

@@ -30,7 +30,7 @@ from services.sim import envs
 from services.sim.trial import obstacle_roles
 from services.study.analysis import repulsion_sums
 from services.study.collisions import events_of
-from services.study.pipeline import PipelineSettings, env_name
+from services.study.pipeline import LockstepParams, env_name
 from services.study.protocol import MAX_TRIAL_S, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
 
 RECORDS = "trials.jsonl"
@@ -95,7 +95,7 @@ def collision_events(record: dict) -> list[dict]:
     return out
 
 
-def compact(record: dict, settings: PipelineSettings | None, commit: dict | None) -> dict:
+def compact(record: dict, settings: LockstepParams | None, commit: dict | None) -> dict:
     """One line of ``trials.jsonl`` from a full trial record (or a line, unchanged but for
     a missing commit or settings)."""
     if "collision_events" in record:  # already a line
@@ -158,7 +158,7 @@ def write_lines(out_dir: Path, lines: dict[str, dict]) -> Path:
 
 def sync(
     out_dir: Path,
-    settings: PipelineSettings | None = None,
+    settings: LockstepParams | None = None,
     commit: dict | None = None,
     new_keys: set[str] = frozenset(),  # type: ignore[assignment]
 ) -> dict[str, dict]:
@@ -181,12 +181,12 @@ def sync(
     return in_order(lines)
 
 
-def inferred_settings(out_dir: Path, line: dict) -> PipelineSettings:
+def inferred_settings(out_dir: Path, line: dict) -> LockstepParams:
     """The line's lockstep settings; for a line without them (a full record compacted
     later), what the folder's last run says: its render size and camera rate
     (``runs.json``) and the trial's own time limit, the rest ``ame study``'s defaults."""
     if line.get("settings"):
-        return PipelineSettings(**line["settings"])
+        return LockstepParams(**line["settings"])
     kw: dict = {
         "camera_width_px": STUDY_CAMERA[0],
         "camera_height_px": STUDY_CAMERA[1],
@@ -202,4 +202,4 @@ def inferred_settings(out_dir: Path, line: dict) -> PipelineSettings:
         pass
     if "max_trial_s" in line.get("metrics", {}):
         kw["max_trial_s"] = float(line["metrics"]["max_trial_s"])
-    return PipelineSettings(**kw)
+    return LockstepParams(**kw)

@@ -7,7 +7,7 @@
       x frames_per_attentiveness  -> the memory's attentiveness window reaches haptics
 
 The rates come from the fields the services and the study already have: the device
-and camera rates of ``PipelineSettings``, the mapper's ``occupancy_period_s`` and the
+and camera rates of ``LockstepParams``, the mapper's ``occupancy_period_s`` and the
 memory's ``publish_period_s`` (the periods their nodes publish on). A rate that is not
 a whole number of the tick below it is refused (``ValueError`` naming both fields):
 the loop can only run it at a neighbouring whole number, which is another rate than
@@ -61,17 +61,17 @@ class Schedule:
         """The schedule for these rates; ValueError when one is not whole (see above)."""
         per_tick = whole(
             1.0 / device_rate_hz,
-            "PipelineSettings.device_rate_hz (its period)",
+            "LockstepParams.device_rate_hz (its period)",
             physics_step_s,
             "sim timestep_s",
         )
         tick_s = per_tick * physics_step_s
-        device = "PipelineSettings.device_rate_hz ticks"
+        device = "LockstepParams.device_rate_hz ticks"
         per_frame = whole(
-            1.0 / camera_rate_hz, "PipelineSettings.camera_rate_hz (its period)", tick_s, device
+            1.0 / camera_rate_hz, "LockstepParams.camera_rate_hz (its period)", tick_s, device
         )
         frame_s = per_frame * tick_s
-        camera = "PipelineSettings.camera_rate_hz frames"
+        camera = "LockstepParams.camera_rate_hz frames"
         return cls(
             physics_step_s=physics_step_s,
             physics_per_tick=per_tick,
@@ -83,7 +83,7 @@ class Schedule:
                 attentiveness_period_s, "memory.publish_period_s", frame_s, camera
             ),
             ticks_per_trace=whole(
-                1.0 / trace_rate_hz, "PipelineSettings.trace_rate_hz (its period)", tick_s, device
+                1.0 / trace_rate_hz, "LockstepParams.trace_rate_hz (its period)", tick_s, device
             ),
         )
 

@@ -33,7 +33,7 @@ from pathlib import Path
 from services.study.analysis import analyse
 from services.study.design import trial_specs
 from services.study.executors import add_executor_args, executor_from_args, run_trials
-from services.study.pipeline import PipelineSettings
+from services.study.pipeline import LockstepParams
 from services.study.presets import OPTION_KEYS, PRESETS, study_options
 from services.study.protocol import ALL_MODES, ENVS, MAX_TRIAL_S, STUDY_CAMERA, STUDY_CAMERA_RATE_HZ
 from services.study.records import full_record_keys, git_state, inferred_settings, read_lines, sync
@@ -133,7 +133,7 @@ def main(argv=None) -> int:
         p.error("--subjects and --reps must be >= 1")
     try:
         w, h = (int(v) for v in opt["camera"].lower().split("x"))
-        settings = PipelineSettings(
+        settings = LockstepParams(
             camera_width_px=w,
             camera_height_px=h,
             camera_rate_hz=opt["camera_rate_hz"],

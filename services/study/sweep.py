@@ -46,7 +46,7 @@ from services.study import knobs
 from services.study.analysis import METRICS, analyse
 from services.study.design import load_trials, trial_specs
 from services.study.executors import TrialJob, add_executor_args, drive, executor_from_args
-from services.study.pipeline import PipelineSettings
+from services.study.pipeline import LockstepParams
 from services.study.presets import OPTION_KEYS, study_options
 from services.study.report import MODE_COLOURS, plt
 from services.study.tables import fmt, write_report
@@ -148,7 +148,7 @@ def _raw_points(doc: dict, path) -> tuple[list[str], list[dict]]:
 def point_settings(plan: SweepPlan, point: Point):
     o = plan.options
     w, h = (int(v) for v in str(o["camera"]).lower().split("x"))
-    base = PipelineSettings(
+    base = LockstepParams(
         camera_width_px=w,
         camera_height_px=h,
         camera_rate_hz=float(o["camera_rate_hz"]),

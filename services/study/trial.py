@@ -18,15 +18,14 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from common.geometry import yaw_from_quaternion
-from common.tilegrid import window_to_cells
+from common.tilegrid import MapWindow, window_to_cells
 from services.eyetracker.core import EyetrackerStep
 from services.haptics.config import HapticsConfig
 from services.haptics.core import extract_obstacles, forces
-from services.memory.core import MapWindow
-from services.sim.core import SimCore, SimSettings
+from services.sim.core import SimCore, SimCoreParams
 from services.sim.render import CameraSpec
 from services.study.awareness import AwarenessRecorder
-from services.study.chain import Configs, DeviceTick, HapticDevice, Perception
+from services.study.chain import ChainParams, DeviceTick, HapticDevice, Perception
 from services.study.collisions import with_phase
 from services.study.gaze import Camera, GazeModel, GazeModelParams
 from services.study.operator import (
@@ -54,7 +53,7 @@ def env_name(env: str) -> str:
 
 
 @dataclass(frozen=True)
-class PipelineSettings:
+class LockstepParams:
     camera_width_px: int = 160
     camera_height_px: int = 120
     camera_rate_hz: float = 10.0
@@ -121,14 +120,14 @@ class LockstepTrial:
     def __init__(
         self,
         spec: TrialSpec,
-        settings: PipelineSettings = PipelineSettings(),
-        cfg: Configs | None = None,
+        settings: LockstepParams = LockstepParams(),
+        cfg: ChainParams | None = None,
         subject: SubjectParams | None = None,
     ):
         self.spec, self.settings = spec, settings
-        self.cfg = cfg or Configs()
+        self.cfg = cfg or ChainParams()
         cam = CameraSpec(width_px=settings.camera_width_px, height_px=settings.camera_height_px)
-        sim_settings = SimSettings(
+        sim_settings = SimCoreParams(
             camera=cam, camera_rate_hz=settings.camera_rate_hz, max_trial_s=settings.max_trial_s
         )
         self.schedule = Schedule.of(  # before the simulator: refused rates leave nothing open

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from services.study.collisions import place
 from services.study.executors import TrialJob
-from services.study.pipeline import PipelineSettings, TrialSpec
+from services.study.pipeline import LockstepParams, TrialSpec
 from services.study.records import compact, git_state, inferred_settings, sync
 
 DEFAULT_SAMPLE = 3
@@ -153,7 +153,7 @@ def verify(
     return 1 if problems else 0
 
 
-def settings_for(out_dir: Path, line: dict) -> PipelineSettings:
+def settings_for(out_dir: Path, line: dict) -> LockstepParams:
     settings = inferred_settings(out_dir, line)
     if line.get("settings") is None:
         print(

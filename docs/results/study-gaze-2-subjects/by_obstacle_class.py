@@ -18,9 +18,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 def one(args):
     env, mode = args
     from services.study.awareness import roc_auc
-    from services.study.pipeline import LockstepTrial, PipelineSettings, TrialSpec
+    from services.study.pipeline import LockstepParams, LockstepTrial, TrialSpec
 
-    st = PipelineSettings(camera_width_px=320, camera_height_px=240, max_trial_s=float(sys.argv[1]))
+    st = LockstepParams(camera_width_px=320, camera_height_px=240, max_trial_s=float(sys.argv[1]))
     tr = LockstepTrial(TrialSpec(env, mode, 1, 0, study_seed=4242), st)
     tr.run()
     a = tr.awareness
