@@ -15,7 +15,7 @@ from common.params import ConfigError
 
 # command -> (module:function, one-line help). Modules load only when used.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("services.study.demo:main", "run one simulated trial through every service; report"),
+    "demo": ("ame.demo:main", "run one simulated trial through every service; report"),
     "study": ("services.study.study:main", "the paper's study with simulated operators"),
     "sweep": ("services.study.sweep:main", "the study over a grid or list of parameter values"),
     "calibrate": (

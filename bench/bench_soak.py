@@ -2,7 +2,7 @@
 
 Starts the local profile (``deploy/local.json5``: router, sim, saliency, mapper, memory,
 haptics, device) through the launcher, with the device service's hand driven by the
-simulated operator (``services.study.operator_device``, what ``ame demo`` runs) and
+simulated operator (``ame.operator_device``, what ``ame demo`` runs) and
 haptics in AMGPF. Trials run back to back, alternating E1 and E2 (the next env is loaded
 as soon as the simulator reports a trial summary), for ``--minutes`` / ``--hours``
 (default 30 min). Every ``--sample-s`` (10 s) it records:
@@ -51,12 +51,12 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from ame.demo import wait_operator_ready  # noqa: E402
 from ame.launcher import Launcher, load_profile, resolve_profile_path  # noqa: E402
 from ame.tools import service_status  # noqa: E402
 from bench.report import Column, Report, Value  # noqa: E402
 from common.keys import Keys  # noqa: E402
 from common.schema import SchemaError, SimCommand, SimEvent, VisibleCells  # noqa: E402
-from services.study.demo import wait_operator_ready  # noqa: E402
 from tests.kit import client_config, free_port  # noqa: E402
 
 ENVS = ("e1", "e2")
@@ -75,7 +75,7 @@ def soak_profile(endpoint: str, full_camera: bool):
         if spec.name == "router":  # the profile's router listens on 7447: not ours
             cmd[cmd.index("--listen") + 1 :] = [endpoint]
         elif spec.name == "device":  # the device service, hand = simulated operator
-            cmd[cmd.index("services.device")] = "services.study.operator_device"
+            cmd[cmd.index("services.device")] = "ame.operator_device"
         elif spec.name == "haptics":
             cmd += ["--set", "mode=amgpf"]
         elif spec.name == "sim" and not full_camera:

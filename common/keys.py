@@ -143,7 +143,7 @@ REGISTRY: dict[str, KeySpec] = {
         KeySpec("haptics/mode", HapticModeCommand, decoder=decode_mode),
         KeySpec("device/state", DeviceState),
         KeySpec("cmd_vel", VelocityCommand),
-        # the simulated operator's gaze (services/study/operator_device.py), for the eye tracker
+        # the simulated operator's gaze (ame/operator_device.py), for the eye tracker
         KeySpec("operator/gaze", GazePoint),
         # simulation
         KeySpec("sim/events", SimEvent),

@@ -11,18 +11,17 @@ indirectly (through ``common``, another core, a package ``__init__``) counts as 
   only ``common`` modules of its own layer or below; none imports ``services`` or
   ``ame``; importing any of them loads no MuJoCo, OpenCV or SciPy;
 * ``services/``: no module imports another service's ``node`` (the console too), and
-  none imports ``ame`` (the study's live ``demo.py`` excepted, an application that
-  lives in the study package); each ``services/*/config.py`` loads no Zenoh;
+  none imports ``ame``; each ``services/*/config.py`` loads no Zenoh;
 
 * every ``services/*/core.py``, the references beside them, the pure device
   modules and ``common/params.py`` / ``common/config.py``: no ``zenoh``, no
   ``msgpack`` (the wire belongs to ``common/schema.py`` and the nodes), no node;
 * the lockstep study (``services/study``: the pipeline, the study runner, the
   calibration, the simulated operator, the report and the statistics): no
-  ``zenoh`` and no ``services.*.node`` module. The study package also holds two
-  live tools that run the real services over Zenoh and so are exempt:
-  ``demo.py`` (starts the distributed system) and ``operator_device.py`` (a
-  device service driven by the simulated operator).
+  ``zenoh`` and no ``services.*.node`` module. The two live tools that run the real
+  services over Zenoh with the simulated operator, ``ame demo`` (starts the distributed
+  system) and ``ame/operator_device.py`` (a device service driven by the simulated
+  operator), are applications: they live in ``ame/``, which may import anything.
 """
 
 from __future__ import annotations
@@ -72,7 +71,7 @@ STUDY = [
     "services.study.records",
     "services.study.verify",
 ]
-LIVE_STUDY_TOOLS = {"services.study.demo", "services.study.operator_device"}
+LIVE_STUDY_TOOLS: set[str] = set()  # none left: the live tools are applications (ame/)
 
 # common/ by layer, lowest first; a module imports common modules of its layer or below
 COMMON_LAYERS: dict[str, tuple[str, ...]] = {
@@ -83,13 +82,10 @@ COMMON_LAYERS: dict[str, tuple[str, ...]] = {
 LAYER_OF = {f"common.{m}": rank for rank, mods in enumerate(COMMON_LAYERS.values()) for m in mods}
 HEAVY = ("mujoco", "cv2", "scipy")  # what no common module may load at import
 CONFIGS = sorted(f"services.{p.parent.name}.config" for p in ROOT.glob("services/*/config.py"))
-APPS_IN_SERVICES = {"services.study.demo"}  # starts the whole system: an application
-# Services that still import another one's node, until their fix lands: the study's live
-# device service (the study half of issue 25). The test below fails when it is gone, so
-# its line goes with it.
-KNOWN_NODE_IMPORTS = {
-    ("services.study.operator_device", "services.device.node"),
-}
+APPS_IN_SERVICES: set[str] = set()  # none: applications live in ame/
+# Services that still import another one's node, until their fix lands (none now; the
+# test below fails when a listed one is gone, so its line goes with it).
+KNOWN_NODE_IMPORTS: set[tuple[str, str]] = set()
 
 _PROBE = """
 import importlib, json, sys

@@ -12,6 +12,7 @@ import msgpack
 import numpy as np
 import pytest
 
+from ame.operator_device import OperatorDeviceNode
 from common.keys import Keys
 from common.schema import GazePoint, Odometry, RgbdFrame, SaliencyMap
 from services.device.config import DeviceConfig
@@ -20,7 +21,6 @@ from services.eyetracker.core import gaze_pixel
 from services.eyetracker.node import EyetrackerNode
 from services.sim.core import SimCore, SimCoreParams
 from services.sim.render import CameraSpec
-from services.study.operator_device import OperatorDeviceNode
 from tests.kit import Collector, start_service_thread, wait_for
 
 os.environ.setdefault("MUJOCO_GL", "egl")

@@ -5,7 +5,7 @@ Reads
                                                 stamp and (with fuse_depth) depth
   gaze                             from the configured source (sim | csv | pupil | operator)
   ame/{robot}/operator/gaze        GazePoint    source "operator" only: the simulated
-                                                operator's gaze (services.study.operator_device)
+                                                operator's gaze (ame.operator_device)
 Writes
   ame/{robot}/saliency             SaliencyMap  source "gaze", the frame's seq and stamp,
                                                 float32 HxW in [0, 1]; CongestionControl.BLOCK

@@ -1,6 +1,6 @@
 """The device service with a simulated operator's hand on the simulated Falcon.
 
-``python -m services.study.operator_device --subject 3`` runs the ordinary device
+``python -m ame.operator_device --subject 3`` runs the ordinary device
 service (``services.device``: the same 1 kHz I/O loop, mapping, cmd_vel safety),
 with the ``sim-falcon`` backend driven by :class:`SimulatedOperator` instead of a
 script. The operator learns the task from the simulator's config reply
