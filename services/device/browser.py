@@ -24,8 +24,8 @@ from collections import deque
 
 import numpy as np
 
-from services.device.backends import DeviceBackend, is_finite3
-from services.device.core import DeviceCommand, DeviceParams, DeviceStep
+from services.device.backends import DeviceBackend
+from services.device.core import DeviceCommand, DeviceParams, DeviceStep, is_finite3
 from services.device.falcon_sim import clamp_magnitude
 
 INPUT_SOURCES = ("keyboard", "gamepad", "none")
