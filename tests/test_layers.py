@@ -66,6 +66,7 @@ STUDY = [
     "services.study.analysis",
     "services.study.tables",
     "services.study.traits",
+    "services.study.people",
 ]
 LIVE_STUDY_TOOLS = {"services.study.demo", "services.study.operator_device"}
 

@@ -319,7 +319,7 @@ def results_lines(analysis: dict, metrics, modes) -> list[str]:
 
 
 def _paper_cell(key: str, mode: str) -> str:
-    if key == "contention_n":
+    if key in ("contention_n", "tlx_raw"):
         v = PAPER_TLX.get(mode)
         return f"TLX {v[0]:.2f} ± {v[1]:.2f}" if v else "-"
     v = PAPER_TABLE.get(key, {}).get(mode)
@@ -341,8 +341,9 @@ def paper_lines(analysis: dict, metrics, modes) -> list[str]:
         "|---" * (3 + len(modes) + len(pairs)) + "|",
     ]
     for key, label, _ in metrics:
-        f, p = PAPER_ANOVA.get(key, ("-", "-"))
-        post = dict(zip(paper_pairs, PAPER_POSTHOC.get(key, ("-",) * 3), strict=True))
+        src = "contention_n" if key == "tlx_raw" else key  # the paper's TLX row is under it
+        f, p = PAPER_ANOVA.get(src, ("-", "-"))
+        post = dict(zip(paper_pairs, PAPER_POSTHOC.get(src, ("-",) * 3), strict=True))
         row = [_paper_cell(key, m) for m in modes] + [f, p] + [post.get(q, "-") for q in pairs]
         lines.append(f"| {label} | " + " | ".join(row) + " |")
     return (

@@ -166,9 +166,13 @@ def _awareness_lines(analysis: dict, modes) -> list[str]:
     return lines
 
 
-def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=MODES) -> Path:
+def write_report(
+    out_dir: Path, analysis: dict, run_info: dict, settings, modes=MODES, header=None, extra=()
+) -> Path:
+    """``header``: lines in place of the simulated study's first paragraph; ``extra``:
+    rows of Table I beyond METRICS, as (key, label, better), e.g. the people's TLX."""
     modes = list(modes)
-    lines = [
+    lines = header or [
         "# AME study with simulated operators",
         "",
         f"{analysis['n_subjects']} simulated subject{'s' * (analysis['n_subjects'] != 1)}, "
@@ -178,8 +182,8 @@ def write_report(out_dir: Path, analysis: dict, run_info: dict, settings, modes=
         f"{settings.camera_rate_hz:g} Hz, device {settings.device_rate_hz:g} Hz.",
         "",
     ]
-    lines += results_lines(analysis, METRICS, modes)
-    lines += paper_lines(analysis, METRICS, modes)
+    lines += results_lines(analysis, METRICS + list(extra), modes)
+    lines += paper_lines(analysis, METRICS + list(extra), modes)
     over_subjects = analysis["n_subjects"] >= 2
     plot = plot_study_bars(
         {
