@@ -17,6 +17,7 @@ from common.params import ConfigError
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("services.study.demo:main", "run one simulated trial through every service; report"),
     "study": ("services.study.study:main", "the paper's study with simulated operators"),
+    "people": ("ame.people:main", "the study with people: live trials, the TLX in the console"),
     "sweep": ("services.study.sweep:main", "the study over a grid or list of parameter values"),
     "calibrate": (
         "services.study.calibrate:main",

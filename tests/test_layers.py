@@ -68,7 +68,11 @@ STUDY = [
     "services.study.traits",
     "services.study.people",
 ]
-LIVE_STUDY_TOOLS = {"services.study.demo", "services.study.operator_device"}
+LIVE_STUDY_TOOLS = {
+    "services.study.demo",
+    "services.study.operator_device",
+    "services.study.people_live",  # the people session on the bus (people.py is its core)
+}
 
 # common/ by layer, lowest first; a module imports common modules of its layer or below
 COMMON_LAYERS: dict[str, tuple[str, ...]] = {

@@ -17,7 +17,11 @@ Writes
   ame/{robot}/haptics/mode        HapticModeCommand page buttons
   ame/{robot}/sim/control         SimCommand        reset / start / stop buttons
   ame/{robot}/alive/console       liveliness token; config/console answers get
-With ``drive: true`` it also runs the browser device (drive.py, service ``device-browser``):
+With a people session (``ame people``, services/study/people_live.py) the page also shows
+the session (the next system's letter, the participant's go, the NASA-TLX) through
+``session.view()`` and ``session.act(body)``, and never a system's name: the haptic mode
+is left out of the state and the mode and trial buttons are refused (the session sets
+them). With ``drive: true`` it also runs the browser device (drive.py, service ``device-browser``):
 the device's own DeviceStep on the page's input, publishing ame/{robot}/cmd_vel and
 ame/{robot}/device/state under the device service's safety rules
 
@@ -70,8 +74,9 @@ class ConsoleUnavailable(RuntimeError):
 class ConsoleNode(Service):
     name = "console"
 
-    def __init__(self, cfg: ConsoleConfig, runtime=None):
+    def __init__(self, cfg: ConsoleConfig, runtime=None, session=None):
         super().__init__(cfg, runtime)
+        self.people = session  # view() -> dict, act(body) -> dict; None: no session
         self._lock = threading.Lock()
         self._img_lock = threading.Lock()
         c = cfg
@@ -291,7 +296,20 @@ class ConsoleNode(Service):
     def _safety(self) -> str:
         return "off" if self.device is None else self.device.safety
 
+    def session_act(self, body: dict) -> dict:
+        if self.people is None:
+            raise RequestError("no people session on this console (start it with ame people)")
+        try:
+            return self.people.act(body)
+        except ValueError as exc:  # an answer out of range, a step not open: said, not kept
+            raise RequestError(str(exc)) from None
+
+    def _blind(self) -> None:
+        if self.people is not None:
+            raise RequestError("a people session sets the haptic mode and the trials")
+
     def set_mode(self, mode) -> dict:
+        self._blind()
         if mode not in HAPTIC_MODES:
             raise RequestError(f"mode: must be one of {list(HAPTIC_MODES)} (got {mode!r})")
         self.pub_mode.publish(mode=mode)
@@ -299,6 +317,7 @@ class ConsoleNode(Service):
         return {"mode": mode}
 
     def sim_command(self, command) -> dict:
+        self._blind()
         if command not in SIM_COMMANDS:
             raise RequestError(f"command: must be one of {list(SIM_COMMANDS)} (got {command!r})")
         self.pub_control.publish(command=command)
@@ -323,7 +342,7 @@ class ConsoleNode(Service):
         for name in expected:
             services.setdefault(name, {"alive": False, "for_s": None, "never_seen": True})
         streams["saliency"]["after_camera_ms"] = self.saliency_latency.last_ms
-        return {
+        out = {
             "robot": self.runtime.robot,
             "wall_time": wall,
             "streams": streams,
@@ -347,6 +366,12 @@ class ConsoleNode(Service):
             "attentiveness": self._att_summary,
             "view": self._view().to_dict(),
         }
+        if self.people is not None:  # the participant never sees a system's name
+            out["session"] = self.people.view()
+            out["mode"] = {"commanded": None, "active": None}
+            if out["force"] is not None:
+                out["force"]["mode"] = None
+        return out
 
     def _force_state(self, ok: bool) -> dict | None:
         f = self._force

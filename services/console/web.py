@@ -58,6 +58,7 @@ STATIC = {
     "/index.html": ("index.html", "text/html; charset=utf-8"),
     "/console.js": ("console.js", "text/javascript; charset=utf-8"),
     "/console.css": ("console.css", "text/css; charset=utf-8"),
+    "/session.js": ("session.js", "text/javascript; charset=utf-8"),
 }
 MAX_BODY = 4096
 BACKLOG = 1024  # listen queue; the kernel caps it at net.core.somaxconn
@@ -586,6 +587,7 @@ class ConsoleHandler(BaseHTTPRequestHandler):
             "/api/input": node.browser_input,
             "/api/mode": lambda b: node.set_mode(b.get("mode")),
             "/api/sim": lambda b: node.sim_command(b.get("command")),
+            "/api/session": node.session_act,  # the people session: ready, tlx, abort
         }
         if path not in routes:
             self.close_connection = True

@@ -217,6 +217,8 @@ def make_plan(
     modes=MODES,
 ) -> dict:
     """A participant's letters and steps, drawn from ``seed``."""
+    if reps < 1 or min(free_s, mock_s, trial_s) <= 0:
+        raise SessionError("reps must be >= 1 and every time limit > 0")
     rng = np.random.default_rng([int(seed), 2801])
     modes = list(modes)
     letters = dict(zip(LETTERS, (modes[k] for k in rng.permutation(len(modes))), strict=False))
@@ -255,8 +257,8 @@ class TrialMeter:
     publish: a person answers the TLX instead (:func:`study_trials` leaves the proxy
     empty, NaN, so its row says that no subject has it)."""
 
-    def __init__(self, limit_s: float):
-        self.limit_s = limit_s
+    def __init__(self, limit_s: float, env: str):
+        self.limit_s, self.env = limit_s, env
         self.started = False
         self.summary: dict | None = None
         self.fell = False
@@ -267,7 +269,7 @@ class TrialMeter:
 
     def event(self, kind: str, data: dict) -> None:
         if kind == "trial_started":
-            self.started = True
+            self.started = self.started or data.get("env") == self.env  # not a stale one
         elif kind == "fall" and self.started:
             self.fell = True
         elif kind == "trial_summary" and self.started and self.summary is None:
@@ -315,10 +317,12 @@ class TrialMeter:
         }
 
 
-def metrics_from_messages(messages, limit_s: float, stopped_by_limit: bool = False) -> dict:
+def metrics_from_messages(
+    messages, limit_s: float, env: str, stopped_by_limit: bool = False
+) -> dict:
     """``TrialMeter`` over decoded messages ``(kind, msg)`` in order, kind ``sim`` (a
     SimEvent) or ``device`` (a DeviceState): the replay of a recorded trial."""
-    meter = TrialMeter(limit_s)
+    meter = TrialMeter(limit_s, env)
     for kind, msg in messages:
         if kind == "sim":
             meter.event(msg.kind, msg.data)
@@ -371,6 +375,23 @@ class ParticipantFolder:
     def running_marker(self, key: str) -> Path:
         return self.dir / "running" / f"{key}.json"
 
+    def partial_recording(self, key: str) -> Path:
+        return self.dir / "recordings" / f"{key}.partial.mcap"
+
+    def keep_recording(self, partial: Path) -> Path | None:
+        """A closed trial recording: ``recordings/<key>.mcap`` beside a finished step's
+        record, else (a cut trial) ``cut/<key>-<n>.mcap`` beside the cut record."""
+        if not partial.exists():
+            return None
+        key = partial.name.split(".")[0]
+        final = self.recording(key)
+        if self.read("steps", key) is None or final.exists():
+            cuts = sorted((self.dir / "cut").glob(f"{key}-*.json"), key=lambda p: p.stat().st_mtime)
+            final = cuts[-1].with_suffix(".mcap") if cuts else self.dir / "cut" / partial.name
+            final.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(partial, final)
+        return final
+
 
 class PeopleSession:
     """One participant's session as a state machine: ``waiting`` (the next letter is
@@ -409,6 +430,7 @@ class PeopleSession:
             if self.folder.read("steps", key) is None:
                 self.folder.cut(key, {"key": key, "cut": True, "reason": "interrupted"})
             marker.unlink()
+            self.folder.keep_recording(self.folder.partial_recording(key))
 
     def current(self) -> Step | None:
         for s in self.steps:
@@ -440,7 +462,7 @@ class PeopleSession:
             raise SessionError(f"not waiting for the participant (state {self.state})")
         s = self.current()
         assert s is not None
-        self.meter = TrialMeter(s.limit_s)
+        self.meter = TrialMeter(s.limit_s, s.env)
         self.started_at_s = None
         self.stop_sent = self.stopped_by_limit = False
         write_sealed(self.folder.running_marker(s.key), {"key": s.key}, overwrite=True)
@@ -452,10 +474,8 @@ class PeopleSession:
             return []
         s = self.current()
         assert s is not None
-        if kind == "trial_started" and data.get("env") != s.env:
-            return []  # a trial of another course still in flight
         self.meter.event(kind, data)
-        if kind == "trial_started" and self.started_at_s is None:
+        if kind == "trial_started" and self.meter.started and self.started_at_s is None:
             self.started_at_s = float(data.get("t_s", stamp_s))
         if kind == "fall" and self.meter.started:
             self._cut(s, "fell")
@@ -515,6 +535,7 @@ class PeopleSession:
             "letter": s.letter,
             "rep": s.rep,
             "metrics": m,
+            "recording": f"recordings/{s.key}.mcap",
         }
         if s.phase == "free":  # ended by its timer (the sim's trial may have ended before)
             rec["metrics"]["outcome"] = "timer"

@@ -73,6 +73,7 @@ function render(st) {
   renderTrial(st.trial);
   renderStreams(st.streams);
   rumble(st.force);
+  if (window.renderSession) window.renderSession(st.session);
 }
 
 function renderServices(services) {
@@ -328,7 +329,7 @@ function simCommand(command) { post("/api/sim", { command }).catch(() => {}); }
 window.addEventListener("keydown", (e) => {
   const k = KEYMAP[e.code] || KEYMAP[e.key];
   S.focused = true;
-  if (!k) return;
+  if (!k || (e.target.closest && e.target.closest("#session"))) return;  // the TLX's own keys
   S.keys.add(k);
   e.preventDefault();
 });

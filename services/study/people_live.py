@@ -1,0 +1,197 @@
+"""The people session on the running system: ``PeopleSession`` (people.py) on the bus.
+
+Reads
+  ame/{robot}/**                 everything, recorded while a trial runs (``ame record``
+                                 format, recordings/<key>.mcap); of it, the session uses
+  ame/{robot}/sim/events         SimEvent      trial_started, fall, trial_summary
+  ame/{robot}/device/state       DeviceState   the rendered handle force (average force)
+  ame/{robot}/odom               Odometry      its stamp is the sim clock (time limits)
+Writes
+  ame/{robot}/haptics/mode       HapticModeCommand  the next trial's system
+  ame/{robot}/sim/control        SimCommand         ``load`` the course (the robot back
+                                                    at its start, the trial started),
+                                                    ``stop`` at the time limit
+  ame/{robot}/alive/people       liveliness
+
+The console shows :meth:`PeopleNode.view` and hands :meth:`PeopleNode.act` what the
+participant answers (``ame people``, ame/people.py, joins the two). A live study tool
+of the study package: it runs on Zenoh and is exempt from the lockstep's rule.
+
+Every sample is recorded and fed to the session under one lock, in one order, so
+the metrics replayed from a trial's recording (:func:`replay_metrics`) are those the
+session computed live.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+from common.config import EmptyConfig
+from common.recording import McapRecorder, read_messages
+from common.runtime import Service
+from common.schema import DeviceState, Odometry, SchemaError, SimEvent
+from services.study.people import PeopleSession, SessionError, metrics_from_messages
+
+ODOM_STALE_S = 2.0  # no odometry for this long: the robot is not there; "ready" is refused
+RESEND_AFTER_S = 3.0  # the course has not started this long after "ready": send again
+
+
+class PeopleNode(Service):
+    name = "people"
+
+    def __init__(self, session: PeopleSession, runtime=None):
+        super().__init__(EmptyConfig(), runtime)
+        self.people = session
+        self._plock = threading.Lock()
+        self.recorder: McapRecorder | None = None
+        self.recording: Path | None = None
+        self.sim_time_s: float | None = None
+        self._odom_at: float | None = None  # monotonic time of the last odometry
+        self._sent: tuple[float, list] | None = None  # when the trial's commands went out
+
+    def setup(self) -> None:
+        self.pub_mode = self.publisher(self.keys.haptics_mode)
+        self.pub_control = self.publisher(self.keys.sim_control)
+        self.subscribe_raw(f"{self.keys.prefix}/**", self.on_sample)
+        self.every(1.0, self._resend, "people:resend")
+
+    def robot_ok(self) -> bool:
+        return self._odom_at is not None and time.monotonic() - self._odom_at < ODOM_STALE_S
+
+    def _resend(self) -> None:
+        """The course did not start (the command was lost): send it again."""
+        with self._plock:
+            meter, sent = self.people.meter, self._sent
+            if self.people.state != "running" or meter is None or meter.started or sent is None:
+                return
+            if time.monotonic() - sent[0] > RESEND_AFTER_S:
+                self.log.warning("session: the course did not start; sending its commands again")
+                self.count("resent")
+                self._publish(sent[1])
+                self._sent = (time.monotonic(), sent[1])
+
+    def teardown(self) -> None:
+        with self._plock:
+            if self.people.state == "running":
+                self.people.abort("interrupted")
+            self._close_recording()
+
+    # ------------------------------------------------------------------ the bus
+    def on_sample(self, payload: bytes, sample) -> None:
+        key = str(sample.key_expr)
+        with self._plock:
+            if self.recorder is not None:
+                self.recorder.offer(key, payload)
+            try:
+                cmds = self._feed(key, payload)
+            except SchemaError as exc:
+                self.rlog.warning(f"decode:{key}", f"bad payload on {key}: {exc}")
+                return
+            self._publish(cmds)
+            self._after()
+
+    def _feed(self, key: str, payload: bytes) -> list[tuple[str, str]]:
+        k = self.keys
+        if key == k.sim_events:
+            ev = SimEvent.decode(payload)
+            return self.people.sim_event(ev.kind, ev.data, ev.stamp)
+        if key == k.device_state:
+            st = DeviceState.decode(payload)
+            self.people.device(st.stamp, st.force)
+        elif key == k.odom:
+            od = Odometry.decode(payload)
+            self.sim_time_s, self._odom_at = od.stamp, time.monotonic()
+            return self.people.tick(od.stamp)
+        return []
+
+    def _publish(self, cmds: list[tuple[str, str]]) -> None:
+        for cmd, arg in cmds:
+            if cmd == "mode":
+                self.pub_mode.publish(mode=arg)
+            elif cmd == "load":
+                self.pub_control.publish(command="load", env=arg)
+            elif cmd == "stop":
+                self.pub_control.publish(command="stop")
+            self.log.info(
+                "session %s: %s %s", self.people.folder.pid, cmd, arg if cmd != "mode" else ""
+            )
+
+    def _after(self) -> None:
+        """A step that finished or was cut: its recording is closed and kept."""
+        if self.recorder is None or self.people.state == "running":
+            return
+        key = self.recording.name.split(".")[0] if self.recording else ""
+        self._close_recording()
+        if self.people.finished and self.people.finished[-1] == key:
+            self.log.info("session %s: %s done", self.people.folder.pid, key)
+            self.count("steps_done")
+        else:
+            self.count("steps_cut")
+
+    def _close_recording(self) -> None:
+        rec, path = self.recorder, self.recording
+        self.recorder = self.recording = None
+        if rec is None or path is None:
+            return
+        rec.close()
+        self.people.folder.keep_recording(path)
+
+    # ------------------------------------------------------------------ the page
+    def view(self) -> dict:
+        with self._plock:
+            return self.people.view(self.sim_time_s) | {"robot_ok": self.robot_ok()}
+
+    def act(self, body: dict) -> dict:
+        """``{"action": "ready"}``, ``{"action": "tlx", "ratings": {...}, "pairs": {...}}``
+        or ``{"action": "abort"}`` (the experimenter's: cut the running trial)."""
+        action = body.get("action")
+        with self._plock:
+            if action == "ready":
+                step = self.people.current()
+                if step is None or self.people.state != "waiting":
+                    raise SessionError(
+                        f"not waiting for the participant (state {self.people.state})"
+                    )
+                self.recording = self.people.folder.partial_recording(step.key)
+                self.recording.parent.mkdir(parents=True, exist_ok=True)
+                self.recorder = McapRecorder(self.recording, self.runtime.robot)
+                self.recorder.offer_metadata(
+                    "ame.people", {"participant": self.people.folder.pid, "step": step.key}
+                )
+                cmds = self.people.ready()
+                self._publish(cmds)
+                self._sent = (time.monotonic(), cmds)
+            elif action == "tlx":
+                self.people.submit_tlx(body)
+            elif action == "abort":
+                self.people.abort("stopped by the experimenter")
+                self._publish([("stop", "")])
+                self._after()
+            else:
+                raise SessionError(f"action: must be ready, tlx or abort (got {action!r})")
+            return {"state": self.people.state}
+
+    def extra_status(self) -> dict:
+        done, total = self.people.counts()
+        return {
+            "participant": self.people.folder.pid,
+            "state": self.people.state,
+            "trials_done": done,
+            "trials_total": total,
+        }
+
+
+def replay_metrics(recording: Path, robot: str, limit_s: float, env: str, timeout: bool) -> dict:
+    """A trial's metrics from its recording: the same ``TrialMeter`` on the same messages."""
+    prefix = f"ame/{robot}/"
+
+    def messages():
+        for key, _log_ns, payload in read_messages(recording):
+            if key == prefix + "sim/events":
+                yield "sim", SimEvent.decode(payload)
+            elif key == prefix + "device/state":
+                yield "device", DeviceState.decode(payload)
+
+    return metrics_from_messages(messages(), limit_s, env, timeout)

@@ -1,0 +1,168 @@
+"""A people session on the live system (``ame people run``, the simulator in its own
+process): the phases run over the bus through the console's API, each trial ends at its
+limit and is recorded; killed mid-trial and mid-questionnaire it resumes with nothing
+finished lost and the cut trial run again; a recorded trial's metrics replayed from its
+recording equal the live ones; a TLX out of range is refused and not stored."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from services.study.people import ParticipantFolder
+from services.study.people_live import replay_metrics
+from tests.kit import free_port, wait_for
+from tests.test_console_browser import spawn, stop
+
+SHORT = ["--free-s", "1", "--mock-s", "1.5", "--trial-s", "1.5", "--reps", "1"]
+RATINGS = {
+    "mental": 40,
+    "physical": 20,
+    "temporal": 35,
+    "performance": 25,
+    "effort": 45,
+    "frustration": 10,
+}
+
+
+def api(port: int, path: str, body: dict | None = None):
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(
+        f"http://127.0.0.1:{port}{path}",
+        data=data,
+        method="GET" if body is None else "POST",
+        headers={"Content-Type": "application/json"},
+    )
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as exc:
+        return exc.code, json.loads(exc.read() or b"{}")
+
+
+def session_state(port: int):
+    try:
+        code, st = api(port, "/api/state")
+    except OSError:
+        return None
+    return st.get("session") if code == 200 else None
+
+
+def start_people(router: str, out: Path, port: int, log: Path, resume: bool = False):
+    args = [
+        sys.executable,
+        "-m",
+        "ame",
+        "people",
+        "run",
+        "--participant",
+        "P05",
+        "--out",
+        str(out),
+        "--connect",
+        router,
+        "--port",
+        str(port),
+        "--drive",
+        "--set",
+        'device={"require_force": false}',
+        *SHORT,
+    ] + (["--resume"] if resume else [])
+    proc = spawn(args, log)
+    wait_for(lambda: session_state(port) is not None, 60.0, 0.2, "the session on the console")
+    return proc
+
+
+def advance(port: int, until, timeout_s: float = 120.0) -> dict:
+    """Say ready and answer the TLX until ``until(session)`` holds."""
+
+    def step():
+        s = session_state(port)
+        if s is None or until(s):
+            return s
+        if s["state"] == "waiting":
+            api(port, "/api/session", {"action": "ready"})
+        elif s["state"] == "tlx":
+            assert api(port, "/api/session", {"action": "tlx", "ratings": RATINGS})[0] == 200
+        return None
+
+    return wait_for(step, timeout_s, 0.1, "the session to get there")
+
+
+@pytest.fixture
+def sim(zenoh_router, tmp_path):
+    proc = spawn(
+        [
+            sys.executable,
+            "-m",
+            "services.sim",
+            "--connect",
+            zenoh_router,
+            "--set",
+            "width_px=160",
+            "--set",
+            "height_px=120",
+            "--set",
+            "camera_rate_hz=5",
+        ],
+        tmp_path / "sim.log",
+    )
+    yield proc
+    stop(proc)
+
+
+def test_live_session_resumes_and_replays(zenoh_router, sim, tmp_path):
+    out, port = tmp_path / "people", free_port()
+    folder = ParticipantFolder(out, "P05")
+    proc = start_people(zenoh_router, out, port, tmp_path / "people-1.log")
+    try:
+        # the free driving and the mock trials, then the first recorded trial, killed mid-way
+        s = advance(port, lambda s: s["state"] == "running" and s["step"]["phase"] == "trial")
+        key = s["step"]["key"]
+        wait_for(lambda: folder.partial_recording(key).exists(), 10.0, 0.1, "its recording")
+        stop(proc, signal.SIGKILL)
+        assert (out / "P05" / "steps" / "00-free.json").exists()
+        proc = start_people(zenoh_router, out, port, tmp_path / "people-2.log", resume=True)
+        s = session_state(port)
+        assert s["state"] == "waiting" and s["step"]["key"] == key  # the cut trial again
+        assert (out / "P05" / "cut" / f"{key}-1.json").exists()
+        assert (out / "P05" / "cut" / f"{key}-1.mcap").exists()  # its partial recording kept
+        # run it again; killed during its questionnaire
+        s = advance(port, lambda s: s["state"] == "tlx")
+        assert s["step"]["key"] == key
+        code, err = api(
+            port, "/api/session", {"action": "tlx", "ratings": RATINGS | {"effort": 105}}
+        )
+        assert code == 400 and "effort" in err["error"]
+        code, err = api(port, "/api/session", {"action": "tlx", "ratings": {"mental": 50}})
+        assert code == 400 and "not answered" in err["error"]
+        assert folder.read("tlx", key) is None  # nothing stored
+        stop(proc, signal.SIGKILL)
+        rec = folder.read("steps", key)
+        proc = start_people(zenoh_router, out, port, tmp_path / "people-3.log", resume=True)
+        s = session_state(port)
+        assert s["state"] == "tlx" and s["step"]["key"] == key
+        assert folder.read("steps", key) == rec  # the finished trial kept as it was
+        advance(port, lambda s: s["trials_done"] >= 2 and s["state"] == "waiting")
+        assert stop(proc) == 0
+    finally:
+        stop(proc, signal.SIGKILL)
+    assert rec["metrics"]["outcome"] == "timeout" and rec["metrics"]["device_samples"] > 0
+    assert rec["metrics"]["completion_time_s"] >= 1.5
+    plan = folder.plan()
+    step = next(s for s in plan["steps"] if s["key"] == key)
+    replayed = replay_metrics(
+        folder.recording(key),
+        "satyrr",
+        step["limit_s"],
+        step["env"],
+        rec["metrics"]["outcome"] == "timeout",
+    )
+    assert replayed == rec["metrics"]
+    assert folder.read("tlx", key)["raw"] == pytest.approx(sum(RATINGS.values()) / 6)
