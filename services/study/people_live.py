@@ -24,6 +24,7 @@ session computed live.
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
 from pathlib import Path
@@ -44,18 +45,24 @@ class PeopleNode(Service):
     def __init__(self, session: PeopleSession, runtime=None):
         super().__init__(EmptyConfig(), runtime)
         self.people = session
-        self._plock = threading.Lock()
+        # the session and the recording, in one order; commands go out after it is let go
+        # (a publication on a key this node also hears comes back through on_sample)
+        self._plock = threading.RLock()
         self.recorder: McapRecorder | None = None
         self.recording: Path | None = None
         self.sim_time_s: float | None = None
         self._odom_at: float | None = None  # monotonic time of the last odometry
         self._sent: tuple[float, list] | None = None  # when the trial's commands went out
+        # commands go out on their own thread: a put from a Zenoh callback thread that this
+        # node's own subscriber also matches can block that thread for good
+        self._commands: queue.Queue = queue.Queue()
 
     def setup(self) -> None:
         self.pub_mode = self.publisher(self.keys.haptics_mode)
         self.pub_control = self.publisher(self.keys.sim_control)
         self.subscribe_raw(f"{self.keys.prefix}/**", self.on_sample)
         self.every(1.0, self._resend, "people:resend")
+        self.thread(self._send_commands, "people:commands")
 
     def robot_ok(self) -> bool:
         return self._odom_at is not None and time.monotonic() - self._odom_at < ODOM_STALE_S
@@ -66,11 +73,12 @@ class PeopleNode(Service):
             meter, sent = self.people.meter, self._sent
             if self.people.state != "running" or meter is None or meter.started or sent is None:
                 return
-            if time.monotonic() - sent[0] > RESEND_AFTER_S:
-                self.log.warning("session: the course did not start; sending its commands again")
-                self.count("resent")
-                self._publish(sent[1])
-                self._sent = (time.monotonic(), sent[1])
+            if time.monotonic() - sent[0] <= RESEND_AFTER_S:
+                return
+            self._sent = (time.monotonic(), sent[1])
+        self.log.warning("session: the course did not start; sending its commands again")
+        self.count("resent")
+        self._publish(sent[1])
 
     def teardown(self) -> None:
         with self._plock:
@@ -89,8 +97,8 @@ class PeopleNode(Service):
             except SchemaError as exc:
                 self.rlog.warning(f"decode:{key}", f"bad payload on {key}: {exc}")
                 return
-            self._publish(cmds)
             self._after()
+        self._publish(cmds)
 
     def _feed(self, key: str, payload: bytes) -> list[tuple[str, str]]:
         k = self.keys
@@ -107,7 +115,15 @@ class PeopleNode(Service):
         return []
 
     def _publish(self, cmds: list[tuple[str, str]]) -> None:
-        for cmd, arg in cmds:
+        for c in cmds:
+            self._commands.put(c)
+
+    def _send_commands(self) -> None:
+        while not self.stop_event.is_set():
+            try:
+                cmd, arg = self._commands.get(timeout=0.2)
+            except queue.Empty:
+                continue
             if cmd == "mode":
                 self.pub_mode.publish(mode=arg)
             elif cmd == "load":
@@ -147,6 +163,7 @@ class PeopleNode(Service):
         """``{"action": "ready"}``, ``{"action": "tlx", "ratings": {...}, "pairs": {...}}``
         or ``{"action": "abort"}`` (the experimenter's: cut the running trial)."""
         action = body.get("action")
+        cmds: list[tuple[str, str]] = []
         with self._plock:
             if action == "ready":
                 step = self.people.current()
@@ -161,17 +178,18 @@ class PeopleNode(Service):
                     "ame.people", {"participant": self.people.folder.pid, "step": step.key}
                 )
                 cmds = self.people.ready()
-                self._publish(cmds)
                 self._sent = (time.monotonic(), cmds)
             elif action == "tlx":
                 self.people.submit_tlx(body)
             elif action == "abort":
                 self.people.abort("stopped by the experimenter")
-                self._publish([("stop", "")])
+                cmds = [("stop", "")]
                 self._after()
             else:
                 raise SessionError(f"action: must be ready, tlx or abort (got {action!r})")
-            return {"state": self.people.state}
+            state = self.people.state
+        self._publish(cmds)
+        return {"state": state}
 
     def extra_status(self) -> dict:
         done, total = self.people.counts()
