@@ -166,3 +166,78 @@ def test_live_session_resumes_and_replays(zenoh_router, sim, tmp_path):
     )
     assert replayed == rec["metrics"]
     assert folder.read("tlx", key)["raw"] == pytest.approx(sum(RATINGS.values()) / 6)
+
+
+class PageSession:
+    """What the console needs of a session (view, act), over a real PeopleSession."""
+
+    def __init__(self, session):
+        self.s = session
+
+    def view(self):
+        return self.s.view()
+
+    def act(self, body):
+        if body.get("action") == "tlx":
+            self.s.submit_tlx(body)
+        elif body.get("action") == "ready":
+            self.s.ready()
+        return {"state": self.s.state}
+
+
+def test_the_console_blinds_the_page_and_refuses_bad_answers(zenoh_router, zsession, tmp_path):
+    from common.config import build_section
+    from common.keys import Keys
+    from common.schema import HapticForce
+    from services.console.config import ConsoleConfig
+    from services.console.node import ConsoleNode
+    from services.study.people import start_session
+    from tests.kit import start_service_thread
+    from tests.test_console import Http
+
+    session = start_session(tmp_path, "P06", resume=False, free_s=1, mock_s=1, trial_s=1)
+    session.ready()
+    session.tick(0.0)
+    session.sim_event("trial_started", {"env": "free_arena", "t_s": 0.0}, 0.0)
+    session.tick(1.0)  # free driving ends by its timer
+    t = start_service_thread(
+        ConsoleNode,
+        build_section(ConsoleConfig, {"port": 0}),
+        zenoh_router,
+        session=PageSession(session),
+    )
+    try:
+        http = Http(t.node.http_port)
+        z = zsession()
+        z.put(
+            Keys().haptics_force,
+            HapticForce(stamp=1.0, seq=1, mode="gpf", force=(1.0, 0.0)).encode(),
+        )
+        wait_for(lambda: http.state()["force"] is not None, 5.0, what="a force on the page")
+        st = http.state()
+        assert st["session"]["state"] == "waiting" and st["session"]["step"]["phase"] == "mock"
+        assert st["force"]["mode"] is None and st["mode"] == {"commanded": None, "active": None}
+        assert "gpf" not in json.dumps(st["session"]).lower()
+        assert http.json("/api/mode", {"mode": "lh"})[0] == 400  # the session sets it
+        assert http.json("/api/sim", {"command": "reset"})[0] == 400
+        status, err = http.json("/api/session", {"action": "tlx", "ratings": RATINGS})
+        assert status == 400 and "no questionnaire" in err["error"]
+        assert http.json("/api/session", {"action": "ready"}) == (200, {"state": "running"})
+    finally:
+        t.stop()
+
+
+def test_the_command_line_refuses_an_id_that_exists_and_reports(tmp_path, capsys):
+    from ame.people import main
+    from services.study.people import start_session
+
+    start_session(tmp_path, "P08", resume=False)
+    before = (tmp_path / "P08" / "session.json").read_bytes()
+    args = ["run", "--participant", "P08", "--out", str(tmp_path)]
+    assert main(args) == 2
+    assert "P08 exists" in capsys.readouterr().err
+    assert (tmp_path / "P08" / "session.json").read_bytes() == before
+    assert main(["run", "--participant", "Maria", "--out", str(tmp_path)]) == 2
+    assert "never a name" in capsys.readouterr().err and not (tmp_path / "Maria").exists()
+    assert main(["report", "--people", str(tmp_path)]) == 2  # no trial with its TLX yet
+    assert "no recorded trial" in capsys.readouterr().err
