@@ -221,3 +221,35 @@ def test_tampered_or_truncated_records_are_refused_and_kept(tmp_path):
     assert path.read_text() == good[: len(good) // 2]  # nothing overwritten
     with pytest.raises(SessionError, match="refusing to overwrite"):
         people.write_sealed(path, {"x": 1})
+
+
+def test_people_and_simulated_subjects_side_by_side(tmp_path):
+    s = start_session(tmp_path / "people", "P01", resume=False, **SHORT)
+    while s.state != "done":
+        if s.state == "waiting":
+            drive(s)
+        else:
+            s.submit_tlx({"ratings": answers(10 if s.current().mode == "lh" else 60)})
+    sim = tmp_path / "sim" / "trials"
+    sim.mkdir(parents=True)
+    contention = {"amgpf": 0.5, "gpf": 2.0, "lh": 0.0}  # LH best, then AMGPF: as the people
+    for i, m in enumerate(MODES * 2):
+        metrics = {
+            "completed": True,
+            "completion_time_s": 100.0 + i,
+            "collisions": 1,
+            "distance_m": 50.0,
+            "average_speed_mps": 0.5,
+            "average_force_n": 2.0,
+            "contention_n": contention[m],
+        }
+        spec = {"subject": i // 3, "env": "e1", "mode": m, "rep": 0, "key": f"t{i}"}
+        (sim / f"t{i}.json").write_text(json.dumps({"spec": spec, "metrics": metrics}))
+    report = people.write_people_report(
+        tmp_path / "out", [tmp_path / "people"], [tmp_path / "sim"]
+    ).read_text()
+    assert "## People and simulated subjects side by side" in report
+    row = [r for r in report.split("\n") if r.startswith("| NASA-TLX, raw (answers, 0-100) |")][-1]
+    assert row.endswith("| yes |")  # ties (AMGPF, GPF at 60) keep the systems' order
+    people_order, sim_order = row.split("|")[2].strip(), row.split("|")[3].strip()
+    assert people_order.startswith("LH <") and sim_order == "LH < AMGPF < GPF"
