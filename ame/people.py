@@ -136,8 +136,10 @@ def cmd_report(argv) -> int:
     p.add_argument("--simulated", nargs="*", default=[], help="ame study folders beside them")
     p.add_argument("--out", default=None, help="where report.md goes (default the first --people)")
     args = p.parse_args(argv)
+    # by name: the report reads the lockstep's records (design.py), outside mypy's files
+    report = importlib.import_module("services.study.people_report")
     try:
-        path = people.write_people_report(
+        path = report.write_people_report(
             Path(args.out or args.people[0]), args.people, args.simulated
         )
     except people.SessionError as exc:

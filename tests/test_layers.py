@@ -67,6 +67,7 @@ STUDY = [
     "services.study.tables",
     "services.study.traits",
     "services.study.people",
+    "services.study.people_report",
 ]
 LIVE_STUDY_TOOLS = {
     "services.study.demo",

@@ -21,6 +21,7 @@ from services.study.people import (
     score_tlx,
     start_session,
 )
+from services.study.people_report import write_people_report
 from services.study.protocol import MODES
 
 SHORT = {"free_s": 2.0, "mock_s": 5.0, "trial_s": 5.0}
@@ -163,7 +164,7 @@ def test_a_session_end_to_end_and_its_report(tmp_path):
     trials = people.study_trials(tmp_path)
     assert len(trials) == 12 and {t["spec"]["subject"] for t in trials} == {"P01"}
     assert all(math.isnan(t["metrics"]["contention_n"]) for t in trials)
-    report = people.write_people_report(tmp_path / "report", [tmp_path]).read_text()
+    report = write_people_report(tmp_path / "report", [tmp_path]).read_text()
     row = next(line for line in report.split("\n") if line.startswith("| NASA-TLX, raw"))
     by_mode = {}
     for t in trials:
@@ -245,7 +246,7 @@ def test_people_and_simulated_subjects_side_by_side(tmp_path):
         }
         spec = {"subject": i // 3, "env": "e1", "mode": m, "rep": 0, "key": f"t{i}"}
         (sim / f"t{i}.json").write_text(json.dumps({"spec": spec, "metrics": metrics}))
-    report = people.write_people_report(
+    report = write_people_report(
         tmp_path / "out", [tmp_path / "people"], [tmp_path / "sim"]
     ).read_text()
     assert "## People and simulated subjects side by side" in report

@@ -17,6 +17,7 @@ import pytest
 
 from services.study import people
 from services.study.people import SUBSCALES, ParticipantFolder
+from services.study.people_report import write_people_report
 from tests.kit import free_port, wait_for
 from tests.test_console_browser import (
     CHROME_FLAGS,
@@ -202,7 +203,7 @@ def test_a_participant_by_keyboard(zenoh_router, tmp_path):
     raws = sorted(v for vs in expect.values() for v in vs)
     assert raws[0] == 55  # the first: effort asked again, then answered 55 as the rest
     assert raws[1:] == [50 + 5 * (k + 1) for k in range(1, 6)]
-    report = people.write_people_report(out, [out]).read_text()
+    report = write_people_report(out, [out]).read_text()
     row = next(r for r in report.split("\n") if r.startswith("| NASA-TLX, raw"))
     for m in people.MODES:  # one trial each: the mean is that trial's answer (SEM 0)
         assert f"{sum(expect[m]) / len(expect[m]):.2f}"[:4] in row
