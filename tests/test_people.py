@@ -254,3 +254,55 @@ def test_people_and_simulated_subjects_side_by_side(tmp_path):
     assert row.endswith("| yes |")  # ties (AMGPF, GPF at 60) keep the systems' order
     people_order, sim_order = row.split("|")[2].strip(), row.split("|")[3].strip()
     assert people_order.startswith("LH <") and sim_order == "LH < AMGPF < GPF"
+
+
+def test_the_session_courses_are_new_and_free_driving_has_no_obstacle():
+    from services.sim import envs
+    from services.sim.core import SimCore, SimSettings
+
+    e1 = {o.name for o in SimCore("e1", SimSettings()).obstacles}
+    e2 = {o.name for o in SimCore("e2", SimSettings()).obstacles}
+    walls = lambda names: {n for n in names if n.startswith("wall")}  # noqa: E731
+    for name in (people.FREE_ENV, people.TRAINING_ENV):
+        assert name in envs.list_envs()
+        core = SimCore(name, SimSettings())
+        names = {o.name for o in core.obstacles}
+        events = [e for _ in range(200) for e in core.step(0.0, 0.0)]
+        assert not core.fallen and not [e for e in events if e.kind == "collision"]
+        if name == people.FREE_ENV:
+            assert names == walls(names)  # walls only
+        else:
+            things = names - walls(names)
+            assert len(things) >= 4 and not things & (e1 | e2)
+            assert {a.obstacle for a in core.env.working_areas} <= things
+        core.close()
+
+
+def test_the_training_course_can_be_driven_to_its_goal_without_a_collision():
+    """The scripted driver of tests/test_sim_routes.py through the mock trials' course."""
+    from services.sim.core import SimCore, SimSettings
+    from services.sim.render import CameraSpec
+    from tests.test_sim_routes import drive as drive_route
+
+    route = [
+        ("go", 6.0, 0.0),
+        ("face", 90),
+        ("go", 6.0, 0.65),
+        ("wait", 15.3),
+        ("back", 6.0, 0.0),
+        ("go", 10.5, 0.0),
+        ("go", 10.5, 4.5),
+        ("face", 0),
+        ("go", 10.35, 4.5),
+        ("wait", 15.3),
+        ("back", 10.5, 4.5),
+        ("go", 10.5, 6.0),
+        ("go", 1.0, 6.0),
+    ]
+    core = SimCore(people.TRAINING_ENV, SimSettings(camera=CameraSpec(160, 120)))
+    events = drive_route(core, route)
+    s = core.trial.summary()
+    kinds = [e.kind for e in events]
+    assert kinds.count("area_done") == 2, [e for e in events if e.kind != "progress"]
+    assert s["completed"] and s["collisions"] == 0 and not core.fallen
+    core.close()
