@@ -95,24 +95,23 @@ def advance(port: int, until, timeout_s: float = 120.0) -> dict:
     return wait_for(step, timeout_s, 0.1, "the session to get there")
 
 
+SIM_ARGS = [
+    sys.executable,
+    "-m",
+    "services.sim",
+    "--set",
+    "width_px=160",
+    "--set",
+    "height_px=120",
+    "--set",
+    "camera_rate_hz=5",
+    "--connect",
+]
+
+
 @pytest.fixture
 def sim(zenoh_router, tmp_path):
-    proc = spawn(
-        [
-            sys.executable,
-            "-m",
-            "services.sim",
-            "--connect",
-            zenoh_router,
-            "--set",
-            "width_px=160",
-            "--set",
-            "height_px=120",
-            "--set",
-            "camera_rate_hz=5",
-        ],
-        tmp_path / "sim.log",
-    )
+    proc = spawn(SIM_ARGS + [zenoh_router], tmp_path / "sim.log")
     yield proc
     stop(proc)
 
@@ -150,9 +149,23 @@ def test_live_session_resumes_and_replays(zenoh_router, sim, tmp_path):
         assert s["state"] == "tlx" and s["step"]["key"] == key
         assert folder.read("steps", key) == rec  # the finished trial kept as it was
         advance(port, lambda s: s["trials_done"] >= 2 and s["state"] == "waiting")
+        # the system stops during a trial (ame up restarted): the trial is cut, then redone
+        s = advance(port, lambda s: s["state"] == "running" and s["step"].get("elapsed_s", 9) < 0.7)
+        lost = s["step"]["key"]
+        stop(sim, signal.SIGKILL)
+        wait_for(lambda: session_state(port)["state"] == "waiting", 30.0, 0.2, "the trial cut")
+        assert session_state(port)["step"]["key"] == lost
+        assert (out / "P05" / "cut" / f"{lost}-1.json").exists() and folder.read(
+            "steps", lost
+        ) is None
+        sim2 = spawn(SIM_ARGS + [zenoh_router], tmp_path / "sim-2.log")
+        advance(port, lambda s: s["trials_done"] >= 3 and s["state"] == "waiting")
+        assert folder.read("steps", lost)["metrics"]["outcome"] == "timeout"
         assert stop(proc) == 0
     finally:
         stop(proc, signal.SIGKILL)
+        if "sim2" in locals():
+            stop(sim2)
     assert rec["metrics"]["outcome"] == "timeout" and rec["metrics"]["device_samples"] > 0
     assert rec["metrics"]["completion_time_s"] >= 1.5
     plan = folder.plan()

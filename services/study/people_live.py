@@ -37,6 +37,7 @@ from services.study.people import PeopleSession, SessionError, metrics_from_mess
 
 ODOM_STALE_S = 2.0  # no odometry for this long: the robot is not there; "ready" is refused
 RESEND_AFTER_S = 3.0  # the course has not started this long after "ready": send again
+LOST_AFTER_S = 5.0  # no odometry this long during a trial (the system stopped): cut it
 
 
 class PeopleNode(Service):
@@ -61,17 +62,25 @@ class PeopleNode(Service):
         self.pub_mode = self.publisher(self.keys.haptics_mode)
         self.pub_control = self.publisher(self.keys.sim_control)
         self.subscribe_raw(f"{self.keys.prefix}/**", self.on_sample)
-        self.every(1.0, self._resend, "people:resend")
+        self.every(1.0, self._watch, "people:watch")
         self.thread(self._send_commands, "people:commands")
 
     def robot_ok(self) -> bool:
         return self._odom_at is not None and time.monotonic() - self._odom_at < ODOM_STALE_S
 
-    def _resend(self) -> None:
-        """The course did not start (the command was lost): send it again."""
+    def _watch(self) -> None:
+        """A trial whose robot went away (``ame up`` restarted) is cut, to be run again; a
+        course that did not start (the command was lost) is asked for again."""
         with self._plock:
             meter, sent = self.people.meter, self._sent
-            if self.people.state != "running" or meter is None or meter.started or sent is None:
+            if self.people.state != "running" or meter is None or sent is None:
+                return
+            if meter.started:
+                quiet = time.monotonic() - (self._odom_at or 0.0)
+                if quiet > LOST_AFTER_S:
+                    self.log.warning("session: no odometry for %.0f s; the trial is cut", quiet)
+                    self.people.abort("no odometry: the system stopped")
+                    self._after()
                 return
             if time.monotonic() - sent[0] <= RESEND_AFTER_S:
                 return
