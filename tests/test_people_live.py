@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from common.recording import read_messages
+from common.schema import decode_any
 from services.study.people import ParticipantFolder
 from services.study.people_live import replay_metrics
 from tests.kit import free_port, wait_for
@@ -178,6 +180,13 @@ def test_live_session_resumes_and_replays(zenoh_router, sim, tmp_path):
         rec["metrics"]["outcome"] == "timeout",
     )
     assert replayed == rec["metrics"]
+    # the recording holds what the session told the system: this step's mode and course
+    told: dict = {}  # the first of each
+    for k, _t, payload in read_messages(folder.recording(key)):
+        if k.endswith(("haptics/mode", "sim/control")):
+            told.setdefault("/".join(k.split("/")[-2:]), decode_any(payload))
+    assert told["haptics/mode"].mode == step["mode"]
+    assert told["sim/control"].env == step["env"]
     assert folder.read("tlx", key)["raw"] == pytest.approx(sum(RATINGS.values()) / 6)
 
 
