@@ -420,9 +420,10 @@ class PeopleSession:
 
     # -------------------------------------------------------------- progress
     def _check_records(self) -> None:
-        for s in self.steps:  # raises RecordError for a tampered or truncated file
-            self.folder.read("steps", s.key)
-            self.folder.read("tlx", s.key)
+        """Every record read once (RecordError for a tampered or truncated one); from then
+        on the session, the folder's only writer, keeps what is done in memory."""
+        self._done = {s.key for s in self.steps if self.folder.read("steps", s.key) is not None}
+        self._answered = {s.key for s in self.steps if self.folder.read("tlx", s.key) is not None}
 
     def _recover_cut(self) -> None:
         for marker in sorted((self.folder.dir / "running").glob("*.json")):
@@ -434,9 +435,7 @@ class PeopleSession:
 
     def current(self) -> Step | None:
         for s in self.steps:
-            if self.folder.read("steps", s.key) is None:
-                return s
-            if s.recorded and self.folder.read("tlx", s.key) is None:
+            if s.key not in self._done or (s.recorded and s.key not in self._answered):
                 return s
         return None
 
@@ -444,14 +443,14 @@ class PeopleSession:
         s = self.current()
         if s is None:
             self.state = "done"
-        elif self.folder.read("steps", s.key) is not None:
+        elif s.key in self._done:
             self.state = "tlx"
         else:
             self.state = "waiting"
 
     def counts(self) -> tuple[int, int]:
         rec = [s for s in self.steps if s.recorded]
-        done = sum(self.folder.read("tlx", s.key) is not None for s in rec)
+        done = sum(s.key in self._answered for s in rec)
         return done, len(rec)
 
     # -------------------------------------------------------------- inputs
@@ -517,6 +516,7 @@ class PeopleSession:
             self.last_error = str(exc)
             raise
         self.folder.write("tlx", s.key, {"key": s.key, "participant": self.folder.pid} | scored)
+        self._answered.add(s.key)
         self.last_error = ""
         self._advance()
         return scored
@@ -540,6 +540,7 @@ class PeopleSession:
         if s.phase == "free":  # ended by its timer (the sim's trial may have ended before)
             rec["metrics"]["outcome"] = "timer"
         self.folder.write("steps", s.key, rec)
+        self._done.add(s.key)
         self.folder.running_marker(s.key).unlink(missing_ok=True)
         self.finished.append(s.key)
         self.meter = None
