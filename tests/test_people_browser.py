@@ -151,6 +151,9 @@ def test_a_participant_by_keyboard(zenoh_router, tmp_path):
             assert not SYSTEM_NAME.search(text), text
             if st["state"] == "done":
                 break
+            shot = tmp_path / f"people-{st['state']}.png"
+            if st["state"] != "done" and not shot.exists():  # one of each, to look at
+                shot.write_bytes(wd.screenshot())
             if st["state"] == "waiting":
                 if st["step"]["phase"] != "free":
                     assert (

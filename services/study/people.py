@@ -64,14 +64,13 @@ FORMAT = "ame.people/v1"
 # NASA-TLX (Hart & Staveland 1988): six subscales on 0-100 in steps of 5
 SUBSCALES = ("mental", "physical", "temporal", "performance", "effort", "frustration")
 SUBSCALE_TEXT = {
-    "mental": "Mental demand: how mentally demanding was the task?",
-    "physical": "Physical demand: how physically demanding was the task?",
-    "temporal": "Temporal demand: how hurried or rushed was the pace of the task?",
-    "performance": "Performance: how successful were you in doing what you were asked? "
+    "mental": "how mentally demanding was the task?",
+    "physical": "how physically demanding was the task?",
+    "temporal": "how hurried or rushed was the pace of the task?",
+    "performance": "how successful were you in doing what you were asked? "
     "(0 = perfect, 100 = failure)",
-    "effort": "Effort: how hard did you have to work to reach your level of performance?",
-    "frustration": "Frustration: how insecure, discouraged, irritated, stressed and "
-    "annoyed were you?",
+    "effort": "how hard did you have to work to reach your level of performance?",
+    "frustration": "how insecure, discouraged, irritated, stressed and annoyed were you?",
 }
 PAIRS = tuple(itertools.combinations(SUBSCALES, 2))  # the 15 pairwise comparisons
 TLX_STEP = 5
