@@ -64,13 +64,13 @@ FORMAT = "ame.people/v1"
 # NASA-TLX (Hart & Staveland 1988): six subscales on 0-100 in steps of 5
 SUBSCALES = ("mental", "physical", "temporal", "performance", "effort", "frustration")
 SUBSCALE_TEXT = {
-    "mental": "how mentally demanding was the task?",
-    "physical": "how physically demanding was the task?",
-    "temporal": "how hurried or rushed was the pace of the task?",
-    "performance": "how successful were you in doing what you were asked? "
+    "mental": "How mentally demanding was the task?",
+    "physical": "How physically demanding was the task?",
+    "temporal": "How hurried or rushed was the pace of the task?",
+    "performance": "How successful were you in doing what you were asked? "
     "(0 = perfect, 100 = failure)",
-    "effort": "how hard did you have to work to reach your level of performance?",
-    "frustration": "how insecure, discouraged, irritated, stressed and annoyed were you?",
+    "effort": "How hard did you have to work to reach your level of performance?",
+    "frustration": "How insecure, discouraged, irritated, stressed and annoyed were you?",
 }
 PAIRS = tuple(itertools.combinations(SUBSCALES, 2))  # the 15 pairwise comparisons
 TLX_STEP = 5
