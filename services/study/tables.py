@@ -170,7 +170,8 @@ def write_report(
     out_dir: Path, analysis: dict, run_info: dict, settings, modes=MODES, header=None, extra=()
 ) -> Path:
     """``header``: lines in place of the simulated study's first paragraph; ``extra``:
-    rows of Table I beyond METRICS, as (key, label, better), e.g. the people's TLX."""
+    rows of Table I beyond METRICS, as (key, label, better), e.g. the people's TLX. The
+    header list is extended in place: pass a fresh one."""
     modes = list(modes)
     lines = header or [
         "# AME study with simulated operators",
