@@ -70,6 +70,8 @@ STUDY = [
     "services.study.collisions",
     "services.study.records",
     "services.study.verify",
+    "services.study.people",
+    "services.study.people_report",
 ]
 LIVE_STUDY_TOOLS: set[str] = set()  # none left: the live tools are applications (ame/)
 

@@ -1,0 +1,265 @@
+"""A people session on the live system (``ame people run``, the simulator in its own
+process): the phases run over the bus through the console's API, each trial ends at its
+limit and is recorded; killed mid-trial and mid-questionnaire it resumes with nothing
+finished lost and the cut trial run again; a recorded trial's metrics replayed from its
+recording equal the live ones; a TLX out of range is refused and not stored."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from ame.people_live import replay_metrics
+from common.recording import read_messages
+from common.schema import decode_any
+from services.study.people import ParticipantFolder
+from tests.kit import free_port, wait_for
+from tests.test_console_browser import spawn, stop
+
+SHORT = ["--free-s", "1", "--mock-s", "1.5", "--trial-s", "1.5", "--reps", "1"]
+RATINGS = {
+    "mental": 40,
+    "physical": 20,
+    "temporal": 35,
+    "performance": 25,
+    "effort": 45,
+    "frustration": 10,
+}
+
+
+def api(port: int, path: str, body: dict | None = None):
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(
+        f"http://127.0.0.1:{port}{path}",
+        data=data,
+        method="GET" if body is None else "POST",
+        headers={"Content-Type": "application/json"},
+    )
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as exc:
+        return exc.code, json.loads(exc.read() or b"{}")
+
+
+def session_state(port: int):
+    try:
+        code, st = api(port, "/api/state")
+    except OSError:
+        return None
+    return st.get("session") if code == 200 else None
+
+
+def start_people(router: str, out: Path, port: int, log: Path, resume: bool = False):
+    args = [
+        sys.executable,
+        "-m",
+        "ame",
+        "people",
+        "run",
+        "--participant",
+        "P05",
+        "--out",
+        str(out),
+        "--connect",
+        router,
+        "--port",
+        str(port),
+        "--drive",
+        "--set",
+        'device={"require_force": false}',
+        *SHORT,
+    ] + (["--resume"] if resume else [])
+    proc = spawn(args, log)
+    wait_for(lambda: session_state(port) is not None, 60.0, 0.2, "the session on the console")
+    return proc
+
+
+def advance(port: int, until, timeout_s: float = 120.0) -> dict:
+    """Say ready and answer the TLX until ``until(session)`` holds."""
+
+    def step():
+        s = session_state(port)
+        if s is None or until(s):
+            return s
+        if s["state"] == "waiting":
+            api(port, "/api/session", {"action": "ready"})
+        elif s["state"] == "tlx":
+            assert api(port, "/api/session", {"action": "tlx", "ratings": RATINGS})[0] == 200
+        return None
+
+    return wait_for(step, timeout_s, 0.1, "the session to get there")
+
+
+SIM_ARGS = [
+    sys.executable,
+    "-m",
+    "services.sim",
+    "--set",
+    "width_px=160",
+    "--set",
+    "height_px=120",
+    "--set",
+    "camera_rate_hz=5",
+    "--connect",
+]
+
+
+@pytest.fixture
+def sim(zenoh_router, tmp_path):
+    proc = spawn(SIM_ARGS + [zenoh_router], tmp_path / "sim.log")
+    yield proc
+    stop(proc)
+
+
+def test_live_session_resumes_and_replays(zenoh_router, sim, tmp_path):
+    out, port = tmp_path / "people", free_port()
+    folder = ParticipantFolder(out, "P05")
+    proc = start_people(zenoh_router, out, port, tmp_path / "people-1.log")
+    try:
+        # the free driving and the mock trials, then the first recorded trial, killed mid-way
+        s = advance(port, lambda s: s["state"] == "running" and s["step"]["phase"] == "trial")
+        key = s["step"]["key"]
+        wait_for(lambda: folder.partial_recording(key).exists(), 10.0, 0.1, "its recording")
+        stop(proc, signal.SIGKILL)
+        assert (out / "P05" / "steps" / "00-free.json").exists()
+        proc = start_people(zenoh_router, out, port, tmp_path / "people-2.log", resume=True)
+        s = session_state(port)
+        assert s["state"] == "waiting" and s["step"]["key"] == key  # the cut trial again
+        assert (out / "P05" / "cut" / f"{key}-1.json").exists()
+        assert (out / "P05" / "cut" / f"{key}-1.mcap").exists()  # its partial recording kept
+        # run it again; killed during its questionnaire
+        s = advance(port, lambda s: s["state"] == "tlx")
+        assert s["step"]["key"] == key
+        code, err = api(
+            port, "/api/session", {"action": "tlx", "ratings": RATINGS | {"effort": 105}}
+        )
+        assert code == 400 and "effort" in err["error"]
+        code, err = api(port, "/api/session", {"action": "tlx", "ratings": {"mental": 50}})
+        assert code == 400 and "not answered" in err["error"]
+        assert folder.read("tlx", key) is None  # nothing stored
+        stop(proc, signal.SIGKILL)
+        rec = folder.read("steps", key)
+        proc = start_people(zenoh_router, out, port, tmp_path / "people-3.log", resume=True)
+        s = session_state(port)
+        assert s["state"] == "tlx" and s["step"]["key"] == key
+        assert folder.read("steps", key) == rec  # the finished trial kept as it was
+        advance(port, lambda s: s["trials_done"] >= 2 and s["state"] == "waiting")
+        # the system stops during a trial (ame up restarted): the trial is cut, then redone
+        s = advance(port, lambda s: s["state"] == "running" and s["step"].get("elapsed_s", 9) < 0.7)
+        lost = s["step"]["key"]
+        stop(sim, signal.SIGKILL)
+        wait_for(lambda: session_state(port)["state"] == "waiting", 30.0, 0.2, "the trial cut")
+        assert session_state(port)["step"]["key"] == lost
+        assert (out / "P05" / "cut" / f"{lost}-1.json").exists() and folder.read(
+            "steps", lost
+        ) is None
+        sim2 = spawn(SIM_ARGS + [zenoh_router], tmp_path / "sim-2.log")
+        advance(port, lambda s: s["trials_done"] >= 3 and s["state"] == "waiting")
+        assert folder.read("steps", lost)["metrics"]["outcome"] == "timeout"
+        assert stop(proc) == 0
+    finally:
+        stop(proc, signal.SIGKILL)
+        if "sim2" in locals():
+            stop(sim2)
+    assert rec["metrics"]["outcome"] == "timeout" and rec["metrics"]["device_samples"] > 0
+    assert rec["metrics"]["completion_time_s"] >= 1.5
+    plan = folder.plan()
+    step = next(s for s in plan["steps"] if s["key"] == key)
+    replayed = replay_metrics(
+        folder.recording(key),
+        "satyrr",
+        step["limit_s"],
+        step["env"],
+        rec["metrics"]["outcome"] == "timeout",
+    )
+    assert replayed == rec["metrics"]
+    # the recording holds what the session told the system: this step's mode and course
+    told: dict = {}  # the first of each
+    for k, _t, payload in read_messages(folder.recording(key)):
+        if k.endswith(("haptics/mode", "sim/control")):
+            told.setdefault("/".join(k.split("/")[-2:]), decode_any(payload))
+    assert told["haptics/mode"].mode == step["mode"]
+    assert told["sim/control"].env == step["env"]
+    assert folder.read("tlx", key)["raw"] == pytest.approx(sum(RATINGS.values()) / 6)
+
+
+class PageSession:
+    """What the console needs of a session (view, act), over a real PeopleSession."""
+
+    def __init__(self, session):
+        self.s = session
+
+    def view(self):
+        return self.s.view()
+
+    def act(self, body):
+        if body.get("action") == "tlx":
+            self.s.submit_tlx(body)
+        elif body.get("action") == "ready":
+            self.s.ready()
+        return {"state": self.s.state}
+
+
+def test_the_console_blinds_the_page_and_refuses_bad_answers(zenoh_router, zsession, tmp_path):
+    from common.config import build_section
+    from common.keys import Keys
+    from common.schema import HapticForce
+    from services.console.config import ConsoleConfig
+    from services.console.node import ConsoleNode
+    from services.study.people import start_session
+    from tests.kit import start_service_thread
+    from tests.test_console import Http
+
+    session = start_session(tmp_path, "P06", resume=False, free_s=1, mock_s=1, trial_s=1)
+    session.ready()
+    session.tick(0.0)
+    session.sim_event("trial_started", {"env": "free_arena", "t_s": 0.0}, 0.0)
+    session.tick(1.0)  # free driving ends by its timer
+    t = start_service_thread(
+        ConsoleNode,
+        build_section(ConsoleConfig, {"port": 0}),
+        zenoh_router,
+        session=PageSession(session),
+    )
+    try:
+        http = Http(t.node.http_port)
+        z = zsession()
+        z.put(
+            Keys().haptics_force,
+            HapticForce(stamp=1.0, seq=1, mode="gpf", force=(1.0, 0.0)).encode(),
+        )
+        wait_for(lambda: http.state()["force"] is not None, 5.0, what="a force on the page")
+        st = http.state()
+        assert st["session"]["state"] == "waiting" and st["session"]["step"]["phase"] == "mock"
+        assert st["force"]["mode"] is None and st["mode"] == {"commanded": None, "active": None}
+        assert "gpf" not in json.dumps(st["session"]).lower()
+        assert http.json("/api/mode", {"mode": "lh"})[0] == 400  # the session sets it
+        assert http.json("/api/sim", {"command": "reset"})[0] == 400
+        status, err = http.json("/api/session", {"action": "tlx", "ratings": RATINGS})
+        assert status == 400 and "no questionnaire" in err["error"]
+        assert http.json("/api/session", {"action": "ready"}) == (200, {"state": "running"})
+    finally:
+        t.stop()
+
+
+def test_the_command_line_refuses_an_id_that_exists_and_reports(tmp_path, capsys):
+    from ame.people import main
+    from services.study.people import start_session
+
+    start_session(tmp_path, "P08", resume=False)
+    before = (tmp_path / "P08" / "session.json").read_bytes()
+    args = ["run", "--participant", "P08", "--out", str(tmp_path)]
+    assert main(args) == 2
+    assert "P08 exists" in capsys.readouterr().err
+    assert (tmp_path / "P08" / "session.json").read_bytes() == before
+    assert main(["run", "--participant", "Maria", "--out", str(tmp_path)]) == 2
+    assert "never a name" in capsys.readouterr().err and not (tmp_path / "Maria").exists()
+    assert main(["report", "--people", str(tmp_path)]) == 2  # no trial with its TLX yet
+    assert "no recorded trial" in capsys.readouterr().err
