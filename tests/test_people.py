@@ -258,14 +258,14 @@ def test_people_and_simulated_subjects_side_by_side(tmp_path):
 
 def test_the_session_courses_are_new_and_free_driving_has_no_obstacle():
     from services.sim import envs
-    from services.sim.core import SimCore, SimSettings
+    from services.sim.core import SimCore, SimCoreParams
 
-    e1 = {o.name for o in SimCore("e1", SimSettings()).obstacles}
-    e2 = {o.name for o in SimCore("e2", SimSettings()).obstacles}
+    e1 = {o.name for o in SimCore("e1", SimCoreParams()).obstacles}
+    e2 = {o.name for o in SimCore("e2", SimCoreParams()).obstacles}
     walls = lambda names: {n for n in names if n.startswith("wall")}  # noqa: E731
     for name in (people.FREE_ENV, people.TRAINING_ENV):
         assert name in envs.list_envs()
-        core = SimCore(name, SimSettings())
+        core = SimCore(name, SimCoreParams())
         names = {o.name for o in core.obstacles}
         events = [e for _ in range(200) for e in core.step(0.0, 0.0)]
         assert not core.fallen and not [e for e in events if e.kind == "collision"]
@@ -280,7 +280,7 @@ def test_the_session_courses_are_new_and_free_driving_has_no_obstacle():
 
 def test_the_training_course_can_be_driven_to_its_goal_without_a_collision():
     """The scripted driver of tests/test_sim_routes.py through the mock trials' course."""
-    from services.sim.core import SimCore, SimSettings
+    from services.sim.core import SimCore, SimCoreParams
     from services.sim.render import CameraSpec
     from tests.test_sim_routes import drive as drive_route
 
@@ -299,7 +299,7 @@ def test_the_training_course_can_be_driven_to_its_goal_without_a_collision():
         ("go", 10.5, 6.0),
         ("go", 1.0, 6.0),
     ]
-    core = SimCore(people.TRAINING_ENV, SimSettings(camera=CameraSpec(160, 120)))
+    core = SimCore(people.TRAINING_ENV, SimCoreParams(camera=CameraSpec(160, 120)))
     events = drive_route(core, route)
     s = core.trial.summary()
     kinds = [e.kind for e in events]
