@@ -68,6 +68,22 @@ def slerp(q0: Sequence[float], q1: Sequence[float], a: float) -> np.ndarray:
     return (math.sin((1 - a) * th) * p0 + math.sin(a * th) * p1) / math.sin(th)
 
 
+def check_transform(T, name: str = "transform") -> np.ndarray:
+    """A finite rigid 4x4 transform (float64), or ``ValueError`` naming ``name`` and what is
+    wrong with it."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"{name} must be a 4x4 matrix (got shape {T.shape})")
+    if not np.isfinite(T).all():
+        raise ValueError(f"{name} has a NaN or infinite entry")
+    r = T[:3, :3]
+    if np.abs(r.T @ r - np.eye(3)).max() > 1e-3 or abs(np.linalg.det(r) - 1.0) > 1e-3:
+        raise ValueError(f"{name}: its rotation is not a rotation (orthonormal, det 1)")
+    if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9:
+        raise ValueError(f"{name}: its last row must be 0, 0, 0, 1")
+    return T
+
+
 def camera_mount(values) -> np.ndarray:
     """``base_T_camera`` (16 numbers, row-major, as the mapper's config holds it) as a rigid
     4x4, or ``ValueError`` saying what is wrong with it."""
@@ -75,11 +91,4 @@ def camera_mount(values) -> np.ndarray:
         t = np.asarray(values, dtype=np.float64).reshape(4, 4)
     except (TypeError, ValueError):
         raise ValueError(f"base_T_camera must be 16 numbers (got {values!r:.80})") from None
-    if not np.isfinite(t).all():
-        raise ValueError("base_T_camera has a NaN or infinite entry")
-    r = t[:3, :3]
-    if np.abs(r.T @ r - np.eye(3)).max() > 1e-3 or abs(np.linalg.det(r) - 1.0) > 1e-3:
-        raise ValueError("base_T_camera: its rotation is not a rotation (orthonormal, det 1)")
-    if np.abs(t[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9:
-        raise ValueError("base_T_camera: its last row must be 0, 0, 0, 1")
-    return t
+    return check_transform(t, "base_T_camera")

@@ -35,7 +35,7 @@ from typing import ClassVar
 import cv2
 import numpy as np
 
-from common.geometry import quat_to_matrix, slerp  # noqa: F401 (slerp: tests use it here)
+from common.geometry import check_transform, quat_to_matrix, slerp  # noqa: F401 (slerp: tests)
 from common.params import NON_NEGATIVE, POSITIVE, Int, Num, OneOf, Params, finite_number, param
 from common.tilegrid import TileGrid, window_to_cells
 
@@ -109,19 +109,6 @@ def pose_matrix(position, quat_wxyz) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = quat_to_matrix(quat_wxyz)
     T[:3, 3] = position
-    return T
-
-
-def check_transform(T) -> np.ndarray:
-    """A finite rigid 4x4 transform (float64), or ``ValueError``."""
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        raise ValueError(f"transform must be a finite 4x4 matrix (got shape {T.shape})")
-    R = T[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-3 or abs(np.linalg.det(R) - 1) > 1e-3:
-        raise ValueError("transform rotation is not orthonormal")
-    if np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
-        raise ValueError("transform last row must be [0, 0, 0, 1]")
     return T
 
 
