@@ -63,10 +63,11 @@ def run_study(
     extra=(),
     max_trial_s: float = PAPER["max_trial_s"],
 ) -> dict:
+    cli = "ame.cli" if (tree / "ame" / "cli.py").exists() else "common.cli"  # before issue 25
     cmd = [
         sys.executable,
         "-m",
-        "ame.cli",
+        cli,
         "study",
         "--subjects",
         str(subjects),
