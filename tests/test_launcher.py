@@ -90,18 +90,23 @@ def ame(*args, **kw):
     )
 
 
-def test_up_status_restart_and_clean_stop(tmp_path):
-    port = free_port()
-    marker = tmp_path / "crashed-once"
-    profile = write_profile(tmp_path, port, marker)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ame.cli", "up", str(profile)],
+def ame_up(*args) -> subprocess.Popen:
+    """``ame up ARGS`` in its own session, stdout and stderr together as text."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "ame.cli", "up", *args],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
         start_new_session=True,
     )
+
+
+def test_up_status_restart_and_clean_stop(tmp_path):
+    port = free_port()
+    marker = tmp_path / "crashed-once"
+    profile = write_profile(tmp_path, port, marker)
+    proc = ame_up(str(profile))
     out = Output(proc)
     try:
         wait_for(lambda: out.has("all 3 services up"), timeout_s=40, what=f"ready\n{out}")
@@ -184,14 +189,7 @@ def test_kill_9_of_up_ends_its_children_and_a_second_up_says_the_first_runs(tmp_
         {{ name: "alpha", module: "tests.fixtures.dummy_service", args: ["--name", "alpha"] }},
       ],
     }}""")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ame.cli", "up", str(profile)],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
+    proc = ame_up(str(profile))
     out = Output(proc)
     pids: list[int] = []
     try:
@@ -320,14 +318,7 @@ def test_crash_loop_backs_off_gives_up_and_keeps_saying_so(tmp_path):
     the restarts and the down service."""
     port = free_port()
     profile = write_crash_profile(tmp_path, port, max_restarts=4)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ame.cli", "up", str(profile), "--remind-every", "1"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
+    proc = ame_up(str(profile), "--remind-every", "1")
     out = Output(proc)
     connect = ("--robot", "backofftest", "--connect", f"tcp/127.0.0.1:{port}")
     try:
