@@ -25,6 +25,7 @@ from pathlib import Path
 
 from ame.launcher import load_profile, resolve_profile_path
 from common import config as C
+from common.args import field_overrides
 
 # section name -> the module that declares (and registers) it
 SERVICE_CONFIGS: dict[str, str] = {
@@ -114,15 +115,10 @@ def main(argv=None) -> int:
             for name, cls in all_sections().items():
                 print(_describe(name, cls))
             return 0
-        over = {}
-        for item in args.set:
-            name, sep, value = item.partition("=")
-            if not sep:
-                p.error(f"--set takes FIELD=VALUE (got {item!r})")
-            try:
-                over[name] = json.loads(value)
-            except json.JSONDecodeError:
-                over[name] = value
+        try:
+            over = field_overrides(args.set)
+        except ValueError as exc:
+            p.error(str(exc))
         cfg, _rt = C.load_service_config(section(args.section), args.config, over)
     except ValueError as exc:
         print(f"ame config: {exc}", file=sys.stderr)

@@ -5,6 +5,7 @@ own words instead of a traceback. Base layer: argparse and ``common.params`` onl
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from collections.abc import Callable
 
@@ -50,3 +51,19 @@ SECONDS = number_arg(POSITIVE)  # --for, --timeout, --remind-every: finite, > 0
 RATE = number_arg(NON_NEGATIVE)  # --rate: finite, >= 0 (0: as fast as possible)
 FINITE = number_arg(Num())  # a coordinate
 PORT = number_arg(Int(0, 65535))
+
+
+def field_overrides(items: list[str]) -> dict:
+    """``--set FIELD=VALUE`` items as config overrides: VALUE as JSON where it parses
+    (``0.5``, ``true``, ``[1, 2]``), else as the text itself. ``ValueError`` for an item
+    without ``=``."""
+    out: dict = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set takes FIELD=VALUE (got {item!r})")
+        try:
+            out[name] = json.loads(value)
+        except json.JSONDecodeError:
+            out[name] = value
+    return out

@@ -29,6 +29,7 @@ from typing import Callable
 import msgpack
 import zenoh
 
+from common.args import field_overrides
 from common.config import ConfigError, RuntimeConfig, Section, load_service_config, read_json5
 from common.keys import Keys, KeySpec
 from common.mapquery import MapQueryError, answer_map_query
@@ -667,15 +668,10 @@ def parse_service_args(
     if extra:
         extra(parser)
     args = parser.parse_args(argv)
-    overrides = {}
-    for item in args.set:
-        name, sep, value = item.partition("=")
-        if not sep:
-            parser.error(f"--set takes FIELD=VALUE (got {item!r})")
-        try:
-            overrides[name] = json.loads(value)
-        except json.JSONDecodeError:
-            overrides[name] = value
+    try:
+        overrides = field_overrides(args.set)
+    except ValueError as exc:
+        parser.error(str(exc))
     try:
         cfg, rt = load_service_config(config_cls, args.config, overrides, runtime_overrides(args))
     except ValueError as exc:
